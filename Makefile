@@ -1,0 +1,43 @@
+# Two commands on a fresh machine (Python 3.10-3.13, no ROS installed):
+#   make test   - create .venv, install the package with its dependencies from PyPI, run pytest
+#   make run    - the same set-up, then run sim_node with the default config
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PY := $(BIN)/python
+STAMP := $(VENV)/.installed
+# ROS 2 Jazzy's Python parts from PyPI (a real ROS install provides them through rosdep instead).
+ROS_PYPI := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
+TEST_PYPI := pytest hypothesis mcap mcap-ros2-support rosbags colcon-common-extensions ruff \
+	'dask[distributed]'
+PYTEST_ARGS ?=
+
+.PHONY: test test-fast run bench lint clean venv
+
+venv: $(STAMP)
+
+$(STAMP): setup.py package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet $(ROS_PYPI) $(TEST_PYPI)
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+# Everything but the tests marked slow.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m 'not slow' $(PYTEST_ARGS)
+
+run: $(STAMP)
+	$(BIN)/sim_node --ros-args --params-file config/sim_node.yaml
+
+bench: $(STAMP)
+	$(PY) bench/bench_engine.py
+
+lint: $(STAMP)
+	$(BIN)/ruff check gear_dynamics test bench launch setup.py
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

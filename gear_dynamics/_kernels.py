@@ -1,0 +1,405 @@
+"""Compiled kernels of the reduced dimensionless equations (2.9) and the fixed-step integrator.
+
+Kernels are small and flat: they take packed float arrays (see :mod:`gear_dynamics.model` for
+the packing) and never allocate in the inner loop. Python-level orchestration lives in
+:mod:`gear_dynamics.engine`.
+
+State vector ``y`` (14): x1, y1, z1, x2, y2, z2, lambda, then their tau-derivatives.
+Clock vector ``clock`` (4): tau, mesh phase phi, omega_h = dphi/dtau, flank region.
+The region (-1 coast contact, 0 separated, +1 drive contact) is integrator state: a sub-step is
+integrated with the smooth extension of one region's formula, so every RK4 stage sees a smooth
+right-hand side and the step keeps fourth order across impacts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gear_dynamics._jit import njit
+
+# Indices into the packed parameter vector p.
+P_ZETA = 0      # 0..5: zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z
+P_K = 6         # 6..11: k_1x ... k_2z
+P_ZETA_1H = 12
+P_ZETA_2H = 13
+P_K_1H = 14
+P_K_2H = 15
+P_ZETA_H = 16
+P_A1 = 17
+P_A2 = 18
+P_A3 = 19
+P_B = 20
+P_F_1M = 21
+P_K_HM1 = 22
+P_K_HM2 = 23
+P_OMEGA_T = 24
+N_PARAMS = 25
+
+# Clock vector layout.
+C_TAU = 0
+C_PHASE = 1
+C_OMEGA = 2
+C_REGION = 3
+
+# Columns of a recorded trace: tau, phase, the 14 states, the mesh load P = g(lambda) f(lambda).
+TRACE_COLS = 17
+
+# Stats vector: lambda min, max, sum, sample count, flank switches.
+S_MIN = 0
+S_MAX = 1
+S_SUM = 2
+S_COUNT = 3
+S_SWITCHES = 4
+N_STATS = 5
+
+_MAX_SEGMENTS = 6
+
+
+@njit(inline='always')
+def region_of(lam: float, b: float) -> int:
+    """Flank region of lambda: +1 drive contact (lam > b), -1 coast contact (lam < -b), else 0."""
+    if lam > b:
+        return 1
+    if lam < -b:
+        return -1
+    return 0
+
+
+@njit(inline='always')
+def harmonic_sum(c1: float, s1: float, harm: np.ndarray) -> float:
+    """sum_r A_r cos(r phi + psi_r) from c1 = cos(phi), s1 = sin(phi).
+
+    ``harm`` rows hold (A_r cos psi_r, A_r sin psi_r); cos(r phi), sin(r phi) follow by the
+    angle-addition recurrence, so any number of harmonics costs one cos and one sin in all.
+    """
+    total = 0.0
+    cr = c1
+    sr = s1
+    for r in range(harm.shape[0]):
+        total += harm[r, 0] * cr - harm[r, 1] * sr
+        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
+    return total
+
+
+@njit
+def flank_stiffness(phase: float, mean: float, harm: np.ndarray) -> float:
+    """g_j(phi) = k_hmj + sum_r k_har_j cos(r phi + phi_hr_j) (harm rows: A cos psi, A sin psi)."""
+    return mean + harmonic_sum(math.cos(phase), math.sin(phase), harm)
+
+
+@njit
+def mesh_load(lam: float, phase: float, region: int, p: np.ndarray, kh1: np.ndarray,
+              kh2: np.ndarray) -> float:
+    """P = g(lambda) f(lambda), the elastic mesh load of a flank region (smooth extension)."""
+    b = p[P_B]
+    if region > 0:
+        return flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b)
+    if region < 0:
+        return flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b)
+    return 0.0
+
+
+@njit(inline='always')
+def excitation(tau: float, phase: float, omega: float, alpha: float, region: int,
+               p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
+               rip: np.ndarray) -> tuple[float, float]:
+    """The time-varying inputs at one instant: (g, drive); harmonic rows are (A cos, A sin).
+
+    g is the stiffness of the region's flank (0 when separated); drive is the external forcing
+    of the lambda equation, a3 f_1m + a3 f_1v(tau) + fe(tau), with ``omega`` = dphi/dtau and
+    ``alpha`` = d2phi/dtau2 in fe = -e''/l = sum_r F_e,r [(r omega)^2 cos(r phi + phi_e)
+    + r alpha sin(r phi + phi_e)], which keeps the excitation exact through a speed ramp.
+    """
+    c1 = math.cos(phase)
+    s1 = math.sin(phase)
+    # Branch-free selection of the flank: branching here costs ~1.6x in the stage loop.
+    drive_side = 1.0 if region > 0 else 0.0
+    coast_side = 1.0 if region < 0 else 0.0
+    g = (drive_side * (p[P_K_HM1] + harmonic_sum(c1, s1, kh1))
+         + coast_side * (p[P_K_HM2] + harmonic_sum(c1, s1, kh2)))
+    # fe = sum_r F_r [(r omega)^2 cos(r phi + psi_r) + r alpha sin(r phi + psi_r)]
+    fe = 0.0
+    cr = c1
+    sr = s1
+    for r in range(te.shape[0]):
+        cos_r = te[r, 0] * cr - te[r, 1] * sr
+        fe += (r + 1) * (r + 1) * omega * omega * cos_r
+        if alpha != 0.0:  # only during a speed ramp
+            fe += (r + 1) * alpha * (te[r, 0] * sr + te[r, 1] * cr)
+        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
+    f1v = 0.0
+    if rip.shape[0] > 0:
+        f1v = harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau), rip)
+    return g, p[P_A3] * (p[P_F_1M] + f1v) + fe
+
+
+@njit(inline='always')
+def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
+             dy: np.ndarray) -> float:
+    """The algebraic part of (2.9): writes dy/dtau for given inputs and returns P = g f(lambda)."""
+    lam = y[6]
+    lamd = y[13]
+    load = g * (lam - region * p[P_B])   # g = 0 when separated
+    a1 = p[P_A1]
+    a2 = p[P_A2]
+    a3 = p[P_A3]
+    mesh1 = 2.0 * p[P_ZETA_1H] * lamd + p[P_K_1H] * load
+    mesh2 = 2.0 * p[P_ZETA_2H] * lamd + p[P_K_2H] * load
+    for i in range(7):
+        dy[i] = y[7 + i]
+    for i in range(6):
+        dy[7 + i] = -2.0 * p[P_ZETA + i] * y[7 + i] - p[P_K + i] * y[i]
+    dy[7] += a1 * mesh1
+    dy[8] -= a2 * mesh1
+    dy[9] -= a3 * mesh1
+    dy[10] -= a1 * mesh2
+    dy[11] += a2 * mesh2
+    dy[12] += a3 * mesh2
+    dy[13] = (drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load
+              - (a1 * dy[7] - a2 * dy[8] - a3 * dy[9] - a1 * dy[10] + a2 * dy[11] + a3 * dy[12]))
+    return load
+
+
+@njit
+def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, region: int,
+        p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray, rip: np.ndarray,
+        dy: np.ndarray) -> float:
+    """Right-hand side of (2.9) in region ``region``; writes dy and returns the mesh load P."""
+    g, drive = excitation(tau, phase, omega, alpha, region, p, kh1, kh2, te, rip)
+    return dynamics(y, g, drive, region, p, dy)
+
+
+@njit
+def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
+        region: int, p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
+        rip: np.ndarray, w: np.ndarray) -> None:
+    """One classical RK4 step of length h in a fixed region; the result goes to w[5].
+
+    ``w`` is a (6, 14) work array: k1..k4, a stage state, and the result. The inputs are
+    evaluated at the three distinct stage times only (stages 2 and 3 share theirs).
+    """
+    hh = 0.5 * h
+    g, drive = excitation(tau, phase, omega, alpha, region, p, kh1, kh2, te, rip)
+    dynamics(y, g, drive, region, p, w[0])
+    for i in range(14):
+        w[4, i] = y[i] + hh * w[0, i]
+    g, drive = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
+                          omega + alpha * hh, alpha, region, p, kh1, kh2, te, rip)
+    dynamics(w[4], g, drive, region, p, w[1])
+    for i in range(14):
+        w[4, i] = y[i] + hh * w[1, i]
+    dynamics(w[4], g, drive, region, p, w[2])
+    for i in range(14):
+        w[4, i] = y[i] + h * w[2, i]
+    g, drive = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
+                          alpha, region, p, kh1, kh2, te, rip)
+    dynamics(w[4], g, drive, region, p, w[3])
+    for i in range(14):
+        w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
+
+
+@njit
+def hermite_crossing(l0: float, m0: float, l1: float, m1: float, h: float, level: float) -> float:
+    """Fraction theta in (0, 1] where the cubic Hermite of lambda over a step crosses ``level``.
+
+    l0, l1 are lambda at the ends, m0, m1 its derivatives, h the step. The crossing is bracketed
+    (l0 and l1 lie on either side of level); Illinois regula falsi on the cubic needs no RHS call.
+    """
+    lo, hi = 0.0, 1.0
+    f_lo, f_hi = l0 - level, l1 - level
+    side = 0
+    theta = 1.0
+    for _ in range(40):
+        if f_hi == f_lo:
+            break
+        theta = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        t2 = theta * theta
+        t3 = t2 * theta
+        f = ((2 * t3 - 3 * t2 + 1) * l0 + (t3 - 2 * t2 + theta) * h * m0
+             + (-2 * t3 + 3 * t2) * l1 + (t3 - t2) * h * m1) - level
+        if abs(f) < 1e-15 * (1.0 + abs(level)):
+            break
+        if (f > 0) == (f_hi > 0):
+            hi, f_hi = theta, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = theta, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+    return min(max(theta, 1e-9), 1.0)
+
+
+@njit
+def hermite_extremum(l0: float, m0: float, l1: float, m1: float, h: float) -> float:
+    """The interior extreme value of the cubic Hermite of lambda over a step where m0 m1 <= 0."""
+    a = 6.0 * (l0 - l1) + 3.0 * h * (m0 + m1)
+    bb = -6.0 * (l0 - l1) - h * (4.0 * m0 + 2.0 * m1)
+    c = h * m0
+    theta = -1.0
+    if abs(a) < 1e-300:
+        if bb != 0.0:
+            theta = -c / bb
+    else:
+        disc = bb * bb - 4.0 * a * c
+        if disc >= 0.0:
+            sq = math.sqrt(disc)
+            q = -0.5 * (bb + math.copysign(sq, bb))
+            r1 = q / a
+            r2 = c / q if q != 0.0 else -1.0
+            theta = r1 if 0.0 <= r1 <= 1.0 else r2
+    if not 0.0 <= theta <= 1.0:
+        return l0 if abs(m0) < abs(m1) else l1
+    t2 = theta * theta
+    t3 = t2 * theta
+    return ((2 * t3 - 3 * t2 + 1) * l0 + (t3 - 2 * t2 + theta) * h * m0
+            + (-2 * t3 + 3 * t2) * l1 + (t3 - t2) * h * m1)
+
+
+@njit(inline='always')
+def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alpha: float,
+         h: float, p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
+         rip: np.ndarray, w: np.ndarray) -> tuple[int, int]:
+    """Advance y by one fixed step h from (tau, phase, omega), locating flank switches inside it.
+
+    Returns (region at the end, number of flank switches). A trial RK4 step in the current
+    region that ends in another region is cut at the crossing (located on the step's cubic
+    Hermite, accurate to O(h^4), which costs only O(h^12) in the solution since the RHS is
+    continuous there) and the rest of the step is integrated in the new region. The clock is
+    passed as scalars: kept in arrays, every store into y or w would force LLVM to reload it.
+    """
+    b = p[P_B]
+    done = 0.0
+    switches = 0
+    for seg in range(_MAX_SEGMENTS):
+        rem = h - done
+        t0 = tau + done
+        ph0 = phase + omega * done + 0.5 * alpha * done * done
+        om0 = omega + alpha * done
+        rk4(y, t0, ph0, om0, alpha, rem, region, p, kh1, kh2, te, rip, w)
+        r_end = region_of(w[5, 6], b)
+        if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
+            for i in range(14):
+                y[i] = w[5, i]
+            if r_end != region:
+                switches += 1
+                region = r_end
+            break
+        if region == 1 or (region == 0 and r_end == 1):
+            level = b
+        else:
+            level = -b
+        theta = hermite_crossing(y[6], y[13], w[5, 6], w[5, 13], rem, level)
+        s = theta * rem
+        rk4(y, t0, ph0, om0, alpha, s, region, p, kh1, kh2, te, rip, w)
+        for i in range(14):
+            y[i] = w[5, i]
+        done += s
+        switches += 1
+        # The side of the boundary the motion heads for is the new region.
+        if level > 0:
+            region = 1 if y[13] > 0 else 0
+        else:
+            region = 0 if y[13] > 0 else -1
+    return region, switches
+
+
+@njit
+def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: int,
+            stride: int, p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
+            rip: np.ndarray, trace: np.ndarray, stats: np.ndarray) -> int:
+    """Advance n_steps fixed steps; record every stride-th step end into trace; update stats.
+
+    trace has TRACE_COLS columns (tau, phase, 14 states, P) and as many rows as it should hold
+    (0 rows records nothing). stats accumulates lambda min / max (refined between grid points on
+    the cubic Hermite), sum, count and flank switches. Returns the number of rows written.
+    Everything accumulates per step, so splitting a run into calls does not change a bit of it.
+    """
+    w = np.empty((6, 14))
+    rows = trace.shape[0]
+    k = 0
+    lo = stats[S_MIN]
+    hi = stats[S_MAX]
+    total = stats[S_SUM]
+    switches = 0
+    tau = clock[C_TAU]
+    phase = clock[C_PHASE]
+    omega = clock[C_OMEGA]
+    region = int(clock[C_REGION])
+    next_row = stride
+    for i in range(n_steps):
+        l0 = y[6]
+        m0 = y[13]
+        region, sw = step(y, tau, phase, omega, region, alpha, h, p, kh1, kh2, te, rip, w)
+        switches += sw
+        tau += h
+        phase += omega * h + 0.5 * alpha * h * h
+        omega += alpha * h
+        l1 = y[6]
+        m1 = y[13]
+        if m0 * m1 <= 0.0:
+            ext = hermite_extremum(l0, m0, l1, m1, h)
+            lo = min(lo, ext)
+            hi = max(hi, ext)
+        lo = min(lo, l1)
+        hi = max(hi, l1)
+        total += l1
+        if k < rows and i + 1 == next_row:
+            next_row += stride
+            trace[k, 0] = tau
+            trace[k, 1] = phase
+            for j in range(14):
+                trace[k, 2 + j] = y[j]
+            trace[k, 16] = mesh_load(l1, phase, region, p, kh1, kh2)
+            k += 1
+    clock[C_TAU] = tau
+    clock[C_PHASE] = phase
+    clock[C_OMEGA] = omega
+    clock[C_REGION] = region
+    stats[S_MIN] = lo
+    stats[S_MAX] = hi
+    stats[S_SUM] = total
+    stats[S_COUNT] += n_steps
+    stats[S_SWITCHES] += switches
+    return k
+
+
+@njit
+def advance_plain_rk4(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, p: np.ndarray,
+                      kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray, rip: np.ndarray) -> None:
+    """Plain RK4 with no switch location (the region is read from lambda at every stage).
+
+    Kept only as the baseline of the convergence study: it drops to about second order in
+    impacting regimes.
+    """
+    w = np.empty((5, 14))
+    b = p[P_B]
+    tau = clock[C_TAU]
+    phase = clock[C_PHASE]
+    omega = clock[C_OMEGA]
+    for _ in range(n_steps):
+        hh = 0.5 * h
+        rhs(tau, phase, omega, 0.0, y, region_of(y[6], b), p, kh1, kh2, te, rip, w[0])
+        for i in range(14):
+            w[4, i] = y[i] + hh * w[0, i]
+        rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, 6], b), p, kh1, kh2,
+            te, rip, w[1])
+        for i in range(14):
+            w[4, i] = y[i] + hh * w[1, i]
+        rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, 6], b), p, kh1, kh2,
+            te, rip, w[2])
+        for i in range(14):
+            w[4, i] = y[i] + h * w[2, i]
+        rhs(tau + h, phase + omega * h, omega, 0.0, w[4], region_of(w[4, 6], b), p, kh1, kh2,
+            te, rip, w[3])
+        for i in range(14):
+            y[i] += h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
+        tau += h
+        phase += omega * h
+    clock[C_TAU] = tau
+    clock[C_PHASE] = phase
+    clock[C_REGION] = region_of(y[6], b)

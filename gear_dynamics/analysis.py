@@ -1,0 +1,130 @@
+"""Steady-state analysis primitives: peak-to-peak A, impact regime, Poincare samples, period-n.
+
+Definitions are MODEL.md's: for a load on the drive flank (f_1m >= 0),
+
+* ``none``: lambda > b throughout the window (the teeth never separate);
+* ``single``: lambda <= b at some time but never lambda < -b (separation, no back contact);
+* ``double``: lambda < -b at some time (coast-flank contact).
+
+For a load on the coast flank the two flanks swap roles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+import enum
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.params import DimensionlessParams
+
+
+class Regime(enum.IntEnum):
+    """Impact regime; the values are those of the ``impact_state`` topic (std_msgs/UInt8)."""
+
+    NONE = 0
+    SINGLE = 1
+    DOUBLE = 2
+
+    @property
+    def label(self) -> str:
+        """``none``, ``single`` or ``double``."""
+        return self.name.lower()
+
+
+def classify_regime(lambda_min: float, lambda_max: float, b: float,
+                    f_1m: float = 1.0) -> Regime:
+    """Impact regime of a window with these lambda extremes (units of the half backlash b).
+
+    Parameters
+    ----------
+    lambda_min, lambda_max : float
+        Extremes of the dynamic transmission error over the window.
+    b : float
+        Half backlash.
+    f_1m : float
+        Mean load; its sign says which flank is loaded (negative: coast).
+    """
+    if f_1m < 0:
+        lambda_min, lambda_max = -lambda_max, -lambda_min
+    if lambda_min > b:
+        return Regime.NONE
+    if lambda_min >= -b:
+        return Regime.SINGLE
+    return Regime.DOUBLE
+
+
+def peak_to_peak(lam: np.ndarray) -> float:
+    """A, the peak-to-peak value of lambda over a window."""
+    lam = np.asarray(lam, dtype=float)
+    return float(lam.max() - lam.min())
+
+
+def detect_period(poincare: np.ndarray, max_period: int = 16, rtol: float = 1e-4) -> int:
+    """Period n of the motion from its once-per-mesh-period samples (0: none found up to max).
+
+    The motion is period-n if the samples repeat every n mesh periods to within
+    ``rtol`` times their spread (plus an absolute floor of 1e-7).
+    """
+    x = np.asarray(poincare, dtype=float)
+    if x.size < 2:
+        return 0
+    tol = rtol * max(float(np.ptp(x)), 1.0) + 1e-7
+    for n in range(1, min(max_period, x.size // 2) + 1):
+        if np.max(np.abs(x[n:] - x[:-n])) <= tol:
+            return n
+    return 0
+
+
+@dataclass
+class SteadyState:
+    """Summary of a steady-state window at one mesh frequency.
+
+    Attributes
+    ----------
+    omega_h : float
+        Dimensionless mesh frequency.
+    A : float
+        Peak-to-peak of lambda (dimensionless, units of the half backlash).
+    regime : Regime
+        Impact regime.
+    lambda_min, lambda_max, lambda_mean : float
+        Extremes and mean of lambda.
+    poincare : numpy.ndarray
+        lambda once per mesh period.
+    switches : int
+        Flank switches (contact losses and re-contacts) in the window.
+    period : int
+        Period-n of the motion from the Poincare samples (0: aperiodic or longer than 16).
+    """
+
+    omega_h: float
+    A: float
+    regime: Regime
+    lambda_min: float
+    lambda_max: float
+    lambda_mean: float
+    poincare: np.ndarray = field(repr=False)
+    switches: int = 0
+    period: int = 0
+
+    def to_dict(self, with_poincare: bool = False) -> dict[str, Any]:
+        """JSON-friendly dict (regime as its label)."""
+        d = asdict(self)
+        d['regime'] = self.regime.label
+        d['poincare'] = [float(v) for v in self.poincare] if with_poincare else None
+        if not with_poincare:
+            del d['poincare']
+        return d
+
+
+def summarize(omega_h: float, params: DimensionlessParams, lambda_min: float, lambda_max: float,
+              lambda_mean: float, poincare: np.ndarray, switches: int = 0) -> SteadyState:
+    """Build the :class:`SteadyState` of a window from its lambda statistics."""
+    return SteadyState(
+        omega_h=float(omega_h), A=float(lambda_max - lambda_min),
+        regime=classify_regime(lambda_min, lambda_max, params.b, params.f_1m),
+        lambda_min=float(lambda_min), lambda_max=float(lambda_max),
+        lambda_mean=float(lambda_mean), poincare=np.asarray(poincare, dtype=float),
+        switches=int(switches), period=detect_period(poincare))

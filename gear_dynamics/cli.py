@@ -1,0 +1,219 @@
+"""The ``gear-dynamics`` command line: a thin layer of argparse over the engine and analysis.
+
+Every error a user can cause ends in one line on stderr and a non-zero exit code, never a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import csv
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics import __version__
+from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, METHODS, simulate
+from gear_dynamics.model import STATE_NAMES
+from gear_dynamics.params import (
+    DimensionlessParams,
+    ParameterError,
+    preset,
+    PRESETS,
+    with_overrides,
+)
+from gear_dynamics.sweep import DIRECTIONS, parse_range, RunSettings, sweep, SweepPoint
+
+
+class UsageError(Exception):
+    """A bad command line, reported in one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage block
+        raise UsageError(message)
+
+
+def _model_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--preset', default='paper-light', choices=sorted(PRESETS),
+                   help='dimensionless parameter preset (default: paper-light)')
+    p.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+                   help='override a parameter (repeatable); comma lists for harmonic series')
+    p.add_argument('--transient-periods', type=int, default=300, metavar='N',
+                   help='mesh periods discarded before the window (default 300)')
+    p.add_argument('--periods', type=int, default=100, metavar='M',
+                   help='mesh periods analysed (default 100)')
+    p.add_argument('--method', choices=METHODS, default='fixed',
+                   help='fixed: compiled RK4 with switch location; reference: DOP853 + events')
+    p.add_argument('--steps-per-period', type=int, default=DEFAULT_STEPS_PER_PERIOD,
+                   metavar='N', help=f'fixed steps per mesh period (default '
+                   f'{DEFAULT_STEPS_PER_PERIOD})')
+    p.add_argument('--json', action='store_true', help='print the result as JSON on stdout')
+
+
+def _sweep_args(p: argparse.ArgumentParser) -> None:
+    _model_args(p)
+    p.add_argument('--omega-h', required=True, metavar='START:STOP:STEP',
+                   help='mesh frequency range, e.g. 0.5:1.5:0.005')
+    p.add_argument('--direction', choices=DIRECTIONS, default='up')
+    p.add_argument('--independent', action='store_true',
+                   help='start every point from equilibrium (no continuation), on all cores')
+    p.add_argument('--workers', type=int, default=None, help='local processes (default: cores)')
+    p.add_argument('--out', metavar='FILE.csv', help='write the rows as CSV')
+    p.add_argument('--plot', metavar='FILE.png', help='write a plot')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``gear-dynamics``."""
+    parser = _Parser(prog='gear-dynamics', description='Spiral bevel gear pair dynamics '
+                     '(Li, Li & Zheng 2010): simulation, sweeps, bifurcation diagrams.')
+    parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    sim = sub.add_parser('simulate', help='one steady state')
+    _model_args(sim)
+    sim.add_argument('--omega-h', type=float, required=True, metavar='W',
+                     help='dimensionless mesh frequency')
+    sim.add_argument('--out', metavar='TRACE.csv', help='write the window as CSV')
+    _sweep_args(sub.add_parser('sweep', help='A and regime against omega_h (Figures 2, 3)'))
+    _sweep_args(sub.add_parser('bifurcation', help='Poincare samples against omega_h (Figure 4)'))
+    return parser
+
+
+def _params(args: argparse.Namespace) -> DimensionlessParams:
+    overrides = {}
+    for item in args.overrides:
+        key, sep, value = item.partition('=')
+        if not sep:
+            raise UsageError(f'--set {item!r}: expected KEY=VALUE')
+        overrides[key.strip()] = value
+    return with_overrides(preset(args.preset), overrides)
+
+
+def _settings(args: argparse.Namespace) -> RunSettings:
+    return RunSettings(args.transient_periods, args.periods, args.steps_per_period, args.method)
+
+
+def _finite(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in d.items()}
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """``simulate``: one steady state from the default initial condition."""
+    params = _params(args)
+    r = simulate(params, args.omega_h, transient_periods=args.transient_periods,
+                 periods=args.periods, method=args.method, steps_per_period=args.steps_per_period,
+                 record=bool(args.out))
+    if args.out:
+        with open(args.out, 'w', newline='') as f:
+            w = csv.writer(f)
+            w.writerow(('tau',) + STATE_NAMES)
+            w.writerows(r.trace.tolist())
+    s = r.summary
+    if args.json:
+        print(json.dumps(_finite({**s.to_dict(), 'method': args.method})))
+    else:
+        print(f'omega_h = {s.omega_h:g}: A = {s.A:.6g}, regime = {s.regime.label}, '
+              f'lambda in [{s.lambda_min:.6g}, {s.lambda_max:.6g}], period-{s.period or "?"}')
+    return 0
+
+
+def _progress(total: int, enabled: bool):  # noqa: ANN202
+    if not enabled or not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+    bar = tqdm(total=total, unit='pt', file=sys.stderr, leave=False)
+    return bar, bar.update
+
+
+def _run_sweep(args: argparse.Namespace) -> list[SweepPoint]:
+    params = _params(args)
+    omegas = parse_range(args.omega_h)
+    n = len(omegas) * (2 if args.direction == 'both' else 1)
+    bar, update = _progress(n, not args.no_progress)
+    try:
+        return sweep(params, omegas, direction=args.direction,
+                     continuation=not args.independent, settings=_settings(args),
+                     workers=args.workers, progress=update)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``sweep``: A, regime and lambda extremes per mesh frequency."""
+    points = _run_sweep(args)
+    rows = [p.row() for p in points]
+    if args.out:
+        with open(args.out, 'w', newline='') as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    if args.plot:
+        from gear_dynamics.plots import draw_sweep, save
+        save(draw_sweep, points, args.plot, f'{args.preset} {" ".join(args.overrides)}')
+    if args.json:
+        print(json.dumps({'points': [_finite(r) for r in rows]}))
+    elif not args.out:
+        for r in rows:
+            print(f"{r['omega_h']:.4f} {r['direction']:>4} A={r['A']:.5g} {r['regime']}")
+    return 0
+
+
+def cmd_bifurcation(args: argparse.Namespace) -> int:
+    """``bifurcation``: Poincare samples of lambda per mesh frequency."""
+    points = _run_sweep(args)
+    if args.out:
+        with open(args.out, 'w', newline='') as f:
+            w = csv.writer(f)
+            w.writerow(('omega_h', 'lambda', 'direction', 'regime', 'period'))
+            for p in points:
+                for v in p.state.poincare:
+                    w.writerow((p.state.omega_h, float(v), p.direction, p.state.regime.label,
+                                p.state.period))
+    if args.plot:
+        from gear_dynamics.plots import draw_bifurcation, save
+        save(draw_bifurcation, points, args.plot, f'{args.preset} {" ".join(args.overrides)}')
+    if args.json:
+        print(json.dumps({'points': [
+            {**_finite(p.row()), 'poincare': [float(v) for v in p.state.poincare]}
+            for p in points]}))
+    elif not args.out:
+        for p in points:
+            print(f'{p.state.omega_h:.4f} {p.direction:>4} period-{p.state.period or "?"} '
+                  f'{np.round(p.state.poincare[-4:], 4).tolist()}')
+    return 0
+
+
+COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``gear-dynamics``; returns the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except UsageError as e:
+        print(f'gear-dynamics: error: {e}', file=sys.stderr)
+        return 2
+    except ParameterError as e:
+        print(f'gear-dynamics: error: {e}', file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f'gear-dynamics: error: {e.strerror or e}: {e.filename or ""}', file=sys.stderr)
+        return 1
+    except BrokenPipeError:  # stdout closed early (| head): not an error of ours
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print('gear-dynamics: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,329 @@
+"""Integrators over the packed model: the compiled fixed-step engine and the adaptive reference.
+
+* :class:`Engine` steps the compiled kernels on a fixed grid (RK4 with flank-switch location).
+  The real-time node and the sweeps use it.
+* :func:`simulate_reference` integrates the same equations with scipy's DOP853 at tight
+  tolerance, stopping at every flank switch (event location) and restarting in the new region.
+
+:func:`simulate` runs either to a steady state from MODEL.md's default initial condition and
+summarises it (:class:`gear_dynamics.analysis.SteadyState`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from gear_dynamics import _kernels as K
+from gear_dynamics.analysis import SteadyState, summarize
+from gear_dynamics.model import equilibrium, LAMBDA, LAMBDA_DOT, MeshPhase, PackedModel
+from gear_dynamics.params import DimensionlessParams, ParameterError
+
+#: Fixed steps per mesh period of the offline tools: the cheapest that meets the 0.5 % target on A
+#: with margin. Measured against the tight reference (test_accuracy): 2.4e-4 (no impact),
+#: 1.3e-4 (single-sided), 2.0e-3 (double-sided) relative error in A, regimes identical.
+DEFAULT_STEPS_PER_PERIOD = 24
+
+METHODS = ('fixed', 'reference')
+
+
+@dataclass
+class EngineState:
+    """Mutable integrator state: the 14 states and the clock (tau, phase, omega_h, region).
+
+    Attributes
+    ----------
+    y : numpy.ndarray
+        x1, y1, z1, x2, y2, z2, lambda and their tau-derivatives (dimensionless).
+    clock : numpy.ndarray
+        tau, mesh phase phi (rad), omega_h = dphi/dtau, mesh phase region (-1, 0, 1).
+    """
+
+    y: np.ndarray
+    clock: np.ndarray
+
+    @classmethod
+    def at_rest(cls, params: DimensionlessParams, omega_h: float, *, tau: float = 0.0,
+                phase: float = 0.0, f_1m: float | None = None) -> EngineState:
+        """Static equilibrium under the mean load (MODEL.md's default initial condition)."""
+        y = equilibrium(params, f_1m)
+        clock = np.array([tau, phase, omega_h, float(MeshPhase.of(y[LAMBDA], params.b))])
+        return cls(y, clock)
+
+    def copy(self) -> EngineState:
+        """An independent copy."""
+        return EngineState(self.y.copy(), self.clock.copy())
+
+    @property
+    def tau(self) -> float:
+        """Dimensionless time tau = omega_n t."""
+        return float(self.clock[K.C_TAU])
+
+    @property
+    def phase(self) -> float:
+        """Mesh phase phi, rad."""
+        return float(self.clock[K.C_PHASE])
+
+    @property
+    def omega_h(self) -> float:
+        """Dimensionless mesh frequency omega_h = dphi/dtau."""
+        return float(self.clock[K.C_OMEGA])
+
+    @property
+    def mesh_phase(self) -> MeshPhase:
+        """Which flank the integrator is on."""
+        return MeshPhase(int(self.clock[K.C_REGION]))
+
+    def is_finite(self) -> bool:
+        """True if every state and clock entry is finite."""
+        return bool(np.isfinite(self.y).all() and np.isfinite(self.clock).all())
+
+
+def new_stats() -> np.ndarray:
+    """An empty stats accumulator for :meth:`Engine.advance` (min, max, sum, count, switches)."""
+    s = np.zeros(K.N_STATS)
+    s[K.S_MIN] = np.inf
+    s[K.S_MAX] = -np.inf
+    return s
+
+
+class Engine:
+    """The compiled fixed-step integrator (RK4 with flank-switch location) for one parameter set.
+
+    Parameters
+    ----------
+    params : DimensionlessParams or PackedModel
+        The model.
+    """
+
+    def __init__(self, params: DimensionlessParams | PackedModel) -> None:
+        self.model = params if isinstance(params, PackedModel) else PackedModel.from_params(params)
+
+    @property
+    def params(self) -> DimensionlessParams:
+        """The dimensionless parameter set."""
+        return self.model.params
+
+    def advance(self, state: EngineState, h: float, n_steps: int, *, stride: int = 0,
+                alpha: float = 0.0, stats: np.ndarray | None = None,
+                out: np.ndarray | None = None) -> np.ndarray:
+        """Advance ``state`` in place by ``n_steps`` steps of ``h`` (dimensionless time).
+
+        Parameters
+        ----------
+        state : EngineState
+            Advanced in place.
+        h : float
+            Step in tau, > 0.
+        n_steps : int
+            Number of steps.
+        stride : int
+            Record every ``stride``-th step (0 records nothing).
+        alpha : float
+            Mesh angular acceleration d(omega_h)/dtau over these steps (a speed ramp).
+        stats : numpy.ndarray, optional
+            Accumulator from :func:`new_stats`, updated in place.
+        out : numpy.ndarray, optional
+            Preallocated trace buffer of at least ``n_steps // stride`` rows.
+
+        Returns
+        -------
+        numpy.ndarray
+            Rows of (tau, phase, 14 states, P), one per recorded step.
+        """
+        rows = n_steps // stride if stride > 0 else 0
+        if out is None or out.shape[0] < rows:
+            out = np.empty((rows, K.TRACE_COLS))
+        if stats is None:
+            stats = new_stats()
+        m = self.model
+        n = K.advance(state.y, state.clock, float(alpha), float(h), int(n_steps),
+                      max(int(stride), 1), m.p, m.kh1, m.kh2, m.te, m.rip, out[:rows], stats)
+        return out[:n]
+
+
+@dataclass
+class SimulationResult:
+    """A steady-state run.
+
+    Attributes
+    ----------
+    summary : SteadyState
+        A, regime, lambda extremes and Poincare samples of the window.
+    trace : numpy.ndarray or None
+        (tau, x1, y1, z1, x2, y2, z2, lambda) rows over the window, if recorded.
+    final : EngineState
+        The state at the end (for continuation).
+    """
+
+    summary: SteadyState
+    trace: np.ndarray | None
+    final: EngineState
+
+
+def _check_run(omega_h: float, transient_periods: int, periods: int,
+               steps_per_period: int) -> None:
+    if not (math.isfinite(omega_h) and 0.0 < omega_h <= 100.0):
+        raise ParameterError('omega_h', omega_h, 'a finite number in (0, 100]')
+    if transient_periods < 0:
+        raise ParameterError('transient_periods', transient_periods, '>= 0')
+    if periods < 1:
+        raise ParameterError('periods', periods, '>= 1')
+    if not 4 <= steps_per_period <= 100000:
+        raise ParameterError('steps_per_period', steps_per_period, 'an integer from 4 to 100000')
+
+
+def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: int = 300,
+             periods: int = 100, method: str = 'fixed',
+             steps_per_period: int = DEFAULT_STEPS_PER_PERIOD, state: EngineState | None = None,
+             record: bool = False) -> SimulationResult:
+    """Run to a steady state at one mesh frequency and summarise the last ``periods`` periods.
+
+    Parameters
+    ----------
+    params : DimensionlessParams
+        The model.
+    omega_h : float
+        Dimensionless mesh frequency omega_h = omega_mesh / omega_n.
+    transient_periods : int
+        Mesh periods discarded before the window.
+    periods : int
+        Mesh periods in the analysed window.
+    method : {'fixed', 'reference'}
+        Compiled fixed-step RK4, or scipy DOP853 with event location.
+    steps_per_period : int
+        Fixed steps per mesh period (also the trace resolution of the reference).
+    state : EngineState, optional
+        Start here (continuation) instead of the static equilibrium; its omega_h is replaced.
+    record : bool
+        Keep the trace of the window.
+    """
+    _check_run(omega_h, transient_periods, periods, steps_per_period)
+    if method not in METHODS:
+        raise ParameterError('method', method, 'one of ' + ', '.join(METHODS))
+    if state is None:
+        state = EngineState.at_rest(params, omega_h)
+    else:
+        state = state.copy()
+        state.clock[K.C_OMEGA] = omega_h
+    if method == 'reference':
+        return simulate_reference(params, omega_h, transient_periods=transient_periods,
+                                  periods=periods, samples_per_period=steps_per_period,
+                                  state=state, record=record)
+    engine = Engine(params)
+    h = 2.0 * math.pi / (omega_h * steps_per_period)
+    engine.advance(state, h, transient_periods * steps_per_period)
+    stats = new_stats()
+    n = periods * steps_per_period
+    stride = 1 if record else steps_per_period
+    rows = engine.advance(state, h, n, stride=stride, stats=stats)
+    poincare = rows[steps_per_period - 1::steps_per_period, 2 + LAMBDA] if record else \
+        rows[:, 2 + LAMBDA]
+    summary = summarize(omega_h, params, stats[K.S_MIN], stats[K.S_MAX],
+                        stats[K.S_SUM] / stats[K.S_COUNT], poincare, int(stats[K.S_SWITCHES]))
+    trace = np.column_stack([rows[:, 0], rows[:, 2:2 + 7]]) if record else None
+    return SimulationResult(summary, trace, state)
+
+
+def simulate_reference(params: DimensionlessParams, omega_h: float, *,
+                       transient_periods: int = 300, periods: int = 100,
+                       samples_per_period: int = DEFAULT_STEPS_PER_PERIOD,
+                       state: EngineState | None = None, record: bool = False,
+                       rtol: float = 1e-11, atol: float = 1e-12) -> SimulationResult:
+    """The adaptive reference: DOP853 at tight tolerance with event location at lambda = +-b.
+
+    Each flank region is integrated with its own smooth formula until lambda crosses a boundary
+    (a terminal event); the integration restarts there in the region the motion heads for. The
+    extremes of lambda are refined on the dense output where d(lambda)/dtau changes sign.
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+
+    if state is None:
+        state = EngineState.at_rest(params, omega_h)
+    model = PackedModel.from_params(params)
+    b = params.b
+    tau0, phase0 = state.tau, state.phase
+    period = 2.0 * math.pi / omega_h
+    t_start = tau0 + transient_periods * period
+    t_end = t_start + periods * period
+    y = state.y.copy()
+    region = int(state.clock[K.C_REGION])
+    dy = np.empty(14)
+
+    def fun(t: float, yy: np.ndarray, reg: int) -> np.ndarray:
+        K.rhs(t, phase0 + omega_h * (t - tau0), omega_h, 0.0, yy, reg, model.p, model.kh1,
+              model.kh2, model.te, model.rip, dy)
+        return dy.copy()
+
+    def upper(t: float, yy: np.ndarray, reg: int) -> float:
+        return yy[LAMBDA] - b
+
+    def lower(t: float, yy: np.ndarray, reg: int) -> float:
+        return yy[LAMBDA] + b
+
+    upper.terminal = lower.terminal = True
+    segments = []
+    t = tau0
+    switches = 0
+    while t < t_end:
+        # Only the boundaries of the current region can end it, in the outward direction.
+        upper.direction = -1.0 if region == 1 else 1.0
+        lower.direction = 1.0 if region == -1 else -1.0
+        events = [upper] if region == 1 else [lower] if region == -1 else [upper, lower]
+        sol = solve_ivp(fun, (t, t_end), y, method='DOP853', rtol=rtol, atol=atol, args=(region,),
+                        events=events, dense_output=True)
+        if sol.status == -1:
+            raise RuntimeError(f'reference integration failed at tau = {t:g}: {sol.message}')
+        if sol.t[-1] > t_start:
+            segments.append((t, sol.t[-1], sol.sol))
+        t = float(sol.t[-1])
+        y = sol.y[:, -1].copy()
+        if sol.status == 1 and t < t_end:
+            switches += int(t >= t_start)
+            level_up = any(len(te) for te, ev in zip(sol.t_events, events) if ev is upper)
+            if level_up:
+                region = 1 if y[LAMBDA_DOT] > 0 else 0
+            else:
+                region = 0 if y[LAMBDA_DOT] > 0 else -1
+
+    def lam_at(tt: np.ndarray) -> np.ndarray:
+        out = np.empty_like(tt)
+        for (a, c, dense) in segments:
+            sel = (tt >= a) & (tt <= c)
+            if sel.any():
+                out[sel] = dense(tt[sel])[LAMBDA]
+        return out
+
+    lo, hi = np.inf, -np.inf
+    for (a, c, dense) in segments:
+        a = max(a, t_start)
+        if c <= a:
+            continue
+        n = max(8, int(math.ceil((c - a) / period * 256)))
+        tt = np.linspace(a, c, n + 1)
+        yy = dense(tt)
+        lam, lamd = yy[LAMBDA], yy[LAMBDA_DOT]
+        lo, hi = min(lo, lam.min()), max(hi, lam.max())
+        for i in np.nonzero(np.sign(lamd[:-1]) * np.sign(lamd[1:]) < 0)[0]:
+            tx = brentq(lambda s, d=dense: d(s)[LAMBDA_DOT], tt[i], tt[i + 1], xtol=1e-14)
+            lx = float(dense(tx)[LAMBDA])
+            lo, hi = min(lo, lx), max(hi, lx)
+    grid = t_start + np.arange(1, periods * samples_per_period + 1) * (period / samples_per_period)
+    grid[-1] = min(grid[-1], t_end)
+    poincare = lam_at(grid[samples_per_period - 1::samples_per_period])
+    lam_grid = lam_at(grid)
+    summary = summarize(omega_h, params, lo, hi, float(lam_grid.mean()), poincare, switches)
+    trace = None
+    if record:
+        trace = np.empty((grid.size, 8))
+        trace[:, 0] = grid
+        for (a, c, dense) in segments:
+            sel = (grid >= a) & (grid <= c)
+            if sel.any():
+                trace[sel, 1:] = dense(grid[sel])[:7].T
+    final = EngineState(y, np.array([t_end, phase0 + omega_h * (t_end - tau0), omega_h,
+                                     float(region)]))
+    return SimulationResult(summary, trace, final)

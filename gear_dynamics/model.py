@@ -1,0 +1,172 @@
+"""The gear-pair model of MODEL.md: backlash, asymmetric mesh stiffness, TE, equilibrium.
+
+Pure numpy functions for inspection and tests, plus :class:`PackedModel`, the flat arrays the
+compiled kernels of :mod:`gear_dynamics._kernels` read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import enum
+
+import numpy as np
+
+from gear_dynamics import _kernels as K
+from gear_dynamics.params import BEARING_AXES, DimensionlessParams
+
+STATE_NAMES = ('x1', 'y1', 'z1', 'x2', 'y2', 'z2', 'lambda')
+LAMBDA = 6
+LAMBDA_DOT = 13
+
+
+class MeshPhase(enum.IntEnum):
+    """Which flank is in contact: the region of lambda relative to the half backlash b."""
+
+    COAST = -1       # lambda < -b: coast (back) flank in contact
+    SEPARATED = 0    # |lambda| <= b: teeth apart
+    DRIVE = 1        # lambda > b: drive flank in contact
+
+    @classmethod
+    def of(cls, lam: float, b: float) -> MeshPhase:
+        """The mesh phase of a dynamic transmission error lambda (same units as b)."""
+        return cls(K.region_of(float(lam), float(b)))
+
+
+def backlash(lam: np.ndarray | float, b: float) -> np.ndarray:
+    """Backlash function f(lambda): lambda - b above b, lambda + b below -b, 0 in between."""
+    lam = np.asarray(lam, dtype=float)
+    return np.where(lam > b, lam - b, np.where(lam < -b, lam + b, 0.0))
+
+
+def mesh_stiffness(phase: np.ndarray | float, params: DimensionlessParams,
+                   flank: MeshPhase) -> np.ndarray:
+    """Dimensionless flank stiffness g_j(phi) = k_hmj + sum_r k_har_j cos(r phi + phi_hr_j).
+
+    Parameters
+    ----------
+    phase : array_like
+        Mesh phase phi, rad.
+    params : DimensionlessParams
+        The parameter set.
+    flank : MeshPhase
+        DRIVE (j = 1) or COAST (j = 2); SEPARATED gives 0.
+    """
+    phase = np.asarray(phase, dtype=float)
+    if flank == MeshPhase.SEPARATED:
+        return np.zeros_like(phase)
+    j = 1 if flank == MeshPhase.DRIVE else 2
+    g = np.full_like(phase, getattr(params, f'k_hm{j}'))
+    for r, (a, ph) in enumerate(zip(getattr(params, f'k_hr{j}'), getattr(params, f'phi_hr{j}')),
+                                start=1):
+        g = g + a * np.cos(r * phase + ph)
+    return g
+
+
+def static_te(phase: np.ndarray | float, params: DimensionlessParams) -> np.ndarray:
+    """Static transmission error e(phi)/l = sum_r F_e,r cos(r phi + phi_e,r), dimensionless."""
+    phase = np.asarray(phase, dtype=float)
+    e = np.zeros_like(phase)
+    for r, (a, ph) in enumerate(zip(params.F_e, params.phi_e), start=1):
+        e = e + a * np.cos(r * phase + ph)
+    return e
+
+
+def mesh_load(lam: np.ndarray | float, phase: np.ndarray | float,
+              params: DimensionlessParams) -> np.ndarray:
+    """Elastic mesh load P = g(lambda) f(lambda), dimensionless (force / (k_hm l))."""
+    lam = np.asarray(lam, dtype=float)
+    drive = mesh_stiffness(phase, params, MeshPhase.DRIVE)
+    coast = mesh_stiffness(phase, params, MeshPhase.COAST)
+    f = backlash(lam, params.b)
+    return np.where(lam > params.b, drive * f, np.where(lam < -params.b, coast * f, 0.0))
+
+
+def _series(amps: tuple[float, ...], phases: tuple[float, ...]) -> np.ndarray:
+    # Rows (A cos psi, A sin psi): the kernels rebuild cos(r phi + psi) by angle addition.
+    a = np.asarray(amps, dtype=float).reshape(-1)
+    ph = np.asarray(phases, dtype=float).reshape(-1)
+    return np.ascontiguousarray(np.column_stack([a * np.cos(ph), a * np.sin(ph)]))
+
+
+@dataclass(frozen=True, eq=False)
+class PackedModel:
+    """A parameter set packed into the flat arrays the kernels read.
+
+    Attributes
+    ----------
+    params : DimensionlessParams
+        The source parameter set.
+    p : numpy.ndarray
+        Scalars, laid out as the ``P_*`` indices of :mod:`gear_dynamics._kernels`.
+    kh1, kh2, te, rip : numpy.ndarray
+        (n, 2) harmonic series as rows (A_r cos psi_r, A_r sin psi_r): drive and coast flank
+        stiffness, static TE, ripple load.
+    """
+
+    params: DimensionlessParams
+    p: np.ndarray
+    kh1: np.ndarray
+    kh2: np.ndarray
+    te: np.ndarray
+    rip: np.ndarray
+
+    @classmethod
+    def from_params(cls, params: DimensionlessParams) -> PackedModel:
+        """Pack a dimensionless parameter set."""
+        p = np.zeros(K.N_PARAMS)
+        for i, axis in enumerate(BEARING_AXES):
+            p[K.P_ZETA + i] = getattr(params, f'zeta_{axis}')
+            p[K.P_K + i] = getattr(params, f'k_{axis}')
+        p[K.P_ZETA_1H] = params.zeta_1h
+        p[K.P_ZETA_2H] = params.zeta_2h
+        p[K.P_K_1H] = params.k_1h
+        p[K.P_K_2H] = params.k_2h
+        p[K.P_ZETA_H] = params.zeta_h
+        p[K.P_A1], p[K.P_A2], p[K.P_A3] = params.directions
+        p[K.P_B] = params.b
+        p[K.P_F_1M] = params.f_1m
+        p[K.P_K_HM1] = params.k_hm1
+        p[K.P_K_HM2] = params.k_hm2
+        p[K.P_OMEGA_T] = params.omega_T
+        return cls(params, p, _series(params.k_hr1, params.phi_hr1),
+                   _series(params.k_hr2, params.phi_hr2), _series(params.F_e, params.phi_e),
+                   _series(params.f_1v, (0.0,) * len(params.f_1v)))
+
+    def rhs(self, tau: float, y: np.ndarray, phase: float, omega: float, region: int,
+            alpha: float = 0.0) -> tuple[np.ndarray, float]:
+        """Evaluate the right-hand side in a given region; returns (dy/dtau, P)."""
+        dy = np.empty(14)
+        load = K.rhs(tau, phase, omega, alpha, np.ascontiguousarray(y, dtype=float), int(region),
+                     self.p, self.kh1, self.kh2, self.te, self.rip, dy)
+        return dy, load
+
+
+def equilibrium(params: DimensionlessParams, f_1m: float | None = None) -> np.ndarray:
+    """MODEL.md's default initial state: static equilibrium under the mean load, at rest.
+
+    lambda = +-b + f_1m / (a3 k_hmj) on the loaded flank (j = 1 for f_1m >= 0), bearings deflected
+    by the static mesh load, all velocities zero.
+
+    Parameters
+    ----------
+    params : DimensionlessParams
+        The parameter set.
+    f_1m : float, optional
+        Mean load to use instead of ``params.f_1m``.
+    """
+    f = params.f_1m if f_1m is None else f_1m
+    a1, a2, a3 = params.directions
+    y = np.zeros(14)
+    if f >= 0:
+        y[LAMBDA] = params.b + f / (a3 * params.k_hm1)
+    else:
+        y[LAMBDA] = -params.b + f / (a3 * params.k_hm2)
+    load = f / a3   # P at rest balances a3 f_1m in the lambda equation
+    k1, k2 = params.k_1h * load, params.k_2h * load
+    y[0] = a1 * k1 / params.k_1x
+    y[1] = -a2 * k1 / params.k_1y
+    y[2] = -a3 * k1 / params.k_1z
+    y[3] = -a1 * k2 / params.k_2x
+    y[4] = a2 * k2 / params.k_2y
+    y[5] = a3 * k2 / params.k_2z
+    return y

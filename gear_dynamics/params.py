@@ -1,0 +1,620 @@
+"""Parameter sets of the spiral bevel gear pair model (Li, Li & Zheng, 2010).
+
+Two frozen dataclasses describe the same gear pair:
+
+* :class:`DimensionlessParams` -- the dimensionless set of the reduced equations (2.9), with the
+  keys of MODEL.md's table (``zeta_1x``, ``k_hm1``, ``f_1m``, ...); the integrators use it.
+* :class:`PhysicalParams` -- the SI gear set (masses in kg, stiffness in N/m, torque in N*m, ...),
+  with its exact conversion to the dimensionless set (:meth:`PhysicalParams.to_dimensionless`) and
+  the :class:`Scaling` that turns dimensionless outputs back into metres, newtons and seconds.
+
+Every field is validated in ``__post_init__``; a bad value raises :class:`ParameterError` naming
+the key, the value and the allowed range.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import dataclasses
+from dataclasses import dataclass, field
+import math
+from typing import Any
+
+# The six bearing coordinates, in the order of the state vector.
+BEARING_AXES = ('1x', '1y', '1z', '2x', '2y', '2z')
+
+# Dimensionless bearing stiffness k_ij. The paper does not state it; 1.0 means each bearing support
+# is 4x as stiff as the mean mesh (K_ij = k_ij m_i wn^2 = 8e8 N/m for the physical set), a typical
+# rolling-bearing value, and puts the uncoupled bearing modes (sqrt(k_ij) = 1) inside the swept
+# band just as the paper's figures show several resonances there. See README, 'Model choices'.
+DEFAULT_K_BEARING = 1.0
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its allowed range.
+
+    Attributes
+    ----------
+    key : str
+        The parameter key (as used by ``--set KEY=VALUE`` and the ROS parameters).
+    value : object
+        The offending value.
+    allowed : str
+        The allowed range, in words.
+    """
+
+    def __init__(self, key: str, value: Any, allowed: str) -> None:
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f'{key} = {value!r} is not allowed: {allowed}')
+
+
+def _check_real(key: str, value: Any, *, lo: float | None = None, hi: float | None = None,
+                lo_open: bool = False, hi_open: bool = False) -> float:
+    """Return ``value`` as a float, or raise :class:`ParameterError` if it is out of range."""
+    lo_s = '' if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
+    hi_s = '' if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
+    allowed = 'a finite real number' + (' ' if lo_s or hi_s else '') + ' and '.join(
+        s for s in (lo_s, hi_s) if s)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            import numpy as np
+            if not isinstance(value, np.floating | np.integer):
+                raise ParameterError(key, value, allowed)
+        except ImportError:  # pragma: no cover - numpy is a dependency
+            raise ParameterError(key, value, allowed) from None
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(key, value, allowed)
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ParameterError(key, value, allowed)
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise ParameterError(key, value, allowed)
+    return v
+
+
+def _check_series(key: str, value: Any, *, lo: float | None = None,
+                  max_len: int = 32) -> tuple[float, ...]:
+    """Return a harmonic series (amplitudes for r = 1, 2, ...) as a tuple of floats."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = (value,)
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ParameterError(key, value, 'a number or a sequence of numbers') from None
+    if len(items) > max_len:
+        raise ParameterError(key, value, f'at most {max_len} harmonics')
+    return tuple(_check_real(f'{key}[{i}]', v, lo=lo) for i, v in enumerate(items))
+
+
+def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:
+    """Broadcast a phase list to ``n`` harmonics (a single value, or one per harmonic)."""
+    if len(phases) == n:
+        return phases
+    if len(phases) <= 1:
+        return (phases[0] if phases else 0.0,) * n
+    raise ParameterError(key, phases, f'one phase, or {n} (one per harmonic)')
+
+
+def pitch_cone_angle(z1: float, z2: float, shaft_angle: float) -> float:
+    """Pinion pitch cone angle delta_1 in rad: atan2(sin S, Z2/Z1 + cos S), S in rad."""
+    return math.atan2(math.sin(shaft_angle), z2 / z1 + math.cos(shaft_angle))
+
+
+def mesh_direction(alpha_n: float, beta_m: float, delta1: float) -> tuple[float, float, float]:
+    """Direction cosines (a1, a2, a3) of the mesh normal; angles in rad (MODEL.md, Geometry)."""
+    sa, ca = math.sin(alpha_n), math.cos(alpha_n)
+    sb, cb = math.sin(beta_m), math.cos(beta_m)
+    sd, cd = math.sin(delta1), math.cos(delta1)
+    return (sa * sd + ca * sb * cd, sa * cd - ca * sb * sd, ca * cb)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Gear-pair geometry shared by both parameter sets.
+
+    Parameters
+    ----------
+    alpha_n_deg : float
+        Normal pressure angle alpha_n, degrees, in (0, 45).
+    beta_m_deg : float
+        Mean spiral angle beta_m, degrees, in [0, 60].
+    z1, z2 : int
+        Tooth numbers Z1 (pinion) and Z2 (gear), 5 to 500.
+    shaft_angle_deg : float
+        Shaft angle Sigma, degrees, in (0, 180).
+    """
+
+    alpha_n_deg: float = 20.0
+    beta_m_deg: float = 35.0
+    z1: int = 36
+    z2: int = 40
+    shaft_angle_deg: float = 90.0
+
+    def __post_init__(self) -> None:
+        _check_real('alpha_n_deg', self.alpha_n_deg, lo=0.0, hi=45.0, lo_open=True, hi_open=True)
+        _check_real('beta_m_deg', self.beta_m_deg, lo=0.0, hi=60.0)
+        _check_real('shaft_angle_deg', self.shaft_angle_deg, lo=0.0, hi=180.0,
+                    lo_open=True, hi_open=True)
+        for key in ('z1', 'z2'):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not float(v).is_integer() or not 5 <= v <= 500:
+                raise ParameterError(key, v, 'a whole number of teeth from 5 to 500')
+            object.__setattr__(self, key, int(v))
+
+    @property
+    def delta1(self) -> float:
+        """Pinion pitch cone angle delta_1, rad."""
+        return pitch_cone_angle(self.z1, self.z2, math.radians(self.shaft_angle_deg))
+
+    @property
+    def directions(self) -> tuple[float, float, float]:
+        """Mesh direction cosines (a1, a2, a3), dimensionless."""
+        return mesh_direction(math.radians(self.alpha_n_deg), math.radians(self.beta_m_deg),
+                              self.delta1)
+
+    @property
+    def ratio(self) -> float:
+        """Gear ratio Z2/Z1."""
+        return self.z2 / self.z1
+
+
+_GEOMETRY_KEYS = tuple(f.name for f in dataclasses.fields(Geometry))
+
+
+class _FlatDict:
+    """``as_dict`` for the parameter dataclasses."""
+
+    def as_dict(self) -> dict[str, Any]:
+        """All fields as a flat, JSON-friendly dict (geometry keys inlined, tuples as lists)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if isinstance(v, Geometry):
+                out.update(dataclasses.asdict(v))
+            elif isinstance(v, tuple):
+                out[f.name] = list(v)
+            else:
+                out[f.name] = v
+        return out
+
+
+@dataclass(frozen=True)
+class DimensionlessParams(_FlatDict):
+    """Dimensionless parameters of the reduced equations (2.9) (MODEL.md's table of keys).
+
+    Lengths are scaled by the half backlash l = b, time by the natural frequency omega_n
+    (tau = omega_n t), forces by m_e l omega_n^2.
+
+    Parameters
+    ----------
+    zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z : float
+        Bearing damping ratios zeta_ij = C_ij / (2 m_i omega_n), >= 0.
+    k_1x, k_1y, k_1z, k_2x, k_2y, k_2z : float
+        Bearing stiffness k_ij = K_ij / (m_i omega_n^2), > 0.
+    zeta_1h, zeta_2h : float
+        Mesh damping seen by each body, zeta_ih = c_h / (2 m_i omega_n), >= 0.
+    k_1h, k_2h : float
+        Mesh stiffness seen by each body, k_ih = k_hm / (m_i omega_n^2), >= 0.
+    zeta_h : float
+        Mesh damping ratio of the lambda equation, zeta_h = c_h / (2 m_e omega_n), >= 0.
+    k_hm1, k_hm2 : float
+        Mean mesh stiffness of the drive / coast flank, relative to k_hm, > 0.
+    k_hr1, k_hr2 : tuple of float
+        Harmonic amplitudes k_har_j (r = 1, 2, ...) of the flank stiffness, relative to k_hm.
+    phi_hr1, phi_hr2 : tuple of float
+        Phases phi_hr_j of those harmonics, rad (one value, or one per harmonic).
+    f_1m : float
+        Mean load f_1m = F_1m / (m_e l omega_n^2); negative loads the coast flank.
+    f_1v : tuple of float
+        Ripple load amplitudes f_1v,r at r * omega_T.
+    omega_T : float
+        Ripple load base frequency, relative to omega_n, >= 0.
+    F_e : tuple of float
+        Static transmission error amplitudes e_r / l (r = 1, 2, ...).
+    phi_e : tuple of float
+        Phases phi_e,r of the transmission error harmonics, rad.
+    b : float
+        Half backlash, relative to l (1 by definition of the scaling), > 0.
+    geometry : Geometry
+        Pressure angle, spiral angle, tooth numbers, shaft angle.
+    """
+
+    zeta_1x: float = 0.01
+    zeta_1y: float = 0.01
+    zeta_1z: float = 0.01
+    zeta_2x: float = 0.01
+    zeta_2y: float = 0.01
+    zeta_2z: float = 0.01
+    k_1x: float = DEFAULT_K_BEARING
+    k_1y: float = DEFAULT_K_BEARING
+    k_1z: float = DEFAULT_K_BEARING
+    k_2x: float = DEFAULT_K_BEARING
+    k_2y: float = DEFAULT_K_BEARING
+    k_2z: float = DEFAULT_K_BEARING
+    zeta_1h: float = 0.0125
+    zeta_2h: float = 0.0125
+    k_1h: float = 0.25
+    k_2h: float = 0.25
+    zeta_h: float = 0.05
+    k_hm1: float = 1.0
+    k_hm2: float = 1.0
+    k_hr1: tuple[float, ...] = (0.2,)
+    k_hr2: tuple[float, ...] = (0.2,)
+    phi_hr1: tuple[float, ...] = (0.0,)
+    phi_hr2: tuple[float, ...] = (0.0,)
+    f_1m: float = 0.25
+    f_1v: tuple[float, ...] = ()
+    omega_T: float = 0.0
+    F_e: tuple[float, ...] = (0.5,)
+    phi_e: tuple[float, ...] = (0.0,)
+    b: float = 1.0
+    geometry: Geometry = field(default_factory=Geometry)
+
+    def __post_init__(self) -> None:
+        for axis in BEARING_AXES:
+            _set(self, f'zeta_{axis}', _check_real(f'zeta_{axis}', getattr(self, f'zeta_{axis}'),
+                                                   lo=0.0, hi=10.0))
+            _set(self, f'k_{axis}', _check_real(f'k_{axis}', getattr(self, f'k_{axis}'),
+                                                lo=0.0, hi=1e8, lo_open=True))
+        for key in ('zeta_1h', 'zeta_2h', 'zeta_h'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=10.0))
+        for key in ('k_1h', 'k_2h'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e3))
+        for key in ('k_hm1', 'k_hm2'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e3, lo_open=True))
+        _set(self, 'f_1m', _check_real('f_1m', self.f_1m, lo=-1e4, hi=1e4))
+        _set(self, 'omega_T', _check_real('omega_T', self.omega_T, lo=0.0, hi=1e3))
+        _set(self, 'b', _check_real('b', self.b, lo=0.0, hi=1e3, lo_open=True))
+        for amp, ph in (('k_hr1', 'phi_hr1'), ('k_hr2', 'phi_hr2'), ('F_e', 'phi_e')):
+            a = _check_series(amp, getattr(self, amp))
+            _set(self, amp, a)
+            _set(self, ph, _phases(ph, _check_series(ph, getattr(self, ph)), len(a)))
+        _set(self, 'f_1v', _check_series('f_1v', self.f_1v))
+        for j in (1, 2):
+            # A flank whose stiffness can go negative would pull the teeth together.
+            k_hm = getattr(self, f'k_hm{j}')
+            swing = sum(abs(a) for a in getattr(self, f'k_hr{j}'))
+            if swing >= k_hm:
+                raise ParameterError(f'k_hr{j}', getattr(self, f'k_hr{j}'),
+                                     f'sum of |amplitudes| < k_hm{j} = {k_hm:g} '
+                                     '(the flank stiffness must stay positive)')
+        if not isinstance(self.geometry, Geometry):
+            raise ParameterError('geometry', self.geometry, 'a Geometry instance')
+
+    def replace(self, **changes: Any) -> DimensionlessParams:
+        """Return a copy with some keys changed (group keys ``zeta_ij``, ``k_ij`` allowed)."""
+        return with_overrides(self, changes)
+
+    @property
+    def directions(self) -> tuple[float, float, float]:
+        """Mesh direction cosines (a1, a2, a3)."""
+        return self.geometry.directions
+
+
+
+@dataclass(frozen=True)
+class PhysicalParams(_FlatDict):
+    """The physical (SI) gear set; defaults are MODEL.md's set matching the paper's values.
+
+    Parameters
+    ----------
+    rm1, rm2 : float
+        Mean pitch radii of pinion and gear, m.
+    m1, m2 : float
+        Masses of pinion and gear, kg.
+    I1x, I2y : float
+        Polar moments of inertia of pinion and gear about their axes, kg*m^2.
+    K_1x ... K_2z : float
+        Bearing stiffness, N/m.
+    C_1x ... C_2z : float
+        Bearing damping, N*s/m.
+    khm1, khm2 : float
+        Mean mesh stiffness of the drive / coast flank, N/m.
+    khr1, khr2 : tuple of float
+        Mesh stiffness harmonic amplitudes (r = 1, 2, ...), N/m.
+    phi_hr1, phi_hr2 : tuple of float
+        Their phases, rad.
+    ch : float
+        Mesh damping c_h, N*s/m.
+    backlash_half : float
+        Half backlash b, m.
+    e_r : tuple of float
+        Static transmission error amplitudes (r = 1, 2, ...), m.
+    phi_e : tuple of float
+        Their phases, rad.
+    T1m : float
+        Mean input torque on the pinion, N*m (negative loads the coast flank).
+    T1v : tuple of float
+        Torque ripple amplitudes at r * omega_T, N*m.
+    omega_T : float
+        Torque ripple base frequency, rad/s.
+    khm_ref : float or None
+        Reference mesh stiffness of the scaling, N/m; None means MODEL.md's (khm1 + khm2) / 2.
+    geometry : Geometry
+        Pressure angle, spiral angle, tooth numbers, shaft angle.
+    """
+
+    rm1: float = 0.055
+    rm2: float = 0.055 * 40 / 36
+    m1: float = 4.0
+    m2: float = 4.0
+    I1x: float = 2.0 * 0.055**2
+    I2y: float = 2.0 * (0.055 * 40 / 36)**2
+    K_1x: float = DEFAULT_K_BEARING * 4.0 * 2e8
+    K_1y: float = DEFAULT_K_BEARING * 4.0 * 2e8
+    K_1z: float = DEFAULT_K_BEARING * 4.0 * 2e8
+    K_2x: float = DEFAULT_K_BEARING * 4.0 * 2e8
+    K_2y: float = DEFAULT_K_BEARING * 4.0 * 2e8
+    K_2z: float = DEFAULT_K_BEARING * 4.0 * 2e8
+    C_1x: float = 0.08 * math.sqrt(2e8)
+    C_1y: float = 0.08 * math.sqrt(2e8)
+    C_1z: float = 0.08 * math.sqrt(2e8)
+    C_2x: float = 0.08 * math.sqrt(2e8)
+    C_2y: float = 0.08 * math.sqrt(2e8)
+    C_2z: float = 0.08 * math.sqrt(2e8)
+    khm1: float = 2e8
+    khm2: float = 2e8
+    khr1: tuple[float, ...] = (0.4e8,)
+    khr2: tuple[float, ...] = (0.4e8,)
+    phi_hr1: tuple[float, ...] = (0.0,)
+    phi_hr2: tuple[float, ...] = (0.0,)
+    ch: float = 0.1 * math.sqrt(2e8)
+    backlash_half: float = 35e-6
+    e_r: tuple[float, ...] = (17.5e-6,)
+    phi_e: tuple[float, ...] = (0.0,)
+    T1m: float = 0.25 * 0.055 * 35e-6 * 2e8
+    T1v: tuple[float, ...] = ()
+    omega_T: float = 0.0
+    khm_ref: float | None = None
+    geometry: Geometry = field(default_factory=Geometry)
+
+    def __post_init__(self) -> None:
+        for key in ('rm1', 'rm2'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=10.0, lo_open=True))
+        for key in ('m1', 'm2'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e6, lo_open=True))
+        for key in ('I1x', 'I2y'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e6, lo_open=True))
+        for axis in BEARING_AXES:
+            _set(self, f'K_{axis}', _check_real(f'K_{axis}', getattr(self, f'K_{axis}'),
+                                                lo=0.0, hi=1e14, lo_open=True))
+            _set(self, f'C_{axis}', _check_real(f'C_{axis}', getattr(self, f'C_{axis}'),
+                                                lo=0.0, hi=1e9))
+        for key in ('khm1', 'khm2'):
+            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e13, lo_open=True))
+        _set(self, 'ch', _check_real('ch', self.ch, lo=0.0, hi=1e9))
+        _set(self, 'backlash_half', _check_real('backlash_half', self.backlash_half, lo=0.0,
+                                                hi=0.01, lo_open=True))
+        _set(self, 'T1m', _check_real('T1m', self.T1m, lo=-1e7, hi=1e7))
+        _set(self, 'omega_T', _check_real('omega_T', self.omega_T, lo=0.0, hi=1e7))
+        if self.khm_ref is not None:
+            _set(self, 'khm_ref', _check_real('khm_ref', self.khm_ref, lo=0.0, hi=1e13,
+                                              lo_open=True))
+        for amp, ph in (('khr1', 'phi_hr1'), ('khr2', 'phi_hr2'), ('e_r', 'phi_e')):
+            a = _check_series(amp, getattr(self, amp))
+            _set(self, amp, a)
+            _set(self, ph, _phases(ph, _check_series(ph, getattr(self, ph)), len(a)))
+        _set(self, 'T1v', _check_series('T1v', self.T1v))
+        if not isinstance(self.geometry, Geometry):
+            raise ParameterError('geometry', self.geometry, 'a Geometry instance')
+        self.to_dimensionless()  # cross-key checks (positive flank stiffness, ...)
+
+    @property
+    def scaling(self) -> Scaling:
+        """The scales that connect this set to its dimensionless form."""
+        me = self.I1x * self.I2y / (self.I1x * self.rm2**2 + self.I2y * self.rm1**2)
+        khm = self.khm_ref if self.khm_ref is not None else 0.5 * (self.khm1 + self.khm2)
+        return Scaling(m_e=me, k_hm=khm, length=self.backlash_half, rm1=self.rm1, rm2=self.rm2,
+                       z1=self.geometry.z1, c_h=self.ch)
+
+    def to_dimensionless(self) -> DimensionlessParams:
+        """Exact conversion to the dimensionless set (MODEL.md, Scaling)."""
+        s = self.scaling
+        wn = s.omega_n
+        kw = {}
+        for axis in BEARING_AXES:
+            m = self.m1 if axis[0] == '1' else self.m2
+            kw[f'k_{axis}'] = getattr(self, f'K_{axis}') / (m * wn**2)
+            kw[f'zeta_{axis}'] = getattr(self, f'C_{axis}') / (2.0 * m * wn)
+        f_scale = s.force
+        return DimensionlessParams(
+            **kw,
+            zeta_1h=self.ch / (2.0 * self.m1 * wn), zeta_2h=self.ch / (2.0 * self.m2 * wn),
+            k_1h=s.k_hm / (self.m1 * wn**2), k_2h=s.k_hm / (self.m2 * wn**2),
+            zeta_h=self.ch / (2.0 * s.m_e * wn),
+            k_hm1=self.khm1 / s.k_hm, k_hm2=self.khm2 / s.k_hm,
+            k_hr1=tuple(a / s.k_hm for a in self.khr1), k_hr2=tuple(a / s.k_hm for a in self.khr2),
+            phi_hr1=self.phi_hr1, phi_hr2=self.phi_hr2,
+            f_1m=self.T1m / self.rm1 / f_scale,
+            f_1v=tuple(t / self.rm1 / f_scale for t in self.T1v),
+            omega_T=self.omega_T / wn,
+            F_e=tuple(e / s.length for e in self.e_r), phi_e=self.phi_e,
+            b=1.0, geometry=self.geometry,
+        )
+
+    @classmethod
+    def from_dimensionless(cls, d: DimensionlessParams, *, omega_n: float, m_e: float = 1.0,
+                           backlash_half: float = 35e-6, rm1: float = 0.055) -> PhysicalParams:
+        """Build the SI set that has the dimensionless form ``d`` (the inverse of the scaling).
+
+        Parameters
+        ----------
+        d : DimensionlessParams
+            The dimensionless set; ``k_1h``, ``k_2h``, ``zeta_1h``, ``zeta_2h`` and ``zeta_h``
+            must be those of one pair of bodies (k_ih = m_e/m_i, zeta_ih = zeta_h m_e/m_i).
+        omega_n : float
+            Natural frequency sqrt(k_hm/m_e), rad/s.
+        m_e : float
+            Equivalent mass of the mesh, kg.
+        backlash_half : float
+            Half backlash b, m (the length scale).
+        rm1 : float
+            Pinion mean radius, m; the gear's follows from the tooth ratio.
+        """
+        omega_n = _check_real('omega_n', omega_n, lo=0.0, lo_open=True)
+        m_e = _check_real('m_e', m_e, lo=0.0, lo_open=True)
+        if d.k_1h <= 0 or d.k_2h <= 0:
+            raise ParameterError('k_1h', (d.k_1h, d.k_2h), '> 0 for a physical gear set')
+        m1, m2 = m_e / d.k_1h, m_e / d.k_2h
+        for key, zi, mi in (('zeta_1h', d.zeta_1h, m1), ('zeta_2h', d.zeta_2h, m2)):
+            implied = d.zeta_h * m_e / mi
+            if not math.isclose(zi, implied, rel_tol=1e-9, abs_tol=1e-15):
+                raise ParameterError(key, zi, f'{implied:.6g} (= zeta_h m_e/m_i) for one mesh '
+                                     'damper c_h shared by both bodies')
+        rm2 = rm1 * d.geometry.ratio
+        khm = m_e * omega_n**2
+        kw = {}
+        for axis in BEARING_AXES:
+            m = m1 if axis[0] == '1' else m2
+            kw[f'K_{axis}'] = getattr(d, f'k_{axis}') * m * omega_n**2
+            kw[f'C_{axis}'] = getattr(d, f'zeta_{axis}') * 2.0 * m * omega_n
+        force = m_e * backlash_half * omega_n**2
+        return cls(
+            rm1=rm1, rm2=rm2, m1=m1, m2=m2, I1x=2.0 * m_e * rm1**2, I2y=2.0 * m_e * rm2**2,
+            **kw, khm1=d.k_hm1 * khm, khm2=d.k_hm2 * khm,
+            khr1=tuple(a * khm for a in d.k_hr1), khr2=tuple(a * khm for a in d.k_hr2),
+            phi_hr1=d.phi_hr1, phi_hr2=d.phi_hr2, ch=d.zeta_h * 2.0 * m_e * omega_n,
+            backlash_half=backlash_half * d.b,
+            e_r=tuple(e * backlash_half for e in d.F_e), phi_e=d.phi_e,
+            T1m=d.f_1m * force * rm1, T1v=tuple(f * force * rm1 for f in d.f_1v),
+            omega_T=d.omega_T * omega_n, khm_ref=khm, geometry=d.geometry,
+        )
+
+    def replace(self, **changes: Any) -> PhysicalParams:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Scales between the dimensionless model and SI units.
+
+    Parameters
+    ----------
+    m_e : float
+        Equivalent mass m_e = I1x I2y / (I1x rm2^2 + I2y rm1^2), kg.
+    k_hm : float
+        Reference mesh stiffness, N/m.
+    length : float
+        Length scale l = b (half backlash), m.
+    rm1, rm2 : float
+        Mean radii, m.
+    z1 : int
+        Pinion tooth number (mesh frequency = Z1 * pinion speed).
+    c_h : float
+        Mesh damping, N*s/m.
+    """
+
+    m_e: float
+    k_hm: float
+    length: float
+    rm1: float
+    rm2: float
+    z1: int
+    c_h: float = 0.0
+
+    @property
+    def omega_n(self) -> float:
+        """Natural frequency omega_n = sqrt(k_hm / m_e), rad/s."""
+        return math.sqrt(self.k_hm / self.m_e)
+
+    @property
+    def force(self) -> float:
+        """Force scale m_e l omega_n^2 = k_hm l, N."""
+        return self.k_hm * self.length
+
+    def omega_h(self, pinion_speed: float) -> float:
+        """Dimensionless mesh frequency omega_h = Z1 Omega_1 / omega_n for a speed in rad/s."""
+        return self.z1 * pinion_speed / self.omega_n
+
+    def pinion_speed(self, omega_h: float) -> float:
+        """Pinion speed in rad/s for a dimensionless mesh frequency."""
+        return omega_h * self.omega_n / self.z1
+
+    def f_1m(self, torque: float) -> float:
+        """Dimensionless mean load for a pinion torque in N*m."""
+        return torque / self.rm1 / self.force
+
+    def torque(self, f_1m: float) -> float:
+        """Pinion torque in N*m for a dimensionless mean load."""
+        return f_1m * self.force * self.rm1
+
+
+def _set(obj: Any, key: str, value: Any) -> None:
+    object.__setattr__(obj, key, value)
+
+
+# --------------------------------------------------------------------------- overrides and presets
+
+_SERIES_KEYS = frozenset(f.name for f in dataclasses.fields(DimensionlessParams)
+                         if f.type in ('tuple[float, ...]',))
+_SCALAR_KEYS = frozenset(f.name for f in dataclasses.fields(DimensionlessParams)
+                         if f.name != 'geometry') - _SERIES_KEYS
+GROUP_KEYS = {
+    'zeta_ij': tuple(f'zeta_{a}' for a in BEARING_AXES),
+    'k_ij': tuple(f'k_{a}' for a in BEARING_AXES),
+}
+ALL_KEYS = tuple(sorted(_SCALAR_KEYS | _SERIES_KEYS | set(GROUP_KEYS) | set(_GEOMETRY_KEYS)))
+
+
+def parse_value(key: str, text: str) -> Any:
+    """Parse the text of ``--set KEY=VALUE``: a number, or a comma list for harmonic series."""
+    base = key
+    if base not in ALL_KEYS:
+        raise ParameterError(key, text, 'one of the keys ' + ', '.join(ALL_KEYS))
+    try:
+        if base in _SERIES_KEYS:
+            text = text.strip()
+            return tuple(float(t) for t in text.split(',')) if text else ()
+        return float(text)
+    except ValueError:
+        kind = 'a comma list of numbers' if base in _SERIES_KEYS else 'a number'
+        raise ParameterError(key, text, kind) from None
+
+
+def with_overrides(base: DimensionlessParams,
+                   overrides: Mapping[str, Any]) -> DimensionlessParams:
+    """Return ``base`` with keys changed; group keys (``zeta_ij``, ``k_ij``) set all six.
+
+    Values may be numbers or the text of ``--set`` (parsed with :func:`parse_value`).
+    """
+    changes: dict[str, Any] = {}
+    geo: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if isinstance(value, str):
+            value = parse_value(key, value)
+        elif key not in ALL_KEYS:
+            raise ParameterError(key, value, 'one of the keys ' + ', '.join(ALL_KEYS))
+        if key in GROUP_KEYS:
+            for k in GROUP_KEYS[key]:
+                changes[k] = value
+        elif key in _GEOMETRY_KEYS:
+            geo[key] = value
+        else:
+            changes[key] = value
+    # Phases are broadcast against the new amplitude count, not the old one.
+    for amp, ph in (('k_hr1', 'phi_hr1'), ('k_hr2', 'phi_hr2'), ('F_e', 'phi_e')):
+        if amp in changes and ph not in changes:
+            old = getattr(base, ph)
+            changes[ph] = old[:1] if len(set(old)) <= 1 else old
+    if geo:
+        changes['geometry'] = dataclasses.replace(base.geometry, **geo)
+    return dataclasses.replace(base, **changes)
+
+
+PRESETS: dict[str, DimensionlessParams] = {
+    # Section 3.1: light load, f_1m = 0.25.
+    'paper-light': DimensionlessParams(f_1m=0.25),
+    # Section 3.2: heavy load, f_1m = 1.0; everything else as the light case.
+    'paper-heavy': DimensionlessParams(f_1m=1.0),
+}
+
+
+def preset(name: str) -> DimensionlessParams:
+    """Return a named preset (``paper-light`` or ``paper-heavy``)."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ParameterError('preset', name, 'one of ' + ', '.join(sorted(PRESETS))) from None

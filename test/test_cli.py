@@ -1,0 +1,106 @@
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from gear_dynamics.cli import main
+from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run_cli(*args):
+    """Run ``python -m gear_dynamics`` as a user would (a fresh process)."""
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    return subprocess.run([sys.executable, '-m', 'gear_dynamics', *args], capture_output=True,
+                          text=True, env=env, timeout=300)
+
+
+def test_simulate_json_and_csv(tmp_path):
+    out = tmp_path / 'trace.csv'
+    r = run_cli('simulate', '--preset', 'paper-light', '--omega-h', '1.2', '--periods', '20',
+                '--json', '--out', str(out))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert {'omega_h', 'A', 'regime', 'lambda_min', 'lambda_max'} <= set(d)
+    assert d['regime'] == 'single' and d['omega_h'] == 1.2
+    with open(out) as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ['tau', 'x1', 'y1', 'z1', 'x2', 'y2', 'z2', 'lambda']
+    assert len(rows) == 1 + 20 * DEFAULT_STEPS_PER_PERIOD
+    lam = [float(r[-1]) for r in rows[1:]]
+    # Extremes refined between grid points can only widen the grid's peak-to-peak, by < 0.5 %.
+    assert max(lam) - min(lam) <= d['A'] + 1e-12
+    assert max(lam) - min(lam) == pytest.approx(d['A'], rel=1e-2)
+
+
+def test_simulate_reference_method(capsys):
+    assert main(['simulate', '--omega-h', '1.0', '--method', 'reference', '--transient-periods',
+                 '100', '--periods', '10', '--json']) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d['method'] == 'reference' and d['regime'] == 'none'
+
+
+def test_set_overrides_change_the_result(capsys):
+    main(['simulate', '--omega-h', '0.5', '--json', '--periods', '10'])
+    a = json.loads(capsys.readouterr().out)
+    main(['simulate', '--omega-h', '0.5', '--json', '--periods', '10', '--set', 'k_hm1=2'])
+    b = json.loads(capsys.readouterr().out)
+    assert a['regime'] == 'single' and b['regime'] == 'double'
+
+
+def test_sweep_csv_json_and_plot(tmp_path, capsys):
+    out, png = tmp_path / 'curve.csv', tmp_path / 'curve.png'
+    assert main(['sweep', '--omega-h', '0.9:1.2:0.1', '--direction', 'both', '--periods', '20',
+                 '--transient-periods', '100', '--out', str(out), '--plot', str(png),
+                 '--json']) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d['points']) == 8
+    assert [p['direction'] for p in d['points']] == ['up'] * 4 + ['down'] * 4
+    assert [p['omega_h'] for p in d['points'][:4]] == pytest.approx([0.9, 1.0, 1.1, 1.2])
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    assert {'omega_h', 'A', 'regime', 'lambda_min', 'lambda_max', 'direction'} <= set(rows[0])
+    assert png.stat().st_size > 10000 and png.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_bifurcation_outputs(tmp_path, capsys):
+    out = tmp_path / 'bif.csv'
+    assert main(['bifurcation', '--omega-h', '1.0:1.2:0.1', '--periods', '16',
+                 '--transient-periods', '100', '--out', str(out), '--plot',
+                 str(tmp_path / 'b.png'), '--json']) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert all(len(p['poincare']) == 16 for p in d['points'])
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 16 and set(rows[0]) >= {'omega_h', 'lambda'}
+
+
+@pytest.mark.parametrize('args,needle', [
+    (['simulate', '--omega-h', '1', '--set', 'k_hm1=-1'], 'k_hm1 = -1.0'),
+    (['simulate', '--omega-h', '1', '--set', 'nonsense=1'], 'nonsense'),
+    (['simulate', '--omega-h', '1', '--set', 'k_hm1'], 'KEY=VALUE'),
+    (['simulate', '--omega-h', 'fast'], 'invalid float'),
+    (['simulate', '--omega-h', '-2'], 'omega_h'),
+    (['sweep', '--omega-h', '1.5:0.5:0.1'], 'START <= STOP'),
+    (['sweep', '--omega-h', '1:2'], 'START:STOP:STEP'),
+    (['simulate', '--omega-h', '1', '--preset', 'nope'], 'invalid choice'),
+    (['simulate', '--omega-h', '1', '--out', '/nonexistent/dir/x.csv'], 'No such file'),
+    ([], 'required'),
+])
+def test_bad_arguments_give_one_line_and_nonzero_exit(args, needle):
+    r = run_cli(*args)
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in r.stderr, r.stderr
+
+
+def test_console_script_is_installed_next_to_python():
+    exe = os.path.join(os.path.dirname(sys.executable), 'gear-dynamics')
+    if not os.path.exists(exe):
+        pytest.skip('package not installed in this interpreter (run through make test)')
+    r = subprocess.run([exe, '--version'], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith('gear-dynamics ')
