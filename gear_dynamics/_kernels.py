@@ -43,8 +43,12 @@ C_PHASE = 1
 C_OMEGA = 2
 C_REGION = 3
 
-# Columns of a recorded trace: tau, phase, the 14 states, the mesh load P = g(lambda) f(lambda).
-TRACE_COLS = 17
+# Columns of a recorded trace: tau, phase, the 14 states, the mesh load P = g(lambda) f(lambda),
+# then the refined min and max of lambda since the previous recorded row.
+TRACE_COLS = 19
+T_LOAD = 16
+T_MIN = 17
+T_MAX = 18
 
 # Stats vector: lambda min, max, sum, sample count, flank switches.
 S_MIN = 0
@@ -314,7 +318,8 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
             rip: np.ndarray, trace: np.ndarray, stats: np.ndarray) -> int:
     """Advance n_steps fixed steps; record every stride-th step end into trace; update stats.
 
-    trace has TRACE_COLS columns (tau, phase, 14 states, P) and as many rows as it should hold
+    trace has TRACE_COLS columns (tau, phase, 14 states, P, lambda min and max since the previous
+    row) and as many rows as it should hold
     (0 rows records nothing). stats accumulates lambda min / max (refined between grid points on
     the cubic Hermite), sum, count and flank switches. Returns the number of rows written.
     Everything accumulates per step, so splitting a run into calls does not change a bit of it.
@@ -331,6 +336,8 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     omega = clock[C_OMEGA]
     region = int(clock[C_REGION])
     next_row = stride
+    row_lo = np.inf
+    row_hi = -np.inf
     for i in range(n_steps):
         l0 = y[6]
         m0 = y[13]
@@ -341,12 +348,16 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
         omega += alpha * h
         l1 = y[6]
         m1 = y[13]
+        ext_lo = l1
+        ext_hi = l1
         if m0 * m1 <= 0.0:
             ext = hermite_extremum(l0, m0, l1, m1, h)
-            lo = min(lo, ext)
-            hi = max(hi, ext)
-        lo = min(lo, l1)
-        hi = max(hi, l1)
+            ext_lo = min(ext_lo, ext)
+            ext_hi = max(ext_hi, ext)
+        lo = min(lo, ext_lo)
+        hi = max(hi, ext_hi)
+        row_lo = min(row_lo, ext_lo)
+        row_hi = max(row_hi, ext_hi)
         total += l1
         if k < rows and i + 1 == next_row:
             next_row += stride
@@ -354,7 +365,11 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
             trace[k, 1] = phase
             for j in range(14):
                 trace[k, 2 + j] = y[j]
-            trace[k, 16] = mesh_load(l1, phase, region, p, kh1, kh2)
+            trace[k, T_LOAD] = mesh_load(l1, phase, region, p, kh1, kh2)
+            trace[k, T_MIN] = row_lo
+            trace[k, T_MAX] = row_hi
+            row_lo = np.inf
+            row_hi = -np.inf
             k += 1
     clock[C_TAU] = tau
     clock[C_PHASE] = phase

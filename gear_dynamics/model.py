@@ -83,9 +83,12 @@ def mesh_load(lam: np.ndarray | float, phase: np.ndarray | float,
 
 def _series(amps: tuple[float, ...], phases: tuple[float, ...]) -> np.ndarray:
     # Rows (A cos psi, A sin psi): the kernels rebuild cos(r phi + psi) by angle addition.
+    # Harmonics beyond the last non-zero amplitude cost kernel time and change nothing.
     a = np.asarray(amps, dtype=float).reshape(-1)
     ph = np.asarray(phases, dtype=float).reshape(-1)
-    return np.ascontiguousarray(np.column_stack([a * np.cos(ph), a * np.sin(ph)]))
+    n = int(np.flatnonzero(a)[-1]) + 1 if np.any(a) else 0
+    return np.ascontiguousarray(np.column_stack([a[:n] * np.cos(ph[:n]),
+                                                 a[:n] * np.sin(ph[:n])]))
 
 
 @dataclass(frozen=True, eq=False)

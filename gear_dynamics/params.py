@@ -295,6 +295,73 @@ class DimensionlessParams(_FlatDict):
 
 
 @dataclass(frozen=True)
+class FieldSpec:
+    """What a physical parameter means and which values it takes.
+
+    One source for validation, documentation and the ROS parameter descriptors.
+
+    Parameters
+    ----------
+    description : str
+        What it is.
+    unit : str
+        SI unit.
+    lo, hi : float or None
+        Allowed range.
+    lo_open : bool
+        Whether ``lo`` itself is excluded.
+    series : bool
+        A harmonic series (a list, one value per harmonic r = 1, 2, ...).
+    """
+
+    description: str
+    unit: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    series: bool = False
+
+    def check(self, key: str, value: Any) -> float:
+        """Validate a scalar value (ParameterError names key, value and range)."""
+        return _check_real(key, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open)
+
+
+def _bearing_specs() -> dict[str, FieldSpec]:
+    out = {}
+    for a in BEARING_AXES:
+        body = 'pinion' if a[0] == '1' else 'gear'
+        out[f'K_{a}'] = FieldSpec(f'bearing stiffness of the {body} along {a[1].upper()}', 'N/m',
+                                  0.0, 1e14, True)
+        out[f'C_{a}'] = FieldSpec(f'bearing damping of the {body} along {a[1].upper()}', 'N*s/m',
+                                  0.0, 1e9)
+    return out
+
+
+PHYSICAL_SPEC: dict[str, FieldSpec] = {
+    'rm1': FieldSpec('mean pitch radius of the pinion', 'm', 0.0, 10.0, True),
+    'rm2': FieldSpec('mean pitch radius of the gear', 'm', 0.0, 10.0, True),
+    'm1': FieldSpec('mass of the pinion', 'kg', 0.0, 1e6, True),
+    'm2': FieldSpec('mass of the gear', 'kg', 0.0, 1e6, True),
+    'I1x': FieldSpec('moment of inertia of the pinion about its axis', 'kg*m^2', 0.0, 1e6, True),
+    'I2y': FieldSpec('moment of inertia of the gear about its axis', 'kg*m^2', 0.0, 1e6, True),
+    **_bearing_specs(),
+    'khm1': FieldSpec('mean mesh stiffness of the drive flank', 'N/m', 0.0, 1e13, True),
+    'khm2': FieldSpec('mean mesh stiffness of the coast flank', 'N/m', 0.0, 1e13, True),
+    'khr1': FieldSpec('drive-flank stiffness harmonics, r = 1, 2, ...', 'N/m', series=True),
+    'khr2': FieldSpec('coast-flank stiffness harmonics, r = 1, 2, ...', 'N/m', series=True),
+    'phi_hr1': FieldSpec('phases of the drive-flank stiffness harmonics', 'rad', series=True),
+    'phi_hr2': FieldSpec('phases of the coast-flank stiffness harmonics', 'rad', series=True),
+    'ch': FieldSpec('mesh damping', 'N*s/m', 0.0, 1e9),
+    'backlash_half': FieldSpec('half backlash b', 'm', 0.0, 0.01, True),
+    'e_r': FieldSpec('static transmission error harmonics, r = 1, 2, ...', 'm', series=True),
+    'phi_e': FieldSpec('phases of the static transmission error harmonics', 'rad', series=True),
+    'T1m': FieldSpec('mean input torque on the pinion (negative: coast flank)', 'N*m', -1e7, 1e7),
+    'T1v': FieldSpec('input torque ripple amplitudes at r * omega_T', 'N*m', series=True),
+    'omega_T': FieldSpec('torque ripple base frequency', 'rad/s', 0.0, 1e7),
+}
+
+
+@dataclass(frozen=True)
 class PhysicalParams(_FlatDict):
     """The physical (SI) gear set; defaults are MODEL.md's set matching the paper's values.
 
@@ -371,32 +438,17 @@ class PhysicalParams(_FlatDict):
     geometry: Geometry = field(default_factory=Geometry)
 
     def __post_init__(self) -> None:
-        for key in ('rm1', 'rm2'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=10.0, lo_open=True))
-        for key in ('m1', 'm2'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e6, lo_open=True))
-        for key in ('I1x', 'I2y'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e6, lo_open=True))
-        for axis in BEARING_AXES:
-            _set(self, f'K_{axis}', _check_real(f'K_{axis}', getattr(self, f'K_{axis}'),
-                                                lo=0.0, hi=1e14, lo_open=True))
-            _set(self, f'C_{axis}', _check_real(f'C_{axis}', getattr(self, f'C_{axis}'),
-                                                lo=0.0, hi=1e9))
-        for key in ('khm1', 'khm2'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e13, lo_open=True))
-        _set(self, 'ch', _check_real('ch', self.ch, lo=0.0, hi=1e9))
-        _set(self, 'backlash_half', _check_real('backlash_half', self.backlash_half, lo=0.0,
-                                                hi=0.01, lo_open=True))
-        _set(self, 'T1m', _check_real('T1m', self.T1m, lo=-1e7, hi=1e7))
-        _set(self, 'omega_T', _check_real('omega_T', self.omega_T, lo=0.0, hi=1e7))
+        for key, spec in PHYSICAL_SPEC.items():
+            value = getattr(self, key)
+            if spec.series:
+                _set(self, key, _check_series(key, value, lo=spec.lo))
+            else:
+                _set(self, key, spec.check(key, value))
         if self.khm_ref is not None:
             _set(self, 'khm_ref', _check_real('khm_ref', self.khm_ref, lo=0.0, hi=1e13,
                                               lo_open=True))
         for amp, ph in (('khr1', 'phi_hr1'), ('khr2', 'phi_hr2'), ('e_r', 'phi_e')):
-            a = _check_series(amp, getattr(self, amp))
-            _set(self, amp, a)
-            _set(self, ph, _phases(ph, _check_series(ph, getattr(self, ph)), len(a)))
-        _set(self, 'T1v', _check_series('T1v', self.T1v))
+            _set(self, ph, _phases(ph, getattr(self, ph), len(getattr(self, amp))))
         if not isinstance(self.geometry, Geometry):
             raise ParameterError('geometry', self.geometry, 'a Geometry instance')
         self.to_dimensionless()  # cross-key checks (positive flank stiffness, ...)

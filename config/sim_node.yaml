@@ -1,0 +1,120 @@
+# sim_node parameters: the physical gear set of MODEL.md (SI units), the operating point,
+# rates, limits and integrator settings. Every key is also declared in the node with a
+# descriptor (description with unit, range, read-only where a change needs a restart):
+# `ros2 param describe /sim_node <name>`.
+/**:
+  ros__parameters:
+    operating_point:
+      # mean pinion torque until the first torque_command (negative loads the coast flank) [N*m]
+      torque: 96.24999999999999
+      # pinion speed until the first speed_command [rad/s]
+      speed: 392.7
+    rates:
+      # full-rate DTE samples per second [Hz] (read-only)
+      sample_rate: 20000.0
+      # integrator steps per full-rate sample [1] (read-only)
+      substeps: 4
+      # timer rate: scalar topics and sample batches [Hz] (read-only)
+      publish_rate: 100.0
+      # diagnostics publish rate [Hz] (read-only)
+      diagnostics_rate: 1.0
+    limits:
+      # largest accepted |torque command| [N*m]
+      torque_max: 2000.0
+      # smallest accepted speed command [rad/s]
+      speed_min: 1.0
+      # largest accepted speed command [rad/s]
+      speed_max: 2000.0
+      # torque slew-rate limit (0: none, commands are steps) [N*m/s]
+      torque_slew: 0.0
+      # speed slew-rate limit (0: none, commands are steps) [rad/s^2]
+      speed_slew: 0.0
+      # most simulated time integrated per tick [s]
+      max_catch_up: 0.1
+      # lag behind the clock beyond which the simulation skips ahead [s]
+      max_lag: 1.0
+    # mesh periods in the sliding window of impact_state and A [1] (read-only)
+    impact_window_periods: 20.0
+    full_rate:
+      # also publish every sample on dte_full (Vector3Stamped; costs CPU) (read-only)
+      per_sample_topic: false
+    preset:
+      # '' uses gear.*; paper-light or paper-heavy runs that dimensionless case as a physical set with natural frequency preset.omega_n (read-only)
+      name: ''
+      # natural frequency of the preset case [rad/s] (read-only)
+      omega_n: 14142.13562373095
+      # dimensionless mesh frequency of the preset case (sets the speed) [1] (read-only)
+      omega_h: 1.0
+    gear:
+      # mean pitch radius of the pinion [m]
+      rm1: 0.055
+      # mean pitch radius of the gear [m]
+      rm2: 0.061111111111111116
+      # mass of the pinion [kg]
+      m1: 4.0
+      # mass of the gear [kg]
+      m2: 4.0
+      # moment of inertia of the pinion about its axis [kg*m^2]
+      I1x: 0.00605
+      # moment of inertia of the gear about its axis [kg*m^2]
+      I2y: 0.007469135802469137
+      # bearing stiffness of the pinion along X [N/m]
+      K_1x: 800000000.0
+      # bearing damping of the pinion along X [N*s/m]
+      C_1x: 1131.370849898476
+      # bearing stiffness of the pinion along Y [N/m]
+      K_1y: 800000000.0
+      # bearing damping of the pinion along Y [N*s/m]
+      C_1y: 1131.370849898476
+      # bearing stiffness of the pinion along Z [N/m]
+      K_1z: 800000000.0
+      # bearing damping of the pinion along Z [N*s/m]
+      C_1z: 1131.370849898476
+      # bearing stiffness of the gear along X [N/m]
+      K_2x: 800000000.0
+      # bearing damping of the gear along X [N*s/m]
+      C_2x: 1131.370849898476
+      # bearing stiffness of the gear along Y [N/m]
+      K_2y: 800000000.0
+      # bearing damping of the gear along Y [N*s/m]
+      C_2y: 1131.370849898476
+      # bearing stiffness of the gear along Z [N/m]
+      K_2z: 800000000.0
+      # bearing damping of the gear along Z [N*s/m]
+      C_2z: 1131.370849898476
+      # mean mesh stiffness of the drive flank [N/m]
+      khm1: 200000000.0
+      # mean mesh stiffness of the coast flank [N/m]
+      khm2: 200000000.0
+      # drive-flank stiffness harmonics, r = 1, 2, ... [N/m]
+      khr1: [40000000.0]
+      # coast-flank stiffness harmonics, r = 1, 2, ... [N/m]
+      khr2: [40000000.0]
+      # phases of the drive-flank stiffness harmonics [rad]
+      phi_hr1: [0.0]
+      # phases of the coast-flank stiffness harmonics [rad]
+      phi_hr2: [0.0]
+      # mesh damping [N*s/m]
+      ch: 1414.213562373095
+      # half backlash b [m]
+      backlash_half: 3.5e-05
+      # static transmission error harmonics, r = 1, 2, ... [m]
+      e_r: [1.75e-05]
+      # phases of the static transmission error harmonics [rad]
+      phi_e: [0.0]
+      # mean input torque on the pinion (negative: coast flank) [N*m]
+      T1m: 96.24999999999999
+      # input torque ripple amplitudes at r * omega_T [N*m]
+      T1v: [0.0]
+      # torque ripple base frequency [rad/s]
+      omega_T: 0.0
+      # gear geometry: alpha_n_deg [deg or teeth] (read-only)
+      alpha_n_deg: 20.0
+      # gear geometry: beta_m_deg [deg or teeth] (read-only)
+      beta_m_deg: 35.0
+      # gear geometry: z1 [deg or teeth] (read-only)
+      z1: 36
+      # gear geometry: z2 [deg or teeth] (read-only)
+      z2: 40
+      # gear geometry: shaft_angle_deg [deg or teeth] (read-only)
+      shaft_angle_deg: 90.0

@@ -1,0 +1,497 @@
+"""The virtual gear pair: the engine on a fixed grid in physical time, with SI inputs and outputs.
+
+This is the core of the ROS node, and knows nothing of ROS: :class:`VirtualGearPair` advances the
+model to a requested time (in seconds, from any clock), applies torque and speed commands at the
+next sample boundary (optionally slew-limited), and returns every full-rate sample in SI units.
+
+Time grid: the integrator step is ``dt = 1 / (sample_rate * substeps)`` seconds; the n-th step ends
+at ``t0 + n dt`` exactly (an integer counter, no accumulated rounding). Samples are taken every
+``substeps`` steps. Command changes, speed ramps and torque ramps all start and end on sample
+boundaries, so a run is a pure function of its parameters and of the sample indices at which
+commands were applied: replaying the same history reproduces every output bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from gear_dynamics import _kernels as K
+from gear_dynamics.analysis import classify_regime, Regime
+from gear_dynamics.engine import Engine, EngineState
+from gear_dynamics.model import LAMBDA, LAMBDA_DOT, PackedModel
+from gear_dynamics.params import _check_real, DimensionlessParams, ParameterError, PhysicalParams
+
+# RK4's real-axis stability limit is |h w| = 2.785; keep a margin for the damping terms.
+STABILITY_LIMIT = 2.0
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """Settings of the real-time stepping.
+
+    Parameters
+    ----------
+    sample_rate : float
+        Full-rate output samples per second, Hz (default 20 kHz).
+    substeps : int
+        Integrator steps per output sample.
+    window_periods : float
+        Mesh periods in the sliding window of the impact state and A.
+    max_catch_up : float
+        Most simulated time integrated in one call, s; a caller that fell further behind is
+        told so (``Batch.lag``) rather than blocked.
+    torque_limit : float
+        Largest accepted |torque command|, N*m.
+    speed_min, speed_max : float
+        Accepted pinion speed commands, rad/s.
+    torque_slew : float
+        Largest torque change rate, N*m/s (inf: a step).
+    speed_slew : float
+        Largest pinion speed change rate, rad/s^2 (inf: a step).
+    runaway_limit : float
+        |lambda| / b beyond which the state counts as runaway and is reset.
+    """
+
+    sample_rate: float = 20000.0
+    substeps: int = 4
+    window_periods: float = 20.0
+    max_catch_up: float = 0.1
+    torque_limit: float = 2000.0
+    speed_min: float = 1.0
+    speed_max: float = 2000.0
+    torque_slew: float = math.inf
+    speed_slew: float = math.inf
+    runaway_limit: float = 1e3
+
+    def __post_init__(self) -> None:
+        _check_real('sample_rate', self.sample_rate, lo=10.0, hi=1e7)
+        if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps \
+                or not 1 <= self.substeps <= 1000:
+            raise ParameterError('substeps', self.substeps, 'an integer from 1 to 1000')
+        object.__setattr__(self, 'substeps', int(self.substeps))
+        _check_real('window_periods', self.window_periods, lo=1.0, hi=1e5)
+        _check_real('max_catch_up', self.max_catch_up, lo=1e-4, hi=10.0)
+        _check_real('torque_limit', self.torque_limit, lo=0.0, hi=1e7, lo_open=True)
+        _check_real('speed_min', self.speed_min, lo=0.0, hi=1e5, lo_open=True)
+        _check_real('speed_max', self.speed_max, lo=self.speed_min, hi=1e5)
+        for key in ('torque_slew', 'speed_slew'):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
+                raise ParameterError(key, v, 'a number > 0 (inf for no limit)')
+        _check_real('runaway_limit', self.runaway_limit, lo=10.0, hi=1e9)
+
+    @property
+    def dt(self) -> float:
+        """Integrator step, s."""
+        return 1.0 / (self.sample_rate * self.substeps)
+
+
+@dataclass
+class Batch:
+    """The full-rate samples of one :meth:`VirtualGearPair.advance_to` call, in SI units.
+
+    Attributes
+    ----------
+    index : numpy.ndarray
+        Sample indices since the start (int64); sample k is at ``t0 + k / sample_rate``.
+    t : numpy.ndarray
+        Sample times, s (same clock as the caller's).
+    dte : numpy.ndarray
+        Dynamic transmission error lambda_n, m.
+    dte_rate : numpy.ndarray
+        Its time derivative, m/s.
+    mesh_force : numpy.ndarray
+        Normal mesh force F_n = k_h f(lambda_n) + c_h d(lambda_n)/dt, N (positive: drive flank).
+    mesh_phase : numpy.ndarray
+        Mesh phase phi, rad (pinion rotation angle times Z1).
+    pinion_speed : float
+        Pinion speed at the end, rad/s.
+    torque : float
+        Pinion torque applied at the end, N*m.
+    lag : float
+        How far the end of the batch is behind the requested time, s.
+    steps : int
+        Integrator steps taken.
+    reset : bool
+        The state was non-finite or runaway and was reset to equilibrium.
+    """
+
+    index: np.ndarray
+    t: np.ndarray
+    dte: np.ndarray
+    dte_rate: np.ndarray
+    mesh_force: np.ndarray
+    mesh_phase: np.ndarray
+    pinion_speed: float
+    torque: float
+    lag: float
+    steps: int
+    reset: bool = False
+
+
+@dataclass
+class Health:
+    """Counters of the integrator's health.
+
+    Attributes
+    ----------
+    resets : int
+        Resets after a non-finite or runaway state.
+    last_reset_reason : str
+        Why the last reset happened ('' if none).
+    """
+
+    resets: int = 0
+    last_reset_reason: str = ''
+
+
+@dataclass
+class _Window:
+    """Sliding extremes of lambda: ring buffers of per-sample minima and maxima.
+
+    The per-sample extremes come refined between grid points from the kernel.
+    """
+
+    size: int
+    lo: np.ndarray = field(init=False)
+    hi: np.ndarray = field(init=False)
+    count: int = 0
+    pos: int = 0
+
+    def __post_init__(self) -> None:
+        self.lo = np.full(self.size, np.inf)
+        self.hi = np.full(self.size, -np.inf)
+
+    def push(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        n = lo.size
+        if n >= self.size:
+            self.lo[:] = lo[-self.size:]
+            self.hi[:] = hi[-self.size:]
+            self.pos = 0
+        else:
+            idx = (self.pos + np.arange(n)) % self.size
+            self.lo[idx] = lo
+            self.hi[idx] = hi
+            self.pos = (self.pos + n) % self.size
+        self.count = min(self.size, self.count + n)
+
+    def extremes(self) -> tuple[float, float]:
+        return float(self.lo.min()), float(self.hi.max())
+
+    def clear(self) -> None:
+        self.lo.fill(np.inf)
+        self.hi.fill(-np.inf)
+        self.count = 0
+        self.pos = 0
+
+
+def highest_natural_frequency(params: DimensionlessParams) -> float:
+    """Largest undamped natural frequency of the contact-loaded system, in units of omega_n.
+
+    Computed from the stiffness of (2.9) on the stiffer flank at its peak (mean + sum of harmonic
+    amplitudes); it bounds the fixed step: RK4 is stable for h * w_max < 2.785.
+    """
+    a1, a2, a3 = params.directions
+    c = np.array([a1, -a2, -a3, -a1, a2, a3])
+    kb = np.array([params.k_1x, params.k_1y, params.k_1z, params.k_2x, params.k_2y, params.k_2z])
+    kh = np.array([params.k_1h] * 3 + [params.k_2h] * 3)
+    g = max(params.k_hm1 + sum(map(abs, params.k_hr1)), params.k_hm2 + sum(map(abs, params.k_hr2)))
+    S = np.zeros((7, 7))
+    S[np.arange(6), np.arange(6)] = kb
+    S[:6, 6] = -c * kh * g
+    S[6, 6] = a3**2 * g
+    S[6, :] -= c @ S[:6, :]
+    return float(np.sqrt(np.abs(np.linalg.eigvals(S)).max()))
+
+
+def check_step(phys: PhysicalParams, config: RealtimeConfig) -> float:
+    """Return h * w_max of the real-time step; raise ParameterError if RK4 would be unstable."""
+    d = phys.to_dimensionless()
+    hw = config.dt * phys.scaling.omega_n * highest_natural_frequency(d)
+    if hw > STABILITY_LIMIT:
+        need = config.sample_rate * config.substeps * hw / STABILITY_LIMIT
+        raise ParameterError('substeps', config.substeps,
+                             f'a step small enough for the stiffest mode (h*w_max = {hw:.2f} > '
+                             f'{STABILITY_LIMIT}: needs sample_rate*substeps >= {need:.0f}/s)')
+    return hw
+
+
+class VirtualGearPair:
+    """The gear pair stepped in physical time, with torque and speed commands.
+
+    Parameters
+    ----------
+    phys : PhysicalParams
+        The SI gear set (its ``T1m`` is the initial torque).
+    pinion_speed : float
+        Initial pinion speed, rad/s.
+    config : RealtimeConfig
+        Rates, limits and slew limits.
+    t0 : float
+        Time of step 0, s (on the caller's clock).
+    """
+
+    def __init__(self, phys: PhysicalParams, pinion_speed: float,
+                 config: RealtimeConfig = RealtimeConfig(), t0: float = 0.0) -> None:
+        self.config = config
+        self.health = Health()
+        self._t0 = float(t0)
+        self._n = 0                       # integrator steps since t0
+        self._set_physical(phys)
+        self._torque = self._torque_target = self._check_torque(phys.T1m)
+        self._speed_target = self._check_speed(pinion_speed)
+        self.reset()
+
+    # ---------------------------------------------------------------- parameters and commands
+
+    def _set_physical(self, phys: PhysicalParams) -> None:
+        check_step(phys, self.config)
+        self.phys = phys
+        self.scaling = phys.scaling
+        self.params = phys.to_dimensionless()
+        self.engine = Engine(PackedModel.from_params(self.params))
+        self._h = self.config.dt * self.scaling.omega_n
+        a1, a2, a3 = self.params.directions
+        self.directions = (a1, a2, a3)
+        # The ring holds the window at the slowest allowed speed (at most 10 s of samples).
+        self._window = _Window(self._window_samples(self.config.speed_min))
+
+    def _window_samples(self, speed: float) -> int:
+        """Samples in ``window_periods`` mesh periods at a pinion speed (rad/s)."""
+        mesh_hz = self.scaling.z1 * speed / (2 * math.pi)
+        n = self.config.window_periods * self.config.sample_rate / mesh_hz
+        return max(1, min(int(math.ceil(n)), int(10 * self.config.sample_rate)))
+
+    def set_physical(self, phys: PhysicalParams) -> None:
+        """Change the gear set on the fly (stiffness, damping, backlash, ...); state is kept.
+
+        Raises ParameterError if the real-time step would be unstable for it.
+        """
+        torque = self._torque
+        self._set_physical(phys)
+        self._torque = torque
+        self._apply_torque(torque)
+
+    def _check_torque(self, torque: float) -> float:
+        return _check_real('torque_command', torque, lo=-self.config.torque_limit,
+                           hi=self.config.torque_limit)
+
+    def _check_speed(self, speed: float) -> float:
+        return _check_real('speed_command', speed, lo=self.config.speed_min,
+                           hi=self.config.speed_max)
+
+    def command_torque(self, torque: float) -> None:
+        """Set the mean pinion torque, N*m (negative loads the coast flank).
+
+        Applied at the next sample boundary, through the slew limit. Raises ParameterError
+        outside the limits (the previous command stays).
+        """
+        self._torque_target = self._check_torque(torque)
+
+    def command_speed(self, speed: float) -> None:
+        """Set the pinion speed, rad/s.
+
+        Applied at the next sample boundary, through the slew limit, with the mesh phase
+        continuous. Raises ParameterError outside the limits (the previous command stays).
+        """
+        self._speed_target = self._check_speed(speed)
+
+    def _apply_torque(self, torque: float) -> None:
+        self._torque = torque
+        self.engine.model.p[K.P_F_1M] = self.scaling.f_1m(torque)
+
+    # ---------------------------------------------------------------- state
+
+    @property
+    def time(self) -> float:
+        """Time of the last integrated step, s."""
+        return self._t0 + self._n * self.config.dt
+
+    @property
+    def sample_index(self) -> int:
+        """Samples produced since t0."""
+        return self._n // self.config.substeps
+
+    @property
+    def pinion_speed(self) -> float:
+        """Current pinion speed, rad/s."""
+        return self.scaling.pinion_speed(self.state.omega_h)
+
+    @property
+    def torque(self) -> float:
+        """Current applied pinion torque, N*m."""
+        return self._torque
+
+    @property
+    def torque_target(self) -> float:
+        """Commanded pinion torque, N*m."""
+        return self._torque_target
+
+    @property
+    def speed_target(self) -> float:
+        """Commanded pinion speed, rad/s."""
+        return self._speed_target
+
+    def reset(self) -> None:
+        """Go back to the static equilibrium of the commanded operating point.
+
+        The mesh phase and the time grid go on; the impact window starts afresh.
+        """
+        old = getattr(self, 'state', None)
+        phase = old.phase if old is not None and math.isfinite(old.phase) else 0.0
+        self._apply_torque(self._torque_target)
+        speed = self._speed_target
+        self.state = EngineState.at_rest(self.params, self.scaling.omega_h(speed),
+                                         tau=self._n * self._h, phase=phase,
+                                         f_1m=self.scaling.f_1m(self._torque))
+        self._window.clear()
+
+    def restart_clock(self, t0: float) -> None:
+        """Re-anchor the time grid at t0 (the caller's clock jumped, e.g. a bag loop)."""
+        self._t0 = float(t0)
+        self._n = 0
+
+    def skip_to(self, t: float) -> int:
+        """Move the time grid forward to t (s) without integrating; returns samples skipped.
+
+        For a caller that fell too far behind its clock: the model state is kept, the gap is
+        simply not simulated.
+        """
+        sub = self.config.substeps
+        gap = self.sample_index_at(t) * sub - self._n
+        if gap <= 0:
+            return 0
+        self._t0 += gap * self.config.dt
+        return gap // sub
+
+    # ---------------------------------------------------------------- stepping
+
+    def sample_index_at(self, t: float) -> int:
+        """The last whole sample at or before time t (s)."""
+        return int(math.floor((t - self._t0) * self.config.sample_rate + 1e-6))
+
+    def advance_to(self, t: float) -> Batch:
+        """Integrate whole samples up to time t (s), at most ``max_catch_up`` of them at once.
+
+        Returns every sample produced, in SI units. Commands given before the call take effect
+        at its first sample boundary.
+        """
+        return self.advance_to_index(self.sample_index_at(t), t)
+
+    def advance_to_index(self, index: int, t_request: float | None = None) -> Batch:
+        """Integrate up to sample ``index`` (at most ``max_catch_up`` seconds of samples).
+
+        The exact, clock-free form of :meth:`advance_to`, for replaying a recorded history.
+        """
+        cfg = self.config
+        sub = cfg.substeps
+        t = self._t0 + index / cfg.sample_rate if t_request is None else t_request
+        n_todo = max(0, index * sub - self._n)
+        n_todo = min(n_todo, int(cfg.max_catch_up * cfg.sample_rate) * sub)
+        out = np.empty((n_todo // sub, K.TRACE_COLS))
+        index0 = self._n // sub
+        k = 0
+        was_reset = False
+        while n_todo > 0:
+            seg, alpha = self._next_segment(n_todo)
+            rows = self.engine.advance(self.state, self._h, seg, stride=sub, alpha=alpha,
+                                       out=out[k:k + seg // sub])
+            k += rows.shape[0]
+            self._n += seg
+            n_todo -= seg
+            if not self._healthy():
+                # Never publish what a blown-up state produced: those samples are dropped.
+                was_reset = True
+                k = 0
+                index0 = self._n // sub
+                self.reset()
+        out = out[:k]
+        self._window.push(out[:, K.T_MIN], out[:, K.T_MAX])
+        return self._batch(out, index0, t, n_steps=k * sub, reset=was_reset)
+
+    def _next_segment(self, n_todo: int) -> tuple[int, float]:
+        """Length (steps, whole samples) and speed ramp of the next constant-input segment."""
+        cfg = self.config
+        sub = cfg.substeps
+        seg = n_todo
+        # Torque: a step, or a ramp of per-sample increments.
+        if self._torque != self._torque_target:
+            max_step = cfg.torque_slew / cfg.sample_rate
+            delta = self._torque_target - self._torque
+            if abs(delta) <= max_step:
+                self._apply_torque(self._torque_target)
+            else:
+                self._apply_torque(self._torque + math.copysign(max_step, delta))
+                seg = min(seg, sub)
+        # Speed: a step, or an exact linear ramp of omega_h that lands on a sample boundary.
+        alpha = 0.0
+        w_now = self.state.clock[K.C_OMEGA]
+        w_goal = self.scaling.omega_h(self._speed_target)
+        if w_now != w_goal:
+            rate = cfg.speed_slew * self.scaling.z1 / self.scaling.omega_n**2   # d(omega_h)/dtau
+            samples = int(math.ceil(abs(w_goal - w_now) / (rate * self._h * sub) - 1e-12))
+            if samples <= 0:
+                self.state.clock[K.C_OMEGA] = w_goal
+            else:
+                seg = min(seg, samples * sub)
+                alpha = (w_goal - w_now) / (samples * sub * self._h)
+                if seg == samples * sub:
+                    # The ramp ends in this segment: land exactly on the goal afterwards.
+                    self._land_speed = w_goal
+        return seg, alpha
+
+    def _healthy(self) -> bool:
+        s = self.state
+        if getattr(self, '_land_speed', None) is not None:
+            s.clock[K.C_OMEGA] = self._land_speed
+            self._land_speed = None
+        reason = ''
+        if not s.is_finite():
+            reason = 'non-finite state'
+        elif abs(s.y[LAMBDA]) > self.config.runaway_limit * self.params.b:
+            reason = f'runaway: |lambda| = {abs(s.y[LAMBDA]):.3g} b'
+        if reason:
+            self.health.resets += 1
+            self.health.last_reset_reason = reason
+            return False
+        return True
+
+    def _batch(self, rows: np.ndarray, index0: int, t_req: float, n_steps: int,
+               reset: bool) -> Batch:
+        s = self.scaling
+        b = s.length
+        k = rows.shape[0]
+        index = index0 + 1 + np.arange(k, dtype=np.int64)
+        lam = rows[:, 2 + LAMBDA]
+        lamd = rows[:, 2 + LAMBDA_DOT]
+        force = s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h * lamd)
+        return Batch(
+            index=index, t=self._t0 + index * (1.0 / self.config.sample_rate),
+            dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
+            mesh_phase=rows[:, 1].copy(), pinion_speed=self.pinion_speed, torque=self._torque,
+            lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)
+
+    # ---------------------------------------------------------------- derived outputs
+
+    def force_components(self, mesh_force: float | np.ndarray):
+        """Mesh force on the pinion in the paper's frame, N: (a1 F, -a2 F, -a3 F)."""
+        a1, a2, a3 = self.directions
+        return a1 * mesh_force, -a2 * mesh_force, -a3 * mesh_force
+
+    def mesh_moment(self, mesh_force: float | np.ndarray):
+        """Moment of the mesh force about the pinion axis, F_z rm1, N*m (balances the torque)."""
+        return -self.directions[2] * mesh_force * self.scaling.rm1
+
+    def window_summary(self) -> tuple[Regime, float]:
+        """Impact regime and A (peak-to-peak DTE, m) over the last ``window_periods`` periods."""
+        w = self._window
+        n = min(w.count, self._window_samples(self.pinion_speed))
+        if n == 0:
+            return Regime.NONE, 0.0
+        idx = (w.pos - 1 - np.arange(n)) % w.size
+        lo, hi = float(w.lo[idx].min()), float(w.hi[idx].max())
+        regime = classify_regime(lo, hi, self.params.b, self._torque)
+        return regime, (hi - lo) * self.scaling.length

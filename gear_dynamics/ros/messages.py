@@ -1,0 +1,118 @@
+"""Conversions from the core's SI outputs to standard ROS 2 messages (no logic of their own).
+
+Full-rate DTE representation
+----------------------------
+``dte_samples`` is a ``sensor_msgs/PointCloud2`` of height 1 and one point per sample, so a batch
+of samples travels in one message with exact timing and named, typed fields:
+
+=============  =======  =====================================================================
+field          type     meaning
+=============  =======  =====================================================================
+``t``          float64  sample time minus ``header.stamp``, s (k / sample_rate, k = 0, 1, ...)
+``dte``        float64  dynamic transmission error lambda_n, m
+``dte_rate``   float64  d(lambda_n)/dt, m/s
+``mesh_force`` float64  normal mesh force F_n, N
+=============  =======  =====================================================================
+
+``header.stamp`` is the exact time of the first sample. Per-sample stamped messages for plotting
+(``dte_full``, ``geometry_msgs/Vector3Stamped``: x = DTE in m, y = its rate in m/s, z = mesh force
+in N) can be enabled with the ``full_rate.per_sample_topic`` parameter, at a CPU cost.
+"""
+
+from __future__ import annotations
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
+from sensor_msgs.msg import JointState, PointCloud2, PointField
+from std_msgs.msg import Header
+
+SAMPLE_FIELDS = ('t', 'dte', 'dte_rate', 'mesh_force')
+_POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+                 for i, n in enumerate(SAMPLE_FIELDS)]
+FRAME_ID = 'gear_mesh'
+
+
+def stamp(t: float) -> Time:
+    """A builtin_interfaces/Time from seconds (rounded to the nanosecond)."""
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds(t: Time) -> float:
+    """Seconds from a builtin_interfaces/Time."""
+    return t.sec + 1e-9 * t.nanosec
+
+
+def samples_cloud(t0: float, t: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
+                  force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
+    """Pack a batch of full-rate samples (SI) into a PointCloud2 (see the module docstring)."""
+    n = t.size
+    data = np.empty((n, 4))
+    data[:, 0] = t - t0
+    data[:, 1] = dte
+    data[:, 2] = dte_rate
+    data[:, 3] = force
+    msg = PointCloud2()
+    msg.header = Header(stamp=stamp(t0), frame_id=frame_id)
+    msg.height = 1
+    msg.width = n
+    msg.fields = _POINT_FIELDS
+    msg.is_bigendian = False
+    msg.point_step = 32
+    msg.row_step = 32 * n
+    msg.is_dense = True
+    msg.data = data.astype('<f8').tobytes()
+    return msg
+
+
+def cloud_samples(msg: PointCloud2) -> dict[str, np.ndarray]:
+    """Unpack :func:`samples_cloud`; ``t`` comes back as absolute time, s."""
+    arr = np.frombuffer(bytes(msg.data), dtype='<f8').reshape(msg.width, 4)
+    out = {name: arr[:, i].copy() for i, name in enumerate(SAMPLE_FIELDS)}
+    out['t'] += seconds(msg.header.stamp)
+    return out
+
+
+def wrench(t: float, force_xyz: tuple[float, float, float], moment_x: float,
+           frame_id: str = FRAME_ID) -> WrenchStamped:
+    """Mesh force on the pinion (N) and its moment about the pinion axis (N*m)."""
+    msg = WrenchStamped()
+    msg.header = Header(stamp=stamp(t), frame_id=frame_id)
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force_xyz)
+    msg.wrench.torque.x = float(moment_x)
+    return msg
+
+
+def per_sample(t: float, dte: float, dte_rate: float, force: float,
+               frame_id: str = FRAME_ID) -> Vector3Stamped:
+    """One full-rate sample as a stamped vector (x: DTE m, y: DTE rate m/s, z: force N)."""
+    msg = Vector3Stamped()
+    msg.header = Header(stamp=stamp(t), frame_id=frame_id)
+    msg.vector.x, msg.vector.y, msg.vector.z = float(dte), float(dte_rate), float(force)
+    return msg
+
+
+def joint_state(t: float, positions: tuple[float, float], velocities: tuple[float, float],
+                efforts: tuple[float, float]) -> JointState:
+    """Pinion and gear as joints: angle (rad), speed (rad/s), torque (N*m)."""
+    msg = JointState()
+    msg.header = Header(stamp=stamp(t), frame_id='')
+    msg.name = ['pinion', 'gear']
+    msg.position = [float(v) for v in positions]
+    msg.velocity = [float(v) for v in velocities]
+    msg.effort = [float(v) for v in efforts]
+    return msg
+
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR}
+
+
+def status(name: str, level: str, message: str, values: dict[str, object]) -> DiagnosticStatus:
+    """A DiagnosticStatus with key/value pairs (values formatted as strings)."""
+    return DiagnosticStatus(
+        level=LEVELS[level], name=name, message=message, hardware_id='virtual_gear_pair',
+        values=[KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
+                for k, v in values.items()])
