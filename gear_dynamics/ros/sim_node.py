@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import signal
 import sys
 import time
 
@@ -20,6 +21,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64, Header, UInt8
 from std_srvs.srv import Trigger
@@ -320,10 +322,17 @@ class SimNode(Node):
         self.pub_diag.publish(arr)
 
 
+def _raise_shutdown(signum: int, frame: object) -> None:
+    raise ExternalShutdownException(f'signal {signum}')
+
+
 def main(args: list[str] | None = None) -> int:
     """Run sim_node until SIGINT or SIGTERM; returns the exit code."""
     try:
-        rclpy.init(args=args)
+        # rclpy's own SIGTERM handling shuts the context down under the executor's wait set
+        # (an RCLError out of spin); raising from a Python handler ends spin() cleanly instead.
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGINT)
+        signal.signal(signal.SIGTERM, _raise_shutdown)
     except Exception as e:  # rcl's own argument or parameter-file errors  # noqa: BLE001
         print(f'sim_node: error: {str(e).splitlines()[0]}', file=sys.stderr)
         return 2
