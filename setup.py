@@ -25,6 +25,9 @@ setup(
         'numba>=0.59',
         'matplotlib>=3.6',
         'tqdm>=4.64',
+        # Recording and offline analysis (pure Python; no rosdep keys: pip on a ROS machine).
+        'mcap>=1.1',
+        'mcap-ros2-support>=0.5',
     ],
     extras_require={
         'test': ['pytest>=7', 'hypothesis>=6.80'],

@@ -33,6 +33,17 @@ class UsageError(Exception):
     """A bad command line, reported in one line."""
 
 
+def _recording_error() -> type:
+    try:
+        from gear_dynamics.offline import RecordingError
+        return RecordingError
+    except ImportError:  # pragma: no cover
+        return UsageError
+
+
+RecordingErrorTypes = _recording_error()
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, no usage block
         raise UsageError(message)
@@ -81,6 +92,22 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--out', metavar='TRACE.csv', help='write the window as CSV')
     _sweep_args(sub.add_parser('sweep', help='A and regime against omega_h (Figures 2, 3)'))
     _sweep_args(sub.add_parser('bifurcation', help='Poincare samples against omega_h (Figure 4)'))
+    an = sub.add_parser('analyze', help='summarise a recording (MCAP)')
+    an.add_argument('file', metavar='FILE.mcap')
+    an.add_argument('--json', action='store_true', help='print the result as JSON')
+    an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
+    an.add_argument('--window', type=float, default=0.1, metavar='S',
+                    help='window of A and regime, s (default 0.1)')
+    ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
+    ex.add_argument('file', metavar='FILE.mcap')
+    ex.add_argument('--out', required=True, metavar='DIR')
+    rs = sub.add_parser('resimulate', help='run a recording again, report the largest deviation')
+    rs.add_argument('file', metavar='FILE.mcap')
+    rs.add_argument('--json', action='store_true')
+    rp = sub.add_parser('replay', help='republish a recording through rclpy')
+    rp.add_argument('file', metavar='FILE.mcap')
+    rp.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
+    rp.add_argument('--loop', action='store_true', help='start again at the end')
     return parser
 
 
@@ -190,7 +217,79 @@ def cmd_bifurcation(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation}
+def _read(path: str, topics: set[str] | None = None):  # noqa: ANN202
+    from gear_dynamics import offline
+    rec = offline.read(path, topics)
+    if rec.damage:
+        print(f'gear-dynamics: warning: {path}: {rec.damage}', file=sys.stderr)
+    return rec
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """``analyze``: durations, counts, rates, A and regime per window, spectrum."""
+    from gear_dynamics import offline
+    rec = _read(args.file)
+    result = offline.analyze(rec, args.window)
+    if args.plot:
+        offline.plot_analysis(rec, result, args.plot)
+    result.pop('_spectrum', None)
+    if args.json:
+        print(json.dumps(result, default=float))
+    else:
+        print(f"{args.file}: {result['duration_s']:.3f} s, {result['samples']} full-rate samples"
+              f"{'' if result['complete'] else ' (incomplete file)'}")
+        for topic, c in result['topics'].items():
+            rate = f"{c['rate_hz']:.1f} Hz" if c['rate_hz'] else '-'
+            print(f"  {topic:<28} {c['type']:<34} {c['count']:>8} msgs  {rate}")
+        spec = result.get('spectrum')
+        if spec and spec['mesh_hz']:
+            print(f"  mesh frequency {spec['mesh_hz']:.1f} Hz; orders: " + ', '.join(
+                f"{o['order']}x {o['amplitude_m'] * 1e6:.3g} um" for o in spec['orders']))
+        regimes = [w['regime'] for w in result['windows']]
+        if regimes:
+            print('  regimes per window: ' + ', '.join(
+                f'{r} {regimes.count(r)}' for r in ('none', 'single', 'double')))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``export``: one CSV (and Parquet) per topic."""
+    from gear_dynamics import offline
+    for path in offline.export(_read(args.file), args.out):
+        print(path)
+    return 0
+
+
+def cmd_resimulate(args: argparse.Namespace) -> int:
+    """``resimulate``: the recorded run again; the largest deviation from what was recorded."""
+    from gear_dynamics import offline
+    result = offline.resimulate(_read(args.file, {'dte_samples', 'torque_command',
+                                                  'speed_command'}))
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{result['samples_compared']} samples, {result['commands_replayed']} commands: "
+              f"max |DTE deviation| = {result['max_abs_dte_deviation_m']:.3g} m, "
+              f"max |force deviation| = {result['max_abs_force_deviation_n']:.3g} N")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``replay``: republish through rclpy with the original timing."""
+    from gear_dynamics import offline
+    offline.read(args.file, set())     # a clear error for a file that cannot be read at all
+    try:
+        from gear_dynamics.ros.replay import replay
+    except ImportError as e:
+        raise UsageError(f'replay needs rclpy: {e}') from None
+    sent = replay(args.file, rate=args.rate, loop=args.loop)
+    print(f'{sent} messages republished')
+    return 0
+
+
+COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
+            'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
+            'replay': cmd_replay}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -204,6 +303,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as e:
         print(f'gear-dynamics: error: {e}', file=sys.stderr)
         return 2
+    except RecordingErrorTypes as e:
+        print(f'gear-dynamics: error: {e}', file=sys.stderr)
+        return 1
     except OSError as e:
         print(f'gear-dynamics: error: {e.strerror or e}: {e.filename or ""}', file=sys.stderr)
         return 1

@@ -240,6 +240,8 @@ class VirtualGearPair:
         self.health = Health()
         self._t0 = float(t0)
         self._n = 0                       # integrator steps since t0
+        self._ramp: tuple[float, int, float] | None = None   # speed ramp: alpha, end step, goal
+        self._land_speed: float | None = None
         self._set_physical(phys)
         self._torque = self._torque_target = self._check_torque(phys.T1m)
         self._speed_target = self._check_speed(pinion_speed)
@@ -338,8 +340,10 @@ class VirtualGearPair:
     def reset(self) -> None:
         """Go back to the static equilibrium of the commanded operating point.
 
-        The mesh phase and the time grid go on; the impact window starts afresh.
+        The mesh phase and the time grid go on; the impact window starts afresh; a speed ramp
+        in progress is dropped (the commanded speed holds at once).
         """
+        self._ramp = None
         old = getattr(self, 'state', None)
         phase = old.phase if old is not None and math.isfinite(old.phase) else 0.0
         self._apply_torque(self._torque_target)
@@ -347,6 +351,24 @@ class VirtualGearPair:
         self.state = EngineState.at_rest(self.params, self.scaling.omega_h(speed),
                                          tau=self._n * self._h, phase=phase,
                                          f_1m=self.scaling.f_1m(self._torque))
+        self._window.clear()
+
+    def snapshot(self) -> dict:
+        """Everything needed to continue this run exactly elsewhere (JSON-friendly floats)."""
+        return {'y': self.state.y.tolist(), 'clock': self.state.clock.tolist(), 'n': self._n,
+                't0': self._t0, 'torque': self._torque, 'torque_target': self._torque_target,
+                'speed_target': self._speed_target, 'ramp': self._ramp}
+
+    def restore(self, snap: dict) -> None:
+        """Continue from a :meth:`snapshot` (same gear set and config)."""
+        self.state = EngineState(np.array(snap['y'], dtype=float),
+                                 np.array(snap['clock'], dtype=float))
+        self._n = int(snap['n'])
+        self._t0 = float(snap['t0'])
+        self._apply_torque(float(snap['torque']))
+        self._torque_target = float(snap['torque_target'])
+        self._speed_target = float(snap['speed_target'])
+        self._ramp = tuple(snap['ramp']) if snap.get('ramp') else None
         self._window.clear()
 
     def restart_clock(self, t0: float) -> None:
@@ -426,26 +448,33 @@ class VirtualGearPair:
             else:
                 self._apply_torque(self._torque + math.copysign(max_step, delta))
                 seg = min(seg, sub)
-        # Speed: a step, or an exact linear ramp of omega_h that lands on a sample boundary.
-        alpha = 0.0
+        # Speed: a step, or an exact linear ramp of omega_h that lands on a sample boundary. The
+        # ramp is planned once (alpha, end step, goal) and continued across calls, so how a run
+        # is cut into calls cannot change a bit of it.
         w_now = self.state.clock[K.C_OMEGA]
         w_goal = self.scaling.omega_h(self._speed_target)
-        if w_now != w_goal:
+        if self._ramp is not None and self._ramp[2] != w_goal:
+            self._ramp = None                         # a new target: plan again from here
+        if self._ramp is None and w_now != w_goal:
             rate = cfg.speed_slew * self.scaling.z1 / self.scaling.omega_n**2   # d(omega_h)/dtau
             samples = int(math.ceil(abs(w_goal - w_now) / (rate * self._h * sub) - 1e-12))
             if samples <= 0:
                 self.state.clock[K.C_OMEGA] = w_goal
             else:
-                seg = min(seg, samples * sub)
                 alpha = (w_goal - w_now) / (samples * sub * self._h)
-                if seg == samples * sub:
-                    # The ramp ends in this segment: land exactly on the goal afterwards.
-                    self._land_speed = w_goal
+                self._ramp = (alpha, self._n + samples * sub, w_goal)
+        if self._ramp is None:
+            return seg, 0.0
+        alpha, n_end, _ = self._ramp
+        seg = min(seg, n_end - self._n)
+        if self._n + seg == n_end:
+            self._land_speed = w_goal                 # lands exactly on the goal afterwards
+            self._ramp = None
         return seg, alpha
 
     def _healthy(self) -> bool:
         s = self.state
-        if getattr(self, '_land_speed', None) is not None:
+        if self._land_speed is not None:
             s.clock[K.C_OMEGA] = self._land_speed
             self._land_speed = None
         reason = ''

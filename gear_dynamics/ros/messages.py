@@ -34,9 +34,9 @@ _POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, c
 FRAME_ID = 'gear_mesh'
 
 
-def stamp(t: float) -> Time:
-    """A builtin_interfaces/Time from seconds (rounded to the nanosecond)."""
-    ns = int(round(t * 1e9))
+def stamp(t_ns: int) -> Time:
+    """A builtin_interfaces/Time from integer nanoseconds."""
+    ns = int(t_ns)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
@@ -45,17 +45,17 @@ def seconds(t: Time) -> float:
     return t.sec + 1e-9 * t.nanosec
 
 
-def samples_cloud(t0: float, t: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
+def samples_cloud(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
                   force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
-    """Pack a batch of full-rate samples (SI) into a PointCloud2 (see the module docstring)."""
-    n = t.size
+    """Pack a batch of full-rate samples (SI; times in ns) into a PointCloud2."""
+    n = t_ns.size
     data = np.empty((n, 4))
-    data[:, 0] = t - t0
+    data[:, 0] = (t_ns - t_ns[0]) * 1e-9
     data[:, 1] = dte
     data[:, 2] = dte_rate
     data[:, 3] = force
     msg = PointCloud2()
-    msg.header = Header(stamp=stamp(t0), frame_id=frame_id)
+    msg.header = Header(stamp=stamp(t_ns[0]), frame_id=frame_id)
     msg.height = 1
     msg.width = n
     msg.fields = _POINT_FIELDS
@@ -75,30 +75,30 @@ def cloud_samples(msg: PointCloud2) -> dict[str, np.ndarray]:
     return out
 
 
-def wrench(t: float, force_xyz: tuple[float, float, float], moment_x: float,
+def wrench(t_ns: int, force_xyz: tuple[float, float, float], moment_x: float,
            frame_id: str = FRAME_ID) -> WrenchStamped:
     """Mesh force on the pinion (N) and its moment about the pinion axis (N*m)."""
     msg = WrenchStamped()
-    msg.header = Header(stamp=stamp(t), frame_id=frame_id)
+    msg.header = Header(stamp=stamp(t_ns), frame_id=frame_id)
     msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force_xyz)
     msg.wrench.torque.x = float(moment_x)
     return msg
 
 
-def per_sample(t: float, dte: float, dte_rate: float, force: float,
+def per_sample(t_ns: int, dte: float, dte_rate: float, force: float,
                frame_id: str = FRAME_ID) -> Vector3Stamped:
     """One full-rate sample as a stamped vector (x: DTE m, y: DTE rate m/s, z: force N)."""
     msg = Vector3Stamped()
-    msg.header = Header(stamp=stamp(t), frame_id=frame_id)
+    msg.header = Header(stamp=stamp(t_ns), frame_id=frame_id)
     msg.vector.x, msg.vector.y, msg.vector.z = float(dte), float(dte_rate), float(force)
     return msg
 
 
-def joint_state(t: float, positions: tuple[float, float], velocities: tuple[float, float],
+def joint_state(t_ns: int, positions: tuple[float, float], velocities: tuple[float, float],
                 efforts: tuple[float, float]) -> JointState:
     """Pinion and gear as joints: angle (rad), speed (rad/s), torque (N*m)."""
     msg = JointState()
-    msg.header = Header(stamp=stamp(t), frame_id='')
+    msg.header = Header(stamp=stamp(t_ns), frame_id='')
     msg.name = ['pinion', 'gear']
     msg.position = [float(v) for v in positions]
     msg.velocity = [float(v) for v in velocities]

@@ -52,6 +52,19 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                               'of impact_state and A', '1', (1.0, 1e5), True),
     'full_rate.per_sample_topic': (False, 'also publish every sample on dte_full '
                                    '(Vector3Stamped; costs CPU)', '', None, True),
+    'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
+                       'commands to MCAP (also ~/set_recording)', '', None, False),
+    'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,
+                    False),
+    'record.compression': ('zstd', 'chunk compression: zstd, lz4 or none', '', None, False),
+    'record.chunk_size': (1 << 20, 'chunk size before compression', 'bytes', (1024, 1 << 30),
+                          False),
+    'record.split_size': (0, 'start a new file beyond this size (0: never)', 'bytes',
+                          (0, 1 << 40), False),
+    'record.split_duration': (0.0, 'start a new file after this long (0: never)', 's',
+                              (0.0, 1e6), False),
+    'record.per_sample': (True, 'also write every full-rate sample as its own stamped message '
+                          '(dte_full, plottable in Foxglove / PlotJuggler)', '', None, False),
     'preset.name': ('', "'' uses gear.*; paper-light or paper-heavy runs that dimensionless "
                     'case as a physical set with natural frequency preset.omega_n', '', None,
                     True),

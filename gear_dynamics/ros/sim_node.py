@@ -14,6 +14,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import ParameterNotDeclaredException
@@ -24,11 +25,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64, Header, UInt8
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
 from gear_dynamics.params import ParameterError
 from gear_dynamics.realtime import Batch, check_step, VirtualGearPair
+from gear_dynamics.recording import COMPRESSIONS, McapRecorder
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.parameters import (
     config_from,
@@ -38,6 +40,7 @@ from gear_dynamics.ros.parameters import (
     physical_to,
     preset_physical,
 )
+from gear_dynamics.ros.recorder import metadata, NodeRecorder
 
 # Outputs: reliable, keep the last 10 (what `ros2 topic echo` and rosbag2 expect by default).
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -107,6 +110,10 @@ class SimNode(Node):
         self.command_log: list[tuple[int, str, float]] = []
         self.stats = TickStats(interval_wall_start=time.monotonic())
         self._started = False
+        self._t0_ns = 0                  # integer-ns origin of the sample grid
+        self._ns_per_sample = 1e9 / cfg.sample_rate
+        self.recorder: NodeRecorder | None = None
+        self._record_wanted = bool(values['record.enabled'])
 
         self.pub_dte = self.create_publisher(Float64, 'dte', OUTPUT_QOS)
         self.pub_force = self.create_publisher(WrenchStamped, 'mesh_force', OUTPUT_QOS)
@@ -116,10 +123,14 @@ class SimNode(Node):
         self.pub_full = (self.create_publisher(Vector3Stamped, 'dte_full', SAMPLES_QOS)
                          if self._per_sample else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', OUTPUT_QOS)
+        self._command_topics = {}
         for kind in ('torque', 'speed'):
-            self.create_subscription(Float64, f'{kind}_command',
-                                     lambda msg, k=kind: self._on_command(k, msg), COMMAND_QOS)
+            sub = self.create_subscription(Float64, f'{kind}_command',
+                                           lambda msg, k=kind: self._on_command(k, msg),
+                                           COMMAND_QOS)
+            self._command_topics[kind] = sub
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/set_recording', self._on_set_recording)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(self._period, self._tick)
@@ -147,7 +158,82 @@ class SimNode(Node):
         except ParameterError as e:
             self._reject(f'{kind}_command', msg.data, e.allowed)
         else:
-            self.command_log.append((self.sim.sample_index, kind, float(msg.data)))
+            index = self.sim.sample_index
+            self.command_log.append((index, kind, float(msg.data)))
+            if self.recorder is not None:
+                self.recorder.write(f'{kind}_command', msg, self._sample_ns(index),
+                                    self.get_clock().now().nanoseconds)
+
+    # ---------------------------------------------------------------- recording
+
+    def _sample_ns(self, index: int | np.ndarray):
+        """Exact time of sample ``index``, integer ns on the node clock."""
+        return self._t0_ns + np.round(np.asarray(index) * self._ns_per_sample).astype(np.int64)
+
+    def start_recording(self) -> str:
+        """Open a new MCAP file; returns its path ('' and an ERROR diagnostic on failure)."""
+        if self.recorder is not None:
+            return self.recorder.core.path
+        v = self._values()
+        try:
+            core = McapRecorder(v['record.path'], metadata(self.get_fully_qualified_name(),
+                                                           self.sim, int(self._t0_ns)),
+                                compression=v['record.compression'],
+                                chunk_size=v['record.chunk_size'],
+                                split_size=v['record.split_size'],
+                                split_duration=v['record.split_duration'])
+        except ValueError as e:
+            self._record_error = str(e)
+            return ''
+        pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
+                for key, pub in self._recorded_publishers().items()}
+        full = self.resolve_topic_name('dte_full') if v['record.per_sample'] else None
+        self.recorder = NodeRecorder(core, pubs, full)
+        if not core.ok:
+            self.get_logger().error(f'recording failed: {core.error}')
+        else:
+            self.get_logger().info(f'recording to {core.path}')
+        return core.path
+
+    def stop_recording(self) -> None:
+        """Finish the MCAP file (summary and index written)."""
+        if self.recorder is not None:
+            self.recorder.close()
+            self.get_logger().info(f'recording finished: {self.recorder.core.path} '
+                                   f'({self.recorder.core.stats.messages} messages)')
+            self._last_recording_error = self.recorder.core.error
+            self.recorder = None
+
+    def _recorded_publishers(self) -> dict:
+        pubs = {'dte': self.pub_dte, 'mesh_force': self.pub_force,
+                'impact_state': self.pub_impact, 'joint_states': self.pub_joints,
+                'dte_samples': self.pub_samples, 'diagnostics': self.pub_diag,
+                'torque_command': self._command_topics['torque'],
+                'speed_command': self._command_topics['speed']}
+        return pubs
+
+    def _on_set_recording(self, request: SetBool.Request,
+                          response: SetBool.Response) -> SetBool.Response:
+        if request.data:
+            self._record_wanted = True
+            path = self.start_recording() if self._started else ''
+            ok = bool(path) and self.recorder is not None and self.recorder.core.ok
+            response.success = ok or not self._started
+            response.message = path if ok else (
+                'starts with the clock' if not self._started else
+                f'recording failed: {self.recorder.core.error if self.recorder else ""}')
+        else:
+            self._record_wanted = False
+            path = self.recorder.core.path if self.recorder else ''
+            self.stop_recording()
+            response.success = True
+            response.message = f'stopped: {path}' if path else 'was not recording'
+        return response
+
+    def destroy_node(self) -> None:
+        """Finish the recording, then destroy the node."""
+        self.stop_recording()
+        super().destroy_node()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.sim.reset()
@@ -167,6 +253,9 @@ class SimNode(Node):
             if abs(cfg_torque) > cfg.torque_limit:
                 raise ParameterError('operating_point.torque', cfg_torque,
                                      f'|torque| <= limits.torque_max = {cfg.torque_limit:g}')
+            if values['record.compression'] not in COMPRESSIONS:
+                raise ParameterError('record.compression', values['record.compression'],
+                                     'one of ' + ', '.join(COMPRESSIONS))
             speed = values['operating_point.speed']
             if not cfg.speed_min <= speed <= cfg.speed_max:
                 raise ParameterError('operating_point.speed', speed,
@@ -209,25 +298,34 @@ class SimNode(Node):
             self.sim.command_torque(values['operating_point.torque'])
         if 'operating_point.speed' in names:
             self.sim.command_speed(values['operating_point.speed'])
+        if 'record.enabled' in names:
+            self._record_wanted = bool(values['record.enabled'])
+            if not self._record_wanted:
+                self.stop_recording()
+            elif self._started:
+                self.start_recording()
 
     # ---------------------------------------------------------------- the real-time loop
 
     def _tick(self) -> None:
         wall = time.perf_counter()
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now_ns = self.get_clock().now().nanoseconds
+        now = now_ns * 1e-9
         st = self.stats
         if not self._started:
-            self.sim.restart_clock(now)
+            self._anchor(now_ns)
             self._started = True
+            if self._record_wanted:
+                self.start_recording()
             return
         if now < self.sim.time - self._period:
             # The clock went back (a bag or simulator restarted): re-anchor the time grid.
             st.clock_jumps += 1
-            self.sim.restart_clock(now)
+            self._anchor(now_ns)
             return
         if now - self.sim.time > self._max_lag:
             st.skips += 1
-            self.sim.skip_to(now)
+            self._t0_ns += int(round(self.sim.skip_to(now) * self._ns_per_sample))
         sim_before = self.sim.time
         batch = self.sim.advance_to(now)
         self._publish(batch)
@@ -248,28 +346,44 @@ class SimNode(Node):
             st.missed_deadlines += 1
             st.interval_missed += 1
 
+    def _anchor(self, now_ns: int) -> None:
+        """Start the sample grid at now_ns (integer ns on the node clock)."""
+        self._t0_ns = now_ns
+        self.sim.restart_clock(now_ns * 1e-9)
+
     def _publish(self, batch: Batch) -> None:
         if batch.t.size == 0:
             return
         sim = self.sim
-        t = float(batch.t[-1])
+        t_ns = self._sample_ns(batch.index)
+        t = int(t_ns[-1])
         force = float(batch.mesh_force[-1])
-        self.pub_dte.publish(Float64(data=float(batch.dte[-1])))
-        self.pub_force.publish(M.wrench(t, sim.force_components(force), sim.mesh_moment(force)))
         regime, _ = sim.window_summary()
-        self.pub_impact.publish(UInt8(data=int(regime)))
         phase = float(batch.mesh_phase[-1])
         z1, z2 = sim.phys.geometry.z1, sim.phys.geometry.z2
         speed = batch.pinion_speed
-        self.pub_joints.publish(M.joint_state(
-            t, (phase / z1, phase / z2), (speed, speed * z1 / z2),
-            (batch.torque, batch.torque * sim.phys.rm2 / sim.phys.rm1)))
-        self.pub_samples.publish(M.samples_cloud(float(batch.t[0]), batch.t, batch.dte,
-                                                 batch.dte_rate, batch.mesh_force))
+        out = (
+            ('dte', self.pub_dte, Float64(data=float(batch.dte[-1])), t),
+            ('mesh_force', self.pub_force,
+             M.wrench(t, sim.force_components(force), sim.mesh_moment(force)), t),
+            ('impact_state', self.pub_impact, UInt8(data=int(regime)), t),
+            ('joint_states', self.pub_joints, M.joint_state(
+                t, (phase / z1, phase / z2), (speed, speed * z1 / z2),
+                (batch.torque, batch.torque * sim.phys.rm2 / sim.phys.rm1)), t),
+            ('dte_samples', self.pub_samples, M.samples_cloud(
+                t_ns, batch.dte, batch.dte_rate, batch.mesh_force), int(t_ns[0])),
+        )
+        rec = self.recorder
+        for key, pub, msg, log_ns in out:
+            pub.publish(msg)
+            if rec is not None:
+                rec.write(key, msg, log_ns)
+        if rec is not None:
+            rec.write_samples(t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
         if self.pub_full is not None:
             for i in range(batch.t.size):
-                self.pub_full.publish(M.per_sample(batch.t[i], batch.dte[i], batch.dte_rate[i],
-                                                   batch.mesh_force[i]))
+                self.pub_full.publish(M.per_sample(int(t_ns[i]), batch.dte[i],
+                                                   batch.dte_rate[i], batch.mesh_force[i]))
 
     # ---------------------------------------------------------------- diagnostics
 
@@ -280,7 +394,11 @@ class SimNode(Node):
         span = max(wall - st.interval_wall_start, 1e-9)
         regime, amplitude = self.sim.window_summary()
         level, msg = 'OK', 'running'
-        if st.interval_resets:
+        rec_error = (self.recorder.core.error if self.recorder is not None
+                     else getattr(self, '_record_error', ''))
+        if rec_error:
+            level, msg = 'ERROR', f'recording: {rec_error}'
+        elif st.interval_resets:
             level, msg = 'ERROR', f'integrator reset: {self.sim.health.last_reset_reason}'
         elif st.interval_missed:
             level, msg = 'WARN', f'{st.interval_missed} missed deadlines'
@@ -310,6 +428,11 @@ class SimNode(Node):
             'torque_nm': self.sim.torque,
             'sample_index': self.sim.sample_index,
         }
+        if self.recorder is not None:
+            values.update(self.recorder.status())
+        else:
+            values['recording'] = 'off'
+            values['recording_error'] = rec_error or 'none'
         st.interval_wall_start = wall
         st.interval_sim = 0.0
         st.interval_ticks = st.interval_resets = st.interval_missed = st.interval_rejected = 0
@@ -317,9 +440,12 @@ class SimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
-        arr.header = Header(stamp=self.get_clock().now().to_msg())
+        now = self.get_clock().now()
+        arr.header = Header(stamp=now.to_msg())
         arr.status = [self.diagnostics()]
         self.pub_diag.publish(arr)
+        if self.recorder is not None:
+            self.recorder.write('diagnostics', arr, now.nanoseconds)
 
 
 def _raise_shutdown(signum: int, frame: object) -> None:

@@ -1,0 +1,59 @@
+#!/usr/bin/env python3
+"""MCAP writer throughput (target: >= 50 000 messages per second), measured in one run.
+
+Writes the node's per-sample channel (Vector3Stamped, encoded in batches with numpy, as sim_node
+does) and, apart, single small messages one call each, with zstd, lz4 and no compression.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from gear_dynamics.recording import ChannelSpec, McapRecorder, vector3_stamped_cdr  # noqa: E402
+
+
+def run(compression: str, n: int = 400_000, batch: int = 200) -> tuple[float, float, int]:
+    with tempfile.TemporaryDirectory() as d:
+        rec = McapRecorder(d, {'bench': 'true'}, compression=compression)
+        h = rec.channel(ChannelSpec('/dte_full', 'geometry_msgs/msg/Vector3Stamped'))
+        t_ns = 1_797_000_000_000_000_000 + 50_000 * np.arange(n, dtype=np.int64)
+        x = np.sin(np.arange(n) * 1e-3) * 4e-5
+        t = time.perf_counter()
+        for i in range(0, n, batch):
+            sl = slice(i, i + batch)
+            rec.write_many(h, t_ns[sl], vector3_stamped_cdr(t_ns[sl], x[sl], x[sl], x[sl],
+                                                            'gear_mesh'))
+        rec.close()
+        batched = n / (time.perf_counter() - t)
+        size = os.path.getsize(rec.path)
+        rec = McapRecorder(d, {'bench': 'true'}, compression=compression)
+        h = rec.channel(ChannelSpec('/dte', 'std_msgs/msg/Float64'))
+        payload = bytes(12)
+        m = n // 4
+        t = time.perf_counter()
+        for i in range(m):
+            rec.write(h, int(t_ns[i]), payload)
+        rec.close()
+        single = m / (time.perf_counter() - t)
+        assert not rec.error
+        return batched, single, size
+
+
+def main() -> None:
+    print('# MCAP writer throughput (messages per second, one core)')
+    for comp in ('zstd', 'lz4', 'none'):
+        batched, single, size = run(comp)
+        print(f'{comp:>5}: batches of 200 Vector3Stamped {batched:,.0f} msg/s '
+              f'({size / 400_000:.1f} B/msg on disk); single Float64 calls {single:,.0f} msg/s '
+              f'(target >= 50,000)')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,361 @@
+"""Recording format: MCAP files as rosbag2's MCAP storage writes them (no rclpy needed).
+
+* ``ros2`` profile; one schema per message type, encoding ``ros2msg``, whose text is the type's
+  ``.msg`` definition followed by every dependency (``MSG: pkg/Type`` blocks), read from the
+  installed interface definitions (``<prefix>/share/<pkg>/msg/<Type>.msg``), never hand-copied;
+* channels with ``cdr`` message encoding and ``offered_qos_profiles`` metadata;
+* zstd / lz4 / uncompressed chunks with CRCs, closed at least once per ``flush_interval`` (1 s),
+  so a killed process loses at most about that much;
+* a metadata record ``gear_dynamics`` that makes the file explain itself (package version, every
+  model parameter in SI and dimensionless form, rates, the time origin);
+* splitting by size or duration, files named by their start time.
+
+Payloads arrive as CDR bytes: the ROS layer serializes with rclpy, and :func:`vector3_stamped_cdr`
+encodes the per-sample channel for a whole batch at once with numpy. Write errors (an unwritable
+directory, a full disk) never propagate: the recorder stops, keeps the reason in ``error`` and the
+owner reports it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+import datetime
+import json
+import os
+import re
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics import __version__
+
+COMPRESSIONS = ('zstd', 'lz4', 'none')
+PRIMITIVES = frozenset('bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 '
+                       'int64 uint64 string wstring'.split())
+METADATA_NAME = 'gear_dynamics'
+_SEPARATOR = '=' * 80 + '\n'
+
+
+class DefinitionNotFound(LookupError):
+    """No installed interface definition for a message type."""
+
+
+def interface_dirs() -> list[str]:
+    """Where installed interface definitions may be: every ament prefix, then this Python's."""
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    prefixes.append(sys.prefix)
+    return [os.path.join(p, 'share') for p in prefixes]
+
+
+def _msg_path(pkg: str, name: str) -> str:
+    for share in interface_dirs():
+        path = os.path.join(share, pkg, 'msg', f'{name}.msg')
+        if os.path.isfile(path):
+            return path
+    raise DefinitionNotFound(f'{pkg}/msg/{name}: no {name}.msg under ' +
+                             ', '.join(interface_dirs()))
+
+
+def _field_types(text: str, pkg: str) -> list[tuple[str, str]]:
+    """(package, Type) of every non-primitive field of a .msg text, in order."""
+    out = []
+    for line in text.splitlines():
+        line = line.split('#', 1)[0].strip()
+        if not line:
+            continue
+        typ = line.split()[0]   # constants are primitive: they fall out below
+        typ = re.sub(r'\[.*\]$', '', typ)
+        typ = re.sub(r'<=\d+$', '', typ)
+        if typ in PRIMITIVES:
+            continue
+        if '/' in typ:
+            parts = typ.split('/')
+            out.append((parts[0], parts[-1]))
+        else:
+            out.append((pkg, typ))
+    return out
+
+
+def message_definition(type_name: str) -> str:
+    """The full ``ros2msg`` text of a type, dependencies included (as rosbag2 writes it).
+
+    Parameters
+    ----------
+    type_name : str
+        ``pkg/msg/Type`` (or ``pkg/Type``).
+    """
+    parts = type_name.split('/')
+    pkg, name = parts[0], parts[-1]
+    with open(_msg_path(pkg, name)) as f:
+        main = f.read()
+    seen: set[tuple[str, str]] = {(pkg, name)}
+    blocks: list[str] = []
+
+    def visit(text: str, owner: str) -> None:
+        for dep in _field_types(text, owner):
+            if dep in seen:
+                continue
+            seen.add(dep)
+            with open(_msg_path(*dep)) as fh:
+                dep_text = fh.read()
+            blocks.append(f'{_SEPARATOR}MSG: {dep[0]}/{dep[1]}\n{_ended(dep_text)}')
+            visit(dep_text, dep[0])
+
+    visit(main, pkg)
+    return _ended(main) + ''.join(blocks)
+
+
+def _ended(text: str) -> str:
+    return text if text.endswith('\n') else text + '\n'
+
+
+def qos_yaml(reliable: bool = True, depth: int = 10, transient_local: bool = False) -> str:
+    """``offered_qos_profiles`` metadata of a channel, in rosbag2 (Jazzy) YAML form."""
+    inf = '\n    sec: 2147483647\n    nsec: 4294967295'
+    return ('- history: keep_last\n'
+            f'  depth: {depth}\n'
+            f"  reliability: {'reliable' if reliable else 'best_effort'}\n"
+            f"  durability: {'transient_local' if transient_local else 'volatile'}\n"
+            f'  deadline:{inf}\n'
+            f'  lifespan:{inf}\n'
+            '  liveliness: automatic\n'
+            f'  liveliness_lease_duration:{inf}\n'
+            '  avoid_ros_namespace_conventions: false')
+
+
+def vector3_stamped_cdr(stamp_ns: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                        frame_id: str) -> list[bytes]:
+    """CDR payloads of geometry_msgs/Vector3Stamped for a batch, built with numpy.
+
+    Layout (little endian, offsets after the 4-byte encapsulation header): int32 sec, uint32
+    nanosec, uint32 string length (with the NUL), the string, padding to 8, three float64.
+    """
+    frame = frame_id.encode() + b'\0'
+    head = 12 + len(frame)
+    pad = (-head) % 8
+    size = 4 + head + pad + 24
+    n = stamp_ns.size
+    buf = np.zeros((n, size), dtype=np.uint8)
+    buf[:, 1] = 1                                  # CDR_LE encapsulation
+    sec = (stamp_ns // 1_000_000_000).astype('<i4')
+    nsec = (stamp_ns % 1_000_000_000).astype('<u4')
+    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.array([len(frame)], '<u4').tobytes(), np.uint8)
+    buf[:, 16:16 + len(frame)] = np.frombuffer(frame, np.uint8)
+    vec = np.column_stack([x, y, z]).astype('<f8')
+    buf[:, 4 + head + pad:] = vec.view(np.uint8).reshape(n, 24)
+    raw = buf.tobytes()
+    return [raw[i * size:(i + 1) * size] for i in range(n)]
+
+
+@dataclass
+class RecorderStats:
+    """What the recorder has done.
+
+    Attributes
+    ----------
+    messages : int
+        Messages written since start (all files).
+    bytes_written : int
+        Bytes of closed and open files, as last measured.
+    files : list of str
+        Files written, in order.
+    chunks_flushed : int
+        Chunks closed by the flush interval.
+    """
+
+    messages: int = 0
+    bytes_written: int = 0
+    files: list[str] = field(default_factory=list)
+    chunks_flushed: int = 0
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """A channel to record: topic, ``pkg/msg/Type``, offered QoS (rosbag2 YAML)."""
+
+    topic: str
+    type_name: str
+    qos: str = field(default_factory=qos_yaml)
+
+
+class McapRecorder:
+    """Writes MCAP files in a directory, as rosbag2 would, and never raises on I/O errors.
+
+    Parameters
+    ----------
+    directory : str
+        Where the files go (created if missing); each is named by its start time (UTC).
+    metadata : dict
+        The ``gear_dynamics`` metadata record (values are converted to strings / JSON).
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression.
+    chunk_size : int
+        Chunk size before compression, bytes.
+    split_size : int
+        Start a new file beyond this many bytes (0: never).
+    split_duration : float
+        Start a new file after this many seconds of log time (0: never).
+    flush_interval : float
+        Close the open chunk at least this often, s (wall clock).
+    prefix : str
+        File name prefix.
+    clock : callable
+        Wall clock for the flush interval (seconds).
+    """
+
+    def __init__(self, directory: str, metadata: dict[str, Any] | None = None, *,
+                 compression: str = 'zstd', chunk_size: int = 1 << 20, split_size: int = 0,
+                 split_duration: float = 0.0, flush_interval: float = 1.0,
+                 prefix: str = 'gear_dynamics', clock: Callable[[], float] = time.monotonic):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'record.compression = {compression!r} is not allowed: one of '
+                             + ', '.join(COMPRESSIONS))
+        self.directory = directory
+        self.metadata = {k: v if isinstance(v, str) else json.dumps(v)
+                         for k, v in (metadata or {}).items()}
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.split_size = int(split_size)
+        self.split_duration = float(split_duration)
+        self.flush_interval = float(flush_interval)
+        self.prefix = prefix
+        self.clock = clock
+        self.stats = RecorderStats()
+        self.error = ''
+        self._writer = None
+        self._file = None
+        self._specs: list[ChannelSpec] = []
+        self._ids: list[int] = []
+        self._schemas: dict[str, int] = {}
+        self._file_start_ns: int | None = None
+        self._last_flush = clock()
+        self._split_index = 0
+        self._open()
+
+    @property
+    def ok(self) -> bool:
+        """True while recording works (no I/O error so far)."""
+        return not self.error and self._writer is not None
+
+    @property
+    def path(self) -> str:
+        """The file being written ('' if none)."""
+        return self.stats.files[-1] if self.stats.files else ''
+
+    def _fail(self, what: str, e: BaseException) -> None:
+        reason = getattr(e, 'strerror', None) or str(e)
+        self.error = f'{what}: {reason} ({getattr(e, "filename", None) or self.path})'
+        try:
+            if self._file is not None:
+                self._file.close()
+        except OSError:
+            pass
+        self._writer = None
+        self._file = None
+
+    def _open(self) -> None:
+        try:
+            from mcap.writer import CompressionType, Writer
+        except ImportError as e:
+            self._fail('recording needs the mcap package (pip install mcap)', e)
+            return
+        try:
+            os.makedirs(self.directory, exist_ok=True)
+            stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%d_%H%M%S_%f')
+            name = f'{self.prefix}_{stamp}_{self._split_index}.mcap'
+            path = os.path.join(self.directory, name)
+            self._file = open(path, 'wb')
+            comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                    'none': CompressionType.NONE}[self.compression]
+            self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp)
+            import mcap
+            self._writer.start(profile='ros2', library=f'gear_dynamics {__version__}; mcap '
+                               f'{getattr(mcap, "__version__", "?")}')
+            self.stats.files.append(path)
+            self._schemas = {}
+            self._ids = [self._register(spec) for spec in self._specs]
+            self._writer.add_metadata(METADATA_NAME, {**self.metadata, 'split_index':
+                                                      str(self._split_index)})
+            self._file.flush()
+        except (OSError, ValueError) as e:
+            self._fail('cannot open a recording', e)
+
+    def _register(self, spec: ChannelSpec) -> int:
+        if spec.type_name not in self._schemas:
+            text = message_definition(spec.type_name)
+            self._schemas[spec.type_name] = self._writer.register_schema(
+                name=spec.type_name, encoding='ros2msg', data=text.encode())
+        return self._writer.register_channel(
+            topic=spec.topic, message_encoding='cdr', schema_id=self._schemas[spec.type_name],
+            metadata={'offered_qos_profiles': spec.qos})
+
+    def channel(self, spec: ChannelSpec) -> int:
+        """Add a channel; returns the handle to write with (stable across split files)."""
+        self._specs.append(spec)
+        if self._writer is not None:
+            try:
+                self._ids.append(self._register(spec))
+            except (OSError, DefinitionNotFound) as e:
+                self._fail('cannot register a channel', e)
+        return len(self._specs) - 1
+
+    def write(self, handle: int, log_time_ns: int, data: bytes,
+              publish_time_ns: int | None = None) -> None:
+        """Write one message (log time: when it happened; ns since the epoch)."""
+        self.write_many(handle, (log_time_ns,), (data,), publish_time_ns)
+
+    def write_many(self, handle: int, log_times_ns: Iterable[int], payloads: Sequence[bytes],
+                   publish_time_ns: int | None = None) -> None:
+        """Write a batch of messages on one channel."""
+        if self._writer is None:
+            return
+        try:
+            add = self._writer.add_message
+            cid = self._ids[handle]
+            n = 0
+            for t, data in zip(log_times_ns, payloads):
+                t = int(t)
+                if self._file_start_ns is None:
+                    self._file_start_ns = t
+                add(cid, t, data, t if publish_time_ns is None else int(publish_time_ns))
+                n += 1
+            self.stats.messages += n
+            self._maybe_flush_or_split(int(t) if n else None)
+        except (OSError, ValueError) as e:
+            self._fail('recording stopped', e)
+
+    def _maybe_flush_or_split(self, last_ns: int | None) -> None:
+        now = self.clock()
+        if now - self._last_flush >= self.flush_interval:
+            self._writer.flush()   # closes the chunk: readable up to here after a crash
+            self._last_flush = now
+            self.stats.chunks_flushed += 1
+        # Bytes on disk (closed chunks) decide a size split; log time a duration split.
+        self.stats.bytes_written = self._file.tell()
+        if (self.split_size and self.stats.bytes_written >= self.split_size) or (
+                self.split_duration and last_ns is not None and self._file_start_ns
+                is not None and last_ns - self._file_start_ns >= self.split_duration * 1e9):
+            self._close_file()
+            self._split_index += 1
+            self._file_start_ns = None
+            self._open()
+
+    def _close_file(self) -> None:
+        if self._writer is None:
+            return
+        try:
+            self._writer.finish()
+            self._file.close()
+        except (OSError, ValueError) as e:
+            self._fail('cannot finish the recording', e)
+        self._writer = None
+        self._file = None
+
+    def close(self) -> None:
+        """Finish the file: summary and index written."""
+        self._close_file()

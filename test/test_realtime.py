@@ -1,0 +1,153 @@
+"""The ROS-free real-time core: time grid, commands, ramps, phase continuity, health."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gear_dynamics import _kernels as K
+from gear_dynamics.params import ParameterError, PhysicalParams
+from gear_dynamics.realtime import check_step, RealtimeConfig, VirtualGearPair
+
+PHYS = PhysicalParams()
+RAMPING = RealtimeConfig(speed_slew=5000.0)
+
+
+def run(chunks, cfg=RAMPING, commands=()):
+    """Advance to sample 4000 in the given chunk sizes, applying commands at sample indices."""
+    v = VirtualGearPair(PHYS, 392.7, cfg)
+    pending = dict(commands)
+    out, k = [], 0
+    for c in chunks:
+        k += c
+        for at in sorted(i for i in pending if i <= k):
+            out.append(v.advance_to_index(at))
+            kind, value = pending.pop(at)
+            (v.command_torque if kind == 'torque' else v.command_speed)(value)
+        out.append(v.advance_to_index(k))
+    return v, np.concatenate([b.dte for b in out]), np.concatenate([b.index for b in out])
+
+
+def test_results_do_not_depend_on_how_the_run_is_cut_into_calls():
+    cmds = [(500, ('speed', 480.0)), (1700, ('torque', 150.0)), (2600, ('speed', 400.0))]
+    _, a, ia = run([4000], commands=cmds)
+    _, b, ib = run([7, 193, 1, 999, 800, 2000], commands=cmds)
+    assert ia.tolist() == list(range(1, 4001)) and ib.tolist() == ia.tolist()
+    np.testing.assert_array_equal(a, b)
+
+
+def test_speed_ramp_is_slew_limited_lands_exactly_and_keeps_the_phase_continuous():
+    cfg = RealtimeConfig(speed_slew=4000.0)       # rad/s^2
+    v = VirtualGearPair(PHYS, 392.7, cfg)
+    v.advance_to_index(10)
+    v.command_speed(472.7)                        # +80 rad/s: 20 ms at 4000 rad/s^2
+    phases, speeds = [], []
+    for k in range(11, 700):
+        b = v.advance_to_index(k)
+        phases.append(b.mesh_phase[-1])
+        speeds.append(v.pinion_speed)
+    speeds = np.array(speeds)
+    dv = np.diff(speeds) * cfg.sample_rate
+    assert dv.max() <= 4000.0 * (1 + 1e-9)           # never faster than the slew limit
+    # Lands exactly on the commanded mesh frequency (rad/s only to rounding of the conversion).
+    assert v.state.omega_h == v.scaling.omega_h(472.7)
+    assert speeds[-1] == pytest.approx(472.7, rel=1e-12)
+    ramp_samples = np.count_nonzero(np.diff(speeds) > 0)
+    assert ramp_samples == pytest.approx(0.02 * cfg.sample_rate, abs=1)
+    # Phase: its increments follow the speed smoothly, with no jump anywhere.
+    dphi = np.diff(phases)
+    expected = PHYS.geometry.z1 * 0.5 * (speeds[1:] + speeds[:-1]) / cfg.sample_rate
+    np.testing.assert_allclose(dphi, expected, rtol=1e-9)
+
+
+def test_step_commands_apply_at_the_next_sample_and_limits_reject():
+    v = VirtualGearPair(PHYS, 392.7)
+    v.advance_to_index(100)
+    v.command_torque(-200.0)
+    assert v.torque == pytest.approx(PHYS.T1m)      # not before the next boundary
+    b = v.advance_to_index(101)
+    assert b.torque == -200.0 and v.torque == -200.0
+    for bad in (math.nan, math.inf, -math.inf, 1e9, '5', None):
+        with pytest.raises(ParameterError) as e:
+            v.command_torque(bad)
+        assert 'torque_command' in str(e.value)
+    with pytest.raises(ParameterError, match='speed_command'):
+        v.command_speed(0.0)
+    assert v.torque_target == -200.0
+
+
+def test_torque_slew_ramps_per_sample():
+    v = VirtualGearPair(PHYS, 392.7, RealtimeConfig(torque_slew=20000.0))  # N*m/s
+    v.command_torque(PHYS.T1m + 100.0)
+    torques = [v.advance_to_index(k).torque for k in range(1, 120)]
+    steps = np.diff([PHYS.T1m] + torques)
+    assert steps.max() == pytest.approx(1.0)        # 20000 N*m/s / 20000 samples/s
+    assert torques[-1] == PHYS.T1m + 100.0
+
+
+def test_catch_up_is_bounded_and_skip_moves_the_grid():
+    v = VirtualGearPair(PHYS, 392.7, RealtimeConfig(max_catch_up=0.05))
+    b = v.advance_to(10.0)                          # 10 s behind: only 50 ms integrated
+    assert b.t.size == 1000 and b.lag == pytest.approx(9.95)
+    skipped = v.skip_to(10.0)
+    assert skipped == 199000 and v.time == pytest.approx(10.0)
+    assert v.advance_to(10.01).t.size == 200
+
+
+def test_unstable_step_is_refused_with_the_reason():
+    stiff = PHYS.replace(K_1x=1e13)
+    with pytest.raises(ParameterError, match='h\\*w_max'):
+        check_step(stiff, RealtimeConfig())
+    assert check_step(stiff, RealtimeConfig(substeps=64)) < 2.0
+
+
+def test_runaway_state_is_reset_and_never_returned():
+    v = VirtualGearPair(PHYS, 392.7)
+    v.advance_to_index(100)
+    v.state.y[K.C_TAU] = np.inf
+    b = v.advance_to_index(200)
+    assert b.reset and v.health.resets == 1 and 'non-finite' in v.health.last_reset_reason
+    assert np.all(np.isfinite(b.dte))
+    assert v.state.is_finite()
+
+
+def test_snapshot_restore_continues_exactly():
+    a = VirtualGearPair(PHYS, 392.7, RealtimeConfig(speed_slew=3000.0))
+    a.advance_to_index(300)
+    a.command_speed(450.0)
+    a.advance_to_index(310)                         # in the middle of a ramp
+    snap = a.snapshot()
+    b = VirtualGearPair(PHYS, 100.0, RealtimeConfig(speed_slew=3000.0))
+    b.restore(snap)
+    np.testing.assert_array_equal(a.advance_to_index(900).dte, b.advance_to_index(900).dte)
+
+
+def test_core_runs_without_rclpy(tmp_path):
+    """Everything outside gear_dynamics.ros imports and runs with rclpy unavailable."""
+    code = (
+        'import sys; sys.modules["rclpy"] = None\n'
+        'import gear_dynamics.params, gear_dynamics.model, gear_dynamics.engine\n'
+        'import gear_dynamics.analysis, gear_dynamics.sweep, gear_dynamics.realtime\n'
+        'import gear_dynamics.recording, gear_dynamics.offline, gear_dynamics.plots\n'
+        'from gear_dynamics.cli import main\n'
+        'assert main(["simulate", "--omega-h", "1.0", "--periods", "5",'
+        ' "--transient-periods", "5"]) == 0\n'
+        'from gear_dynamics.realtime import VirtualGearPair\n'
+        'from gear_dynamics.params import PhysicalParams\n'
+        'VirtualGearPair(PhysicalParams(), 400.0).advance_to(0.01)\n'
+        'try:\n    import gear_dynamics.ros.sim_node\n'
+        'except ImportError:\n    print("ros-free")\n')
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                       cwd=str(tmp_path), env={'PYTHONPATH': str(__import__('pathlib').Path(
+                           __file__).resolve().parents[1]), 'PATH': '/usr/bin:/bin'})
+    assert r.returncode == 0, r.stderr
+    assert 'ros-free' in r.stdout
+
+
+def test_launch_file_compiles():
+    import pathlib
+    import py_compile
+    path = pathlib.Path(__file__).resolve().parents[1] / 'launch' / 'sim_node.launch.py'
+    py_compile.compile(str(path), doraise=True)

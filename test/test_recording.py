@@ -1,0 +1,337 @@
+"""Recording to MCAP inside sim_node, read back with independent readers; offline tools."""
+
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from ros_harness import Harness  # noqa: E402
+
+from gear_dynamics import offline  # noqa: E402
+from gear_dynamics.cli import main as cli  # noqa: E402
+from gear_dynamics.recording import message_definition, vector3_stamped_cdr  # noqa: E402
+
+pytestmark = pytest.mark.ros
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TOPICS = ('/dte', '/mesh_force', '/impact_state', '/joint_states', '/dte_samples', '/dte_full',
+          '/diagnostics', '/torque_command', '/speed_command')
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    """A recorded run with torque and speed steps and a slew-limited ramp."""
+    d = tmp_path_factory.mktemp('rec')
+    h = Harness({'record.enabled': True, 'record.path': str(d), 'limits.speed_slew': 3000.0})
+    h.step(0.1)
+    h.send(h.torque_pub, 180.0)
+    h.step(0.2)
+    h.send(h.speed_pub, 470.0)
+    h.step(0.3)
+    h.send(h.torque_pub, -120.0)
+    h.step(0.5)
+    published = {k: len(v) for k, v in h.got.items()}
+    samples = sum(m.width for m in h.got['samples'])
+    h.close()                    # destroy_node finishes the file
+    files = glob.glob(str(d / '*.mcap'))
+    assert len(files) == 1
+    return files[0], published, samples
+
+
+def test_mcap_reader_with_ros2_support_decodes_everything(recorded):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    path, published, samples = recorded
+    counts, last = {}, {}
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        for _schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert decoded is not None
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            assert message.log_time >= last.get(channel.topic, 0)   # increasing per topic
+            last[channel.topic] = message.log_time
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert set(TOPICS) <= set(counts)
+    for topic, key in (('/dte', 'dte'), ('/mesh_force', 'force'), ('/impact_state', 'impact'),
+                       ('/joint_states', 'joints'), ('/dte_samples', 'samples')):
+        assert counts[topic] == published[key], topic       # what was published, all of it
+    assert counts['/dte_full'] == samples                    # every full-rate sample
+    assert counts['/torque_command'] == 2 and counts['/speed_command'] == 1
+    for ch in summary.channels.values():
+        assert ch.message_encoding == 'cdr'
+        assert 'reliability: reliable' in ch.metadata['offered_qos_profiles']
+    for schema in summary.schemas.values():
+        assert schema.encoding == 'ros2msg'
+        assert schema.data.decode() == message_definition(schema.name)   # installed .msg text
+    wrench = next(s for s in summary.schemas.values() if s.name.endswith('WrenchStamped'))
+    text = wrench.data.decode()
+    assert 'MSG: std_msgs/Header' in text and 'MSG: geometry_msgs/Vector3' in text
+    assert 'MSG: builtin_interfaces/Time' in text
+    assert all(c.uncompressed_size > 0 for c in summary.chunk_indexes)
+    g = meta['gear_dynamics']
+    assert g['version'] == '0.1.0'
+    assert json.loads(g['params_si'])['khm1'] == 2e8
+    assert json.loads(g['params_dimensionless'])['k_hm1'] == pytest.approx(1.0)
+
+
+def test_chunk_crcs_are_written_and_valid(recorded):
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+    path = recorded[0]
+    with open(path, 'rb') as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True, validate_crcs=True).records
+                  if isinstance(r, Chunk)]
+    assert chunks and all(c.uncompressed_crc != 0 for c in chunks)
+    assert {c.compression for c in chunks} == {'zstd'}
+
+
+def test_rosbags_reads_every_message(recorded):
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    path, published, samples = recorded
+    counts = {}
+    with AnyReader([Path(path)]) as reader:
+        for conn, _t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == '/dte_full':
+                assert np.isfinite(msg.vector.x)
+    assert counts['/dte'] == published['dte'] and counts['/dte_full'] == samples
+    assert set(TOPICS) <= set(counts)
+
+
+def test_resimulate_reproduces_the_run_exactly(recorded, capsys):
+    assert cli(['resimulate', recorded[0], '--json']) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r['commands_replayed'] == 3
+    assert r['samples_compared'] == r['samples_recorded'] == recorded[2]
+    assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
+
+
+def test_analyze_and_export(recorded, tmp_path, capsys):
+    png = tmp_path / 'a.png'
+    assert cli(['analyze', recorded[0], '--json', '--plot', str(png)]) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert a['complete'] and a['samples'] == recorded[2]
+    assert a['topics']['/dte']['rate_hz'] == pytest.approx(100.0, rel=0.02)
+    assert a['topics']['/dte_full']['rate_hz'] == pytest.approx(20000.0, rel=0.001)
+    assert {w['regime'] for w in a['windows']} >= {'none', 'double'}
+    first = a['spectrum']['orders'][0]
+    assert first['order'] == 1 and first['hz'] == pytest.approx(a['spectrum']['mesh_hz'],
+                                                                rel=0.01)
+    assert png.stat().st_size > 20000
+    assert cli(['export', recorded[0], '--out', str(tmp_path / 'csv')]) == 0
+    files = capsys.readouterr().out.split()
+    assert any(f.endswith('dte_samples.csv') for f in files)
+    rows = open(tmp_path / 'csv' / 'dte_samples.csv').read().splitlines()
+    assert rows[0] == 't_ns,dte_m,dte_rate_m_s,mesh_force_n' and len(rows) == 1 + recorded[2]
+
+
+def test_damaged_files_give_partial_results_or_one_line(recorded, tmp_path, capsys):
+    data = open(recorded[0], 'rb').read()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:len(data) // 2])
+    assert cli(['analyze', str(cut), '--json']) == 0
+    out = capsys.readouterr()
+    a = json.loads(out.out)
+    assert not a['complete'] and 0 < a['samples'] < recorded[2]
+    assert 'warning' in out.err and len(out.err.strip().splitlines()) == 1
+    empty = tmp_path / 'empty.mcap'
+    empty.write_bytes(b'')
+    for cmd in (['analyze', str(empty)], ['resimulate', str(empty)],
+                ['export', str(empty), '--out', str(tmp_path / 'x')]):
+        assert cli(cmd) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and 'empty file' in err[0]
+
+
+def test_vector3_stamped_cdr_matches_rclpy_serialization():
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    t = np.array([1797000000123450000, 5, 10**18 + 7], dtype=np.int64)
+    x, y, z = np.array([1e-5, -2.0, 3.0]), np.array([0.5, 0.0, -1e300]), np.array([7.0, 8, 9])
+    ours = vector3_stamped_cdr(t, x, y, z, 'gear_mesh')
+    for i, raw in enumerate(ours):
+        m = deserialize_message(raw, Vector3Stamped)
+        assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t[i]
+        assert (m.vector.x, m.vector.y, m.vector.z) == (x[i], y[i], z[i])
+        ref = serialize_message(m)
+        assert len(ref) == len(raw)
+        pad = slice(4 + 12 + len('gear_mesh') + 1, 4 + 12 + len('gear_mesh') + 1 + 6)
+        assert ref[:pad.start] == raw[:pad.start] and ref[pad.stop:] == raw[pad.stop:]
+
+
+@pytest.mark.parametrize('compression', ['lz4', 'none'])
+def test_other_compressions_and_splitting(tmp_path, compression):
+    h = Harness({'record.enabled': True, 'record.path': str(tmp_path),
+                 'record.compression': compression, 'record.split_size': 200_000})
+    try:
+        h.step(2.5)
+    finally:
+        h.close()
+    files = sorted(glob.glob(str(tmp_path / '*.mcap')))
+    assert len(files) >= 2
+    total = 0
+    for f in files:
+        rec = offline.read(f)
+        assert rec.summary and not rec.damage
+        total += rec.samples()['dte'].size
+    assert total >= 2.4 * 20000
+
+
+def test_set_recording_service_and_unwritable_directory(tmp_path):
+    from std_srvs.srv import SetBool
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('not a directory')
+    h = Harness({'record.path': str(blocker / 'sub')})
+    try:
+        cli_ = h.probe.create_client(SetBool, '/sim_node/set_recording')
+        h.step(0.05)
+        res = h.call(cli_, SetBool.Request(data=True))
+        assert not res.success and 'recording failed' in res.message
+        n = len(h.got['samples'])
+        h.step(1.0)
+        assert len(h.got['samples']) > n                        # the simulation goes on
+        status = h.got['diag'][-1].status[0]
+        assert status.level == b'\x02' and 'recording' in status.message
+        assert 'Not a directory' in status.message
+        # A writable directory through the parameter, then stop through the service.
+        res = h.set_parameters({'record.path': str(tmp_path / 'ok')})
+        assert res[0].successful
+        h.call(cli_, SetBool.Request(data=False))
+        res = h.call(cli_, SetBool.Request(data=True))
+        assert res.success and res.message.endswith('.mcap')
+        h.step(0.3)
+        res = h.call(cli_, SetBool.Request(data=False))
+        assert res.success and 'stopped' in res.message
+        files = glob.glob(str(tmp_path / 'ok' / '*.mcap'))
+        assert len(files) == 1 and offline.read(files[0]).summary
+    finally:
+        h.close()
+
+
+def test_sigkill_loses_at_most_about_a_second(tmp_path):
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='151')
+    proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.sim_node', '--ros-args',
+                             '-p', 'record.enabled:=true', '-p', f'record.path:={tmp_path}'],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not glob.glob(str(tmp_path / '*.mcap')):
+            time.sleep(0.1)
+        time.sleep(4.0)
+        killed_at = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    path = glob.glob(str(tmp_path / '*.mcap'))[0]
+    rec = offline.read(path)
+    assert not rec.summary and 'not finished' in rec.damage or 'stopped' in rec.damage
+    s = rec.samples()
+    assert s['dte'].size > 2 * 20000                           # seconds of data survived
+    lost = (killed_at - int(s['t_ns'][-1])) * 1e-9
+    print(f'\nSIGKILL: last readable sample {lost:.3f} s before the kill')
+    assert lost < 1.3
+    assert np.all(np.diff(s['t_ns']) == 50_000)                # no gap in what survived
+
+
+def _start_recording_node(tmp_path, domain, *extra):
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+    proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.sim_node', '--ros-args',
+                             '-p', 'record.enabled:=true', '-p', f'record.path:={tmp_path}',
+                             *extra], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not glob.glob(str(tmp_path / '*.mcap')):
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.1)
+    return proc
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_sigint_and_sigterm_finish_the_file(tmp_path, sig):
+    proc = _start_recording_node(tmp_path, 152 + int(sig == signal.SIGTERM))
+    time.sleep(2.0)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    rec = offline.read(glob.glob(str(tmp_path / '*.mcap'))[0])
+    assert rec.summary and not rec.damage                      # summary and index written
+    assert rec.samples()['dte'].size > 20000
+
+
+def test_replay_republishes_with_the_recorded_timing(recorded):
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+    path, published, _ = recorded
+    domain = 154
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('replay_probe', context=ctx)
+    got = []
+    node.create_subscription(Float64, '/dte', lambda m: got.append(time.monotonic()), 1000)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+    try:
+        # Give discovery a head start with a slow rate, so no message is missed.
+        proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics', 'replay', path,
+                                 '--rate', '0.5'], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        end = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        out, err = proc.communicate(timeout=10)
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.01)
+        assert proc.returncode == 0, err
+        assert 'messages republished' in out
+        # Discovery may cost the first few; the rest arrive, 10 ms apart at 100 Hz / 0.5.
+        assert len(got) >= published['dte'] - 15
+        gaps = np.diff(got)
+        assert np.median(gaps) == pytest.approx(0.02, abs=0.006)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_full_disk_stops_recording_keeps_simulating_and_keeps_what_was_written(tmp_path):
+    mnt = tmp_path / 'tiny'
+    mnt.mkdir()
+    r = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=300k', 'tmpfs', str(mnt)],
+                       capture_output=True)
+    if r.returncode != 0:
+        pytest.skip('cannot mount a small tmpfs here')
+    try:
+        h = Harness({'record.enabled': True, 'record.path': str(mnt),
+                     'record.chunk_size': 32768})
+        try:
+            h.step(6.0)                      # ~35 B/sample: far more than 300 kB
+            n = len(h.got['samples'])
+            h.step(0.5)
+            assert len(h.got['samples']) > n
+            status = h.got['diag'][-1].status[0]
+            assert status.level == b'\x02' and 'No space left' in status.message
+            err = h.node.recorder.core.error
+        finally:
+            h.close()
+        assert 'No space left on device' in err
+        files = glob.glob(str(mnt / '*.mcap'))
+        rec = offline.read(files[0])
+        assert rec.samples()['dte'].size > 1000                # what was written is readable
+        assert np.all(np.diff(rec.samples()['t_ns']) == 50_000)
+    finally:
+        subprocess.run(['umount', str(mnt)], capture_output=True)
