@@ -48,6 +48,8 @@ def classify_regime(lambda_min: float, lambda_max: float, b: float,
     """
     if f_1m < 0:
         lambda_min, lambda_max = -lambda_max, -lambda_min
+    if not lambda_min == lambda_min:      # NaN: an unbounded response hits both flanks
+        return Regime.DOUBLE
     if lambda_min > b:
         return Regime.NONE
     if lambda_min >= -b:
@@ -97,6 +99,10 @@ class SteadyState:
         Flank switches (contact losses and re-contacts) in the window.
     period : int
         Period-n of the motion from the Poincare samples (0: aperiodic or longer than 16).
+    lyapunov : float or None
+        Largest Lyapunov exponent per unit tau, if estimated.
+    diverged : bool
+        The response grew without bound (|lambda| > 1e6 b or non-finite); A is inf.
     """
 
     omega_h: float
@@ -108,6 +114,8 @@ class SteadyState:
     poincare: np.ndarray = field(repr=False)
     switches: int = 0
     period: int = 0
+    lyapunov: float | None = None
+    diverged: bool = False
 
     def to_dict(self, with_poincare: bool = False) -> dict[str, Any]:
         """JSON-friendly dict (regime as its label)."""

@@ -11,12 +11,14 @@ from collections.abc import Sequence
 import csv
 import json
 import math
+import os
 import sys
 from typing import Any
 
 import numpy as np
 
 from gear_dynamics import __version__
+from gear_dynamics.analysis import Regime
 from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, METHODS, simulate
 from gear_dynamics.model import STATE_NAMES
 from gear_dynamics.params import (
@@ -77,6 +79,13 @@ def _sweep_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--out', metavar='FILE.csv', help='write the rows as CSV')
     p.add_argument('--plot', metavar='FILE.png', help='write a plot')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    _scheduler_arg(p)
+
+
+def _scheduler_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--scheduler', metavar='ADDRESS',
+                   help='submit the work to a Dask (dask.distributed) scheduler, e.g. '
+                   'tcp://10.0.0.5:8786, instead of the local cores')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,7 +100,30 @@ def build_parser() -> argparse.ArgumentParser:
                      help='dimensionless mesh frequency')
     sim.add_argument('--out', metavar='TRACE.csv', help='write the window as CSV')
     _sweep_args(sub.add_parser('sweep', help='A and regime against omega_h (Figures 2, 3)'))
-    _sweep_args(sub.add_parser('bifurcation', help='Poincare samples against omega_h (Figure 4)'))
+    bif = sub.add_parser('bifurcation', help='Poincare samples against omega_h (Figure 4)')
+    _sweep_args(bif)
+    bif.add_argument('--lyapunov', action='store_true',
+                     help='estimate the largest Lyapunov exponent per point (marks chaos)')
+    rep = sub.add_parser('reproduce', help="the paper's Figures 2-7, data and comparison")
+    rep.add_argument('--figure', default='all', choices=['2', '3', '4', '5', '6', '7', 'all'])
+    rep.add_argument('--out', default='docs/figures', metavar='DIR')
+    rep.add_argument('--transient-periods', type=int, default=300, metavar='N')
+    rep.add_argument('--periods', type=int, default=100, metavar='M')
+    rep.add_argument('--workers', type=int, default=None)
+    rep.add_argument('--no-progress', action='store_true')
+    _scheduler_arg(rep)
+    mp = sub.add_parser('map', help='regime over a stiffness key x omega_h, as an image')
+    mp.add_argument('--preset', default='paper-light', choices=sorted(PRESETS))
+    mp.add_argument('--key', default='k_hm1', help='the second axis (default k_hm1)')
+    mp.add_argument('--values', default='0.5:2.0:0.05', metavar='START:STOP:STEP')
+    mp.add_argument('--omega-h', default='0.5:1.5:0.01', metavar='START:STOP:STEP')
+    mp.add_argument('--transient-periods', type=int, default=300, metavar='N')
+    mp.add_argument('--periods', type=int, default=100, metavar='M')
+    mp.add_argument('--out', metavar='MAP.npz', help='the arrays (regime, A, period)')
+    mp.add_argument('--plot', metavar='MAP.png')
+    mp.add_argument('--workers', type=int, default=None)
+    mp.add_argument('--no-progress', action='store_true')
+    _scheduler_arg(mp)
     an = sub.add_parser('analyze', help='summarise a recording (MCAP)')
     an.add_argument('file', metavar='FILE.mcap')
     an.add_argument('--json', action='store_true', help='print the result as JSON')
@@ -108,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument('file', metavar='FILE.mcap')
     rp.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
     rp.add_argument('--loop', action='store_true', help='start again at the end')
+    rp.add_argument('--delay', type=float, default=0.5, metavar='S',
+                    help='seconds left for discovery before the first message (default 0.5)')
     return parser
 
 
@@ -122,7 +156,22 @@ def _params(args: argparse.Namespace) -> DimensionlessParams:
 
 
 def _settings(args: argparse.Namespace) -> RunSettings:
-    return RunSettings(args.transient_periods, args.periods, args.steps_per_period, args.method)
+    return RunSettings(args.transient_periods, args.periods, args.steps_per_period, args.method,
+                       lyapunov=bool(getattr(args, 'lyapunov', False)))
+
+
+def _executor(args: argparse.Namespace):  # noqa: ANN202 - a dask Client or None
+    if not getattr(args, 'scheduler', None):
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError('--scheduler needs dask.distributed (pip install '
+                         '"dask[distributed]")') from None
+    try:
+        return Client(args.scheduler, timeout=10)
+    except (OSError, TimeoutError) as e:
+        raise UsageError(f'cannot reach the Dask scheduler {args.scheduler}: {e}') from None
 
 
 def _finite(d: dict[str, Any]) -> dict[str, Any]:
@@ -163,13 +212,16 @@ def _run_sweep(args: argparse.Namespace) -> list[SweepPoint]:
     omegas = parse_range(args.omega_h)
     n = len(omegas) * (2 if args.direction == 'both' else 1)
     bar, update = _progress(n, not args.no_progress)
+    client = _executor(args)
     try:
         return sweep(params, omegas, direction=args.direction,
                      continuation=not args.independent, settings=_settings(args),
-                     workers=args.workers, progress=update)
+                     workers=args.workers, executor=client, progress=update)
     finally:
         if bar is not None:
             bar.close()
+        if client is not None:
+            client.close()
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -282,14 +334,66 @@ def cmd_replay(args: argparse.Namespace) -> int:
         from gear_dynamics.ros.replay import replay
     except ImportError as e:
         raise UsageError(f'replay needs rclpy: {e}') from None
-    sent = replay(args.file, rate=args.rate, loop=args.loop)
+    sent = replay(args.file, rate=args.rate, loop=args.loop, delay=args.delay)
     print(f'{sent} messages republished')
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``reproduce``: the paper's figures as PNG + CSV + JSON, and the comparison table."""
+    from gear_dynamics import reproduce as R
+    numbers = sorted(R.FIGURES) if args.figure == 'all' else [int(args.figure)]
+    settings = RunSettings(args.transient_periods, args.periods)
+    total = sum(len(R.FIGURES[n].values) * 2 * len(R.OMEGAS) for n in numbers)
+    bar, update = _progress(total, not args.no_progress)
+    client = _executor(args)
+    results = []
+    try:
+        for n in numbers:
+            results.append(R.run_figure(n, args.out, settings, workers=args.workers,
+                                        executor=client, progress=update))
+    finally:
+        if bar is not None:
+            bar.close()
+        if client is not None:
+            client.close()
+    with open(os.path.join(args.out, 'statements.json'), 'w') as f:
+        json.dump(R.nan_to_none(results), f, indent=1)
+    table = R.comparison_table(results)
+    with open(os.path.join(args.out, 'comparison.md'), 'w') as f:
+        f.write(table + '\n')
+    print(table)
+    return 0
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    """``map``: regime over a stiffness key x omega_h."""
+    from gear_dynamics import reproduce as R
+    values, omegas = parse_range(args.values), parse_range(args.omega_h)
+    with_overrides(preset(args.preset), {args.key: float(values[0])})   # a clear error early
+    bar, update = _progress(values.size * omegas.size, not args.no_progress)
+    client = _executor(args)
+    try:
+        m = R.regime_map(args.preset, args.key, values, omegas,
+                         RunSettings(args.transient_periods, args.periods),
+                         workers=args.workers, executor=client, progress=update)
+    finally:
+        if bar is not None:
+            bar.close()
+        if client is not None:
+            client.close()
+    if args.out:
+        np.savez(args.out, **m)
+    if args.plot:
+        R.plot_map(m, args.key, args.plot, f'{args.preset}: regime over {args.key} x omega_h')
+    counts = {r.label: int((m['regime'] == int(r)).sum()) for r in Regime}
+    print(json.dumps({'points': int(m['regime'].size), 'regimes': counts}))
     return 0
 
 
 COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
             'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
-            'replay': cmd_replay}
+            'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

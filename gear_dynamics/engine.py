@@ -215,16 +215,41 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
     engine = Engine(params)
     h = 2.0 * math.pi / (omega_h * steps_per_period)
     engine.advance(state, h, transient_periods * steps_per_period)
+    if not _bounded(state):
+        return _diverged(params, omega_h, state, periods)
     stats = new_stats()
     n = periods * steps_per_period
     stride = 1 if record else steps_per_period
     rows = engine.advance(state, h, n, stride=stride, stats=stats)
+    if not _bounded(state):
+        return _diverged(params, omega_h, state, periods)
     poincare = rows[steps_per_period - 1::steps_per_period, 2 + LAMBDA] if record else \
         rows[:, 2 + LAMBDA]
     summary = summarize(omega_h, params, stats[K.S_MIN], stats[K.S_MAX],
                         stats[K.S_SUM] / stats[K.S_COUNT], poincare, int(stats[K.S_SWITCHES]))
     trace = np.column_stack([rows[:, 0], rows[:, 2:2 + 7]]) if record else None
     return SimulationResult(summary, trace, state)
+
+
+#: |lambda| (in half backlashes) beyond which a steady state counts as unbounded.
+DIVERGENCE_LIMIT = 1e6
+
+
+def _bounded(state: EngineState) -> bool:
+    return state.is_finite() and abs(state.y[LAMBDA]) < DIVERGENCE_LIMIT
+
+
+def _diverged(params: DimensionlessParams, omega_h: float, state: EngineState,
+              periods: int) -> SimulationResult:
+    """Summarise a run whose response grew without bound (e.g. a parametric instability).
+
+    A is inf, the extremes are NaN, and a continuation goes on from the equilibrium.
+    """
+    nan = float('nan')
+    s = summarize(omega_h, params, nan, nan, nan, np.full(periods, nan))
+    s.A = float('inf')
+    s.diverged = True
+    return SimulationResult(s, None, EngineState.at_rest(params, omega_h, tau=state.tau))
 
 
 def simulate_reference(params: DimensionlessParams, omega_h: float, *,

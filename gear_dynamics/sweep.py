@@ -41,12 +41,15 @@ class RunSettings:
         Fixed steps per mesh period.
     method : str
         ``fixed`` or ``reference``.
+    lyapunov : bool
+        Also estimate the largest Lyapunov exponent at every point (about 2.5x the cost).
     """
 
     transient_periods: int = 300
     periods: int = 100
     steps_per_period: int = DEFAULT_STEPS_PER_PERIOD
     method: str = 'fixed'
+    lyapunov: bool = False
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,10 @@ def run_chain(chain: Chain, progress: Callable[[int], None] | None = None) -> li
                      method=s.method, steps_per_period=s.steps_per_period,
                      state=state if chain.continuation else None)
         state = r.final
+        if s.lyapunov:
+            from gear_dynamics.chaos import largest_lyapunov
+            r.summary.lyapunov = largest_lyapunov(chain.params, w, r.final,
+                                                  steps_per_period=s.steps_per_period)
         out.append(r.summary)
         if progress is not None:
             progress(1)
@@ -180,7 +187,7 @@ class SweepPoint:
         return {'omega_h': s.omega_h, 'A': s.A, 'regime': s.regime.label,
                 'lambda_min': s.lambda_min, 'lambda_max': s.lambda_max,
                 'lambda_mean': s.lambda_mean, 'period': s.period, 'switches': s.switches,
-                'direction': self.direction}
+                'lyapunov': s.lyapunov, 'direction': self.direction}
 
 
 def sweep_chains(params: DimensionlessParams, omegas: Sequence[float], *,

@@ -286,9 +286,9 @@ def test_replay_republishes_with_the_recorded_timing(recorded):
     ex.add_node(node)
     env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
     try:
-        # Give discovery a head start with a slow rate, so no message is missed.
+        # A generous discovery delay: on a loaded machine matching can take seconds.
         proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics', 'replay', path,
-                                 '--rate', '0.5'], env=env, stdout=subprocess.PIPE,
+                                 '--rate', '0.5', '--delay', '3'], env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         end = time.monotonic() + 60
         while proc.poll() is None and time.monotonic() < end:
@@ -298,8 +298,8 @@ def test_replay_republishes_with_the_recorded_timing(recorded):
             ex.spin_once(timeout_sec=0.01)
         assert proc.returncode == 0, err
         assert 'messages republished' in out
-        # Discovery may cost the first few; the rest arrive, 10 ms apart at 100 Hz / 0.5.
-        assert len(got) >= published['dte'] - 15
+        # Every message arrives, 20 ms apart (100 Hz recorded, replayed at half speed).
+        assert len(got) >= published['dte'] - 2
         gaps = np.diff(got)
         assert np.median(gaps) == pytest.approx(0.02, abs=0.006)
     finally:

@@ -21,9 +21,13 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
-def replay(path: str, rate: float = 1.0, loop: bool = False,
+def replay(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
            progress: Callable[[int], None] | None = None, args: list[str] | None = None) -> int:
-    """Republish every message of ``path`` at ``rate`` times real time; returns messages sent."""
+    """Republish every message of ``path`` at ``rate`` times real time; returns messages sent.
+
+    All publishers are created first and ``delay`` seconds are left for discovery (as
+    ``ros2 bag play --delay``): messages published before a subscriber matched would be lost.
+    """
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
@@ -32,6 +36,15 @@ def replay(path: str, rate: float = 1.0, loop: bool = False,
     sent = 0
     try:
         pubs: dict[int, object] = {}
+        with open(path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+        if summary is not None:
+            for channel in summary.channels.values():
+                schema = summary.schemas[channel.schema_id]
+                pubs[channel.id] = node.create_publisher(
+                    message_class(schema.name), channel.topic,
+                    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        time.sleep(delay)
         while True:
             with open(path, 'rb') as f:
                 reader = make_reader(f)

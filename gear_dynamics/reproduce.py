@@ -1,0 +1,289 @@
+"""The paper's Figures 2-7 from the presets, and what the paper states about each of them.
+
+A figure is four (sweeps) or two (bifurcation diagrams) panels; every panel is one continuation
+chain up and one down, and all chains of a figure run in parallel (local cores or Dask).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+import json
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.analysis import Regime
+from gear_dynamics.chaos import CHAOS_THRESHOLD
+from gear_dynamics.params import preset
+from gear_dynamics.sweep import Chain, run_chains, RunSettings, SweepPoint
+
+OMEGAS = tuple(float(w) for w in np.round(np.linspace(0.5, 1.5, 201), 6))
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of the paper.
+
+    Parameters
+    ----------
+    number : int
+        Figure number.
+    preset : str
+        ``paper-light`` or ``paper-heavy``.
+    key : str
+        The swept stiffness key (``k_hm1`` or ``k_hm2``).
+    values : tuple of float
+        Its value per panel.
+    kind : str
+        ``sweep`` (A against omega_h) or ``bifurcation``.
+    """
+
+    number: int
+    preset: str
+    key: str
+    values: tuple[float, ...]
+    kind: str
+
+    @property
+    def title(self) -> str:
+        """Caption as in the paper."""
+        load = 'lightly' if 'light' in self.preset else 'heavily'
+        if self.kind == 'bifurcation':
+            return f'Figure {self.number}: bifurcation diagram, {load} loaded case'
+        side = 'coast' if self.key == 'k_hm2' else 'drive'
+        return f'Figure {self.number}: effect of mean mesh stiffness of {side} side, {load} loaded'
+
+
+FIGURES = {
+    2: Figure(2, 'paper-light', 'k_hm2', (0.5, 1.0, 1.5, 2.0), 'sweep'),
+    3: Figure(3, 'paper-light', 'k_hm1', (0.5, 1.0, 1.5, 2.0), 'sweep'),
+    4: Figure(4, 'paper-light', 'k_hm1', (1.0, 2.0), 'bifurcation'),
+    5: Figure(5, 'paper-heavy', 'k_hm2', (0.5, 1.0, 1.5, 2.0), 'sweep'),
+    6: Figure(6, 'paper-heavy', 'k_hm1', (0.5, 1.0, 1.5, 2.0), 'sweep'),
+    7: Figure(7, 'paper-heavy', 'k_hm1', (1.0, 2.0), 'bifurcation'),
+}
+
+# What the text of the paper states, figure by figure (section 3).
+PAPER = {
+    2: {0.5: {'max_A_at': 0.9}, 1.0: {'none': [(0.96, 1.06)], 'max_A': 8.5, 'max_A_at': 0.52}},
+    3: {0.5: {'double': [(0.67, 0.79)], 'jumps': [0.67, 0.79, 0.97, 1.25]},
+        1.5: {'not_double': [(1.03, 1.17), (1.36, 1.5)]}},
+    4: {'chaos': 'chaotic regions increase considerably from k_hm1 = 1 to 2'},
+    5: {0.5: {'none': [(0.74, 1.18)], 'double': [(0.5, 0.61)], 'max_A': 15.9, 'max_A_at': 0.52,
+              'single': [(0.62, 0.73), (1.19, 1.27), (1.32, 1.5)]}, 1.0: {'max_A': 24}},
+    6: {0.5: {'none': [(0.98, 1.33), (0.57, 0.79), (1.44, 1.5)], 'double': [(0.8, 0.91)],
+              'jumps': [0.8, 0.91, 0.97], 'max_A': 32, 'max_A_at': 0.92},
+        1.0: {'none': [(0.74, 1.18), (1.28, 1.31)]},
+        1.5: {'double': [(0.57, 0.76), (1.31, 1.41)]}},
+    7: {'chaos': 'no chaos at k_hm1 = 1; two chaotic areas at k_hm1 = 2'},
+}
+
+
+def figure_chains(fig: Figure, settings: RunSettings) -> list[Chain]:
+    """Up and down continuation chains for every panel of a figure."""
+    chains = []
+    for v in fig.values:
+        params = preset(fig.preset).replace(**{fig.key: v})
+        for direction, order in (('up', OMEGAS), ('down', OMEGAS[::-1])):
+            chains.append(Chain(params, order, settings, True, (v, direction)))
+    return chains
+
+
+def ranges(omegas: np.ndarray, flags: np.ndarray) -> list[tuple[float, float]]:
+    """Contiguous omega_h ranges (first, last point) where ``flags`` holds."""
+    out = []
+    start = None
+    for i, f in enumerate(flags):
+        if f and start is None:
+            start = i
+        if start is not None and (not f or i == len(flags) - 1):
+            last = i if f else i - 1
+            out.append((round(float(omegas[start]), 3), round(float(omegas[last]), 3)))
+            start = None
+    return out
+
+
+def jumps(omegas: np.ndarray, A: np.ndarray, rel: float = 0.3, floor: float = 0.5) -> list[float]:
+    """Mesh frequencies where A jumps between neighbouring points of a sweep."""
+    d = np.abs(np.diff(A))
+    big = (d > floor) & (d > rel * np.maximum(A[1:], A[:-1]))
+    return [round(float(0.5 * (omegas[i] + omegas[i + 1])), 3) for i in np.flatnonzero(big)]
+
+
+def statements(points: list[SweepPoint]) -> dict[str, Any]:
+    """The quantities the paper states, computed from one panel's up sweep."""
+    up = sorted((p.state for p in points if p.direction == 'up'), key=lambda s: s.omega_h)
+    w = np.array([s.omega_h for s in up])
+    A = np.array([s.A for s in up])
+    reg = np.array([int(s.regime) for s in up])
+    finite = np.isfinite(A)
+    i = int(np.argmax(np.where(finite, A, -np.inf)))
+    out = {'diverged': ranges(w, ~finite), 'max_A': round(float(A[i]), 3),
+           'max_A_at': round(float(w[i]), 3),
+           'none': ranges(w, reg == Regime.NONE), 'single': ranges(w, reg == Regime.SINGLE),
+           'double': ranges(w, reg == Regime.DOUBLE), 'jumps': jumps(w, A),
+           'double_points': int((reg == Regime.DOUBLE).sum())}
+    down = {round(p.state.omega_h, 6): p.state.A for p in points if p.direction == 'down'}
+    hyst = [float(s.omega_h) for s in up if round(s.omega_h, 6) in down and
+            abs(down[round(s.omega_h, 6)] - s.A) > 0.1 * max(s.A, down[round(s.omega_h, 6)], 1e-9)]
+    out['hysteresis'] = ranges(np.array(hyst), np.ones(len(hyst), bool)) if hyst else []
+    if up and up[0].lyapunov is not None:
+        lam = np.array([s.lyapunov for s in up], dtype=float)
+        out['chaotic_points'] = int(np.nansum(lam > CHAOS_THRESHOLD))
+        out['chaotic'] = ranges(w, lam > CHAOS_THRESHOLD)
+    return out
+
+
+def run_figure(number: int, out_dir: str, settings: RunSettings | None = None, *,
+               workers: int | None = None, executor: Any = None,
+               progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Compute one figure; write PNG, CSV and JSON into out_dir; return its statements."""
+    fig = FIGURES[number]
+    settings = settings or RunSettings()
+    if fig.kind == 'bifurcation':
+        settings = RunSettings(settings.transient_periods, settings.periods,
+                               settings.steps_per_period, settings.method, lyapunov=True)
+    chains = figure_chains(fig, settings)
+    results = run_chains(chains, workers=workers, executor=executor, progress=progress)
+    panels: dict[float, list[SweepPoint]] = {v: [] for v in fig.values}
+    for chain, res in zip(chains, results):
+        v, direction = chain.tag
+        panels[v].extend(SweepPoint(direction, s) for s in res)
+    os.makedirs(out_dir, exist_ok=True)
+    stem = os.path.join(out_dir, f'figure{number}')
+    _write_data(stem, fig, panels)
+    _plot(stem + '.png', fig, panels)
+    return {'figure': number, 'title': fig.title,
+            'panels': {str(v): statements(pts) for v, pts in panels.items()}}
+
+
+def _write_data(stem: str, fig: Figure, panels: dict[float, list[SweepPoint]]) -> None:
+    import csv
+    with open(stem + '.csv', 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow([fig.key, 'direction', 'omega_h', 'A', 'regime', 'lambda_min', 'lambda_max',
+                    'period', 'lyapunov', 'poincare'])
+        for v, pts in panels.items():
+            for p in pts:
+                s = p.state
+                w.writerow([v, p.direction, s.omega_h, s.A, s.regime.label, s.lambda_min,
+                            s.lambda_max, s.period, '' if s.lyapunov is None else s.lyapunov,
+                            ' '.join(f'{x:.6g}' for x in s.poincare)])
+    with open(stem + '.json', 'w') as f:
+        json.dump({'figure': fig.number, 'preset': fig.preset, 'key': fig.key,
+                   'panels': {str(v): [{**p.row(), 'lyapunov': p.state.lyapunov,
+                                        'poincare': [float(x) for x in p.state.poincare]}
+                                       for p in pts] for v, pts in panels.items()}}, f)
+
+
+def _plot(path: str, fig: Figure, panels: dict[float, list[SweepPoint]]) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    from gear_dynamics.plots import draw_bifurcation, draw_sweep
+    n = len(panels)
+    rows, cols = (2, 2) if n == 4 else (1, 2)
+    f, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 4.3 * rows), squeeze=False)
+    for ax, (v, pts), letter in zip(axes.flat, panels.items(), 'abcd'):
+        label = f'({letter}) {fig.key} = {v:g}'
+        if fig.kind == 'sweep':
+            draw_sweep(ax, pts, label)
+        else:
+            draw_bifurcation(ax, pts, label)
+            chaotic = [p.state.omega_h for p in pts if p.direction == 'up'
+                       and p.state.lyapunov is not None and p.state.lyapunov > CHAOS_THRESHOLD]
+            if chaotic:
+                ax.scatter(chaotic, [ax.get_ylim()[0]] * len(chaotic), marker='|',
+                           color='tab:red', s=40, label='chaotic (Lyapunov > 0)')
+                ax.legend(fontsize=7, loc='upper right')
+    f.suptitle(fig.title)
+    f.tight_layout()
+    f.savefig(path, dpi=110)
+    plt.close(f)
+
+
+def regime_map(preset_name: str, key: str, values: np.ndarray, omegas: np.ndarray,
+               settings: RunSettings | None = None, *, workers: int | None = None,
+               executor: Any = None,
+               progress: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    """Regime and A over ``key`` x omega_h (each row a continuation chain in omega_h)."""
+    settings = settings or RunSettings()
+    chains = [Chain(preset(preset_name).replace(**{key: float(v)}), tuple(map(float, omegas)),
+                    settings, True, float(v)) for v in values]
+    res = run_chains(chains, workers=workers, executor=executor, progress=progress)
+    regime = np.array([[int(s.regime) for s in row] for row in res])
+    A = np.array([[s.A for s in row] for row in res])
+    period = np.array([[s.period for s in row] for row in res])
+    return {'values': np.asarray(values), 'omegas': np.asarray(omegas), 'regime': regime,
+            'A': A, 'period': period}
+
+
+def plot_map(m: dict[str, np.ndarray], key: str, path: str, title: str) -> None:
+    """The regime map as an image, A as contours."""
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib.colors import ListedColormap
+    import matplotlib.pyplot as plt
+    f, ax = plt.subplots(figsize=(8, 5))
+    cmap = ListedColormap(['tab:green', 'tab:blue', 'tab:red'])
+    w, v = m['omegas'], m['values']
+    im = ax.pcolormesh(w, v, m['regime'], cmap=cmap, vmin=-0.5, vmax=2.5, shading='nearest')
+    cb = f.colorbar(im, ax=ax, ticks=[0, 1, 2])
+    cb.ax.set_yticklabels(['no impact', 'single-sided', 'double-sided'])
+    ax.contour(w, v, m['A'], levels=8, colors='k', linewidths=0.4)
+    ax.set_xlabel(r'$\omega_h$')
+    ax.set_ylabel(key)
+    ax.set_title(title)
+    f.tight_layout()
+    f.savefig(path, dpi=120)
+    plt.close(f)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, list):
+        return ', '.join(f'[{a:g}, {b:g}]' if isinstance(a, float | int) else str(a)
+                         for a, b in v) if v and isinstance(v[0], (tuple, list)) else \
+            ', '.join(f'{x:g}' for x in v) if v else '—'
+    if isinstance(v, float):
+        return f'{v:g}'
+    return str(v)
+
+
+def comparison_table(results: list[dict[str, Any]]) -> str:
+    """Markdown table: what the paper states beside what this package computes."""
+    lines = ['| figure | panel | quantity | paper | this package |', '| --- | --- | --- | --- | '
+             '--- |']
+    for r in results:
+        n = r['figure']
+        fig = FIGURES[n]
+        stated = PAPER.get(n, {})
+        for v, st in r['panels'].items():
+            paper = stated.get(float(v), {}) if isinstance(stated, dict) else {}
+            keys = list(paper) or (['chaotic_points'] if 'chaotic_points' in st else
+                                   ['max_A', 'max_A_at'])
+            for k in keys:
+                ours = st.get('single' if k == 'not_double' else k)
+                if k == 'not_double':
+                    ours = [rg for rg in st['none'] + st['single']]
+                lines.append(f'| {n} | {fig.key} = {float(v):g} | {k} | '
+                             f'{_fmt(paper.get(k, "—"))} | {_fmt(ours)} |')
+        if isinstance(stated.get('chaos'), str):
+            lines.append(f"| {n} | all | chaos | {stated['chaos']} | chaotic points per panel: "
+                         + ', '.join(f"{fig.key} = {float(v):g}: {st.get('chaotic_points')}"
+                                     for v, st in r['panels'].items()) + ' |')
+    return '\n'.join(lines)
+
+
+def nan_to_none(x: Any) -> Any:
+    """JSON-friendly: NaN and inf to None, recursively."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [nan_to_none(v) for v in x]
+    return x
