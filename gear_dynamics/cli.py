@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+import contextlib
 import csv
 import json
 import math
@@ -207,21 +208,28 @@ def _progress(total: int, enabled: bool):  # noqa: ANN202
     return bar, bar.update
 
 
-def _run_sweep(args: argparse.Namespace) -> list[SweepPoint]:
-    params = _params(args)
-    omegas = parse_range(args.omega_h)
-    n = len(omegas) * (2 if args.direction == 'both' else 1)
-    bar, update = _progress(n, not args.no_progress)
+@contextlib.contextmanager
+def _long_run(args: argparse.Namespace, total: int):  # noqa: ANN202
+    """A progress callback (a bar on a terminal) and the Dask client, if any, for a long run."""
+    bar, update = _progress(total, not args.no_progress)
     client = _executor(args)
     try:
-        return sweep(params, omegas, direction=args.direction,
-                     continuation=not args.independent, settings=_settings(args),
-                     workers=args.workers, executor=client, progress=update)
+        yield update, client
     finally:
         if bar is not None:
             bar.close()
         if client is not None:
             client.close()
+
+
+def _run_sweep(args: argparse.Namespace) -> list[SweepPoint]:
+    params = _params(args)
+    omegas = parse_range(args.omega_h)
+    n = len(omegas) * (2 if args.direction == 'both' else 1)
+    with _long_run(args, n) as (update, client):
+        return sweep(params, omegas, direction=args.direction,
+                     continuation=not args.independent, settings=_settings(args),
+                     workers=args.workers, executor=client, progress=update)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -345,18 +353,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     numbers = sorted(R.FIGURES) if args.figure == 'all' else [int(args.figure)]
     settings = RunSettings(args.transient_periods, args.periods)
     total = sum(len(R.FIGURES[n].values) * 2 * len(R.OMEGAS) for n in numbers)
-    bar, update = _progress(total, not args.no_progress)
-    client = _executor(args)
-    results = []
-    try:
-        for n in numbers:
-            results.append(R.run_figure(n, args.out, settings, workers=args.workers,
-                                        executor=client, progress=update))
-    finally:
-        if bar is not None:
-            bar.close()
-        if client is not None:
-            client.close()
+    with _long_run(args, total) as (update, client):
+        results = [R.run_figure(n, args.out, settings, workers=args.workers, executor=client,
+                                progress=update) for n in numbers]
     with open(os.path.join(args.out, 'statements.json'), 'w') as f:
         json.dump(R.nan_to_none(results), f, indent=1)
     table = R.comparison_table(results)
@@ -371,17 +370,10 @@ def cmd_map(args: argparse.Namespace) -> int:
     from gear_dynamics import reproduce as R
     values, omegas = parse_range(args.values), parse_range(args.omega_h)
     with_overrides(preset(args.preset), {args.key: float(values[0])})   # a clear error early
-    bar, update = _progress(values.size * omegas.size, not args.no_progress)
-    client = _executor(args)
-    try:
+    with _long_run(args, values.size * omegas.size) as (update, client):
         m = R.regime_map(args.preset, args.key, values, omegas,
                          RunSettings(args.transient_periods, args.periods),
                          workers=args.workers, executor=client, progress=update)
-    finally:
-        if bar is not None:
-            bar.close()
-        if client is not None:
-            client.close()
     if args.out:
         np.savez(args.out, **m)
     if args.plot:
