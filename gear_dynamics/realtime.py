@@ -24,7 +24,8 @@ from gear_dynamics.engine import Engine, EngineState
 from gear_dynamics.model import LAMBDA, LAMBDA_DOT, PackedModel
 from gear_dynamics.params import _check_real, DimensionlessParams, ParameterError, PhysicalParams
 
-# RK4's real-axis stability limit is |h w| = 2.785; keep a margin for the damping terms.
+# RK4's stability region reaches |h lambda| = 2.785 on the real axis and 2.83 on the imaginary
+# one; keep a margin.
 STABILITY_LIMIT = 2.0
 
 
@@ -188,33 +189,43 @@ class _Window:
         self.pos = 0
 
 
-def highest_natural_frequency(params: DimensionlessParams) -> float:
-    """Largest undamped natural frequency of the contact-loaded system, in units of omega_n.
+def spectral_radius(params: DimensionlessParams) -> float:
+    """Largest |eigenvalue| of the first-order system (2.9) in contact, per unit tau.
 
-    Computed from the stiffness of (2.9) on the stiffer flank at its peak (mean + sum of harmonic
-    amplitudes); it bounds the fixed step: RK4 is stable for h * w_max < 2.785.
+    Stiffness and damping both count (a heavily damped mode is as fatal to an explicit step as a
+    stiff one); the flank stiffness is taken at its peak (mean + sum of |harmonics|) on the
+    stiffer flank. RK4 is stable for h * rho up to about 2.8 on both axes.
     """
     a1, a2, a3 = params.directions
     c = np.array([a1, -a2, -a3, -a1, a2, a3])
     kb = np.array([params.k_1x, params.k_1y, params.k_1z, params.k_2x, params.k_2y, params.k_2z])
+    zb = np.array([params.zeta_1x, params.zeta_1y, params.zeta_1z, params.zeta_2x,
+                   params.zeta_2y, params.zeta_2z])
     kh = np.array([params.k_1h] * 3 + [params.k_2h] * 3)
+    zh = np.array([params.zeta_1h] * 3 + [params.zeta_2h] * 3)
     g = max(params.k_hm1 + sum(map(abs, params.k_hr1)), params.k_hm2 + sum(map(abs, params.k_hr2)))
     S = np.zeros((7, 7))
+    D = np.zeros((7, 7))
     S[np.arange(6), np.arange(6)] = kb
+    D[np.arange(6), np.arange(6)] = 2 * zb
     S[:6, 6] = -c * kh * g
+    D[:6, 6] = -c * 2 * zh
     S[6, 6] = a3**2 * g
+    D[6, 6] = 2 * a3**2 * params.zeta_h
     S[6, :] -= c @ S[:6, :]
-    return float(np.sqrt(np.abs(np.linalg.eigvals(S)).max()))
+    D[6, :] -= c @ D[:6, :]
+    A = np.block([[np.zeros((7, 7)), np.eye(7)], [-S, -D]])
+    return float(np.abs(np.linalg.eigvals(A)).max())
 
 
 def check_step(phys: PhysicalParams, config: RealtimeConfig) -> float:
     """Return h * w_max of the real-time step; raise ParameterError if RK4 would be unstable."""
     d = phys.to_dimensionless()
-    hw = config.dt * phys.scaling.omega_n * highest_natural_frequency(d)
+    hw = config.dt * phys.scaling.omega_n * spectral_radius(d)
     if hw > STABILITY_LIMIT:
         need = config.sample_rate * config.substeps * hw / STABILITY_LIMIT
         raise ParameterError('substeps', config.substeps,
-                             f'a step small enough for the stiffest mode (h*w_max = {hw:.2f} > '
+                             f'a step small enough for the fastest mode (h*w_max = {hw:.2f} > '
                              f'{STABILITY_LIMIT}: needs sample_rate*substeps >= {need:.0f}/s)')
     return hw
 

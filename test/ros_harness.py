@@ -3,6 +3,7 @@ driven by simulated time published on /clock, so every test is deterministic."""
 
 from __future__ import annotations
 
+import os
 import time
 
 from builtin_interfaces.msg import Time
@@ -21,11 +22,14 @@ from std_srvs.srv import Trigger
 from gear_dynamics.ros.messages import cloud_samples
 from gear_dynamics.ros.sim_node import SimNode
 
+DOMAIN_ID = 201 + os.getpid() % 30
+
 
 class Harness:
     def __init__(self, overrides: dict | None = None, t0: float = 1000.0):
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # A domain of this test process alone: concurrent test runs must not hear each other.
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         params = [Parameter('use_sim_time', value=True)]
         params += [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         self.node = SimNode(context=self.context, parameter_overrides=params)

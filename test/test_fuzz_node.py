@@ -1,0 +1,121 @@
+"""Input fuzzing of sim_node: thousands of command sequences and parameter updates.
+
+Inputs enter through the node's own entry points (the subscription callback the executor calls,
+and set_parameters_atomically, which the SetParameters service calls), with simulated-time ticks
+in between, so thousands of inputs run in seconds. The node must never raise, every published
+value must stay finite, every rejection must be counted, and valid commands must still work.
+"""
+
+import math
+
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.parameter import Parameter  # noqa: E402
+from ros_harness import Harness  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -0.0, 1e-300, -1e-300, 1e308, -1e308,
+                     5e3, -5e3, 1999.9, -1999.9, 2000.0, 2000.0001, 1.0, 0.999, 2000.1]),
+    st.floats(min_value=-3000, max_value=3000))
+commands = st.tuples(st.sampled_from(['torque', 'speed']), values)
+burst = st.lists(commands, min_size=1, max_size=60)      # far above the timer rate
+param_updates = st.lists(st.tuples(
+    st.sampled_from(['gear.khm1', 'gear.khm2', 'gear.K_1x', 'gear.m1', 'gear.ch',
+                     'gear.backlash_half', 'limits.torque_max', 'limits.speed_min',
+                     'limits.speed_max', 'operating_point.torque', 'rates.sample_rate',
+                     'gear.khr1', 'record.compression', 'gear.nonexistent']),
+    st.one_of(values, st.text(max_size=5), st.booleans(), st.integers(-10, 10),
+              st.lists(st.floats(allow_nan=True), max_size=3))), max_size=4)
+
+
+class Counter:
+    tried = 0
+    rejected = 0
+    params_tried = 0
+    params_rejected = 0
+
+
+@pytest.fixture(scope='module')
+def harness():
+    h = Harness()
+    yield h
+    print(f'\nfuzzed sim_node with {Counter.tried} commands ({Counter.rejected} rejected) and '
+          f'{Counter.params_tried} parameter updates ({Counter.params_rejected} refused)')
+    h.close()
+
+
+def _valid(node, kind, v):
+    cfg = node.sim.config
+    if not isinstance(v, float) or not math.isfinite(v):
+        return False
+    if kind == 'torque':
+        return -cfg.torque_limit <= v <= cfg.torque_limit
+    return cfg.speed_min <= v <= cfg.speed_max
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+@given(bursts=st.lists(st.tuples(burst, param_updates), min_size=1, max_size=4))
+def test_the_node_survives_any_input_storm(harness, bursts):
+    h = harness
+    node = h.node
+    for cmds, updates in bursts:
+        for kind, v in cmds:
+            before = node.rejected[f'{kind}_command']
+            expect_ok = _valid(node, kind, v)
+            node._on_command(kind, Float64(data=float(v)))        # never raises
+            Counter.tried += 1
+            rejected = node.rejected[f'{kind}_command'] - before
+            assert rejected == (0 if expect_ok else 1)
+            Counter.rejected += rejected
+        for name, v in updates:
+            before = node.rejected['parameters']
+            try:
+                param = Parameter(name, value=v)
+            except (TypeError, ValueError):
+                continue                                          # not even a ROS value
+            Counter.params_tried += 1
+            try:
+                result = node.set_parameters_atomically([param])
+            except rclpy.exceptions.ParameterNotDeclaredException:
+                result = None
+            refused = result is None or not result.successful
+            assert node.rejected['parameters'] - before == int(refused)
+            Counter.params_rejected += int(refused)
+        n = len(h.got['samples'])
+        h.step(0.01)
+        assert len(h.got['samples']) > n                          # still publishing
+        last = h.got['samples'][-1]
+        data = np.frombuffer(bytes(last.data), '<f8')
+        assert np.all(np.isfinite(data))
+        assert math.isfinite(h.got['dte'][-1].data)
+        f = h.got['force'][-1].wrench
+        assert all(map(math.isfinite, (f.force.x, f.force.y, f.force.z, f.torque.x)))
+        assert all(map(math.isfinite, h.got['joints'][-1].position))
+
+
+def test_after_the_storm_valid_commands_work_and_counts_match(harness):
+    h = harness
+    node = h.node
+    # Put sane limits back (the storm may have moved them), then command a known state.
+    node.set_parameters_atomically([Parameter('limits.torque_max', value=2000.0),
+                                    Parameter('limits.speed_min', value=1.0),
+                                    Parameter('limits.speed_max', value=2000.0)])
+    h.send(h.torque_pub, 150.0)
+    h.send(h.speed_pub, 420.0)
+    h.step(0.2)
+    assert node.sim.torque == 150.0 and node.sim.pinion_speed == pytest.approx(420.0)
+    h.step(1.0)
+    vals = {kv.key: kv.value for kv in h.got['diag'][-1].status[0].values}
+    assert int(vals['rejected_torque_commands']) + int(vals['rejected_speed_commands']) == \
+        Counter.rejected
+    assert int(vals['rejected_parameters']) == Counter.params_rejected
+    assert Counter.tried >= 1000
