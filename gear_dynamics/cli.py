@@ -411,6 +411,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print('gear-dynamics: interrupted', file=sys.stderr)
         return 130
+    except Exception as e:  # noqa: BLE001 - the last guard: one line, never a traceback
+        print(f'gear-dynamics: error: {type(e).__name__}: {e}'.splitlines()[0], file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':  # pragma: no cover

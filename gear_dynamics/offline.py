@@ -135,7 +135,7 @@ def read(path: str, topics: set[str] | None = None) -> Recording:
             if count == 0 and not rec.topics:
                 raise RecordingError(f'{path}: not a readable MCAP file ({what})') from None
             rec.damage = f'reading stopped after {count} messages ({what})'
-        except (EOFError, OSError, ValueError, KeyError, IndexError, AssertionError) as e:
+        except Exception as e:  # noqa: BLE001 - zstd, lz4, struct...: a damaged file, any way
             if count == 0 and not rec.topics:
                 raise RecordingError(f'{path}: not a readable MCAP file '
                                      f'({type(e).__name__}: {e})') from None

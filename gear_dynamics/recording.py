@@ -328,6 +328,8 @@ class McapRecorder:
             self._maybe_flush_or_split(int(t) if n else None)
         except (OSError, ValueError) as e:
             self._fail('recording stopped', e)
+        except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise
+            self._fail('recording stopped', e)
 
     def _maybe_flush_or_split(self, last_ns: int | None) -> None:
         now = self.clock()
@@ -335,6 +337,9 @@ class McapRecorder:
             self._writer.flush()   # closes the chunk: readable up to here after a crash
             self._last_flush = now
             self.stats.chunks_flushed += 1
+            if not os.path.exists(self.path):
+                # Writes into an unlinked file succeed silently: say so instead.
+                raise FileNotFoundError(2, 'the recording file was removed', self.path)
         # Bytes on disk (closed chunks) decide a size split; log time a duration split.
         self.stats.bytes_written = self._file.tell()
         if (self.split_size and self.stats.bytes_written >= self.split_size) or (
