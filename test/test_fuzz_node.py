@@ -63,11 +63,12 @@ def _valid(node, kind, v):
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
-@given(bursts=st.lists(st.tuples(burst, param_updates), min_size=1, max_size=4))
+@given(bursts=st.lists(st.tuples(burst, param_updates, st.booleans()), min_size=1,
+                       max_size=4))
 def test_the_node_survives_any_input_storm(harness, bursts):
     h = harness
     node = h.node
-    for cmds, updates in bursts:
+    for cmds, updates, atomic in bursts:
         for kind, v in cmds:
             before = node.rejected[f'{kind}_command']
             expect_ok = _valid(node, kind, v)
@@ -76,15 +77,18 @@ def test_the_node_survives_any_input_storm(harness, bursts):
             rejected = node.rejected[f'{kind}_command'] - before
             assert rejected == (0 if expect_ok else 1)
             Counter.rejected += rejected
+        params = []
         for name, v in updates:
-            before = node.rejected['parameters']
             try:
-                param = Parameter(name, value=v)
+                params.append(Parameter(name, value=v))
             except (TypeError, ValueError):
                 continue                                          # not even a ROS value
+        # One at a time, or as one (possibly inconsistent) set applied atomically.
+        for group in ([params] if atomic and params else [[p] for p in params]):
+            before = node.rejected['parameters']
             Counter.params_tried += 1
             try:
-                result = node.set_parameters_atomically([param])
+                result = node.set_parameters_atomically(group)
             except rclpy.exceptions.ParameterNotDeclaredException:
                 result = None
             refused = result is None or not result.successful
