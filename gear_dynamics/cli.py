@@ -112,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--periods', type=int, default=100, metavar='M')
     rep.add_argument('--workers', type=int, default=None)
     rep.add_argument('--no-progress', action='store_true')
+    rep.add_argument('--sensitivity', action='store_true',
+                     help='also run every sweep panel over k_ij x zeta_h (sensitivity.md)')
     _scheduler_arg(rep)
     mp = sub.add_parser('map', help='regime over a stiffness key x omega_h, as an image')
     mp.add_argument('--preset', default='paper-light', choices=sorted(PRESETS))
@@ -353,9 +355,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     numbers = sorted(R.FIGURES) if args.figure == 'all' else [int(args.figure)]
     settings = RunSettings(args.transient_periods, args.periods)
     total = sum(len(R.FIGURES[n].values) * 2 * len(R.OMEGAS) for n in numbers)
+    if args.sensitivity:
+        total += 4 * 4 * len(R.SENSITIVITY_K_IJ) * len(R.SENSITIVITY_ZETA_H) * len(R.OMEGAS)
     with _long_run(args, total) as (update, client):
         results = [R.run_figure(n, args.out, settings, workers=args.workers, executor=client,
                                 progress=update) for n in numbers]
+        if args.sensitivity:
+            with open(os.path.join(args.out, 'sensitivity.md'), 'w') as f:
+                f.write(R.sensitivity(settings=settings, workers=args.workers,
+                                      executor=client, progress=update) + '\n')
     with open(os.path.join(args.out, 'statements.json'), 'w') as f:
         json.dump(R.nan_to_none(results), f, indent=1)
     table = R.comparison_table(results)

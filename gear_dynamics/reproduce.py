@@ -243,6 +243,52 @@ def plot_map(m: dict[str, np.ndarray], key: str, path: str, title: str) -> None:
     plt.close(f)
 
 
+SENSITIVITY_K_IJ = (0.5, 1.0, 4.0)
+SENSITIVITY_ZETA_H = (0.025, 0.05)
+
+
+def sensitivity(numbers: tuple[int, ...] = (2, 3, 5, 6), settings: RunSettings | None = None, *,
+                workers: int | None = None, executor: Any = None,
+                progress: Callable[[int], None] | None = None) -> str:
+    """How each stated quantity moves with the two parameters the paper leaves unstated.
+
+    Every sweep panel is run (up sweep) for k_ij in SENSITIVITY_K_IJ and zeta_h in
+    SENSITIVITY_ZETA_H (zeta_ih = zeta_h k_ih: one mesh damper); returns a Markdown table with
+    the paper's value, the presets' value (k_ij = 1, zeta_h = 0.05) and the spread.
+    """
+    settings = settings or RunSettings()
+    chains, keys = [], []
+    for n in numbers:
+        fig = FIGURES[n]
+        for v in fig.values:
+            for k in SENSITIVITY_K_IJ:
+                for z in SENSITIVITY_ZETA_H:
+                    base = preset(fig.preset)
+                    params = base.replace(**{fig.key: v, 'k_ij': k, 'zeta_h': z,
+                                             'zeta_1h': z * base.k_1h, 'zeta_2h': z * base.k_2h})
+                    chains.append(Chain(params, OMEGAS, settings, True, 'up'))
+                    keys.append((n, v, k, z))
+    results = run_chains(chains, workers=workers, executor=executor, progress=progress)
+    table: dict[tuple[int, float], dict[tuple[float, float], dict[str, Any]]] = {}
+    for (n, v, k, z), res in zip(keys, results):
+        table.setdefault((n, v), {})[(k, z)] = statements([SweepPoint('up', s) for s in res])
+    lines = ['| figure | panel | quantity | paper | presets (k_ij 1, zeta_h 0.05) | '
+             'over k_ij x zeta_h |', '| --- | --- | --- | --- | --- | --- |']
+    for (n, v), by in table.items():
+        fig = FIGURES[n]
+        paper = PAPER.get(n, {}).get(v, {}) if isinstance(PAPER.get(n), dict) else {}
+        for q in ('max_A', 'max_A_at', 'none', 'double', 'jumps'):
+            vals = {kz: st.get(q) for kz, st in by.items()}
+            if q in ('max_A', 'max_A_at'):
+                nums = [x for x in vals.values() if isinstance(x, (int, float))]
+                spread = f'{min(nums):g} – {max(nums):g}' if nums else '—'
+            else:
+                spread = '; '.join(f'({k:g}, {z:g}): {_fmt(x)}' for (k, z), x in vals.items())
+            lines.append(f'| {n} | {fig.key} = {v:g} | {q} | {_fmt(paper.get(q, "—"))} | '
+                         f'{_fmt(vals.get((1.0, 0.05)))} | {spread} |')
+    return '\n'.join(lines)
+
+
 def _fmt(v: Any) -> str:
     if isinstance(v, list):
         return ', '.join(f'[{a:g}, {b:g}]' if isinstance(a, float | int) else str(a)
