@@ -221,7 +221,7 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
     n = periods * steps_per_period
     stride = 1 if record else steps_per_period
     rows = engine.advance(state, h, n, stride=stride, stats=stats)
-    if not _bounded(state):
+    if not _bounded(state) or max(-stats[K.S_MIN], stats[K.S_MAX]) > DIVERGENCE_LIMIT:
         return _diverged(params, omega_h, state, periods)
     poincare = rows[steps_per_period - 1::steps_per_period, 2 + LAMBDA] if record else \
         rows[:, 2 + LAMBDA]

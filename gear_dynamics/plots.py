@@ -31,8 +31,13 @@ def draw_sweep(ax, points: Sequence[SweepPoint], title: str = '') -> None:  # no
         pts_sorted = sorted(pts, key=lambda p: p.state.omega_h)
         ax.plot([p.state.omega_h for p in pts_sorted], [p.state.A for p in pts_sorted],
                 '-', color='0.6', lw=0.6, alpha=shade, zorder=1)
+        unbounded = [p.state.omega_h for p in pts if p.state.diverged]
+        if unbounded:
+            ax.scatter(unbounded, [0.0] * len(unbounded), marker='x', color='k', s=22,
+                       alpha=shade, zorder=3, label='unbounded (diverged)'
+                       + (' (down)' if direction == 'down' else ''))
         for regime, style in REGIME_STYLE.items():
-            sel = [p for p in pts if p.state.regime == regime]
+            sel = [p for p in pts if p.state.regime == regime and not p.state.diverged]
             if sel:
                 label = style['label'] + (' (down)' if direction == 'down' else '')
                 ax.scatter([p.state.omega_h for p in sel], [p.state.A for p in sel], s=18,

@@ -53,3 +53,14 @@ def test_detect_period():
     assert detect_period(x) == 3
     assert detect_period(np.full(20, 0.7)) == 1
     assert detect_period(np.random.default_rng(0).normal(size=64)) == 0
+
+
+def test_unbounded_response_is_flagged_not_reported_as_a_number():
+    """Heavy load, k_hm1 = 0.5: a parametric instability near omega_h = 1.01 (Figure 6a)."""
+    from gear_dynamics.params import preset
+    pts = sweep(preset('paper-heavy').replace(k_hm1=0.5), np.round(np.arange(0.95, 1.0151, 0.01),
+                                                                    4), workers=1)
+    last = pts[-1].state
+    assert last.diverged and last.A == float('inf') and last.regime == Regime.DOUBLE
+    assert all(np.isfinite(p.state.A) and not p.state.diverged for p in pts[:-1])
+    assert pts[-2].state.A > 100                   # the steep climb before it diverges
