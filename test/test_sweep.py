@@ -56,9 +56,12 @@ def test_detect_period():
 
 
 def test_unbounded_response_is_flagged_not_reported_as_a_number():
-    """Heavy load, k_hm1 = 0.5: a parametric instability near omega_h = 1.01 (Figure 6a)."""
+    """Heavy load, k_hm1 = 0.5: a parametric instability near omega_h = 1.01 (Figure 6a).
+
+    The unbounded branch is reached by continuation from below (from rest at 0.95 the sweep
+    stays on a bounded branch: both coexist)."""
     from gear_dynamics.params import preset
-    pts = sweep(preset('paper-heavy').replace(k_hm1=0.5), np.round(np.arange(0.95, 1.0151, 0.01),
+    pts = sweep(preset('paper-heavy').replace(k_hm1=0.5), np.round(np.arange(0.85, 1.0151, 0.01),
                                                                     4), workers=1)
     last = pts[-1].state
     assert last.diverged and last.A == float('inf') and last.regime == Regime.DOUBLE
