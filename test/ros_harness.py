@@ -88,6 +88,15 @@ class Harness:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.005)
 
+    def wait_for(self, predicate, timeout: float = 5.0) -> bool:
+        """Spin until predicate() holds (delivery through DDS takes a moment under load)."""
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                return False
+            self.executor.spin_once(timeout_sec=0.005)
+        return True
+
     def send(self, pub, value: float):
         pub.publish(Float64(data=float(value)))
         self.drain()

@@ -95,8 +95,10 @@ def test_the_node_survives_any_input_storm(harness, bursts):
             assert node.rejected['parameters'] - before == int(refused)
             Counter.params_rejected += int(refused)
         n = len(h.got['samples'])
+        index = node.sim.sample_index
         h.step(0.01)
-        assert len(h.got['samples']) > n                          # still publishing
+        assert node.sim.sample_index >= index + 200               # still simulating
+        assert h.wait_for(lambda n=n: len(h.got['samples']) > n)  # and still publishing
         last = h.got['samples'][-1]
         data = np.frombuffer(bytes(last.data), '<f8')
         assert np.all(np.isfinite(data))
