@@ -179,9 +179,6 @@ class _Window:
             self.pos = (self.pos + n) % self.size
         self.count = min(self.size, self.count + n)
 
-    def extremes(self) -> tuple[float, float]:
-        return float(self.lo.min()), float(self.hi.max())
-
     def clear(self) -> None:
         self.lo.fill(np.inf)
         self.hi.fill(-np.inf)

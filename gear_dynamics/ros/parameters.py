@@ -8,7 +8,6 @@ The gear set lives under ``gear.*`` with the field names of
 from __future__ import annotations
 
 from collections.abc import Mapping
-import dataclasses
 import math
 from typing import Any
 
@@ -160,7 +159,3 @@ def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
         speed_min=values['limits.speed_min'], speed_max=values['limits.speed_max'],
         torque_slew=slew['torque_slew'], speed_slew=slew['speed_slew'])
 
-
-def replace_config(cfg: RealtimeConfig, **changes: Any) -> RealtimeConfig:
-    """A validated copy of the real-time settings."""
-    return dataclasses.replace(cfg, **changes)

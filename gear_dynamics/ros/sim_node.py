@@ -201,7 +201,6 @@ class SimNode(Node):
             self.recorder.close()
             self.get_logger().info(f'recording finished: {self.recorder.core.path} '
                                    f'({self.recorder.core.stats.messages} messages)')
-            self._last_recording_error = self.recorder.core.error
             self.recorder = None
 
     def _recorded_publishers(self) -> dict:
@@ -286,8 +285,6 @@ class SimNode(Node):
         self.stats.interval_rejected += 1
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
-        if not self._started and not hasattr(self, 'sim'):
-            return
         values = self._values()
         names = {p.name for p in params}
         self._max_lag = values['limits.max_lag']
