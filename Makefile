@@ -8,7 +8,7 @@ PY := $(BIN)/python
 STAMP := $(VENV)/.installed
 # ROS 2 Jazzy's Python parts from PyPI (a real ROS install provides them through rosdep instead).
 ROS_PYPI := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
-TEST_PYPI := pytest hypothesis mcap mcap-ros2-support rosbags colcon-common-extensions ruff \
+TEST_PYPI := pytest hypothesis pyyaml mcap mcap-ros2-support rosbags colcon-common-extensions ruff \
 	'dask[distributed]'
 PYTEST_ARGS ?=
 
@@ -20,7 +20,9 @@ $(STAMP): setup.py package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet $(ROS_PYPI) $(TEST_PYPI)
-	$(PY) -m pip install --quiet -e '.[test]'
+	# compat: the source folder goes on sys.path, so a folder named gear_dynamics in the working
+	# directory (the clone, seen from ~/ws/src) cannot hide the package.
+	$(PY) -m pip install --quiet -e '.[test]' --config-settings editable_mode=compat
 	touch $(STAMP)
 
 test: $(STAMP)

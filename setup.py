@@ -1,7 +1,34 @@
 from glob import glob
 import os
+import subprocess
+import sys
 
 from setuptools import find_packages, setup
+from setuptools.command.install import install
+
+
+class InstallAndCompileKernels(install):
+    """Install, then compile the numba kernels into the installed package's cache.
+
+    So that the first start of sim_node after `colcon build` (which runs this command) loads the
+    kernels from the cache instead of compiling them (4-7 s) before its first sample. Skipped
+    for staged installs (wheels, --root: the cache would be written where the package is not
+    going to run) and with GEAR_DYNAMICS_NO_PRECOMPILE=1. A failure only costs that first start.
+    """
+
+    def run(self):
+        super().run()
+        if self.root or os.environ.get('GEAR_DYNAMICS_NO_PRECOMPILE'):
+            return
+        lib = os.path.abspath(self.install_lib)
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [lib] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
+        code = ('from gear_dynamics.engine import compile_kernels; k = compile_kernels(); '
+                'print(f"gear_dynamics: numba kernels cached in {k.seconds:.1f} s")')
+        r = subprocess.run([sys.executable, '-c', code], cwd=lib, env=env)
+        if r.returncode:
+            print('gear_dynamics: kernels not precompiled; the first start compiles them',
+                  file=sys.stderr)
 
 package_name = 'gear_dynamics'
 
@@ -23,6 +50,7 @@ setup(
         'numpy>=1.26',
         'scipy>=1.11',
         'numba>=0.59',
+        'PyYAML>=6.0',
         'matplotlib>=3.6',
         'tqdm>=4.64',
         # Recording and offline analysis (pure Python; no rosdep keys: pip on a ROS machine).
@@ -32,7 +60,8 @@ setup(
     extras_require={
         'test': ['pytest>=7', 'hypothesis>=6.80'],
     },
-    zip_safe=True,
+    cmdclass={'install': InstallAndCompileKernels},
+    zip_safe=False,   # numba caches compiled kernels beside the installed sources
     maintainer='gear_dynamics developers',
     maintainer_email='gear-dynamics@example.com',
     description='Real-time virtual sensor and analysis tools for spiral bevel gear dynamics.',
@@ -40,7 +69,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'sim_node = gear_dynamics.ros.sim_node:main',
+            'sim_node = gear_dynamics.ros.run:main',
             'gear-dynamics = gear_dynamics.cli:main',
         ],
     },

@@ -6,7 +6,7 @@
   ros__parameters:
     operating_point:
       # mean pinion torque until the first torque_command (negative loads the coast flank) [N*m]
-      torque: 96.24999999999999
+      torque: 96.25
       # pinion speed until the first speed_command [rad/s]
       speed: 392.7
     rates:
@@ -35,6 +35,26 @@
       max_lag: 1.0
     # mesh periods in the sliding window of impact_state and A [1] (read-only)
     impact_window_periods: 20.0
+    publish:
+      # dte and mesh_force per tick: 'mean' of its full-rate samples (no aliasing of the mesh
+      # frequency) or the 'last' one
+      reduction: mean
+    record:
+      # record every topic, the full-rate samples and the run's events to a rosbag2 bag
+      # directory of MCAP files (also ~/set_recording)
+      enabled: false
+      # directory the bags go in (one bag directory per recording, named by start time)
+      path: recordings
+      # chunk compression: zstd, lz4 or none
+      compression: zstd
+      # chunk size before compression [bytes]
+      chunk_size: 1048576
+      # start a new file beyond this size (0: never) [bytes]
+      split_size: 0
+      # start a new file after this long (0: never) [s]
+      split_duration: 0.0
+      # also write every full-rate sample as its own stamped message (dte_full)
+      per_sample: true
     full_rate:
       # also publish every sample on dte_full (Vector3Stamped; costs CPU) (read-only)
       per_sample_topic: false
@@ -102,8 +122,6 @@
       e_r: [1.75e-05]
       # phases of the static transmission error harmonics [rad]
       phi_e: [0.0]
-      # mean input torque on the pinion (negative: coast flank) [N*m]
-      T1m: 96.24999999999999
       # input torque ripple amplitudes at r * omega_T [N*m]
       T1v: [0.0]
       # torque ripple base frequency [rad/s]

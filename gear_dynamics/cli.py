@@ -36,6 +36,32 @@ class UsageError(Exception):
     """A bad command line, reported in one line."""
 
 
+def _output(path: str | None, kind: str = 'file') -> str | None:
+    """Check an output path before any computation: create its folder, refuse what cannot be.
+
+    A ``--plot`` path must end in a format matplotlib writes. Returns the path.
+    """
+    if not path:
+        return path
+    if kind == 'plot':
+        suffix = os.path.splitext(path)[1].lstrip('.').lower()
+        formats = ('png', 'pdf', 'svg', 'svgz', 'eps', 'ps', 'jpg', 'jpeg', 'tif', 'tiff',
+                   'webp', 'pgf', 'raw', 'rgba')
+        if suffix not in formats:
+            raise UsageError(f'{path}: unknown plot format {suffix!r} (one of '
+                             f"{', '.join(formats)})")
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f'{path}: cannot create its folder: {e.strerror}') from None
+    if os.path.isdir(path) and kind != 'dir':
+        raise UsageError(f'{path}: is a directory')
+    if not os.access(folder, os.W_OK):
+        raise UsageError(f'{path}: the folder {folder} is not writable')
+    return path
+
+
 def _recording_error() -> type:
     try:
         from gear_dynamics.offline import RecordingError
@@ -185,6 +211,7 @@ def _finite(d: dict[str, Any]) -> dict[str, Any]:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``simulate``: one steady state from the default initial condition."""
     params = _params(args)
+    _output(args.out)
     r = simulate(params, args.omega_h, transient_periods=args.transient_periods,
                  periods=args.periods, method=args.method, steps_per_period=args.steps_per_period,
                  record=bool(args.out))
@@ -226,6 +253,8 @@ def _long_run(args: argparse.Namespace, total: int):  # noqa: ANN202
 
 def _run_sweep(args: argparse.Namespace) -> list[SweepPoint]:
     params = _params(args)
+    _output(args.out)
+    _output(args.plot, 'plot')
     omegas = parse_range(args.omega_h)
     n = len(omegas) * (2 if args.direction == 'both' else 1)
     with _long_run(args, n) as (update, client):
@@ -290,8 +319,14 @@ def _read(path: str, topics: set[str] | None = None):  # noqa: ANN202
 def cmd_analyze(args: argparse.Namespace) -> int:
     """``analyze``: durations, counts, rates, A and regime per window, spectrum."""
     from gear_dynamics import offline
+    if not (math.isfinite(args.window) and args.window > 0):
+        raise UsageError(f'--window {args.window:g}: a window length in seconds, > 0')
+    _output(args.plot, 'plot')
     rec = _read(args.file)
     result = offline.analyze(rec, args.window)
+    if rec.summary and not result['windows'] and result['samples']:
+        raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
+                         f"samples ({result['duration_s']:.3g} s)")
     if args.plot:
         offline.plot_analysis(rec, result, args.plot)
     result.pop('_spectrum', None)
@@ -325,8 +360,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_resimulate(args: argparse.Namespace) -> int:
     """``resimulate``: the recorded run again; the largest deviation from what was recorded."""
     from gear_dynamics import offline
-    result = offline.resimulate(_read(args.file, {'dte_samples', 'torque_command',
-                                                  'speed_command'}))
+    result = offline.resimulate(_read(args.file, {'dte_samples', 'events'}))
     if args.json:
         print(json.dumps(result))
     else:
@@ -376,8 +410,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_map(args: argparse.Namespace) -> int:
     """``map``: regime over a stiffness key x omega_h."""
     from gear_dynamics import reproduce as R
-    values, omegas = parse_range(args.values), parse_range(args.omega_h)
+    values, omegas = parse_range(args.values, 'values'), parse_range(args.omega_h)
     with_overrides(preset(args.preset), {args.key: float(values[0])})   # a clear error early
+    _output(args.out)
+    _output(args.plot, 'plot')
     with _long_run(args, values.size * omegas.size) as (update, client):
         m = R.regime_map(args.preset, args.key, values, omegas,
                          RunSettings(args.transient_periods, args.periods),
@@ -410,18 +446,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RecordingErrorTypes as e:
         print(f'gear-dynamics: error: {e}', file=sys.stderr)
         return 1
+    except BrokenPipeError:  # stdout closed early (| head): not an error of ours
+        # Point stdout at devnull so that the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as e:
         print(f'gear-dynamics: error: {e.strerror or e}: {e.filename or ""}', file=sys.stderr)
         return 1
-    except BrokenPipeError:  # stdout closed early (| head): not an error of ours
-        sys.stderr.close()
-        return 0
     except KeyboardInterrupt:
         print('gear-dynamics: interrupted', file=sys.stderr)
         return 130
-    except Exception as e:  # noqa: BLE001 - the last guard: one line, never a traceback
-        print(f'gear-dynamics: error: {type(e).__name__}: {e}'.splitlines()[0], file=sys.stderr)
-        return 1
 
 
 if __name__ == '__main__':  # pragma: no cover

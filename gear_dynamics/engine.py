@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import time
 
 import numpy as np
 
@@ -142,6 +143,41 @@ class Engine:
         n = K.advance(state.y, state.clock, float(alpha), float(h), int(n_steps),
                       max(int(stride), 1), m.p, m.kh1, m.kh2, m.te, m.rip, out[:rows], stats)
         return out[:n]
+
+
+@dataclass(frozen=True)
+class KernelLoad:
+    """How the compiled kernels became ready (see :func:`compile_kernels`).
+
+    Attributes
+    ----------
+    seconds : float
+        Wall time taken, s.
+    from_cache : bool
+        Loaded from numba's on-disk cache (False: compiled now, or the no-JIT switch is on).
+    jit : bool
+        Whether kernels are compiled at all (False under ``GEAR_DYNAMICS_NO_JIT=1``).
+    """
+
+    seconds: float
+    from_cache: bool
+    jit: bool
+
+
+def compile_kernels() -> KernelLoad:
+    """Make every kernel the engine calls ready: compile it, or load it from numba's disk cache.
+
+    A real-time caller runs this before its time grid starts, so that no compilation lands in a
+    timer callback. Idempotent: a second call costs one step.
+    """
+    start = time.perf_counter()
+    params = DimensionlessParams()
+    state = EngineState.at_rest(params, 1.0)
+    Engine(params).advance(state, 0.1, 1, stride=1)
+    stats = getattr(K.advance, 'stats', None)
+    jit = stats is not None
+    from_cache = bool(jit and stats.cache_hits and not stats.cache_misses)
+    return KernelLoad(time.perf_counter() - start, from_cache, jit)
 
 
 @dataclass

@@ -20,6 +20,7 @@ import numpy as np
 from gear_dynamics.analysis import classify_regime
 from gear_dynamics.params import Geometry, PhysicalParams
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
+from gear_dynamics.recording import METADATA_NAME
 
 SAMPLES_TYPE = 'sensor_msgs/msg/PointCloud2'
 
@@ -35,7 +36,7 @@ class Recording:
     Attributes
     ----------
     path : str
-        The file.
+        The file, or the bag directory.
     metadata : dict
         The ``gear_dynamics`` metadata record, JSON values decoded ({} if absent).
     topics : dict
@@ -45,7 +46,9 @@ class Recording:
     damage : str
         '' for a complete file, else why and where reading stopped.
     summary : bool
-        Whether the file has its summary (it was finished cleanly).
+        Whether every file has its summary (it was finished cleanly).
+    files : list of str
+        The MCAP files read, in order.
     """
 
     path: str
@@ -54,6 +57,7 @@ class Recording:
     messages: dict[str, list] = field(default_factory=lambda: defaultdict(list))
     damage: str = ''
     summary: bool = False
+    files: list[str] = field(default_factory=list)
 
     def topic_of(self, suffix: str) -> str | None:
         """The recorded topic whose name ends with ``suffix`` (namespaces vary)."""
@@ -77,17 +81,107 @@ class Recording:
         return {'t_ns': t, 'dte': v[:, 0], 'dte_rate': v[:, 1], 'mesh_force': v[:, 2]}
 
 
-def read(path: str, topics: set[str] | None = None) -> Recording:
-    """Read an MCAP file as far as it goes; decode messages of ``topics`` (suffixes; all if None).
+def bad_input_errors() -> tuple[type[BaseException], ...]:
+    """The errors the mcap, mcap-ros2, CDR and compression layers raise for damaged bytes.
 
-    Raises RecordingError only when not even the header can be read.
+    Anything else (an AttributeError, a TypeError) is a bug and propagates.
     """
+    import struct
+
     from mcap.exceptions import McapError
+    errors: list[type[BaseException]] = [McapError, struct.error, EOFError, ValueError,
+                                         IndexError, NotImplementedError, OverflowError]
+    try:
+        import zstandard
+        errors.append(zstandard.ZstdError)
+    except ImportError:  # pragma: no cover - mcap requires it
+        pass
+    errors.append(RuntimeError)      # lz4.frame reports a corrupt frame as RuntimeError
+    return tuple(errors)
+
+
+def read(path: str, topics: set[str] | None = None) -> Recording:
+    """Read a recording: a bag directory (every ``<bag>_<n>.mcap`` in order) or one MCAP file.
+
+    Decodes messages of ``topics`` (name suffixes; all if None). A damaged file yields what
+    could be read, with ``Recording.damage`` saying where reading stopped. Raises RecordingError
+    only when nothing at all can be read.
+    """
+    if os.path.isdir(path):
+        return read_bag(path, topics)
+    return _read_file(path, topics)
+
+
+def bag_files(directory: str) -> list[str]:
+    """The storage files of a bag directory in split order, as rosbag2's reindexer finds them."""
+    import re
+
+    from gear_dynamics.recording import BAG_FILE_PATTERN
+    found = []
+    for name in os.listdir(directory):
+        m = re.fullmatch(BAG_FILE_PATTERN, name)
+        if m and name.endswith('.mcap'):
+            found.append((int(m.group(1)), name))
+    return [os.path.join(directory, n) for _, n in sorted(found)]
+
+
+def read_bag(directory: str, topics: set[str] | None = None) -> Recording:
+    """Read every file of a bag directory in order, and check its ``metadata.yaml``."""
+    from gear_dynamics.recording import METADATA_FILE
+    files = bag_files(directory)
+    if not files:
+        raise RecordingError(f'{directory}: no <name>_<n>.mcap files in this directory')
+    rec = Recording(directory)
+    rec.summary = True
+    notes = []
+    for path in files:
+        try:
+            part = _read_file(path, topics)
+        except RecordingError as e:
+            notes.append(str(e))
+            rec.summary = False
+            continue
+        if not rec.metadata:
+            rec.metadata = part.metadata
+        rec.topics.update(part.topics)
+        for topic, msgs in part.messages.items():
+            rec.messages[topic].extend(msgs)
+        rec.summary = rec.summary and part.summary
+        if part.damage:
+            notes.append(f'{os.path.basename(path)}: {part.damage}')
+    listed = _listed_files(os.path.join(directory, METADATA_FILE))
+    names = [os.path.basename(f) for f in files]
+    if listed is None:
+        notes.append(f'no readable {METADATA_FILE} (the recording did not finish): '
+                     f'`ros2 bag reindex {directory}` would write one from {len(names)} '
+                     f'file(s)')
+    elif listed != names:
+        notes.append(f'{METADATA_FILE} lists {len(listed)} file(s), the directory holds '
+                     f'{len(names)}: `ros2 bag reindex {directory}` would rebuild it')
+    rec.files = files
+    rec.damage = '; '.join(notes)
+    return rec
+
+
+def _listed_files(path: str) -> list[str] | None:
+    import yaml
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+        return [str(p) for p in doc['rosbag2_bagfile_information']['relative_file_paths']]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+
+
+def _read_file(path: str, topics: set[str] | None = None) -> Recording:
+    """Read one MCAP file as far as it goes."""
     from mcap.records import Channel, Footer, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
     from mcap_ros2.decoder import DecoderFactory
 
+    bad_input = bad_input_errors()
     rec = Recording(path)
+    rec.files = [path]
     try:
         f = open(path, 'rb')
     except OSError as e:
@@ -111,35 +205,32 @@ def read(path: str, topics: set[str] | None = None) -> Recording:
                     rec.topics[record.topic] = schema.name if schema else '?'
                     wanted[record.id] = topics is None or any(
                         record.topic.endswith(s) for s in topics)
-                elif isinstance(record, Metadata) and record.name == 'gear_dynamics':
+                elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     rec.metadata = {k: _json(v) for k, v in record.metadata.items()}
                 elif isinstance(record, Message):
                     count += 1
                     ch = channels.get(record.channel_id)
                     if ch is None or not wanted.get(ch.id):
                         continue
-                    dec = decoders.get(ch.id)
-                    if dec is None:
-                        dec = decoders[ch.id] = factory.decoder_for(
-                            ch.message_encoding, schemas.get(ch.schema_id))
                     try:
+                        dec = decoders.get(ch.id)
+                        if dec is None:
+                            dec = decoders[ch.id] = factory.decoder_for(
+                                ch.message_encoding, schemas.get(ch.schema_id))
+                        if dec is None:
+                            raise ValueError(f'no decoder for {ch.message_encoding!r}')
                         msg = dec(record.data)
-                    except Exception as e:  # noqa: BLE001 - a corrupt payload, keep going
+                    except bad_input as e:          # a corrupt schema or payload: keep going
                         rec.damage = rec.damage or f'undecodable message on {ch.topic}: {e}'
                         continue
                     rec.messages[ch.topic].append((record.log_time, record.publish_time, msg))
                 elif isinstance(record, Footer):
                     rec.summary = True
-        except McapError as e:
+        except bad_input as e:
             what = f'{type(e).__name__}{": " + str(e) if str(e) else ""}'
             if count == 0 and not rec.topics:
                 raise RecordingError(f'{path}: not a readable MCAP file ({what})') from None
             rec.damage = f'reading stopped after {count} messages ({what})'
-        except Exception as e:  # noqa: BLE001 - zstd, lz4, struct...: a damaged file, any way
-            if count == 0 and not rec.topics:
-                raise RecordingError(f'{path}: not a readable MCAP file '
-                                     f'({type(e).__name__}: {e})') from None
-            rec.damage = f'reading stopped after {count} messages ({type(e).__name__}: {e})'
     if not rec.summary and not rec.damage:
         rec.damage = 'no summary: the file was not finished (crash or still being written)'
     return rec
@@ -195,15 +286,15 @@ def analyze(rec: Recording, window_s: float = 0.1) -> dict[str, Any]:
     windows = []
     if s['dte'].size:
         t = s['t_ns']
-        edges = np.arange(t[0], t[-1] + 1, int(window_s * 1e9))
-        for a, c in zip(edges[:-1], edges[1:]):
-            sel = (t >= a) & (t < c)
-            if sel.sum() < 4:
-                continue
-            lam = s['dte'][sel]
+        # Windows of whole samples in recorded order (a clock that jumped back cannot fold them).
+        step_ns = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        per = int(round(window_s * 1e9 / step_ns)) if step_ns > 0 else 0
+        for i0 in range(0, t.size - per + 1, per) if per >= 4 else ():
+            a, c = int(t[i0]), int(t[i0 + per - 1])
+            lam = s['dte'][i0:i0 + per]
             tq = _at(torque_t, torque, (a + c) // 2, default=1.0)
             windows.append({
-                't_s': (a - t[0]) * 1e-9, 'A_m': float(lam.max() - lam.min()),
+                't_s': i0 * step_ns * 1e-9, 'A_m': float(lam.max() - lam.min()),
                 'regime': classify_regime(float(lam.min()), float(lam.max()), b, tq).label,
                 'speed_rad_s': _at(speed_t, speed, (a + c) // 2),
                 'torque_nm': tq})
@@ -370,65 +461,80 @@ def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
     return PhysicalParams(**kw, geometry=geo)
 
 
-def resimulate(rec: Recording) -> dict[str, Any]:
-    """Run the model again from the recorded parameters, start state and commands.
+def recorded_inputs(rec: Recording) -> list[tuple[int, str, Any]]:
+    """The run's inputs and grid events from the ``events`` channel, in the order they happened.
 
-    Returns the largest deviation from the recorded full-rate DTE and mesh force (m, N) and the
-    sample count compared. With the fixed-step integrator the deviation is exactly 0.
+    (sample_index, kind, value): commands carry their value (N*m, rad/s), skips and clock jumps
+    the new grid origin t0_ns; see :meth:`VirtualGearPair.replay`.
+    """
+    topic = rec.topic_of('events')
+    out = []
+    for _, _, msg in rec.messages.get(topic, []) if topic else []:
+        ev = _json(msg.data)
+        if not isinstance(ev, dict) or 'kind' not in ev or 'sample_index' not in ev:
+            raise RecordingError(f'{rec.path}: an event that is not an event: {msg.data!r}')
+        kind = str(ev['kind'])
+        value = ev.get('t0_ns') if kind in ('skip', 'origin') else ev.get('value')
+        out.append((int(ev['sample_index']), kind, value))
+    return out
+
+
+def resimulate(rec: Recording) -> dict[str, Any]:
+    """Run the model again from the recorded parameters, start state and events.
+
+    The events channel holds every command, reset, skip and clock jump with the sample it took
+    effect at, so the replay follows the run whatever happened to it. Returns the largest
+    deviation from the recorded full-rate DTE and mesh force (m, N) and the sample count
+    compared: with the fixed-step integrator it is exactly 0.
     """
     meta = rec.metadata
     if 'snapshot' not in meta:
         raise RecordingError(f'{rec.path}: no gear_dynamics metadata (not recorded by sim_node)')
+    if rec.topic_of('events') is None:
+        raise RecordingError(f'{rec.path}: no events channel (recorded by an older sim_node)')
     phys = physical_from_metadata(meta)
     cfg = config_from_metadata(meta)
     snap = meta['snapshot']
-    v = VirtualGearPair(phys, float(snap['speed_target']), cfg, t0=float(snap['t0']))
+    v = VirtualGearPair(phys, float(snap['speed_target']),
+                        torque=float(snap['torque_target']), config=cfg)
     v.restore(snap)
-    t0_ns = int(meta['t0_ns'])
-    ns_per_sample = 1e9 / cfg.sample_rate
-    commands = []
-    for kind in ('torque', 'speed'):
-        topic = rec.topic_of(f'{kind}_command')
-        for log_ns, _, msg in rec.messages.get(topic, []) if topic else []:
-            commands.append((int(round((log_ns - t0_ns) / ns_per_sample)), kind, msg.data))
-    commands.sort(key=lambda c: c[0])
+    inputs = recorded_inputs(rec)
     s = rec.samples()
     if s['dte'].size == 0:
         raise RecordingError(f'{rec.path}: no full-rate samples recorded')
-    index = np.round((s['t_ns'] - t0_ns) / ns_per_sample).astype(np.int64)
-    last = int(index[-1])
-    parts = []
-    for k, kind, value in commands:
-        parts.append(_advance_exactly(v, k))
-        (v.command_torque if kind == 'torque' else v.command_speed)(value)
-    parts.append(_advance_exactly(v, last))
-    got_i = np.concatenate([p.index for p in parts])
-    dte = np.concatenate([p.dte for p in parts])
-    force = np.concatenate([p.mesh_force for p in parts])
-    pos = {int(i): j for j, i in enumerate(got_i)}
-    sel = np.array([pos.get(int(i), -1) for i in index])
-    ok = sel >= 0
+    origin = next((int(value) for _, kind, value in reversed(inputs)
+                   if kind in ('skip', 'origin')), int(snap['t0_ns']))
+    last = int(round((int(s['t_ns'][-1]) - origin) * cfg.sample_rate * 1e-9))
+    out = v.replay(inputs, last)
+    pos = _align(out.t_ns, s['t_ns'])
+    ok = pos >= 0
+    dte_dev = np.abs(out.dte[pos[ok]] - s['dte'][ok])
+    force_dev = np.abs(out.mesh_force[pos[ok]] - s['mesh_force'][ok])
     return {
-        'samples_compared': int(ok.sum()), 'samples_recorded': int(index.size),
-        'commands_replayed': len(commands),
-        'max_abs_dte_deviation_m': float(np.max(np.abs(dte[sel[ok]] - s['dte'][ok]))),
-        'max_abs_force_deviation_n': float(np.max(np.abs(force[sel[ok]] - s['mesh_force'][ok]))),
+        'samples_compared': int(ok.sum()), 'samples_recorded': int(ok.size),
+        'commands_replayed': sum(1 for _, kind, _ in inputs if kind in ('torque', 'speed')),
+        'events_replayed': len(inputs),
+        'max_abs_dte_deviation_m': float(dte_dev.max()) if dte_dev.size else math.nan,
+        'max_abs_force_deviation_n': float(force_dev.max()) if force_dev.size else math.nan,
     }
 
 
-def _advance_exactly(v: VirtualGearPair, index: int):
-    """advance_to_index without the per-call catch-up cap (offline: no deadline)."""
-    batches = []
-    while v.sample_index < index:
-        batches.append(v.advance_to_index(index))
-    if not batches:
-        return v.advance_to_index(index)
-    from gear_dynamics.realtime import Batch
-    return Batch(index=np.concatenate([b.index for b in batches]),
-                 t=np.concatenate([b.t for b in batches]),
-                 dte=np.concatenate([b.dte for b in batches]),
-                 dte_rate=np.concatenate([b.dte_rate for b in batches]),
-                 mesh_force=np.concatenate([b.mesh_force for b in batches]),
-                 mesh_phase=np.concatenate([b.mesh_phase for b in batches]),
-                 pinion_speed=batches[-1].pinion_speed, torque=batches[-1].torque, lag=0.0,
-                 steps=sum(b.steps for b in batches))
+def _align(replayed_ns: np.ndarray, recorded_ns: np.ndarray) -> np.ndarray:
+    """Position in ``replayed_ns`` of each recorded stamp, in order (-1 where none)."""
+    starts = np.flatnonzero(replayed_ns == recorded_ns[0])
+    if starts.size:
+        p0 = int(starts[0])
+        seg = replayed_ns[p0:p0 + recorded_ns.size]
+        if seg.size == recorded_ns.size and np.array_equal(seg, recorded_ns):
+            return np.arange(p0, p0 + recorded_ns.size)      # the usual case: no gap at all
+    replayed = replayed_ns.tolist()
+    pos = np.full(recorded_ns.size, -1, dtype=np.int64)
+    j = 0
+    for i, t in enumerate(recorded_ns.tolist()):
+        k = j
+        while k < len(replayed) and replayed[k] != t:
+            k += 1
+        if k < len(replayed):
+            pos[i] = k
+            j = k + 1
+    return pos

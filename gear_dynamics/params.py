@@ -30,6 +30,11 @@ BEARING_AXES = ('1x', '1y', '1z', '2x', '2y', '2z')
 DEFAULT_K_BEARING = 1.0
 
 
+#: Mean pinion torque of MODEL.md's physical set at the paper's light load f_1m = 0.25, N*m
+#: (T_1m = f_1m rm1 b khm = 0.25 * 0.055 * 35e-6 * 2e8): the node's default operating point.
+DEFAULT_TORQUE = 96.25
+
+
 class ParameterError(ValueError):
     """A parameter value outside its allowed range.
 
@@ -95,6 +100,15 @@ def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:
     if len(phases) <= 1:
         return (phases[0] if phases else 0.0,) * n
     raise ParameterError(key, phases, f'one phase, or {n} (one per harmonic)')
+
+
+def mesh_hz(z1: int, pinion_speed: float) -> float:
+    """Mesh frequency f_mesh = Z1 Omega_1 / (2 pi), Hz, of a pinion with Z1 teeth at Omega_1 rad/s.
+
+    The one formula of the gear kinematics: the real-time core, the node and the offline tools
+    all ask here.
+    """
+    return z1 * pinion_speed / (2.0 * math.pi)
 
 
 def pitch_cone_angle(z1: float, z2: float, shaft_angle: float) -> float:
@@ -355,7 +369,6 @@ PHYSICAL_SPEC: dict[str, FieldSpec] = {
     'backlash_half': FieldSpec('half backlash b', 'm', 0.0, 0.01, True),
     'e_r': FieldSpec('static transmission error harmonics, r = 1, 2, ...', 'm', series=True),
     'phi_e': FieldSpec('phases of the static transmission error harmonics', 'rad', series=True),
-    'T1m': FieldSpec('mean input torque on the pinion (negative: coast flank)', 'N*m', -1e7, 1e7),
     'T1v': FieldSpec('input torque ripple amplitudes at r * omega_T', 'N*m', series=True),
     'omega_T': FieldSpec('torque ripple base frequency', 'rad/s', 0.0, 1e7),
 }
@@ -391,8 +404,6 @@ class PhysicalParams(_FlatDict):
         Static transmission error amplitudes (r = 1, 2, ...), m.
     phi_e : tuple of float
         Their phases, rad.
-    T1m : float
-        Mean input torque on the pinion, N*m (negative loads the coast flank).
     T1v : tuple of float
         Torque ripple amplitudes at r * omega_T, N*m.
     omega_T : float
@@ -431,7 +442,6 @@ class PhysicalParams(_FlatDict):
     backlash_half: float = 35e-6
     e_r: tuple[float, ...] = (17.5e-6,)
     phi_e: tuple[float, ...] = (0.0,)
-    T1m: float = 0.25 * 0.055 * 35e-6 * 2e8
     T1v: tuple[float, ...] = ()
     omega_T: float = 0.0
     khm_ref: float | None = None
@@ -451,7 +461,13 @@ class PhysicalParams(_FlatDict):
             _set(self, ph, _phases(ph, getattr(self, ph), len(getattr(self, amp))))
         if not isinstance(self.geometry, Geometry):
             raise ParameterError('geometry', self.geometry, 'a Geometry instance')
-        self.to_dimensionless()  # cross-key checks (positive flank stiffness, ...)
+        for j in (1, 2):
+            # Checked here in SI keys, so that a refusal names what the user set.
+            khm, khr = getattr(self, f'khm{j}'), getattr(self, f'khr{j}')
+            if sum(abs(a) for a in khr) >= khm:
+                raise ParameterError(f'khr{j}', khr, f'sum of |amplitudes| < khm{j} = {khm:g} N/m '
+                                     '(the flank stiffness must stay positive)')
+        self.to_dimensionless()  # any remaining cross-key check of the scaled set
 
     @property
     def scaling(self) -> Scaling:
@@ -461,8 +477,15 @@ class PhysicalParams(_FlatDict):
         return Scaling(m_e=me, k_hm=khm, length=self.backlash_half, rm1=self.rm1, rm2=self.rm2,
                        z1=self.geometry.z1, c_h=self.ch)
 
-    def to_dimensionless(self) -> DimensionlessParams:
-        """Exact conversion to the dimensionless set (MODEL.md, Scaling)."""
+    def to_dimensionless(self, torque: float = 0.0) -> DimensionlessParams:
+        """Exact conversion to the dimensionless set (MODEL.md, Scaling).
+
+        Parameters
+        ----------
+        torque : float
+            Mean pinion torque T_1m of the operating point, N*m (negative loads the coast
+            flank); it becomes ``f_1m``. The load is an input, not part of the gear set.
+        """
         s = self.scaling
         wn = s.omega_n
         kw = {}
@@ -479,7 +502,7 @@ class PhysicalParams(_FlatDict):
             k_hm1=self.khm1 / s.k_hm, k_hm2=self.khm2 / s.k_hm,
             k_hr1=tuple(a / s.k_hm for a in self.khr1), k_hr2=tuple(a / s.k_hm for a in self.khr2),
             phi_hr1=self.phi_hr1, phi_hr2=self.phi_hr2,
-            f_1m=self.T1m / self.rm1 / f_scale,
+            f_1m=_check_real('torque', torque, lo=-1e7, hi=1e7) / self.rm1 / f_scale,
             f_1v=tuple(t / self.rm1 / f_scale for t in self.T1v),
             omega_T=self.omega_T / wn,
             F_e=tuple(e / s.length for e in self.e_r), phi_e=self.phi_e,
@@ -504,6 +527,12 @@ class PhysicalParams(_FlatDict):
             Half backlash b, m (the length scale).
         rm1 : float
             Pinion mean radius, m; the gear's follows from the tooth ratio.
+
+        Notes
+        -----
+        The load ``d.f_1m`` is an operating point, not part of the gear set:
+        ``phys.scaling.torque(d.f_1m)`` is its pinion torque, and
+        ``phys.to_dimensionless(torque)`` gives ``d`` back.
         """
         omega_n = _check_real('omega_n', omega_n, lo=0.0, lo_open=True)
         m_e = _check_real('m_e', m_e, lo=0.0, lo_open=True)
@@ -530,7 +559,7 @@ class PhysicalParams(_FlatDict):
             phi_hr1=d.phi_hr1, phi_hr2=d.phi_hr2, ch=d.zeta_h * 2.0 * m_e * omega_n,
             backlash_half=backlash_half * d.b,
             e_r=tuple(e * backlash_half for e in d.F_e), phi_e=d.phi_e,
-            T1m=d.f_1m * force * rm1, T1v=tuple(f * force * rm1 for f in d.f_1v),
+            T1v=tuple(f * force * rm1 for f in d.f_1v),
             omega_T=d.omega_T * omega_n, khm_ref=khm, geometry=d.geometry,
         )
 
@@ -584,6 +613,10 @@ class Scaling:
     def pinion_speed(self, omega_h: float) -> float:
         """Pinion speed in rad/s for a dimensionless mesh frequency."""
         return omega_h * self.omega_n / self.z1
+
+    def mesh_hz(self, pinion_speed: float) -> float:
+        """Mesh frequency f_mesh = Z1 Omega_1 / (2 pi), Hz, for a pinion speed in rad/s."""
+        return mesh_hz(self.z1, pinion_speed)
 
     def f_1m(self, torque: float) -> float:
         """Dimensionless mean load for a pinion torque in N*m."""

@@ -13,8 +13,10 @@ commands were applied: replaying the same history reproduces every output bit fo
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 import math
+from typing import Any
 
 import numpy as np
 
@@ -22,11 +24,20 @@ from gear_dynamics import _kernels as K
 from gear_dynamics.analysis import classify_regime, Regime
 from gear_dynamics.engine import Engine, EngineState
 from gear_dynamics.model import LAMBDA, LAMBDA_DOT, PackedModel
-from gear_dynamics.params import _check_real, DimensionlessParams, ParameterError, PhysicalParams
+from gear_dynamics.params import (
+    _check_real,
+    DEFAULT_TORQUE,
+    DimensionlessParams,
+    ParameterError,
+    PhysicalParams,
+)
 
 # RK4's stability region reaches |h lambda| = 2.785 on the real axis and 2.83 on the imaginary
 # one; keep a margin.
 STABILITY_LIMIT = 2.0
+#: ParameterError key of a gear set / rate combination whose fixed step would be unstable: no
+#: single parameter owns it, the caller names what it changed.
+STEP_KEY = 'step'
 
 
 @dataclass(frozen=True)
@@ -98,8 +109,10 @@ class Batch:
     ----------
     index : numpy.ndarray
         Sample indices since the start (int64); sample k is at ``t0 + k / sample_rate``.
+    t_ns : numpy.ndarray
+        Exact sample times, integer ns on the caller's clock (int64).
     t : numpy.ndarray
-        Sample times, s (same clock as the caller's).
+        The same times in s (float).
     dte : numpy.ndarray
         Dynamic transmission error lambda_n, m.
     dte_rate : numpy.ndarray
@@ -121,6 +134,7 @@ class Batch:
     """
 
     index: np.ndarray
+    t_ns: np.ndarray
     t: np.ndarray
     dte: np.ndarray
     dte_rate: np.ndarray
@@ -131,6 +145,57 @@ class Batch:
     lag: float
     steps: int
     reset: bool = False
+
+    @classmethod
+    def concat(cls, batches: Sequence[Batch]) -> Batch:
+        """One batch of several consecutive ones (end values from the last)."""
+        if len(batches) == 1:
+            return batches[0]
+        arrays = {f: np.concatenate([getattr(b, f) for b in batches]) for f in _BATCH_ARRAYS}
+        last = batches[-1]
+        return cls(**arrays, pinion_speed=last.pinion_speed, torque=last.torque, lag=last.lag,
+                   steps=sum(b.steps for b in batches), reset=any(b.reset for b in batches))
+
+
+_BATCH_ARRAYS = ('index', 't_ns', 't', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase')
+
+
+@dataclass(frozen=True)
+class GridEvent:
+    """Something that happened to the time grid or the model state between samples.
+
+    Attributes
+    ----------
+    sample_index : int
+        The sample it happened at (for a skip: the last sample before the gap).
+    kind : {'skip', 'origin', 'reset', 'fault'}
+        ``skip``: the grid jumped ``samples`` ahead without integrating (the caller lagged);
+        ``origin``: the clock jumped, the grid was re-anchored; ``reset``: back to equilibrium on
+        request; ``fault``: back to equilibrium after a non-finite or runaway state.
+    t0_ns : int
+        The grid origin (time of sample 0, integer ns) from then on.
+    samples : int
+        Samples skipped (``skip`` only).
+    reason : str
+        Why (``fault`` only).
+    """
+
+    sample_index: int
+    kind: str
+    t0_ns: int
+    samples: int = 0
+    reason: str = ''
+
+    def to_dict(self) -> dict:
+        """A JSON-friendly dict (the recording's ``events`` channel)."""
+        return {'sample_index': self.sample_index, 'kind': self.kind, 't0_ns': self.t0_ns,
+                'samples': self.samples, 'reason': self.reason}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> GridEvent:
+        """Inverse of :meth:`to_dict`."""
+        return cls(int(d['sample_index']), str(d['kind']), int(d['t0_ns']),
+                   int(d.get('samples', 0)), str(d.get('reason', '')))
 
 
 @dataclass
@@ -216,12 +281,15 @@ def spectral_radius(params: DimensionlessParams) -> float:
 
 
 def check_step(phys: PhysicalParams, config: RealtimeConfig) -> float:
-    """Return h * w_max of the real-time step; raise ParameterError if RK4 would be unstable."""
+    """Return h * w_max of the real-time step; raise ParameterError if RK4 would be unstable.
+
+    The error's key is :data:`STEP_KEY` and its value h * w_max (dimensionless).
+    """
     d = phys.to_dimensionless()
     hw = config.dt * phys.scaling.omega_n * spectral_radius(d)
     if hw > STABILITY_LIMIT:
         need = config.sample_rate * config.substeps * hw / STABILITY_LIMIT
-        raise ParameterError('substeps', config.substeps,
+        raise ParameterError(STEP_KEY, hw,
                              f'a step small enough for the fastest mode (h*w_max = {hw:.2f} > '
                              f'{STABILITY_LIMIT}: needs sample_rate*substeps >= {need:.0f}/s)')
     return hw
@@ -233,27 +301,30 @@ class VirtualGearPair:
     Parameters
     ----------
     phys : PhysicalParams
-        The SI gear set (its ``T1m`` is the initial torque).
+        The SI gear set.
     pinion_speed : float
         Initial pinion speed, rad/s.
+    torque : float
+        Initial mean pinion torque, N*m (negative loads the coast flank).
     config : RealtimeConfig
         Rates, limits and slew limits.
     t0 : float
         Time of step 0, s (on the caller's clock).
     """
 
-    def __init__(self, phys: PhysicalParams, pinion_speed: float,
-                 config: RealtimeConfig = RealtimeConfig(), t0: float = 0.0) -> None:
+    def __init__(self, phys: PhysicalParams, pinion_speed: float, *,
+                 torque: float = DEFAULT_TORQUE, config: RealtimeConfig = RealtimeConfig(),
+                 t0: float = 0.0) -> None:
         self.config = config
         self.health = Health()
-        self._t0 = float(t0)
-        self._n = 0                       # integrator steps since t0
+        self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
+        self._n = 0                       # integrator steps since sample 0 (never reset)
+        self.events: list[GridEvent] = []
         self._ramp: tuple[float, int, float] | None = None   # speed ramp: alpha, end step, goal
-        self._land_speed: float | None = None
         self._set_physical(phys)
-        self._torque = self._torque_target = self._check_torque(phys.T1m)
+        self._torque = self._torque_target = self._check_torque(torque)
         self._speed_target = self._check_speed(pinion_speed)
-        self.reset()
+        self._to_equilibrium()
 
     # ---------------------------------------------------------------- parameters and commands
 
@@ -271,9 +342,27 @@ class VirtualGearPair:
 
     def _window_samples(self, speed: float) -> int:
         """Samples in ``window_periods`` mesh periods at a pinion speed (rad/s)."""
-        mesh_hz = self.scaling.z1 * speed / (2 * math.pi)
-        n = self.config.window_periods * self.config.sample_rate / mesh_hz
+        n = self.config.window_periods * self.config.sample_rate / self.scaling.mesh_hz(speed)
         return max(1, min(int(math.ceil(n)), int(10 * self.config.sample_rate)))
+
+    def set_config(self, config: RealtimeConfig) -> None:
+        """Change rates, limits and slew limits on the fly; state and time grid are kept.
+
+        The impact window is sized again when its size depends on a changed setting. Raises
+        ParameterError if the real-time step would be unstable with it.
+        """
+        check_step(self.phys, config)
+        old, self.config = self.config, config
+        if (old.window_periods, old.speed_min, old.sample_rate) != (
+                config.window_periods, config.speed_min, config.sample_rate):
+            self._window = _Window(self._window_samples(config.speed_min))
+        self._h = config.dt * self.scaling.omega_n
+
+    @property
+    def steps_per_mesh_period(self) -> float:
+        """Integrator steps per mesh period at the current speed."""
+        cfg = self.config
+        return cfg.sample_rate * cfg.substeps / max(self.scaling.mesh_hz(self.pinion_speed), 1e-9)
 
     def set_physical(self, phys: PhysicalParams) -> None:
         """Change the gear set on the fly (stiffness, damping, backlash, ...); state is kept.
@@ -316,6 +405,21 @@ class VirtualGearPair:
     # ---------------------------------------------------------------- state
 
     @property
+    def t0_ns(self) -> int:
+        """Time of sample 0 on the caller's clock, integer ns (moves on skips and clock jumps)."""
+        return self._t0_ns
+
+    def sample_ns(self, index: int | np.ndarray) -> int | np.ndarray:
+        """Exact time of sample ``index`` on the caller's clock, integer ns."""
+        ns = np.round(np.asarray(index, dtype=np.int64) * (1e9 / self.config.sample_rate))
+        out = self._t0_ns + ns.astype(np.int64)
+        return int(out) if np.ndim(out) == 0 else out
+
+    @property
+    def _t0(self) -> float:
+        return self._t0_ns * 1e-9
+
+    @property
     def time(self) -> float:
         """Time of the last integrated step, s."""
         return self._t0 + self._n * self.config.dt
@@ -345,12 +449,19 @@ class VirtualGearPair:
         """Commanded pinion speed, rad/s."""
         return self._speed_target
 
-    def reset(self) -> None:
+    def reset(self, reason: str = '') -> None:
         """Go back to the static equilibrium of the commanded operating point.
 
         The mesh phase and the time grid go on; the impact window starts afresh; a speed ramp
-        in progress is dropped (the commanded speed holds at once).
+        in progress is dropped (the commanded speed holds at once). Logged as a
+        :class:`GridEvent`: ``'reset'`` when asked for, ``'fault'`` (with the reason) when the
+        model reset itself after a non-finite or runaway state.
         """
+        self.events.append(GridEvent(self.sample_index, 'fault' if reason else 'reset',
+                                     self._t0_ns, reason=reason))
+        self._to_equilibrium()
+
+    def _to_equilibrium(self) -> None:
         self._ramp = None
         old = getattr(self, 'state', None)
         phase = old.phase if old is not None and math.isfinite(old.phase) else 0.0
@@ -364,7 +475,7 @@ class VirtualGearPair:
     def snapshot(self) -> dict:
         """Everything needed to continue this run exactly elsewhere (JSON-friendly floats)."""
         return {'y': self.state.y.tolist(), 'clock': self.state.clock.tolist(), 'n': self._n,
-                't0': self._t0, 'torque': self._torque, 'torque_target': self._torque_target,
+                't0_ns': self._t0_ns, 'torque': self._torque, 'torque_target': self._torque_target,
                 'speed_target': self._speed_target, 'ramp': self._ramp}
 
     def restore(self, snap: dict) -> None:
@@ -372,36 +483,51 @@ class VirtualGearPair:
         self.state = EngineState(np.array(snap['y'], dtype=float),
                                  np.array(snap['clock'], dtype=float))
         self._n = int(snap['n'])
-        self._t0 = float(snap['t0'])
+        self._t0_ns = int(snap['t0_ns'])
         self._apply_torque(float(snap['torque']))
         self._torque_target = float(snap['torque_target'])
         self._speed_target = float(snap['speed_target'])
         self._ramp = tuple(snap['ramp']) if snap.get('ramp') else None
         self._window.clear()
 
-    def restart_clock(self, t0: float) -> None:
-        """Re-anchor the time grid at t0 (the caller's clock jumped, e.g. a bag loop)."""
-        self._t0 = float(t0)
-        self._n = 0
+    def restart_clock(self, now_ns: int) -> None:
+        """Re-anchor the time grid so that the current sample is at ``now_ns`` (integer ns).
+
+        For a clock that jumped (a bag loop, a restarted simulator). The sample index and the
+        model state go on: only the mapping from sample index to time changes (a
+        :class:`GridEvent` of kind ``'origin'``).
+        """
+        ns_per_sample = 1e9 / self.config.sample_rate
+        self._t0_ns = int(now_ns) - int(round(self.sample_index * ns_per_sample))
+        self.events.append(GridEvent(self.sample_index, 'origin', self._t0_ns))
 
     def skip_to(self, t: float) -> int:
         """Move the time grid forward to t (s) without integrating; returns samples skipped.
 
-        For a caller that fell too far behind its clock: the model state is kept, the gap is
-        simply not simulated.
+        For a caller that fell too far behind its clock: the model state and the sample index
+        are kept, the gap is simply not simulated (a :class:`GridEvent` of kind ``'skip'``).
         """
-        sub = self.config.substeps
-        gap = self.sample_index_at(t) * sub - self._n
+        gap = self.sample_index_at(t) - self.sample_index
         if gap <= 0:
             return 0
-        self._t0 += gap * self.config.dt
-        return gap // sub
+        self._t0_ns += int(round(gap * 1e9 / self.config.sample_rate))
+        self.events.append(GridEvent(self.sample_index, 'skip', self._t0_ns, gap))
+        return gap
+
+    def take_events(self) -> list[GridEvent]:
+        """The grid events since the last call (skips, clock jumps, resets), oldest first."""
+        out, self.events = self.events, []
+        return out
 
     # ---------------------------------------------------------------- stepping
 
     def sample_index_at(self, t: float) -> int:
         """The last whole sample at or before time t (s)."""
         return int(math.floor((t - self._t0) * self.config.sample_rate + 1e-6))
+
+    def sample_index_at_ns(self, t_ns: int) -> int:
+        """The sample whose exact time is ``t_ns`` (nearest; for recorded integer stamps)."""
+        return int(round((int(t_ns) - self._t0_ns) * self.config.sample_rate * 1e-9))
 
     def advance_to(self, t: float) -> Batch:
         """Integrate whole samples up to time t (s), at most ``max_catch_up`` of them at once.
@@ -411,39 +537,115 @@ class VirtualGearPair:
         """
         return self.advance_to_index(self.sample_index_at(t), t)
 
-    def advance_to_index(self, index: int, t_request: float | None = None) -> Batch:
+    def advance_to_index(self, index: int, t_request: float | None = None, *,
+                         catch_up: bool = True) -> Batch:
         """Integrate up to sample ``index`` (at most ``max_catch_up`` seconds of samples).
 
         The exact, clock-free form of :meth:`advance_to`, for replaying a recorded history.
+        ``catch_up=False`` lifts the per-call cap (offline: no deadline).
+
+        A sample whose state is non-finite or runaway (|lambda| > ``runaway_limit`` b) is
+        dropped and the model restarts from equilibrium at that sample: where that happens
+        depends on the trajectory alone, never on how a run is cut into calls.
         """
         cfg = self.config
         sub = cfg.substeps
         t = self._t0 + index / cfg.sample_rate if t_request is None else t_request
         n_todo = max(0, index * sub - self._n)
-        n_todo = min(n_todo, int(cfg.max_catch_up * cfg.sample_rate) * sub)
+        if catch_up:
+            n_todo = min(n_todo, int(cfg.max_catch_up * cfg.sample_rate) * sub)
         out = np.empty((n_todo // sub, K.TRACE_COLS))
-        index0 = self._n // sub
+        idx = np.empty(n_todo // sub, dtype=np.int64)
         k = 0
         was_reset = False
         while n_todo > 0:
-            seg, alpha = self._next_segment(n_todo)
+            seg, alpha, landing = self._next_segment(n_todo)
+            first = self._n // sub + 1
             rows = self.engine.advance(self.state, self._h, seg, stride=sub, alpha=alpha,
                                        out=out[k:k + seg // sub])
-            k += rows.shape[0]
-            self._n += seg
-            n_todo -= seg
-            if not self._healthy():
-                # Never publish what a blown-up state produced: those samples are dropped.
-                was_reset = True
-                k = 0
-                index0 = self._n // sub
-                self.reset()
+            bad, reason = self._first_unhealthy(rows)
+            if bad < 0:
+                idx[k:k + rows.shape[0]] = first + np.arange(rows.shape[0])
+                k += rows.shape[0]
+                self._n += seg
+                n_todo -= seg
+                if landing is not None:
+                    self.state.clock[K.C_OMEGA] = landing     # the ramp ends exactly on its goal
+                continue
+            # Keep the samples before the fault, restart from equilibrium at the faulty one.
+            idx[k:k + bad] = first + np.arange(bad)
+            k += bad
+            done = (bad + 1) * sub
+            self._n += done
+            n_todo -= done
+            self.state.clock[K.C_PHASE] = rows[bad, 1]
+            was_reset = True
+            self._record_reset(reason)
         out = out[:k]
         self._window.push(out[:, K.T_MIN], out[:, K.T_MAX])
-        return self._batch(out, index0, t, n_steps=k * sub, reset=was_reset)
+        return self._batch(out, idx[:k], t, n_steps=k * sub, reset=was_reset)
 
-    def _next_segment(self, n_todo: int) -> tuple[int, float]:
-        """Length (steps, whole samples) and speed ramp of the next constant-input segment."""
+    def replay(self, inputs: Iterable[tuple[int, str, Any]], to_index: int) -> Batch:
+        """Run a recorded history again: every sample up to ``to_index``, exactly.
+
+        Parameters
+        ----------
+        inputs : iterable of (sample_index, kind, value)
+            What the original run received or did, in the order it happened, each at its
+            sample boundary: ``'torque'`` (N*m) and ``'speed'`` (rad/s) commands, ``'reset'``
+            requests; ``'skip'`` and ``'origin'`` (value: the new grid origin t0_ns) move the
+            time grid, so the samples come back with their recorded stamps; ``'fault'`` needs
+            nothing (the model faults again at the same sample by itself).
+        to_index : int
+            The last sample to produce.
+
+        Returns
+        -------
+        Batch
+            Every sample produced, as one batch.
+        """
+        parts = []
+        for index, kind, value in sorted(inputs, key=lambda c: c[0]):   # stable: keeps order
+            parts.append(self.advance_to_index(index, catch_up=False))
+            if kind == 'torque':
+                self.command_torque(value)
+            elif kind == 'speed':
+                self.command_speed(value)
+            elif kind == 'reset':
+                self.reset()
+            elif kind in ('skip', 'origin'):
+                self._t0_ns = int(value)
+            elif kind != 'fault':
+                raise ValueError(f'unknown input kind {kind!r}')
+        parts.append(self.advance_to_index(to_index, catch_up=False))
+        self.take_events()                        # replayed, not new
+        return Batch.concat(parts)
+
+    def _first_unhealthy(self, rows: np.ndarray) -> tuple[int, str]:
+        """Row of the first non-finite or runaway sample (-1 if none) and why."""
+        lam = rows[:, 2 + LAMBDA]
+        limit = self.config.runaway_limit * self.params.b
+        bad = ~np.isfinite(rows).all(axis=1) | (np.abs(lam) > limit)
+        if not bad.any():
+            if self.state.is_finite():
+                return -1, ''
+            return rows.shape[0] - 1, 'non-finite state'
+        i = int(np.argmax(bad))
+        if not np.isfinite(rows[i]).all():
+            return i, 'non-finite state'
+        return i, f'runaway: |lambda| = {abs(lam[i]):.3g} b'
+
+    def _record_reset(self, reason: str) -> None:
+        self.health.resets += 1
+        self.health.last_reset_reason = reason
+        self.reset(reason)
+
+    def _next_segment(self, n_todo: int) -> tuple[int, float, float | None]:
+        """The next constant-input segment: steps (whole samples), speed ramp, ramp goal.
+
+        Applies the torque step or slew increment due at its start; the goal (omega_h) is set
+        when the segment ends a speed ramp.
+        """
         cfg = self.config
         sub = cfg.substeps
         seg = n_todo
@@ -472,41 +674,25 @@ class VirtualGearPair:
                 alpha = (w_goal - w_now) / (samples * sub * self._h)
                 self._ramp = (alpha, self._n + samples * sub, w_goal)
         if self._ramp is None:
-            return seg, 0.0
+            return seg, 0.0, None
         alpha, n_end, _ = self._ramp
         seg = min(seg, n_end - self._n)
+        landing = None
         if self._n + seg == n_end:
-            self._land_speed = w_goal                 # lands exactly on the goal afterwards
+            landing = w_goal                          # lands exactly on the goal afterwards
             self._ramp = None
-        return seg, alpha
+        return seg, alpha, landing
 
-    def _healthy(self) -> bool:
-        s = self.state
-        if self._land_speed is not None:
-            s.clock[K.C_OMEGA] = self._land_speed
-            self._land_speed = None
-        reason = ''
-        if not s.is_finite():
-            reason = 'non-finite state'
-        elif abs(s.y[LAMBDA]) > self.config.runaway_limit * self.params.b:
-            reason = f'runaway: |lambda| = {abs(s.y[LAMBDA]):.3g} b'
-        if reason:
-            self.health.resets += 1
-            self.health.last_reset_reason = reason
-            return False
-        return True
-
-    def _batch(self, rows: np.ndarray, index0: int, t_req: float, n_steps: int,
+    def _batch(self, rows: np.ndarray, index: np.ndarray, t_req: float, n_steps: int,
                reset: bool) -> Batch:
         s = self.scaling
         b = s.length
-        k = rows.shape[0]
-        index = index0 + 1 + np.arange(k, dtype=np.int64)
+        t_ns = self.sample_ns(index) if index.size else np.empty(0, dtype=np.int64)
         lam = rows[:, 2 + LAMBDA]
         lamd = rows[:, 2 + LAMBDA_DOT]
         force = s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h * lamd)
         return Batch(
-            index=index, t=self._t0 + index * (1.0 / self.config.sample_rate),
+            index=index, t_ns=t_ns, t=t_ns * 1e-9,
             dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
             mesh_phase=rows[:, 1].copy(), pinion_speed=self.pinion_speed, torque=self._torque,
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)

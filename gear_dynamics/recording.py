@@ -8,7 +8,8 @@
   so a killed process loses at most about that much;
 * a metadata record ``gear_dynamics`` that makes the file explain itself (package version, every
   model parameter in SI and dimensionless form, rates, the time origin);
-* splitting by size or duration, files named by their start time.
+* a rosbag2 bag directory: ``metadata.yaml`` (version 9) beside ``<bag>_<n>.mcap`` files,
+  splitting by size or duration, the metadata record ``rosbag2`` in every file.
 
 Payloads arrive as CDR bytes: the ROS layer serializes with rclpy, and :func:`vector3_stamped_cdr`
 encodes the per-sample channel for a whole batch at once with numpy. Write errors (an unwritable
@@ -112,18 +113,50 @@ def _ended(text: str) -> str:
     return text if text.endswith('\n') else text + '\n'
 
 
+#: rmw's RMW_DURATION_INFINITE as rosbag2 writes it (sec, nsec).
+INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+
+
+def qos_profile(reliable: bool = True, depth: int = 10,
+                transient_local: bool = False) -> dict[str, Any]:
+    """One offered QoS profile in rosbag2's version-9 form (policy names, not numbers)."""
+    return {'history': 'keep_last', 'depth': int(depth),
+            'reliability': 'reliable' if reliable else 'best_effort',
+            'durability': 'transient_local' if transient_local else 'volatile',
+            'deadline': dict(INFINITE), 'lifespan': dict(INFINITE), 'liveliness': 'automatic',
+            'liveliness_lease_duration': dict(INFINITE),
+            'avoid_ros_namespace_conventions': False}
+
+
 def qos_yaml(reliable: bool = True, depth: int = 10, transient_local: bool = False) -> str:
-    """``offered_qos_profiles`` metadata of a channel, in rosbag2 (Jazzy) YAML form."""
-    inf = '\n    sec: 2147483647\n    nsec: 4294967295'
-    return ('- history: keep_last\n'
-            f'  depth: {depth}\n'
-            f"  reliability: {'reliable' if reliable else 'best_effort'}\n"
-            f"  durability: {'transient_local' if transient_local else 'volatile'}\n"
-            f'  deadline:{inf}\n'
-            f'  lifespan:{inf}\n'
-            '  liveliness: automatic\n'
-            f'  liveliness_lease_duration:{inf}\n'
-            '  avoid_ros_namespace_conventions: false')
+    """``offered_qos_profiles`` of a channel: the YAML text rosbag2 (Jazzy) stores in MCAP."""
+    return _yaml([qos_profile(reliable, depth, transient_local)])
+
+
+def _yaml(data: Any) -> str:
+    import yaml
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False)
+
+
+def type_hash(type_name: str) -> str:
+    """The type description hash (``RIHS01_...``) of ``pkg/msg/Type``, '' if unknown.
+
+    Read from the ``<Type>.json`` that rosidl installs beside the ``.msg``: the hash rclpy
+    reports for the type (``TopicEndpointInfo.topic_type_hash``), without rclpy.
+    """
+    parts = type_name.split('/')
+    pkg, name = parts[0], parts[-1]
+    for share in interface_dirs():
+        path = os.path.join(share, pkg, 'msg', f'{name}.json')
+        try:
+            with open(path) as f:
+                doc = json.load(f)
+        except (OSError, ValueError):
+            continue
+        for entry in doc.get('type_hashes', []):
+            if entry.get('type_name') == f'{pkg}/msg/{name}':
+                return str(entry.get('hash_string', ''))
+    return ''
 
 
 def vector3_stamped_cdr(stamp_ns: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
@@ -176,24 +209,45 @@ class RecorderStats:
 
 @dataclass(frozen=True)
 class ChannelSpec:
-    """A channel to record: topic, ``pkg/msg/Type``, offered QoS (rosbag2 YAML)."""
+    """A channel to record: topic, ``pkg/msg/Type``, offered QoS profiles (version-9 dicts)."""
 
     topic: str
     type_name: str
-    qos: str = field(default_factory=qos_yaml)
+    qos: tuple[dict[str, Any], ...] = field(default_factory=lambda: (qos_profile(),))
+
+
+#: How rosbag2's reindexer recognises the files of a bag: ``<anything>_<n>.<extension>``.
+BAG_FILE_PATTERN = r'.+_(\d+)\.([a-zA-Z0-9])+'
+METADATA_FILE = 'metadata.yaml'
+BAG_VERSION = 9
+
+
+@dataclass
+class _FileInfo:
+    path: str                     # relative to the bag directory
+    start_ns: int | None = None
+    end_ns: int | None = None
+    messages: int = 0
 
 
 class McapRecorder:
-    """Writes MCAP files in a directory, as rosbag2 would, and never raises on I/O errors.
+    """Writes a rosbag2 bag directory of MCAP files, as rosbag2 would, never raising on I/O errors.
+
+    Layout (rosbag2's ``SequentialWriter`` and MCAP storage, Jazzy)::
+
+        <directory>/<prefix>_<UTC start>/
+            metadata.yaml                        # version 9; written on every split and close
+            <prefix>_<UTC start>_0.mcap          # each with a 'rosbag2' metadata record
+            <prefix>_<UTC start>_1.mcap          # ...after a split
 
     Parameters
     ----------
     directory : str
-        Where the files go (created if missing); each is named by its start time (UTC).
+        Where bags go (created if missing); each recording is a new bag directory in it.
     metadata : dict
         The ``gear_dynamics`` metadata record (values are converted to strings / JSON).
     compression : {'zstd', 'lz4', 'none'}
-        Chunk compression.
+        Chunk compression (MCAP storage level: the bag's ``compression_format`` stays empty).
     chunk_size : int
         Chunk size before compression, bytes.
     split_size : int
@@ -203,7 +257,7 @@ class McapRecorder:
     flush_interval : float
         Close the open chunk at least this often, s (wall clock).
     prefix : str
-        File name prefix.
+        Bag name prefix.
     clock : callable
         Wall clock for the flush interval (seconds).
     """
@@ -223,7 +277,9 @@ class McapRecorder:
         self.split_size = int(split_size)
         self.split_duration = float(split_duration)
         self.flush_interval = float(flush_interval)
-        self.prefix = prefix
+        stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%d_%H%M%S_%f')
+        self.name = f'{prefix}_{stamp}'
+        self.bag = os.path.join(directory, self.name)
         self.clock = clock
         self.stats = RecorderStats()
         self.error = ''
@@ -232,9 +288,9 @@ class McapRecorder:
         self._specs: list[ChannelSpec] = []
         self._ids: list[int] = []
         self._schemas: dict[str, int] = {}
-        self._file_start_ns: int | None = None
+        self._files: list[_FileInfo] = []
+        self._topic_counts: list[int] = []
         self._last_flush = clock()
-        self._split_index = 0
         self._open()
 
     @property
@@ -265,10 +321,9 @@ class McapRecorder:
             self._fail('recording needs the mcap package (pip install mcap)', e)
             return
         try:
-            os.makedirs(self.directory, exist_ok=True)
-            stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%d_%H%M%S_%f')
-            name = f'{self.prefix}_{stamp}_{self._split_index}.mcap'
-            path = os.path.join(self.directory, name)
+            os.makedirs(self.bag, exist_ok=True)
+            info = _FileInfo(f'{self.name}_{len(self._files)}.mcap')
+            path = os.path.join(self.bag, info.path)
             self._file = open(path, 'wb')
             comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                     'none': CompressionType.NONE}[self.compression]
@@ -276,13 +331,14 @@ class McapRecorder:
             import mcap
             self._writer.start(profile='ros2', library=f'gear_dynamics {__version__}; mcap '
                                f'{getattr(mcap, "__version__", "?")}')
+            self._files.append(info)
             self.stats.files.append(path)
             self._schemas = {}
             self._ids = [self._register(spec) for spec in self._specs]
             self._writer.add_metadata(METADATA_NAME, {**self.metadata, 'split_index':
-                                                      str(self._split_index)})
+                                                      str(len(self._files) - 1)})
             self._file.flush()
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, DefinitionNotFound) as e:
             self._fail('cannot open a recording', e)
 
     def _register(self, spec: ChannelSpec) -> int:
@@ -292,11 +348,13 @@ class McapRecorder:
                 name=spec.type_name, encoding='ros2msg', data=text.encode())
         return self._writer.register_channel(
             topic=spec.topic, message_encoding='cdr', schema_id=self._schemas[spec.type_name],
-            metadata={'offered_qos_profiles': spec.qos})
+            metadata={'offered_qos_profiles': _yaml(list(spec.qos)),
+                      'topic_type_hash': type_hash(spec.type_name)})
 
     def channel(self, spec: ChannelSpec) -> int:
         """Add a channel; returns the handle to write with (stable across split files)."""
         self._specs.append(spec)
+        self._topic_counts.append(0)
         if self._writer is not None:
             try:
                 self._ids.append(self._register(spec))
@@ -317,15 +375,19 @@ class McapRecorder:
         try:
             add = self._writer.add_message
             cid = self._ids[handle]
+            info = self._files[-1]
             n = 0
+            t = None
             for t, data in zip(log_times_ns, payloads):
                 t = int(t)
-                if self._file_start_ns is None:
-                    self._file_start_ns = t
                 add(cid, t, data, t if publish_time_ns is None else int(publish_time_ns))
+                info.start_ns = t if info.start_ns is None else min(info.start_ns, t)
+                info.end_ns = t if info.end_ns is None else max(info.end_ns, t)
                 n += 1
+            info.messages += n
+            self._topic_counts[handle] += n
             self.stats.messages += n
-            self._maybe_flush_or_split(int(t) if n else None)
+            self._maybe_flush_or_split(t)
         except (OSError, ValueError) as e:
             self._fail('recording stopped', e)
         except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise
@@ -342,25 +404,66 @@ class McapRecorder:
                 raise FileNotFoundError(2, 'the recording file was removed', self.path)
         # Bytes on disk (closed chunks) decide a size split; log time a duration split.
         self.stats.bytes_written = self._file.tell()
+        start = self._files[-1].start_ns
         if (self.split_size and self.stats.bytes_written >= self.split_size) or (
-                self.split_duration and last_ns is not None and self._file_start_ns
-                is not None and last_ns - self._file_start_ns >= self.split_duration * 1e9):
+                self.split_duration and last_ns is not None and start is not None
+                and last_ns - start >= self.split_duration * 1e9):
             self._close_file()
-            self._split_index += 1
-            self._file_start_ns = None
-            self._open()
+            if not self.error:
+                self._open()
+
+    def bag_metadata(self) -> dict[str, Any]:
+        """The bag's metadata as rosbag2 (Jazzy, version 9) serializes ``BagMetadata``."""
+        starts = [f.start_ns for f in self._files if f.start_ns is not None]
+        ends = [f.end_ns for f in self._files if f.end_ns is not None]
+        start = min(starts) if starts else 0
+        end = max(ends) if ends else start
+        return {
+            'version': BAG_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': end - start},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': sum(f.messages for f in self._files),
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': spec.topic, 'type': spec.type_name,
+                                    'serialization_format': 'cdr',
+                                    'offered_qos_profiles': list(spec.qos),
+                                    'type_description_hash': type_hash(spec.type_name)},
+                 'message_count': count}
+                for spec, count in zip(self._specs, self._topic_counts)],
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [f.path for f in self._files],
+            'files': [{'path': f.path,
+                       'starting_time': {'nanoseconds_since_epoch': f.start_ns or 0},
+                       'duration': {'nanoseconds': (f.end_ns or 0) - (f.start_ns or 0)},
+                       'message_count': f.messages} for f in self._files],
+            'custom_data': {},
+            'ros_distro': os.environ.get('ROS_DISTRO') or 'jazzy',
+        }
+
+    def _write_metadata_yaml(self) -> None:
+        text = _yaml({'rosbag2_bagfile_information': self.bag_metadata()})
+        tmp = os.path.join(self.bag, METADATA_FILE + '.tmp')
+        with open(tmp, 'w') as f:
+            f.write(text)
+        os.replace(tmp, os.path.join(self.bag, METADATA_FILE))   # never half a file
 
     def _close_file(self) -> None:
         if self._writer is None:
             return
         try:
+            # As rosbag2's MCAP storage: the bag metadata inside every file, then metadata.yaml.
+            self._writer.add_metadata('rosbag2', {'serialized_metadata':
+                                                  _yaml(self.bag_metadata())})
             self._writer.finish()
             self._file.close()
+            self._write_metadata_yaml()
         except (OSError, ValueError) as e:
             self._fail('cannot finish the recording', e)
         self._writer = None
         self._file = None
 
     def close(self) -> None:
-        """Finish the file: summary and index written."""
+        """Finish the file (summary and index) and the bag's metadata.yaml."""
         self._close_file()

@@ -159,18 +159,21 @@ def _as_completed(futures: Iterable[Any]) -> Iterable[Any]:
     return as_completed(futures)
 
 
-def parse_range(text: str) -> np.ndarray:
-    """Parse ``START:STOP:STEP`` (STOP included when it falls on the grid) into frequencies."""
+def parse_range(text: str, name: str = 'omega-h') -> np.ndarray:
+    """Parse ``START:STOP:STEP`` (STOP included when it falls on the grid) into values.
+
+    ``name`` is the option the text came from (``--omega-h``, ``--values``): errors name it.
+    """
     try:
         start, stop, step = (float(v) for v in text.split(':'))
     except ValueError:
-        raise ParameterError('omega-h', text, 'START:STOP:STEP, three numbers') from None
+        raise ParameterError(name, text, 'START:STOP:STEP, three numbers') from None
     if not all(map(math.isfinite, (start, stop, step))) or step <= 0 or stop < start \
             or start <= 0:
-        raise ParameterError('omega-h', text, '0 < START <= STOP and STEP > 0')
+        raise ParameterError(name, text, '0 < START <= STOP and STEP > 0')
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
     if n > 100000:
-        raise ParameterError('omega-h', text, 'at most 100000 points')
+        raise ParameterError(name, text, 'at most 100000 points')
     return start + step * np.arange(n)
 
 

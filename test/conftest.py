@@ -17,3 +17,22 @@ def light():
 def heavy():
     from gear_dynamics.params import preset
     return preset('paper-heavy')
+
+
+# Random search is deterministic in CI (CI is set there): the same examples every run, so a red
+# build is never a dice roll. `HYPOTHESIS_PROFILE=long make test` searches far longer, at random;
+# whatever it finds is kept as an explicit @example.
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+settings.register_profile('ci', derandomize=True, deadline=None, print_blob=True,
+                          suppress_health_check=list(HealthCheck))
+settings.register_profile('long', max_examples=2000, deadline=None, print_blob=True,
+                          suppress_health_check=list(HealthCheck))
+settings.register_profile('dev', deadline=None, print_blob=True)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE')
+                      or ('ci' if os.environ.get('CI') else 'dev'))
+
+
+def examples(n: int) -> int:
+    """A test's number of random examples: n, or 10 n under the 'long' profile."""
+    return n * (10 if settings().max_examples >= 2000 else 1)

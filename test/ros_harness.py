@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
-from std_msgs.msg import Float64, UInt8
+from std_msgs.msg import Float64, String, UInt8
 from std_srvs.srv import Trigger
 
 from gear_dynamics.ros.messages import cloud_samples
@@ -41,8 +41,11 @@ class Harness:
         self.clock_pub = self.probe.create_publisher(Clock, '/clock', 10)
         self.torque_pub = self.probe.create_publisher(Float64, 'torque_command', 10)
         self.speed_pub = self.probe.create_publisher(Float64, 'speed_command', 10)
-        self.got = {k: [] for k in ('dte', 'force', 'impact', 'joints', 'samples', 'diag')}
-        for name, typ, topic in (('dte', Float64, 'dte'), ('force', WrenchStamped, 'mesh_force'),
+        self.got = {k: [] for k in ('dte', 'p2p', 'force', 'impact', 'joints', 'samples', 'diag',
+                                    'events')}
+        for name, typ, topic in (('dte', Float64, 'dte'), ('p2p', Float64, 'dte_peak_to_peak'),
+                                 ('events', String, '/sim_node/events'),
+                                 ('force', WrenchStamped, 'mesh_force'),
                                  ('impact', UInt8, 'impact_state'),
                                  ('joints', JointState, 'joint_states'),
                                  ('samples', PointCloud2, 'dte_samples'),
@@ -74,11 +77,13 @@ class Harness:
         for _ in range(n):
             self.now += dt
             self._publish_clock()
-            target = self.node.stats.ticks + 1
+            # The first tick only anchors the grid (it counts no tick): wait for the anchor.
+            started = self.node.started
+            target = self.node.stats.ticks + (1 if started else 0)
             end = time.monotonic() + 5.0
             while time.monotonic() < end:
                 self.executor.spin_once(timeout_sec=0.005)
-                if self.node.stats.ticks >= target and \
+                if self.node.started and self.node.stats.ticks >= target and \
                         self.node.get_clock().now().nanoseconds >= int(self.now * 1e9) - 1000:
                     break
         self.drain()

@@ -60,5 +60,15 @@ def test_observed_convergence_order_with_switch_location():
     assert errs[-1] < plain[-1] / 20
 
 
-def test_default_step_is_what_the_docs_say():
-    assert DEFAULT_STEPS_PER_PERIOD == 24
+def test_default_step_is_what_the_docs_say_and_what_simulate_uses(light):
+    import pathlib
+
+    from gear_dynamics.engine import simulate
+    readme = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    assert f'Default step: {DEFAULT_STEPS_PER_PERIOD} steps per mesh period' in readme
+    a = simulate(light, 1.1, transient_periods=20, periods=10).summary
+    b = simulate(light, 1.1, transient_periods=20, periods=10,
+                 steps_per_period=DEFAULT_STEPS_PER_PERIOD).summary
+    c = simulate(light, 1.1, transient_periods=20, periods=10,
+                 steps_per_period=DEFAULT_STEPS_PER_PERIOD + 8).summary
+    assert a.A == b.A and a.A != c.A

@@ -88,7 +88,9 @@ def test_bifurcation_outputs(tmp_path, capsys):
     (['sweep', '--omega-h', '1.5:0.5:0.1'], 'START <= STOP'),
     (['sweep', '--omega-h', '1:2'], 'START:STOP:STEP'),
     (['simulate', '--omega-h', '1', '--preset', 'nope'], 'invalid choice'),
-    (['simulate', '--omega-h', '1', '--out', '/nonexistent/dir/x.csv'], 'No such file'),
+    (['simulate', '--omega-h', '1', '--out', '/dev/null/dir/x.csv'], 'cannot create'),
+    (['sweep', '--omega-h', '1:1.1:0.1', '--plot', 'curve.pnx'], "unknown plot format 'pnx'"),
+    (['map', '--values', '1:0.5:0.1', '--omega-h', '1:1.1:0.1'], 'values = '),
     ([], 'required'),
 ])
 def test_bad_arguments_give_one_line_and_nonzero_exit(args, needle):
@@ -104,3 +106,37 @@ def test_console_script_is_installed_next_to_python():
         pytest.skip('package not installed in this interpreter (run through make test)')
     r = subprocess.run([exe, '--version'], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith('gear-dynamics ')
+
+
+def test_outputs_are_checked_and_their_folders_made_before_computing(tmp_path):
+    # A missing folder is created (as reproduce does), before anything is computed.
+    out = tmp_path / 'new' / 'deeper' / 'map.npz'
+    r = run_cli('map', '--values', '1.0:1.0:0.1', '--omega-h', '1.0:1.0:0.1', '--periods', '5',
+                '--transient-periods', '5', '--out', str(out))
+    assert r.returncode == 0, r.stderr
+    assert out.exists()
+    # An output that cannot be written fails at once, with one line and no computation.
+    start = __import__('time').monotonic()
+    r = run_cli('sweep', '--omega-h', '0.5:1.5:0.001', '--out', '/dev/null/x/curve.csv')
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert 'ValueError' not in r.stderr and 'Traceback' not in r.stderr
+    assert __import__('time').monotonic() - start < 30          # 1001 points were not run
+
+
+def test_sweep_into_a_closed_pipe_exits_cleanly():
+    r = subprocess.run(f'{sys.executable} -m gear_dynamics sweep --omega-h 0.5:1.5:0.01 '
+                       '--periods 5 --transient-periods 5 --independent | head -n 1',
+                       shell=True, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=ROOT), executable='/bin/bash')
+    assert r.stdout.count('\n') == 1
+    assert 'Traceback' not in r.stderr and 'Error' not in r.stderr, r.stderr
+
+
+def test_python_m_from_the_folder_that_holds_the_clone(tmp_path):
+    """The README's ~/ws/src: a folder named gear_dynamics (the clone) in the working directory
+    must not hide the package."""
+    (tmp_path / 'gear_dynamics').mkdir()                   # the clone's root: no __init__.py
+    r = subprocess.run([sys.executable, '-m', 'gear_dynamics', '--version'], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith('gear-dynamics ')

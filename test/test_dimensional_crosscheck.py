@@ -15,10 +15,9 @@ from gear_dynamics.engine import Engine, EngineState
 from gear_dynamics.params import PhysicalParams, preset
 
 
-def eight_dof_rhs(phys: PhysicalParams, omega_mesh: float):
+def eight_dof_rhs(phys: PhysicalParams, T1: float, omega_mesh: float):
     a1, a2, a3 = phys.geometry.directions
     b = phys.backlash_half
-    T1 = phys.T1m
     T2 = T1 * phys.rm2 / phys.rm1
     K1 = np.array([phys.K_1x, phys.K_1y, phys.K_1z])
     K2 = np.array([phys.K_2x, phys.K_2y, phys.K_2z])
@@ -97,7 +96,7 @@ def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
     s0 = np.zeros(16)
     s0[[0, 1, 2, 4, 5, 6]] = X
     s0[3] = th1
-    f, lam_of = eight_dof_rhs(phys, omega_mesh)
+    f, lam_of = eight_dof_rhs(phys, phys.scaling.torque(d.f_1m), omega_mesh)
     assert lam_of(s0, 0.0) / b == pytest.approx(y0[6], rel=1e-12)
     t = tau / wn
     sol = solve_ivp(f, (0, t[-1]), s0, method='DOP853', t_eval=t, rtol=1e-10, atol=1e-16,

@@ -8,6 +8,7 @@ value must stay finite, every rejection must be counted, and valid commands must
 
 import math
 
+from conftest import examples
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -62,7 +63,7 @@ def _valid(node, kind, v):
     return cfg.speed_min <= v <= cfg.speed_max
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=examples(300), deadline=None, suppress_health_check=list(HealthCheck))
 @given(bursts=st.lists(st.tuples(burst, param_updates, st.booleans()), min_size=1,
                        max_size=4))
 def test_the_node_survives_any_input_storm(harness, bursts):
@@ -98,7 +99,12 @@ def test_the_node_survives_any_input_storm(harness, bursts):
         index = node.sim.sample_index
         h.step(0.01)
         assert node.sim.sample_index >= index + 200               # still simulating
-        assert h.wait_for(lambda n=n: len(h.got['samples']) > n)  # and still publishing
+        if not h.wait_for(lambda n=n: len(h.got['samples']) > n):   # and still publishing
+            print('DEBUG', n, len(h.got['samples']), node.sim.sample_index, index,
+                  node.pub_samples.get_subscription_count(), node.stats.ticks,
+                  node.get_clock().now().nanoseconds, h.now, node.sim.time,
+                  node.sim.config, len(h.got['dte']))
+            raise AssertionError('not publishing')
         last = h.got['samples'][-1]
         data = np.frombuffer(bytes(last.data), '<f8')
         assert np.all(np.isfinite(data))
@@ -112,9 +118,12 @@ def test_after_the_storm_valid_commands_work_and_counts_match(harness):
     h = harness
     node = h.node
     # Put sane limits back (the storm may have moved them), then command a known state.
-    node.set_parameters_atomically([Parameter('limits.torque_max', value=2000.0),
-                                    Parameter('limits.speed_min', value=1.0),
-                                    Parameter('limits.speed_max', value=2000.0)])
+    result = node.set_parameters_atomically([
+        Parameter('limits.torque_max', value=2000.0), Parameter('limits.speed_min', value=1.0),
+        Parameter('limits.speed_max', value=2000.0),
+        Parameter('operating_point.torque', value=100.0),
+        Parameter('operating_point.speed', value=400.0)])
+    assert result.successful, result.reason
     h.send(h.torque_pub, 150.0)
     h.send(h.speed_pub, 420.0)
     h.step(0.2)

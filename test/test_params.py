@@ -1,12 +1,14 @@
 import dataclasses
 import math
 
+from conftest import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
 from gear_dynamics.params import (
     ALL_KEYS,
+    DEFAULT_TORQUE,
     DimensionlessParams,
     Geometry,
     ParameterError,
@@ -36,7 +38,7 @@ def test_physical_set_matches_paper_values():
     s = phys.scaling
     assert s.m_e == pytest.approx(1.0)
     assert s.omega_n == pytest.approx(14142.1356, rel=1e-8)
-    d = phys.to_dimensionless()
+    d = phys.to_dimensionless(DEFAULT_TORQUE)
     ref = preset('paper-light')
     for f in dataclasses.fields(DimensionlessParams):
         got, want = getattr(d, f.name), getattr(ref, f.name)
@@ -52,7 +54,7 @@ def test_physical_set_matches_paper_values():
 def test_dimensionless_round_trip_is_exact(name):
     d = preset(name).replace(k_hm1=2.0, k_hr2=(0.1, 0.05))
     phys = PhysicalParams.from_dimensionless(d, omega_n=9000.0, m_e=1.3, backlash_half=40e-6)
-    back = phys.to_dimensionless()
+    back = phys.to_dimensionless(phys.scaling.torque(d.f_1m))
     for f in dataclasses.fields(DimensionlessParams):
         got, want = getattr(back, f.name), getattr(d, f.name)
         if isinstance(want, (float, tuple)):
@@ -100,7 +102,7 @@ def test_group_keys_and_text_overrides():
     assert 'zeta_ij' in ALL_KEYS and 'k_hm2' in ALL_KEYS
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(key=st.sampled_from(['zeta_1y', 'k_1z', 'zeta_h', 'k_hm2', 'b', 'f_1m', 'omega_T']),
        value=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                        st.integers(-10**9, 10**9)))

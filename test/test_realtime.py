@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from gear_dynamics import _kernels as K
-from gear_dynamics.params import ParameterError, PhysicalParams
+from gear_dynamics.model import LAMBDA
+from gear_dynamics.params import DEFAULT_TORQUE, ParameterError, PhysicalParams
 from gear_dynamics.realtime import check_step, RealtimeConfig, VirtualGearPair
 
 PHYS = PhysicalParams()
@@ -17,7 +17,7 @@ RAMPING = RealtimeConfig(speed_slew=5000.0)
 
 def run(chunks, cfg=RAMPING, commands=()):
     """Advance to sample 4000 in the given chunk sizes, applying commands at sample indices."""
-    v = VirtualGearPair(PHYS, 392.7, cfg)
+    v = VirtualGearPair(PHYS, 392.7, config=cfg)
     pending = dict(commands)
     out, k = [], 0
     for c in chunks:
@@ -40,7 +40,7 @@ def test_results_do_not_depend_on_how_the_run_is_cut_into_calls():
 
 def test_speed_ramp_is_slew_limited_lands_exactly_and_keeps_the_phase_continuous():
     cfg = RealtimeConfig(speed_slew=4000.0)       # rad/s^2
-    v = VirtualGearPair(PHYS, 392.7, cfg)
+    v = VirtualGearPair(PHYS, 392.7, config=cfg)
     v.advance_to_index(10)
     v.command_speed(472.7)                        # +80 rad/s: 20 ms at 4000 rad/s^2
     phases, speeds = [], []
@@ -66,7 +66,7 @@ def test_step_commands_apply_at_the_next_sample_and_limits_reject():
     v = VirtualGearPair(PHYS, 392.7)
     v.advance_to_index(100)
     v.command_torque(-200.0)
-    assert v.torque == pytest.approx(PHYS.T1m)      # not before the next boundary
+    assert v.torque == pytest.approx(DEFAULT_TORQUE)      # not before the next boundary
     b = v.advance_to_index(101)
     assert b.torque == -200.0 and v.torque == -200.0
     for bad in (math.nan, math.inf, -math.inf, 1e9, '5', None):
@@ -79,16 +79,16 @@ def test_step_commands_apply_at_the_next_sample_and_limits_reject():
 
 
 def test_torque_slew_ramps_per_sample():
-    v = VirtualGearPair(PHYS, 392.7, RealtimeConfig(torque_slew=20000.0))  # N*m/s
-    v.command_torque(PHYS.T1m + 100.0)
+    v = VirtualGearPair(PHYS, 392.7, config=RealtimeConfig(torque_slew=20000.0))  # N*m/s
+    v.command_torque(DEFAULT_TORQUE + 100.0)
     torques = [v.advance_to_index(k).torque for k in range(1, 120)]
-    steps = np.diff([PHYS.T1m] + torques)
+    steps = np.diff([DEFAULT_TORQUE] + torques)
     assert steps.max() == pytest.approx(1.0)        # 20000 N*m/s / 20000 samples/s
-    assert torques[-1] == PHYS.T1m + 100.0
+    assert torques[-1] == DEFAULT_TORQUE + 100.0
 
 
 def test_catch_up_is_bounded_and_skip_moves_the_grid():
-    v = VirtualGearPair(PHYS, 392.7, RealtimeConfig(max_catch_up=0.05))
+    v = VirtualGearPair(PHYS, 392.7, config=RealtimeConfig(max_catch_up=0.05))
     b = v.advance_to(10.0)                          # 10 s behind: only 50 ms integrated
     assert b.t.size == 1000 and b.lag == pytest.approx(9.95)
     skipped = v.skip_to(10.0)
@@ -106,7 +106,7 @@ def test_unstable_step_is_refused_with_the_reason():
 def test_runaway_state_is_reset_and_never_returned():
     v = VirtualGearPair(PHYS, 392.7)
     v.advance_to_index(100)
-    v.state.y[K.C_TAU] = np.inf
+    v.state.y[LAMBDA] = np.inf                      # the DTE itself blows up
     b = v.advance_to_index(200)
     assert b.reset and v.health.resets == 1 and 'non-finite' in v.health.last_reset_reason
     assert np.all(np.isfinite(b.dte))
@@ -114,12 +114,12 @@ def test_runaway_state_is_reset_and_never_returned():
 
 
 def test_snapshot_restore_continues_exactly():
-    a = VirtualGearPair(PHYS, 392.7, RealtimeConfig(speed_slew=3000.0))
+    a = VirtualGearPair(PHYS, 392.7, config=RealtimeConfig(speed_slew=3000.0))
     a.advance_to_index(300)
     a.command_speed(450.0)
     a.advance_to_index(310)                         # in the middle of a ramp
     snap = a.snapshot()
-    b = VirtualGearPair(PHYS, 100.0, RealtimeConfig(speed_slew=3000.0))
+    b = VirtualGearPair(PHYS, 100.0, config=RealtimeConfig(speed_slew=3000.0))
     b.restore(snap)
     np.testing.assert_array_equal(a.advance_to_index(900).dte, b.advance_to_index(900).dte)
 

@@ -40,7 +40,7 @@ def recorded(tmp_path_factory):
     published = {k: len(v) for k, v in h.got.items()}
     samples = sum(m.width for m in h.got['samples'])
     h.close()                    # destroy_node finishes the file
-    files = glob.glob(str(d / '*.mcap'))
+    files = glob.glob(str(d / '*' / '*.mcap'))
     assert len(files) == 1
     return files[0], published, samples
 
@@ -179,7 +179,7 @@ def test_other_compressions_and_splitting(tmp_path, compression):
         h.step(2.5)
     finally:
         h.close()
-    files = sorted(glob.glob(str(tmp_path / '*.mcap')))
+    files = sorted(glob.glob(str(tmp_path / '*' / '*.mcap')))
     assert len(files) >= 2
     total = 0
     for f in files:
@@ -210,11 +210,14 @@ def test_set_recording_service_and_unwritable_directory(tmp_path):
         assert res[0].successful
         h.call(cli_, SetBool.Request(data=False))
         res = h.call(cli_, SetBool.Request(data=True))
-        assert res.success and res.message.endswith('.mcap')
+        assert res.success and os.path.isdir(res.message)          # the bag directory
+        # record.enabled says what the node does, whichever way recording was switched.
+        assert h.node.get_parameter('record.enabled').value is True
         h.step(0.3)
         res = h.call(cli_, SetBool.Request(data=False))
         assert res.success and 'stopped' in res.message
-        files = glob.glob(str(tmp_path / 'ok' / '*.mcap'))
+        assert h.node.get_parameter('record.enabled').value is False
+        files = glob.glob(str(tmp_path / 'ok' / '*' / '*.mcap'))
         assert len(files) == 1 and offline.read(files[0]).summary
     finally:
         h.close()
@@ -227,7 +230,7 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path):
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not glob.glob(str(tmp_path / '*.mcap')):
+        while time.monotonic() < deadline and not glob.glob(str(tmp_path / '*' / '*.mcap')):
             time.sleep(0.1)
         time.sleep(4.0)
         killed_at = time.time_ns()
@@ -236,9 +239,9 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    path = glob.glob(str(tmp_path / '*.mcap'))[0]
+    path = glob.glob(str(tmp_path / '*' / '*.mcap'))[0]
     rec = offline.read(path)
-    assert not rec.summary and 'not finished' in rec.damage or 'stopped' in rec.damage
+    assert not rec.summary and ('not finished' in rec.damage or 'stopped' in rec.damage)
     s = rec.samples()
     assert s['dte'].size > 2 * 20000                           # seconds of data survived
     lost = (killed_at - int(s['t_ns'][-1])) * 1e-9
@@ -254,7 +257,7 @@ def _start_recording_node(tmp_path, domain, *extra):
                              *extra], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not glob.glob(str(tmp_path / '*.mcap')):
+    while time.monotonic() < deadline and not glob.glob(str(tmp_path / '*' / '*.mcap')):
         assert proc.poll() is None, proc.stderr.read()
         time.sleep(0.1)
     return proc
@@ -267,7 +270,7 @@ def test_sigint_and_sigterm_finish_the_file(tmp_path, sig):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
-    rec = offline.read(glob.glob(str(tmp_path / '*.mcap'))[0])
+    rec = offline.read(glob.glob(str(tmp_path / '*' / '*.mcap'))[0])
     assert rec.summary and not rec.damage                      # summary and index written
     assert rec.samples()['dte'].size > 20000
 
@@ -329,9 +332,184 @@ def test_full_disk_stops_recording_keeps_simulating_and_keeps_what_was_written(t
         finally:
             h.close()
         assert 'No space left on device' in err
-        files = glob.glob(str(mnt / '*.mcap'))
+        files = glob.glob(str(mnt / '*' / '*.mcap'))
         rec = offline.read(files[0])
         assert rec.samples()['dte'].size > 1000                # what was written is readable
         assert np.all(np.diff(rec.samples()['t_ns']) == 50_000)
     finally:
         subprocess.run(['umount', str(mnt)], capture_output=True)
+
+
+# ----------------------------------------------------------------------------- bag layout
+
+QOS_POLICIES = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+                'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
+# rosbag2_storage/src/qos.cpp: these (sec, nsec) pairs, and rmw's infinite, all mean infinite.
+INFINITE_DURATIONS = {(0x7FFFFFFFFFFFFFFF // 10**9, 0x7FFFFFFFFFFFFFFF % 10**9),
+                      (0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
+
+
+def decode_qos(profile):
+    """A version-9 QoS profile decoded as qos.cpp does (names, not numbers)."""
+    assert set(profile) == set(QOS_POLICIES)
+    assert profile['history'] in ('keep_last', 'keep_all', 'system_default', 'unknown')
+    assert profile['reliability'] in ('reliable', 'best_effort', 'system_default', 'unknown')
+    assert profile['durability'] in ('volatile', 'transient_local', 'system_default', 'unknown')
+    assert profile['liveliness'] in ('automatic', 'manual_by_topic', 'system_default', 'unknown')
+    for key in ('deadline', 'lifespan', 'liveliness_lease_duration'):
+        d = profile[key]
+        assert (d['sec'], d['nsec']) in INFINITE_DURATIONS
+    return profile
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    """A split bag: lag beyond limits.max_lag (a skip), a clock jump back, a reset, commands."""
+    from std_srvs.srv import Trigger
+    d = tmp_path_factory.mktemp('bag')
+    h = Harness({'record.enabled': True, 'record.path': str(d), 'record.split_size': 200000,
+                 'record.chunk_size': 32768})
+    h.step(0.2)
+    h.send(h.torque_pub, 150.0)
+    h.step(0.2)
+    h.now += 2.5                                     # the clock runs away: beyond max_lag
+    h.step(0.2)
+    h.call(h.reset_cli, Trigger.Request())
+    h.step(0.1)
+    h.send(h.speed_pub, 430.0)
+    h.step(0.2)
+    h.now -= 5.0                                     # and jumps back (a bag loop)
+    h.step(0.3)
+    skips, jumps = h.node.stats.skips, h.node.stats.clock_jumps
+    published = sum(m.width for m in h.got['samples'])
+    h.close()
+    bags = glob.glob(str(d / '*'))
+    assert len(bags) == 1
+    return bags[0], skips, jumps, published
+
+
+def test_bag_directory_is_laid_out_as_rosbag2_lays_it_out(bag):
+    import yaml
+    path, *_ = bag
+    name = os.path.basename(path)
+    files = sorted(f for f in os.listdir(path) if f.endswith('.mcap'))
+    assert len(files) >= 2                                  # split
+    assert files == [f'{name}_{i}.mcap' for i in range(len(files))]
+    import re
+    assert all(re.fullmatch(r'.+_(\d+)\.([a-zA-Z0-9])+', f) for f in files)   # reindexer.cpp
+    with open(os.path.join(path, 'metadata.yaml')) as f:
+        info = yaml.safe_load(f)['rosbag2_bagfile_information']
+    # bag_metadata.hpp, version 9, field by field.
+    assert set(info) == {'version', 'storage_identifier', 'duration', 'starting_time',
+                         'message_count', 'topics_with_message_count', 'compression_format',
+                         'compression_mode', 'relative_file_paths', 'files', 'custom_data',
+                         'ros_distro'}
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['relative_file_paths'] == files
+    assert [f['path'] for f in info['files']] == files
+    assert sum(f['message_count'] for f in info['files']) == info['message_count']
+    assert set(info['duration']) == {'nanoseconds'}
+    assert set(info['starting_time']) == {'nanoseconds_since_epoch'}
+    for f in info['files']:
+        assert set(f) == {'path', 'starting_time', 'duration', 'message_count'}
+    assert info['compression_format'] == '' and info['compression_mode'] == ''
+    assert isinstance(info['custom_data'], dict) and info['ros_distro']
+    from gear_dynamics.recording import type_hash
+    total = 0
+    for t in info['topics_with_message_count']:
+        md = t['topic_metadata']
+        assert set(md) == {'name', 'type', 'serialization_format', 'offered_qos_profiles',
+                           'type_description_hash'}
+        assert md['serialization_format'] == 'cdr'
+        assert md['type_description_hash'] == type_hash(md['type'])
+        assert md['type_description_hash'].startswith('RIHS01_')
+        for profile in md['offered_qos_profiles']:
+            decode_qos(profile)
+        total += t['message_count']
+    assert total == info['message_count']
+    # Inside every MCAP file: the 'rosbag2' metadata record, each channel's topic_type_hash.
+    from mcap.reader import make_reader
+    for f in files:
+        with open(os.path.join(path, f), 'rb') as fh:
+            reader = make_reader(fh)
+            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+            inner = yaml.safe_load(meta['rosbag2']['serialized_metadata'])
+            assert inner['version'] == 9 and f in inner['relative_file_paths']
+            for ch in reader.get_summary().channels.values():
+                assert ch.metadata['topic_type_hash'].startswith('RIHS01_')
+                for profile in yaml.safe_load(ch.metadata['offered_qos_profiles']):
+                    decode_qos(profile)
+
+
+def test_type_hashes_are_those_rclpy_reports(bag):
+    """The recorded hash of every type is what rclpy's graph reports for a live publisher."""
+    from gear_dynamics.recording import type_hash
+    h = Harness()
+    try:
+        for topic in ('/dte', '/mesh_force', '/dte_samples', '/joint_states', '/diagnostics'):
+            info = h.probe.get_publishers_info_by_topic(topic)
+            assert info, topic
+            assert str(info[0].topic_type_hash) == type_hash(info[0].topic_type), topic
+    finally:
+        h.close()
+
+
+def test_rosbags_reads_the_bag_directory(bag):
+    from pathlib import Path
+
+    from rosbags.rosbag2 import Reader
+    path, _, _, published = bag
+    with Reader(Path(path)) as reader:
+        assert reader.message_count > 0
+        counts = {}
+        for conn, _t, _raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+        for conn in reader.connections:
+            assert conn.ext.offered_qos_profiles                 # parsed by its v9 rules
+    assert counts['/dte_full'] == published
+    assert '/sim_node/events' in counts
+
+
+def test_every_offline_command_reads_the_whole_split_bag(bag, tmp_path, capsys):
+    path, skips, jumps, published = bag
+    assert skips >= 1 and jumps >= 1
+    assert cli(['analyze', path, '--json']) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert a['samples'] == published and a['complete']
+    assert cli(['export', path, '--out', str(tmp_path / 'csv')]) == 0
+    capsys.readouterr()
+    rows = open(tmp_path / 'csv' / 'dte_samples.csv').read().splitlines()
+    assert len(rows) == 1 + published
+
+
+def test_resimulate_follows_skips_clock_jumps_and_resets_exactly(bag, capsys):
+    path, skips, jumps, published = bag
+    assert cli(['resimulate', path, '--json']) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r['samples_compared'] == r['samples_recorded'] == published
+    assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
+    assert r['events_replayed'] >= 2 + skips + jumps + 1
+
+
+def test_a_bag_cut_off_by_sigkill_is_read_and_reindex_is_named(tmp_path, capsys):
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='158')
+    proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args', '-p',
+                             'record.enabled:=true', '-p', f'record.path:={tmp_path}', '-p',
+                             'record.split_size:=300000'], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(glob.glob(str(tmp_path / '*' / '*.mcap'))) < 3:
+            time.sleep(0.05)
+        time.sleep(1.5)                                  # a chunk of the last file is closed
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    path = glob.glob(str(tmp_path / '*'))[0]
+    for tool in (['analyze', path], ['export', path, '--out', str(tmp_path / 'x')],
+                 ['resimulate', path]):
+        assert cli(tool) == 0, tool
+        err = capsys.readouterr().err
+        assert 'ros2 bag reindex' in err and len(err.strip().splitlines()) == 1, err

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+from conftest import examples
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import pytest
@@ -32,7 +33,7 @@ def good(tmp_path_factory):
     h.send(h.torque_pub, 200.0)
     h.step(0.4)
     h.close()
-    return open(glob.glob(str(d / '*.mcap'))[0], 'rb').read()
+    return open(glob.glob(str(d / '*' / '*.mcap'))[0], 'rb').read()
 
 
 @contextlib.contextmanager
@@ -71,7 +72,7 @@ def run_tools(path, tmp, capsys):
             assert lines and lines[-1].startswith('gear-dynamics: error:')
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=list(HealthCheck))
 @given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 7)),
                                                max_size=6))
 def test_truncated_and_bit_flipped_recordings(good, tmp_path_factory, capsys, cut, flips):
@@ -193,7 +194,7 @@ def test_recording_file_system_turns_read_only_mid_run(tmp_path, monkeypatch):
     finally:
         ReadOnlyAfter.armed = False
         h.close()
-    rec = offline.read(glob.glob(str(tmp_path / '*.mcap'))[0])
+    rec = offline.read(glob.glob(str(tmp_path / '*' / '*.mcap'))[0])
     assert rec.samples()['dte'].size >= 0.5 * 20000      # what was written is readable
 
 
@@ -204,17 +205,19 @@ def test_sigterm_during_splits_leaves_every_file_readable(tmp_path):
                              '-p', 'record.split_size:=150000'], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and len(glob.glob(str(tmp_path / '*.mcap'))) < 4:
+    while time.monotonic() < deadline and len(glob.glob(str(tmp_path / '*' / '*.mcap'))) < 4:
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
-    files = sorted(glob.glob(str(tmp_path / '*.mcap')))
+    files = sorted(glob.glob(str(tmp_path / '*' / '*.mcap')))
     assert len(files) >= 4
     for f in files:
         rec = offline.read(f)
         assert rec.summary and not rec.damage, (f, rec.damage)
-        assert rec.samples()['dte'].size > 0
+    bag = offline.read(os.path.dirname(files[0]))          # the whole bag, metadata.yaml too
+    assert bag.summary and not bag.damage, bag.damage
+    assert bag.samples()['dte'].size > 0
 
 
 @pytest.mark.slow

@@ -63,6 +63,7 @@ def test_ros2_run_sim_node_starts_publishes_and_stops_cleanly(workspace, monkeyp
     env['ROS_DOMAIN_ID'] = str(domain)
     cmd = (f'source {install}/setup.bash && exec {exe} --ros-args -r __ns:=/contract '
            f'--params-file {config}')
+    started = time.monotonic()
     proc = subprocess.Popen(['bash', '-c', cmd], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     ctx = rclpy.Context()
@@ -77,8 +78,11 @@ def test_ros2_run_sim_node_starts_publishes_and_stops_cleanly(workspace, monkeyp
         ex.add_node(node)
         end = time.monotonic() + 60
         topics = set()
+        first = None
         while time.monotonic() < end and (len(got) < 5 or not topics):
             ex.spin_once(timeout_sec=0.1)
+            if got and first is None:
+                first = time.monotonic() - started
             topics = {n for n, _ in node.get_topic_names_and_types()}
             assert proc.poll() is None, proc.stdout.read()
         for t in ('dte', 'mesh_force', 'impact_state', 'joint_states', 'dte_samples'):
@@ -89,6 +93,9 @@ def test_ros2_run_sim_node_starts_publishes_and_stops_cleanly(workspace, monkeyp
         out, _ = proc.communicate(timeout=30)
         assert proc.returncode == 0, out
         assert 'Traceback' not in out
+        # colcon build compiled the kernels into the install's cache: none compile at start.
+        assert 'kernels loaded from the numba cache' in out, out
+        print(f'\nfirst dte message {first:.2f} s after the start (fresh colcon build)')
     finally:
         if proc.poll() is None:
             proc.kill()

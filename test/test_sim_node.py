@@ -9,7 +9,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from ros_harness import Harness  # noqa: E402
 
-from gear_dynamics.params import PhysicalParams  # noqa: E402
+from gear_dynamics.params import DEFAULT_TORQUE, PhysicalParams  # noqa: E402
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -44,25 +44,20 @@ def test_outputs_equal_the_engine_for_the_same_command_history(harness):
     assert len(node.command_log) == 2
 
     # The same history offline, on the core.
-    fs = node.sim.config.sample_rate
-    first_index = int(round((got['t'][0] - node.sim._t0) * fs))
-    v = VirtualGearPair(node.sim.phys, 392.7, RealtimeConfig(), t0=node.sim._t0)
-    v.command_torque(PhysicalParams().T1m)
-    v.reset()
-    parts = []
-    for index, kind, value in node.command_log:
-        parts.append(v.advance_to_index(index))
-        (v.command_torque if kind == 'torque' else v.command_speed)(value)
-    parts.append(v.advance_to_index(node.sim.sample_index))
-    dte = np.concatenate([p.dte for p in parts])
-    force = np.concatenate([p.mesh_force for p in parts])
-    idx = np.concatenate([p.index for p in parts])
-    sel = idx >= first_index
-    assert idx[sel][0] == first_index and sel.sum() == got['dte'].size
-    np.testing.assert_array_equal(got['dte'], dte[sel])
-    np.testing.assert_array_equal(got['mesh_force'], force[sel])
-    # The scalar topic is the last sample of each batch.
-    assert h.got['dte'][-1].data == got['dte'][-1]
+    v = VirtualGearPair(node.sim.phys, 392.7, config=RealtimeConfig(), t0=0.0)
+    out = v.replay([(i, k, x) for i, k, x in node.command_log if k != 'origin'],
+                   node.sim.sample_index)
+    first = int(np.flatnonzero(out.t_ns - out.t_ns[0] == 0)[0])   # both grids start at 0
+    index = np.round((got['t'] - got['t'][0]) * 20000).astype(int)
+    offset = node.sim.sample_index - index[-1]
+    np.testing.assert_array_equal(got['dte'], out.dte[index + offset - out.index[0] + first])
+    np.testing.assert_array_equal(got['mesh_force'],
+                                  out.mesh_force[index + offset - out.index[0] + first])
+    # The scalar topic is the mean of the last batch (an honest reduction, no aliasing).
+    last = h.got['samples'][-1]
+    from gear_dynamics.ros.messages import cloud_samples
+    assert h.got['dte'][-1].data == pytest.approx(float(np.mean(cloud_samples(last)['dte'])),
+                                                  rel=1e-12)
     assert node.sim.pinion_speed == pytest.approx(450.0)
 
 
@@ -134,6 +129,22 @@ def test_parameters_through_the_service(harness):
     assert not h.set_parameters({'gear.nonexistent': 1.0})[0].successful
     vals, _ = diag_values(h)
     assert int(vals['rejected_parameters']) == 6
+    res = h.set_parameters({'gear.khm_1': 3e8})
+    assert "did you mean 'gear.khm1'" in res[0].reason
+    # What `ros2 param set /sim_node gear.khm1 3e8` sends (YAML 1.1 reads 3e8 as a string) is
+    # refused with the way out; an integer for a real is taken as that real.
+    res = h.set_parameters({'gear.khm1': '3e8'})
+    assert not res[0].successful and 'write 3.0e+8' in res[0].reason
+    res = h.set_parameters({'gear.khm1': 250000000})
+    assert res[0].successful and h.node.sim.phys.khm1 == 2.5e8
+    # A refusal names the ROS parameter in SI, not the core's dimensionless key.
+    res = h.set_parameters({'gear.khr1': [5e9]})
+    assert not res[0].successful
+    assert res[0].reason.startswith('gear.khr1 = [5000000000.0] N/m is not allowed'), \
+        res[0].reason
+    res = h.set_parameters({'gear.khm1': 1e12})
+    assert res[0].reason.startswith('gear.khm1: refused, the fixed real-time step'), \
+        res[0].reason
     # A valid live change takes effect without a restart.
     res = h.set_parameters({'gear.khm1': 3e8})
     assert res[0].successful
@@ -156,8 +167,16 @@ def test_reset_service_and_diagnostics(harness):
     vals, arr = diag_values(h)
     status = arr.status[0]
     assert status.level == b'\x00' and status.hardware_id == 'virtual_gear_pair'
-    assert vals['regime'] in ('none', 'single', 'double')
-    assert float(vals['real_time_factor']) > 0 and int(vals['ticks']) > 10
+    # The regime reported is the one the published samples of the window show.
+    from gear_dynamics.analysis import classify_regime
+    window = int(math.ceil(20 * 20000 / (36 * 480.0 / (2 * math.pi))))
+    dte = h.samples()['dte'][-window:]
+    assert vals['regime'] == classify_regime(dte.min(), dte.max(), B, DEFAULT_TORQUE).label
+    # Every simulated tick counted up to the diagnostics' stamp (the first tick only anchors the
+    # grid; the diagnostics timer may run just before or after the tick of the same instant).
+    stamp = arr.header.stamp.sec + 1e-9 * arr.header.stamp.nanosec
+    expected = round((stamp - 1000.0) / 0.01) - 1
+    assert int(vals['ticks']) in (expected - 1, expected)
     assert int(vals['missed_deadlines']) == 0
 
 
@@ -184,3 +203,30 @@ def test_runaway_state_resets_and_reports_error(harness):
     h.step(1.0)
     errors = [a.status[0] for a in h.got['diag'] if a.status[0].level == b'\x02']
     assert errors and 'non-finite' in errors[0].message
+
+
+@pytest.mark.parametrize('speed', [250.0, 392.7, 700.0])
+def test_100hz_topics_are_honest_means_of_the_full_rate_signal(speed):
+    """The mesh frequency (2 250 Hz at 392.7 rad/s) is far above the 100 Hz publish rate: the
+    last sample of each tick would alias, the tick mean does not."""
+    h = Harness({'operating_point.speed': speed})
+    try:
+        h.step(0.3)                                   # past the start transient
+        n_dte, n_force, n_samples = len(h.got['dte']), len(h.got['force']), len(
+            h.got['samples'])
+        h.step(2.0)
+        assert h.wait_for(lambda: len(h.got['dte']) >= n_dte + 200)
+        from gear_dynamics.ros.messages import cloud_samples
+        full = [cloud_samples(m) for m in h.got['samples'][n_samples:n_samples + 200]]
+        full_dte = np.concatenate([f['dte'] for f in full])
+        full_force = np.concatenate([f['mesh_force'] for f in full])
+        dte = np.array([m.data for m in h.got['dte'][n_dte:n_dte + 200]])
+        a3 = PhysicalParams().geometry.directions[2]
+        fz = np.array([m.wrench.force.z for m in h.got['force'][n_force:n_force + 200]])
+        assert dte.mean() == pytest.approx(full_dte.mean(), rel=2e-3)
+        assert (fz / -a3).mean() == pytest.approx(full_force.mean(), rel=2e-3)
+        p2p = [m.data for m in h.got['p2p']][-1]
+        last = full[-1]['dte']
+        assert p2p == pytest.approx(last.max() - last.min(), rel=1e-12)
+    finally:
+        h.close()

@@ -22,8 +22,15 @@ def test_continuation_shows_hysteresis(light):
     assert set(up) == set(down) == {round(w, 3) for w in omegas}
     differ = [w for w in up if abs(up[w].A - down[w].A) > 0.1 * max(up[w].A, down[w].A)]
     assert differ, 'no hysteresis found'
-    # Both branches are genuine steady states: each branch's regimes are consistent.
-    assert {up[w].regime for w in differ} != {down[w].regime for w in differ} or differ
+    # The branches differ over one band of frequencies (a hysteresis loop, not scattered
+    # disagreements), and inside it each branch is continuous: no jump within a branch.
+    grid = sorted(up)
+    band = [grid.index(w) for w in sorted(differ)]
+    assert band == list(range(band[0], band[-1] + 1)), differ
+    scale = max(max(s.A for s in up.values()), max(s.A for s in down.values()))
+    for branch in (up, down):
+        a = [branch[grid[i]].A for i in band]
+        assert all(abs(x - y) < 0.1 * scale for x, y in zip(a, a[1:])), a
 
 
 def test_independent_points_parallel_equal_serial(light):

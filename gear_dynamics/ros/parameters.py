@@ -13,7 +13,14 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 
-from gear_dynamics.params import _GEOMETRY_KEYS, Geometry, PHYSICAL_SPEC, PhysicalParams, PRESETS
+from gear_dynamics.params import (
+    _GEOMETRY_KEYS,
+    DEFAULT_TORQUE,
+    Geometry,
+    PHYSICAL_SPEC,
+    PhysicalParams,
+    PRESETS,
+)
 from gear_dynamics.realtime import RealtimeConfig
 
 _DEFAULT_PHYS = PhysicalParams()
@@ -21,7 +28,7 @@ _DEFAULT_RT = RealtimeConfig()
 
 # name: (default, description, unit, (lo, hi) or None, read_only)
 NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] = {
-    'operating_point.torque': (_DEFAULT_PHYS.T1m, 'mean pinion torque until the first '
+    'operating_point.torque': (DEFAULT_TORQUE, 'mean pinion torque until the first '
                                'torque_command (negative loads the coast flank)', 'N*m',
                                (-1e7, 1e7), False),
     'operating_point.speed': (392.7, 'pinion speed until the first speed_command', 'rad/s',
@@ -33,9 +40,10 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
     'rates.publish_rate': (100.0, 'timer rate: scalar topics and sample batches', 'Hz',
                            (1.0, 2000.0), True),
     'rates.diagnostics_rate': (1.0, 'diagnostics publish rate', 'Hz', (0.1, 100.0), True),
-    'limits.torque_max': (_DEFAULT_RT.torque_limit, 'largest accepted |torque command|', 'N*m',
+    'limits.torque_max': (_DEFAULT_RT.torque_limit, 'largest accepted |torque command| (> 0)',
+                          'N*m',
                           (0.0, 1e7), False),
-    'limits.speed_min': (_DEFAULT_RT.speed_min, 'smallest accepted speed command', 'rad/s',
+    'limits.speed_min': (_DEFAULT_RT.speed_min, 'smallest accepted speed command (> 0)', 'rad/s',
                          (0.0, 1e5), False),
     'limits.speed_max': (_DEFAULT_RT.speed_max, 'largest accepted speed command', 'rad/s',
                          (0.0, 1e5), False),
@@ -49,6 +57,9 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                        (0.01, 60.0), False),
     'impact_window_periods': (_DEFAULT_RT.window_periods, 'mesh periods in the sliding window '
                               'of impact_state and A', '1', (1.0, 1e5), True),
+    'publish.reduction': ('mean', "dte and mesh_force per tick: 'mean' of its full-rate samples "
+                          "(no aliasing of the mesh frequency) or the 'last' one", '', None,
+                          False),
     'full_rate.per_sample_topic': (False, 'also publish every sample on dte_full '
                                    '(Vector3Stamped; costs CPU)', '', None, True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
@@ -109,7 +120,9 @@ def declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
         else:
             rng = (spec.lo if spec.lo is not None else -1e300,
                    spec.hi if spec.hi is not None else 1e300)
-            d = _descriptor(GEAR_PREFIX + key, spec.description, spec.unit, rng, False, 1.0)
+            # A descriptor range is closed: an excluded bound is said in the description.
+            desc = spec.description + (f' (> {spec.lo:g})' if spec.lo_open else '')
+            d = _descriptor(GEAR_PREFIX + key, desc, spec.unit, rng, False, 1.0)
         out.append((GEAR_PREFIX + key, default, d))
     geo = Geometry()
     for key in _GEOMETRY_KEYS:
@@ -159,3 +172,168 @@ def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
         speed_min=values['limits.speed_min'], speed_max=values['limits.speed_max'],
         torque_slew=slew['torque_slew'], speed_slew=slew['speed_slew'])
 
+
+
+# ---------------------------------------------------------------- names across the boundary
+
+#: Core keys (RealtimeConfig fields, VirtualGearPair inputs) -> ROS parameter names. Gear-set keys
+#: map to ``gear.<key>``. The one table that lets every refusal name what the user set.
+CORE_TO_ROS = {
+    'sample_rate': 'rates.sample_rate', 'substeps': 'rates.substeps',
+    'window_periods': 'impact_window_periods', 'max_catch_up': 'limits.max_catch_up',
+    'torque_limit': 'limits.torque_max', 'speed_min': 'limits.speed_min',
+    'speed_max': 'limits.speed_max', 'torque_slew': 'limits.torque_slew',
+    'speed_slew': 'limits.speed_slew', 'torque_command': 'operating_point.torque',
+    'speed_command': 'operating_point.speed', 'torque': 'operating_point.torque',
+}
+
+
+def ros_name(core_key: str) -> str:
+    """The ROS parameter a core key comes from (``khr1[0]`` -> ``gear.khr1[0]``)."""
+    base, bracket, rest = core_key.partition('[')
+    if base in CORE_TO_ROS:
+        name = CORE_TO_ROS[base]
+    elif base in PHYSICAL_SPEC or base in _GEOMETRY_KEYS:
+        name = GEAR_PREFIX + base
+    else:
+        name = base
+    return name + bracket + rest
+
+
+def unit_of(name: str) -> str:
+    """The SI unit of a ROS parameter ('' if it has none)."""
+    name = name.partition('[')[0]
+    if name.startswith(GEAR_PREFIX) and name[len(GEAR_PREFIX):] in PHYSICAL_SPEC:
+        return PHYSICAL_SPEC[name[len(GEAR_PREFIX):]].unit
+    if name in NODE_PARAMS:
+        unit = NODE_PARAMS[name][2]
+        return '' if unit in ('', '1') else unit
+    return ''
+
+
+def refusal(e: Exception, changed: list[str] | tuple[str, ...] = ()) -> str:
+    """One line for a refused value, naming the ROS parameter, the value in SI and the rule.
+
+    ``changed`` names the parameters being set; it names the culprit of a cross-check (the
+    stability of the fixed step) that no single core key owns.
+    """
+    from gear_dynamics.params import ParameterError
+    from gear_dynamics.realtime import STEP_KEY
+    if not isinstance(e, ParameterError):
+        return str(e)
+    if e.key == STEP_KEY:
+        culprits = ', '.join(changed) or 'the gear set'
+        return f'{culprits}: refused, the fixed real-time step would be unstable ({e.allowed})'
+    name = ros_name(e.key)
+    value = list(e.value) if isinstance(e.value, tuple) else e.value
+    unit = unit_of(name)
+    return f'{name} = {value!r}{" " + unit if unit else ""} is not allowed: {e.allowed}'
+
+
+# ------------------------------------------------------------------------ overrides
+
+_TYPE_WORDS = {
+    ParameterType.PARAMETER_BOOL: 'a boolean', ParameterType.PARAMETER_INTEGER: 'an integer',
+    ParameterType.PARAMETER_DOUBLE: 'a real number',
+    ParameterType.PARAMETER_STRING: 'a string',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'a list of real numbers',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'a list of integers',
+}
+
+
+class ParameterTypeError(ValueError):
+    """A parameter given with a value of the wrong type (one line for the user)."""
+
+
+def declared_type(default: Any, descriptor: ParameterDescriptor) -> int:
+    """The ParameterType a declaration fixes (from the descriptor, else from the default)."""
+    if descriptor.type != ParameterType.PARAMETER_NOT_SET:
+        return descriptor.type
+    from rclpy.parameter import Parameter
+    return Parameter.Type.from_parameter_value(default).value
+
+
+def coerce(name: str, value: Any, expected: int) -> Any:
+    """Return ``value`` as the declared type of parameter ``name``.
+
+    An integer is accepted as a real (and integer lists as real lists); any other mismatch
+    raises :class:`ParameterTypeError` naming the parameter, the value and the type.
+    """
+    from rclpy.parameter import Parameter
+    got = Parameter.Type.from_parameter_value(value).value
+    if got == expected:
+        return value
+    if expected == ParameterType.PARAMETER_DOUBLE and got == ParameterType.PARAMETER_INTEGER:
+        return float(value)
+    if expected == ParameterType.PARAMETER_DOUBLE_ARRAY and got in (
+            ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE):
+        return [float(v) for v in (value if isinstance(value, (list, tuple)) else [value])]
+    if expected == ParameterType.PARAMETER_DOUBLE_ARRAY and got == \
+            ParameterType.PARAMETER_INTEGER:
+        return [float(value)]
+    unit = unit_of(name)
+    hint = ''
+    if expected == ParameterType.PARAMETER_DOUBLE and isinstance(value, str):
+        hint = (' (YAML 1.1 reads 3e8 as a string: write 3.0e+8)'
+                if _looks_like_number(value) else '')
+    raise ParameterTypeError(f'{name} = {value!r}: expected {_TYPE_WORDS.get(expected, "?")}'
+                             f'{" in " + unit if unit else ""}{hint}')
+
+
+def _looks_like_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def closest(name: str, names: list[str]) -> str:
+    """' (did you mean X?)' for the declared name closest to a misspelled one, or ''."""
+    import difflib
+    match = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
+    return f" (did you mean '{match[0]}'?)" if match else ''
+
+
+def ros_args_files(argv: list[str]) -> list[str]:
+    """The ``--params-file`` arguments inside ``--ros-args`` sections."""
+    files, inside, i = [], False, 0
+    while i < len(argv):
+        a = argv[i]
+        if a == '--ros-args':
+            inside = True
+        elif a == '--':
+            inside = False
+        elif inside and a == '--params-file' and i + 1 < len(argv):
+            files.append(argv[i + 1])
+            i += 1
+        i += 1
+    return files
+
+
+def _section_matches(key: str, fqn: str) -> bool:
+    """Whether a parameter file's top-level key applies to a node (rcl's wildcards)."""
+    import re
+    if not key.startswith('/'):
+        key = '/' + key
+    pattern = re.escape(key).replace(r'/\*\*', '(/[^/]+)*').replace(r'\*', '[^/]+')
+    return re.fullmatch(pattern, fqn) is not None or key.rsplit('/', 1)[-1] == fqn.rsplit(
+        '/', 1)[-1] and key.count('/') == 1
+
+
+def params_file_warnings(paths: list[str] | tuple[str, ...], fqn: str) -> list[str]:
+    """A warning for every parameter file none of whose sections applies to node ``fqn``."""
+    import yaml
+    out = []
+    for path in paths:
+        try:
+            with open(path) as f:
+                doc = yaml.safe_load(f)
+        except (OSError, yaml.YAMLError):
+            continue                      # rcl has read it already, or refused it
+        keys = list(doc) if isinstance(doc, dict) else []
+        if not any(_section_matches(str(k), fqn) for k in keys):
+            out.append(f'parameter file {path} has no section for {fqn} (its sections: '
+                       f"{', '.join(map(str, keys)) or 'none'}): none of its values apply; "
+                       f"use '{fqn}:' or '/**:' above 'ros__parameters:'")
+    return out

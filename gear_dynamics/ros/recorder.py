@@ -14,7 +14,7 @@ import numpy as np
 from rclpy.serialization import serialize_message
 
 from gear_dynamics import __version__
-from gear_dynamics.recording import ChannelSpec, McapRecorder, qos_yaml, vector3_stamped_cdr
+from gear_dynamics.recording import ChannelSpec, McapRecorder, qos_profile, vector3_stamped_cdr
 from gear_dynamics.ros.messages import FRAME_ID
 
 
@@ -23,12 +23,14 @@ def type_name(msg_class: type) -> str:
     return f"{msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__}"
 
 
-def metadata(node_name: str, sim: Any, t0_ns: int) -> dict[str, Any]:
+def metadata(node_name: str, sim: Any) -> dict[str, Any]:
     """The self-describing metadata record of a recording (see README, 'Recording')."""
     cfg = sim.config
+    t0_ns = sim.t0_ns
     return {
         'package': 'gear_dynamics', 'version': __version__, 'node': node_name,
-        'params_si': sim.phys.as_dict(), 'params_dimensionless': sim.params.as_dict(),
+        'params_si': sim.phys.as_dict(),
+        'params_dimensionless': sim.phys.to_dimensionless(sim.torque).as_dict(),
         'realtime': {k: (v if v != float('inf') else None) for k, v in vars(cfg).items()},
         't0_ns': t0_ns, 'sample_rate': cfg.sample_rate, 'substeps': cfg.substeps,
         'initial_torque': sim.torque_target, 'initial_speed': sim.speed_target,
@@ -55,10 +57,10 @@ class NodeRecorder:
                  full_topic: str | None) -> None:
         self.core = recorder
         self.handles = {key: recorder.channel(ChannelSpec(topic, type_name(cls),
-                                                          qos_yaml(depth=depth)))
+                                                          (qos_profile(depth=depth),)))
                         for key, (topic, cls, depth) in publishers.items()}
         self.full = (recorder.channel(ChannelSpec(full_topic, 'geometry_msgs/msg/Vector3Stamped',
-                                                  qos_yaml(depth=100)))
+                                                  (qos_profile(depth=100),)))
                      if full_topic else None)
 
     def write(self, key: str, msg: Any, t_ns: int, publish_ns: int | None = None) -> None:
@@ -76,7 +78,7 @@ class NodeRecorder:
     def status(self) -> dict[str, Any]:
         """Key values for the diagnostics."""
         s = self.core.stats
-        return {'recording': self.core.path, 'recording_messages': s.messages,
+        return {'recording': self.core.bag, 'recording_messages': s.messages,
                 'recording_files': len(s.files), 'recording_error': self.core.error or 'none'}
 
     def close(self) -> None:

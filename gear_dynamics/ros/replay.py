@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import importlib
+import os
 import time
 
 import rclpy
@@ -28,46 +29,52 @@ def replay(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
     All publishers are created first and ``delay`` seconds are left for discovery (as
     ``ros2 bag play --delay``): messages published before a subscriber matched would be lost.
     """
-    from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    from gear_dynamics.offline import bad_input_errors, bag_files
+    bad_input = bad_input_errors()
+    files = bag_files(path) if os.path.isdir(path) else [path]
     rclpy.init(args=args)
     node = rclpy.create_node('gear_dynamics_replay')
     sent = 0
     try:
-        pubs: dict[int, object] = {}
-        with open(path, 'rb') as f:
-            summary = make_reader(f).get_summary()
-        if summary is not None:
-            for channel in summary.channels.values():
-                schema = summary.schemas[channel.schema_id]
-                pubs[channel.id] = node.create_publisher(
-                    message_class(schema.name), channel.topic,
-                    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        pubs: dict[str, object] = {}
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+        def publisher(schema_name: str, topic: str) -> object:
+            if topic not in pubs:
+                pubs[topic] = node.create_publisher(message_class(schema_name), topic, qos)
+            return pubs[topic]
+
+        for file in files:                 # publishers first, then time for discovery
+            try:
+                with open(file, 'rb') as f:
+                    summary = make_reader(f).get_summary()
+            except bad_input:
+                summary = None             # a damaged file: publishers come with its messages
+            if summary is not None:
+                for channel in summary.channels.values():
+                    publisher(summary.schemas[channel.schema_id].name, channel.topic)
         time.sleep(delay)
         while True:
-            with open(path, 'rb') as f:
-                reader = make_reader(f)
-                start_log = start_wall = None
-                try:
-                    for schema, channel, message in reader.iter_messages(log_time_order=True):
-                        if channel.id not in pubs:
-                            cls = message_class(schema.name)
-                            pubs[channel.id] = node.create_publisher(
-                                cls, channel.topic, QoSProfile(
-                                    depth=100, reliability=ReliabilityPolicy.RELIABLE))
-                        if start_log is None:
-                            start_log, start_wall = message.log_time, time.monotonic()
-                        due = start_wall + (message.log_time - start_log) * 1e-9 / rate
-                        delay = due - time.monotonic()
-                        if delay > 0:
-                            time.sleep(delay)
-                        pubs[channel.id].publish(message.data)
-                        sent += 1
-                        if progress is not None:
-                            progress(1)
-                except McapError:
-                    pass      # a truncated file: what was read went out
+            start_log = start_wall = None
+            for file in files:
+                with open(file, 'rb') as f:
+                    try:
+                        for schema, channel, message in make_reader(f).iter_messages(
+                                log_time_order=True):
+                            if start_log is None:
+                                start_log, start_wall = message.log_time, time.monotonic()
+                            due = start_wall + (message.log_time - start_log) * 1e-9 / rate
+                            wait = due - time.monotonic()
+                            if wait > 0:
+                                time.sleep(wait)
+                            publisher(schema.name, channel.topic).publish(message.data)
+                            sent += 1
+                            if progress is not None:
+                                progress(1)
+                    except bad_input:
+                        pass      # a damaged file: what could be read went out
             if not loop:
                 break
     except (KeyboardInterrupt, ExternalShutdownException):

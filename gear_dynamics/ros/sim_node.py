@@ -7,40 +7,50 @@ and parameters are listed in the README; units are SI (REP 103).
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
-import signal
+import json
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
-from rclpy.exceptions import ParameterNotDeclaredException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState, PointCloud2
-from std_msgs.msg import Float64, Header, UInt8
+from std_msgs.msg import Float64, Header, String, UInt8
 from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
-from gear_dynamics.params import ParameterError
+from gear_dynamics.engine import compile_kernels
+from gear_dynamics.params import ParameterError, PRESETS
 from gear_dynamics.realtime import Batch, check_step, VirtualGearPair
 from gear_dynamics.recording import COMPRESSIONS, McapRecorder
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.parameters import (
+    closest,
+    coerce,
     config_from,
     declarations,
+    declared_type,
     GEAR_PREFIX,
+    ParameterTypeError,
+    params_file_warnings,
     physical_from,
     physical_to,
     preset_physical,
+    refusal,
+    ros_args_files,
 )
 from gear_dynamics.ros.recorder import metadata, NodeRecorder
+from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
+
+RCLError = _rclpy.RCLError
 
 # Outputs: reliable, keep the last 10 (what `ros2 topic echo` and rosbag2 expect by default).
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -50,6 +60,10 @@ OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 SAMPLES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+# Events (inputs, skips, clock jumps, resets): reliable and deep, none may be lost.
+EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -57,71 +71,99 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 
 @dataclass
 class TickStats:
-    """Timing counters of the timer callback since start, and since the last diagnostics."""
+    """Timing counters of the timer callback: since start, and since the last diagnostics."""
 
     ticks: int = 0
     missed_deadlines: int = 0
     skips: int = 0
     clock_jumps: int = 0
     compute_sum: float = 0.0
-    compute_max: float = 0.0
+    lag: float = 0.0
     interval_ticks: int = 0
     interval_sim: float = 0.0
     interval_wall_start: float = 0.0
+    interval_compute_max: float = 0.0
+    interval_lag_max: float = 0.0
     interval_resets: int = 0
     interval_missed: int = 0
     interval_rejected: int = 0
-    lag: float = 0.0
+
+    def new_interval(self, wall: float) -> None:
+        """Start a diagnostics interval: its maxima and counts begin again."""
+        self.interval_wall_start = wall
+        self.interval_sim = self.interval_compute_max = self.interval_lag_max = 0.0
+        self.interval_ticks = self.interval_resets = self.interval_missed = 0
+        self.interval_rejected = 0
+
+
+class StartupError(ValueError):
+    """A parameter the node cannot start with (one line for the user, exit code 2)."""
+
+
+#: Node parameters that rclpy itself declares or reads: not misspellings of ours.
+_ROS_OWN = ('use_sim_time', 'start_type_description_service')
+REDUCTIONS = ('mean', 'last')
 
 
 class SimNode(Node):
     """Steps the gear model in real time and publishes DTE, mesh force and impact state."""
 
-    def __init__(self, **kwargs) -> None:  # noqa: ANN003 - forwarded to Node
+    def __init__(self, params_files: list[str] | tuple[str, ...] = (),
+                 **kwargs) -> None:  # noqa: ANN003 - forwarded to Node
         super().__init__('sim_node', **kwargs)
+        for warning in params_file_warnings(params_files, self.get_fully_qualified_name()):
+            self.get_logger().warning(warning)
         decls = declarations()
+        self._names = [d[0] for d in decls]
+        self._types = {name: declared_type(default, d) for name, default, d in decls}
+        given = [n for n in self._parameter_overrides if n in self._types]
+        self._apply_override_types()
         for name, default, descriptor in decls:
             self.declare_parameter(name, default, descriptor)
-        self._names = [d[0] for d in decls]
         values = self._values()
         speed = values['operating_point.speed']
         torque = values['operating_point.torque']
         if values['preset.name']:
-            phys = preset_physical(values['preset.name'], values['preset.omega_n'])
+            try:
+                phys = preset_physical(values['preset.name'], values['preset.omega_n'])
+            except ParameterError as e:
+                raise StartupError(refusal(e)) from None
             speed = phys.scaling.pinion_speed(values['preset.omega_h'])
-            torque = phys.T1m
+            torque = phys.scaling.torque(PRESETS[values['preset.name']].f_1m)
             self.set_parameters([Parameter(k, value=v) for k, v in physical_to(phys).items()] + [
                 Parameter('operating_point.speed', value=speed),
                 Parameter('operating_point.torque', value=torque)])
             self.get_logger().info(f"preset {values['preset.name']}: omega_n = "
                                    f"{values['preset.omega_n']:g} rad/s, gear.* set from it")
             values = self._values()
+        reason = self._refusal(values, given or self._names)
+        if reason:
+            raise StartupError(reason)
         self._period = 1.0 / values['rates.publish_rate']
         self._max_lag = values['limits.max_lag']
         self._per_sample = bool(values['full_rate.per_sample_topic'])
+        self._reduction = values['publish.reduction']
         cfg = config_from(values)
-        phys = physical_from(values)
-        self.sim = VirtualGearPair(phys, speed, cfg)
-        self.sim.command_torque(torque)
-        self.sim.reset()
+        self.sim = VirtualGearPair(physical_from(values), speed, torque=torque, config=cfg)
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'parameters': 0}
-        # Accepted commands with the sample index they take effect at: replaying them on a
-        # VirtualGearPair reproduces the run exactly.
+        # Everything the run received, with the sample index it took effect at: replaying it
+        # on a VirtualGearPair (VirtualGearPair.replay) reproduces the run exactly.
         self.command_log: list[tuple[int, str, float]] = []
         self.stats = TickStats(interval_wall_start=time.monotonic())
         self._started = False
-        self._t0_ns = 0                  # integer-ns origin of the sample grid
-        self._ns_per_sample = 1e9 / cfg.sample_rate
         self.recorder: NodeRecorder | None = None
+        self._record_error = ''
         self._record_wanted = bool(values['record.enabled'])
 
         self.pub_dte = self.create_publisher(Float64, 'dte', OUTPUT_QOS)
+        self.pub_p2p = self.create_publisher(Float64, 'dte_peak_to_peak', OUTPUT_QOS)
         self.pub_force = self.create_publisher(WrenchStamped, 'mesh_force', OUTPUT_QOS)
         self.pub_impact = self.create_publisher(UInt8, 'impact_state', OUTPUT_QOS)
         self.pub_joints = self.create_publisher(JointState, 'joint_states', OUTPUT_QOS)
         self.pub_samples = self.create_publisher(PointCloud2, 'dte_samples', SAMPLES_QOS)
         self.pub_full = (self.create_publisher(Vector3Stamped, 'dte_full', SAMPLES_QOS)
                          if self._per_sample else None)
+        self.pub_events = self.create_publisher(String, '~/events', EVENTS_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', OUTPUT_QOS)
         self._command_topics = {}
         for kind in ('torque', 'speed'):
@@ -133,147 +175,102 @@ class SimNode(Node):
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        # Compile (or load) every kernel before the time grid and the timers start, so that no
+        # compilation lands in a tick.
+        load = compile_kernels()
+        self.get_logger().info(
+            'kernels ' + ('loaded from the numba cache' if load.from_cache else
+                          'compiled (first start after an install; cached from now on)'
+                          if load.jit else 'running without JIT (GEAR_DYNAMICS_NO_JIT)')
+            + f' in {load.seconds:.2f} s')
         self.create_timer(self._period, self._tick)
         self.create_timer(1.0 / values['rates.diagnostics_rate'], self._publish_diagnostics)
         self.get_logger().info(
             f'gear_dynamics {__version__}: {cfg.sample_rate:g} Hz samples, {cfg.substeps} '
-            f'steps each, publishing at {1 / self._period:g} Hz; omega_n = '
-            f'{self.sim.scaling.omega_n:.1f} rad/s, pinion {speed:g} rad/s, {torque:g} N*m')
+            f'steps each, publishing at {1 / self._period:g} Hz ({self._reduction} per tick); '
+            f'omega_n = {self.sim.scaling.omega_n:.1f} rad/s, pinion {speed:g} rad/s, '
+            f'{torque:g} N*m')
 
-    # ---------------------------------------------------------------- inputs
+    # ---------------------------------------------------------------- parameters
 
     def _values(self) -> dict:
         return {n: self.get_parameter(n).value for n in self._names}
 
-    def _reject(self, source: str, value: object, reason: str) -> None:
-        self.rejected[source] += 1
-        self.stats.interval_rejected += 1
-        self.get_logger().warning(f'rejected {source} {value!r}: {reason}',
-                                  throttle_duration_sec=1.0)
+    @property
+    def started(self) -> bool:
+        """Whether the first timer tick has anchored the time grid."""
+        return self._started
 
-    def _on_command(self, kind: str, msg: Float64) -> None:
-        apply = self.sim.command_torque if kind == 'torque' else self.sim.command_speed
+    def _apply_override_types(self) -> None:
+        """Integers for reals are taken as reals; other wrong types and unknown names are told.
+
+        The overrides are those of the command line and parameter files (rclpy keeps them in
+        ``_parameter_overrides`` until the declarations read them).
+        """
+        overrides = self._parameter_overrides
+        for name, param in list(overrides.items()):
+            if name not in self._types:
+                if name not in _ROS_OWN and not name.startswith('qos_overrides.'):
+                    self.get_logger().warning(
+                        f"unknown parameter '{name}' is ignored{closest(name, self._names)}")
+                continue
+            try:
+                value = coerce(name, param.value, self._types[name])
+            except ParameterTypeError as e:
+                raise StartupError(str(e)) from None
+            if value is not param.value:
+                overrides[name] = Parameter(name, value=value)
+
+    def _refusal(self, values: dict, changed: list[str]) -> str:
+        """Why ``values`` cannot run ('' if they can), naming the ROS parameters."""
         try:
-            apply(msg.data)
-        except ParameterError as e:
-            self._reject(f'{kind}_command', msg.data, e.allowed)
-        else:
-            index = self.sim.sample_index
-            self.command_log.append((index, kind, float(msg.data)))
-            if self.recorder is not None:
-                self.recorder.write(f'{kind}_command', msg, self._sample_ns(index),
-                                    self.get_clock().now().nanoseconds)
-
-    # ---------------------------------------------------------------- recording
-
-    def _sample_ns(self, index: int | np.ndarray):
-        """Exact time of sample ``index``, integer ns on the node clock."""
-        return self._t0_ns + np.round(np.asarray(index) * self._ns_per_sample).astype(np.int64)
-
-    def start_recording(self) -> str:
-        """Open a new MCAP file; returns its path ('' and an ERROR diagnostic on failure)."""
-        if self.recorder is not None:
-            return self.recorder.core.path
-        v = self._values()
-        try:
-            core = McapRecorder(v['record.path'], metadata(self.get_fully_qualified_name(),
-                                                           self.sim, int(self._t0_ns)),
-                                compression=v['record.compression'],
-                                chunk_size=v['record.chunk_size'],
-                                split_size=v['record.split_size'],
-                                split_duration=v['record.split_duration'])
-        except ValueError as e:
-            self._record_error = str(e)
-            return ''
-        pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
-                for key, pub in self._recorded_publishers().items()}
-        full = self.resolve_topic_name('dte_full') if v['record.per_sample'] else None
-        self.recorder = NodeRecorder(core, pubs, full)
-        if not core.ok:
-            self.get_logger().error(f'recording failed: {core.error}')
-        else:
-            self.get_logger().info(f'recording to {core.path}')
-        return core.path
-
-    def stop_recording(self) -> None:
-        """Finish the MCAP file (summary and index written)."""
-        if self.recorder is not None:
-            self.recorder.close()
-            self.get_logger().info(f'recording finished: {self.recorder.core.path} '
-                                   f'({self.recorder.core.stats.messages} messages)')
-            self.recorder = None
-
-    def _recorded_publishers(self) -> dict:
-        pubs = {'dte': self.pub_dte, 'mesh_force': self.pub_force,
-                'impact_state': self.pub_impact, 'joint_states': self.pub_joints,
-                'dte_samples': self.pub_samples, 'diagnostics': self.pub_diag,
-                'torque_command': self._command_topics['torque'],
-                'speed_command': self._command_topics['speed']}
-        return pubs
-
-    def _on_set_recording(self, request: SetBool.Request,
-                          response: SetBool.Response) -> SetBool.Response:
-        if request.data:
-            self._record_wanted = True
-            path = self.start_recording() if self._started else ''
-            ok = bool(path) and self.recorder is not None and self.recorder.core.ok
-            response.success = ok or not self._started
-            response.message = path if ok else (
-                'starts with the clock' if not self._started else
-                f'recording failed: {self.recorder.core.error if self.recorder else ""}')
-        else:
-            self._record_wanted = False
-            path = self.recorder.core.path if self.recorder else ''
-            self.stop_recording()
-            response.success = True
-            response.message = f'stopped: {path}' if path else 'was not recording'
-        return response
-
-    def destroy_node(self) -> None:
-        """Finish the recording, then destroy the node."""
-        self.stop_recording()
-        super().destroy_node()
-
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.sim.reset()
-        response.success = True
-        response.message = (f'reset to the static equilibrium at {self.sim.speed_target:g} rad/s, '
-                            f'{self.sim.torque_target:g} N*m')
-        return response
+            cfg = config_from(values)
+            phys = physical_from(values)
+            if any(n.startswith(GEAR_PREFIX) or n.startswith('rates.') for n in changed):
+                check_step(phys, cfg)
+            torque = values['operating_point.torque']
+            if abs(torque) > cfg.torque_limit:
+                raise ParameterError('torque', torque,
+                                     f'|torque| <= limits.torque_max = {cfg.torque_limit:g} N*m')
+            speed = values['operating_point.speed']
+            if not cfg.speed_min <= speed <= cfg.speed_max:
+                raise ParameterError('speed_command', speed,
+                                     f'within [limits.speed_min, limits.speed_max] = '
+                                     f'[{cfg.speed_min:g}, {cfg.speed_max:g}] rad/s')
+            if values['record.compression'] not in COMPRESSIONS:
+                raise ParameterError('record.compression', values['record.compression'],
+                                     'one of ' + ', '.join(COMPRESSIONS))
+            if values['publish.reduction'] not in REDUCTIONS:
+                raise ParameterError('publish.reduction', values['publish.reduction'],
+                                     'one of ' + ', '.join(REDUCTIONS))
+        except (ParameterError, TypeError, ValueError) as e:
+            return refusal(e, [n for n in changed if n.startswith(GEAR_PREFIX)] or changed)
+        return ''
 
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = self._values()
         values.update({p.name: p.value for p in params})
-        try:
-            cfg = config_from(values)
-            if any(p.name.startswith(GEAR_PREFIX) for p in params):
-                check_step(physical_from(values), cfg)
-            cfg_torque = values['operating_point.torque']
-            if abs(cfg_torque) > cfg.torque_limit:
-                raise ParameterError('operating_point.torque', cfg_torque,
-                                     f'|torque| <= limits.torque_max = {cfg.torque_limit:g}')
-            if values['record.compression'] not in COMPRESSIONS:
-                raise ParameterError('record.compression', values['record.compression'],
-                                     'one of ' + ', '.join(COMPRESSIONS))
-            speed = values['operating_point.speed']
-            if not cfg.speed_min <= speed <= cfg.speed_max:
-                raise ParameterError('operating_point.speed', speed,
-                                     f'within [{cfg.speed_min:g}, {cfg.speed_max:g}] rad/s')
-        except (ParameterError, TypeError, ValueError) as e:
-            return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
+        reason = self._refusal(values, [p.name for p in params])
+        return SetParametersResult(successful=not reason, reason=reason)
 
     def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
-        """Count every refused change (range, read-only, type, undeclared, or our checks).
+        """Take integers for reals, name what is refused, and count every refusal.
 
         The parameter services call this; rclpy refuses descriptor violations before the
         on-set callback runs, so the count lives here.
         """
+        unknown = [p.name for p in parameter_list if p.name not in self._types]
         try:
+            if unknown:
+                raise ParameterTypeError('undeclared parameter(s) ' + ', '.join(
+                    f"'{n}'{closest(n, self._names)}" for n in unknown))
+            parameter_list = [Parameter(p.name, value=coerce(p.name, p.value,
+                                                             self._types[p.name]))
+                              for p in parameter_list]
+        except ParameterTypeError as e:
+            result = SetParametersResult(successful=False, reason=str(e))
+        else:
             result = super().set_parameters_atomically(parameter_list)
-        except ParameterNotDeclaredException:
-            self._count_rejected_parameter()
-            raise
         if not result.successful:
             self._count_rejected_parameter()
             self.get_logger().warning(f'refused parameters: {result.reason}',
@@ -288,19 +285,138 @@ class SimNode(Node):
         values = self._values()
         names = {p.name for p in params}
         self._max_lag = values['limits.max_lag']
-        self.sim.config = config_from(values)
+        self._reduction = values['publish.reduction']
+        self.sim.set_config(config_from(values))
         if any(n.startswith(GEAR_PREFIX) for n in names):
             self.sim.set_physical(physical_from(values))
         if 'operating_point.torque' in names:
-            self.sim.command_torque(values['operating_point.torque'])
+            self._accept('torque', values['operating_point.torque'])
         if 'operating_point.speed' in names:
-            self.sim.command_speed(values['operating_point.speed'])
+            self._accept('speed', values['operating_point.speed'])
         if 'record.enabled' in names:
             self._record_wanted = bool(values['record.enabled'])
             if not self._record_wanted:
                 self.stop_recording()
             elif self._started:
                 self.start_recording()
+
+    # ---------------------------------------------------------------- inputs
+
+    def _reject(self, source: str, value: object, reason: str) -> None:
+        self.rejected[source] += 1
+        self.stats.interval_rejected += 1
+        self.get_logger().warning(f'rejected {source} {value!r}: {reason}',
+                                  throttle_duration_sec=1.0)
+
+    def _accept(self, kind: str, value: float) -> None:
+        """Apply a torque or speed command and log it with the sample it takes effect after."""
+        (self.sim.command_torque if kind == 'torque' else self.sim.command_speed)(value)
+        self._log_input(kind, float(value))
+
+    def _log_input(self, kind: str, value: float) -> None:
+        index = self.sim.sample_index
+        self.command_log.append((index, kind, value))
+        self._emit_event({'sample_index': index, 'kind': kind, 'value': value,
+                          't0_ns': self.sim.t0_ns})
+
+    def _on_command(self, kind: str, msg: Float64) -> None:
+        try:
+            self._accept(kind, msg.data)
+        except ParameterError as e:
+            self._reject(f'{kind}_command', msg.data, e.allowed)
+        else:
+            if self.recorder is not None:
+                self.recorder.write(f'{kind}_command', msg,
+                                    self.sim.sample_ns(self.sim.sample_index),
+                                    self.get_clock().now().nanoseconds)
+
+    def _emit_event(self, event: dict) -> None:
+        """Publish (and record) one event of the run: an input or a grid event."""
+        msg = String(data=json.dumps(event))
+        self.pub_events.publish(msg)
+        if self.recorder is not None:
+            self.recorder.write('events', msg, self.sim.sample_ns(event['sample_index']))
+
+    def _flush_grid_events(self) -> None:
+        for ev in self.sim.take_events():
+            if ev.kind == 'reset':
+                self.command_log.append((ev.sample_index, 'reset', 0.0))
+            self._emit_event(ev.to_dict())
+
+    # ---------------------------------------------------------------- recording
+
+    def start_recording(self) -> str:
+        """Open a new bag; returns its directory ('' and an ERROR diagnostic on failure)."""
+        if self.recorder is not None:
+            return self.recorder.core.bag
+        v = self._values()
+        try:
+            core = McapRecorder(v['record.path'], metadata(self.get_fully_qualified_name(),
+                                                           self.sim),
+                                compression=v['record.compression'],
+                                chunk_size=v['record.chunk_size'],
+                                split_size=v['record.split_size'],
+                                split_duration=v['record.split_duration'])
+        except ValueError as e:
+            self._record_error = str(e)
+            return ''
+        pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
+                for key, pub in self._recorded_publishers().items()}
+        full = self.resolve_topic_name('dte_full') if v['record.per_sample'] else None
+        self.recorder = NodeRecorder(core, pubs, full)
+        if not core.ok:
+            self.get_logger().error(f'recording failed: {core.error}')
+        else:
+            self.get_logger().info(f'recording to {core.bag}')
+        return core.bag
+
+    def stop_recording(self) -> None:
+        """Finish the bag (every file's summary and index, metadata.yaml)."""
+        if self.recorder is not None:
+            self.recorder.close()
+            self.get_logger().info(f'recording finished: {self.recorder.core.bag} '
+                                   f'({self.recorder.core.stats.messages} messages)')
+            self.recorder = None
+
+    def _recorded_publishers(self) -> dict:
+        return {'dte': self.pub_dte, 'dte_peak_to_peak': self.pub_p2p,
+                'mesh_force': self.pub_force, 'impact_state': self.pub_impact,
+                'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
+                'events': self.pub_events, 'diagnostics': self.pub_diag,
+                'torque_command': self._command_topics['torque'],
+                'speed_command': self._command_topics['speed']}
+
+    def _on_set_recording(self, request: SetBool.Request,
+                          response: SetBool.Response) -> SetBool.Response:
+        path = self.recorder.core.bag if self.recorder else ''
+        # Through the parameter, so that record.enabled always says what the node does.
+        result = self.set_parameters([Parameter('record.enabled', value=bool(request.data))])[0]
+        if not result.successful:
+            response.success, response.message = False, result.reason
+        elif request.data:
+            rec = self.recorder
+            ok = rec is not None and rec.core.ok
+            response.success = ok or not self._started
+            error = rec.core.error if rec else self._record_error
+            response.message = (rec.core.bag if ok else 'starts with the clock'
+                                if not self._started else f'recording failed: {error}')
+        else:
+            response.success = True
+            response.message = f'stopped: {path}' if path else 'was not recording'
+        return response
+
+    def destroy_node(self) -> None:
+        """Finish the recording, then destroy the node."""
+        self.stop_recording()
+        super().destroy_node()
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.sim.reset()
+        self._flush_grid_events()
+        response.success = True
+        response.message = (f'reset to the static equilibrium at {self.sim.speed_target:g} rad/s, '
+                            f'{self.sim.torque_target:g} N*m')
+        return response
 
     # ---------------------------------------------------------------- the real-time loop
 
@@ -310,7 +426,8 @@ class SimNode(Node):
         now = now_ns * 1e-9
         st = self.stats
         if not self._started:
-            self._anchor(now_ns)
+            self.sim.restart_clock(now_ns)
+            self.sim.take_events()                  # the first anchoring is the start, no jump
             self._started = True
             if self._record_wanted:
                 self.start_recording()
@@ -318,49 +435,54 @@ class SimNode(Node):
         if now < self.sim.time - self._period:
             # The clock went back (a bag or simulator restarted): re-anchor the time grid.
             st.clock_jumps += 1
-            self._anchor(now_ns)
+            self.sim.restart_clock(now_ns)
+            self._flush_grid_events()
             return
         if now - self.sim.time > self._max_lag:
             st.skips += 1
-            self._t0_ns += int(round(self.sim.skip_to(now) * self._ns_per_sample))
+            self.sim.skip_to(now)
         sim_before = self.sim.time
         batch = self.sim.advance_to(now)
+        self._flush_grid_events()
         self._publish(batch)
         st.ticks += 1
         st.interval_ticks += 1
         st.interval_sim += self.sim.time - sim_before
         st.lag = batch.lag
+        st.interval_lag_max = max(st.interval_lag_max, batch.lag)
         if batch.reset:
             st.interval_resets += 1
             self.get_logger().error(f'integrator reset: {self.sim.health.last_reset_reason}',
                                     throttle_duration_sec=1.0)
         compute = time.perf_counter() - wall
         st.compute_sum += compute
-        st.compute_max = max(st.compute_max, compute)
+        st.interval_compute_max = max(st.interval_compute_max, compute)
         # A deadline is missed when the model ends a tick more than one timer period behind the
         # clock (wall-clock compute time is reported apart: under use_sim_time it is no measure).
         if batch.lag > self._period:
             st.missed_deadlines += 1
             st.interval_missed += 1
 
-    def _anchor(self, now_ns: int) -> None:
-        """Start the sample grid at now_ns (integer ns on the node clock)."""
-        self._t0_ns = now_ns
-        self.sim.restart_clock(now_ns * 1e-9)
-
     def _publish(self, batch: Batch) -> None:
         if batch.t.size == 0:
             return
         sim = self.sim
-        t_ns = self._sample_ns(batch.index)
+        t_ns = batch.t_ns
         t = int(t_ns[-1])
-        force = float(batch.mesh_force[-1])
+        # The 100 Hz topics are reductions of the full-rate signal: the tick mean (no aliasing
+        # of the mesh frequency into the mean) or, on request, the last sample.
+        if self._reduction == 'mean':
+            dte, force = float(batch.dte.mean()), float(batch.mesh_force.mean())
+        else:
+            dte, force = float(batch.dte[-1]), float(batch.mesh_force[-1])
         regime, _ = sim.window_summary()
         phase = float(batch.mesh_phase[-1])
         z1, z2 = sim.phys.geometry.z1, sim.phys.geometry.z2
         speed = batch.pinion_speed
         out = (
-            ('dte', self.pub_dte, Float64(data=float(batch.dte[-1])), t),
+            ('dte', self.pub_dte, Float64(data=dte), t),
+            ('dte_peak_to_peak', self.pub_p2p,
+             Float64(data=float(batch.dte.max() - batch.dte.min())), t),
             ('mesh_force', self.pub_force,
              M.wrench(t, sim.force_components(force), sim.mesh_moment(force)), t),
             ('impact_state', self.pub_impact, UInt8(data=int(regime)), t),
@@ -385,14 +507,12 @@ class SimNode(Node):
     # ---------------------------------------------------------------- diagnostics
 
     def diagnostics(self) -> M.DiagnosticStatus:
-        """The node's status now (also published on /diagnostics)."""
+        """The node's status over the current diagnostics interval (no side effects)."""
         st = self.stats
-        wall = time.monotonic()
-        span = max(wall - st.interval_wall_start, 1e-9)
+        span = max(time.monotonic() - st.interval_wall_start, 1e-9)
         regime, amplitude = self.sim.window_summary()
         level, msg = 'OK', 'running'
-        rec_error = (self.recorder.core.error if self.recorder is not None
-                     else getattr(self, '_record_error', ''))
+        rec_error = self.recorder.core.error if self.recorder is not None else self._record_error
         if rec_error:
             level, msg = 'ERROR', f'recording: {rec_error}'
         elif st.interval_resets:
@@ -401,13 +521,12 @@ class SimNode(Node):
             level, msg = 'WARN', f'{st.interval_missed} missed deadlines'
         elif st.interval_rejected:
             level, msg = 'WARN', f'{st.interval_rejected} rejected inputs'
-        mesh_steps = (self.sim.config.sample_rate * self.sim.config.substeps
-                      / max(self.sim.scaling.z1 * self.sim.pinion_speed / (2 * math.pi), 1e-9))
         values = {
             'real_time_factor': st.interval_sim / span,
             'tick_compute_mean_ms': 1e3 * st.compute_sum / max(st.ticks, 1),
-            'tick_compute_max_ms': 1e3 * st.compute_max,
+            'tick_compute_max_ms': 1e3 * st.interval_compute_max,
             'lag_ms': 1e3 * st.lag,
+            'lag_max_ms': 1e3 * st.interval_lag_max,
             'ticks': st.ticks,
             'missed_deadlines': st.missed_deadlines,
             'skips': st.skips,
@@ -420,7 +539,7 @@ class SimNode(Node):
             'A_m': amplitude,
             'integrator_resets': self.sim.health.resets,
             'last_reset_reason': self.sim.health.last_reset_reason or 'none',
-            'steps_per_mesh_period': mesh_steps,
+            'steps_per_mesh_period': self.sim.steps_per_mesh_period,
             'pinion_speed_rad_s': self.sim.pinion_speed,
             'torque_nm': self.sim.torque,
             'sample_index': self.sim.sample_index,
@@ -430,9 +549,6 @@ class SimNode(Node):
         else:
             values['recording'] = 'off'
             values['recording_error'] = rec_error or 'none'
-        st.interval_wall_start = wall
-        st.interval_sim = 0.0
-        st.interval_ticks = st.interval_resets = st.interval_missed = st.interval_rejected = 0
         return M.status(f'{self.get_name()}: gear model', level, msg, values)
 
     def _publish_diagnostics(self) -> None:
@@ -440,38 +556,68 @@ class SimNode(Node):
         now = self.get_clock().now()
         arr.header = Header(stamp=now.to_msg())
         arr.status = [self.diagnostics()]
+        self.stats.new_interval(time.monotonic())
         self.pub_diag.publish(arr)
         if self.recorder is not None:
             self.recorder.write('diagnostics', arr, now.nanoseconds)
 
 
-def _raise_shutdown(signum: int, frame: object) -> None:
-    raise ExternalShutdownException(f'signal {signum}')
+def spin_until_signal(executor: SingleThreadedExecutor, gate: SignalGate,
+                      wake_period: float = 0.05) -> None:
+    """Spin until ``gate`` has seen a signal (or the context shuts down).
+
+    ``rcl_wait`` returns at least every ``wake_period`` seconds, so a signal that arrives while
+    nothing else wakes the executor (use_sim_time with a stopped /clock) still ends the loop.
+    """
+    gate.open()
+    while not gate.requested and executor.context.ok():
+        executor.spin_once(timeout_sec=wake_period)
 
 
-def main(args: list[str] | None = None) -> int:
-    """Run sim_node until SIGINT or SIGTERM; returns the exit code."""
-    try:
-        # rclpy's own SIGTERM handling shuts the context down under the executor's wait set
-        # (an RCLError out of spin); raising from a Python handler ends spin() cleanly instead.
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGINT)
-        signal.signal(signal.SIGTERM, _raise_shutdown)
-    except Exception as e:  # rcl's own argument or parameter-file errors  # noqa: BLE001
-        print(f'sim_node: error: {str(e).splitlines()[0]}', file=sys.stderr)
-        return 2
+def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
+    """Run sim_node until SIGINT or SIGTERM; returns the exit code.
+
+    ``gate`` is the signal handling installed by the entry point before the imports
+    (:mod:`gear_dynamics.ros.run`); a new one is installed if None.
+    """
+    gate = gate or SignalGate()
     node = None
+    executor = None
     try:
-        node = SimNode()
-        rclpy.spin(node)
+        try:
+            # rclpy's own handlers would shut the context down under the node (no rosout, no
+            # clean end of the recording): the gate handles both signals instead.
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except (RCLError, ValueError, RuntimeError) as e:   # rcl's argument / file errors
+            print(f'sim_node: error: {str(e).splitlines()[0]}', file=sys.stderr)
+            return 2
+        argv = list(sys.argv if args is None else args)
+        extra = remove_ros_args(argv)[1:]
+        if extra:
+            print(f"sim_node: error: unknown argument(s) {' '.join(extra)} (ROS arguments go "
+                  'after --ros-args, e.g. --ros-args -p gear.khm1:=3.0e+8)', file=sys.stderr)
+            return 2
+        node = SimNode(params_files=ros_args_files(argv))
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_until_signal(executor, gate)
+    except ShutdownRequest:
+        pass
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ParameterError as e:
+    except (StartupError, ParameterError) as e:
         print(f'sim_node: error: {e}', file=sys.stderr)
         return 2
     finally:
+        # The recording is finished and logged while the context is still valid; a second
+        # signal now is only recorded, so the clean-up runs to its end.
+        gate.hold()
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.5)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        gate.restore()
     return 0
 
 

@@ -1,0 +1,58 @@
+"""SIGINT and SIGTERM for sim_node, without exceptions through user callbacks (no rclpy here).
+
+Imported by the entry point before anything heavy, so that a signal during the imports, the
+kernel compilation or the node's construction ends the process cleanly too.
+"""
+
+from __future__ import annotations
+
+import signal
+
+
+class ShutdownRequest(BaseException):
+    """A signal arrived before the node spins (kernels compiling, node starting).
+
+    A BaseException, so that no ``except Exception`` on the way can swallow it.
+    """
+
+
+class SignalGate:
+    """SIGINT and SIGTERM, handled without exceptions through user callbacks.
+
+    Before :meth:`open` (start-up: imports, kernel compilation) a signal raises
+    :class:`ShutdownRequest`, which nothing in the start-up path catches. Once the node spins, a
+    signal only records itself: callbacks (a recorder split, a parameter change) run to their
+    end, and :func:`spin_until_signal` returns at its next wake-up.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._spinning = False
+        self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.signum = signum
+        if not self._spinning:
+            raise ShutdownRequest(signum)
+
+    def open(self) -> None:
+        """From now on a signal is recorded, not raised (raises now if one came already)."""
+        self.hold()
+        if self.signum is not None:
+            raise ShutdownRequest(self.signum)
+
+    def hold(self) -> None:
+        """Record signals from now on without raising (for the clean-up: it runs to its end)."""
+        self._spinning = True
+
+    @property
+    def requested(self) -> bool:
+        """Whether SIGINT or SIGTERM has arrived."""
+        return self.signum is not None
+
+    def restore(self) -> None:
+        """Put the previous handlers back."""
+        for s, h in self._previous.items():
+            signal.signal(s, h)

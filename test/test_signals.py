@@ -1,0 +1,172 @@
+"""SIGINT and SIGTERM at random moments of sim_node's life: exit 0 within 2 s, every bag readable.
+
+Each run starts the node as its executable does (``gear_dynamics.ros.run``), waits for a moment
+of its life (importing, constructing, running, recording, splitting files, switching recording
+with ~/set_recording, changing parameters), sends the signal after a random delay and measures
+how long the node takes to exit. Every process is killed in a ``finally``.
+"""
+
+import glob
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from gear_dynamics import offline  # noqa: E402
+
+pytestmark = pytest.mark.ros
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MOMENTS = ('start', 'running', 'recording', 'split', 'toggle', 'params')
+EXIT_WITHIN = 2.0
+
+
+class Node:
+    """A sim_node process with its stderr collected line by line."""
+
+    def __init__(self, tmp, domain, moment):
+        args = ['-p', f'record.path:={tmp}']
+        if moment in ('recording', 'split', 'params'):
+            args += ['-p', 'record.enabled:=true']
+        if moment == 'split':
+            args += ['-p', 'record.split_size:=60000', '-p', 'record.chunk_size:=16384']
+        env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+        self.proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args',
+                                      *args], env=env, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, text=True)
+        self.lines = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.proc.stderr:
+            self.lines.append(line)
+
+    def wait_for(self, text, timeout=30.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(text in line for line in self.lines):
+                return
+            assert self.proc.poll() is None, ''.join(self.lines)
+            time.sleep(0.01)
+        raise TimeoutError(f'no {text!r} in: {"".join(self.lines)}')
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+
+class Probe:
+    """Service clients in their own context, to toggle recording and set parameters."""
+
+    def __init__(self, domain):
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from std_srvs.srv import SetBool
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('signal_probe', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.record = self.node.create_client(SetBool, '/sim_node/set_recording')
+        self.params = self.node.create_client(SetParameters, '/sim_node/set_parameters')
+
+    def ready(self, timeout=20.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.record.service_is_ready() and self.params.service_is_ready():
+                return True
+            self.ex.spin_once(timeout_sec=0.05)
+        return False
+
+    def churn(self, kind, seconds, rng):
+        """Fire requests without waiting for their answers for ``seconds``."""
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        from std_srvs.srv import SetBool
+        end = time.monotonic() + seconds
+        on = True
+        while time.monotonic() < end:
+            if kind == 'toggle':
+                on = not on
+                self.record.call_async(SetBool.Request(data=on))
+            else:
+                value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                       double_value=rng.uniform(1.5e8, 3e8))
+                self.params.call_async(SetParameters.Request(parameters=[
+                    Parameter(name=rng.choice(['gear.khm1', 'gear.khm2']), value=value)]))
+            self.ex.spin_once(timeout_sec=rng.uniform(0.0, 0.05))
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def one_life(tmp, domain, moment, sig, rng):
+    node = Node(tmp, domain, moment)
+    probe = None
+    try:
+        if moment == 'start':
+            time.sleep(rng.uniform(0.0, 1.5))        # imports, rclpy.init, kernels, the node
+        else:
+            node.wait_for('publishing at')
+            if moment == 'running':
+                time.sleep(rng.uniform(0.0, 0.5))
+            elif moment == 'recording':
+                node.wait_for('recording to')
+                time.sleep(rng.uniform(0.0, 0.2))
+            elif moment == 'split':
+                end = time.monotonic() + 20
+                while len(glob.glob(str(tmp / '*' / '*.mcap'))) < 2 and time.monotonic() < end:
+                    time.sleep(0.01)
+                time.sleep(rng.uniform(0.0, 0.3))   # files split every few tens of ms here
+            else:
+                probe = Probe(domain)
+                assert probe.ready(), ''.join(node.lines)
+                probe.churn(moment, rng.uniform(0.05, 0.6), rng)
+        sent = time.monotonic()
+        node.proc.send_signal(sig)
+        rc = node.proc.wait(timeout=30)
+        took = time.monotonic() - sent
+        node._reader.join(timeout=5)
+        err = ''.join(node.lines)
+        assert rc == 0, (moment, sig, rc, err)
+        assert took < EXIT_WITHIN, (moment, sig, took, err)
+        assert 'Traceback' not in err, err
+        for bag in glob.glob(str(tmp / '*')):
+            rec = offline.read(bag)
+            assert rec.summary and not rec.damage, (moment, bag, rec.damage)
+        return took
+    finally:
+        node.kill()
+        if probe is not None:
+            probe.close()
+
+
+def lives(n, seed, tmp_path_factory):
+    rng = random.Random(seed)
+    times = {}
+    for i in range(n):
+        moment = MOMENTS[i % len(MOMENTS)]
+        sig = (signal.SIGINT, signal.SIGTERM)[(i // len(MOMENTS)) % 2]
+        tmp = tmp_path_factory.mktemp(f'life{i}')
+        times.setdefault(moment, []).append(one_life(tmp, 170 + i % 20, moment, sig, rng))
+    print('\nexit after the signal, s (max per moment): ' + ', '.join(
+        f'{m} {max(t):.2f}' for m, t in times.items()))
+
+
+def test_signals_at_a_dozen_moments_end_the_node_cleanly(tmp_path_factory):
+    lives(12, 1, tmp_path_factory)
+
+
+@pytest.mark.slow
+def test_signals_at_a_hundred_random_moments_end_the_node_cleanly(tmp_path_factory):
+    lives(102, 2, tmp_path_factory)
