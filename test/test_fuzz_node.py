@@ -100,7 +100,9 @@ def test_the_node_survives_any_input_storm(harness, bursts):
         h.step(0.01)
         assert node.sim.sample_index >= index + 200               # still simulating
         if not h.wait_for(lambda n=n: len(h.got['samples']) > n):   # and still publishing
-            print('DEBUG', n, len(h.got['samples']), node.sim.sample_index, index,
+            print('not publishing (samples before/after, index now/before, subscribers, ticks, '
+                  'clock, harness time, model time, config, dte count):',
+                  n, len(h.got['samples']), node.sim.sample_index, index,
                   node.pub_samples.get_subscription_count(), node.stats.ticks,
                   node.get_clock().now().nanoseconds, h.now, node.sim.time,
                   node.sim.config, len(h.got['dte']))
