@@ -64,7 +64,8 @@ class RealtimeConfig:
     speed_slew : float
         Largest pinion speed change rate, rad/s^2 (inf: a step).
     runaway_limit : float
-        |lambda| / b beyond which the state counts as runaway and is reset.
+        |lambda| / (b + static deflection under the load) beyond which the state counts as
+        runaway and is reset.
     """
 
     sample_rate: float = 20000.0
@@ -342,8 +343,10 @@ class VirtualGearPair:
 
     def _window_samples(self, speed: float) -> int:
         """Samples in ``window_periods`` mesh periods at a pinion speed (rad/s)."""
-        n = self.config.window_periods * self.config.sample_rate / self.scaling.mesh_hz(speed)
-        return max(1, min(int(math.ceil(n)), int(10 * self.config.sample_rate)))
+        cap = 10 * self.config.sample_rate
+        hz = self.scaling.mesh_hz(speed)
+        n = self.config.window_periods * self.config.sample_rate / hz if hz > 0 else cap
+        return max(1, int(math.ceil(min(n, cap))))
 
     def set_config(self, config: RealtimeConfig) -> None:
         """Change rates, limits and slew limits on the fly; state and time grid are kept.
@@ -624,7 +627,11 @@ class VirtualGearPair:
     def _first_unhealthy(self, rows: np.ndarray) -> tuple[int, str]:
         """Row of the first non-finite or runaway sample (-1 if none) and why."""
         lam = rows[:, 2 + LAMBDA]
-        limit = self.config.runaway_limit * self.params.b
+        # Runaway is measured against the larger of b and the static deflection under the load:
+        # a heavy load on a soft flank deflects far beyond b without anything running away.
+        p = self.params
+        static = abs(self.scaling.f_1m(self._torque)) / (p.directions[2] * min(p.k_hm1, p.k_hm2))
+        limit = self.config.runaway_limit * (p.b + static)
         bad = ~np.isfinite(rows).all(axis=1) | (np.abs(lam) > limit)
         if not bad.any():
             if self.state.is_finite():

@@ -9,7 +9,7 @@ value must stay finite, every rejection must be counted, and valid commands must
 import math
 
 from conftest import examples
-from hypothesis import given, HealthCheck, settings
+from hypothesis import example, given, HealthCheck, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
@@ -63,6 +63,8 @@ def _valid(node, kind, v):
     return cfg.speed_min <= v <= cfg.speed_max
 
 
+# What random search once found stays here: a real where a list of reals is declared.
+@example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0)], False)])
 @settings(max_examples=examples(300), deadline=None, suppress_health_check=list(HealthCheck))
 @given(bursts=st.lists(st.tuples(burst, param_updates, st.booleans()), min_size=1,
                        max_size=4))
