@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics import params as P
 from gear_dynamics.analysis import classify_regime
 from gear_dynamics.params import Geometry, PhysicalParams
-from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
+from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.recording import METADATA_NAME
 
 SAMPLES_TYPE = 'sensor_msgs/msg/PointCloud2'
@@ -300,7 +301,7 @@ def analyze(rec: Recording, window_s: float = 0.1) -> dict[str, Any]:
                 'torque_nm': tq})
         f, amp = spectrum(t, s['dte'])
         sp = _at(speed_t, speed, int(t[-1]))
-        mesh_hz = z1 * sp / (2 * math.pi) if sp is not None else None
+        mesh_hz = P.mesh_hz(z1, sp) if sp is not None else None
         orders = []
         if f.size and mesh_hz:
             for k in range(1, 6):
@@ -461,21 +462,16 @@ def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
     return PhysicalParams(**kw, geometry=geo)
 
 
-def recorded_inputs(rec: Recording) -> list[tuple[int, str, Any]]:
-    """The run's inputs and grid events from the ``events`` channel, in the order they happened.
-
-    (sample_index, kind, value): commands carry their value (N*m, rad/s), skips and clock jumps
-    the new grid origin t0_ns; see :meth:`VirtualGearPair.replay`.
-    """
+def recorded_events(rec: Recording) -> list[RunEvent]:
+    """The run's events from the ``events`` channel, in the order they happened."""
     topic = rec.topic_of('events')
     out = []
     for _, _, msg in rec.messages.get(topic, []) if topic else []:
-        ev = _json(msg.data)
-        if not isinstance(ev, dict) or 'kind' not in ev or 'sample_index' not in ev:
-            raise RecordingError(f'{rec.path}: an event that is not an event: {msg.data!r}')
-        kind = str(ev['kind'])
-        value = ev.get('t0_ns') if kind in ('skip', 'origin') else ev.get('value')
-        out.append((int(ev['sample_index']), kind, value))
+        try:
+            out.append(RunEvent.from_dict(_json(msg.data)))
+        except (KeyError, TypeError, ValueError, AttributeError):
+            raise RecordingError(f'{rec.path}: an event that is not an event: '
+                                 f'{msg.data!r}') from None
     return out
 
 
@@ -498,22 +494,22 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     v = VirtualGearPair(phys, float(snap['speed_target']),
                         torque=float(snap['torque_target']), config=cfg)
     v.restore(snap)
-    inputs = recorded_inputs(rec)
+    events = recorded_events(rec)
     s = rec.samples()
     if s['dte'].size == 0:
         raise RecordingError(f'{rec.path}: no full-rate samples recorded')
-    origin = next((int(value) for _, kind, value in reversed(inputs)
-                   if kind in ('skip', 'origin')), int(snap['t0_ns']))
+    origin = next((e.t0_ns for e in reversed(events) if e.kind in ('skip', 'origin')),
+                  int(snap['t0_ns']))
     last = int(round((int(s['t_ns'][-1]) - origin) * cfg.sample_rate * 1e-9))
-    out = v.replay(inputs, last)
+    out = v.replay(events, last)
     pos = _align(out.t_ns, s['t_ns'])
     ok = pos >= 0
     dte_dev = np.abs(out.dte[pos[ok]] - s['dte'][ok])
     force_dev = np.abs(out.mesh_force[pos[ok]] - s['mesh_force'][ok])
     return {
         'samples_compared': int(ok.sum()), 'samples_recorded': int(ok.size),
-        'commands_replayed': sum(1 for _, kind, _ in inputs if kind in ('torque', 'speed')),
-        'events_replayed': len(inputs),
+        'commands_replayed': sum(1 for e in events if e.kind in ('torque', 'speed')),
+        'events_replayed': len(events),
         'max_abs_dte_deviation_m': float(dte_dev.max()) if dte_dev.size else math.nan,
         'max_abs_force_deviation_n': float(force_dev.max()) if force_dev.size else math.nan,
     }

@@ -14,6 +14,7 @@ commands were applied: replaying the same history reproduces every output bit fo
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass, field
 import math
 from typing import Any
@@ -111,9 +112,7 @@ class Batch:
     index : numpy.ndarray
         Sample indices since the start (int64); sample k is at ``t0 + k / sample_rate``.
     t_ns : numpy.ndarray
-        Exact sample times, integer ns on the caller's clock (int64).
-    t : numpy.ndarray
-        The same times in s (float).
+        Exact sample times, integer ns on the caller's clock (int64); ``t`` gives them in s.
     dte : numpy.ndarray
         Dynamic transmission error lambda_n, m.
     dte_rate : numpy.ndarray
@@ -136,7 +135,6 @@ class Batch:
 
     index: np.ndarray
     t_ns: np.ndarray
-    t: np.ndarray
     dte: np.ndarray
     dte_rate: np.ndarray
     mesh_force: np.ndarray
@@ -146,6 +144,11 @@ class Batch:
     lag: float
     steps: int
     reset: bool = False
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times, s (float; derived from the exact ``t_ns``)."""
+        return self.t_ns * 1e-9
 
     @classmethod
     def concat(cls, batches: Sequence[Batch]) -> Batch:
@@ -158,23 +161,26 @@ class Batch:
                    steps=sum(b.steps for b in batches), reset=any(b.reset for b in batches))
 
 
-_BATCH_ARRAYS = ('index', 't_ns', 't', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase')
+_BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase')
 
 
 @dataclass(frozen=True)
-class GridEvent:
-    """Something that happened to the time grid or the model state between samples.
+class RunEvent:
+    """Something a run received or did between two samples: what :meth:`replay` needs.
 
     Attributes
     ----------
     sample_index : int
-        The sample it happened at (for a skip: the last sample before the gap).
-    kind : {'skip', 'origin', 'reset', 'fault'}
-        ``skip``: the grid jumped ``samples`` ahead without integrating (the caller lagged);
-        ``origin``: the clock jumped, the grid was re-anchored; ``reset``: back to equilibrium on
-        request; ``fault``: back to equilibrium after a non-finite or runaway state.
+        The sample after which it took effect (for a skip: the last sample before the gap).
+    kind : {'torque', 'speed', 'reset', 'skip', 'origin', 'fault'}
+        ``torque`` / ``speed``: an accepted command (``value`` in N*m or rad/s); ``reset``: back
+        to equilibrium on request; ``skip``: the grid jumped ``samples`` ahead without
+        integrating (the caller lagged); ``origin``: the clock jumped, the grid was re-anchored;
+        ``fault``: back to equilibrium after a non-finite or runaway state (``reason``).
     t0_ns : int
         The grid origin (time of sample 0, integer ns) from then on.
+    value : float
+        The command's value (``torque`` and ``speed`` only).
     samples : int
         Samples skipped (``skip`` only).
     reason : str
@@ -184,19 +190,19 @@ class GridEvent:
     sample_index: int
     kind: str
     t0_ns: int
+    value: float = 0.0
     samples: int = 0
     reason: str = ''
 
     def to_dict(self) -> dict:
-        """A JSON-friendly dict (the recording's ``events`` channel)."""
-        return {'sample_index': self.sample_index, 'kind': self.kind, 't0_ns': self.t0_ns,
-                'samples': self.samples, 'reason': self.reason}
+        """A JSON-friendly dict (the ``events`` channel of a recording)."""
+        return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> GridEvent:
-        """Inverse of :meth:`to_dict`."""
+    def from_dict(cls, d: Mapping[str, Any]) -> RunEvent:
+        """Inverse of :meth:`to_dict` (raises KeyError, TypeError or ValueError if it is not)."""
         return cls(int(d['sample_index']), str(d['kind']), int(d['t0_ns']),
-                   int(d.get('samples', 0)), str(d.get('reason', '')))
+                   float(d.get('value', 0.0)), int(d.get('samples', 0)), str(d.get('reason', '')))
 
 
 @dataclass
@@ -320,7 +326,7 @@ class VirtualGearPair:
         self.health = Health()
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
-        self.events: list[GridEvent] = []
+        self.events: list[RunEvent] = []
         self._ramp: tuple[float, int, float] | None = None   # speed ramp: alpha, end step, goal
         self._set_physical(phys)
         self._torque = self._torque_target = self._check_torque(torque)
@@ -388,18 +394,22 @@ class VirtualGearPair:
     def command_torque(self, torque: float) -> None:
         """Set the mean pinion torque, N*m (negative loads the coast flank).
 
-        Applied at the next sample boundary, through the slew limit. Raises ParameterError
-        outside the limits (the previous command stays).
+        Applied at the next sample boundary, through the slew limit; logged as a
+        :class:`RunEvent`. Raises ParameterError outside the limits (the previous command
+        stays).
         """
         self._torque_target = self._check_torque(torque)
+        self._log('torque', value=self._torque_target)
 
     def command_speed(self, speed: float) -> None:
         """Set the pinion speed, rad/s.
 
         Applied at the next sample boundary, through the slew limit, with the mesh phase
-        continuous. Raises ParameterError outside the limits (the previous command stays).
+        continuous; logged as a :class:`RunEvent`. Raises ParameterError outside the limits
+        (the previous command stays).
         """
         self._speed_target = self._check_speed(speed)
+        self._log('speed', value=self._speed_target)
 
     def _apply_torque(self, torque: float) -> None:
         self._torque = torque
@@ -452,16 +462,21 @@ class VirtualGearPair:
         """Commanded pinion speed, rad/s."""
         return self._speed_target
 
-    def reset(self, reason: str = '') -> None:
+    def reset(self) -> None:
         """Go back to the static equilibrium of the commanded operating point.
 
         The mesh phase and the time grid go on; the impact window starts afresh; a speed ramp
         in progress is dropped (the commanded speed holds at once). Logged as a
-        :class:`GridEvent`: ``'reset'`` when asked for, ``'fault'`` (with the reason) when the
-        model reset itself after a non-finite or runaway state.
+        :class:`RunEvent` of kind ``'reset'``.
         """
-        self.events.append(GridEvent(self.sample_index, 'fault' if reason else 'reset',
-                                     self._t0_ns, reason=reason))
+        self._log('reset')
+        self._to_equilibrium()
+
+    def _fault(self, reason: str) -> None:
+        """Reset after a non-finite or runaway state: counted, logged as ``'fault'``."""
+        self.health.resets += 1
+        self.health.last_reset_reason = reason
+        self._log('fault', reason=reason)
         self._to_equilibrium()
 
     def _to_equilibrium(self) -> None:
@@ -498,27 +513,33 @@ class VirtualGearPair:
 
         For a clock that jumped (a bag loop, a restarted simulator). The sample index and the
         model state go on: only the mapping from sample index to time changes (a
-        :class:`GridEvent` of kind ``'origin'``).
+        :class:`RunEvent` of kind ``'origin'``).
         """
-        ns_per_sample = 1e9 / self.config.sample_rate
-        self._t0_ns = int(now_ns) - int(round(self.sample_index * ns_per_sample))
-        self.events.append(GridEvent(self.sample_index, 'origin', self._t0_ns))
+        self.anchor(now_ns)
+        self._log('origin')
+
+    def anchor(self, now_ns: int) -> None:
+        """Place the current sample at ``now_ns`` (integer ns), logging no jump: the start."""
+        self._t0_ns = int(now_ns) - int(round(self.sample_index * 1e9 / self.config.sample_rate))
 
     def skip_to(self, t: float) -> int:
         """Move the time grid forward to t (s) without integrating; returns samples skipped.
 
         For a caller that fell too far behind its clock: the model state and the sample index
-        are kept, the gap is simply not simulated (a :class:`GridEvent` of kind ``'skip'``).
+        are kept, the gap is simply not simulated (a :class:`RunEvent` of kind ``'skip'``).
         """
         gap = self.sample_index_at(t) - self.sample_index
         if gap <= 0:
             return 0
         self._t0_ns += int(round(gap * 1e9 / self.config.sample_rate))
-        self.events.append(GridEvent(self.sample_index, 'skip', self._t0_ns, gap))
+        self._log('skip', samples=gap)
         return gap
 
-    def take_events(self) -> list[GridEvent]:
-        """The grid events since the last call (skips, clock jumps, resets), oldest first."""
+    def _log(self, kind: str, **details: Any) -> None:
+        self.events.append(RunEvent(self.sample_index, kind, self._t0_ns, **details))
+
+    def take_events(self) -> list[RunEvent]:
+        """The events since the last call (commands, resets, skips, clock jumps), oldest first."""
         out, self.events = self.events, []
         return out
 
@@ -527,10 +548,6 @@ class VirtualGearPair:
     def sample_index_at(self, t: float) -> int:
         """The last whole sample at or before time t (s)."""
         return int(math.floor((t - self._t0) * self.config.sample_rate + 1e-6))
-
-    def sample_index_at_ns(self, t_ns: int) -> int:
-        """The sample whose exact time is ``t_ns`` (nearest; for recorded integer stamps)."""
-        return int(round((int(t_ns) - self._t0_ns) * self.config.sample_rate * 1e-9))
 
     def advance_to(self, t: float) -> Batch:
         """Integrate whole samples up to time t (s), at most ``max_catch_up`` of them at once.
@@ -583,21 +600,20 @@ class VirtualGearPair:
             n_todo -= done
             self.state.clock[K.C_PHASE] = rows[bad, 1]
             was_reset = True
-            self._record_reset(reason)
+            self._fault(reason)
         out = out[:k]
         self._window.push(out[:, K.T_MIN], out[:, K.T_MAX])
         return self._batch(out, idx[:k], t, n_steps=k * sub, reset=was_reset)
 
-    def replay(self, inputs: Iterable[tuple[int, str, Any]], to_index: int) -> Batch:
+    def replay(self, events: Iterable[RunEvent], to_index: int) -> Batch:
         """Run a recorded history again: every sample up to ``to_index``, exactly.
 
         Parameters
         ----------
-        inputs : iterable of (sample_index, kind, value)
-            What the original run received or did, in the order it happened, each at its
-            sample boundary: ``'torque'`` (N*m) and ``'speed'`` (rad/s) commands, ``'reset'``
-            requests; ``'skip'`` and ``'origin'`` (value: the new grid origin t0_ns) move the
-            time grid, so the samples come back with their recorded stamps; ``'fault'`` needs
+        events : iterable of RunEvent
+            What the original run received or did, in the order it happened: commands and
+            resets are applied at their sample; skips and clock jumps move the time grid to
+            their origin, so the samples come back with their recorded stamps; a fault needs
             nothing (the model faults again at the same sample by itself).
         to_index : int
             The last sample to produce.
@@ -608,18 +624,18 @@ class VirtualGearPair:
             Every sample produced, as one batch.
         """
         parts = []
-        for index, kind, value in sorted(inputs, key=lambda c: c[0]):   # stable: keeps order
-            parts.append(self.advance_to_index(index, catch_up=False))
-            if kind == 'torque':
-                self.command_torque(value)
-            elif kind == 'speed':
-                self.command_speed(value)
-            elif kind == 'reset':
+        for ev in sorted(events, key=lambda e: e.sample_index):   # stable: keeps their order
+            parts.append(self.advance_to_index(ev.sample_index, catch_up=False))
+            if ev.kind == 'torque':
+                self.command_torque(ev.value)
+            elif ev.kind == 'speed':
+                self.command_speed(ev.value)
+            elif ev.kind == 'reset':
                 self.reset()
-            elif kind in ('skip', 'origin'):
-                self._t0_ns = int(value)
-            elif kind != 'fault':
-                raise ValueError(f'unknown input kind {kind!r}')
+            elif ev.kind in ('skip', 'origin'):
+                self._t0_ns = ev.t0_ns
+            elif ev.kind != 'fault':
+                raise ValueError(f'unknown event kind {ev.kind!r}')
         parts.append(self.advance_to_index(to_index, catch_up=False))
         self.take_events()                        # replayed, not new
         return Batch.concat(parts)
@@ -630,7 +646,8 @@ class VirtualGearPair:
         # Runaway is measured against the larger of b and the static deflection under the load:
         # a heavy load on a soft flank deflects far beyond b without anything running away.
         p = self.params
-        static = abs(self.scaling.f_1m(self._torque)) / (p.directions[2] * min(p.k_hm1, p.k_hm2))
+        static = abs(self.scaling.f_1m(self._torque)) / (self.directions[2]
+                                                         * min(p.k_hm1, p.k_hm2))
         limit = self.config.runaway_limit * (p.b + static)
         bad = ~np.isfinite(rows).all(axis=1) | (np.abs(lam) > limit)
         if not bad.any():
@@ -641,11 +658,6 @@ class VirtualGearPair:
         if not np.isfinite(rows[i]).all():
             return i, 'non-finite state'
         return i, f'runaway: |lambda| = {abs(lam[i]):.3g} b'
-
-    def _record_reset(self, reason: str) -> None:
-        self.health.resets += 1
-        self.health.last_reset_reason = reason
-        self.reset(reason)
 
     def _next_segment(self, n_todo: int) -> tuple[int, float, float | None]:
         """The next constant-input segment: steps (whole samples), speed ramp, ramp goal.
@@ -699,7 +711,7 @@ class VirtualGearPair:
         lamd = rows[:, 2 + LAMBDA_DOT]
         force = s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h * lamd)
         return Batch(
-            index=index, t_ns=t_ns, t=t_ns * 1e-9,
+            index=index, t_ns=t_ns,
             dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
             mesh_phase=rows[:, 1].copy(), pinion_speed=self.pinion_speed, torque=self._torque,
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)

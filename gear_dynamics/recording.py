@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 import datetime
+import functools
 import json
 import os
 import re
@@ -138,6 +139,7 @@ def _yaml(data: Any) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=False)
 
 
+@functools.cache
 def type_hash(type_name: str) -> str:
     """The type description hash (``RIHS01_...``) of ``pkg/msg/Type``, '' if unknown.
 
@@ -442,8 +444,8 @@ class McapRecorder:
             'ros_distro': os.environ.get('ROS_DISTRO') or 'jazzy',
         }
 
-    def _write_metadata_yaml(self) -> None:
-        text = _yaml({'rosbag2_bagfile_information': self.bag_metadata()})
+    def _write_metadata_yaml(self, info: dict[str, Any]) -> None:
+        text = _yaml({'rosbag2_bagfile_information': info})
         tmp = os.path.join(self.bag, METADATA_FILE + '.tmp')
         with open(tmp, 'w') as f:
             f.write(text)
@@ -454,11 +456,11 @@ class McapRecorder:
             return
         try:
             # As rosbag2's MCAP storage: the bag metadata inside every file, then metadata.yaml.
-            self._writer.add_metadata('rosbag2', {'serialized_metadata':
-                                                  _yaml(self.bag_metadata())})
+            info = self.bag_metadata()
+            self._writer.add_metadata('rosbag2', {'serialized_metadata': _yaml(info)})
             self._writer.finish()
             self._file.close()
-            self._write_metadata_yaml()
+            self._write_metadata_yaml(info)
         except (OSError, ValueError) as e:
             self._fail('cannot finish the recording', e)
         self._writer = None

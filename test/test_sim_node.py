@@ -41,11 +41,11 @@ def test_outputs_equal_the_engine_for_the_same_command_history(harness):
     assert got['t'].size > 0 and np.all(np.diff(got['t']) > 0)
     # Exact sample times on the grid: consecutive samples 1/sample_rate apart.
     np.testing.assert_allclose(np.diff(got['t']), 1 / 20000.0, rtol=1e-6)
-    assert len(node.command_log) == 2
+    assert len([e for e in node.event_log if e.kind in ('torque', 'speed')]) == 2
 
     # The same history offline, on the core.
     v = VirtualGearPair(node.sim.phys, 392.7, config=RealtimeConfig(), t0=0.0)
-    out = v.replay([(i, k, x) for i, k, x in node.command_log if k != 'origin'],
+    out = v.replay([e for e in node.event_log if e.kind != 'origin'],
                    node.sim.sample_index)
     first = int(np.flatnonzero(out.t_ns - out.t_ns[0] == 0)[0])   # both grids start at 0
     index = np.round((got['t'] - got['t'][0]) * 20000).astype(int)

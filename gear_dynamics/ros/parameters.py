@@ -8,20 +8,25 @@ The gear set lives under ``gear.*`` with the field names of
 from __future__ import annotations
 
 from collections.abc import Mapping
+import difflib
 import math
+import re
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.parameter import Parameter
+import yaml
 
 from gear_dynamics.params import (
     _GEOMETRY_KEYS,
     DEFAULT_TORQUE,
     Geometry,
+    ParameterError,
     PHYSICAL_SPEC,
     PhysicalParams,
     PRESETS,
 )
-from gear_dynamics.realtime import RealtimeConfig
+from gear_dynamics.realtime import RealtimeConfig, STEP_KEY
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
@@ -157,33 +162,35 @@ def physical_to(phys: PhysicalParams) -> dict[str, Any]:
 def preset_physical(name: str, omega_n: float) -> PhysicalParams:
     """A paper preset as a physical gear set with natural frequency omega_n (rad/s)."""
     if name not in PRESETS:
-        from gear_dynamics.params import ParameterError
         raise ParameterError('preset.name', name, "'' or one of " + ', '.join(sorted(PRESETS)))
     return PhysicalParams.from_dimensionless(PRESETS[name], omega_n=omega_n)
 
 
-def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
-    """The real-time settings (raises ParameterError naming the key)."""
-    slew = {k: (values[f'limits.{k}'] or math.inf) for k in ('torque_slew', 'speed_slew')}
-    return RealtimeConfig(
-        sample_rate=values['rates.sample_rate'], substeps=values['rates.substeps'],
-        window_periods=values['impact_window_periods'],
-        max_catch_up=values['limits.max_catch_up'], torque_limit=values['limits.torque_max'],
-        speed_min=values['limits.speed_min'], speed_max=values['limits.speed_max'],
-        torque_slew=slew['torque_slew'], speed_slew=slew['speed_slew'])
-
-
-
-# ---------------------------------------------------------------- names across the boundary
-
-#: Core keys (RealtimeConfig fields, VirtualGearPair inputs) -> ROS parameter names. Gear-set keys
-#: map to ``gear.<key>``. The one table that lets every refusal name what the user set.
-CORE_TO_ROS = {
+#: RealtimeConfig field -> the ROS parameter it comes from (0 for a slew limit means none).
+CONFIG_PARAMS = {
     'sample_rate': 'rates.sample_rate', 'substeps': 'rates.substeps',
     'window_periods': 'impact_window_periods', 'max_catch_up': 'limits.max_catch_up',
     'torque_limit': 'limits.torque_max', 'speed_min': 'limits.speed_min',
     'speed_max': 'limits.speed_max', 'torque_slew': 'limits.torque_slew',
-    'speed_slew': 'limits.speed_slew', 'torque_command': 'operating_point.torque',
+    'speed_slew': 'limits.speed_slew',
+}
+_SLEWS = ('torque_slew', 'speed_slew')
+
+
+def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
+    """The real-time settings (raises ParameterError naming the core key)."""
+    kw = {key: values[name] for key, name in CONFIG_PARAMS.items()}
+    for key in _SLEWS:
+        kw[key] = kw[key] or math.inf
+    return RealtimeConfig(**kw)
+
+
+# ---------------------------------------------------------------- names across the boundary
+
+#: Core keys -> ROS parameter names: the config's, and the inputs of VirtualGearPair. Gear-set
+#: keys map to ``gear.<key>``. The one table that lets every refusal name what the user set.
+CORE_TO_ROS = {
+    **CONFIG_PARAMS, 'torque_command': 'operating_point.torque',
     'speed_command': 'operating_point.speed', 'torque': 'operating_point.torque',
 }
 
@@ -217,8 +224,6 @@ def refusal(e: Exception, changed: list[str] | tuple[str, ...] = ()) -> str:
     ``changed`` names the parameters being set; it names the culprit of a cross-check (the
     stability of the fixed step) that no single core key owns.
     """
-    from gear_dynamics.params import ParameterError
-    from gear_dynamics.realtime import STEP_KEY
     if not isinstance(e, ParameterError):
         return str(e)
     if e.key == STEP_KEY:
@@ -249,7 +254,6 @@ def declared_type(default: Any, descriptor: ParameterDescriptor) -> int:
     """The ParameterType a declaration fixes (from the descriptor, else from the default)."""
     if descriptor.type != ParameterType.PARAMETER_NOT_SET:
         return descriptor.type
-    from rclpy.parameter import Parameter
     return Parameter.Type.from_parameter_value(default).value
 
 
@@ -259,18 +263,15 @@ def coerce(name: str, value: Any, expected: int) -> Any:
     An integer is accepted as a real (and integer lists as real lists); any other mismatch
     raises :class:`ParameterTypeError` naming the parameter, the value and the type.
     """
-    from rclpy.parameter import Parameter
     got = Parameter.Type.from_parameter_value(value).value
     if got == expected:
         return value
     if expected == ParameterType.PARAMETER_DOUBLE and got == ParameterType.PARAMETER_INTEGER:
         return float(value)
     if expected == ParameterType.PARAMETER_DOUBLE_ARRAY and got in (
-            ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE):
+            ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE,
+            ParameterType.PARAMETER_INTEGER):
         return [float(v) for v in (value if isinstance(value, (list, tuple)) else [value])]
-    if expected == ParameterType.PARAMETER_DOUBLE_ARRAY and got == \
-            ParameterType.PARAMETER_INTEGER:
-        return [float(value)]
     unit = unit_of(name)
     hint = ''
     if expected == ParameterType.PARAMETER_DOUBLE and isinstance(value, str):
@@ -290,7 +291,6 @@ def _looks_like_number(text: str) -> bool:
 
 def closest(name: str, names: list[str]) -> str:
     """' (did you mean X?)' for the declared name closest to a misspelled one, or ''."""
-    import difflib
     match = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
     return f" (did you mean '{match[0]}'?)" if match else ''
 
@@ -313,7 +313,6 @@ def ros_args_files(argv: list[str]) -> list[str]:
 
 def _section_matches(key: str, fqn: str) -> bool:
     """Whether a parameter file's top-level key applies to a node (rcl's wildcards)."""
-    import re
     if not key.startswith('/'):
         key = '/' + key
     pattern = re.escape(key).replace(r'/\*\*', '(/[^/]+)*').replace(r'\*', '[^/]+')
@@ -323,7 +322,6 @@ def _section_matches(key: str, fqn: str) -> bool:
 
 def params_file_warnings(paths: list[str] | tuple[str, ...], fqn: str) -> list[str]:
     """A warning for every parameter file none of whose sections applies to node ``fqn``."""
-    import yaml
     out = []
     for path in paths:
         try:

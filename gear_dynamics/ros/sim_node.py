@@ -29,7 +29,7 @@ from std_srvs.srv import SetBool, Trigger
 from gear_dynamics import __version__
 from gear_dynamics.engine import compile_kernels
 from gear_dynamics.params import ParameterError, PRESETS
-from gear_dynamics.realtime import Batch, check_step, VirtualGearPair
+from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
 from gear_dynamics.recording import COMPRESSIONS, McapRecorder
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.parameters import (
@@ -146,9 +146,9 @@ class SimNode(Node):
         cfg = config_from(values)
         self.sim = VirtualGearPair(physical_from(values), speed, torque=torque, config=cfg)
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'parameters': 0}
-        # Everything the run received, with the sample index it took effect at: replaying it
-        # on a VirtualGearPair (VirtualGearPair.replay) reproduces the run exactly.
-        self.command_log: list[tuple[int, str, float]] = []
+        # Everything the run received or did, with its sample: VirtualGearPair.replay of it
+        # reproduces the run exactly (also published on ~/events and recorded).
+        self.event_log: list[RunEvent] = []
         self.stats = TickStats(interval_wall_start=time.monotonic())
         self._started = False
         self.recorder: NodeRecorder | None = None
@@ -309,15 +309,9 @@ class SimNode(Node):
                                   throttle_duration_sec=1.0)
 
     def _accept(self, kind: str, value: float) -> None:
-        """Apply a torque or speed command and log it with the sample it takes effect after."""
+        """Apply a torque or speed command (the core logs it with its sample)."""
         (self.sim.command_torque if kind == 'torque' else self.sim.command_speed)(value)
-        self._log_input(kind, float(value))
-
-    def _log_input(self, kind: str, value: float) -> None:
-        index = self.sim.sample_index
-        self.command_log.append((index, kind, value))
-        self._emit_event({'sample_index': index, 'kind': kind, 'value': value,
-                          't0_ns': self.sim.t0_ns})
+        self._flush_events()
 
     def _on_command(self, kind: str, msg: Float64) -> None:
         try:
@@ -330,18 +324,14 @@ class SimNode(Node):
                                     self.sim.sample_ns(self.sim.sample_index),
                                     self.get_clock().now().nanoseconds)
 
-    def _emit_event(self, event: dict) -> None:
-        """Publish (and record) one event of the run: an input or a grid event."""
-        msg = String(data=json.dumps(event))
-        self.pub_events.publish(msg)
-        if self.recorder is not None:
-            self.recorder.write('events', msg, self.sim.sample_ns(event['sample_index']))
-
-    def _flush_grid_events(self) -> None:
+    def _flush_events(self) -> None:
+        """Publish (and record) the core's new events: commands, resets, skips, clock jumps."""
         for ev in self.sim.take_events():
-            if ev.kind == 'reset':
-                self.command_log.append((ev.sample_index, 'reset', 0.0))
-            self._emit_event(ev.to_dict())
+            self.event_log.append(ev)
+            msg = String(data=json.dumps(ev.to_dict()))
+            self.pub_events.publish(msg)
+            if self.recorder is not None:
+                self.recorder.write('events', msg, self.sim.sample_ns(ev.sample_index))
 
     # ---------------------------------------------------------------- recording
 
@@ -412,7 +402,7 @@ class SimNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.sim.reset()
-        self._flush_grid_events()
+        self._flush_events()
         response.success = True
         response.message = (f'reset to the static equilibrium at {self.sim.speed_target:g} rad/s, '
                             f'{self.sim.torque_target:g} N*m')
@@ -426,8 +416,7 @@ class SimNode(Node):
         now = now_ns * 1e-9
         st = self.stats
         if not self._started:
-            self.sim.restart_clock(now_ns)
-            self.sim.take_events()                  # the first anchoring is the start, no jump
+            self.sim.anchor(now_ns)
             self._started = True
             if self._record_wanted:
                 self.start_recording()
@@ -436,14 +425,14 @@ class SimNode(Node):
             # The clock went back (a bag or simulator restarted): re-anchor the time grid.
             st.clock_jumps += 1
             self.sim.restart_clock(now_ns)
-            self._flush_grid_events()
+            self._flush_events()
             return
         if now - self.sim.time > self._max_lag:
             st.skips += 1
             self.sim.skip_to(now)
         sim_before = self.sim.time
         batch = self.sim.advance_to(now)
-        self._flush_grid_events()
+        self._flush_events()
         self._publish(batch)
         st.ticks += 1
         st.interval_ticks += 1
@@ -464,7 +453,7 @@ class SimNode(Node):
             st.interval_missed += 1
 
     def _publish(self, batch: Batch) -> None:
-        if batch.t.size == 0:
+        if batch.index.size == 0:
             return
         sim = self.sim
         t_ns = batch.t_ns
@@ -500,7 +489,7 @@ class SimNode(Node):
         if rec is not None:
             rec.write_samples(t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
         if self.pub_full is not None:
-            for i in range(batch.t.size):
+            for i in range(batch.index.size):
                 self.pub_full.publish(M.per_sample(int(t_ns[i]), batch.dte[i],
                                                    batch.dte_rate[i], batch.mesh_force[i]))
 
