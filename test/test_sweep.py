@@ -22,15 +22,22 @@ def test_continuation_shows_hysteresis(light):
     assert set(up) == set(down) == {round(w, 3) for w in omegas}
     differ = [w for w in up if abs(up[w].A - down[w].A) > 0.1 * max(up[w].A, down[w].A)]
     assert differ, 'no hysteresis found'
-    # The branches differ over one band of frequencies (a hysteresis loop, not scattered
-    # disagreements), and inside it each branch is continuous: no jump within a branch.
+    # Each band of disagreement is a hysteresis loop: the two branches agree on both sides of
+    # it, and inside it one branch lies above the other throughout (no crossing).
     grid = sorted(up)
-    band = [grid.index(w) for w in sorted(differ)]
-    assert band == list(range(band[0], band[-1] + 1)), differ
-    scale = max(max(s.A for s in up.values()), max(s.A for s in down.values()))
-    for branch in (up, down):
-        a = [branch[grid[i]].A for i in band]
-        assert all(abs(x - y) < 0.1 * scale for x, y in zip(a, a[1:])), a
+    index = [grid.index(w) for w in sorted(differ)]
+    bands, band = [], [index[0]]
+    for i in index[1:]:
+        if i == band[-1] + 1:
+            band.append(i)
+        else:
+            bands.append(band)
+            band = [i]
+    bands.append(band)
+    for band in bands:
+        assert band[0] > 0 and band[-1] < len(grid) - 1, (band, differ)   # closed on both sides
+        signs = {np.sign(up[grid[i]].A - down[grid[i]].A) for i in band}
+        assert len(signs) == 1, (band, differ)
 
 
 def test_independent_points_parallel_equal_serial(light):

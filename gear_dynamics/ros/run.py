@@ -11,13 +11,9 @@ import sys
 
 def main(args: list[str] | None = None) -> int:
     """Install the signal gate, import the node, run it; returns the exit code."""
-    from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
-    gate = SignalGate()
-    try:
-        from gear_dynamics.ros import sim_node
-    except ShutdownRequest:
-        gate.restore()
-        return 0
+    from gear_dynamics.ros.signals import SignalGate
+    gate = SignalGate()                  # records a signal during the imports
+    from gear_dynamics.ros import sim_node
     return sim_node.main(args, gate)
 
 

@@ -19,23 +19,31 @@ class ShutdownRequest(BaseException):
 class SignalGate:
     """SIGINT and SIGTERM, handled without exceptions through user callbacks.
 
-    Before :meth:`open` (start-up: imports, kernel compilation) a signal raises
-    :class:`ShutdownRequest`, which nothing in the start-up path catches. Once the node spins, a
-    signal only records itself: callbacks (a recorder split, a parameter change) run to their
-    end, and :func:`spin_until_signal` returns at its next wake-up.
+    A new gate only records signals: the imports of C extensions (numpy, rclpy) turn any
+    exception raised inside them into an ImportError, so nothing may be raised there.
+    :meth:`arm` (the node's construction: rclpy.init, kernel compilation) makes a signal raise
+    :class:`ShutdownRequest`, which nothing in that path catches, so a slow start ends at once.
+    :meth:`open` (spinning) records again: callbacks (a recorder split, a parameter change) run
+    to their end, and :func:`spin_until_signal` returns at its next wake-up.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self._spinning = False
+        self._raising = False
         self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
 
     def _handle(self, signum: int, frame: object) -> None:
         self.signum = signum
-        if not self._spinning:
+        if self._raising:
             raise ShutdownRequest(signum)
+
+    def arm(self) -> None:
+        """From now on a signal raises ShutdownRequest (raises now if one came already)."""
+        self._raising = True
+        if self.signum is not None:
+            raise ShutdownRequest(self.signum)
 
     def open(self) -> None:
         """From now on a signal is recorded, not raised (raises now if one came already)."""
@@ -45,7 +53,7 @@ class SignalGate:
 
     def hold(self) -> None:
         """Record signals from now on without raising (for the clean-up: it runs to its end)."""
-        self._spinning = True
+        self._raising = False
 
     @property
     def requested(self) -> bool:

@@ -573,6 +573,7 @@ def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
     node = None
     executor = None
     try:
+        gate.arm()                       # a signal now (or one during the imports) ends the start
         try:
             # rclpy's own handlers would shut the context down under the node (no rosout, no
             # clean end of the recording): the gate handles both signals instead.
