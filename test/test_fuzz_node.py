@@ -63,8 +63,10 @@ def _valid(node, kind, v):
     return cfg.speed_min <= v <= cfg.speed_max
 
 
-# What random search once found stays here: a real where a list of reals is declared.
+# What random search once found stays here: a real where a list of reals is declared; a
+# vanishing speed_min (its impact window overflowed an int).
 @example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0)], False)])
+@example(bursts=[([], [('limits.speed_min', 5e-324)], False)])
 @settings(max_examples=examples(300), deadline=None, suppress_health_check=list(HealthCheck))
 @given(bursts=st.lists(st.tuples(burst, param_updates, st.booleans()), min_size=1,
                        max_size=4))
@@ -107,7 +109,9 @@ def test_the_node_survives_any_input_storm(harness, bursts):
                   n, len(h.got['samples']), node.sim.sample_index, index,
                   node.pub_samples.get_subscription_count(), node.stats.ticks,
                   node.get_clock().now().nanoseconds, h.now, node.sim.time,
-                  node.sim.config, len(h.got['dte']))
+                  node.sim.config, len(h.got['dte']), node.sim.health, node.sim.pinion_speed,
+                  node.sim.torque, node.sim.phys.khm1, node.sim.phys.backlash_half,
+                  node.sim.phys.K_1x, node.sim.phys.ch, node.sim.phys.m1)
             raise AssertionError('not publishing')
         last = h.got['samples'][-1]
         data = np.frombuffer(bytes(last.data), '<f8')
