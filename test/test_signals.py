@@ -57,6 +57,18 @@ class Node:
             time.sleep(0.01)
         raise TimeoutError(f'no {text!r} in: {"".join(self.lines)}')
 
+    def wait_until_catching(self, sig, timeout=10.0):
+        """Wait until the process has a handler for ``sig`` (SigCgt in /proc/<pid>/status)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with open(f'/proc/{self.proc.pid}/status') as f:
+                caught = next(int(line.split()[1], 16) for line in f
+                              if line.startswith('SigCgt:'))
+            if caught & (1 << (sig - 1)):
+                return
+            time.sleep(0.001)
+        raise TimeoutError(f'{sig!r} never caught: {"".join(self.lines)}')
+
     def kill(self):
         if self.proc.poll() is None:
             self.proc.kill()
@@ -115,7 +127,11 @@ def one_life(tmp, domain, moment, sig, rng):
     probe = None
     try:
         if moment == 'start':
-            time.sleep(rng.uniform(0.0, 1.5))        # imports, rclpy.init, kernels, the node
+            # From the instant the process catches SIGTERM (before that no program can: the
+            # interpreter is still starting), through the imports, rclpy.init, the kernels and
+            # the node's construction.
+            node.wait_until_catching(signal.SIGTERM)
+            time.sleep(rng.uniform(0.0, 1.2))
         else:
             node.wait_for('publishing at')
             if moment == 'running':
