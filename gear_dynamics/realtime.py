@@ -649,11 +649,14 @@ class VirtualGearPair:
         static = abs(self.scaling.f_1m(self._torque)) / (self.directions[2]
                                                          * min(p.k_hm1, p.k_hm2))
         limit = self.config.runaway_limit * (p.b + static)
-        bad = ~np.isfinite(rows).all(axis=1) | (np.abs(lam) > limit)
-        if not bad.any():
+        # One reduction on the hot path: NaN propagates through max, and a non-finite state
+        # reaches lambda within a step, so a healthy segment costs no more than this.
+        peak = float(np.max(np.abs(lam))) if lam.size else 0.0
+        if peak <= limit:
             if self.state.is_finite():
                 return -1, ''
             return rows.shape[0] - 1, 'non-finite state'
+        bad = ~np.isfinite(lam) | (np.abs(lam) > limit)
         i = int(np.argmax(bad))
         if not np.isfinite(rows[i]).all():
             return i, 'non-finite state'

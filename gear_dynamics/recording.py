@@ -379,13 +379,20 @@ class McapRecorder:
             cid = self._ids[handle]
             info = self._files[-1]
             n = 0
-            t = None
+            t = lo = hi = None
             for t, data in zip(log_times_ns, payloads):
                 t = int(t)
                 add(cid, t, data, t if publish_time_ns is None else int(publish_time_ns))
-                info.start_ns = t if info.start_ns is None else min(info.start_ns, t)
-                info.end_ns = t if info.end_ns is None else max(info.end_ns, t)
                 n += 1
+                if lo is None:
+                    lo = hi = t
+                elif t < lo:
+                    lo = t
+                elif t > hi:
+                    hi = t
+            if n:   # the file's time span, once per batch (a batch is 200 samples at 100 Hz)
+                info.start_ns = lo if info.start_ns is None else min(info.start_ns, lo)
+                info.end_ns = hi if info.end_ns is None else max(info.end_ns, hi)
             info.messages += n
             self._topic_counts[handle] += n
             self.stats.messages += n
