@@ -1,16 +1,18 @@
 #!/usr/bin/env python3
 """sim_node real-time benchmark: CPU share, missed deadlines, and the model's free-running speed.
 
-Runs, side by side in one invocation:
+Runs, one after the other in one invocation:
 1. sim_node with the default config for --duration seconds (default 60) as its own process,
    with a subscriber on every output; CPU share from /proc (user + system time of the process)
    and missed deadlines / ticks from its /diagnostics.
-2. A bare rclpy node with one 100 Hz timer doing nothing, the same way (the floor rclpy sets).
-3. The model alone (VirtualGearPair, default gear set and rates), free running: simulated
+2. The same sim_node recording every topic and the full-rate samples (into a temporary folder).
+3. A bare rclpy node with one 100 Hz timer doing nothing, the same way (the floor rclpy sets).
+4. The model alone (VirtualGearPair, default gear set and rates), free running: simulated
    seconds per wall second.
 
-Targets (issue 3): < 1 % missed deadlines over 60 s, <= 30 % of one core, model >= 20x real time.
-Extra sim_node arguments after -- are passed on (e.g. -- -p record.enabled:=true).
+Targets: < 1 % missed deadlines over 60 s, <= 30 % of one core (<= 40 % recording), model >= 20x
+real time.
+Extra sim_node arguments after -- are passed on to both sim_node runs (e.g. -- -p rate:=200.0).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -124,18 +127,23 @@ def main() -> None:
     node_cmd = [sys.executable, '-m', 'gear_dynamics.ros.sim_node', '--ros-args',
                 '--params-file', os.path.join(ROOT, 'config', 'sim_node.yaml'), *a.node_args]
     print(f'# sim_node benchmark, {a.duration:g} s measured after 5 s warm-up')
-    node = run_process(node_cmd, a.duration, 77, watch=True)
+    with tempfile.TemporaryDirectory() as bags:
+        node = run_process(node_cmd, a.duration, 77, watch=True)
+        recording = run_process(node_cmd + ['-p', 'record.enabled:=true', '-p',
+                                            f'record.path:={bags}'], a.duration, 79, watch=True)
     bare = run_process([sys.executable, '-c', BARE], a.duration, 78, watch=False)
     rtf = model_free_running()
-    missed = node.get('missed', -1)
-    ticks = max(node.get('ticks', 0), 1)
-    print(f"sim_node: {100 * node['cpu']:.1f} % of one core (target <= 30 %), "
-          f"{missed} missed deadlines in {ticks} ticks = {100 * missed / ticks:.2f} % "
-          f"(target < 1 %), {node['samples_per_s']:.0f} samples/s received, "
-          f"mean tick compute {node.get('compute_mean_ms', float('nan')):.2f} ms, "
-          f"exit code {node['exit']}")
+    for label, res, target in (('sim_node', node, 30), ('sim_node recording', recording, 40)):
+        missed = res.get('missed', -1)
+        ticks = max(res.get('ticks', 0), 1)
+        print(f"{label}: {100 * res['cpu']:.1f} % of one core (target <= {target} %), "
+              f"{missed} missed deadlines in {ticks} ticks = {100 * missed / ticks:.2f} % "
+              f"(target < 1 %), {res['samples_per_s']:.0f} samples/s received, "
+              f"mean tick compute {res.get('compute_mean_ms', float('nan')):.2f} ms, "
+              f"exit code {res['exit']}")
     print(f"bare rclpy node with one 100 Hz timer: {100 * bare['cpu']:.1f} % of one core "
-          f"-> sim_node costs {node['cpu'] / max(bare['cpu'], 1e-9):.1f}x the bare timer")
+          f"-> sim_node costs {node['cpu'] / max(bare['cpu'], 1e-9):.1f}x the bare timer, "
+          f"recording {recording['cpu'] / max(bare['cpu'], 1e-9):.1f}x")
     print(f'model alone, free running: {rtf:.1f}x real time (target >= 20x)')
 
 

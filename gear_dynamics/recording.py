@@ -19,7 +19,7 @@ owner reports it.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import datetime
 import functools
@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics import __version__
+from gear_dynamics.mcap_writer import COMPRESSIONS, McapWriter
 
-COMPRESSIONS = ('zstd', 'lz4', 'none')
 PRIMITIVES = frozenset('bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 '
                        'int64 uint64 string wstring'.split())
 METADATA_NAME = 'gear_dynamics'
@@ -162,8 +162,11 @@ def type_hash(type_name: str) -> str:
 
 
 def vector3_stamped_cdr(stamp_ns: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
-                        frame_id: str) -> list[bytes]:
+                        frame_id: str) -> np.ndarray:
     """CDR payloads of geometry_msgs/Vector3Stamped for a batch, built with numpy.
+
+    Returns an array of uint8, shape (n, size): row i is message i's CDR bytes, the form
+    :meth:`McapRecorder.write_many` writes without a Python loop per message.
 
     Layout (little endian, offsets after the 4-byte encapsulation header): int32 sec, uint32
     nanosec, uint32 string length (with the NUL), the string, padding to 8, three float64.
@@ -183,8 +186,7 @@ def vector3_stamped_cdr(stamp_ns: np.ndarray, x: np.ndarray, y: np.ndarray, z: n
     buf[:, 16:16 + len(frame)] = np.frombuffer(frame, np.uint8)
     vec = np.column_stack([x, y, z]).astype('<f8')
     buf[:, 4 + head + pad:] = vec.view(np.uint8).reshape(n, 24)
-    raw = buf.tobytes()
-    return [raw[i * size:(i + 1) * size] for i in range(n)]
+    return buf
 
 
 @dataclass
@@ -318,21 +320,13 @@ class McapRecorder:
 
     def _open(self) -> None:
         try:
-            from mcap.writer import CompressionType, Writer
-        except ImportError as e:
-            self._fail('recording needs the mcap package (pip install mcap)', e)
-            return
-        try:
             os.makedirs(self.bag, exist_ok=True)
             info = _FileInfo(f'{self.name}_{len(self._files)}.mcap')
             path = os.path.join(self.bag, info.path)
             self._file = open(path, 'wb')
-            comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-                    'none': CompressionType.NONE}[self.compression]
-            self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp)
-            import mcap
-            self._writer.start(profile='ros2', library=f'gear_dynamics {__version__}; mcap '
-                               f'{getattr(mcap, "__version__", "?")}')
+            self._writer = McapWriter(self._file, chunk_size=self.chunk_size,
+                                      compression=self.compression)
+            self._writer.start(profile='ros2', library=f'gear_dynamics {__version__}')
             self._files.append(info)
             self.stats.files.append(path)
             self._schemas = {}
@@ -340,7 +334,7 @@ class McapRecorder:
             self._writer.add_metadata(METADATA_NAME, {**self.metadata, 'split_index':
                                                       str(len(self._files) - 1)})
             self._file.flush()
-        except (OSError, ValueError, DefinitionNotFound) as e:
+        except (OSError, ValueError, ImportError, DefinitionNotFound) as e:
             self._fail('cannot open a recording', e)
 
     def _register(self, spec: ChannelSpec) -> int:
@@ -369,34 +363,45 @@ class McapRecorder:
         """Write one message (log time: when it happened; ns since the epoch)."""
         self.write_many(handle, (log_time_ns,), (data,), publish_time_ns)
 
-    def write_many(self, handle: int, log_times_ns: Iterable[int], payloads: Sequence[bytes],
+    def write_many(self, handle: int, log_times_ns: np.ndarray | Sequence[int],
+                   payloads: np.ndarray | Sequence[bytes],
                    publish_time_ns: int | None = None) -> None:
-        """Write a batch of messages on one channel."""
+        """Write a batch of messages on one channel.
+
+        Parameters
+        ----------
+        handle : int
+            From :meth:`channel`.
+        log_times_ns : array of int
+            When each message happened, ns since the epoch.
+        payloads : array of uint8, shape (n, size), or sequence of bytes
+            CDR payloads; equal-length payloads as one array take the vectorised path.
+        publish_time_ns : int, optional
+            One publish time for the batch (default: each message's log time).
+        """
         if self._writer is None:
             return
         try:
-            add = self._writer.add_message
             cid = self._ids[handle]
+            times = np.asarray(log_times_ns, np.int64)
+            n = times.size
+            if not n:
+                return
+            if isinstance(payloads, np.ndarray):
+                pub = None if publish_time_ns is None else np.full(n, publish_time_ns, np.int64)
+                self._writer.add_messages(cid, times, payloads, pub)
+            else:
+                for t, data in zip(times.tolist(), payloads):
+                    self._writer.add_message(cid, t, data,
+                                             t if publish_time_ns is None else publish_time_ns)
             info = self._files[-1]
-            n = 0
-            t = lo = hi = None
-            for t, data in zip(log_times_ns, payloads):
-                t = int(t)
-                add(cid, t, data, t if publish_time_ns is None else int(publish_time_ns))
-                n += 1
-                if lo is None:
-                    lo = hi = t
-                elif t < lo:
-                    lo = t
-                elif t > hi:
-                    hi = t
-            if n:   # the file's time span, once per batch (a batch is 200 samples at 100 Hz)
-                info.start_ns = lo if info.start_ns is None else min(info.start_ns, lo)
-                info.end_ns = hi if info.end_ns is None else max(info.end_ns, hi)
+            lo, hi = int(times.min()), int(times.max())
+            info.start_ns = lo if info.start_ns is None else min(info.start_ns, lo)
+            info.end_ns = hi if info.end_ns is None else max(info.end_ns, hi)
             info.messages += n
             self._topic_counts[handle] += n
             self.stats.messages += n
-            self._maybe_flush_or_split(t)
+            self._maybe_flush_or_split(hi)
         except (OSError, ValueError) as e:
             self._fail('recording stopped', e)
         except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise

@@ -161,7 +161,8 @@ def test_vector3_stamped_cdr_matches_rclpy_serialization():
     t = np.array([1797000000123450000, 5, 10**18 + 7], dtype=np.int64)
     x, y, z = np.array([1e-5, -2.0, 3.0]), np.array([0.5, 0.0, -1e300]), np.array([7.0, 8, 9])
     ours = vector3_stamped_cdr(t, x, y, z, 'gear_mesh')
-    for i, raw in enumerate(ours):
+    for i, row in enumerate(ours):
+        raw = row.tobytes()
         m = deserialize_message(raw, Vector3Stamped)
         assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t[i]
         assert (m.vector.x, m.vector.y, m.vector.z) == (x[i], y[i], z[i])

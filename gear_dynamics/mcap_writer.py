@@ -1,0 +1,253 @@
+"""A small MCAP writer whose hot path is numpy: a whole batch of fixed-size messages per call.
+
+The recorder writes 20 000 per-sample messages a second. The reference Python writer
+(``mcap.writer.Writer``) builds each record with a dozen Python calls, which cost a tenth of a
+core at that rate; here a batch of equal-length payloads becomes one structured numpy array, its
+message-index entries one more, and the chunk a ``bytearray`` extended once per batch.
+
+What it writes follows the MCAP specification (https://mcap.dev/spec): magic, Header, Schema and
+Channel records in the data section, chunks (``zstd``, ``lz4`` or uncompressed, each with its
+uncompressed CRC) each followed by its Message Index records, Metadata records, Data End with the
+data-section CRC, then the summary (schemas, channels, statistics, chunk and metadata indexes),
+the summary offsets and the Footer with the summary CRC. Files are read back by the independent
+readers (``mcap``, ``mcap-ros2-support``, ``rosbags``) in the tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import struct
+from typing import BinaryIO
+import zlib
+
+import numpy as np
+
+MAGIC = b'\x89MCAP0\r\n'
+COMPRESSIONS = ('zstd', 'lz4', 'none')
+
+# Record opcodes (MCAP specification, "Records").
+_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _CHUNK_INDEX = range(1, 9)
+_STATISTICS, _METADATA, _METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = 0x0B, 0x0C, 0x0D, 0x0E, 0x0F
+
+#: Bytes of a Message record before its payload: opcode, length, channel, sequence, two times.
+MESSAGE_HEAD = 1 + 8 + 2 + 4 + 8 + 8
+
+
+def _string(s: str) -> bytes:
+    b = s.encode()
+    return struct.pack('<I', len(b)) + b
+
+
+def _string_map(m: dict[str, str]) -> bytes:
+    body = b''.join(_string(k) + _string(v) for k, v in m.items())
+    return struct.pack('<I', len(body)) + body
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    return struct.pack('<BQ', opcode, len(body)) + body
+
+
+def _message_dtype(size: int) -> np.dtype:
+    """A packed Message record with a ``size``-byte payload."""
+    return np.dtype([('op', 'u1'), ('len', '<u8'), ('channel', '<u2'), ('seq', '<u4'),
+                     ('log', '<u8'), ('pub', '<u8'), ('data', 'u1', (size,))])
+
+
+def _compressor(compression: str):
+    if compression == 'zstd':
+        import zstandard
+        return 'zstd', zstandard.ZstdCompressor().compress
+    if compression == 'lz4':
+        import lz4.frame
+        return 'lz4', lz4.frame.compress
+    if compression == 'none':
+        return '', None
+    raise ValueError(f'compression = {compression!r} is not allowed: one of '
+                     + ', '.join(COMPRESSIONS))
+
+
+class McapWriter:
+    """Writes one MCAP file to a binary stream, chunked and indexed.
+
+    Parameters
+    ----------
+    stream : binary file
+        Where the file goes; written sequentially, never sought.
+    chunk_size : int
+        Uncompressed bytes of records after which a chunk is closed.
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression.
+    """
+
+    def __init__(self, stream: BinaryIO, *, chunk_size: int = 1 << 20,
+                 compression: str = 'zstd') -> None:
+        self._out = stream
+        self._chunk_size = int(chunk_size)
+        self._compression, self._compress = _compressor(compression)
+        self._pos = 0
+        self._crc = 0
+        self._chunk = bytearray()
+        self._chunk_index: dict[int, list[np.ndarray]] = {}   # channel -> (log, offset) arrays
+        self._chunk_span: list[int] = []                       # [start, end] of the open chunk
+        self._schemas: list[bytes] = []
+        self._channels: list[bytes] = []
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._counts: dict[int, int] = {}
+        self._span: list[int] = []
+        self._chunks = 0
+
+    # -- the data section ------------------------------------------------------------------
+    def _emit(self, data: bytes) -> None:
+        self._out.write(data)
+        self._crc = zlib.crc32(data, self._crc)
+        self._pos += len(data)
+
+    def start(self, profile: str = 'ros2', library: str = '') -> None:
+        """Magic and Header record."""
+        self._emit(MAGIC)
+        self._emit(_record(_HEADER, _string(profile) + _string(library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """Add a Schema record; returns its id (1, 2, ...)."""
+        sid = len(self._schemas) + 1
+        rec = _record(_SCHEMA, struct.pack('<H', sid) + _string(name) + _string(encoding)
+                      + struct.pack('<I', len(data)) + data)
+        self._schemas.append(rec)
+        self._emit(rec)
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        """Add a Channel record; returns its id (0, 1, ...)."""
+        cid = len(self._channels)
+        rec = _record(_CHANNEL, struct.pack('<HH', cid, schema_id) + _string(topic)
+                      + _string(message_encoding) + _string_map(metadata or {}))
+        self._channels.append(rec)
+        self._counts[cid] = 0
+        self._emit(rec)   # before any chunk that can hold its messages
+        return cid
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A Metadata record (written at once, outside the chunks)."""
+        rec = _record(_METADATA, _string(name) + _string_map(data))
+        self._metadata_indexes.append(_record(_METADATA_INDEX, struct.pack(
+            '<QQ', self._pos, len(rec)) + _string(name)))
+        self._emit(rec)
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        """One message of any length."""
+        offset = len(self._chunk)
+        self._chunk += struct.pack('<BQHIQQ', _MESSAGE, len(data) + 22, channel_id, sequence,
+                                   log_time, publish_time)
+        self._chunk += data
+        self._indexed(channel_id, np.array([[log_time, offset]], np.uint64), log_time, log_time)
+
+    def add_messages(self, channel_id: int, log_times: np.ndarray, payloads: np.ndarray,
+                     publish_times: np.ndarray | None = None) -> None:
+        """A batch of equal-length messages on one channel, in one numpy operation.
+
+        Parameters
+        ----------
+        channel_id : int
+            From :meth:`register_channel`.
+        log_times, publish_times : array of int, shape (n,)
+            ns; publish times default to the log times.
+        payloads : array of uint8, shape (n, size)
+            The serialized messages.
+        """
+        n, size = payloads.shape
+        if n == 0:
+            return
+        log = np.asarray(log_times, np.uint64)
+        rec = np.empty(n, _message_dtype(size))
+        rec['op'] = _MESSAGE
+        rec['len'] = size + 22
+        rec['channel'] = channel_id
+        rec['seq'] = 0
+        rec['log'] = log
+        rec['pub'] = log if publish_times is None else np.asarray(publish_times, np.uint64)
+        rec['data'] = payloads
+        index = np.empty((n, 2), np.uint64)
+        index[:, 0] = log
+        index[:, 1] = len(self._chunk) + rec.itemsize * np.arange(n, dtype=np.uint64)
+        self._chunk += rec.tobytes()
+        self._indexed(channel_id, index, int(log.min()), int(log.max()))
+
+    def _indexed(self, channel_id: int, index: np.ndarray, lo: int, hi: int) -> None:
+        self._chunk_index.setdefault(channel_id, []).append(index)
+        self._counts[channel_id] += len(index)
+        for span in (self._chunk_span, self._span):
+            if span:
+                span[0], span[1] = min(span[0], lo), max(span[1], hi)
+            else:
+                span += [lo, hi]
+        if len(self._chunk) >= self._chunk_size:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        if not self._chunk:
+            return
+        raw = bytes(self._chunk)
+        data = self._compress(raw) if self._compress else raw
+        start = self._pos
+        body = (struct.pack('<QQQI', self._chunk_span[0], self._chunk_span[1], len(raw),
+                            zlib.crc32(raw)) + _string(self._compression)
+                + struct.pack('<Q', len(data)) + data)
+        self._emit(_record(_CHUNK, body))
+        chunk_length = self._pos - start
+        offsets = []
+        for cid, parts in self._chunk_index.items():
+            entries = np.concatenate(parts).astype('<u8').tobytes()
+            offsets.append(struct.pack('<HQ', cid, self._pos))
+            self._emit(_record(_MESSAGE_INDEX, struct.pack('<HI', cid, len(entries)) + entries))
+        index_length = self._pos - start - chunk_length
+        offset_map = b''.join(offsets)
+        self._chunk_indexes.append(_record(_CHUNK_INDEX, struct.pack(
+            '<QQQQ', self._chunk_span[0], self._chunk_span[1], start, chunk_length)
+            + struct.pack('<I', len(offset_map)) + offset_map
+            + struct.pack('<Q', index_length) + _string(self._compression)
+            + struct.pack('<QQ', len(data), len(raw))))
+        self._chunks += 1
+        self._chunk = bytearray()
+        self._chunk_index = {}
+        self._chunk_span = []
+
+    def flush(self) -> None:
+        """Close the open chunk and flush the stream: what is written so far is readable."""
+        self._close_chunk()
+        self._out.flush()
+
+    # -- the summary -----------------------------------------------------------------------
+    def finish(self) -> None:
+        """Close the last chunk, write Data End, the summary, its offsets and the Footer."""
+        self._close_chunk()
+        self._emit(_record(_DATA_END, struct.pack('<I', self._crc)))
+        summary_start = self._pos
+        self._crc = 0   # from here on: the summary CRC
+        counts = b''.join(struct.pack('<HQ', c, n) for c, n in self._counts.items())
+        span = self._span or [0, 0]
+        statistics = _record(_STATISTICS, struct.pack(
+            '<QHIIIIQQ', sum(self._counts.values()), len(self._schemas), len(self._channels), 0,
+            len(self._metadata_indexes), self._chunks, span[0], span[1])
+            + struct.pack('<I', len(counts)) + counts)
+        groups: list[tuple[int, Sequence[bytes]]] = [
+            (_SCHEMA, self._schemas), (_CHANNEL, self._channels), (_STATISTICS, [statistics]),
+            (_CHUNK_INDEX, self._chunk_indexes), (_METADATA_INDEX, self._metadata_indexes)]
+        offsets = []
+        for opcode, records in groups:
+            if records:
+                group_start = self._pos
+                for rec in records:
+                    self._emit(rec)
+                offsets.append(_record(_SUMMARY_OFFSET, struct.pack(
+                    '<BQQ', opcode, group_start, self._pos - group_start)))
+        offset_start = self._pos
+        for rec in offsets:
+            self._emit(rec)
+        footer = struct.pack('<BQQQ', _FOOTER, 20, summary_start, offset_start)
+        crc = zlib.crc32(footer, self._crc)
+        self._emit(footer + struct.pack('<I', crc))
+        self._emit(MAGIC)
+        self._out.flush()
