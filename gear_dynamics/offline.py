@@ -447,19 +447,12 @@ def export(rec: Recording, directory: str) -> list[str]:
 
 def config_from_metadata(meta: dict[str, Any]) -> RealtimeConfig:
     """The real-time settings recorded in a file's metadata."""
-    rt = dict(meta['realtime'])
-    for k in ('torque_slew', 'speed_slew'):
-        if rt.get(k) is None:
-            rt[k] = math.inf
-    return RealtimeConfig(**rt)
+    return RealtimeConfig.from_dict(meta['realtime'])
 
 
 def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
     """The SI gear set recorded in a file's metadata."""
-    si = dict(meta['params_si'])
-    geo = Geometry(**{k: si.pop(k) for k in list(si) if k in Geometry.__dataclass_fields__})
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in si.items()}
-    return PhysicalParams(**kw, geometry=geo)
+    return PhysicalParams.from_dict(meta['params_si'])
 
 
 def recorded_events(rec: Recording) -> list[RunEvent]:

@@ -193,6 +193,26 @@ class _FlatDict:
                 out[f.name] = v
         return out
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Any:
+        """The inverse of :meth:`as_dict`: ``cls.from_dict(p.as_dict()) == p`` exactly.
+
+        Raises ParameterError naming a key that is not one of the class's.
+        """
+        fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        kw: dict[str, Any] = {}
+        geometry: dict[str, Any] = {}
+        for key, value in d.items():
+            if 'geometry' in fields and key in _GEOMETRY_KEYS:
+                geometry[key] = value
+            elif key in fields and key != 'geometry':
+                kw[key] = tuple(value) if isinstance(value, list) else value
+            else:
+                raise ParameterError(key, value, f'a key of {cls.__name__}')
+        if 'geometry' in fields:
+            kw['geometry'] = Geometry(**geometry)
+        return cls(**kw)
+
 
 @dataclass(frozen=True)
 class DimensionlessParams(_FlatDict):

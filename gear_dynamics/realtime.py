@@ -102,6 +102,20 @@ class RealtimeConfig:
         """Integrator step, s."""
         return 1.0 / (self.sample_rate * self.substeps)
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly: "no limit" (inf) is written None, the one spelling JSON has."""
+        return {f.name: (None if getattr(self, f.name) == math.inf else getattr(self, f.name))
+                for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RealtimeConfig:
+        """The inverse of :meth:`to_dict`: ``from_dict(c.to_dict()) == c`` exactly."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key, value in d.items():
+            if key not in known:
+                raise ParameterError(key, value, 'a key of RealtimeConfig')
+        return cls(**{k: (math.inf if v is None else v) for k, v in d.items()})
+
 
 @dataclass
 class Batch:
@@ -172,11 +186,13 @@ class RunEvent:
     ----------
     sample_index : int
         The sample after which it took effect (for a skip: the last sample before the gap).
-    kind : {'torque', 'speed', 'reset', 'skip', 'origin', 'fault'}
+    kind : {'torque', 'speed', 'reset', 'skip', 'origin', 'fault', 'gear', 'config'}
         ``torque`` / ``speed``: an accepted command (``value`` in N*m or rad/s); ``reset``: back
         to equilibrium on request; ``skip``: the grid jumped ``samples`` ahead without
         integrating (the caller lagged); ``origin``: the clock jumped, the grid was re-anchored;
-        ``fault``: back to equilibrium after a non-finite or runaway state (``reason``).
+        ``fault``: back to equilibrium after a non-finite or runaway state (``reason``);
+        ``gear`` / ``config``: the gear set or the real-time settings changed on the fly
+        (``settings``: ``PhysicalParams.as_dict()`` or ``RealtimeConfig.to_dict()``, SI).
     t0_ns : int
         The grid origin (time of sample 0, integer ns) from then on.
     value : float
@@ -185,6 +201,8 @@ class RunEvent:
         Samples skipped (``skip`` only).
     reason : str
         Why (``fault`` only).
+    settings : dict
+        The new gear set or settings (``gear`` and ``config`` only).
     """
 
     sample_index: int
@@ -193,6 +211,7 @@ class RunEvent:
     value: float = 0.0
     samples: int = 0
     reason: str = ''
+    settings: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """A JSON-friendly dict (the ``events`` channel of a recording)."""
@@ -202,7 +221,8 @@ class RunEvent:
     def from_dict(cls, d: Mapping[str, Any]) -> RunEvent:
         """Inverse of :meth:`to_dict` (raises KeyError, TypeError or ValueError if it is not)."""
         return cls(int(d['sample_index']), str(d['kind']), int(d['t0_ns']),
-                   float(d.get('value', 0.0)), int(d.get('samples', 0)), str(d.get('reason', '')))
+                   float(d.get('value', 0.0)), int(d.get('samples', 0)), str(d.get('reason', '')),
+                   dict(d.get('settings') or {}))
 
 
 @dataclass
@@ -362,6 +382,8 @@ class VirtualGearPair:
         """
         check_step(self.phys, config)
         old, self.config = self.config, config
+        if config != old:
+            self._log('config', settings=config.to_dict())
         if (old.window_periods, old.speed_min, old.sample_rate) != (
                 config.window_periods, config.speed_min, config.sample_rate):
             self._window = _Window(self._window_samples(config.speed_min))
@@ -379,7 +401,10 @@ class VirtualGearPair:
         Raises ParameterError if the real-time step would be unstable for it.
         """
         torque = self._torque
+        changed = phys != self.phys
         self._set_physical(phys)
+        if changed:
+            self._log('gear', settings=phys.as_dict())
         self._torque = torque
         self._apply_torque(torque)
 
@@ -634,6 +659,10 @@ class VirtualGearPair:
                 self.reset()
             elif ev.kind in ('skip', 'origin'):
                 self._t0_ns = ev.t0_ns
+            elif ev.kind == 'gear':
+                self.set_physical(PhysicalParams.from_dict(ev.settings))
+            elif ev.kind == 'config':
+                self.set_config(RealtimeConfig.from_dict(ev.settings))
             elif ev.kind != 'fault':
                 raise ValueError(f'unknown event kind {ev.kind!r}')
         parts.append(self.advance_to_index(to_index, catch_up=False))

@@ -116,3 +116,22 @@ def test_validation_property(key, value):
         assert e.key == key and repr(value) in str(e) or e.key == 'k_hr2' and key == 'k_hm2'
     else:
         assert math.isfinite(getattr(d, key)) and getattr(d, key) == float(value)
+
+
+def test_parameter_sets_round_trip_through_json_exactly():
+    import json
+
+    from gear_dynamics.params import DimensionlessParams, Geometry, PhysicalParams
+    from gear_dynamics.realtime import RealtimeConfig
+    phys = PhysicalParams(khm1=2.4e8, khr1=(1e7, 3e6), phi_hr1=(0.1, -0.2), T1v=(5.0,),
+                          omega_T=30.0, khm_ref=2.2e8, geometry=Geometry(z1=17, z2=41))
+    assert PhysicalParams.from_dict(json.loads(json.dumps(phys.as_dict()))) == phys
+    dim = phys.to_dimensionless(torque=150.0)
+    assert DimensionlessParams.from_dict(json.loads(json.dumps(dim.as_dict()))) == dim
+    for cfg in (RealtimeConfig(), RealtimeConfig(torque_slew=4000.0, speed_min=0.5)):
+        text = json.dumps(cfg.to_dict(), allow_nan=False)    # inf is written as null
+        assert RealtimeConfig.from_dict(json.loads(text)) == cfg
+    with pytest.raises(ParameterError, match='T1m'):
+        PhysicalParams.from_dict({**phys.as_dict(), 'T1m': 96.25})
+    with pytest.raises(ParameterError, match='slew'):
+        RealtimeConfig.from_dict({'slew': 1.0})

@@ -379,6 +379,12 @@ def bag(tmp_path_factory):
     h.step(0.1)
     h.send(h.speed_pub, 430.0)
     h.step(0.2)
+    # The gear set and a slew limit change while recording (events 'gear' and 'config').
+    assert all(r.successful for r in h.set_parameters({'gear.khm1': 2.4e8,
+                                                       'limits.torque_slew': 4000.0}))
+    h.step(0.1)
+    h.send(h.torque_pub, 60.0)
+    h.step(0.1)
     h.now -= 5.0                                     # and jumps back (a bag loop)
     h.step(0.3)
     skips, jumps = h.node.stats.skips, h.node.stats.clock_jumps
@@ -489,7 +495,10 @@ def test_resimulate_follows_skips_clock_jumps_and_resets_exactly(bag, capsys):
     r = json.loads(capsys.readouterr().out)
     assert r['samples_compared'] == r['samples_recorded'] == published
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
-    assert r['events_replayed'] >= 2 + skips + jumps + 1
+    assert r['events_replayed'] >= 3 + skips + jumps + 1 + 2
+    from gear_dynamics.offline import read, recorded_events
+    kinds = [e.kind for e in recorded_events(read(path))]
+    assert 'gear' in kinds and 'config' in kinds
 
 
 def test_a_bag_cut_off_by_sigkill_is_read_and_reindex_is_named(tmp_path, capsys):

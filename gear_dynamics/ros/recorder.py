@@ -31,7 +31,7 @@ def metadata(node_name: str, sim: Any) -> dict[str, Any]:
         'package': 'gear_dynamics', 'version': __version__, 'node': node_name,
         'params_si': sim.phys.as_dict(),
         'params_dimensionless': sim.phys.to_dimensionless(sim.torque).as_dict(),
-        'realtime': {k: (v if v != float('inf') else None) for k, v in vars(cfg).items()},
+        'realtime': cfg.to_dict(),
         't0_ns': t0_ns, 'sample_rate': cfg.sample_rate, 'substeps': cfg.substeps,
         'initial_torque': sim.torque_target, 'initial_speed': sim.speed_target,
         'initial_sample_index': sim.sample_index,
