@@ -20,9 +20,12 @@ $(STAMP): setup.py package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet $(ROS_PYPI) $(TEST_PYPI)
-	# compat: the source folder goes on sys.path, so a folder named gear_dynamics in the working
-	# directory (the clone, seen from ~/ws/src) cannot hide the package.
-	$(PY) -m pip install --quiet -e '.[test]' --config-settings editable_mode=compat
+	$(PY) -m pip install --quiet -e '.[test]'
+	# The source folder goes on sys.path (a .pth file, read by site at start-up), so that a
+	# folder named gear_dynamics in the working directory (the clone, seen from ~/ws/src) cannot
+	# hide the package: the editable finder is consulted only after the path.
+	$(PY) -c "import os, site; open(os.path.join(site.getsitepackages()[0], \
+		'gear_dynamics_source.pth'), 'w').write(os.getcwd() + '\n')"
 	touch $(STAMP)
 
 test: $(STAMP)
