@@ -23,7 +23,7 @@ class InstallAndCompileKernels(install):
         lib = os.path.abspath(self.install_lib)
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [lib] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
-        code = ('from gear_dynamics.engine import compile_kernels; k = compile_kernels(); '
+        code = ('from gear_dynamics.model.engine import compile_kernels; k = compile_kernels(); '
                 'print(f"gear_dynamics: numba kernels cached in {k.seconds:.1f} s")')
         r = subprocess.run([sys.executable, '-c', code], cwd=lib, env=env)
         if r.returncode:

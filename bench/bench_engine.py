@@ -28,10 +28,15 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from gear_dynamics import _kernels as K  # noqa: E402
-from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, Engine, simulate, simulate_reference  # noqa: E402
-from gear_dynamics.params import preset  # noqa: E402
-from gear_dynamics.sweep import RunSettings, sweep  # noqa: E402
+from gear_dynamics.model import kernels as K  # noqa: E402
+from gear_dynamics.model.engine import (  # noqa: E402
+    DEFAULT_STEPS_PER_PERIOD,
+    Engine,
+    simulate,
+    simulate_reference,
+)
+from gear_dynamics.model.params import preset  # noqa: E402
+from gear_dynamics.study.sweep import RunSettings, sweep  # noqa: E402
 
 
 def build_c() -> str:
@@ -102,8 +107,8 @@ def main() -> None:
     st.clock[:] = [0.0, 0.0, omega_h, st.clock[K.C_REGION]]
     m = engine.model
     y_plain = st.y.copy()
-    K.advance_plain_rk4(y_plain, st.clock.copy(), 2 * math.pi / (omega_h * 64), 64 * 50, m.p,
-                        m.kh1, m.kh2, m.te, m.rip)
+    K.advance_plain_rk4(y_plain, st.clock.copy(), 2 * math.pi / (omega_h * 64), 64 * 50,
+                        m.arrays)
     _, y_c = run_c(exe, engine, st.y, omega_h, 64, 50)
     agree = np.abs(y_c - y_plain).max()
     print(f'C baseline vs plain-RK4 kernel after 50 periods: max |diff| = {agree:.2e}')
@@ -172,9 +177,11 @@ def main() -> None:
           f'speed-up {t1 / tn:.2f}x')
 
     # 4. Numba cache: first call in a fresh process, empty cache, then the same again.
-    code = ('import time; t = time.perf_counter(); from gear_dynamics.params import preset; '
-            'from gear_dynamics.engine import simulate; simulate(preset("paper-light"), 1.0, '
-            'transient_periods=1, periods=1); print(time.perf_counter() - t)')
+    code = ('import time; t = time.perf_counter(); '
+            'from gear_dynamics.model.params import preset; '
+            'from gear_dynamics.model.engine import simulate; '
+            'simulate(preset("paper-light"), 1.0, transient_periods=1, periods=1); '
+            'print(time.perf_counter() - t)')
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=os.path.dirname(HERE))
         runs = [float(subprocess.run([sys.executable, '-c', code], env=env, check=True,

@@ -13,9 +13,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from gear_dynamics.params import preset  # noqa: E402
-from gear_dynamics.reproduce import FIGURES, OMEGAS  # noqa: E402
-from gear_dynamics.sweep import Chain, default_workers, run_chains, RunSettings  # noqa: E402
+from gear_dynamics.model.params import preset  # noqa: E402
+from gear_dynamics.study.reproduce import FIGURES, OMEGAS  # noqa: E402
+from gear_dynamics.study.sweep import Chain, default_workers, run_chains, RunSettings  # noqa: E402
 
 
 def main() -> None:

@@ -107,7 +107,7 @@ def run_process(cmd: list[str], duration: float, domain: int, watch: bool) -> di
 
 
 def model_free_running(seconds: float = 5.0) -> float:
-    from gear_dynamics.params import PhysicalParams
+    from gear_dynamics.model.params import PhysicalParams
     from gear_dynamics.realtime import VirtualGearPair
     v = VirtualGearPair(PhysicalParams(), pinion_speed=392.7)
     v.advance_to(0.01)

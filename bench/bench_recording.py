@@ -16,7 +16,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from gear_dynamics import recording  # noqa: E402
+from gear_dynamics.bag import writer as recording  # noqa: E402
 
 
 def run(compression: str, n: int = 400_000, batch: int = 200) -> tuple[float, float, int]:

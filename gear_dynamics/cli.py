@@ -19,17 +19,18 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics import __version__
-from gear_dynamics.analysis import Regime
-from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, METHODS, simulate
-from gear_dynamics.model import STATE_NAMES
-from gear_dynamics.params import (
+from gear_dynamics.bag.reader import RecordingError
+from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, METHODS, simulate
+from gear_dynamics.model.gear_pair import STATE_NAMES
+from gear_dynamics.model.params import (
     DimensionlessParams,
     ParameterError,
     preset,
     PRESETS,
     with_overrides,
 )
-from gear_dynamics.sweep import DIRECTIONS, parse_range, RunSettings, sweep, SweepPoint
+from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.study.sweep import DIRECTIONS, parse_range, RunSettings, sweep, SweepPoint
 
 
 class UsageError(Exception):
@@ -60,17 +61,6 @@ def _output(path: str | None, kind: str = 'file') -> str | None:
     if not os.access(folder, os.W_OK):
         raise UsageError(f'{path}: the folder {folder} is not writable')
     return path
-
-
-def _recording_error() -> type:
-    try:
-        from gear_dynamics.offline import RecordingError
-        return RecordingError
-    except ImportError:  # pragma: no cover
-        return UsageError
-
-
-RecordingErrorTypes = _recording_error()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -273,7 +263,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             w.writeheader()
             w.writerows(rows)
     if args.plot:
-        from gear_dynamics.plots import draw_sweep, save
+        from gear_dynamics.study.plots import draw_sweep, save
         save(draw_sweep, points, args.plot, f'{args.preset} {" ".join(args.overrides)}')
     if args.json:
         print(json.dumps({'points': [_finite(r) for r in rows]}))
@@ -295,7 +285,7 @@ def cmd_bifurcation(args: argparse.Namespace) -> int:
                     w.writerow((p.state.omega_h, float(v), p.direction, p.state.regime.label,
                                 p.state.period))
     if args.plot:
-        from gear_dynamics.plots import draw_bifurcation, save
+        from gear_dynamics.study.plots import draw_bifurcation, save
         save(draw_bifurcation, points, args.plot, f'{args.preset} {" ".join(args.overrides)}')
     if args.json:
         print(json.dumps({'points': [
@@ -309,7 +299,7 @@ def cmd_bifurcation(args: argparse.Namespace) -> int:
 
 
 def _read(path: str, topics: set[str] | None = None):  # noqa: ANN202
-    from gear_dynamics import offline
+    from gear_dynamics import bag as offline
     rec = offline.read(path, topics)
     if rec.damage:
         print(f'gear-dynamics: warning: {path}: {rec.damage}', file=sys.stderr)
@@ -318,7 +308,7 @@ def _read(path: str, topics: set[str] | None = None):  # noqa: ANN202
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """``analyze``: durations, counts, rates, A and regime per window, spectrum."""
-    from gear_dynamics import offline
+    from gear_dynamics import bag as offline
     if not (math.isfinite(args.window) and args.window > 0):
         raise UsageError(f'--window {args.window:g}: a window length in seconds, > 0')
     _output(args.plot, 'plot')
@@ -351,7 +341,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``export``: one CSV (and Parquet) per topic."""
-    from gear_dynamics import offline
+    from gear_dynamics import bag as offline
     for path in offline.export(_read(args.file), args.out):
         print(path)
     return 0
@@ -359,7 +349,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_resimulate(args: argparse.Namespace) -> int:
     """``resimulate``: the recorded run again; the largest deviation from what was recorded."""
-    from gear_dynamics import offline
+    from gear_dynamics import bag as offline
     result = offline.resimulate(_read(args.file, {'dte_samples', 'events'}))
     if args.json:
         print(json.dumps(result))
@@ -372,26 +362,23 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """``replay``: republish through rclpy with the original timing."""
-    from gear_dynamics import offline
+    from gear_dynamics import bag as offline
     offline.read(args.file, set())     # a clear error for a file that cannot be read at all
     try:
-        from gear_dynamics.ros.replay import replay
+        from gear_dynamics.ros import replay
     except ImportError as e:
         raise UsageError(f'replay needs rclpy: {e}') from None
-    sent = replay(args.file, rate=args.rate, loop=args.loop, delay=args.delay)
+    sent = replay.run(args.file, rate=args.rate, loop=args.loop, delay=args.delay)
     print(f'{sent} messages republished')
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``reproduce``: the paper's figures as PNG + CSV + JSON, and the comparison table."""
-    from gear_dynamics import reproduce as R
+    from gear_dynamics.study import reproduce as R
     numbers = sorted(R.FIGURES) if args.figure == 'all' else [int(args.figure)]
     settings = RunSettings(args.transient_periods, args.periods)
-    total = sum(len(R.FIGURES[n].values) * 2 * len(R.OMEGAS) for n in numbers)
-    if args.sensitivity:
-        total += 4 * 4 * len(R.SENSITIVITY_K_IJ) * len(R.SENSITIVITY_ZETA_H) * len(R.OMEGAS)
-    with _long_run(args, total) as (update, client):
+    with _long_run(args, R.points(numbers, args.sensitivity)) as (update, client):
         results = [R.run_figure(n, args.out, settings, workers=args.workers, executor=client,
                                 progress=update) for n in numbers]
         if args.sensitivity:
@@ -409,7 +396,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_map(args: argparse.Namespace) -> int:
     """``map``: regime over a stiffness key x omega_h."""
-    from gear_dynamics import reproduce as R
+    from gear_dynamics.study import reproduce as R
     values, omegas = parse_range(args.values, 'values'), parse_range(args.omega_h)
     with_overrides(preset(args.preset), {args.key: float(values[0])})   # a clear error early
     _output(args.out)
@@ -437,15 +424,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
-    except UsageError as e:
+    except (UsageError, ParameterError, RecordingError) as e:
+        # Bad input from the user (2) or an unreadable recording (1): one line, no traceback.
         print(f'gear-dynamics: error: {e}', file=sys.stderr)
-        return 2
-    except ParameterError as e:
-        print(f'gear-dynamics: error: {e}', file=sys.stderr)
-        return 2
-    except RecordingErrorTypes as e:
-        print(f'gear-dynamics: error: {e}', file=sys.stderr)
-        return 1
+        return 1 if isinstance(e, RecordingError) else 2
     except BrokenPipeError:  # stdout closed early (| head): not an error of ours
         # Point stdout at devnull so that the interpreter's final flush does not fail again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -9,13 +9,13 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 @pytest.fixture(scope='session')
 def light():
-    from gear_dynamics.params import preset
+    from gear_dynamics.model.params import preset
     return preset('paper-light')
 
 
 @pytest.fixture(scope='session')
 def heavy():
-    from gear_dynamics.params import preset
+    from gear_dynamics.model.params import preset
     return preset('paper-heavy')
 
 

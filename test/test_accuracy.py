@@ -5,10 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from gear_dynamics import _kernels as K
-from gear_dynamics.analysis import Regime
-from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, Engine, simulate, simulate_reference
-from gear_dynamics.params import preset
+from gear_dynamics.model import kernels as K
+from gear_dynamics.model.engine import (
+    DEFAULT_STEPS_PER_PERIOD,
+    Engine,
+    simulate,
+    simulate_reference,
+)
+from gear_dynamics.model.params import preset
+from gear_dynamics.model.steady_state import Regime
 
 CASES = {
     'none': ({}, 0.9, Regime.NONE),
@@ -49,8 +54,7 @@ def test_observed_convergence_order_with_switch_location():
         errs.append(np.abs(_state_error(p, omega_h, start, n).y - ref.final.y).max())
         st = start.copy()
         m = Engine(p).model
-        K.advance_plain_rk4(st.y, st.clock, 2 * math.pi / (omega_h * n), 10 * n, m.p, m.kh1,
-                            m.kh2, m.te, m.rip)
+        K.advance_plain_rk4(st.y, st.clock, 2 * math.pi / (omega_h * n), 10 * n, m.arrays)
         plain.append(np.abs(st.y - ref.final.y).max())
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
     plain_orders = [math.log2(plain[i] / plain[i + 1]) for i in range(2)]
@@ -63,7 +67,7 @@ def test_observed_convergence_order_with_switch_location():
 def test_default_step_is_what_the_docs_say_and_what_simulate_uses(light):
     import pathlib
 
-    from gear_dynamics.engine import simulate
+    from gear_dynamics.model.engine import simulate
     readme = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
     assert f'Default step: {DEFAULT_STEPS_PER_PERIOD} steps per mesh period' in readme
     a = simulate(light, 1.1, transient_periods=20, periods=10).summary

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
-from gear_dynamics import offline
-from gear_dynamics.params import PhysicalParams
+from gear_dynamics import bag as offline
+from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, message_definition
+from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import VirtualGearPair
-from gear_dynamics.recording import ChannelSpec, McapRecorder, message_definition
 
 
 @pytest.fixture

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from test_limits import linear_response_amplitude  # noqa: F401  (the same LTI model)
 
-from gear_dynamics.analysis import Regime
-from gear_dynamics.chaos import CHAOS_THRESHOLD, largest_lyapunov
-from gear_dynamics.engine import simulate
-from gear_dynamics.params import preset
-from gear_dynamics.sweep import RunSettings, sweep
+from gear_dynamics.model.engine import simulate
+from gear_dynamics.model.params import preset
+from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.study.chaos import CHAOS_THRESHOLD, largest_lyapunov
+from gear_dynamics.study.sweep import RunSettings, sweep
 
 GRID = np.round(np.linspace(0.5, 1.5, 41), 6)
 QUICK = RunSettings(transient_periods=250, periods=60)

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from gear_dynamics.cli import main
-from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD
+from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from gear_dynamics.engine import Engine, EngineState
-from gear_dynamics.params import PhysicalParams, preset
+from gear_dynamics.model.engine import Engine, EngineState
+from gear_dynamics.model.params import PhysicalParams, preset
 
 
 def eight_dof_rhs(phys: PhysicalParams, T1: float, omega_mesh: float):

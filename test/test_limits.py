@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from gear_dynamics.analysis import Regime
-from gear_dynamics.engine import simulate
+from gear_dynamics.model.engine import simulate
+from gear_dynamics.model.steady_state import Regime
 
 
 def linear_response_amplitude(p, omega):

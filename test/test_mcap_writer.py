@@ -7,7 +7,7 @@ import zlib
 import numpy as np
 import pytest
 
-from gear_dynamics.mcap_writer import MAGIC, McapWriter
+from gear_dynamics.bag.mcap_writer import MAGIC, McapWriter
 
 mcap_reader = pytest.importorskip('mcap.reader')
 stream_reader = pytest.importorskip('mcap.stream_reader')

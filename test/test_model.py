@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from gear_dynamics.model import (
+from gear_dynamics.model.gear_pair import (
     backlash,
     equilibrium,
     mesh_load,

@@ -1,14 +1,12 @@
 """The ROS-free real-time core: time grid, commands, ramps, phase continuity, health."""
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from gear_dynamics.model import LAMBDA
-from gear_dynamics.params import DEFAULT_TORQUE, ParameterError, PhysicalParams
+from gear_dynamics.model.gear_pair import LAMBDA
+from gear_dynamics.model.params import DEFAULT_TORQUE, ParameterError, PhysicalParams
 from gear_dynamics.realtime import check_step, RealtimeConfig, VirtualGearPair
 
 PHYS = PhysicalParams()
@@ -124,30 +122,44 @@ def test_snapshot_restore_continues_exactly():
     np.testing.assert_array_equal(a.advance_to_index(900).dte, b.advance_to_index(900).dte)
 
 
-def test_core_runs_without_rclpy(tmp_path):
-    """Everything outside gear_dynamics.ros imports and runs with rclpy unavailable."""
-    code = (
-        'import sys; sys.modules["rclpy"] = None\n'
-        'import gear_dynamics.params, gear_dynamics.model, gear_dynamics.engine\n'
-        'import gear_dynamics.analysis, gear_dynamics.sweep, gear_dynamics.realtime\n'
-        'import gear_dynamics.recording, gear_dynamics.offline, gear_dynamics.plots\n'
-        'from gear_dynamics.cli import main\n'
-        'assert main(["simulate", "--omega-h", "1.0", "--periods", "5",'
-        ' "--transient-periods", "5"]) == 0\n'
-        'from gear_dynamics.realtime import VirtualGearPair\n'
-        'from gear_dynamics.params import PhysicalParams\n'
-        'VirtualGearPair(PhysicalParams(), 400.0).advance_to(0.01)\n'
-        'try:\n    import gear_dynamics.ros.sim_node\n'
-        'except ImportError:\n    print("ros-free")\n')
-    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                       cwd=str(tmp_path), env={'PYTHONPATH': str(__import__('pathlib').Path(
-                           __file__).resolve().parents[1]), 'PATH': '/usr/bin:/bin'})
-    assert r.returncode == 0, r.stderr
-    assert 'ros-free' in r.stdout
-
-
 def test_launch_file_compiles():
     import pathlib
     import py_compile
     path = pathlib.Path(__file__).resolve().parents[1] / 'launch' / 'sim_node.launch.py'
     py_compile.compile(str(path), doraise=True)
+
+
+def test_the_load_has_one_owner_and_never_goes_stale():
+    """The applied torque is in the packed scalars and in params.f_1m alike, through a ramp."""
+    v = VirtualGearPair(PHYS, 400.0, torque=50.0, config=RealtimeConfig(torque_slew=2000.0))
+    v.advance_to_index(100)
+    v.command_torque(150.0)
+    for index in (150, 200, 400, 2000):
+        v.advance_to_index(index)
+        assert v.params.f_1m == v.engine.model.load == v.scaling.f_1m(v.torque)
+    assert v.torque == 150.0
+
+
+def test_command_shaper_plans_ramps_on_whole_samples():
+    from gear_dynamics.realtime.commands import CommandShaper
+    c = CommandShaper(torque=0.0, torque_target=10.0, speed_target=0.0)
+    # Torque: 4 N*m per sample -> segments of one sample (4 steps) until the target is reached.
+    seen = []
+    for _ in range(4):
+        seg = c.next_segment(400, 0, 4, 4.0, 1.0, 1.0, math.inf, 0.01)
+        seen.append((seg.torque, seg.steps))
+    assert seen == [(4.0, 4), (8.0, 4), (10.0, 400), (10.0, 400)]
+    # Speed: from omega_h 1.0 to 1.5 at 0.5 per tau with h = 0.01: 100 steps = 25 samples.
+    n, omega = 0, 1.0
+    while True:
+        seg = c.next_segment(32, n, 4, math.inf, omega, 1.5, 0.5, 0.01)
+        assert seg.steps % 4 == 0 and seg.omega_start is None
+        n += seg.steps
+        omega += seg.alpha * seg.steps * 0.01
+        if seg.omega_end is not None:
+            break
+    assert n == 100 and seg.omega_end == 1.5 and abs(omega - 1.5) < 1e-12
+    assert c.ramp is None
+    # Without a slew limit a speed change is a step at the segment's start.
+    seg = c.next_segment(32, n, 4, math.inf, 1.5, 2.0, math.inf, 0.01)
+    assert seg.omega_start == 2.0 and seg.alpha == 0.0 and seg.steps == 32

@@ -15,9 +15,9 @@ rclpy = pytest.importorskip('rclpy')
 
 from ros_harness import Harness  # noqa: E402
 
-from gear_dynamics import offline  # noqa: E402
+from gear_dynamics import bag as offline  # noqa: E402
+from gear_dynamics.bag.writer import message_definition, vector3_stamped_cdr  # noqa: E402
 from gear_dynamics.cli import main as cli  # noqa: E402
-from gear_dynamics.recording import message_definition, vector3_stamped_cdr  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -421,7 +421,7 @@ def test_bag_directory_is_laid_out_as_rosbag2_lays_it_out(bag):
         assert set(f) == {'path', 'starting_time', 'duration', 'message_count'}
     assert info['compression_format'] == '' and info['compression_mode'] == ''
     assert isinstance(info['custom_data'], dict) and info['ros_distro']
-    from gear_dynamics.recording import type_hash
+    from gear_dynamics.bag.writer import type_hash
     total = 0
     for t in info['topics_with_message_count']:
         md = t['topic_metadata']
@@ -450,7 +450,7 @@ def test_bag_directory_is_laid_out_as_rosbag2_lays_it_out(bag):
 
 def test_type_hashes_are_those_rclpy_reports(bag):
     """The recorded hash of every type is what rclpy's graph reports for a live publisher."""
-    from gear_dynamics.recording import type_hash
+    from gear_dynamics.bag.writer import type_hash
     h = Harness()
     try:
         for topic in ('/dte', '/mesh_force', '/dte_samples', '/joint_states', '/diagnostics'):
@@ -496,7 +496,7 @@ def test_resimulate_follows_skips_clock_jumps_and_resets_exactly(bag, capsys):
     assert r['samples_compared'] == r['samples_recorded'] == published
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
     assert r['events_replayed'] >= 3 + skips + jumps + 1 + 2
-    from gear_dynamics.offline import read, recorded_events
+    from gear_dynamics.bag import read, recorded_events
     kinds = [e.kind for e in recorded_events(read(path))]
     assert 'gear' in kinds and 'config' in kinds
 
@@ -512,6 +512,20 @@ def test_a_bag_cut_off_by_sigkill_is_read_and_reindex_is_named(tmp_path, capsys)
         while time.monotonic() < deadline and len(glob.glob(str(tmp_path / '*' / '*.mcap'))) < 3:
             time.sleep(0.05)
         time.sleep(1.5)                                  # a chunk of the last file is closed
+        # Kill it while a file is open: stopped at a split, between closing one file and
+        # opening the next, the bag would be complete (and rightly read without a note).
+        for _ in range(100):
+            proc.send_signal(signal.SIGSTOP)
+            newest = sorted(glob.glob(str(tmp_path / '*' / '*.mcap')),
+                            key=lambda f: int(f.rsplit('_', 1)[1].split('.')[0]))[-1]
+            with open(newest, 'rb') as f:
+                f.seek(0, os.SEEK_END)
+                f.seek(max(0, f.tell() - 8))
+                finished = f.read() == b'\x89MCAP0\r\n'
+            if not finished:
+                break
+            proc.send_signal(signal.SIGCONT)
+            time.sleep(0.05)
         proc.kill()
         proc.wait(timeout=10)
     finally:

@@ -17,7 +17,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from ros_harness import Harness  # noqa: E402
 
-from gear_dynamics import offline  # noqa: E402
+from gear_dynamics import bag as offline  # noqa: E402
 from gear_dynamics.cli import main as cli  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -173,7 +173,7 @@ class ReadOnlyAfter:
 def test_recording_file_system_turns_read_only_mid_run(tmp_path, monkeypatch):
     import builtins
 
-    from gear_dynamics import recording
+    from gear_dynamics.bag import writer as recording
     real_open = builtins.open
     monkeypatch.setattr(recording, 'open', lambda *a, **k: ReadOnlyAfter(real_open(*a, **k)),
                         raising=False)

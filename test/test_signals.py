@@ -19,7 +19,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from gear_dynamics import offline  # noqa: E402
+from gear_dynamics import bag as offline  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -9,7 +9,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from ros_harness import Harness  # noqa: E402
 
-from gear_dynamics.params import DEFAULT_TORQUE, PhysicalParams  # noqa: E402
+from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams  # noqa: E402
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -168,7 +168,7 @@ def test_reset_service_and_diagnostics(harness):
     status = arr.status[0]
     assert status.level == b'\x00' and status.hardware_id == 'virtual_gear_pair'
     # The regime reported is the one the published samples of the window show.
-    from gear_dynamics.analysis import classify_regime
+    from gear_dynamics.model.steady_state import classify_regime
     window = int(math.ceil(20 * 20000 / (36 * 480.0 / (2 * math.pi))))
     dte = h.samples()['dte'][-window:]
     assert vals['regime'] == classify_regime(dte.min(), dte.max(), B, DEFAULT_TORQUE).label

@@ -1,22 +1,7 @@
 """Conversions from the core's SI outputs to standard ROS 2 messages (no logic of their own).
 
-Full-rate DTE representation
-----------------------------
-``dte_samples`` is a ``sensor_msgs/PointCloud2`` of height 1 and one point per sample, so a batch
-of samples travels in one message with exact timing and named, typed fields:
-
-=============  =======  =====================================================================
-field          type     meaning
-=============  =======  =====================================================================
-``t``          float64  sample time minus ``header.stamp``, s (k / sample_rate, k = 0, 1, ...)
-``dte``        float64  dynamic transmission error lambda_n, m
-``dte_rate``   float64  d(lambda_n)/dt, m/s
-``mesh_force`` float64  normal mesh force F_n, N
-=============  =======  =====================================================================
-
-``header.stamp`` is the exact time of the first sample. Per-sample stamped messages for plotting
-(``dte_full``, ``geometry_msgs/Vector3Stamped``: x = DTE in m, y = its rate in m/s, z = mesh force
-in N) can be enabled with the ``full_rate.per_sample_topic`` parameter, at a CPU cost.
+The field layout of ``dte_samples`` and the frame are the recording layout's
+(:mod:`gear_dynamics.bag.layout`): the node and the offline tools share one definition.
 """
 
 from __future__ import annotations
@@ -28,10 +13,16 @@ import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
-SAMPLE_FIELDS = ('t', 'dte', 'dte_rate', 'mesh_force')
-_POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
-                 for i, n in enumerate(SAMPLE_FIELDS)]
-FRAME_ID = 'gear_mesh'
+from gear_dynamics.bag.layout import (
+    FRAME_ID,
+    pack_samples,
+    POINT_STEP,
+    SAMPLE_FIELDS,
+    unpack_samples,
+)
+
+POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+                for i, n in enumerate(SAMPLE_FIELDS)]
 
 
 def stamp(t_ns: int) -> Time:
@@ -48,30 +39,25 @@ def seconds(t: Time) -> float:
 def samples_cloud(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
                   force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
     """Pack a batch of full-rate samples (SI; times in ns) into a PointCloud2."""
-    n = t_ns.size
-    data = np.empty((n, 4))
-    data[:, 0] = (t_ns - t_ns[0]) * 1e-9
-    data[:, 1] = dte
-    data[:, 2] = dte_rate
-    data[:, 3] = force
+    stamp_ns, data = pack_samples(t_ns, dte, dte_rate, force)
     msg = PointCloud2()
-    msg.header = Header(stamp=stamp(t_ns[0]), frame_id=frame_id)
+    msg.header = Header(stamp=stamp(stamp_ns), frame_id=frame_id)
     msg.height = 1
-    msg.width = n
-    msg.fields = _POINT_FIELDS
+    msg.width = t_ns.size
+    msg.fields = POINT_FIELDS
     msg.is_bigendian = False
-    msg.point_step = 32
-    msg.row_step = 32 * n
+    msg.point_step = POINT_STEP
+    msg.row_step = POINT_STEP * t_ns.size
     msg.is_dense = True
-    msg.data = data.astype('<f8').tobytes()
+    msg.data = data
     return msg
 
 
 def cloud_samples(msg: PointCloud2) -> dict[str, np.ndarray]:
-    """Unpack :func:`samples_cloud`; ``t`` comes back as absolute time, s."""
-    arr = np.frombuffer(bytes(msg.data), dtype='<f8').reshape(msg.width, 4)
-    out = {name: arr[:, i].copy() for i, name in enumerate(SAMPLE_FIELDS)}
-    out['t'] += seconds(msg.header.stamp)
+    """Unpack :func:`samples_cloud`: ``t_ns`` (ns), ``t`` (s), and the SI sample fields."""
+    out = unpack_samples(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                         msg.data, msg.width)
+    out['t'] = out['t_ns'] * 1e-9
     return out
 
 

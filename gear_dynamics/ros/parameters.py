@@ -1,8 +1,8 @@
 """ROS parameters of sim_node: declarations (with descriptors) and their translation to core types.
 
 The gear set lives under ``gear.*`` with the field names of
-:class:`gear_dynamics.params.PhysicalParams` (SI units); descriptions and ranges come from
-:data:`gear_dynamics.params.PHYSICAL_SPEC`, the same table that validates them.
+:class:`gear_dynamics.model.params.PhysicalParams` (SI units); descriptions and ranges come from
+:data:`gear_dynamics.model.params.PHYSICAL_SPEC`, the same table that validates them.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.parameter import Parameter
 import yaml
 
-from gear_dynamics.params import (
-    _GEOMETRY_KEYS,
+from gear_dynamics.model.params import (
     DEFAULT_TORQUE,
     Geometry,
+    GEOMETRY_KEYS,
     ParameterError,
     PHYSICAL_SPEC,
     PhysicalParams,
@@ -130,7 +130,7 @@ def declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
             d = _descriptor(GEAR_PREFIX + key, desc, spec.unit, rng, False, 1.0)
         out.append((GEAR_PREFIX + key, default, d))
     geo = Geometry()
-    for key in _GEOMETRY_KEYS:
+    for key in GEOMETRY_KEYS:
         default = getattr(geo, key)
         out.append((GEAR_PREFIX + key, default, ParameterDescriptor(
             name=GEAR_PREFIX + key, read_only=True,
@@ -144,7 +144,7 @@ def physical_from(values: Mapping[str, Any]) -> PhysicalParams:
     for key in PHYSICAL_SPEC:
         v = values[GEAR_PREFIX + key]
         kw[key] = tuple(v) if key in _SERIES else v
-    geo = Geometry(**{k: values[GEAR_PREFIX + k] for k in _GEOMETRY_KEYS})
+    geo = Geometry(**{k: values[GEAR_PREFIX + k] for k in GEOMETRY_KEYS})
     return PhysicalParams(**kw, geometry=geo)
 
 
@@ -154,7 +154,7 @@ def physical_to(phys: PhysicalParams) -> dict[str, Any]:
     for key in PHYSICAL_SPEC:
         v = getattr(phys, key)
         out[GEAR_PREFIX + key] = [float(x) for x in v] if key in _SERIES else float(v)
-    for key in _GEOMETRY_KEYS:
+    for key in GEOMETRY_KEYS:
         out[GEAR_PREFIX + key] = getattr(phys.geometry, key)
     return out
 
@@ -200,7 +200,7 @@ def ros_name(core_key: str) -> str:
     base, bracket, rest = core_key.partition('[')
     if base in CORE_TO_ROS:
         name = CORE_TO_ROS[base]
-    elif base in PHYSICAL_SPEC or base in _GEOMETRY_KEYS:
+    elif base in PHYSICAL_SPEC or base in GEOMETRY_KEYS:
         name = GEAR_PREFIX + base
     else:
         name = base

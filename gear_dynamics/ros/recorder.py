@@ -13,31 +13,13 @@ from typing import Any
 import numpy as np
 from rclpy.serialization import serialize_message
 
-from gear_dynamics import __version__
-from gear_dynamics.recording import ChannelSpec, McapRecorder, qos_profile, vector3_stamped_cdr
-from gear_dynamics.ros.messages import FRAME_ID
+from gear_dynamics.bag.layout import FRAME_ID
+from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile, vector3_stamped_cdr
 
 
 def type_name(msg_class: type) -> str:
     """``pkg/msg/Type`` of a generated message class."""
     return f"{msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__}"
-
-
-def metadata(node_name: str, sim: Any) -> dict[str, Any]:
-    """The self-describing metadata record of a recording (see README, 'Recording')."""
-    cfg = sim.config
-    t0_ns = sim.t0_ns
-    return {
-        'package': 'gear_dynamics', 'version': __version__, 'node': node_name,
-        'params_si': sim.phys.as_dict(),
-        'params_dimensionless': sim.phys.to_dimensionless(sim.torque).as_dict(),
-        'realtime': cfg.to_dict(),
-        't0_ns': t0_ns, 'sample_rate': cfg.sample_rate, 'substeps': cfg.substeps,
-        'initial_torque': sim.torque_target, 'initial_speed': sim.speed_target,
-        'initial_sample_index': sim.sample_index,
-        'snapshot': sim.snapshot(),
-        'units': 'SI: m, N, N*m, rad/s, s; times in ns since the epoch of the node clock',
-    }
 
 
 class NodeRecorder:

@@ -13,6 +13,7 @@ import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 
@@ -22,20 +23,34 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
-def replay(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
-           progress: Callable[[int], None] | None = None, args: list[str] | None = None) -> int:
-    """Republish every message of ``path`` at ``rate`` times real time; returns messages sent.
+def run(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
+        progress: Callable[[int], None] | None = None, args: list[str] | None = None) -> int:
+    """The ``replay`` command's process: init rclpy, replay on a node of its own, shut down.
 
-    All publishers are created first and ``delay`` seconds are left for discovery (as
-    ``ros2 bag play --delay``): messages published before a subscriber matched would be lost.
+    Returns the number of messages sent; Ctrl-C ends the replay early.
+    """
+    rclpy.init(args=args)
+    node = rclpy.create_node('gear_dynamics_replay')
+    try:
+        return replay(node, path, rate=rate, loop=loop, delay=delay, progress=progress)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
+           progress: Callable[[int], None] | None = None) -> int:
+    """Republish every message of ``path`` on ``node`` at ``rate`` times real time.
+
+    All publishers are created first and ``delay`` seconds (wall clock) are left for discovery
+    (as ``ros2 bag play --delay``): messages published before a subscriber matched would be
+    lost. Returns the number of messages sent (fewer after Ctrl-C).
     """
     from mcap.reader import make_reader
 
-    from gear_dynamics.offline import bad_input_errors, bag_files
+    from gear_dynamics.bag import bad_input_errors, bag_files
     bad_input = bad_input_errors()
     files = bag_files(path) if os.path.isdir(path) else [path]
-    rclpy.init(args=args)
-    node = rclpy.create_node('gear_dynamics_replay')
     sent = 0
     try:
         pubs: dict[str, object] = {}
@@ -79,7 +94,4 @@ def replay(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
     return sent

@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
@@ -27,10 +28,11 @@ from std_msgs.msg import Float64, Header, String, UInt8
 from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
-from gear_dynamics.engine import compile_kernels
-from gear_dynamics.params import ParameterError, PRESETS
+from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
+from gear_dynamics.bag.writer import COMPRESSIONS, McapRecorder
+from gear_dynamics.model.engine import compile_kernels
+from gear_dynamics.model.params import ParameterError, PRESETS
 from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
-from gear_dynamics.recording import COMPRESSIONS, McapRecorder
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.parameters import (
     closest,
@@ -47,26 +49,26 @@ from gear_dynamics.ros.parameters import (
     refusal,
     ros_args_files,
 )
-from gear_dynamics.ros.recorder import metadata, NodeRecorder
+from gear_dynamics.ros.recorder import NodeRecorder
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
 
 RCLError = _rclpy.RCLError
 
-# Outputs: reliable, keep the last 10 (what `ros2 topic echo` and rosbag2 expect by default).
-OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+
+def reliable(depth: int) -> QoSProfile:
+    """Reliable, volatile, keep the last ``depth``: every topic of the node."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+# Outputs: keep the last 10 (what `ros2 topic echo` and rosbag2 expect by default).
+OUTPUT_QOS = reliable(10)
 # Sample batches: a deeper queue, so a slow subscriber does not lose samples to a short burst.
-SAMPLES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-# Events (inputs, skips, clock jumps, resets): reliable and deep, none may be lost.
-EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+SAMPLES_QOS = reliable(100)
+# Events (inputs, skips, clock jumps, resets): deep, none may be lost.
+EVENTS_QOS = reliable(1000)
+COMMAND_QOS = reliable(10)
 
 
 @dataclass
@@ -155,19 +157,22 @@ class SimNode(Node):
         self._record_error = ''
         self._record_wanted = bool(values['record.enabled'])
 
-        self.pub_dte = self.create_publisher(Float64, 'dte', OUTPUT_QOS)
-        self.pub_p2p = self.create_publisher(Float64, 'dte_peak_to_peak', OUTPUT_QOS)
-        self.pub_force = self.create_publisher(WrenchStamped, 'mesh_force', OUTPUT_QOS)
-        self.pub_impact = self.create_publisher(UInt8, 'impact_state', OUTPUT_QOS)
-        self.pub_joints = self.create_publisher(JointState, 'joint_states', OUTPUT_QOS)
-        self.pub_samples = self.create_publisher(PointCloud2, 'dte_samples', SAMPLES_QOS)
-        self.pub_full = (self.create_publisher(Vector3Stamped, 'dte_full', SAMPLES_QOS)
+        def publisher(msg_type: type, key: str, qos: QoSProfile) -> Publisher:
+            return self.create_publisher(msg_type, TOPIC_NAMES[key], qos)
+
+        self.pub_dte = publisher(Float64, 'dte', OUTPUT_QOS)
+        self.pub_p2p = publisher(Float64, 'dte_peak_to_peak', OUTPUT_QOS)
+        self.pub_force = publisher(WrenchStamped, 'mesh_force', OUTPUT_QOS)
+        self.pub_impact = publisher(UInt8, 'impact_state', OUTPUT_QOS)
+        self.pub_joints = publisher(JointState, 'joint_states', OUTPUT_QOS)
+        self.pub_samples = publisher(PointCloud2, 'dte_samples', SAMPLES_QOS)
+        self.pub_full = (publisher(Vector3Stamped, 'dte_full', SAMPLES_QOS)
                          if self._per_sample else None)
-        self.pub_events = self.create_publisher(String, '~/events', EVENTS_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', OUTPUT_QOS)
+        self.pub_events = publisher(String, 'events', EVENTS_QOS)
+        self.pub_diag = publisher(DiagnosticArray, 'diagnostics', OUTPUT_QOS)
         self._command_topics = {}
         for kind in ('torque', 'speed'):
-            sub = self.create_subscription(Float64, f'{kind}_command',
+            sub = self.create_subscription(Float64, TOPIC_NAMES[f'{kind}_command'],
                                            lambda msg, k=kind: self._on_command(k, msg),
                                            COMMAND_QOS)
             self._command_topics[kind] = sub
@@ -341,7 +346,7 @@ class SimNode(Node):
             return self.recorder.core.bag
         v = self._values()
         try:
-            core = McapRecorder(v['record.path'], metadata(self.get_fully_qualified_name(),
+            core = McapRecorder(v['record.path'], run_metadata(self.get_fully_qualified_name(),
                                                            self.sim),
                                 compression=v['record.compression'],
                                 chunk_size=v['record.chunk_size'],
@@ -352,7 +357,7 @@ class SimNode(Node):
             return ''
         pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
                 for key, pub in self._recorded_publishers().items()}
-        full = self.resolve_topic_name('dte_full') if v['record.per_sample'] else None
+        full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
         self.recorder = NodeRecorder(core, pubs, full)
         if not core.ok:
             self.get_logger().error(f'recording failed: {core.error}')
@@ -465,9 +470,7 @@ class SimNode(Node):
         else:
             dte, force = float(batch.dte[-1]), float(batch.mesh_force[-1])
         regime, _ = sim.window_summary()
-        phase = float(batch.mesh_phase[-1])
-        z1, z2 = sim.phys.geometry.z1, sim.phys.geometry.z2
-        speed = batch.pinion_speed
+        joints = sim.phys.joints(float(batch.mesh_phase[-1]), batch.pinion_speed, batch.torque)
         out = (
             ('dte', self.pub_dte, Float64(data=dte), t),
             ('dte_peak_to_peak', self.pub_p2p,
@@ -475,9 +478,7 @@ class SimNode(Node):
             ('mesh_force', self.pub_force,
              M.wrench(t, sim.force_components(force), sim.mesh_moment(force)), t),
             ('impact_state', self.pub_impact, UInt8(data=int(regime)), t),
-            ('joint_states', self.pub_joints, M.joint_state(
-                t, (phase / z1, phase / z2), (speed, speed * z1 / z2),
-                (batch.torque, batch.torque * sim.phys.rm2 / sim.phys.rm1)), t),
+            ('joint_states', self.pub_joints, M.joint_state(t, *joints), t),
             ('dte_samples', self.pub_samples, M.samples_cloud(
                 t_ns, batch.dte, batch.dte_rate, batch.mesh_force), int(t_ns[0])),
         )

@@ -13,9 +13,9 @@ import math
 
 import numpy as np
 
-from gear_dynamics import _kernels as K
-from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, Engine, EngineState
-from gear_dynamics.params import DimensionlessParams
+from gear_dynamics.model import kernels as K
+from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, Engine, EngineState
+from gear_dynamics.model.params import DimensionlessParams
 
 #: Above this (per unit tau) a point is marked chaotic: the estimate of a periodic orbit over
 #: 200 periods sits at its (negative) decay rate or within ~1e-4 of zero for a neutral direction.
@@ -57,7 +57,7 @@ def largest_lyapunov(params: DimensionlessParams, omega_h: float, state: EngineS
     direction /= np.linalg.norm(direction)
     b = a.copy()
     b.y += d0 * direction
-    b.clock[K.C_REGION] = K.region_of(b.y[6], params.b)
+    b.clock[K.C_REGION] = K.region_of(b.y[K.Y_LAMBDA], params.b)
     total = 0.0
     for k in range(align_periods + periods):
         engine.advance(a, h, steps_per_period)
@@ -70,5 +70,5 @@ def largest_lyapunov(params: DimensionlessParams, omega_h: float, state: EngineS
             total += math.log(d / d0)
         b.y = a.y + diff * (d0 / d)
         b.clock[:] = a.clock
-        b.clock[K.C_REGION] = K.region_of(b.y[6], params.b)
+        b.clock[K.C_REGION] = K.region_of(b.y[K.Y_LAMBDA], params.b)
     return total / (periods * 2.0 * math.pi / omega_h)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.params import DimensionlessParams
+from gear_dynamics.model.params import DimensionlessParams
 
 
 class Regime(enum.IntEnum):

@@ -1,8 +1,8 @@
 """Compiled kernels of the reduced dimensionless equations (2.9) and the fixed-step integrator.
 
-Kernels are small and flat: they take packed float arrays (see :mod:`gear_dynamics.model` for
-the packing) and never allocate in the inner loop. Python-level orchestration lives in
-:mod:`gear_dynamics.engine`.
+Kernels are small and flat: they take packed float arrays (see
+:mod:`gear_dynamics.model.gear_pair` for the packing) and never allocate in the inner loop.
+Python-level orchestration lives in :mod:`gear_dynamics.model.engine`.
 
 State vector ``y`` (14): x1, y1, z1, x2, y2, z2, lambda, then their tau-derivatives.
 Clock vector ``clock`` (4): tau, mesh phase phi, omega_h = dphi/dtau, flank region.
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from gear_dynamics._jit import njit
+from gear_dynamics.model.jit import njit
 
 # Indices into the packed parameter vector p.
 P_ZETA = 0      # 0..5: zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z
@@ -43,12 +43,26 @@ C_PHASE = 1
 C_OMEGA = 2
 C_REGION = 3
 
+# State vector y: the 7 coordinates (x1, y1, z1, x2, y2, z2, lambda), then their rates.
+N_STATE = 14
+Y_LAMBDA = 6
+Y_LAMBDA_DOT = 13
+
 # Columns of a recorded trace: tau, phase, the 14 states, the mesh load P = g(lambda) f(lambda),
 # then the refined min and max of lambda since the previous recorded row.
-TRACE_COLS = 19
+T_TAU = 0
+T_PHASE = 1
+T_STATE = 2                       # first of the 14 state columns
+T_LAMBDA = T_STATE + Y_LAMBDA
+T_LAMBDA_DOT = T_STATE + Y_LAMBDA_DOT
 T_LOAD = 16
 T_MIN = 17
 T_MAX = 18
+TRACE_COLS = 19
+
+# The packed model every kernel reads: the tuple (p, kh1, kh2, te, rip) of PackedModel.arrays,
+# scalars laid out as the P_* indices and (n, 2) harmonic rows (A cos psi, A sin psi) of the
+# drive / coast flank stiffness, the static TE and the torque ripple.
 
 # Stats vector: lambda min, max, sum, sample count, flank switches.
 S_MIN = 0
@@ -94,9 +108,9 @@ def flank_stiffness(phase: float, mean: float, harm: np.ndarray) -> float:
 
 
 @njit
-def mesh_load(lam: float, phase: float, region: int, p: np.ndarray, kh1: np.ndarray,
-              kh2: np.ndarray) -> float:
+def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     """P = g(lambda) f(lambda), the elastic mesh load of a flank region (smooth extension)."""
+    p, kh1, kh2 = m[0], m[1], m[2]
     b = p[P_B]
     if region > 0:
         return flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b)
@@ -107,8 +121,7 @@ def mesh_load(lam: float, phase: float, region: int, p: np.ndarray, kh1: np.ndar
 
 @njit(inline='always')
 def excitation(tau: float, phase: float, omega: float, alpha: float, region: int,
-               p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
-               rip: np.ndarray) -> tuple[float, float]:
+               m: tuple) -> tuple[float, float]:
     """The time-varying inputs at one instant: (g, drive); harmonic rows are (A cos, A sin).
 
     g is the stiffness of the region's flank (0 when separated); drive is the external forcing
@@ -116,6 +129,7 @@ def excitation(tau: float, phase: float, omega: float, alpha: float, region: int
     ``alpha`` = d2phi/dtau2 in fe = -e''/l = sum_r F_e,r [(r omega)^2 cos(r phi + phi_e)
     + r alpha sin(r phi + phi_e)], which keeps the excitation exact through a speed ramp.
     """
+    p, kh1, kh2, te, rip = m
     c1 = math.cos(phase)
     s1 = math.sin(phase)
     # Branch-free selection of the flank: branching here costs ~1.6x in the stage loop.
@@ -143,8 +157,8 @@ def excitation(tau: float, phase: float, omega: float, alpha: float, region: int
 def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
              dy: np.ndarray) -> float:
     """The algebraic part of (2.9): writes dy/dtau for given inputs and returns P = g f(lambda)."""
-    lam = y[6]
-    lamd = y[13]
+    lam = y[Y_LAMBDA]
+    lamd = y[Y_LAMBDA_DOT]
     load = g * (lam - region * p[P_B])   # g = 0 when separated
     a1 = p[P_A1]
     a2 = p[P_A2]
@@ -161,36 +175,35 @@ def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
     dy[10] -= a1 * mesh2
     dy[11] += a2 * mesh2
     dy[12] += a3 * mesh2
-    dy[13] = (drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load
+    dy[Y_LAMBDA_DOT] = (drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load
               - (a1 * dy[7] - a2 * dy[8] - a3 * dy[9] - a1 * dy[10] + a2 * dy[11] + a3 * dy[12]))
     return load
 
 
 @njit
 def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, region: int,
-        p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray, rip: np.ndarray,
-        dy: np.ndarray) -> float:
+        m: tuple, dy: np.ndarray) -> float:
     """Right-hand side of (2.9) in region ``region``; writes dy and returns the mesh load P."""
-    g, drive = excitation(tau, phase, omega, alpha, region, p, kh1, kh2, te, rip)
-    return dynamics(y, g, drive, region, p, dy)
+    g, drive = excitation(tau, phase, omega, alpha, region, m)
+    return dynamics(y, g, drive, region, m[0], dy)
 
 
 @njit
 def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
-        region: int, p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
-        rip: np.ndarray, w: np.ndarray) -> None:
+        region: int, m: tuple, w: np.ndarray) -> None:
     """One classical RK4 step of length h in a fixed region; the result goes to w[5].
 
     ``w`` is a (6, 14) work array: k1..k4, a stage state, and the result. The inputs are
     evaluated at the three distinct stage times only (stages 2 and 3 share theirs).
     """
+    p = m[0]
     hh = 0.5 * h
-    g, drive = excitation(tau, phase, omega, alpha, region, p, kh1, kh2, te, rip)
+    g, drive = excitation(tau, phase, omega, alpha, region, m)
     dynamics(y, g, drive, region, p, w[0])
     for i in range(14):
         w[4, i] = y[i] + hh * w[0, i]
     g, drive = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
-                          omega + alpha * hh, alpha, region, p, kh1, kh2, te, rip)
+                          omega + alpha * hh, alpha, region, m)
     dynamics(w[4], g, drive, region, p, w[1])
     for i in range(14):
         w[4, i] = y[i] + hh * w[1, i]
@@ -198,7 +211,7 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     for i in range(14):
         w[4, i] = y[i] + h * w[2, i]
     g, drive = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
-                          alpha, region, p, kh1, kh2, te, rip)
+                          alpha, region, m)
     dynamics(w[4], g, drive, region, p, w[3])
     for i in range(14):
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
@@ -266,8 +279,7 @@ def hermite_extremum(l0: float, m0: float, l1: float, m1: float, h: float) -> fl
 
 @njit(inline='always')
 def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alpha: float,
-         h: float, p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
-         rip: np.ndarray, w: np.ndarray) -> tuple[int, int]:
+         h: float, m: tuple, w: np.ndarray) -> tuple[int, int]:
     """Advance y by one fixed step h from (tau, phase, omega), locating flank switches inside it.
 
     Returns (region at the end, number of flank switches). A trial RK4 step in the current
@@ -276,7 +288,7 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
     continuous there) and the rest of the step is integrated in the new region. The clock is
     passed as scalars: kept in arrays, every store into y or w would force LLVM to reload it.
     """
-    b = p[P_B]
+    b = m[0][P_B]
     done = 0.0
     switches = 0
     for seg in range(_MAX_SEGMENTS):
@@ -284,8 +296,8 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         t0 = tau + done
         ph0 = phase + omega * done + 0.5 * alpha * done * done
         om0 = omega + alpha * done
-        rk4(y, t0, ph0, om0, alpha, rem, region, p, kh1, kh2, te, rip, w)
-        r_end = region_of(w[5, 6], b)
+        rk4(y, t0, ph0, om0, alpha, rem, region, m, w)
+        r_end = region_of(w[5, Y_LAMBDA], b)
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
             for i in range(14):
                 y[i] = w[5, i]
@@ -297,25 +309,25 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
             level = b
         else:
             level = -b
-        theta = hermite_crossing(y[6], y[13], w[5, 6], w[5, 13], rem, level)
+        theta = hermite_crossing(y[Y_LAMBDA], y[Y_LAMBDA_DOT], w[5, Y_LAMBDA],
+                                 w[5, Y_LAMBDA_DOT], rem, level)
         s = theta * rem
-        rk4(y, t0, ph0, om0, alpha, s, region, p, kh1, kh2, te, rip, w)
+        rk4(y, t0, ph0, om0, alpha, s, region, m, w)
         for i in range(14):
             y[i] = w[5, i]
         done += s
         switches += 1
         # The side of the boundary the motion heads for is the new region.
         if level > 0:
-            region = 1 if y[13] > 0 else 0
+            region = 1 if y[Y_LAMBDA_DOT] > 0 else 0
         else:
-            region = 0 if y[13] > 0 else -1
+            region = 0 if y[Y_LAMBDA_DOT] > 0 else -1
     return region, switches
 
 
 @njit
 def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: int,
-            stride: int, p: np.ndarray, kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray,
-            rip: np.ndarray, trace: np.ndarray, stats: np.ndarray) -> int:
+            stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray) -> int:
     """Advance n_steps fixed steps; record every stride-th step end into trace; update stats.
 
     trace has TRACE_COLS columns (tau, phase, 14 states, P, lambda min and max since the previous
@@ -339,15 +351,15 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     row_lo = np.inf
     row_hi = -np.inf
     for i in range(n_steps):
-        l0 = y[6]
-        m0 = y[13]
-        region, sw = step(y, tau, phase, omega, region, alpha, h, p, kh1, kh2, te, rip, w)
+        l0 = y[Y_LAMBDA]
+        m0 = y[Y_LAMBDA_DOT]
+        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w)
         switches += sw
         tau += h
         phase += omega * h + 0.5 * alpha * h * h
         omega += alpha * h
-        l1 = y[6]
-        m1 = y[13]
+        l1 = y[Y_LAMBDA]
+        m1 = y[Y_LAMBDA_DOT]
         ext_lo = l1
         ext_hi = l1
         if m0 * m1 <= 0.0:
@@ -361,11 +373,11 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
         total += l1
         if k < rows and i + 1 == next_row:
             next_row += stride
-            trace[k, 0] = tau
-            trace[k, 1] = phase
-            for j in range(14):
-                trace[k, 2 + j] = y[j]
-            trace[k, T_LOAD] = mesh_load(l1, phase, region, p, kh1, kh2)
+            trace[k, T_TAU] = tau
+            trace[k, T_PHASE] = phase
+            for j in range(N_STATE):
+                trace[k, T_STATE + j] = y[j]
+            trace[k, T_LOAD] = mesh_load(l1, phase, region, m)
             trace[k, T_MIN] = row_lo
             trace[k, T_MAX] = row_hi
             row_lo = np.inf
@@ -384,37 +396,37 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
 
 
 @njit
-def advance_plain_rk4(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, p: np.ndarray,
-                      kh1: np.ndarray, kh2: np.ndarray, te: np.ndarray, rip: np.ndarray) -> None:
+def advance_plain_rk4(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int,
+                      m: tuple) -> None:
     """Plain RK4 with no switch location (the region is read from lambda at every stage).
 
     Kept only as the baseline of the convergence study: it drops to about second order in
     impacting regimes.
     """
     w = np.empty((5, 14))
-    b = p[P_B]
+    b = m[0][P_B]
     tau = clock[C_TAU]
     phase = clock[C_PHASE]
     omega = clock[C_OMEGA]
     for _ in range(n_steps):
         hh = 0.5 * h
-        rhs(tau, phase, omega, 0.0, y, region_of(y[6], b), p, kh1, kh2, te, rip, w[0])
+        rhs(tau, phase, omega, 0.0, y, region_of(y[Y_LAMBDA], b), m, w[0])
         for i in range(14):
             w[4, i] = y[i] + hh * w[0, i]
-        rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, 6], b), p, kh1, kh2,
-            te, rip, w[1])
+        rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, Y_LAMBDA], b), m,
+            w[1])
         for i in range(14):
             w[4, i] = y[i] + hh * w[1, i]
-        rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, 6], b), p, kh1, kh2,
-            te, rip, w[2])
+        rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, Y_LAMBDA], b), m,
+            w[2])
         for i in range(14):
             w[4, i] = y[i] + h * w[2, i]
-        rhs(tau + h, phase + omega * h, omega, 0.0, w[4], region_of(w[4, 6], b), p, kh1, kh2,
-            te, rip, w[3])
+        rhs(tau + h, phase + omega * h, omega, 0.0, w[4], region_of(w[4, Y_LAMBDA], b), m,
+            w[3])
         for i in range(14):
             y[i] += h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
         tau += h
         phase += omega * h
     clock[C_TAU] = tau
     clock[C_PHASE] = phase
-    clock[C_REGION] = region_of(y[6], b)
+    clock[C_REGION] = region_of(y[Y_LAMBDA], b)

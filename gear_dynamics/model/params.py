@@ -18,6 +18,7 @@ from collections.abc import Mapping
 import dataclasses
 from dataclasses import dataclass, field
 import math
+import typing
 from typing import Any
 
 # The six bearing coordinates, in the order of the state vector.
@@ -55,8 +56,8 @@ class ParameterError(ValueError):
         super().__init__(f'{key} = {value!r} is not allowed: {allowed}')
 
 
-def _check_real(key: str, value: Any, *, lo: float | None = None, hi: float | None = None,
-                lo_open: bool = False, hi_open: bool = False) -> float:
+def check_real(key: str, value: Any, *, lo: float | None = None, hi: float | None = None,
+               lo_open: bool = False, hi_open: bool = False) -> float:
     """Return ``value`` as a float, or raise :class:`ParameterError` if it is out of range."""
     lo_s = '' if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
     hi_s = '' if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
@@ -79,8 +80,8 @@ def _check_real(key: str, value: Any, *, lo: float | None = None, hi: float | No
     return v
 
 
-def _check_series(key: str, value: Any, *, lo: float | None = None,
-                  max_len: int = 32) -> tuple[float, ...]:
+def check_series(key: str, value: Any, *, lo: float | None = None,
+                 max_len: int = 32) -> tuple[float, ...]:
     """Return a harmonic series (amplitudes for r = 1, 2, ...) as a tuple of floats."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         value = (value,)
@@ -90,7 +91,7 @@ def _check_series(key: str, value: Any, *, lo: float | None = None,
         raise ParameterError(key, value, 'a number or a sequence of numbers') from None
     if len(items) > max_len:
         raise ParameterError(key, value, f'at most {max_len} harmonics')
-    return tuple(_check_real(f'{key}[{i}]', v, lo=lo) for i, v in enumerate(items))
+    return tuple(check_real(f'{key}[{i}]', v, lo=lo) for i, v in enumerate(items))
 
 
 def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:
@@ -147,9 +148,9 @@ class Geometry:
     shaft_angle_deg: float = 90.0
 
     def __post_init__(self) -> None:
-        _check_real('alpha_n_deg', self.alpha_n_deg, lo=0.0, hi=45.0, lo_open=True, hi_open=True)
-        _check_real('beta_m_deg', self.beta_m_deg, lo=0.0, hi=60.0)
-        _check_real('shaft_angle_deg', self.shaft_angle_deg, lo=0.0, hi=180.0,
+        check_real('alpha_n_deg', self.alpha_n_deg, lo=0.0, hi=45.0, lo_open=True, hi_open=True)
+        check_real('beta_m_deg', self.beta_m_deg, lo=0.0, hi=60.0)
+        check_real('shaft_angle_deg', self.shaft_angle_deg, lo=0.0, hi=180.0,
                     lo_open=True, hi_open=True)
         for key in ('z1', 'z2'):
             v = getattr(self, key)
@@ -174,7 +175,7 @@ class Geometry:
         return self.z2 / self.z1
 
 
-_GEOMETRY_KEYS = tuple(f.name for f in dataclasses.fields(Geometry))
+GEOMETRY_KEYS = tuple(f.name for f in dataclasses.fields(Geometry))
 
 
 class _FlatDict:
@@ -203,7 +204,7 @@ class _FlatDict:
         kw: dict[str, Any] = {}
         geometry: dict[str, Any] = {}
         for key, value in d.items():
-            if 'geometry' in fields and key in _GEOMETRY_KEYS:
+            if 'geometry' in fields and key in GEOMETRY_KEYS:
                 geometry[key] = value
             elif key in fields and key != 'geometry':
                 kw[key] = tuple(value) if isinstance(value, list) else value
@@ -288,24 +289,24 @@ class DimensionlessParams(_FlatDict):
 
     def __post_init__(self) -> None:
         for axis in BEARING_AXES:
-            _set(self, f'zeta_{axis}', _check_real(f'zeta_{axis}', getattr(self, f'zeta_{axis}'),
+            _set(self, f'zeta_{axis}', check_real(f'zeta_{axis}', getattr(self, f'zeta_{axis}'),
                                                    lo=0.0, hi=10.0))
-            _set(self, f'k_{axis}', _check_real(f'k_{axis}', getattr(self, f'k_{axis}'),
+            _set(self, f'k_{axis}', check_real(f'k_{axis}', getattr(self, f'k_{axis}'),
                                                 lo=0.0, hi=1e8, lo_open=True))
         for key in ('zeta_1h', 'zeta_2h', 'zeta_h'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=10.0))
+            _set(self, key, check_real(key, getattr(self, key), lo=0.0, hi=10.0))
         for key in ('k_1h', 'k_2h'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e3))
+            _set(self, key, check_real(key, getattr(self, key), lo=0.0, hi=1e3))
         for key in ('k_hm1', 'k_hm2'):
-            _set(self, key, _check_real(key, getattr(self, key), lo=0.0, hi=1e3, lo_open=True))
-        _set(self, 'f_1m', _check_real('f_1m', self.f_1m, lo=-1e4, hi=1e4))
-        _set(self, 'omega_T', _check_real('omega_T', self.omega_T, lo=0.0, hi=1e3))
-        _set(self, 'b', _check_real('b', self.b, lo=0.0, hi=1e3, lo_open=True))
+            _set(self, key, check_real(key, getattr(self, key), lo=0.0, hi=1e3, lo_open=True))
+        _set(self, 'f_1m', check_real('f_1m', self.f_1m, lo=-1e4, hi=1e4))
+        _set(self, 'omega_T', check_real('omega_T', self.omega_T, lo=0.0, hi=1e3))
+        _set(self, 'b', check_real('b', self.b, lo=0.0, hi=1e3, lo_open=True))
         for amp, ph in (('k_hr1', 'phi_hr1'), ('k_hr2', 'phi_hr2'), ('F_e', 'phi_e')):
-            a = _check_series(amp, getattr(self, amp))
+            a = check_series(amp, getattr(self, amp))
             _set(self, amp, a)
-            _set(self, ph, _phases(ph, _check_series(ph, getattr(self, ph)), len(a)))
-        _set(self, 'f_1v', _check_series('f_1v', self.f_1v))
+            _set(self, ph, _phases(ph, check_series(ph, getattr(self, ph)), len(a)))
+        _set(self, 'f_1v', check_series('f_1v', self.f_1v))
         for j in (1, 2):
             # A flank whose stiffness can go negative would pull the teeth together.
             k_hm = getattr(self, f'k_hm{j}')
@@ -357,7 +358,7 @@ class FieldSpec:
 
     def check(self, key: str, value: Any) -> float:
         """Validate a scalar value (ParameterError names key, value and range)."""
-        return _check_real(key, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open)
+        return check_real(key, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open)
 
 
 def _bearing_specs() -> dict[str, FieldSpec]:
@@ -471,11 +472,11 @@ class PhysicalParams(_FlatDict):
         for key, spec in PHYSICAL_SPEC.items():
             value = getattr(self, key)
             if spec.series:
-                _set(self, key, _check_series(key, value, lo=spec.lo))
+                _set(self, key, check_series(key, value, lo=spec.lo))
             else:
                 _set(self, key, spec.check(key, value))
         if self.khm_ref is not None:
-            _set(self, 'khm_ref', _check_real('khm_ref', self.khm_ref, lo=0.0, hi=1e13,
+            _set(self, 'khm_ref', check_real('khm_ref', self.khm_ref, lo=0.0, hi=1e13,
                                               lo_open=True))
         for amp, ph in (('khr1', 'phi_hr1'), ('khr2', 'phi_hr2'), ('e_r', 'phi_e')):
             _set(self, ph, _phases(ph, getattr(self, ph), len(getattr(self, amp))))
@@ -488,6 +489,29 @@ class PhysicalParams(_FlatDict):
                 raise ParameterError(f'khr{j}', khr, f'sum of |amplitudes| < khm{j} = {khm:g} N/m '
                                      '(the flank stiffness must stay positive)')
         self.to_dimensionless()  # any remaining cross-key check of the scaled set
+
+    def joints(self, mesh_phase: float, pinion_speed: float,
+               torque: float) -> tuple[tuple[float, float], ...]:
+        """Pinion and gear as joints: the gear kinematics of the pair, rigid shafts.
+
+        Parameters
+        ----------
+        mesh_phase : float
+            Mesh phase phi, rad (pinion angle times Z1).
+        pinion_speed : float
+            Omega_1, rad/s.
+        torque : float
+            Mean pinion torque T_1, N*m.
+
+        Returns
+        -------
+        tuple
+            ((pinion, gear) angles in rad, speeds in rad/s, torques in N*m): phi / Z_i,
+            Omega_1 Z1 / Z2, T_1 rm2 / rm1.
+        """
+        z1, z2 = self.geometry.z1, self.geometry.z2
+        return ((mesh_phase / z1, mesh_phase / z2), (pinion_speed, pinion_speed * z1 / z2),
+                (torque, torque * self.rm2 / self.rm1))
 
     @property
     def scaling(self) -> Scaling:
@@ -522,7 +546,7 @@ class PhysicalParams(_FlatDict):
             k_hm1=self.khm1 / s.k_hm, k_hm2=self.khm2 / s.k_hm,
             k_hr1=tuple(a / s.k_hm for a in self.khr1), k_hr2=tuple(a / s.k_hm for a in self.khr2),
             phi_hr1=self.phi_hr1, phi_hr2=self.phi_hr2,
-            f_1m=_check_real('torque', torque, lo=-1e7, hi=1e7) / self.rm1 / f_scale,
+            f_1m=check_real('torque', torque, lo=-1e7, hi=1e7) / self.rm1 / f_scale,
             f_1v=tuple(t / self.rm1 / f_scale for t in self.T1v),
             omega_T=self.omega_T / wn,
             F_e=tuple(e / s.length for e in self.e_r), phi_e=self.phi_e,
@@ -554,8 +578,8 @@ class PhysicalParams(_FlatDict):
         ``phys.scaling.torque(d.f_1m)`` is its pinion torque, and
         ``phys.to_dimensionless(torque)`` gives ``d`` back.
         """
-        omega_n = _check_real('omega_n', omega_n, lo=0.0, lo_open=True)
-        m_e = _check_real('m_e', m_e, lo=0.0, lo_open=True)
+        omega_n = check_real('omega_n', omega_n, lo=0.0, lo_open=True)
+        m_e = check_real('m_e', m_e, lo=0.0, lo_open=True)
         if d.k_1h <= 0 or d.k_2h <= 0:
             raise ParameterError('k_1h', (d.k_1h, d.k_2h), '> 0 for a physical gear set')
         m1, m2 = m_e / d.k_1h, m_e / d.k_2h
@@ -653,15 +677,15 @@ def _set(obj: Any, key: str, value: Any) -> None:
 
 # --------------------------------------------------------------------------- overrides and presets
 
-_SERIES_KEYS = frozenset(f.name for f in dataclasses.fields(DimensionlessParams)
-                         if f.type in ('tuple[float, ...]',))
+_SERIES_KEYS = frozenset(name for name, hint in typing.get_type_hints(DimensionlessParams).items()
+                         if typing.get_origin(hint) is tuple)
 _SCALAR_KEYS = frozenset(f.name for f in dataclasses.fields(DimensionlessParams)
                          if f.name != 'geometry') - _SERIES_KEYS
 GROUP_KEYS = {
     'zeta_ij': tuple(f'zeta_{a}' for a in BEARING_AXES),
     'k_ij': tuple(f'k_{a}' for a in BEARING_AXES),
 }
-ALL_KEYS = tuple(sorted(_SCALAR_KEYS | _SERIES_KEYS | set(GROUP_KEYS) | set(_GEOMETRY_KEYS)))
+ALL_KEYS = tuple(sorted(_SCALAR_KEYS | _SERIES_KEYS | set(GROUP_KEYS) | set(GEOMETRY_KEYS)))
 
 
 def parse_value(key: str, text: str) -> Any:
@@ -695,7 +719,7 @@ def with_overrides(base: DimensionlessParams,
         if key in GROUP_KEYS:
             for k in GROUP_KEYS[key]:
                 changes[k] = value
-        elif key in _GEOMETRY_KEYS:
+        elif key in GEOMETRY_KEYS:
             geo[key] = value
         else:
             changes[key] = value

@@ -1,15 +1,12 @@
-"""Offline tools on recordings: read (tolerating damage), analyze, export, resimulate.
+"""Offline tools on recordings: analyze, export, resimulate (no rclpy).
 
-No rclpy: files are read with the ``mcap`` stream reader and decoded with ``mcap-ros2-support``
-from the schemas the file carries. A truncated or corrupt file yields whatever could be read,
-with ``Recording.damage`` saying where reading stopped.
+Recordings are read by :mod:`gear_dynamics.bag.reader`; their layout is
+:mod:`gear_dynamics.bag.layout`'s.
 """
 
 from __future__ import annotations
 
-from collections import defaultdict
 import csv
-from dataclasses import dataclass, field
 import json
 import math
 import os
@@ -17,232 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics import params as P
-from gear_dynamics.analysis import classify_regime
-from gear_dynamics.params import Geometry, PhysicalParams
-from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
-from gear_dynamics.recording import METADATA_NAME
-
-SAMPLES_TYPE = 'sensor_msgs/msg/PointCloud2'
-
-
-class RecordingError(Exception):
-    """A file that is not a readable recording at all (one line for the user)."""
-
-
-@dataclass
-class Recording:
-    """What could be read from one MCAP file.
-
-    Attributes
-    ----------
-    path : str
-        The file, or the bag directory.
-    metadata : dict
-        The ``gear_dynamics`` metadata record, JSON values decoded ({} if absent).
-    topics : dict
-        topic -> message type name.
-    messages : dict
-        topic -> list of (log_time_ns, publish_time_ns, decoded message).
-    damage : str
-        '' for a complete file, else why and where reading stopped.
-    summary : bool
-        Whether every file has its summary (it was finished cleanly).
-    files : list of str
-        The MCAP files read, in order.
-    """
-
-    path: str
-    metadata: dict[str, Any] = field(default_factory=dict)
-    topics: dict[str, str] = field(default_factory=dict)
-    messages: dict[str, list] = field(default_factory=lambda: defaultdict(list))
-    damage: str = ''
-    summary: bool = False
-    files: list[str] = field(default_factory=list)
-
-    def topic_of(self, suffix: str) -> str | None:
-        """The recorded topic whose name ends with ``suffix`` (namespaces vary)."""
-        for t in self.topics:
-            if t == suffix or t.endswith('/' + suffix.lstrip('/')):
-                return t
-        return None
-
-    def samples(self) -> dict[str, np.ndarray]:
-        """The full-rate samples from ``dte_samples``: t_ns, dte, dte_rate, mesh_force."""
-        topic = self.topic_of('dte_samples')
-        parts = []
-        for _, _, msg in self.messages.get(topic, []) if topic else []:
-            arr = np.frombuffer(bytes(msg.data), dtype='<f8').reshape(msg.width, 4)
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            parts.append((stamp + np.round(arr[:, 0] * 1e9).astype(np.int64), arr[:, 1:]))
-        if not parts:
-            return {k: np.empty(0) for k in ('t_ns', 'dte', 'dte_rate', 'mesh_force')}
-        t = np.concatenate([p[0] for p in parts])
-        v = np.concatenate([p[1] for p in parts])
-        return {'t_ns': t, 'dte': v[:, 0], 'dte_rate': v[:, 1], 'mesh_force': v[:, 2]}
-
-
-def bad_input_errors() -> tuple[type[BaseException], ...]:
-    """The errors the mcap, mcap-ros2, CDR and compression layers raise for damaged bytes.
-
-    Anything else (an AttributeError, a TypeError) is a bug and propagates.
-    """
-    import struct
-
-    from mcap.exceptions import McapError
-    errors: list[type[BaseException]] = [McapError, struct.error, EOFError, ValueError,
-                                         IndexError, NotImplementedError, OverflowError]
-    try:
-        import zstandard
-        errors.append(zstandard.ZstdError)
-    except ImportError:  # pragma: no cover - mcap requires it
-        pass
-    errors.append(RuntimeError)      # lz4.frame reports a corrupt frame as RuntimeError
-    return tuple(errors)
-
-
-def read(path: str, topics: set[str] | None = None) -> Recording:
-    """Read a recording: a bag directory (every ``<bag>_<n>.mcap`` in order) or one MCAP file.
-
-    Decodes messages of ``topics`` (name suffixes; all if None). A damaged file yields what
-    could be read, with ``Recording.damage`` saying where reading stopped. Raises RecordingError
-    only when nothing at all can be read.
-    """
-    if os.path.isdir(path):
-        return read_bag(path, topics)
-    return _read_file(path, topics)
-
-
-def bag_files(directory: str) -> list[str]:
-    """The storage files of a bag directory in split order, as rosbag2's reindexer finds them."""
-    import re
-
-    from gear_dynamics.recording import BAG_FILE_PATTERN
-    found = []
-    for name in os.listdir(directory):
-        m = re.fullmatch(BAG_FILE_PATTERN, name)
-        if m and name.endswith('.mcap'):
-            found.append((int(m.group(1)), name))
-    return [os.path.join(directory, n) for _, n in sorted(found)]
-
-
-def read_bag(directory: str, topics: set[str] | None = None) -> Recording:
-    """Read every file of a bag directory in order, and check its ``metadata.yaml``."""
-    from gear_dynamics.recording import METADATA_FILE
-    files = bag_files(directory)
-    if not files:
-        raise RecordingError(f'{directory}: no <name>_<n>.mcap files in this directory')
-    rec = Recording(directory)
-    rec.summary = True
-    notes = []
-    for path in files:
-        try:
-            part = _read_file(path, topics)
-        except RecordingError as e:
-            notes.append(str(e))
-            rec.summary = False
-            continue
-        if not rec.metadata:
-            rec.metadata = part.metadata
-        rec.topics.update(part.topics)
-        for topic, msgs in part.messages.items():
-            rec.messages[topic].extend(msgs)
-        rec.summary = rec.summary and part.summary
-        if part.damage:
-            notes.append(f'{os.path.basename(path)}: {part.damage}')
-    listed = _listed_files(os.path.join(directory, METADATA_FILE))
-    names = [os.path.basename(f) for f in files]
-    if listed is None:
-        notes.append(f'no readable {METADATA_FILE} (the recording did not finish): '
-                     f'`ros2 bag reindex {directory}` would write one from {len(names)} '
-                     f'file(s)')
-    elif listed != names:
-        notes.append(f'{METADATA_FILE} lists {len(listed)} file(s), the directory holds '
-                     f'{len(names)}: `ros2 bag reindex {directory}` would rebuild it')
-    rec.files = files
-    rec.damage = '; '.join(notes)
-    return rec
-
-
-def _listed_files(path: str) -> list[str] | None:
-    import yaml
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f)
-        return [str(p) for p in doc['rosbag2_bagfile_information']['relative_file_paths']]
-    except (OSError, yaml.YAMLError, KeyError, TypeError):
-        return None
-
-
-def _read_file(path: str, topics: set[str] | None = None) -> Recording:
-    """Read one MCAP file as far as it goes."""
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap_ros2.decoder import DecoderFactory
-
-    bad_input = bad_input_errors()
-    rec = Recording(path)
-    rec.files = [path]
-    try:
-        f = open(path, 'rb')
-    except OSError as e:
-        raise RecordingError(f'{path}: {e.strerror}') from None
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    decoders: dict[int, Any] = {}
-    factory = DecoderFactory()
-    wanted: dict[int, bool] = {}
-    count = 0
-    with f:
-        if os.fstat(f.fileno()).st_size == 0:
-            raise RecordingError(f'{path}: empty file')
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                    schema = schemas.get(record.schema_id)
-                    rec.topics[record.topic] = schema.name if schema else '?'
-                    wanted[record.id] = topics is None or any(
-                        record.topic.endswith(s) for s in topics)
-                elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-                    rec.metadata = {k: _json(v) for k, v in record.metadata.items()}
-                elif isinstance(record, Message):
-                    count += 1
-                    ch = channels.get(record.channel_id)
-                    if ch is None or not wanted.get(ch.id):
-                        continue
-                    try:
-                        dec = decoders.get(ch.id)
-                        if dec is None:
-                            dec = decoders[ch.id] = factory.decoder_for(
-                                ch.message_encoding, schemas.get(ch.schema_id))
-                        if dec is None:
-                            raise ValueError(f'no decoder for {ch.message_encoding!r}')
-                        msg = dec(record.data)
-                    except bad_input as e:          # a corrupt schema or payload: keep going
-                        rec.damage = rec.damage or f'undecodable message on {ch.topic}: {e}'
-                        continue
-                    rec.messages[ch.topic].append((record.log_time, record.publish_time, msg))
-                elif isinstance(record, Footer):
-                    rec.summary = True
-        except bad_input as e:
-            what = f'{type(e).__name__}{": " + str(e) if str(e) else ""}'
-            if count == 0 and not rec.topics:
-                raise RecordingError(f'{path}: not a readable MCAP file ({what})') from None
-            rec.damage = f'reading stopped after {count} messages ({what})'
-    if not rec.summary and not rec.damage:
-        rec.damage = 'no summary: the file was not finished (crash or still being written)'
-    return rec
-
-
-def _json(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except (TypeError, ValueError):
-        return text
-
+from gear_dynamics.bag.layout import config_from_metadata, physical_from_metadata
+from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
+from gear_dynamics.model import params as P
+from gear_dynamics.model.params import Geometry, PhysicalParams
+from gear_dynamics.model.steady_state import classify_regime
+from gear_dynamics.realtime import RunEvent, VirtualGearPair
 
 # ------------------------------------------------------------------------- analysis
 
@@ -310,7 +87,6 @@ def analyze(rec: Recording, window_s: float = 0.1) -> dict[str, Any]:
                     i = np.flatnonzero(band)[np.argmax(amp[band])]
                     orders.append({'order': k, 'hz': float(f[i]), 'amplitude_m': float(amp[i])})
         out['spectrum'] = {'mesh_hz': mesh_hz, 'orders': orders}
-        out['_spectrum'] = (f, amp)
     out['windows'] = windows
     return out
 
@@ -351,7 +127,7 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
             axes[0].axhline(level * 1e6, color='r', lw=0.6, ls='--')
         axes[0].set_xlabel('t (s)')
         axes[0].set_ylabel('DTE (µm); dashed: ±b')
-        f, amp = result['_spectrum']
+        f, amp = spectrum(s['t_ns'], s['dte'])
         axes[1].semilogy(f, np.maximum(amp * 1e6, 1e-9), lw=0.5)
         mesh = result['spectrum']['mesh_hz']
         if mesh:
@@ -366,8 +142,7 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
         axes[1].set_ylabel('DTE amplitude (µm)')
     w = result['windows']
     if w and any(x['speed_rad_s'] is not None for x in w):
-        from gear_dynamics.analysis import Regime
-        from gear_dynamics.plots import REGIME_STYLE
+        from gear_dynamics.study.plots import REGIME_STYLE
         for regime, style in REGIME_STYLE.items():
             sel = [x for x in w if x['regime'] == regime.label]
             if sel:
@@ -376,7 +151,6 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
         axes[2].set_xlabel('pinion speed (rad/s)')
         axes[2].set_ylabel('A per window (µm)')
         axes[2].legend(fontsize=7)
-        del Regime
     fig.suptitle(os.path.basename(rec.path))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -445,23 +219,13 @@ def export(rec: Recording, directory: str) -> list[str]:
 # ------------------------------------------------------------------------- resimulation
 
 
-def config_from_metadata(meta: dict[str, Any]) -> RealtimeConfig:
-    """The real-time settings recorded in a file's metadata."""
-    return RealtimeConfig.from_dict(meta['realtime'])
-
-
-def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
-    """The SI gear set recorded in a file's metadata."""
-    return PhysicalParams.from_dict(meta['params_si'])
-
-
 def recorded_events(rec: Recording) -> list[RunEvent]:
     """The run's events from the ``events`` channel, in the order they happened."""
     topic = rec.topic_of('events')
     out = []
     for _, _, msg in rec.messages.get(topic, []) if topic else []:
         try:
-            out.append(RunEvent.from_dict(_json(msg.data)))
+            out.append(RunEvent.from_dict(decode_json(msg.data)))
         except (KeyError, TypeError, ValueError, AttributeError):
             raise RecordingError(f'{rec.path}: an event that is not an event: '
                                  f'{msg.data!r}') from None

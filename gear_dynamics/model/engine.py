@@ -6,7 +6,7 @@
   tolerance, stopping at every flank switch (event location) and restarting in the new region.
 
 :func:`simulate` runs either to a steady state from MODEL.md's default initial condition and
-summarises it (:class:`gear_dynamics.analysis.SteadyState`).
+summarises it (:class:`gear_dynamics.model.steady_state.SteadyState`).
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
-from gear_dynamics import _kernels as K
-from gear_dynamics.analysis import SteadyState, summarize
-from gear_dynamics.model import equilibrium, LAMBDA, LAMBDA_DOT, MeshPhase, PackedModel
-from gear_dynamics.params import DimensionlessParams, ParameterError
+from gear_dynamics.model import kernels as K
+from gear_dynamics.model.gear_pair import equilibrium, LAMBDA, LAMBDA_DOT, MeshPhase, PackedModel
+from gear_dynamics.model.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.steady_state import SteadyState, summarize
 
 #: Fixed steps per mesh period of the offline tools: the cheapest that meets the 0.5 % target on A
 #: with margin. Measured against the tight reference (test_accuracy): 2.4e-4 (no impact),
@@ -73,8 +73,8 @@ class EngineState:
         return float(self.clock[K.C_OMEGA])
 
     @property
-    def mesh_phase(self) -> MeshPhase:
-        """Which flank the integrator is on."""
+    def contact(self) -> MeshPhase:
+        """Which flank the integrator is on (the mesh phase *angle* is :attr:`phase`)."""
         return MeshPhase(int(self.clock[K.C_REGION]))
 
     def is_finite(self) -> bool:
@@ -141,7 +141,7 @@ class Engine:
             stats = new_stats()
         m = self.model
         n = K.advance(state.y, state.clock, float(alpha), float(h), int(n_steps),
-                      max(int(stride), 1), m.p, m.kh1, m.kh2, m.te, m.rip, out[:rows], stats)
+                      max(int(stride), 1), m.arrays, out[:rows], stats)
         return out[:n]
 
 
@@ -259,11 +259,12 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
     rows = engine.advance(state, h, n, stride=stride, stats=stats)
     if not _bounded(state) or max(-stats[K.S_MIN], stats[K.S_MAX]) > DIVERGENCE_LIMIT:
         return _diverged(params, omega_h, state, periods)
-    poincare = rows[steps_per_period - 1::steps_per_period, 2 + LAMBDA] if record else \
-        rows[:, 2 + LAMBDA]
+    poincare = (rows[steps_per_period - 1::steps_per_period, K.T_LAMBDA] if record
+                else rows[:, K.T_LAMBDA])
     summary = summarize(omega_h, params, stats[K.S_MIN], stats[K.S_MAX],
                         stats[K.S_SUM] / stats[K.S_COUNT], poincare, int(stats[K.S_SWITCHES]))
-    trace = np.column_stack([rows[:, 0], rows[:, 2:2 + 7]]) if record else None
+    trace = (np.column_stack([rows[:, K.T_TAU], rows[:, K.T_STATE:K.T_STATE + 7]]) if record
+             else None)
     return SimulationResult(summary, trace, state)
 
 
@@ -315,8 +316,7 @@ def simulate_reference(params: DimensionlessParams, omega_h: float, *,
     dy = np.empty(14)
 
     def fun(t: float, yy: np.ndarray, reg: int) -> np.ndarray:
-        K.rhs(t, phase0 + omega_h * (t - tau0), omega_h, 0.0, yy, reg, model.p, model.kh1,
-              model.kh2, model.te, model.rip, dy)
+        K.rhs(t, phase0 + omega_h * (t - tau0), omega_h, 0.0, yy, reg, model.arrays, dy)
         return dy.copy()
 
     def upper(t: float, yy: np.ndarray, reg: int) -> float:

@@ -1,22 +1,23 @@
 """The gear-pair model of MODEL.md: backlash, asymmetric mesh stiffness, TE, equilibrium.
 
 Pure numpy functions for inspection and tests, plus :class:`PackedModel`, the flat arrays the
-compiled kernels of :mod:`gear_dynamics._kernels` read.
+compiled kernels of :mod:`gear_dynamics.model.kernels` read.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import enum
 
 import numpy as np
 
-from gear_dynamics import _kernels as K
-from gear_dynamics.params import BEARING_AXES, DimensionlessParams
+from gear_dynamics.model import kernels as K
+from gear_dynamics.model.params import BEARING_AXES, DimensionlessParams
 
 STATE_NAMES = ('x1', 'y1', 'z1', 'x2', 'y2', 'z2', 'lambda')
-LAMBDA = 6
-LAMBDA_DOT = 13
+LAMBDA = K.Y_LAMBDA            # index of lambda in the state vector
+LAMBDA_DOT = K.Y_LAMBDA_DOT    # and of its rate
 
 
 class MeshPhase(enum.IntEnum):
@@ -91,16 +92,19 @@ def _series(amps: tuple[float, ...], phases: tuple[float, ...]) -> np.ndarray:
                                                  a[:n] * np.sin(ph[:n])]))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class PackedModel:
     """A parameter set packed into the flat arrays the kernels read.
+
+    The gear set is fixed once packed; the mean load is the operating point and changes through
+    :meth:`set_load`, which keeps ``params`` and the packed scalars in step.
 
     Attributes
     ----------
     params : DimensionlessParams
-        The source parameter set.
+        The source parameter set, with the load applied now (``f_1m``).
     p : numpy.ndarray
-        Scalars, laid out as the ``P_*`` indices of :mod:`gear_dynamics._kernels`.
+        Scalars, laid out as the ``P_*`` indices of :mod:`gear_dynamics.model.kernels`.
     kh1, kh2, te, rip : numpy.ndarray
         (n, 2) harmonic series as rows (A_r cos psi_r, A_r sin psi_r): drive and coast flank
         stiffness, static TE, ripple load.
@@ -135,12 +139,28 @@ class PackedModel:
                    _series(params.k_hr2, params.phi_hr2), _series(params.F_e, params.phi_e),
                    _series(params.f_1v, (0.0,) * len(params.f_1v)))
 
+    @property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(p, kh1, kh2, te, rip): the one argument through which every kernel reads the model."""
+        return self.p, self.kh1, self.kh2, self.te, self.rip
+
+    @property
+    def load(self) -> float:
+        """The mean load f_1m the kernels read (dimensionless force)."""
+        return float(self.p[K.P_F_1M])
+
+    def set_load(self, f_1m: float) -> None:
+        """Apply a mean load f_1m (dimensionless; F_1m / (m_e b omega_n^2) of MODEL.md)."""
+        if f_1m != self.p[K.P_F_1M]:
+            self.params = dataclasses.replace(self.params, f_1m=float(f_1m))
+            self.p[K.P_F_1M] = self.params.f_1m
+
     def rhs(self, tau: float, y: np.ndarray, phase: float, omega: float, region: int,
             alpha: float = 0.0) -> tuple[np.ndarray, float]:
         """Evaluate the right-hand side in a given region; returns (dy/dtau, P)."""
         dy = np.empty(14)
         load = K.rhs(tau, phase, omega, alpha, np.ascontiguousarray(y, dtype=float), int(region),
-                     self.p, self.kh1, self.kh2, self.te, self.rip, dy)
+                     self.arrays, dy)
         return dy, load
 
 

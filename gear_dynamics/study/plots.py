@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from gear_dynamics.analysis import Regime
-from gear_dynamics.sweep import SweepPoint
+from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.study.sweep import SweepPoint
 
 # The paper's markers: o no impact, * single-sided, a filled marker for double-sided.
 REGIME_STYLE = {

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.analysis import SteadyState
-from gear_dynamics.engine import DEFAULT_STEPS_PER_PERIOD, EngineState, simulate
-from gear_dynamics.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, EngineState, simulate
+from gear_dynamics.model.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.steady_state import SteadyState
 
 DIRECTIONS = ('up', 'down', 'both')
 
@@ -88,7 +88,7 @@ def run_chain(chain: Chain, progress: Callable[[int], None] | None = None) -> li
                      state=state if chain.continuation else None)
         state = r.final
         if s.lyapunov:
-            from gear_dynamics.chaos import largest_lyapunov
+            from gear_dynamics.study.chaos import largest_lyapunov
             r.summary.lyapunov = largest_lyapunov(chain.params, w, r.final,
                                                   steps_per_period=s.steps_per_period)
         out.append(r.summary)

@@ -6,7 +6,7 @@ chain up and one down, and all chains of a figure run in parallel (local cores o
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import json
 import math
@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.analysis import Regime
-from gear_dynamics.chaos import CHAOS_THRESHOLD
-from gear_dynamics.params import preset
-from gear_dynamics.sweep import Chain, run_chains, RunSettings, SweepPoint
+from gear_dynamics.model.params import preset
+from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.study.chaos import CHAOS_THRESHOLD
+from gear_dynamics.study.sweep import Chain, run_chains, RunSettings, SweepPoint
 
 OMEGAS = tuple(float(w) for w in np.round(np.linspace(0.5, 1.5, 201), 6))
 
@@ -184,7 +184,7 @@ def _plot(path: str, fig: Figure, panels: dict[float, list[SweepPoint]]) -> None
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from gear_dynamics.plots import draw_bifurcation, draw_sweep
+    from gear_dynamics.study.plots import draw_bifurcation, draw_sweep
     n = len(panels)
     rows, cols = (2, 2) if n == 4 else (1, 2)
     f, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 4.3 * rows), squeeze=False)
@@ -247,17 +247,18 @@ SENSITIVITY_K_IJ = (0.5, 1.0, 4.0)
 SENSITIVITY_ZETA_H = (0.025, 0.05)
 
 
-def sensitivity(numbers: tuple[int, ...] = (2, 3, 5, 6), settings: RunSettings | None = None, *,
-                workers: int | None = None, executor: Any = None,
-                progress: Callable[[int], None] | None = None) -> str:
-    """How each stated quantity moves with the two parameters the paper leaves unstated.
+SENSITIVITY_FIGURES = (2, 3, 5, 6)
 
-    Every sweep panel is run (up sweep) for k_ij in SENSITIVITY_K_IJ and zeta_h in
-    SENSITIVITY_ZETA_H (zeta_ih = zeta_h k_ih: one mesh damper); returns a Markdown table with
-    the paper's value, the presets' value (k_ij = 1, zeta_h = 0.05) and the spread.
+
+def sensitivity_chains(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
+                       settings: RunSettings | None = None) -> list[Chain]:
+    """Up sweeps of every panel for k_ij in SENSITIVITY_K_IJ x zeta_h in SENSITIVITY_ZETA_H.
+
+    Each chain's tag is (figure, panel value, k_ij, zeta_h); zeta_ih = zeta_h k_ih (one mesh
+    damper).
     """
     settings = settings or RunSettings()
-    chains, keys = [], []
+    chains = []
     for n in numbers:
         fig = FIGURES[n]
         for v in fig.values:
@@ -266,8 +267,32 @@ def sensitivity(numbers: tuple[int, ...] = (2, 3, 5, 6), settings: RunSettings |
                     base = preset(fig.preset)
                     params = base.replace(**{fig.key: v, 'k_ij': k, 'zeta_h': z,
                                              'zeta_1h': z * base.k_1h, 'zeta_2h': z * base.k_2h})
-                    chains.append(Chain(params, OMEGAS, settings, True, 'up'))
-                    keys.append((n, v, k, z))
+                    chains.append(Chain(params, OMEGAS, settings, True, (n, v, k, z)))
+    return chains
+
+
+def points(numbers: Sequence[int], with_sensitivity: bool = False) -> int:
+    """Sweep points that :func:`run_figure` (and :func:`sensitivity`) will compute.
+
+    The progress total of a reproduction, counted from the same chains that are run.
+    """
+    chains = [c for n in numbers for c in figure_chains(FIGURES[n], RunSettings())]
+    if with_sensitivity:
+        chains += sensitivity_chains()
+    return sum(len(c.omegas) for c in chains)
+
+
+def sensitivity(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
+                settings: RunSettings | None = None, *, workers: int | None = None,
+                executor: Any = None, progress: Callable[[int], None] | None = None) -> str:
+    """How each stated quantity moves with the two parameters the paper leaves unstated.
+
+    Every sweep panel is run (up sweep) for k_ij in SENSITIVITY_K_IJ and zeta_h in
+    SENSITIVITY_ZETA_H (zeta_ih = zeta_h k_ih: one mesh damper); returns a Markdown table with
+    the paper's value, the presets' value (k_ij = 1, zeta_h = 0.05) and the spread.
+    """
+    chains = sensitivity_chains(numbers, settings)
+    keys = [c.tag for c in chains]
     results = run_chains(chains, workers=workers, executor=executor, progress=progress)
     table: dict[tuple[int, float], dict[tuple[float, float], dict[str, Any]]] = {}
     for (n, v, k, z), res in zip(keys, results):

@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics import __version__
-from gear_dynamics.mcap_writer import COMPRESSIONS, McapWriter
+from gear_dynamics.bag.layout import BAG_VERSION, METADATA_FILE, METADATA_NAME
+from gear_dynamics.bag.mcap_writer import COMPRESSIONS, McapWriter
 
 PRIMITIVES = frozenset('bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 '
                        'int64 uint64 string wstring'.split())
-METADATA_NAME = 'gear_dynamics'
 _SEPARATOR = '=' * 80 + '\n'
 
 
@@ -220,10 +220,6 @@ class ChannelSpec:
     qos: tuple[dict[str, Any], ...] = field(default_factory=lambda: (qos_profile(),))
 
 
-#: How rosbag2's reindexer recognises the files of a bag: ``<anything>_<n>.<extension>``.
-BAG_FILE_PATTERN = r'.+_(\d+)\.([a-zA-Z0-9])+'
-METADATA_FILE = 'metadata.yaml'
-BAG_VERSION = 9
 
 
 @dataclass

@@ -1,0 +1,116 @@
+"""The recording layout, in one place: topic names, the sample field layout, the metadata schema.
+
+The node (``ros/``) writes recordings with these definitions and the offline tools (``bag/``)
+read them back with the same ones, so a change here changes both.
+
+Full-rate samples (``dte_samples``)
+-----------------------------------
+A ``sensor_msgs/PointCloud2`` of height 1, one point per sample, little-endian float64 fields:
+
+=============  =====================================================================
+field          meaning
+=============  =====================================================================
+``t``          sample time minus ``header.stamp``, s (k / sample_rate, k = 0, 1, ...)
+``dte``        dynamic transmission error lambda_n, m
+``dte_rate``   d(lambda_n)/dt, m/s
+``mesh_force`` normal mesh force F_n, N
+=============  =====================================================================
+
+``header.stamp`` is the exact time of the first sample (integer ns). Per-sample messages
+(``dte_full``, ``geometry_msgs/Vector3Stamped``: x = DTE m, y = its rate m/s, z = force N) carry
+each sample with its own stamp.
+
+Metadata record ``gear_dynamics``
+---------------------------------
+Written at the start of every file of a bag (:func:`run_metadata`), JSON values: the gear set in
+SI (``PhysicalParams.as_dict``) and dimensionless form, the real-time settings
+(``RealtimeConfig.to_dict``: "no limit" is ``null``), the time origin ``t0_ns``, the start state
+(``snapshot``) and the operating point. What changed later is on the ``events`` topic
+(``RunEvent.to_dict`` as JSON in a ``std_msgs/String``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics import __version__
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
+
+#: Name of the metadata record that makes a recording explain itself.
+METADATA_NAME = 'gear_dynamics'
+#: rosbag2's bag metadata file and its version (Jazzy).
+METADATA_FILE = 'metadata.yaml'
+BAG_VERSION = 9
+#: How rosbag2's reindexer recognises the files of a bag: ``<anything>_<n>.<extension>``.
+BAG_FILE_PATTERN = r'.+_(\d+)\.([a-zA-Z0-9])+'
+
+#: Frame of every stamped output.
+FRAME_ID = 'gear_mesh'
+
+#: The node's topics: key -> name as the node creates it (relative, private ~/ or absolute).
+TOPIC_NAMES = {
+    'dte': 'dte', 'dte_peak_to_peak': 'dte_peak_to_peak', 'mesh_force': 'mesh_force',
+    'impact_state': 'impact_state', 'joint_states': 'joint_states', 'dte_samples': 'dte_samples',
+    'dte_full': 'dte_full', 'events': '~/events', 'diagnostics': '/diagnostics',
+    'torque_command': 'torque_command', 'speed_command': 'speed_command',
+}
+#: Fields of a ``dte_samples`` point, in order, each float64.
+SAMPLE_FIELDS = ('t', 'dte', 'dte_rate', 'mesh_force')
+POINT_STEP = 8 * len(SAMPLE_FIELDS)
+
+
+def pack_samples(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
+                 mesh_force: np.ndarray) -> tuple[int, bytes]:
+    """The ``dte_samples`` payload of a batch: (header stamp in ns, point data bytes).
+
+    Parameters
+    ----------
+    t_ns : array of int
+        Sample times, ns.
+    dte, dte_rate, mesh_force : array of float
+        lambda_n in m, its rate in m/s, F_n in N.
+    """
+    data = np.empty((t_ns.size, len(SAMPLE_FIELDS)), '<f8')
+    data[:, 0] = (t_ns - t_ns[0]) * 1e-9
+    data[:, 1] = dte
+    data[:, 2] = dte_rate
+    data[:, 3] = mesh_force
+    return int(t_ns[0]), data.tobytes()
+
+
+def unpack_samples(stamp_ns: int, data: bytes, width: int) -> dict[str, np.ndarray]:
+    """Inverse of :func:`pack_samples`: ``t_ns`` (ns) and the SI sample fields."""
+    arr = np.frombuffer(bytes(data), dtype='<f8').reshape(width, len(SAMPLE_FIELDS))
+    with np.errstate(invalid='ignore', over='ignore'):   # a damaged file: garbage, not a crash
+        t_ns = stamp_ns + np.round(arr[:, 0] * 1e9).astype(np.int64)
+    return {'t_ns': t_ns, **{name: arr[:, i].copy() for i, name in enumerate(SAMPLE_FIELDS)
+                              if name != 't'}}
+
+
+def run_metadata(node_name: str, sim: VirtualGearPair) -> dict[str, Any]:
+    """The ``gear_dynamics`` metadata record of a recording that starts now."""
+    cfg = sim.config
+    return {
+        'package': 'gear_dynamics', 'version': __version__, 'node': node_name,
+        'params_si': sim.phys.as_dict(),
+        'params_dimensionless': sim.phys.to_dimensionless(sim.torque).as_dict(),
+        'realtime': cfg.to_dict(),
+        't0_ns': sim.t0_ns, 'sample_rate': cfg.sample_rate, 'substeps': cfg.substeps,
+        'initial_torque': sim.torque_target, 'initial_speed': sim.speed_target,
+        'initial_sample_index': sim.sample_index,
+        'snapshot': sim.snapshot(),
+        'units': 'SI: m, N, N*m, rad/s, s; times in ns since the epoch of the node clock',
+    }
+
+
+def config_from_metadata(meta: dict[str, Any]) -> RealtimeConfig:
+    """The real-time settings recorded by :func:`run_metadata`."""
+    return RealtimeConfig.from_dict(meta['realtime'])
+
+
+def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
+    """The SI gear set recorded by :func:`run_metadata`."""
+    return PhysicalParams.from_dict(meta['params_si'])

@@ -1,0 +1,146 @@
+"""Settings of the real-time stepping and the stability check of its fixed step."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import dataclasses
+from dataclasses import dataclass
+import math
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.model.params import (
+    check_real,
+    DimensionlessParams,
+    ParameterError,
+    PhysicalParams,
+)
+
+# RK4's stability region reaches |h lambda| = 2.785 on the real axis and 2.83 on the imaginary
+# one; keep a margin.
+STABILITY_LIMIT = 2.0
+#: ParameterError key of a gear set / rate combination whose fixed step would be unstable: no
+#: single parameter owns it, the caller names what it changed.
+STEP_KEY = 'step'
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """Settings of the real-time stepping.
+
+    Parameters
+    ----------
+    sample_rate : float
+        Full-rate output samples per second, Hz (default 20 kHz).
+    substeps : int
+        Integrator steps per output sample.
+    window_periods : float
+        Mesh periods in the sliding window of the impact state and A.
+    max_catch_up : float
+        Most simulated time integrated in one call, s; a caller that fell further behind is
+        told so (``Batch.lag``) rather than blocked.
+    torque_limit : float
+        Largest accepted |torque command|, N*m.
+    speed_min, speed_max : float
+        Accepted pinion speed commands, rad/s.
+    torque_slew : float
+        Largest torque change rate, N*m/s (inf: a step).
+    speed_slew : float
+        Largest pinion speed change rate, rad/s^2 (inf: a step).
+    runaway_limit : float
+        |lambda| / (b + static deflection under the load) beyond which the state counts as
+        runaway and is reset.
+    """
+
+    sample_rate: float = 20000.0
+    substeps: int = 4
+    window_periods: float = 20.0
+    max_catch_up: float = 0.1
+    torque_limit: float = 2000.0
+    speed_min: float = 1.0
+    speed_max: float = 2000.0
+    torque_slew: float = math.inf
+    speed_slew: float = math.inf
+    runaway_limit: float = 1e3
+
+    def __post_init__(self) -> None:
+        check_real('sample_rate', self.sample_rate, lo=10.0, hi=1e7)
+        if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps \
+                or not 1 <= self.substeps <= 1000:
+            raise ParameterError('substeps', self.substeps, 'an integer from 1 to 1000')
+        object.__setattr__(self, 'substeps', int(self.substeps))
+        check_real('window_periods', self.window_periods, lo=1.0, hi=1e5)
+        check_real('max_catch_up', self.max_catch_up, lo=1e-4, hi=10.0)
+        check_real('torque_limit', self.torque_limit, lo=0.0, hi=1e7, lo_open=True)
+        check_real('speed_min', self.speed_min, lo=0.0, hi=1e5, lo_open=True)
+        check_real('speed_max', self.speed_max, lo=self.speed_min, hi=1e5)
+        for key in ('torque_slew', 'speed_slew'):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
+                raise ParameterError(key, v, 'a number > 0 (inf for no limit)')
+        check_real('runaway_limit', self.runaway_limit, lo=10.0, hi=1e9)
+
+    @property
+    def dt(self) -> float:
+        """Integrator step, s."""
+        return 1.0 / (self.sample_rate * self.substeps)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly: "no limit" (inf) is written None, the one spelling JSON has."""
+        return {f.name: (None if getattr(self, f.name) == math.inf else getattr(self, f.name))
+                for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RealtimeConfig:
+        """The inverse of :meth:`to_dict`: ``from_dict(c.to_dict()) == c`` exactly."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key, value in d.items():
+            if key not in known:
+                raise ParameterError(key, value, 'a key of RealtimeConfig')
+        return cls(**{k: (math.inf if v is None else v) for k, v in d.items()})
+
+
+
+def spectral_radius(params: DimensionlessParams) -> float:
+    """Largest |eigenvalue| of the first-order system (2.9) in contact, per unit tau.
+
+    Stiffness and damping both count (a heavily damped mode is as fatal to an explicit step as a
+    stiff one); the flank stiffness is taken at its peak (mean + sum of |harmonics|) on the
+    stiffer flank. RK4 is stable for h * rho up to about 2.8 on both axes.
+    """
+    a1, a2, a3 = params.directions
+    c = np.array([a1, -a2, -a3, -a1, a2, a3])
+    kb = np.array([params.k_1x, params.k_1y, params.k_1z, params.k_2x, params.k_2y, params.k_2z])
+    zb = np.array([params.zeta_1x, params.zeta_1y, params.zeta_1z, params.zeta_2x,
+                   params.zeta_2y, params.zeta_2z])
+    kh = np.array([params.k_1h] * 3 + [params.k_2h] * 3)
+    zh = np.array([params.zeta_1h] * 3 + [params.zeta_2h] * 3)
+    g = max(params.k_hm1 + sum(map(abs, params.k_hr1)), params.k_hm2 + sum(map(abs, params.k_hr2)))
+    S = np.zeros((7, 7))
+    D = np.zeros((7, 7))
+    S[np.arange(6), np.arange(6)] = kb
+    D[np.arange(6), np.arange(6)] = 2 * zb
+    S[:6, 6] = -c * kh * g
+    D[:6, 6] = -c * 2 * zh
+    S[6, 6] = a3**2 * g
+    D[6, 6] = 2 * a3**2 * params.zeta_h
+    S[6, :] -= c @ S[:6, :]
+    D[6, :] -= c @ D[:6, :]
+    A = np.block([[np.zeros((7, 7)), np.eye(7)], [-S, -D]])
+    return float(np.abs(np.linalg.eigvals(A)).max())
+
+
+def check_step(phys: PhysicalParams, config: RealtimeConfig) -> float:
+    """Return h * w_max of the real-time step; raise ParameterError if RK4 would be unstable.
+
+    The error's key is :data:`STEP_KEY` and its value h * w_max (dimensionless).
+    """
+    d = phys.to_dimensionless()
+    hw = config.dt * phys.scaling.omega_n * spectral_radius(d)
+    if hw > STABILITY_LIMIT:
+        need = config.sample_rate * config.substeps * hw / STABILITY_LIMIT
+        raise ParameterError(STEP_KEY, hw,
+                             f'a step small enough for the fastest mode (h*w_max = {hw:.2f} > '
+                             f'{STABILITY_LIMIT}: needs sample_rate*substeps >= {need:.0f}/s)')
+    return hw

@@ -1,0 +1,134 @@
+"""What a real-time run produces and records: sample batches, run events, health counters."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Batch:
+    """The full-rate samples of one :meth:`VirtualGearPair.advance_to` call, in SI units.
+
+    Attributes
+    ----------
+    index : numpy.ndarray
+        Sample indices since the start (int64); sample k is at ``t0 + k / sample_rate``.
+    t_ns : numpy.ndarray
+        Exact sample times, integer ns on the caller's clock (int64); ``t`` gives them in s.
+    dte : numpy.ndarray
+        Dynamic transmission error lambda_n, m.
+    dte_rate : numpy.ndarray
+        Its time derivative, m/s.
+    mesh_force : numpy.ndarray
+        Normal mesh force F_n = k_h f(lambda_n) + c_h d(lambda_n)/dt, N (positive: drive flank).
+    mesh_phase : numpy.ndarray
+        Mesh phase phi, rad (pinion rotation angle times Z1).
+    pinion_speed : float
+        Pinion speed at the end, rad/s.
+    torque : float
+        Pinion torque applied at the end, N*m.
+    lag : float
+        How far the end of the batch is behind the requested time, s.
+    steps : int
+        Integrator steps taken.
+    reset : bool
+        The state was non-finite or runaway and was reset to equilibrium.
+    """
+
+    index: np.ndarray
+    t_ns: np.ndarray
+    dte: np.ndarray
+    dte_rate: np.ndarray
+    mesh_force: np.ndarray
+    mesh_phase: np.ndarray
+    pinion_speed: float
+    torque: float
+    lag: float
+    steps: int
+    reset: bool = False
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times, s (float; derived from the exact ``t_ns``)."""
+        return self.t_ns * 1e-9
+
+    @classmethod
+    def concat(cls, batches: Sequence[Batch]) -> Batch:
+        """One batch of several consecutive ones (end values from the last)."""
+        if len(batches) == 1:
+            return batches[0]
+        arrays = {f: np.concatenate([getattr(b, f) for b in batches]) for f in _BATCH_ARRAYS}
+        last = batches[-1]
+        return cls(**arrays, pinion_speed=last.pinion_speed, torque=last.torque, lag=last.lag,
+                   steps=sum(b.steps for b in batches), reset=any(b.reset for b in batches))
+
+
+_BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase')
+
+
+@dataclass(frozen=True)
+class RunEvent:
+    """Something a run received or did between two samples: what :meth:`replay` needs.
+
+    Attributes
+    ----------
+    sample_index : int
+        The sample after which it took effect (for a skip: the last sample before the gap).
+    kind : {'torque', 'speed', 'reset', 'skip', 'origin', 'fault', 'gear', 'config'}
+        ``torque`` / ``speed``: an accepted command (``value`` in N*m or rad/s); ``reset``: back
+        to equilibrium on request; ``skip``: the grid jumped ``samples`` ahead without
+        integrating (the caller lagged); ``origin``: the clock jumped, the grid was re-anchored;
+        ``fault``: back to equilibrium after a non-finite or runaway state (``reason``);
+        ``gear`` / ``config``: the gear set or the real-time settings changed on the fly
+        (``settings``: ``PhysicalParams.as_dict()`` or ``RealtimeConfig.to_dict()``, SI).
+    t0_ns : int
+        The grid origin (time of sample 0, integer ns) from then on.
+    value : float
+        The command's value (``torque`` and ``speed`` only).
+    samples : int
+        Samples skipped (``skip`` only).
+    reason : str
+        Why (``fault`` only).
+    settings : dict
+        The new gear set or settings (``gear`` and ``config`` only).
+    """
+
+    sample_index: int
+    kind: str
+    t0_ns: int
+    value: float = 0.0
+    samples: int = 0
+    reason: str = ''
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """A JSON-friendly dict (the ``events`` channel of a recording)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> RunEvent:
+        """Inverse of :meth:`to_dict` (raises KeyError, TypeError or ValueError if it is not)."""
+        return cls(int(d['sample_index']), str(d['kind']), int(d['t0_ns']),
+                   float(d.get('value', 0.0)), int(d.get('samples', 0)), str(d.get('reason', '')),
+                   dict(d.get('settings') or {}))
+
+
+@dataclass
+class Health:
+    """Counters of the integrator's health.
+
+    Attributes
+    ----------
+    resets : int
+        Resets after a non-finite or runaway state.
+    last_reset_reason : str
+        Why the last reset happened ('' if none).
+    """
+
+    resets: int = 0
+    last_reset_reason: str = ''
