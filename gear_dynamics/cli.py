@@ -30,6 +30,7 @@ from gear_dynamics.model.params import (
     with_overrides,
 )
 from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.study.periodic import NoConvergence, SHOOTING_STEPS
 from gear_dynamics.study.sweep import DIRECTIONS, parse_range, RunSettings, sweep, SweepPoint
 
 
@@ -68,11 +69,15 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _model_args(p: argparse.ArgumentParser) -> None:
+def _params_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--preset', default='paper-light', choices=sorted(PRESETS),
                    help='dimensionless parameter preset (default: paper-light)')
     p.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                    help='override a parameter (repeatable); comma lists for harmonic series')
+
+
+def _model_args(p: argparse.ArgumentParser) -> None:
+    _params_args(p)
     p.add_argument('--transient-periods', type=int, default=300, metavar='N',
                    help='mesh periods discarded before the window (default 300)')
     p.add_argument('--periods', type=int, default=100, metavar='M',
@@ -105,6 +110,15 @@ def _scheduler_arg(p: argparse.ArgumentParser) -> None:
                    'tcp://10.0.0.5:8786, instead of the local cores')
 
 
+def _orbit_args(p: argparse.ArgumentParser) -> None:
+    _params_args(p)
+    p.add_argument('--transient-periods', type=int, default=300, metavar='N',
+                   help='brute-force mesh periods before the first Newton step (default 300)')
+    p.add_argument('--steps-per-period', type=int, default=SHOOTING_STEPS, metavar='N',
+                   help=f'fixed steps per mesh period of the shooting (default {SHOOTING_STEPS})')
+    p.add_argument('--json', action='store_true', help='print the result as JSON on stdout')
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``gear-dynamics``."""
     parser = _Parser(prog='gear-dynamics', description='Spiral bevel gear pair dynamics '
@@ -130,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--no-progress', action='store_true')
     rep.add_argument('--sensitivity', action='store_true',
                      help='also run every sweep panel over k_ij x zeta_h (sensitivity.md)')
+    rep.add_argument('--orbits', action='store_true',
+                     help='also draw the continued periodic orbits with their stability over '
+                     'the sweeps of each sweep figure (orbits_figure<n>.png)')
     _scheduler_arg(rep)
     mp = sub.add_parser('map', help='regime over a stiffness key x omega_h, as an image')
     mp.add_argument('--preset', default='paper-light', choices=sorted(PRESETS))
@@ -143,6 +160,47 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument('--workers', type=int, default=None)
     mp.add_argument('--no-progress', action='store_true')
     _scheduler_arg(mp)
+    po = sub.add_parser('periodic', help='a periodic orbit by shooting, with its Floquet '
+                        'multipliers')
+    _orbit_args(po)
+    po.add_argument('--omega-h', type=float, required=True, metavar='W',
+                    help='dimensionless mesh frequency')
+    po.add_argument('--period-n', type=int, default=None, metavar='N',
+                    help='period in mesh periods (default: what the brute-force start settles to)')
+    po.add_argument('--from-sweep', nargs='?', const='up', choices=('up', 'down'),
+                    help='start from the state an up (default) or down sweep reaches at W')
+    po.add_argument('--max-iter', type=int, default=40, metavar='N',
+                    help='Newton iterations allowed (default 40)')
+    co = sub.add_parser('continue', help='follow a branch of periodic orbits through folds, '
+                        'with stability and bifurcations')
+    _orbit_args(co)
+    co.add_argument('--omega-h', required=True, metavar='START:STOP or W',
+                    help='the range of omega_h to continue over, or the fixed omega_h with '
+                    '--param')
+    co.add_argument('--param', metavar='KEY', help='continue in this parameter key instead')
+    co.add_argument('--values', metavar='START:STOP', help='its range (with --param)')
+    co.add_argument('--period-n', type=int, default=1, metavar='N')
+    co.add_argument('--ds-max', type=float, default=0.02, metavar='DS',
+                    help='largest arclength step (default 0.02: about 200 points on [0.5, 1.5])')
+    co.add_argument('--switch', action='store_true',
+                    help='also follow the period-doubled branches born on the branch')
+    co.add_argument('--overlay-sweep', type=float, default=None, metavar='STEP',
+                    help='with --plot: draw up and down brute-force sweeps at this omega_h step')
+    co.add_argument('--out', metavar='FILE.csv', help='the branch points as CSV')
+    co.add_argument('--plot', metavar='FILE.png', help='A against the parameter, stable solid, '
+                    'unstable dashed, bifurcations marked')
+    ba = sub.add_parser('basins', help='basins of attraction over two initial coordinates')
+    _orbit_args(ba)
+    ba.add_argument('--omega-h', type=float, required=True, metavar='W')
+    ba.add_argument('--grid', default='41x41', metavar='NxM', help='grid points (default 41x41)')
+    ba.add_argument('--coords', default='lambda,lambda_dot', metavar='A,B',
+                    help='the two coordinates (default lambda,lambda_dot; the others at rest)')
+    ba.add_argument('--range', default='-3:3,-3:3', metavar='A0:A1,B0:B1',
+                    help='their ranges, in b and b per tau (default -3:3,-3:3)')
+    ba.add_argument('--plot', metavar='FILE.png')
+    ba.add_argument('--workers', type=int, default=None, help='local processes (default: cores)')
+    ba.add_argument('--no-progress', action='store_true')
+    _scheduler_arg(ba)
     an = sub.add_parser('analyze', help='summarise a recording (MCAP)')
     an.add_argument('file', metavar='FILE.mcap')
     an.add_argument('--json', action='store_true', help='print the result as JSON')
@@ -258,10 +316,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     points = _run_sweep(args)
     rows = [p.row() for p in points]
     if args.out:
-        with open(args.out, 'w', newline='') as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        _write_rows(args.out, rows)
     if args.plot:
         from gear_dynamics.study.plots import draw_sweep, save
         save(draw_sweep, points, args.plot, f'{args.preset} {" ".join(args.overrides)}')
@@ -381,6 +436,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     with _long_run(args, R.points(numbers, args.sensitivity)) as (update, client):
         results = [R.run_figure(n, args.out, settings, workers=args.workers, executor=client,
                                 progress=update) for n in numbers]
+        if args.orbits:
+            for n in numbers:
+                if R.FIGURES[n].kind == 'sweep':
+                    R.orbit_figure(n, args.out, settings, workers=args.workers,
+                                   executor=client)
         if args.sensitivity:
             with open(os.path.join(args.out, 'sensitivity.md'), 'w') as f:
                 f.write(R.sensitivity(settings=settings, workers=args.workers,
@@ -414,9 +474,139 @@ def cmd_map(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_periodic(args: argparse.Namespace) -> int:
+    """``periodic``: one periodic orbit, its multipliers and stability."""
+    from gear_dynamics.study.periodic import initial_state, shoot
+    params = _params(args)
+    y0 = None
+    if args.from_sweep:
+        y0 = initial_state(params, args.omega_h, transient_periods=args.transient_periods,
+                           from_sweep=args.from_sweep)
+        if args.period_n is None:
+            args.period_n = 1
+    orbit = shoot(params, args.omega_h, y0, period_n=args.period_n,
+                  steps_per_period=args.steps_per_period, max_iter=args.max_iter,
+                  transient_periods=args.transient_periods)
+    if args.json:
+        print(json.dumps(orbit.to_dict()))
+    else:
+        mu = np.abs(orbit.multipliers).max()
+        print(f'omega_h = {orbit.omega_h:g}: period-{orbit.period_n} orbit, A = {orbit.A:.6g}, '
+              f'regime = {orbit.regime.label}, lambda in [{orbit.lambda_min:.6g}, '
+              f'{orbit.lambda_max:.6g}], {"stable" if orbit.stable else "unstable"} '
+              f'(max |multiplier| {mu:.6g}), {orbit.iterations} Newton iterations, '
+              f'residual {orbit.residual:.2e}')
+    return 0
+
+
+def cmd_continue(args: argparse.Namespace) -> int:
+    """``continue``: pseudo-arclength continuation of a branch of periodic orbits."""
+    from gear_dynamics.study.periodic import branch_family
+    params = _params(args)
+    _output(args.out)
+    _output(args.plot, 'plot')
+    if args.param:
+        if not args.values:
+            raise UsageError('--param needs --values START:STOP')
+        start, stop = _pair(args.values, '--values')
+        omega = _float(args.omega_h, '--omega-h')
+        key = args.param
+    else:
+        start, stop = _pair(args.omega_h, '--omega-h')
+        omega, key = None, 'omega_h'
+    branches = branch_family(
+        params, start, stop, key=key, omega_h=omega, period_n=args.period_n,
+        steps_per_period=args.steps_per_period, ds_max=args.ds_max, switch=args.switch,
+        warn=lambda line: print(f'gear-dynamics: warning: {line}', file=sys.stderr))
+    rows = [{'branch': i, **r} for i, br in enumerate(branches) for r in br.rows()]
+    if args.out:
+        _write_rows(args.out, rows)
+    if args.plot:
+        from gear_dynamics.study.plots import save_branches
+        points = []
+        if args.overlay_sweep and key == 'omega_h':
+            lo, hi = sorted((start, stop))
+            points = sweep(params, np.arange(lo, hi + 1e-12, args.overlay_sweep),
+                           direction='both', settings=RunSettings(args.transient_periods, 100))
+        save_branches(args.plot, branches, points,
+                      f'{args.preset} {" ".join(args.overrides)}'.strip())
+    if args.json:
+        print(json.dumps({'branches': [
+            {'key': br.key, 'period_n': br.points[0].period_n, 'stopped': br.stopped,
+             'points': [_finite(r) for r in br.rows()],
+             'bifurcations': [_finite(b.to_dict()) for b in br.bifurcations]}
+            for br in branches]}))
+    else:
+        for i, br in enumerate(branches):
+            n_stable = sum(p.stable for p in br.points)
+            print(f'branch {i}: period-{br.points[0].period_n}, {len(br.points)} points '
+                  f'({n_stable} stable), {br.stopped}')
+            for b in br.bifurcations:
+                print(f'  {b.kind:<16} {key} = {b.value:.6g} {b.detail}')
+    return 0
+
+
+def cmd_basins(args: argparse.Namespace) -> int:
+    """``basins``: which initial states end on which attractor."""
+    from gear_dynamics.study.basins import basins
+    params = _params(args)
+    _output(args.plot, 'plot')
+    try:
+        n, m = (int(v) for v in args.grid.lower().split('x'))
+        coords = tuple(c.strip() for c in args.coords.split(','))
+        ranges = tuple(_pair(r, '--range') for r in args.range.split(','))
+    except ValueError:
+        raise UsageError(f'--grid {args.grid!r} / --coords {args.coords!r} / --range '
+                         f'{args.range!r}: expected NxM, A,B and A0:A1,B0:B1') from None
+    if len(coords) != 2 or len(ranges) != 2:
+        raise UsageError('--coords and --range take two entries each')
+    with _long_run(args, n * m) as (update, client):
+        result = basins(params, args.omega_h, coordinates=coords, ranges=ranges, grid=(n, m),
+                        transient_periods=args.transient_periods, workers=args.workers,
+                        executor=client, progress=update)
+    if args.plot:
+        from gear_dynamics.study.plots import save_basins
+        save_basins(args.plot, result)
+    if args.json:
+        print(json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                          for k, v in result.items()}))
+    else:
+        for a in result['attractors']:
+            print(f"period-{a['period']} {a['regime']:<6} A = {a['A']:.5g}: "
+                  f"{100 * a['fraction']:.1f} % of initial states")
+        if result['not_periodic_fraction']:
+            print(f"not periodic: {100 * result['not_periodic_fraction']:.1f} %")
+        print('regimes: ' + ', '.join(f'{k} {100 * v:.1f} %'
+                                      for k, v in result['regime_fractions'].items()))
+    return 0
+
+
+def _write_rows(path: str, rows: list[dict[str, Any]]) -> None:
+    """Rows of equal keys as CSV (the header from the first)."""
+    with open(path, 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _float(text: str, option: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise UsageError(f'{option} {text!r}: expected a number') from None
+
+
+def _pair(text: str, option: str) -> tuple[float, float]:
+    parts = text.split(':')
+    if len(parts) != 2:
+        raise UsageError(f'{option} {text!r}: expected START:STOP')
+    return _float(parts[0], option), _float(parts[1], option)
+
+
 COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
             'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
-            'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map}
+            'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map,
+            'periodic': cmd_periodic, 'continue': cmd_continue, 'basins': cmd_basins}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -424,10 +614,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
-    except (UsageError, ParameterError, RecordingError) as e:
-        # Bad input from the user (2) or an unreadable recording (1): one line, no traceback.
+    except (UsageError, ParameterError, RecordingError, NoConvergence) as e:
+        # Bad input from the user (2), or an unreadable recording or an orbit Newton did not
+        # find (1): one line, no traceback.
         print(f'gear-dynamics: error: {e}', file=sys.stderr)
-        return 1 if isinstance(e, RecordingError) else 2
+        return 2 if isinstance(e, (UsageError, ParameterError)) else 1
     except BrokenPipeError:  # stdout closed early (| head): not an error of ours
         # Point stdout at devnull so that the interpreter's final flush does not fail again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

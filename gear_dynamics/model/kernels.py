@@ -277,12 +277,70 @@ def hermite_extremum(l0: float, m0: float, l1: float, m1: float, h: float) -> fl
             + (-2 * t3 + 3 * t2) * l1 + (t3 - t2) * h * m1)
 
 
+@njit
+def jacobian_rk4(phi: np.ndarray, tau: float, phase: float, omega: float, alpha: float,
+                 h: float, region: int, m: tuple, wv: np.ndarray) -> None:
+    """One RK4 step of the variational equation dPhi/dtau = A(tau, region) Phi, in place.
+
+    A v is the linear part of the right-hand side: :func:`dynamics` with no drive and no
+    backlash offset (region 0), at the flank stiffness g of ``region``. ``wv`` is a (5, 14)
+    work array.
+    """
+    p = m[0]
+    hh = 0.5 * h
+    # The stage times of :func:`rk4`: A depends on them only (the equations are linear in y).
+    g0, _ = excitation(tau, phase, omega, alpha, region, m)
+    g1, _ = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh, omega + alpha * hh,
+                       alpha, region, m)
+    g2, _ = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
+                       alpha, region, m)
+    for j in range(N_STATE):
+        for i in range(N_STATE):
+            wv[4, i] = phi[i, j]
+        dynamics(wv[4], g0, 0.0, 0, p, wv[0])
+        for i in range(N_STATE):
+            wv[4, i] = phi[i, j] + hh * wv[0, i]
+        dynamics(wv[4], g1, 0.0, 0, p, wv[1])
+        for i in range(N_STATE):
+            wv[4, i] = phi[i, j] + hh * wv[1, i]
+        dynamics(wv[4], g1, 0.0, 0, p, wv[2])
+        for i in range(N_STATE):
+            wv[4, i] = phi[i, j] + h * wv[2, i]
+        dynamics(wv[4], g2, 0.0, 0, p, wv[3])
+        for i in range(N_STATE):
+            phi[i, j] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])
+
+
+@njit(inline='always')
+def crossing_level(region: int, r_end: int, b: float) -> float:
+    """The boundary a trial step from ``region`` that ended in ``r_end`` crosses first: +-b."""
+    return b if (region == 1 or (region == 0 and r_end == 1)) else -b
+
+
+@njit(inline='always')
+def crossing_fraction(y: np.ndarray, w: np.ndarray, rem: float, level: float) -> float:
+    """Where in the trial step (y -> w[5], length rem) lambda reaches ``level``, in (0, 1]."""
+    return hermite_crossing(y[Y_LAMBDA], y[Y_LAMBDA_DOT], w[5, Y_LAMBDA], w[5, Y_LAMBDA_DOT],
+                            rem, level)
+
+
+@njit(inline='always')
+def region_after(level: float, lambda_dot: float) -> int:
+    """The region on the side of the boundary ``level`` that the motion heads for."""
+    if level > 0:
+        return 1 if lambda_dot > 0 else 0
+    return 0 if lambda_dot > 0 else -1
+
+
 @njit(inline='always')
 def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alpha: float,
-         h: float, m: tuple, w: np.ndarray) -> tuple[int, int]:
+         h: float, m: tuple, w: np.ndarray, phi: np.ndarray,
+         wv: np.ndarray) -> tuple[int, int]:
     """Advance y by one fixed step h from (tau, phase, omega), locating flank switches inside it.
 
-    Returns (region at the end, number of flank switches). A trial RK4 step in the current
+    Returns (region at the end, number of flank switches). With a non-empty ``phi`` (14 x 14)
+    the flow Jacobian is carried through the same sub-steps (work array ``wv``, 5 x 14). A trial
+    RK4 step in the current
     region that ends in another region is cut at the crossing (located on the step's cubic
     Hermite, accurate to O(h^4), which costs only O(h^12) in the solution since the RHS is
     continuous there) and the rest of the step is integrated in the new region. The clock is
@@ -299,29 +357,24 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         rk4(y, t0, ph0, om0, alpha, rem, region, m, w)
         r_end = region_of(w[5, Y_LAMBDA], b)
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
+            if phi.shape[0]:
+                jacobian_rk4(phi, t0, ph0, om0, alpha, rem, region, m, wv)
             for i in range(14):
                 y[i] = w[5, i]
             if r_end != region:
                 switches += 1
                 region = r_end
             break
-        if region == 1 or (region == 0 and r_end == 1):
-            level = b
-        else:
-            level = -b
-        theta = hermite_crossing(y[Y_LAMBDA], y[Y_LAMBDA_DOT], w[5, Y_LAMBDA],
-                                 w[5, Y_LAMBDA_DOT], rem, level)
-        s = theta * rem
+        level = crossing_level(region, r_end, b)
+        s = crossing_fraction(y, w, rem, level) * rem
         rk4(y, t0, ph0, om0, alpha, s, region, m, w)
+        if phi.shape[0]:
+            jacobian_rk4(phi, t0, ph0, om0, alpha, s, region, m, wv)
         for i in range(14):
             y[i] = w[5, i]
         done += s
         switches += 1
-        # The side of the boundary the motion heads for is the new region.
-        if level > 0:
-            region = 1 if y[Y_LAMBDA_DOT] > 0 else 0
-        else:
-            region = 0 if y[Y_LAMBDA_DOT] > 0 else -1
+        region = region_after(level, y[Y_LAMBDA_DOT])
     return region, switches
 
 
@@ -337,6 +390,7 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     Everything accumulates per step, so splitting a run into calls does not change a bit of it.
     """
     w = np.empty((6, 14))
+    no_phi = np.empty((0, 14))        # no flow Jacobian carried (see variational.py)
     rows = trace.shape[0]
     k = 0
     lo = stats[S_MIN]
@@ -353,7 +407,7 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     for i in range(n_steps):
         l0 = y[Y_LAMBDA]
         m0 = y[Y_LAMBDA_DOT]
-        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w)
+        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w, no_phi, no_phi)
         switches += sw
         tau += h
         phase += omega * h + 0.5 * alpha * h * h

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.model.params import preset
+from gear_dynamics.model.params import ParameterError, preset
 from gear_dynamics.model.steady_state import Regime
 from gear_dynamics.study.chaos import CHAOS_THRESHOLD
 from gear_dynamics.study.sweep import Chain, run_chains, RunSettings, SweepPoint
@@ -92,6 +92,19 @@ def figure_chains(fig: Figure, settings: RunSettings) -> list[Chain]:
     return chains
 
 
+def figure_panels(fig: Figure, settings: RunSettings, *, workers: int | None = None,
+                  executor: Any = None, progress: Callable[[int], None] | None = None
+                  ) -> dict[float, list[SweepPoint]]:
+    """The up and down sweep points of every panel of a figure."""
+    chains = figure_chains(fig, settings)
+    results = run_chains(chains, workers=workers, executor=executor, progress=progress)
+    panels: dict[float, list[SweepPoint]] = {v: [] for v in fig.values}
+    for chain, res in zip(chains, results):
+        v, direction = chain.tag
+        panels[v].extend(SweepPoint(direction, s) for s in res)
+    return panels
+
+
 def ranges(omegas: np.ndarray, flags: np.ndarray) -> list[tuple[float, float]]:
     """Contiguous omega_h ranges (first, last point) where ``flags`` holds."""
     out = []
@@ -146,12 +159,8 @@ def run_figure(number: int, out_dir: str, settings: RunSettings | None = None, *
     if fig.kind == 'bifurcation':
         settings = RunSettings(settings.transient_periods, settings.periods,
                                settings.steps_per_period, settings.method, lyapunov=True)
-    chains = figure_chains(fig, settings)
-    results = run_chains(chains, workers=workers, executor=executor, progress=progress)
-    panels: dict[float, list[SweepPoint]] = {v: [] for v in fig.values}
-    for chain, res in zip(chains, results):
-        v, direction = chain.tag
-        panels[v].extend(SweepPoint(direction, s) for s in res)
+    panels = figure_panels(fig, settings, workers=workers, executor=executor,
+                           progress=progress)
     os.makedirs(out_dir, exist_ok=True)
     stem = os.path.join(out_dir, f'figure{number}')
     _write_data(stem, fig, panels)
@@ -358,3 +367,70 @@ def nan_to_none(x: Any) -> Any:
     if isinstance(x, (list, tuple)):
         return [nan_to_none(v) for v in x]
     return x
+
+
+def orbit_figure(number: int, out_dir: str, settings: RunSettings | None = None, *,
+                 workers: int | None = None, executor: Any = None,
+                 progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """A sweep figure with its periodic orbits: continued branches over the brute-force sweeps.
+
+    Per panel: the up and down sweeps (markers), the period-1 branch and the period-doubled
+    branches born on it (solid stable, dashed unstable) with their folds, period doublings and
+    Neimark-Sacker points. Writes ``orbits_figure<n>.png`` and ``orbits_figure<n>.json`` (the
+    bifurcations per panel) into out_dir and returns the latter's content.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    from gear_dynamics.study.periodic import branch_family, NoConvergence
+    from gear_dynamics.study.plots import draw_branch, draw_sweep
+    fig = FIGURES[number]
+    if fig.kind != 'sweep':
+        raise ParameterError('figure', number, 'a sweep figure (2, 3, 5 or 6)')
+    settings = settings or RunSettings()
+    panels = figure_panels(fig, settings, workers=workers, executor=executor,
+                           progress=progress)
+    f, axes = plt.subplots(2, 2, figsize=(13.0, 8.6), squeeze=False)
+    summary: dict[str, Any] = {'figure': number, 'key': fig.key, 'panels': {}}
+    for ax, (v, pts), letter in zip(axes.flat, panels.items(), 'abcd'):
+        params = preset(fig.preset).replace(**{fig.key: v})
+        # Seeds at both ends and in the middle, each continued both ways: a resonance peak's
+        # upper branch turns back at its fold, the rest of the curve is reached from elsewhere.
+        family = []
+        for seed in (OMEGAS[0], OMEGAS[len(OMEGAS) // 2], OMEGAS[-1]):
+            for target in (OMEGAS[0], OMEGAS[-1]):
+                if target == seed:
+                    continue
+                try:
+                    family += branch_family(params, seed, target,
+                                            steps_per_period=settings.steps_per_period,
+                                            ds_max=0.01)
+                except NoConvergence:
+                    continue                  # no period-1 orbit at this seed
+        orbit_summary = {}
+        for br in family:
+            for b in br.bifurcations:
+                orbit_summary.setdefault((br.points[0].period_n, b.kind,
+                                          round(b.value, 3)), b.to_dict())
+        draw_sweep(ax, pts, f'({letter}) {fig.key} = {v:g}')
+        for br in family:
+            draw_branch(ax, br)
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles))
+        ax.legend(unique.values(), unique.keys(), fontsize=6, loc='upper right')
+        summary['panels'][str(v)] = {
+            'branches': [{'period_n': br.points[0].period_n, 'points': len(br.points),
+                          'stable_points': sum(p.stable for p in br.points),
+                          'stopped': br.stopped} for br in family],
+            'bifurcations': [{'period_n': n, **b} for (n, _, _), b in
+                             sorted(orbit_summary.items(), key=lambda kv: kv[1]['value'])]}
+    f.suptitle(fig.title + ': periodic orbits (lines: solid stable, dashed unstable) over the '
+               'up and down sweeps (markers)')
+    f.tight_layout()
+    os.makedirs(out_dir, exist_ok=True)
+    f.savefig(os.path.join(out_dir, f'orbits_figure{number}.png'), dpi=110)
+    plt.close(f)
+    with open(os.path.join(out_dir, f'orbits_figure{number}.json'), 'w') as fh:
+        json.dump(nan_to_none(summary), fh, indent=1)
+    return summary
