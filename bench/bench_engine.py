@@ -40,22 +40,27 @@ from gear_dynamics.study.sweep import RunSettings, sweep  # noqa: E402
 
 
 def build_c() -> str:
+    """The C baseline, gcc -O3 -march=native (the fastest plain build of the same equations)."""
     out = os.path.join(HERE, '_build')
     os.makedirs(out, exist_ok=True)
     exe = os.path.join(out, 'rk4_baseline')
-    subprocess.run(['gcc', '-O3', '-o', exe, os.path.join(HERE, 'rk4_baseline.c'), '-lm'],
-                   check=True)
+    subprocess.run(['gcc', '-O3', '-march=native', '-o', exe,
+                    os.path.join(HERE, 'rk4_baseline.c'), '-lm'], check=True)
     return exe
 
 
-def run_c(exe, engine, y0, omega_h, n, periods):
+def run_c(exe, engine, y0, omega_h, n, periods, extremes=False):
+    """(seconds per mesh period, final state[, (lambda min, lambda max)]) of the C baseline."""
     m = engine.model
     q = engine.params
     harm = [q.k_hr1[0], q.phi_hr1[0], q.k_hr2[0], q.phi_hr2[0], q.F_e[0], q.phi_e[0]]
     args = [exe, repr(float(omega_h)), str(n), str(periods),
             *(repr(float(v)) for v in [*m.p, *harm, *y0])]
     lines = subprocess.run(args, check=True, capture_output=True, text=True).stdout.split()
-    return float(lines[0]), np.array([float(v) for v in lines[1:]])
+    y = np.array([float(v) for v in lines[1:15]])
+    if extremes:
+        return float(lines[0]), y, (float(lines[15]), float(lines[16]))
+    return float(lines[0]), y
 
 
 def python_rhs_factory(p, omega_h):

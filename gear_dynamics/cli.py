@@ -14,6 +14,7 @@ import json
 import math
 import os
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -201,6 +202,27 @@ def build_parser() -> argparse.ArgumentParser:
     ba.add_argument('--workers', type=int, default=None, help='local processes (default: cores)')
     ba.add_argument('--no-progress', action='store_true')
     _scheduler_arg(ba)
+    ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
+                        'real-time core, recorded like a rig recording')
+    ru.add_argument('--params-file', metavar='FILE.yaml',
+                    help="the node's parameter file (gear.*, operating_point.torque)")
+    ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
+                    help='pinion speed at the start (in --unit)')
+    ru.add_argument('--to', dest='speed_to', type=float, required=True, metavar='SPEED',
+                    help='pinion speed at the end (in --unit)')
+    ru.add_argument('--rate', type=float, required=True, metavar='RATE',
+                    help='speed change per second (in --unit per s)')
+    ru.add_argument('--unit', choices=('rpm', 'rad/s'), default='rpm',
+                    help='unit of the speeds (default rpm)')
+    ru.add_argument('--torque', type=float, default=None, metavar='N*m',
+                    help='mean pinion torque at the start (default: the parameter file, 96.25)')
+    ru.add_argument('--torque-to', type=float, default=None, metavar='N*m',
+                    help='torque at the end of the ramp (default: constant)')
+    ru.add_argument('--dwell', type=float, default=0.5, metavar='S',
+                    help='seconds at the start and the end speed (default 0.5)')
+    ru.add_argument('--out', default='recordings', metavar='DIR',
+                    help='where the bag directory goes (default recordings)')
+    ru.add_argument('--no-progress', action='store_true')
     an = sub.add_parser('analyze', help='summarise a recording (MCAP)')
     an.add_argument('file', metavar='FILE.mcap')
     an.add_argument('--json', action='store_true', help='print the result as JSON')
@@ -581,6 +603,42 @@ def cmd_basins(args: argparse.Namespace) -> int:
     return 0
 
 
+RPM = 2.0 * math.pi / 60.0        # rad/s per rpm
+
+
+def cmd_runup(args: argparse.Namespace) -> int:
+    """``runup``: the physical gear set through a speed profile, recorded as a bag."""
+    from gear_dynamics.bag.runup import run_up, RunupProfile
+    from gear_dynamics.ros import params_file
+    values = {}
+    if args.params_file:
+        try:
+            values = params_file.load(args.params_file)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    phys = params_file.gear_set(values)
+    scale = RPM if args.unit == 'rpm' else 1.0
+    torque = params_file.operating_torque(values) if args.torque is None else args.torque
+    profile = RunupProfile(args.speed_from * scale, args.speed_to * scale, args.rate * scale,
+                           torque_start=torque, torque_end=args.torque_to, dwell=args.dwell)
+    _output(os.path.join(args.out, 'x'))       # the folder is made, and writable, up front
+    bar, update = _progress(int(math.ceil(profile.duration * 100)), not args.no_progress)
+    t = time.perf_counter()
+    try:
+        path = run_up(phys, profile, args.out,
+                      progress=None if update is None else lambda s: update(round(s * 100)))
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t
+    hz = phys.scaling.mesh_hz
+    print(f'{path}: {profile.duration:.3g} s of physical time in {wall:.3g} s '
+          f'({profile.duration / wall:.1f}x real time); pinion {profile.speed_start:.6g} -> '
+          f'{profile.speed_end:.6g} rad/s, mesh {hz(profile.speed_start):.5g} -> '
+          f'{hz(profile.speed_end):.5g} Hz')
+    return 0
+
+
 def _write_rows(path: str, rows: list[dict[str, Any]]) -> None:
     """Rows of equal keys as CSV (the header from the first)."""
     with open(path, 'w', newline='') as f:
@@ -606,7 +664,8 @@ def _pair(text: str, option: str) -> tuple[float, float]:
 COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
             'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
             'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map,
-            'periodic': cmd_periodic, 'continue': cmd_continue, 'basins': cmd_basins}
+            'periodic': cmd_periodic, 'continue': cmd_continue, 'basins': cmd_basins,
+            'runup': cmd_runup}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -88,6 +88,7 @@ class McapWriter:
         self._crc = 0
         self._chunk = bytearray()
         self._chunk_index: dict[int, list[np.ndarray]] = {}   # channel -> (log, offset) arrays
+        self._chunk_singles: dict[int, list[int]] = {}        # channel -> log, offset, log, ...
         self._chunk_span: list[int] = []                       # [start, end] of the open chunk
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
@@ -142,7 +143,21 @@ class McapWriter:
         self._chunk += struct.pack('<BQHIQQ', _MESSAGE, len(data) + 22, channel_id, sequence,
                                    log_time, publish_time)
         self._chunk += data
-        self._indexed(channel_id, np.array([[log_time, offset]], np.uint64), log_time, log_time)
+        # Single messages are indexed as a flat list, made an array once per chunk.
+        single = self._chunk_singles.get(channel_id)
+        if single is None:
+            single = self._chunk_singles[channel_id] = []
+        single += (log_time, offset)
+        self._counts[channel_id] += 1
+        if self._chunk_span:
+            if log_time < self._chunk_span[0]:
+                self._chunk_span[0] = log_time
+            elif log_time > self._chunk_span[1]:
+                self._chunk_span[1] = log_time
+        else:
+            self._chunk_span = [log_time, log_time]
+        if len(self._chunk) >= self._chunk_size:
+            self._close_chunk()
 
     def add_messages(self, channel_id: int, log_times: np.ndarray, payloads: np.ndarray,
                      publish_times: np.ndarray | None = None) -> None:
@@ -178,11 +193,11 @@ class McapWriter:
     def _indexed(self, channel_id: int, index: np.ndarray, lo: int, hi: int) -> None:
         self._chunk_index.setdefault(channel_id, []).append(index)
         self._counts[channel_id] += len(index)
-        for span in (self._chunk_span, self._span):
-            if span:
-                span[0], span[1] = min(span[0], lo), max(span[1], hi)
-            else:
-                span += [lo, hi]
+        span = self._chunk_span
+        if span:
+            span[0], span[1] = min(span[0], lo), max(span[1], hi)
+        else:
+            self._chunk_span = [lo, hi]
         if len(self._chunk) >= self._chunk_size:
             self._close_chunk()
 
@@ -198,8 +213,13 @@ class McapWriter:
         self._emit(_record(_CHUNK, body))
         chunk_length = self._pos - start
         offsets = []
+        for cid, flat in self._chunk_singles.items():
+            self._chunk_index.setdefault(cid, []).append(
+                np.array(flat, np.uint64).reshape(-1, 2))
         for cid, parts in self._chunk_index.items():
-            entries = np.concatenate(parts).astype('<u8').tobytes()
+            index = np.concatenate(parts)
+            index = index[np.argsort(index[:, 1], kind='stable')]      # in record order
+            entries = index.astype('<u8').tobytes()
             offsets.append(struct.pack('<HQ', cid, self._pos))
             self._emit(_record(_MESSAGE_INDEX, struct.pack('<HI', cid, len(entries)) + entries))
         index_length = self._pos - start - chunk_length
@@ -210,8 +230,11 @@ class McapWriter:
             + struct.pack('<Q', index_length) + _string(self._compression)
             + struct.pack('<QQ', len(data), len(raw))))
         self._chunks += 1
+        lo, hi = self._chunk_span
+        self._span = [min(self._span[0], lo), max(self._span[1], hi)] if self._span else [lo, hi]
         self._chunk = bytearray()
         self._chunk_index = {}
+        self._chunk_singles = {}
         self._chunk_span = []
 
     def flush(self) -> None:

@@ -20,6 +20,7 @@ from gear_dynamics.model import params as P
 from gear_dynamics.model.params import Geometry, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime
 from gear_dynamics.realtime import RunEvent, VirtualGearPair
+from gear_dynamics.study.orders import campbell, hermite_at, order_cuts
 
 # ------------------------------------------------------------------------- analysis
 
@@ -34,11 +35,14 @@ def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.fft.rfftfreq(x.size, dt), amp
 
 
-def analyze(rec: Recording, window_s: float = 0.1) -> dict[str, Any]:
+def analyze(rec: Recording, window_s: float = 0.1,
+            steady_change: float | None = None) -> dict[str, Any]:
     """Summarise a recording.
 
-    Duration, per-topic counts and rates, A and regime per window of ``window_s`` seconds, the
-    DTE spectrum with the mesh orders, and speed / torque over time.
+    Duration, per-topic counts and rates, A and regime per window of ``window_s`` seconds (each
+    flagged ``steady`` unless it spans a command or a relative speed change beyond
+    ``steady_change``, default :data:`STEADY_SPEED_CHANGE`), the DTE spectrum with the mesh
+    orders at a steady speed, the order cuts (:func:`order_tracking`), speed and torque.
     """
     out: dict[str, Any] = {'file': rec.path, 'damage': rec.damage, 'complete': rec.summary}
     counts = {}
@@ -72,7 +76,8 @@ def analyze(rec: Recording, window_s: float = 0.1) -> dict[str, Any]:
             lam = s['dte'][i0:i0 + per]
             tq = _at(torque_t, torque, (a + c) // 2, default=1.0)
             windows.append({
-                't_s': i0 * step_ns * 1e-9, 'A_m': float(lam.max() - lam.min()),
+                't_s': i0 * step_ns * 1e-9, 'window_s': per * step_ns * 1e-9,
+                'A_m': float(lam.max() - lam.min()),
                 'regime': classify_regime(float(lam.min()), float(lam.max()), b, tq).label,
                 'speed_rad_s': _at(speed_t, speed, (a + c) // 2),
                 'torque_nm': tq})
@@ -86,9 +91,73 @@ def analyze(rec: Recording, window_s: float = 0.1) -> dict[str, Any]:
                 if band.any():
                     i = np.flatnonzero(band)[np.argmax(amp[band])]
                     orders.append({'order': k, 'hz': float(f[i]), 'amplitude_m': float(amp[i])})
-        out['spectrum'] = {'mesh_hz': mesh_hz, 'orders': orders}
+        varies = speed.size > 1 and float(np.ptp(speed)) > 0.01 * float(np.mean(np.abs(speed)))
+        # At a changing speed a time spectrum smears the orders: see the order cuts instead.
+        out['spectrum'] = ({'mesh_hz': None, 'orders': [], 'note': 'speed varies: see orders'}
+                           if varies else {'mesh_hz': mesh_hz, 'orders': orders})
+        out['orders'] = order_tracking(rec, s, z1)
+        _mark_steady(windows, rec, s, speed_t, speed,
+                     STEADY_SPEED_CHANGE if steady_change is None else steady_change)
     out['windows'] = windows
+    steady = [w for w in windows if w['steady']]
+    out['regime_fractions_steady'] = {
+        r: sum(w['regime'] == r for w in steady) / len(steady) for r in
+        ('none', 'single', 'double')} if steady else {}
     return out
+
+
+#: A window whose speed changes by more than this fraction is not a steady state.
+STEADY_SPEED_CHANGE = 0.01
+
+
+def _mark_steady(windows: list[dict[str, Any]], rec: Recording, s: dict[str, np.ndarray],
+                 speed_t: np.ndarray, speed: np.ndarray, threshold: float) -> None:
+    """Flag windows that span a command or a relative speed change beyond ``threshold``."""
+    topic = rec.topic_of('events')
+    commands = np.array([m[0] for m in rec.messages.get(topic, []) if topic], dtype=np.int64)
+    t = s['t_ns']
+    for w in windows:
+        a = int(t[0] + w['t_s'] * 1e9)
+        b = int(a + (w['window_s'] * 1e9 if 'window_s' in w else 0))
+        inside = speed[(speed_t >= a) & (speed_t <= b)] if speed.size else speed
+        change = (float(np.ptp(inside)) / max(float(np.mean(np.abs(inside))), 1e-12)
+                  if inside.size > 1 else 0.0)
+        event = bool(np.any((commands > a) & (commands <= b)))
+        w['steady'] = change <= threshold and not event
+
+
+def order_tracking(rec: Recording, s: dict[str, np.ndarray], z1: int,
+                   window_periods: int = 16) -> dict[str, Any]:
+    """Order cuts of the DTE: mesh orders 1-5 against speed (m), from the mesh phase.
+
+    The mesh phase at every sample comes from the recorded pinion angle and speed
+    (``joint_states``, cubic Hermite between their stamps) times Z1.
+    """
+    topic = rec.topic_of('joint_states')
+    msgs = rec.messages.get(topic, []) if topic else []
+    empty = {'window_periods': window_periods, 'speed_rad_s': [], 'mesh_hz': [], 't_s': [],
+             'A_m': [], 'orders_m': {}}
+    if len(msgs) < 2 or s['dte'].size < 8:
+        return empty
+    jt = np.array([m[0] for m in msgs], dtype=np.int64)
+    theta = np.array([m[2].position[0] for m in msgs], dtype=float)
+    omega = np.array([m[2].velocity[0] for m in msgs], dtype=float)
+    order = np.argsort(jt, kind='stable')
+    jt, theta, omega = jt[order], theta[order], omega[order]
+    t0 = int(jt[0])
+    inside = (s['t_ns'] >= jt[0]) & (s['t_ns'] <= jt[-1])
+    if inside.sum() < 8:
+        return empty
+    t = (s['t_ns'][inside] - t0) * 1e-9
+    phi = z1 * hermite_at(t, (jt - t0) * 1e-9, theta, omega)
+    cuts = order_cuts(t, s['dte'][inside], s['dte_rate'][inside], phi, z1,
+                      window_periods=window_periods)
+    t_first = (t0 - int(s['t_ns'][0])) * 1e-9
+    return {'window_periods': window_periods, 'speed_rad_s': cuts['speed_rad_s'],
+            'mesh_hz': cuts['mesh_hz'], 't_s': [x + t_first for x in cuts['t_s']],
+            'A_m': cuts['A'],
+            'orders_m': {str(k): [None if v != v else v for v in vals]
+                         for k, vals in cuts['orders'].items()}}
 
 
 def _joint_speed(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
@@ -113,12 +182,18 @@ def _at(t: np.ndarray, v: np.ndarray, when: int, default: float | None = None) -
 
 
 def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
-    """Time trace, spectrum with mesh orders, and A / regime against speed (PNG)."""
+    """The analysis as a PNG.
+
+    Time trace; spectrum (steady speed) or Campbell diagram (changing speed); A and regime
+    against speed; order cuts against speed.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     s = rec.samples()
-    fig, axes = plt.subplots(3, 1, figsize=(9, 10))
+    fig, axes = plt.subplots(4, 1, figsize=(9, 13))
+    speed_t, speed = _joint_speed(rec)
+    z1 = int(rec.metadata.get('params_si', {}).get('z1', Geometry().z1))
     if s['dte'].size:
         t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
         axes[0].plot(t, s['dte'] * 1e6, lw=0.4)
@@ -127,19 +202,11 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
             axes[0].axhline(level * 1e6, color='r', lw=0.6, ls='--')
         axes[0].set_xlabel('t (s)')
         axes[0].set_ylabel('DTE (µm); dashed: ±b')
-        f, amp = spectrum(s['t_ns'], s['dte'])
-        axes[1].semilogy(f, np.maximum(amp * 1e6, 1e-9), lw=0.5)
         mesh = result['spectrum']['mesh_hz']
-        if mesh:
-            for k in range(1, 6):
-                if k * mesh > f[-1]:
-                    break
-                axes[1].axvline(k * mesh, color='tab:orange', lw=0.6, ls=':')
-                axes[1].text(k * mesh, axes[1].get_ylim()[1], f'{k}x', fontsize=7,
-                             ha='center', va='top')
-        axes[1].set_xlim(0, min(f[-1], 6 * mesh if mesh else f[-1]))
-        axes[1].set_xlabel('frequency (Hz); dotted: mesh orders')
-        axes[1].set_ylabel('DTE amplitude (µm)')
+        if mesh or speed.size < 2:
+            _draw_spectrum(axes[1], s, mesh)
+        else:
+            _draw_campbell(axes[1], s, speed_t, speed, z1)
     w = result['windows']
     if w and any(x['speed_rad_s'] is not None for x in w):
         from gear_dynamics.study.plots import REGIME_STYLE
@@ -151,10 +218,53 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
         axes[2].set_xlabel('pinion speed (rad/s)')
         axes[2].set_ylabel('A per window (µm)')
         axes[2].legend(fontsize=7)
+    cuts = result.get('orders', {})
+    if cuts.get('speed_rad_s'):
+        for k, values in cuts['orders_m'].items():
+            v = np.array([np.nan if x is None else x for x in values]) * 1e6
+            axes[3].semilogy(cuts['speed_rad_s'], v, lw=0.8, label=f'order {k}')
+        axes[3].set_xlabel('pinion speed (rad/s)')
+        axes[3].set_ylabel('DTE order amplitude (µm)')
+        axes[3].set_title(f"order cuts ({cuts['window_periods']} mesh periods per window)",
+                          fontsize=9)
+        axes[3].legend(fontsize=7)
     fig.suptitle(os.path.basename(rec.path))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _draw_spectrum(ax: Any, s: dict[str, np.ndarray], mesh: float | None) -> None:
+    f, amp = spectrum(s['t_ns'], s['dte'])
+    ax.semilogy(f, np.maximum(amp * 1e6, 1e-9), lw=0.5)
+    if mesh:
+        for k in range(1, 6):
+            if k * mesh > f[-1]:
+                break
+            ax.axvline(k * mesh, color='tab:orange', lw=0.6, ls=':')
+            ax.text(k * mesh, ax.get_ylim()[1], f'{k}x', fontsize=7, ha='center', va='top')
+    ax.set_xlim(0, min(f[-1], 6 * mesh if mesh else f[-1]))
+    ax.set_xlabel('frequency (Hz); dotted: mesh orders')
+    ax.set_ylabel('DTE amplitude (µm)')
+
+
+def _draw_campbell(ax: Any, s: dict[str, np.ndarray], speed_t: np.ndarray, speed: np.ndarray,
+                   z1: int) -> None:
+    t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
+    at = np.interp(s['t_ns'], speed_t, speed)
+    c = campbell(t, s['dte'], at)
+    if not c['speed_rad_s'].size:
+        return
+    img = 20 * np.log10(np.maximum(c['amplitude'].T * 1e6, 1e-6))
+    ax.pcolormesh(c['speed_rad_s'], c['hz'], img, shading='nearest', cmap='viridis')
+    sp = np.array([c['speed_rad_s'].min(), c['speed_rad_s'].max()])
+    for k in range(1, 6):
+        ax.plot(sp, k * P.mesh_hz(z1, 1.0) * sp, color='w', lw=0.6, ls=':')
+    ax.set_ylim(0, c['hz'][-1])
+    ax.set_xlabel('pinion speed (rad/s)')
+    ax.set_ylabel('frequency (Hz)')
+    ax.set_title('Campbell diagram: DTE amplitude (dB re 1 µm), dotted: mesh orders 1-5',
+                 fontsize=9)
 
 
 # ------------------------------------------------------------------------- export

@@ -357,7 +357,27 @@ class McapRecorder:
     def write(self, handle: int, log_time_ns: int, data: bytes,
               publish_time_ns: int | None = None) -> None:
         """Write one message (log time: when it happened; ns since the epoch)."""
-        self.write_many(handle, (log_time_ns,), (data,), publish_time_ns)
+        if self._writer is None:
+            return
+        t = int(log_time_ns)
+        try:
+            self._writer.add_message(self._ids[handle], t, data,
+                                     t if publish_time_ns is None else int(publish_time_ns))
+            self._count(handle, 1, t, t)
+        except (OSError, ValueError) as e:
+            self._fail('recording stopped', e)
+        except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise
+            self._fail('recording stopped', e)
+
+    def _count(self, handle: int, n: int, lo: int, hi: int) -> None:
+        """Book n messages on a channel, spanning log times lo..hi, then flush or split."""
+        info = self._files[-1]
+        info.start_ns = lo if info.start_ns is None else min(info.start_ns, lo)
+        info.end_ns = hi if info.end_ns is None else max(info.end_ns, hi)
+        info.messages += n
+        self._topic_counts[handle] += n
+        self.stats.messages += n
+        self._maybe_flush_or_split(hi)
 
     def write_many(self, handle: int, log_times_ns: np.ndarray | Sequence[int],
                    payloads: np.ndarray | Sequence[bytes],
@@ -390,14 +410,7 @@ class McapRecorder:
                 for t, data in zip(times.tolist(), payloads):
                     self._writer.add_message(cid, t, data,
                                              t if publish_time_ns is None else publish_time_ns)
-            info = self._files[-1]
-            lo, hi = int(times.min()), int(times.max())
-            info.start_ns = lo if info.start_ns is None else min(info.start_ns, lo)
-            info.end_ns = hi if info.end_ns is None else max(info.end_ns, hi)
-            info.messages += n
-            self._topic_counts[handle] += n
-            self.stats.messages += n
-            self._maybe_flush_or_split(hi)
+            self._count(handle, n, int(times.min()), int(times.max()))
         except (OSError, ValueError) as e:
             self._fail('recording stopped', e)
         except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise

@@ -1,0 +1,126 @@
+"""CDR (XCDR1, little endian) encoding of the few standard messages a recording holds, no rclpy.
+
+What rclpy's ``serialize_message`` writes for these types: the 4-byte encapsulation header
+``00 01 00 00``, then the fields in order, each primitive aligned to its size relative to the
+end of the header, strings as a uint32 length (with the NUL) and the bytes, sequences as a
+uint32 count and the elements. The offline run-up (:mod:`gear_dynamics.bag.runup`) writes its
+recordings with it; the tests decode them with rclpy, ``mcap-ros2-support`` and ``rosbags``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import struct
+
+import numpy as np
+
+from gear_dynamics.bag.layout import POINT_STEP, SAMPLE_FIELDS
+
+_FLOAT64 = 8          # sensor_msgs/PointField.FLOAT64
+
+
+class CdrWriter:
+    """Appends CDR fields with their alignment; :meth:`bytes` gives the payload."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray(b'\x00\x01\x00\x00')
+
+    def _align(self, n: int) -> None:
+        pad = (-(len(self._buf) - 4)) % n
+        self._buf += b'\x00' * pad
+
+    def u8(self, v: int) -> CdrWriter:
+        """A uint8 / bool / byte."""
+        self._buf += struct.pack('<B', v)
+        return self
+
+    def u32(self, v: int) -> CdrWriter:
+        """A uint32."""
+        self._align(4)
+        self._buf += struct.pack('<I', v)
+        return self
+
+    def i32(self, v: int) -> CdrWriter:
+        """An int32."""
+        self._align(4)
+        self._buf += struct.pack('<i', v)
+        return self
+
+    def f64(self, v: float) -> CdrWriter:
+        """A float64."""
+        self._align(8)
+        self._buf += struct.pack('<d', v)
+        return self
+
+    def string(self, s: str) -> CdrWriter:
+        """A string (length with the terminating NUL)."""
+        b = s.encode() + b'\x00'
+        self.u32(len(b))
+        self._buf += b
+        return self
+
+    def f64_seq(self, values: Sequence[float]) -> CdrWriter:
+        """A sequence<float64>."""
+        self.u32(len(values))
+        if len(values):
+            self._align(8)
+            self._buf += np.asarray(values, '<f8').tobytes()
+        return self
+
+    def u8_seq(self, data: bytes) -> CdrWriter:
+        """A sequence<uint8>."""
+        self.u32(len(data))
+        self._buf += data
+        return self
+
+    def header(self, stamp_ns: int, frame_id: str) -> CdrWriter:
+        """std_msgs/Header."""
+        return self.i32(stamp_ns // 1_000_000_000).u32(stamp_ns % 1_000_000_000).string(frame_id)
+
+    def bytes(self) -> bytes:
+        """The payload."""
+        return bytes(self._buf)
+
+
+def float64(value: float) -> bytes:
+    """std_msgs/Float64."""
+    return CdrWriter().f64(value).bytes()
+
+
+def uint8(value: int) -> bytes:
+    """std_msgs/UInt8."""
+    return CdrWriter().u8(value).bytes()
+
+
+def string(text: str) -> bytes:
+    """std_msgs/String."""
+    return CdrWriter().string(text).bytes()
+
+
+def joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float],
+                velocity: Sequence[float], effort: Sequence[float]) -> bytes:
+    """sensor_msgs/JointState."""
+    w = CdrWriter().header(stamp_ns, '')
+    w.u32(len(names))
+    for n in names:
+        w.string(n)
+    return w.f64_seq(position).f64_seq(velocity).f64_seq(effort).bytes()
+
+
+def wrench_stamped(stamp_ns: int, frame_id: str, force: Sequence[float],
+                   torque: Sequence[float]) -> bytes:
+    """geometry_msgs/WrenchStamped."""
+    w = CdrWriter().header(stamp_ns, frame_id)
+    for v in (*force, *torque):
+        w.f64(float(v))
+    return w.bytes()
+
+
+def point_cloud(stamp_ns: int, frame_id: str, width: int, data: bytes) -> bytes:
+    """sensor_msgs/PointCloud2 of the ``dte_samples`` layout (height 1, float64 fields)."""
+    w = CdrWriter().header(stamp_ns, frame_id).u32(1).u32(width)
+    w.u32(len(SAMPLE_FIELDS))
+    for i, name in enumerate(SAMPLE_FIELDS):
+        w.string(name).u32(8 * i).u8(_FLOAT64).u32(1)
+    w.u8(0).u32(POINT_STEP).u32(POINT_STEP * width).u8_seq(data).u8(1)
+    return w.bytes()

@@ -1,0 +1,169 @@
+"""The virtual run-up: the real-time core driven through a speed and torque profile, recorded.
+
+A run-up (or coast-down) at a constant rate is a speed command under a speed slew limit: the
+core plans the ramp on its sample grid exactly as it does for the node, so a run-up recording
+is a node recording made as fast as the core runs (no clock, no ROS). It holds what the node
+records (``dte_samples``, ``joint_states``, ``dte``, ``mesh_force``, ``impact_state``, the run's
+events and the ``gear_dynamics`` metadata), and every offline command reads it like a rig
+recording; ``resimulate`` reproduces it exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import dataclasses
+from dataclasses import dataclass
+import json
+import math
+import time
+
+from gear_dynamics.bag import cdr
+from gear_dynamics.bag.layout import FRAME_ID, pack_samples, run_metadata, TOPIC_NAMES
+from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
+from gear_dynamics.model.params import check_real, DEFAULT_TORQUE, ParameterError, PhysicalParams
+from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
+
+#: How often the run-up writes its scalar topics, Hz (the node's default timer rate).
+TICK_RATE = 100.0
+NODE_NAME = '/runup'
+
+
+@dataclass(frozen=True)
+class RunupProfile:
+    """A run-up or coast-down: dwell, a linear speed (and torque) ramp, dwell.
+
+    Parameters
+    ----------
+    speed_start, speed_end : float
+        Pinion speed before and after the ramp, rad/s (> 0).
+    speed_rate : float
+        |d(speed)/dt| during the ramp, rad/s^2 (> 0).
+    torque_start : float
+        Mean pinion torque at the start, N*m.
+    torque_end : float or None
+        At the end of the ramp, N*m (None: constant); it ramps linearly with the speed.
+    dwell : float
+        Seconds at the start speed before the ramp, and at the end speed after it.
+    """
+
+    speed_start: float
+    speed_end: float
+    speed_rate: float
+    torque_start: float = DEFAULT_TORQUE
+    torque_end: float | None = None
+    dwell: float = 0.5
+
+    def __post_init__(self) -> None:
+        check_real('speed_start', self.speed_start, lo=0.0, hi=1e5, lo_open=True)
+        check_real('speed_end', self.speed_end, lo=0.0, hi=1e5, lo_open=True)
+        check_real('speed_rate', self.speed_rate, lo=0.0, hi=1e7, lo_open=True)
+        check_real('torque_start', self.torque_start, lo=-1e7, hi=1e7)
+        if self.torque_end is not None:
+            check_real('torque_end', self.torque_end, lo=-1e7, hi=1e7)
+        check_real('dwell', self.dwell, lo=0.0, hi=1e4)
+        if self.ramp_time > 3600.0:
+            raise ParameterError('speed_rate', self.speed_rate,
+                                 f'a ramp of at most an hour (this takes {self.ramp_time:g} s)')
+
+    @property
+    def ramp_time(self) -> float:
+        """Duration of the ramp, s."""
+        return abs(self.speed_end - self.speed_start) / self.speed_rate
+
+    @property
+    def duration(self) -> float:
+        """The whole run, s."""
+        return 2 * self.dwell + self.ramp_time
+
+    def config(self, base: RealtimeConfig) -> RealtimeConfig:
+        """The real-time settings that make the core ramp as the profile says."""
+        torque_end = self.torque_start if self.torque_end is None else self.torque_end
+        dtorque = abs(torque_end - self.torque_start)
+        torque_slew = dtorque / self.ramp_time if dtorque and self.ramp_time else math.inf
+        lo, hi = sorted((self.speed_start, self.speed_end))
+        return dataclasses.replace(
+            base, speed_slew=self.speed_rate, torque_slew=torque_slew,
+            speed_min=min(base.speed_min, lo), speed_max=max(base.speed_max, hi),
+            torque_limit=max(base.torque_limit, abs(self.torque_start), abs(torque_end)))
+
+
+def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
+           config: RealtimeConfig | None = None, prefix: str = 'runup',
+           t0: float | None = None,
+           progress: Callable[[float], None] | None = None) -> str:
+    """Run the profile on the real-time core and record it as a bag directory; returns its path.
+
+    Parameters
+    ----------
+    phys : PhysicalParams
+        The SI gear set.
+    profile : RunupProfile
+        Speeds, rate, torques, dwell.
+    directory : str
+        Where the bag directory goes (created if missing).
+    config : RealtimeConfig, optional
+        Rates and limits (default the node's); the profile sets the slew limits.
+    prefix : str
+        Bag name prefix.
+    t0 : float, optional
+        Time of the first sample, s since the epoch (default: now).
+    progress : callable, optional
+        Called with the simulated seconds done since the last call.
+    """
+    cfg = profile.config(config or RealtimeConfig())
+    start = time.time() if t0 is None else t0
+    sim = VirtualGearPair(phys, profile.speed_start, torque=profile.torque_start, config=cfg,
+                          t0=float(int(start)))
+    rec = McapRecorder(directory, run_metadata(NODE_NAME, sim), prefix=prefix)
+    try:
+        _record_run(sim, profile, rec, progress)
+    finally:
+        rec.close()
+    if rec.error:
+        raise OSError(rec.error)
+    return rec.bag
+
+
+def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
+                progress: Callable[[float], None] | None) -> None:
+    def channel(key: str, type_name: str, depth: int = 10) -> int:
+        name = TOPIC_NAMES[key].replace('~', NODE_NAME)
+        name = name if name.startswith('/') else '/' + name
+        return rec.channel(ChannelSpec(name, type_name, (qos_profile(depth=depth),)))
+
+    ch = {'dte': channel('dte', 'std_msgs/msg/Float64'),
+          'mesh_force': channel('mesh_force', 'geometry_msgs/msg/WrenchStamped'),
+          'impact_state': channel('impact_state', 'std_msgs/msg/UInt8'),
+          'joint_states': channel('joint_states', 'sensor_msgs/msg/JointState'),
+          'dte_samples': channel('dte_samples', 'sensor_msgs/msg/PointCloud2', 100),
+          'events': channel('events', 'std_msgs/msg/String', 1000)}
+    ticks = int(math.ceil(profile.duration * TICK_RATE))
+    ramp_tick = int(round(profile.dwell * TICK_RATE))
+    t0 = sim.time
+    for k in range(1, ticks + 1):
+        if k == ramp_tick + 1:
+            sim.command_speed(profile.speed_end)
+            if profile.torque_end is not None:
+                sim.command_torque(profile.torque_end)
+        batch = sim.advance_to_index(sim.sample_index_at(t0 + k / TICK_RATE), catch_up=False)
+        for ev in sim.take_events():
+            rec.write(ch['events'], sim.sample_ns(ev.sample_index),
+                      cdr.string(json.dumps(ev.to_dict())))
+        if not batch.index.size:
+            continue
+        t = int(batch.t_ns[-1])
+        force = float(batch.mesh_force.mean())
+        regime, _ = sim.window_summary()
+        positions, velocities, efforts = sim.phys.joints(
+            float(batch.mesh_phase[-1]), batch.pinion_speed, batch.torque)
+        stamp, data = pack_samples(batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
+        rec.write(ch['dte'], t, cdr.float64(float(batch.dte.mean())))
+        rec.write(ch['mesh_force'], t, cdr.wrench_stamped(
+            t, FRAME_ID, sim.force_components(force), (sim.mesh_moment(force), 0.0, 0.0)))
+        rec.write(ch['impact_state'], t, cdr.uint8(int(regime)))
+        rec.write(ch['joint_states'], t, cdr.joint_state(t, ('pinion', 'gear'), positions,
+                                                          velocities, efforts))
+        rec.write(ch['dte_samples'], stamp, cdr.point_cloud(stamp, FRAME_ID, batch.index.size,
+                                                            data))
+        if progress is not None:
+            progress(1.0 / TICK_RATE)

@@ -1,0 +1,129 @@
+"""Order analysis of run-ups and coast-downs: the DTE resampled to the mesh phase.
+
+At a changing speed a time-domain spectrum smears every mesh order over the frequencies the run
+passed through. Resampled to the mesh phase phi (pinion angle times Z1), the signal is periodic
+per mesh period at any speed: order k (k times per mesh period) is one bin of the angle-domain
+FFT of a window of whole mesh periods, exactly, whatever the speed does inside it. That is order
+tracking as NVH practice does it; the order cuts (amplitude of orders 1-5 against speed) and the
+Campbell diagram (frequency against speed, amplitude as colour, order lines k f_mesh) follow.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+#: Orders are reported up to this fraction of the sampling rate: with at least 4 samples per
+#: cycle the cubic Hermite resampling (value and rate) keeps amplitudes within 1 % (tested);
+#: above it they are NaN. At the default 20 kHz that is 5 kHz: orders 1-2 at 3750 rpm.
+MAX_ORDER_FRACTION = 0.25
+
+
+def _hermite(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, y0: np.ndarray, y1: np.ndarray,
+             d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """Cubic Hermite through (t0, y0, d0), (t1, y1, d1) evaluated at t (arrays, s)."""
+    h = t1 - t0
+    s = (t - t0) / h
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * d0
+            + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * d1)
+
+
+def hermite_at(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
+               rates: np.ndarray) -> np.ndarray:
+    """Interpolate samples with their time derivatives (cubic Hermite) at times t.
+
+    Parameters
+    ----------
+    t : array
+        Where, s (within the knots).
+    knots_t, values, rates : array
+        The samples: times (s, increasing), values and d(value)/dt.
+    """
+    i = np.clip(np.searchsorted(knots_t, t, side='right') - 1, 0, knots_t.size - 2)
+    return _hermite(t, knots_t[i], knots_t[i + 1], values[i], values[i + 1], rates[i],
+                    rates[i + 1])
+
+
+def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray, z1: int, *,
+               orders: int = 5, window_periods: int = 16,
+               points_per_period: int = 64) -> dict[str, Any]:
+    """Amplitudes of mesh orders 1..``orders`` per window of whole mesh periods.
+
+    Parameters
+    ----------
+    t : array
+        Sample times, s (uniform sampling).
+    x, x_rate : array
+        The signal (e.g. DTE, m) and its time derivative at the samples.
+    phi : array
+        Mesh phase at the samples, rad (increasing: positive speed).
+    z1 : int
+        Pinion teeth (speed = dphi/dt / Z1).
+    orders : int
+        Highest mesh order.
+    window_periods : int
+        Mesh periods per window (the order resolution is 1 / window_periods).
+    points_per_period : int
+        Angle-domain samples per mesh period.
+
+    Returns
+    -------
+    dict
+        ``t_s`` (window centre), ``speed_rad_s`` (mean over the window), ``mesh_hz``,
+        ``A`` (peak-to-peak of x over the window) and ``orders``: {k: amplitudes}, NaN where
+        order k lies above ``MAX_ORDER_FRACTION`` of the sampling rate (too few samples per
+        cycle to resample it within 1 %).
+    """
+    keep = np.concatenate([[True], np.diff(phi) > 0])
+    t, x, x_rate, phi = t[keep], x[keep], x_rate[keep], phi[keep]
+    out: dict[str, Any] = {'t_s': [], 'speed_rad_s': [], 'mesh_hz': [], 'A': [],
+                           'orders': {k: [] for k in range(1, orders + 1)}}
+    if t.size < 4:
+        return out
+    fs = 1.0 / float(np.median(np.diff(t)))
+    first = np.ceil(phi[0] / TWO_PI) * TWO_PI
+    n_periods = int(np.floor((phi[-1] - first) / TWO_PI))
+    n_windows = n_periods // window_periods
+    m = points_per_period
+    for w in range(n_windows):
+        grid = first + TWO_PI * (w * window_periods + np.arange(window_periods * m) / m)
+        tg = np.interp(grid, phi, t)              # when the mesh reached each grid phase
+        xg = hermite_at(tg, t, x, x_rate)
+        spectrum = np.fft.rfft(xg) / xg.size
+        duration = float(np.interp(grid[-1] + TWO_PI / m, phi, t) - tg[0])
+        mesh_hz = window_periods / duration
+        out['t_s'].append(float(tg[0] + 0.5 * duration))
+        out['speed_rad_s'].append(TWO_PI * mesh_hz / z1)
+        out['mesh_hz'].append(mesh_hz)
+        seg = (t >= tg[0]) & (t <= tg[-1])
+        out['A'].append(float(np.ptp(x[seg])) if seg.any() else float('nan'))
+        per_period = np.diff(tg[::m])             # the fastest mesh period in the window
+        f_max = 1.0 / float(per_period.min()) if per_period.size else mesh_hz
+        for k in range(1, orders + 1):
+            aliased = k * max(f_max, mesh_hz) > MAX_ORDER_FRACTION * fs
+            out['orders'][k].append(float('nan') if aliased else
+                                    float(2.0 * np.abs(spectrum[k * window_periods])))
+    return out
+
+
+def campbell(t: np.ndarray, x: np.ndarray, speed: np.ndarray, *,
+             window_s: float = 0.05) -> dict[str, np.ndarray]:
+    """Time-domain short spectra against speed: the waterfall / Campbell diagram's data.
+
+    Returns ``speed_rad_s`` per window, ``hz`` and ``amplitude`` (windows x frequencies; Hann
+    windows, one-sided amplitude, no overlap).
+    """
+    fs = 1.0 / float(np.median(np.diff(t)))
+    n = max(8, int(round(window_s * fs)))
+    count = x.size // n
+    if count == 0:
+        return {'speed_rad_s': np.empty(0), 'hz': np.empty(0), 'amplitude': np.empty((0, 0))}
+    w = np.hanning(n)
+    frames = x[:count * n].reshape(count, n)
+    frames = (frames - frames.mean(axis=1, keepdims=True)) * w
+    amp = 2.0 * np.abs(np.fft.rfft(frames, axis=1)) / w.sum()
+    return {'speed_rad_s': speed[:count * n].reshape(count, n).mean(axis=1),
+            'hz': np.fft.rfftfreq(n, 1.0 / fs), 'amplitude': amp}

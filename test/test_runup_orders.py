@@ -1,0 +1,124 @@
+"""The virtual run-up and order analysis of recordings with changing speed (no rclpy)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gear_dynamics import bag
+from gear_dynamics.bag.runup import run_up, RunupProfile
+from gear_dynamics.cli import main as cli
+from gear_dynamics.model.engine import simulate
+from gear_dynamics.model.params import ParameterError, PhysicalParams
+from gear_dynamics.study.orders import order_cuts
+
+pytest.importorskip('mcap')
+Z1 = 36
+
+
+def test_order_cuts_recover_known_orders_through_a_run_up():
+    """A signal of known order content, resampled to the mesh phase: amplitudes within 1 %."""
+    fs = 20000.0
+    t = np.arange(int(2.0 * fs)) / fs
+    omega = 200.0 + 100.0 * t                         # pinion rad/s, a linear run-up
+    phi = Z1 * (200.0 * t + 50.0 * t * t)
+    dphi = Z1 * omega
+    amps = {1: 10e-6, 2: 3e-6, 3: 1e-6}
+    phases = {1: 0.3, 2: -1.1, 3: 2.0}
+    x = sum(a * np.cos(k * phi + phases[k]) for k, a in amps.items())
+    x_rate = sum(-a * k * dphi * np.sin(k * phi + phases[k]) for k, a in amps.items())
+    cuts = order_cuts(t, x, x_rate, phi, Z1, orders=5, window_periods=16)
+    assert len(cuts['speed_rad_s']) > 100
+    speeds = np.array(cuts['speed_rad_s'])
+    centre = 200.0 + 100.0 * np.array(cuts['t_s'])
+    assert np.abs(speeds - centre).max() < 0.2                 # speed of each window, rad/s
+    for k, a in amps.items():
+        got = np.array(cuts['orders'][k])
+        valid = np.isfinite(got)
+        assert valid.sum() > 50
+        assert np.abs(got[valid] / a - 1).max() < 0.01, k
+    for k in (4,):                                    # an absent order: nothing there
+        got = np.array(cuts['orders'][k])
+        assert np.isfinite(got).any() and np.nanmax(np.abs(got)) < 0.01 * amps[3]
+
+
+def test_orders_beyond_a_quarter_of_the_sampling_rate_are_not_reported():
+    fs = 20000.0
+    t = np.arange(int(0.5 * fs)) / fs
+    phi = Z1 * 500.0 * t                                # mesh at 2865 Hz: order 2 is 5.7 kHz
+    x = 1e-6 * np.cos(phi)
+    cuts = order_cuts(t, x, -1e-6 * Z1 * 500.0 * np.sin(phi), phi, Z1)
+    assert all(abs(v / 1e-6 - 1) < 1e-3 for v in cuts['orders'][1])
+    assert all(v != v for k in (2, 3, 4, 5) for v in cuts['orders'][k])
+
+
+@pytest.fixture(scope='module')
+def slow_runup(tmp_path_factory):
+    """A slow run-up through the anti-resonance of the default gear set."""
+    d = tmp_path_factory.mktemp('runup')
+    path = run_up(PhysicalParams(), RunupProfile(360.0, 450.0, 30.0, dwell=0.3), str(d))
+    return path
+
+
+def test_runup_recording_is_read_resimulated_and_analysed(slow_runup):
+    rec = bag.read(slow_runup)
+    assert rec.damage == '' and rec.summary
+    r = bag.resimulate(rec)
+    assert r['max_abs_dte_deviation_m'] == 0.0 and r['samples_compared'] > 60000
+    a = bag.analyze(rec)
+    assert a['spectrum']['mesh_hz'] is None               # the speed varies: no single spectrum
+    # The window with the command is not a steady state; with a threshold below the ramp's
+    # 0.8 % per window, no ramp window is.
+    assert not next(w for w in a['windows'] if w['t_s'] <= 0.3 < w['t_s'] + w['window_s'])[
+        'steady']
+    strict = bag.analyze(rec, steady_change=0.005)['windows']
+    steady = [w for w in strict if w['steady']]
+    assert 0 < len(steady) < len(strict)
+    assert all(w['t_s'] + w['window_s'] <= 0.31 or w['t_s'] >= 3.3 for w in steady)
+
+
+def test_order_cut_minimum_sits_where_the_steady_state_sweep_puts_it(slow_runup):
+    phys = PhysicalParams()
+    a = bag.analyze(bag.read(slow_runup))
+    speeds = np.array(a['orders']['speed_rad_s'])
+    order1 = np.array(a['orders']['orders_m']['1'], dtype=float)
+    ramp = (speeds > 365.0) & (speeds < 445.0)
+    runup_min = speeds[ramp][np.argmin(order1[ramp])]
+    params = phys.to_dimensionless(torque=96.25)
+    per_rad_s = phys.scaling.omega_h(1.0)                 # omega_h per rad/s of pinion speed
+    grid = np.arange(365.0, 445.0, 0.5)
+    steady = [simulate(params, float(w * per_rad_s), transient_periods=200, periods=20).summary.A
+              for w in grid]
+    sweep_min = grid[int(np.argmin(steady))]
+    assert abs(runup_min - sweep_min) <= 0.01 * sweep_min, (runup_min, sweep_min)
+
+
+def test_runup_command_in_physical_units(tmp_path, capsys):
+    params = tmp_path / 'p.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    gear:\n      khm1: 2.4e+8\n'
+                      '    operating_point:\n      torque: 120\n')
+    assert cli(['runup', '--params-file', str(params), '--from', '3600', '--to', '3900',
+                '--rate', '600', '--dwell', '0.05', '--out', str(tmp_path / 'bags'),
+                '--no-progress']) == 0
+    out = capsys.readouterr().out
+    assert 'x real time' in out and 'mesh 2160 -> 2340 Hz' in out
+    path = out.split(':')[0]
+    rec = bag.read(path)
+    meta = rec.metadata
+    assert meta['params_si']['khm1'] == 2.4e8 and meta['initial_torque'] == 120.0
+    assert math.isclose(meta['initial_speed'], 3600 * 2 * math.pi / 60)
+    assert cli(['analyze', path, '--json']) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert len(result['orders']['speed_rad_s']) > 10
+
+
+def test_runup_refuses_what_it_cannot_do(tmp_path, capsys):
+    with pytest.raises(ParameterError, match='speed_rate'):
+        RunupProfile(100.0, 200.0, 0.0)
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    gear:\n      khm_1: 3.0e+8\n')
+    assert cli(['runup', '--params-file', str(bad), '--from', '100', '--to', '200', '--rate',
+                '100', '--out', str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'gear.khm_1' in err[0]
