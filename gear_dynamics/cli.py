@@ -241,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument('--loop', action='store_true', help='start again at the end')
     rp.add_argument('--delay', type=float, default=0.5, metavar='S',
                     help='seconds left for discovery before the first message (default 0.5)')
+    rp.add_argument('--topics', metavar='T1,T2', help='only these topics (names or suffixes; '
+                    'default: all but the 20 kHz dte_full)')
+    rp.add_argument('--clock', action='store_true',
+                    help='also publish /clock with the recorded time (for use_sim_time nodes)')
     return parser
 
 
@@ -445,8 +449,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
         from gear_dynamics.ros import replay
     except ImportError as e:
         raise UsageError(f'replay needs rclpy: {e}') from None
-    sent = replay.run(args.file, rate=args.rate, loop=args.loop, delay=args.delay)
-    print(f'{sent} messages republished')
+    if not (math.isfinite(args.rate) and args.rate > 0):
+        raise UsageError(f'--rate {args.rate:g}: a speed factor > 0')
+    topics = [t.strip() for t in args.topics.split(',') if t.strip()] if args.topics else None
+    stats = replay.run(args.file, rate=args.rate, loop=args.loop, delay=args.delay,
+                       topics=topics, clock=args.clock)
+    print(f'{stats.sent} messages republished, {stats.recorded_s:.3f} s of recording in '
+          f'{stats.wall_s:.3f} s: rate {stats.achieved_rate:.4g} (asked {args.rate:g})')
+    if not stats.held:
+        print(f'gear-dynamics: warning: could not hold --rate {args.rate:g}: achieved '
+              f'{stats.achieved_rate:.4g}; select fewer topics with --topics', file=sys.stderr)
     return 0
 
 

@@ -276,6 +276,28 @@ def test_sigint_and_sigterm_finish_the_file(tmp_path, sig):
     assert rec.samples()['dte'].size > 20000
 
 
+def _replay_while_spinning(ex, domain, path, *args):
+    """Run ``gear-dynamics replay`` in a process while ``ex`` spins; (stdout, stderr)."""
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+    # A generous discovery delay: on a loaded machine matching can take seconds.
+    proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics', 'replay', path, '--delay',
+                             '3', *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        out, err = proc.communicate(timeout=10)
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 0, err
+    return out, err
+
+
 def test_replay_republishes_with_the_recorded_timing(recorded):
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
@@ -288,19 +310,8 @@ def test_replay_republishes_with_the_recorded_timing(recorded):
     node.create_subscription(Float64, '/dte', lambda m: got.append(time.monotonic()), 1000)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
     try:
-        # A generous discovery delay: on a loaded machine matching can take seconds.
-        proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics', 'replay', path,
-                                 '--rate', '0.5', '--delay', '3'], env=env, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
-        end = time.monotonic() + 60
-        while proc.poll() is None and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
-        out, err = proc.communicate(timeout=10)
-        for _ in range(50):
-            ex.spin_once(timeout_sec=0.01)
-        assert proc.returncode == 0, err
+        out, _ = _replay_while_spinning(ex, domain, path, '--rate', '0.5')
         assert 'messages republished' in out
         # Every message arrives, 20 ms apart (100 Hz recorded, replayed at half speed).
         assert len(got) >= published['dte'] - 2
@@ -309,6 +320,39 @@ def test_replay_republishes_with_the_recorded_timing(recorded):
     finally:
         ex.shutdown()
         node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_replay_holds_the_rate_and_drives_sim_time(recorded):
+    """--rate 1 on the default topics (no 20 kHz dte_full) within 1 %; /clock drives sim time."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    path = recorded[0]
+    domain = 156
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    probe = rclpy.create_node('clock_probe', context=ctx)
+    follower = rclpy.create_node('sim_time_follower', context=ctx, parameter_overrides=[
+        Parameter('use_sim_time', value=True)])
+    clocks = []
+    probe.create_subscription(Clock, '/clock', lambda m: clocks.append(
+        m.clock.sec * 10**9 + m.clock.nanosec), 100)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(probe)
+    ex.add_node(follower)
+    try:
+        out, err = _replay_while_spinning(ex, domain, path, '--rate', '1', '--clock')
+        achieved = float(out.split('rate ')[1].split()[0])
+        assert abs(achieved - 1.0) <= 0.01, out
+        assert 'could not hold' not in err
+        assert len(clocks) > 50 and all(b >= a for a, b in zip(clocks, clocks[1:]))
+        # The sim-time node's clock is the recording's time.
+        assert follower.get_clock().now().nanoseconds == clocks[-1]
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        follower.destroy_node()
         rclpy.shutdown(context=ctx)
 
 
@@ -537,3 +581,53 @@ def test_a_bag_cut_off_by_sigkill_is_read_and_reindex_is_named(tmp_path, capsys)
         assert cli(tool) == 0, tool
         err = capsys.readouterr().err
         assert 'ros2 bag reindex' in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_viewer_layouts_name_what_a_recording_holds(recorded):
+    """Every topic and field the Foxglove and PlotJuggler layouts plot is in a node recording."""
+    import xml.etree.ElementTree as ET
+    viewers = os.path.join(ROOT, 'config', 'viewers')
+    rec = offline.read(recorded[0])
+    first = {topic: msgs[0][2] for topic, msgs in rec.messages.items() if msgs}
+
+    def resolve(topic, parts):
+        obj = first[topic]
+        for part in parts:
+            name, _, index = part.partition('[')
+            obj = getattr(obj, name)
+            if index:
+                obj = obj[int(index.rstrip(']'))]
+        return float(obj)
+
+    with open(os.path.join(viewers, 'foxglove_layout.json')) as f:
+        fox = json.load(f)
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node['first']) + leaves(
+            node['second'])
+
+    assert set(leaves(fox['layout'])) == set(fox['configById'])
+    paths = 0
+    for panel in fox['configById'].values():
+        for p in panel.get('paths', []):
+            topic, *fields = p['value'].split('.')
+            assert topic in first, topic
+            resolve(topic, fields)
+            paths += 1
+        if 'topicToRender' in panel:
+            assert panel['topicToRender'] in first
+    assert paths >= 8
+    root = ET.parse(os.path.join(viewers, 'plotjuggler_layout.xml')).getroot()
+    curves = [c.get('name') for c in root.iter('curve')]
+    assert len(curves) >= 8
+    for name in curves:
+        topic = max((t for t in first if name.startswith(t + '/')), key=len)
+        rest = name[len(topic) + 1:].split('/')
+        if first[topic].__class__.__name__ == 'JointState':      # PlotJuggler: /topic/joint/field
+            joint, field = rest
+            msg = first[topic]
+            float(getattr(msg, field)[list(msg.name).index(joint)])
+        else:
+            resolve(topic, rest)
+    for t in root.iter('topic'):
+        assert t.get('name') in first

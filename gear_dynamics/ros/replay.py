@@ -6,8 +6,10 @@ recorded topics with the recorded types.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 import importlib
+import math
 import os
 import time
 
@@ -23,35 +25,87 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
+#: Topics left out unless asked for: the 20 kHz per-sample channel (one message per sample)
+#: is what makes a replay fall behind; ``dte_samples`` carries the same samples in batches.
+SKIPPED_BY_DEFAULT = ('dte_full',)
+
+
+@dataclass
+class ReplayStats:
+    """What a replay did.
+
+    Attributes
+    ----------
+    sent : int
+        Messages published.
+    recorded_s : float
+        Recorded time span replayed, s (log time).
+    wall_s : float
+        Wall time it took, s.
+    rate : float
+        The requested rate.
+    """
+
+    sent: int = 0
+    recorded_s: float = 0.0
+    wall_s: float = 0.0
+    rate: float = 1.0
+
+    @property
+    def achieved_rate(self) -> float:
+        """Recorded seconds per wall second (nan before anything was sent)."""
+        return self.recorded_s / self.wall_s if self.wall_s > 0 else math.nan
+
+    @property
+    def held(self) -> bool:
+        """The requested rate was held within 1 %."""
+        return not self.wall_s or abs(self.achieved_rate / self.rate - 1.0) <= 0.01
+
+
 def run(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
-        progress: Callable[[int], None] | None = None, args: list[str] | None = None) -> int:
+        topics: Sequence[str] | None = None, clock: bool = False,
+        progress: Callable[[int], None] | None = None,
+        args: list[str] | None = None) -> ReplayStats:
     """The ``replay`` command's process: init rclpy, replay on a node of its own, shut down.
 
-    Returns the number of messages sent; Ctrl-C ends the replay early.
+    Ctrl-C ends the replay early.
     """
     rclpy.init(args=args)
     node = rclpy.create_node('gear_dynamics_replay')
     try:
-        return replay(node, path, rate=rate, loop=loop, delay=delay, progress=progress)
+        return replay(node, path, rate=rate, loop=loop, delay=delay, topics=topics,
+                      clock=clock, progress=progress)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
 
 
+def _selected(topic: str, topics: Sequence[str] | None) -> bool:
+    if topics is None:
+        return not any(topic.endswith('/' + t) for t in SKIPPED_BY_DEFAULT)
+    return any(topic == t or topic.endswith('/' + t.lstrip('/')) for t in topics)
+
+
 def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
-           progress: Callable[[int], None] | None = None) -> int:
-    """Republish every message of ``path`` on ``node`` at ``rate`` times real time.
+           topics: Sequence[str] | None = None, clock: bool = False,
+           progress: Callable[[int], None] | None = None) -> ReplayStats:
+    """Republish the messages of ``path`` on ``node`` at ``rate`` times real time.
 
     All publishers are created first and ``delay`` seconds (wall clock) are left for discovery
     (as ``ros2 bag play --delay``): messages published before a subscriber matched would be
-    lost. Returns the number of messages sent (fewer after Ctrl-C).
+    lost. ``topics`` selects topics by name or suffix (default: all but
+    :data:`SKIPPED_BY_DEFAULT`); ``clock`` also publishes ``/clock`` (rosgraph_msgs/Clock, the
+    recorded time) before every message whose time moved on, so that nodes with
+    ``use_sim_time`` run on the recording's time. Returns what was sent and the rate achieved.
     """
     from mcap.reader import make_reader
+    from rosgraph_msgs.msg import Clock
 
     from gear_dynamics.bag import bad_input_errors, bag_files
     bad_input = bad_input_errors()
     files = bag_files(path) if os.path.isdir(path) else [path]
-    sent = 0
+    stats = ReplayStats(rate=rate)
+    clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10)) if clock else None
     try:
         pubs: dict[str, object] = {}
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -69,29 +123,46 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
                 summary = None             # a damaged file: publishers come with its messages
             if summary is not None:
                 for channel in summary.channels.values():
-                    publisher(summary.schemas[channel.schema_id].name, channel.topic)
+                    if _selected(channel.topic, topics):
+                        publisher(summary.schemas[channel.schema_id].name, channel.topic)
         time.sleep(delay)
+        first_log = last_log = None
+        first_wall = time.monotonic()
         while True:
             start_log = start_wall = None
+            clock_ns = -1
             for file in files:
                 with open(file, 'rb') as f:
                     try:
                         for schema, channel, message in make_reader(f).iter_messages(
                                 log_time_order=True):
+                            if not _selected(channel.topic, topics):
+                                continue
                             if start_log is None:
                                 start_log, start_wall = message.log_time, time.monotonic()
+                                if first_log is None:
+                                    first_log, first_wall = start_log, start_wall
                             due = start_wall + (message.log_time - start_log) * 1e-9 / rate
                             wait = due - time.monotonic()
                             if wait > 0:
                                 time.sleep(wait)
+                            if clock_pub is not None and message.log_time > clock_ns:
+                                clock_ns = message.log_time
+                                msg = Clock()
+                                msg.clock.sec, msg.clock.nanosec = divmod(clock_ns, 10**9)
+                                clock_pub.publish(msg)
                             publisher(schema.name, channel.topic).publish(message.data)
-                            sent += 1
+                            stats.sent += 1
+                            last_log = message.log_time
                             if progress is not None:
                                 progress(1)
                     except bad_input:
                         pass      # a damaged file: what could be read went out
+            if start_log is not None and last_log is not None:
+                stats.recorded_s += (last_log - start_log) * 1e-9
             if not loop:
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    return sent
+    stats.wall_s = time.monotonic() - first_wall if first_log is not None else 0.0
+    return stats
