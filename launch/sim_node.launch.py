@@ -1,4 +1,13 @@
-"""Launch sim_node with the installed default parameters (or params_file:=...)."""
+"""Launch sim_node beside a rig: parameter file, namespace, sim time, recording, input topics.
+
+Every argument has the default of ``ros2 run gear_dynamics sim_node``, so both put the topics in
+the same place unless a namespace is asked for:
+
+    ros2 launch gear_dynamics sim_node.launch.py
+    ros2 launch gear_dynamics sim_node.launch.py namespace:=rig1 record:=true \\
+        record_path:=/data/bags torque_topic:=/rig/torque_setpoint speed_topic:=/rig/speed \\
+        use_sim_time:=true
+"""
 
 import os
 
@@ -6,6 +15,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 from launch import LaunchDescription
 
@@ -13,13 +23,29 @@ from launch import LaunchDescription
 def generate_launch_description():
     default = os.path.join(get_package_share_directory('gear_dynamics'), 'config',
                            'sim_node.yaml')
+    arg = LaunchConfiguration
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=default,
                               description='sim_node parameter file'),
-        DeclareLaunchArgument('namespace', default_value='gear',
-                              description='namespace of the topics'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description="namespace of the topics ('' as ros2 run)"),
+        DeclareLaunchArgument('use_sim_time', default_value='false',
+                              description='run on /clock (a replayed recording, a simulator)'),
+        DeclareLaunchArgument('record', default_value='false',
+                              description='record to MCAP from the start (record.enabled)'),
+        DeclareLaunchArgument('record_path', default_value='recordings',
+                              description='where the bag directories go (record.path)'),
+        DeclareLaunchArgument('torque_topic', default_value='torque_command',
+                              description="the rig's torque command topic (std_msgs/Float64)"),
+        DeclareLaunchArgument('speed_topic', default_value='speed_command',
+                              description="the rig's speed command topic (std_msgs/Float64)"),
         Node(package='gear_dynamics', executable='sim_node', name='sim_node',
-             namespace=LaunchConfiguration('namespace'),
-             parameters=[LaunchConfiguration('params_file')], output='screen',
-             emulate_tty=True),
+             namespace=arg('namespace'),
+             parameters=[arg('params_file'), {
+                 'use_sim_time': ParameterValue(arg('use_sim_time'), value_type=bool),
+                 'record.enabled': ParameterValue(arg('record'), value_type=bool),
+                 'record.path': ParameterValue(arg('record_path'), value_type=str)}],
+             remappings=[('torque_command', arg('torque_topic')),
+                         ('speed_command', arg('speed_topic'))],
+             output='screen', emulate_tty=True),
     ])
