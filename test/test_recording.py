@@ -126,9 +126,12 @@ def test_analyze_and_export(recorded, tmp_path, capsys):
     assert a['topics']['/dte']['rate_hz'] == pytest.approx(100.0, rel=0.02)
     assert a['topics']['/dte_full']['rate_hz'] == pytest.approx(20000.0, rel=0.001)
     assert {w['regime'] for w in a['windows']} >= {'none', 'double'}
-    first = a['spectrum']['orders'][0]
-    assert first['order'] == 1 and first['hz'] == pytest.approx(a['spectrum']['mesh_hz'],
-                                                                rel=0.01)
+    # The run changes speed: no single spectrum, order cuts instead (order 1 in every window).
+    assert a['spectrum']['mesh_hz'] is None and 'speed varies' in a['spectrum']['note']
+    cuts = a['orders']
+    assert len(cuts['speed_rad_s']) > 20 and all(v and v > 0 for v in cuts['orders_m']['1'])
+    assert min(cuts['speed_rad_s']) == pytest.approx(392.7, rel=1e-3)
+    assert max(cuts['speed_rad_s']) == pytest.approx(470.0, rel=1e-3)
     assert png.stat().st_size > 20000
     assert cli(['export', recorded[0], '--out', str(tmp_path / 'csv')]) == 0
     files = capsys.readouterr().out.split()
