@@ -246,3 +246,16 @@ def test_basins_command(tmp_path, capsys):
     assert np.array(out['labels']).shape == (4, 3)
     assert png.stat().st_size > 5_000
     assert cli(['basins', '--omega-h', '1.13', '--grid', '4by3']) == 2
+
+
+def test_continuation_in_a_parameter_key_follows_the_orbits_it_passes():
+    """Continuing in k_hm1 at fixed omega_h: each point is the orbit shooting finds there."""
+    from gear_dynamics.study.periodic import continue_branch
+    branch = continue_branch(LIGHT, 1.0, 1.5, key='k_hm1', omega_h=1.2, steps_per_period=24)
+    assert branch.key == 'k_hm1' and len(branch.points) >= 10
+    values = [p.value for p in branch.points]
+    assert min(values) <= 1.0 + 1e-12 and max(values) >= 1.5
+    for p in branch.points[::5]:
+        direct = shoot(LIGHT.replace(k_hm1=p.value), 1.2, p.y0, steps_per_period=24)
+        assert abs(direct.A - p.A) <= 1e-9 * p.A and np.abs(direct.y0 - p.y0).max() < 1e-8
+    assert all(r['k_hm1'] == p.value for r, p in zip(branch.rows(), branch.points))
