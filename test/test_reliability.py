@@ -9,7 +9,7 @@ import sys
 import time
 
 from conftest import examples
-from hypothesis import given, HealthCheck, settings
+from hypothesis import example, given, HealthCheck, settings
 from hypothesis import strategies as st
 import pytest
 
@@ -75,6 +75,10 @@ def run_tools(path, tmp, capsys):
 @settings(max_examples=examples(60), deadline=None, suppress_health_check=list(HealthCheck))
 @given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0, 1), st.integers(0, 7)),
                                                max_size=6))
+# Found by the derandomized search: a flipped stamp made the order tracking divide by a zero
+# mesh period; a flipped record length made the mcap reader ask for gigabytes (MemoryError).
+@example(cut=0.625, flips=[(0.761833380973238, 0)])
+@example(cut=0.6400440269154143, flips=[(0.761833380973238, 1)])
 def test_truncated_and_bit_flipped_recordings(good, tmp_path_factory, capsys, cut, flips):
     tmp = tmp_path_factory.mktemp('fz')
     data = bytearray(good[:int(len(good) * cut)])

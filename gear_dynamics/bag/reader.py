@@ -189,7 +189,11 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
         if os.fstat(f.fileno()).st_size == 0:
             raise RecordingError(f'{path}: empty file')
         try:
-            for record in StreamReader(f, skip_magic=False).records:
+            # No record is larger than the file: a corrupted length is damage, not a request
+            # for gigabytes (the reader's default limit is 4 GiB).
+            size = os.fstat(f.fileno()).st_size
+            for record in StreamReader(f, skip_magic=False,
+                                       record_size_limit=max(size, 1024)).records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):

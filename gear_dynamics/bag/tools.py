@@ -139,17 +139,25 @@ def order_tracking(rec: Recording, s: dict[str, np.ndarray], z1: int,
              'A_m': [], 'orders_m': {}}
     if len(msgs) < 2 or s['dte'].size < 8:
         return empty
+    msgs = [m for m in msgs if len(m[2].position) and len(m[2].velocity)]
+    if len(msgs) < 2:
+        return empty
     jt = np.array([m[0] for m in msgs], dtype=np.int64)
     theta = np.array([m[2].position[0] for m in msgs], dtype=float)
     omega = np.array([m[2].velocity[0] for m in msgs], dtype=float)
     order = np.argsort(jt, kind='stable')
     jt, theta, omega = jt[order], theta[order], omega[order]
+    keep = np.isfinite(theta) & np.isfinite(omega) & np.concatenate([[True], np.diff(jt) > 0])
+    jt, theta, omega = jt[keep], theta[keep], omega[keep]
+    if jt.size < 2:
+        return empty
     t0 = int(jt[0])
     inside = (s['t_ns'] >= jt[0]) & (s['t_ns'] <= jt[-1])
     if inside.sum() < 8:
         return empty
     t = (s['t_ns'][inside] - t0) * 1e-9
-    phi = z1 * hermite_at(t, (jt - t0) * 1e-9, theta, omega)
+    with np.errstate(all='ignore'):             # damaged stamps give non-finite phases: cut out
+        phi = z1 * hermite_at(t, (jt - t0) * 1e-9, theta, omega)
     cuts = order_cuts(t, s['dte'][inside], s['dte_rate'][inside], phi, z1,
                       window_periods=window_periods)
     t_first = (t0 - int(s['t_ns'][0])) * 1e-9

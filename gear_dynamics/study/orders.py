@@ -47,6 +47,31 @@ def hermite_at(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
                     rates[i + 1])
 
 
+def _resolvable(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
+                phi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The longest run of finite samples whose time and mesh phase both increase.
+
+    The phase may advance by at most half a mesh period per sample (what the sampling can
+    resolve); damaged data is cut out.
+    """
+    ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(x_rate) & np.isfinite(phi)
+    step_ok = np.zeros(t.size, bool)
+    if t.size > 1:
+        dt, dphi = np.diff(t), np.diff(phi)
+        step_ok[1:] = ok[1:] & ok[:-1] & (dt > 0) & (dphi > 0) & (dphi < np.pi)
+    # Runs of consecutive good steps: pick the longest.
+    best, start, best_len = (0, 0), None, 0
+    for i in range(1, t.size + 1):
+        if i < t.size and step_ok[i]:
+            start = i - 1 if start is None else start
+        elif start is not None:
+            if i - start > best_len:
+                best, best_len = (start, i), i - start
+            start = None
+    sl = slice(*best)
+    return t[sl], x[sl], x_rate[sl], phi[sl]
+
+
 def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray, z1: int, *,
                orders: int = 5, window_periods: int = 16,
                points_per_period: int = 64) -> dict[str, Any]:
@@ -77,10 +102,9 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
         order k lies above ``MAX_ORDER_FRACTION`` of the sampling rate (too few samples per
         cycle to resample it within 1 %).
     """
-    keep = np.concatenate([[True], np.diff(phi) > 0])
-    t, x, x_rate, phi = t[keep], x[keep], x_rate[keep], phi[keep]
     out: dict[str, Any] = {'t_s': [], 'speed_rad_s': [], 'mesh_hz': [], 'A': [],
                            'orders': {k: [] for k in range(1, orders + 1)}}
+    t, x, x_rate, phi = _resolvable(t, x, x_rate, phi)
     if t.size < 4:
         return out
     fs = 1.0 / float(np.median(np.diff(t)))
@@ -94,14 +118,16 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
         xg = hermite_at(tg, t, x, x_rate)
         spectrum = np.fft.rfft(xg) / xg.size
         duration = float(np.interp(grid[-1] + TWO_PI / m, phi, t) - tg[0])
+        per_period = np.diff(tg[::m])             # the fastest mesh period in the window
+        if not (duration > 0 and per_period.size and per_period.min() > 0):
+            continue
         mesh_hz = window_periods / duration
         out['t_s'].append(float(tg[0] + 0.5 * duration))
         out['speed_rad_s'].append(TWO_PI * mesh_hz / z1)
         out['mesh_hz'].append(mesh_hz)
         seg = (t >= tg[0]) & (t <= tg[-1])
         out['A'].append(float(np.ptp(x[seg])) if seg.any() else float('nan'))
-        per_period = np.diff(tg[::m])             # the fastest mesh period in the window
-        f_max = 1.0 / float(per_period.min()) if per_period.size else mesh_hz
+        f_max = 1.0 / float(per_period.min())
         for k in range(1, orders + 1):
             aliased = k * max(f_max, mesh_hz) > MAX_ORDER_FRACTION * fs
             out['orders'][k].append(float('nan') if aliased else
