@@ -186,3 +186,30 @@ def test_signals_at_a_dozen_moments_end_the_node_cleanly(tmp_path_factory):
 @pytest.mark.slow
 def test_signals_at_a_hundred_random_moments_end_the_node_cleanly(tmp_path_factory):
     lives(102, 2, tmp_path_factory)
+
+
+def test_a_signal_inside_native_callbacks_is_acted_on_when_they_return():
+    """A signal inside native code with Python callbacks is deferred to the call's end.
+
+    Found by the signal test: SIGTERM inside numba's LLVM ctypes callback (kernel loading) was
+    printed and dropped by ctypes.
+    """
+    import os
+    import signal as sig
+
+    from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
+    gate = SignalGate()
+    try:
+        gate.arm()
+        reached = []
+        with pytest.raises(ShutdownRequest):
+            with gate.deferred():
+                os.kill(os.getpid(), sig.SIGTERM)     # recorded, not raised, in here
+                reached.append('end of the native call')
+        assert reached and gate.requested
+        gate.hold()
+        with gate.deferred():                         # a gate that only records stays quiet
+            os.kill(os.getpid(), sig.SIGINT)
+        assert gate.signum == sig.SIGINT
+    finally:
+        gate.restore()

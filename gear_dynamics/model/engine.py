@@ -168,8 +168,14 @@ def compile_kernels() -> KernelLoad:
     """Make every kernel the engine calls ready: compile it, or load it from numba's disk cache.
 
     A real-time caller runs this before its time grid starts, so that no compilation lands in a
-    timer callback. Idempotent: a second call costs one step.
+    timer callback. Idempotent: a later call costs one step and returns the first call's
+    account (how the kernels became ready, and how long that took).
     """
+    global _FIRST_LOAD
+    if _FIRST_LOAD is not None:
+        Engine(DimensionlessParams()).advance(EngineState.at_rest(DimensionlessParams(), 1.0),
+                                              0.1, 1)
+        return _FIRST_LOAD
     start = time.perf_counter()
     params = DimensionlessParams()
     state = EngineState.at_rest(params, 1.0)
@@ -177,7 +183,11 @@ def compile_kernels() -> KernelLoad:
     stats = getattr(K.advance, 'stats', None)
     jit = stats is not None
     from_cache = bool(jit and stats.cache_hits and not stats.cache_misses)
-    return KernelLoad(time.perf_counter() - start, from_cache, jit)
+    _FIRST_LOAD = KernelLoad(time.perf_counter() - start, from_cache, jit)
+    return _FIRST_LOAD
+
+
+_FIRST_LOAD: KernelLoad | None = None
 
 
 @dataclass

@@ -6,6 +6,8 @@ kernel compilation or the node's construction ends the process cleanly too.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+import contextlib
 import signal
 
 
@@ -49,6 +51,23 @@ class SignalGate:
         """From now on a signal is recorded, not raised (raises now if one came already)."""
         self.hold()
         if self.signum is not None:
+            raise ShutdownRequest(self.signum)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Record, not raise, inside; raise on leaving if a signal came (and the gate was armed).
+
+        For native code that calls back into Python (numba loading or compiling kernels through
+        llvmlite's ctypes callbacks): an exception raised in such a callback is printed and
+        dropped by ctypes, so the signal is acted on when the native call returns instead.
+        """
+        was = self._raising
+        self._raising = False
+        try:
+            yield
+        finally:
+            self._raising = was
+        if was and self.signum is not None:
             raise ShutdownRequest(self.signum)
 
     def hold(self) -> None:

@@ -588,6 +588,8 @@ def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
             print(f"sim_node: error: unknown argument(s) {' '.join(extra)} (ROS arguments go "
                   'after --ros-args, e.g. --ros-args -p gear.khm1:=3.0e+8)', file=sys.stderr)
             return 2
+        with gate.deferred():            # numba's LLVM callbacks would drop a raised signal
+            compile_kernels()
         node = SimNode(params_files=ros_args_files(argv))
         executor = SingleThreadedExecutor()
         executor.add_node(node)
