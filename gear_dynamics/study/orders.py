@@ -59,16 +59,14 @@ def _resolvable(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
     if t.size > 1:
         dt, dphi = np.diff(t), np.diff(phi)
         step_ok[1:] = ok[1:] & ok[:-1] & (dt > 0) & (dphi > 0) & (dphi < np.pi)
-    # Runs of consecutive good steps: pick the longest.
-    best, start, best_len = (0, 0), None, 0
-    for i in range(1, t.size + 1):
-        if i < t.size and step_ok[i]:
-            start = i - 1 if start is None else start
-        elif start is not None:
-            if i - start > best_len:
-                best, best_len = (start, i), i - start
-            start = None
-    sl = slice(*best)
+    # Runs of consecutive good steps (step s joins samples s and s + 1): the first longest.
+    edges = np.diff(np.concatenate([[0], step_ok[1:].astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    if not starts.size:
+        sl = slice(0, 0)
+    else:
+        k = int(np.argmax(ends - starts))
+        sl = slice(int(starts[k]), int(ends[k]) + 1)
     return t[sl], x[sl], x_rate[sl], phi[sl]
 
 
