@@ -6,7 +6,7 @@ compiled kernels of :mod:`gear_dynamics.model.kernels` read.
 
 from __future__ import annotations
 
-import dataclasses
+import copy
 from dataclasses import dataclass
 import enum
 
@@ -152,8 +152,12 @@ class PackedModel:
     def set_load(self, f_1m: float) -> None:
         """Apply a mean load f_1m (dimensionless; F_1m / (m_e b omega_n^2) of MODEL.md)."""
         if f_1m != self.p[K.P_F_1M]:
-            self.params = dataclasses.replace(self.params, f_1m=float(f_1m))
-            self.p[K.P_F_1M] = self.params.f_1m
+            # The load is an operating point (its limits are the caller's torque limits), not a
+            # gear-set field to validate again in every tick: copy the set, set the field.
+            params = copy.copy(self.params)
+            object.__setattr__(params, 'f_1m', float(f_1m))
+            self.params = params
+            self.p[K.P_F_1M] = params.f_1m
 
     def rhs(self, tau: float, y: np.ndarray, phase: float, omega: float, region: int,
             alpha: float = 0.0) -> tuple[np.ndarray, float]:
