@@ -18,11 +18,16 @@
       publish_rate: 100.0
       # diagnostics publish rate [Hz] (read-only)
       diagnostics_rate: 1.0
+      # order_amplitudes publish rate (DTE orders 1-5 and A over the impact window) [Hz]
+      # (read-only)
+      orders_rate: 10.0
     limits:
       # largest accepted |torque command| [N*m]
       torque_max: 2000.0
-      # smallest accepted speed command [rad/s]
-      speed_min: 1.0
+      # smallest accepted speed command (0: down to standstill) [rad/s]
+      speed_min: 0.0
+      # speeds below this are standstill: applied as 0, the mesh phase holds [rad/s]
+      standstill_speed: 0.05
       # largest accepted speed command [rad/s]
       speed_max: 2000.0
       # torque slew-rate limit (0: none, commands are steps) [N*m/s]
@@ -33,6 +38,21 @@
       max_catch_up: 0.1
       # lag behind the clock beyond which the simulation skips ahead [s]
       max_lag: 1.0
+    inputs:
+      # what drives the speed: 'command' (speed_command, std_msgs/Float64) or 'joint_state'
+      # (speed_measured, sensor_msgs/JointState, velocity of inputs.speed_joint) (read-only)
+      speed_source: command
+      # joint of speed_measured whose velocity is the pinion speed
+      speed_joint: pinion
+      # what drives the torque: 'command' (torque_command, std_msgs/Float64) or 'wrench'
+      # (torque_measured, geometry_msgs/WrenchStamped, torque.x) (read-only)
+      torque_source: command
+      # transport delay: a measured input acts at its stamp plus this [s]
+      delay: 0.02
+      # a measured input older than this is stale: the last value holds, /diagnostics warns [s]
+      stale_after: 0.5
+      # time constant of the first-order filter of the measured speed (0: none) [s]
+      speed_time_constant: 0.01
     # mesh periods in the sliding window of impact_state and A [1] (read-only)
     impact_window_periods: 20.0
     publish:

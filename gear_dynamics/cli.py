@@ -229,6 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
+    co = sub.add_parser('compare', help='order cuts of two recordings side by side (e.g. the '
+                        'twin beside the rig against an offline run-up)')
+    co.add_argument('file', metavar='A.mcap', help='the reference recording')
+    co.add_argument('other', metavar='B.mcap', help='the recording compared with it')
+    co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
+    co.add_argument('--json', action='store_true', help='print the result as JSON')
+    co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
     ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
     ex.add_argument('file', metavar='FILE.mcap')
     ex.add_argument('--out', required=True, metavar='DIR')
@@ -417,6 +424,45 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if regimes:
             print('  regimes per window: ' + ', '.join(
                 f'{r} {regimes.count(r)}' for r in ('none', 'single', 'double')))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``compare``: order cuts and A of two recordings over the speeds both cover."""
+    from gear_dynamics import bag as offline
+    if not 1 <= args.bins <= 10000:
+        raise UsageError(f'--bins {args.bins}: a number of speed bins from 1 to 10000')
+    _output(args.plot, 'plot')
+    cuts = []
+    for path in (args.file, args.other):
+        result = offline.analyze(_read(path))
+        if not result['orders']['speed_rad_s']:
+            raise UsageError(f'{path}: no order cuts (no full-rate samples with joint_states '
+                             'over whole mesh periods)')
+        cuts.append(result['orders'])
+    result = offline.compare_orders(*cuts, bins=args.bins)
+    if result['overlap_rad_s'] is None:
+        ranges = ', '.join(f"{min(c['speed_rad_s']):.4g}-{max(c['speed_rad_s']):.4g}"
+                           for c in cuts)
+        raise UsageError(f'the recordings cover no common speeds ({ranges} rad/s)')
+    if args.plot:
+        offline.plot_comparison(result, (os.path.basename(os.path.normpath(args.file)),
+                                         os.path.basename(os.path.normpath(args.other))),
+                                args.plot)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    lo, hi = result['overlap_rad_s']
+    print(f'common speeds {lo:.4g}-{hi:.4g} rad/s ({lo / RPM:.0f}-'
+          f'{hi / RPM:.0f} rpm), {args.bins} bins; B against A:')
+    for k, e in result['orders'].items():
+        if not e['bins']:
+            print(f"  {'A' if k == 'A' else 'order ' + k:<8} nothing to compare")
+            continue
+        print(f"  {'A' if k == 'A' else 'order ' + k:<8} rms {e['rms_db']:.2f} dB, max "
+              f"{e['max_abs_db']:.2f} dB over {e['bins']} bins; peak at "
+              f"{e['peak_a_rad_s']:.4g} / {e['peak_b_rad_s']:.4g} rad/s, "
+              f"{e['peak_a_m'] * 1e6:.3g} / {e['peak_b_m'] * 1e6:.3g} um")
     return 0
 
 
@@ -674,7 +720,8 @@ def _pair(text: str, option: str) -> tuple[float, float]:
 
 
 COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
-            'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
+            'analyze': cmd_analyze, 'compare': cmd_compare, 'export': cmd_export,
+            'resimulate': cmd_resimulate,
             'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map,
             'periodic': cmd_periodic, 'continue': cmd_continue, 'basins': cmd_basins,
             'runup': cmd_runup}

@@ -7,6 +7,8 @@ the same place unless a namespace is asked for:
     ros2 launch gear_dynamics sim_node.launch.py namespace:=rig1 record:=true \\
         record_path:=/data/bags torque_topic:=/rig/torque_setpoint speed_topic:=/rig/speed \\
         use_sim_time:=true
+    ros2 launch gear_dynamics sim_node.launch.py params_file:=rig.yaml \\
+        speed_measured_topic:=/drive/joint_states torque_measured_topic:=/flange/wrench
 """
 
 import os
@@ -39,6 +41,12 @@ def generate_launch_description():
                               description="the rig's torque command topic (std_msgs/Float64)"),
         DeclareLaunchArgument('speed_topic', default_value='speed_command',
                               description="the rig's speed command topic (std_msgs/Float64)"),
+        DeclareLaunchArgument('speed_measured_topic', default_value='speed_measured',
+                              description="the drive's measured speed (sensor_msgs/JointState; "
+                              "with inputs.speed_source: joint_state)"),
+        DeclareLaunchArgument('torque_measured_topic', default_value='torque_measured',
+                              description='the torque flange (geometry_msgs/WrenchStamped; '
+                              'with inputs.torque_source: wrench)'),
         Node(package='gear_dynamics', executable='sim_node', name='sim_node',
              namespace=arg('namespace'),
              parameters=[arg('params_file'), {
@@ -46,6 +54,8 @@ def generate_launch_description():
                  'record.enabled': ParameterValue(arg('record'), value_type=bool),
                  'record.path': ParameterValue(arg('record_path'), value_type=str)}],
              remappings=[('torque_command', arg('torque_topic')),
-                         ('speed_command', arg('speed_topic'))],
+                         ('speed_command', arg('speed_topic')),
+                         ('speed_measured', arg('speed_measured_topic')),
+                         ('torque_measured', arg('torque_measured_topic'))],
              output='screen', emulate_tty=True),
     ])

@@ -56,7 +56,7 @@ def params_file(tmp_path, text, name='p.yaml'):
     ('operating_point: {speed: 5000.0}', 'operating_point.speed = 5000.0 rad/s'),
     ('gear: {khm1: 1.0e+12}', 'gear.khm1: refused, the fixed real-time step would be unstable'),
     ('gear: {khr1: [5.0e+9]}', 'gear.khr1 = [5000000000.0] N/m is not allowed'),
-    ('limits: {speed_max: 0.5}', 'limits.speed_max = 0.5'),
+    ('limits: {speed_min: 5.0, speed_max: 0.5}', 'limits.speed_max = 0.5'),
 ])
 def test_a_bad_value_in_a_parameter_file_is_one_line_and_exit_2(tmp_path, body, needle):
     f = params_file(tmp_path, f'sim_node:\n  ros__parameters:\n    {body}\n')

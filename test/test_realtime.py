@@ -71,9 +71,10 @@ def test_step_commands_apply_at_the_next_sample_and_limits_reject():
         with pytest.raises(ParameterError) as e:
             v.command_torque(bad)
         assert 'torque_command' in str(e.value)
-    with pytest.raises(ParameterError, match='speed_command'):
-        v.command_speed(0.0)
-    assert v.torque_target == -200.0
+    for bad in (-1.0, 1e6, math.nan):
+        with pytest.raises(ParameterError, match='speed_command'):
+            v.command_speed(bad)
+    assert v.torque_target == -200.0 and v.speed_target == 392.7
 
 
 def test_torque_slew_ramps_per_sample():

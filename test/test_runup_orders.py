@@ -38,6 +38,8 @@ def test_order_cuts_recover_known_orders_through_a_run_up():
         valid = np.isfinite(got)
         assert valid.sum() > 50
         assert np.abs(got[valid] / a - 1).max() < 0.01, k
+        theta = np.array(cuts['phases'][k])[valid]           # against the mesh phase
+        assert np.abs(np.angle(np.exp(1j * (theta - phases[k])))).max() < 0.01, k
     for k in (4,):                                    # an absent order: nothing there
         got = np.array(cuts['orders'][k])
         assert np.isfinite(got).any() and np.nanmax(np.abs(got)) < 0.01 * amps[3]
@@ -122,3 +124,31 @@ def test_runup_refuses_what_it_cannot_do(tmp_path, capsys):
                 '100', '--out', str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'gear.khm_1' in err[0]
+
+
+def test_compare_puts_two_run_ups_side_by_side(tmp_path, capsys):
+    """The same gear set compares at 0 dB; a stiffer one moves the order-2 dip; disjoint
+    speed ranges are one error line."""
+    stiff = tmp_path / 'stiff.yaml'
+    stiff.write_text('/**:\n  ros__parameters:\n    gear:\n      khm1: 2.4e+8\n')
+
+    def runup(out, *extra, lo='2600', hi='3300'):
+        assert cli(['runup', '--from', lo, '--to', hi, '--rate', '1400', '--dwell', '0.05',
+                    '--out', str(tmp_path / out), '--no-progress', *extra]) == 0
+        return capsys.readouterr().out.split(':')[0]
+
+    a, b = runup('a'), runup('b', '--params-file', str(stiff))
+    assert cli(['compare', a, a, '--json']) == 0
+    same = json.loads(capsys.readouterr().out)
+    assert same['orders']['1']['bins'] > 10 and same['orders']['1']['max_abs_db'] == 0.0
+    png = tmp_path / 'cmp.png'
+    assert cli(['compare', a, b, '--json', '--plot', str(png), '--bins', '20']) == 0
+    diff = json.loads(capsys.readouterr().out)
+    assert png.stat().st_size > 10000 and len(diff['speed_rad_s']) == 20
+    lo, hi = diff['overlap_rad_s']
+    assert lo == pytest.approx(2600 * math.pi / 30, rel=0.01)
+    assert diff['orders']['2']['rms_db'] > 1.0 and diff['orders']['A']['bins'] == 20
+    far = runup('c', lo='4000', hi='4200')
+    assert cli(['compare', a, far]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'no common speeds' in err[0]

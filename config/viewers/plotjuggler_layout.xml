@@ -1,11 +1,12 @@
 <?xml version='1.0' encoding='UTF-8'?>
-<!-- gear_dynamics: DTE at full rate, mesh force, impact state, speed and torque.
+<!-- gear_dynamics: DTE at full rate, mesh force, impact state, speed and torque, DTE order
+     amplitudes (order_amplitudes: one entry per order, and A; diagnostics under /diagnostics).
      File > Load layout, then open a recording (MCAP) or start the ROS 2 Topic Subscriber. -->
 <root>
  <tabbed_widget name="Main Window" parent="main_window">
   <Tab containers="1" tab_name="gear_dynamics">
    <Container>
-    <DockSplitter count="4" orientation="-" sizes="0.3;0.25;0.2;0.25">
+    <DockSplitter count="5" orientation="-" sizes="0.26;0.2;0.14;0.2;0.2">
      <DockArea name="DTE (m)">
       <plot mode="TimeSeries" style="Lines" flip_x="false" flip_y="false">
        <range left="0" right="1" top="1" bottom="0"/>
@@ -39,6 +40,18 @@
        <curve name="/joint_states/pinion/effort" color="#bcbd22"/>
       </plot>
      </DockArea>
+     <DockArea name="DTE order amplitudes and A (m)">
+      <plot mode="TimeSeries" style="Lines" flip_x="false" flip_y="false">
+       <range left="0" right="1" top="1" bottom="0"/>
+       <limitY/>
+       <curve name="/order_amplitudes/order_1/position" color="#1f77b4"/>
+       <curve name="/order_amplitudes/order_2/position" color="#ff7f0e"/>
+       <curve name="/order_amplitudes/order_3/position" color="#2ca02c"/>
+       <curve name="/order_amplitudes/order_4/position" color="#d62728"/>
+       <curve name="/order_amplitudes/order_5/position" color="#9467bd"/>
+       <curve name="/order_amplitudes/A/position" color="#000000"/>
+      </plot>
+     </DockArea>
     </DockSplitter>
    </Container>
   </Tab>
@@ -58,6 +71,8 @@
     <topic name="/mesh_force"/>
     <topic name="/impact_state"/>
     <topic name="/joint_states"/>
+    <topic name="/order_amplitudes"/>
+    <topic name="/diagnostics"/>
    </selected_topics>
   </plugin>
  </Plugins>

@@ -15,13 +15,16 @@ from gear_dynamics.bag.reader import (
 )
 from gear_dynamics.bag.tools import (
            analyze,
+           compare_orders,
            export,
            plot_analysis,
+           plot_comparison,
            recorded_events,
            resimulate,
            spectrum,
 )
 
-__all__ = ['analyze', 'bad_input_errors', 'bag_files', 'export', 'plot_analysis', 'read',
+__all__ = ['analyze', 'bad_input_errors', 'bag_files', 'compare_orders', 'export',
+           'plot_analysis', 'plot_comparison', 'read',
            'read_bag', 'recorded_events', 'Recording', 'RecordingError', 'resimulate',
            'spectrum']

@@ -56,6 +56,8 @@ TOPIC_NAMES = {
     'impact_state': 'impact_state', 'joint_states': 'joint_states', 'dte_samples': 'dte_samples',
     'dte_full': 'dte_full', 'events': '~/events', 'diagnostics': '/diagnostics',
     'torque_command': 'torque_command', 'speed_command': 'speed_command',
+    'speed_measured': 'speed_measured', 'torque_measured': 'torque_measured',
+    'order_amplitudes': 'order_amplitudes',
 }
 #: Fields of a ``dte_samples`` point, in order, each float64.
 SAMPLE_FIELDS = ('t', 'dte', 'dte_rate', 'mesh_force')

@@ -168,6 +168,95 @@ def order_tracking(rec: Recording, s: dict[str, np.ndarray], z1: int,
                          for k, vals in cuts['orders'].items()}}
 
 
+def compare_orders(a: dict[str, Any], b: dict[str, Any], bins: int = 40) -> dict[str, Any]:
+    """Order cuts of two recordings side by side, on the speeds both cover.
+
+    Parameters
+    ----------
+    a, b : dict
+        :func:`order_tracking` results (``analyze(...)['orders']``): the reference (e.g. the
+        rig run, or the twin beside it) and the one compared with it (e.g. an offline run-up).
+    bins : int
+        Speed bins over the common range; each order's amplitude is the median of its windows
+        in a bin.
+
+    Returns
+    -------
+    dict
+        ``overlap_rad_s`` ([lo, hi] or None), ``speed_rad_s`` (bin centres) and per order
+        (``'1'`` .. ``'5'`` and ``'A'``): ``a_m`` and ``b_m`` per bin (m, None where empty),
+        ``bins`` compared, ``rms_db`` and ``max_abs_db`` of 20 log10(b / a), and the speed of
+        each one's peak (``peak_a_rad_s``, ``peak_b_rad_s``) with its amplitude, m.
+    """
+    sa, sb = np.array(a.get('speed_rad_s', []), float), np.array(b.get('speed_rad_s', []), float)
+    out: dict[str, Any] = {'overlap_rad_s': None, 'speed_rad_s': [], 'orders': {}}
+    if sa.size == 0 or sb.size == 0:
+        return out
+    lo, hi = max(sa.min(), sb.min()), min(sa.max(), sb.max())
+    if not lo < hi:
+        return out
+    edges = np.linspace(lo, hi, bins + 1)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    out['overlap_rad_s'] = [float(lo), float(hi)]
+    out['speed_rad_s'] = centres.tolist()
+
+    def binned(speed: np.ndarray, values: list) -> np.ndarray:
+        v = np.array([np.nan if x is None else x for x in values], float)
+        idx = np.digitize(speed, edges) - 1
+        med = np.full(bins, np.nan)
+        for j in range(bins):
+            sel = v[(idx == j) & np.isfinite(v)]
+            if sel.size:
+                med[j] = np.median(sel)
+        return med
+
+    series = {k: (a['orders_m'].get(k, []), b['orders_m'].get(k, []))
+              for k in a.get('orders_m', {})}
+    series['A'] = (a.get('A_m', []), b.get('A_m', []))
+    for k, (va, vb) in series.items():
+        ma, mb = binned(sa, va), binned(sb, vb)
+        both = np.isfinite(ma) & np.isfinite(mb) & (ma > 0) & (mb > 0)
+        db = 20.0 * np.log10(mb[both] / ma[both])
+        entry: dict[str, Any] = {
+            'a_m': [None if x != x else float(x) for x in ma],
+            'b_m': [None if x != x else float(x) for x in mb],
+            'bins': int(both.sum()),
+            'rms_db': float(np.sqrt(np.mean(db ** 2))) if db.size else None,
+            'max_abs_db': float(np.abs(db).max()) if db.size else None}
+        for name, m in (('a', ma), ('b', mb)):
+            ok = np.isfinite(m)
+            j = int(np.nanargmax(np.where(ok, m, -np.inf))) if ok.any() else -1
+            entry[f'peak_{name}_rad_s'] = float(centres[j]) if j >= 0 else None
+            entry[f'peak_{name}_m'] = float(m[j]) if j >= 0 else None
+        out['orders'][k] = entry
+    return out
+
+
+def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str) -> None:
+    """Order cuts and A of two recordings over their common speeds, as a PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 1, figsize=(9, 8), sharex=True)
+    speed = result['speed_rad_s']
+    for i, (k, entry) in enumerate(result['orders'].items()):
+        ax = axes[1] if k == 'A' else axes[0]
+        colour = f'C{i}'
+        for key, style, label in (('a_m', '-', 'A'), ('b_m', '--', 'B')):
+            v = np.array([np.nan if x is None else x for x in entry[key]]) * 1e6
+            ax.semilogy(speed, v, style, color=colour, lw=0.9,
+                        label=f"{'A' if k == 'A' else 'order ' + k} ({label})")
+    axes[0].set_ylabel('DTE order amplitude (µm)')
+    axes[1].set_ylabel('A, peak-to-peak DTE (µm)')
+    axes[1].set_xlabel('pinion speed (rad/s)')
+    for ax in axes:
+        ax.legend(fontsize=6, ncol=2)
+    fig.suptitle(f'order cuts: A = {labels[0]} (solid), B = {labels[1]} (dashed)', fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _joint_speed(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     topic = rec.topic_of('joint_states')
     msgs = rec.messages.get(topic, []) if topic else []

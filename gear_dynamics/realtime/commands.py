@@ -97,8 +97,10 @@ class CommandShaper:
         if self.ramp is not None and self.ramp[2] != omega_goal:
             self.ramp = None                          # a new target: plan again from here
         if self.ramp is None and omega_now != omega_goal:
-            samples = int(math.ceil(abs(omega_goal - omega_now) / (omega_rate * h * substeps)
-                                    - 1e-12))
+            # A relative tolerance: the quotient of a round ramp is an integer up to the
+            # rounding of the scaling, and the ramp length must not depend on the gear set.
+            q = abs(omega_goal - omega_now) / (omega_rate * h * substeps)
+            samples = int(math.ceil(q - 1e-9 * max(1.0, q)))
             if samples <= 0:
                 return Segment(steps, self.torque, omega_start=omega_goal)
             alpha = (omega_goal - omega_now) / (samples * substeps * h)

@@ -43,7 +43,7 @@ class RealtimeConfig:
     torque_limit : float
         Largest accepted |torque command|, N*m.
     speed_min, speed_max : float
-        Accepted pinion speed commands, rad/s.
+        Accepted pinion speed commands, rad/s (0: down to standstill).
     torque_slew : float
         Largest torque change rate, N*m/s (inf: a step).
     speed_slew : float
@@ -51,6 +51,10 @@ class RealtimeConfig:
     runaway_limit : float
         |lambda| / (b + static deflection under the load) beyond which the state counts as
         runaway and is reset.
+    standstill_speed : float
+        Speeds below this are standstill, rad/s: applied as exactly 0 (the mesh phase holds and
+        the model settles to the static equilibrium of the load at that phase); a measured
+        speed down to ``-standstill_speed`` (encoder noise at rest) counts as 0.
     """
 
     sample_rate: float = 20000.0
@@ -58,11 +62,12 @@ class RealtimeConfig:
     window_periods: float = 20.0
     max_catch_up: float = 0.1
     torque_limit: float = 2000.0
-    speed_min: float = 1.0
+    speed_min: float = 0.0
     speed_max: float = 2000.0
     torque_slew: float = math.inf
     speed_slew: float = math.inf
     runaway_limit: float = 1e3
+    standstill_speed: float = 0.05
 
     def __post_init__(self) -> None:
         check_real('sample_rate', self.sample_rate, lo=10.0, hi=1e7)
@@ -73,13 +78,14 @@ class RealtimeConfig:
         check_real('window_periods', self.window_periods, lo=1.0, hi=1e5)
         check_real('max_catch_up', self.max_catch_up, lo=1e-4, hi=10.0)
         check_real('torque_limit', self.torque_limit, lo=0.0, hi=1e7, lo_open=True)
-        check_real('speed_min', self.speed_min, lo=0.0, hi=1e5, lo_open=True)
+        check_real('speed_min', self.speed_min, lo=0.0, hi=1e5)
         check_real('speed_max', self.speed_max, lo=self.speed_min, hi=1e5)
         for key in ('torque_slew', 'speed_slew'):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and v > 0 and not math.isnan(v)):
                 raise ParameterError(key, v, 'a number > 0 (inf for no limit)')
         check_real('runaway_limit', self.runaway_limit, lo=10.0, hi=1e9)
+        check_real('standstill_speed', self.standstill_speed, lo=0.0, hi=100.0)
 
     @property
     def dt(self) -> float:

@@ -79,8 +79,11 @@ class RunEvent:
     ----------
     sample_index : int
         The sample after which it took effect (for a skip: the last sample before the gap).
-    kind : {'torque', 'speed', 'reset', 'skip', 'origin', 'fault', 'gear', 'config'}
-        ``torque`` / ``speed``: an accepted command (``value`` in N*m or rad/s); ``reset``: back
+    kind : {'torque', 'speed', 'speed_ramp', 'reset', 'skip', 'origin', 'fault', 'gear', \
+'config'}
+        ``torque`` / ``speed``: an accepted command or a measured torque (``value`` in N*m or
+        rad/s); ``speed_ramp``: a measured speed, reached by a linear ramp of ``samples``
+        samples (``value`` in rad/s); ``reset``: back
         to equilibrium on request; ``skip``: the grid jumped ``samples`` ahead without
         integrating (the caller lagged); ``origin``: the clock jumped, the grid was re-anchored;
         ``fault``: back to equilibrium after a non-finite or runaway state (``reason``);
@@ -91,7 +94,7 @@ class RunEvent:
     value : float
         The command's value (``torque`` and ``speed`` only).
     samples : int
-        Samples skipped (``skip`` only).
+        Samples skipped (``skip``), or the length of a ``speed_ramp``.
     reason : str
         Why (``fault`` only).
     settings : dict

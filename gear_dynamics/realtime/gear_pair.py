@@ -13,7 +13,9 @@ commands were applied: replaying the same history reproduces every output bit fo
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable
+from dataclasses import dataclass
 import math
 from typing import Any
 
@@ -26,15 +28,39 @@ from gear_dynamics.model.params import (
     check_real,
     DEFAULT_TORQUE,
     DimensionlessParams,
+    ParameterError,
     PhysicalParams,
 )
 from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.realtime.commands import CommandShaper, Segment
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import Batch, Health, RunEvent
+from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
+from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
+from gear_dynamics.study.orders import order_cuts, TWO_PI
 
 DEFAULT_CONFIG = RealtimeConfig()
+DEFAULT_INPUTS = InputConfig()
+
+
+@dataclass(frozen=True)
+class OrderAmplitudes:
+    """The window's mesh orders of the DTE: order k is ``amplitude[k-1] cos(k phi + phase[k-1])``.
+
+    Attributes
+    ----------
+    amplitude : numpy.ndarray
+        a_k, m (NaN above a quarter of the sampling rate).
+    phase : numpy.ndarray
+        theta_k against the mesh phase phi, rad.
+    mesh_hz : float
+        Mesh frequency over the window, Hz (order k is at k times it).
+    """
+
+    amplitude: np.ndarray
+    phase: np.ndarray
+    mesh_hz: float
 
 
 class VirtualGearPair:
@@ -52,13 +78,23 @@ class VirtualGearPair:
         Rates, limits and slew limits.
     t0 : float
         Time of step 0, s (on the caller's clock).
+    inputs : InputConfig
+        How measured speeds and torques are applied (:meth:`measure_speed`,
+        :meth:`measure_torque`).
     """
 
     def __init__(self, phys: PhysicalParams, pinion_speed: float, *,
                  torque: float = DEFAULT_TORQUE, config: RealtimeConfig = DEFAULT_CONFIG,
-                 t0: float = 0.0) -> None:
+                 t0: float = 0.0, inputs: InputConfig = DEFAULT_INPUTS) -> None:
         self.config = config
+        self.inputs = inputs
         self.health = Health()
+        self.speed_input = MeasuredInput()
+        self.torque_input = MeasuredInput()
+        self._speed_filter = SpeedFilter(inputs.speed_time_constant)
+        self._speed_points: deque[tuple[int, float]] = deque()    # (end sample, rad/s)
+        self._torque_points: deque[tuple[int, float]] = deque()   # (sample, N*m)
+        self._following_speed = False     # a measured speed has been applied
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
         self.events: list[RunEvent] = []
@@ -128,9 +164,18 @@ class VirtualGearPair:
         return check_real('torque_command', torque, lo=-self.config.torque_limit,
                            hi=self.config.torque_limit)
 
-    def _check_speed(self, speed: float) -> float:
-        return check_real('speed_command', speed, lo=self.config.speed_min,
-                           hi=self.config.speed_max)
+    def _check_speed(self, speed: float, key: str = 'speed_command',
+                     measured: bool = False) -> float:
+        cfg = self.config
+        speed = check_real(key, speed)
+        if measured and -cfg.standstill_speed <= speed < 0.0:
+            speed = 0.0                       # encoder noise about standstill
+        if speed < 0.0:
+            raise ParameterError(key, speed, 'a speed >= 0 rad/s: reverse rotation is not '
+                                 'modelled (the mesh phase and the flank profiles run forward; '
+                                 'a negative torque loads the coast flank)')
+        speed = check_real(key, speed, lo=cfg.speed_min, hi=cfg.speed_max)
+        return 0.0 if speed < cfg.standstill_speed else speed
 
     def command_torque(self, torque: float) -> None:
         """Set the mean pinion torque, N*m (negative loads the coast flank).
@@ -151,6 +196,87 @@ class VirtualGearPair:
         """
         self.commands.speed_target = self._check_speed(speed)
         self._log('speed', value=self.commands.speed_target)
+
+    # ---------------------------------------------------------------- measured inputs
+
+    def set_inputs(self, inputs: InputConfig) -> None:
+        """Change how measured inputs are applied (delay, staleness, filter) on the fly."""
+        if inputs.speed_time_constant != self.inputs.speed_time_constant:
+            self._speed_filter.time_constant = inputs.speed_time_constant
+        self.inputs = inputs
+
+    def _sample_at_ns(self, t_ns: int) -> int:
+        """The first sample at or after ``t_ns`` (integer ns on the caller's clock)."""
+        return -((self._t0_ns - int(t_ns)) * int(self.config.sample_rate) // 1_000_000_000) \
+            if float(self.config.sample_rate).is_integer() else \
+            int(math.ceil((t_ns - self._t0_ns) * 1e-9 * self.config.sample_rate - 1e-6))
+
+    def measure_speed(self, stamp_ns: int, speed: float) -> None:
+        """Follow a measured pinion speed (rad/s) taken at ``stamp_ns`` (caller's clock).
+
+        The speed goes through the filter of :mod:`gear_dynamics.realtime.inputs` and is
+        reached by a linear ramp at the sample of ``stamp_ns + delay``; each ramp is logged as
+        a ``speed_ramp`` :class:`RunEvent` when it starts. Raises ParameterError for a reverse
+        speed or one beyond ``speed_max`` (nothing changes); an out-of-order stamp is dropped
+        and counted.
+        """
+        speed = self._check_speed(speed, 'speed_measured', measured=True)
+        if not self.speed_input.accept(stamp_ns):
+            return
+        goal = self._speed_filter.update(int(stamp_ns), speed)
+        goal = 0.0 if goal < self.config.standstill_speed else goal
+        end = self._sample_at_ns(int(stamp_ns) + int(round(self.inputs.delay * 1e9)))
+        self._speed_points.append((end, goal))
+
+    def measure_torque(self, stamp_ns: int, torque: float) -> None:
+        """Apply a measured pinion torque (N*m) taken at ``stamp_ns`` at its sample + delay.
+
+        Applied as a torque command at that sample (through the slew limit; a ``torque``
+        :class:`RunEvent`). Raises ParameterError beyond the torque limit; an out-of-order
+        stamp is dropped and counted.
+        """
+        torque = check_real('torque_measured', torque, lo=-self.config.torque_limit,
+                            hi=self.config.torque_limit)
+        if self.torque_input.accept(stamp_ns):
+            at = self._sample_at_ns(int(stamp_ns) + int(round(self.inputs.delay * 1e9)))
+            self._torque_points.append((at, torque))
+
+    def check_inputs(self, now_ns: int) -> list[str]:
+        """The measured inputs that have just gone stale at ``now_ns`` ('speed', 'torque')."""
+        return [name for name, m in (('speed', self.speed_input), ('torque', self.torque_input))
+                if m.check_stale(now_ns, self.inputs)]
+
+    def _due_measurements(self) -> int:
+        """Apply the measurements due at this sample; returns the next one's sample (or -1)."""
+        cur = self.sample_index
+        while self._torque_points and self._torque_points[0][0] <= cur:
+            at, torque = self._torque_points.popleft()
+            self.torque_input.late += at < cur
+            self.command_torque(torque)
+        while self._speed_points and self.commands.ramp is None:
+            end, goal = self._speed_points[0]
+            if self._following_speed and end > cur:
+                # Ramps chain: each starts where the last landed, if it arrived by then.
+                self._log('speed_ramp', value=goal, samples=end - cur)
+                self._begin_ramp(goal, end)
+            elif end > cur:
+                break                     # the first measurement: a step at its own sample
+            else:
+                self.speed_input.late += end < cur
+                self.commands.speed_target = goal
+                self._log('speed', value=goal)
+            self._speed_points.popleft()
+            self._following_speed = True
+        due = [p[0][0] for p in (self._torque_points, self._speed_points) if p]
+        return min(due) if due else -1
+
+    def _begin_ramp(self, speed: float, end: int) -> None:
+        """Ramp omega_h linearly from now to ``speed`` (rad/s), landing on sample ``end``."""
+        goal = self.scaling.omega_h(speed)
+        n_end = end * self.config.substeps
+        alpha = (goal - float(self.state.clock[K.C_OMEGA])) / ((n_end - self._n) * self._h)
+        self.commands.speed_target = speed
+        self.commands.ramp = (alpha, n_end, goal)
 
     def _apply_torque(self, torque: float) -> None:
         self.commands.torque = torque
@@ -321,7 +447,9 @@ class VirtualGearPair:
         k = 0
         was_reset = False
         while n_todo > 0:
-            segment = self._start_segment(n_todo)
+            due = self._due_measurements()
+            cap = n_todo if due < 0 else min(n_todo, due * sub - self._n)
+            segment = self._start_segment(cap)
             seg = segment.steps
             first = self._n // sub + 1
             rows = self.engine.advance(self.state, self._h, seg, stride=sub, alpha=segment.alpha,
@@ -345,7 +473,7 @@ class VirtualGearPair:
             was_reset = True
             self._fault(reason)
         out = out[:k]
-        self._window.push(out[:, K.T_MIN], out[:, K.T_MAX])
+        self._push_window(out, idx[:k])
         return self._batch(out, idx[:k], t, n_steps=k * sub, reset=was_reset)
 
     def replay(self, events: Iterable[RunEvent], to_index: int) -> Batch:
@@ -373,6 +501,8 @@ class VirtualGearPair:
                 self.command_torque(ev.value)
             elif ev.kind == 'speed':
                 self.command_speed(ev.value)
+            elif ev.kind == 'speed_ramp':
+                self._begin_ramp(ev.value, ev.sample_index + ev.samples)
             elif ev.kind == 'reset':
                 self.reset()
             elif ev.kind in ('skip', 'origin'):
@@ -447,13 +577,48 @@ class VirtualGearPair:
         """Moment of the mesh force about the pinion axis, F_z rm1, N*m (balances the torque)."""
         return -self.directions[2] * mesh_force * self.scaling.rm1
 
+    def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
+        win = np.empty((rows.shape[0], len(WINDOW_COLUMNS)))
+        win[:, 0] = rows[:, K.T_MIN]
+        win[:, 1] = rows[:, K.T_MAX]
+        win[:, 2] = index / self.config.sample_rate
+        win[:, 3] = rows[:, K.T_LAMBDA]
+        win[:, 4] = rows[:, K.T_LAMBDA_DOT]
+        win[:, 5] = rows[:, K.T_PHASE]
+        self._window.push(win)
+
     def window_summary(self) -> tuple[Regime, float]:
         """Impact regime and A (peak-to-peak DTE, m) over the last ``window_periods`` periods."""
-        w = self._window
-        n = min(w.count, self._window_samples(self.pinion_speed))
-        if n == 0:
+        rows = self._window.last(self._window_samples(self.pinion_speed))
+        if rows.shape[0] == 0:
             return Regime.NONE, 0.0
-        idx = (w.pos - 1 - np.arange(n)) % w.size
-        lo, hi = float(w.lo[idx].min()), float(w.hi[idx].max())
+        lo, hi = float(rows[:, 0].min()), float(rows[:, 1].max())
         regime = classify_regime(lo, hi, self.params.b, self.commands.torque)
         return regime, (hi - lo) * self.scaling.length
+
+    def order_amplitudes(self, orders: int = 5) -> OrderAmplitudes | None:
+        """The DTE's mesh orders 1..``orders`` over the window's whole mesh periods.
+
+        Order tracking of :func:`gear_dynamics.study.orders.order_cuts` on the window: the DTE
+        resampled to the mesh phase, one angle-domain FFT bin per order, so a speed change
+        inside the window does not smear it. NaN for an order above a quarter of the sampling
+        rate; None while the window holds less than one whole mesh period (standstill).
+        """
+        if self.pinion_speed == 0.0:
+            return None
+        rows = self._window.last(self._window_samples(self.pinion_speed))
+        if rows.shape[0] < 4:
+            return None
+        phase = rows[:, 5]
+        periods = int(np.floor((phase[-1] - np.ceil(phase[0] / TWO_PI) * TWO_PI) / TWO_PI))
+        if periods < 1:
+            return None
+        b = self.scaling.length
+        cut = order_cuts(rows[:, 2], rows[:, 3] * b, rows[:, 4] * b * self.scaling.omega_n,
+                         phase, self.scaling.z1, orders=orders, window_periods=periods)
+        if not cut['t_s']:
+            return None
+        ks = range(1, orders + 1)
+        return OrderAmplitudes(np.array([cut['orders'][k][-1] for k in ks]),
+                               np.array([cut['phases'][k][-1] for k in ks]),
+                               cut['mesh_hz'][-1])

@@ -1,4 +1,4 @@
-"""The sliding window of lambda's extremes behind the impact state and A."""
+"""The sliding window of the last mesh periods: impact state, A and the live order amplitudes."""
 
 from __future__ import annotations
 
@@ -6,13 +6,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Columns of a window row: lambda's refined minimum and maximum over the sample's steps, the
+#: sample time (s since t0), lambda, d(lambda)/dtau and the mesh phase (rad), all dimensionless
+#: except the time.
+COLUMNS = ('lo', 'hi', 't', 'lam', 'lam_rate', 'phase')
+
 
 @dataclass
 class ImpactWindow:
-    """Sliding extremes of lambda: ring buffers of per-sample minima and maxima.
+    """Ring buffer of the last ``size`` samples (rows of :data:`COLUMNS`).
 
     The per-sample extremes come refined between grid points from the kernel; the window's
-    overall extremes give the impact state and A of the last ``size`` samples.
+    overall extremes give the impact state and A, its signal the order amplitudes.
 
     Attributes
     ----------
@@ -21,32 +26,39 @@ class ImpactWindow:
     """
 
     size: int
-    lo: np.ndarray = field(init=False)
-    hi: np.ndarray = field(init=False)
+    rows: np.ndarray = field(init=False)
     count: int = 0
     pos: int = 0
 
     def __post_init__(self) -> None:
-        self.lo = np.full(self.size, np.inf)
-        self.hi = np.full(self.size, -np.inf)
+        self.rows = np.empty((self.size, len(COLUMNS)))
 
-    def push(self, lo: np.ndarray, hi: np.ndarray) -> None:
-        """Add per-sample minima and maxima of lambda (m), dropping the oldest."""
-        n = lo.size
+    def push(self, rows: np.ndarray) -> None:
+        """Add samples (an array of shape (n, len(COLUMNS))), dropping the oldest."""
+        n = rows.shape[0]
         if n >= self.size:
-            self.lo[:] = lo[-self.size:]
-            self.hi[:] = hi[-self.size:]
+            self.rows[:] = rows[-self.size:]
             self.pos = 0
         else:
-            idx = (self.pos + np.arange(n)) % self.size
-            self.lo[idx] = lo
-            self.hi[idx] = hi
-            self.pos = (self.pos + n) % self.size
+            end = self.pos + n
+            if end <= self.size:
+                self.rows[self.pos:end] = rows
+            else:
+                split = self.size - self.pos
+                self.rows[self.pos:] = rows[:split]
+                self.rows[:n - split] = rows[split:]
+            self.pos = end % self.size
         self.count = min(self.size, self.count + n)
+
+    def last(self, n: int) -> np.ndarray:
+        """The newest ``n`` samples (at most ``count``), oldest first."""
+        n = min(n, self.count)
+        start = (self.pos - n) % self.size
+        if start + n <= self.size:
+            return self.rows[start:start + n]
+        return np.concatenate((self.rows[start:], self.rows[:self.pos]))
 
     def clear(self) -> None:
         """Forget every sample (after a reset)."""
-        self.lo.fill(np.inf)
-        self.hi.fill(-np.inf)
         self.count = 0
         self.pos = 0

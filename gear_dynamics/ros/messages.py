@@ -36,6 +36,34 @@ def seconds(t: Time) -> float:
     return t.sec + 1e-9 * t.nanosec
 
 
+def nanoseconds(t: Time) -> int:
+    """Integer nanoseconds from a builtin_interfaces/Time."""
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+#: Names of the ``order_amplitudes`` entries: mesh orders 1-5, then A.
+ORDER_NAMES = ('order_1', 'order_2', 'order_3', 'order_4', 'order_5', 'A')
+
+
+def order_amplitudes(t_ns: int, amplitude: np.ndarray, phase: np.ndarray, mesh_hz: float,
+                     a_peak_to_peak: float) -> JointState:
+    """The window's DTE orders as named entries of a ``sensor_msgs/JointState``.
+
+    ``name`` is :data:`ORDER_NAMES`. For ``order_k``: ``position`` its amplitude a_k, m (NaN
+    above a quarter of the sampling rate), ``velocity`` its frequency k f_mesh, Hz, ``effort``
+    its phase theta_k against the mesh phase, rad (``a_k cos(k phi + theta_k)``). For ``A``:
+    the window's peak-to-peak DTE, m, the mesh frequency f_mesh, Hz, and 0.
+    """
+    n = len(amplitude)
+    msg = JointState()
+    msg.header = Header(stamp=stamp(t_ns), frame_id=FRAME_ID)
+    msg.name = list(ORDER_NAMES[:n]) + ['A']
+    msg.position = [float(v) for v in amplitude] + [float(a_peak_to_peak)]
+    msg.velocity = [float(k * mesh_hz) for k in range(1, n + 1)] + [float(mesh_hz)]
+    msg.effort = [float(v) for v in phase] + [0.0]
+    return msg
+
+
 def samples_cloud(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
                   force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
     """Pack a batch of full-rate samples (SI; times in ns) into a PointCloud2."""

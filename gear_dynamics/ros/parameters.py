@@ -27,9 +27,11 @@ from gear_dynamics.model.params import (
     PRESETS,
 )
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY
+from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
+_DEFAULT_IN = InputConfig()
 
 # name: (default, description, unit, (lo, hi) or None, read_only)
 NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] = {
@@ -45,11 +47,16 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
     'rates.publish_rate': (100.0, 'timer rate: scalar topics and sample batches', 'Hz',
                            (1.0, 2000.0), True),
     'rates.diagnostics_rate': (1.0, 'diagnostics publish rate', 'Hz', (0.1, 100.0), True),
+    'rates.orders_rate': (10.0, 'order_amplitudes publish rate (DTE orders 1-5 and A over the '
+                          'impact window)', 'Hz', (0.1, 100.0), True),
     'limits.torque_max': (_DEFAULT_RT.torque_limit, 'largest accepted |torque command| (> 0)',
                           'N*m',
                           (0.0, 1e7), False),
-    'limits.speed_min': (_DEFAULT_RT.speed_min, 'smallest accepted speed command (> 0)', 'rad/s',
-                         (0.0, 1e5), False),
+    'limits.speed_min': (_DEFAULT_RT.speed_min, 'smallest accepted speed command (0: down to '
+                         'standstill)', 'rad/s', (0.0, 1e5), False),
+    'limits.standstill_speed': (_DEFAULT_RT.standstill_speed, 'speeds below this are '
+                                'standstill: applied as 0, the mesh phase holds', 'rad/s',
+                                (0.0, 100.0), False),
     'limits.speed_max': (_DEFAULT_RT.speed_max, 'largest accepted speed command', 'rad/s',
                          (0.0, 1e5), False),
     'limits.torque_slew': (0.0, 'torque slew-rate limit (0: none, commands are steps)', 'N*m/s',
@@ -60,6 +67,22 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                             's', (1e-4, 10.0), False),
     'limits.max_lag': (1.0, 'lag behind the clock beyond which the simulation skips ahead', 's',
                        (0.01, 60.0), False),
+    'inputs.speed_source': ('command', "what drives the speed: 'command' (speed_command, "
+                            "std_msgs/Float64) or 'joint_state' (speed_measured, "
+                            'sensor_msgs/JointState, velocity of inputs.speed_joint)', '', None,
+                            True),
+    'inputs.speed_joint': ('pinion', 'joint of speed_measured whose velocity is the pinion '
+                           'speed', '', None, False),
+    'inputs.torque_source': ('command', "what drives the torque: 'command' (torque_command, "
+                             "std_msgs/Float64) or 'wrench' (torque_measured, "
+                             'geometry_msgs/WrenchStamped, torque.x)', '', None, True),
+    'inputs.delay': (_DEFAULT_IN.delay, 'transport delay: a measured input acts at its stamp '
+                     'plus this', 's', (0.0, 10.0), False),
+    'inputs.stale_after': (_DEFAULT_IN.stale_after, 'a measured input older than this is stale: '
+                           'the last value holds, /diagnostics warns', 's', (1e-3, 3600.0), False),
+    'inputs.speed_time_constant': (_DEFAULT_IN.speed_time_constant, 'time constant of the '
+                                   'first-order filter of the measured speed (0: none)', 's',
+                                   (0.0, 100.0), False),
     'impact_window_periods': (_DEFAULT_RT.window_periods, 'mesh periods in the sliding window '
                               'of impact_state and A', '1', (1.0, 1e5), True),
     'publish.reduction': ('mean', "dte and mesh_force per tick: 'mean' of its full-rate samples "
@@ -172,8 +195,13 @@ CONFIG_PARAMS = {
     'window_periods': 'impact_window_periods', 'max_catch_up': 'limits.max_catch_up',
     'torque_limit': 'limits.torque_max', 'speed_min': 'limits.speed_min',
     'speed_max': 'limits.speed_max', 'torque_slew': 'limits.torque_slew',
-    'speed_slew': 'limits.speed_slew',
+    'speed_slew': 'limits.speed_slew', 'standstill_speed': 'limits.standstill_speed',
 }
+#: InputConfig field -> its ROS parameter.
+INPUT_PARAMS = {'delay': 'inputs.delay', 'stale_after': 'inputs.stale_after',
+                'speed_time_constant': 'inputs.speed_time_constant'}
+#: Measured-input sources: ROS parameter -> the values it takes.
+SOURCES = {'inputs.speed_source': SPEED_SOURCES, 'inputs.torque_source': TORQUE_SOURCES}
 _SLEWS = ('torque_slew', 'speed_slew')
 
 
@@ -185,12 +213,20 @@ def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
     return RealtimeConfig(**kw)
 
 
+def inputs_from(values: Mapping[str, Any]) -> InputConfig:
+    """How measured inputs are applied (raises ParameterError naming the core key)."""
+    for name, allowed in SOURCES.items():
+        if values[name] not in allowed:
+            raise ParameterError(name, values[name], 'one of ' + ', '.join(allowed))
+    return InputConfig(**{key: values[name] for key, name in INPUT_PARAMS.items()})
+
+
 # ---------------------------------------------------------------- names across the boundary
 
 #: Core keys -> ROS parameter names: the config's, and the inputs of VirtualGearPair. Gear-set
 #: keys map to ``gear.<key>``. The one table that lets every refusal name what the user set.
 CORE_TO_ROS = {
-    **CONFIG_PARAMS, 'torque_command': 'operating_point.torque',
+    **CONFIG_PARAMS, **INPUT_PARAMS, 'torque_command': 'operating_point.torque',
     'speed_command': 'operating_point.speed', 'torque': 'operating_point.torque',
 }
 

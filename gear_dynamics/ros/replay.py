@@ -127,7 +127,7 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
                         publisher(summary.schemas[channel.schema_id].name, channel.topic)
         time.sleep(delay)
         first_log = last_log = None
-        first_wall = time.monotonic()
+        first_wall = last_wall = time.monotonic()
         while True:
             start_log = start_wall = None
             clock_ns = -1
@@ -152,6 +152,7 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
                                 msg.clock.sec, msg.clock.nanosec = divmod(clock_ns, 10**9)
                                 clock_pub.publish(msg)
                             publisher(schema.name, channel.topic).publish(message.data)
+                            last_wall = time.monotonic()
                             stats.sent += 1
                             last_log = message.log_time
                             if progress is not None:
@@ -164,5 +165,6 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    stats.wall_s = time.monotonic() - first_wall if first_log is not None else 0.0
+    # Up to the last message sent: reading the rest of a file after it is no part of the rate.
+    stats.wall_s = last_wall - first_wall if first_log is not None else 0.0
     return stats

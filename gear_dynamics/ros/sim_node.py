@@ -20,7 +20,13 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    qos_profile_sensor_data,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState, PointCloud2
@@ -41,6 +47,7 @@ from gear_dynamics.ros.parameters import (
     declarations,
     declared_type,
     GEAR_PREFIX,
+    inputs_from,
     ParameterTypeError,
     params_file_warnings,
     physical_from,
@@ -69,6 +76,12 @@ SAMPLES_QOS = reliable(100)
 # Events (inputs, skips, clock jumps, resets): deep, none may be lost.
 EVENTS_QOS = reliable(1000)
 COMMAND_QOS = reliable(10)
+# Measured inputs: best effort (the sensor data profile), which matches a rig's sensor publishers
+# whether they are best effort or reliable.
+MEASURED_QOS = qos_profile_sensor_data
+#: The input that each source parameter selects, and the topic of the other one.
+MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
+            'torque': ('inputs.torque_source', 'wrench', 'torque_measured')}
 
 
 @dataclass
@@ -146,8 +159,13 @@ class SimNode(Node):
         self._per_sample = bool(values['full_rate.per_sample_topic'])
         self._reduction = values['publish.reduction']
         cfg = config_from(values)
-        self.sim = VirtualGearPair(physical_from(values), speed, torque=torque, config=cfg)
-        self.rejected = {'torque_command': 0, 'speed_command': 0, 'parameters': 0}
+        self.sources = {kind: values[param] for kind, (param, _, _) in MEASURED.items()}
+        self.sim = VirtualGearPair(physical_from(values), speed, torque=torque, config=cfg,
+                                   inputs=inputs_from(values))
+        self._speed_joint = values['inputs.speed_joint']
+        self._at_standstill = False
+        self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
+                         'torque_measured': 0, 'parameters': 0}
         # Everything the run received or did, with its sample: VirtualGearPair.replay of it
         # reproduces the run exactly (also published on ~/events and recorded).
         self.event_log: list[RunEvent] = []
@@ -170,12 +188,18 @@ class SimNode(Node):
                          if self._per_sample else None)
         self.pub_events = publisher(String, 'events', EVENTS_QOS)
         self.pub_diag = publisher(DiagnosticArray, 'diagnostics', OUTPUT_QOS)
+        self.pub_orders = publisher(JointState, 'order_amplitudes', OUTPUT_QOS)
         self._command_topics = {}
         for kind in ('torque', 'speed'):
             sub = self.create_subscription(Float64, TOPIC_NAMES[f'{kind}_command'],
                                            lambda msg, k=kind: self._on_command(k, msg),
                                            COMMAND_QOS)
             self._command_topics[kind] = sub
+        self._measured_topics = {
+            'speed': self.create_subscription(JointState, TOPIC_NAMES['speed_measured'],
+                                              self._on_speed_measured, MEASURED_QOS),
+            'torque': self.create_subscription(WrenchStamped, TOPIC_NAMES['torque_measured'],
+                                               self._on_torque_measured, MEASURED_QOS)}
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -190,11 +214,13 @@ class SimNode(Node):
             + f' in {load.seconds:.2f} s')
         self.create_timer(self._period, self._tick)
         self.create_timer(1.0 / values['rates.diagnostics_rate'], self._publish_diagnostics)
+        self.create_timer(1.0 / values['rates.orders_rate'], self._publish_orders)
         self.get_logger().info(
             f'gear_dynamics {__version__}: {cfg.sample_rate:g} Hz samples, {cfg.substeps} '
             f'steps each, publishing at {1 / self._period:g} Hz ({self._reduction} per tick); '
             f'omega_n = {self.sim.scaling.omega_n:.1f} rad/s, pinion {speed:g} rad/s, '
-            f'{torque:g} N*m')
+            f'{torque:g} N*m; speed from {self._source_topic("speed")}, torque from '
+            f'{self._source_topic("torque")}')
 
     # ---------------------------------------------------------------- parameters
 
@@ -245,6 +271,7 @@ class SimNode(Node):
             if values['record.compression'] not in COMPRESSIONS:
                 raise ParameterError('record.compression', values['record.compression'],
                                      'one of ' + ', '.join(COMPRESSIONS))
+            inputs_from(values)
             if values['publish.reduction'] not in REDUCTIONS:
                 raise ParameterError('publish.reduction', values['publish.reduction'],
                                      'one of ' + ', '.join(REDUCTIONS))
@@ -255,7 +282,12 @@ class SimNode(Node):
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         values = self._values()
         values.update({p.name: p.value for p in params})
-        reason = self._refusal(values, [p.name for p in params])
+        names = [p.name for p in params]
+        reason = self._refusal(values, names)
+        for kind in MEASURED if hasattr(self, 'sim') else ():    # after the start only
+            name = f'operating_point.{kind}'
+            if not reason and name in names and self.sources[kind] != 'command':
+                reason = self._two_sources(kind, name)
         return SetParametersResult(successful=not reason, reason=reason)
 
     def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
@@ -292,6 +324,8 @@ class SimNode(Node):
         self._max_lag = values['limits.max_lag']
         self._reduction = values['publish.reduction']
         self.sim.set_config(config_from(values))
+        self.sim.set_inputs(inputs_from(values))
+        self._speed_joint = values['inputs.speed_joint']
         if any(n.startswith(GEAR_PREFIX) for n in names):
             self.sim.set_physical(physical_from(values))
         if 'operating_point.torque' in names:
@@ -318,7 +352,21 @@ class SimNode(Node):
         (self.sim.command_torque if kind == 'torque' else self.sim.command_speed)(value)
         self._flush_events()
 
+    def _source_topic(self, kind: str) -> str:
+        """The topic that drives ``kind`` ('speed' or 'torque'), resolved."""
+        key = MEASURED[kind][2] if self.sources[kind] != 'command' else f'{kind}_command'
+        return self.resolve_topic_name(TOPIC_NAMES[key])
+
+    def _two_sources(self, kind: str, what: str) -> str:
+        """Why an input from ``what`` is refused: the other source drives ``kind``."""
+        param = MEASURED[kind][0]
+        return (f'{what} refused: the {kind} follows {self._source_topic(kind)} '
+                f"({param} = '{self.sources[kind]}'); one source at a time")
+
     def _on_command(self, kind: str, msg: Float64) -> None:
+        if self.sources[kind] != 'command':
+            self._reject(f'{kind}_command', msg.data, self._two_sources(kind, f'{kind}_command'))
+            return
         try:
             self._accept(kind, msg.data)
         except ParameterError as e:
@@ -328,6 +376,49 @@ class SimNode(Node):
                 self.recorder.write(f'{kind}_command', msg,
                                     self.sim.sample_ns(self.sim.sample_index),
                                     self.get_clock().now().nanoseconds)
+
+    def _measured(self, kind: str, msg: JointState | WrenchStamped) -> float | None:
+        """The value of a measured input message, or None (rejected, with the reason)."""
+        key = MEASURED[kind][2]
+        if self.sources[kind] != MEASURED[kind][1]:
+            self._reject(key, type(msg).__name__, self._two_sources(kind, key))
+            return None
+        if kind == 'torque':
+            return msg.wrench.torque.x
+        if self._speed_joint not in msg.name:
+            self._reject(key, list(msg.name), f"a JointState naming '{self._speed_joint}' "
+                         '(inputs.speed_joint)')
+            return None
+        i = list(msg.name).index(self._speed_joint)
+        if i >= len(msg.velocity):
+            self._reject(key, list(msg.velocity), f"a velocity for '{self._speed_joint}'")
+            return None
+        return msg.velocity[i]
+
+    def _on_measured(self, kind: str, msg: JointState | WrenchStamped) -> None:
+        value = self._measured(kind, msg)
+        if value is None:
+            return
+        stamp_ns = M.nanoseconds(msg.header.stamp)
+        key = MEASURED[kind][2]
+        if stamp_ns == 0:
+            self._reject(key, value, 'a stamped measurement (header.stamp is 0)')
+            return
+        try:
+            (self.sim.measure_speed if kind == 'speed' else self.sim.measure_torque)(
+                stamp_ns, value)
+        except ParameterError as e:
+            self._reject(key, value, e.allowed)
+            return
+        if self.recorder is not None:
+            self.recorder.write(key, msg, stamp_ns + int(round(self.sim.inputs.delay * 1e9)),
+                                self.get_clock().now().nanoseconds)
+
+    def _on_speed_measured(self, msg: JointState) -> None:
+        self._on_measured('speed', msg)
+
+    def _on_torque_measured(self, msg: WrenchStamped) -> None:
+        self._on_measured('torque', msg)
 
     def _flush_events(self) -> None:
         """Publish (and record) the core's new events: commands, resets, skips, clock jumps."""
@@ -378,8 +469,11 @@ class SimNode(Node):
                 'mesh_force': self.pub_force, 'impact_state': self.pub_impact,
                 'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
                 'events': self.pub_events, 'diagnostics': self.pub_diag,
+                'order_amplitudes': self.pub_orders,
                 'torque_command': self._command_topics['torque'],
-                'speed_command': self._command_topics['speed']}
+                'speed_command': self._command_topics['speed'],
+                'speed_measured': self._measured_topics['speed'],
+                'torque_measured': self._measured_topics['torque']}
 
     def _on_set_recording(self, request: SetBool.Request,
                           response: SetBool.Response) -> SetBool.Response:
@@ -435,10 +529,23 @@ class SimNode(Node):
         if now - self.sim.time > self._max_lag:
             st.skips += 1
             self.sim.skip_to(now)
+        for kind in self.sim.check_inputs(now_ns):
+            self.get_logger().warning(f'{kind} input stale: no measurement on '
+                                      f'{self._source_topic(kind)} for over '
+                                      f'{self.sim.inputs.stale_after:g} s; holding the last '
+                                      'value')
         sim_before = self.sim.time
         batch = self.sim.advance_to(now)
         self._flush_events()
         self._publish(batch)
+        standstill = self.sim.pinion_speed == 0.0
+        if standstill != self._at_standstill:
+            self._at_standstill = standstill
+            self.get_logger().info(
+                f'standstill (below limits.standstill_speed = '
+                f'{self.sim.config.standstill_speed:g} rad/s): the mesh phase holds and the '
+                'model settles to the static equilibrium of the load' if standstill else
+                f'rotating again at {self.sim.pinion_speed:g} rad/s')
         st.ticks += 1
         st.interval_ticks += 1
         st.interval_sim += self.sim.time - sim_before
@@ -511,6 +618,11 @@ class SimNode(Node):
             level, msg = 'WARN', f'{st.interval_missed} missed deadlines'
         elif st.interval_rejected:
             level, msg = 'WARN', f'{st.interval_rejected} rejected inputs'
+        stale = [k for k in MEASURED if self.sources[k] != 'command' and self._input_stale(k)]
+        if stale and level == 'OK':
+            level, msg = 'WARN', ' and '.join(stale) + ' input stale: holding the last value'
+        elif level == 'OK' and self.sim.pinion_speed == 0.0:
+            msg = 'standstill: mesh phase held, static equilibrium'
         values = {
             'real_time_factor': st.interval_sim / span,
             'tick_compute_mean_ms': 1e3 * st.compute_sum / max(st.ticks, 1),
@@ -533,13 +645,47 @@ class SimNode(Node):
             'pinion_speed_rad_s': self.sim.pinion_speed,
             'torque_nm': self.sim.torque,
             'sample_index': self.sim.sample_index,
+            'standstill': self.sim.pinion_speed == 0.0,
         }
+        for kind in MEASURED:
+            m = self.sim.speed_input if kind == 'speed' else self.sim.torque_input
+            values[f'{kind}_source'] = self._source_topic(kind)
+            if self.sources[kind] != 'command':
+                values.update({f'{kind}_input_received': m.received,
+                               f'{kind}_input_late': m.late,
+                               f'{kind}_input_out_of_order': m.out_of_order,
+                               f'{kind}_input_stale': self._input_stale(kind),
+                               f'{kind}_input_stale_episodes': m.stale_episodes})
+        values['rejected_measured_inputs'] = (self.rejected['speed_measured']
+                                              + self.rejected['torque_measured'])
         if self.recorder is not None:
             values.update(self.recorder.status())
         else:
             values['recording'] = 'off'
             values['recording_error'] = rec_error or 'none'
         return M.status(f'{self.get_name()}: gear model', level, msg, values)
+
+    def _input_stale(self, kind: str) -> bool:
+        """Stale, or no measurement yet after ``stale_after`` of running."""
+        m = self.sim.speed_input if kind == 'speed' else self.sim.torque_input
+        if m.last_stamp_ns is None:
+            return self._started and self.sim.time - self.sim.t0_ns * 1e-9 \
+                > self.sim.inputs.stale_after
+        return m.stale
+
+    def _publish_orders(self) -> None:
+        """The window's DTE orders (amplitude m, frequency Hz, phase rad) and A."""
+        if not self._started or self.sim.sample_index == 0:
+            return
+        orders = self.sim.order_amplitudes()
+        if orders is None:
+            return
+        _, a_pp = self.sim.window_summary()
+        msg = M.order_amplitudes(self.sim.sample_ns(self.sim.sample_index), orders.amplitude,
+                                 orders.phase, orders.mesh_hz, a_pp)
+        self.pub_orders.publish(msg)
+        if self.recorder is not None:
+            self.recorder.write('order_amplitudes', msg, M.nanoseconds(msg.header.stamp))
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()

@@ -96,12 +96,14 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
     -------
     dict
         ``t_s`` (window centre), ``speed_rad_s`` (mean over the window), ``mesh_hz``,
-        ``A`` (peak-to-peak of x over the window) and ``orders``: {k: amplitudes}, NaN where
+        ``A`` (peak-to-peak of x over the window), ``orders``: {k: amplitudes}, NaN where
         order k lies above ``MAX_ORDER_FRACTION`` of the sampling rate (too few samples per
-        cycle to resample it within 1 %).
+        cycle to resample it within 1 %), and ``phases``: {k: theta_k, rad} with order k
+        ``a_k cos(k phi + theta_k)`` in the mesh phase phi (NaN where the amplitude is).
     """
     out: dict[str, Any] = {'t_s': [], 'speed_rad_s': [], 'mesh_hz': [], 'A': [],
-                           'orders': {k: [] for k in range(1, orders + 1)}}
+                           'orders': {k: [] for k in range(1, orders + 1)},
+                           'phases': {k: [] for k in range(1, orders + 1)}}
     t, x, x_rate, phi = _resolvable(t, x, x_rate, phi)
     if t.size < 4:
         return out
@@ -128,8 +130,9 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
         f_max = 1.0 / float(per_period.min())
         for k in range(1, orders + 1):
             aliased = k * max(f_max, mesh_hz) > MAX_ORDER_FRACTION * fs
-            out['orders'][k].append(float('nan') if aliased else
-                                    float(2.0 * np.abs(spectrum[k * window_periods])))
+            bin_k = spectrum[k * window_periods]
+            out['orders'][k].append(float('nan') if aliased else float(2.0 * np.abs(bin_k)))
+            out['phases'][k].append(float('nan') if aliased else float(np.angle(bin_k)))
     return out
 
 
