@@ -10,6 +10,7 @@ import argparse
 from collections.abc import Sequence
 import contextlib
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -26,6 +27,7 @@ from gear_dynamics.model.gear_pair import STATE_NAMES
 from gear_dynamics.model.params import (
     DimensionlessParams,
     ParameterError,
+    PHYSICAL_SPEC,
     preset,
     PRESETS,
     with_overrides,
@@ -229,6 +231,27 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
+    ca = sub.add_parser('calibrate', help='fit gear parameters to a recording, with standard '
+                        'errors; writes a parameter file sim_node runs')
+    ca.add_argument('file', metavar='RECORDING', help='a bag directory or MCAP file')
+    ca.add_argument('--fit', required=True, metavar='KEYS',
+                    help='comma-separated gear.* keys, e.g. gear.khm1,gear.ch,gear.e_r[0]')
+    ca.add_argument('--signal', default='dte', metavar='SIGNAL',
+                    help="the measured transmission error: 'dte' (the node's own, full rate) "
+                    'or TOPIC.FIELD, e.g. /rig/te.data (m)')
+    ca.add_argument('--params-file', metavar='FILE.yaml',
+                    help="starting values (default: the recording's gear set)")
+    ca.add_argument('--out', required=True, metavar='FITTED.yaml',
+                    help='the fitted parameter file')
+    ca.add_argument('--skip', type=float, default=0.05, metavar='S',
+                    help='seconds at the start left out (default 0.05)')
+    ca.add_argument('--workers', type=int, default=None, help='processes (default: all cores)')
+    ca.add_argument('--population', type=int, default=8,
+                    help='global stage: candidates per fitted parameter (default 8)')
+    ca.add_argument('--generations', type=int, default=25,
+                    help='global stage: most generations (default 25)')
+    ca.add_argument('--seed', type=int, default=0)
+    ca.add_argument('--json', action='store_true', help='print the result as JSON')
     co = sub.add_parser('compare', help='order cuts of two recordings side by side (e.g. the '
                         'twin beside the rig against an offline run-up)')
     co.add_argument('file', metavar='A.mcap', help='the reference recording')
@@ -424,6 +447,57 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if regimes:
             print('  regimes per window: ' + ', '.join(
                 f'{r} {regimes.count(r)}' for r in ('none', 'single', 'double')))
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
+    from gear_dynamics.bag import calibrate as cal
+    from gear_dynamics.ros import params_file
+    from gear_dynamics.study.sweep import default_workers
+    keys = cal.fit_keys(args.fit)
+    if not (math.isfinite(args.skip) and args.skip >= 0):
+        raise UsageError(f'--skip {args.skip:g}: seconds, >= 0')
+    for name in ('population', 'generations'):
+        if not 1 <= getattr(args, name) <= 1000:
+            raise UsageError(f'--{name} {getattr(args, name)}: from 1 to 1000')
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise UsageError(f'--workers {workers}: at least 1')
+    _output(args.out)
+    rec = _read(args.file)
+    meas = cal.measurement(rec, args.signal)
+    problem = cal.problem_from(rec, meas, keys, skip=args.skip)
+    if args.params_file:
+        try:
+            start = params_file.gear_set(params_file.load(args.params_file))
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        problem = dataclasses.replace(problem, base=start)
+    quiet = args.json
+    t = time.perf_counter()
+    result = cal.calibrate(problem, population=args.population,
+                           generations=args.generations, workers=workers, seed=args.seed,
+                           progress=None if quiet else lambda line: print(f'  {line}'))
+    wall = time.perf_counter() - t
+    lines = [f'gear_dynamics calibrate: {args.file}, signal {meas.name}, '
+             f'{problem.t_ns.size} samples; rms residual {result.rms_residual:.4g} m of a '
+             f'{result.rms_signal:.4g} m signal']
+    for p in result.parameters:
+        unit = PHYSICAL_SPEC[p.key.removeprefix('gear.').split('[')[0]].unit
+        lines.append(f'{p.key} = {p.value:.8g} +- {p.std_error:.3g} {unit} '
+                     f'({100 * p.rel_std_error:.3g} %), from {p.start:.6g}' if p.identified
+                     else f'{p.key}: NOT DETERMINED by this data')
+    lines += result.warnings
+    params_file.dump(result.phys, args.out, lines)
+    if quiet:
+        print(json.dumps({**result.to_dict(), 'out': args.out, 'seconds': wall}))
+        return 0
+    for line in lines[1:]:
+        print(('  warning: ' if line in result.warnings else '  ') + line)
+    print(f'{args.out}: written ({wall:.1f} s, {result.evaluations} model runs on {workers} '
+          f"worker{'s' if workers > 1 else ''}); run it: sim_node --ros-args --params-file "
+          f'{args.out}')
     return 0
 
 
@@ -720,7 +794,8 @@ def _pair(text: str, option: str) -> tuple[float, float]:
 
 
 COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
-            'analyze': cmd_analyze, 'compare': cmd_compare, 'export': cmd_export,
+            'analyze': cmd_analyze, 'calibrate': cmd_calibrate, 'compare': cmd_compare,
+            'export': cmd_export,
             'resimulate': cmd_resimulate,
             'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map,
             'periodic': cmd_periodic, 'continue': cmd_continue, 'basins': cmd_basins,

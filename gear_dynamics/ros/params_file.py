@@ -67,3 +67,25 @@ def gear_set(values: dict[str, Any]) -> PhysicalParams:
 def operating_torque(values: dict[str, Any]) -> float:
     """``operating_point.torque`` of a parameter file, N*m (default 96.25)."""
     return float(values.get('operating_point.torque', DEFAULT_TORQUE))
+
+
+def dump(phys: PhysicalParams, path: str, comments: list[str] = ()) -> None:
+    """Write a gear set as a parameter file ``sim_node --ros-args --params-file`` runs as it is.
+
+    Every ``gear.*`` parameter of the node under ``/**``, in SI; ``comments`` go on top, one
+    ``#`` line each. :func:`gear_set` reads it back (an empty series as ``[0.0]``, the same
+    gear set).
+    """
+    import yaml
+    gear: dict[str, Any] = {}
+    for key, value in phys.as_dict().items():
+        if value is None:                    # khm_ref: derived, not a node parameter
+            continue
+        if isinstance(value, (list, tuple)):
+            # An empty list carries no type in ROS parameters: 'no harmonics' is [0.0].
+            value = [float(v) for v in value] or [0.0]
+        gear[key] = value
+    text = yaml.safe_dump({'/**': {'ros__parameters': {'gear': gear}}}, sort_keys=False)
+    with open(path, 'w') as f:
+        f.writelines(f'# {line}\n' for line in comments)
+        f.write(text)

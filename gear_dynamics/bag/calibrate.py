@@ -1,0 +1,700 @@
+"""Calibration: fit the twin's gear set to a recording, with honest uncertainty.
+
+The recording fixes the inputs: its events (commands, measured speed ramps, resets) drive the
+model exactly as they drove the run, whatever the gear set, so the mesh phase of every sample is
+known before any fit. A candidate gear set is run through those events
+(:meth:`VirtualGearPair.replay`) and compared with the measured signal in two stages:
+
+1. **Global, on order features** (robust, wide basin): per window of ``WINDOW_PERIODS`` whole
+   mesh periods, the amplitudes of mesh orders 1..``ORDERS`` (angle-domain projections on the
+   known phase) and the peak-to-peak A on a log scale, and the window mean. Differential
+   evolution over ``[p / SPREAD, p * SPREAD]`` of every parameter (the recorded set is one
+   candidate), each generation's candidates on all workers; then least squares on the same
+   features from the best.
+2. **Time domain** (precise): the model's signal at the measured stamps minus the measurement,
+   in the windows that respond smoothly to the parameters (where the response is chaotic or on a
+   jump, a perturbation of 1e-7 grows to the size of the signal: those windows are left out and
+   said).
+
+The least squares are :func:`scipy.optimize.least_squares` in log-parameters (every fitted
+quantity is positive; a step is relative), with forward-difference Jacobians whose columns run
+in parallel.
+
+Uncertainty: with J the Jacobian of the time-domain residual in log-parameters at the optimum,
+``cov = s^2 (J^T J)^+`` with ``s^2 = max(RSS / (m - n), (NOISE_FLOOR * rms(signal))^2)``; the
+standard error of a parameter is ``p sqrt(cov_jj)`` and the correlation matrix is cov scaled to
+a unit diagonal. A parameter whose relative standard error exceeds ``IDENTIFIABLE_REL_SE`` is
+**not identified**: the data does not determine it (the coast-flank stiffness without back
+contact is the paper's own example). It is reported as such, held at its starting value, and
+the others are fitted again without it. Samples are correlated in time, so the standard errors
+are a lower bound when the residual is not white.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+import dataclasses
+from dataclasses import dataclass, field
+import math
+import multiprocessing
+import re
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.bag.layout import config_from_metadata, physical_from_metadata
+from gear_dynamics.bag.reader import Recording, RecordingError
+from gear_dynamics.bag.tools import recorded_events
+from gear_dynamics.model.params import ParameterError, PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
+
+#: Mesh periods per order-feature window, and the orders compared.
+WINDOW_PERIODS = 16
+ORDERS = 5
+#: The global stage searches [p / SPREAD, p * SPREAD] of every starting value p.
+SPREAD = 2.0
+#: Standard errors are computed at least at this fraction of the signal's rms (a noise-free fit
+#: would otherwise call every parameter determined).
+NOISE_FLOOR = 1e-3
+#: Relative standard error beyond which a parameter counts as not identified.
+IDENTIFIABLE_REL_SE = 0.1
+#: Beyond this relative standard error the data says next to nothing: the value stays at the
+#: start (a weakly determined one keeps its best fit in the file, flagged all the same).
+NO_INFORMATION_REL_SE = 1.0
+#: Seconds at the start of a recording left out of the comparison (the start transient, when a
+#: candidate's equilibrium differs from the recorded start state).
+DEFAULT_SKIP = 0.05
+#: The fit stays within [p e^-BOUND, p e^BOUND] of the starting value p (a factor ~55).
+BOUND = 4.0
+#: A window is in contact when the measured signal stays beyond b (1 + CONTACT_MARGIN).
+CONTACT_MARGIN = 0.02
+#: Windows left out after one that is not in contact or not smooth (its transient).
+GUARD_WINDOWS = 2
+#: A window responds smoothly when d(signal)/d(log p) stays below this times its peak-to-peak.
+SENSITIVITY_LIMIT = 100.0
+#: Most residuals of the time-domain stage (longer signals are decimated evenly).
+MAX_TIME_POINTS = 200_000
+
+_SERIES_KEY = re.compile(r'^([A-Za-z_0-9]+)\[(\d+)\]$')
+
+
+def fit_keys(text: str | Sequence[str]) -> list[str]:
+    """Core keys of the parameters to fit, from ``gear.khm1,gear.ch,e_r[0]`` (``gear.`` optional).
+
+    A scalar key of :class:`PhysicalParams` or one harmonic of a series (``khr1[0]``); raises
+    ParameterError naming the key otherwise. Phases and the geometry are not fitted.
+    """
+    items = text.split(',') if isinstance(text, str) else list(text)
+    out = []
+    for raw in items:
+        key = raw.strip().removeprefix('gear.')
+        m = _SERIES_KEY.match(key)
+        base = m.group(1) if m else key
+        spec = PHYSICAL_SPEC.get(base)
+        if spec is None or base.startswith('phi_') or base == 'omega_T' or \
+                (spec.series and not m) or (m and not spec.series):
+            scalars = [k for k, s in PHYSICAL_SPEC.items() if not s.series and k != 'omega_T']
+            raise ParameterError('--fit', raw.strip(), 'a positive gear parameter: one of '
+                                 + ', '.join(scalars) + ', or a harmonic khr1[0], e_r[0], ...')
+        if key in out:
+            raise ParameterError('--fit', raw.strip(), 'each parameter once')
+        out.append(key)
+    if not out:
+        raise ParameterError('--fit', text, 'at least one parameter')
+    return out
+
+
+def value_of(phys: PhysicalParams, key: str) -> float:
+    """The value of a fit key in a gear set (SI)."""
+    m = _SERIES_KEY.match(key)
+    if m:
+        series = getattr(phys, m.group(1))
+        i = int(m.group(2))
+        return float(series[i]) if i < len(series) else 0.0
+    return float(getattr(phys, key))
+
+
+def with_values(phys: PhysicalParams, keys: Sequence[str],
+                values: Sequence[float]) -> PhysicalParams:
+    """The gear set with ``keys`` set to ``values`` (SI; validated)."""
+    d = phys.as_dict()
+    for key, v in zip(keys, values):
+        m = _SERIES_KEY.match(key)
+        if m:
+            series = list(d[m.group(1)])
+            i = int(m.group(2))
+            series += [0.0] * (i + 1 - len(series))
+            series[i] = float(v)
+            d[m.group(1)] = series
+        else:
+            d[key] = float(v)
+    return PhysicalParams.from_dict(d)
+
+
+# ---------------------------------------------------------------- the measured signal
+
+@dataclass
+class Measurement:
+    """A measured signal: values at stamps.
+
+    Attributes
+    ----------
+    t_ns : numpy.ndarray
+        Stamps, integer ns on the recording's clock, increasing.
+    values : numpy.ndarray
+        The signal, m (a transmission error).
+    name : str
+        Where it came from (``dte``, ``/rig/te.data``).
+    """
+
+    t_ns: np.ndarray
+    values: np.ndarray
+    name: str
+
+
+def _field(msg: Any, path: str) -> float:
+    obj = msg
+    for part in path.split('.'):
+        name, _, index = part.partition('[')
+        obj = getattr(obj, name)
+        if index:
+            obj = obj[int(index.rstrip(']'))]
+    return float(obj)
+
+
+def _fields(msg: Any, prefix: str = '') -> list[str]:
+    """Numeric field paths of a message (for the error line)."""
+    out = []
+    for name in getattr(msg, '__slots__', ()):
+        value = getattr(msg, name)
+        key = prefix + name.lstrip('_')
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            out.append(key)
+        elif hasattr(value, '__slots__'):
+            out += _fields(value, key + '.')
+    return out
+
+
+def measurement(rec: Recording, signal: str = 'dte') -> Measurement:
+    """The measured signal of a recording.
+
+    ``dte``: the node's full-rate DTE (``dte_samples``); ``TOPIC.FIELD`` (or ``TOPIC:FIELD``): a
+    numeric field of every message on a topic, e.g. ``/rig/te.data`` of a ``std_msgs/Float64``
+    transmission error in m, at its ``header.stamp`` if it has one, else its log time. Raises
+    RecordingError (one line) for a missing topic or field.
+    """
+    if signal == 'dte':
+        s = rec.samples()
+        if s['dte'].size == 0:
+            raise RecordingError(f'{rec.path}: no full-rate samples (dte_samples) recorded')
+        return Measurement(s['t_ns'].astype(np.int64), s['dte'].astype(float), 'dte')
+    topic_part, sep, path = signal.partition(':')
+    if not sep:
+        topic_part, path = _split_topic(rec, signal)
+    topic = rec.topic_of(topic_part)
+    if topic is None:
+        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
+                             + ', '.join(sorted(rec.topics)) + ')')
+    msgs = rec.messages.get(topic, [])
+    if not msgs:
+        raise RecordingError(f'{rec.path}: no messages on {topic}')
+    try:
+        values = np.array([_field(m[2], path) for m in msgs])
+    except (AttributeError, IndexError, TypeError, ValueError):
+        raise RecordingError(f'{rec.path}: {topic} ({rec.topics[topic]}) has no numeric field '
+                             f'{path!r} (fields: ' + ', '.join(_fields(msgs[0][2])) + ')') \
+            from None
+    stamped = all(hasattr(m[2], 'header') for m in msgs)
+    t_ns = np.array([m[2].header.stamp.sec * 1_000_000_000 + m[2].header.stamp.nanosec
+                     if stamped else m[0] for m in msgs], dtype=np.int64)
+    order = np.argsort(t_ns, kind='stable')
+    return Measurement(t_ns[order], values[order], f'{topic}.{path}')
+
+
+def _split_topic(rec: Recording, signal: str) -> tuple[str, str]:
+    """``/a/b.c.d`` -> (the longest recorded topic it starts with, the field path)."""
+    for topic in sorted(rec.topics, key=len, reverse=True):
+        for name in (topic, topic.lstrip('/')):
+            if signal.startswith(name + '.'):
+                return name, signal[len(name) + 1:]
+    topic, _, path = signal.partition('.')
+    return topic, path
+
+
+# ---------------------------------------------------------------- the problem
+
+@dataclass
+class Problem:
+    """Everything a candidate's simulation needs: picklable, sent once to every worker.
+
+    Attributes
+    ----------
+    base : PhysicalParams
+        The recorded gear set (what is not fitted).
+    config : RealtimeConfig
+        The recorded real-time settings.
+    snapshot : dict
+        The recorded start (time grid, commands); the state starts at the candidate's static
+        equilibrium.
+    events : list of RunEvent
+        The run's inputs, without gear-set changes.
+    last_index : int
+        The last sample to simulate.
+    keys : list of str
+        The fitted keys.
+    t_ns : numpy.ndarray
+        Stamps compared (after the skipped start), ns.
+    measured : numpy.ndarray
+        The measured signal at them, m.
+    windows : numpy.ndarray
+        Start index (into ``t_ns``) of every order window, and the end of the last.
+    phase : numpy.ndarray
+        Mesh phase at ``t_ns``, rad (the same for every candidate).
+    """
+
+    base: PhysicalParams
+    config: RealtimeConfig
+    snapshot: dict
+    events: list[RunEvent]
+    last_index: int
+    keys: list[str]
+    t_ns: np.ndarray = field(repr=False)
+    measured: np.ndarray = field(repr=False)
+    windows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
+    phase: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    time_points: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
+
+    def run(self, phys: PhysicalParams) -> tuple[np.ndarray, np.ndarray]:
+        """The candidate's DTE (m) and mesh phase (rad) at ``t_ns``."""
+        snap = self.snapshot
+        v = VirtualGearPair(phys, float(snap['speed_target']),
+                            torque=float(snap['torque_target']), config=self.config)
+        v.restore(snap)
+        v.reset()
+        out = v.replay(self.events, self.last_index)
+        t = out.t_ns
+        return (np.interp(self.t_ns, t, out.dte), np.interp(self.t_ns, t, out.mesh_phase))
+
+    def signal(self, x: np.ndarray) -> np.ndarray:
+        """The candidate's DTE at ``t_ns`` for log-parameters x (NaN if the set is invalid)."""
+        try:
+            phys = with_values(self.base, self.keys, np.exp(x))
+        except ParameterError:
+            return np.full(self.t_ns.size, np.nan)
+        return self.run(phys)[0]
+
+    def features(self, values: np.ndarray) -> np.ndarray:
+        """Per window: log order amplitudes 1..ORDERS and log A (m + a floor), and the mean.
+
+        The mean is taken relative to the signal's rms; the result is flattened.
+        """
+        w = self.windows
+        end = int(w[-1])
+        phase, x = self.phase[:end], values[:end]
+        dphi = np.gradient(self.phase)[:end]
+        span = np.add.reduceat(dphi, w[:-1])
+        cols = []
+        for k in range(1, ORDERS + 1):
+            c = np.add.reduceat(x * np.exp(-1j * k * phase) * dphi, w[:-1])
+            cols.append(2.0 * np.abs(c) / span)
+        hi = np.maximum.reduceat(x, w[:-1])
+        lo = np.minimum.reduceat(x, w[:-1])
+        cols.append(hi - lo)
+        rms = max(float(np.sqrt(np.mean(self.measured ** 2))), 1e-30)
+        feats = np.log(np.stack(cols, axis=1) + NOISE_FLOOR * 10 * rms)
+        # The window mean (the static deflection and the backlash offset), relative to the rms.
+        mean = np.add.reduceat(x, w[:-1]) / np.diff(w)
+        return np.column_stack([feats, mean / rms]).ravel()
+
+
+def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
+                 skip: float = DEFAULT_SKIP) -> Problem:
+    """The fit of ``keys`` to ``meas``, driven by the recording's inputs.
+
+    Raises RecordingError (one line) for a recording that cannot be fitted: no metadata or
+    events, gear-set changes during the run, a signal too short for one order window, or no
+    speed variation when more than the mean stiffness is fitted... (see the checks).
+    """
+    meta = rec.metadata
+    if 'snapshot' not in meta:
+        raise RecordingError(f'{rec.path}: no gear_dynamics metadata (not recorded by sim_node '
+                             'or runup): the inputs are unknown')
+    if rec.topic_of('events') is None:
+        raise RecordingError(f'{rec.path}: no events channel: the inputs are unknown')
+    events = recorded_events(rec)
+    changed = [e for e in events if e.kind == 'gear']
+    if changed:
+        raise RecordingError(f'{rec.path}: the gear set changed during the recording (sample '
+                             f'{changed[0].sample_index}); calibrate a recording without changes')
+    base = physical_from_metadata(meta)
+    cfg = config_from_metadata(meta)
+    snap = meta['snapshot']
+    start_ns = int(snap['t0_ns']) + int(round(int(snap['n']) // cfg.substeps * 1e9
+                                              / cfg.sample_rate))
+    keep = meas.t_ns >= start_ns + int(skip * 1e9)
+    t_ns, values = meas.t_ns[keep], meas.values[keep]
+    if t_ns.size < 16:
+        raise RecordingError(f'{rec.path}: too short: {t_ns.size} samples of {meas.name} after '
+                             f'the first {skip:g} s')
+    origin = next((e.t0_ns for e in reversed(events) if e.kind in ('skip', 'origin')),
+                  int(snap['t0_ns']))
+    last = int(math.ceil((int(t_ns[-1]) - origin) * cfg.sample_rate * 1e-9)) + 1
+    prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values)
+    _, phase = prob.run(base)
+    periods = (phase - phase[0]) / (2 * np.pi)
+    whole = math.floor(periods[-1] / WINDOW_PERIODS) * WINDOW_PERIODS
+    idx = np.searchsorted(periods, np.arange(0.0, whole + 0.5, WINDOW_PERIODS))
+    if idx.size < 2:
+        raise RecordingError(f'{rec.path}: too short: {periods[-1]:.1f} mesh periods of '
+                             f'{meas.name}, at least {2 * WINDOW_PERIODS} needed')
+    speeds = np.diff(phase[idx]) / np.diff(t_ns[idx] * 1e-9)
+    if speeds.max() - speeds.min() < 0.01 * speeds.mean():
+        raise RecordingError(f'{rec.path}: no speed variation (mesh frequency '
+                             f'{speeds.mean() / (2 * np.pi):.1f} Hz throughout): a fit needs '
+                             'a run-up, a coast-down or speed steps')
+    prob.windows = idx
+    prob.phase = phase
+    step = max(1, int(math.ceil(idx[-1] / MAX_TIME_POINTS)))
+    prob.time_points = np.arange(0, idx[-1], step)
+    return prob
+
+
+# ---------------------------------------------------------------- evaluation on workers
+
+_WORKER_PROBLEM: Problem | None = None
+
+
+def _init_worker(problem: Problem) -> None:
+    global _WORKER_PROBLEM
+    _WORKER_PROBLEM = problem
+
+
+def _worker_signal(x: np.ndarray) -> np.ndarray:
+    assert _WORKER_PROBLEM is not None
+    return _WORKER_PROBLEM.signal(x)
+
+
+def _remote_signal(problem: Problem, x: np.ndarray) -> np.ndarray:
+    return problem.signal(x)
+
+
+class _Evaluator:
+    """Signals of many candidates at once: serially, on a local pool, or on a Dask client."""
+
+    def __init__(self, problem: Problem, pool: Executor | None = None,
+                 client: Any = None) -> None:
+        self.problem, self.pool, self.client = problem, pool, client
+        self._remote = client.scatter(problem, broadcast=True) if client is not None else None
+        self.evaluations = 0
+
+    def signals(self, xs: Sequence[np.ndarray]) -> list[np.ndarray]:
+        self.evaluations += len(xs)
+        if self.client is not None:
+            return self.client.gather([self.client.submit(_remote_signal, self._remote, x,
+                                                          pure=False) for x in xs])
+        if self.pool is not None and len(xs) > 1:
+            return list(self.pool.map(_worker_signal, xs))
+        return [self.problem.signal(x) for x in xs]
+
+def _residual(problem: Problem, signal: np.ndarray, stage: str,
+              target: np.ndarray) -> np.ndarray:
+    if not np.all(np.isfinite(signal)):
+        return np.full(target.size, 1e3)      # an invalid or runaway candidate: far away
+    if stage == 'features':
+        return problem.features(signal) - target
+    return signal[problem.time_points] / _scale(problem) - target
+
+
+def _scale(problem: Problem) -> float:
+    return max(float(np.sqrt(np.mean(problem.measured ** 2))), 1e-30)
+
+
+def _target(problem: Problem, stage: str) -> np.ndarray:
+    if stage == 'features':
+        return problem.features(problem.measured)
+    return problem.measured[problem.time_points] / _scale(problem)
+
+
+def _global_stage(problem: Problem, x_start: np.ndarray, ev: _Evaluator, population: int,
+                  generations: int, seed: int) -> tuple[np.ndarray, float]:
+    """Differential evolution on the order features; returns (best x, its cost)."""
+    from scipy.optimize import differential_evolution
+    target = _target(problem, 'features')
+    spread = math.log(SPREAD)
+
+    def costs(_func: Any, xs: Any) -> list[float]:
+        xs = [np.asarray(v, float) for v in xs]
+        return [0.5 * float(np.sum(_residual(problem, sig, 'features', target) ** 2))
+                for sig in ev.signals(xs)]
+
+    res = differential_evolution(
+        _unused, [(v - spread, v + spread) for v in x_start], x0=x_start, seed=seed,
+        popsize=population, maxiter=generations, tol=1e-3, polish=False, init='latinhypercube',
+        updating='deferred', workers=costs)
+    return np.asarray(res.x), float(res.fun)
+
+
+def _unused(x: np.ndarray) -> float:     # pragma: no cover - the workers map computes costs
+    raise AssertionError('costs are computed in batches')
+
+
+def _least_squares(problem: Problem, x0: np.ndarray, stage: str,
+                   ev: _Evaluator) -> tuple[np.ndarray, float]:
+    """One least-squares run of a stage from x0; returns (x, cost)."""
+    from scipy.optimize import least_squares
+    target = _target(problem, stage)
+    h = 1e-6 if stage == 'time' else 1e-4
+    cache: dict[bytes, np.ndarray] = {}
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = _residual(problem, ev.signals([x])[0], stage, target)
+        return cache[key]
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        f0 = fun(x)
+        xs = [x + h * e for e in np.eye(x.size)]
+        cols = [(_residual(problem, s, stage, target) - f0) / h for s in ev.signals(xs)]
+        return np.stack(cols, axis=1)
+
+    centre = np.log([max(value_of(problem.base, k), 1e-300) for k in problem.keys])
+    lo, hi = centre - BOUND, centre + BOUND
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    tight = stage == 'time'
+    res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method='trf',
+                        xtol=1e-12 if tight else 1e-6, ftol=1e-15 if tight else 1e-8,
+                        gtol=1e-15 if tight else 1e-8, max_nfev=40 if tight else 60)
+    return res.x, float(res.cost)
+
+
+# ---------------------------------------------------------------- the fit
+
+@dataclass
+class ParameterFit:
+    """One fitted parameter.
+
+    Attributes
+    ----------
+    key : str
+        Its ``gear.*`` name.
+    start, value : float
+        Starting value and fitted value, SI (``value`` None if not identified).
+    std_error : float or None
+        Standard error, SI.
+    identified : bool
+        Whether the data determines it (relative standard error <= IDENTIFIABLE_REL_SE).
+    rel_std_error : float
+        Standard error over the value (inf when the data carries no information on it).
+    """
+
+    key: str
+    start: float
+    value: float | None
+    std_error: float | None
+    identified: bool
+    rel_std_error: float
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibrate` found.
+
+    Attributes
+    ----------
+    parameters : list of ParameterFit
+    correlation : numpy.ndarray
+        Correlation matrix of the identified parameters' estimates (their order).
+    rms_residual : float
+        RMS of measured minus fitted signal, m (time domain, after the skipped start).
+    rms_signal : float
+        RMS of the measured signal, m.
+    phys : PhysicalParams
+        The fitted gear set (parameters not identified at their starting values).
+    evaluations : int
+        Model runs.
+    population : int
+        Candidates of the global stage.
+    warnings : list of str
+        One line per parameter the data does not determine, and anything else worth saying.
+    """
+
+    parameters: list[ParameterFit]
+    correlation: np.ndarray
+    rms_residual: float
+    rms_signal: float
+    phys: PhysicalParams
+    evaluations: int
+    population: int
+    warnings: list[str] = dataclasses.field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly."""
+        ident = [p.key for p in self.parameters if p.identified]
+        return {'parameters': [dataclasses.asdict(p) for p in self.parameters],
+                'correlation': {'keys': ident, 'matrix': self.correlation.tolist()},
+                'rms_residual_m': self.rms_residual, 'rms_signal_m': self.rms_signal,
+                'evaluations': self.evaluations, 'population': self.population,
+                'warnings': self.warnings}
+
+
+def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
+                 active: list[int]) -> tuple[np.ndarray, float, float]:
+    """(covariance of log-parameters of ``active``, rms residual m, s used)."""
+    target = _target(problem, 'time')
+    # A wider step than the fit's: the rounding noise of a whole run (~1e-10 of the signal)
+    # must not pass for sensitivity to a parameter the data does not see.
+    h = 1e-4
+    xs = [x] + [x + h * np.eye(x.size)[j] for j in active]
+    sig = ev.signals(xs)
+    f0 = _residual(problem, sig[0], 'time', target)
+    J = np.stack([(_residual(problem, s, 'time', target) - f0) / h for s in sig[1:]], axis=1)
+    scale = _scale(problem)
+    m, n = J.shape
+    rss = float(f0 @ f0) * scale ** 2
+    rms = math.sqrt(rss / m)
+    s = max(math.sqrt(rss / max(m - n, 1)), NOISE_FLOOR * scale)
+    Js = J * scale                              # residual in m per unit log-parameter
+    # cov = s^2 (Js^T Js)^-1 through the SVD: a direction the data does not see (no singular
+    # value to speak of) has an infinite variance, never the zero a pseudo-inverse would give.
+    _, sv, vt = np.linalg.svd(Js, full_matrices=False)
+    seen = sv > 1e-9 * max(float(sv.max()), 1e-300)
+    cov = s ** 2 * (vt[seen].T / sv[seen] ** 2) @ vt[seen]
+    blind = (np.abs(vt[~seen]) > 1e-6).any(axis=0)
+    cov[blind, :] = np.inf
+    cov[:, blind] = np.inf
+    return cov, rms, s
+
+
+def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
+                 h: float = 1e-7) -> np.ndarray:
+    """Indices of the time-domain points: windows in permanent contact that respond smoothly.
+
+    A window counts when the measured signal stays beyond the fitted half backlash (plus
+    ``CONTACT_MARGIN``) on one flank throughout -- no impact, so no coexisting impact and
+    no-impact responses whose choice flips with a tiny change of the parameters -- and a
+    relative change h of every parameter changes the model there by at most
+    ``SENSITIVITY_LIMIT * h`` times its peak-to-peak (no chaos, no jump). The ``GUARD_WINDOWS``
+    windows after one that does not count are left out as well (the transient it leaves).
+    Decimated evenly to at most ``MAX_TIME_POINTS``.
+    """
+    w = problem.windows
+    a, b = ev.signals([x, x + h])
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return np.zeros(0, dtype=int)
+
+    def per_window(ufunc: np.ufunc, v: np.ndarray) -> np.ndarray:
+        return ufunc.reduceat(v[:w[-1]], w[:-1])
+
+    backlash = (value_of(with_values(problem.base, problem.keys, np.exp(x)), 'backlash_half')
+                * (1.0 + CONTACT_MARGIN))
+    m = problem.measured
+    contact = (per_window(np.minimum, m) > backlash) | (per_window(np.maximum, m) < -backlash)
+    ptp = per_window(np.maximum, a) - per_window(np.minimum, a)
+    smooth = per_window(np.maximum, np.abs(b - a)) <= SENSITIVITY_LIMIT * h * np.maximum(
+        ptp, 1e-30)
+    ok = contact & smooth
+    bad = np.flatnonzero(~ok)
+    for g in range(1, GUARD_WINDOWS + 1):
+        ok[bad[bad + g < ok.size] + g] = False
+    idx = np.concatenate([np.arange(w[i], w[i + 1]) for i in np.flatnonzero(ok)]
+                         or [np.zeros(0, dtype=int)])
+    step = max(1, int(math.ceil(idx.size / MAX_TIME_POINTS)))
+    return idx[::step]
+
+
+def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
+              workers: int = 1, executor: Any = None, seed: int = 0,
+              stages: Sequence[str] = ('global', 'features', 'time'),
+              progress: Callable[[str], None] | None = None) -> CalibrationResult:
+    """Fit ``problem.keys`` to the measurement; see the module docstring for the method.
+
+    Parameters
+    ----------
+    problem : Problem
+        From :func:`problem_from`.
+    population, generations : int
+        Differential evolution of the global stage: ``population`` candidates per fitted
+        parameter, at most ``generations`` generations (the recorded set is one candidate).
+    workers : int
+        Local processes: the candidates of a generation and the Jacobian's columns run on them.
+    executor : dask.distributed.Client, optional
+        Run on a Dask cluster instead (the problem is scattered once).
+    seed : int
+        Seed of the global stage (the fit is deterministic for a seed).
+    stages : sequence of {'global', 'features', 'time'}
+        The stages to run, in order: differential evolution on the order features within
+        [p / SPREAD, p * SPREAD], least squares on them, least squares in the time domain.
+    progress : callable, optional
+        Called with one line per step done.
+    """
+    say = progress or (lambda _line: None)
+    keys = list(problem.keys)
+    x_start = np.log([max(value_of(problem.base, k), 1e-300) for k in keys])
+    for k, v in zip(keys, np.exp(x_start)):
+        if not v > 0:
+            raise ParameterError(f'gear.{k}', v, 'a positive starting value to fit from')
+    pool = None
+    if executor is None and workers > 1:
+        ctx = multiprocessing.get_context('spawn')
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                   initializer=_init_worker, initargs=(problem,))
+    try:
+        ev = _Evaluator(problem, pool, executor)
+        x = x_start.copy()
+        if 'global' in stages:
+            x, cost = _global_stage(problem, x_start, ev, population, generations, seed)
+            say(f'global stage (differential evolution on order features): cost {cost:.3g} '
+                f'after {ev.evaluations} runs')
+        if 'features' in stages:
+            x, cost = _least_squares(problem, x, 'features', ev)
+            say(f'order features: cost {cost:.3g}')
+        # Time-domain windows whose response is a smooth function of the parameters: where it
+        # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
+        problem = dataclasses.replace(problem, time_points=_time_points(problem, x, ev))
+        kept = problem.time_points.size / max(problem.t_ns.size, 1)
+        if problem.time_points.size < 16:
+            stages = [st for st in stages if st != 'time']
+            warnings_early = ['no window of the signal stays in contact and responds smoothly '
+                              'to the parameters (impacts, chaos or jumps throughout): fitted on '
+                              'order features only, to their accuracy']
+        else:
+            warnings_early = []
+        say(f'time-domain points: {problem.time_points.size} ({100 * kept:.0f} % of the '
+            'signal: in contact, responding smoothly)')
+        if 'time' in stages:
+            x, cost = _least_squares(problem, x, 'time', ev)
+            say(f'time domain: cost {cost:.3g}')
+        cov, rms, _ = _uncertainty(problem, x, ev, list(range(len(keys))))
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    values = np.exp(x)
+    diag = np.diag(cov)
+    rel = np.where(np.isfinite(diag), np.sqrt(np.abs(diag)), np.inf)   # of log p: relative
+    ident = rel <= IDENTIFIABLE_REL_SE
+    blind = ~(rel <= NO_INFORMATION_REL_SE)
+    warnings = list(warnings_early)
+    params = []
+    for j, key in enumerate(keys):
+        start = float(math.exp(x_start[j]))
+        if not ident[j]:
+            warnings.append(
+                f'gear.{key} is not determined by this data (relative standard error '
+                + (f'{rel[j]:.3g}' if np.isfinite(rel[j]) else 'infinite: the signal does not '
+                   'depend on it') + '); ' + (f'held at {start:.6g}' if blind[j] else
+                                              f'the file keeps the best fit {values[j]:.6g}'))
+        params.append(ParameterFit(f'gear.{key}', start,
+                                   float(values[j]) if ident[j] else None,
+                                   float(values[j] * rel[j]) if ident[j] else None,
+                                   bool(ident[j]), float(rel[j])))
+    sub = cov[np.ix_(ident, ident)]
+    d = np.sqrt(np.diag(sub))
+    corr = sub / np.outer(d, d) if d.size else sub
+    phys = with_values(problem.base, keys, [p.start if b else v
+                                            for v, p, b in zip(values, params, blind)])
+    return CalibrationResult(params, corr, rms, _scale(problem), phys, ev.evaluations,
+                             population * len(keys),
+                             warnings)

@@ -1,0 +1,164 @@
+"""Calibration against synthetic ground truth: a run-up of a gear set the fit does not know.
+
+The twin records a run-up (through single-sided impacts into permanent contact) with four
+parameters changed by 20-40 % from MODEL.md's values; ``calibrate``, started from the shipped
+parameter file, must recover every identifiable one (within 0.1 % without noise, 2 % with a
+0.1 um measurement noise), flag the coast-flank stiffness (no back contact in the data), write a
+parameter file that starts sim_node unchanged and reproduces the measurement within the noise.
+"""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gear_dynamics import bag
+from gear_dynamics.bag import calibrate as cal
+from gear_dynamics.bag.reader import RecordingError
+from gear_dynamics.bag.runup import run_up, RunupProfile
+from gear_dynamics.cli import main as cli
+from gear_dynamics.model.params import ParameterError, PhysicalParams
+from gear_dynamics.ros import params_file
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHIPPED = os.path.join(ROOT, 'config', 'sim_node.yaml')
+BASE = PhysicalParams()
+CHANGED = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
+FIT = ','.join(f'gear.{k}' for k in CHANGED) + ',gear.khm2'
+#: The documented measurement noise of the noisy case: 0.1 um, 0.2 % of the signal's rms.
+NOISE = 0.1e-6
+
+
+@pytest.fixture(scope='module')
+def hidden():
+    return cal.with_values(BASE, list(CHANGED), [cal.value_of(BASE, k) * f
+                                                 for k, f in CHANGED.items()])
+
+
+@pytest.fixture(scope='module')
+def runup(tmp_path_factory, hidden):
+    """1 s of run-up, 280 -> 420 rad/s: single-sided impacts, then permanent contact."""
+    d = tmp_path_factory.mktemp('calib')
+    return run_up(hidden, RunupProfile(280.0, 420.0, 140.0, dwell=0.05), str(d))
+
+
+def check(parameters, hidden, tol):
+    """Every changed parameter identified within tol; khm2 flagged, with no value."""
+    by_key = {p['key']: p for p in (q if isinstance(q, dict) else q.__dict__
+                                    for q in parameters)}
+    for key in CHANGED:
+        p = by_key[f'gear.{key}']
+        assert p['identified'], key
+        assert abs(p['value'] / cal.value_of(hidden, key) - 1) < tol, (key, p['value'])
+    assert not by_key['gear.khm2']['identified'] and by_key['gear.khm2']['value'] is None
+
+
+def test_noise_free_calibration_recovers_the_hidden_set_and_flags_khm2(runup, hidden, tmp_path,
+                                                                       capsys):
+    out = tmp_path / 'fitted.yaml'
+    assert cli(['calibrate', runup, '--fit', FIT, '--params-file', SHIPPED, '--out', str(out),
+                '--workers', '2', '--json']) == 0
+    result = json.loads(capsys.readouterr().out)
+    check(result['parameters'], hidden, 1e-3)
+    assert any('gear.khm2 is not determined' in w for w in result['warnings'])
+    corr = np.array(result['correlation']['matrix'])
+    assert corr.shape == (4, 4) and np.allclose(np.diag(corr), 1.0)
+    # The file holds the fitted set, khm2 at its start; it reproduces the measurement.
+    fitted = params_file.gear_set(params_file.load(str(out)))
+    assert fitted.khm2 == BASE.khm2
+    for key in CHANGED:
+        assert cal.value_of(fitted, key) == pytest.approx(cal.value_of(hidden, key), rel=1e-3)
+    rec = bag.read(runup)
+    meas = cal.measurement(rec)
+    problem = cal.problem_from(rec, meas, ['khm1'])
+    again = problem.run(fitted)[0]
+    assert np.sqrt(np.mean((again - problem.measured) ** 2)) < 1e-4 * result['rms_signal_m']
+    assert 'NOT DETERMINED' in out.read_text()
+
+
+def test_noisy_calibration_is_within_two_percent(runup, hidden):
+    rec = bag.read(runup)
+    rec.metadata['params_si'] = BASE.as_dict()          # start from MODEL.md's values
+    meas = cal.measurement(rec)
+    meas.values = meas.values + NOISE * np.random.default_rng(5).standard_normal(meas.values.size)
+    problem = cal.problem_from(rec, meas, cal.fit_keys(FIT))
+    result = cal.calibrate(problem, workers=2)
+    check(result.parameters, hidden, 0.02)
+    # The residual is the noise: the fitted set gives the measurement back within it.
+    assert result.rms_residual == pytest.approx(NOISE, rel=0.1)
+    for p in result.parameters:
+        if p.identified:
+            assert p.std_error > 0 and abs(p.value - cal.value_of(hidden, p.key[5:])) \
+                < 4 * p.std_error + 1e-3 * p.value, p
+
+
+def test_the_fitted_file_starts_sim_node_unchanged(tmp_path, hidden):
+    pytest.importorskip('rclpy')
+    out = tmp_path / 'fitted.yaml'
+    params_file.dump(hidden, str(out), ['a fitted set'])
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='171')
+    proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args',
+                             '--params-file', str(out)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    reader.start()
+    try:
+        end = time.monotonic() + 60
+        while time.monotonic() < end and proc.poll() is None and \
+                'publishing at' not in ''.join(lines):
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(timeout=5)
+    err = ''.join(lines)
+    assert 'publishing at' in err and 'WARN' not in err and 'error' not in err, err
+
+
+def test_what_cannot_be_fitted_is_one_clear_line(runup, tmp_path, capsys):
+    out = str(tmp_path / 'f.yaml')
+
+    def fails(*args):
+        assert cli(['calibrate', runup, '--out', out, *args]) in (1, 2)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith('gear-dynamics: error: '), err
+        return err[0]
+
+    assert "no topic '/rig/te'" in fails('--fit', 'gear.khm1', '--signal', '/rig/te.data')
+    assert 'has no numeric field' in fails('--fit', 'gear.khm1', '--signal', '/dte.value')
+    assert '--fit' in fails('--fit', 'gear.z1')
+    assert '--fit' in fails('--fit', 'gear.khm1,gear.khm1')
+    assert 'too short' in fails('--fit', 'gear.khm1', '--skip', '1.2')
+    steady = run_up(BASE, RunupProfile(300.0, 301.0, 10.0, dwell=0.2), str(tmp_path))
+    assert cli(['calibrate', steady, '--fit', 'gear.khm1', '--out', out]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'no speed variation' in err[0]
+
+
+def test_a_scalar_topic_is_a_measured_signal(runup):
+    rec = bag.read(runup)
+    meas = cal.measurement(rec, '/dte.data')           # the 100 Hz tick means, log times
+    ticks = rec.messages[rec.topic_of('dte')]
+    assert meas.values.size == len(ticks) and meas.name == '/dte.data'
+    np.testing.assert_array_equal(meas.values, [m[2].data for m in ticks])
+    with pytest.raises(RecordingError, match='no topic'):
+        cal.measurement(rec, 'nothing.data')
+
+
+def test_fit_keys_name_what_they_refuse():
+    assert cal.fit_keys('gear.khm1, ch,e_r[0]') == ['khm1', 'ch', 'e_r[0]']
+    for bad in ('gear.phi_e[0]', 'gear.khr1', 'gear.khm1[0]', 'gear.z1', 'khm'):
+        with pytest.raises(ParameterError, match='--fit'):
+            cal.fit_keys(bad)
+    assert math.isclose(cal.value_of(cal.with_values(BASE, ['khr1[1]'], [5e6]), 'khr1[1]'), 5e6)
