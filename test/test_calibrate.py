@@ -162,3 +162,26 @@ def test_fit_keys_name_what_they_refuse():
         with pytest.raises(ParameterError, match='--fit'):
             cal.fit_keys(bad)
     assert math.isclose(cal.value_of(cal.with_values(BASE, ['khr1[1]'], [5e6]), 'khr1[1]'), 5e6)
+
+
+def test_a_long_run_up_gets_a_fast_proxy_for_the_global_stage(tmp_path, hidden):
+    path = run_up(hidden, RunupProfile(280.0, 420.0, 28.0, dwell=0.05), str(tmp_path))
+    rec = bag.read(path)
+    problem = cal.problem_from(rec, cal.measurement(rec), list(CHANGED))
+    proxy = cal.proxy_of(problem)
+    assert proxy is not None and abs(cal._duration(proxy) - cal.PROXY_SECONDS) < 0.1
+    assert proxy.events[-1].sample_index < problem.events[-1].sample_index
+    # The proxy sweeps the same speeds: most of its windows have a measured counterpart, and
+    # the hidden set matches them far better than MODEL.md's.
+    target = cal._target(proxy, 'features')
+    assert np.isfinite(target[:, 0]).mean() > 0.9
+    x_true = np.log([cal.value_of(hidden, k) for k in CHANGED])
+    x_base = np.log([cal.value_of(BASE, k) for k in CHANGED])
+
+    def cost(x):
+        return float(np.sum(cal._residual(proxy, proxy.signal(x), 'features', target) ** 2))
+
+    assert cost(x_true) < 0.3 * cost(x_base)
+    # A short recording needs none.
+    short = cal.problem_from(rec, cal.measurement(rec), ['khm1'])
+    assert cal.proxy_of(short, seconds=3.0) is None

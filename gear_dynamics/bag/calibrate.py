@@ -65,13 +65,11 @@ NO_INFORMATION_REL_SE = 1.0
 #: Seconds at the start of a recording left out of the comparison (the start transient, when a
 #: candidate's equilibrium differs from the recorded start state).
 DEFAULT_SKIP = 0.05
-#: The fit stays within [p e^-BOUND, p e^BOUND] of the starting value p (a factor ~55).
-BOUND = 4.0
 #: A window is in contact when the measured signal stays beyond b (1 + CONTACT_MARGIN).
 CONTACT_MARGIN = 0.02
 #: Windows left out after one that is not in contact or not smooth (its transient).
 GUARD_WINDOWS = 2
-#: A window responds smoothly when d(signal)/d(log p) stays below this times its peak-to-peak.
+#: A window responds smoothly when d(signal)/d(log p) stays below this times its largest value.
 SENSITIVITY_LIMIT = 100.0
 #: Most residuals of the time-domain stage (longer signals are decimated evenly).
 MAX_TIME_POINTS = 200_000
@@ -264,6 +262,15 @@ class Problem:
     windows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
     phase: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     time_points: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
+    #: For a proxy (see :func:`proxy_of`): the features it is compared with, per window (rows
+    #: of NaN where the measurement has none), and the measured signal's rms, m.
+    target_features: np.ndarray | None = field(repr=False, default=None)
+    signal_rms: float = 0.0
+
+    @property
+    def rms(self) -> float:
+        """RMS of the measured signal, m."""
+        return self.signal_rms or max(float(np.sqrt(np.mean(self.measured ** 2))), 1e-30)
 
     def run(self, phys: PhysicalParams) -> tuple[np.ndarray, np.ndarray]:
         """The candidate's DTE (m) and mesh phase (rad) at ``t_ns``."""
@@ -273,8 +280,11 @@ class Problem:
         v.restore(snap)
         v.reset()
         out = v.replay(self.events, self.last_index)
-        t = out.t_ns
-        return (np.interp(self.t_ns, t, out.dte), np.interp(self.t_ns, t, out.mesh_phase))
+        # Relative to the first stamp: epoch nanoseconds (~1.8e18) as float64 would be
+        # rounded to 256 ns, a quarter of a percent of a sample.
+        ref = int(self.t_ns[0])
+        t, at = (out.t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
+        return np.interp(at, t, out.dte), np.interp(at, t, out.mesh_phase)
 
     def signal(self, x: np.ndarray) -> np.ndarray:
         """The candidate's DTE at ``t_ns`` for log-parameters x (NaN if the set is invalid)."""
@@ -285,9 +295,10 @@ class Problem:
         return self.run(phys)[0]
 
     def features(self, values: np.ndarray) -> np.ndarray:
-        """Per window: log order amplitudes 1..ORDERS and log A (m + a floor), and the mean.
+        """The order features of a signal: one row per window.
 
-        The mean is taken relative to the signal's rms; the result is flattened.
+        Columns: log of the order amplitudes 1..ORDERS and of A (m, plus a floor), and the
+        window mean relative to the signal's rms.
         """
         w = self.windows
         end = int(w[-1])
@@ -301,11 +312,16 @@ class Problem:
         hi = np.maximum.reduceat(x, w[:-1])
         lo = np.minimum.reduceat(x, w[:-1])
         cols.append(hi - lo)
-        rms = max(float(np.sqrt(np.mean(self.measured ** 2))), 1e-30)
+        rms = self.rms
         feats = np.log(np.stack(cols, axis=1) + NOISE_FLOOR * 10 * rms)
         # The window mean (the static deflection and the backlash offset), relative to the rms.
         mean = np.add.reduceat(x, w[:-1]) / np.diff(w)
-        return np.column_stack([feats, mean / rms]).ravel()
+        return np.column_stack([feats, mean / rms])
+
+    def window_speeds(self) -> np.ndarray:
+        """Mean mesh angular speed of every window, rad/s (the same for every candidate)."""
+        w = self.windows
+        return np.diff(self.phase[w]) / (np.diff(self.t_ns[w]) * 1e-9)
 
 
 def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
@@ -348,7 +364,7 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     if idx.size < 2:
         raise RecordingError(f'{rec.path}: too short: {periods[-1]:.1f} mesh periods of '
                              f'{meas.name}, at least {2 * WINDOW_PERIODS} needed')
-    speeds = np.diff(phase[idx]) / np.diff(t_ns[idx] * 1e-9)
+    speeds = np.diff(phase[idx]) / (np.diff(t_ns[idx]) * 1e-9)
     if speeds.max() - speeds.min() < 0.01 * speeds.mean():
         raise RecordingError(f'{rec.path}: no speed variation (mesh frequency '
                              f'{speeds.mean() / (2 * np.pi):.1f} Hz throughout): a fit needs '
@@ -362,17 +378,15 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
 
 # ---------------------------------------------------------------- evaluation on workers
 
-_WORKER_PROBLEM: Problem | None = None
+_WORKER_PROBLEMS: dict[str, Problem] = {}
 
 
-def _init_worker(problem: Problem) -> None:
-    global _WORKER_PROBLEM
-    _WORKER_PROBLEM = problem
+def _init_worker(problems: dict[str, Problem]) -> None:
+    _WORKER_PROBLEMS.update(problems)
 
 
-def _worker_signal(x: np.ndarray) -> np.ndarray:
-    assert _WORKER_PROBLEM is not None
-    return _WORKER_PROBLEM.signal(x)
+def _worker_signal(name: str, x: np.ndarray) -> np.ndarray:
+    return _WORKER_PROBLEMS[name].signal(x)
 
 
 def _remote_signal(problem: Problem, x: np.ndarray) -> np.ndarray:
@@ -383,8 +397,8 @@ class _Evaluator:
     """Signals of many candidates at once: serially, on a local pool, or on a Dask client."""
 
     def __init__(self, problem: Problem, pool: Executor | None = None,
-                 client: Any = None) -> None:
-        self.problem, self.pool, self.client = problem, pool, client
+                 client: Any = None, name: str = 'full') -> None:
+        self.problem, self.pool, self.client, self.name = problem, pool, client, name
         self._remote = client.scatter(problem, broadcast=True) if client is not None else None
         self.evaluations = 0
 
@@ -394,26 +408,98 @@ class _Evaluator:
             return self.client.gather([self.client.submit(_remote_signal, self._remote, x,
                                                           pure=False) for x in xs])
         if self.pool is not None and len(xs) > 1:
-            return list(self.pool.map(_worker_signal, xs))
+            return list(self.pool.map(_worker_signal, [self.name] * len(xs), xs))
         return [self.problem.signal(x) for x in xs]
 
 def _residual(problem: Problem, signal: np.ndarray, stage: str,
               target: np.ndarray) -> np.ndarray:
-    if not np.all(np.isfinite(signal)):
-        return np.full(target.size, 1e3)      # an invalid or runaway candidate: far away
+    if not np.all(np.isfinite(signal)):      # an invalid or runaway candidate: far away
+        return np.full(int(np.isfinite(target).sum()), 1e3)
     if stage == 'features':
-        return problem.features(signal) - target
+        d = problem.features(signal) - target
+        return d[np.isfinite(target)].ravel()
     return signal[problem.time_points] / _scale(problem) - target
 
 
 def _scale(problem: Problem) -> float:
-    return max(float(np.sqrt(np.mean(problem.measured ** 2))), 1e-30)
+    return problem.rms
 
 
 def _target(problem: Problem, stage: str) -> np.ndarray:
     if stage == 'features':
+        if problem.target_features is not None:
+            return problem.target_features
         return problem.features(problem.measured)
     return problem.measured[problem.time_points] / _scale(problem)
+
+
+#: A recording longer than this gets a time-compressed proxy for the global stage.
+PROXY_SECONDS = 2.0
+
+
+def _show(keys: Sequence[str], x: np.ndarray) -> str:
+    return ', '.join(f'{k} {v:.6g}' for k, v in zip(keys, np.exp(x)))
+
+
+def _duration(problem: Problem) -> float:
+    return (int(problem.t_ns[-1]) - int(problem.t_ns[0])) * 1e-9
+
+
+def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None:
+    """A fast stand-in for the global stage: the same inputs, ``c`` times faster.
+
+    A long run-up costs a long simulation per candidate, and the global stage needs about a
+    thousand. Its proxy runs the recorded events with their sample indices divided by
+    ``c = duration / seconds`` (slew limits times c), and is compared, window by window at the
+    same speed, with the measured features interpolated in speed. Only for a recording whose
+    window speed is monotonic (a run-up or a coast-down) without changes of the settings;
+    None otherwise, or when the recording is short already. The proxy's faster sweep moves the
+    resonances a little: it finds the basin, and the stages on the whole recording then fit.
+    """
+    duration = _duration(problem)
+    c = duration / seconds
+    if c < 2.0 or any(e.kind == 'config' for e in problem.events):
+        return None
+    speeds = problem.window_speeds()
+    step = np.diff(speeds)
+    wobble = 1e-3 * float(np.abs(speeds).max())        # a window's phase rounding, a dwell
+    if not (np.all(step >= -wobble) or np.all(step <= wobble)) or speeds.size < 4:
+        return None
+    cfg = problem.config
+    i0 = int(problem.snapshot['n']) // cfg.substeps
+
+    def squeeze(i: int) -> int:
+        return i0 + int(round((i - i0) / c))
+
+    events = [dataclasses.replace(e, sample_index=squeeze(e.sample_index),
+                                  samples=max(1, int(round(e.samples / c)))
+                                  if e.kind == 'speed_ramp' else e.samples)
+              for e in problem.events]
+    fast = dataclasses.replace(cfg, speed_slew=cfg.speed_slew * c,
+                               torque_slew=cfg.torque_slew * c)
+    last = squeeze(problem.last_index)
+    first_ns = int(problem.t_ns[0])
+    origin = int(problem.snapshot['t0_ns'])
+    start = squeeze(int(round((first_ns - origin) * cfg.sample_rate * 1e-9)))
+    index = np.arange(start, last)
+    t_ns = origin + np.round(index * (1e9 / cfg.sample_rate)).astype(np.int64)
+    proxy = Problem(problem.base, fast, problem.snapshot, events, last, problem.keys, t_ns,
+                    np.zeros(t_ns.size), signal_rms=problem.rms)
+    _, phase = proxy.run(problem.base)
+    periods = (phase - phase[0]) / (2 * np.pi)
+    whole = math.floor(periods[-1] / WINDOW_PERIODS) * WINDOW_PERIODS
+    proxy.windows = np.searchsorted(periods, np.arange(0.0, whole + 0.5, WINDOW_PERIODS))
+    proxy.phase = phase
+    if proxy.windows.size < 4:
+        return None
+    measured = problem.features(problem.measured)
+    order = np.argsort(speeds)
+    at = proxy.window_speeds()
+    target = np.stack([np.interp(at, speeds[order], col[order]) for col in measured.T],
+                      axis=1)
+    target[(at < speeds.min()) | (at > speeds.max())] = np.nan
+    proxy.target_features = target
+    return proxy
 
 
 def _global_stage(problem: Problem, x_start: np.ndarray, ev: _Evaluator, population: int,
@@ -460,13 +546,13 @@ def _least_squares(problem: Problem, x0: np.ndarray, stage: str,
         cols = [(_residual(problem, s, stage, target) - f0) / h for s in ev.signals(xs)]
         return np.stack(cols, axis=1)
 
-    centre = np.log([max(value_of(problem.base, k), 1e-300) for k in problem.keys])
-    lo, hi = centre - BOUND, centre + BOUND
-    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
     tight = stage == 'time'
-    res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method='trf',
-                        xtol=1e-12 if tight else 1e-6, ftol=1e-15 if tight else 1e-8,
-                        gtol=1e-15 if tight else 1e-8, max_nfev=40 if tight else 60)
+    # Levenberg-Marquardt: unbounded (an invalid candidate is a far-away residual), and far
+    # fewer runs than a trust region with bounds on these ill-conditioned problems (measured:
+    # 47 against 236 runs to the same point on a 60 s run-up).
+    res = least_squares(fun, x0, jac=jac, method='lm', xtol=1e-12 if tight else 1e-6,
+                        ftol=1e-15 if tight else 1e-8, gtol=1e-15 if tight else 1e-8,
+                        max_nfev=30 if tight else 40)
     return res.x, float(res.cost)
 
 
@@ -554,7 +640,7 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
     scale = _scale(problem)
     m, n = J.shape
     rss = float(f0 @ f0) * scale ** 2
-    rms = math.sqrt(rss / m)
+    rms = math.sqrt(rss / max(m, 1))
     s = max(math.sqrt(rss / max(m - n, 1)), NOISE_FLOOR * scale)
     Js = J * scale                              # residual in m per unit log-parameter
     # cov = s^2 (Js^T Js)^-1 through the SVD: a direction the data does not see (no singular
@@ -576,7 +662,8 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     ``CONTACT_MARGIN``) on one flank throughout -- no impact, so no coexisting impact and
     no-impact responses whose choice flips with a tiny change of the parameters -- and a
     relative change h of every parameter changes the model there by at most
-    ``SENSITIVITY_LIMIT * h`` times its peak-to-peak (no chaos, no jump). The ``GUARD_WINDOWS``
+    ``SENSITIVITY_LIMIT * h`` times its largest value (no chaos, no jump: there the change grows
+    to the size of the oscillation, about 1/h times more). The ``GUARD_WINDOWS``
     windows after one that does not count are left out as well (the transient it leaves).
     Decimated evenly to at most ``MAX_TIME_POINTS``.
     """
@@ -592,9 +679,9 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
                 * (1.0 + CONTACT_MARGIN))
     m = problem.measured
     contact = (per_window(np.minimum, m) > backlash) | (per_window(np.maximum, m) < -backlash)
-    ptp = per_window(np.maximum, a) - per_window(np.minimum, a)
+    size = per_window(np.maximum, np.abs(a))
     smooth = per_window(np.maximum, np.abs(b - a)) <= SENSITIVITY_LIMIT * h * np.maximum(
-        ptp, 1e-30)
+        size, 1e-30)
     ok = contact & smooth
     bad = np.flatnonzero(~ok)
     for g in range(1, GUARD_WINDOWS + 1):
@@ -636,21 +723,26 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
     for k, v in zip(keys, np.exp(x_start)):
         if not v > 0:
             raise ParameterError(f'gear.{k}', v, 'a positive starting value to fit from')
+    proxy = proxy_of(problem) if 'global' in stages else None
+    problems = {'full': problem, **({'proxy': proxy} if proxy is not None else {})}
     pool = None
     if executor is None and workers > 1:
         ctx = multiprocessing.get_context('spawn')
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                   initializer=_init_worker, initargs=(problem,))
+                                   initializer=_init_worker, initargs=(problems,))
     try:
         ev = _Evaluator(problem, pool, executor)
         x = x_start.copy()
         if 'global' in stages:
-            x, cost = _global_stage(problem, x_start, ev, population, generations, seed)
-            say(f'global stage (differential evolution on order features): cost {cost:.3g} '
-                f'after {ev.evaluations} runs')
+            gev = ev if proxy is None else _Evaluator(proxy, pool, executor, 'proxy')
+            x, cost = _global_stage(gev.problem, x_start, gev, population, generations, seed)
+            say('global stage (differential evolution on order features'
+                + ('' if proxy is None else f' of a {_duration(proxy):.2g} s proxy run-up')
+                + f'): cost {cost:.3g} after {gev.evaluations} runs; {_show(keys, x)}')
+            ev.evaluations += gev.evaluations if gev is not ev else 0
         if 'features' in stages:
             x, cost = _least_squares(problem, x, 'features', ev)
-            say(f'order features: cost {cost:.3g}')
+            say(f'order features: cost {cost:.3g}; {_show(keys, x)}')
         # Time-domain windows whose response is a smooth function of the parameters: where it
         # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
         problem = dataclasses.replace(problem, time_points=_time_points(problem, x, ev))
@@ -666,7 +758,7 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
             'signal: in contact, responding smoothly)')
         if 'time' in stages:
             x, cost = _least_squares(problem, x, 'time', ev)
-            say(f'time domain: cost {cost:.3g}')
+            say(f'time domain: cost {cost:.3g}; {_show(keys, x)}')
         cov, rms, _ = _uncertainty(problem, x, ev, list(range(len(keys))))
     finally:
         if pool is not None:

@@ -1,0 +1,73 @@
+#!/usr/bin/env python3
+"""Calibration of four parameters from a 60 s run-up recording, on two cores, one run.
+
+The twin records a 60 s run-up (280 -> 420 rad/s: single-sided impacts, then permanent contact)
+of a gear set with khm1, ch, backlash_half and e_r[0] changed by +30, -40, +25 and +20 %;
+``calibrate`` starts from MODEL.md's values. Printed: the time of one model run over the
+recording, the time of every stage and in total (target under 2 minutes on two cores), the runs
+made, and each parameter's error against the hidden value with its standard error.
+
+Run: .venv/bin/python bench/bench_calibrate.py [--seconds 60] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+from gear_dynamics import bag  # noqa: E402
+from gear_dynamics.bag import calibrate as cal  # noqa: E402
+from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
+from gear_dynamics.model.params import PhysicalParams  # noqa: E402
+
+CHANGED = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seconds', type=float, default=60.0, help='recorded seconds')
+    ap.add_argument('--workers', type=int, default=2)
+    args = ap.parse_args()
+    base = PhysicalParams()
+    keys = list(CHANGED)
+    hidden = cal.with_values(base, keys, [cal.value_of(base, k) * f for k, f in CHANGED.items()])
+    with tempfile.TemporaryDirectory() as d:
+        path = run_up(hidden, RunupProfile(280.0, 420.0, 140.0 / args.seconds, dwell=0.05), d)
+        rec = bag.read(path)
+        rec.metadata['params_si'] = base.as_dict()          # start from MODEL.md's values
+        problem = cal.problem_from(rec, cal.measurement(rec), keys)
+        x0 = np.log([cal.value_of(base, k) for k in keys])
+        t = time.perf_counter()
+        problem.signal(x0)
+        one = time.perf_counter() - t
+        print(f'# calibrate {", ".join(keys)} from a {args.seconds:g} s run-up '
+              f'({problem.t_ns.size} samples), {args.workers} workers')
+        print(f'one model run over the recording: {one:.2f} s')
+        t = time.perf_counter()
+        last = [t]
+
+        def progress(line: str) -> None:
+            now = time.perf_counter()
+            print(f'  {now - last[0]:6.1f} s  {line}')
+            last[0] = now
+
+        result = cal.calibrate(problem, workers=args.workers, progress=progress)
+        total = time.perf_counter() - t
+    print(f'total {total:.1f} s (target < 120 s on two cores), {result.evaluations} model runs')
+    for p in result.parameters:
+        true = cal.value_of(hidden, p.key.removeprefix('gear.'))
+        err = 'not determined' if p.value is None else (
+            f'error {100 * (p.value / true - 1):+.4f} %, '
+            f'standard error {100 * p.rel_std_error:.3g} %')
+        print(f'  {p.key:<20} {err}')
+
+
+if __name__ == '__main__':
+    main()
