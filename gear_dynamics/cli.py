@@ -231,6 +231,17 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
+    pf = sub.add_parser('paper-fit', help="score the paper's unstated k_ij and zeta_h against "
+                        'what its text states of Figures 2, 3, 5 and 6 (paper_fit.md)')
+    pf.add_argument('--k-ij', metavar='LIST',
+                    help='bearing stiffnesses to try (default 0.125,0.25,0.5,1,2,4)')
+    pf.add_argument('--zeta-h', metavar='LIST',
+                    help='lambda-equation dampings to try (default 0.00625,0.0125,0.025,0.05,'
+                    '0.1)')
+    pf.add_argument('--out', default='docs/figures', metavar='DIR')
+    pf.add_argument('--workers', type=int, default=None)
+    pf.add_argument('--no-progress', action='store_true')
+    _scheduler_arg(pf)
     ca = sub.add_parser('calibrate', help='fit gear parameters to a recording, with standard '
                         'errors; writes a parameter file sim_node runs')
     ca.add_argument('file', metavar='RECORDING', help='a bag directory or MCAP file')
@@ -447,6 +458,34 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if regimes:
             print('  regimes per window: ' + ', '.join(
                 f'{r} {regimes.count(r)}' for r in ('none', 'single', 'double')))
+    return 0
+
+
+def cmd_paper_fit(args: argparse.Namespace) -> int:
+    """``paper-fit``: the (k_ij, zeta_h) grid scored against the paper's statements."""
+    from gear_dynamics.study import paper_fit as F
+
+    def floats(text: str, option: str) -> list[float]:
+        values = [_float(v, option) for v in text.split(',') if v.strip()]
+        if not values or not all(math.isfinite(v) and v > 0 for v in values):
+            raise UsageError(f'{option} {text!r}: positive numbers separated by commas')
+        return values
+
+    k_ijs = F.FIT_K_IJ if args.k_ij is None else floats(args.k_ij, '--k-ij')
+    zetas = F.FIT_ZETA_H if args.zeta_h is None else floats(args.zeta_h, '--zeta-h')
+    _output(os.path.join(args.out, 'paper_fit.md'))
+    with _long_run(args, F.points(k_ijs, zetas)) as (update, client):
+        rows = F.paper_fit(k_ijs, zetas, workers=args.workers, executor=client,
+                           progress=update)
+    table = F.table_markdown(rows)
+    with open(os.path.join(args.out, 'paper_fit.md'), 'w') as f:
+        f.write('Scores (RMS error in reading accuracies; 1 = within the accuracy of the '
+                'figures), best first:\n\n' + table + '\n\nEvery stated quantity (in '
+                'brackets its error in reading accuracies, capped at 5):\n\n'
+                + F.comparison_markdown(rows) + '\n')
+    with open(os.path.join(args.out, 'paper_fit.json'), 'w') as f:
+        json.dump(rows, f, indent=1)
+    print(table)
     return 0
 
 
@@ -795,6 +834,7 @@ def _pair(text: str, option: str) -> tuple[float, float]:
 
 COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bifurcation,
             'analyze': cmd_analyze, 'calibrate': cmd_calibrate, 'compare': cmd_compare,
+            'paper-fit': cmd_paper_fit,
             'export': cmd_export,
             'resimulate': cmd_resimulate,
             'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map,

@@ -733,16 +733,31 @@ def with_overrides(base: DimensionlessParams,
     return dataclasses.replace(base, **changes)
 
 
+def one_mesh_damper(base: DimensionlessParams, k_ij: float,
+                     zeta_h: float) -> DimensionlessParams:
+    """``base`` with bearing stiffness k_ij and lambda damping zeta_h (zeta_ih = zeta_h k_ih)."""
+    return base.replace(k_ij=k_ij, zeta_h=zeta_h, zeta_1h=zeta_h * base.k_1h,
+                        zeta_2h=zeta_h * base.k_2h)
+
+
+#: The paper fit's best (k_ij, zeta_h) per load case (``gear-dynamics paper-fit``, scored in
+#: docs/REPRODUCTION.md): light 3.92 reading accuracies against 4.79 for the stated presets,
+#: heavy 3.77 against 4.33. Neither reproduces the paper within its reading accuracy.
+PAPER_FIT = {'paper-light-fit': (0.25, 0.025), 'paper-heavy-fit': (1.0, 0.00625)}
+
 PRESETS: dict[str, DimensionlessParams] = {
     # Section 3.1: light load, f_1m = 0.25.
     'paper-light': DimensionlessParams(f_1m=0.25),
     # Section 3.2: heavy load, f_1m = 1.0; everything else as the light case.
     'paper-heavy': DimensionlessParams(f_1m=1.0),
 }
+PRESETS.update({
+    name: one_mesh_damper(PRESETS[name.removesuffix('-fit')], *PAPER_FIT[name])
+    for name in PAPER_FIT})
 
 
 def preset(name: str) -> DimensionlessParams:
-    """Return a named preset (``paper-light`` or ``paper-heavy``)."""
+    """Return a named preset (``paper-light``, ``paper-heavy``, or their ``-fit`` variants)."""
     try:
         return PRESETS[name]
     except KeyError:

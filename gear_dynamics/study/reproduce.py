@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.model.params import ParameterError, preset
+from gear_dynamics.model.params import one_mesh_damper, ParameterError, preset
 from gear_dynamics.model.steady_state import Regime
 from gear_dynamics.study.chaos import CHAOS_THRESHOLD
 from gear_dynamics.study.sweep import Chain, run_chains, RunSettings, SweepPoint
@@ -260,8 +260,10 @@ SENSITIVITY_FIGURES = (2, 3, 5, 6)
 
 
 def sensitivity_chains(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
-                       settings: RunSettings | None = None) -> list[Chain]:
-    """Up sweeps of every panel for k_ij in SENSITIVITY_K_IJ x zeta_h in SENSITIVITY_ZETA_H.
+                       settings: RunSettings | None = None, *,
+                       k_ijs: Sequence[float] = SENSITIVITY_K_IJ,
+                       zetas: Sequence[float] = SENSITIVITY_ZETA_H) -> list[Chain]:
+    """Up sweeps of every panel for k_ij in ``k_ijs`` x zeta_h in ``zetas``.
 
     Each chain's tag is (figure, panel value, k_ij, zeta_h); zeta_ih = zeta_h k_ih (one mesh
     damper).
@@ -271,11 +273,9 @@ def sensitivity_chains(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
     for n in numbers:
         fig = FIGURES[n]
         for v in fig.values:
-            for k in SENSITIVITY_K_IJ:
-                for z in SENSITIVITY_ZETA_H:
-                    base = preset(fig.preset)
-                    params = base.replace(**{fig.key: v, 'k_ij': k, 'zeta_h': z,
-                                             'zeta_1h': z * base.k_1h, 'zeta_2h': z * base.k_2h})
+            for k in k_ijs:
+                for z in zetas:
+                    params = one_mesh_damper(preset(fig.preset), k, z).replace(**{fig.key: v})
                     chains.append(Chain(params, OMEGAS, settings, True, (n, v, k, z)))
     return chains
 

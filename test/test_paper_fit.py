@@ -1,0 +1,45 @@
+"""The paper fit's score, and the fitted presets it documents."""
+
+import json
+import os
+
+import pytest
+
+from gear_dynamics.model.params import PAPER_FIT, preset
+from gear_dynamics.study import paper_fit as F
+from gear_dynamics.study.reproduce import PAPER
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_the_score_counts_reading_accuracies():
+    paper = PAPER[6][0.5]               # ranges, jumps, max_A and where
+    exact = {'none': paper['none'], 'double': paper['double'], 'jumps': paper['jumps'],
+             'max_A': paper['max_A'], 'max_A_at': paper['max_A_at']}
+    assert all(e == 0 for _, e in F.item_errors(exact, paper))
+    moved = dict(exact, max_A_at=paper['max_A_at'] + 0.02, max_A=paper['max_A'] * 1.1,
+                 jumps=[j + 0.04 for j in paper['jumps']])
+    errs = dict(F.item_errors(moved, paper))
+    assert errs['max_A_at'] == pytest.approx(1.0) and errs['max_A'] == pytest.approx(1.0)
+    assert errs['jump 0.8'] == pytest.approx(2.0)
+    gone = dict(exact, double=[], jumps=[])
+    errs = dict(F.item_errors(gone, paper))
+    assert errs['double [0.8, 0.91]'] == F.MISSING and errs['jump 0.97'] == F.MISSING
+
+
+def test_the_stated_presets_score_as_documented():
+    with open(os.path.join(ROOT, 'docs', 'figures', 'statements.json')) as f:
+        results = json.load(f)
+    table = {(r['figure'], float(v)): st for r in results for v, st in r['panels'].items()}
+    assert F.score(table, F.LIGHT)[0] == pytest.approx(4.79, abs=0.005)
+    assert F.score(table, F.HEAVY)[0] == pytest.approx(4.33, abs=0.005)
+
+
+@pytest.mark.slow
+def test_the_fitted_light_preset_scores_better_than_the_stated_one():
+    k, z = PAPER_FIT['paper-light-fit']
+    row = F.paper_fit([k], [z], workers=2)[0]
+    assert row['light'] == pytest.approx(3.92, abs=0.005) and row['light'] < 4.79
+    fit = preset('paper-light-fit')
+    assert (fit.k_1x, fit.zeta_h, fit.zeta_1h) == (k, z, z * fit.k_1h)
+    assert fit.f_1m == preset('paper-light').f_1m
