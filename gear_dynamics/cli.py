@@ -263,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help='global stage: most generations (default 25)')
     ca.add_argument('--seed', type=int, default=0)
     ca.add_argument('--json', action='store_true', help='print the result as JSON')
+    _scheduler_arg(ca)
     co = sub.add_parser('compare', help='order cuts of two recordings side by side (e.g. the '
                         'twin beside the rig against an offline run-up)')
     co.add_argument('file', metavar='A.mcap', help='the reference recording')
@@ -515,9 +516,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         problem = dataclasses.replace(problem, base=start)
     quiet = args.json
     t = time.perf_counter()
-    result = cal.calibrate(problem, population=args.population,
-                           generations=args.generations, workers=workers, seed=args.seed,
-                           progress=None if quiet else lambda line: print(f'  {line}'))
+    client = _executor(args)
+    try:
+        result = cal.calibrate(problem, population=args.population,
+                               generations=args.generations, workers=workers, seed=args.seed,
+                               executor=client,
+                               progress=None if quiet else lambda line: print(f'  {line}'))
+    finally:
+        if client is not None:
+            client.close()
     wall = time.perf_counter() - t
     lines = [f'gear_dynamics calibrate: {args.file}, signal {meas.name}, '
              f'{problem.t_ns.size} samples; rms residual {result.rms_residual:.4g} m of a '

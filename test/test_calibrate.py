@@ -185,3 +185,18 @@ def test_a_long_run_up_gets_a_fast_proxy_for_the_global_stage(tmp_path, hidden):
     # A short recording needs none.
     short = cal.problem_from(rec, cal.measurement(rec), ['khm1'])
     assert cal.proxy_of(short, seconds=3.0) is None
+
+
+def test_a_dask_cluster_gives_the_same_fit_as_the_local_pool(runup):
+    distributed = pytest.importorskip('distributed')
+    rec = bag.read(runup)
+    rec.metadata['params_si'] = BASE.as_dict()
+    problem = cal.problem_from(rec, cal.measurement(rec), ['khm1', 'e_r[0]'])
+    kw = dict(population=3, generations=3, stages=('global', 'time'))
+    local = cal.calibrate(problem, workers=2, **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host='127.0.0.1',
+                                  dashboard_address=None, processes=True) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = cal.calibrate(problem, executor=client, **kw)
+    assert [p.value for p in remote.parameters] == [p.value for p in local.parameters]
+    assert remote.evaluations == local.evaluations

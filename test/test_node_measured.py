@@ -128,6 +128,17 @@ def test_a_stale_input_holds_and_is_reported_on_diagnostics():
         h.close()
 
 
+def test_an_input_that_never_came_is_said_so():
+    h = harness({'inputs.torque_source': 'wrench', 'inputs.stale_after': 0.2})
+    try:
+        h.step(0.4)
+        d = h.node.diagnostics()
+        assert d.level == M.DiagnosticStatus.WARN
+        assert d.message == 'no measurement yet on /torque_measured', d.message
+    finally:
+        h.close()
+
+
 def test_a_measured_torque_acts_at_its_stamp_plus_delay():
     h = harness({'inputs.torque_source': 'wrench', 'inputs.delay': 0.03})
     try:

@@ -39,6 +39,7 @@ from gear_dynamics.bag.writer import COMPRESSIONS, McapRecorder
 from gear_dynamics.model.engine import compile_kernels
 from gear_dynamics.model.params import ParameterError, PRESETS
 from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
+from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.parameters import (
     closest,
@@ -619,8 +620,12 @@ class SimNode(Node):
         elif st.interval_rejected:
             level, msg = 'WARN', f'{st.interval_rejected} rejected inputs'
         stale = [k for k in MEASURED if self.sources[k] != 'command' and self._input_stale(k)]
-        if stale and level == 'OK':
-            level, msg = 'WARN', ' and '.join(stale) + ' input stale: holding the last value'
+        waiting = [k for k in stale if self._measured_input(k).last_stamp_ns is None]
+        stale = [k for k in stale if k not in waiting]
+        if (stale or waiting) and level == 'OK':
+            level, msg = 'WARN', '; '.join(
+                ([' and '.join(stale) + ' input stale: holding the last value'] if stale else [])
+                + [f'no measurement yet on {self._source_topic(k)}' for k in waiting])
         elif level == 'OK' and self.sim.pinion_speed == 0.0:
             msg = 'standstill: mesh phase held, static equilibrium'
         values = {
@@ -648,7 +653,7 @@ class SimNode(Node):
             'standstill': self.sim.pinion_speed == 0.0,
         }
         for kind in MEASURED:
-            m = self.sim.speed_input if kind == 'speed' else self.sim.torque_input
+            m = self._measured_input(kind)
             values[f'{kind}_source'] = self._source_topic(kind)
             if self.sources[kind] != 'command':
                 values.update({f'{kind}_input_received': m.received,
@@ -665,9 +670,12 @@ class SimNode(Node):
             values['recording_error'] = rec_error or 'none'
         return M.status(f'{self.get_name()}: gear model', level, msg, values)
 
+    def _measured_input(self, kind: str) -> MeasuredInput:
+        return self.sim.speed_input if kind == 'speed' else self.sim.torque_input
+
     def _input_stale(self, kind: str) -> bool:
         """Stale, or no measurement yet after ``stale_after`` of running."""
-        m = self.sim.speed_input if kind == 'speed' else self.sim.torque_input
+        m = self._measured_input(kind)
         if m.last_stamp_ns is None:
             return self._started and self.sim.time - self.sim.t0_ns * 1e-9 \
                 > self.sim.inputs.stale_after
