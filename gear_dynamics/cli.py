@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--periods', type=int, default=100, metavar='M')
     rep.add_argument('--workers', type=int, default=None)
     rep.add_argument('--no-progress', action='store_true')
+    rep.add_argument('--fitted', action='store_true',
+                     help="with the paper fit's presets (paper-light-fit, paper-heavy-fit)")
     rep.add_argument('--sensitivity', action='store_true',
                      help='also run every sweep panel over k_ij x zeta_h (sensitivity.md)')
     rep.add_argument('--orbits', action='store_true',
@@ -635,7 +637,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     settings = RunSettings(args.transient_periods, args.periods)
     with _long_run(args, R.points(numbers, args.sensitivity)) as (update, client):
         results = [R.run_figure(n, args.out, settings, workers=args.workers, executor=client,
-                                progress=update) for n in numbers]
+                                progress=update, fitted=args.fitted) for n in numbers]
         if args.orbits:
             for n in numbers:
                 if R.FIGURES[n].kind == 'sweep':

@@ -43,3 +43,13 @@ def test_the_fitted_light_preset_scores_better_than_the_stated_one():
     fit = preset('paper-light-fit')
     assert (fit.k_1x, fit.zeta_h, fit.zeta_1h) == (k, z, z * fit.k_1h)
     assert fit.f_1m == preset('paper-light').f_1m
+
+
+def test_reproduce_draws_a_figure_with_the_fitted_preset(tmp_path, capsys):
+    from gear_dynamics.cli import main
+    assert main(['reproduce', '--figure', '2', '--fitted', '--out', str(tmp_path),
+                 '--transient-periods', '60', '--periods', '20', '--no-progress']) == 0
+    capsys.readouterr()
+    result = json.loads((tmp_path / 'statements.json').read_text())[0]
+    assert result['title'].endswith('(paper-light-fit)')
+    assert (tmp_path / 'figure2.png').stat().st_size > 30000

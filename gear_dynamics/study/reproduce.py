@@ -7,6 +7,7 @@ chain up and one down, and all chains of a figure run in parallel (local cores o
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import dataclasses
 from dataclasses import dataclass
 import json
 import math
@@ -54,7 +55,9 @@ class Figure:
         if self.kind == 'bifurcation':
             return f'Figure {self.number}: bifurcation diagram, {load} loaded case'
         side = 'coast' if self.key == 'k_hm2' else 'drive'
-        return f'Figure {self.number}: effect of mean mesh stiffness of {side} side, {load} loaded'
+        fitted = f' ({self.preset})' if self.preset.endswith('-fit') else ''
+        return (f'Figure {self.number}: effect of mean mesh stiffness of {side} side, {load} '
+                f'loaded{fitted}')
 
 
 FIGURES = {
@@ -152,9 +155,16 @@ def statements(points: list[SweepPoint]) -> dict[str, Any]:
 
 def run_figure(number: int, out_dir: str, settings: RunSettings | None = None, *,
                workers: int | None = None, executor: Any = None,
-               progress: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Compute one figure; write PNG, CSV and JSON into out_dir; return its statements."""
+               progress: Callable[[int], None] | None = None,
+               fitted: bool = False) -> dict[str, Any]:
+    """Compute one figure; write PNG, CSV and JSON into out_dir; return its statements.
+
+    ``fitted``: with the paper fit's preset of the load case (``paper-light-fit``, ...)
+    instead of the stated one.
+    """
     fig = FIGURES[number]
+    if fitted:
+        fig = dataclasses.replace(fig, preset=fig.preset + '-fit')
     settings = settings or RunSettings()
     if fig.kind == 'bifurcation':
         settings = RunSettings(settings.transient_periods, settings.periods,
