@@ -328,9 +328,20 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
                  skip: float = DEFAULT_SKIP) -> Problem:
     """The fit of ``keys`` to ``meas``, driven by the recording's inputs.
 
+    Parameters
+    ----------
+    rec : Recording
+        A recording by sim_node or ``runup`` (its metadata and events fix the inputs).
+    meas : Measurement
+        The measured signal (:func:`measurement`), m.
+    keys : sequence of str
+        Core keys to fit (:func:`fit_keys`).
+    skip : float
+        Seconds at the start left out (the start transient), s.
+
     Raises RecordingError (one line) for a recording that cannot be fitted: no metadata or
-    events, gear-set changes during the run, a signal too short for one order window, or no
-    speed variation when more than the mean stiffness is fitted... (see the checks).
+    events, gear-set changes during the run, a signal shorter than two order windows, or no
+    speed variation (a fit needs a run-up, a coast-down or speed steps).
     """
     meta = rec.metadata
     if 'snapshot' not in meta:
