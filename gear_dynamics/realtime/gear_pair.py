@@ -589,10 +589,9 @@ class VirtualGearPair:
 
     def window_summary(self) -> tuple[Regime, float]:
         """Impact regime and A (peak-to-peak DTE, m) over the last ``window_periods`` periods."""
-        rows = self._window.last(self._window_samples(self.pinion_speed))
-        if rows.shape[0] == 0:
+        if self._window.count == 0:
             return Regime.NONE, 0.0
-        lo, hi = float(rows[:, 0].min()), float(rows[:, 1].max())
+        lo, hi = self._window.extremes(self._window_samples(self.pinion_speed))
         regime = classify_regime(lo, hi, self.params.b, self.commands.torque)
         return regime, (hi - lo) * self.scaling.length
 

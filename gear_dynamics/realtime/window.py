@@ -58,6 +58,15 @@ class ImpactWindow:
             return self.rows[start:start + n]
         return np.concatenate((self.rows[start:], self.rows[:self.pos]))
 
+    def extremes(self, n: int) -> tuple[float, float]:
+        """Smallest ``lo`` and largest ``hi`` of the newest ``n`` samples (no copy of the rows)."""
+        n = min(n, self.count)
+        start = (self.pos - n) % self.size
+        parts = ([slice(start, start + n)] if start + n <= self.size else
+                 [slice(start, self.size), slice(0, self.pos)])
+        return (min(float(self.rows[p, 0].min()) for p in parts),
+                max(float(self.rows[p, 1].max()) for p in parts))
+
     def clear(self) -> None:
         """Forget every sample (after a reset)."""
         self.count = 0
