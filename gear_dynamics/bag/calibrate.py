@@ -249,6 +249,8 @@ class Problem:
         Start index (into ``t_ns``) of every order window, and the end of the last.
     phase : numpy.ndarray
         Mesh phase at ``t_ns``, rad (the same for every candidate).
+    time_points : numpy.ndarray
+        Indices (into ``t_ns``) the time-domain stage compares; :func:`calibrate` chooses them.
     """
 
     base: PhysicalParams
@@ -369,12 +371,11 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     last = int(math.ceil((int(t_ns[-1]) - origin) * cfg.sample_rate * 1e-9)) + 1
     prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values)
     _, phase = prob.run(base)
-    periods = (phase - phase[0]) / (2 * np.pi)
-    whole = math.floor(periods[-1] / WINDOW_PERIODS) * WINDOW_PERIODS
-    idx = np.searchsorted(periods, np.arange(0.0, whole + 0.5, WINDOW_PERIODS))
+    idx = _whole_windows(phase)
     if idx.size < 2:
-        raise RecordingError(f'{rec.path}: too short: {periods[-1]:.1f} mesh periods of '
-                             f'{meas.name}, at least {2 * WINDOW_PERIODS} needed')
+        raise RecordingError(f'{rec.path}: too short: {(phase[-1] - phase[0]) / (2 * np.pi):.1f}'
+                             f' mesh periods of {meas.name}, at least {2 * WINDOW_PERIODS} '
+                             'needed')
     speeds = np.diff(phase[idx]) / (np.diff(t_ns[idx]) * 1e-9)
     if speeds.max() - speeds.min() < 0.01 * speeds.mean():
         raise RecordingError(f'{rec.path}: no speed variation (mesh frequency '
@@ -382,9 +383,14 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
                              'a run-up, a coast-down or speed steps')
     prob.windows = idx
     prob.phase = phase
-    step = max(1, int(math.ceil(idx[-1] / MAX_TIME_POINTS)))
-    prob.time_points = np.arange(0, idx[-1], step)
     return prob
+
+
+def _whole_windows(phase: np.ndarray) -> np.ndarray:
+    """Start index of every window of WINDOW_PERIODS whole mesh periods, and the last end."""
+    periods = (phase - phase[0]) / (2 * np.pi)
+    whole = math.floor(periods[-1] / WINDOW_PERIODS) * WINDOW_PERIODS
+    return np.searchsorted(periods, np.arange(0.0, whole + 0.5, WINDOW_PERIODS))
 
 
 # ---------------------------------------------------------------- evaluation on workers
@@ -497,9 +503,7 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
     proxy = Problem(problem.base, fast, problem.snapshot, events, last, problem.keys, t_ns,
                     np.zeros(t_ns.size), signal_rms=problem.rms)
     _, phase = proxy.run(problem.base)
-    periods = (phase - phase[0]) / (2 * np.pi)
-    whole = math.floor(periods[-1] / WINDOW_PERIODS) * WINDOW_PERIODS
-    proxy.windows = np.searchsorted(periods, np.arange(0.0, whole + 0.5, WINDOW_PERIODS))
+    proxy.windows = _whole_windows(phase)
     proxy.phase = phase
     if proxy.windows.size < 4:
         return None

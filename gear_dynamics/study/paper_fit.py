@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.study.reproduce import PAPER, sensitivity_chains, statements
+from gear_dynamics.study.reproduce import fmt_value, PAPER, sensitivity_chains, statements
 from gear_dynamics.study.sweep import run_chains, RunSettings, SweepPoint
 
 READ_OMEGA = 0.02
@@ -151,20 +151,10 @@ def comparison_markdown(rows: list[dict[str, Any]]) -> str:
                     st = _panel(row, n, v)
                     errs = [e for name, e in item_errors(st, {q: value})]
                     got = _not_double(st) if q == 'not_double' else st.get(q)
-                    cells.append(f'{_fmt(got)} ({max(errs):.1f})' if errs else '—')
-                lines.append(f'| {n} | {v:g} | {q} | {_fmt(value)} | {cells[0]} | '
+                    cells.append(f'{fmt_value(got)} ({max(errs):.1f})' if errs else '—')
+                lines.append(f'| {n} | {v:g} | {q} | {fmt_value(value)} | {cells[0]} | '
                              f"{cells[1]} (k_ij {fit['k_ij']:g}, zeta_h {fit['zeta_h']:g}) |")
     return '\n'.join(lines)
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, (list, tuple)):
-        if not v:
-            return '—'
-        if isinstance(v[0], (list, tuple)):
-            return ', '.join(f'[{a:g}, {b:g}]' for a, b in v)
-        return ', '.join(f'{x:g}' for x in v)
-    return f'{v:g}' if isinstance(v, (int, float)) else str(v)
 
 
 def points(k_ijs: Sequence[float] = FIT_K_IJ, zetas: Sequence[float] = FIT_ZETA_H) -> int:

@@ -327,13 +327,14 @@ def sensitivity(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
                 nums = [x for x in vals.values() if isinstance(x, (int, float))]
                 spread = f'{min(nums):g} – {max(nums):g}' if nums else '—'
             else:
-                spread = '; '.join(f'({k:g}, {z:g}): {_fmt(x)}' for (k, z), x in vals.items())
-            lines.append(f'| {n} | {fig.key} = {v:g} | {q} | {_fmt(paper.get(q, "—"))} | '
-                         f'{_fmt(vals.get((1.0, 0.05)))} | {spread} |')
+                spread = '; '.join(f'({k:g}, {z:g}): {fmt_value(x)}' for (k, z), x in vals.items())
+            lines.append(f'| {n} | {fig.key} = {v:g} | {q} | {fmt_value(paper.get(q, "—"))} | '
+                         f'{fmt_value(vals.get((1.0, 0.05)))} | {spread} |')
     return '\n'.join(lines)
 
 
-def _fmt(v: Any) -> str:
+def fmt_value(v: Any) -> str:
+    """A stated or computed quantity for a Markdown table: ranges, lists, numbers."""
     if isinstance(v, list):
         return ', '.join(f'[{a:g}, {b:g}]' if isinstance(a, float | int) else str(a)
                          for a, b in v) if v and isinstance(v[0], (tuple, list)) else \
@@ -360,7 +361,7 @@ def comparison_table(results: list[dict[str, Any]]) -> str:
                 if k == 'not_double':
                     ours = [rg for rg in st['none'] + st['single']]
                 lines.append(f'| {n} | {fig.key} = {float(v):g} | {k} | '
-                             f'{_fmt(paper.get(k, "—"))} | {_fmt(ours)} |')
+                             f'{fmt_value(paper.get(k, "—"))} | {fmt_value(ours)} |')
         if isinstance(stated.get('chaos'), str):
             lines.append(f"| {n} | all | chaos | {stated['chaos']} | chaotic points per panel: "
                          + ', '.join(f"{fig.key} = {float(v):g}: {st.get('chaotic_points')}"
