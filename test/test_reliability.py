@@ -231,3 +231,15 @@ def test_soak_60_seconds():
     print(r.stdout)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'PASS' in r.stdout
+
+
+@pytest.mark.parametrize('old,new', [(b'uint8[] data', b'uiot8[] data'),
+                                     (b'uint8 INT8', b'uint8 I!T8')])
+def test_a_damaged_schema_text_is_damaged_input(good, tmp_path, capsys, old, new):
+    """Random search (no CI seed) flipped bits in a schema's text: the message-definition
+    parser raised TypeError / NameError through every tool. Now: that channel is undecodable,
+    the tools give a partial result with one warning line or one error line."""
+    assert old in good
+    path = tmp_path / 'schema.mcap'
+    path.write_bytes(good.replace(old, new))
+    run_tools(path, tmp_path, capsys)

@@ -78,6 +78,25 @@ class Recording:
         return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
 
+def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
+    """The channel's message decoder (None if there is none), built from its schema text.
+
+    The schema text comes from the file: a damaged one makes the message-definition parser
+    raise whatever its checks raise (TypeError, NameError, ...), which is damaged input here,
+    reported as ValueError; the channel then gives no messages.
+    """
+    import contextlib
+    import io
+    try:
+        # The parser prints what it could not parse before raising: the caller reports it.
+        with contextlib.redirect_stderr(io.StringIO()):
+            return factory.decoder_for(channel.message_encoding, schema)
+    except Exception as e:  # noqa: BLE001 - any parse failure of untrusted schema text
+        name = getattr(schema, 'name', '?')
+        raise ValueError(f'damaged schema {name!r} ({type(e).__name__}: '
+                         f'{str(e).splitlines()[0] if str(e) else ""})') from None
+
+
 def bad_input_errors() -> tuple[type[BaseException], ...]:
     """The errors the mcap, mcap-ros2, CDR and compression layers raise for damaged bytes.
 
@@ -210,10 +229,10 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
                     if ch is None or not wanted.get(ch.id):
                         continue
                     try:
-                        dec = decoders.get(ch.id)
-                        if dec is None:
-                            dec = decoders[ch.id] = factory.decoder_for(
-                                ch.message_encoding, schemas.get(ch.schema_id))
+                        if ch.id not in decoders:
+                            decoders[ch.id] = None      # a schema that fails, fails once
+                            decoders[ch.id] = _decoder(factory, ch, schemas.get(ch.schema_id))
+                        dec = decoders[ch.id]
                         if dec is None:
                             raise ValueError(f'no decoder for {ch.message_encoding!r}')
                         msg = dec(record.data)
