@@ -25,15 +25,23 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TOOLS = ('analyze', 'export', 'resimulate')
 
 
-@pytest.fixture(scope='module')
-def good(tmp_path_factory):
-    d = tmp_path_factory.mktemp('good')
-    h = Harness({'record.enabled': True, 'record.path': str(d), 'record.chunk_size': 65536})
-    h.step(0.1)
-    h.send(h.torque_pub, 200.0)
-    h.step(0.4)
-    h.close()
-    return open(glob.glob(str(d / '*' / '*.mcap'))[0], 'rb').read()
+#: A node recording (0.25 s, a torque step at 0.05 s, 64 KiB chunks), made once and kept: the
+#: damaged files derive from fixed bytes, so the derandomized search is the same every run (a
+#: recording made live differs run to run in its timing), and it stays readable as the layout
+#: evolves (an old recording is the input the tools must keep reading).
+NODE_RECORDING = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
+                              'node_recording.mcap')
+
+
+with open(NODE_RECORDING, 'rb') as _f:
+    GOOD = _f.read()
+
+
+def test_the_kept_recording_reads_cleanly(tmp_path, capsys):
+    for tool in TOOLS:
+        args = [tool, NODE_RECORDING] + (['--out', str(tmp_path)] if tool == 'export' else [])
+        assert cli(args) == 0, tool
+        assert capsys.readouterr().err == '', tool
 
 
 @contextlib.contextmanager
@@ -56,6 +64,7 @@ class Tried:
 
 
 def run_tools(path, tmp, capsys):
+    capsys.readouterr()     # what an earlier, failed example left (while hypothesis shrinks)
     for tool in TOOLS:
         args = [tool, str(path)] + (['--out', str(tmp / 'exp')] if tool == 'export' else [])
         with no_hang():
@@ -79,9 +88,16 @@ def run_tools(path, tmp, capsys):
 # mesh period; a flipped record length made the mcap reader ask for gigabytes (MemoryError).
 @example(cut=0.625, flips=[(0.761833380973238, 0)])
 @example(cut=0.6400440269154143, flips=[(0.761833380973238, 1)])
-def test_truncated_and_bit_flipped_recordings(good, tmp_path_factory, capsys, cut, flips):
+# Found on the kept recording by random search: a metadata value flipped to another JSON type
+# (AttributeError on 'str'); a flipped field name in the JointState schema (messages without
+# 'velocity'); a flipped bit inside a chunk, read without its CRC checked (stamps that did not
+# advance: a zero sample spacing in the spectrum).
+@example(cut=0.03125, flips=[(0.03125, 0)])
+@example(cut=0.33508359004438165, flips=[(0.9031982692722791, 4)])
+@example(cut=0.26641526561333256, flips=[(0.890625, 0), (0.26641526561333256, 0)])
+def test_truncated_and_bit_flipped_recordings(tmp_path_factory, capsys, cut, flips):
     tmp = tmp_path_factory.mktemp('fz')
-    data = bytearray(good[:int(len(good) * cut)])
+    data = bytearray(GOOD[:int(len(GOOD) * cut)])
     for pos, bit in flips:
         if data:
             data[min(int(pos * len(data)), len(data) - 1)] ^= 1 << bit
@@ -114,11 +130,11 @@ def test_empty_and_foreign_files(tmp_path, capsys):
           f'{Tried.partial} partial results, {Tried.errors} one-line errors')
 
 
-def test_replay_of_damaged_files_ends_cleanly(good, tmp_path):
+def test_replay_of_damaged_files_ends_cleanly(tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='155')
-    for name, data in (('cut', good[:len(good) // 3]), ('empty', b''),
-                       ('flipped', good[:200] + bytes(b ^ 0xFF for b in good[200:400]) +
-                        good[400:])):
+    for name, data in (('cut', GOOD[:len(GOOD) // 3]), ('empty', b''),
+                       ('flipped', GOOD[:200] + bytes(b ^ 0xFF for b in GOOD[200:400]) +
+                        GOOD[400:])):
         path = tmp_path / f'{name}.mcap'
         path.write_bytes(data)
         r = subprocess.run([sys.executable, '-m', 'gear_dynamics', 'replay', str(path),
@@ -234,12 +250,30 @@ def test_soak_60_seconds():
 
 
 @pytest.mark.parametrize('old,new', [(b'uint8[] data', b'uiot8[] data'),
-                                     (b'uint8 INT8', b'uint8 I!T8')])
-def test_a_damaged_schema_text_is_damaged_input(good, tmp_path, capsys, old, new):
+                                     (b'uint8 INT8', b'uint8 I!T8'),
+                                     (b'float64[] velocity', b'float64[] velocitx')])
+def test_a_damaged_schema_text_is_damaged_input(tmp_path, capsys, old, new):
     """Random search (no CI seed) flipped bits in a schema's text: the message-definition
-    parser raised TypeError / NameError through every tool. Now: that channel is undecodable,
-    the tools give a partial result with one warning line or one error line."""
-    assert old in good
+    parser raised TypeError / NameError through every tool, or parsed messages without the
+    type's fields (AttributeError). Now: that channel is undecodable, the tools give a partial
+    result with one warning line or one error line."""
+    assert old in GOOD
     path = tmp_path / 'schema.mcap'
-    path.write_bytes(good.replace(old, new))
+    path.write_bytes(GOOD.replace(old, new))
     run_tools(path, tmp_path, capsys)
+
+
+@pytest.mark.parametrize('old,new', [(b'"khm1": 2', b'"khm!": 2'),        # an unknown key
+                                     (b'"z1": 36', b'"z1": "6'),           # JSON no more
+                                     (b'"n": 0', b'"n": "')])              # in the snapshot
+def test_damaged_metadata_is_damaged_input(tmp_path, capsys, old, new):
+    """A damaged gear set or start state is the file's fault (exit 1, one line), not a usage
+    error (exit 2); analyze still gives its result with the default gear set and a warning."""
+    assert old in GOOD
+    path = tmp_path / 'meta.mcap'
+    path.write_bytes(GOOD.replace(old, new, 1))
+    run_tools(path, tmp_path, capsys)
+    assert cli(['resimulate', str(path)]) == 1
+    assert 'damaged gear_dynamics metadata' in capsys.readouterr().err
+    assert cli(['analyze', str(path), '--json']) == 0
+    assert 'damaged' in capsys.readouterr().err

@@ -43,7 +43,6 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import config_from_metadata, physical_from_metadata
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.bag.tools import recorded_events
 from gear_dynamics.model.params import ParameterError, PHYSICAL_SPEC, PhysicalParams
@@ -345,10 +344,7 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     events, gear-set changes during the run, a signal shorter than two order windows, or no
     speed variation (a fit needs a run-up, a coast-down or speed steps).
     """
-    meta = rec.metadata
-    if 'snapshot' not in meta:
-        raise RecordingError(f'{rec.path}: no gear_dynamics metadata (not recorded by sim_node '
-                             'or runup): the inputs are unknown')
+    twin = rec.twin('not recorded by sim_node or runup: the inputs are unknown')
     if rec.topic_of('events') is None:
         raise RecordingError(f'{rec.path}: no events channel: the inputs are unknown')
     events = recorded_events(rec)
@@ -356,9 +352,7 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     if changed:
         raise RecordingError(f'{rec.path}: the gear set changed during the recording (sample '
                              f'{changed[0].sample_index}); calibrate a recording without changes')
-    base = physical_from_metadata(meta)
-    cfg = config_from_metadata(meta)
-    snap = meta['snapshot']
+    base, cfg, snap = twin.phys, twin.config, rec.metadata['snapshot']
     start_ns = int(snap['t0_ns']) + int(round(int(snap['n']) // cfg.substeps * 1e9
                                               / cfg.sample_rate))
     keep = meas.t_ns >= start_ns + int(skip * 1e9)

@@ -108,11 +108,52 @@ def run_metadata(node_name: str, sim: VirtualGearPair) -> dict[str, Any]:
     }
 
 
-def config_from_metadata(meta: dict[str, Any]) -> RealtimeConfig:
-    """The real-time settings recorded by :func:`run_metadata`."""
-    return RealtimeConfig.from_dict(meta['realtime'])
+#: The JSON type each value of :func:`run_metadata` decodes to (``split_index`` is added per
+#: file by the recorder). A reader leaves out a value of another type: it is damaged.
+METADATA_TYPES: dict[str, tuple[type, ...]] = {
+    'package': (str,), 'version': (str,), 'node': (str,), 'params_si': (dict,),
+    'params_dimensionless': (dict,), 'realtime': (dict,), 't0_ns': (int,),
+    'sample_rate': (int, float), 'substeps': (int,), 'initial_torque': (int, float),
+    'initial_speed': (int, float), 'initial_sample_index': (int,), 'snapshot': (dict,),
+    'units': (str,), 'split_index': (int,)}
+
+
+def checked_metadata(meta: dict[str, Any]) -> tuple[dict[str, Any], str]:
+    """The metadata without its values of the wrong type, and which keys were left out ('')."""
+    bad = [k for k, v in meta.items() if k in METADATA_TYPES
+           and not isinstance(v, METADATA_TYPES[k])]
+    return ({k: v for k, v in meta.items() if k not in bad},
+            f'damaged metadata: {", ".join(bad)} left out' if bad else '')
 
 
 def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
-    """The SI gear set recorded by :func:`run_metadata`."""
-    return PhysicalParams.from_dict(meta['params_si'])
+    """The SI gear set recorded by :func:`run_metadata`.
+
+    Raises ValueError (a :class:`ParameterError` naming the key) if it is missing or damaged.
+    """
+    si = meta.get('params_si')
+    if not isinstance(si, dict):
+        raise ValueError('params_si missing or not an object')
+    try:
+        return PhysicalParams.from_dict(si)
+    except TypeError as e:      # a value of another JSON type than the parameter's
+        raise ValueError(f'params_si: {e}') from None
+
+
+def twin_from_metadata(meta: dict[str, Any]) -> VirtualGearPair:
+    """The real-time core as the recording started: its gear set, settings and start state.
+
+    Raises ValueError saying what is missing or damaged (the metadata comes from a file).
+    """
+    phys = physical_from_metadata(meta)
+    try:
+        cfg = RealtimeConfig.from_dict(meta['realtime'])
+        snap = meta['snapshot']
+        v = VirtualGearPair(phys, float(snap['speed_target']),
+                            torque=float(snap['torque_target']), config=cfg)
+        v.restore(snap)
+    except KeyError as e:
+        raise ValueError(f'no {e.args[0]!r} recorded') from None
+    except (TypeError, AttributeError) as e:   # a value or entry of another JSON type
+        raise ValueError(f'{type(e).__name__}: {e}') from None
+    return v

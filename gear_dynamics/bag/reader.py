@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
+import functools
 import json
 import os
 import re
@@ -18,11 +19,17 @@ import numpy as np
 
 from gear_dynamics.bag.layout import (
     BAG_FILE_PATTERN,
+    checked_metadata,
     METADATA_FILE,
     METADATA_NAME,
+    physical_from_metadata,
     SAMPLE_FIELDS,
+    twin_from_metadata,
     unpack_samples,
 )
+from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.realtime import VirtualGearPair
 
 
 class RecordingError(Exception):
@@ -77,22 +84,80 @@ class Recording:
             return {k: np.empty(0, np.int64 if k == 't_ns' else float) for k in keys}
         return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
+    def gear_set(self) -> PhysicalParams:
+        """The recorded SI gear set, or the default one if missing or damaged (see damage)."""
+        try:
+            return physical_from_metadata(self.metadata)
+        except ValueError:          # the reader has said so in damage
+            return PhysicalParams()
+
+    def twin(self, unknown: str = 'not recorded by sim_node') -> VirtualGearPair:
+        """The real-time core as the recording started (gear set, settings, start state).
+
+        Raises RecordingError, ending in ``unknown`` when there is no ``gear_dynamics``
+        metadata, or saying what is damaged.
+        """
+        if not self.metadata:
+            raise RecordingError(f'{self.path}: no gear_dynamics metadata ({unknown})')
+        try:
+            return twin_from_metadata(self.metadata)
+        except ValueError as e:
+            raise RecordingError(f'{self.path}: damaged gear_dynamics metadata: {e}') from None
+
+
+def _definition(text: str) -> dict[str, tuple[str, ...]]:
+    """A ``ros2msg`` text as {type: its field and constant lines}, comments and spacing gone.
+
+    The main type is ``''``; dependencies are named ``pkg/Type`` however the writer spelled
+    them (``pkg/msg/Type``).
+    """
+    sections: dict[str, tuple[str, ...]] = {}
+    name: str | None = ''
+    lines: list[str] = []
+    for raw in text.splitlines():
+        if raw.startswith('===='):
+            if name is not None:
+                sections[name] = tuple(lines)
+            name, lines = None, []
+        elif name is None and raw.startswith('MSG:'):
+            name = raw[4:].strip().replace('/msg/', '/')
+        elif line := ' '.join(raw.split('#', 1)[0].split()):
+            lines.append(line)
+    if name is not None:
+        sections[name] = tuple(lines)
+    return sections
+
+
+@functools.cache
+def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
+    try:
+        return _definition(message_definition(type_name))
+    except (DefinitionNotFound, OSError):
+        return None
+
 
 def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
     """The channel's message decoder (None if there is none), built from its schema text.
 
     The schema text comes from the file: a damaged one makes the message-definition parser
-    raise whatever its checks raise (TypeError, NameError, ...), which is damaged input here,
-    reported as ValueError; the channel then gives no messages.
+    raise whatever its checks raise (TypeError, NameError, ...), or parse into messages without
+    the fields the type has; for a type installed here, its fields must be the installed ones.
+    Either is damaged input, reported as ValueError; the channel then gives no messages.
     """
     import contextlib
     import io
+    name = getattr(schema, 'name', '?')
+    if schema is not None and schema.encoding == 'ros2msg':
+        installed = _installed_definition(schema.name)
+        text = schema.data.decode('utf-8', 'replace')
+        if installed is not None and _definition(text) != installed:
+            raise ValueError(f'damaged schema {name!r} (its fields differ from the installed '
+                             'definition)')
     try:
         # The parser prints what it could not parse before raising: the caller reports it.
         with contextlib.redirect_stderr(io.StringIO()):
             return factory.decoder_for(channel.message_encoding, schema)
     except Exception as e:  # noqa: BLE001 - any parse failure of untrusted schema text
-        name = getattr(schema, 'name', '?')
         raise ValueError(f'damaged schema {name!r} ({type(e).__name__}: '
                          f'{str(e).splitlines()[0] if str(e) else ""})') from None
 
@@ -209,9 +274,10 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
             raise RecordingError(f'{path}: empty file')
         try:
             # No record is larger than the file: a corrupted length is damage, not a request
-            # for gigabytes (the reader's default limit is 4 GiB).
+            # for gigabytes (the reader's default limit is 4 GiB). Chunk CRCs are checked: a
+            # flipped bit in a chunk stops reading there instead of giving a wrong sample.
             size = os.fstat(f.fileno()).st_size
-            for record in StreamReader(f, skip_magic=False,
+            for record in StreamReader(f, skip_magic=False, validate_crcs=True,
                                        record_size_limit=max(size, 1024)).records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
@@ -222,7 +288,9 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
                     wanted[record.id] = topics is None or any(
                         record.topic.endswith(s) for s in topics)
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-                    rec.metadata = {k: decode_json(v) for k, v in record.metadata.items()}
+                    rec.metadata, problem = checked_metadata(
+                        {k: decode_json(v) for k, v in record.metadata.items()})
+                    rec.damage = rec.damage or problem
                 elif isinstance(record, Message):
                     count += 1
                     ch = channels.get(record.channel_id)
@@ -249,6 +317,12 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
             rec.damage = f'reading stopped after {count} messages ({what})'
     if not rec.summary and not rec.damage:
         rec.damage = 'no summary: the file was not finished (crash or still being written)'
+    if rec.metadata:
+        try:
+            physical_from_metadata(rec.metadata)
+        except ValueError as e:
+            note = f'damaged gear set in the metadata ({e}): the default one is used'
+            rec.damage = f'{rec.damage}; {note}' if rec.damage else note
     return rec
 
 

@@ -14,12 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import config_from_metadata, physical_from_metadata
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
 from gear_dynamics.model import params as P
-from gear_dynamics.model.params import Geometry, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime
-from gear_dynamics.realtime import RunEvent, VirtualGearPair
+from gear_dynamics.realtime import RunEvent
 from gear_dynamics.study.orders import campbell, hermite_at, order_cuts
 
 # ------------------------------------------------------------------------- analysis
@@ -30,6 +28,8 @@ def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if x.size < 8:
         return np.empty(0), np.empty(0)
     dt = float(np.median(np.diff(t_ns))) * 1e-9
+    if not dt > 0.0:                # stamps that do not advance (a damaged file)
+        return np.empty(0), np.empty(0)
     w = np.hanning(x.size)
     amp = 2.0 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w.sum()
     return np.fft.rfftfreq(x.size, dt), amp
@@ -60,9 +60,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
                          if t_all else 0.0)
     s = rec.samples()
     out['samples'] = int(s['dte'].size)
-    meta = rec.metadata
-    b = float(meta.get('params_si', {}).get('backlash_half', PhysicalParams().backlash_half))
-    z1 = int(meta.get('params_si', {}).get('z1', Geometry().z1))
+    gear = rec.gear_set()
+    b, z1 = gear.backlash_half, gear.geometry.z1
     speed_t, speed = _joint_speed(rec)
     torque_t, torque = _joint_effort(rec)
     windows = []
@@ -290,11 +289,12 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
     s = rec.samples()
     fig, axes = plt.subplots(4, 1, figsize=(9, 13))
     speed_t, speed = _joint_speed(rec)
-    z1 = int(rec.metadata.get('params_si', {}).get('z1', Geometry().z1))
+    gear = rec.gear_set()
+    z1 = gear.geometry.z1
     if s['dte'].size:
         t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
         axes[0].plot(t, s['dte'] * 1e6, lw=0.4)
-        b = float(rec.metadata.get('params_si', {}).get('backlash_half', 35e-6))
+        b = gear.backlash_half
         for level in (b, -b):
             axes[0].axhline(level * 1e6, color='r', lw=0.6, ls='--')
         axes[0].set_xlabel('t (s)')
@@ -447,17 +447,11 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     deviation from the recorded full-rate DTE and mesh force (m, N) and the sample count
     compared: with the fixed-step integrator it is exactly 0.
     """
-    meta = rec.metadata
-    if 'snapshot' not in meta:
-        raise RecordingError(f'{rec.path}: no gear_dynamics metadata (not recorded by sim_node)')
+    v = rec.twin()
     if rec.topic_of('events') is None:
         raise RecordingError(f'{rec.path}: no events channel (recorded by an older sim_node)')
-    phys = physical_from_metadata(meta)
-    cfg = config_from_metadata(meta)
-    snap = meta['snapshot']
-    v = VirtualGearPair(phys, float(snap['speed_target']),
-                        torque=float(snap['torque_target']), config=cfg)
-    v.restore(snap)
+    cfg = v.config
+    snap = rec.metadata['snapshot']
     events = recorded_events(rec)
     s = rec.samples()
     if s['dte'].size == 0:
