@@ -250,8 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument('--fit', required=True, metavar='KEYS',
                     help='comma-separated gear.* keys, e.g. gear.khm1,gear.ch,gear.e_r[0]')
     ca.add_argument('--signal', default='dte', metavar='SIGNAL',
-                    help="the measured transmission error: 'dte' (the node's own, full rate) "
-                    'or TOPIC.FIELD, e.g. /rig/te.data (m)')
+                    help="the measured transmission error: 'dte' (the node's own, full rate), "
+                    'TOPIC.FIELD, e.g. /rig/te.data (m), or encoders:TOPIC[:PINION,GEAR], a '
+                    'JointState of both angles (rad; joints pinion,gear by default)')
     ca.add_argument('--params-file', metavar='FILE.yaml',
                     help="starting values (default: the recording's gear set)")
     ca.add_argument('--out', required=True, metavar='FITTED.yaml',

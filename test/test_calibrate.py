@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from gear_dynamics import bag
 from gear_dynamics.bag import calibrate as cal
 from gear_dynamics.bag.reader import RecordingError
 from gear_dynamics.bag.runup import run_up, RunupProfile
+from gear_dynamics.bag.tools import recorded_events
 from gear_dynamics.cli import main as cli
 from gear_dynamics.model.params import ParameterError, PhysicalParams
 from gear_dynamics.ros import params_file
@@ -136,6 +138,9 @@ def test_what_cannot_be_fitted_is_one_clear_line(runup, tmp_path, capsys):
         return err[0]
 
     assert "no topic '/rig/te'" in fails('--fit', 'gear.khm1', '--signal', '/rig/te.data')
+    assert "no topic '/rig/enc'" in fails('--fit', 'gear.khm1', '--signal', 'encoders:/rig/enc')
+    assert 'no position of both joints' in fails('--fit', 'gear.khm1', '--signal',
+                                                 'encoders:/joint_states:pinion,shaft')
     assert 'has no numeric field' in fails('--fit', 'gear.khm1', '--signal', '/dte.value')
     assert '--fit' in fails('--fit', 'gear.z1')
     assert '--fit' in fails('--fit', 'gear.khm1,gear.khm1')
@@ -200,3 +205,62 @@ def test_a_dask_cluster_gives_the_same_fit_as_the_local_pool(runup):
         remote = cal.calibrate(problem, executor=client, **kw)
     assert [p.value for p in remote.parameters] == [p.value for p in local.parameters]
     assert remote.evaluations == local.evaluations
+
+
+def encoder_messages(angles, t_ns, names=('pinion', 'gear')):
+    """JointState-like messages of two encoder angles (what the reader decodes)."""
+    ns = types.SimpleNamespace
+    return [(int(t), int(t), ns(header=ns(stamp=ns(sec=int(t) // 10**9, nanosec=int(t) % 10**9)),
+                                name=list(names), position=list(a)))
+            for t, a in zip(t_ns, angles)]
+
+
+def with_encoders(rec, topic='/rig/encoders', offset=0.3, names=('pinion', 'gear')):
+    """The recording plus what two encoders on the hidden pair would read: its replay's
+    rotations on top of the rigid kinematics, wrapped to [0, 2 pi), the pinion zero offset."""
+    v = rec.twin()
+    last = int(round((int(rec.samples()['t_ns'][-1]) - int(rec.metadata['snapshot']['t0_ns']))
+                     * v.config.sample_rate * 1e-9))
+    out = v.replay(recorded_events(rec), last)
+    g = v.phys.geometry
+    theta = np.column_stack([out.mesh_phase / g.z1 + out.rotation_te / v.phys.rm1 + offset,
+                             out.mesh_phase / g.z2])
+    order = [0, 1] if names[0] == 'pinion' else [1, 0]
+    rec.messages[topic] = encoder_messages(np.mod(theta, 2 * np.pi)[:, order], out.t_ns, names)
+    rec.topics[topic] = 'sensor_msgs/msg/JointState'
+    return out
+
+
+def test_encoder_angles_give_the_transmission_error_at_the_pinion_radius(runup):
+    rec = bag.read(runup)
+    out = with_encoders(rec, names=('gear_enc', 'pinion_enc'))
+    with pytest.raises(RecordingError, match="no position of both joints 'pinion' and 'gear'"):
+        cal.measurement(rec, 'encoders:/rig/encoders')
+    meas = cal.measurement(rec, 'encoders:/rig/encoders:pinion_enc,gear_enc')
+    assert meas.quantity == 'rotation_te' and meas.offset_free
+    # Unwrapped through about 60 pinion turns, the encoders' TE is the model's rotation TE
+    # plus the zero offset (0.3 rad at the pinion's mean radius).
+    rm1 = rec.gear_set().rm1
+    np.testing.assert_array_equal(meas.t_ns, out.t_ns)
+    np.testing.assert_allclose(meas.values - out.rotation_te, 0.3 * rm1, atol=1e-11)
+    for bad in ('encoders:/rig/encoders:pinion_enc', 'encoders:/rig/none'):
+        with pytest.raises(RecordingError):
+            cal.measurement(rec, bad)
+
+
+def test_calibration_from_two_encoders(runup, hidden):
+    """Noise-free encoders on the hidden pair: the stiffness, damping and TE come back within
+    0.1 %; the half backlash, like the coast-flank stiffness, is flagged: without back contact
+    the dynamics do not change when lambda and b move together, and the encoders' unknown zero
+    takes the shift."""
+    rec = bag.read(runup)
+    with_encoders(rec)
+    rec.metadata['params_si'] = BASE.as_dict()
+    meas = cal.measurement(rec, 'encoders:/rig/encoders')
+    result = cal.calibrate(cal.problem_from(rec, meas, cal.fit_keys(FIT)), workers=2)
+    by_key = {p.key: p for p in result.parameters}
+    for key in ('khm1', 'ch', 'e_r[0]'):
+        p = by_key[f'gear.{key}']
+        assert p.identified and abs(p.value / cal.value_of(hidden, key) - 1) < 1e-3, p
+    for key in ('backlash_half', 'khm2'):
+        assert not by_key[f'gear.{key}'].identified and by_key[f'gear.{key}'].value is None

@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from gear_dynamics.model.engine import Engine, EngineState
+from gear_dynamics.model.gear_pair import rotation_te
 from gear_dynamics.model.params import PhysicalParams, preset
 
 
@@ -107,3 +108,8 @@ def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
     err = np.abs(lam_8dof - lam_reduced).max()
     assert A > 1.0, label  # the case really impacts
     assert err < 2e-5 * A, (label, err)
+    # What two encoders measure, rm1 theta_1x - rm2 theta_2y, recovered from the reduced states.
+    rot_8dof = (phys.rm1 * sol.y[3] - phys.rm2 * sol.y[7]) / b
+    rot_reduced = rotation_te(rows[:, 2:9], rows[:, 1], d)
+    assert np.ptp(rot_8dof) > 0.5 * A, label       # the rotations carry most of the motion
+    assert np.abs(rot_8dof - rot_reduced).max() < 2e-5 * A, label

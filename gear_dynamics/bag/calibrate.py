@@ -148,6 +148,69 @@ class Measurement:
     t_ns: np.ndarray
     values: np.ndarray
     name: str
+    #: The model output it is compared with: ``dte`` (lambda_n), or ``rotation_te`` (what
+    #: two encoders measure, :attr:`Batch.rotation_te`) up to a constant (the encoder zero).
+    quantity: str = 'dte'
+
+    @property
+    def offset_free(self) -> bool:
+        """Whether the signal's constant is arbitrary (compared with its mean removed)."""
+        return self.quantity == 'rotation_te'
+
+
+def _messages_of(rec: Recording, topic_part: str) -> tuple[str, list]:
+    """The recorded topic named ``topic_part`` and its messages; RecordingError if none."""
+    topic = rec.topic_of(topic_part)
+    if topic is None:
+        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
+                             + ', '.join(sorted(rec.topics)) + ')')
+    msgs = rec.messages.get(topic, [])
+    if not msgs:
+        raise RecordingError(f'{rec.path}: no messages on {topic}')
+    return topic, msgs
+
+
+#: ``--signal encoders:TOPIC[:PINION,GEAR]``: the default joint names (the node's own).
+ENCODER_JOINTS = ('pinion', 'gear')
+
+
+def encoder_measurement(rec: Recording, spec: str) -> Measurement:
+    """Transmission error from two encoders: a ``sensor_msgs/JointState`` of both angles.
+
+    ``spec`` is ``TOPIC`` or ``TOPIC:PINION_JOINT,GEAR_JOINT`` (default joints ``pinion``,
+    ``gear``). Each message carries both joints' ``position`` (rad, each increasing in its own
+    direction of rotation when the pair runs forward), stamped by ``header.stamp``. The angles
+    are unwrapped and combined with the recorded gear set into the TE at the pinion's mean
+    radius, ``TE = rm1 (theta_1 - theta_2 Z2 / Z1)`` (m; positive when the pinion leads, as
+    lambda_n on the drive flank), which is ``rm1 theta_1x - rm2 theta_2y`` of the model plus
+    the encoders' zero offset: it is compared with the model's :attr:`Batch.rotation_te` with
+    the mean of both removed.
+    """
+    topic_part, _, joints = spec.partition(':')
+    names = tuple(j.strip() for j in joints.split(',')) if joints else ENCODER_JOINTS
+    if len(names) != 2 or not all(names):
+        raise RecordingError(f'--signal encoders:{spec}: name two joints, PINION,GEAR')
+    topic, msgs = _messages_of(rec, topic_part)
+    angles = np.empty((len(msgs), 2))
+    t_ns = np.empty(len(msgs), dtype=np.int64)
+    for i, (_, _, m) in enumerate(msgs):
+        try:
+            listed = list(m.name)
+            angles[i] = [m.position[listed.index(n)] for n in names]
+            t_ns[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        except (AttributeError, IndexError, TypeError, ValueError):
+            raise RecordingError(
+                f'{rec.path}: {topic} ({rec.topics[topic]}) message {i} has no position of '
+                f'both joints {names[0]!r} and {names[1]!r} (a sensor_msgs/JointState with '
+                f'name and position; joints: {", ".join(map(str, getattr(m, "name", [])))})') \
+                from None
+    order = np.argsort(t_ns, kind='stable')
+    theta = np.unwrap(angles[order], axis=0)
+    gear = rec.gear_set()
+    geo = gear.geometry
+    te = gear.rm1 * (theta[:, 0] - theta[:, 1] * geo.z2 / geo.z1)
+    return Measurement(t_ns[order], te, f'encoders {topic} ({names[0]}, {names[1]})',
+                       'rotation_te')
 
 
 def _field(msg: Any, path: str) -> float:
@@ -178,9 +241,12 @@ def measurement(rec: Recording, signal: str = 'dte') -> Measurement:
 
     ``dte``: the node's full-rate DTE (``dte_samples``); ``TOPIC.FIELD`` (or ``TOPIC:FIELD``): a
     numeric field of every message on a topic, e.g. ``/rig/te.data`` of a ``std_msgs/Float64``
-    transmission error in m, at its ``header.stamp`` if it has one, else its log time. Raises
-    RecordingError (one line) for a missing topic or field.
+    transmission error in m, at its ``header.stamp`` if it has one, else its log time;
+    ``encoders:TOPIC[:PINION,GEAR]``: the TE of two encoders (:func:`encoder_measurement`).
+    Raises RecordingError (one line) for a missing topic or field.
     """
+    if signal.startswith('encoders:'):
+        return encoder_measurement(rec, signal[len('encoders:'):])
     if signal == 'dte':
         s = rec.samples()
         if s['dte'].size == 0:
@@ -189,13 +255,7 @@ def measurement(rec: Recording, signal: str = 'dte') -> Measurement:
     topic_part, sep, path = signal.partition(':')
     if not sep:
         topic_part, path = _split_topic(rec, signal)
-    topic = rec.topic_of(topic_part)
-    if topic is None:
-        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
-                             + ', '.join(sorted(rec.topics)) + ')')
-    msgs = rec.messages.get(topic, [])
-    if not msgs:
-        raise RecordingError(f'{rec.path}: no messages on {topic}')
+    topic, msgs = _messages_of(rec, topic_part)
     try:
         values = np.array([_field(m[2], path) for m in msgs])
     except (AttributeError, IndexError, TypeError, ValueError):
@@ -263,6 +323,9 @@ class Problem:
     windows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
     phase: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     time_points: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
+    #: The model output compared (:attr:`Measurement.quantity`); ``rotation_te`` is compared
+    #: with its mean over ``t_ns`` removed (``measured`` has its own removed).
+    quantity: str = 'dte'
     #: For a proxy (see :func:`proxy_of`): the features it is compared with, per window (rows
     #: of NaN where the measurement has none), and the measured signal's rms, m.
     target_features: np.ndarray | None = field(repr=False, default=None)
@@ -273,8 +336,13 @@ class Problem:
         """RMS of the measured signal, m."""
         return self.signal_rms or max(float(np.sqrt(np.mean(self.measured ** 2))), 1e-30)
 
-    def run(self, phys: PhysicalParams) -> tuple[np.ndarray, np.ndarray]:
-        """The candidate's DTE (m) and mesh phase (rad) at ``t_ns``."""
+    def run(self, phys: PhysicalParams,
+            quantity: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The candidate's signal and mesh phase (rad) at ``t_ns``.
+
+        The signal (m) is ``quantity`` (default: the compared one); ``rotation_te`` comes with
+        its mean removed (the encoders' zero is unknown).
+        """
         snap = self.snapshot
         v = VirtualGearPair(phys, float(snap['speed_target']),
                             torque=float(snap['torque_target']), config=self.config)
@@ -285,7 +353,11 @@ class Problem:
         # rounded to 256 ns, a quarter of a percent of a sample.
         ref = int(self.t_ns[0])
         t, at = (out.t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
-        return np.interp(at, t, out.dte), np.interp(at, t, out.mesh_phase)
+        quantity = quantity or self.quantity
+        sig = np.interp(at, t, getattr(out, quantity))
+        if quantity == 'rotation_te':
+            sig -= sig.mean()
+        return sig, np.interp(at, t, out.mesh_phase)
 
     def signal(self, x: np.ndarray) -> np.ndarray:
         """The candidate's DTE at ``t_ns`` for log-parameters x (NaN if the set is invalid)."""
@@ -363,7 +435,10 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     origin = next((e.t0_ns for e in reversed(events) if e.kind in ('skip', 'origin')),
                   int(snap['t0_ns']))
     last = int(math.ceil((int(t_ns[-1]) - origin) * cfg.sample_rate * 1e-9)) + 1
-    prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values)
+    if meas.offset_free:
+        values = values - values.mean()
+    prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values,
+                   quantity=meas.quantity)
     _, phase = prob.run(base)
     idx = _whole_windows(phase)
     if idx.size < 2:
@@ -495,7 +570,7 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
     index = np.arange(start, last)
     t_ns = origin + np.round(index * (1e9 / cfg.sample_rate)).astype(np.int64)
     proxy = Problem(problem.base, fast, problem.snapshot, events, last, problem.keys, t_ns,
-                    np.zeros(t_ns.size), signal_rms=problem.rms)
+                    np.zeros(t_ns.size), quantity=problem.quantity, signal_rms=problem.rms)
     _, phase = proxy.run(problem.base)
     proxy.windows = _whole_windows(phase)
     proxy.phase = phase
@@ -684,9 +759,11 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     def per_window(ufunc: np.ufunc, v: np.ndarray) -> np.ndarray:
         return ufunc.reduceat(v[:w[-1]], w[:-1])
 
-    backlash = (value_of(with_values(problem.base, problem.keys, np.exp(x)), 'backlash_half')
-                * (1.0 + CONTACT_MARGIN))
-    m = problem.measured
+    phys = with_values(problem.base, problem.keys, np.exp(x))
+    backlash = value_of(phys, 'backlash_half') * (1.0 + CONTACT_MARGIN)
+    # Contact is judged on the DTE: measured, or (encoders: their zero is unknown) the
+    # model's at x, which fits the measurement there.
+    m = problem.measured if problem.quantity == 'dte' else problem.run(phys, 'dte')[0]
     contact = (per_window(np.minimum, m) > backlash) | (per_window(np.maximum, m) < -backlash)
     size = per_window(np.maximum, np.abs(a))
     smooth = per_window(np.maximum, np.abs(b - a)) <= SENSITIVITY_LIMIT * h * np.maximum(

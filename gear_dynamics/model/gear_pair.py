@@ -72,6 +72,30 @@ def static_te(phase: np.ndarray | float, params: DimensionlessParams) -> np.ndar
     return e
 
 
+def rotation_te(y: np.ndarray, phase: np.ndarray | float,
+                params: DimensionlessParams) -> np.ndarray:
+    """The rotational part of the DTE: (rm1 theta_1x - rm2 theta_2y) / l, dimensionless.
+
+    What two encoders measure (the bearings' translations and the static TE taken out of
+    lambda_n = a1 (X2 - X1) + a2 (Y1 - Y2) + a3 (Z1 - Z2 + rm1 theta_1x - rm2 theta_2y) - e):
+    ``(lambda + e/l - a1 (x2 - x1) - a2 (y1 - y2) - a3 (z1 - z2)) / a3``.
+
+    Parameters
+    ----------
+    y : numpy.ndarray
+        States, shape (..., 14) or (..., 7) (x1, y1, z1, x2, y2, z2, lambda first).
+    phase : numpy.ndarray or float
+        Mesh phase phi at those states, rad.
+    params : DimensionlessParams
+        The model (directions a1..a3, static TE).
+    """
+    a1, a2, a3 = params.directions
+    y = np.asarray(y, dtype=float)
+    translation = (a1 * (y[..., 3] - y[..., 0]) + a2 * (y[..., 1] - y[..., 4])
+                   + a3 * (y[..., 2] - y[..., 5]))
+    return (y[..., LAMBDA] + static_te(phase, params) - translation) / a3
+
+
 def mesh_load(lam: np.ndarray | float, phase: np.ndarray | float,
               params: DimensionlessParams) -> np.ndarray:
     """Elastic mesh load P = g(lambda) f(lambda), dimensionless (force / (k_hm l))."""

@@ -28,6 +28,10 @@ class Batch:
         Normal mesh force F_n = k_h f(lambda_n) + c_h d(lambda_n)/dt, N (positive: drive flank).
     mesh_phase : numpy.ndarray
         Mesh phase phi, rad (pinion rotation angle times Z1).
+    rotation_te : numpy.ndarray
+        The transmission error two encoders measure, rm1 theta_1x - rm2 theta_2y, m: the
+        DTE without the bearings' translations and the static TE (vibratory rotations: the
+        encoder zero is arbitrary).
     pinion_speed : float
         Pinion speed at the end, rad/s.
     torque : float
@@ -46,6 +50,7 @@ class Batch:
     dte_rate: np.ndarray
     mesh_force: np.ndarray
     mesh_phase: np.ndarray
+    rotation_te: np.ndarray
     pinion_speed: float
     torque: float
     lag: float
@@ -68,7 +73,8 @@ class Batch:
                    steps=sum(b.steps for b in batches), reset=any(b.reset for b in batches))
 
 
-_BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase')
+_BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase',
+                 'rotation_te')
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import numpy as np
 
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, EngineState
-from gear_dynamics.model.gear_pair import PackedModel
+from gear_dynamics.model.gear_pair import PackedModel, rotation_te
 from gear_dynamics.model.params import (
     check_real,
     DEFAULT_TORQUE,
@@ -559,10 +559,13 @@ class VirtualGearPair:
         lam = rows[:, K.T_LAMBDA]
         lamd = rows[:, K.T_LAMBDA_DOT]
         force = s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h * lamd)
+        phase = rows[:, K.T_PHASE]
         return Batch(
             index=index, t_ns=t_ns,
             dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
-            mesh_phase=rows[:, K.T_PHASE].copy(), pinion_speed=self.pinion_speed,
+            mesh_phase=phase.copy(),
+            rotation_te=rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], phase, self.params) * b,
+            pinion_speed=self.pinion_speed,
             torque=self.commands.torque,
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)
 
