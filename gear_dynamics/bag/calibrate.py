@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.bag.tools import recorded_events
 from gear_dynamics.model.params import ParameterError, PHYSICAL_SPEC, PhysicalParams
@@ -171,7 +172,7 @@ def _messages_of(rec: Recording, topic_part: str) -> tuple[str, list]:
 
 
 #: ``--signal encoders:TOPIC[:PINION,GEAR]``: the default joint names (the node's own).
-ENCODER_JOINTS = ('pinion', 'gear')
+ENCODER_JOINTS = JOINT_NAMES
 
 
 def encoder_measurement(rec: Recording, spec: str) -> Measurement:

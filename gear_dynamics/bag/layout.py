@@ -49,6 +49,8 @@ BAG_FILE_PATTERN = r'.+_(\d+)\.([a-zA-Z0-9])+'
 
 #: Frame of every stamped output.
 FRAME_ID = 'gear_mesh'
+#: Joint names of ``joint_states`` (and the default encoder joints of ``calibrate``).
+JOINT_NAMES = ('pinion', 'gear')
 
 #: The node's topics: key -> name as the node creates it (relative, private ~/ or absolute).
 TOPIC_NAMES = {

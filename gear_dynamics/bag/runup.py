@@ -18,7 +18,13 @@ import math
 import time
 
 from gear_dynamics.bag import cdr
-from gear_dynamics.bag.layout import FRAME_ID, pack_samples, run_metadata, TOPIC_NAMES
+from gear_dynamics.bag.layout import (
+    FRAME_ID,
+    JOINT_NAMES,
+    pack_samples,
+    run_metadata,
+    TOPIC_NAMES,
+)
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 from gear_dynamics.model.params import check_real, DEFAULT_TORQUE, ParameterError, PhysicalParams
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
@@ -151,18 +157,14 @@ def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
                       cdr.string(json.dumps(ev.to_dict())))
         if not batch.index.size:
             continue
-        t = int(batch.t_ns[-1])
-        force = float(batch.mesh_force.mean())
-        regime, _ = sim.window_summary()
-        positions, velocities, efforts = sim.phys.joints(
-            float(batch.mesh_phase[-1]), batch.pinion_speed, batch.torque)
+        tick = sim.tick_outputs(batch)
+        t = tick.t_ns
         stamp, data = pack_samples(batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
-        rec.write(ch['dte'], t, cdr.float64(float(batch.dte.mean())))
-        rec.write(ch['mesh_force'], t, cdr.wrench_stamped(
-            t, FRAME_ID, sim.force_components(force), (sim.mesh_moment(force), 0.0, 0.0)))
-        rec.write(ch['impact_state'], t, cdr.uint8(int(regime)))
-        rec.write(ch['joint_states'], t, cdr.joint_state(t, ('pinion', 'gear'), positions,
-                                                          velocities, efforts))
+        rec.write(ch['dte'], t, cdr.float64(tick.dte))
+        rec.write(ch['mesh_force'], t, cdr.wrench_stamped(t, FRAME_ID, tick.force_xyz,
+                                                          (tick.moment_x, 0.0, 0.0)))
+        rec.write(ch['impact_state'], t, cdr.uint8(tick.regime))
+        rec.write(ch['joint_states'], t, cdr.joint_state(t, JOINT_NAMES, *tick.joints))
         rec.write(ch['dte_samples'], stamp, cdr.point_cloud(stamp, FRAME_ID, batch.index.size,
                                                             data))
         if progress is not None:

@@ -78,6 +78,39 @@ _BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase',
 
 
 @dataclass(frozen=True)
+class TickOutputs:
+    """What one tick publishes besides its full-rate samples (the node and ``runup`` alike).
+
+    Attributes
+    ----------
+    t_ns : int
+        Stamp: the tick's last sample, ns.
+    dte, dte_peak_to_peak : float
+        The tick's DTE (mean, or last sample, as ``publish.reduction`` says) and its
+        peak-to-peak, m.
+    mesh_force : float
+        The tick's normal mesh force, same reduction, N.
+    force_xyz : tuple of float
+        Its components on the pinion in the paper's frame, N.
+    moment_x : float
+        Its moment about the pinion axis, N*m.
+    regime : int
+        The impact regime over the impact window (:class:`Regime`).
+    joints : tuple
+        ((pinion, gear) angle rad, speed rad/s, torque N*m): rigid kinematics.
+    """
+
+    t_ns: int
+    dte: float
+    dte_peak_to_peak: float
+    mesh_force: float
+    force_xyz: tuple[float, float, float]
+    moment_x: float
+    regime: int
+    joints: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
 class RunEvent:
     """Something a run received or did between two samples: what :meth:`replay` needs.
 

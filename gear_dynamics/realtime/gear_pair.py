@@ -34,7 +34,7 @@ from gear_dynamics.model.params import (
 from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.realtime.commands import CommandShaper, Segment
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
-from gear_dynamics.realtime.events import Batch, Health, RunEvent
+from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
@@ -579,6 +579,25 @@ class VirtualGearPair:
     def mesh_moment(self, mesh_force: float | np.ndarray):
         """Moment of the mesh force about the pinion axis, F_z rm1, N*m (balances the torque)."""
         return -self.directions[2] * mesh_force * self.scaling.rm1
+
+    def tick_outputs(self, batch: Batch, reduction: str = 'mean') -> TickOutputs:
+        """A non-empty batch's per-tick outputs (the node's 100 Hz topics).
+
+        ``reduction``: ``mean`` (the tick mean: no aliasing of the mesh frequency into the
+        mean) or ``last`` (the last sample).
+        """
+        if reduction == 'mean':
+            dte, force = float(batch.dte.mean()), float(batch.mesh_force.mean())
+        else:
+            dte, force = float(batch.dte[-1]), float(batch.mesh_force[-1])
+        regime, _ = self.window_summary()
+        return TickOutputs(
+            t_ns=int(batch.t_ns[-1]), dte=dte,
+            dte_peak_to_peak=float(batch.dte.max() - batch.dte.min()), mesh_force=force,
+            force_xyz=tuple(float(f) for f in self.force_components(force)),
+            moment_x=float(self.mesh_moment(force)), regime=int(regime),
+            joints=self.phys.joints(float(batch.mesh_phase[-1]), batch.pinion_speed,
+                                    batch.torque))
 
     def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
         win = np.empty((rows.shape[0], len(WINDOW_COLUMNS)))

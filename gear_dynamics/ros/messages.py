@@ -15,6 +15,7 @@ from std_msgs.msg import Header
 
 from gear_dynamics.bag.layout import (
     FRAME_ID,
+    JOINT_NAMES,
     pack_samples,
     POINT_STEP,
     SAMPLE_FIELDS,
@@ -113,7 +114,7 @@ def joint_state(t_ns: int, positions: tuple[float, float], velocities: tuple[flo
     """Pinion and gear as joints: angle (rad), speed (rad/s), torque (N*m)."""
     msg = JointState()
     msg.header = Header(stamp=stamp(t_ns), frame_id='')
-    msg.name = ['pinion', 'gear']
+    msg.name = list(JOINT_NAMES)
     msg.position = [float(v) for v in positions]
     msg.velocity = [float(v) for v in velocities]
     msg.effort = [float(v) for v in efforts]

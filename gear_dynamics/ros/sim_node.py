@@ -568,25 +568,15 @@ class SimNode(Node):
     def _publish(self, batch: Batch) -> None:
         if batch.index.size == 0:
             return
-        sim = self.sim
         t_ns = batch.t_ns
-        t = int(t_ns[-1])
-        # The 100 Hz topics are reductions of the full-rate signal: the tick mean (no aliasing
-        # of the mesh frequency into the mean) or, on request, the last sample.
-        if self._reduction == 'mean':
-            dte, force = float(batch.dte.mean()), float(batch.mesh_force.mean())
-        else:
-            dte, force = float(batch.dte[-1]), float(batch.mesh_force[-1])
-        regime, _ = sim.window_summary()
-        joints = sim.phys.joints(float(batch.mesh_phase[-1]), batch.pinion_speed, batch.torque)
+        tick = self.sim.tick_outputs(batch, self._reduction)
+        t = tick.t_ns
         out = (
-            ('dte', self.pub_dte, Float64(data=dte), t),
-            ('dte_peak_to_peak', self.pub_p2p,
-             Float64(data=float(batch.dte.max() - batch.dte.min())), t),
-            ('mesh_force', self.pub_force,
-             M.wrench(t, sim.force_components(force), sim.mesh_moment(force)), t),
-            ('impact_state', self.pub_impact, UInt8(data=int(regime)), t),
-            ('joint_states', self.pub_joints, M.joint_state(t, *joints), t),
+            ('dte', self.pub_dte, Float64(data=tick.dte), t),
+            ('dte_peak_to_peak', self.pub_p2p, Float64(data=tick.dte_peak_to_peak), t),
+            ('mesh_force', self.pub_force, M.wrench(t, tick.force_xyz, tick.moment_x), t),
+            ('impact_state', self.pub_impact, UInt8(data=tick.regime), t),
+            ('joint_states', self.pub_joints, M.joint_state(t, *tick.joints), t),
             ('dte_samples', self.pub_samples, M.samples_cloud(
                 t_ns, batch.dte, batch.dte_rate, batch.mesh_force), int(t_ns[0])),
         )
