@@ -26,6 +26,7 @@ from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, METHODS, simula
 from gear_dynamics.model.gear_pair import STATE_NAMES
 from gear_dynamics.model.params import (
     DimensionlessParams,
+    OMEGA_N_READINGS,
     ParameterError,
     PHYSICAL_SPEC,
     preset,
@@ -240,6 +241,12 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument('--zeta-h', metavar='LIST',
                     help='lambda-equation dampings to try (default 0.00625,0.0125,0.025,0.05,'
                     '0.1)')
+    pf.add_argument('--b', metavar='LIST',
+                    help='dimensionless half backlashes b/l to try, the length reading '
+                    '(default 1: l is the half backlash)')
+    pf.add_argument('--omega-n', metavar='LIST',
+                    help='which stiffness defines omega_n on a panel that changes a flank: '
+                    "'reference' (as stated), 'mean' (of the two flanks) (default both)")
     pf.add_argument('--out', default='docs/figures', metavar='DIR')
     pf.add_argument('--workers', type=int, default=None)
     pf.add_argument('--no-progress', action='store_true')
@@ -477,10 +484,17 @@ def cmd_paper_fit(args: argparse.Namespace) -> int:
 
     k_ijs = F.FIT_K_IJ if args.k_ij is None else floats(args.k_ij, '--k-ij')
     zetas = F.FIT_ZETA_H if args.zeta_h is None else floats(args.zeta_h, '--zeta-h')
+    bs = F.FIT_B if args.b is None else floats(args.b, '--b')
+    omega_ns = F.FIT_OMEGA_N if args.omega_n is None else [
+        w.strip() for w in args.omega_n.split(',') if w.strip()]
+    if not omega_ns or any(w not in OMEGA_N_READINGS for w in omega_ns):
+        raise UsageError(f'--omega-n {args.omega_n!r}: ' + ' and/or '.join(OMEGA_N_READINGS)
+                         + ', separated by commas')
     _output(os.path.join(args.out, 'paper_fit.md'))
-    with _long_run(args, F.points(k_ijs, zetas)) as (update, client):
+    grid = dict(bs=bs, omega_ns=omega_ns)
+    with _long_run(args, F.points(k_ijs, zetas, **grid)) as (update, client):
         rows = F.paper_fit(k_ijs, zetas, workers=args.workers, executor=client,
-                           progress=update)
+                           progress=update, **grid)
     table = F.table_markdown(rows)
     with open(os.path.join(args.out, 'paper_fit.md'), 'w') as f:
         f.write('Scores (RMS error in reading accuracies; 1 = within the accuracy of the '

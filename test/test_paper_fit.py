@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from gear_dynamics.model.params import PAPER_FIT, preset
+from gear_dynamics.model.params import PAPER_FIT, ParameterError, preset, read_paper
 from gear_dynamics.study import paper_fit as F
 from gear_dynamics.study.reproduce import PAPER
 
@@ -38,7 +38,7 @@ def test_the_stated_presets_score_as_documented():
 @pytest.mark.slow
 def test_the_fitted_light_preset_scores_better_than_the_stated_one():
     k, z = PAPER_FIT['paper-light-fit']
-    row = F.paper_fit([k], [z], workers=2)[0]
+    row = F.paper_fit([k], [z], omega_ns=('reference',), workers=2)[0]
     assert row['light'] == pytest.approx(3.92, abs=0.005) and row['light'] < 4.79
     fit = preset('paper-light-fit')
     assert (fit.k_1x, fit.zeta_h, fit.zeta_1h) == (k, z, z * fit.k_1h)
@@ -53,3 +53,25 @@ def test_reproduce_draws_a_figure_with_the_fitted_preset(tmp_path, capsys):
     result = json.loads((tmp_path / 'statements.json').read_text())[0]
     assert result['title'].endswith('(paper-light-fit)')
     assert (tmp_path / 'figure2.png').stat().st_size > 30000
+
+
+def test_the_readings_of_what_the_paper_leaves_open():
+    panel = preset('paper-light').replace(k_hm2=0.5)          # Figure 2a
+    as_stated = read_paper(panel, 1.0, 0.05)
+    assert (as_stated.k_hm1, as_stated.k_hm2, as_stated.b) == (1.0, 0.5, 1.0)
+    assert as_stated.zeta_1h == pytest.approx(0.05 * panel.k_1h)
+    # omega_n from the mean of the panel's flanks: the ratio stays, the mean becomes 1.
+    mean = read_paper(panel, 1.0, 0.05, omega_n='mean')
+    assert mean.k_hm2 / mean.k_hm1 == pytest.approx(0.5)
+    assert 0.5 * (mean.k_hm1 + mean.k_hm2) == pytest.approx(1.0)
+    assert read_paper(preset('paper-light'), 1.0, 0.05, omega_n='mean') == \
+        read_paper(preset('paper-light'), 1.0, 0.05)          # symmetric flanks: the same
+    assert read_paper(panel, 1.0, 0.05, b=2.0).b == 2.0
+    with pytest.raises(ParameterError, match='omega_n'):
+        read_paper(panel, 1.0, 0.05, omega_n='drive')
+
+
+def test_paper_fit_refuses_an_unknown_reading(tmp_path, capsys):
+    from gear_dynamics.cli import main
+    assert main(['paper-fit', '--omega-n', 'drive', '--out', str(tmp_path)]) == 2
+    assert 'reference and/or mean' in capsys.readouterr().err

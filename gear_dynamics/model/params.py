@@ -740,6 +740,38 @@ def one_mesh_damper(base: DimensionlessParams, k_ij: float,
                         zeta_2h=zeta_h * base.k_2h)
 
 
+#: How :func:`read_paper` may read which stiffness defines omega_n: ``reference`` (the panel's
+#: k_hm1, k_hm2 as stated, relative to the baseline flank: omega_n fixed) or ``mean`` (omega_n
+#: from the mean of the panel's two flanks, as the paper's k_hm = (k_hm1 + k_hm2)/2: the stated
+#: ratio kept, every other stated value relative to that omega_n).
+OMEGA_N_READINGS = ('reference', 'mean')
+
+
+def read_paper(base: DimensionlessParams, k_ij: float, zeta_h: float, *, b: float = 1.0,
+               omega_n: str = 'reference') -> DimensionlessParams:
+    """``base`` under one reading of what the paper leaves unstated.
+
+    Parameters
+    ----------
+    base : DimensionlessParams
+        A panel's stated set (its k_hm1 / k_hm2 set).
+    k_ij, zeta_h : float
+        Bearing stiffness and lambda-equation damping (zeta_ih = zeta_h k_ih: one mesh damper).
+    b : float
+        Dimensionless half backlash b / l: 1 when the length scale l is the half backlash
+        (MODEL.md), else the paper's lengths (f_1m, F_e, A) are in another unit.
+    omega_n : {'reference', 'mean'}
+        Which stiffness defines omega_n (:data:`OMEGA_N_READINGS`).
+    """
+    if omega_n not in OMEGA_N_READINGS:
+        raise ParameterError('omega_n', omega_n, ' or '.join(OMEGA_N_READINGS))
+    p = one_mesh_damper(base, k_ij, zeta_h).replace(b=b)
+    if omega_n == 'mean':
+        m = 0.5 * (p.k_hm1 + p.k_hm2)
+        p = p.replace(k_hm1=p.k_hm1 / m, k_hm2=p.k_hm2 / m)
+    return p
+
+
 #: The paper fit's best (k_ij, zeta_h) per load case (``gear-dynamics paper-fit``, scored in
 #: docs/REPRODUCTION.md): light 3.92 reading accuracies against 4.79 for the stated presets,
 #: heavy 3.77 against 4.33. Neither reproduces the paper within its reading accuracy.

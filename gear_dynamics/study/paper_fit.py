@@ -1,9 +1,12 @@
 """The paper's unstated quantities, fitted to what its text states about Figures 2, 3, 5 and 6.
 
-The paper leaves the bearing stiffness k_ij and the lambda-equation damping zeta_h unstated. For
-every (k_ij, zeta_h) of a grid, every sweep panel of the four figures is run (up sweep, as
-:func:`gear_dynamics.study.reproduce.sensitivity`) and its statements are compared with
-:data:`gear_dynamics.study.reproduce.PAPER`.
+The paper leaves the bearing stiffness k_ij and the lambda-equation damping zeta_h unstated, and
+two readings open: the length scale l of its dimensionless lengths (the dimensionless half
+backlash b = b / l is 1 when l is the half backlash), and which stiffness defines omega_n when a
+panel changes one flank (:func:`gear_dynamics.model.params.read_paper`). For every reading of a
+grid (k_ij x zeta_h x b x omega_n reading), every sweep panel of the four figures is run (up
+sweep, as :func:`gear_dynamics.study.reproduce.sensitivity`) and its statements are compared
+with :data:`gear_dynamics.study.reproduce.PAPER`.
 
 The score
 ---------
@@ -39,6 +42,13 @@ MISSING = 5.0
 #: The grid searched: k_ij and zeta_h (zeta_ih = zeta_h k_ih: one mesh damper).
 FIT_K_IJ = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0)
 FIT_ZETA_H = (0.00625, 0.0125, 0.025, 0.05, 0.1)
+#: The length readings searched by default: b = 1 only (MODEL.md's l = b); ``--b`` adds others.
+FIT_B = (1.0,)
+#: The omega_n readings searched by default (both: they differ on every panel that changes a
+#: flank, Figures 2, 3, 5, 6 except the symmetric one).
+FIT_OMEGA_N = ('reference', 'mean')
+#: The stated presets' reading.
+STATED = (1.0, 0.05, 1.0, 'reference')
 #: The figures of each load case.
 LIGHT, HEAVY = (2, 3), (5, 6)
 
@@ -101,30 +111,46 @@ def score(table: dict[tuple[int, float], dict[str, Any]],
 
 
 def paper_fit(k_ijs: Sequence[float] = FIT_K_IJ, zetas: Sequence[float] = FIT_ZETA_H,
-              settings: RunSettings | None = None, *, workers: int | None = None,
+              settings: RunSettings | None = None, *, bs: Sequence[float] = FIT_B,
+              omega_ns: Sequence[str] = FIT_OMEGA_N, workers: int | None = None,
               executor: Any = None, progress: Callable[[int], None] | None = None
               ) -> list[dict[str, Any]]:
-    """Score every (k_ij, zeta_h) of the grid; rows sorted by the total score.
+    """Score every reading of the grid; rows sorted by the total score.
 
-    Each row: ``k_ij``, ``zeta_h``, ``light`` and ``heavy`` (the score of Figures 2-3 and 5-6)
-    and ``total`` (of all four), with the number of stated quantities compared.
+    Each row: the reading (``k_ij``, ``zeta_h``, ``b``, ``omega_n``), ``light`` and ``heavy``
+    (the score of Figures 2-3 and 5-6) and ``total`` (of all four), with the number of stated
+    quantities compared.
     """
-    chains = sensitivity_chains(LIGHT + HEAVY, settings, k_ijs=k_ijs, zetas=zetas)
+    chains = sensitivity_chains(LIGHT + HEAVY, settings, k_ijs=k_ijs, zetas=zetas, bs=bs,
+                                omega_ns=omega_ns)
     results = run_chains(chains, workers=workers, executor=executor, progress=progress)
-    by: dict[tuple[float, float], dict[tuple[int, float], dict[str, Any]]] = {}
+    by: dict[tuple, dict[tuple[int, float], dict[str, Any]]] = {}
     for chain, res in zip(chains, results):
-        n, v, k, z = chain.tag
+        n, v, *reading = chain.tag
         with np.errstate(invalid='ignore'):      # a diverged point: A is inf there
-            by.setdefault((k, z), {})[(n, v)] = statements([SweepPoint('up', s) for s in res])
+            by.setdefault(tuple(reading), {})[(n, v)] = statements(
+                [SweepPoint('up', s) for s in res])
     rows = []
-    for (k, z), table in by.items():
+    for (k, z, b, w), table in by.items():
         light, n_light = score(table, LIGHT)
         heavy, n_heavy = score(table, HEAVY)
         total, n = score(table, LIGHT + HEAVY)
-        rows.append({'k_ij': k, 'zeta_h': z, 'light': light, 'heavy': heavy, 'total': total,
-                     'items': n, 'items_light': n_light, 'items_heavy': n_heavy,
+        rows.append({'k_ij': k, 'zeta_h': z, 'b': b, 'omega_n': w, 'light': light,
+                     'heavy': heavy, 'total': total, 'items': n, 'items_light': n_light,
+                     'items_heavy': n_heavy,
                      'statements': {f'{n}/{v:g}': st for (n, v), st in table.items()}})
     return sorted(rows, key=lambda r: r['total'])
+
+
+def reading(row: dict[str, Any]) -> tuple[float, float, float, str]:
+    """A row's (k_ij, zeta_h, b, omega_n reading); rows of older files read b = 1, reference."""
+    return row['k_ij'], row['zeta_h'], row.get('b', 1.0), row.get('omega_n', 'reference')
+
+
+def describe(row: dict[str, Any]) -> str:
+    """A row's reading in words, for the tables."""
+    k, z, b, w = reading(row)
+    return f'k_ij {k:g}, zeta_h {z:g}, b {b:g}, omega_n {w}'
 
 
 def _panel(row: dict[str, Any], n: int, v: float) -> dict[str, Any]:
@@ -136,10 +162,11 @@ def comparison_markdown(rows: list[dict[str, Any]]) -> str:
 
     Each cell is the model's value and its error in reading accuracies.
     """
-    presets = next(r for r in rows if (r['k_ij'], r['zeta_h']) == (1.0, 0.05))
+    presets = next(r for r in rows if reading(r) == STATED)
     best = {LIGHT: min(rows, key=lambda r: r['light']), HEAVY: min(rows, key=lambda r: r['heavy'])}
-    lines = ['| figure | panel | quantity | paper | stated presets (k_ij 1, zeta_h 0.05) | '
-             'best of its load case |', '| --- | --- | --- | --- | --- | --- |']
+    lines = ['| figure | panel | quantity | paper | stated presets (k_ij 1, zeta_h 0.05, b 1, '
+             'omega_n reference) | best of its load case |',
+             '| --- | --- | --- | --- | --- | --- |']
     for n, panels in PAPER.items():
         if not isinstance(panels, dict) or n not in LIGHT + HEAVY:
             continue
@@ -153,22 +180,25 @@ def comparison_markdown(rows: list[dict[str, Any]]) -> str:
                     got = _not_double(st) if q == 'not_double' else st.get(q)
                     cells.append(f'{fmt_value(got)} ({max(errs):.1f})' if errs else '—')
                 lines.append(f'| {n} | {v:g} | {q} | {fmt_value(value)} | {cells[0]} | '
-                             f"{cells[1]} (k_ij {fit['k_ij']:g}, zeta_h {fit['zeta_h']:g}) |")
+                             f'{cells[1]} ({describe(fit)}) |')
     return '\n'.join(lines)
 
 
-def points(k_ijs: Sequence[float] = FIT_K_IJ, zetas: Sequence[float] = FIT_ZETA_H) -> int:
+def points(k_ijs: Sequence[float] = FIT_K_IJ, zetas: Sequence[float] = FIT_ZETA_H, *,
+           bs: Sequence[float] = FIT_B, omega_ns: Sequence[str] = FIT_OMEGA_N) -> int:
     """Sweep points :func:`paper_fit` computes (its progress total)."""
     return sum(len(c.omegas) for c in sensitivity_chains(LIGHT + HEAVY, k_ijs=k_ijs,
-                                                         zetas=zetas))
+                                                         zetas=zetas, bs=bs,
+                                                         omega_ns=omega_ns))
 
 
 def table_markdown(rows: list[dict[str, Any]]) -> str:
     """The scores as a Markdown table, best first, the stated presets marked."""
-    lines = ['| k_ij | zeta_h | Figures 2-3 (light) | Figures 5-6 (heavy) | all four |',
-             '| --- | --- | --- | --- | --- |']
+    lines = ['| k_ij | zeta_h | b | omega_n | Figures 2-3 (light) | Figures 5-6 (heavy) | '
+             'all four |', '| --- | --- | --- | --- | --- | --- | --- |']
     for r in rows:
-        mark = ' (stated presets)' if (r['k_ij'], r['zeta_h']) == (1.0, 0.05) else ''
-        lines.append(f"| {r['k_ij']:g} | {r['zeta_h']:g}{mark} | {r['light']:.2f} | "
+        k, z, b, w = reading(r)
+        mark = ' (stated presets)' if reading(r) == STATED else ''
+        lines.append(f"| {k:g} | {z:g} | {b:g} | {w}{mark} | {r['light']:.2f} | "
                      f"{r['heavy']:.2f} | {r['total']:.2f} |")
     return '\n'.join(lines)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 import dataclasses
 from dataclasses import dataclass
+import itertools
 import json
 import math
 import os
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.model.params import one_mesh_damper, ParameterError, preset
+from gear_dynamics.model.params import ParameterError, preset, read_paper
 from gear_dynamics.model.steady_state import Regime
 from gear_dynamics.study.chaos import CHAOS_THRESHOLD
 from gear_dynamics.study.sweep import Chain, run_chains, RunSettings, SweepPoint
@@ -272,21 +273,25 @@ SENSITIVITY_FIGURES = (2, 3, 5, 6)
 def sensitivity_chains(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
                        settings: RunSettings | None = None, *,
                        k_ijs: Sequence[float] = SENSITIVITY_K_IJ,
-                       zetas: Sequence[float] = SENSITIVITY_ZETA_H) -> list[Chain]:
-    """Up sweeps of every panel for k_ij in ``k_ijs`` x zeta_h in ``zetas``.
+                       zetas: Sequence[float] = SENSITIVITY_ZETA_H,
+                       bs: Sequence[float] = (1.0,),
+                       omega_ns: Sequence[str] = ('reference',)) -> list[Chain]:
+    """Up sweeps of every panel under every reading of the unstated quantities.
 
-    Each chain's tag is (figure, panel value, k_ij, zeta_h); zeta_ih = zeta_h k_ih (one mesh
-    damper).
+    Readings: k_ij in ``k_ijs`` x zeta_h in ``zetas`` x b in ``bs`` x omega_n reading in
+    ``omega_ns`` (:func:`read_paper`; zeta_ih = zeta_h k_ih, one mesh damper). Each chain's tag
+    is (figure, panel value, k_ij, zeta_h, b, omega_n reading).
     """
     settings = settings or RunSettings()
     chains = []
     for n in numbers:
         fig = FIGURES[n]
         for v in fig.values:
-            for k in k_ijs:
-                for z in zetas:
-                    params = one_mesh_damper(preset(fig.preset), k, z).replace(**{fig.key: v})
-                    chains.append(Chain(params, OMEGAS, settings, True, (n, v, k, z)))
+            stated = preset(fig.preset).replace(**{fig.key: v})
+            for reading in itertools.product(k_ijs, zetas, bs, omega_ns):
+                k, z, b, w = reading
+                chains.append(Chain(read_paper(stated, k, z, b=b, omega_n=w), OMEGAS,
+                                    settings, True, (n, v, *reading)))
     return chains
 
 
@@ -314,7 +319,7 @@ def sensitivity(numbers: tuple[int, ...] = SENSITIVITY_FIGURES,
     keys = [c.tag for c in chains]
     results = run_chains(chains, workers=workers, executor=executor, progress=progress)
     table: dict[tuple[int, float], dict[tuple[float, float], dict[str, Any]]] = {}
-    for (n, v, k, z), res in zip(keys, results):
+    for (n, v, k, z, *_), res in zip(keys, results):
         table.setdefault((n, v), {})[(k, z)] = statements([SweepPoint('up', s) for s in res])
     lines = ['| figure | panel | quantity | paper | presets (k_ij 1, zeta_h 0.05) | '
              'over k_ij x zeta_h |', '| --- | --- | --- | --- | --- | --- |']
