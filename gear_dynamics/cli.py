@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
                     '0.1)')
     pf.add_argument('--b', metavar='LIST',
                     help='dimensionless half backlashes b/l to try, the length reading '
-                    '(default 1: l is the half backlash)')
+                    '(default 0.5,1,2: l the whole backlash, the half backlash, a quarter)')
     pf.add_argument('--omega-n', metavar='LIST',
                     help='which stiffness defines omega_n on a panel that changes a flank: '
                     "'reference' (as stated), 'mean' (of the two flanks) (default both)")

@@ -36,13 +36,15 @@ def test_the_stated_presets_score_as_documented():
 
 
 @pytest.mark.slow
-def test_the_fitted_light_preset_scores_better_than_the_stated_one():
-    k, z = PAPER_FIT['paper-light-fit']
-    row = F.paper_fit([k], [z], omega_ns=('reference',), workers=2)[0]
-    assert row['light'] == pytest.approx(3.92, abs=0.005) and row['light'] < 4.79
-    fit = preset('paper-light-fit')
-    assert (fit.k_1x, fit.zeta_h, fit.zeta_1h) == (k, z, z * fit.k_1h)
-    assert fit.f_1m == preset('paper-light').f_1m
+@pytest.mark.parametrize('name, case, score, stated', [
+    ('paper-light-fit', 'light', 3.92, 4.79), ('paper-heavy-fit', 'heavy', 3.42, 4.33)])
+def test_the_fitted_presets_score_better_than_the_stated_ones(name, case, score, stated):
+    k, z, b = PAPER_FIT[name]
+    row = F.paper_fit([k], [z], bs=[b], omega_ns=('reference',), workers=2)[0]
+    assert row[case] == pytest.approx(score, abs=0.005) and row[case] < stated
+    fit = preset(name)
+    assert (fit.k_1x, fit.zeta_h, fit.zeta_1h, fit.b) == (k, z, z * fit.k_1h, b)
+    assert fit.f_1m == preset(name.removesuffix('-fit')).f_1m
 
 
 def test_reproduce_draws_a_figure_with_the_fitted_preset(tmp_path, capsys):

@@ -772,10 +772,11 @@ def read_paper(base: DimensionlessParams, k_ij: float, zeta_h: float, *, b: floa
     return p
 
 
-#: The paper fit's best (k_ij, zeta_h) per load case (``gear-dynamics paper-fit``, scored in
-#: docs/REPRODUCTION.md): light 3.92 reading accuracies against 4.79 for the stated presets,
-#: heavy 3.77 against 4.33. Neither reproduces the paper within its reading accuracy.
-PAPER_FIT = {'paper-light-fit': (0.25, 0.025), 'paper-heavy-fit': (1.0, 0.00625)}
+#: The paper fit's best reading (k_ij, zeta_h, b) per load case, omega_n as stated
+#: (``gear-dynamics paper-fit``, scored in docs/REPRODUCTION.md): light 3.92 reading accuracies
+#: against 4.79 for the stated presets, heavy 3.42 (b = 0.5: the length scale is the whole
+#: backlash) against 4.33. Neither reproduces the paper within its reading accuracy.
+PAPER_FIT = {'paper-light-fit': (0.25, 0.025, 1.0), 'paper-heavy-fit': (1.0, 0.00625, 0.5)}
 
 PRESETS: dict[str, DimensionlessParams] = {
     # Section 3.1: light load, f_1m = 0.25.
@@ -784,8 +785,8 @@ PRESETS: dict[str, DimensionlessParams] = {
     'paper-heavy': DimensionlessParams(f_1m=1.0),
 }
 PRESETS.update({
-    name: one_mesh_damper(PRESETS[name.removesuffix('-fit')], *PAPER_FIT[name])
-    for name in PAPER_FIT})
+    name: read_paper(PRESETS[name.removesuffix('-fit')], k, z, b=b)
+    for name, (k, z, b) in PAPER_FIT.items()})
 
 
 def preset(name: str) -> DimensionlessParams:

@@ -42,8 +42,9 @@ MISSING = 5.0
 #: The grid searched: k_ij and zeta_h (zeta_ih = zeta_h k_ih: one mesh damper).
 FIT_K_IJ = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0)
 FIT_ZETA_H = (0.00625, 0.0125, 0.025, 0.05, 0.1)
-#: The length readings searched by default: b = 1 only (MODEL.md's l = b); ``--b`` adds others.
-FIT_B = (1.0,)
+#: The length readings searched by default: l the half backlash (b = 1, MODEL.md), the whole
+#: backlash (b = 0.5) or a quarter of it (b = 2).
+FIT_B = (0.5, 1.0, 2.0)
 #: The omega_n readings searched by default (both: they differ on every panel that changes a
 #: flank, Figures 2, 3, 5, 6 except the symmetric one).
 FIT_OMEGA_N = ('reference', 'mean')
