@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from gear_dynamics.model.jit import njit
+from gear_dynamics.model.jit import kernel, njit
 
 # Indices into the packed parameter vector p.
 P_ZETA = 0      # 0..5: zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z
@@ -75,7 +75,7 @@ N_STATS = 5
 _MAX_SEGMENTS = 6
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def region_of(lam: float, b: float) -> int:
     """Flank region of lambda: +1 drive contact (lam > b), -1 coast contact (lam < -b), else 0."""
     if lam > b:
@@ -85,7 +85,7 @@ def region_of(lam: float, b: float) -> int:
     return 0
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def harmonic_sum(c1: float, s1: float, harm: np.ndarray) -> float:
     """sum_r A_r cos(r phi + psi_r) from c1 = cos(phi), s1 = sin(phi).
 
@@ -101,13 +101,13 @@ def harmonic_sum(c1: float, s1: float, harm: np.ndarray) -> float:
     return total
 
 
-@njit
+@kernel
 def flank_stiffness(phase: float, mean: float, harm: np.ndarray) -> float:
     """g_j(phi) = k_hmj + sum_r k_har_j cos(r phi + phi_hr_j) (harm rows: A cos psi, A sin psi)."""
     return mean + harmonic_sum(math.cos(phase), math.sin(phase), harm)
 
 
-@njit
+@kernel
 def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     """P = g(lambda) f(lambda), the elastic mesh load of a flank region (smooth extension)."""
     p, kh1, kh2 = m[0], m[1], m[2]
@@ -119,7 +119,7 @@ def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     return 0.0
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def excitation(tau: float, phase: float, omega: float, alpha: float, region: int,
                m: tuple) -> tuple[float, float]:
     """The time-varying inputs at one instant: (g, drive); harmonic rows are (A cos, A sin).
@@ -153,7 +153,7 @@ def excitation(tau: float, phase: float, omega: float, alpha: float, region: int
     return g, p[P_A3] * (p[P_F_1M] + f1v) + fe
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
              dy: np.ndarray) -> float:
     """The algebraic part of (2.9): writes dy/dtau for given inputs and returns P = g f(lambda)."""
@@ -180,7 +180,7 @@ def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
     return load
 
 
-@njit
+@kernel
 def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, region: int,
         m: tuple, dy: np.ndarray) -> float:
     """Right-hand side of (2.9) in region ``region``; writes dy and returns the mesh load P."""
@@ -188,7 +188,7 @@ def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, reg
     return dynamics(y, g, drive, region, m[0], dy)
 
 
-@njit
+@kernel
 def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
         region: int, m: tuple, w: np.ndarray) -> None:
     """One classical RK4 step of length h in a fixed region; the result goes to w[5].
@@ -217,7 +217,7 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
 
 
-@njit
+@kernel
 def hermite_crossing(l0: float, m0: float, l1: float, m1: float, h: float, level: float) -> float:
     """Fraction theta in (0, 1] where the cubic Hermite of lambda over a step crosses ``level``.
 
@@ -251,7 +251,7 @@ def hermite_crossing(l0: float, m0: float, l1: float, m1: float, h: float, level
     return min(max(theta, 1e-9), 1.0)
 
 
-@njit
+@kernel
 def hermite_extremum(l0: float, m0: float, l1: float, m1: float, h: float) -> float:
     """The interior extreme value of the cubic Hermite of lambda over a step where m0 m1 <= 0."""
     a = 6.0 * (l0 - l1) + 3.0 * h * (m0 + m1)
@@ -277,7 +277,7 @@ def hermite_extremum(l0: float, m0: float, l1: float, m1: float, h: float) -> fl
             + (-2 * t3 + 3 * t2) * l1 + (t3 - t2) * h * m1)
 
 
-@njit
+@kernel
 def jacobian_rk4(phi: np.ndarray, tau: float, phase: float, omega: float, alpha: float,
                  h: float, region: int, m: tuple, wv: np.ndarray) -> None:
     """One RK4 step of the variational equation dPhi/dtau = A(tau, region) Phi, in place.
@@ -311,20 +311,20 @@ def jacobian_rk4(phi: np.ndarray, tau: float, phase: float, omega: float, alpha:
             phi[i, j] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def crossing_level(region: int, r_end: int, b: float) -> float:
     """The boundary a trial step from ``region`` that ended in ``r_end`` crosses first: +-b."""
     return b if (region == 1 or (region == 0 and r_end == 1)) else -b
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def crossing_fraction(y: np.ndarray, w: np.ndarray, rem: float, level: float) -> float:
     """Where in the trial step (y -> w[5], length rem) lambda reaches ``level``, in (0, 1]."""
     return hermite_crossing(y[Y_LAMBDA], y[Y_LAMBDA_DOT], w[5, Y_LAMBDA], w[5, Y_LAMBDA_DOT],
                             rem, level)
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def region_after(level: float, lambda_dot: float) -> int:
     """The region on the side of the boundary ``level`` that the motion heads for."""
     if level > 0:
@@ -332,7 +332,7 @@ def region_after(level: float, lambda_dot: float) -> int:
     return 0 if lambda_dot > 0 else -1
 
 
-@njit(inline='always')
+@kernel(inline='always')
 def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alpha: float,
          h: float, m: tuple, w: np.ndarray, phi: np.ndarray,
          wv: np.ndarray) -> tuple[int, int]:
@@ -391,6 +391,14 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     """
     w = np.empty((6, 14))
     no_phi = np.empty((0, 14))        # no flow Jacobian carried (see variational.py)
+    return advance_steps(y, clock, alpha, h, n_steps, stride, m, trace, stats, w, no_phi)
+
+
+@kernel
+def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: int,
+                  stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray, w: np.ndarray,
+                  no_phi: np.ndarray) -> int:
+    """:func:`advance` with its work arrays given: ``w`` (6 x 14), ``no_phi`` (0 x 14)."""
     rows = trace.shape[0]
     k = 0
     lo = stats[S_MIN]
@@ -457,7 +465,13 @@ def advance_plain_rk4(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int,
     Kept only as the baseline of the convergence study: it drops to about second order in
     impacting regimes.
     """
-    w = np.empty((5, 14))
+    plain_rk4_steps(y, clock, h, n_steps, m, np.empty((5, 14)))
+
+
+@kernel
+def plain_rk4_steps(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, m: tuple,
+                    w: np.ndarray) -> None:
+    """:func:`advance_plain_rk4` with its work array ``w`` (5 x 14) given."""
     b = m[0][P_B]
     tau = clock[C_TAU]
     phase = clock[C_PHASE]
