@@ -21,14 +21,17 @@ def heavy():
 
 # Random search is deterministic in CI (CI is set there): the same examples every run, so a red
 # build is never a dice roll. `HYPOTHESIS_PROFILE=long make test` searches far longer, at random;
-# whatever it finds is kept as an explicit @example.
-from hypothesis import HealthCheck, settings  # noqa: E402
+# whatever it finds is kept as an explicit @example; `HYPOTHESIS_PROFILE=explicit` runs those
+# kept examples only (to check that one fails without its fix).
+from hypothesis import HealthCheck, Phase, settings  # noqa: E402
 
 settings.register_profile('ci', derandomize=True, deadline=None, print_blob=True,
                           suppress_health_check=list(HealthCheck))
 settings.register_profile('long', max_examples=2000, deadline=None, print_blob=True,
                           suppress_health_check=list(HealthCheck))
 settings.register_profile('dev', deadline=None, print_blob=True)
+settings.register_profile('explicit', deadline=None, phases=[Phase.explicit],
+                          suppress_health_check=list(HealthCheck))
 settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE')
                       or ('ci' if os.environ.get('CI') else 'dev'))
 

@@ -64,8 +64,10 @@ def _valid(node, kind, v):
 
 
 # What random search once found stays here: a real where a list of reals is declared; a
-# vanishing speed_min (its impact window overflowed an int); a tiny gear.khm1 (a huge scaled load).
+# vanishing speed_min (its impact window overflowed an int); a tiny gear.khm1 (a huge scaled load);
+# a half backlash of 3.5e-206 m (the static TE was 1e200 b: every sample counted as runaway).
 @example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0)], False)])
+@example(bursts=[([('torque', 0.0)], [('gear.backlash_half', 3.533535881229472e-206)], False)])
 @example(bursts=[([], [('limits.speed_min', 5e-324)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.khm1', 1264.4738882452793)], False)])
 @settings(max_examples=examples(300), deadline=None, suppress_health_check=list(HealthCheck))

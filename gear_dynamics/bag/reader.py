@@ -317,7 +317,9 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
             rec.damage = f'reading stopped after {count} messages ({what})'
     if not rec.summary and not rec.damage:
         rec.damage = 'no summary: the file was not finished (crash or still being written)'
-    if rec.metadata:
+    # A recording without a gear set (a rig's, or the core's alone) is not damaged; one whose
+    # gear set is there but does not validate is (a wrong JSON type was noted when read).
+    if 'params_si' in rec.metadata:
         try:
             physical_from_metadata(rec.metadata)
         except ValueError as e:

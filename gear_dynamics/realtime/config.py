@@ -49,8 +49,8 @@ class RealtimeConfig:
     speed_slew : float
         Largest pinion speed change rate, rad/s^2 (inf: a step).
     runaway_limit : float
-        |lambda| / (b + static deflection under the load) beyond which the state counts as
-        runaway and is reset.
+        |lambda| / (b + static deflection under the load + static TE amplitude) beyond which
+        the state counts as runaway and is reset.
     standstill_speed : float
         Speeds below this are standstill, rad/s: applied as exactly 0 (the mesh phase holds and
         the model settles to the static equilibrium of the load at that phase); a measured

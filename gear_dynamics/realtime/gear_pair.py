@@ -520,12 +520,13 @@ class VirtualGearPair:
     def _first_unhealthy(self, rows: np.ndarray) -> tuple[int, str]:
         """Row of the first non-finite or runaway sample (-1 if none) and why."""
         lam = rows[:, K.T_LAMBDA]
-        # Runaway is measured against the larger of b and the static deflection under the load:
-        # a heavy load on a soft flank deflects far beyond b without anything running away.
+        # Runaway is measured against b, the static deflection under the load and the static
+        # transmission error together: a heavy load on a soft flank deflects far beyond b, and
+        # a TE large against b drives lambda as far, without anything running away.
         p = self.params
         static = abs(self.scaling.f_1m(self.commands.torque)) / (self.directions[2]
                                                          * min(p.k_hm1, p.k_hm2))
-        limit = self.config.runaway_limit * (p.b + static)
+        limit = self.config.runaway_limit * (p.b + static + sum(abs(e) for e in p.F_e))
         # One reduction on the hot path: NaN propagates through max, and a non-finite state
         # reaches lambda within a step, so a healthy segment costs no more than this.
         peak = float(np.max(np.abs(lam))) if lam.size else 0.0
