@@ -10,8 +10,8 @@ Measured side by side in one run (ratios hold on a noisy machine):
    Target: engine step <= 1.3x the C step.
 2. Per mesh period at equal accuracy, in each regime (no impact, single-sided, double-sided): the
    relative error of A against an orbit computed at 4096 steps per period, for C at 64 steps and
-   for the engine at 12 ... 128 steps; the cheapest engine setting at least as accurate as C,
-   and its time against C's. Target: <= 0.7x.
+   for the engine (RK4 and the sixth-order scheme) at 12 ... 128 steps; the cheapest engine
+   setting at least as accurate as C, and its time against C's. Target: <= 0.7x.
 
 Run: .venv/bin/python bench/bench_step.py
 """
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import os
-import statistics
 import sys
 import time
 
@@ -72,16 +71,22 @@ def per_step(exe: str, omega_h: float) -> None:
     periods, n = 4000, 24
     steps = periods * n
     h = 2 * math.pi / (omega_h * n)
+    six_engine = Engine(LIGHT, 'rk6')
     engine_time(engine, st, h, n)
+    engine_time(six_engine, st, h, n)
     plain_time(engine, st, h, n)
-    e = engine_time(engine, st, h, steps) / steps
-    pl = plain_time(engine, st, h, steps) / steps
-    c = statistics.median(run_c(exe, engine, st.y, omega_h, 64, periods)[0] / 64
-                          for _ in range(5))
+    # Interleaved rounds, the best of each: a shared core's slow spells hit all alike.
+    e = six = pl = c = math.inf
+    for _ in range(5):
+        e = min(e, engine_time(engine, st, h, steps, repeat=1) / steps)
+        six = min(six, engine_time(six_engine, st, h, steps, repeat=1) / steps)
+        pl = min(pl, plain_time(engine, st, h, steps, repeat=1) / steps)
+        c = min(c, run_c(exe, engine, st.y, omega_h, 64, periods)[0] / 64)
     print(f'omega_h = {omega_h}: engine step {e * 1e9:.0f} ns, its plain RK4 (no switch '
           f'location, no extremes) {pl * 1e9:.0f} ns, C RK4 step {c * 1e9:.0f} ns -> engine '
           f'{e / c:.2f}x C (target <= 1.3), plain {pl / c:.2f}x C; location + extremes cost '
-          f'{(e - pl) * 1e9:.0f} ns per step')
+          f'{(e - pl) * 1e9:.0f} ns per step; a sixth-order step (7 stages) {six * 1e9:.0f} ns, '
+          f'{six / e:.2f}x the RK4 step')
 
 
 def equal_accuracy(exe: str) -> None:
@@ -95,30 +100,36 @@ def equal_accuracy(exe: str) -> None:
         t_c = min(t_c, *(run_c(exe, engine, orbit.y0, omega_h, 64, periods)[0]
                          for _ in range(4)))
         err_c = abs((hi - lo) - orbit.A) / orbit.A
+        print(f'{name} (omega_h = {omega_h}, period {n}): A error C 64 steps {err_c:.1e}')
         rows = []
-        for steps in (12, 16, 20, 24, 32, 40, 48, 64, 96, 128):
-            h = 2 * math.pi / (omega_h * steps)
-            s, stats = start.copy(), new_stats()
-            engine.advance(s, h, periods * steps, stats=stats)
-            err = abs((stats[K.S_MAX] - stats[K.S_MIN]) - orbit.A) / orbit.A
-            t = engine_time(engine, start, h, periods * steps, repeat=3) / periods
-            rows.append((steps, err, t))
-        ok = [r for r in rows if r[1] <= err_c]
-        line = ', '.join(f'{s}: {e:.1e}' for s, e, _ in rows)
-        print(f'{name} (omega_h = {omega_h}, period {n}): A error C 64 steps {err_c:.1e}; '
-              f'engine {line}')
+        for scheme in ('rk4', 'rk6'):
+            engine = Engine(params, scheme)
+            line = []
+            for steps in (12, 16, 20, 24, 32, 40, 48, 64, 96, 128):
+                h = 2 * math.pi / (omega_h * steps)
+                s, stats = start.copy(), new_stats()
+                engine.advance(s, h, periods * steps, stats=stats)
+                err = abs((stats[K.S_MAX] - stats[K.S_MIN]) - orbit.A) / orbit.A
+                t = engine_time(engine, start, h, periods * steps, repeat=3) / periods
+                rows.append((scheme, steps, err, t))
+                line.append(f'{steps}: {err:.1e}')
+            print(f'  engine {scheme} ' + ', '.join(line))
+        ok = [r for r in rows if r[2] <= err_c]
         if ok:
-            steps, err, t = min(ok, key=lambda r: r[2])
-            print(f'  cheapest engine setting at least as accurate as C: {steps} steps, '
-                  f'{t * 1e6:.2f} us per period vs C {t_c * 1e6:.2f} us -> {t / t_c:.2f}x '
-                  f'(target <= 0.7)')
+            scheme, steps, err, t = min(ok, key=lambda r: r[3])
+            print(f'  cheapest engine setting at least as accurate as C: {scheme} at {steps} '
+                  f'steps, {t * 1e6:.2f} us per period vs C {t_c * 1e6:.2f} us -> '
+                  f'{t / t_c:.2f}x (target <= 0.7)')
         else:
             print("  no engine setting up to 128 steps reaches C's accuracy")
 
 
 def main() -> None:
     exe = build_c()
-    print('# engine vs plain C RK4 (gcc -O3 -march=native), paper-light')
+    # One core for the engine and the C process it starts (inherited): both see the same core.
+    cpu = sorted(os.sched_getaffinity(0))[0]
+    os.sched_setaffinity(0, {cpu})
+    print(f'# engine vs plain C RK4 (gcc -O3 -march=native), paper-light, both on CPU {cpu}')
     for omega_h in (0.7, 1.2):
         per_step(exe, omega_h)
     equal_accuracy(exe)

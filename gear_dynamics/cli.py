@@ -87,7 +87,8 @@ def _model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--periods', type=int, default=100, metavar='M',
                    help='mesh periods analysed (default 100)')
     p.add_argument('--method', choices=METHODS, default='fixed',
-                   help='fixed: compiled RK4 with switch location; reference: DOP853 + events')
+                   help='fixed: compiled RK4 with switch location; rk6: the same, sixth order; '
+                   'reference: DOP853 + events')
     p.add_argument('--steps-per-period', type=int, default=DEFAULT_STEPS_PER_PERIOD,
                    metavar='N', help=f'fixed steps per mesh period (default '
                    f'{DEFAULT_STEPS_PER_PERIOD})')

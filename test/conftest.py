@@ -19,6 +19,21 @@ def heavy():
     return preset('paper-heavy')
 
 
+@pytest.fixture(scope='session')
+def impacting_run():
+    """(params, omega_h, start, reference): 10 double-sided periods (40 flank switches) from a
+    settled state, and the tight DOP853 reference of them (the convergence-order tests)."""
+    from gear_dynamics.model.engine import simulate, simulate_reference
+    from gear_dynamics.model.params import preset
+    p = preset('paper-light').replace(k_hm1=2.0)
+    omega_h = 0.5
+    start = simulate(p, omega_h, transient_periods=300, periods=1).final
+    ref = simulate_reference(p, omega_h, transient_periods=0, periods=10, state=start,
+                             rtol=1e-12, atol=1e-13)
+    assert ref.summary.switches >= 20                         # impacts in play
+    return p, omega_h, start, ref
+
+
 # Random search is deterministic in CI (CI is set there): the same examples every run, so a red
 # build is never a dice roll. `HYPOTHESIS_PROFILE=long make test` searches far longer, at random;
 # whatever it finds is kept as an explicit @example; `HYPOTHESIS_PROFILE=explicit` runs those

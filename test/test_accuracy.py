@@ -10,7 +10,6 @@ from gear_dynamics.model.engine import (
     DEFAULT_STEPS_PER_PERIOD,
     Engine,
     simulate,
-    simulate_reference,
 )
 from gear_dynamics.model.params import preset
 from gear_dynamics.model.steady_state import Regime
@@ -41,14 +40,9 @@ def _state_error(p, omega_h, start, n, periods=10):
     return st
 
 
-def test_observed_convergence_order_with_switch_location():
+def test_observed_convergence_order_with_switch_location(impacting_run):
     """Fourth order through impacts; plain RK4 (no switch location) is far less accurate."""
-    p = preset('paper-light').replace(k_hm1=2.0)
-    omega_h = 0.5
-    start = simulate(p, omega_h, transient_periods=300, periods=1).final
-    ref = simulate_reference(p, omega_h, transient_periods=0, periods=10, state=start,
-                             rtol=1e-12, atol=1e-13)
-    assert ref.summary.switches >= 20                         # 40 switches: impacts in play
+    p, omega_h, start, ref = impacting_run
     errs, plain = [], []
     for n in (64, 128, 256):
         errs.append(np.abs(_state_error(p, omega_h, start, n).y - ref.final.y).max())

@@ -1,7 +1,7 @@
 """Integrators over the packed model: the compiled fixed-step engine and the adaptive reference.
 
-* :class:`Engine` steps the compiled kernels on a fixed grid (RK4 with flank-switch location).
-  The real-time node and the sweeps use it.
+* :class:`Engine` steps the compiled kernels on a fixed grid (RK4, or Butcher's sixth-order
+  method, with flank-switch location). The real-time node and the sweeps use it.
 * :func:`simulate_reference` integrates the same equations with scipy's DOP853 at tight
   tolerance, stopping at every flank switch (event location) and restarting in the new region.
 
@@ -27,7 +27,13 @@ from gear_dynamics.model.steady_state import SteadyState, summarize
 #: 1.3e-4 (single-sided), 2.0e-3 (double-sided) relative error in A, regimes identical.
 DEFAULT_STEPS_PER_PERIOD = 24
 
-METHODS = ('fixed', 'reference')
+#: The fixed-step schemes: name -> order (the kernels' ``order``).
+SCHEMES = {'rk4': 4, 'rk6': 6}
+
+#: How :func:`simulate` integrates: fixed-step RK4 (``fixed``), fixed-step sixth order (``rk6``:
+#: seven stages per step, so about the cost of RK4 at 1.75x the steps, and far more accurate
+#: where the response is smooth), or the adaptive reference.
+METHODS = ('fixed', 'rk6', 'reference')
 
 
 @dataclass
@@ -91,16 +97,24 @@ def new_stats() -> np.ndarray:
 
 
 class Engine:
-    """The compiled fixed-step integrator (RK4 with flank-switch location) for one parameter set.
+    """The compiled fixed-step integrator (flank-switch location) for one parameter set.
 
     Parameters
     ----------
     params : DimensionlessParams or PackedModel
         The model.
+    scheme : {'rk4', 'rk6'}
+        Classical RK4 (the default, and the real-time node's), or Butcher's seven-stage
+        sixth-order method with extremes refined on the quintic Hermite. Both locate every
+        flank switch inside a step and keep the fixed grid.
     """
 
-    def __init__(self, params: DimensionlessParams | PackedModel) -> None:
+    def __init__(self, params: DimensionlessParams | PackedModel, scheme: str = 'rk4') -> None:
+        if scheme not in SCHEMES:
+            raise ParameterError('scheme', scheme, 'one of ' + ', '.join(SCHEMES))
         self.model = params if isinstance(params, PackedModel) else PackedModel.from_params(params)
+        self.scheme = scheme
+        self.order = SCHEMES[scheme]
 
     @property
     def params(self) -> DimensionlessParams:
@@ -141,7 +155,7 @@ class Engine:
             stats = new_stats()
         m = self.model
         n = K.advance(state.y, state.clock, float(alpha), float(h), int(n_steps),
-                      max(int(stride), 1), m.arrays, out[:rows], stats)
+                      max(int(stride), 1), m.arrays, out[:rows], stats, self.order)
         return out[:n]
 
 
@@ -237,8 +251,9 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
         Mesh periods discarded before the window.
     periods : int
         Mesh periods in the analysed window.
-    method : {'fixed', 'reference'}
-        Compiled fixed-step RK4, or scipy DOP853 with event location.
+    method : {'fixed', 'rk6', 'reference'}
+        Compiled fixed-step RK4, compiled fixed-step sixth order, or scipy DOP853 with event
+        location.
     steps_per_period : int
         Fixed steps per mesh period (also the trace resolution of the reference).
     state : EngineState, optional
@@ -258,7 +273,7 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
         return simulate_reference(params, omega_h, transient_periods=transient_periods,
                                   periods=periods, samples_per_period=steps_per_period,
                                   state=state, record=record)
-    engine = Engine(params)
+    engine = Engine(params, 'rk6' if method == 'rk6' else 'rk4')
     h = 2.0 * math.pi / (omega_h * steps_per_period)
     engine.advance(state, h, transient_periods * steps_per_period)
     if not _bounded(state):

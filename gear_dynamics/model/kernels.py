@@ -7,8 +7,10 @@ Python-level orchestration lives in :mod:`gear_dynamics.model.engine`.
 State vector ``y`` (14): x1, y1, z1, x2, y2, z2, lambda, then their tau-derivatives.
 Clock vector ``clock`` (4): tau, mesh phase phi, omega_h = dphi/dtau, flank region.
 The region (-1 coast contact, 0 separated, +1 drive contact) is integrator state: a sub-step is
-integrated with the smooth extension of one region's formula, so every RK4 stage sees a smooth
-right-hand side and the step keeps fourth order across impacts.
+integrated with the smooth extension of one region's formula, so every stage sees a smooth
+right-hand side and the step keeps its order across impacts. Two schemes share the switch
+location: classical RK4 (``order`` 4, the default everywhere) and Butcher's seven-stage
+sixth-order method (``order`` 6), whose extremes are refined on the quintic Hermite.
 """
 
 from __future__ import annotations
@@ -74,6 +76,12 @@ N_STATS = 5
 
 _MAX_SEGMENTS = 6
 
+#: Rows of the stepping work array: stages, the stage state (4), the result (5), and row 9,
+#: whose first entry keeps lambda'' at the step's start (the first stage's, for the quintic
+#: extreme refinement).
+W_ROWS = 10
+W_START = 9
+
 
 @kernel(inline='always')
 def region_of(lam: float, b: float) -> int:
@@ -129,9 +137,14 @@ def excitation(tau: float, phase: float, omega: float, alpha: float, region: int
     ``alpha`` = d2phi/dtau2 in fe = -e''/l = sum_r F_e,r [(r omega)^2 cos(r phi + phi_e)
     + r alpha sin(r phi + phi_e)], which keeps the excitation exact through a speed ramp.
     """
+    return excitation_at(tau, math.cos(phase), math.sin(phase), omega, alpha, region, m)
+
+
+@kernel(inline='always')
+def excitation_at(tau: float, c1: float, s1: float, omega: float, alpha: float, region: int,
+                  m: tuple) -> tuple[float, float]:
+    """:func:`excitation` from c1 = cos(phi), s1 = sin(phi) (a caller that has them)."""
     p, kh1, kh2, te, rip = m
-    c1 = math.cos(phase)
-    s1 = math.sin(phase)
     # Branch-free selection of the flank: branching here costs ~1.6x in the stage loop.
     drive_side = 1.0 if region > 0 else 0.0
     coast_side = 1.0 if region < 0 else 0.0
@@ -193,8 +206,8 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
         region: int, m: tuple, w: np.ndarray) -> None:
     """One classical RK4 step of length h in a fixed region; the result goes to w[5].
 
-    ``w`` is a (6, 14) work array: k1..k4, a stage state, and the result. The inputs are
-    evaluated at the three distinct stage times only (stages 2 and 3 share theirs).
+    ``w`` is a work array of at least 6 rows of 14: k1..k4, a stage state, the result. The
+    inputs are evaluated at the three distinct stage times only (stages 2 and 3 share theirs).
     """
     p = m[0]
     hh = 0.5 * h
@@ -215,6 +228,105 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     dynamics(w[4], g, drive, region, p, w[3])
     for i in range(14):
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
+
+
+@kernel(inline='always')
+def inputs_after(tau: float, phase: float, omega: float, alpha: float, dt: float, region: int,
+                 m: tuple, c: float, sn: float) -> tuple[float, float]:
+    """:func:`excitation` at tau + dt on the step's clock.
+
+    At constant speed (alpha = 0) the phase advances linearly and (c, sn) is (cos, sin) of
+    the phase at tau + dt, computed by the caller by rotation; in a ramp (the phase is
+    quadratic in time) the phase is evaluated directly.
+    """
+    if alpha == 0.0:
+        return excitation_at(tau + dt, c, sn, omega, alpha, region, m)
+    return excitation(tau + dt, phase + omega * dt + 0.5 * alpha * dt * dt, omega + alpha * dt,
+                      alpha, region, m)
+
+
+@kernel
+def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
+        region: int, m: tuple, w: np.ndarray) -> None:
+    """One step of Butcher's seven-stage sixth-order Runge-Kutta method in a fixed region.
+
+    The result goes to w[5], as :func:`rk4`'s. ``w`` is a (W_ROWS, 14) work array: k1..k4 in
+    rows 0-3, the stage state in row 4, k5..k7 in rows 6-8. The inputs are evaluated at the five
+    distinct stage times c = 0, 1/3, 2/3, 1/2, 1 (stages 4 and 6 share theirs with 2 and 5).
+    """
+    p = m[0]
+    # cos and sin of the stage phases phi + k omega h / 6 (k = 0, 2, 3, 4, 6) from two pairs,
+    # by rotation (used at constant speed only: see inputs_after).
+    c0, s0 = math.cos(phase), math.sin(phase)
+    cr, sr = math.cos(omega * h / 6.0), math.sin(omega * h / 6.0)
+    c2, s2 = cr * cr - sr * sr, 2.0 * sr * cr                        # rotation by 2 h / 6
+    ca, sa = c0 * c2 - s0 * s2, s0 * c2 + c0 * s2                    # c = 1/3
+    cb, sb = ca * cr - sa * sr, sa * cr + ca * sr                    # c = 1/2
+    cc, sc = ca * c2 - sa * s2, sa * c2 + ca * s2                    # c = 2/3
+    cd, sd = cc * c2 - sc * s2, sc * c2 + cc * s2                    # c = 1
+    g, drive = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
+    dynamics(y, g, drive, region, p, w[0])
+    for i in range(14):
+        w[4, i] = y[i] + h * (w[0, i] / 3.0)
+    g3, drive3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
+    dynamics(w[4], g3, drive3, region, p, w[1])
+    for i in range(14):
+        w[4, i] = y[i] + h * (2.0 / 3.0 * w[1, i])
+    g, drive = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
+    dynamics(w[4], g, drive, region, p, w[2])
+    for i in range(14):
+        w[4, i] = y[i] + h * (w[0, i] / 12.0 + w[1, i] / 3.0 - w[2, i] / 12.0)
+    dynamics(w[4], g3, drive3, region, p, w[3])
+    for i in range(14):
+        w[4, i] = y[i] + h * (-w[0, i] / 16.0 + 9.0 / 8.0 * w[1, i] - 3.0 / 16.0 * w[2, i]
+                              - 3.0 / 8.0 * w[3, i])
+    g2, drive2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
+    dynamics(w[4], g2, drive2, region, p, w[6])
+    for i in range(14):
+        w[4, i] = y[i] + h * (9.0 / 8.0 * w[1, i] - 3.0 / 8.0 * w[2, i] - 0.75 * w[3, i]
+                              + 0.5 * w[6, i])
+    dynamics(w[4], g2, drive2, region, p, w[7])
+    for i in range(14):
+        w[4, i] = y[i] + h * (9.0 / 44.0 * w[0, i] - 9.0 / 11.0 * w[1, i]
+                              + 63.0 / 44.0 * w[2, i] + 18.0 / 11.0 * w[3, i]
+                              - 16.0 / 11.0 * w[7, i])
+    g, drive = inputs_after(tau, phase, omega, alpha, h, region, m, cd, sd)
+    dynamics(w[4], g, drive, region, p, w[8])
+    for i in range(14):
+        w[5, i] = y[i] + h * (11.0 / 120.0 * (w[0, i] + w[8, i])
+                              + 27.0 / 40.0 * (w[2, i] + w[3, i])
+                              - 4.0 / 15.0 * (w[6, i] + w[7, i]))
+
+
+@kernel(inline='always')
+def integrate(order: int, y: np.ndarray, tau: float, phase: float, omega: float, alpha: float,
+              h: float, region: int, m: tuple, w: np.ndarray) -> None:
+    """One step of the scheme of ``order`` (4 or 6) in a fixed region; the result in w[5]."""
+    if order == 6:
+        rk6(y, tau, phase, omega, alpha, h, region, m, w)
+    else:
+        rk4(y, tau, phase, omega, alpha, h, region, m, w)
+
+
+@kernel(inline='always')
+def illinois(theta: float, f: float, lo: float, f_lo: float, hi: float, f_hi: float,
+             side: int) -> tuple[float, float, float, float, int]:
+    """One bracket update of Illinois regula falsi.
+
+    f at theta replaces the end of its sign; the end kept twice running has its value halved
+    (no stagnation).
+    """
+    if (f > 0) == (f_hi > 0):
+        hi, f_hi = theta, f
+        if side == 1:
+            f_lo *= 0.5
+        side = 1
+    else:
+        lo, f_lo = theta, f
+        if side == -1:
+            f_hi *= 0.5
+        side = -1
+    return lo, f_lo, hi, f_hi, side
 
 
 @kernel
@@ -238,16 +350,7 @@ def hermite_crossing(l0: float, m0: float, l1: float, m1: float, h: float, level
              + (-2 * t3 + 3 * t2) * l1 + (t3 - t2) * h * m1) - level
         if abs(f) < 1e-15 * (1.0 + abs(level)):
             break
-        if (f > 0) == (f_hi > 0):
-            hi, f_hi = theta, f
-            if side == 1:
-                f_lo *= 0.5
-            side = 1
-        else:
-            lo, f_lo = theta, f
-            if side == -1:
-                f_hi *= 0.5
-            side = -1
+        lo, f_lo, hi, f_hi, side = illinois(theta, f, lo, f_lo, hi, f_hi, side)
     return min(max(theta, 1e-9), 1.0)
 
 
@@ -275,6 +378,49 @@ def hermite_extremum(l0: float, m0: float, l1: float, m1: float, h: float) -> fl
     t3 = t2 * theta
     return ((2 * t3 - 3 * t2 + 1) * l0 + (t3 - 2 * t2 + theta) * h * m0
             + (-2 * t3 + 3 * t2) * l1 + (t3 - t2) * h * m1)
+
+
+@kernel
+def quintic_extremum(l0: float, m0: float, a0: float, l1: float, m1: float, a1: float,
+                     h: float) -> float:
+    """The interior extreme value of the quintic Hermite of lambda over a step where m0 m1 <= 0.
+
+    l0, l1 are lambda at the ends, m0, m1 its first and a0, a1 its second derivatives, h the
+    step: the interpolant is exact to O(h^6), as the sixth-order step. Its derivative changes
+    sign over the step; the root is bracketed and found by Illinois regula falsi.
+    """
+    d0 = h * m0
+    d1 = h * m1
+    s0 = h * h * a0
+    s1 = h * h * a1
+    lo, hi = 0.0, 1.0
+    f_lo, f_hi = d0, d1
+    theta = 0.0 if d0 == 0.0 else 1.0
+    side = 0
+    if d0 != 0.0 and d1 != 0.0:
+        for _ in range(60):                   # Illinois regula falsi on the derivative
+            theta = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+            t2 = theta * theta
+            t3 = t2 * theta
+            t4 = t3 * theta
+            f = ((-30.0 * t2 + 60.0 * t3 - 30.0 * t4) * (l0 - l1)
+                 + (1.0 - 18.0 * t2 + 32.0 * t3 - 15.0 * t4) * d0
+                 + 0.5 * (2.0 * theta - 9.0 * t2 + 12.0 * t3 - 5.0 * t4) * s0
+                 + (-12.0 * t2 + 28.0 * t3 - 15.0 * t4) * d1
+                 + 0.5 * (3.0 * t2 - 8.0 * t3 + 5.0 * t4) * s1)
+            if abs(f) <= 1e-15 * (abs(d0) + abs(d1)) or f_hi == f_lo:
+                break
+            lo, f_lo, hi, f_hi, side = illinois(theta, f, lo, f_lo, hi, f_hi, side)
+    t2 = theta * theta
+    t3 = t2 * theta
+    t4 = t3 * theta
+    t5 = t4 * theta
+    return ((1.0 - 10.0 * t3 + 15.0 * t4 - 6.0 * t5) * l0
+            + (theta - 6.0 * t3 + 8.0 * t4 - 3.0 * t5) * d0
+            + 0.5 * (t2 - 3.0 * t3 + 3.0 * t4 - t5) * s0
+            + (10.0 * t3 - 15.0 * t4 + 6.0 * t5) * l1
+            + (-4.0 * t3 + 7.0 * t4 - 3.0 * t5) * d1
+            + 0.5 * (t3 - 2.0 * t4 + t5) * s1)
 
 
 @kernel
@@ -334,13 +480,13 @@ def region_after(level: float, lambda_dot: float) -> int:
 
 @kernel(inline='always')
 def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alpha: float,
-         h: float, m: tuple, w: np.ndarray, phi: np.ndarray,
-         wv: np.ndarray) -> tuple[int, int]:
+         h: float, m: tuple, w: np.ndarray, phi: np.ndarray, wv: np.ndarray,
+         order: int) -> tuple[int, int]:
     """Advance y by one fixed step h from (tau, phase, omega), locating flank switches inside it.
 
-    Returns (region at the end, number of flank switches). With a non-empty ``phi`` (14 x 14)
-    the flow Jacobian is carried through the same sub-steps (work array ``wv``, 5 x 14). A trial
-    RK4 step in the current
+    Returns (region at the end, number of flank switches). ``order`` picks the scheme (4 or 6,
+    :func:`integrate`). With a non-empty ``phi`` (14 x 14) the flow Jacobian is carried through
+    the same sub-steps (work array ``wv``, 5 x 14; order 4 only). A trial step in the current
     region that ends in another region is cut at the crossing (located on the step's cubic
     Hermite, accurate to O(h^4), which costs only O(h^12) in the solution since the RHS is
     continuous there) and the rest of the step is integrated in the new region. The clock is
@@ -354,7 +500,9 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         t0 = tau + done
         ph0 = phase + omega * done + 0.5 * alpha * done * done
         om0 = omega + alpha * done
-        rk4(y, t0, ph0, om0, alpha, rem, region, m, w)
+        integrate(order, y, t0, ph0, om0, alpha, rem, region, m, w)
+        if seg == 0:                # lambda'' at the step's start, for the extreme refinement
+            w[W_START, 0] = w[0, Y_LAMBDA_DOT]
         r_end = region_of(w[5, Y_LAMBDA], b)
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
             if phi.shape[0]:
@@ -367,7 +515,7 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
             break
         level = crossing_level(region, r_end, b)
         s = crossing_fraction(y, w, rem, level) * rem
-        rk4(y, t0, ph0, om0, alpha, s, region, m, w)
+        integrate(order, y, t0, ph0, om0, alpha, s, region, m, w)
         if phi.shape[0]:
             jacobian_rk4(phi, t0, ph0, om0, alpha, s, region, m, wv)
         for i in range(14):
@@ -380,25 +528,26 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
 
 @njit
 def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: int,
-            stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray) -> int:
+            stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray, order: int) -> int:
     """Advance n_steps fixed steps; record every stride-th step end into trace; update stats.
 
     trace has TRACE_COLS columns (tau, phase, 14 states, P, lambda min and max since the previous
     row) and as many rows as it should hold
     (0 rows records nothing). stats accumulates lambda min / max (refined between grid points on
-    the cubic Hermite), sum, count and flank switches. Returns the number of rows written.
+    the cubic Hermite, the quintic one at order 6), sum, count and flank switches. ``order``: the
+    scheme, 4 or 6 (:func:`integrate`). Returns the number of rows written.
     Everything accumulates per step, so splitting a run into calls does not change a bit of it.
     """
-    w = np.empty((6, 14))
+    w = np.empty((W_ROWS, 14))
     no_phi = np.empty((0, 14))        # no flow Jacobian carried (see variational.py)
-    return advance_steps(y, clock, alpha, h, n_steps, stride, m, trace, stats, w, no_phi)
+    return advance_steps(y, clock, alpha, h, n_steps, stride, m, trace, stats, order, w, no_phi)
 
 
 @kernel
 def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: int,
-                  stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray, w: np.ndarray,
-                  no_phi: np.ndarray) -> int:
-    """:func:`advance` with its work arrays given: ``w`` (6 x 14), ``no_phi`` (0 x 14)."""
+                  stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray, order: int,
+                  w: np.ndarray, no_phi: np.ndarray) -> int:
+    """:func:`advance` with its work arrays given: ``w`` (W_ROWS x 14), ``no_phi`` (0 x 14)."""
     rows = trace.shape[0]
     k = 0
     lo = stats[S_MIN]
@@ -415,7 +564,7 @@ def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_st
     for i in range(n_steps):
         l0 = y[Y_LAMBDA]
         m0 = y[Y_LAMBDA_DOT]
-        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w, no_phi, no_phi)
+        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w, no_phi, no_phi, order)
         switches += sw
         tau += h
         phase += omega * h + 0.5 * alpha * h * h
@@ -424,7 +573,12 @@ def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_st
         m1 = y[Y_LAMBDA_DOT]
         ext_lo = l1
         ext_hi = l1
-        if m0 * m1 <= 0.0:
+        if m0 * m1 <= 0.0 and order == 6:
+            rhs(tau, phase, omega, alpha, y, region, m, w[4])
+            ext = quintic_extremum(l0, m0, w[W_START, 0], l1, m1, w[4, Y_LAMBDA_DOT], h)
+            ext_lo = min(ext_lo, ext)
+            ext_hi = max(ext_hi, ext)
+        elif m0 * m1 <= 0.0:
             ext = hermite_extremum(l0, m0, l1, m1, h)
             ext_lo = min(ext_lo, ext)
             ext_hi = max(ext_hi, ext)

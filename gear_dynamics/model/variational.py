@@ -18,7 +18,15 @@ from __future__ import annotations
 import numpy as np
 
 from gear_dynamics.model.jit import kernel, njit
-from gear_dynamics.model.kernels import C_OMEGA, C_PHASE, C_REGION, C_TAU, N_STATE, step
+from gear_dynamics.model.kernels import (
+    C_OMEGA,
+    C_PHASE,
+    C_REGION,
+    C_TAU,
+    N_STATE,
+    step,
+    W_ROWS,
+)
 
 
 @njit
@@ -31,21 +39,21 @@ def advance_with_jacobian(y: np.ndarray, clock: np.ndarray, h: float, n_steps: i
     region); ``phi`` (14 x 14) is carried through the same sub-steps. Returns the number of
     flank switches.
     """
-    return jacobian_steps(y, clock, h, n_steps, m, phi, np.empty((6, N_STATE)),
+    return jacobian_steps(y, clock, h, n_steps, m, phi, np.empty((W_ROWS, N_STATE)),
                           np.empty((5, N_STATE)))
 
 
 @kernel
 def jacobian_steps(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, m: tuple,
                    phi: np.ndarray, w: np.ndarray, wv: np.ndarray) -> int:
-    """:func:`advance_with_jacobian` with its work arrays given (6 x 14 and 5 x 14)."""
+    """:func:`advance_with_jacobian` with its work arrays given (W_ROWS x 14 and 5 x 14)."""
     tau = clock[C_TAU]
     phase = clock[C_PHASE]
     omega = clock[C_OMEGA]
     region = int(clock[C_REGION])
     switches = 0
     for _ in range(n_steps):
-        region, sw = step(y, tau, phase, omega, region, 0.0, h, m, w, phi, wv)
+        region, sw = step(y, tau, phase, omega, region, 0.0, h, m, w, phi, wv, 4)
         switches += sw
         tau += h
         phase += omega * h
