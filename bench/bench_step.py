@@ -117,6 +117,11 @@ def equal_accuracy(exe: str) -> None:
         ok = [r for r in rows if r[2] <= err_c]
         if ok:
             scheme, steps, err, t = min(ok, key=lambda r: r[3])
+            # The choice timed again against C in interleaved rounds, the best of each.
+            engine, h = Engine(params, scheme), 2 * math.pi / (omega_h * steps)
+            for _ in range(5):
+                t = min(t, engine_time(engine, start, h, periods * steps, repeat=1) / periods)
+                t_c = min(t_c, run_c(exe, engine, orbit.y0, omega_h, 64, periods)[0])
             print(f'  cheapest engine setting at least as accurate as C: {scheme} at {steps} '
                   f'steps, {t * 1e6:.2f} us per period vs C {t_c * 1e6:.2f} us -> '
                   f'{t / t_c:.2f}x (target <= 0.7)')

@@ -145,11 +145,14 @@ def excitation_at(tau: float, c1: float, s1: float, omega: float, alpha: float, 
                   m: tuple) -> tuple[float, float]:
     """:func:`excitation` from c1 = cos(phi), s1 = sin(phi) (a caller that has them)."""
     p, kh1, kh2, te, rip = m
-    # Branch-free selection of the flank: branching here costs ~1.6x in the stage loop.
-    drive_side = 1.0 if region > 0 else 0.0
-    coast_side = 1.0 if region < 0 else 0.0
-    g = (drive_side * (p[P_K_HM1] + harmonic_sum(c1, s1, kh1))
-         + coast_side * (p[P_K_HM2] + harmonic_sum(c1, s1, kh2)))
+    # Branch-free selection between the flanks (branching between them cost ~1.6x in the stage
+    # loop); apart, no flank stiffness is evaluated at all.
+    g = 0.0
+    if region != 0:
+        drive_side = 1.0 if region > 0 else 0.0
+        coast_side = 1.0 - drive_side
+        g = (drive_side * (p[P_K_HM1] + harmonic_sum(c1, s1, kh1))
+             + coast_side * (p[P_K_HM2] + harmonic_sum(c1, s1, kh2)))
     # fe = sum_r F_r [(r omega)^2 cos(r phi + psi_r) + r alpha sin(r phi + psi_r)]
     fe = 0.0
     cr = c1
@@ -245,6 +248,12 @@ def inputs_after(tau: float, phase: float, omega: float, alpha: float, dt: float
                       alpha, region, m)
 
 
+# Butcher's coefficients that are not exact binary fractions, as products: a division by a
+# constant is not turned into a multiplication without fast-math, and costs far more.
+THIRD = 1.0 / 3.0
+TWELFTH = 1.0 / 12.0
+
+
 @kernel
 def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
         region: int, m: tuple, w: np.ndarray) -> None:
@@ -267,7 +276,7 @@ def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     g, drive = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
     dynamics(y, g, drive, region, p, w[0])
     for i in range(14):
-        w[4, i] = y[i] + h * (w[0, i] / 3.0)
+        w[4, i] = y[i] + h * (THIRD * w[0, i])
     g3, drive3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
     dynamics(w[4], g3, drive3, region, p, w[1])
     for i in range(14):
@@ -275,15 +284,15 @@ def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     g, drive = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
     dynamics(w[4], g, drive, region, p, w[2])
     for i in range(14):
-        w[4, i] = y[i] + h * (w[0, i] / 12.0 + w[1, i] / 3.0 - w[2, i] / 12.0)
+        w[4, i] = y[i] + h * (TWELFTH * (w[0, i] - w[2, i]) + THIRD * w[1, i])
     dynamics(w[4], g3, drive3, region, p, w[3])
     for i in range(14):
-        w[4, i] = y[i] + h * (-w[0, i] / 16.0 + 9.0 / 8.0 * w[1, i] - 3.0 / 16.0 * w[2, i]
-                              - 3.0 / 8.0 * w[3, i])
+        w[4, i] = y[i] + h * (-0.0625 * w[0, i] + 1.125 * w[1, i] - 0.1875 * w[2, i]
+                              - 0.375 * w[3, i])
     g2, drive2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
     dynamics(w[4], g2, drive2, region, p, w[6])
     for i in range(14):
-        w[4, i] = y[i] + h * (9.0 / 8.0 * w[1, i] - 3.0 / 8.0 * w[2, i] - 0.75 * w[3, i]
+        w[4, i] = y[i] + h * (1.125 * w[1, i] - 0.375 * w[2, i] - 0.75 * w[3, i]
                               + 0.5 * w[6, i])
     dynamics(w[4], g2, drive2, region, p, w[7])
     for i in range(14):
