@@ -65,9 +65,12 @@ def _valid(node, kind, v):
 
 # What random search once found stays here: a real where a list of reals is declared; a
 # vanishing speed_min (its impact window overflowed an int); a tiny gear.khm1 (a huge scaled load);
-# a half backlash of 3.5e-206 m (the static TE was 1e200 b: every sample counted as runaway).
+# a half backlash of 3.5e-206 m (the static TE was 1e200 b: every sample counted as runaway);
+# one of 1e-308 m (every length overflowed: b is now at least 1 nm).
 @example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.backlash_half', 3.533535881229472e-206)], False)])
+@example(bursts=[([('torque', 2000.0)], [('gear.backlash_half', 1.1125369292536007e-308),
+                                        ('gear.khm1', 0.08), ('gear.ch', 5.94e-166)], False)])
 @example(bursts=[([], [('limits.speed_min', 5e-324)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.khm1', 1264.4738882452793)], False)])
 @settings(max_examples=examples(300), deadline=None, suppress_health_check=list(HealthCheck))

@@ -387,7 +387,9 @@ PHYSICAL_SPEC: dict[str, FieldSpec] = {
     'phi_hr1': FieldSpec('phases of the drive-flank stiffness harmonics', 'rad', series=True),
     'phi_hr2': FieldSpec('phases of the coast-flank stiffness harmonics', 'rad', series=True),
     'ch': FieldSpec('mesh damping', 'N*s/m', 0.0, 1e9),
-    'backlash_half': FieldSpec('half backlash b', 'm', 0.0, 0.01, True),
+    # At least 1 nm: b is the length scale of the model, and a vanishing one (1e-308 m) turns
+    # every other length into an overflow.
+    'backlash_half': FieldSpec('half backlash b', 'm', 1e-9, 0.01),
     'e_r': FieldSpec('static transmission error harmonics, r = 1, 2, ...', 'm', series=True),
     'phi_e': FieldSpec('phases of the static transmission error harmonics', 'rad', series=True),
     'T1v': FieldSpec('input torque ripple amplitudes at r * omega_T', 'N*m', series=True),
