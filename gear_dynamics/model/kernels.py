@@ -242,10 +242,11 @@ def inputs_after(tau: float, phase: float, omega: float, alpha: float, dt: float
     the phase at tau + dt, computed by the caller by rotation; in a ramp (the phase is
     quadratic in time) the phase is evaluated directly.
     """
-    if alpha == 0.0:
-        return excitation_at(tau + dt, c, sn, omega, alpha, region, m)
-    return excitation(tau + dt, phase + omega * dt + 0.5 * alpha * dt * dt, omega + alpha * dt,
-                      alpha, region, m)
+    if alpha != 0.0:
+        at = phase + omega * dt + 0.5 * alpha * dt * dt
+        c, sn = math.cos(at), math.sin(at)
+    # One inlined copy of the series per stage (two would double rk6's compile time).
+    return excitation_at(tau + dt, c, sn, omega + alpha * dt, alpha, region, m)
 
 
 # Butcher's coefficients that are not exact binary fractions, as products: a division by a
