@@ -26,14 +26,17 @@ DOMAIN_ID = 201 + os.getpid() % 30
 
 
 class Harness:
-    def __init__(self, overrides: dict | None = None, t0: float = 1000.0):
+    def __init__(self, overrides: dict | None = None, t0: float = 1000.0, namespace: str = ''):
         self.context = rclpy.Context()
         # A domain of this test process alone: concurrent test runs must not hear each other.
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         params = [Parameter('use_sim_time', value=True)]
         params += [Parameter(k, value=v) for k, v in (overrides or {}).items()]
-        self.node = SimNode(context=self.context, parameter_overrides=params)
-        self.probe = rclpy.create_node('probe', context=self.context)
+        # The probe shares the node's namespace, so relative names meet.
+        self.node = SimNode(context=self.context, parameter_overrides=params,
+                            namespace=namespace)
+        self.probe = rclpy.create_node('probe', context=self.context, namespace=namespace)
+        fqn = self.node.get_fully_qualified_name()
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe)
@@ -44,15 +47,15 @@ class Harness:
         self.got = {k: [] for k in ('dte', 'p2p', 'force', 'impact', 'joints', 'samples', 'diag',
                                     'events')}
         for name, typ, topic in (('dte', Float64, 'dte'), ('p2p', Float64, 'dte_peak_to_peak'),
-                                 ('events', String, '/sim_node/events'),
+                                 ('events', String, f'{fqn}/events'),
                                  ('force', WrenchStamped, 'mesh_force'),
                                  ('impact', UInt8, 'impact_state'),
                                  ('joints', JointState, 'joint_states'),
                                  ('samples', PointCloud2, 'dte_samples'),
                                  ('diag', DiagnosticArray, '/diagnostics')):
             self.probe.create_subscription(typ, topic, self.got[name].append, qos)
-        self.set_params_cli = self.probe.create_client(SetParameters, '/sim_node/set_parameters')
-        self.reset_cli = self.probe.create_client(Trigger, '/sim_node/reset')
+        self.set_params_cli = self.probe.create_client(SetParameters, f'{fqn}/set_parameters')
+        self.reset_cli = self.probe.create_client(Trigger, f'{fqn}/reset')
         self.now = t0
         self._wait_for_discovery()
         self.step(0.0)

@@ -201,3 +201,31 @@ def test_live_order_amplitudes_equal_the_fft_of_the_window():
     assert orders.mesh_hz == pytest.approx(sim.scaling.mesh_hz(392.7), rel=1e-6)
     assert amp[1] == pytest.approx(direct[2 * periods], rel=0.02)
     assert np.isnan(amp[-1])                     # order 5 is above fs / 4 here
+
+
+def test_measurements_that_arrive_before_the_grid_is_anchored_still_act():
+    """A rig streams before the node's first tick: those measurements act on the grid the
+    first tick anchors (late, at once), and the ones after them at their stamps."""
+    t0 = 1000.0
+    sim = VirtualGearPair(PHYS, 392.7, inputs=InputConfig(delay=0.0, speed_time_constant=0.0))
+    for k in range(1, 6):                       # stamped 1-5 ms before the anchor
+        sim.measure_torque(int(round((t0 - 0.006 + k * 1e-3) * 1e9)), 100.0 + k)
+        sim.measure_speed(int(round((t0 - 0.006 + k * 1e-3) * 1e9)), 400.0 + k)
+    sim.anchor(int(t0 * 1e9))
+    sim.measure_torque(int(round((t0 + 0.05) * 1e9)), 150.0)
+    sim.advance_to(t0 + 0.04)
+    assert sim.torque == 105.0 and sim.speed_target == 405.0
+    assert sim.torque_input.late == 5 and sim.pending_measurements == (0, 1)
+    sim.advance_to(t0 + 0.06)
+    assert sim.torque == 150.0 and sim.pending_measurements == (0, 0)
+
+
+def test_measurements_waiting_through_a_skip_act_at_their_stamps():
+    """The grid skipping ahead (the caller lagged) does not hold back queued measurements."""
+    sim = VirtualGearPair(PHYS, 392.7, inputs=InputConfig(delay=0.0))
+    sim.anchor(0)
+    sim.advance_to(0.1)
+    sim.measure_torque(int(0.5e9), 140.0)
+    sim.skip_to(2.0)
+    sim.advance_to(2.01)
+    assert sim.torque == 140.0 and sim.torque_input.late == 1

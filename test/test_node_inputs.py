@@ -67,6 +67,35 @@ def test_a_bad_value_in_a_parameter_file_is_one_line_and_exit_2(tmp_path, body, 
     assert needle in lines[0], err
 
 
+@pytest.mark.parametrize('args,needle', [
+    # Out of the declared range: rclpy itself would raise a 20-line traceback (exit 1).
+    (('-p', 'gear.backlash_half:=35.0'),
+     'gear.backlash_half = 35.0 m is out of range: allowed from 1e-09 to 0.01 m'),
+    (('-p', 'gear.khm1:=1.0e+30'), 'gear.khm1 = 1e+30 N/m is out of range: allowed from 0 to '
+     '1e+13 N/m'),
+    (('-p', 'operating_point.speed:=-100.0'),
+     'operating_point.speed = -100.0 rad/s is out of range: allowed from 0 to 100000 rad/s'),
+    (('-p', 'operating_point.speed:=1.0e+9'), 'operating_point.speed = 1000000000.0 rad/s is '
+     'out of range'),
+    (('-p', 'rates.sample_rate:=1.0e+12'), 'rates.sample_rate = 1000000000000.0 Hz is out of '
+     'range: allowed from 10 to 1e+07 Hz'),
+    ('sim_node:\n  ros__parameters:\n    gear: {backlash_half: 35}\n',
+     'gear.backlash_half = 35.0 m is out of range'),
+    ('sim_node:\n  ros__parameters:\n    gear: {khm1: -2.0e+8}\n',
+     'gear.khm1 = -200000000.0 N/m is out of range: allowed from 0 to 1e+13 N/m'),
+    ('sim_node:\n  ros__parameters:\n    rates: {substeps: 0}\n',
+     'rates.substeps = 0 is out of range: allowed from 1 to 1000'),
+])
+def test_a_value_out_of_range_at_start_is_one_line_and_exit_2(tmp_path, args, needle):
+    if isinstance(args, str):
+        args = ('--params-file', params_file(tmp_path, args))
+    rc, err = start('--ros-args', *args, until=None)
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('sim_node: error: '), err
+    assert needle in lines[0], err
+
+
 def test_integers_for_reals_are_accepted(tmp_path):
     f = params_file(tmp_path, 'sim_node:\n  ros__parameters:\n    operating_point: '
                     '{torque: 100}\n    gear: {khr1: [40000000]}\n')
@@ -81,6 +110,14 @@ def test_misspelled_names_are_warned_with_the_closest_declared_one(tmp_path):
     assert rc == 0, err
     assert "unknown parameter 'gear.khm_1' is ignored (did you mean 'gear.khm1'?)" in err
     assert "unknown parameter 'limits.speed_mx' is ignored (did you mean 'limits.speed_max'?)" \
+        in err
+
+
+def test_a_name_as_close_to_two_declared_ones_suggests_both(tmp_path):
+    f = params_file(tmp_path, 'sim_node:\n  ros__parameters:\n    gear: {khm: 3.0e+8}\n')
+    rc, err = start('--ros-args', '--params-file', f)
+    assert rc == 0, err
+    assert "unknown parameter 'gear.khm' is ignored (did you mean 'gear.khm1' or 'gear.khm2'?)" \
         in err
 
 
@@ -126,3 +163,12 @@ def test_the_shipped_parameter_file_declares_exactly_the_node_parameters():
     for name, value in in_file.items():
         if isinstance(value, float):
             assert value == pytest.approx(declared[name], rel=1e-12), name
+
+
+def test_the_kernel_loading_is_announced_before_it_runs():
+    """A first start waits for the compilation: one line says so before it, one after."""
+    rc, err = start('--ros-args', '-p', 'rates.publish_rate:=50.0')
+    assert rc == 0, err
+    before = err.index('loading the numba kernels before the time grid starts')
+    after = err.index('] [sim_node]: kernels ')
+    assert before < after < err.index('publishing at'), err

@@ -167,6 +167,7 @@ def test_reset_service_and_diagnostics(harness):
     vals, arr = diag_values(h)
     status = arr.status[0]
     assert status.level == b'\x00' and status.hardware_id == 'virtual_gear_pair'
+    assert status.name == '/sim_node: gear model'
     # The regime reported is the one the published samples of the window show.
     from gear_dynamics.model.steady_state import classify_regime
     window = int(math.ceil(20 * 20000 / (36 * 480.0 / (2 * math.pi))))
@@ -228,5 +229,15 @@ def test_100hz_topics_are_honest_means_of_the_full_rate_signal(speed):
         p2p = [m.data for m in h.got['p2p']][-1]
         last = full[-1]['dte']
         assert p2p == pytest.approx(last.max() - last.min(), rel=1e-12)
+    finally:
+        h.close()
+
+
+def test_diagnostics_name_the_node_by_its_namespace():
+    """Two rigs (or a twin beside a replay) on one /diagnostics are told apart by the name."""
+    h = Harness(namespace='rig1')
+    try:
+        _, arr = diag_values(h)
+        assert arr.status[0].name == '/rig1/sim_node: gear model'
     finally:
         h.close()

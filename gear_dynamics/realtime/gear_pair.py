@@ -42,6 +42,9 @@ from gear_dynamics.study.orders import order_cuts, TWO_PI
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()
+#: Most measurements of one input waiting for their sample (100 s of a 1 kHz stream): beyond
+#: it a measurement is refused, so a stopped clock cannot make the queue grow without bound.
+PENDING_MAX = 100_000
 
 
 @dataclass(frozen=True)
@@ -92,8 +95,10 @@ class VirtualGearPair:
         self.speed_input = MeasuredInput()
         self.torque_input = MeasuredInput()
         self._speed_filter = SpeedFilter(inputs.speed_time_constant)
-        self._speed_points: deque[tuple[int, float]] = deque()    # (end sample, rad/s)
-        self._torque_points: deque[tuple[int, float]] = deque()   # (sample, N*m)
+        # Measurements waiting to act: (stamp + delay in ns on the caller's clock, value). Kept
+        # in time, not in samples: the grid may be anchored, skip or jump before they act.
+        self._speed_points: deque[tuple[int, float]] = deque()    # (ns, rad/s)
+        self._torque_points: deque[tuple[int, float]] = deque()   # (ns, N*m)
         self._following_speed = False     # a measured speed has been applied
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
@@ -221,12 +226,12 @@ class VirtualGearPair:
         and counted.
         """
         speed = self._check_speed(speed, 'speed_measured', measured=True)
+        self._check_pending('speed_measured', self._speed_points, stamp_ns)
         if not self.speed_input.accept(stamp_ns):
             return
         goal = self._speed_filter.update(int(stamp_ns), speed)
         goal = 0.0 if goal < self.config.standstill_speed else goal
-        end = self._sample_at_ns(int(stamp_ns) + int(round(self.inputs.delay * 1e9)))
-        self._speed_points.append((end, goal))
+        self._speed_points.append((self._acts_at_ns(stamp_ns), goal))
 
     def measure_torque(self, stamp_ns: int, torque: float) -> None:
         """Apply a measured pinion torque (N*m) taken at ``stamp_ns`` at its sample + delay.
@@ -237,24 +242,51 @@ class VirtualGearPair:
         """
         torque = check_real('torque_measured', torque, lo=-self.config.torque_limit,
                             hi=self.config.torque_limit)
+        self._check_pending('torque_measured', self._torque_points, stamp_ns)
         if self.torque_input.accept(stamp_ns):
-            at = self._sample_at_ns(int(stamp_ns) + int(round(self.inputs.delay * 1e9)))
-            self._torque_points.append((at, torque))
+            self._torque_points.append((self._acts_at_ns(stamp_ns), torque))
+
+    @property
+    def pending_measurements(self) -> tuple[int, int]:
+        """Measured (speeds, torques) received and waiting for their samples."""
+        return len(self._speed_points), len(self._torque_points)
+
+    def _check_pending(self, key: str, points: deque, stamp_ns: int) -> None:
+        """Refuse a measurement when :data:`PENDING_MAX` wait for their samples already.
+
+        Measurements stamped ahead of the model (a clock that stopped, a wrong stamp source)
+        would otherwise queue without bound.
+        """
+        if len(points) >= PENDING_MAX:
+            ahead = (int(stamp_ns) - self.sample_ns(self.sample_index)) * 1e-9
+            raise ParameterError(key, stamp_ns, f'at most {PENDING_MAX} measurements waiting for '
+                                 f'their sample (this one acts {ahead:.3g} s ahead of the model)')
 
     def check_inputs(self, now_ns: int) -> list[str]:
         """The measured inputs that have just gone stale at ``now_ns`` ('speed', 'torque')."""
         return [name for name, m in (('speed', self.speed_input), ('torque', self.torque_input))
                 if m.check_stale(now_ns, self.inputs)]
 
+    def _acts_at_ns(self, stamp_ns: int) -> int:
+        """When a measurement stamped ``stamp_ns`` acts: stamp plus the delay, ns."""
+        return int(stamp_ns) + int(round(self.inputs.delay * 1e9))
+
     def _due_measurements(self) -> int:
-        """Apply the measurements due at this sample; returns the next one's sample (or -1)."""
+        """Apply the measurements due at this sample; returns the next one's sample (or -1).
+
+        A measurement acts at the first sample at or after its stamp plus the delay, on the
+        grid as it is when it comes due (one that arrived before the grid was anchored, or
+        before a skip, is placed on the grid it acts on).
+        """
         cur = self.sample_index
-        while self._torque_points and self._torque_points[0][0] <= cur:
-            at, torque = self._torque_points.popleft()
-            self.torque_input.late += at < cur
+        at = self._sample_at_ns
+        while self._torque_points and at(self._torque_points[0][0]) <= cur:
+            t_ns, torque = self._torque_points.popleft()
+            self.torque_input.late += at(t_ns) < cur
             self.command_torque(torque)
         while self._speed_points and self.commands.ramp is None:
-            end, goal = self._speed_points[0]
+            t_ns, goal = self._speed_points[0]
+            end = at(t_ns)
             if self._following_speed and end > cur:
                 # Ramps chain: each starts where the last landed, if it arrived by then.
                 self._log('speed_ramp', value=goal, samples=end - cur)
@@ -267,7 +299,7 @@ class VirtualGearPair:
                 self._log('speed', value=goal)
             self._speed_points.popleft()
             self._following_speed = True
-        due = [p[0][0] for p in (self._torque_points, self._speed_points) if p]
+        due = [at(p[0][0]) for p in (self._torque_points, self._speed_points) if p]
         return min(due) if due else -1
 
     def _begin_ramp(self, speed: float, end: int) -> None:

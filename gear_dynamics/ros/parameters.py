@@ -113,6 +113,8 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
 }
 
 GEAR_PREFIX = 'gear.'
+#: The range bound of a gear.* key that has none (a descriptor range needs both ends).
+_UNBOUNDED = 1e300
 _SERIES = {k for k, s in PHYSICAL_SPEC.items() if s.series}
 
 
@@ -146,8 +148,8 @@ def declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
                                     type=ParameterType.PARAMETER_DOUBLE_ARRAY,
                                     description=f'{spec.description} [{spec.unit}]')
         else:
-            rng = (spec.lo if spec.lo is not None else -1e300,
-                   spec.hi if spec.hi is not None else 1e300)
+            rng = (spec.lo if spec.lo is not None else -_UNBOUNDED,
+                   spec.hi if spec.hi is not None else _UNBOUNDED)
             # A descriptor range is closed: an excluded bound is said in the description.
             desc = spec.description + (f' (> {spec.lo:g})' if spec.lo_open else '')
             d = _descriptor(GEAR_PREFIX + key, desc, spec.unit, rng, False, 1.0)
@@ -326,9 +328,41 @@ def _looks_like_number(text: str) -> bool:
 
 
 def closest(name: str, names: list[str]) -> str:
-    """' (did you mean X?)' for the declared name closest to a misspelled one, or ''."""
-    match = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
-    return f" (did you mean '{match[0]}'?)" if match else ''
+    """' (did you mean X?)' naming every declared name about as close to a misspelled one, or ''.
+
+    ``gear.khm`` is as close to ``gear.khm1`` as to ``gear.khm2``: both are named.
+    """
+    scores = sorted(((difflib.SequenceMatcher(None, name, n).ratio(), n) for n in names),
+                    reverse=True)
+    best = scores[0][0] if scores else 0.0
+    if best < 0.6:
+        return ''
+    match = sorted(n for score, n in scores[:4] if score >= best - 0.02)
+    return f" (did you mean {' or '.join(repr(m) for m in match)}?)"
+
+
+
+def range_refusal(name: str, value: Any, descriptor: ParameterDescriptor) -> str:
+    """One line if ``value`` is outside the descriptor's range of parameter ``name``, else ''.
+
+    rclpy raises InvalidParameterValueException (a traceback) for an override out of its
+    declared range; this names the parameter, the value, its unit and the allowed range instead.
+    """
+    ranges = list(descriptor.floating_point_range) or list(descriptor.integer_range)
+    if not ranges or isinstance(value, (bool, str, list, tuple)):
+        return ''
+    lo, hi = ranges[0].from_value, ranges[0].to_value
+    if lo <= value <= hi:
+        return ''
+    unit = unit_of(name)
+    u = f' {unit}' if unit else ''
+    if hi >= _UNBOUNDED:
+        allowed = f'>= {lo:g}{u}'
+    elif lo <= -_UNBOUNDED:
+        allowed = f'<= {hi:g}{u}'
+    else:
+        allowed = f'from {lo:g} to {hi:g}{u}'
+    return f'{name} = {value!r}{u} is out of range: allowed {allowed}'
 
 
 def ros_args_files(argv: list[str]) -> list[str]:

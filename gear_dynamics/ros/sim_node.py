@@ -6,6 +6,8 @@ and parameters are listed in the README; units are SI (REP 103).
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 import json
 import sys
@@ -15,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -36,7 +39,7 @@ from std_srvs.srv import SetBool, Trigger
 from gear_dynamics import __version__
 from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
 from gear_dynamics.bag.writer import COMPRESSIONS, McapRecorder
-from gear_dynamics.model.engine import compile_kernels
+from gear_dynamics.model.engine import compile_kernels, KernelLoad
 from gear_dynamics.model.params import ParameterError, PRESETS
 from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.inputs import MeasuredInput
@@ -54,6 +57,7 @@ from gear_dynamics.ros.parameters import (
     physical_from,
     physical_to,
     preset_physical,
+    range_refusal,
     refusal,
     ros_args_files,
 )
@@ -116,15 +120,30 @@ class StartupError(ValueError):
     """A parameter the node cannot start with (one line for the user, exit code 2)."""
 
 
+#: How many of the newest run events the node keeps in memory (``SimNode.event_log``).
+EVENT_LOG_LENGTH = 1000
+
 #: Node parameters that rclpy itself declares or reads: not misspellings of ours.
 _ROS_OWN = ('use_sim_time', 'start_type_description_service')
 REDUCTIONS = ('mean', 'last')
 
 
 class SimNode(Node):
-    """Steps the gear model in real time and publishes DTE, mesh force and impact state."""
+    """Steps the gear model in real time and publishes DTE, mesh force and impact state.
+
+    Parameters
+    ----------
+    params_files : sequence of str
+        The ``--params-file`` arguments (to warn about a file with no section for this node).
+    load_kernels : callable
+        Makes the numba kernels ready, after the parameters are checked and before the timers
+        start (``main`` defers signals around it).
+    **kwargs
+        Forwarded to :class:`rclpy.node.Node` (context, namespace, parameter_overrides).
+    """
 
     def __init__(self, params_files: list[str] | tuple[str, ...] = (),
+                 load_kernels: Callable[[], KernelLoad] = compile_kernels,
                  **kwargs) -> None:  # noqa: ANN003 - forwarded to Node
         super().__init__('sim_node', **kwargs)
         for warning in params_file_warnings(params_files, self.get_fully_qualified_name()):
@@ -132,10 +151,14 @@ class SimNode(Node):
         decls = declarations()
         self._names = [d[0] for d in decls]
         self._types = {name: declared_type(default, d) for name, default, d in decls}
+        self._descriptors = {name: d for name, _, d in decls}
         given = [n for n in self._parameter_overrides if n in self._types]
-        self._apply_override_types()
+        self._check_overrides()
         for name, default, descriptor in decls:
-            self.declare_parameter(name, default, descriptor)
+            try:
+                self.declare_parameter(name, default, descriptor)
+            except InvalidParameterValueException as e:   # what _check_overrides missed
+                raise StartupError(f'{name}: {str(e).splitlines()[0]}') from None
         values = self._values()
         speed = values['operating_point.speed']
         torque = values['operating_point.torque']
@@ -167,9 +190,11 @@ class SimNode(Node):
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
                          'torque_measured': 0, 'parameters': 0}
-        # Everything the run received or did, with its sample: VirtualGearPair.replay of it
-        # reproduces the run exactly (also published on ~/events and recorded).
-        self.event_log: list[RunEvent] = []
+        # The newest events the run received or did, with their samples (for introspection).
+        # Bounded: a rig streaming measured inputs makes two events per measurement pair, for
+        # days. The whole log, which VirtualGearPair.replay reproduces the run from, is what
+        # ~/events publishes and the recording keeps.
+        self.event_log: deque[RunEvent] = deque(maxlen=EVENT_LOG_LENGTH)
         self.stats = TickStats(interval_wall_start=time.monotonic())
         self._started = False
         self.recorder: NodeRecorder | None = None
@@ -206,8 +231,12 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         # Compile (or load) every kernel before the time grid and the timers start, so that no
-        # compilation lands in a tick.
-        load = compile_kernels()
+        # compilation lands in a tick; said before, since a first start waits for it.
+        self.get_logger().info(
+            'loading the numba kernels before the time grid starts: from the cache in under a '
+            'second; the first start after an install compiles them once (about 16-25 s on two '
+            'cores; make venv and colcon build do it beforehand)')
+        load = load_kernels()
         self.get_logger().info(
             'kernels ' + ('loaded from the numba cache' if load.from_cache else
                           'compiled (first start after an install; cached from now on)'
@@ -233,11 +262,14 @@ class SimNode(Node):
         """Whether the first timer tick has anchored the time grid."""
         return self._started
 
-    def _apply_override_types(self) -> None:
-        """Integers for reals are taken as reals; other wrong types and unknown names are told.
+    def _check_overrides(self) -> None:
+        """Take integers for reals; tell wrong types, values out of range, unknown names.
 
-        The overrides are those of the command line and parameter files (rclpy keeps them in
-        ``_parameter_overrides`` until the declarations read them).
+        Each in one line.
+        The overrides are those of the command line and parameter files. rclpy keeps them in
+        ``Node._parameter_overrides`` until the declarations read them, and has no public API
+        that shows them before: ``declare_parameter`` raises a traceback for a wrong type or a
+        value out of range, where a person who mistyped a value needs one line.
         """
         overrides = self._parameter_overrides
         for name, param in list(overrides.items()):
@@ -250,6 +282,9 @@ class SimNode(Node):
                 value = coerce(name, param.value, self._types[name])
             except ParameterTypeError as e:
                 raise StartupError(str(e)) from None
+            reason = range_refusal(name, value, self._descriptors[name])
+            if reason:
+                raise StartupError(reason)
             if value is not param.value:
                 overrides[name] = Parameter(name, value=value)
 
@@ -421,12 +456,31 @@ class SimNode(Node):
     def _on_torque_measured(self, msg: WrenchStamped) -> None:
         self._on_measured('torque', msg)
 
+    def _measurement_event(self, ev: RunEvent) -> bool:
+        """Whether an event is what the core did with one measured input.
+
+        One source drives each input at a time: with a measured source, every ``torque`` or
+        ``speed`` event (and every ``speed_ramp``) comes from a measurement.
+        """
+        return ev.kind == 'speed_ramp' or (ev.kind in MEASURED
+                                           and self.sources[ev.kind] != 'command')
+
     def _flush_events(self) -> None:
-        """Publish (and record) the core's new events: commands, resets, skips, clock jumps."""
+        """Publish and record the core's new events: commands, resets, skips, clock jumps.
+
+        The events of measured inputs (one per measurement, thousands a second from a rig)
+        are recorded, where ``resimulate`` reads them, but not published on ~/events: the
+        measured messages themselves are on their topics, and a JSON string per measurement
+        costs the tick a serialisation and a publish each.
+        """
         for ev in self.sim.take_events():
             self.event_log.append(ev)
+            measured = self._measurement_event(ev)
+            if measured and self.recorder is None:
+                continue
             msg = String(data=json.dumps(ev.to_dict()))
-            self.pub_events.publish(msg)
+            if not measured:
+                self.pub_events.publish(msg)
             if self.recorder is not None:
                 self.recorder.write('events', msg, self.sim.sample_ns(ev.sample_index))
 
@@ -642,6 +696,7 @@ class SimNode(Node):
             'sample_index': self.sim.sample_index,
             'standstill': self.sim.pinion_speed == 0.0,
         }
+        pending = dict(zip(MEASURED, self.sim.pending_measurements))
         for kind in MEASURED:
             m = self._measured_input(kind)
             values[f'{kind}_source'] = self._source_topic(kind)
@@ -650,6 +705,7 @@ class SimNode(Node):
                                f'{kind}_input_late': m.late,
                                f'{kind}_input_out_of_order': m.out_of_order,
                                f'{kind}_input_stale': self._input_stale(kind),
+                               f'{kind}_input_pending': pending[kind],
                                f'{kind}_input_stale_episodes': m.stale_episodes})
         values['rejected_measured_inputs'] = (self.rejected['speed_measured']
                                               + self.rejected['torque_measured'])
@@ -658,7 +714,9 @@ class SimNode(Node):
         else:
             values['recording'] = 'off'
             values['recording_error'] = rec_error or 'none'
-        return M.status(f'{self.get_name()}: gear model', level, msg, values)
+        # Named by the fully qualified node name, as ROS drivers do: two rigs, or a twin beside a
+        # replayed recording, publish on the one /diagnostics and must be told apart there.
+        return M.status(f'{self.get_fully_qualified_name()}: gear model', level, msg, values)
 
     def _measured_input(self, kind: str) -> MeasuredInput:
         return self.sim.speed_input if kind == 'speed' else self.sim.torque_input
@@ -732,9 +790,11 @@ def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
             print(f"sim_node: error: unknown argument(s) {' '.join(extra)} (ROS arguments go "
                   'after --ros-args, e.g. --ros-args -p gear.khm1:=3.0e+8)', file=sys.stderr)
             return 2
-        with gate.deferred():            # numba's LLVM callbacks would drop a raised signal
-            compile_kernels()
-        node = SimNode(params_files=ros_args_files(argv))
+        def load_kernels() -> KernelLoad:
+            with gate.deferred():        # numba's LLVM callbacks would drop a raised signal
+                return compile_kernels()
+
+        node = SimNode(params_files=ros_args_files(argv), load_kernels=load_kernels)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin_until_signal(executor, gate)
