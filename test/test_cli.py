@@ -108,7 +108,8 @@ def test_console_script_is_installed_next_to_python():
     assert r.returncode == 0 and r.stdout.startswith('gear-dynamics ')
 
 
-def test_outputs_are_checked_and_their_folders_made_before_computing(tmp_path):
+def test_outputs_are_checked_and_their_folders_made_before_computing(tmp_path, monkeypatch,
+                                                                     capsys):
     # A missing folder is created (as reproduce does), before anything is computed.
     out = tmp_path / 'new' / 'deeper' / 'map.npz'
     r = run_cli('map', '--values', '1.0:1.0:0.1', '--omega-h', '1.0:1.0:0.1', '--periods', '5',
@@ -116,11 +117,14 @@ def test_outputs_are_checked_and_their_folders_made_before_computing(tmp_path):
     assert r.returncode == 0, r.stderr
     assert out.exists()
     # An output that cannot be written fails at once, with one line and no computation.
-    start = __import__('time').monotonic()
-    r = run_cli('sweep', '--omega-h', '0.5:1.5:0.001', '--out', '/dev/null/x/curve.csv')
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-    assert 'ValueError' not in r.stderr and 'Traceback' not in r.stderr
-    assert __import__('time').monotonic() - start < 30          # 1001 points were not run
+    import gear_dynamics.cli as cli_module
+    computed = []
+    monkeypatch.setattr(cli_module, 'sweep', lambda *a, **k: computed.append(a) or [])
+    assert main(['sweep', '--omega-h', '0.5:1.5:0.001', '--out', '/dev/null/x/curve.csv']) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and '/dev/null/x/curve.csv' in err
+    assert 'ValueError' not in err and 'Traceback' not in err
+    assert computed == []                                        # 1001 points were not run
 
 
 def test_sweep_into_a_closed_pipe_exits_cleanly():

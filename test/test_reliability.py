@@ -41,7 +41,13 @@ def test_the_kept_recording_reads_cleanly(tmp_path, capsys):
     for tool in TOOLS:
         args = [tool, NODE_RECORDING] + (['--out', str(tmp_path)] if tool == 'export' else [])
         assert cli(args) == 0, tool
-        assert capsys.readouterr().err == '', tool
+        assert problems(capsys.readouterr().err) == [], tool
+
+
+def problems(err):
+    """The lines of stderr that report a problem (notes say what a tool chose to leave out)."""
+    return [line for line in err.strip().splitlines()
+            if not line.startswith('gear-dynamics: note:')]
 
 
 @contextlib.contextmanager
@@ -72,7 +78,7 @@ def run_tools(path, tmp, capsys):
         out = capsys.readouterr()
         assert 'Traceback' not in out.err
         assert rc in (0, 1)
-        lines = out.err.strip().splitlines()
+        lines = problems(out.err)
         assert len(lines) <= 2                      # a warning and/or one error line
         if rc == 0:
             Tried.partial += 1

@@ -16,6 +16,7 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 
@@ -24,6 +25,12 @@ def message_class(type_name: str) -> type:
     pkg, _, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
+
+#: Longest wait for subscribers to match before the clock starts, s (``--wait``).
+DEFAULT_WAIT = 5.0
+#: Once one publisher is matched, how long the graph must show no further unmatched subscriber
+#: before the clock starts, s: endpoints of one participant match within a moment of each other.
+SETTLE = 0.3
 
 #: Topics left out unless asked for: the 20 kHz per-sample channel (one message per sample)
 #: is what makes a replay fall behind; ``dte_samples`` carries the same samples in batches.
@@ -44,12 +51,22 @@ class ReplayStats:
         Wall time it took, s.
     rate : float
         The requested rate.
+    matched, publishers : int
+        Publishers matched by a subscriber when the clock started, of all created.
+    waited_s : float
+        Wall time spent waiting for subscribers to match, s.
+    interrupted : bool
+        Ctrl-C (or a shutdown) ended the replay before its end.
     """
 
     sent: int = 0
     recorded_s: float = 0.0
     wall_s: float = 0.0
     rate: float = 1.0
+    matched: int = 0
+    publishers: int = 0
+    waited_s: float = 0.0
+    interrupted: bool = False
 
     @property
     def achieved_rate(self) -> float:
@@ -65,7 +82,7 @@ class ReplayStats:
 def run(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
         topics: Sequence[str] | None = None, clock: bool = False,
         progress: Callable[[int], None] | None = None,
-        args: list[str] | None = None) -> ReplayStats:
+        args: list[str] | None = None, wait: float = DEFAULT_WAIT) -> ReplayStats:
     """The ``replay`` command's process: init rclpy, replay on a node of its own, shut down.
 
     Ctrl-C ends the replay early.
@@ -74,10 +91,38 @@ def run(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
     node = rclpy.create_node('gear_dynamics_replay')
     try:
         return replay(node, path, rate=rate, loop=loop, delay=delay, topics=topics,
-                      clock=clock, progress=progress)
+                      clock=clock, progress=progress, wait=wait)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def wait_for_subscribers(node: Node, pubs: Sequence[Publisher], wait: float,
+                         settle: float = SETTLE) -> tuple[int, float]:
+    """Wait (at most ``wait`` s of wall time) until the subscribers there are have matched.
+
+    Ends early when every publisher is matched, or when at least one is and, for ``settle`` s,
+    no topic has shown a subscriber in the graph that its publisher has not matched yet
+    (discovery is done). Returns (matched publishers, seconds waited).
+    """
+    start = time.monotonic()
+    end = start + max(wait, 0.0)
+    quiet_since = None
+    while True:
+        now = time.monotonic()
+        matched = [p.get_subscription_count() > 0 for p in pubs]
+        if all(matched) or now >= end:
+            break
+        pending = any(not m and node.count_subscribers(p.topic_name) > 0
+                      for p, m in zip(pubs, matched))
+        if any(matched) and not pending:
+            quiet_since = quiet_since or now
+            if now - quiet_since >= settle:
+                break
+        else:
+            quiet_since = None
+        time.sleep(0.01)
+    return sum(p.get_subscription_count() > 0 for p in pubs), time.monotonic() - start
 
 
 def _selected(topic: str, topics: Sequence[str] | None) -> bool:
@@ -88,29 +133,33 @@ def _selected(topic: str, topics: Sequence[str] | None) -> bool:
 
 def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
            topics: Sequence[str] | None = None, clock: bool = False,
-           progress: Callable[[int], None] | None = None) -> ReplayStats:
+           progress: Callable[[int], None] | None = None,
+           wait: float = DEFAULT_WAIT) -> ReplayStats:
     """Republish the messages of ``path`` on ``node`` at ``rate`` times real time.
 
-    All publishers are created first and ``delay`` seconds (wall clock) are left for discovery
-    (as ``ros2 bag play --delay``): messages published before a subscriber matched would be
-    lost. ``topics`` selects topics by name or suffix (default: all but
-    :data:`SKIPPED_BY_DEFAULT`); ``clock`` also publishes ``/clock`` (rosgraph_msgs/Clock, the
-    recorded time) before every message whose time moved on, so that nodes with
+    All publishers are created first; the clock starts once the subscribers there are have
+    matched them (:func:`wait_for_subscribers`, at most ``wait`` s), and no earlier than
+    ``delay`` s (wall clock, as ``ros2 bag play --delay``): messages published before a
+    subscriber matched would be lost to it. ``topics`` selects topics by name or suffix
+    (default: all but :data:`SKIPPED_BY_DEFAULT`); ``clock`` also publishes ``/clock``
+    (rosgraph_msgs/Clock, the recorded time) before every message whose time moved on, so that
+    nodes with
     ``use_sim_time`` run on the recording's time. Returns what was sent and the rate achieved.
     """
     from mcap.reader import make_reader
     from rosgraph_msgs.msg import Clock
 
     from gear_dynamics.bag import bad_input_errors, bag_files
+    from gear_dynamics.bag.reader import is_bad_input
     bad_input = bad_input_errors()
     files = bag_files(path) if os.path.isdir(path) else [path]
     stats = ReplayStats(rate=rate)
     clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10)) if clock else None
     try:
-        pubs: dict[str, object] = {}
+        pubs: dict[str, Publisher] = {}
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
-        def publisher(schema_name: str, topic: str) -> object:
+        def publisher(schema_name: str, topic: str) -> Publisher:
             if topic not in pubs:
                 pubs[topic] = node.create_publisher(message_class(schema_name), topic, qos)
             return pubs[topic]
@@ -119,14 +168,22 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
             try:
                 with open(file, 'rb') as f:
                     summary = make_reader(f).get_summary()
-            except bad_input:
+            except bad_input as e:
+                if not is_bad_input(e):
+                    raise
                 summary = None             # a damaged file: publishers come with its messages
             if summary is not None:
                 for channel in summary.channels.values():
                     if _selected(channel.topic, topics):
                         publisher(summary.schemas[channel.schema_id].name, channel.topic)
-        time.sleep(delay)
+        t_wait = time.monotonic()
+        stats.publishers = len(pubs) + (clock_pub is not None)
+        stats.matched, _ = wait_for_subscribers(
+            node, [p for p in pubs.values()] + ([clock_pub] if clock_pub else []), wait)
+        time.sleep(max(0.0, delay - (time.monotonic() - t_wait)))
+        stats.waited_s = time.monotonic() - t_wait
         first_log = last_log = None
+        done_s = 0.0                       # recorded seconds of the passes already finished
         first_wall = last_wall = time.monotonic()
         while True:
             start_log = start_wall = None
@@ -155,16 +212,18 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
                             last_wall = time.monotonic()
                             stats.sent += 1
                             last_log = message.log_time
+                            stats.recorded_s = done_s + (last_log - start_log) * 1e-9
                             if progress is not None:
                                 progress(1)
-                    except bad_input:
-                        pass      # a damaged file: what could be read went out
-            if start_log is not None and last_log is not None:
-                stats.recorded_s += (last_log - start_log) * 1e-9
+                    except bad_input as e:
+                        if not is_bad_input(e):
+                            raise      # a bug, not damage
+                        # a damaged file: what could be read went out
+            done_s = stats.recorded_s
             if not loop:
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        stats.interrupted = True
     # Up to the last message sent: reading the rest of a file after it is no part of the rate.
     stats.wall_s = last_wall - first_wall if first_log is not None else 0.0
     return stats
