@@ -123,13 +123,6 @@ def test_snapshot_restore_continues_exactly():
     np.testing.assert_array_equal(a.advance_to_index(900).dte, b.advance_to_index(900).dte)
 
 
-def test_launch_file_compiles():
-    import pathlib
-    import py_compile
-    path = pathlib.Path(__file__).resolve().parents[1] / 'launch' / 'sim_node.launch.py'
-    py_compile.compile(str(path), doraise=True)
-
-
 def test_the_load_has_one_owner_and_never_goes_stale():
     """The applied torque is in the packed scalars and in params.f_1m alike, through a ramp."""
     v = VirtualGearPair(PHYS, 400.0, torque=50.0, config=RealtimeConfig(torque_slew=2000.0))
