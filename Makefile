@@ -26,6 +26,10 @@ $(STAMP): setup.py package.xml
 	# hide the package: the editable finder is consulted only after the path.
 	$(PY) -c "import os, site; open(os.path.join(site.getsitepackages()[0], \
 		'gear_dynamics_source.pth'), 'w').write(os.getcwd() + '\n')"
+	# Warm numba's disk cache, as colcon build does: the first start of sim_node then loads
+	# the kernels instead of compiling them.
+	$(PY) -c "from gear_dynamics.model.engine import compile_kernels; k = compile_kernels(); \
+		print(f'gear_dynamics: numba kernels cached in {k.seconds:.1f} s')"
 	touch $(STAMP)
 
 test: $(STAMP)

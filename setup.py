@@ -67,7 +67,6 @@ setup(
     maintainer_email='gear-dynamics@example.com',
     description='Real-time virtual sensor and analysis tools for spiral bevel gear dynamics.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'sim_node = gear_dynamics.ros.run:main',

@@ -115,6 +115,11 @@ def _scheduler_arg(p: argparse.ArgumentParser) -> None:
                    'tcp://10.0.0.5:8786, instead of the local cores')
 
 
+def _unit_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--unit', choices=('rpm', 'rad/s'), default='rpm',
+                   help='speed unit of --plot (default rpm; --json stays in SI, rad/s)')
+
+
 def _orbit_args(p: argparse.ArgumentParser) -> None:
     _params_args(p)
     p.add_argument('--transient-periods', type=int, default=300, metavar='N',
@@ -142,7 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='estimate the largest Lyapunov exponent per point (marks chaos)')
     rep = sub.add_parser('reproduce', help="the paper's Figures 2-7, data and comparison")
     rep.add_argument('--figure', default='all', choices=['2', '3', '4', '5', '6', '7', 'all'])
-    rep.add_argument('--out', default='docs/figures', metavar='DIR')
+    rep.add_argument('--out', default='figures', metavar='DIR',
+                     help='where the figures go (default figures; the repository keeps its own '
+                     'in docs/figures)')
     rep.add_argument('--transient-periods', type=int, default=300, metavar='N')
     rep.add_argument('--periods', type=int, default=100, metavar='M')
     rep.add_argument('--workers', type=int, default=None)
@@ -235,6 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
+    _unit_arg(an)
     pf = sub.add_parser('paper-fit', help="score the paper's unstated k_ij and zeta_h against "
                         'what its text states of Figures 2, 3, 5 and 6 (paper_fit.md)')
     pf.add_argument('--k-ij', metavar='LIST',
@@ -248,7 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument('--omega-n', metavar='LIST',
                     help='which stiffness defines omega_n on a panel that changes a flank: '
                     "'reference' (as stated), 'mean' (of the two flanks) (default both)")
-    pf.add_argument('--out', default='docs/figures', metavar='DIR')
+    pf.add_argument('--out', default='figures', metavar='DIR',
+                    help='where paper_fit.md and .json go (default figures)')
     pf.add_argument('--workers', type=int, default=None)
     pf.add_argument('--no-progress', action='store_true')
     _scheduler_arg(pf)
@@ -282,6 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
     co.add_argument('--json', action='store_true', help='print the result as JSON')
     co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
+    _unit_arg(co)
     ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
     ex.add_argument('file', metavar='FILE.mcap')
     ex.add_argument('--out', required=True, metavar='DIR')
@@ -293,12 +303,82 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
     rp.add_argument('--loop', action='store_true', help='start again at the end')
     rp.add_argument('--delay', type=float, default=0.5, metavar='S',
-                    help='seconds left for discovery before the first message (default 0.5)')
+                    help='at least this long between the publishers and the first message '
+                    '(default 0.5)')
+    rp.add_argument('--wait', type=float, default=5.0, metavar='S',
+                    help='wait up to this long for the subscribers there are to match the '
+                    'publishers before the clock starts (default 5; 0: do not wait)')
     rp.add_argument('--topics', metavar='T1,T2', help='only these topics (names or suffixes; '
                     'default: all but the 20 kHz dte_full)')
     rp.add_argument('--clock', action='store_true',
                     help='also publish /clock with the recorded time (for use_sim_time nodes)')
+    cm = sub.add_parser('command', help='command a running sim_node through its parameters '
+                        'and services (needs only rclpy: no ros2 command line)')
+    cm.add_argument('--node', default='/sim_node', metavar='NAME',
+                    help='the node (default /sim_node; e.g. /rig1/sim_node)')
+    cm.add_argument('--torque', type=float, metavar='N*m', help='pinion torque command')
+    cm.add_argument('--speed', type=float, metavar='RAD_S', help='pinion speed command, rad/s')
+    cm.add_argument('--set', dest='node_params', action='append', default=[],
+                    metavar='NAME=VALUE', help='set a node parameter live (repeatable), e.g. '
+                    'gear.khm1=3e8')
+    cm.add_argument('--reset', action='store_true', help='back to the static equilibrium')
+    cm.add_argument('--record', choices=('on', 'off'), help='start or stop the recording')
+    cm.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                    help='longest wait for the node (default 10)')
+    mo = sub.add_parser('monitor', help='a live terminal view of a running sim_node: speed, '
+                        'torque, A, regime, orders, real-time factor')
+    mo.add_argument('--node', default='/sim_node', metavar='NAME',
+                    help='the node (default /sim_node)')
+    mo.add_argument('--once', action='store_true', help='print one view and exit')
+    mo.add_argument('--duration', type=float, default=math.inf, metavar='S',
+                    help='exit after this long (default: until Ctrl-C)')
+    mo.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                    help='give up when no status came in this long (default 10)')
     return parser
+
+
+def _live(action: str, **kwargs: Any) -> Any:
+    try:
+        from gear_dynamics.ros import live
+    except ImportError as e:
+        raise UsageError(f'{action} needs rclpy: {e}') from None
+    try:
+        return live.run(action, **kwargs)
+    except TimeoutError as e:
+        raise RecordingError(str(e)) from None
+
+
+def cmd_command(args: argparse.Namespace) -> int:
+    """``command``: torque, speed and parameters of a running sim_node; the node's answers."""
+    from gear_dynamics.ros.live import parse_value
+    params: dict[str, Any] = {}
+    if args.torque is not None:
+        params['operating_point.torque'] = args.torque
+    if args.speed is not None:
+        params['operating_point.speed'] = args.speed
+    for item in args.node_params:
+        name, sep, text = item.partition('=')
+        if not sep or not name.strip():
+            raise UsageError(f'--set {item!r}: expected NAME=VALUE')
+        params[name.strip()] = parse_value(text)
+    if not (params or args.reset or args.record):
+        raise UsageError('nothing to do: give --torque, --speed, --set, --reset or --record')
+    record = None if args.record is None else args.record == 'on'
+    answers = _live('command', target=args.node, parameters=params, reset=args.reset,
+                    record=record, timeout=args.timeout)
+    for a in answers:
+        print(a.line(), file=sys.stdout if a.ok else sys.stderr)
+    return 0 if all(a.ok for a in answers) else 1
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    """``monitor``: the node's status, redrawn once per diagnostics message."""
+    for name in ('duration', 'timeout'):
+        if not getattr(args, name) > 0:
+            raise UsageError(f'--{name} {getattr(args, name):g}: seconds, > 0')
+    return _live('monitor', target=args.node, out=sys.stdout, once=args.once,
+                 duration=args.duration, timeout=args.timeout,
+                 clear=sys.stdout.isatty() and not args.once)
 
 
 def _params(args: argparse.Namespace) -> DimensionlessParams:
@@ -401,10 +481,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         save(draw_sweep, points, args.plot, f'{args.preset} {" ".join(args.overrides)}')
     if args.json:
         print(json.dumps({'points': [_finite(r) for r in rows]}))
-    elif not args.out:
+    elif args.out or args.plot:
+        _wrote(args, f'{len(rows)} points')
+    else:
+        print(f"{'omega_h':>7} {'dir':>4} {'A':>10} regime")
         for r in rows:
-            print(f"{r['omega_h']:.4f} {r['direction']:>4} A={r['A']:.5g} {r['regime']}")
+            print(f"{r['omega_h']:7.4f} {r['direction']:>4} {r['A']:10.5g} {r['regime']}")
     return 0
+
+
+def _wrote(args: argparse.Namespace, what: str) -> None:
+    """One line on what --out and --plot wrote."""
+    print(', '.join(f'{path}: written' for path in (args.out, args.plot) if path)
+          + f' ({what})')
 
 
 def cmd_bifurcation(args: argparse.Namespace) -> int:
@@ -425,9 +514,14 @@ def cmd_bifurcation(args: argparse.Namespace) -> int:
         print(json.dumps({'points': [
             {**_finite(p.row()), 'poincare': [float(v) for v in p.state.poincare]}
             for p in points]}))
-    elif not args.out:
+    elif args.out or args.plot:
+        _wrote(args, f'{sum(len(p.state.poincare) for p in points)} Poincare samples of '
+               f'{len(points)} points')
+    else:
+        print(f"{'omega_h':>7} {'dir':>4} {'period':>8}  last Poincare samples of lambda")
         for p in points:
-            print(f'{p.state.omega_h:.4f} {p.direction:>4} period-{p.state.period or "?"} '
+            period = f'period-{p.state.period or "?"}'
+            print(f'{p.state.omega_h:7.4f} {p.direction:>4} {period:>8}  '
                   f'{np.round(p.state.poincare[-4:], 4).tolist()}')
     return 0
 
@@ -452,7 +546,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
                          f"samples ({result['duration_s']:.3g} s)")
     if args.plot:
-        offline.plot_analysis(rec, result, args.plot)
+        offline.plot_analysis(rec, result, args.plot, args.unit)
     result.pop('_spectrum', None)
     if args.json:
         print(json.dumps(result, default=float))
@@ -586,7 +680,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.plot:
         offline.plot_comparison(result, (os.path.basename(os.path.normpath(args.file)),
                                          os.path.basename(os.path.normpath(args.other))),
-                                args.plot)
+                                args.plot, args.unit)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -607,7 +701,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     """``export``: one CSV (and Parquet) per topic."""
     from gear_dynamics import bag as offline
-    for path in offline.export(_read(args.file), args.out):
+    for path in offline.export(_read(args.file), args.out, note=lambda line: print(
+            f'gear-dynamics: note: {line}', file=sys.stderr)):
         print(path)
     return 0
 
@@ -636,11 +731,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise UsageError(f'--rate {args.rate:g}: a speed factor > 0')
     topics = [t.strip() for t in args.topics.split(',') if t.strip()] if args.topics else None
+    for name in ('delay', 'wait'):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and 0 <= value <= 3600):
+            raise UsageError(f'--{name} {value:g}: seconds from 0 to 3600')
     stats = replay.run(args.file, rate=args.rate, loop=args.loop, delay=args.delay,
-                       topics=topics, clock=args.clock)
+                       topics=topics, clock=args.clock, wait=args.wait)
+    print(f'{stats.matched} of {stats.publishers} topics matched by a subscriber after '
+          f'{stats.waited_s:.2f} s')
     print(f'{stats.sent} messages republished, {stats.recorded_s:.3f} s of recording in '
-          f'{stats.wall_s:.3f} s: rate {stats.achieved_rate:.4g} (asked {args.rate:g})')
-    if not stats.held:
+          f'{stats.wall_s:.3f} s: rate {stats.achieved_rate:.4g} (asked {args.rate:g})'
+          + (' (interrupted)' if stats.interrupted else ''))
+    if stats.sent > 1 and not stats.held:
         print(f'gear-dynamics: warning: could not hold --rate {args.rate:g}: achieved '
               f'{stats.achieved_rate:.4g}; select fewer topics with --topics', file=sys.stderr)
     return 0
@@ -804,7 +906,7 @@ RPM = 2.0 * math.pi / 60.0        # rad/s per rpm
 
 def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
-    from gear_dynamics.bag.runup import run_up, RunupProfile
+    from gear_dynamics.bag.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
     from gear_dynamics.ros import params_file
     values = {}
     if args.params_file:
@@ -815,6 +917,14 @@ def cmd_runup(args: argparse.Namespace) -> int:
     phys = params_file.gear_set(values)
     scale = RPM if args.unit == 'rpm' else 1.0
     torque = params_file.operating_torque(values) if args.torque is None else args.torque
+    # Speeds are checked in the unit they were typed in, so the answer reads in it too.
+    for option, value, hi in (('--from', args.speed_from, SPEED_MAX),
+                              ('--to', args.speed_to, SPEED_MAX), ('--rate', args.rate, RATE_MAX)):
+        rate = option == '--rate'
+        unit = args.unit + ('/s' if rate else '')
+        if not (math.isfinite(value) and 0.0 < value <= hi / scale):
+            raise UsageError(f"{option} {value:g} {unit}: a speed{' change' if rate else ''} "
+                             f'> 0 and <= {hi / scale:.6g} {unit}')
     profile = RunupProfile(args.speed_from * scale, args.speed_to * scale, args.rate * scale,
                            torque_start=torque, torque_end=args.torque_to, dwell=args.dwell)
     _output(os.path.join(args.out, 'x'))       # the folder is made, and writable, up front
@@ -864,7 +974,7 @@ COMMANDS = {'simulate': cmd_simulate, 'sweep': cmd_sweep, 'bifurcation': cmd_bif
             'resimulate': cmd_resimulate,
             'replay': cmd_replay, 'reproduce': cmd_reproduce, 'map': cmd_map,
             'periodic': cmd_periodic, 'continue': cmd_continue, 'basins': cmd_basins,
-            'runup': cmd_runup}
+            'runup': cmd_runup, 'command': cmd_command, 'monitor': cmd_monitor}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -163,22 +163,44 @@ def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
 
 
 def bad_input_errors() -> tuple[type[BaseException], ...]:
-    """The errors the mcap, mcap-ros2, CDR and compression layers raise for damaged bytes.
+    """The errors the MCAP and compression layers raise for damaged bytes in a file.
 
-    Anything else (an AttributeError, a TypeError) is a bug and propagates.
+    mcap's readers: McapError (bad magic, opcodes, CRCs, lengths), struct.error and EOFError
+    (truncation); a corrupt length: ValueError, OverflowError; a corrupt chunk: zstandard's
+    ZstdError, and lz4.frame's plain RuntimeError (only that exact type counts:
+    :func:`is_bad_input`). Anything else (an AttributeError, a TypeError) is a bug and
+    propagates.
     """
     import struct
 
     from mcap.exceptions import McapError
     errors: list[type[BaseException]] = [McapError, struct.error, EOFError, ValueError,
-                                         IndexError, NotImplementedError, OverflowError]
+                                         OverflowError, RuntimeError]
     try:
         import zstandard
         errors.append(zstandard.ZstdError)
     except ImportError:  # pragma: no cover - mcap requires it
         pass
-    errors.append(RuntimeError)      # lz4.frame reports a corrupt frame as RuntimeError
     return tuple(errors)
+
+
+def payload_errors() -> tuple[type[BaseException], ...]:
+    """The errors mcap-ros2's CDR decoder raises for a damaged message payload.
+
+    struct.error and EOFError (read past the end), ValueError (UnicodeDecodeError of a string),
+    IndexError (a sequence length past the buffer), OverflowError (an absurd length).
+    """
+    import struct
+    return (struct.error, EOFError, ValueError, IndexError, OverflowError)
+
+
+def is_bad_input(e: BaseException) -> bool:
+    """Whether an error caught as :func:`bad_input_errors` is damage (not a bug).
+
+    A RuntimeError is damage only as lz4.frame raises it (the plain type); its subclasses
+    (NotImplementedError, RecursionError) are not.
+    """
+    return not isinstance(e, RuntimeError) or type(e) is RuntimeError
 
 
 def read(path: str, topics: set[str] | None = None) -> Recording:
@@ -257,6 +279,7 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
     from mcap_ros2.decoder import DecoderFactory
 
     bad_input = bad_input_errors()
+    bad_payload = payload_errors()
     rec = Recording(path)
     rec.files = [path]
     try:
@@ -304,13 +327,15 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
                         if dec is None:
                             raise ValueError(f'no decoder for {ch.message_encoding!r}')
                         msg = dec(record.data)
-                    except bad_input as e:          # a corrupt schema or payload: keep going
+                    except bad_payload as e:        # a corrupt schema or payload: keep going
                         rec.damage = rec.damage or f'undecodable message on {ch.topic}: {e}'
                         continue
                     rec.messages[ch.topic].append((record.log_time, record.publish_time, msg))
                 elif isinstance(record, Footer):
                     rec.summary = True
         except bad_input as e:
+            if not is_bad_input(e):
+                raise
             what = f'{type(e).__name__}{": " + str(e) if str(e) else ""}'
             if count == 0 and not rec.topics:
                 raise RecordingError(f'{path}: not a readable MCAP file ({what})') from None

@@ -34,6 +34,11 @@ TICK_RATE = 100.0
 NODE_NAME = '/runup'
 
 
+#: Largest pinion speed of a run-up, rad/s, and its largest rate of change, rad/s^2.
+SPEED_MAX = 1e5
+RATE_MAX = 1e7
+
+
 @dataclass(frozen=True)
 class RunupProfile:
     """A run-up or coast-down: dwell, a linear speed (and torque) ramp, dwell.
@@ -60,9 +65,9 @@ class RunupProfile:
     dwell: float = 0.5
 
     def __post_init__(self) -> None:
-        check_real('speed_start', self.speed_start, lo=0.0, hi=1e5, lo_open=True)
-        check_real('speed_end', self.speed_end, lo=0.0, hi=1e5, lo_open=True)
-        check_real('speed_rate', self.speed_rate, lo=0.0, hi=1e7, lo_open=True)
+        check_real('speed_start', self.speed_start, lo=0.0, hi=SPEED_MAX, lo_open=True)
+        check_real('speed_end', self.speed_end, lo=0.0, hi=SPEED_MAX, lo_open=True)
+        check_real('speed_rate', self.speed_rate, lo=0.0, hi=RATE_MAX, lo_open=True)
         check_real('torque_start', self.torque_start, lo=-1e7, hi=1e7)
         if self.torque_end is not None:
             check_real('torque_end', self.torque_end, lo=-1e7, hi=1e7)

@@ -6,6 +6,7 @@ Recordings are read by :mod:`gear_dynamics.bag.reader`; their layout is
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import csv
 import json
 import math
@@ -231,8 +232,13 @@ def compare_orders(a: dict[str, Any], b: dict[str, Any], bins: int = 40) -> dict
     return out
 
 
-def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str) -> None:
-    """Order cuts and A of two recordings over their common speeds, as a PNG."""
+def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str,
+                    unit: str = 'rad/s') -> None:
+    """Order cuts and A of two recordings over their common speeds, as a PNG.
+
+    ``labels`` names the two recordings; ``unit`` is the speed axis' ('rad/s' or 'rpm').
+    """
+    scale = SPEED_UNITS[unit]
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -241,16 +247,16 @@ def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str) 
     for i, (k, entry) in enumerate(result['orders'].items()):
         ax = axes[1] if k == 'A' else axes[0]
         colour = f'C{i}'
-        for key, style, label in (('a_m', '-', 'A'), ('b_m', '--', 'B')):
+        for key, style, name in (('a_m', '-', labels[0]), ('b_m', '--', labels[1])):
             v = np.array([np.nan if x is None else x for x in entry[key]]) * 1e6
-            ax.semilogy(speed, v, style, color=colour, lw=0.9,
-                        label=f"{'A' if k == 'A' else 'order ' + k} ({label})")
+            ax.semilogy(np.asarray(speed) / scale, v, style, color=colour, lw=0.9,
+                        label=f"{'peak-to-peak' if k == 'A' else 'order ' + k}: {name}")
     axes[0].set_ylabel('DTE order amplitude (µm)')
     axes[1].set_ylabel('A, peak-to-peak DTE (µm)')
-    axes[1].set_xlabel('pinion speed (rad/s)')
+    axes[1].set_xlabel(f'pinion speed ({unit})')
     for ax in axes:
         ax.legend(fontsize=6, ncol=2)
-    fig.suptitle(f'order cuts: A = {labels[0]} (solid), B = {labels[1]} (dashed)', fontsize=9)
+    fig.suptitle(f'order cuts: {labels[0]} (solid) against {labels[1]} (dashed)', fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -277,12 +283,42 @@ def _at(t: np.ndarray, v: np.ndarray, when: int, default: float | None = None) -
     return float(v[i])
 
 
-def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
-    """The analysis as a PNG.
+#: Speed units of the plots: rad/s per unit.
+SPEED_UNITS = {'rad/s': 1.0, 'rpm': 2.0 * math.pi / 60.0}
+
+
+def _speed_axis(ax: Any, speeds: Any, unit: str) -> None:
+    """Label a speed axis; a constant speed reads as itself, not as an offset."""
+    ax.set_xlabel(f'pinion speed ({unit})')
+    ax.ticklabel_format(axis='x', useOffset=False, style='plain')
+    v = np.asarray(speeds, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size and v.max() - v.min() <= 1e-6 * max(abs(v.max()), 1e-300):
+        ax.set_xlim(v.mean() * 0.99, v.mean() * 1.01)
+
+
+def _broken(x: Any, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) with a NaN where the speed jumps by more than a tenth of its range.
+
+    An order cut after a speed step is two clusters of windows: a line between them would draw
+    amplitudes at speeds the run never held.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size < 2:
+        return x, y
+    span = np.nanmax(x) - np.nanmin(x)
+    cut = np.flatnonzero(np.abs(np.diff(x)) > 0.1 * span) + 1 if span > 0 else []
+    return np.insert(x, cut, np.nan), np.insert(np.asarray(y, dtype=float), cut, np.nan)
+
+
+def plot_analysis(rec: Recording, result: dict[str, Any], path: str,
+                  unit: str = 'rad/s') -> None:
+    """The analysis as a PNG, speeds in ``unit`` ('rad/s' or 'rpm').
 
     Time trace; spectrum (steady speed) or Campbell diagram (changing speed); A and regime
     against speed; order cuts against speed.
     """
+    scale = SPEED_UNITS[unit]
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -303,24 +339,26 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str) -> None:
         if mesh or speed.size < 2:
             _draw_spectrum(axes[1], s, mesh)
         else:
-            _draw_campbell(axes[1], s, speed_t, speed, z1)
+            _draw_campbell(fig, axes[1], s, speed_t, speed, z1, unit)
     w = result['windows']
     if w and any(x['speed_rad_s'] is not None for x in w):
         from gear_dynamics.study.plots import REGIME_STYLE
         for regime, style in REGIME_STYLE.items():
             sel = [x for x in w if x['regime'] == regime.label]
             if sel:
-                axes[2].scatter([x['speed_rad_s'] for x in sel], [x['A_m'] * 1e6 for x in sel],
-                                s=14, **style)
-        axes[2].set_xlabel('pinion speed (rad/s)')
+                axes[2].scatter([x['speed_rad_s'] / scale for x in sel],
+                                [x['A_m'] * 1e6 for x in sel], s=14, **style)
+        _speed_axis(axes[2], [x['speed_rad_s'] / scale for x in w
+                              if x['speed_rad_s'] is not None], unit)
         axes[2].set_ylabel('A per window (µm)')
         axes[2].legend(fontsize=7)
     cuts = result.get('orders', {})
     if cuts.get('speed_rad_s'):
+        sp = np.asarray(cuts['speed_rad_s'], dtype=float) / scale
         for k, values in cuts['orders_m'].items():
             v = np.array([np.nan if x is None else x for x in values]) * 1e6
-            axes[3].semilogy(cuts['speed_rad_s'], v, lw=0.8, label=f'order {k}')
-        axes[3].set_xlabel('pinion speed (rad/s)')
+            axes[3].semilogy(*_broken(sp, v), '.-', ms=2, lw=0.8, label=f'order {k}')
+        _speed_axis(axes[3], sp, unit)
         axes[3].set_ylabel('DTE order amplitude (µm)')
         axes[3].set_title(f"order cuts ({cuts['window_periods']} mesh periods per window)",
                           fontsize=9)
@@ -345,50 +383,113 @@ def _draw_spectrum(ax: Any, s: dict[str, np.ndarray], mesh: float | None) -> Non
     ax.set_ylabel('DTE amplitude (µm)')
 
 
-def _draw_campbell(ax: Any, s: dict[str, np.ndarray], speed_t: np.ndarray, speed: np.ndarray,
-                   z1: int) -> None:
+def _draw_campbell(fig: Any, ax: Any, s: dict[str, np.ndarray], speed_t: np.ndarray,
+                   speed: np.ndarray, z1: int, unit: str) -> None:
+    """Short spectra binned by speed, on a colour scale.
+
+    Windows over which the speed moved by more than 2 % (a step) are left out, so that a step
+    does not smear one spectrum over the speeds between.
+    """
+    scale = SPEED_UNITS[unit]
     t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
     at = np.interp(s['t_ns'], speed_t, speed)
     c = campbell(t, s['dte'], at)
-    if not c['speed_rad_s'].size:
+    steady = c['speed_spread'] <= 0.02 * np.maximum(c['speed_rad_s'], 1e-9)
+    if not steady.any():
         return
-    img = 20 * np.log10(np.maximum(c['amplitude'].T * 1e6, 1e-6))
-    ax.pcolormesh(c['speed_rad_s'], c['hz'], img, shading='nearest', cmap='viridis')
-    sp = np.array([c['speed_rad_s'].min(), c['speed_rad_s'].max()])
+    v, amp = c['speed_rad_s'][steady] / scale, c['amplitude'][steady]
+    edges = np.linspace(v.min(), v.max(), min(120, max(2, v.size)) + 1)
+    if edges[-1] == edges[0]:
+        edges = np.array([v.min() * 0.99, v.max() * 1.01])
+    which = np.clip(np.searchsorted(edges, v, side='right') - 1, 0, edges.size - 2)
+    img = np.full((edges.size - 1, amp.shape[1]), np.nan)
+    for b in np.unique(which):
+        img[b] = amp[which == b].mean(axis=0)
+    db = 20 * np.log10(np.maximum(img.T * 1e6, 1e-6))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    mesh = ax.pcolormesh(centres, c['hz'], np.ma.masked_invalid(db), shading='nearest',
+                         cmap='viridis')
+    fig.colorbar(mesh, ax=ax, label='DTE amplitude (dB re 1 µm)')
+    sp = np.array([edges[0], edges[-1]])
     for k in range(1, 6):
-        ax.plot(sp, k * P.mesh_hz(z1, 1.0) * sp, color='w', lw=0.6, ls=':')
+        ax.plot(sp, k * P.mesh_hz(z1, 1.0) * sp * scale, color='w', lw=0.6, ls=':')
     ax.set_ylim(0, c['hz'][-1])
-    ax.set_xlabel('pinion speed (rad/s)')
+    _speed_axis(ax, v, unit)
     ax.set_ylabel('frequency (Hz)')
-    ax.set_title('Campbell diagram: DTE amplitude (dB re 1 µm), dotted: mesh orders 1-5',
+    ax.set_title('Campbell diagram, windows at a steady speed; dotted: mesh orders 1-5',
                  fontsize=9)
 
 
 # ------------------------------------------------------------------------- export
 
 
+#: Lists up to this long become one column per element; longer ones one JSON cell.
+_LIST_COLUMNS = 64
+
+
+def _fields(msg: Any) -> list[str]:
+    return [f.lstrip('_') for f in getattr(msg, '__slots__', None) or []] or \
+        [k for k in vars(msg) if not k.startswith('_')]
+
+
+def _is_message(v: Any) -> bool:
+    return hasattr(v, '__slots__') or hasattr(v, '__dict__') and not isinstance(v, (str, bytes))
+
+
 def _flatten(msg: Any, prefix: str = '') -> dict[str, Any]:
+    """One flat column per field of a decoded message.
+
+    A message with a ``name`` list and arrays of its length (``sensor_msgs/JointState``, the
+    node's ``order_amplitudes``) gives a column per name and field (``order_1.position``); other
+    short lists a column per element (``covariance.0``); nested messages dotted names.
+    """
     out: dict[str, Any] = {}
-    fields = getattr(msg, '__slots__', None) or [k for k in vars(msg) if not k.startswith('_')]
+    fields = _fields(msg)
+    names = getattr(msg, 'name', None) if 'name' in fields else None
+    named = (isinstance(names, (list, tuple)) and names
+             and all(isinstance(n, str) for n in names))
     for name in fields:
         v = getattr(msg, name)
         key = f'{prefix}{name}'
-        if hasattr(v, '__slots__') or hasattr(v, '__dict__') and not isinstance(v, (str, bytes)):
+        if _is_message(v):
             out.update(_flatten(v, key + '.'))
-        elif isinstance(v, (list, tuple)) and v and (hasattr(v[0], '__slots__')
-                                                      or hasattr(v[0], '__dict__')):
-            out[key] = json.dumps([_flatten(x) for x in v])
+        elif named and name == 'name':
+            continue
+        elif named and isinstance(v, (list, tuple)) and len(v) == len(names):
+            for n, x in zip(names, v):
+                out[f'{prefix}{n}.{name}'] = x
         elif isinstance(v, (bytes, bytearray)):
             out[key] = f'<{len(v)} bytes>'
-        elif isinstance(v, (list, tuple)):
-            out[key] = json.dumps(list(v))
+        elif isinstance(v, (list, tuple)) and v and all(
+                _is_message(x) and hasattr(x, 'key') and hasattr(x, 'value') for x in v):
+            for kv in v:                  # diagnostic_msgs/KeyValue: a column per key
+                out[f'{key}.{kv.key}'] = kv.value
+        elif isinstance(v, (list, tuple)) and v and all(
+                _is_message(x) and isinstance(getattr(x, 'name', None), str) for x in v) \
+                and len({x.name for x in v}) == len(v):
+            for x in v:                   # e.g. diagnostic statuses: columns per status name
+                out.update(_flatten(x, f'{key}.{x.name}.'))
+        elif isinstance(v, (list, tuple)) and v and _is_message(v[0]):
+            out[key] = json.dumps([_flatten(x) for x in v])
+        elif isinstance(v, (list, tuple)) and len(v) <= _LIST_COLUMNS and not named:
+            for i, x in enumerate(v):
+                out[f'{key}.{i}'] = x.item() if hasattr(x, 'item') else x
+        elif isinstance(v, (list, tuple)) or hasattr(v, 'tolist'):
+            out[key] = json.dumps(list(v.tolist() if hasattr(v, 'tolist') else v))
         else:
             out[key] = v
     return out
 
 
-def export(rec: Recording, directory: str) -> list[str]:
-    """One CSV per topic (and Parquet too if pyarrow is installed); returns the files."""
+def export(rec: Recording, directory: str,
+           note: Callable[[str], None] | None = None) -> list[str]:
+    """One CSV per topic (and Parquet too if pyarrow is installed); returns the files.
+
+    The full-rate samples are written once, as ``dte_samples.csv`` (t_ns, dte_m, dte_rate_m_s,
+    mesh_force_n): the per-sample ``dte_full`` channel holds the same samples and is left out.
+    ``note`` is told what was left out and why (no pyarrow: no Parquet).
+    """
+    note = note or (lambda _line: None)
     os.makedirs(directory, exist_ok=True)
     written = []
     try:
@@ -396,8 +497,14 @@ def export(rec: Recording, directory: str) -> list[str]:
         have_arrow = True
     except ImportError:
         have_arrow = False
+        note('no Parquet files: pyarrow is not installed (pip install pyarrow)')
+    full = rec.topic_of('dte_full')
+    samples = rec.topic_of('dte_samples')
     for topic, msgs in rec.messages.items():
         if not msgs:
+            continue
+        if topic == full and samples and rec.messages.get(samples):
+            note(f'{topic} left out: the same samples are in the dte_samples file')
             continue
         name = topic.strip('/').replace('/', '__') or 'root'
         path = os.path.join(directory, f'{name}.csv')

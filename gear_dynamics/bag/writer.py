@@ -230,6 +230,17 @@ class _FileInfo:
     messages: int = 0
 
 
+def write_errors(compression: str) -> tuple[type[BaseException], ...]:
+    """The errors writing a chunk with ``compression`` raises for a reason that is not a bug."""
+    errors: list[type[BaseException]] = [OSError, ValueError, OverflowError]
+    if compression == 'zstd':
+        import zstandard
+        errors.append(zstandard.ZstdError)
+    elif compression == 'lz4':
+        errors.append(RuntimeError)
+    return tuple(errors)
+
+
 class McapRecorder:
     """Writes a rosbag2 bag directory of MCAP files, as rosbag2 would, never raising on I/O errors.
 
@@ -273,6 +284,11 @@ class McapRecorder:
         self.metadata = {k: v if isinstance(v, str) else json.dumps(v)
                          for k, v in (metadata or {}).items()}
         self.compression = compression
+        # What writing a message can raise without a bug: the file system (OSError), a value
+        # the format cannot hold (ValueError, OverflowError), the compressor (zstandard's
+        # ZstdError, lz4.frame's RuntimeError). The recording stops with the reason; anything
+        # else is a bug and propagates.
+        self._errors = write_errors(compression)
         self.chunk_size = int(chunk_size)
         self.split_size = int(split_size)
         self.split_duration = float(split_duration)
@@ -364,9 +380,7 @@ class McapRecorder:
             self._writer.add_message(self._ids[handle], t, data,
                                      t if publish_time_ns is None else int(publish_time_ns))
             self._count(handle, 1, t, t)
-        except (OSError, ValueError) as e:
-            self._fail('recording stopped', e)
-        except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise
+        except self._errors as e:
             self._fail('recording stopped', e)
 
     def _count(self, handle: int, n: int, lo: int, hi: int) -> None:
@@ -411,9 +425,7 @@ class McapRecorder:
                     self._writer.add_message(cid, t, data,
                                              t if publish_time_ns is None else publish_time_ns)
             self._count(handle, n, int(times.min()), int(times.max()))
-        except (OSError, ValueError) as e:
-            self._fail('recording stopped', e)
-        except Exception as e:  # noqa: BLE001 - compression or writer errors: stop, never raise
+        except self._errors as e:
             self._fail('recording stopped', e)
 
     def _maybe_flush_or_split(self, last_ns: int | None) -> None:

@@ -140,17 +140,21 @@ def campbell(t: np.ndarray, x: np.ndarray, speed: np.ndarray, *,
              window_s: float = 0.05) -> dict[str, np.ndarray]:
     """Time-domain short spectra against speed: the waterfall / Campbell diagram's data.
 
-    Returns ``speed_rad_s`` per window, ``hz`` and ``amplitude`` (windows x frequencies; Hann
-    windows, one-sided amplitude, no overlap).
+    Returns ``speed_rad_s`` per window (its mean) and ``speed_spread`` (its range, rad/s),
+    ``hz`` and ``amplitude`` (windows x frequencies; Hann windows, one-sided amplitude, no
+    overlap).
     """
     fs = 1.0 / float(np.median(np.diff(t)))
     n = max(8, int(round(window_s * fs)))
     count = x.size // n
     if count == 0:
-        return {'speed_rad_s': np.empty(0), 'hz': np.empty(0), 'amplitude': np.empty((0, 0))}
+        return {'speed_rad_s': np.empty(0), 'speed_spread': np.empty(0), 'hz': np.empty(0),
+                'amplitude': np.empty((0, 0))}
     w = np.hanning(n)
     frames = x[:count * n].reshape(count, n)
     frames = (frames - frames.mean(axis=1, keepdims=True)) * w
     amp = 2.0 * np.abs(np.fft.rfft(frames, axis=1)) / w.sum()
-    return {'speed_rad_s': speed[:count * n].reshape(count, n).mean(axis=1),
+    frames_speed = speed[:count * n].reshape(count, n)
+    return {'speed_rad_s': frames_speed.mean(axis=1),
+            'speed_spread': np.ptp(frames_speed, axis=1),
             'hz': np.fft.rfftfreq(n, 1.0 / fs), 'amplitude': amp}

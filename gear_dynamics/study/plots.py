@@ -11,6 +11,9 @@ from gear_dynamics.study.periodic import Branch
 from gear_dynamics.study.sweep import SweepPoint
 
 # The paper's markers: o no impact, * single-sided, a filled marker for double-sided.
+#: The mesh-frequency axis of every figure: the dimensionless omega_h is not a frequency in Hz.
+OMEGA_H_LABEL = r'$\omega_h$ = mesh frequency / $\omega_n$'
+
 REGIME_STYLE = {
     Regime.NONE: dict(marker='o', facecolors='none', edgecolors='tab:green', label='no impact'),
     Regime.SINGLE: dict(marker='*', color='tab:blue', label='single-sided impact'),
@@ -45,7 +48,7 @@ def draw_sweep(ax, points: Sequence[SweepPoint], title: str = '') -> None:  # no
                 label = style['label'] + (' (down)' if direction == 'down' else '')
                 ax.scatter([p.state.omega_h for p in sel], [p.state.A for p in sel], s=18,
                            alpha=shade, zorder=2, **{**style, 'label': label})
-    ax.set_xlabel(r'$\omega_h$')
+    ax.set_xlabel(OMEGA_H_LABEL)
     ax.set_ylabel('A (peak-to-peak DTE / b)')
     if title:
         ax.set_title(title)
@@ -64,7 +67,7 @@ def draw_bifurcation(ax, points: Sequence[SweepPoint], title: str = '') -> None:
         if xs:
             ax.plot(xs, ys, ',', color=color, alpha=0.8, label=f'{direction} sweep')
             ax.scatter(xs, ys, s=0.6, color=color, alpha=0.6)
-    ax.set_xlabel(r'$\omega_h$')
+    ax.set_xlabel(OMEGA_H_LABEL)
     ax.set_ylabel(r'$\lambda_n$ (once per mesh period)')
     if title:
         ax.set_title(title)
@@ -120,13 +123,16 @@ def save_branches(path: str, branches: Sequence[Branch], points: Sequence[SweepP
         draw_sweep(ax, points)
     for br in branches:
         draw_branch(ax, br)
-    ax.set_xlabel(r'$\omega_h$' if not branches or branches[0].key == 'omega_h'
+    ax.set_xlabel(OMEGA_H_LABEL if not branches or branches[0].key == 'omega_h'
                   else branches[0].key)
     ax.set_ylabel('A (peak-to-peak DTE / b)')
     ax.set_title(title or 'periodic orbits: solid stable, dashed unstable')
     ax.grid(True, lw=0.3)
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles))           # one entry per label over all branches
+    from matplotlib.lines import Line2D
+    for stable, style in ((True, '-'), (False, '--')):  # what solid and dashed mean
+        unique['stable' if stable else 'unstable'] = Line2D([], [], color='0.3', ls=style)
     ax.legend(unique.values(), unique.keys(), fontsize=7, loc='best')
     fig.tight_layout()
     fig.savefig(path, dpi=130)

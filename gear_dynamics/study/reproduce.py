@@ -254,8 +254,11 @@ def plot_map(m: dict[str, np.ndarray], key: str, path: str, title: str) -> None:
     im = ax.pcolormesh(w, v, m['regime'], cmap=cmap, vmin=-0.5, vmax=2.5, shading='nearest')
     cb = f.colorbar(im, ax=ax, ticks=[0, 1, 2])
     cb.ax.set_yticklabels(['no impact', 'single-sided', 'double-sided'])
-    ax.contour(w, v, m['A'], levels=8, colors='k', linewidths=0.4)
-    ax.set_xlabel(r'$\omega_h$')
+    finite = np.where(np.isfinite(m['A']), m['A'], np.nan)
+    contours = ax.contour(w, v, finite, levels=8, colors='k', linewidths=0.4)
+    ax.clabel(contours, fontsize=6, fmt='A=%.3g')
+    from gear_dynamics.study.plots import OMEGA_H_LABEL
+    ax.set_xlabel(OMEGA_H_LABEL)
     ax.set_ylabel(key)
     ax.set_title(title)
     f.tight_layout()

@@ -190,7 +190,7 @@ class SweepPoint:
         return {'omega_h': s.omega_h, 'A': s.A, 'regime': s.regime.label,
                 'lambda_min': s.lambda_min, 'lambda_max': s.lambda_max,
                 'lambda_mean': s.lambda_mean, 'period': s.period, 'switches': s.switches,
-                'lyapunov': s.lyapunov, 'direction': self.direction}
+                'lyapunov': s.lyapunov, 'diverged': s.diverged, 'direction': self.direction}
 
 
 def sweep_chains(params: DimensionlessParams, omegas: Sequence[float], *,
