@@ -11,7 +11,8 @@ class InstallAndCompileKernels(install):
     """Install, then compile the numba kernels into the installed package's cache.
 
     So that the first start of sim_node after `colcon build` (which runs this command) loads the
-    kernels from the cache instead of compiling them (4-7 s) before its first sample. Skipped
+    kernels from the cache instead of compiling them (the README's "Cold start" gives the
+    measured times) before its first sample. Skipped
     for staged installs (wheels, --root: the cache would be written where the package is not
     going to run) and with GEAR_DYNAMICS_NO_PRECOMPILE=1. A failure only costs that first start.
     """

@@ -118,3 +118,14 @@ def test_core_runs_without_rclpy(tmp_path):
                        cwd=str(tmp_path), env={'PYTHONPATH': str(ROOT), 'PATH': '/usr/bin:/bin'})
     assert r.returncode == 0, r.stderr
     assert 'ros-free' in r.stdout
+
+
+def test_no_module_imports_rclpy_internals():
+    """rclpy's public API only: ``rclpy.impl`` and the pybind module change between releases."""
+    for module, path in _modules().items():
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ''] if isinstance(node, ast.ImportFrom) else [])
+            for name in names:
+                assert not name.startswith(('rclpy.impl', 'rclpy._')), (module, name)

@@ -144,3 +144,66 @@ def test_python_m_from_the_folder_that_holds_the_clone(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith('gear-dynamics ')
+
+
+NODE_RECORDING = os.path.join(ROOT, 'test', 'data', 'node_recording.mcap')
+
+
+def test_export_gives_a_column_per_joint_and_field_and_the_samples_once(tmp_path, capsys):
+    assert main(['export', NODE_RECORDING, '--out', str(tmp_path)]) == 0
+    out = capsys.readouterr()
+    files = out.out.split()
+    with open(tmp_path / 'order_amplitudes.csv') as f:
+        header = next(csv.reader(f))
+    assert {'order_1.position', 'order_5.velocity', 'A.position', 'order_2.effort'} <= set(header)
+    assert 'name' not in header and 'position' not in header
+    with open(tmp_path / 'diagnostics.csv') as f:
+        header = next(csv.reader(f))
+    assert 'status.sim_node: gear model.values.lag_ms' in header
+    assert not any(f.endswith('dte_full.csv') for f in files)       # dte_samples.csv has them
+    assert 'dte_full left out' in out.err
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        assert 'no Parquet files: pyarrow is not installed' in out.err
+
+
+def test_runup_answers_in_the_unit_typed(tmp_path):
+    r = run_cli('runup', '--from', '-100', '--to', '3000', '--rate', '1000', '--out',
+                str(tmp_path))
+    assert r.returncode == 2
+    assert r.stderr.strip() == ('gear-dynamics: error: --from -100 rpm: a speed > 0 and <= '
+                                '954930 rpm')
+    r = run_cli('runup', '--from', '100', '--to', '3000', '--rate', '0', '--unit', 'rad/s',
+                '--out', str(tmp_path))
+    assert 'rad/s/s' in r.stderr and '--rate 0 rad/s/s' in r.stderr
+
+
+def test_sweep_and_bifurcation_say_what_they_wrote_and_head_their_rows(tmp_path):
+    base = ('--omega-h', '1.0:1.02:0.01', '--periods', '5', '--transient-periods', '5')
+    r = run_cli('sweep', *base, '--out', str(tmp_path / 's.csv'))
+    assert r.returncode == 0 and r.stdout.strip() == f"{tmp_path / 's.csv'}: written (3 points)"
+    r = run_cli('sweep', *base)
+    assert r.stdout.splitlines()[0].split() == ['omega_h', 'dir', 'A', 'regime']
+    r = run_cli('bifurcation', *base)
+    assert r.stdout.splitlines()[0].split()[:3] == ['omega_h', 'dir', 'period']
+    with open(tmp_path / 's.csv') as f:
+        assert {'lyapunov', 'diverged'} <= set(next(csv.reader(f)))
+
+
+def test_setup_py_declares_nothing_setuptools_warns_about():
+    r = subprocess.run([sys.executable, 'setup.py', '--name'], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == 'gear_dynamics'
+    assert 'Unknown distribution option' not in r.stderr, r.stderr
+
+
+def test_the_tree_passes_ruff_with_blind_excepts_checked():
+    ruff = os.path.join(os.path.dirname(sys.executable), 'ruff')
+    if not os.path.exists(ruff):
+        pytest.skip('ruff is not installed next to this interpreter (make test installs it)')
+    with open(os.path.join(ROOT, 'ruff.toml')) as f:
+        assert "'BLE'" in f.read()                    # a `noqa: BLE001` means something
+    r = subprocess.run([ruff, 'check', 'gear_dynamics', 'test', 'bench', 'launch', 'setup.py'],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout

@@ -74,6 +74,10 @@ def test_command_sets_torque_speed_and_a_gear_parameter_and_says_what_was_refuse
     assert r.returncode == 1
     assert 'operating_point.torque = 1000000000.0: refused' in r.stderr
     assert 'limits.torque_max' in r.stderr or 'out of' in r.stderr, r.stderr
+    r = _cli('command', '--node', '/rig1/sim_node', '--speed', '1e6', '--timeout', '90')
+    assert r.returncode == 1 and r.stderr.strip() == (
+        'operating_point.speed = 1000000.0: refused: operating_point.speed = 1000000.0 rad/s '
+        'is out of range: allowed from 0 to 100000 rad/s')
     # The view after the commands shows them.
     deadline = time.monotonic() + 60
     while True:

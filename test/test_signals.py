@@ -24,7 +24,10 @@ from gear_dynamics import bag as offline  # noqa: E402
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MOMENTS = ('start', 'running', 'recording', 'split', 'toggle', 'params')
-EXIT_WITHIN = 2.0
+# A prompt exit, not a hang: the spin loop wakes every 50 ms and the recording is finished at
+# once (typically well under a second, README). The bound leaves room for a machine loaded by a
+# second test run beside this one; it would still catch a wait for a timeout or a stuck join.
+EXIT_WITHIN = 10.0
 
 
 class Node:

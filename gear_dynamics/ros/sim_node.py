@@ -19,7 +19,6 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -63,8 +62,6 @@ from gear_dynamics.ros.parameters import (
 )
 from gear_dynamics.ros.recorder import NodeRecorder
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
-
-RCLError = _rclpy.RCLError
 
 
 def reliable(depth: int) -> QoSProfile:
@@ -343,7 +340,13 @@ class SimNode(Node):
         except ParameterTypeError as e:
             result = SetParametersResult(successful=False, reason=str(e))
         else:
-            result = super().set_parameters_atomically(parameter_list)
+            # Out of the declared range: the same line as at start (parameter, value, unit and
+            # range), not rclpy's own wording.
+            reason = '; '.join(filter(None, (range_refusal(p.name, p.value,
+                                                           self._descriptors[p.name])
+                                             for p in parameter_list)))
+            result = (SetParametersResult(successful=False, reason=reason) if reason else
+                      super().set_parameters_atomically(parameter_list))
         if not result.successful:
             self._count_rejected_parameter()
             self.get_logger().warning(f'refused parameters: {result.reason}',
@@ -781,7 +784,9 @@ def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
             # rclpy's own handlers would shut the context down under the node (no rosout, no
             # clean end of the recording): the gate handles both signals instead.
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        except (RCLError, ValueError, RuntimeError) as e:   # rcl's argument / file errors
+        # rcl's argument and parameter-file errors: rclpy raises its RCLError, a RuntimeError
+        # whose class is not public API (rclpy._rclpy_pybind11).
+        except (ValueError, RuntimeError) as e:
             print(f'sim_node: error: {str(e).splitlines()[0]}', file=sys.stderr)
             return 2
         argv = list(sys.argv if args is None else args)
