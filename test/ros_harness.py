@@ -3,11 +3,11 @@ driven by simulated time published on /clock, so every test is deterministic."""
 
 from __future__ import annotations
 
-import os
 import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
+from domains import domain
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 import rclpy
@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 from gear_dynamics.ros.messages import cloud_samples
 from gear_dynamics.ros.sim_node import SimNode
 
-DOMAIN_ID = 201 + os.getpid() % 30
+DOMAIN_ID = domain(0)
 
 
 class Harness:

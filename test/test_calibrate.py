@@ -17,6 +17,7 @@ import threading
 import time
 import types
 
+from domains import domain  # noqa: E402
 import numpy as np
 import pytest
 
@@ -105,7 +106,7 @@ def test_the_fitted_file_starts_sim_node_unchanged(tmp_path, hidden):
     pytest.importorskip('rclpy')
     out = tmp_path / 'fitted.yaml'
     params_file.dump(hidden, str(out), ['a fitted set'])
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='171')
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(21)))
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args',
                              '--params-file', str(out)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+from domains import domain  # noqa: E402
 import pytest
 
 pytest.importorskip('rclpy')
@@ -18,7 +19,7 @@ from gear_dynamics.ros.live import parse_value  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DOMAIN = 170
+DOMAIN = domain(20)
 
 
 def test_values_typed_on_a_command_line():

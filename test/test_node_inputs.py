@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 
+from domains import domain  # noqa: E402
 import pytest
 
 pytest.importorskip('rclpy')
@@ -20,9 +21,12 @@ pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def start(*args, domain=160, until='publishing at', timeout=60):
+NODE_DOMAIN = domain(10)
+
+
+def start(*args, until='publishing at', timeout=60):
     """Run sim_node until it logs ``until`` (then SIGINT) or exits; returns (rc, stderr)."""
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(NODE_DOMAIN))
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     lines = []

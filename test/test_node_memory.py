@@ -8,6 +8,7 @@ ten minutes and reports its resident memory.
 
 import gc
 
+from domains import domain  # noqa: E402
 import pytest
 
 pytest.importorskip('rclpy')
@@ -42,7 +43,7 @@ class _Rig:
 
     def __init__(self, tmp_path):
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=230)
+        rclpy.init(context=self.context, domain_id=domain(30))
         params = {'use_sim_time': True, 'inputs.speed_source': 'joint_state',
                   'inputs.torque_source': 'wrench', 'record.enabled': True,
                   'record.path': str(tmp_path), 'record.per_sample': False,

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+from domains import domain  # noqa: E402
 import numpy as np
 import pytest
 
@@ -229,7 +230,7 @@ def test_set_recording_service_and_unwritable_directory(tmp_path):
 
 
 def test_sigkill_loses_at_most_about_a_second(tmp_path):
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='151')
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(1)))
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.sim_node', '--ros-args',
                              '-p', 'record.enabled:=true', '-p', f'record.path:={tmp_path}'],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -260,8 +261,8 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path):
     assert np.all(np.diff(s['t_ns']) == 50_000)                # no gap in what survived
 
 
-def _start_recording_node(tmp_path, domain, *extra):
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+def _start_recording_node(tmp_path, dom, *extra):
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(dom))
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.sim_node', '--ros-args',
                              '-p', 'record.enabled:=true', '-p', f'record.path:={tmp_path}',
                              *extra], env=env, stdout=subprocess.DEVNULL,
@@ -275,7 +276,7 @@ def _start_recording_node(tmp_path, domain, *extra):
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_sigint_and_sigterm_finish_the_file(tmp_path, sig):
-    proc = _start_recording_node(tmp_path, 152 + int(sig == signal.SIGTERM))
+    proc = _start_recording_node(tmp_path, domain(2 + int(sig == signal.SIGTERM)))
     time.sleep(2.0)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
@@ -285,8 +286,8 @@ def test_sigint_and_sigterm_finish_the_file(tmp_path, sig):
     assert rec.samples()['dte'].size > 20000
 
 
-def _replay(domain, path, *args):
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+def _replay(dom, path, *args):
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(dom))
     # Replay waits for the subscribers to match (up to --wait): nothing is lost to discovery,
     # however long a loaded machine takes for it.
     return subprocess.Popen([sys.executable, '-m', 'gear_dynamics', 'replay', path, '--delay',
@@ -294,12 +295,12 @@ def _replay(domain, path, *args):
                             stderr=subprocess.PIPE, text=True)
 
 
-def _replay_while_spinning(ex, domain, path, *args, until=None):
+def _replay_while_spinning(ex, dom, path, *args, until=None):
     """Run ``gear-dynamics replay`` in a process while ``ex`` spins; (stdout, stderr).
 
     With ``until`` (a predicate), the replay gets SIGINT as soon as it holds.
     """
-    proc = _replay(domain, path, *args)
+    proc = _replay(dom, path, *args)
     try:
         end = time.monotonic() + 120
         while proc.poll() is None and time.monotonic() < end:
@@ -319,12 +320,12 @@ def _replay_while_spinning(ex, domain, path, *args, until=None):
 
 
 @contextlib.contextmanager
-def dte_probe(domain, on_message):
+def dte_probe(dom, on_message):
     """A node of its own context subscribed to /dte; yields its executor (closed after)."""
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=ctx, domain_id=dom)
     node = rclpy.create_node('replay_probe', context=ctx)
     node.create_subscription(Float64, '/dte', on_message, 1000)
     ex = SingleThreadedExecutor(context=ctx)
@@ -339,10 +340,10 @@ def dte_probe(domain, on_message):
 
 def test_replay_republishes_with_the_recorded_timing(recorded):
     path, published, _ = recorded
-    domain = 154
+    dom = domain(4)
     got = []
-    with dte_probe(domain, lambda m: got.append(time.monotonic())) as ex:
-        out, _ = _replay_while_spinning(ex, domain, path, '--rate', '0.5')
+    with dte_probe(dom, lambda m: got.append(time.monotonic())) as ex:
+        out, _ = _replay_while_spinning(ex, dom, path, '--rate', '0.5')
     assert 'messages republished' in out
     # Every recorded message arrives, the first ones too, 20 ms apart (100 Hz recorded,
     # replayed at half speed).
@@ -361,9 +362,9 @@ def test_replay_holds_the_rate_and_drives_sim_time(recorded):
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
     path = recorded[0]
-    domain = 156
+    dom = domain(6)
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=ctx, domain_id=dom)
     probe = rclpy.create_node('clock_probe', context=ctx)
     follower = rclpy.create_node('sim_time_follower', context=ctx, parameter_overrides=[
         Parameter('use_sim_time', value=True)])
@@ -374,7 +375,7 @@ def test_replay_holds_the_rate_and_drives_sim_time(recorded):
     ex.add_node(probe)
     ex.add_node(follower)
     try:
-        out, err = _replay_while_spinning(ex, domain, path, '--rate', '1', '--clock')
+        out, err = _replay_while_spinning(ex, dom, path, '--rate', '1', '--clock')
         # The rate is measured from the first to the last message sent, with the clock replay
         # paces itself by; bench/bench_replay.py holds it to 1 %. A loaded machine can delay
         # the last message by a scheduling slice, so the test allows 5 %.
@@ -393,11 +394,11 @@ def test_replay_holds_the_rate_and_drives_sim_time(recorded):
 def test_replay_stopped_with_ctrl_c_tells_what_it_replayed(recorded):
     """SIGINT ends a replay early: its line says the recorded time it covered, not 0."""
     path, published, _ = recorded
-    domain = 158
+    dom = domain(9)
     got = []
-    with dte_probe(domain, got.append) as ex:
+    with dte_probe(dom, got.append) as ex:
         # At a tenth of real time the 1.1 s recording takes 11 s: stopped after 20 messages.
-        out, err = _replay_while_spinning(ex, domain, path, '--rate', '0.1',
+        out, err = _replay_while_spinning(ex, dom, path, '--rate', '0.1',
                                           until=lambda: len(got) >= 20)
     assert 'interrupted' in out, out
     line = out.strip().splitlines()[-1]
@@ -598,7 +599,7 @@ def test_resimulate_follows_skips_clock_jumps_and_resets_exactly(bag, capsys):
 
 
 def test_a_bag_cut_off_by_sigkill_is_read_and_reindex_is_named(tmp_path, capsys):
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='158')
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(8)))
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args', '-p',
                              'record.enabled:=true', '-p', f'record.path:={tmp_path}', '-p',
                              'record.split_size:=300000'], env=env, stdout=subprocess.DEVNULL,

@@ -9,6 +9,7 @@ import sys
 import time
 
 from conftest import examples
+from domains import domain  # noqa: E402
 from hypothesis import example, given, HealthCheck, settings
 from hypothesis import strategies as st
 import pytest
@@ -137,7 +138,7 @@ def test_empty_and_foreign_files(tmp_path, capsys):
 
 
 def test_replay_of_damaged_files_ends_cleanly(tmp_path):
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='155')
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(5)))
     for name, data in (('cut', GOOD[:len(GOOD) // 3]), ('empty', b''),
                        ('flipped', GOOD[:200] + bytes(b ^ 0xFF for b in GOOD[200:400]) +
                         GOOD[400:])):
@@ -225,7 +226,7 @@ def test_recording_file_system_turns_read_only_mid_run(tmp_path, monkeypatch):
 
 
 def test_sigterm_during_splits_leaves_every_file_readable(tmp_path):
-    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID='156')
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(7)))
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.sim_node', '--ros-args',
                              '-p', 'record.enabled:=true', '-p', f'record.path:={tmp_path}',
                              '-p', 'record.split_size:=150000'], env=env,
@@ -249,7 +250,7 @@ def test_sigterm_during_splits_leaves_every_file_readable(tmp_path):
 @pytest.mark.slow
 def test_soak_60_seconds():
     r = subprocess.run([sys.executable, os.path.join(ROOT, 'bench', 'soak'), '--duration', '60',
-                        '--domain', '157'], capture_output=True, text=True, timeout=300)
+                        '--domain', str(domain(11))], capture_output=True, text=True, timeout=300)
     print(r.stdout)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'PASS' in r.stdout

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 
+from domains import domain  # noqa: E402
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
@@ -57,17 +58,17 @@ def test_colcon_install_layout(workspace):
 def test_ros2_run_sim_node_starts_publishes_and_stops_cleanly(workspace, monkeypatch, sig):
     install = workspace / 'install'
     exe = resolve_like_ros2run(install, monkeypatch)
-    domain = random.randint(100, 200)
+    dom = domain(40 + random.randint(0, 9))
     config = install / 'gear_dynamics' / 'share' / 'gear_dynamics' / 'config' / 'sim_node.yaml'
     env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
-    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_DOMAIN_ID'] = str(dom)
     cmd = (f'source {install}/setup.bash && exec {exe} --ros-args -r __ns:=/contract '
            f'--params-file {config}')
     started = time.monotonic()
     proc = subprocess.Popen(['bash', '-c', cmd], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=ctx, domain_id=dom)
     try:
         from std_msgs.msg import Float64
         node = rclpy.create_node('contract_probe', context=ctx)

@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM at random moments of sim_node's life: exit 0 within 2 s, every bag readable.
+"""SIGINT and SIGTERM at random moments of sim_node's life: a prompt exit 0, every bag readable.
 
 Each run starts the node as its executable does (``gear_dynamics.ros.run``), waits for a moment
 of its life (importing, constructing, running, recording, splitting files, switching recording
@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+from domains import domain  # noqa: E402
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
@@ -33,13 +34,13 @@ EXIT_WITHIN = 10.0
 class Node:
     """A sim_node process with its stderr collected line by line."""
 
-    def __init__(self, tmp, domain, moment):
+    def __init__(self, tmp, dom, moment):
         args = ['-p', f'record.path:={tmp}']
         if moment in ('recording', 'split', 'params'):
             args += ['-p', 'record.enabled:=true']
         if moment == 'split':
             args += ['-p', 'record.split_size:=60000', '-p', 'record.chunk_size:=16384']
-        env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain))
+        env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(dom))
         self.proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args',
                                       *args], env=env, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE, text=True)
@@ -81,12 +82,12 @@ class Node:
 class Probe:
     """Service clients in their own context, to toggle recording and set parameters."""
 
-    def __init__(self, domain):
+    def __init__(self, dom):
         from rcl_interfaces.srv import SetParameters
         from rclpy.executors import SingleThreadedExecutor
         from std_srvs.srv import SetBool
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
+        rclpy.init(context=self.ctx, domain_id=dom)
         self.node = rclpy.create_node('signal_probe', context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -125,8 +126,8 @@ class Probe:
         rclpy.shutdown(context=self.ctx)
 
 
-def one_life(tmp, domain, moment, sig, rng):
-    node = Node(tmp, domain, moment)
+def one_life(tmp, dom, moment, sig, rng):
+    node = Node(tmp, dom, moment)
     probe = None
     try:
         if moment == 'start':
@@ -148,7 +149,7 @@ def one_life(tmp, domain, moment, sig, rng):
                     time.sleep(0.01)
                 time.sleep(rng.uniform(0.0, 0.3))   # files split every few tens of ms here
             else:
-                probe = Probe(domain)
+                probe = Probe(dom)
                 assert probe.ready(), ''.join(node.lines)
                 probe.churn(moment, rng.uniform(0.05, 0.6), rng)
         sent = time.monotonic()
@@ -177,7 +178,7 @@ def lives(n, seed, tmp_path_factory):
         moment = MOMENTS[i % len(MOMENTS)]
         sig = (signal.SIGINT, signal.SIGTERM)[(i // len(MOMENTS)) % 2]
         tmp = tmp_path_factory.mktemp(f'life{i}')
-        times.setdefault(moment, []).append(one_life(tmp, 170 + i % 20, moment, sig, rng))
+        times.setdefault(moment, []).append(one_life(tmp, domain(12 + i % 8), moment, sig, rng))
     print('\nexit after the signal, s (max per moment): ' + ', '.join(
         f'{m} {max(t):.2f}' for m, t in times.items()))
 
