@@ -207,3 +207,15 @@ def test_the_tree_passes_ruff_with_blind_excepts_checked():
     r = subprocess.run([ruff, 'check', 'gear_dynamics', 'test', 'bench', 'launch', 'setup.py'],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout
+
+
+def test_make_venv_leaves_the_kernel_cache_warm():
+    """`make run` publishes within a second or two: make venv compiled the kernels already."""
+    stamp = os.path.join(os.path.dirname(os.path.dirname(sys.executable)), '.installed')
+    if not os.path.exists(stamp) or os.environ.get('GEAR_DYNAMICS_NO_JIT'):
+        pytest.skip('not run through make (no .venv/.installed), or without JIT')
+    r = subprocess.run([sys.executable, '-c', 'from gear_dynamics.model.engine import '
+                        'compile_kernels; print(compile_kernels().from_cache)'],
+                       capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=ROOT))
+    assert r.returncode == 0 and r.stdout.strip() == 'True', r.stdout + r.stderr
