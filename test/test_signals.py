@@ -217,3 +217,41 @@ def test_a_signal_inside_native_callbacks_is_acted_on_when_they_return():
         assert gate.signum == sig.SIGINT
     finally:
         gate.restore()
+
+
+CHECK_NOTHING_COMPILED_BEFORE = """
+import sys
+import rclpy
+from numba.core.dispatcher import Dispatcher
+import gear_dynamics.model.kernels as K
+from gear_dynamics.model.engine import compile_kernels
+from gear_dynamics.ros.sim_node import SimNode
+
+def compiled():
+    return sorted(n for n, f in vars(K).items() if isinstance(f, Dispatcher) and f.signatures)
+
+def load_kernels():
+    early = compiled()
+    print('compiled before the deferred load:', early)
+    return compile_kernels()
+
+rclpy.init()
+node = SimNode(load_kernels=load_kernels)
+print('after:', len(compiled()) > 0)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_no_kernel_compiles_outside_the_deferred_load():
+    """Every numba compilation (or cache load) of the node's start runs inside ``load_kernels``,
+    which main() wraps in the signal gate's deferral: a signal inside llvmlite's native calls
+    would otherwise leave half-made objects (a traceback at exit, found by a loaded run)."""
+    if os.environ.get('GEAR_DYNAMICS_NO_JIT'):
+        pytest.skip('no JIT: nothing compiles')
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(25)))
+    r = subprocess.run([sys.executable, '-c', CHECK_NOTHING_COMPILED_BEFORE], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert 'compiled before the deferred load: []' in r.stdout, r.stdout
+    assert 'after: True' in r.stdout, r.stdout

@@ -175,6 +175,14 @@ class SimNode(Node):
         reason = self._refusal(values, given or self._names)
         if reason:
             raise StartupError(reason)
+        # Compile (or load) every kernel once the parameters are known to be good, before
+        # anything calls one (the gear pair below) and before the time grid and the timers
+        # start, so that no compilation lands in a tick; said before, since a first start waits.
+        self.get_logger().info(
+            'loading the numba kernels before the time grid starts: from the cache in under a '
+            'second; the first start after an install compiles them once (about 20-26 s on two '
+            'cores; make venv and colcon build do it beforehand)')
+        load = load_kernels()
         self._period = 1.0 / values['rates.publish_rate']
         self._max_lag = values['limits.max_lag']
         self._per_sample = bool(values['full_rate.per_sample_topic'])
@@ -227,13 +235,6 @@ class SimNode(Node):
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        # Compile (or load) every kernel before the time grid and the timers start, so that no
-        # compilation lands in a tick; said before, since a first start waits for it.
-        self.get_logger().info(
-            'loading the numba kernels before the time grid starts: from the cache in under a '
-            'second; the first start after an install compiles them once (about 16-25 s on two '
-            'cores; make venv and colcon build do it beforehand)')
-        load = load_kernels()
         self.get_logger().info(
             'kernels ' + ('loaded from the numba cache' if load.from_cache else
                           'compiled (first start after an install; cached from now on)'
