@@ -175,17 +175,17 @@ def test_a_long_run_up_gets_a_fast_proxy_for_the_global_stage(tmp_path, hidden):
     rec = bag.read(path)
     problem = cal.problem_from(rec, cal.measurement(rec), list(CHANGED))
     proxy = cal.proxy_of(problem)
-    assert proxy is not None and abs(cal._duration(proxy) - cal.PROXY_SECONDS) < 0.1
+    assert proxy is not None and abs(proxy.duration - cal.PROXY_SECONDS) < 0.1
     assert proxy.events[-1].sample_index < problem.events[-1].sample_index
     # The proxy sweeps the same speeds: most of its windows have a measured counterpart, and
     # the hidden set matches them far better than MODEL.md's.
-    target = cal._target(proxy, 'features')
+    target = proxy.target('features')
     assert np.isfinite(target[:, 0]).mean() > 0.9
     x_true = np.log([cal.value_of(hidden, k) for k in CHANGED])
     x_base = np.log([cal.value_of(BASE, k) for k in CHANGED])
 
     def cost(x):
-        return float(np.sum(cal._residual(proxy, proxy.signal(x), 'features', target) ** 2))
+        return float(np.sum(proxy.residual(proxy.signal(x), 'features', target) ** 2))
 
     assert cost(x_true) < 0.3 * cost(x_base)
     # A short recording needs none.

@@ -368,6 +368,26 @@ class Problem:
             return np.full(self.t_ns.size, np.nan)
         return self.run(phys)[0]
 
+    @property
+    def duration(self) -> float:
+        """The span of the fitted samples, s."""
+        return _duration(self)
+
+    def target(self, stage: str) -> np.ndarray:
+        """What a stage fits to.
+
+        The measured order features ('features'), or the measured samples over the signal's
+        rms ('time').
+        """
+        return _target(self, stage)
+
+    def residual(self, signal: np.ndarray, stage: str, target: np.ndarray) -> np.ndarray:
+        """A candidate's signal (m) against a stage's ``target``: the residual vector.
+
+        A non-finite (runaway) candidate gets a far-away constant.
+        """
+        return _residual(self, signal, stage, target)
+
     def features(self, values: np.ndarray) -> np.ndarray:
         """The order features of a signal: one row per window.
 
