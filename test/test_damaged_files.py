@@ -17,6 +17,22 @@ from gear_dynamics.cli import main as cli
 TOOLS = ('analyze', 'export', 'resimulate')
 
 
+def _definitions_installed() -> bool:
+    """Whether the standard interface definitions (.msg files) are installed here."""
+    from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
+    try:
+        message_definition('sensor_msgs/msg/JointState')
+    except (DefinitionNotFound, OSError):
+        return False
+    return True
+
+
+#: A schema whose field was renamed is told from the installed definition; without one (no
+#: ROS interface packages on the machine) nothing says what the fields should be.
+NEEDS_DEFINITIONS = pytest.mark.skipif(not _definitions_installed(), reason='no installed .msg '
+                                       'definitions to check a damaged schema against')
+
+
 #: A node recording (0.25 s, a torque step at 0.05 s, 64 KiB chunks), made once and kept: the
 #: damaged files derive from fixed bytes, so the derandomized search is the same every run (a
 #: recording made live differs run to run in its timing), and it stays readable as the layout
@@ -133,7 +149,8 @@ def test_a_cut_file_gives_what_could_be_read_or_one_error_line(tmp_path, capsys,
 
 @pytest.mark.parametrize('old,new', [(b'uint8[] data', b'uiot8[] data'),
                                      (b'uint8 INT8', b'uint8 I!T8'),
-                                     (b'float64[] velocity', b'float64[] velocitx')])
+                                     pytest.param(b'float64[] velocity', b'float64[] velocitx',
+                                                  marks=NEEDS_DEFINITIONS)])
 def test_a_damaged_schema_text_is_damaged_input(tmp_path, capsys, old, new):
     """Random search (no CI seed) flipped bits in a schema's text: the message-definition
     parser raised TypeError / NameError through every tool, or parsed messages without the

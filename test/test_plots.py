@@ -45,6 +45,11 @@ def figures(monkeypatch):
 @pytest.fixture(scope='module')
 def runup_bag(tmp_path_factory):
     """A short run-up, 2400 -> 2700 rpm in 0.6 s, recorded as the node records."""
+    from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
+    try:
+        message_definition('std_msgs/msg/Float64')
+    except (DefinitionNotFound, OSError):
+        pytest.skip('a recording needs the installed .msg definitions (ROS interface packages)')
     d = tmp_path_factory.mktemp('runup')
     profile = RunupProfile(2400 * RPM, 2700 * RPM, 500 * RPM, dwell=0.1)
     return run_up(PhysicalParams(), profile, str(d), t0=1000.0)
