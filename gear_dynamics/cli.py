@@ -31,6 +31,7 @@ from gear_dynamics.model.params import (
     PHYSICAL_SPEC,
     preset,
     PRESETS,
+    RPM,
     with_overrides,
 )
 from gear_dynamics.model.steady_state import Regime
@@ -342,10 +343,7 @@ def _live(action: str, **kwargs: Any) -> Any:
         from gear_dynamics.ros import live
     except ImportError as e:
         raise UsageError(f'{action} needs rclpy: {e}') from None
-    try:
-        return live.run(action, **kwargs)
-    except TimeoutError as e:
-        raise RecordingError(str(e)) from None
+    return live.run(action, **kwargs)
 
 
 def cmd_command(args: argparse.Namespace) -> int:
@@ -901,9 +899,6 @@ def cmd_basins(args: argparse.Namespace) -> int:
     return 0
 
 
-RPM = 2.0 * math.pi / 60.0        # rad/s per rpm
-
-
 def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
     from gear_dynamics.bag.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
@@ -982,9 +977,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
-    except (UsageError, ParameterError, RecordingError, NoConvergence) as e:
-        # Bad input from the user (2), or an unreadable recording or an orbit Newton did not
-        # find (1): one line, no traceback.
+    except (UsageError, ParameterError, RecordingError, NoConvergence, TimeoutError) as e:
+        # Bad input from the user (2), or an unreadable recording, an orbit Newton did not
+        # find or a node that did not answer (1): one line, no traceback.
         print(f'gear-dynamics: error: {e}', file=sys.stderr)
         return 2 if isinstance(e, (UsageError, ParameterError)) else 1
     except BrokenPipeError:  # stdout closed early (| head): not an error of ours

@@ -284,7 +284,7 @@ def _at(t: np.ndarray, v: np.ndarray, when: int, default: float | None = None) -
 
 
 #: Speed units of the plots: rad/s per unit.
-SPEED_UNITS = {'rad/s': 1.0, 'rpm': 2.0 * math.pi / 60.0}
+SPEED_UNITS = {'rad/s': 1.0, 'rpm': P.RPM}
 
 
 def _speed_axis(ax: Any, speeds: Any, unit: str) -> None:

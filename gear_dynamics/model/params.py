@@ -103,6 +103,10 @@ def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:
     raise ParameterError(key, phases, f'one phase, or {n} (one per harmonic)')
 
 
+#: rad/s per rpm: the one conversion of the speeds a rig reads in rpm.
+RPM = 2.0 * math.pi / 60.0
+
+
 def mesh_hz(z1: int, pinion_speed: float) -> float:
     """Mesh frequency f_mesh = Z1 Omega_1 / (2 pi), Hz, of a pinion with Z1 teeth at Omega_1 rad/s.
 

@@ -25,8 +25,7 @@ from std_srvs.srv import SetBool, Trigger
 import yaml
 
 from gear_dynamics.bag.layout import TOPIC_NAMES
-
-RPM = 2.0 * math.pi / 60.0
+from gear_dynamics.model.params import RPM
 
 
 def node_name(target: str) -> str:

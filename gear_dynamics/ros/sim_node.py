@@ -197,8 +197,8 @@ class SimNode(Node):
                          'torque_measured': 0, 'parameters': 0}
         # The newest events the run received or did, with their samples (for introspection).
         # Bounded: a rig streaming measured inputs makes two events per measurement pair, for
-        # days. The whole log, which VirtualGearPair.replay reproduces the run from, is what
-        # ~/events publishes and the recording keeps.
+        # days. The whole log, which VirtualGearPair.replay reproduces the run from, is the
+        # recording's events channel (~/events carries all but the measured inputs' events).
         self.event_log: deque[RunEvent] = deque(maxlen=EVENT_LOG_LENGTH)
         self.stats = TickStats(interval_wall_start=time.monotonic())
         self._started = False
@@ -263,9 +263,9 @@ class SimNode(Node):
     def _check_overrides(self) -> None:
         """Take integers for reals; tell wrong types, values out of range, unknown names.
 
-        Each in one line.
-        The overrides are those of the command line and parameter files. rclpy keeps them in
-        ``Node._parameter_overrides`` until the declarations read them, and has no public API
+        Each in one line. The overrides are those of the command line and parameter files.
+        rclpy keeps them in ``Node._parameter_overrides`` until the declarations read them,
+        and has no public API
         that shows them before: ``declare_parameter`` raises a traceback for a wrong type or a
         value out of range, where a person who mistyped a value needs one line.
         """
