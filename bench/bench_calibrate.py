@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from gear_dynamics import bag  # noqa: E402
 from gear_dynamics.bag import calibrate as cal  # noqa: E402
 from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
-from gear_dynamics.model.params import PhysicalParams  # noqa: E402
+from gear_dynamics.model.params import PhysicalParams
 
 CHANGED = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
 

@@ -35,7 +35,7 @@ from gear_dynamics.model.engine import (  # noqa: E402
     simulate,
     simulate_reference,
 )
-from gear_dynamics.model.params import preset  # noqa: E402
+from gear_dynamics.model.presets import preset  # noqa: E402
 from gear_dynamics.study.sweep import RunSettings, sweep  # noqa: E402
 
 

@@ -13,7 +13,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from gear_dynamics.model.params import preset  # noqa: E402
+from gear_dynamics.model.presets import preset
 from gear_dynamics.study.reproduce import FIGURES, OMEGAS  # noqa: E402
 from gear_dynamics.study.sweep import Chain, default_workers, run_chains, RunSettings  # noqa: E402
 

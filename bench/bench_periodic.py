@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from gear_dynamics.model.engine import simulate  # noqa: E402
-from gear_dynamics.model.params import preset  # noqa: E402
+from gear_dynamics.model.presets import preset
 from gear_dynamics.study.basins import basins  # noqa: E402
 from gear_dynamics.study.periodic import continue_branch, shoot  # noqa: E402
 from gear_dynamics.study.sweep import sweep  # noqa: E402

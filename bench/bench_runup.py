@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from gear_dynamics import bag  # noqa: E402
 from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
-from gear_dynamics.model.params import PhysicalParams  # noqa: E402
+from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import VirtualGearPair  # noqa: E402
 
 

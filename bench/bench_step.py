@@ -34,7 +34,7 @@ from bench_engine import build_c, run_c  # noqa: E402
 from gear_dynamics.model import kernels as K  # noqa: E402
 from gear_dynamics.model.engine import Engine, EngineState, new_stats, simulate  # noqa: E402
 from gear_dynamics.model.gear_pair import MeshPhase  # noqa: E402
-from gear_dynamics.model.params import preset  # noqa: E402
+from gear_dynamics.model.presets import preset  # noqa: E402
 from gear_dynamics.study.periodic import shoot  # noqa: E402
 
 LIGHT = preset('paper-light')

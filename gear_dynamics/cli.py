@@ -24,17 +24,11 @@ from gear_dynamics import __version__
 from gear_dynamics.bag.reader import RecordingError
 from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, METHODS, simulate
 from gear_dynamics.model.gear_pair import STATE_NAMES
-from gear_dynamics.model.params import (
-    DimensionlessParams,
-    OMEGA_N_READINGS,
-    ParameterError,
-    PHYSICAL_SPEC,
-    preset,
-    PRESETS,
-    RPM,
-    with_overrides,
-)
+from gear_dynamics.model.geometry import RPM
+from gear_dynamics.model.params import DimensionlessParams, PHYSICAL_SPEC, with_overrides
+from gear_dynamics.model.presets import OMEGA_N_READINGS, preset, PRESETS
 from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study.periodic import NoConvergence, SHOOTING_STEPS
 from gear_dynamics.study.sweep import DIRECTIONS, parse_range, RunSettings, sweep, SweepPoint
 

@@ -9,13 +9,13 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 @pytest.fixture(scope='session')
 def light():
-    from gear_dynamics.model.params import preset
+    from gear_dynamics.model.presets import preset
     return preset('paper-light')
 
 
 @pytest.fixture(scope='session')
 def heavy():
-    from gear_dynamics.model.params import preset
+    from gear_dynamics.model.presets import preset
     return preset('paper-heavy')
 
 
@@ -24,7 +24,7 @@ def impacting_run():
     """(params, omega_h, start, reference): 10 double-sided periods (40 flank switches) from a
     settled state, and the tight DOP853 reference of them (the convergence-order tests)."""
     from gear_dynamics.model.engine import simulate, simulate_reference
-    from gear_dynamics.model.params import preset
+    from gear_dynamics.model.presets import preset
     p = preset('paper-light').replace(k_hm1=2.0)
     omega_h = 0.5
     start = simulate(p, omega_h, transient_periods=300, periods=1).final

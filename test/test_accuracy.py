@@ -11,7 +11,7 @@ from gear_dynamics.model.engine import (
     Engine,
     simulate,
 )
-from gear_dynamics.model.params import preset
+from gear_dynamics.model.presets import preset
 from gear_dynamics.model.steady_state import Regime
 
 CASES = {

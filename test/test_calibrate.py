@@ -27,7 +27,8 @@ from gear_dynamics.bag.reader import RecordingError
 from gear_dynamics.bag.runup import run_up, RunupProfile
 from gear_dynamics.bag.tools import recorded_events
 from gear_dynamics.cli import main as cli
-from gear_dynamics.model.params import ParameterError, PhysicalParams
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.ros import params_file
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

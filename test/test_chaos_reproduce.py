@@ -7,7 +7,7 @@ import pytest
 from test_limits import linear_response_amplitude  # noqa: F401  (the same LTI model)
 
 from gear_dynamics.model.engine import simulate
-from gear_dynamics.model.params import preset
+from gear_dynamics.model.presets import preset
 from gear_dynamics.model.steady_state import Regime
 from gear_dynamics.study.chaos import CHAOS_THRESHOLD, largest_lyapunov
 from gear_dynamics.study.sweep import RunSettings, sweep

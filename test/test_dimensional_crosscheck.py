@@ -13,7 +13,8 @@ from scipy.integrate import solve_ivp
 
 from gear_dynamics.model.engine import Engine, EngineState
 from gear_dynamics.model.gear_pair import rotation_te
-from gear_dynamics.model.params import PhysicalParams, preset
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.presets import preset
 
 
 def eight_dof_rhs(phys: PhysicalParams, T1: float, omega_mesh: float):

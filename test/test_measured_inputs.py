@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from gear_dynamics.model.params import ParameterError, PhysicalParams
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
 from gear_dynamics.realtime.inputs import InputConfig, SpeedFilter
 

@@ -5,7 +5,8 @@ import os
 
 import pytest
 
-from gear_dynamics.model.params import PAPER_FIT, ParameterError, preset, read_paper
+from gear_dynamics.model.presets import PAPER_FIT, preset, read_paper
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study import paper_fit as F
 from gear_dynamics.study.reproduce import PAPER
 

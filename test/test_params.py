@@ -6,16 +6,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
+from gear_dynamics.model.geometry import Geometry
 from gear_dynamics.model.params import (
     ALL_KEYS,
     DEFAULT_TORQUE,
     DimensionlessParams,
-    Geometry,
-    ParameterError,
     PhysicalParams,
-    preset,
     with_overrides,
 )
+from gear_dynamics.model.presets import preset
+from gear_dynamics.model.validation import ParameterError
 
 
 def test_baseline_geometry_numbers():
@@ -121,7 +121,8 @@ def test_validation_property(key, value):
 def test_parameter_sets_round_trip_through_json_exactly():
     import json
 
-    from gear_dynamics.model.params import DimensionlessParams, Geometry, PhysicalParams
+    from gear_dynamics.model.geometry import Geometry
+    from gear_dynamics.model.params import DimensionlessParams, PhysicalParams
     from gear_dynamics.realtime import RealtimeConfig
     phys = PhysicalParams(khm1=2.4e8, khr1=(1e7, 3e6), phi_hr1=(0.1, -0.2), T1v=(5.0,),
                           omega_T=30.0, khm_ref=2.2e8, geometry=Geometry(z1=17, z2=41))

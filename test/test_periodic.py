@@ -11,7 +11,7 @@ from gear_dynamics.cli import main as cli
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import EngineState, simulate, simulate_reference
 from gear_dynamics.model.gear_pair import MeshPhase, PackedModel
-from gear_dynamics.model.params import preset
+from gear_dynamics.model.presets import preset
 from gear_dynamics.study.basins import basins, run_row
 from gear_dynamics.study.periodic import branch_family, flow, NoConvergence, shoot
 

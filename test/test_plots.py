@@ -18,7 +18,7 @@ from gear_dynamics import bag as offline  # noqa: E402
 from gear_dynamics.bag import tools  # noqa: E402
 from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
 from gear_dynamics.cli import main as cli  # noqa: E402
-from gear_dynamics.model.params import PhysicalParams  # noqa: E402
+from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.study import plots  # noqa: E402
 from gear_dynamics.study.reproduce import plot_map  # noqa: E402
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from gear_dynamics.model.gear_pair import LAMBDA
-from gear_dynamics.model.params import DEFAULT_TORQUE, ParameterError, PhysicalParams
+from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import check_step, RealtimeConfig, VirtualGearPair
 
 PHYS = PhysicalParams()

@@ -10,7 +10,8 @@ from gear_dynamics import bag
 from gear_dynamics.bag.runup import run_up, RunupProfile
 from gear_dynamics.cli import main as cli
 from gear_dynamics.model.engine import simulate
-from gear_dynamics.model.params import ParameterError, PhysicalParams
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study.orders import order_cuts
 
 pytest.importorskip('mcap')

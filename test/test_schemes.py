@@ -7,8 +7,9 @@ import pytest
 
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, new_stats, simulate
-from gear_dynamics.model.params import ParameterError, preset
+from gear_dynamics.model.presets import preset
 from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.model.validation import ParameterError
 
 CASES = {
     'none': ({}, 0.9, Regime.NONE),

@@ -74,7 +74,7 @@ def test_unbounded_response_is_flagged_not_reported_as_a_number():
 
     The unbounded branch is reached by continuation from below (from rest at 0.95 the sweep
     stays on a bounded branch: both coexist)."""
-    from gear_dynamics.model.params import preset
+    from gear_dynamics.model.presets import preset
     pts = sweep(preset('paper-heavy').replace(k_hm1=0.5), np.round(np.arange(0.85, 1.0151, 0.01),
                                                                     4), workers=1)
     last = pts[-1].state

@@ -26,7 +26,8 @@ from gear_dynamics.bag.layout import (
     TOPIC_NAMES,
 )
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
-from gear_dynamics.model.params import check_real, DEFAULT_TORQUE, ParameterError, PhysicalParams
+from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
+from gear_dynamics.model.validation import check_real, ParameterError
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
 
 #: How often the run-up writes its scalar topics, Hz (the node's default timer rate).

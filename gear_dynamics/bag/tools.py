@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
-from gear_dynamics.model import params as P
+from gear_dynamics.model import geometry as P
 from gear_dynamics.model.steady_state import classify_regime
 from gear_dynamics.realtime import RunEvent
 from gear_dynamics.study.orders import campbell, hermite_at, order_cuts

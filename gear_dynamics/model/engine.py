@@ -19,8 +19,9 @@ import numpy as np
 
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.gear_pair import equilibrium, LAMBDA, LAMBDA_DOT, MeshPhase, PackedModel
-from gear_dynamics.model.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import SteadyState, summarize
+from gear_dynamics.model.validation import ParameterError
 
 #: Fixed steps per mesh period of the offline tools: the cheapest that meets the 0.5 % target on A
 #: with margin. Measured against the tight reference (test_accuracy): 2.4e-4 (no impact),

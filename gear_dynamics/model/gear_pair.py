@@ -13,7 +13,8 @@ import enum
 import numpy as np
 
 from gear_dynamics.model import kernels as K
-from gear_dynamics.model.params import BEARING_AXES, DimensionlessParams
+from gear_dynamics.model.geometry import BEARING_AXES
+from gear_dynamics.model.params import DimensionlessParams
 
 STATE_NAMES = ('x1', 'y1', 'z1', 'x2', 'y2', 'z2', 'lambda')
 LAMBDA = K.Y_LAMBDA            # index of lambda in the state vector

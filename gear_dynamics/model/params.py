@@ -9,7 +9,9 @@ Two frozen dataclasses describe the same gear pair:
   the :class:`Scaling` that turns dimensionless outputs back into metres, newtons and seconds.
 
 Every field is validated in ``__post_init__``; a bad value raises :class:`ParameterError` naming
-the key, the value and the allowed range.
+the key, the value and the allowed range
+(:mod:`gear_dynamics.model.validation`); the geometry is :mod:`gear_dynamics.model.geometry`,
+the named sets :mod:`gear_dynamics.model.presets`.
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ import math
 import typing
 from typing import Any
 
-# The six bearing coordinates, in the order of the state vector.
-BEARING_AXES = ('1x', '1y', '1z', '2x', '2y', '2z')
+from gear_dynamics.model.geometry import BEARING_AXES, Geometry, GEOMETRY_KEYS, mesh_hz
+from gear_dynamics.model.validation import check_real, check_series, FieldSpec, ParameterError
 
 # Dimensionless bearing stiffness k_ij. The paper does not state it; 1.0 means each bearing support
 # is 4x as stiff as the mean mesh (K_ij = k_ij m_i wn^2 = 8e8 N/m for the physical set), a typical
@@ -36,64 +38,6 @@ DEFAULT_K_BEARING = 1.0
 DEFAULT_TORQUE = 96.25
 
 
-class ParameterError(ValueError):
-    """A parameter value outside its allowed range.
-
-    Attributes
-    ----------
-    key : str
-        The parameter key (as used by ``--set KEY=VALUE`` and the ROS parameters).
-    value : object
-        The offending value.
-    allowed : str
-        The allowed range, in words.
-    """
-
-    def __init__(self, key: str, value: Any, allowed: str) -> None:
-        self.key = key
-        self.value = value
-        self.allowed = allowed
-        super().__init__(f'{key} = {value!r} is not allowed: {allowed}')
-
-
-def check_real(key: str, value: Any, *, lo: float | None = None, hi: float | None = None,
-               lo_open: bool = False, hi_open: bool = False) -> float:
-    """Return ``value`` as a float, or raise :class:`ParameterError` if it is out of range."""
-    lo_s = '' if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
-    hi_s = '' if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
-    allowed = 'a finite real number' + (' ' if lo_s or hi_s else '') + ' and '.join(
-        s for s in (lo_s, hi_s) if s)
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        try:
-            import numpy as np
-            if not isinstance(value, np.floating | np.integer):
-                raise ParameterError(key, value, allowed)
-        except ImportError:  # pragma: no cover - numpy is a dependency
-            raise ParameterError(key, value, allowed) from None
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(key, value, allowed)
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ParameterError(key, value, allowed)
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ParameterError(key, value, allowed)
-    return v
-
-
-def check_series(key: str, value: Any, *, lo: float | None = None,
-                 max_len: int = 32) -> tuple[float, ...]:
-    """Return a harmonic series (amplitudes for r = 1, 2, ...) as a tuple of floats."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = (value,)
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ParameterError(key, value, 'a number or a sequence of numbers') from None
-    if len(items) > max_len:
-        raise ParameterError(key, value, f'at most {max_len} harmonics')
-    return tuple(check_real(f'{key}[{i}]', v, lo=lo) for i, v in enumerate(items))
-
-
 def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:
     """Broadcast a phase list to ``n`` harmonics (a single value, or one per harmonic)."""
     if len(phases) == n:
@@ -101,85 +45,6 @@ def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:
     if len(phases) <= 1:
         return (phases[0] if phases else 0.0,) * n
     raise ParameterError(key, phases, f'one phase, or {n} (one per harmonic)')
-
-
-#: rad/s per rpm: the one conversion of the speeds a rig reads in rpm.
-RPM = 2.0 * math.pi / 60.0
-
-
-def mesh_hz(z1: int, pinion_speed: float) -> float:
-    """Mesh frequency f_mesh = Z1 Omega_1 / (2 pi), Hz, of a pinion with Z1 teeth at Omega_1 rad/s.
-
-    The one formula of the gear kinematics: the real-time core, the node and the offline tools
-    all ask here.
-    """
-    return z1 * pinion_speed / (2.0 * math.pi)
-
-
-def pitch_cone_angle(z1: float, z2: float, shaft_angle: float) -> float:
-    """Pinion pitch cone angle delta_1 in rad: atan2(sin S, Z2/Z1 + cos S), S in rad."""
-    return math.atan2(math.sin(shaft_angle), z2 / z1 + math.cos(shaft_angle))
-
-
-def mesh_direction(alpha_n: float, beta_m: float, delta1: float) -> tuple[float, float, float]:
-    """Direction cosines (a1, a2, a3) of the mesh normal; angles in rad (MODEL.md, Geometry)."""
-    sa, ca = math.sin(alpha_n), math.cos(alpha_n)
-    sb, cb = math.sin(beta_m), math.cos(beta_m)
-    sd, cd = math.sin(delta1), math.cos(delta1)
-    return (sa * sd + ca * sb * cd, sa * cd - ca * sb * sd, ca * cb)
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """Gear-pair geometry shared by both parameter sets.
-
-    Parameters
-    ----------
-    alpha_n_deg : float
-        Normal pressure angle alpha_n, degrees, in (0, 45).
-    beta_m_deg : float
-        Mean spiral angle beta_m, degrees, in [0, 60].
-    z1, z2 : int
-        Tooth numbers Z1 (pinion) and Z2 (gear), 5 to 500.
-    shaft_angle_deg : float
-        Shaft angle Sigma, degrees, in (0, 180).
-    """
-
-    alpha_n_deg: float = 20.0
-    beta_m_deg: float = 35.0
-    z1: int = 36
-    z2: int = 40
-    shaft_angle_deg: float = 90.0
-
-    def __post_init__(self) -> None:
-        check_real('alpha_n_deg', self.alpha_n_deg, lo=0.0, hi=45.0, lo_open=True, hi_open=True)
-        check_real('beta_m_deg', self.beta_m_deg, lo=0.0, hi=60.0)
-        check_real('shaft_angle_deg', self.shaft_angle_deg, lo=0.0, hi=180.0,
-                    lo_open=True, hi_open=True)
-        for key in ('z1', 'z2'):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not float(v).is_integer() or not 5 <= v <= 500:
-                raise ParameterError(key, v, 'a whole number of teeth from 5 to 500')
-            object.__setattr__(self, key, int(v))
-
-    @property
-    def delta1(self) -> float:
-        """Pinion pitch cone angle delta_1, rad."""
-        return pitch_cone_angle(self.z1, self.z2, math.radians(self.shaft_angle_deg))
-
-    @property
-    def directions(self) -> tuple[float, float, float]:
-        """Mesh direction cosines (a1, a2, a3), dimensionless."""
-        return mesh_direction(math.radians(self.alpha_n_deg), math.radians(self.beta_m_deg),
-                              self.delta1)
-
-    @property
-    def ratio(self) -> float:
-        """Gear ratio Z2/Z1."""
-        return self.z2 / self.z1
-
-
-GEOMETRY_KEYS = tuple(f.name for f in dataclasses.fields(Geometry))
 
 
 class _FlatDict:
@@ -331,38 +196,6 @@ class DimensionlessParams(_FlatDict):
         """Mesh direction cosines (a1, a2, a3)."""
         return self.geometry.directions
 
-
-
-@dataclass(frozen=True)
-class FieldSpec:
-    """What a physical parameter means and which values it takes.
-
-    One source for validation, documentation and the ROS parameter descriptors.
-
-    Parameters
-    ----------
-    description : str
-        What it is.
-    unit : str
-        SI unit.
-    lo, hi : float or None
-        Allowed range.
-    lo_open : bool
-        Whether ``lo`` itself is excluded.
-    series : bool
-        A harmonic series (a list, one value per harmonic r = 1, 2, ...).
-    """
-
-    description: str
-    unit: str
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    series: bool = False
-
-    def check(self, key: str, value: Any) -> float:
-        """Validate a scalar value (ParameterError names key, value and range)."""
-        return check_real(key, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open)
 
 
 def _bearing_specs() -> dict[str, FieldSpec]:
@@ -737,67 +570,3 @@ def with_overrides(base: DimensionlessParams,
     if geo:
         changes['geometry'] = dataclasses.replace(base.geometry, **geo)
     return dataclasses.replace(base, **changes)
-
-
-def one_mesh_damper(base: DimensionlessParams, k_ij: float,
-                     zeta_h: float) -> DimensionlessParams:
-    """``base`` with bearing stiffness k_ij and lambda damping zeta_h (zeta_ih = zeta_h k_ih)."""
-    return base.replace(k_ij=k_ij, zeta_h=zeta_h, zeta_1h=zeta_h * base.k_1h,
-                        zeta_2h=zeta_h * base.k_2h)
-
-
-#: How :func:`read_paper` may read which stiffness defines omega_n: ``reference`` (the panel's
-#: k_hm1, k_hm2 as stated, relative to the baseline flank: omega_n fixed) or ``mean`` (omega_n
-#: from the mean of the panel's two flanks, as the paper's k_hm = (k_hm1 + k_hm2)/2: the stated
-#: ratio kept, every other stated value relative to that omega_n).
-OMEGA_N_READINGS = ('reference', 'mean')
-
-
-def read_paper(base: DimensionlessParams, k_ij: float, zeta_h: float, *, b: float = 1.0,
-               omega_n: str = 'reference') -> DimensionlessParams:
-    """``base`` under one reading of what the paper leaves unstated.
-
-    Parameters
-    ----------
-    base : DimensionlessParams
-        A panel's stated set (its k_hm1 / k_hm2 set).
-    k_ij, zeta_h : float
-        Bearing stiffness and lambda-equation damping (zeta_ih = zeta_h k_ih: one mesh damper).
-    b : float
-        Dimensionless half backlash b / l: 1 when the length scale l is the half backlash
-        (MODEL.md), else the paper's lengths (f_1m, F_e, A) are in another unit.
-    omega_n : {'reference', 'mean'}
-        Which stiffness defines omega_n (:data:`OMEGA_N_READINGS`).
-    """
-    if omega_n not in OMEGA_N_READINGS:
-        raise ParameterError('omega_n', omega_n, ' or '.join(OMEGA_N_READINGS))
-    p = one_mesh_damper(base, k_ij, zeta_h).replace(b=b)
-    if omega_n == 'mean':
-        m = 0.5 * (p.k_hm1 + p.k_hm2)
-        p = p.replace(k_hm1=p.k_hm1 / m, k_hm2=p.k_hm2 / m)
-    return p
-
-
-#: The paper fit's best reading (k_ij, zeta_h, b) per load case, omega_n as stated
-#: (``gear-dynamics paper-fit``, scored in docs/REPRODUCTION.md): light 3.92 reading accuracies
-#: against 4.79 for the stated presets, heavy 3.42 (b = 0.5: the length scale is the whole
-#: backlash) against 4.33. Neither reproduces the paper within its reading accuracy.
-PAPER_FIT = {'paper-light-fit': (0.25, 0.025, 1.0), 'paper-heavy-fit': (1.0, 0.00625, 0.5)}
-
-PRESETS: dict[str, DimensionlessParams] = {
-    # Section 3.1: light load, f_1m = 0.25.
-    'paper-light': DimensionlessParams(f_1m=0.25),
-    # Section 3.2: heavy load, f_1m = 1.0; everything else as the light case.
-    'paper-heavy': DimensionlessParams(f_1m=1.0),
-}
-PRESETS.update({
-    name: read_paper(PRESETS[name.removesuffix('-fit')], k, z, b=b)
-    for name, (k, z, b) in PAPER_FIT.items()})
-
-
-def preset(name: str) -> DimensionlessParams:
-    """Return a named preset (``paper-light``, ``paper-heavy``, or their ``-fit`` variants)."""
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ParameterError('preset', name, 'one of ' + ', '.join(sorted(PRESETS))) from None

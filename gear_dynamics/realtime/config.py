@@ -10,12 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.model.params import (
-    check_real,
-    DimensionlessParams,
-    ParameterError,
-    PhysicalParams,
-)
+from gear_dynamics.model.params import DimensionlessParams, PhysicalParams
+from gear_dynamics.model.validation import check_real, ParameterError
 
 # RK4's stability region reaches |h lambda| = 2.785 on the real axis and 2.83 on the imaginary
 # one; keep a margin.

@@ -24,14 +24,9 @@ import numpy as np
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, EngineState
 from gear_dynamics.model.gear_pair import PackedModel, rotation_te
-from gear_dynamics.model.params import (
-    check_real,
-    DEFAULT_TORQUE,
-    DimensionlessParams,
-    ParameterError,
-    PhysicalParams,
-)
+from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
+from gear_dynamics.model.validation import check_real, ParameterError
 from gear_dynamics.realtime.commands import CommandShaper, Segment
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs

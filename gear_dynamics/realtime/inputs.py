@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from gear_dynamics.model.params import check_real
+from gear_dynamics.model.validation import check_real
 
 #: What can drive the speed and the torque: the command topics, or a measured signal.
 SPEED_SOURCES = ('command', 'joint_state')

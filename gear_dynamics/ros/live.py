@@ -25,7 +25,7 @@ from std_srvs.srv import SetBool, Trigger
 import yaml
 
 from gear_dynamics.bag.layout import TOPIC_NAMES
-from gear_dynamics.model.params import RPM
+from gear_dynamics.model.geometry import RPM
 
 
 def node_name(target: str) -> str:

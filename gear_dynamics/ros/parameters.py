@@ -17,15 +17,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.parameter import Parameter
 import yaml
 
-from gear_dynamics.model.params import (
-    DEFAULT_TORQUE,
-    Geometry,
-    GEOMETRY_KEYS,
-    ParameterError,
-    PHYSICAL_SPEC,
-    PhysicalParams,
-    PRESETS,
-)
+from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
+from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.model.presets import PRESETS
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY
 from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from gear_dynamics.model.params import DEFAULT_TORQUE, ParameterError, PhysicalParams
+from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
+from gear_dynamics.model.validation import ParameterError
 
 GEAR_PREFIX = 'gear.'
 

@@ -39,7 +39,8 @@ from gear_dynamics import __version__
 from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
 from gear_dynamics.bag.writer import COMPRESSIONS, McapRecorder
 from gear_dynamics.model.engine import compile_kernels, KernelLoad
-from gear_dynamics.model.params import ParameterError, PRESETS
+from gear_dynamics.model.presets import PRESETS
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M

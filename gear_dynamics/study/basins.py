@@ -21,8 +21,9 @@ import numpy as np
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, EngineState, simulate
 from gear_dynamics.model.gear_pair import equilibrium, MeshPhase, STATE_NAMES
-from gear_dynamics.model.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study.sweep import default_workers, local_executor
 
 #: Coordinates a basin grid can span: the 7 coordinates and their rates ('<name>_dot').

@@ -3,7 +3,7 @@
 The paper leaves the bearing stiffness k_ij and the lambda-equation damping zeta_h unstated, and
 two readings open: the length scale l of its dimensionless lengths (the dimensionless half
 backlash b = b / l is 1 when l is the half backlash), and which stiffness defines omega_n when a
-panel changes one flank (:func:`gear_dynamics.model.params.read_paper`). For every reading of a
+panel changes one flank (:func:`gear_dynamics.model.presets.read_paper`). For every reading of a
 grid (k_ij x zeta_h x b x omega_n reading), every sweep panel of the four figures is run (up
 sweep, as :func:`gear_dynamics.study.reproduce.sensitivity`) and its statements are compared
 with :data:`gear_dynamics.study.reproduce.PAPER`.

@@ -29,8 +29,9 @@ import numpy as np
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, EngineState, new_stats, simulate
 from gear_dynamics.model.gear_pair import MeshPhase, PackedModel
-from gear_dynamics.model.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.model.variational import advance_with_jacobian
 
 #: Steps per mesh period of the shooting integrator: RK4 error ~ (24 / 256)^4 of the default.

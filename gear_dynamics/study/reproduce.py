@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.model.params import ParameterError, preset, read_paper
+from gear_dynamics.model.presets import preset, read_paper
 from gear_dynamics.model.steady_state import Regime
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study.chaos import CHAOS_THRESHOLD
 from gear_dynamics.study.sweep import Chain, run_chains, RunSettings, SweepPoint
 

@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, EngineState, simulate
-from gear_dynamics.model.params import DimensionlessParams, ParameterError
+from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import SteadyState
+from gear_dynamics.model.validation import ParameterError
 
 DIRECTIONS = ('up', 'down', 'both')
 
