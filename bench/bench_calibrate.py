@@ -23,9 +23,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from gear_dynamics import bag  # noqa: E402
-from gear_dynamics.bag import calibrate as cal  # noqa: E402
-from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
 from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.offline import calibrate as cal  # noqa: E402
+from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 
 CHANGED = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
 

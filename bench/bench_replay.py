@@ -25,8 +25,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from gear_dynamics import bag  # noqa: E402
-from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
 from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 from gear_dynamics.ros.replay import message_class, replay  # noqa: E402
 
 DOMAIN = 97

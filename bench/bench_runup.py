@@ -19,9 +19,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from gear_dynamics import bag  # noqa: E402
-from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
+from gear_dynamics import bag, offline  # noqa: E402
 from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 from gear_dynamics.realtime import VirtualGearPair  # noqa: E402
 
 
@@ -46,7 +46,7 @@ def main() -> None:
         sixty = RunupProfile(200.0, 600.0, 400.0 / 59.0, dwell=0.5)
         path = run_up(phys, sixty, d)
         t = time.perf_counter()
-        result = bag.analyze(bag.read(path))
+        result = offline.analyze(bag.read(path))
         el = time.perf_counter() - t
         print(f'analyze of a {sixty.duration:g} s run-up recording ({result["samples"]} samples, '
               f'{len(result["orders"]["speed_rad_s"])} order windows), one core: {el:.2f} s '

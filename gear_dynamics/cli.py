@@ -519,8 +519,8 @@ def cmd_bifurcation(args: argparse.Namespace) -> int:
 
 
 def _read(path: str, topics: set[str] | None = None):  # noqa: ANN202
-    from gear_dynamics import bag as offline
-    rec = offline.read(path, topics)
+    from gear_dynamics import bag
+    rec = bag.read(path, topics)
     if rec.damage:
         print(f'gear-dynamics: warning: {path}: {rec.damage}', file=sys.stderr)
     return rec
@@ -528,7 +528,7 @@ def _read(path: str, topics: set[str] | None = None):  # noqa: ANN202
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """``analyze``: durations, counts, rates, A and regime per window, spectrum."""
-    from gear_dynamics import bag as offline
+    from gear_dynamics import offline
     if not (math.isfinite(args.window) and args.window > 0):
         raise UsageError(f'--window {args.window:g}: a window length in seconds, > 0')
     _output(args.plot, 'plot')
@@ -596,8 +596,8 @@ def cmd_paper_fit(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
-    from gear_dynamics.bag import calibrate as cal
-    from gear_dynamics.ros import params_file
+    from gear_dynamics.offline import calibrate as cal
+    from gear_dynamics.offline import params_file
     from gear_dynamics.study.sweep import default_workers
     keys = cal.fit_keys(args.fit)
     if not (math.isfinite(args.skip) and args.skip >= 0):
@@ -653,7 +653,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``compare``: order cuts and A of two recordings over the speeds both cover."""
-    from gear_dynamics import bag as offline
+    from gear_dynamics import offline
     if not 1 <= args.bins <= 10000:
         raise UsageError(f'--bins {args.bins}: a number of speed bins from 1 to 10000')
     _output(args.plot, 'plot')
@@ -692,7 +692,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``export``: one CSV (and Parquet) per topic."""
-    from gear_dynamics import bag as offline
+    from gear_dynamics import offline
     for path in offline.export(_read(args.file), args.out, note=lambda line: print(
             f'gear-dynamics: note: {line}', file=sys.stderr)):
         print(path)
@@ -701,7 +701,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_resimulate(args: argparse.Namespace) -> int:
     """``resimulate``: the recorded run again; the largest deviation from what was recorded."""
-    from gear_dynamics import bag as offline
+    from gear_dynamics import offline
     result = offline.resimulate(_read(args.file, {'dte_samples', 'events'}))
     if args.json:
         print(json.dumps(result))
@@ -714,8 +714,8 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """``replay``: republish through rclpy with the original timing."""
-    from gear_dynamics import bag as offline
-    offline.read(args.file, set())     # a clear error for a file that cannot be read at all
+    from gear_dynamics import bag
+    bag.read(args.file, set())     # a clear error for a file that cannot be read at all
     try:
         from gear_dynamics.ros import replay
     except ImportError as e:
@@ -895,8 +895,8 @@ def cmd_basins(args: argparse.Namespace) -> int:
 
 def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
-    from gear_dynamics.bag.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
-    from gear_dynamics.ros import params_file
+    from gear_dynamics.offline import params_file
+    from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
     values = {}
     if args.params_file:
         try:

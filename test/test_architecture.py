@@ -1,8 +1,11 @@
-"""The layers of the package: imports run downwards only, and only the ROS glue needs rclpy.
+"""The layers of the package: which may import which, and only the ROS glue needs rclpy.
 
-model <- study <- realtime <- bag <- ros <- cli: a module may import the package root
-(``__version__``), its own layer and the layers before it, never a later one, and never another
-module's private names.
+A graph, not a line: ``model`` and ``dsp`` (signal processing) are the ground; ``study`` and
+``realtime`` are siblings on them; ``bag`` (the recording format) stands on ``realtime``;
+``offline`` (work on recordings) on ``bag``, ``realtime`` and ``study``; ``ros`` is the glue on
+the core, ``cli`` the top. A module may import the package root (``__version__``), its own layer
+and the layers ``ALLOWED`` names for it, never another; and never another module's private
+names, neither ``from module import _name`` nor ``module._name``.
 """
 
 import ast
@@ -14,17 +17,28 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / 'gear_dynamics'
-LAYERS = ('model', 'study', 'realtime', 'bag', 'ros', 'cli')
+#: layer -> the layers it may import (directly). The README's Layout section draws it.
+ALLOWED = {
+    'model': set(),
+    'dsp': set(),
+    'study': {'model', 'dsp'},
+    'realtime': {'model', 'dsp'},
+    'bag': {'model', 'realtime'},
+    'offline': {'model', 'dsp', 'study', 'realtime', 'bag'},
+    'ros': {'model', 'realtime', 'bag', 'offline'},
+    'cli': {'model', 'dsp', 'study', 'realtime', 'bag', 'offline', 'ros'},
+}
+LAYERS = tuple(ALLOWED)
 
 
-def _layer(module: str) -> int | None:
-    """Rank of ``gear_dynamics.<layer>...`` (None for the package root itself)."""
+def _layer(module: str) -> str | None:
+    """The layer of ``gear_dynamics.<layer>...`` (None for the package root, '' for none)."""
     parts = module.split('.')
     if parts[0] != 'gear_dynamics' or len(parts) == 1:
         return None
     if parts[1] == '__main__':                        # python -m gear_dynamics: the CLI
-        return LAYERS.index('cli')
-    return LAYERS.index(parts[1]) if parts[1] in LAYERS else -1
+        return 'cli'
+    return parts[1] if parts[1] in ALLOWED else ''
 
 
 def _modules() -> dict[str, pathlib.Path]:
@@ -36,11 +50,12 @@ def _modules() -> dict[str, pathlib.Path]:
     return out
 
 
-def _imports(path: pathlib.Path, module: str) -> list[tuple[str, list[str], int]]:
+def _imports(path: pathlib.Path, module: str,
+             source: str | None = None) -> list[tuple[str, list[str], int]]:
     """(imported module, names, line) of every gear_dynamics import, at any depth."""
     out = []
     package = module if path.name == '__init__.py' else module.rsplit('.', 1)[0]
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(ast.parse(path.read_text() if source is None else source)):
         if isinstance(node, ast.Import):
             out += [(a.name, [], node.lineno) for a in node.names
                     if a.name.startswith('gear_dynamics')]
@@ -58,24 +73,74 @@ def test_every_module_sits_in_a_layer():
     for module in _modules():
         if module in ('gear_dynamics', 'gear_dynamics.__main__'):
             continue
-        assert _layer(module) not in (None, -1), f'{module} is in no layer of {LAYERS}'
+        assert _layer(module), f'{module} is in no layer of {LAYERS}'
 
 
-def test_imports_run_downwards_only():
+def test_imports_follow_the_layer_graph():
     wrong = []
     for module, path in _modules().items():
         mine = _layer(module)
         for target, names, line in _imports(path, module):
-            theirs = _layer(target)
-            if theirs is None:
-                # The package root: only its version (never the layers through it).
-                if any(n != '__version__' for n in names):
-                    theirs = max(_layer(f'{target}.{n}') or 0 for n in names)
-                else:
-                    continue
-            if theirs > (-1 if mine is None else mine):   # the root imports no layer
-                wrong.append(f'{path.relative_to(ROOT)}:{line} imports {target} {names}')
+            if _layer(target) is None:
+                # From the package root: its version, or a layer by name (``import bag``).
+                layers = {_layer(f'{target}.{n}') for n in names if n != '__version__'}
+            else:
+                layers = {_layer(target)}
+            for theirs in layers:
+                if mine is None or not theirs:        # the root imports no layer
+                    wrong.append(f'{path.relative_to(ROOT)}:{line}: imports {target} {names}')
+                elif theirs != mine and theirs not in ALLOWED[mine]:
+                    wrong.append(f'{path.relative_to(ROOT)}:{line}: {mine} imports {theirs} '
+                                 f'({target} {names}); {mine} may import '
+                                 f'{sorted(ALLOWED[mine]) or "no other layer"}')
     assert not wrong, '\n'.join(wrong)
+
+
+def test_the_graph_has_no_cycle():
+    """Every allowed edge runs down: ALLOWED itself is a graph without a loop."""
+    done: set[str] = set()
+
+    def visit(layer: str, path: tuple[str, ...]) -> None:
+        assert layer not in path, f'a cycle of layers: {" -> ".join(path + (layer,))}'
+        if layer not in done:
+            for below in ALLOWED[layer]:
+                visit(below, path + (layer,))
+            done.add(layer)
+
+    for layer in ALLOWED:
+        visit(layer, ())
+
+
+def _module_aliases(tree: ast.AST, source: str, module: str,
+                    path: pathlib.Path) -> dict[str, str]:
+    """Local names bound to gear_dynamics modules: ``import a.b as c``, ``from a import b``."""
+    modules = _modules()
+    out = {}
+    for target, names, _ in _imports(path, module, source):
+        for name in names:
+            if f'{target}.{name}' in modules:
+                out[name] = f'{target}.{name}'
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith('gear_dynamics') and a.asname:
+                    out[a.asname] = a.name
+        elif isinstance(node, ast.ImportFrom):
+            for a in node.names:
+                if a.asname and a.name in out:
+                    out[a.asname] = out.pop(a.name)
+    return out
+
+
+def _private_attributes(source: str, module: str, path: pathlib.Path) -> list[str]:
+    """``alias._name`` where alias is another gear_dynamics module, with its line."""
+    tree = ast.parse(source)
+    aliases = _module_aliases(tree, source, module, path)
+    return [f'{node.lineno}: {aliases[node.value.id]}.{node.attr}'
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+            and node.value.id in aliases and aliases[node.value.id] != module
+            and node.attr.startswith('_') and not node.attr.startswith('__')]
 
 
 def test_no_module_imports_another_modules_private_names():
@@ -87,13 +152,15 @@ def test_no_module_imports_another_modules_private_names():
                 wrong.append(f'{path.relative_to(ROOT)}:{line}: {private} from {target}')
             if any(part.startswith('_') for part in target.split('.')[1:]):
                 wrong.append(f'{path.relative_to(ROOT)}:{line}: private module {target}')
+        wrong += [f'{path.relative_to(ROOT)}:{hit}'
+                  for hit in _private_attributes(path.read_text(), module, path)]
     assert not wrong, '\n'.join(wrong)
 
 
-@pytest.mark.parametrize('layer', ['model', 'study', 'realtime', 'bag', 'cli'])
+@pytest.mark.parametrize('layer', [layer for layer in LAYERS if layer != 'ros'])
 def test_every_layer_but_ros_imports_without_rclpy(layer, tmp_path):
     modules = [m for m in _modules()
-               if _layer(m) == LAYERS.index(layer) and not m.endswith('__main__')]
+               if _layer(m) == layer and not m.endswith('__main__')]
     assert modules
     code = ('import sys; sys.modules["rclpy"] = None\n'
             + ''.join(f'import {m}\n' for m in modules))
@@ -129,3 +196,15 @@ def test_no_module_imports_rclpy_internals():
                      [node.module or ''] if isinstance(node, ast.ImportFrom) else [])
             for name in names:
                 assert not name.startswith(('rclpy.impl', 'rclpy._')), (module, name)
+
+
+def test_the_private_attribute_check_catches_module_dot_private(tmp_path):
+    """The check itself: ``module._name`` is found, through every way a module gets a name."""
+    path = PACKAGE / 'offline' / 'analysis.py'
+    code = ('from gear_dynamics.bag import reader\n'
+            'import gear_dynamics.model.kernels as K\n'
+            'from gear_dynamics.model import engine as E\n'
+            'reader._definition("")\nK._private\nE.simulate\nreader.__name__\n')
+    hits = sorted(_private_attributes(code, 'gear_dynamics.offline.analysis', path))
+    assert hits == ['4: gear_dynamics.bag.reader._definition',
+                    '5: gear_dynamics.model.kernels._private'], hits

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gear_dynamics import bag as offline
+from gear_dynamics import bag, offline
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, message_definition
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import VirtualGearPair
@@ -48,14 +48,14 @@ def test_core_writes_a_split_bag_that_the_offline_tools_read(tmp_path, no_rclpy)
         total += b.t.size
     rec.close()
     assert not rec.error, rec.error
-    files = offline.bag_files(rec.bag)
+    files = bag.bag_files(rec.bag)
     assert len(files) >= 2 and [os.path.basename(f) for f in files] == [
         f'{rec.name}_{i}.mcap' for i in range(len(files))]
     with open(os.path.join(rec.bag, 'metadata.yaml')) as f:
         info = yaml.safe_load(f)['rosbag2_bagfile_information']
     assert info['message_count'] == 30 and info['relative_file_paths'] == [
         os.path.basename(f) for f in files]
-    got = offline.read(rec.bag)
+    got = bag.read(rec.bag)
     assert got.summary and not got.damage, got.damage
     s = got.samples()
     assert s['dte'].size == total and np.all(np.diff(s['t_ns']) == 50000)
@@ -63,6 +63,6 @@ def test_core_writes_a_split_bag_that_the_offline_tools_read(tmp_path, no_rclpy)
     assert result['samples'] == total and len(result['windows']) == total // 1000
     # The bag without its metadata.yaml (a crash): still read, and reindex is named.
     os.remove(os.path.join(rec.bag, 'metadata.yaml'))
-    again = offline.read(rec.bag)
+    again = bag.read(rec.bag)
     assert again.samples()['dte'].size == total
     assert 'ros2 bag reindex' in again.damage

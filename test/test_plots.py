@@ -14,11 +14,11 @@ from matplotlib.figure import Figure  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from gear_dynamics import bag as offline  # noqa: E402
-from gear_dynamics.bag import tools  # noqa: E402
-from gear_dynamics.bag.runup import run_up, RunupProfile  # noqa: E402
+from gear_dynamics import offline  # noqa: E402
 from gear_dynamics.cli import main as cli  # noqa: E402
 from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.offline import plots as recording_plots  # noqa: E402
+from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 from gear_dynamics.study import plots  # noqa: E402
 from gear_dynamics.study.reproduce import plot_map  # noqa: E402
 
@@ -71,7 +71,7 @@ def test_a_constant_speed_axis_reads_as_the_speed_itself():
     fig = Figure()
     ax = fig.add_subplot()
     ax.plot([392.7] * 5, [1, 2, 3, 4, 5])
-    tools._speed_axis(ax, [392.7] * 5, 'rad/s')
+    recording_plots.speed_axis(ax, [392.7] * 5, 'rad/s')
     fig.canvas.draw()
     assert not ax.xaxis.get_major_formatter().get_offset()
     lo, hi = ax.get_xlim()
@@ -79,10 +79,10 @@ def test_a_constant_speed_axis_reads_as_the_speed_itself():
 
 
 def test_an_order_cut_is_broken_where_the_speed_jumps():
-    x, y = tools._broken([300.0, 300.5, 301.0, 450.0, 450.2], np.arange(5.0))
+    x, y = recording_plots.broken_at_jumps([300.0, 300.5, 301.0, 450.0, 450.2], np.arange(5.0))
     assert np.isnan(x[3]) and np.isnan(y[3])            # no line from 301 to 450 rad/s
     assert np.count_nonzero(np.isnan(x)) == 1
-    x, _ = tools._broken(np.linspace(200, 500, 50), np.ones(50))   # a run-up: one line
+    x, _ = recording_plots.broken_at_jumps(np.linspace(200, 500, 50), np.ones(50))  # run-up
     assert not np.isnan(x).any()
 
 

@@ -17,7 +17,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from ros_harness import Harness  # noqa: E402
 
-from gear_dynamics import bag as offline  # noqa: E402
+from gear_dynamics import bag as bag_format  # noqa: E402
 from gear_dynamics.bag.writer import message_definition, vector3_stamped_cdr  # noqa: E402
 from gear_dynamics.cli import main as cli  # noqa: E402
 
@@ -189,7 +189,7 @@ def test_other_compressions_and_splitting(tmp_path, compression):
     assert len(files) >= 2
     total = 0
     for f in files:
-        rec = offline.read(f)
+        rec = bag_format.read(f)
         assert rec.summary and not rec.damage
         total += rec.samples()['dte'].size
     assert total >= 2.4 * 20000
@@ -224,7 +224,7 @@ def test_set_recording_service_and_unwritable_directory(tmp_path):
         assert res.success and 'stopped' in res.message
         assert h.node.get_parameter('record.enabled').value is False
         files = glob.glob(str(tmp_path / 'ok' / '*' / '*.mcap'))
-        assert len(files) == 1 and offline.read(files[0]).summary
+        assert len(files) == 1 and bag_format.read(files[0]).summary
     finally:
         h.close()
 
@@ -246,7 +246,7 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path):
         if proc.poll() is None:
             proc.kill()
     path = glob.glob(str(tmp_path / '*' / '*.mcap'))[0]
-    rec = offline.read(path)
+    rec = bag_format.read(path)
     assert not rec.summary and ('not finished' in rec.damage or 'stopped' in rec.damage)
     s = rec.samples()
     assert s['dte'].size > 2 * 20000                           # seconds of data survived
@@ -281,7 +281,7 @@ def test_sigint_and_sigterm_finish_the_file(tmp_path, sig):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
-    rec = offline.read(glob.glob(str(tmp_path / '*' / '*.mcap'))[0])
+    rec = bag_format.read(glob.glob(str(tmp_path / '*' / '*.mcap'))[0])
     assert rec.summary and not rec.damage                      # summary and index written
     assert rec.samples()['dte'].size > 20000
 
@@ -431,7 +431,7 @@ def test_full_disk_stops_recording_keeps_simulating_and_keeps_what_was_written(t
             h.close()
         assert 'No space left on device' in err
         files = glob.glob(str(mnt / '*' / '*.mcap'))
-        rec = offline.read(files[0])
+        rec = bag_format.read(files[0])
         assert rec.samples()['dte'].size > 1000                # what was written is readable
         assert np.all(np.diff(rec.samples()['t_ns']) == 50_000)
     finally:
@@ -593,7 +593,8 @@ def test_resimulate_follows_skips_clock_jumps_and_resets_exactly(bag, capsys):
     assert r['samples_compared'] == r['samples_recorded'] == published
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
     assert r['events_replayed'] >= 3 + skips + jumps + 1 + 2
-    from gear_dynamics.bag import read, recorded_events
+    from gear_dynamics.bag import read
+    from gear_dynamics.offline import recorded_events
     kinds = [e.kind for e in recorded_events(read(path))]
     assert 'gear' in kinds and 'config' in kinds
 
@@ -641,7 +642,7 @@ def test_viewer_layouts_name_what_a_recording_holds(recorded):
     """Every topic and field the Foxglove and PlotJuggler layouts plot is in a node recording."""
     import xml.etree.ElementTree as ET
     viewers = os.path.join(ROOT, 'config', 'viewers')
-    rec = offline.read(recorded[0])
+    rec = bag_format.read(recorded[0])
     first = {topic: msgs[0][2] for topic, msgs in rec.messages.items() if msgs}
 
     def resolve(topic, parts):

@@ -18,7 +18,7 @@ rclpy = pytest.importorskip('rclpy')
 from ros_harness import Harness  # noqa: E402
 from test_damaged_files import GOOD  # noqa: E402
 
-from gear_dynamics import bag as offline  # noqa: E402
+from gear_dynamics import bag  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -109,7 +109,7 @@ def test_recording_file_system_turns_read_only_mid_run(tmp_path, monkeypatch):
     finally:
         ReadOnlyAfter.armed = False
         h.close()
-    rec = offline.read(glob.glob(str(tmp_path / '*' / '*.mcap'))[0])
+    rec = bag.read(glob.glob(str(tmp_path / '*' / '*.mcap'))[0])
     assert rec.samples()['dte'].size >= 0.5 * 20000      # what was written is readable
 
 
@@ -128,11 +128,11 @@ def test_sigterm_during_splits_leaves_every_file_readable(tmp_path):
     files = sorted(glob.glob(str(tmp_path / '*' / '*.mcap')))
     assert len(files) >= 4
     for f in files:
-        rec = offline.read(f)
+        rec = bag.read(f)
         assert rec.summary and not rec.damage, (f, rec.damage)
-    bag = offline.read(os.path.dirname(files[0]))          # the whole bag, metadata.yaml too
-    assert bag.summary and not bag.damage, bag.damage
-    assert bag.samples()['dte'].size > 0
+    whole = bag.read(os.path.dirname(files[0]))        # the whole bag, metadata.yaml too
+    assert whole.summary and not whole.damage, whole.damage
+    assert whole.samples()['dte'].size > 0
 
 
 @pytest.mark.slow

@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from gear_dynamics import bag
-from gear_dynamics.bag.runup import run_up, RunupProfile
+from gear_dynamics import bag, offline
 from gear_dynamics.cli import main as cli
+from gear_dynamics.dsp.orders import order_cuts
 from gear_dynamics.model.engine import simulate
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.study.orders import order_cuts
+from gear_dynamics.offline.runup import run_up, RunupProfile
 
 pytest.importorskip('mcap')
 Z1 = 36
@@ -67,15 +67,15 @@ def slow_runup(tmp_path_factory):
 def test_runup_recording_is_read_resimulated_and_analysed(slow_runup):
     rec = bag.read(slow_runup)
     assert rec.damage == '' and rec.summary
-    r = bag.resimulate(rec)
+    r = offline.resimulate(rec)
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['samples_compared'] > 60000
-    a = bag.analyze(rec)
+    a = offline.analyze(rec)
     assert a['spectrum']['mesh_hz'] is None               # the speed varies: no single spectrum
     # The window with the command is not a steady state; with a threshold below the ramp's
     # 0.8 % per window, no ramp window is.
     assert not next(w for w in a['windows'] if w['t_s'] <= 0.3 < w['t_s'] + w['window_s'])[
         'steady']
-    strict = bag.analyze(rec, steady_change=0.005)['windows']
+    strict = offline.analyze(rec, steady_change=0.005)['windows']
     steady = [w for w in strict if w['steady']]
     assert 0 < len(steady) < len(strict)
     assert all(w['t_s'] + w['window_s'] <= 0.31 or w['t_s'] >= 3.3 for w in steady)
@@ -83,7 +83,7 @@ def test_runup_recording_is_read_resimulated_and_analysed(slow_runup):
 
 def test_order_cut_minimum_sits_where_the_steady_state_sweep_puts_it(slow_runup):
     phys = PhysicalParams()
-    a = bag.analyze(bag.read(slow_runup))
+    a = offline.analyze(bag.read(slow_runup))
     speeds = np.array(a['orders']['speed_rad_s'])
     order1 = np.array(a['orders']['orders_m']['1'], dtype=float)
     ramp = (speeds > 365.0) & (speeds < 445.0)

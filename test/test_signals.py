@@ -20,7 +20,6 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from gear_dynamics import bag as offline  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -162,7 +161,7 @@ def one_life(tmp, dom, moment, sig, rng):
         assert took < EXIT_WITHIN, (moment, sig, took, err)
         assert 'Traceback' not in err, err
         for bag in glob.glob(str(tmp / '*')):
-            rec = offline.read(bag)
+            rec = bag.read(bag)
             assert rec.summary and not rec.damage, (moment, bag, rec.damage)
         return took
     finally:

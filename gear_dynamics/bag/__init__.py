@@ -1,8 +1,8 @@
-"""Recordings: the rosbag2 bag layout, the MCAP writer, the reader and the offline tools.
+"""The recording format: the rosbag2 bag layout, CDR, the MCAP writer and the reader.
 
-No rclpy: imports ``model``, ``study`` and ``realtime`` only. ``layout`` owns what a recording
-contains (topics, sample fields, metadata schema), ``mcap_writer`` and ``writer`` write bags,
-``reader`` reads them back, ``tools`` analyzes, exports and re-simulates them.
+No rclpy. ``layout`` owns what a recording contains (topics with their types and QoS, sample
+fields, the metadata schema), ``cdr`` the payload encoding, ``mcap_writer`` and ``writer`` write
+bags, ``reader`` reads them back. What works on recordings is :mod:`gear_dynamics.offline`.
 """
 
 from gear_dynamics.bag.reader import (
@@ -13,18 +13,5 @@ from gear_dynamics.bag.reader import (
            Recording,
            RecordingError,
 )
-from gear_dynamics.bag.tools import (
-           analyze,
-           compare_orders,
-           export,
-           plot_analysis,
-           plot_comparison,
-           recorded_events,
-           resimulate,
-           spectrum,
-)
 
-__all__ = ['analyze', 'bad_input_errors', 'bag_files', 'compare_orders', 'export',
-           'plot_analysis', 'plot_comparison', 'read',
-           'read_bag', 'recorded_events', 'Recording', 'RecordingError', 'resimulate',
-           'spectrum']
+__all__ = ['bad_input_errors', 'bag_files', 'read', 'read_bag', 'Recording', 'RecordingError']

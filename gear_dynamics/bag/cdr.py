@@ -3,7 +3,7 @@
 What rclpy's ``serialize_message`` writes for these types: the 4-byte encapsulation header
 ``00 01 00 00``, then the fields in order, each primitive aligned to its size relative to the
 end of the header, strings as a uint32 length (with the NUL) and the bytes, sequences as a
-uint32 count and the elements. The offline run-up (:mod:`gear_dynamics.bag.runup`) writes its
+uint32 count and the elements. The offline run-up (:mod:`gear_dynamics.offline.runup`) writes its
 recordings with it; the tests decode them with rclpy, ``mcap-ros2-support`` and ``rosbags``.
 """
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.dsp.orders import order_cuts, TWO_PI
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, EngineState
 from gear_dynamics.model.gear_pair import PackedModel, rotation_te
@@ -33,7 +34,6 @@ from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
-from gear_dynamics.study.orders import order_cuts, TWO_PI
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()
@@ -648,7 +648,7 @@ class VirtualGearPair:
     def order_amplitudes(self, orders: int = 5) -> OrderAmplitudes | None:
         """The DTE's mesh orders 1..``orders`` over the window's whole mesh periods.
 
-        Order tracking of :func:`gear_dynamics.study.orders.order_cuts` on the window: the DTE
+        Order tracking of :func:`gear_dynamics.dsp.orders.order_cuts` on the window: the DTE
         resampled to the mesh phase, one angle-domain FFT bin per order, so a speed change
         inside the window does not smear it. NaN for an order above a quarter of the sampling
         rate; None while the window holds less than one whole mesh period (standstill).

@@ -45,9 +45,9 @@ import numpy as np
 
 from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
-from gear_dynamics.bag.tools import recorded_events
 from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.offline.twin import recorded_events
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 
 #: Mesh periods per order-feature window, and the orders compared.

@@ -1,0 +1,15 @@
+"""Work on recordings and on the rig's runs, without ROS: above ``bag`` and ``realtime``.
+
+``analysis`` (spectrum, A per window, order tracking, two recordings compared), ``plots``,
+``export`` (CSV / Parquet), ``twin`` (a recording's events and its re-simulation), ``runup``
+(a virtual run-up recorded as the node records), ``calibrate`` (the twin fitted to a
+measurement) and ``params_file`` (the node's parameter file, read and written without rclpy).
+"""
+
+from gear_dynamics.offline.analysis import analyze, compare_orders, spectrum
+from gear_dynamics.offline.export import export
+from gear_dynamics.offline.plots import plot_analysis, plot_comparison
+from gear_dynamics.offline.twin import recorded_events, resimulate
+
+__all__ = ['analyze', 'compare_orders', 'export', 'plot_analysis', 'plot_comparison',
+           'recorded_events', 'resimulate', 'spectrum']

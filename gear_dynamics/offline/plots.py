@@ -1,0 +1,183 @@
+"""Pictures of recordings, as PNG (matplotlib, Agg).
+
+The analysis of one recording (trace, spectrum or Campbell diagram, A and regime, order cuts)
+and two recordings' order cuts side by side.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.bag.reader import Recording
+from gear_dynamics.dsp.orders import campbell
+from gear_dynamics.model.geometry import mesh_hz, RPM
+from gear_dynamics.offline.analysis import joint_speed, spectrum
+
+#: Speed units of the plots: rad/s per unit.
+SPEED_UNITS = {'rad/s': 1.0, 'rpm': RPM}
+
+
+def speed_axis(ax: Any, speeds: Any, unit: str) -> None:
+    """Label a speed axis; a constant speed reads as itself, not as an offset."""
+    ax.set_xlabel(f'pinion speed ({unit})')
+    ax.ticklabel_format(axis='x', useOffset=False, style='plain')
+    v = np.asarray(speeds, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size and v.max() - v.min() <= 1e-6 * max(abs(v.max()), 1e-300):
+        ax.set_xlim(v.mean() * 0.99, v.mean() * 1.01)
+
+
+def broken_at_jumps(x: Any, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) with a NaN where the speed jumps by more than a tenth of its range.
+
+    An order cut after a speed step is two clusters of windows: a line between them would draw
+    amplitudes at speeds the run never held.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size < 2:
+        return x, y
+    span = np.nanmax(x) - np.nanmin(x)
+    cut = np.flatnonzero(np.abs(np.diff(x)) > 0.1 * span) + 1 if span > 0 else []
+    return np.insert(x, cut, np.nan), np.insert(np.asarray(y, dtype=float), cut, np.nan)
+
+
+def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str,
+                    unit: str = 'rad/s') -> None:
+    """Order cuts and A of two recordings over their common speeds, as a PNG.
+
+    ``labels`` names the two recordings; ``unit`` is the speed axis' ('rad/s' or 'rpm').
+    """
+    scale = SPEED_UNITS[unit]
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 1, figsize=(9, 8), sharex=True)
+    speed = result['speed_rad_s']
+    for i, (k, entry) in enumerate(result['orders'].items()):
+        ax = axes[1] if k == 'A' else axes[0]
+        colour = f'C{i}'
+        for key, style, name in (('a_m', '-', labels[0]), ('b_m', '--', labels[1])):
+            v = np.array([np.nan if x is None else x for x in entry[key]]) * 1e6
+            ax.semilogy(np.asarray(speed) / scale, v, style, color=colour, lw=0.9,
+                        label=f"{'peak-to-peak' if k == 'A' else 'order ' + k}: {name}")
+    axes[0].set_ylabel('DTE order amplitude (µm)')
+    axes[1].set_ylabel('A, peak-to-peak DTE (µm)')
+    axes[1].set_xlabel(f'pinion speed ({unit})')
+    for ax in axes:
+        ax.legend(fontsize=6, ncol=2)
+    fig.suptitle(f'order cuts: {labels[0]} (solid) against {labels[1]} (dashed)', fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_analysis(rec: Recording, result: dict[str, Any], path: str,
+                  unit: str = 'rad/s') -> None:
+    """The analysis as a PNG, speeds in ``unit`` ('rad/s' or 'rpm').
+
+    Time trace; spectrum (steady speed) or Campbell diagram (changing speed); A and regime
+    against speed; order cuts against speed.
+    """
+    scale = SPEED_UNITS[unit]
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    s = rec.samples()
+    fig, axes = plt.subplots(4, 1, figsize=(9, 13))
+    speed_t, speed = joint_speed(rec)
+    gear = rec.gear_set()
+    z1 = gear.geometry.z1
+    if s['dte'].size:
+        t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
+        axes[0].plot(t, s['dte'] * 1e6, lw=0.4)
+        b = gear.backlash_half
+        for level in (b, -b):
+            axes[0].axhline(level * 1e6, color='r', lw=0.6, ls='--')
+        axes[0].set_xlabel('t (s)')
+        axes[0].set_ylabel('DTE (µm); dashed: ±b')
+        mesh = result['spectrum']['mesh_hz']
+        if mesh or speed.size < 2:
+            _draw_spectrum(axes[1], s, mesh)
+        else:
+            _draw_campbell(fig, axes[1], s, speed_t, speed, z1, unit)
+    w = result['windows']
+    if w and any(x['speed_rad_s'] is not None for x in w):
+        from gear_dynamics.study.plots import REGIME_STYLE
+        for regime, style in REGIME_STYLE.items():
+            sel = [x for x in w if x['regime'] == regime.label]
+            if sel:
+                axes[2].scatter([x['speed_rad_s'] / scale for x in sel],
+                                [x['A_m'] * 1e6 for x in sel], s=14, **style)
+        speed_axis(axes[2], [x['speed_rad_s'] / scale for x in w
+                              if x['speed_rad_s'] is not None], unit)
+        axes[2].set_ylabel('A per window (µm)')
+        axes[2].legend(fontsize=7)
+    cuts = result.get('orders', {})
+    if cuts.get('speed_rad_s'):
+        sp = np.asarray(cuts['speed_rad_s'], dtype=float) / scale
+        for k, values in cuts['orders_m'].items():
+            v = np.array([np.nan if x is None else x for x in values]) * 1e6
+            axes[3].semilogy(*broken_at_jumps(sp, v), '.-', ms=2, lw=0.8, label=f'order {k}')
+        speed_axis(axes[3], sp, unit)
+        axes[3].set_ylabel('DTE order amplitude (µm)')
+        axes[3].set_title(f"order cuts ({cuts['window_periods']} mesh periods per window)",
+                          fontsize=9)
+        axes[3].legend(fontsize=7)
+    fig.suptitle(os.path.basename(rec.path))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_spectrum(ax: Any, s: dict[str, np.ndarray], mesh: float | None) -> None:
+    f, amp = spectrum(s['t_ns'], s['dte'])
+    ax.semilogy(f, np.maximum(amp * 1e6, 1e-9), lw=0.5)
+    if mesh:
+        for k in range(1, 6):
+            if k * mesh > f[-1]:
+                break
+            ax.axvline(k * mesh, color='tab:orange', lw=0.6, ls=':')
+            ax.text(k * mesh, ax.get_ylim()[1], f'{k}x', fontsize=7, ha='center', va='top')
+    ax.set_xlim(0, min(f[-1], 6 * mesh if mesh else f[-1]))
+    ax.set_xlabel('frequency (Hz); dotted: mesh orders')
+    ax.set_ylabel('DTE amplitude (µm)')
+
+
+def _draw_campbell(fig: Any, ax: Any, s: dict[str, np.ndarray], speed_t: np.ndarray,
+                   speed: np.ndarray, z1: int, unit: str) -> None:
+    """Short spectra binned by speed, on a colour scale.
+
+    Windows over which the speed moved by more than 2 % (a step) are left out, so that a step
+    does not smear one spectrum over the speeds between.
+    """
+    scale = SPEED_UNITS[unit]
+    t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
+    at = np.interp(s['t_ns'], speed_t, speed)
+    c = campbell(t, s['dte'], at)
+    steady = c['speed_spread'] <= 0.02 * np.maximum(c['speed_rad_s'], 1e-9)
+    if not steady.any():
+        return
+    v, amp = c['speed_rad_s'][steady] / scale, c['amplitude'][steady]
+    edges = np.linspace(v.min(), v.max(), min(120, max(2, v.size)) + 1)
+    if edges[-1] == edges[0]:
+        edges = np.array([v.min() * 0.99, v.max() * 1.01])
+    which = np.clip(np.searchsorted(edges, v, side='right') - 1, 0, edges.size - 2)
+    img = np.full((edges.size - 1, amp.shape[1]), np.nan)
+    for b in np.unique(which):
+        img[b] = amp[which == b].mean(axis=0)
+    db = 20 * np.log10(np.maximum(img.T * 1e6, 1e-6))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    mesh = ax.pcolormesh(centres, c['hz'], np.ma.masked_invalid(db), shading='nearest',
+                         cmap='viridis')
+    fig.colorbar(mesh, ax=ax, label='DTE amplitude (dB re 1 µm)')
+    sp = np.array([edges[0], edges[-1]])
+    for k in range(1, 6):
+        ax.plot(sp, k * mesh_hz(z1, 1.0) * sp * scale, color='w', lw=0.6, ls=':')
+    ax.set_ylim(0, c['hz'][-1])
+    speed_axis(ax, v, unit)
+    ax.set_ylabel('frequency (Hz)')
+    ax.set_title('Campbell diagram, windows at a steady speed; dotted: mesh orders 1-5',
+                 fontsize=9)
