@@ -117,7 +117,7 @@ def test_outputs_are_checked_and_their_folders_made_before_computing(tmp_path, m
     assert r.returncode == 0, r.stderr
     assert out.exists()
     # An output that cannot be written fails at once, with one line and no computation.
-    import gear_dynamics.cli as cli_module
+    import gear_dynamics.cli.model as cli_module
     computed = []
     monkeypatch.setattr(cli_module, 'sweep', lambda *a, **k: computed.append(a) or [])
     assert main(['sweep', '--omega-h', '0.5:1.5:0.001', '--out', '/dev/null/x/curve.csv']) == 2

@@ -18,6 +18,8 @@ BEARING_AXES = ('1x', '1y', '1z', '2x', '2y', '2z')
 
 #: rad/s per rpm: the one conversion of the speeds a rig reads in rpm.
 RPM = 2.0 * math.pi / 60.0
+#: The speed units a user types or reads: rad/s per unit.
+SPEED_UNITS = {'rad/s': 1.0, 'rpm': RPM}
 
 
 def mesh_hz(z1: int, pinion_speed: float) -> float:

@@ -13,11 +13,8 @@ import numpy as np
 
 from gear_dynamics.bag.reader import Recording
 from gear_dynamics.dsp.orders import campbell
-from gear_dynamics.model.geometry import mesh_hz, RPM
+from gear_dynamics.model.geometry import mesh_hz, SPEED_UNITS
 from gear_dynamics.offline.analysis import joint_speed, spectrum
-
-#: Speed units of the plots: rad/s per unit.
-SPEED_UNITS = {'rad/s': 1.0, 'rpm': RPM}
 
 
 def speed_axis(ax: Any, speeds: Any, unit: str) -> None:

@@ -1,0 +1,132 @@
+"""Recordings: analyze, export, resimulate and replay what sim_node (or runup) recorded."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from gear_dynamics.cli.common import (
+    Commands,
+    output_path,
+    read_recording,
+    unit_arg,
+    UsageError,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> Commands:
+    """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
+    an = sub.add_parser('analyze', help='summarise a recording (MCAP)')
+    an.add_argument('file', metavar='FILE.mcap')
+    an.add_argument('--json', action='store_true', help='print the result as JSON')
+    an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
+    an.add_argument('--window', type=float, default=0.1, metavar='S',
+                    help='window of A and regime, s (default 0.1)')
+    unit_arg(an)
+    ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
+    ex.add_argument('file', metavar='FILE.mcap')
+    ex.add_argument('--out', required=True, metavar='DIR')
+    rs = sub.add_parser('resimulate', help='run a recording again, report the largest deviation')
+    rs.add_argument('file', metavar='FILE.mcap')
+    rs.add_argument('--json', action='store_true')
+    rp = sub.add_parser('replay', help='republish a recording through rclpy')
+    rp.add_argument('file', metavar='FILE.mcap')
+    rp.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
+    rp.add_argument('--loop', action='store_true', help='start again at the end')
+    rp.add_argument('--delay', type=float, default=0.5, metavar='S',
+                    help='at least this long between the publishers and the first message '
+                    '(default 0.5)')
+    rp.add_argument('--wait', type=float, default=5.0, metavar='S',
+                    help='wait up to this long for the subscribers there are to match the '
+                    'publishers before the clock starts (default 5; 0: do not wait)')
+    rp.add_argument('--topics', metavar='T1,T2', help='only these topics (names or suffixes; '
+                    'default: all but the 20 kHz dte_full)')
+    rp.add_argument('--clock', action='store_true',
+                    help='also publish /clock with the recorded time (for use_sim_time nodes)')
+    return {'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
+            'replay': cmd_replay}
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """``analyze``: durations, counts, rates, A and regime per window, spectrum."""
+    from gear_dynamics import offline
+    if not (math.isfinite(args.window) and args.window > 0):
+        raise UsageError(f'--window {args.window:g}: a window length in seconds, > 0')
+    output_path(args.plot, 'plot')
+    rec = read_recording(args.file)
+    result = offline.analyze(rec, args.window)
+    if rec.summary and not result['windows'] and result['samples']:
+        raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
+                         f"samples ({result['duration_s']:.3g} s)")
+    if args.plot:
+        offline.plot_analysis(rec, result, args.plot, args.unit)
+    result.pop('_spectrum', None)
+    if args.json:
+        print(json.dumps(result, default=float))
+    else:
+        print(f"{args.file}: {result['duration_s']:.3f} s, {result['samples']} full-rate samples"
+              f"{'' if result['complete'] else ' (incomplete file)'}")
+        for topic, c in result['topics'].items():
+            rate = f"{c['rate_hz']:.1f} Hz" if c['rate_hz'] else '-'
+            print(f"  {topic:<28} {c['type']:<34} {c['count']:>8} msgs  {rate}")
+        spec = result.get('spectrum')
+        if spec and spec['mesh_hz']:
+            print(f"  mesh frequency {spec['mesh_hz']:.1f} Hz; orders: " + ', '.join(
+                f"{o['order']}x {o['amplitude_m'] * 1e6:.3g} um" for o in spec['orders']))
+        regimes = [w['regime'] for w in result['windows']]
+        if regimes:
+            print('  regimes per window: ' + ', '.join(
+                f'{r} {regimes.count(r)}' for r in ('none', 'single', 'double')))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``export``: one CSV (and Parquet) per topic."""
+    from gear_dynamics import offline
+    for path in offline.export(read_recording(args.file), args.out, note=lambda line: print(
+            f'gear-dynamics: note: {line}', file=sys.stderr)):
+        print(path)
+    return 0
+
+
+def cmd_resimulate(args: argparse.Namespace) -> int:
+    """``resimulate``: the recorded run again; the largest deviation from what was recorded."""
+    from gear_dynamics import offline
+    result = offline.resimulate(read_recording(args.file, {'dte_samples', 'events'}))
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{result['samples_compared']} samples, {result['commands_replayed']} commands: "
+              f"max |DTE deviation| = {result['max_abs_dte_deviation_m']:.3g} m, "
+              f"max |force deviation| = {result['max_abs_force_deviation_n']:.3g} N")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``replay``: republish through rclpy with the original timing."""
+    from gear_dynamics import bag
+    bag.read(args.file, set())     # a clear error for a file that cannot be read at all
+    try:
+        from gear_dynamics.ros import replay
+    except ImportError as e:
+        raise UsageError(f'replay needs rclpy: {e}') from None
+    if not (math.isfinite(args.rate) and args.rate > 0):
+        raise UsageError(f'--rate {args.rate:g}: a speed factor > 0')
+    topics = [t.strip() for t in args.topics.split(',') if t.strip()] if args.topics else None
+    for name in ('delay', 'wait'):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and 0 <= value <= 3600):
+            raise UsageError(f'--{name} {value:g}: seconds from 0 to 3600')
+    stats = replay.run(args.file, rate=args.rate, loop=args.loop, delay=args.delay,
+                       topics=topics, clock=args.clock, wait=args.wait)
+    print(f'{stats.matched} of {stats.publishers} topics matched by a subscriber after '
+          f'{stats.waited_s:.2f} s')
+    print(f'{stats.sent} messages republished, {stats.recorded_s:.3f} s of recording in '
+          f'{stats.wall_s:.3f} s: rate {stats.achieved_rate:.4g} (asked {args.rate:g})'
+          + (' (interrupted)' if stats.interrupted else ''))
+    if stats.sent > 1 and not stats.held:
+        print(f'gear-dynamics: warning: could not hold --rate {args.rate:g}: achieved '
+              f'{stats.achieved_rate:.4g}; select fewer topics with --topics', file=sys.stderr)
+    return 0

@@ -1,0 +1,287 @@
+"""The rig's view of the twin.
+
+A virtual run-up, two recordings' order cuts compared, the twin calibrated to a recording,
+and a running sim_node commanded and watched (rclpy only, no ros2 command line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from typing import Any
+
+from gear_dynamics.cli.common import (
+    Commands,
+    executor,
+    output_path,
+    progress_bar,
+    read_recording,
+    scheduler_arg,
+    unit_arg,
+    UsageError,
+)
+from gear_dynamics.model.geometry import RPM, SPEED_UNITS
+from gear_dynamics.model.params import PHYSICAL_SPEC
+
+
+def register(sub: argparse._SubParsersAction) -> Commands:
+    """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
+    ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
+                        'real-time core, recorded like a rig recording')
+    ru.add_argument('--params-file', metavar='FILE.yaml',
+                    help="the node's parameter file (gear.*, operating_point.torque)")
+    ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
+                    help='pinion speed at the start (in --unit)')
+    ru.add_argument('--to', dest='speed_to', type=float, required=True, metavar='SPEED',
+                    help='pinion speed at the end (in --unit)')
+    ru.add_argument('--rate', type=float, required=True, metavar='RATE',
+                    help='speed change per second (in --unit per s)')
+    ru.add_argument('--unit', choices=sorted(SPEED_UNITS), default='rpm',
+                    help='unit of the speeds (default rpm)')
+    ru.add_argument('--torque', type=float, default=None, metavar='N*m',
+                    help='mean pinion torque at the start (default: the parameter file, 96.25)')
+    ru.add_argument('--torque-to', type=float, default=None, metavar='N*m',
+                    help='torque at the end of the ramp (default: constant)')
+    ru.add_argument('--dwell', type=float, default=0.5, metavar='S',
+                    help='seconds at the start and the end speed (default 0.5)')
+    ru.add_argument('--out', default='recordings', metavar='DIR',
+                    help='where the bag directory goes (default recordings)')
+    ru.add_argument('--no-progress', action='store_true')
+    ca = sub.add_parser('calibrate', help='fit gear parameters to a recording, with standard '
+                        'errors; writes a parameter file sim_node runs')
+    ca.add_argument('file', metavar='RECORDING', help='a bag directory or MCAP file')
+    ca.add_argument('--fit', required=True, metavar='KEYS',
+                    help='comma-separated gear.* keys, e.g. gear.khm1,gear.ch,gear.e_r[0]')
+    ca.add_argument('--signal', default='dte', metavar='SIGNAL',
+                    help="the measured transmission error: 'dte' (the node's own, full rate), "
+                    'TOPIC.FIELD, e.g. /rig/te.data (m), or encoders:TOPIC[:PINION,GEAR], a '
+                    'JointState of both angles (rad; joints pinion,gear by default)')
+    ca.add_argument('--params-file', metavar='FILE.yaml',
+                    help="starting values (default: the recording's gear set)")
+    ca.add_argument('--out', required=True, metavar='FITTED.yaml',
+                    help='the fitted parameter file')
+    ca.add_argument('--skip', type=float, default=0.05, metavar='S',
+                    help='seconds at the start left out (default 0.05)')
+    ca.add_argument('--workers', type=int, default=None, help='processes (default: all cores)')
+    ca.add_argument('--population', type=int, default=8,
+                    help='global stage: candidates per fitted parameter (default 8)')
+    ca.add_argument('--generations', type=int, default=25,
+                    help='global stage: most generations (default 25)')
+    ca.add_argument('--seed', type=int, default=0)
+    ca.add_argument('--json', action='store_true', help='print the result as JSON')
+    scheduler_arg(ca)
+    co = sub.add_parser('compare', help='order cuts of two recordings side by side (e.g. the '
+                        'twin beside the rig against an offline run-up)')
+    co.add_argument('file', metavar='A.mcap', help='the reference recording')
+    co.add_argument('other', metavar='B.mcap', help='the recording compared with it')
+    co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
+    co.add_argument('--json', action='store_true', help='print the result as JSON')
+    co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
+    unit_arg(co)
+    cm = sub.add_parser('command', help='command a running sim_node through its parameters '
+                        'and services (needs only rclpy: no ros2 command line)')
+    cm.add_argument('--node', default='/sim_node', metavar='NAME',
+                    help='the node (default /sim_node; e.g. /rig1/sim_node)')
+    cm.add_argument('--torque', type=float, metavar='N*m', help='pinion torque command')
+    cm.add_argument('--speed', type=float, metavar='RAD_S', help='pinion speed command, rad/s')
+    cm.add_argument('--set', dest='node_params', action='append', default=[],
+                    metavar='NAME=VALUE', help='set a node parameter live (repeatable), e.g. '
+                    'gear.khm1=3e8')
+    cm.add_argument('--reset', action='store_true', help='back to the static equilibrium')
+    cm.add_argument('--record', choices=('on', 'off'), help='start or stop the recording')
+    cm.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                    help='longest wait for the node (default 10)')
+    mo = sub.add_parser('monitor', help='a live terminal view of a running sim_node: speed, '
+                        'torque, A, regime, orders, real-time factor')
+    mo.add_argument('--node', default='/sim_node', metavar='NAME',
+                    help='the node (default /sim_node)')
+    mo.add_argument('--once', action='store_true', help='print one view and exit')
+    mo.add_argument('--duration', type=float, default=math.inf, metavar='S',
+                    help='exit after this long (default: until Ctrl-C)')
+    mo.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                    help='give up when no status came in this long (default 10)')
+    return {'runup': cmd_runup, 'calibrate': cmd_calibrate, 'compare': cmd_compare,
+            'command': cmd_command, 'monitor': cmd_monitor}
+
+
+def _live(action: str, **kwargs: Any) -> Any:
+    try:
+        from gear_dynamics.ros import live
+    except ImportError as e:
+        raise UsageError(f'{action} needs rclpy: {e}') from None
+    return live.run(action, **kwargs)
+
+
+def cmd_command(args: argparse.Namespace) -> int:
+    """``command``: torque, speed and parameters of a running sim_node; the node's answers."""
+    from gear_dynamics.ros.live import parse_value
+    params: dict[str, Any] = {}
+    if args.torque is not None:
+        params['operating_point.torque'] = args.torque
+    if args.speed is not None:
+        params['operating_point.speed'] = args.speed
+    for item in args.node_params:
+        name, sep, text = item.partition('=')
+        if not sep or not name.strip():
+            raise UsageError(f'--set {item!r}: expected NAME=VALUE')
+        params[name.strip()] = parse_value(text)
+    if not (params or args.reset or args.record):
+        raise UsageError('nothing to do: give --torque, --speed, --set, --reset or --record')
+    record = None if args.record is None else args.record == 'on'
+    answers = _live('command', target=args.node, parameters=params, reset=args.reset,
+                    record=record, timeout=args.timeout)
+    for a in answers:
+        print(a.line(), file=sys.stdout if a.ok else sys.stderr)
+    return 0 if all(a.ok for a in answers) else 1
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    """``monitor``: the node's status, redrawn once per diagnostics message."""
+    for name in ('duration', 'timeout'):
+        if not getattr(args, name) > 0:
+            raise UsageError(f'--{name} {getattr(args, name):g}: seconds, > 0')
+    return _live('monitor', target=args.node, out=sys.stdout, once=args.once,
+                 duration=args.duration, timeout=args.timeout,
+                 clear=sys.stdout.isatty() and not args.once)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
+    from gear_dynamics.offline import calibrate as cal
+    from gear_dynamics.offline import params_file
+    from gear_dynamics.study.sweep import default_workers
+    keys = cal.fit_keys(args.fit)
+    if not (math.isfinite(args.skip) and args.skip >= 0):
+        raise UsageError(f'--skip {args.skip:g}: seconds, >= 0')
+    for name in ('population', 'generations'):
+        if not 1 <= getattr(args, name) <= 1000:
+            raise UsageError(f'--{name} {getattr(args, name)}: from 1 to 1000')
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise UsageError(f'--workers {workers}: at least 1')
+    output_path(args.out)
+    rec = read_recording(args.file)
+    meas = cal.measurement(rec, args.signal)
+    problem = cal.problem_from(rec, meas, keys, skip=args.skip)
+    if args.params_file:
+        try:
+            start = params_file.gear_set(params_file.load(args.params_file))
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        problem = dataclasses.replace(problem, base=start)
+    quiet = args.json
+    t = time.perf_counter()
+    client = executor(args)
+    try:
+        result = cal.calibrate(problem, population=args.population,
+                               generations=args.generations, workers=workers, seed=args.seed,
+                               executor=client,
+                               progress=None if quiet else lambda line: print(f'  {line}'))
+    finally:
+        if client is not None:
+            client.close()
+    wall = time.perf_counter() - t
+    lines = [f'gear_dynamics calibrate: {args.file}, signal {meas.name}, '
+             f'{problem.t_ns.size} samples; rms residual {result.rms_residual:.4g} m of a '
+             f'{result.rms_signal:.4g} m signal']
+    for p in result.parameters:
+        unit = PHYSICAL_SPEC[p.key.removeprefix('gear.').split('[')[0]].unit
+        lines.append(f'{p.key} = {p.value:.8g} +- {p.std_error:.3g} {unit} '
+                     f'({100 * p.rel_std_error:.3g} %), from {p.start:.6g}' if p.identified
+                     else f'{p.key}: NOT DETERMINED by this data')
+    lines += result.warnings
+    params_file.dump(result.phys, args.out, lines)
+    if quiet:
+        print(json.dumps({**result.to_dict(), 'out': args.out, 'seconds': wall}))
+        return 0
+    for line in lines[1:]:
+        print(('  warning: ' if line in result.warnings else '  ') + line)
+    print(f'{args.out}: written ({wall:.1f} s, {result.evaluations} model runs on {workers} '
+          f"worker{'s' if workers > 1 else ''}); run it: sim_node --ros-args --params-file "
+          f'{args.out}')
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``compare``: order cuts and A of two recordings over the speeds both cover."""
+    from gear_dynamics import offline
+    if not 1 <= args.bins <= 10000:
+        raise UsageError(f'--bins {args.bins}: a number of speed bins from 1 to 10000')
+    output_path(args.plot, 'plot')
+    cuts = []
+    for path in (args.file, args.other):
+        result = offline.analyze(read_recording(path))
+        if not result['orders']['speed_rad_s']:
+            raise UsageError(f'{path}: no order cuts (no full-rate samples with joint_states '
+                             'over whole mesh periods)')
+        cuts.append(result['orders'])
+    result = offline.compare_orders(*cuts, bins=args.bins)
+    if result['overlap_rad_s'] is None:
+        ranges = ', '.join(f"{min(c['speed_rad_s']):.4g}-{max(c['speed_rad_s']):.4g}"
+                           for c in cuts)
+        raise UsageError(f'the recordings cover no common speeds ({ranges} rad/s)')
+    if args.plot:
+        offline.plot_comparison(result, (os.path.basename(os.path.normpath(args.file)),
+                                         os.path.basename(os.path.normpath(args.other))),
+                                args.plot, args.unit)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    lo, hi = result['overlap_rad_s']
+    print(f'common speeds {lo:.4g}-{hi:.4g} rad/s ({lo / RPM:.0f}-'
+          f'{hi / RPM:.0f} rpm), {args.bins} bins; B against A:')
+    for k, e in result['orders'].items():
+        if not e['bins']:
+            print(f"  {'A' if k == 'A' else 'order ' + k:<8} nothing to compare")
+            continue
+        print(f"  {'A' if k == 'A' else 'order ' + k:<8} rms {e['rms_db']:.2f} dB, max "
+              f"{e['max_abs_db']:.2f} dB over {e['bins']} bins; peak at "
+              f"{e['peak_a_rad_s']:.4g} / {e['peak_b_rad_s']:.4g} rad/s, "
+              f"{e['peak_a_m'] * 1e6:.3g} / {e['peak_b_m'] * 1e6:.3g} um")
+    return 0
+
+
+def cmd_runup(args: argparse.Namespace) -> int:
+    """``runup``: the physical gear set through a speed profile, recorded as a bag."""
+    from gear_dynamics.offline import params_file
+    from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
+    values = {}
+    if args.params_file:
+        try:
+            values = params_file.load(args.params_file)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    phys = params_file.gear_set(values)
+    scale = RPM if args.unit == 'rpm' else 1.0
+    torque = params_file.operating_torque(values) if args.torque is None else args.torque
+    # Speeds are checked in the unit they were typed in, so the answer reads in it too.
+    for option, value, hi in (('--from', args.speed_from, SPEED_MAX),
+                              ('--to', args.speed_to, SPEED_MAX), ('--rate', args.rate, RATE_MAX)):
+        rate = option == '--rate'
+        unit = args.unit + ('/s' if rate else '')
+        if not (math.isfinite(value) and 0.0 < value <= hi / scale):
+            raise UsageError(f"{option} {value:g} {unit}: a speed{' change' if rate else ''} "
+                             f'> 0 and <= {hi / scale:.6g} {unit}')
+    profile = RunupProfile(args.speed_from * scale, args.speed_to * scale, args.rate * scale,
+                           torque_start=torque, torque_end=args.torque_to, dwell=args.dwell)
+    output_path(os.path.join(args.out, 'x'))       # the folder is made, and writable, up front
+    bar, update = progress_bar(int(math.ceil(profile.duration * 100)), not args.no_progress)
+    t = time.perf_counter()
+    try:
+        path = run_up(phys, profile, args.out,
+                      progress=None if update is None else lambda s: update(round(s * 100)))
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t
+    hz = phys.scaling.mesh_hz
+    print(f'{path}: {profile.duration:.3g} s of physical time in {wall:.3g} s '
+          f'({profile.duration / wall:.1f}x real time); pinion {profile.speed_start:.6g} -> '
+          f'{profile.speed_end:.6g} rad/s, mesh {hz(profile.speed_start):.5g} -> '
+          f'{hz(profile.speed_end):.5g} Hz')
+    return 0
