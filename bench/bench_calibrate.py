@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 from gear_dynamics import bag  # noqa: E402
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.offline import calibrate as cal  # noqa: E402
+from gear_dynamics.offline.measurement import measurement  # noqa: E402
 from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 
 CHANGED = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
@@ -42,7 +43,7 @@ def main() -> None:
         path = run_up(hidden, RunupProfile(280.0, 420.0, 140.0 / args.seconds, dwell=0.05), d)
         rec = bag.read(path)
         rec.metadata['params_si'] = base.as_dict()          # start from MODEL.md's values
-        problem = cal.problem_from(rec, cal.measurement(rec), keys)
+        problem = cal.problem_from(rec, measurement(rec), keys)
         x0 = np.log([cal.value_of(base, k) for k in keys])
         t = time.perf_counter()
         problem.signal(x0)

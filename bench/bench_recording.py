@@ -16,6 +16,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from gear_dynamics.bag import cdr  # noqa: E402
 from gear_dynamics.bag import writer as recording  # noqa: E402
 
 
@@ -28,7 +29,7 @@ def run(compression: str, n: int = 400_000, batch: int = 200) -> tuple[float, fl
         t = time.perf_counter()
         for i in range(0, n, batch):
             sl = slice(i, i + batch)
-            payloads = recording.vector3_stamped_cdr(t_ns[sl], x[sl], x[sl], x[sl], 'gear_mesh')
+            payloads = cdr.vector3_stamped_batch(t_ns[sl], x[sl], x[sl], x[sl], 'gear_mesh')
             rec.write_many(h, t_ns[sl], payloads)
         rec.close()
         batched = n / (time.perf_counter() - t)
@@ -62,7 +63,7 @@ def reference_writer(compression: str, t_ns: np.ndarray, x: np.ndarray, batch: i
         t = time.perf_counter()
         for i in range(0, t_ns.size, batch):
             sl = slice(i, i + batch)
-            for ti, row in zip(t_ns[sl].tolist(), recording.vector3_stamped_cdr(
+            for ti, row in zip(t_ns[sl].tolist(), cdr.vector3_stamped_batch(
                     t_ns[sl], x[sl], x[sl], x[sl], 'gear_mesh')):
                 w.add_message(cid, ti, row.tobytes(), ti)
         w.finish()

@@ -27,7 +27,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from gear_dynamics import bag  # noqa: E402
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
-from gear_dynamics.ros.replay import message_class, replay  # noqa: E402
+from gear_dynamics.ros.messages import message_class  # noqa: E402
+from gear_dynamics.ros.replay import replay  # noqa: E402
 
 DOMAIN = 97
 

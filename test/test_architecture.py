@@ -10,6 +10,7 @@ names, neither ``from module import _name`` nor ``module._name``.
 
 import ast
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -208,3 +209,44 @@ def test_the_private_attribute_check_catches_module_dot_private(tmp_path):
     hits = sorted(_private_attributes(code, 'gear_dynamics.offline.analysis', path))
     assert hits == ['4: gear_dynamics.bag.reader._definition',
                     '5: gear_dynamics.model.kernels._private'], hits
+
+
+#: Facts with one owner: a pattern that states the fact, and the one module allowed to state it
+#: (None: no module; the fact has a name, which is used instead). A second place that writes
+#: the fact out again fails here, naming both.
+FACTS = {
+    r"'gear\.'": 'offline/params_file.py',                           # the gear.* parameter names
+    r'2\.0 \* math\.pi / \(omega_h': 'model/engine.py',              # the step h = 2 pi/(w N)
+    r'math\.pi / 60': 'model/geometry.py',                           # rad/s per rpm
+    r'1e9 / (self\.|cfg\.|self\.config\.)?sample_rate': 'realtime/time_grid.py',   # ns <-> sample
+    r'reversed\(events\)': 'realtime/time_grid.py',                  # the grid after skips, jumps
+    r'\.restore\(snap': 'realtime/gear_pair.py',                     # a twin from a snapshot
+    r'QoSProfile\(history': 'ros/messages.py',                       # the topics' QoS
+    r'\[0\] / TWO_PI': 'dsp/orders.py',                              # whole mesh periods
+    r'> self\.torque_limit': 'realtime/config.py',                   # the command limits
+    r'x00\\x01\\x00\\x00|\[:, 1\] = 1 ': 'bag/cdr.py',               # the CDR header
+    r'k_hm1 if f_1m': 'model/gear_pair.py',                          # the static deflection
+    r'\b(range|empty|zeros)\(14\)|size=14\b': None,                  # the state size: N_STATE
+}
+
+
+@pytest.mark.parametrize('pattern', list(FACTS))
+def test_a_fact_is_written_out_in_its_owner_only(pattern):
+    owner = FACTS[pattern]
+    hits = sorted(str(path.relative_to(PACKAGE)) for path in _modules().values()
+                  if re.search(pattern, path.read_text()))
+    assert hits == ([owner] if owner else []), f'{pattern!r} stated in {hits}, owner {owner}'
+
+
+def test_no_constant_is_defined_in_two_modules():
+    """A module-level CONSTANT has one owner; everyone else imports it."""
+    owners: dict[str, list[str]] = {}
+    for module, path in _modules().items():
+        for node in ast.parse(path.read_text()).body:
+            targets = (node.targets if isinstance(node, ast.Assign) else
+                       [node.target] if isinstance(node, ast.AnnAssign) else [])
+            for t in targets:
+                if isinstance(t, ast.Name) and t.id.lstrip('_').isupper():
+                    owners.setdefault(t.id.lstrip('_'), []).append(module)
+    twice = {name: where for name, where in owners.items() if len(where) > 1}
+    assert not twice, twice

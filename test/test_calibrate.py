@@ -28,6 +28,7 @@ from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline import calibrate as cal
 from gear_dynamics.offline import params_file
+from gear_dynamics.offline.measurement import measurement
 from gear_dynamics.offline.runup import run_up, RunupProfile
 from gear_dynamics.offline.twin import recorded_events
 
@@ -80,7 +81,7 @@ def test_noise_free_calibration_recovers_the_hidden_set_and_flags_khm2(runup, hi
     for key in CHANGED:
         assert cal.value_of(fitted, key) == pytest.approx(cal.value_of(hidden, key), rel=1e-3)
     rec = bag.read(runup)
-    meas = cal.measurement(rec)
+    meas = measurement(rec)
     problem = cal.problem_from(rec, meas, ['khm1'])
     again = problem.run(fitted)[0]
     assert np.sqrt(np.mean((again - problem.measured) ** 2)) < 1e-4 * result['rms_signal_m']
@@ -90,7 +91,7 @@ def test_noise_free_calibration_recovers_the_hidden_set_and_flags_khm2(runup, hi
 def test_noisy_calibration_is_within_two_percent(runup, hidden):
     rec = bag.read(runup)
     rec.metadata['params_si'] = BASE.as_dict()          # start from MODEL.md's values
-    meas = cal.measurement(rec)
+    meas = measurement(rec)
     meas.values = meas.values + NOISE * np.random.default_rng(5).standard_normal(meas.values.size)
     problem = cal.problem_from(rec, meas, cal.fit_keys(FIT))
     result = cal.calibrate(problem, workers=2)
@@ -155,12 +156,12 @@ def test_what_cannot_be_fitted_is_one_clear_line(runup, tmp_path, capsys):
 
 def test_a_scalar_topic_is_a_measured_signal(runup):
     rec = bag.read(runup)
-    meas = cal.measurement(rec, '/dte.data')           # the 100 Hz tick means, log times
+    meas = measurement(rec, '/dte.data')           # the 100 Hz tick means, log times
     ticks = rec.messages[rec.topic_of('dte')]
     assert meas.values.size == len(ticks) and meas.name == '/dte.data'
     np.testing.assert_array_equal(meas.values, [m[2].data for m in ticks])
     with pytest.raises(RecordingError, match='no topic'):
-        cal.measurement(rec, 'nothing.data')
+        measurement(rec, 'nothing.data')
 
 
 def test_fit_keys_name_what_they_refuse():
@@ -174,7 +175,7 @@ def test_fit_keys_name_what_they_refuse():
 def test_a_long_run_up_gets_a_fast_proxy_for_the_global_stage(tmp_path, hidden):
     path = run_up(hidden, RunupProfile(280.0, 420.0, 28.0, dwell=0.05), str(tmp_path))
     rec = bag.read(path)
-    problem = cal.problem_from(rec, cal.measurement(rec), list(CHANGED))
+    problem = cal.problem_from(rec, measurement(rec), list(CHANGED))
     proxy = cal.proxy_of(problem)
     assert proxy is not None and abs(proxy.duration - cal.PROXY_SECONDS) < 0.1
     assert proxy.events[-1].sample_index < problem.events[-1].sample_index
@@ -190,7 +191,7 @@ def test_a_long_run_up_gets_a_fast_proxy_for_the_global_stage(tmp_path, hidden):
 
     assert cost(x_true) < 0.3 * cost(x_base)
     # A short recording needs none.
-    short = cal.problem_from(rec, cal.measurement(rec), ['khm1'])
+    short = cal.problem_from(rec, measurement(rec), ['khm1'])
     assert cal.proxy_of(short, seconds=3.0) is None
 
 
@@ -198,7 +199,7 @@ def test_a_dask_cluster_gives_the_same_fit_as_the_local_pool(runup):
     distributed = pytest.importorskip('distributed')
     rec = bag.read(runup)
     rec.metadata['params_si'] = BASE.as_dict()
-    problem = cal.problem_from(rec, cal.measurement(rec), ['khm1', 'e_r[0]'])
+    problem = cal.problem_from(rec, measurement(rec), ['khm1', 'e_r[0]'])
     kw = dict(population=3, generations=3, stages=('global', 'time'))
     local = cal.calibrate(problem, workers=2, **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host='127.0.0.1',
@@ -237,8 +238,8 @@ def test_encoder_angles_give_the_transmission_error_at_the_pinion_radius(runup):
     rec = bag.read(runup)
     out = with_encoders(rec, names=('gear_enc', 'pinion_enc'))
     with pytest.raises(RecordingError, match="no position of both joints 'pinion' and 'gear'"):
-        cal.measurement(rec, 'encoders:/rig/encoders')
-    meas = cal.measurement(rec, 'encoders:/rig/encoders:pinion_enc,gear_enc')
+        measurement(rec, 'encoders:/rig/encoders')
+    meas = measurement(rec, 'encoders:/rig/encoders:pinion_enc,gear_enc')
     assert meas.quantity == 'rotation_te' and meas.offset_free
     # Unwrapped through about 60 pinion turns, the encoders' TE is the model's rotation TE
     # plus the zero offset (0.3 rad at the pinion's mean radius).
@@ -247,7 +248,7 @@ def test_encoder_angles_give_the_transmission_error_at_the_pinion_radius(runup):
     np.testing.assert_allclose(meas.values - out.rotation_te, 0.3 * rm1, atol=1e-11)
     for bad in ('encoders:/rig/encoders:pinion_enc', 'encoders:/rig/none'):
         with pytest.raises(RecordingError):
-            cal.measurement(rec, bad)
+            measurement(rec, bad)
 
 
 def test_calibration_from_two_encoders(runup, hidden):
@@ -258,7 +259,7 @@ def test_calibration_from_two_encoders(runup, hidden):
     rec = bag.read(runup)
     with_encoders(rec)
     rec.metadata['params_si'] = BASE.as_dict()
-    meas = cal.measurement(rec, 'encoders:/rig/encoders')
+    meas = measurement(rec, 'encoders:/rig/encoders')
     result = cal.calibrate(cal.problem_from(rec, meas, cal.fit_keys(FIT)), workers=2)
     by_key = {p.key: p for p in result.parameters}
     for key in ('khm1', 'ch', 'e_r[0]'):

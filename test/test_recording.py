@@ -18,7 +18,8 @@ rclpy = pytest.importorskip('rclpy')
 from ros_harness import Harness  # noqa: E402
 
 from gear_dynamics import bag as bag_format  # noqa: E402
-from gear_dynamics.bag.writer import message_definition, vector3_stamped_cdr  # noqa: E402
+from gear_dynamics.bag.cdr import vector3_stamped_batch  # noqa: E402
+from gear_dynamics.bag.writer import message_definition  # noqa: E402
 from gear_dynamics.cli import main as cli  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -160,12 +161,12 @@ def test_damaged_files_give_partial_results_or_one_line(recorded, tmp_path, caps
         assert len(err) == 1 and 'empty file' in err[0]
 
 
-def test_vector3_stamped_cdr_matches_rclpy_serialization():
+def test_vector3_stamped_batch_matches_rclpy_serialization():
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.serialization import deserialize_message, serialize_message
     t = np.array([1797000000123450000, 5, 10**18 + 7], dtype=np.int64)
     x, y, z = np.array([1e-5, -2.0, 3.0]), np.array([0.5, 0.0, -1e300]), np.array([7.0, 8, 9])
-    ours = vector3_stamped_cdr(t, x, y, z, 'gear_mesh')
+    ours = vector3_stamped_batch(t, x, y, z, 'gear_mesh')
     for i, row in enumerate(ours):
         raw = row.tobytes()
         m = deserialize_message(raw, Vector3Stamped)

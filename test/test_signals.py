@@ -20,6 +20,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from gear_dynamics import bag  # noqa: E402
 
 pytestmark = pytest.mark.ros
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -160,9 +161,9 @@ def one_life(tmp, dom, moment, sig, rng):
         assert rc == 0, (moment, sig, rc, err)
         assert took < EXIT_WITHIN, (moment, sig, took, err)
         assert 'Traceback' not in err, err
-        for bag in glob.glob(str(tmp / '*')):
-            rec = bag.read(bag)
-            assert rec.summary and not rec.damage, (moment, bag, rec.damage)
+        for path in glob.glob(str(tmp / '*')):
+            rec = bag.read(path)
+            assert rec.summary and not rec.damage, (moment, path, rec.damage)
         return took
     finally:
         node.kill()

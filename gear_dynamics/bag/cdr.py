@@ -124,3 +124,32 @@ def point_cloud(stamp_ns: int, frame_id: str, width: int, data: bytes) -> bytes:
         w.string(name).u32(8 * i).u8(_FLOAT64).u32(1)
     w.u8(0).u32(POINT_STEP).u32(POINT_STEP * width).u8_seq(data).u8(1)
     return w.bytes()
+
+
+def vector3_stamped_batch(stamp_ns: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                        frame_id: str) -> np.ndarray:
+    """CDR payloads of geometry_msgs/Vector3Stamped for a batch, built with numpy.
+
+    Returns an array of uint8, shape (n, size): row i is message i's CDR bytes, the form
+    :meth:`gear_dynamics.bag.writer.McapRecorder.write_many` writes without a Python loop per
+    message.
+
+    Layout (little endian, offsets after the 4-byte encapsulation header): int32 sec, uint32
+    nanosec, uint32 string length (with the NUL), the string, padding to 8, three float64.
+    """
+    frame = frame_id.encode() + b'\0'
+    head = 12 + len(frame)
+    pad = (-head) % 8
+    size = 4 + head + pad + 24
+    n = stamp_ns.size
+    buf = np.zeros((n, size), dtype=np.uint8)
+    buf[:, 1] = 1                                  # CDR_LE encapsulation
+    sec = (stamp_ns // 1_000_000_000).astype('<i4')
+    nsec = (stamp_ns % 1_000_000_000).astype('<u4')
+    buf[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
+    buf[:, 12:16] = np.frombuffer(np.array([len(frame)], '<u4').tobytes(), np.uint8)
+    buf[:, 16:16 + len(frame)] = np.frombuffer(frame, np.uint8)
+    vec = np.column_stack([x, y, z]).astype('<f8')
+    buf[:, 4 + head + pad:] = vec.view(np.uint8).reshape(n, 24)
+    return buf

@@ -31,6 +31,7 @@ SI (``PhysicalParams.as_dict``) and dimensionless form, the real-time settings
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,15 +53,51 @@ FRAME_ID = 'gear_mesh'
 #: Joint names of ``joint_states`` (and the default encoder joints of ``calibrate``).
 JOINT_NAMES = ('pinion', 'gear')
 
-#: The node's topics: key -> name as the node creates it (relative, private ~/ or absolute).
-TOPIC_NAMES = {
-    'dte': 'dte', 'dte_peak_to_peak': 'dte_peak_to_peak', 'mesh_force': 'mesh_force',
-    'impact_state': 'impact_state', 'joint_states': 'joint_states', 'dte_samples': 'dte_samples',
-    'dte_full': 'dte_full', 'events': '~/events', 'diagnostics': '/diagnostics',
-    'torque_command': 'torque_command', 'speed_command': 'speed_command',
-    'speed_measured': 'speed_measured', 'torque_measured': 'torque_measured',
-    'order_amplitudes': 'order_amplitudes',
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the node: what the node creates, a recorder stores and a reader expects.
+
+    Attributes
+    ----------
+    name : str
+        As the node creates it: relative, private (``~/``) or absolute.
+    type : str
+        ``pkg/msg/Type``.
+    depth : int
+        Keep-last history depth of its QoS.
+    reliable : bool
+        Reliable (every output and command) or best effort (the sensor-data profile of the
+        measured inputs, which matches a rig's publishers either way).
+    """
+
+    name: str
+    type: str
+    depth: int = 10
+    reliable: bool = True
+
+
+#: The node's topics, key -> :class:`Topic`: the one table of names, types and QoS depths.
+#: Outputs keep the last 10 (what ``ros2 topic echo`` and rosbag2 expect by default); sample
+#: batches 100, so a slow subscriber does not lose samples to a short burst; events (inputs,
+#: skips, clock jumps, resets) 1000, none may be lost; measured inputs: the sensor-data profile.
+TOPICS = {
+    'dte': Topic('dte', 'std_msgs/msg/Float64'),
+    'dte_peak_to_peak': Topic('dte_peak_to_peak', 'std_msgs/msg/Float64'),
+    'mesh_force': Topic('mesh_force', 'geometry_msgs/msg/WrenchStamped'),
+    'impact_state': Topic('impact_state', 'std_msgs/msg/UInt8'),
+    'joint_states': Topic('joint_states', 'sensor_msgs/msg/JointState'),
+    'dte_samples': Topic('dte_samples', 'sensor_msgs/msg/PointCloud2', 100),
+    'dte_full': Topic('dte_full', 'geometry_msgs/msg/Vector3Stamped', 100),
+    'events': Topic('~/events', 'std_msgs/msg/String', 1000),
+    'diagnostics': Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
+    'order_amplitudes': Topic('order_amplitudes', 'sensor_msgs/msg/JointState'),
+    'torque_command': Topic('torque_command', 'std_msgs/msg/Float64'),
+    'speed_command': Topic('speed_command', 'std_msgs/msg/Float64'),
+    'speed_measured': Topic('speed_measured', 'sensor_msgs/msg/JointState', 5, False),
+    'torque_measured': Topic('torque_measured', 'geometry_msgs/msg/WrenchStamped', 5, False),
 }
+#: key -> topic name as the node creates it.
+TOPIC_NAMES = {key: t.name for key, t in TOPICS.items()}
 #: Fields of a ``dte_samples`` point, in order, each float64.
 SAMPLE_FIELDS = ('t', 'dte', 'dte_rate', 'mesh_force')
 POINT_STEP = 8 * len(SAMPLE_FIELDS)
@@ -150,10 +187,7 @@ def twin_from_metadata(meta: dict[str, Any]) -> VirtualGearPair:
     phys = physical_from_metadata(meta)
     try:
         cfg = RealtimeConfig.from_dict(meta['realtime'])
-        snap = meta['snapshot']
-        v = VirtualGearPair(phys, float(snap['speed_target']),
-                            torque=float(snap['torque_target']), config=cfg)
-        v.restore(snap)
+        v = VirtualGearPair.from_snapshot(phys, meta['snapshot'], cfg)
     except KeyError as e:
         raise ValueError(f'no {e.args[0]!r} recorded') from None
     except (TypeError, AttributeError) as e:   # a value or entry of another JSON type

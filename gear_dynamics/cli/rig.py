@@ -27,6 +27,8 @@ from gear_dynamics.cli.common import (
 )
 from gear_dynamics.model.geometry import RPM, SPEED_UNITS
 from gear_dynamics.model.params import PHYSICAL_SPEC
+from gear_dynamics.offline.params_file import GEAR_PREFIX
+from gear_dynamics.realtime.config import TICK_RATE
 
 
 def register(sub: argparse._SubParsersAction) -> Commands:
@@ -154,6 +156,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
     from gear_dynamics.offline import calibrate as cal
     from gear_dynamics.offline import params_file
+    from gear_dynamics.offline.measurement import measurement
     from gear_dynamics.study.sweep import default_workers
     keys = cal.fit_keys(args.fit)
     if not (math.isfinite(args.skip) and args.skip >= 0):
@@ -166,7 +169,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         raise UsageError(f'--workers {workers}: at least 1')
     output_path(args.out)
     rec = read_recording(args.file)
-    meas = cal.measurement(rec, args.signal)
+    meas = measurement(rec, args.signal)
     problem = cal.problem_from(rec, meas, keys, skip=args.skip)
     if args.params_file:
         try:
@@ -190,7 +193,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
              f'{problem.t_ns.size} samples; rms residual {result.rms_residual:.4g} m of a '
              f'{result.rms_signal:.4g} m signal']
     for p in result.parameters:
-        unit = PHYSICAL_SPEC[p.key.removeprefix('gear.').split('[')[0]].unit
+        unit = PHYSICAL_SPEC[p.key.removeprefix(GEAR_PREFIX).split('[')[0]].unit
         lines.append(f'{p.key} = {p.value:.8g} +- {p.std_error:.3g} {unit} '
                      f'({100 * p.rel_std_error:.3g} %), from {p.start:.6g}' if p.identified
                      else f'{p.key}: NOT DETERMINED by this data')
@@ -270,11 +273,13 @@ def cmd_runup(args: argparse.Namespace) -> int:
     profile = RunupProfile(args.speed_from * scale, args.speed_to * scale, args.rate * scale,
                            torque_start=torque, torque_end=args.torque_to, dwell=args.dwell)
     output_path(os.path.join(args.out, 'x'))       # the folder is made, and writable, up front
-    bar, update = progress_bar(int(math.ceil(profile.duration * 100)), not args.no_progress)
+    # Progress in ticks of the run (TICK_RATE a second of physical time).
+    bar, update = progress_bar(int(math.ceil(profile.duration * TICK_RATE)),
+                               not args.no_progress)
     t = time.perf_counter()
     try:
         path = run_up(phys, profile, args.out,
-                      progress=None if update is None else lambda s: update(round(s * 100)))
+                      progress=None if update is None else lambda s: update(round(s * TICK_RATE)))
     finally:
         if bar is not None:
             bar.close()

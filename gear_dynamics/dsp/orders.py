@@ -70,6 +70,41 @@ def _resolvable(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
     return t[sl], x[sl], x_rate[sl], phi[sl]
 
 
+def whole_periods(phi: np.ndarray) -> tuple[float, int]:
+    """The first mesh-period boundary in ``phi`` (rad) and how many whole periods follow it."""
+    first = float(np.ceil(phi[0] / TWO_PI) * TWO_PI)
+    return first, int(np.floor((phi[-1] - first) / TWO_PI))
+
+
+def period_windows(phi: np.ndarray, window_periods: int) -> np.ndarray:
+    """Sample index where each window of ``window_periods`` whole mesh periods starts.
+
+    Windows run from ``phi[0]`` on; the last entry is where the last whole window ends, so
+    window i is ``[w[i], w[i + 1])``. Fewer than two entries: not one whole window.
+    """
+    periods = (phi - phi[0]) / TWO_PI
+    whole = np.floor(periods[-1] / window_periods) * window_periods
+    return np.searchsorted(periods, np.arange(0.0, whole + 0.5, window_periods))
+
+
+def phase_orders(x: np.ndarray, phi: np.ndarray, windows: np.ndarray,
+                 orders: int) -> np.ndarray:
+    """Amplitudes of mesh orders 1..``orders`` of ``x`` per window, by the mesh-phase integral.
+
+    a_k = 2 |sum x e^(-i k phi) dphi| / sum dphi over each window of :func:`period_windows`:
+    no resampling, so it is fast enough for an optimiser's thousands of candidates on one
+    fixed phase; on whole periods it agrees with :func:`order_cuts` (tested). Returns an
+    array (windows, orders), in the unit of ``x``.
+    """
+    end = int(windows[-1])
+    phase, values = phi[:end], x[:end]
+    dphi = np.gradient(phi)[:end]
+    span = np.add.reduceat(dphi, windows[:-1])
+    return np.stack([2.0 * np.abs(np.add.reduceat(values * np.exp(-1j * k * phase) * dphi,
+                                                  windows[:-1])) / span
+                     for k in range(1, orders + 1)], axis=1)
+
+
 def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray, z1: int, *,
                orders: int = 5, window_periods: int = 16,
                points_per_period: int = 64) -> dict[str, Any]:
@@ -108,8 +143,7 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
     if t.size < 4:
         return out
     fs = 1.0 / float(np.median(np.diff(t)))
-    first = np.ceil(phi[0] / TWO_PI) * TWO_PI
-    n_periods = int(np.floor((phi[-1] - first) / TWO_PI))
+    first, n_periods = whole_periods(phi)
     n_windows = n_periods // window_periods
     m = points_per_period
     for w in range(n_windows):

@@ -1,4 +1,5 @@
-"""The model layer: parameters and scaling, the gear-pair model, its kernels and engines.
+"""The model layer: validation, geometry, parameter sets, presets, the model and its numerics.
 
-Pure numerics (numpy, numba, scipy): imports nothing else of the package.
+The gear-pair model, its numba kernels and the engines that integrate it. Pure numerics (numpy,
+numba, scipy): imports nothing else of the package.
 """

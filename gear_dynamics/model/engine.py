@@ -236,6 +236,17 @@ def _check_run(omega_h: float, transient_periods: int, periods: int,
         raise ParameterError('steps_per_period', steps_per_period, 'an integer from 4 to 100000')
 
 
+
+def mesh_period(omega_h: float) -> float:
+    """The mesh period T = 2 pi / omega_h in the dimensionless time tau."""
+    return 2.0 * math.pi / omega_h
+
+
+def step_size(omega_h: float, steps_per_period: int) -> float:
+    """The fixed step h = 2 pi / (omega_h N) of N steps per mesh period (dimensionless time)."""
+    return 2.0 * math.pi / (omega_h * steps_per_period)
+
+
 def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: int = 300,
              periods: int = 100, method: str = 'fixed',
              steps_per_period: int = DEFAULT_STEPS_PER_PERIOD, state: EngineState | None = None,
@@ -275,7 +286,7 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
                                   periods=periods, samples_per_period=steps_per_period,
                                   state=state, record=record)
     engine = Engine(params, 'rk6' if method == 'rk6' else 'rk4')
-    h = 2.0 * math.pi / (omega_h * steps_per_period)
+    h = step_size(omega_h, steps_per_period)
     engine.advance(state, h, transient_periods * steps_per_period)
     if not _bounded(state):
         return _diverged(params, omega_h, state, periods)
@@ -334,12 +345,12 @@ def simulate_reference(params: DimensionlessParams, omega_h: float, *,
     model = PackedModel.from_params(params)
     b = params.b
     tau0, phase0 = state.tau, state.phase
-    period = 2.0 * math.pi / omega_h
+    period = mesh_period(omega_h)
     t_start = tau0 + transient_periods * period
     t_end = t_start + periods * period
     y = state.y.copy()
     region = int(state.clock[K.C_REGION])
-    dy = np.empty(14)
+    dy = np.empty(K.N_STATE)
 
     def fun(t: float, yy: np.ndarray, reg: int) -> np.ndarray:
         K.rhs(t, phase0 + omega_h * (t - tau0), omega_h, 0.0, yy, reg, model.arrays, dy)

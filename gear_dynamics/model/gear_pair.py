@@ -187,10 +187,20 @@ class PackedModel:
     def rhs(self, tau: float, y: np.ndarray, phase: float, omega: float, region: int,
             alpha: float = 0.0) -> tuple[np.ndarray, float]:
         """Evaluate the right-hand side in a given region; returns (dy/dtau, P)."""
-        dy = np.empty(14)
+        dy = np.empty(K.N_STATE)
         load = K.rhs(tau, phase, omega, alpha, np.ascontiguousarray(y, dtype=float), int(region),
                      self.arrays, dy)
         return dy, load
+
+
+def static_deflection(params: DimensionlessParams, f_1m: float) -> float:
+    """The mesh deflection beyond the backlash under a static load f_1m (dimensionless).
+
+    f_1m / (a3 k_hm1) on the drive flank (f_1m >= 0), f_1m / (a3 k_hm2) on the coast flank:
+    lambda at rest is +-b plus this.
+    """
+    a3 = params.directions[2]
+    return f_1m / (a3 * (params.k_hm1 if f_1m >= 0 else params.k_hm2))
 
 
 def equilibrium(params: DimensionlessParams, f_1m: float | None = None) -> np.ndarray:
@@ -208,11 +218,8 @@ def equilibrium(params: DimensionlessParams, f_1m: float | None = None) -> np.nd
     """
     f = params.f_1m if f_1m is None else f_1m
     a1, a2, a3 = params.directions
-    y = np.zeros(14)
-    if f >= 0:
-        y[LAMBDA] = params.b + f / (a3 * params.k_hm1)
-    else:
-        y[LAMBDA] = -params.b + f / (a3 * params.k_hm2)
+    y = np.zeros(K.N_STATE)
+    y[LAMBDA] = (params.b if f >= 0 else -params.b) + static_deflection(params, f)
     load = f / a3   # P at rest balances a3 f_1m in the lambda equation
     k1, k2 = params.k_1h * load, params.k_2h * load
     y[0] = a1 * k1 / params.k_1x

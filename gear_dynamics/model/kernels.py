@@ -216,20 +216,20 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     hh = 0.5 * h
     g, drive = excitation(tau, phase, omega, alpha, region, m)
     dynamics(y, g, drive, region, p, w[0])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + hh * w[0, i]
     g, drive = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
                           omega + alpha * hh, alpha, region, m)
     dynamics(w[4], g, drive, region, p, w[1])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + hh * w[1, i]
     dynamics(w[4], g, drive, region, p, w[2])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * w[2, i]
     g, drive = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
                           alpha, region, m)
     dynamics(w[4], g, drive, region, p, w[3])
-    for i in range(14):
+    for i in range(N_STATE):
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
 
 
@@ -276,33 +276,33 @@ def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     cd, sd = cc * c2 - sc * s2, sc * c2 + cc * s2                    # c = 1
     g, drive = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
     dynamics(y, g, drive, region, p, w[0])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * (THIRD * w[0, i])
     g3, drive3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
     dynamics(w[4], g3, drive3, region, p, w[1])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * (2.0 / 3.0 * w[1, i])
     g, drive = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
     dynamics(w[4], g, drive, region, p, w[2])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * (TWELFTH * (w[0, i] - w[2, i]) + THIRD * w[1, i])
     dynamics(w[4], g3, drive3, region, p, w[3])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * (-0.0625 * w[0, i] + 1.125 * w[1, i] - 0.1875 * w[2, i]
                               - 0.375 * w[3, i])
     g2, drive2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
     dynamics(w[4], g2, drive2, region, p, w[6])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * (1.125 * w[1, i] - 0.375 * w[2, i] - 0.75 * w[3, i]
                               + 0.5 * w[6, i])
     dynamics(w[4], g2, drive2, region, p, w[7])
-    for i in range(14):
+    for i in range(N_STATE):
         w[4, i] = y[i] + h * (9.0 / 44.0 * w[0, i] - 9.0 / 11.0 * w[1, i]
                               + 63.0 / 44.0 * w[2, i] + 18.0 / 11.0 * w[3, i]
                               - 16.0 / 11.0 * w[7, i])
     g, drive = inputs_after(tau, phase, omega, alpha, h, region, m, cd, sd)
     dynamics(w[4], g, drive, region, p, w[8])
-    for i in range(14):
+    for i in range(N_STATE):
         w[5, i] = y[i] + h * (11.0 / 120.0 * (w[0, i] + w[8, i])
                               + 27.0 / 40.0 * (w[2, i] + w[3, i])
                               - 4.0 / 15.0 * (w[6, i] + w[7, i]))
@@ -517,7 +517,7 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
             if phi.shape[0]:
                 jacobian_rk4(phi, t0, ph0, om0, alpha, rem, region, m, wv)
-            for i in range(14):
+            for i in range(N_STATE):
                 y[i] = w[5, i]
             if r_end != region:
                 switches += 1
@@ -528,7 +528,7 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         integrate(order, y, t0, ph0, om0, alpha, s, region, m, w)
         if phi.shape[0]:
             jacobian_rk4(phi, t0, ph0, om0, alpha, s, region, m, wv)
-        for i in range(14):
+        for i in range(N_STATE):
             y[i] = w[5, i]
         done += s
         switches += 1
@@ -548,8 +548,8 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     scheme, 4 or 6 (:func:`integrate`). Returns the number of rows written.
     Everything accumulates per step, so splitting a run into calls does not change a bit of it.
     """
-    w = np.empty((W_ROWS, 14))
-    no_phi = np.empty((0, 14))        # no flow Jacobian carried (see variational.py)
+    w = np.empty((W_ROWS, N_STATE))
+    no_phi = np.empty((0, N_STATE))        # no flow Jacobian carried (see variational.py)
     return advance_steps(y, clock, alpha, h, n_steps, stride, m, trace, stats, order, w, no_phi)
 
 
@@ -629,7 +629,7 @@ def advance_plain_rk4(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int,
     Kept only as the baseline of the convergence study: it drops to about second order in
     impacting regimes.
     """
-    plain_rk4_steps(y, clock, h, n_steps, m, np.empty((5, 14)))
+    plain_rk4_steps(y, clock, h, n_steps, m, np.empty((5, N_STATE)))
 
 
 @kernel
@@ -643,19 +643,19 @@ def plain_rk4_steps(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, m:
     for _ in range(n_steps):
         hh = 0.5 * h
         rhs(tau, phase, omega, 0.0, y, region_of(y[Y_LAMBDA], b), m, w[0])
-        for i in range(14):
+        for i in range(N_STATE):
             w[4, i] = y[i] + hh * w[0, i]
         rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, Y_LAMBDA], b), m,
             w[1])
-        for i in range(14):
+        for i in range(N_STATE):
             w[4, i] = y[i] + hh * w[1, i]
         rhs(tau + hh, phase + omega * hh, omega, 0.0, w[4], region_of(w[4, Y_LAMBDA], b), m,
             w[2])
-        for i in range(14):
+        for i in range(N_STATE):
             w[4, i] = y[i] + h * w[2, i]
         rhs(tau + h, phase + omega * h, omega, 0.0, w[4], region_of(w[4, Y_LAMBDA], b), m,
             w[3])
-        for i in range(14):
+        for i in range(N_STATE):
             y[i] += h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
         tau += h
         phase += omega * h

@@ -2,8 +2,9 @@
 
 ``analysis`` (spectrum, A per window, order tracking, two recordings compared), ``plots``,
 ``export`` (CSV / Parquet), ``twin`` (a recording's events and its re-simulation), ``runup``
-(a virtual run-up recorded as the node records), ``calibrate`` (the twin fitted to a
-measurement) and ``params_file`` (the node's parameter file, read and written without rclpy).
+(a virtual run-up recorded as the node records), ``measurement`` (what the rig measured, read
+from a recording), ``calibrate`` (the twin fitted to a measurement) and ``params_file`` (the
+node's parameter file, read and written without rclpy).
 """
 
 from gear_dynamics.offline.analysis import analyze, compare_orders, spectrum

@@ -43,12 +43,15 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
+from gear_dynamics.dsp.orders import period_windows, phase_orders
 from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.offline.measurement import Measurement
+from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.offline.twin import recorded_events
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
+from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 
 #: Mesh periods per order-feature window, and the orders compared.
 WINDOW_PERIODS = 16
@@ -87,7 +90,7 @@ def fit_keys(text: str | Sequence[str]) -> list[str]:
     items = text.split(',') if isinstance(text, str) else list(text)
     out = []
     for raw in items:
-        key = raw.strip().removeprefix('gear.')
+        key = raw.strip().removeprefix(GEAR_PREFIX)
         m = _SERIES_KEY.match(key)
         base = m.group(1) if m else key
         spec = PHYSICAL_SPEC.get(base)
@@ -129,156 +132,6 @@ def with_values(phys: PhysicalParams, keys: Sequence[str],
         else:
             d[key] = float(v)
     return PhysicalParams.from_dict(d)
-
-
-# ---------------------------------------------------------------- the measured signal
-
-@dataclass
-class Measurement:
-    """A measured signal: values at stamps.
-
-    Attributes
-    ----------
-    t_ns : numpy.ndarray
-        Stamps, integer ns on the recording's clock, increasing.
-    values : numpy.ndarray
-        The signal, m (a transmission error).
-    name : str
-        Where it came from (``dte``, ``/rig/te.data``).
-    """
-
-    t_ns: np.ndarray
-    values: np.ndarray
-    name: str
-    #: The model output it is compared with: ``dte`` (lambda_n), or ``rotation_te`` (what
-    #: two encoders measure, :attr:`Batch.rotation_te`) up to a constant (the encoder zero).
-    quantity: str = 'dte'
-
-    @property
-    def offset_free(self) -> bool:
-        """Whether the signal's constant is arbitrary (compared with its mean removed)."""
-        return self.quantity == 'rotation_te'
-
-
-def _messages_of(rec: Recording, topic_part: str) -> tuple[str, list]:
-    """The recorded topic named ``topic_part`` and its messages; RecordingError if none."""
-    topic = rec.topic_of(topic_part)
-    if topic is None:
-        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
-                             + ', '.join(sorted(rec.topics)) + ')')
-    msgs = rec.messages.get(topic, [])
-    if not msgs:
-        raise RecordingError(f'{rec.path}: no messages on {topic}')
-    return topic, msgs
-
-
-#: ``--signal encoders:TOPIC[:PINION,GEAR]``: the default joint names (the node's own).
-ENCODER_JOINTS = JOINT_NAMES
-
-
-def encoder_measurement(rec: Recording, spec: str) -> Measurement:
-    """Transmission error from two encoders: a ``sensor_msgs/JointState`` of both angles.
-
-    ``spec`` is ``TOPIC`` or ``TOPIC:PINION_JOINT,GEAR_JOINT`` (default joints ``pinion``,
-    ``gear``). Each message carries both joints' ``position`` (rad, each increasing in its own
-    direction of rotation when the pair runs forward), stamped by ``header.stamp``. The angles
-    are unwrapped and combined with the recorded gear set into the TE at the pinion's mean
-    radius, ``TE = rm1 (theta_1 - theta_2 Z2 / Z1)`` (m; positive when the pinion leads, as
-    lambda_n on the drive flank), which is ``rm1 theta_1x - rm2 theta_2y`` of the model plus
-    the encoders' zero offset: it is compared with the model's :attr:`Batch.rotation_te` with
-    the mean of both removed.
-    """
-    topic_part, _, joints = spec.partition(':')
-    names = tuple(j.strip() for j in joints.split(',')) if joints else ENCODER_JOINTS
-    if len(names) != 2 or not all(names):
-        raise RecordingError(f'--signal encoders:{spec}: name two joints, PINION,GEAR')
-    topic, msgs = _messages_of(rec, topic_part)
-    angles = np.empty((len(msgs), 2))
-    t_ns = np.empty(len(msgs), dtype=np.int64)
-    for i, (_, _, m) in enumerate(msgs):
-        try:
-            listed = list(m.name)
-            angles[i] = [m.position[listed.index(n)] for n in names]
-            t_ns[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        except (AttributeError, IndexError, TypeError, ValueError):
-            raise RecordingError(
-                f'{rec.path}: {topic} ({rec.topics[topic]}) message {i} has no position of '
-                f'both joints {names[0]!r} and {names[1]!r} (a sensor_msgs/JointState with '
-                f'name and position; joints: {", ".join(map(str, getattr(m, "name", [])))})') \
-                from None
-    order = np.argsort(t_ns, kind='stable')
-    theta = np.unwrap(angles[order], axis=0)
-    gear = rec.gear_set()
-    geo = gear.geometry
-    te = gear.rm1 * (theta[:, 0] - theta[:, 1] * geo.z2 / geo.z1)
-    return Measurement(t_ns[order], te, f'encoders {topic} ({names[0]}, {names[1]})',
-                       'rotation_te')
-
-
-def _field(msg: Any, path: str) -> float:
-    obj = msg
-    for part in path.split('.'):
-        name, _, index = part.partition('[')
-        obj = getattr(obj, name)
-        if index:
-            obj = obj[int(index.rstrip(']'))]
-    return float(obj)
-
-
-def _fields(msg: Any, prefix: str = '') -> list[str]:
-    """Numeric field paths of a message (for the error line)."""
-    out = []
-    for name in getattr(msg, '__slots__', ()):
-        value = getattr(msg, name)
-        key = prefix + name.lstrip('_')
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            out.append(key)
-        elif hasattr(value, '__slots__'):
-            out += _fields(value, key + '.')
-    return out
-
-
-def measurement(rec: Recording, signal: str = 'dte') -> Measurement:
-    """The measured signal of a recording.
-
-    ``dte``: the node's full-rate DTE (``dte_samples``); ``TOPIC.FIELD`` (or ``TOPIC:FIELD``): a
-    numeric field of every message on a topic, e.g. ``/rig/te.data`` of a ``std_msgs/Float64``
-    transmission error in m, at its ``header.stamp`` if it has one, else its log time;
-    ``encoders:TOPIC[:PINION,GEAR]``: the TE of two encoders (:func:`encoder_measurement`).
-    Raises RecordingError (one line) for a missing topic or field.
-    """
-    if signal.startswith('encoders:'):
-        return encoder_measurement(rec, signal[len('encoders:'):])
-    if signal == 'dte':
-        s = rec.samples()
-        if s['dte'].size == 0:
-            raise RecordingError(f'{rec.path}: no full-rate samples (dte_samples) recorded')
-        return Measurement(s['t_ns'].astype(np.int64), s['dte'].astype(float), 'dte')
-    topic_part, sep, path = signal.partition(':')
-    if not sep:
-        topic_part, path = _split_topic(rec, signal)
-    topic, msgs = _messages_of(rec, topic_part)
-    try:
-        values = np.array([_field(m[2], path) for m in msgs])
-    except (AttributeError, IndexError, TypeError, ValueError):
-        raise RecordingError(f'{rec.path}: {topic} ({rec.topics[topic]}) has no numeric field '
-                             f'{path!r} (fields: ' + ', '.join(_fields(msgs[0][2])) + ')') \
-            from None
-    stamped = all(hasattr(m[2], 'header') for m in msgs)
-    t_ns = np.array([m[2].header.stamp.sec * 1_000_000_000 + m[2].header.stamp.nanosec
-                     if stamped else m[0] for m in msgs], dtype=np.int64)
-    order = np.argsort(t_ns, kind='stable')
-    return Measurement(t_ns[order], values[order], f'{topic}.{path}')
-
-
-def _split_topic(rec: Recording, signal: str) -> tuple[str, str]:
-    """``/a/b.c.d`` -> (the longest recorded topic it starts with, the field path)."""
-    for topic in sorted(rec.topics, key=len, reverse=True):
-        for name in (topic, topic.lstrip('/')):
-            if signal.startswith(name + '.'):
-                return name, signal[len(name) + 1:]
-    topic, _, path = signal.partition('.')
-    return topic, path
 
 
 # ---------------------------------------------------------------- the problem
@@ -345,10 +198,7 @@ class Problem:
         The signal (m) is ``quantity`` (default: the compared one); ``rotation_te`` comes with
         its mean removed (the encoders' zero is unknown).
         """
-        snap = self.snapshot
-        v = VirtualGearPair(phys, float(snap['speed_target']),
-                            torque=float(snap['torque_target']), config=self.config)
-        v.restore(snap)
+        v = VirtualGearPair.from_snapshot(phys, self.snapshot, self.config)
         v.reset()
         out = v.replay(self.events, self.last_index)
         # Relative to the first stamp: epoch nanoseconds (~1.8e18) as float64 would be
@@ -396,19 +246,11 @@ class Problem:
         window mean relative to the signal's rms.
         """
         w = self.windows
-        end = int(w[-1])
-        phase, x = self.phase[:end], values[:end]
-        dphi = np.gradient(self.phase)[:end]
-        span = np.add.reduceat(dphi, w[:-1])
-        cols = []
-        for k in range(1, ORDERS + 1):
-            c = np.add.reduceat(x * np.exp(-1j * k * phase) * dphi, w[:-1])
-            cols.append(2.0 * np.abs(c) / span)
-        hi = np.maximum.reduceat(x, w[:-1])
-        lo = np.minimum.reduceat(x, w[:-1])
-        cols.append(hi - lo)
+        x = values[:int(w[-1])]
+        amplitudes = phase_orders(values, self.phase, w, ORDERS)
+        a_pp = np.maximum.reduceat(x, w[:-1]) - np.minimum.reduceat(x, w[:-1])
         rms = self.rms
-        feats = np.log(np.stack(cols, axis=1) + NOISE_FLOOR * 10 * rms)
+        feats = np.log(np.column_stack([amplitudes, a_pp]) + NOISE_FLOOR * 10 * rms)
         # The window mean (the static deflection and the backlash offset), relative to the rms.
         mean = np.add.reduceat(x, w[:-1]) / np.diff(w)
         return np.column_stack([feats, mean / rms])
@@ -447,22 +289,20 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
         raise RecordingError(f'{rec.path}: the gear set changed during the recording (sample '
                              f'{changed[0].sample_index}); calibrate a recording without changes')
     base, cfg, snap = twin.phys, twin.config, rec.metadata['snapshot']
-    start_ns = int(snap['t0_ns']) + int(round(int(snap['n']) // cfg.substeps * 1e9
-                                              / cfg.sample_rate))
+    start_ns = twin.sample_ns(twin.sample_index)          # the recording's first sample
     keep = meas.t_ns >= start_ns + int(skip * 1e9)
     t_ns, values = meas.t_ns[keep], meas.values[keep]
     if t_ns.size < 16:
         raise RecordingError(f'{rec.path}: too short: {t_ns.size} samples of {meas.name} after '
                              f'the first {skip:g} s')
-    origin = next((e.t0_ns for e in reversed(events) if e.kind in ('skip', 'origin')),
-                  int(snap['t0_ns']))
-    last = int(math.ceil((int(t_ns[-1]) - origin) * cfg.sample_rate * 1e-9)) + 1
+    # One sample past the last measured stamp, so that the replay covers it.
+    last = grid_after(events, twin.t0_ns, cfg.sample_rate).first_at_or_after(int(t_ns[-1])) + 1
     if meas.offset_free:
         values = values - values.mean()
     prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values,
                    quantity=meas.quantity)
     _, phase = prob.run(base)
-    idx = _whole_windows(phase)
+    idx = period_windows(phase, WINDOW_PERIODS)
     if idx.size < 2:
         raise RecordingError(f'{rec.path}: too short: {(phase[-1] - phase[0]) / (2 * np.pi):.1f}'
                              f' mesh periods of {meas.name}, at least {2 * WINDOW_PERIODS} '
@@ -475,13 +315,6 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     prob.windows = idx
     prob.phase = phase
     return prob
-
-
-def _whole_windows(phase: np.ndarray) -> np.ndarray:
-    """Start index of every window of WINDOW_PERIODS whole mesh periods, and the last end."""
-    periods = (phase - phase[0]) / (2 * np.pi)
-    whole = math.floor(periods[-1] / WINDOW_PERIODS) * WINDOW_PERIODS
-    return np.searchsorted(periods, np.arange(0.0, whole + 0.5, WINDOW_PERIODS))
 
 
 # ---------------------------------------------------------------- evaluation on workers
@@ -586,15 +419,13 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
     fast = dataclasses.replace(cfg, speed_slew=cfg.speed_slew * c,
                                torque_slew=cfg.torque_slew * c)
     last = squeeze(problem.last_index)
-    first_ns = int(problem.t_ns[0])
-    origin = int(problem.snapshot['t0_ns'])
-    start = squeeze(int(round((first_ns - origin) * cfg.sample_rate * 1e-9)))
-    index = np.arange(start, last)
-    t_ns = origin + np.round(index * (1e9 / cfg.sample_rate)).astype(np.int64)
+    grid = TimeGrid(int(problem.snapshot['t0_ns']), cfg.sample_rate)
+    start = squeeze(grid.nearest(int(problem.t_ns[0])))
+    t_ns = grid.sample_ns(np.arange(start, last))
     proxy = Problem(problem.base, fast, problem.snapshot, events, last, problem.keys, t_ns,
                     np.zeros(t_ns.size), quantity=problem.quantity, signal_rms=problem.rms)
     _, phase = proxy.run(problem.base)
-    proxy.windows = _whole_windows(phase)
+    proxy.windows = period_windows(phase, WINDOW_PERIODS)
     proxy.phase = phase
     if proxy.windows.size < 4:
         return None

@@ -1,18 +1,39 @@
-"""The node's parameter file read without rclpy, for the command line (``--params-file``).
+"""The node's parameter file without rclpy: which sections apply, the gear set it gives.
 
 The same file ``sim_node --ros-args --params-file`` takes: YAML with a ``ros__parameters``
-mapping under ``/**`` (every node) and/or the node's name, nested keys joined with dots as ROS
+mapping under node names with rcl's wildcards (``/**``, ``/*/sim_node``, ``sim_node``), nested
+keys joined with dots as ROS does. The one owner of the ``gear.*`` names: the node declares its
+gear set through :data:`GEAR_PREFIX` and builds it with :func:`gear_set`, as the command line
 does. Only plain YAML is read here; the node itself checks every type and range.
 """
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
-from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
+from gear_dynamics.model.geometry import GEOMETRY_KEYS
+from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 
+#: The node's gear-set parameters are ``gear.<key>``, a key of :class:`PhysicalParams`.
 GEAR_PREFIX = 'gear.'
+#: The node's fully qualified name by default.
+NODE = '/sim_node'
+
+
+def section_applies(key: str, fqn: str) -> bool:
+    """Whether a parameter file's top-level ``key`` applies to the node ``fqn`` (rcl's rules).
+
+    ``/**`` matches every node, ``*`` one name token, ``/**/`` any namespace; a key without a
+    leading slash is absolute as well, and a bare node name matches that node in any namespace
+    only when written without one.
+    """
+    if not key.startswith('/'):
+        key = '/' + key
+    pattern = re.escape(key).replace(r'/\*\*', '(/[^/]+)*').replace(r'\*', '[^/]+')
+    return re.fullmatch(pattern, fqn) is not None or key.rsplit('/', 1)[-1] == fqn.rsplit(
+        '/', 1)[-1] and key.count('/') == 1
 
 
 def _flatten(d: dict[str, Any], prefix: str = '') -> dict[str, Any]:
@@ -25,10 +46,12 @@ def _flatten(d: dict[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def load(path: str, node_name: str = 'sim_node') -> dict[str, Any]:
-    """The flat parameters a parameter file gives ``node_name`` (its own section over ``/**``).
+def load(path: str, fqn: str = NODE) -> dict[str, Any]:
+    """The flat parameters a parameter file gives the node ``fqn``.
 
-    Raises OSError for an unreadable file and ValueError for one that is not a parameter file.
+    Every section that applies (:func:`section_applies`), in the file's order: a later one
+    overrides an earlier one, as rcl applies them. Raises OSError for an unreadable file and
+    ValueError for one that is not a parameter file or has no section for the node.
     """
     import yaml
     with open(path) as f:
@@ -40,13 +63,14 @@ def load(path: str, node_name: str = 'sim_node') -> dict[str, Any]:
         raise ValueError(f'{path}: not a ROS 2 parameter file (no node sections)')
     values: dict[str, Any] = {}
     found = False
-    for key in ('/**', node_name, '/' + node_name):
-        section = doc.get(key)
+    for key, section in doc.items():
+        if not section_applies(str(key), fqn):
+            continue
         if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
             values.update(_flatten(section['ros__parameters']))
             found = True
     if not found:
-        raise ValueError(f'{path}: no ros__parameters for /** or {node_name}')
+        raise ValueError(f'{path}: no ros__parameters for {fqn} (nor /**)')
     return values
 
 
@@ -65,6 +89,17 @@ def gear_set(values: dict[str, Any]) -> PhysicalParams:
     return PhysicalParams.from_dict(base)
 
 
+def gear_values(phys: PhysicalParams) -> dict[str, Any]:
+    """The ``gear.*`` parameter values of a gear set (series as lists of float, SI)."""
+    out: dict[str, Any] = {}
+    for key, spec in PHYSICAL_SPEC.items():
+        v = getattr(phys, key)
+        out[GEAR_PREFIX + key] = [float(x) for x in v] if spec.series else float(v)
+    for key in GEOMETRY_KEYS:
+        out[GEAR_PREFIX + key] = getattr(phys.geometry, key)
+    return out
+
+
 def operating_torque(values: dict[str, Any]) -> float:
     """``operating_point.torque`` of a parameter file, N*m (default 96.25)."""
     return float(values.get('operating_point.torque', DEFAULT_TORQUE))
@@ -78,14 +113,9 @@ def dump(phys: PhysicalParams, path: str, comments: list[str] = ()) -> None:
     gear set).
     """
     import yaml
-    gear: dict[str, Any] = {}
-    for key, value in phys.as_dict().items():
-        if value is None:                    # khm_ref: derived, not a node parameter
-            continue
-        if isinstance(value, (list, tuple)):
-            # An empty list carries no type in ROS parameters: 'no harmonics' is [0.0].
-            value = [float(v) for v in value] or [0.0]
-        gear[key] = value
+    # An empty list carries no type in ROS parameters: 'no harmonics' is [0.0].
+    gear = {key.removeprefix(GEAR_PREFIX): (value or [0.0]) if isinstance(value, list) else value
+            for key, value in gear_values(phys).items()}
     text = yaml.safe_dump({'/**': {'ros__parameters': {'gear': gear}}}, sort_keys=False)
     with open(path, 'w') as f:
         f.writelines(f'# {line}\n' for line in comments)

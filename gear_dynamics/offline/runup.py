@@ -23,15 +23,13 @@ from gear_dynamics.bag.layout import (
     JOINT_NAMES,
     pack_samples,
     run_metadata,
-    TOPIC_NAMES,
+    TOPICS,
 )
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
 from gear_dynamics.model.validation import check_real, ParameterError
-from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
+from gear_dynamics.realtime import RealtimeConfig, TICK_RATE, VirtualGearPair
 
-#: How often the run-up writes its scalar topics, Hz (the node's default timer rate).
-TICK_RATE = 100.0
 NODE_NAME = '/runup'
 
 
@@ -138,17 +136,14 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
 
 def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
                 progress: Callable[[float], None] | None) -> None:
-    def channel(key: str, type_name: str, depth: int = 10) -> int:
-        name = TOPIC_NAMES[key].replace('~', NODE_NAME)
+    def channel(key: str) -> int:
+        topic = TOPICS[key]
+        name = topic.name.replace('~', NODE_NAME)
         name = name if name.startswith('/') else '/' + name
-        return rec.channel(ChannelSpec(name, type_name, (qos_profile(depth=depth),)))
+        return rec.channel(ChannelSpec(name, topic.type, (qos_profile(depth=topic.depth),)))
 
-    ch = {'dte': channel('dte', 'std_msgs/msg/Float64'),
-          'mesh_force': channel('mesh_force', 'geometry_msgs/msg/WrenchStamped'),
-          'impact_state': channel('impact_state', 'std_msgs/msg/UInt8'),
-          'joint_states': channel('joint_states', 'sensor_msgs/msg/JointState'),
-          'dte_samples': channel('dte_samples', 'sensor_msgs/msg/PointCloud2', 100),
-          'events': channel('events', 'std_msgs/msg/String', 1000)}
+    ch = {key: channel(key) for key in ('dte', 'mesh_force', 'impact_state', 'joint_states',
+                                        'dte_samples', 'events')}
     ticks = int(math.ceil(profile.duration * TICK_RATE))
     ramp_tick = int(round(profile.dwell * TICK_RATE))
     t0 = sim.time

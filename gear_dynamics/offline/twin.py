@@ -14,6 +14,7 @@ import numpy as np
 
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
 from gear_dynamics.realtime import RunEvent
+from gear_dynamics.realtime.time_grid import grid_after
 
 
 def recorded_events(rec: Recording) -> list[RunEvent]:
@@ -41,14 +42,11 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     if rec.topic_of('events') is None:
         raise RecordingError(f'{rec.path}: no events channel (recorded by an older sim_node)')
     cfg = v.config
-    snap = rec.metadata['snapshot']
     events = recorded_events(rec)
     s = rec.samples()
     if s['dte'].size == 0:
         raise RecordingError(f'{rec.path}: no full-rate samples recorded')
-    origin = next((e.t0_ns for e in reversed(events) if e.kind in ('skip', 'origin')),
-                  int(snap['t0_ns']))
-    last = int(round((int(s['t_ns'][-1]) - origin) * cfg.sample_rate * 1e-9))
+    last = grid_after(events, v.t0_ns, cfg.sample_rate).nearest(int(s['t_ns'][-1]))
     out = v.replay(events, last)
     pos = _align(out.t_ns, s['t_ns'])
     ok = pos >= 0

@@ -1,8 +1,10 @@
 """The virtual gear pair on a physical time grid: what the ROS node steps, without ROS.
 
-``VirtualGearPair`` (the stepper, its command shaping and time grid), ``RealtimeConfig`` and the
-stability check of its fixed step, the ``Batch`` of samples it returns and the ``RunEvent`` log
-that replays a run. Imports only ``gear_dynamics.model``.
+``VirtualGearPair`` (``gear_pair``: the stepper and its replay of a run), its ``TimeGrid``
+(``time_grid``: sample index <-> integer ns), the command shaping (``commands``), the impact
+window (``window``), measured inputs (``inputs``), ``RealtimeConfig`` with the command limits
+and the stability check of the fixed step (``config``), the ``Batch`` of samples it returns and
+the ``RunEvent`` log (``events``). Imports ``gear_dynamics.model`` and ``gear_dynamics.dsp``.
 """
 
 from gear_dynamics.realtime.config import (
@@ -11,10 +13,12 @@ from gear_dynamics.realtime.config import (
     spectral_radius,
     STABILITY_LIMIT,
     STEP_KEY,
+    TICK_RATE,
 )
 from gear_dynamics.realtime.events import Batch, Health, RunEvent
 from gear_dynamics.realtime.gear_pair import VirtualGearPair
 from gear_dynamics.realtime.window import ImpactWindow
 
 __all__ = ['Batch', 'check_step', 'Health', 'ImpactWindow', 'RealtimeConfig', 'RunEvent',
-           'spectral_radius', 'STABILITY_LIMIT', 'STEP_KEY', 'VirtualGearPair']
+           'spectral_radius', 'STABILITY_LIMIT', 'STEP_KEY', 'TICK_RATE',
+           'VirtualGearPair']

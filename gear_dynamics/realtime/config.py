@@ -16,6 +16,9 @@ from gear_dynamics.model.validation import check_real, ParameterError
 # RK4's stability region reaches |h lambda| = 2.785 on the real axis and 2.83 on the imaginary
 # one; keep a margin.
 STABILITY_LIMIT = 2.0
+#: How often the node publishes its scalar topics and sample batches by default, Hz (its timer
+#: rate, ``rates.publish_rate``); a run-up without ROS writes at the same rate.
+TICK_RATE = 100.0
 #: ParameterError key of a gear set / rate combination whose fixed step would be unstable: no
 #: single parameter owns it, the caller names what it changed.
 STEP_KEY = 'step'
@@ -87,6 +90,33 @@ class RealtimeConfig:
     def dt(self) -> float:
         """Integrator step, s."""
         return 1.0 / (self.sample_rate * self.substeps)
+
+    def check_torque(self, torque: Any, key: str = 'torque_command') -> float:
+        """A torque command, N*m, within the torque limit (else ParameterError naming ``key``)."""
+        value = check_real(key, torque)
+        if abs(value) > self.torque_limit:
+            raise ParameterError(key, torque,
+                                 f'|torque| <= torque_limit = {self.torque_limit:g} N*m')
+        return value
+
+    def check_speed(self, speed: Any, key: str = 'speed_command',
+                    measured: bool = False) -> float:
+        """A speed command or measurement, rad/s, as applied: 0 below the standstill speed.
+
+        A measured speed a little below 0 (within ``standstill_speed``: encoder noise about
+        standstill) is 0; a negative one is refused, as is one outside [speed_min, speed_max].
+        """
+        speed = check_real(key, speed)
+        if measured and -self.standstill_speed <= speed < 0.0:
+            speed = 0.0
+        if speed < 0.0:
+            raise ParameterError(key, speed, 'a speed >= 0 rad/s: reverse rotation is not '
+                                 'modelled (the mesh phase and the flank profiles run forward; '
+                                 'a negative torque loads the coast flank)')
+        if not self.speed_min <= speed <= self.speed_max:
+            raise ParameterError(key, speed, f'within [speed_min, speed_max] = '
+                                 f'[{self.speed_min:g}, {self.speed_max:g}] rad/s')
+        return 0.0 if speed < self.standstill_speed else speed
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly: "no limit" (inf) is written None, the one spelling JSON has."""

@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.dsp.orders import order_cuts, TWO_PI
+from gear_dynamics.dsp.orders import order_cuts, whole_periods
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, EngineState
-from gear_dynamics.model.gear_pair import PackedModel, rotation_te
+from gear_dynamics.model.gear_pair import PackedModel, rotation_te, static_deflection
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.model.validation import check_real, ParameterError
@@ -32,6 +32,7 @@ from gear_dynamics.realtime.commands import CommandShaper, Segment
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
+from gear_dynamics.realtime.time_grid import TimeGrid
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
 
@@ -98,8 +99,8 @@ class VirtualGearPair:
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
         self.events: list[RunEvent] = []
-        torque = self._check_torque(torque)
-        self.commands = CommandShaper(torque, torque, self._check_speed(pinion_speed))
+        torque = self.config.check_torque(torque)
+        self.commands = CommandShaper(torque, torque, self.config.check_speed(pinion_speed))
         self._set_physical(phys)
         self._to_equilibrium()
 
@@ -160,23 +161,6 @@ class VirtualGearPair:
             self._log('gear', settings=phys.as_dict())
         self._apply_torque(self.commands.torque)
 
-    def _check_torque(self, torque: float) -> float:
-        return check_real('torque_command', torque, lo=-self.config.torque_limit,
-                           hi=self.config.torque_limit)
-
-    def _check_speed(self, speed: float, key: str = 'speed_command',
-                     measured: bool = False) -> float:
-        cfg = self.config
-        speed = check_real(key, speed)
-        if measured and -cfg.standstill_speed <= speed < 0.0:
-            speed = 0.0                       # encoder noise about standstill
-        if speed < 0.0:
-            raise ParameterError(key, speed, 'a speed >= 0 rad/s: reverse rotation is not '
-                                 'modelled (the mesh phase and the flank profiles run forward; '
-                                 'a negative torque loads the coast flank)')
-        speed = check_real(key, speed, lo=cfg.speed_min, hi=cfg.speed_max)
-        return 0.0 if speed < cfg.standstill_speed else speed
-
     def command_torque(self, torque: float) -> None:
         """Set the mean pinion torque, N*m (negative loads the coast flank).
 
@@ -184,7 +168,7 @@ class VirtualGearPair:
         :class:`RunEvent`. Raises ParameterError outside the limits (the previous command
         stays).
         """
-        self.commands.torque_target = self._check_torque(torque)
+        self.commands.torque_target = self.config.check_torque(torque)
         self._log('torque', value=self.commands.torque_target)
 
     def command_speed(self, speed: float) -> None:
@@ -194,7 +178,7 @@ class VirtualGearPair:
         continuous; logged as a :class:`RunEvent`. Raises ParameterError outside the limits
         (the previous command stays).
         """
-        self.commands.speed_target = self._check_speed(speed)
+        self.commands.speed_target = self.config.check_speed(speed)
         self._log('speed', value=self.commands.speed_target)
 
     # ---------------------------------------------------------------- measured inputs
@@ -205,11 +189,10 @@ class VirtualGearPair:
             self._speed_filter.time_constant = inputs.speed_time_constant
         self.inputs = inputs
 
-    def _sample_at_ns(self, t_ns: int) -> int:
-        """The first sample at or after ``t_ns`` (integer ns on the caller's clock)."""
-        return -((self._t0_ns - int(t_ns)) * int(self.config.sample_rate) // 1_000_000_000) \
-            if float(self.config.sample_rate).is_integer() else \
-            int(math.ceil((t_ns - self._t0_ns) * 1e-9 * self.config.sample_rate - 1e-6))
+    @property
+    def grid(self) -> TimeGrid:
+        """The sample grid now (its origin moves on skips and clock jumps)."""
+        return TimeGrid(self._t0_ns, self.config.sample_rate)
 
     def measure_speed(self, stamp_ns: int, speed: float) -> None:
         """Follow a measured pinion speed (rad/s) taken at ``stamp_ns`` (caller's clock).
@@ -220,7 +203,7 @@ class VirtualGearPair:
         speed or one beyond ``speed_max`` (nothing changes); an out-of-order stamp is dropped
         and counted.
         """
-        speed = self._check_speed(speed, 'speed_measured', measured=True)
+        speed = self.config.check_speed(speed, 'speed_measured', measured=True)
         self._check_pending('speed_measured', self._speed_points, stamp_ns)
         if not self.speed_input.accept(stamp_ns):
             return
@@ -274,7 +257,7 @@ class VirtualGearPair:
         before a skip, is placed on the grid it acts on).
         """
         cur = self.sample_index
-        at = self._sample_at_ns
+        at = self.grid.first_at_or_after
         while self._torque_points and at(self._torque_points[0][0]) <= cur:
             t_ns, torque = self._torque_points.popleft()
             self.torque_input.late += at(t_ns) < cur
@@ -318,9 +301,7 @@ class VirtualGearPair:
 
     def sample_ns(self, index: int | np.ndarray) -> int | np.ndarray:
         """Exact time of sample ``index`` on the caller's clock, integer ns."""
-        ns = np.round(np.asarray(index, dtype=np.int64) * (1e9 / self.config.sample_rate))
-        out = self._t0_ns + ns.astype(np.int64)
-        return int(out) if np.ndim(out) == 0 else out
+        return self.grid.sample_ns(index)
 
     @property
     def _t0(self) -> float:
@@ -403,6 +384,20 @@ class VirtualGearPair:
         self.commands.ramp = tuple(snap['ramp']) if snap.get('ramp') else None
         self._window.clear()
 
+    @classmethod
+    def from_snapshot(cls, phys: PhysicalParams, snap: dict,
+                      config: RealtimeConfig | None = None) -> VirtualGearPair:
+        """A twin of the run a :meth:`snapshot` was taken of: gear set ``phys``, its settings.
+
+        The one way a recording's start state becomes a running core (``resimulate``,
+        ``calibrate``). Raises KeyError for a snapshot without an entry, TypeError for a value
+        of another type.
+        """
+        v = cls(phys, float(snap['speed_target']), torque=float(snap['torque_target']),
+                config=config)
+        v.restore(snap)
+        return v
+
     def restart_clock(self, now_ns: int) -> None:
         """Re-anchor the time grid so that the current sample is at ``now_ns`` (integer ns).
 
@@ -415,7 +410,7 @@ class VirtualGearPair:
 
     def anchor(self, now_ns: int) -> None:
         """Place the current sample at ``now_ns`` (integer ns), logging no jump: the start."""
-        self._t0_ns = int(now_ns) - int(round(self.sample_index * 1e9 / self.config.sample_rate))
+        self._t0_ns = int(now_ns) - self.grid.span_ns(self.sample_index)
 
     def skip_to(self, t: float) -> int:
         """Move the time grid forward to t (s) without integrating; returns samples skipped.
@@ -426,7 +421,7 @@ class VirtualGearPair:
         gap = self.sample_index_at(t) - self.sample_index
         if gap <= 0:
             return 0
-        self._t0_ns += int(round(gap * 1e9 / self.config.sample_rate))
+        self._t0_ns += self.grid.span_ns(gap)
         self._log('skip', samples=gap)
         return gap
 
@@ -442,7 +437,7 @@ class VirtualGearPair:
 
     def sample_index_at(self, t: float) -> int:
         """The last whole sample at or before time t (s)."""
-        return int(math.floor((t - self._t0) * self.config.sample_rate + 1e-6))
+        return self.grid.last_at_or_before(t)
 
     def advance_to(self, t: float) -> Batch:
         """Integrate whole samples up to time t (s), at most ``max_catch_up`` of them at once.
@@ -550,9 +545,10 @@ class VirtualGearPair:
         # Runaway is measured against b, the static deflection under the load and the static
         # transmission error together: a heavy load on a soft flank deflects far beyond b, and
         # a TE large against b drives lambda as far, without anything running away.
+        # The softer flank's deflection: the load may swing to either flank.
         p = self.params
-        static = abs(self.scaling.f_1m(self.commands.torque)) / (self.directions[2]
-                                                         * min(p.k_hm1, p.k_hm2))
+        f = abs(self.scaling.f_1m(self.commands.torque))
+        static = max(static_deflection(p, f), -static_deflection(p, -f))
         limit = self.config.runaway_limit * (p.b + static + sum(abs(e) for e in p.F_e))
         # One reduction on the hot path: NaN propagates through max, and a non-finite state
         # reaches lambda within a step, so a healthy segment costs no more than this.
@@ -659,7 +655,7 @@ class VirtualGearPair:
         if rows.shape[0] < 4:
             return None
         phase = rows[:, 5]
-        periods = int(np.floor((phase[-1] - np.ceil(phase[0] / TWO_PI) * TWO_PI) / TWO_PI))
+        _, periods = whole_periods(phase)
         if periods < 1:
             return None
         b = self.scaling.length

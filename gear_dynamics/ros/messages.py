@@ -6,10 +6,19 @@ The field layout of ``dte_samples`` and the frame are the recording layout's
 
 from __future__ import annotations
 
+import importlib
+
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import numpy as np
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    qos_profile_sensor_data,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
@@ -19,8 +28,29 @@ from gear_dynamics.bag.layout import (
     pack_samples,
     POINT_STEP,
     SAMPLE_FIELDS,
+    Topic,
     unpack_samples,
 )
+
+
+def message_class(type_name: str) -> type:
+    """The generated class of ``pkg/msg/Type``."""
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def qos(topic: Topic) -> QoSProfile:
+    """The QoS of one of the node's topics (:data:`gear_dynamics.bag.layout.TOPICS`).
+
+    Reliable, volatile, keep the last ``depth``; or the sensor-data profile (best effort) for
+    a measured input.
+    """
+    if not topic.reliable:
+        return qos_profile_sensor_data
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic.depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
 
 POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
                 for i, n in enumerate(SAMPLE_FIELDS)]

@@ -21,7 +21,8 @@ from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.realtime import RealtimeConfig, STEP_KEY
+from gear_dynamics.offline.params_file import GEAR_PREFIX, gear_set, section_applies
+from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
 from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
 
 _DEFAULT_PHYS = PhysicalParams()
@@ -39,7 +40,7 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                           (10.0, 1e7), True),
     'rates.substeps': (_DEFAULT_RT.substeps, 'integrator steps per full-rate sample', '1',
                        (1, 1000), True),
-    'rates.publish_rate': (100.0, 'timer rate: scalar topics and sample batches', 'Hz',
+    'rates.publish_rate': (TICK_RATE, 'timer rate: scalar topics and sample batches', 'Hz',
                            (1.0, 2000.0), True),
     'rates.diagnostics_rate': (1.0, 'diagnostics publish rate', 'Hz', (0.1, 100.0), True),
     'rates.orders_rate': (10.0, 'order_amplitudes publish rate (DTE orders 1-5 and A over the '
@@ -107,7 +108,6 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                        '1', (0.01, 100.0), True),
 }
 
-GEAR_PREFIX = 'gear.'
 #: The range bound of a gear.* key that has none (a descriptor range needs both ends).
 _UNBOUNDED = 1e300
 _SERIES = {k for k, s in PHYSICAL_SPEC.items() if s.series}
@@ -160,23 +160,7 @@ def declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
 
 def physical_from(values: Mapping[str, Any]) -> PhysicalParams:
     """Build the gear set from ``gear.*`` values (raises ParameterError naming the key)."""
-    kw = {}
-    for key in PHYSICAL_SPEC:
-        v = values[GEAR_PREFIX + key]
-        kw[key] = tuple(v) if key in _SERIES else v
-    geo = Geometry(**{k: values[GEAR_PREFIX + k] for k in GEOMETRY_KEYS})
-    return PhysicalParams(**kw, geometry=geo)
-
-
-def physical_to(phys: PhysicalParams) -> dict[str, Any]:
-    """``gear.*`` values of a gear set."""
-    out = {}
-    for key in PHYSICAL_SPEC:
-        v = getattr(phys, key)
-        out[GEAR_PREFIX + key] = [float(x) for x in v] if key in _SERIES else float(v)
-    for key in GEOMETRY_KEYS:
-        out[GEAR_PREFIX + key] = getattr(phys.geometry, key)
-    return out
+    return gear_set(values)
 
 
 def preset_physical(name: str, omega_n: float) -> PhysicalParams:
@@ -265,7 +249,15 @@ def refusal(e: Exception, changed: list[str] | tuple[str, ...] = ()) -> str:
     name = ros_name(e.key)
     value = list(e.value) if isinstance(e.value, tuple) else e.value
     unit = unit_of(name)
-    return f'{name} = {value!r}{" " + unit if unit else ""} is not allowed: {e.allowed}'
+    return f'{name} = {value!r}{" " + unit if unit else ""} is not allowed: {ros_words(e.allowed)}'
+
+
+_CORE_NAMES = re.compile(r'(?<![\w.])(' + '|'.join(CONFIG_PARAMS) + r')\b')
+
+
+def ros_words(rule: str) -> str:
+    """A core rule as the ROS user reads it: ``torque_limit`` -> ``limits.torque_max``."""
+    return _CORE_NAMES.sub(lambda m: CONFIG_PARAMS[m.group(1)], rule)
 
 
 # ------------------------------------------------------------------------ overrides
@@ -376,15 +368,6 @@ def ros_args_files(argv: list[str]) -> list[str]:
     return files
 
 
-def _section_matches(key: str, fqn: str) -> bool:
-    """Whether a parameter file's top-level key applies to a node (rcl's wildcards)."""
-    if not key.startswith('/'):
-        key = '/' + key
-    pattern = re.escape(key).replace(r'/\*\*', '(/[^/]+)*').replace(r'\*', '[^/]+')
-    return re.fullmatch(pattern, fqn) is not None or key.rsplit('/', 1)[-1] == fqn.rsplit(
-        '/', 1)[-1] and key.count('/') == 1
-
-
 def params_file_warnings(paths: list[str] | tuple[str, ...], fqn: str) -> list[str]:
     """A warning for every parameter file none of whose sections applies to node ``fqn``."""
     out = []
@@ -395,7 +378,7 @@ def params_file_warnings(paths: list[str] | tuple[str, ...], fqn: str) -> list[s
         except (OSError, yaml.YAMLError):
             continue                      # rcl has read it already, or refused it
         keys = list(doc) if isinstance(doc, dict) else []
-        if not any(_section_matches(str(k), fqn) for k in keys):
+        if not any(section_applies(str(k), fqn) for k in keys):
             out.append(f'parameter file {path} has no section for {fqn} (its sections: '
                        f"{', '.join(map(str, keys)) or 'none'}): none of its values apply; "
                        f"use '{fqn}:' or '/**:' above 'ros__parameters:'")

@@ -1,4 +1,7 @@
-"""sim_node's recorder glue: serializes with rclpy and hands CDR bytes to the core MCAP writer.
+"""sim_node's recording: when it records, and the glue that hands CDR bytes to the core writer.
+
+:class:`RecordingControl` is the lifecycle (``record.enabled``, ``~/set_recording``, a failed
+start, the bag finished on stop); :class:`NodeRecorder` serializes with rclpy and writes.
 
 Recording inside the node means nothing is lost to the middleware: every message the node
 publishes is written with its own time, the full-rate samples go in as one stamped message each
@@ -8,13 +11,15 @@ effect (log time) and the time it arrived (publish time).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from rclpy.serialization import serialize_message
 
+from gear_dynamics.bag.cdr import vector3_stamped_batch
 from gear_dynamics.bag.layout import FRAME_ID
-from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile, vector3_stamped_cdr
+from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 
 
 def type_name(msg_class: type) -> str:
@@ -54,7 +59,7 @@ class NodeRecorder:
                       force: np.ndarray) -> None:
         """The full-rate samples, one stamped message each."""
         if self.full is not None and t_ns.size:
-            self.core.write_many(self.full, t_ns, vector3_stamped_cdr(t_ns, dte, rate, force,
+            self.core.write_many(self.full, t_ns, vector3_stamped_batch(t_ns, dte, rate, force,
                                                                       FRAME_ID))
 
     def status(self) -> dict[str, Any]:
@@ -67,3 +72,65 @@ class NodeRecorder:
         """Finish the file."""
         self.core.close()
 
+
+
+class RecordingControl:
+    """Whether the node records, the recording open now, and why the last start failed.
+
+    Parameters
+    ----------
+    wanted : bool
+        ``record.enabled``: record from the first tick on.
+    logger : object
+        Where the start, the end and a failure are logged (the node's rclpy logger).
+    """
+
+    def __init__(self, wanted: bool, logger: Any) -> None:
+        self.wanted = wanted
+        self.recorder: NodeRecorder | None = None
+        self.failure = ''
+        self._log = logger
+
+    @property
+    def error(self) -> str:
+        """Why recording stopped or could not start ('' while it works)."""
+        return self.recorder.core.error if self.recorder is not None else self.failure
+
+    def start(self, settings: Mapping[str, Any], metadata: Callable[[], dict[str, Any]],
+              publishers: dict[str, tuple[str, type, int]], full_topic: str | None) -> str:
+        """Open a new bag, unless one is open; returns its directory ('' if it failed).
+
+        ``settings`` are the node's ``record.*`` values (path, compression, chunk and split
+        sizes in bytes, split duration in s); ``metadata`` makes the bag's ``gear_dynamics``
+        record (the run as it is now).
+        """
+        if self.recorder is not None:
+            return self.recorder.core.bag
+        try:
+            core = McapRecorder(settings['record.path'], metadata(),
+                                compression=settings['record.compression'],
+                                chunk_size=settings['record.chunk_size'],
+                                split_size=settings['record.split_size'],
+                                split_duration=settings['record.split_duration'])
+        except ValueError as e:
+            self.failure = str(e)
+            return ''
+        self.recorder = NodeRecorder(core, publishers, full_topic)
+        if not core.ok:
+            self._log.error(f'recording failed: {core.error}')
+        else:
+            self._log.info(f'recording to {core.bag}')
+        return core.bag
+
+    def stop(self) -> str:
+        """Finish the bag (every file's summary and index, metadata.yaml); returns its path."""
+        rec, self.recorder = self.recorder, None
+        if rec is None:
+            return ''
+        rec.close()
+        self._log.info(f'recording finished: {rec.core.bag} ({rec.core.stats.messages} messages)')
+        return rec.core.bag
+
+    def status(self) -> dict[str, Any]:
+        """The recorder's key values for the diagnostics ({} when not recording)."""
+        return self.recorder.status() if self.recorder is not None else {}

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-import importlib
 import math
 import os
 import time
@@ -19,12 +18,8 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-
-def message_class(type_name: str) -> type:
-    """The generated class of ``pkg/msg/Type``."""
-    pkg, _, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
-
+from gear_dynamics.bag.layout import TOPIC_NAMES
+from gear_dynamics.ros.messages import message_class
 
 #: Longest wait for subscribers to match before the clock starts, s (``--wait``).
 DEFAULT_WAIT = 5.0
@@ -34,7 +29,7 @@ SETTLE = 0.3
 
 #: Topics left out unless asked for: the 20 kHz per-sample channel (one message per sample)
 #: is what makes a replay fall behind; ``dte_samples`` carries the same samples in batches.
-SKIPPED_BY_DEFAULT = ('dte_full',)
+SKIPPED_BY_DEFAULT = (TOPIC_NAMES['dte_full'],)
 
 
 @dataclass

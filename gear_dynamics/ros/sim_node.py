@@ -8,13 +8,13 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 import json
 import sys
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException
@@ -22,96 +22,46 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    qos_profile_sensor_data,
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import JointState, PointCloud2
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Header, String, UInt8
 from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
-from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
-from gear_dynamics.bag.writer import COMPRESSIONS, McapRecorder
+from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES, TOPICS
+from gear_dynamics.bag.writer import COMPRESSIONS
 from gear_dynamics.model.engine import compile_kernels, KernelLoad
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.offline.params_file import GEAR_PREFIX, gear_values
 from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
+from gear_dynamics.ros.diagnostics import gear_status, InputState, TickStats
 from gear_dynamics.ros.parameters import (
     closest,
     coerce,
     config_from,
     declarations,
     declared_type,
-    GEAR_PREFIX,
     inputs_from,
     ParameterTypeError,
     params_file_warnings,
     physical_from,
-    physical_to,
     preset_physical,
     range_refusal,
     refusal,
     ros_args_files,
+    ros_words,
 )
-from gear_dynamics.ros.recorder import NodeRecorder
+from gear_dynamics.ros.recorder import NodeRecorder, RecordingControl
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
 
-
-def reliable(depth: int) -> QoSProfile:
-    """Reliable, volatile, keep the last ``depth``: every topic of the node."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-# Outputs: keep the last 10 (what `ros2 topic echo` and rosbag2 expect by default).
-OUTPUT_QOS = reliable(10)
-# Sample batches: a deeper queue, so a slow subscriber does not lose samples to a short burst.
-SAMPLES_QOS = reliable(100)
-# Events (inputs, skips, clock jumps, resets): deep, none may be lost.
-EVENTS_QOS = reliable(1000)
-COMMAND_QOS = reliable(10)
-# Measured inputs: best effort (the sensor data profile), which matches a rig's sensor publishers
-# whether they are best effort or reliable.
-MEASURED_QOS = qos_profile_sensor_data
 #: The input that each source parameter selects, and the topic of the other one.
 MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
             'torque': ('inputs.torque_source', 'wrench', 'torque_measured')}
-
-
-@dataclass
-class TickStats:
-    """Timing counters of the timer callback: since start, and since the last diagnostics."""
-
-    ticks: int = 0
-    missed_deadlines: int = 0
-    skips: int = 0
-    clock_jumps: int = 0
-    compute_sum: float = 0.0
-    lag: float = 0.0
-    interval_ticks: int = 0
-    interval_sim: float = 0.0
-    interval_wall_start: float = 0.0
-    interval_compute_max: float = 0.0
-    interval_lag_max: float = 0.0
-    interval_resets: int = 0
-    interval_missed: int = 0
-    interval_rejected: int = 0
-
-    def new_interval(self, wall: float) -> None:
-        """Start a diagnostics interval: its maxima and counts begin again."""
-        self.interval_wall_start = wall
-        self.interval_sim = self.interval_compute_max = self.interval_lag_max = 0.0
-        self.interval_ticks = self.interval_resets = self.interval_missed = 0
-        self.interval_rejected = 0
 
 
 class StartupError(ValueError):
@@ -167,7 +117,7 @@ class SimNode(Node):
                 raise StartupError(refusal(e)) from None
             speed = phys.scaling.pinion_speed(values['preset.omega_h'])
             torque = phys.scaling.torque(PRESETS[values['preset.name']].f_1m)
-            self.set_parameters([Parameter(k, value=v) for k, v in physical_to(phys).items()] + [
+            self.set_parameters([Parameter(k, value=v) for k, v in gear_values(phys).items()] + [
                 Parameter('operating_point.speed', value=speed),
                 Parameter('operating_point.torque', value=torque)])
             self.get_logger().info(f"preset {values['preset.name']}: omega_n = "
@@ -203,35 +153,33 @@ class SimNode(Node):
         self.event_log: deque[RunEvent] = deque(maxlen=EVENT_LOG_LENGTH)
         self.stats = TickStats(interval_wall_start=time.monotonic())
         self._started = False
-        self.recorder: NodeRecorder | None = None
-        self._record_error = ''
-        self._record_wanted = bool(values['record.enabled'])
+        self.recording = RecordingControl(bool(values['record.enabled']), self.get_logger())
 
-        def publisher(msg_type: type, key: str, qos: QoSProfile) -> Publisher:
-            return self.create_publisher(msg_type, TOPIC_NAMES[key], qos)
+        def publisher(key: str) -> Publisher:
+            topic = TOPICS[key]
+            return self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic))
 
-        self.pub_dte = publisher(Float64, 'dte', OUTPUT_QOS)
-        self.pub_p2p = publisher(Float64, 'dte_peak_to_peak', OUTPUT_QOS)
-        self.pub_force = publisher(WrenchStamped, 'mesh_force', OUTPUT_QOS)
-        self.pub_impact = publisher(UInt8, 'impact_state', OUTPUT_QOS)
-        self.pub_joints = publisher(JointState, 'joint_states', OUTPUT_QOS)
-        self.pub_samples = publisher(PointCloud2, 'dte_samples', SAMPLES_QOS)
-        self.pub_full = (publisher(Vector3Stamped, 'dte_full', SAMPLES_QOS)
-                         if self._per_sample else None)
-        self.pub_events = publisher(String, 'events', EVENTS_QOS)
-        self.pub_diag = publisher(DiagnosticArray, 'diagnostics', OUTPUT_QOS)
-        self.pub_orders = publisher(JointState, 'order_amplitudes', OUTPUT_QOS)
-        self._command_topics = {}
-        for kind in ('torque', 'speed'):
-            sub = self.create_subscription(Float64, TOPIC_NAMES[f'{kind}_command'],
-                                           lambda msg, k=kind: self._on_command(k, msg),
-                                           COMMAND_QOS)
-            self._command_topics[kind] = sub
+        def subscription(key: str, callback: Callable[[Any], None]) -> Subscription:
+            topic = TOPICS[key]
+            return self.create_subscription(M.message_class(topic.type), topic.name, callback,
+                                            M.qos(topic))
+
+        self.pub_dte = publisher('dte')
+        self.pub_p2p = publisher('dte_peak_to_peak')
+        self.pub_force = publisher('mesh_force')
+        self.pub_impact = publisher('impact_state')
+        self.pub_joints = publisher('joint_states')
+        self.pub_samples = publisher('dte_samples')
+        self.pub_full = publisher('dte_full') if self._per_sample else None
+        self.pub_events = publisher('events')
+        self.pub_diag = publisher('diagnostics')
+        self.pub_orders = publisher('order_amplitudes')
+        self._command_topics = {
+            kind: subscription(f'{kind}_command', lambda msg, k=kind: self._on_command(k, msg))
+            for kind in ('torque', 'speed')}
         self._measured_topics = {
-            'speed': self.create_subscription(JointState, TOPIC_NAMES['speed_measured'],
-                                              self._on_speed_measured, MEASURED_QOS),
-            'torque': self.create_subscription(WrenchStamped, TOPIC_NAMES['torque_measured'],
-                                               self._on_torque_measured, MEASURED_QOS)}
+            'speed': subscription('speed_measured', self._on_speed_measured),
+            'torque': subscription('torque_measured', self._on_torque_measured)}
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -294,15 +242,8 @@ class SimNode(Node):
             phys = physical_from(values)
             if any(n.startswith(GEAR_PREFIX) or n.startswith('rates.') for n in changed):
                 check_step(phys, cfg)
-            torque = values['operating_point.torque']
-            if abs(torque) > cfg.torque_limit:
-                raise ParameterError('torque', torque,
-                                     f'|torque| <= limits.torque_max = {cfg.torque_limit:g} N*m')
-            speed = values['operating_point.speed']
-            if not cfg.speed_min <= speed <= cfg.speed_max:
-                raise ParameterError('speed_command', speed,
-                                     f'within [limits.speed_min, limits.speed_max] = '
-                                     f'[{cfg.speed_min:g}, {cfg.speed_max:g}] rad/s')
+            cfg.check_torque(values['operating_point.torque'], 'torque')
+            cfg.check_speed(values['operating_point.speed'])
             if values['record.compression'] not in COMPRESSIONS:
                 raise ParameterError('record.compression', values['record.compression'],
                                      'one of ' + ', '.join(COMPRESSIONS))
@@ -374,8 +315,8 @@ class SimNode(Node):
         if 'operating_point.speed' in names:
             self._accept('speed', values['operating_point.speed'])
         if 'record.enabled' in names:
-            self._record_wanted = bool(values['record.enabled'])
-            if not self._record_wanted:
+            self.recording.wanted = bool(values['record.enabled'])
+            if not self.recording.wanted:
                 self.stop_recording()
             elif self._started:
                 self.start_recording()
@@ -411,7 +352,7 @@ class SimNode(Node):
         try:
             self._accept(kind, msg.data)
         except ParameterError as e:
-            self._reject(f'{kind}_command', msg.data, e.allowed)
+            self._reject(f'{kind}_command', msg.data, ros_words(e.allowed))
         else:
             if self.recorder is not None:
                 self.recorder.write(f'{kind}_command', msg,
@@ -449,7 +390,7 @@ class SimNode(Node):
             (self.sim.measure_speed if kind == 'speed' else self.sim.measure_torque)(
                 stamp_ns, value)
         except ParameterError as e:
-            self._reject(key, value, e.allowed)
+            self._reject(key, value, ros_words(e.allowed))
             return
         if self.recorder is not None:
             self.recorder.write(key, msg, stamp_ns + int(round(self.sim.inputs.delay * 1e9)),
@@ -491,38 +432,23 @@ class SimNode(Node):
 
     # ---------------------------------------------------------------- recording
 
+    @property
+    def recorder(self) -> NodeRecorder | None:
+        """The recording open now (None when not recording)."""
+        return self.recording.recorder
+
     def start_recording(self) -> str:
         """Open a new bag; returns its directory ('' and an ERROR diagnostic on failure)."""
-        if self.recorder is not None:
-            return self.recorder.core.bag
         v = self._values()
-        try:
-            core = McapRecorder(v['record.path'], run_metadata(self.get_fully_qualified_name(),
-                                                           self.sim),
-                                compression=v['record.compression'],
-                                chunk_size=v['record.chunk_size'],
-                                split_size=v['record.split_size'],
-                                split_duration=v['record.split_duration'])
-        except ValueError as e:
-            self._record_error = str(e)
-            return ''
         pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
                 for key, pub in self._recorded_publishers().items()}
         full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
-        self.recorder = NodeRecorder(core, pubs, full)
-        if not core.ok:
-            self.get_logger().error(f'recording failed: {core.error}')
-        else:
-            self.get_logger().info(f'recording to {core.bag}')
-        return core.bag
+        return self.recording.start(
+            v, lambda: run_metadata(self.get_fully_qualified_name(), self.sim), pubs, full)
 
     def stop_recording(self) -> None:
         """Finish the bag (every file's summary and index, metadata.yaml)."""
-        if self.recorder is not None:
-            self.recorder.close()
-            self.get_logger().info(f'recording finished: {self.recorder.core.bag} '
-                                   f'({self.recorder.core.stats.messages} messages)')
-            self.recorder = None
+        self.recording.stop()
 
     def _recorded_publishers(self) -> dict:
         return {'dte': self.pub_dte, 'dte_peak_to_peak': self.pub_p2p,
@@ -546,7 +472,7 @@ class SimNode(Node):
             rec = self.recorder
             ok = rec is not None and rec.core.ok
             response.success = ok or not self._started
-            error = rec.core.error if rec else self._record_error
+            error = self.recording.error
             response.message = (rec.core.bag if ok else 'starts with the clock'
                                 if not self._started else f'recording failed: {error}')
         else:
@@ -577,7 +503,7 @@ class SimNode(Node):
         if not self._started:
             self.sim.anchor(now_ns)
             self._started = True
-            if self._record_wanted:
+            if self.recording.wanted:
                 self.start_recording()
             return
         if now < self.sim.time - self._period:
@@ -606,23 +532,11 @@ class SimNode(Node):
                 f'{self.sim.config.standstill_speed:g} rad/s): the mesh phase holds and the '
                 'model settles to the static equilibrium of the load' if standstill else
                 f'rotating again at {self.sim.pinion_speed:g} rad/s')
-        st.ticks += 1
-        st.interval_ticks += 1
-        st.interval_sim += self.sim.time - sim_before
-        st.lag = batch.lag
-        st.interval_lag_max = max(st.interval_lag_max, batch.lag)
         if batch.reset:
-            st.interval_resets += 1
             self.get_logger().error(f'integrator reset: {self.sim.health.last_reset_reason}',
                                     throttle_duration_sec=1.0)
-        compute = time.perf_counter() - wall
-        st.compute_sum += compute
-        st.interval_compute_max = max(st.interval_compute_max, compute)
-        # A deadline is missed when the model ends a tick more than one timer period behind the
-        # clock (wall-clock compute time is reported apart: under use_sim_time it is no measure).
-        if batch.lag > self._period:
-            st.missed_deadlines += 1
-            st.interval_missed += 1
+        st.count_tick(self.sim.time - sim_before, batch.lag, time.perf_counter() - wall,
+                      self._period, batch.reset)
 
     def _publish(self, batch: Batch) -> None:
         if batch.index.size == 0:
@@ -655,70 +569,13 @@ class SimNode(Node):
 
     def diagnostics(self) -> M.DiagnosticStatus:
         """The node's status over the current diagnostics interval (no side effects)."""
-        st = self.stats
-        span = max(time.monotonic() - st.interval_wall_start, 1e-9)
-        regime, amplitude = self.sim.window_summary()
-        level, msg = 'OK', 'running'
-        rec_error = self.recorder.core.error if self.recorder is not None else self._record_error
-        if rec_error:
-            level, msg = 'ERROR', f'recording: {rec_error}'
-        elif st.interval_resets:
-            level, msg = 'ERROR', f'integrator reset: {self.sim.health.last_reset_reason}'
-        elif st.interval_missed:
-            level, msg = 'WARN', f'{st.interval_missed} missed deadlines'
-        elif st.interval_rejected:
-            level, msg = 'WARN', f'{st.interval_rejected} rejected inputs'
-        stale = [k for k in MEASURED if self.sources[k] != 'command' and self._input_stale(k)]
-        waiting = [k for k in stale if self._measured_input(k).last_stamp_ns is None]
-        stale = [k for k in stale if k not in waiting]
-        if (stale or waiting) and level == 'OK':
-            level, msg = 'WARN', '; '.join(
-                ([' and '.join(stale) + ' input stale: holding the last value'] if stale else [])
-                + [f'no measurement yet on {self._source_topic(k)}' for k in waiting])
-        elif level == 'OK' and self.sim.pinion_speed == 0.0:
-            msg = 'standstill: mesh phase held, static equilibrium'
-        values = {
-            'real_time_factor': st.interval_sim / span,
-            'tick_compute_mean_ms': 1e3 * st.compute_sum / max(st.ticks, 1),
-            'tick_compute_max_ms': 1e3 * st.interval_compute_max,
-            'lag_ms': 1e3 * st.lag,
-            'lag_max_ms': 1e3 * st.interval_lag_max,
-            'ticks': st.ticks,
-            'missed_deadlines': st.missed_deadlines,
-            'skips': st.skips,
-            'clock_jumps': st.clock_jumps,
-            'rejected_torque_commands': self.rejected['torque_command'],
-            'rejected_speed_commands': self.rejected['speed_command'],
-            'rejected_parameters': self.rejected['parameters'],
-            'rejected_inputs': sum(self.rejected.values()),
-            'regime': regime.label,
-            'A_m': amplitude,
-            'integrator_resets': self.sim.health.resets,
-            'last_reset_reason': self.sim.health.last_reset_reason or 'none',
-            'steps_per_mesh_period': self.sim.steps_per_mesh_period,
-            'pinion_speed_rad_s': self.sim.pinion_speed,
-            'torque_nm': self.sim.torque,
-            'sample_index': self.sim.sample_index,
-            'standstill': self.sim.pinion_speed == 0.0,
-        }
         pending = dict(zip(MEASURED, self.sim.pending_measurements))
-        for kind in MEASURED:
-            m = self._measured_input(kind)
-            values[f'{kind}_source'] = self._source_topic(kind)
-            if self.sources[kind] != 'command':
-                values.update({f'{kind}_input_received': m.received,
-                               f'{kind}_input_late': m.late,
-                               f'{kind}_input_out_of_order': m.out_of_order,
-                               f'{kind}_input_stale': self._input_stale(kind),
-                               f'{kind}_input_pending': pending[kind],
-                               f'{kind}_input_stale_episodes': m.stale_episodes})
-        values['rejected_measured_inputs'] = (self.rejected['speed_measured']
-                                              + self.rejected['torque_measured'])
-        if self.recorder is not None:
-            values.update(self.recorder.status())
-        else:
-            values['recording'] = 'off'
-            values['recording_error'] = rec_error or 'none'
+        inputs = [InputState(kind, self._source_topic(kind), self.sources[kind] != 'command',
+                             self._input_stale(kind), self._measured_input(kind), pending[kind])
+                  for kind in MEASURED]
+        level, msg, values = gear_status(
+            self.sim, self.stats, time.monotonic() - self.stats.interval_wall_start,
+            self.rejected, inputs, self.recording.status(), self.recording.error)
         # Named by the fully qualified node name, as ROS drivers do: two rigs, or a twin beside a
         # replayed recording, publish on the one /diagnostics and must be told apart there.
         return M.status(f'{self.get_fully_qualified_name()}: gear model', level, msg, values)

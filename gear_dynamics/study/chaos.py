@@ -14,7 +14,13 @@ import math
 import numpy as np
 
 from gear_dynamics.model import kernels as K
-from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, Engine, EngineState
+from gear_dynamics.model.engine import (
+    DEFAULT_STEPS_PER_PERIOD,
+    Engine,
+    EngineState,
+    mesh_period,
+    step_size,
+)
 from gear_dynamics.model.params import DimensionlessParams
 
 #: Above this (per unit tau) a point is marked chaotic: the estimate of a periodic orbit over
@@ -49,11 +55,11 @@ def largest_lyapunov(params: DimensionlessParams, omega_h: float, state: EngineS
         Seed of the initial perturbation direction.
     """
     engine = Engine(params)
-    h = 2.0 * math.pi / (omega_h * steps_per_period)
+    h = step_size(omega_h, steps_per_period)
     a = state.copy()
     a.clock[K.C_OMEGA] = omega_h
     rng = np.random.default_rng(seed)
-    direction = rng.normal(size=14)
+    direction = rng.normal(size=K.N_STATE)
     direction /= np.linalg.norm(direction)
     b = a.copy()
     b.y += d0 * direction
@@ -71,4 +77,4 @@ def largest_lyapunov(params: DimensionlessParams, omega_h: float, state: EngineS
         b.y = a.y + diff * (d0 / d)
         b.clock[:] = a.clock
         b.clock[K.C_REGION] = K.region_of(b.y[K.Y_LAMBDA], params.b)
-    return total / (periods * 2.0 * math.pi / omega_h)
+    return total / (periods * mesh_period(omega_h))

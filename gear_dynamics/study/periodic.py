@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.model import kernels as K
-from gear_dynamics.model.engine import Engine, EngineState, new_stats, simulate
+from gear_dynamics.model.engine import Engine, EngineState, new_stats, simulate, step_size
 from gear_dynamics.model.gear_pair import MeshPhase, PackedModel
 from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
@@ -141,7 +141,7 @@ def flow(model: PackedModel, y0: np.ndarray, omega_h: float, period_n: int = 1,
     """
     y = np.array(y0, dtype=float)
     clock = _clock(y, omega_h, model.params.b)
-    h = 2.0 * math.pi / (omega_h * steps_per_period)
+    h = step_size(omega_h, steps_per_period)
     n = period_n * steps_per_period
     if not jacobian:
         Engine(model).advance(EngineState(y, clock), h, n)
@@ -155,8 +155,8 @@ def _extremes(model: PackedModel, y0: np.ndarray, omega_h: float, period_n: int,
               steps_per_period: int) -> tuple[float, float]:
     state = EngineState(np.array(y0, dtype=float), _clock(y0, omega_h, model.params.b))
     stats = new_stats()
-    Engine(model).advance(state, 2.0 * math.pi / (omega_h * steps_per_period),
-                          period_n * steps_per_period, stats=stats)
+    Engine(model).advance(state, step_size(omega_h, steps_per_period), period_n * steps_per_period,
+                          stats=stats)
     return float(stats[K.S_MIN]), float(stats[K.S_MAX])
 
 

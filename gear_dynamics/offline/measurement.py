@@ -1,0 +1,163 @@
+"""What the rig measured, read from a recording: the signal a twin is compared with.
+
+The node's own full-rate DTE, a numeric field of any recorded topic (a TE sensor), or the
+transmission error of two encoders; each as values at integer-ns stamps (:class:`Measurement`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.bag.layout import JOINT_NAMES
+from gear_dynamics.bag.reader import Recording, RecordingError
+
+
+@dataclass
+class Measurement:
+    """A measured signal: values at stamps.
+
+    Attributes
+    ----------
+    t_ns : numpy.ndarray
+        Stamps, integer ns on the recording's clock, increasing.
+    values : numpy.ndarray
+        The signal, m (a transmission error).
+    name : str
+        Where it came from (``dte``, ``/rig/te.data``).
+    """
+
+    t_ns: np.ndarray
+    values: np.ndarray
+    name: str
+    #: The model output it is compared with: ``dte`` (lambda_n), or ``rotation_te`` (what
+    #: two encoders measure, :attr:`Batch.rotation_te`) up to a constant (the encoder zero).
+    quantity: str = 'dte'
+
+    @property
+    def offset_free(self) -> bool:
+        """Whether the signal's constant is arbitrary (compared with its mean removed)."""
+        return self.quantity == 'rotation_te'
+
+
+def _messages_of(rec: Recording, topic_part: str) -> tuple[str, list]:
+    """The recorded topic named ``topic_part`` and its messages; RecordingError if none."""
+    topic = rec.topic_of(topic_part)
+    if topic is None:
+        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
+                             + ', '.join(sorted(rec.topics)) + ')')
+    msgs = rec.messages.get(topic, [])
+    if not msgs:
+        raise RecordingError(f'{rec.path}: no messages on {topic}')
+    return topic, msgs
+
+
+#: ``--signal encoders:TOPIC[:PINION,GEAR]``: the default joint names (the node's own).
+ENCODER_JOINTS = JOINT_NAMES
+
+
+def encoder_measurement(rec: Recording, spec: str) -> Measurement:
+    """Transmission error from two encoders: a ``sensor_msgs/JointState`` of both angles.
+
+    ``spec`` is ``TOPIC`` or ``TOPIC:PINION_JOINT,GEAR_JOINT`` (default joints ``pinion``,
+    ``gear``). Each message carries both joints' ``position`` (rad, each increasing in its own
+    direction of rotation when the pair runs forward), stamped by ``header.stamp``. The angles
+    are unwrapped and combined with the recorded gear set into the TE at the pinion's mean
+    radius, ``TE = rm1 (theta_1 - theta_2 Z2 / Z1)`` (m; positive when the pinion leads, as
+    lambda_n on the drive flank), which is ``rm1 theta_1x - rm2 theta_2y`` of the model plus
+    the encoders' zero offset: it is compared with the model's :attr:`Batch.rotation_te` with
+    the mean of both removed.
+    """
+    topic_part, _, joints = spec.partition(':')
+    names = tuple(j.strip() for j in joints.split(',')) if joints else ENCODER_JOINTS
+    if len(names) != 2 or not all(names):
+        raise RecordingError(f'--signal encoders:{spec}: name two joints, PINION,GEAR')
+    topic, msgs = _messages_of(rec, topic_part)
+    angles = np.empty((len(msgs), 2))
+    t_ns = np.empty(len(msgs), dtype=np.int64)
+    for i, (_, _, m) in enumerate(msgs):
+        try:
+            listed = list(m.name)
+            angles[i] = [m.position[listed.index(n)] for n in names]
+            t_ns[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        except (AttributeError, IndexError, TypeError, ValueError):
+            raise RecordingError(
+                f'{rec.path}: {topic} ({rec.topics[topic]}) message {i} has no position of '
+                f'both joints {names[0]!r} and {names[1]!r} (a sensor_msgs/JointState with '
+                f'name and position; joints: {", ".join(map(str, getattr(m, "name", [])))})') \
+                from None
+    order = np.argsort(t_ns, kind='stable')
+    theta = np.unwrap(angles[order], axis=0)
+    gear = rec.gear_set()
+    geo = gear.geometry
+    te = gear.rm1 * (theta[:, 0] - theta[:, 1] * geo.z2 / geo.z1)
+    return Measurement(t_ns[order], te, f'encoders {topic} ({names[0]}, {names[1]})',
+                       'rotation_te')
+
+
+def _field(msg: Any, path: str) -> float:
+    obj = msg
+    for part in path.split('.'):
+        name, _, index = part.partition('[')
+        obj = getattr(obj, name)
+        if index:
+            obj = obj[int(index.rstrip(']'))]
+    return float(obj)
+
+
+def _fields(msg: Any, prefix: str = '') -> list[str]:
+    """Numeric field paths of a message (for the error line)."""
+    out = []
+    for name in getattr(msg, '__slots__', ()):
+        value = getattr(msg, name)
+        key = prefix + name.lstrip('_')
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            out.append(key)
+        elif hasattr(value, '__slots__'):
+            out += _fields(value, key + '.')
+    return out
+
+
+def measurement(rec: Recording, signal: str = 'dte') -> Measurement:
+    """The measured signal of a recording.
+
+    ``dte``: the node's full-rate DTE (``dte_samples``); ``TOPIC.FIELD`` (or ``TOPIC:FIELD``): a
+    numeric field of every message on a topic, e.g. ``/rig/te.data`` of a ``std_msgs/Float64``
+    transmission error in m, at its ``header.stamp`` if it has one, else its log time;
+    ``encoders:TOPIC[:PINION,GEAR]``: the TE of two encoders (:func:`encoder_measurement`).
+    Raises RecordingError (one line) for a missing topic or field.
+    """
+    if signal.startswith('encoders:'):
+        return encoder_measurement(rec, signal[len('encoders:'):])
+    if signal == 'dte':
+        s = rec.samples()
+        if s['dte'].size == 0:
+            raise RecordingError(f'{rec.path}: no full-rate samples (dte_samples) recorded')
+        return Measurement(s['t_ns'].astype(np.int64), s['dte'].astype(float), 'dte')
+    topic_part, sep, path = signal.partition(':')
+    if not sep:
+        topic_part, path = _split_topic(rec, signal)
+    topic, msgs = _messages_of(rec, topic_part)
+    try:
+        values = np.array([_field(m[2], path) for m in msgs])
+    except (AttributeError, IndexError, TypeError, ValueError):
+        raise RecordingError(f'{rec.path}: {topic} ({rec.topics[topic]}) has no numeric field '
+                             f'{path!r} (fields: ' + ', '.join(_fields(msgs[0][2])) + ')') \
+            from None
+    stamped = all(hasattr(m[2], 'header') for m in msgs)
+    t_ns = np.array([m[2].header.stamp.sec * 1_000_000_000 + m[2].header.stamp.nanosec
+                     if stamped else m[0] for m in msgs], dtype=np.int64)
+    order = np.argsort(t_ns, kind='stable')
+    return Measurement(t_ns[order], values[order], f'{topic}.{path}')
+
+
+def _split_topic(rec: Recording, signal: str) -> tuple[str, str]:
+    """``/a/b.c.d`` -> (the longest recorded topic it starts with, the field path)."""
+    for topic in sorted(rec.topics, key=len, reverse=True):
+        for name in (topic, topic.lstrip('/')):
+            if signal.startswith(name + '.'):
+                return name, signal[len(name) + 1:]
+    topic, _, path = signal.partition('.')
+    return topic, path
