@@ -183,7 +183,7 @@ def main() -> None:
 
     # 4. Numba cache: first call in a fresh process, empty cache, then the same again.
     code = ('import time; t = time.perf_counter(); '
-            'from gear_dynamics.model.params import preset; '
+            'from gear_dynamics.model.presets import preset; '
             'from gear_dynamics.model.engine import simulate; '
             'simulate(preset("paper-light"), 1.0, transient_periods=1, periods=1); '
             'print(time.perf_counter() - t)')
