@@ -241,3 +241,22 @@ def test_diagnostics_name_the_node_by_its_namespace():
         assert arr.status[0].name == '/rig1/sim_node: gear model'
     finally:
         h.close()
+
+
+def test_the_node_creates_every_topic_as_the_layout_table_says(harness):
+    """Names, types and QoS come from bag.layout.TOPICS: the table the run-up and the recorder
+    also read, so a recording and the live node cannot disagree."""
+    from rclpy.qos import ReliabilityPolicy
+
+    from gear_dynamics.bag.layout import TOPICS
+    from gear_dynamics.ros.messages import message_class
+    node = harness.node
+    endpoints = node.recorded_endpoints()
+    assert set(endpoints) == set(TOPICS) - {'dte_full'}       # dte_full: record.per_sample only
+    for key, endpoint in endpoints.items():
+        topic = TOPICS[key]
+        assert endpoint.topic_name == node.resolve_topic_name(topic.name), key
+        assert endpoint.msg_type is message_class(topic.type), key
+        assert endpoint.qos_profile.depth == topic.depth, key
+        assert (endpoint.qos_profile.reliability == ReliabilityPolicy.RELIABLE) is \
+            topic.reliable, key

@@ -441,7 +441,7 @@ class SimNode(Node):
         """Open a new bag; returns its directory ('' and an ERROR diagnostic on failure)."""
         v = self._values()
         pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
-                for key, pub in self._recorded_publishers().items()}
+                for key, pub in self.recorded_endpoints().items()}
         full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
         return self.recording.start(
             v, lambda: run_metadata(self.get_fully_qualified_name(), self.sim), pubs, full)
@@ -450,7 +450,8 @@ class SimNode(Node):
         """Finish the bag (every file's summary and index, metadata.yaml)."""
         self.recording.stop()
 
-    def _recorded_publishers(self) -> dict:
+    def recorded_endpoints(self) -> dict[str, Publisher | Subscription]:
+        """Topic key -> the publisher or subscription of every topic a recording holds."""
         return {'dte': self.pub_dte, 'dte_peak_to_peak': self.pub_p2p,
                 'mesh_force': self.pub_force, 'impact_state': self.pub_impact,
                 'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
