@@ -167,3 +167,18 @@ def test_the_status_level_follows_the_worst_thing_in_the_interval():
     level, msg, values = gear_status(v, st, 1.0, rejected, waiting, {}, '')
     assert (level, msg) == ('WARN', 'no measurement yet on /rig/speed')
     assert values['speed_input_pending'] == 3 and 'torque_input_pending' not in values
+
+
+def test_the_command_line_takes_the_sections_of_a_namespaced_node(tmp_path):
+    from gear_dynamics import bag
+    from gear_dynamics.cli import main
+    rig = tmp_path / 'rig.yaml'
+    rig.write_text('/*/sim_node:\n  ros__parameters:\n    gear: {khm1: 3.0e+8}\n'
+                   '    operating_point: {torque: 150.0}\n')
+    args = ['runup', '--params-file', str(rig), '--from', '2000', '--to', '2050', '--rate',
+            '1000', '--dwell', '0.05', '--out', str(tmp_path / 'runs'), '--no-progress']
+    assert main(args) == 2                                 # /sim_node: no section applies
+    assert main(args + ['--node', '/rig1/sim_node']) == 0
+    (made,) = (tmp_path / 'runs').iterdir()
+    rec = bag.read(str(made))
+    assert rec.gear_set().khm1 == 3.0e8 and rec.metadata['snapshot']['torque'] == 150.0

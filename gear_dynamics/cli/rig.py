@@ -27,6 +27,7 @@ from gear_dynamics.cli.common import (
 )
 from gear_dynamics.model.geometry import RPM, SPEED_UNITS
 from gear_dynamics.model.params import PHYSICAL_SPEC
+from gear_dynamics.offline import params_file
 from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.realtime.config import TICK_RATE
 
@@ -37,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                         'real-time core, recorded like a rig recording')
     ru.add_argument('--params-file', metavar='FILE.yaml',
                     help="the node's parameter file (gear.*, operating_point.torque)")
+    ru.add_argument('--node', default=params_file.NODE, metavar='NAME',
+                    help='the node whose sections of --params-file apply, as rcl matches '
+                    'them (default /sim_node; e.g. /rig1/sim_node)')
     ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
                     help='pinion speed at the start (in --unit)')
     ru.add_argument('--to', dest='speed_to', type=float, required=True, metavar='SPEED',
@@ -65,6 +69,9 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     'JointState of both angles (rad; joints pinion,gear by default)')
     ca.add_argument('--params-file', metavar='FILE.yaml',
                     help="starting values (default: the recording's gear set)")
+    ca.add_argument('--node', default=params_file.NODE, metavar='NAME',
+                    help='the node whose sections of --params-file apply, as rcl matches '
+                    'them (default /sim_node; e.g. /rig1/sim_node)')
     ca.add_argument('--out', required=True, metavar='FITTED.yaml',
                     help='the fitted parameter file')
     ca.add_argument('--skip', type=float, default=0.05, metavar='S',
@@ -155,7 +162,6 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
     from gear_dynamics.offline import calibrate as cal
-    from gear_dynamics.offline import params_file
     from gear_dynamics.offline.measurement import measurement
     from gear_dynamics.study.sweep import default_workers
     keys = cal.fit_keys(args.fit)
@@ -173,7 +179,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     problem = cal.problem_from(rec, meas, keys, skip=args.skip)
     if args.params_file:
         try:
-            start = params_file.gear_set(params_file.load(args.params_file))
+            start = params_file.gear_set(params_file.load(args.params_file, args.node))
         except ValueError as e:
             raise UsageError(str(e)) from None
         problem = dataclasses.replace(problem, base=start)
@@ -251,12 +257,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
-    from gear_dynamics.offline import params_file
     from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
     values = {}
     if args.params_file:
         try:
-            values = params_file.load(args.params_file)
+            values = params_file.load(args.params_file, args.node)
         except ValueError as e:
             raise UsageError(str(e)) from None
     phys = params_file.gear_set(values)
