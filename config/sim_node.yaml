@@ -75,6 +75,9 @@
       split_duration: 0.0
       # also write every full-rate sample as its own stamped message (dte_full)
       per_sample: true
+      # the rig's topics to record in the bag too, any installed message type, e.g.
+      # [/rig/encoders, /rig/te] ('' for none)
+      topics: ['']
     full_rate:
       # also publish every sample on dte_full (Vector3Stamped; costs CPU) (read-only)
       per_sample_topic: false

@@ -687,3 +687,63 @@ def test_viewer_layouts_name_what_a_recording_holds(recorded):
             resolve(topic, rest)
     for t in root.iter('topic'):
         assert t.get('name') in first
+
+
+def test_the_rigs_topics_are_recorded_raw_beside_the_twins(tmp_path, capsys):
+    """record.topics: a rig's encoders (JointState, best effort) and TE sensor (Float64) land in
+    the node's bag with their types and offered QoS, read back by an independent reader; a
+    topic never published is named on /diagnostics; the twin's run stays exact."""
+    import pathlib
+
+    from mcap.reader import make_reader
+    from rclpy.qos import qos_profile_sensor_data
+    from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+    import yaml
+    h = Harness({'record.enabled': True, 'record.path': str(tmp_path),
+                 'record.topics': ['/rig/encoders', 'rig/te', '/rig/never', 'dte']})
+    try:
+        assert h.node.rig_topics.names == ['/rig/encoders', '/rig/te', '/rig/never']
+        assert h.node.rig_topics.ignored == ['/dte']            # the node's own: once
+        enc = h.probe.create_publisher(JointState, '/rig/encoders', qos_profile_sensor_data)
+        te = h.probe.create_publisher(Float64, '/rig/te', 10)
+        h.step(0.05)
+        assert h.wait_for(lambda: h.node.rig_topics.discover() or
+                          len(h.node.rig_topics.types) == 2, timeout=10)
+        assert h.wait_for(lambda: enc.get_subscription_count() and te.get_subscription_count())
+        for i in range(50):
+            enc.publish(JointState(name=['pinion_enc', 'gear_enc'],
+                                   position=[0.01 * i, 0.009 * i]))
+            te.publish(Float64(data=1e-6 * i))
+            h.step(0.01)
+        h.step(1.0)                                        # a diagnostics message
+        values = {kv.key: kv.value for kv in h.got['diag'][-1].status[0].values}
+        assert values['rig_topics_missing'] == '/rig/never: not published (yet)'
+        assert '/rig/te (' in values['rig_topics_recorded']
+        assert h.node.rig_topics.received['/rig/te'] == 50
+    finally:
+        h.close()
+    (path,) = glob.glob(str(tmp_path / '*'))
+
+    with AnyReader([pathlib.Path(path)]) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert conns['/rig/encoders'].msgtype == 'sensor_msgs/msg/JointState'
+        assert conns['/rig/te'].msgtype == 'std_msgs/msg/Float64'
+        assert '/rig/never' not in conns
+        te_values = [reader.deserialize(raw, c.msgtype).data
+                     for c, _, raw in reader.messages(connections=[conns['/rig/te']])]
+        enc_msgs = [reader.deserialize(raw, c.msgtype)
+                    for c, _, raw in reader.messages(connections=[conns['/rig/encoders']])]
+    assert te_values == [1e-6 * i for i in range(50)]
+    assert len(enc_msgs) >= 45 and list(enc_msgs[-1].name) == ['pinion_enc', 'gear_enc']
+    from gear_dynamics.offline.measurement import measurement
+    te_signal = measurement(bag_format.read(path), '/rig/te.data')   # calibrate's --signal
+    assert te_signal.values.tolist() == te_values and np.all(np.diff(te_signal.t_ns) > 0)
+    with open(sorted(glob.glob(os.path.join(path, '*.mcap')))[0], 'rb') as f:
+        channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}
+    offered = yaml.safe_load(channels['/rig/encoders'].metadata['offered_qos_profiles'])
+    assert offered[0]['reliability'] == 'best_effort'          # as its publisher offers
+    assert cli(['resimulate', path, '--json']) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r['max_abs_dte_deviation_m'] == 0.0 and r['samples_compared'] > 0

@@ -52,6 +52,27 @@ def qos(topic: Topic) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
+#: History depth of the subscriptions to a rig's topics (``record.topics``): 0.1 s at 1 kHz.
+RIG_DEPTH = 100
+
+
+def subscription_qos(publisher_qos: list[QoSProfile]) -> QoSProfile:
+    """A QoS that matches every publisher: reliable only if all are, as rosbag2 adapts.
+
+    Transient local only if all publishers offer it (a latched setpoint is then recorded from
+    its last value); keep the last :data:`RIG_DEPTH`.
+    """
+    reliable = bool(publisher_qos) and all(
+        q.reliability == ReliabilityPolicy.RELIABLE for q in publisher_qos)
+    latched = bool(publisher_qos) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in publisher_qos)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RIG_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
 POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
                 for i, n in enumerate(SAMPLE_FIELDS)]
 

@@ -99,6 +99,8 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                               (0.0, 1e6), False),
     'record.per_sample': (True, 'also write every full-rate sample as its own stamped message '
                           '(dte_full, plottable in Foxglove / PlotJuggler)', '', None, False),
+    'record.topics': ([''], "the rig's topics to record in the bag too, any installed message "
+                      "type, e.g. [/rig/encoders, /rig/te] ('' for none)", '', None, False),
     'preset.name': ('', "'' uses gear.*; paper-light or paper-heavy runs that dimensionless "
                     'case as a physical set with natural frequency preset.omega_n', '', None,
                     True),
@@ -297,6 +299,9 @@ def coerce(name: str, value: Any, expected: int) -> Any:
             ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE,
             ParameterType.PARAMETER_INTEGER):
         return [float(v) for v in (value if isinstance(value, (list, tuple)) else [value])]
+    if expected == ParameterType.PARAMETER_STRING_ARRAY and (
+            got == ParameterType.PARAMETER_STRING or value == []):
+        return [value] if isinstance(value, str) else ['']   # one name, or none
     unit = unit_of(name)
     hint = ''
     if expected == ParameterType.PARAMETER_DOUBLE and isinstance(value, str):

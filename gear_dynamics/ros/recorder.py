@@ -50,6 +50,14 @@ class NodeRecorder:
                                                   (qos_profile(depth=100),)))
                      if full_topic else None)
 
+    def add_topic(self, key: str, topic: str, type_name: str, qos: dict[str, Any]) -> None:
+        """A further channel (a rig's topic): ``type_name`` ``pkg/msg/Type``, its offered QoS."""
+        self.handles[key] = self.core.channel(ChannelSpec(topic, type_name, (qos,)))
+
+    def write_raw(self, key: str, data: bytes, t_ns: int) -> None:
+        """Write CDR bytes as they arrived on a further channel, at ``t_ns`` (log and publish)."""
+        self.core.write(self.handles[key], t_ns, data, t_ns)
+
     def write(self, key: str, msg: Any, t_ns: int, publish_ns: int | None = None) -> None:
         """Serialize and write one message of a recorded topic."""
         if key in self.handles:

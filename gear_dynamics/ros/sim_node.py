@@ -57,6 +57,7 @@ from gear_dynamics.ros.parameters import (
     ros_words,
 )
 from gear_dynamics.ros.recorder import NodeRecorder, RecordingControl
+from gear_dynamics.ros.rig_topics import RigTopics
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
 
 #: The input that each source parameter selects, and the topic of the other one.
@@ -180,6 +181,7 @@ class SimNode(Node):
         self._measured_topics = {
             'speed': subscription('speed_measured', self._on_speed_measured),
             'torque': subscription('torque_measured', self._on_torque_measured)}
+        self.rig_topics = self._rig_topics(values['record.topics'])
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -314,6 +316,11 @@ class SimNode(Node):
             self._accept('torque', values['operating_point.torque'])
         if 'operating_point.speed' in names:
             self._accept('speed', values['operating_point.speed'])
+        if 'record.topics' in names:             # from the next discovery on
+            self.rig_topics.stop()
+            self.rig_topics = self._rig_topics(values['record.topics'])
+            if self.recorder is not None and self.recorder.core.ok:
+                self.rig_topics.start(self.recorder)
         if 'record.enabled' in names:
             self.recording.wanted = bool(values['record.enabled'])
             if not self.recording.wanted:
@@ -443,12 +450,25 @@ class SimNode(Node):
         pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
                 for key, pub in self.recorded_endpoints().items()}
         full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
-        return self.recording.start(
+        bag = self.recording.start(
             v, lambda: run_metadata(self.get_fully_qualified_name(), self.sim), pubs, full)
+        if self.recorder is not None and self.recorder.core.ok:
+            self.rig_topics.start(self.recorder)
+        return bag
 
     def stop_recording(self) -> None:
         """Finish the bag (every file's summary and index, metadata.yaml)."""
+        self.rig_topics.stop()
         self.recording.stop()
+
+    def _rig_topics(self, names: list[str]) -> RigTopics:
+        own = {e.topic_name for e in self.recorded_endpoints().values()}
+        own.add(self.resolve_topic_name(TOPIC_NAMES['dte_full']))
+        rig = RigTopics(self, list(names), own)
+        for name in rig.ignored:
+            self.get_logger().warning(f"record.topics: {name} is one of the node's own topics "
+                                      '(recorded already)')
+        return rig
 
     def recorded_endpoints(self) -> dict[str, Publisher | Subscription]:
         """Topic key -> the publisher or subscription of every topic a recording holds."""
@@ -577,6 +597,7 @@ class SimNode(Node):
         level, msg, values = gear_status(
             self.sim, self.stats, time.monotonic() - self.stats.interval_wall_start,
             self.rejected, inputs, self.recording.status(), self.recording.error)
+        values.update(self.rig_topics.status())
         # Named by the fully qualified node name, as ROS drivers do: two rigs, or a twin beside a
         # replayed recording, publish on the one /diagnostics and must be told apart there.
         return M.status(f'{self.get_fully_qualified_name()}: gear model', level, msg, values)
@@ -607,6 +628,7 @@ class SimNode(Node):
             self.recorder.write('order_amplitudes', msg, M.nanoseconds(msg.header.stamp))
 
     def _publish_diagnostics(self) -> None:
+        self.rig_topics.discover()                # a rig topic that appeared since
         arr = DiagnosticArray()
         now = self.get_clock().now()
         arr.header = Header(stamp=now.to_msg())
