@@ -410,6 +410,40 @@ def test_replay_stopped_with_ctrl_c_tells_what_it_replayed(recorded):
     assert achieved == pytest.approx(0.1, rel=0.5), out
 
 
+SIGNAL_DURING_REPLAY = """
+import os, signal, sys
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64
+from gear_dynamics.ros import replay as R
+
+def replay(node, path, **kwargs):
+    pub = node.create_publisher(Float64, '/ctrl_c_probe', 10)
+    data = serialize_message(Float64(data=1.0))
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        while True:
+            pub.publish(data)
+    except BaseException as e:  # what the real replay catches
+        print(type(e).__name__, 'context ok:', node.context.ok())
+        return R.ReplayStats(interrupted=True)
+
+R.replay = replay
+print('interrupted:', R.run('unused').interrupted)
+"""
+
+
+def test_ctrl_c_leaves_the_context_to_the_replay_that_publishes_in_it():
+    """Found in CI under load: rclpy's own SIGINT handler shut the context down while a publish
+    was under way, and rcl's 'context is invalid' ended the replay with a traceback. The signal
+    is the replay's now: it ends the loop, with the context still valid, and run() shuts down."""
+    env = dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain(20)))
+    r = subprocess.run([sys.executable, '-c', SIGNAL_DURING_REPLAY], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ['ShutdownRequest', 'context', 'ok:', 'True', 'interrupted:',
+                                'True'], r.stdout
+
+
 def test_full_disk_stops_recording_keeps_simulating_and_keeps_what_was_written(tmp_path):
     mnt = tmp_path / 'tiny'
     mnt.mkdir()

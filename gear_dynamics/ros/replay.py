@@ -17,9 +17,11 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from gear_dynamics.bag.layout import TOPIC_NAMES
 from gear_dynamics.ros.messages import message_class
+from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
 
 #: Longest wait for subscribers to match before the clock starts, s (``--wait``).
 DEFAULT_WAIT = 5.0
@@ -80,16 +82,26 @@ def run(path: str, rate: float = 1.0, loop: bool = False, delay: float = 0.5,
         args: list[str] | None = None, wait: float = DEFAULT_WAIT) -> ReplayStats:
     """The ``replay`` command's process: init rclpy, replay on a node of its own, shut down.
 
-    Ctrl-C ends the replay early.
+    Ctrl-C (or SIGTERM) ends the replay early. The signals are the process's, not rclpy's:
+    rclpy's handler would shut the context down under a publish in progress, which then fails
+    with rcl's "context is invalid" instead of ending the replay (seen under load).
     """
-    rclpy.init(args=args)
-    node = rclpy.create_node('gear_dynamics_replay')
+    gate = SignalGate()
+    gate.arm()
+    node = None
     try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node('gear_dynamics_replay')
         return replay(node, path, rate=rate, loop=loop, delay=delay, topics=topics,
                       clock=clock, progress=progress, wait=wait)
+    except ShutdownRequest:                # before the replay began
+        return ReplayStats(rate=rate, interrupted=True)
     finally:
-        node.destroy_node()
+        gate.hold()                        # the clean-up runs to its end
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+        gate.restore()
 
 
 def wait_for_subscribers(node: Node, pubs: Sequence[Publisher], wait: float,
@@ -217,7 +229,7 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
             done_s = stats.recorded_s
             if not loop:
                 break
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, ShutdownRequest):
         stats.interrupted = True
     # Up to the last message sent: reading the rest of a file after it is no part of the rate.
     stats.wall_s = last_wall - first_wall if first_log is not None else 0.0
