@@ -129,8 +129,11 @@ def main() -> None:
     print(f'# sim_node benchmark, {a.duration:g} s measured after 5 s warm-up')
     with tempfile.TemporaryDirectory() as bags:
         node = run_process(node_cmd, a.duration, 77, watch=True)
+        # The worst case: the per-sample messages too (record.per_sample, off by default).
         recording = run_process(node_cmd + ['-p', 'record.enabled:=true', '-p',
-                                            f'record.path:={bags}'], a.duration, 79, watch=True)
+                                            f'record.path:={bags}', '-p',
+                                            'record.per_sample:=true'], a.duration, 79,
+                                watch=True)
     bare = run_process([sys.executable, '-c', BARE], a.duration, 78, watch=False)
     rtf = model_free_running()
     for label, res, target in (('sim_node', node, 30), ('sim_node recording', recording, 40)):

@@ -73,8 +73,9 @@
       split_size: 0
       # start a new file after this long (0: never) [s]
       split_duration: 0.0
-      # also write every full-rate sample as its own stamped message (dte_full)
-      per_sample: true
+      # also write every full-rate sample as its own stamped message (dte_full, for viewers
+      # that cannot plot a batch: 20 000 messages a second; dte_samples holds every sample)
+      per_sample: false
       # the rig's topics to record in the bag too, any installed message type, e.g.
       # [/rig/encoders, /rig/te] ('' for none)
       topics: ['']

@@ -32,7 +32,8 @@ TOPICS = ('/dte', '/mesh_force', '/impact_state', '/joint_states', '/dte_samples
 def recorded(tmp_path_factory):
     """A recorded run with torque and speed steps and a slew-limited ramp."""
     d = tmp_path_factory.mktemp('rec')
-    h = Harness({'record.enabled': True, 'record.path': str(d), 'limits.speed_slew': 3000.0})
+    h = Harness({'record.enabled': True, 'record.path': str(d), 'limits.speed_slew': 3000.0,
+                 'record.per_sample': True})          # every sample also as dte_full
     h.step(0.1)
     h.send(h.torque_pub, 180.0)
     h.step(0.2)
@@ -501,6 +502,7 @@ def bag(tmp_path_factory):
     from std_srvs.srv import Trigger
     d = tmp_path_factory.mktemp('bag')
     h = Harness({'record.enabled': True, 'record.path': str(d), 'record.split_size': 200000,
+                 'record.per_sample': True,
                  'record.chunk_size': 32768})
     h.step(0.2)
     h.send(h.torque_pub, 150.0)

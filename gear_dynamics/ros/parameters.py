@@ -97,8 +97,9 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                           (0, 1 << 40), False),
     'record.split_duration': (0.0, 'start a new file after this long (0: never)', 's',
                               (0.0, 1e6), False),
-    'record.per_sample': (True, 'also write every full-rate sample as its own stamped message '
-                          '(dte_full, plottable in Foxglove / PlotJuggler)', '', None, False),
+    'record.per_sample': (False, 'also write every full-rate sample as its own stamped message '
+                          '(dte_full, for viewers that cannot plot a batch: 20 000 messages a '
+                          'second; dte_samples holds every sample already)', '', None, False),
     'record.topics': ([''], "the rig's topics to record in the bag too, any installed message "
                       "type, e.g. [/rig/encoders, /rig/te] ('' for none)", '', None, False),
     'preset.name': ('', "'' uses gear.*; paper-light or paper-heavy runs that dimensionless "
