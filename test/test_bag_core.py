@@ -66,3 +66,33 @@ def test_core_writes_a_split_bag_that_the_offline_tools_read(tmp_path, no_rclpy)
     again = bag.read(rec.bag)
     assert again.samples()['dte'].size == total
     assert 'ros2 bag reindex' in again.damage
+
+
+def test_every_topic_is_counted_and_only_the_asked_ones_decoded(tmp_path, no_rclpy, capsys):
+    """A recording with the per-sample messages: analyze decodes only what it uses and still
+    reports every topic's count and rate; export leaves the per-sample channel undecoded and
+    says so; a reader asked for it gets it."""
+    from gear_dynamics.cli import main
+    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
+    from gear_dynamics.offline.export import reading_for_export
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    path = run_up(PhysicalParams(), RunupProfile(300.0, 320.0, 100.0, dwell=0.05),
+                  str(tmp_path), per_sample=True, t0=1.7e9)
+    whole = bag.read(path)
+    samples = whole.samples()['dte'].size
+    assert samples > 5000 and len(whole.messages['/dte_full']) == samples
+    lean = bag.read(path, ANALYZED_TOPICS)
+    assert '/dte_full' not in lean.messages and '/dte' not in lean.messages
+    assert lean.counts['/dte_full'].count == samples                  # counted all the same
+    assert lean.counts['/dte'].count == whole.counts['/dte'].count == len(whole.messages['/dte'])
+    a = offline.analyze(lean)
+    assert a['topics']['/dte_full']['count'] == samples
+    assert a['topics']['/dte_full']['rate_hz'] == pytest.approx(20000.0, rel=1e-3)
+    assert a['topics'] == offline.analyze(whole)['topics']
+    assert a['duration_s'] == offline.analyze(whole)['duration_s']
+    for_export = reading_for_export(bag.read, path)
+    assert '/dte_full' not in for_export.messages and for_export.samples()['dte'].size == samples
+    assert main(['export', path, '--out', str(tmp_path / 'csv')]) == 0
+    out = capsys.readouterr()
+    assert '/dte_full left out' in out.err and 'dte_samples.csv' in out.out
+    assert not (tmp_path / 'csv' / 'dte_full.csv').exists()

@@ -37,6 +37,39 @@ class RecordingError(Exception):
 
 
 @dataclass
+class TopicCount:
+    """How many messages a topic has and when the first and last were logged (ns).
+
+    Counted for every topic, decoded or not: a reader asked for a few topics still knows the
+    whole file's counts and rates.
+    """
+
+    count: int = 0
+    first_ns: int = 0
+    last_ns: int = 0
+
+    def add(self, log_time_ns: int) -> None:
+        """Count one message logged at ``log_time_ns``."""
+        if self.count == 0 or log_time_ns < self.first_ns:
+            self.first_ns = log_time_ns
+        self.last_ns = max(self.last_ns, log_time_ns) if self.count else log_time_ns
+        self.count += 1
+
+    def merge(self, other: TopicCount) -> None:
+        """Add the counts of another file of the same bag."""
+        if other.count:
+            self.first_ns = min(self.first_ns, other.first_ns) if self.count else other.first_ns
+            self.last_ns = max(self.last_ns, other.last_ns)
+            self.count += other.count
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Mean message rate over the topic's span, Hz (None for fewer than two in no time)."""
+        span = (self.last_ns - self.first_ns) * 1e-9
+        return (self.count - 1) / span if span > 0 else None
+
+
+@dataclass
 class Recording:
     """What could be read from one MCAP file.
 
@@ -56,6 +89,8 @@ class Recording:
         Whether every file has its summary (it was finished cleanly).
     files : list of str
         The MCAP files read, in order.
+    counts : dict
+        topic -> :class:`TopicCount` of every message in the file, decoded or not.
     """
 
     path: str
@@ -65,6 +100,7 @@ class Recording:
     damage: str = ''
     summary: bool = False
     files: list[str] = field(default_factory=list)
+    counts: dict[str, TopicCount] = field(default_factory=lambda: defaultdict(TopicCount))
 
     def topic_of(self, suffix: str) -> str | None:
         """The recorded topic whose name ends with ``suffix`` (namespaces vary)."""
@@ -203,16 +239,18 @@ def is_bad_input(e: BaseException) -> bool:
     return not isinstance(e, RuntimeError) or type(e) is RuntimeError
 
 
-def read(path: str, topics: set[str] | None = None) -> Recording:
+def read(path: str, topics: set[str] | None = None,
+         exclude: set[str] | None = None) -> Recording:
     """Read a recording: a bag directory (every ``<bag>_<n>.mcap`` in order) or one MCAP file.
 
-    Decodes messages of ``topics`` (name suffixes; all if None). A damaged file yields what
-    could be read, with ``Recording.damage`` saying where reading stopped. Raises RecordingError
-    only when nothing at all can be read.
+    Decodes messages of ``topics`` (name suffixes; all if None) but not of ``exclude``; every
+    topic is counted (``Recording.counts``). A damaged file yields what could be read, with
+    ``Recording.damage`` saying where reading stopped. Raises RecordingError only when nothing
+    at all can be read.
     """
     if os.path.isdir(path):
-        return read_bag(path, topics)
-    return _read_file(path, topics)
+        return read_bag(path, topics, exclude)
+    return _read_file(path, topics, exclude)
 
 
 def bag_files(directory: str) -> list[str]:
@@ -225,8 +263,12 @@ def bag_files(directory: str) -> list[str]:
     return [os.path.join(directory, n) for _, n in sorted(found)]
 
 
-def read_bag(directory: str, topics: set[str] | None = None) -> Recording:
-    """Read every file of a bag directory in order, and check its ``metadata.yaml``."""
+def read_bag(directory: str, topics: set[str] | None = None,
+             exclude: set[str] | None = None) -> Recording:
+    """Read every file of a bag directory in order, and check its ``metadata.yaml``.
+
+    ``topics`` and ``exclude`` as for :func:`read`.
+    """
     files = bag_files(directory)
     if not files:
         raise RecordingError(f'{directory}: no <name>_<n>.mcap files in this directory')
@@ -235,7 +277,7 @@ def read_bag(directory: str, topics: set[str] | None = None) -> Recording:
     notes = []
     for path in files:
         try:
-            part = _read_file(path, topics)
+            part = _read_file(path, topics, exclude)
         except RecordingError as e:
             notes.append(str(e))
             rec.summary = False
@@ -245,6 +287,8 @@ def read_bag(directory: str, topics: set[str] | None = None) -> Recording:
         rec.topics.update(part.topics)
         for topic, msgs in part.messages.items():
             rec.messages[topic].extend(msgs)
+        for topic, c in part.counts.items():
+            rec.counts[topic].merge(c)
         rec.summary = rec.summary and part.summary
         if part.damage:
             notes.append(f'{os.path.basename(path)}: {part.damage}')
@@ -272,7 +316,8 @@ def _listed_files(path: str) -> list[str] | None:
         return None
 
 
-def _read_file(path: str, topics: set[str] | None = None) -> Recording:
+def _read_file(path: str, topics: set[str] | None = None,
+               exclude: set[str] | None = None) -> Recording:
     """Read one MCAP file as far as it goes."""
     from mcap.records import Channel, Footer, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
@@ -308,8 +353,9 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
                     channels[record.id] = record
                     schema = schemas.get(record.schema_id)
                     rec.topics[record.topic] = schema.name if schema else '?'
-                    wanted[record.id] = topics is None or any(
-                        record.topic.endswith(s) for s in topics)
+                    wanted[record.id] = (topics is None or any(
+                        record.topic.endswith(s) for s in topics)) and not any(
+                        record.topic.endswith(s) for s in exclude or ())
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     rec.metadata, problem = checked_metadata(
                         {k: decode_json(v) for k, v in record.metadata.items()})
@@ -317,7 +363,10 @@ def _read_file(path: str, topics: set[str] | None = None) -> Recording:
                 elif isinstance(record, Message):
                     count += 1
                     ch = channels.get(record.channel_id)
-                    if ch is None or not wanted.get(ch.id):
+                    if ch is None:
+                        continue
+                    rec.counts[ch.topic].add(record.log_time)
+                    if not wanted.get(ch.id):
                         continue
                     try:
                         if ch.id not in decoders:

@@ -178,10 +178,14 @@ def wrote(args: argparse.Namespace, what: str) -> None:
           + f' ({what})')
 
 
-def read_recording(path: str, topics: set[str] | None = None):  # noqa: ANN202
-    """The recording at ``path`` (a bag directory or MCAP file); damage as a warning line."""
+def read_recording(path: str, topics: set[str] | None = None,  # noqa: ANN201
+                   exclude: set[str] | None = None):
+    """The recording at ``path`` (a bag directory or MCAP file); damage as a warning line.
+
+    ``topics`` and ``exclude`` as :func:`gear_dynamics.bag.read` takes them.
+    """
     from gear_dynamics import bag
-    rec = bag.read(path, topics)
+    rec = bag.read(path, topics, exclude)
     if rec.damage:
         print(f'gear-dynamics: warning: {path}: {rec.damage}', file=sys.stderr)
     return rec

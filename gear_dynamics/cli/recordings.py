@@ -52,10 +52,11 @@ def register(sub: argparse._SubParsersAction) -> Commands:
 def cmd_analyze(args: argparse.Namespace) -> int:
     """``analyze``: durations, counts, rates, A and regime per window, spectrum."""
     from gear_dynamics import offline
+    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
     if not (math.isfinite(args.window) and args.window > 0):
         raise UsageError(f'--window {args.window:g}: a window length in seconds, > 0')
     output_path(args.plot, 'plot')
-    rec = read_recording(args.file)
+    rec = read_recording(args.file, ANALYZED_TOPICS)
     result = offline.analyze(rec, args.window)
     if rec.summary and not result['windows'] and result['samples']:
         raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
@@ -85,7 +86,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     """``export``: one CSV (and Parquet) per topic."""
     from gear_dynamics import offline
-    for path in offline.export(read_recording(args.file), args.out, note=lambda line: print(
+    from gear_dynamics.offline.export import reading_for_export
+    rec = reading_for_export(read_recording, args.file)
+    for path in offline.export(rec, args.out, note=lambda line: print(
             f'gear-dynamics: note: {line}', file=sys.stderr)):
         print(path)
     return 0

@@ -57,6 +57,8 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='seconds at the start and the end speed (default 0.5)')
     ru.add_argument('--out', default='recordings', metavar='DIR',
                     help='where the bag directory goes (default recordings)')
+    ru.add_argument('--per-sample', action='store_true',
+                    help='also every sample as its own dte_full message (record.per_sample)')
     ru.add_argument('--no-progress', action='store_true')
     ca = sub.add_parser('calibrate', help='fit gear parameters to a recording, with standard '
                         'errors; writes a parameter file sim_node runs')
@@ -174,7 +176,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if workers < 1:
         raise UsageError(f'--workers {workers}: at least 1')
     output_path(args.out)
-    rec = read_recording(args.file)
+    # The per-sample messages hold dte_samples' samples once more: read unless the signal
+    # names them.
+    rec = read_recording(args.file, exclude=set() if 'dte_full' in args.signal else {'dte_full'})
     meas = measurement(rec, args.signal)
     problem = cal.problem_from(rec, meas, keys, skip=args.skip)
     if args.params_file:
@@ -219,12 +223,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     """``compare``: order cuts and A of two recordings over the speeds both cover."""
     from gear_dynamics import offline
+    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
     if not 1 <= args.bins <= 10000:
         raise UsageError(f'--bins {args.bins}: a number of speed bins from 1 to 10000')
     output_path(args.plot, 'plot')
     cuts = []
     for path in (args.file, args.other):
-        result = offline.analyze(read_recording(path))
+        result = offline.analyze(read_recording(path, ANALYZED_TOPICS))
         if not result['orders']['speed_rad_s']:
             raise UsageError(f'{path}: no order cuts (no full-rate samples with joint_states '
                              'over whole mesh periods)')
@@ -283,7 +288,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
                                not args.no_progress)
     t = time.perf_counter()
     try:
-        path = run_up(phys, profile, args.out,
+        path = run_up(phys, profile, args.out, per_sample=args.per_sample,
                       progress=None if update is None else lambda s: update(round(s * TICK_RATE)))
     finally:
         if bar is not None:

@@ -28,6 +28,11 @@ def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.fft.rfftfreq(x.size, dt), amp
 
 
+#: The topics :func:`analyze` and :func:`gear_dynamics.offline.plots.plot_analysis` decode
+#: (name suffixes for :func:`gear_dynamics.bag.read`); the others are only counted.
+ANALYZED_TOPICS = frozenset({'dte_samples', 'joint_states', 'events'})
+
+
 def analyze(rec: Recording, window_s: float = 0.1,
             steady_change: float | None = None) -> dict[str, Any]:
     """Summarise a recording.
@@ -38,19 +43,13 @@ def analyze(rec: Recording, window_s: float = 0.1,
     orders at a steady speed, the order cuts (:func:`order_tracking`), speed and torque.
     """
     out: dict[str, Any] = {'file': rec.path, 'damage': rec.damage, 'complete': rec.summary}
-    counts = {}
-    t_all = []
-    for topic, msgs in rec.messages.items():
-        if not msgs:
-            continue
-        ts = np.array([m[0] for m in msgs], dtype=np.int64)
-        t_all.append((ts.min(), ts.max()))
-        span = (ts.max() - ts.min()) * 1e-9
-        counts[topic] = {'type': rec.topics.get(topic, '?'), 'count': len(msgs),
-                         'rate_hz': (len(msgs) - 1) / span if span > 0 else None}
-    out['topics'] = counts
-    out['duration_s'] = ((max(t[1] for t in t_all) - min(t[0] for t in t_all)) * 1e-9
-                         if t_all else 0.0)
+    # Every topic's count and rate, decoded or not (a reader asked for ANALYZED_TOPICS only).
+    present = {topic: c for topic, c in rec.counts.items() if c.count}
+    out['topics'] = {topic: {'type': rec.topics.get(topic, '?'), 'count': c.count,
+                             'rate_hz': c.rate_hz} for topic, c in present.items()}
+    out['duration_s'] = ((max(c.last_ns for c in present.values())
+                          - min(c.first_ns for c in present.values())) * 1e-9
+                         if present else 0.0)
     s = rec.samples()
     out['samples'] = int(s['dte'].size)
     gear = rec.gear_set()

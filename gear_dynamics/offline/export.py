@@ -8,6 +8,7 @@ import json
 import os
 from typing import Any
 
+from gear_dynamics.bag.layout import TOPIC_NAMES
 from gear_dynamics.bag.reader import Recording
 
 #: Lists up to this long become one column per element; longer ones one JSON cell.
@@ -68,6 +69,24 @@ def _flatten(msg: Any, prefix: str = '') -> dict[str, Any]:
     return out
 
 
+#: The per-sample channel: the samples of ``dte_samples`` once more, one message each.
+PER_SAMPLE = TOPIC_NAMES['dte_full']
+
+
+def reading_for_export(read: Callable[..., Recording], path: str) -> Recording:
+    """The recording as :func:`export` needs it: without decoding the per-sample messages.
+
+    ``read`` is :func:`gear_dynamics.bag.read` (or a caller's wrapper of it). The per-sample
+    channel is read only when there is no ``dte_samples`` to take the samples from.
+    """
+    rec = read(path, exclude={PER_SAMPLE})
+    full = rec.topic_of(PER_SAMPLE)
+    samples = rec.topic_of('dte_samples')
+    if full and rec.counts[full].count and not (samples and rec.messages.get(samples)):
+        rec = read(path)
+    return rec
+
+
 def export(rec: Recording, directory: str,
            note: Callable[[str], None] | None = None) -> list[str]:
     """One CSV per topic (and Parquet too if pyarrow is installed); returns the files.
@@ -85,13 +104,13 @@ def export(rec: Recording, directory: str,
     except ImportError:
         have_arrow = False
         note('no Parquet files: pyarrow is not installed (pip install pyarrow)')
-    full = rec.topic_of('dte_full')
+    full = rec.topic_of(PER_SAMPLE)
     samples = rec.topic_of('dte_samples')
+    has_samples = bool(samples and rec.messages.get(samples))
+    if full and has_samples and rec.counts[full].count:
+        note(f'{full} left out: the same samples are in the dte_samples file')
     for topic, msgs in rec.messages.items():
-        if not msgs:
-            continue
-        if topic == full and samples and rec.messages.get(samples):
-            note(f'{topic} left out: the same samples are in the dte_samples file')
+        if not msgs or (topic == full and has_samples):
             continue
         name = topic.strip('/').replace('/', '__') or 'root'
         path = os.path.join(directory, f'{name}.csv')

@@ -99,7 +99,7 @@ class RunupProfile:
 
 def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
            config: RealtimeConfig | None = None, prefix: str = 'runup',
-           t0: float | None = None,
+           t0: float | None = None, per_sample: bool = False,
            progress: Callable[[float], None] | None = None) -> str:
     """Run the profile on the real-time core and record it as a bag directory; returns its path.
 
@@ -117,6 +117,9 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
         Bag name prefix.
     t0 : float, optional
         Time of the first sample, s since the epoch (default: now).
+    per_sample : bool
+        Also write every sample as its own ``dte_full`` message, as the node's
+        ``record.per_sample`` does.
     progress : callable, optional
         Called with the simulated seconds done since the last call.
     """
@@ -126,7 +129,7 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
                           t0=float(int(start)))
     rec = McapRecorder(directory, run_metadata(NODE_NAME, sim), prefix=prefix)
     try:
-        _record_run(sim, profile, rec, progress)
+        _record_run(sim, profile, rec, progress, per_sample)
     finally:
         rec.close()
     if rec.error:
@@ -135,7 +138,7 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
 
 
 def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
-                progress: Callable[[float], None] | None) -> None:
+                progress: Callable[[float], None] | None, per_sample: bool = False) -> None:
     def channel(key: str) -> int:
         topic = TOPICS[key]
         name = topic.name.replace('~', NODE_NAME)
@@ -143,7 +146,8 @@ def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
         return rec.channel(ChannelSpec(name, topic.type, (qos_profile(depth=topic.depth),)))
 
     ch = {key: channel(key) for key in ('dte', 'mesh_force', 'impact_state', 'joint_states',
-                                        'dte_samples', 'events')}
+                                        'dte_samples', 'events')
+          + (('dte_full',) if per_sample else ())}
     ticks = int(math.ceil(profile.duration * TICK_RATE))
     ramp_tick = int(round(profile.dwell * TICK_RATE))
     t0 = sim.time
@@ -168,5 +172,8 @@ def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
         rec.write(ch['joint_states'], t, cdr.joint_state(t, JOINT_NAMES, *tick.joints))
         rec.write(ch['dte_samples'], stamp, cdr.point_cloud(stamp, FRAME_ID, batch.index.size,
                                                             data))
+        if per_sample:
+            rec.write_many(ch['dte_full'], batch.t_ns, cdr.vector3_stamped_batch(
+                batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force, FRAME_ID))
         if progress is not None:
             progress(1.0 / TICK_RATE)
