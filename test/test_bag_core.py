@@ -5,6 +5,7 @@ nothing here imports rclpy (the ROS glue is tested in test_recording.py).
 """
 
 import os
+import struct
 import sys
 
 import numpy as np
@@ -96,3 +97,30 @@ def test_every_topic_is_counted_and_only_the_asked_ones_decoded(tmp_path, no_rcl
     out = capsys.readouterr()
     assert '/dte_full left out' in out.err and 'dte_samples.csv' in out.out
     assert not (tmp_path / 'csv' / 'dte_full.csv').exists()
+
+
+def test_the_fast_point_cloud_decoder_gives_the_generic_decoders_fields():
+    """dte_samples decoded at struct speed: every field as mcap-ros2's generic decoder has it."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gear_dynamics.bag import cdr
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'node_recording.mcap')
+    with open(path, 'rb') as f:
+        seen = 0
+        for schema, channel, message in make_reader(f).iter_messages(topics=['/dte_samples']):
+            generic = DecoderFactory().decoder_for(channel.message_encoding, schema)(message.data)
+            fast = cdr.decode_point_cloud(message.data)
+            for name in ('height', 'width', 'is_bigendian', 'point_step', 'row_step', 'data',
+                         'is_dense'):
+                assert getattr(fast, name) == getattr(generic, name), name
+            assert (fast.header.stamp.sec, fast.header.stamp.nanosec, fast.header.frame_id) == (
+                generic.header.stamp.sec, generic.header.stamp.nanosec, generic.header.frame_id)
+            assert [vars(f) for f in fast.fields] == [
+                {'name': g.name, 'offset': g.offset, 'datatype': g.datatype, 'count': g.count}
+                for g in generic.fields]
+            seen += 1
+    assert seen > 10
+    with pytest.raises(struct.error):
+        cdr.decode_point_cloud(message.data[:40])                # cut short: damaged input
+    assert type(bag.read(path).messages['/dte_samples'][0][2]) is type(fast)   # the one used

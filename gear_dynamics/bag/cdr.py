@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import struct
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -80,6 +82,79 @@ class CdrWriter:
     def bytes(self) -> bytes:
         """The payload."""
         return bytes(self._buf)
+
+
+class CdrReader:
+    """Reads CDR fields with their alignment, as :class:`CdrWriter` writes them.
+
+    Raises struct.error (or UnicodeDecodeError) for a payload that ends too early or holds no
+    text where a string is: damaged input, as the generic decoder's errors are.
+    """
+
+    def __init__(self, data: bytes) -> None:
+        if data[:2] != b'\x00\x01':
+            raise struct.error('not little-endian CDR')
+        self._data, self._pos = data, 4
+
+    def _align(self, n: int) -> None:
+        self._pos += (-(self._pos - 4)) % n
+
+    def _unpack(self, fmt: str, size: int) -> Any:
+        self._align(size)
+        (v,) = struct.unpack_from(fmt, self._data, self._pos)
+        self._pos += size
+        return v
+
+    def u8(self) -> int:
+        """A uint8 / bool / byte."""
+        return self._unpack('<B', 1)
+
+    def u32(self) -> int:
+        """A uint32."""
+        return self._unpack('<I', 4)
+
+    def i32(self) -> int:
+        """An int32."""
+        return self._unpack('<i', 4)
+
+    def string(self) -> str:
+        """A string: its length with the NUL, the bytes."""
+        n = self.u32()
+        end = self._pos + n
+        if n < 1 or end > len(self._data):
+            raise struct.error('a string past the end of the payload')
+        text = self._data[self._pos:end - 1].decode('utf-8')
+        self._pos = end
+        return text
+
+    def u8_seq(self) -> bytes:
+        """A uint8[]: its count, the bytes."""
+        n = self.u32()
+        end = self._pos + n
+        if end > len(self._data):
+            raise struct.error('a sequence past the end of the payload')
+        out, self._pos = bytes(self._data[self._pos:end]), end
+        return out
+
+    def header(self) -> SimpleNamespace:
+        """A std_msgs/Header: stamp (sec, nanosec) and frame_id."""
+        stamp = SimpleNamespace(sec=self.i32(), nanosec=self.u32())
+        return SimpleNamespace(stamp=stamp, frame_id=self.string())
+
+
+def decode_point_cloud(data: bytes) -> SimpleNamespace:
+    """A sensor_msgs/PointCloud2 payload decoded without the generic decoder (its fields).
+
+    The ``dte_samples`` batches: a hundred a second of every node recording, each a couple of
+    hundred points, read here at struct speed rather than field by field in Python.
+    """
+    r = CdrReader(data)
+    msg = SimpleNamespace(header=r.header(), height=r.u32(), width=r.u32())
+    msg.fields = [SimpleNamespace(name=r.string(), offset=r.u32(), datatype=r.u8(),
+                                  count=r.u32()) for _ in range(r.u32())]
+    msg.is_bigendian, msg.point_step, msg.row_step = bool(r.u8()), r.u32(), r.u32()
+    msg.data, msg.is_dense = r.u8_seq(), bool(r.u8())
+    return msg
 
 
 def float64(value: float) -> bytes:

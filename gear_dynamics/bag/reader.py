@@ -8,6 +8,7 @@ with ``Recording.damage`` saying where reading stopped.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import functools
 import json
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
     BAG_FILE_PATTERN,
     checked_metadata,
@@ -27,6 +29,7 @@ from gear_dynamics.bag.layout import (
     twin_from_metadata,
     unpack_samples,
 )
+from gear_dynamics.bag.mcap_writer import MAGIC
 from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import VirtualGearPair
@@ -172,6 +175,12 @@ def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
         return None
 
 
+#: Types decoded at struct speed (:mod:`gear_dynamics.bag.cdr`) when the file's schema is the
+#: installed definition: the ones a node recording holds by the hundred a second.
+FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
+    'sensor_msgs/msg/PointCloud2': cdr.decode_point_cloud}
+
+
 def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
     """The channel's message decoder (None if there is none), built from its schema text.
 
@@ -189,6 +198,9 @@ def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
         if installed is not None and _definition(text) != installed:
             raise ValueError(f'damaged schema {name!r} (its fields differ from the installed '
                              'definition)')
+        if installed is not None and channel.message_encoding == 'cdr' and \
+                schema.name in FAST_DECODERS:
+            return FAST_DECODERS[schema.name]
     try:
         # The parser prints what it could not parse before raising: the caller reports it.
         with contextlib.redirect_stderr(io.StringIO()):
@@ -316,15 +328,87 @@ def _listed_files(path: str) -> list[str] | None:
         return None
 
 
+def _wanted(topics: set[str] | None, exclude: set[str] | None) -> Callable[[str], bool]:
+    """Whether a topic's messages are decoded: one of ``topics`` (all if None), not excluded."""
+    def wanted(topic: str) -> bool:
+        return (topics is None or any(topic.endswith(s) for s in topics)) and not any(
+            topic.endswith(s) for s in exclude or ())
+    return wanted
+
+
 def _read_file(path: str, topics: set[str] | None = None,
                exclude: set[str] | None = None) -> Recording:
-    """Read one MCAP file as far as it goes."""
+    """Read one MCAP file: through its index if it is finished, else as far as it goes."""
+    rec = _read_file_indexed(path, _wanted(topics, exclude))
+    return rec if rec is not None else _read_file_streaming(path, topics, exclude)
+
+
+def _read_file_indexed(path: str, wanted: Callable[[str], bool]) -> Recording | None:
+    """A finished file through its index (:mod:`gear_dynamics.bag.indexed`).
+
+    None if it is not one, or if anything in it does not add up: the streaming reader then
+    reads it and says what is damaged.
+    """
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gear_dynamics.bag.indexed import read_indexed
+    try:
+        with open(path, 'rb') as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() < 2 * len(MAGIC):
+                return None
+            f.seek(-len(MAGIC), os.SEEK_END)
+            if f.read() != MAGIC:
+                return None                    # not finished: no summary to trust
+            f.seek(0)
+            found = read_indexed(f, wanted)
+    except (OSError, KeyError, IndexError, UnicodeDecodeError, *bad_input_errors()) as e:
+        if isinstance(e, RuntimeError) and not is_bad_input(e):
+            raise
+        return None
+    if found is None:
+        return None
+    rec = Recording(path)
+    rec.files, rec.summary = [path], True
+    channels, schemas = found['channels'], found['schemas']
+    for ch in channels.values():
+        schema = schemas.get(ch.schema_id)
+        rec.topics[ch.topic] = schema.name if schema else '?'
+    meta = found['metadata'].get(METADATA_NAME)
+    if meta is not None:
+        rec.metadata, rec.damage = checked_metadata({k: decode_json(v) for k, v in meta.items()})
+    for topic, (count, first, last) in found['counts'].items():
+        rec.counts[topic] = TopicCount(count, first, last)
+    factory, bad_payload = DecoderFactory(), payload_errors()
+    by_topic = {ch.topic: ch for ch in channels.values()}
+    for topic, raw in found['messages'].items():
+        ch = by_topic[topic]
+        try:
+            dec = _decoder(factory, ch, schemas.get(ch.schema_id))
+            if dec is None:
+                raise ValueError(f'no decoder for {ch.message_encoding!r}')
+        except bad_payload as e:
+            rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
+            continue
+        out = rec.messages[topic]
+        for log, pub, data in raw:
+            try:
+                out.append((log, pub, dec(data)))
+            except bad_payload as e:
+                rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
+    return _checked_gear_set(rec)
+
+
+def _read_file_streaming(path: str, topics: set[str] | None = None,
+                         exclude: set[str] | None = None) -> Recording:
+    """Read one MCAP file record by record, as far as it goes."""
     from mcap.records import Channel, Footer, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
     from mcap_ros2.decoder import DecoderFactory
 
     bad_input = bad_input_errors()
     bad_payload = payload_errors()
+    want = _wanted(topics, exclude)
     rec = Recording(path)
     rec.files = [path]
     try:
@@ -353,9 +437,7 @@ def _read_file(path: str, topics: set[str] | None = None,
                     channels[record.id] = record
                     schema = schemas.get(record.schema_id)
                     rec.topics[record.topic] = schema.name if schema else '?'
-                    wanted[record.id] = (topics is None or any(
-                        record.topic.endswith(s) for s in topics)) and not any(
-                        record.topic.endswith(s) for s in exclude or ())
+                    wanted[record.id] = want(record.topic)
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     rec.metadata, problem = checked_metadata(
                         {k: decode_json(v) for k, v in record.metadata.items()})
@@ -391,6 +473,11 @@ def _read_file(path: str, topics: set[str] | None = None,
             rec.damage = f'reading stopped after {count} messages ({what})'
     if not rec.summary and not rec.damage:
         rec.damage = 'no summary: the file was not finished (crash or still being written)'
+    return _checked_gear_set(rec)
+
+
+def _checked_gear_set(rec: Recording) -> Recording:
+    """Note a gear set that is there but does not validate as damage."""
     # A recording without a gear set (a rig's, or the core's alone) is not damaged; one whose
     # gear set is there but does not validate is (a wrong JSON type was noted when read).
     if 'params_si' in rec.metadata:

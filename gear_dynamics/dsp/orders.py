@@ -19,6 +19,8 @@ TWO_PI = 2.0 * np.pi
 #: cycle the cubic Hermite resampling (value and rate) keeps amplitudes within 1 % (tested);
 #: above it they are NaN. At the default 20 kHz that is 5 kHz: orders 1-2 at 3750 rpm.
 MAX_ORDER_FRACTION = 0.25
+#: Windows resampled and transformed together by :func:`order_cuts` (a few MB per batch).
+WINDOW_BATCH = 256
 
 
 def _hermite(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, y0: np.ndarray, y1: np.ndarray,
@@ -146,27 +148,36 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
     first, n_periods = whole_periods(phi)
     n_windows = n_periods // window_periods
     m = points_per_period
-    for w in range(n_windows):
-        grid = first + TWO_PI * (w * window_periods + np.arange(window_periods * m) / m)
+    base = np.arange(window_periods * m) / m
+    # Windows a batch at a time, each step one array operation over the batch (the same
+    # arithmetic per window as one at a time; an hour's run-up holds 10^5 windows).
+    for w0 in range(0, n_windows, WINDOW_BATCH):
+        ws = np.arange(w0, min(n_windows, w0 + WINDOW_BATCH))
+        grid = first + TWO_PI * (ws[:, None] * window_periods + base)
         tg = np.interp(grid, phi, t)              # when the mesh reached each grid phase
-        xg = hermite_at(tg, t, x, x_rate)
-        spectrum = np.fft.rfft(xg) / xg.size
-        duration = float(np.interp(grid[-1] + TWO_PI / m, phi, t) - tg[0])
-        per_period = np.diff(tg[::m])             # the fastest mesh period in the window
-        if not (duration > 0 and per_period.size and per_period.min() > 0):
+        spectra = np.fft.rfft(hermite_at(tg, t, x, x_rate), axis=1) / grid.shape[1]
+        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - tg[:, 0]
+        per_period = np.diff(tg[:, ::m], axis=1)  # the fastest mesh period in each window
+        if per_period.shape[1] == 0:
             continue
-        mesh_hz = window_periods / duration
-        out['t_s'].append(float(tg[0] + 0.5 * duration))
-        out['speed_rad_s'].append(TWO_PI * mesh_hz / z1)
-        out['mesh_hz'].append(mesh_hz)
-        seg = (t >= tg[0]) & (t <= tg[-1])
-        out['A'].append(float(np.ptp(x[seg])) if seg.any() else float('nan'))
-        f_max = 1.0 / float(per_period.min())
-        for k in range(1, orders + 1):
-            aliased = k * max(f_max, mesh_hz) > MAX_ORDER_FRACTION * fs
-            bin_k = spectrum[k * window_periods]
-            out['orders'][k].append(float('nan') if aliased else float(2.0 * np.abs(bin_k)))
-            out['phases'][k].append(float('nan') if aliased else float(np.angle(bin_k)))
+        fastest = per_period.min(axis=1)
+        starts = np.searchsorted(t, tg[:, 0], 'left')
+        ends = np.searchsorted(t, tg[:, -1], 'right')
+        for j in np.flatnonzero((durations > 0) & (fastest > 0)).tolist():
+            duration = float(durations[j])
+            mesh_hz = window_periods / duration
+            out['t_s'].append(float(tg[j, 0] + 0.5 * duration))
+            out['speed_rad_s'].append(TWO_PI * mesh_hz / z1)
+            out['mesh_hz'].append(mesh_hz)
+            # The samples in [tg[0], tg[-1]] of the window (t increases): a slice.
+            i0, i1 = starts[j], ends[j]
+            out['A'].append(float(np.ptp(x[i0:i1])) if i1 > i0 else float('nan'))
+            f_max = 1.0 / float(fastest[j])
+            for k in range(1, orders + 1):
+                aliased = k * max(f_max, mesh_hz) > MAX_ORDER_FRACTION * fs
+                bin_k = spectra[j, k * window_periods]
+                out['orders'][k].append(float('nan') if aliased else float(2.0 * np.abs(bin_k)))
+                out['phases'][k].append(float('nan') if aliased else float(np.angle(bin_k)))
     return out
 
 

@@ -87,6 +87,31 @@ def reading_for_export(read: Callable[..., Recording], path: str) -> Recording:
     return rec
 
 
+#: Columns of ``dte_samples.csv``: the full-rate samples in SI.
+SAMPLE_COLUMNS = {'t_ns': 't_ns', 'dte_m': 'dte', 'dte_rate_m_s': 'dte_rate',
+                  'mesh_force_n': 'mesh_force'}
+
+
+def _write_samples(rec: Recording, path: str, have_arrow: bool) -> list[str]:
+    """The full-rate samples as one CSV (and Parquet) of :data:`SAMPLE_COLUMNS`, column-wise.
+
+    20 000 rows a second: written from the columns (one tuple per row, no dict), Parquet
+    straight from the arrays.
+    """
+    s = rec.samples()
+    columns = {name: s[key] for name, key in SAMPLE_COLUMNS.items()}
+    with open(path, 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(columns)
+        w.writerows(zip(*(c.tolist() for c in columns.values())))
+    if not have_arrow:
+        return [path]
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    pq.write_table(pa.table(columns), path[:-4] + '.parquet')
+    return [path, path[:-4] + '.parquet']
+
+
 def export(rec: Recording, directory: str,
            note: Callable[[str], None] | None = None) -> list[str]:
     """One CSV per topic (and Parquet too if pyarrow is installed); returns the files.
@@ -114,13 +139,10 @@ def export(rec: Recording, directory: str,
             continue
         name = topic.strip('/').replace('/', '__') or 'root'
         path = os.path.join(directory, f'{name}.csv')
-        if topic == rec.topic_of('dte_samples'):
-            s = rec.samples()
-            rows = [{'t_ns': int(t), 'dte_m': d, 'dte_rate_m_s': r, 'mesh_force_n': f}
-                    for t, d, r, f in zip(s['t_ns'], s['dte'], s['dte_rate'], s['mesh_force'])]
-        else:
-            rows = [{'log_time_ns': lt, 'publish_time_ns': pt, **_flatten(m)}
-                    for lt, pt, m in msgs]
+        if topic == samples:
+            written += _write_samples(rec, path, have_arrow)
+            continue
+        rows = [{'log_time_ns': lt, 'publish_time_ns': pt, **_flatten(m)} for lt, pt, m in msgs]
         keys = list(dict.fromkeys(k for r in rows for k in r))
         with open(path, 'w', newline='') as f:
             w = csv.DictWriter(f, fieldnames=keys)
