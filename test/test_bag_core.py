@@ -124,3 +124,48 @@ def test_the_fast_point_cloud_decoder_gives_the_generic_decoders_fields():
     with pytest.raises(struct.error):
         cdr.decode_point_cloud(message.data[:40])                # cut short: damaged input
     assert type(bag.read(path).messages['/dte_samples'][0][2]) is type(fast)   # the one used
+
+
+def _same_reading(a, b):
+    assert a.topics == b.topics and a.metadata == b.metadata
+    assert {t: vars(c) for t, c in a.counts.items()} == {t: vars(c) for t, c in b.counts.items()}
+    assert a.messages.keys() == b.messages.keys()
+    for topic in a.messages:
+        assert [m[:2] for m in a.messages[topic]] == [m[:2] for m in b.messages[topic]], topic
+    sa, sb = a.samples(), b.samples()
+    assert all(np.array_equal(sa[k], sb[k]) for k in sa)
+
+
+@pytest.mark.parametrize('topics', [None, {'dte_samples', 'events'}])
+def test_reading_through_the_index_is_reading_record_by_record(tmp_path, topics):
+    """The index path (a finished file) and the streaming path give the same recording: ours
+    (a run-up), the kept node recording, and a file another writer wrote (mcap-ros2 Writer)."""
+    from mcap_ros2.writer import Writer
+
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    ours = run_up(PhysicalParams(), RunupProfile(300.0, 330.0, 60.0, dwell=0.05),
+                   str(tmp_path), per_sample=True, t0=1.7e9)
+    kept = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'node_recording.mcap')
+    other = tmp_path / 'other.mcap'
+    with open(other, 'wb') as f:
+        w = Writer(f, chunk_size=2048)
+        schema = w.register_msgdef('std_msgs/msg/String', 'string data\n')
+        for i in range(300):
+            w.write_message(topic='/chatter', schema=schema, message={'data': f'hello {i}'},
+                            log_time=i * 10**7, publish_time=i * 10**7)
+        w.finish()
+    for path in (ours, kept, str(other)):
+        _same_reading(bag.read(path, topics), bag.read(path, topics, indexed=False))
+    assert bag.read(str(other)).counts['/chatter'].count == 300
+
+
+def test_a_damaged_chunk_of_a_finished_file_is_read_as_damaged(tmp_path):
+    """A flipped bit inside a chunk of a finished file: the index path checks the chunk's CRC
+    and hands the file to the streaming reader, which reads up to it and says so."""
+    kept = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'node_recording.mcap')
+    data = bytearray(open(kept, 'rb').read())
+    data[len(data) // 2] ^= 0x10                      # inside a chunk of the data section
+    path = tmp_path / 'flipped.mcap'
+    path.write_bytes(bytes(data))
+    rec = bag.read(str(path))
+    assert rec.damage and rec.damage == bag.read(str(path), indexed=False).damage

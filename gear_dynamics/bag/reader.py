@@ -251,18 +251,19 @@ def is_bad_input(e: BaseException) -> bool:
     return not isinstance(e, RuntimeError) or type(e) is RuntimeError
 
 
-def read(path: str, topics: set[str] | None = None,
-         exclude: set[str] | None = None) -> Recording:
+def read(path: str, topics: set[str] | None = None, exclude: set[str] | None = None, *,
+         indexed: bool = True) -> Recording:
     """Read a recording: a bag directory (every ``<bag>_<n>.mcap`` in order) or one MCAP file.
 
     Decodes messages of ``topics`` (name suffixes; all if None) but not of ``exclude``; every
     topic is counted (``Recording.counts``). A damaged file yields what could be read, with
     ``Recording.damage`` saying where reading stopped. Raises RecordingError only when nothing
-    at all can be read.
+    at all can be read. ``indexed=False`` reads every file record by record even when it is
+    finished (what a damaged file gets anyway): slower, the same result.
     """
     if os.path.isdir(path):
-        return read_bag(path, topics, exclude)
-    return _read_file(path, topics, exclude)
+        return read_bag(path, topics, exclude, indexed=indexed)
+    return _read_file(path, topics, exclude, indexed)
 
 
 def bag_files(directory: str) -> list[str]:
@@ -276,10 +277,10 @@ def bag_files(directory: str) -> list[str]:
 
 
 def read_bag(directory: str, topics: set[str] | None = None,
-             exclude: set[str] | None = None) -> Recording:
+             exclude: set[str] | None = None, *, indexed: bool = True) -> Recording:
     """Read every file of a bag directory in order, and check its ``metadata.yaml``.
 
-    ``topics`` and ``exclude`` as for :func:`read`.
+    ``topics``, ``exclude`` and ``indexed`` as for :func:`read`.
     """
     files = bag_files(directory)
     if not files:
@@ -289,7 +290,7 @@ def read_bag(directory: str, topics: set[str] | None = None,
     notes = []
     for path in files:
         try:
-            part = _read_file(path, topics, exclude)
+            part = _read_file(path, topics, exclude, indexed)
         except RecordingError as e:
             notes.append(str(e))
             rec.summary = False
@@ -336,10 +337,10 @@ def _wanted(topics: set[str] | None, exclude: set[str] | None) -> Callable[[str]
     return wanted
 
 
-def _read_file(path: str, topics: set[str] | None = None,
-               exclude: set[str] | None = None) -> Recording:
+def _read_file(path: str, topics: set[str] | None = None, exclude: set[str] | None = None,
+               indexed: bool = True) -> Recording:
     """Read one MCAP file: through its index if it is finished, else as far as it goes."""
-    rec = _read_file_indexed(path, _wanted(topics, exclude))
+    rec = _read_file_indexed(path, _wanted(topics, exclude)) if indexed else None
     return rec if rec is not None else _read_file_streaming(path, topics, exclude)
 
 
