@@ -169,3 +169,115 @@ def test_a_damaged_chunk_of_a_finished_file_is_read_as_damaged(tmp_path):
     path.write_bytes(bytes(data))
     rec = bag.read(str(path))
     assert rec.damage and rec.damage == bag.read(str(path), indexed=False).damage
+
+
+def _rosbags_copy(src, dst, storage):
+    """Our recording rewritten by rosbags' Writer (another rosbag2 writer), message for message."""
+    import pathlib
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+    with AnyReader([pathlib.Path(src)], default_typestore=store) as reader, \
+            Writer(pathlib.Path(dst), version=9, storage_plugin=plugin) as writer:
+        conns = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+                 for c in reader.connections}
+        for c, t, raw in reader.messages():
+            writer.write(conns[c.id], t, raw)
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_a_bag_another_rosbag2_writer_wrote_is_analysed_and_exported(tmp_path, no_rclpy, capsys,
+                                                                     storage):
+    """rosbags' Writer (not ours), both storages, its own file names (``<bag>.db3``): analyze
+    and export read it; the analysis is the one of the original (no gear_dynamics metadata in
+    it: the default gear set, the one the run-up used); resimulate says what is missing."""
+    import json
+
+    from gear_dynamics.cli import main
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    src = run_up(PhysicalParams(), RunupProfile(300.0, 340.0, 80.0, dwell=0.05),
+                 str(tmp_path / 'ours'), t0=1.7e9)
+    dst = tmp_path / f'rig_{storage}'
+    _rosbags_copy(src, dst, storage)
+    assert any(p.suffix == ('.db3' if storage == 'sqlite3' else '.mcap') for p in dst.iterdir())
+    ours, theirs = bag.read(src), bag.read(str(dst))
+    assert theirs.topics == ours.topics
+    assert {t: c.count for t, c in theirs.counts.items()} == \
+        {t: c.count for t, c in ours.counts.items()}
+    assert all(np.array_equal(ours.samples()[k], theirs.samples()[k]) for k in ours.samples())
+    a, b = offline.analyze(ours), offline.analyze(theirs)
+    assert b['orders'] == a['orders'] and b['windows'] == a['windows']
+    assert main(['analyze', str(dst), '--json']) == 0
+    assert json.loads(capsys.readouterr().out)['topics']['/joint_states']['count'] == \
+        ours.counts['/joint_states'].count
+    assert main(['export', str(dst), '--out', str(tmp_path / 'csv')]) == 0
+    capsys.readouterr()
+    with open(tmp_path / 'csv' / 'dte.csv') as f:
+        assert sum(1 for _ in f) == ours.counts['/dte'].count + 1
+    assert main(['resimulate', str(dst)]) == 1
+    assert 'no gear_dynamics metadata' in capsys.readouterr().err
+
+
+def test_a_database_that_is_no_bag_is_one_line(tmp_path, capsys):
+    from gear_dynamics.cli import main
+    bad = tmp_path / 'x.db3'
+    bad.write_bytes(b'SQLite format 3\x00' + b'\x00' * 200)
+    assert main(['analyze', str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'not a readable rosbag2 sqlite3 file' in err[0]
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_a_rig_bag_without_the_nodes_topics_is_read(tmp_path, no_rclpy, capsys, storage):
+    """What ``ros2 bag record`` makes at a rig: its own sensors only (a TE sensor, encoders, an
+    accelerometer), written by rosbags: analyze counts them, export tables them, calibrate's
+    measurement reads the sensor, resimulate says the inputs are unknown."""
+    import csv
+    import json
+    import pathlib
+
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    from gear_dynamics.cli import main
+    from gear_dynamics.offline.measurement import measurement
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    path = tmp_path / 'rig'
+    plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}[storage]
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        te = w.add_connection('/rig/te', 'std_msgs/msg/Float64', typestore=store)
+        imu = w.add_connection('/rig/imu', 'sensor_msgs/msg/Imu', typestore=store)
+        for i in range(200):
+            t = 10**18 + i * 10**6                                     # 1 kHz
+            w.write(te, t, store.serialize_cdr(T['std_msgs/msg/Float64'](data=1e-6 * i),
+                                               'std_msgs/msg/Float64'))
+            if i % 10 == 0:
+                stamp = T['builtin_interfaces/msg/Time'](sec=t // 10**9, nanosec=t % 10**9)
+                header = T['std_msgs/msg/Header'](stamp=stamp, frame_id='housing')
+                v3 = T['geometry_msgs/msg/Vector3']
+                q = T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)
+                msg = T['sensor_msgs/msg/Imu'](
+                    header=header, orientation=q, orientation_covariance=np.zeros(9),
+                    angular_velocity=v3(x=0.0, y=0.0, z=0.0),
+                    angular_velocity_covariance=np.zeros(9),
+                    linear_acceleration=v3(x=0.1 * i, y=0.0, z=9.81),
+                    linear_acceleration_covariance=np.zeros(9))
+                w.write(imu, t, store.serialize_cdr(msg, 'sensor_msgs/msg/Imu'))
+    assert main(['analyze', str(path), '--json']) == 0
+    topics = json.loads(capsys.readouterr().out)['topics']
+    assert topics['/rig/te']['count'] == 200 and topics['/rig/imu']['count'] == 20
+    assert topics['/rig/te']['rate_hz'] == pytest.approx(1000.0)
+    assert main(['export', str(path), '--out', str(tmp_path / 'csv')]) == 0
+    capsys.readouterr()
+    with open(tmp_path / 'csv' / 'rig__imu.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 20 and float(rows[3]['linear_acceleration.x']) == pytest.approx(3.0)
+    sensor = measurement(bag.read(str(path)), '/rig/te.data')
+    assert sensor.values.size == 200 and sensor.values[-1] == pytest.approx(1.99e-4)
+    assert main(['resimulate', str(path)]) == 1
+    assert 'no gear_dynamics metadata' in capsys.readouterr().err
+    assert pathlib.Path(path).is_dir()

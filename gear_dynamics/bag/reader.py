@@ -144,14 +144,42 @@ class Recording:
             raise RecordingError(f'{self.path}: damaged gear_dynamics metadata: {e}') from None
 
 
-def _definition(text: str) -> dict[str, tuple[str, ...]]:
-    """A ``ros2msg`` text as {type: its field and constant lines}, comments and spacing gone.
+#: The primitive field types of a ``ros2msg`` definition (no package to qualify them with).
+_PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
+                         'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
 
-    The main type is ``''``; dependencies are named ``pkg/Type`` however the writer spelled
-    them (``pkg/msg/Type``).
+
+def _normalized(line: str, package: str) -> str:
+    """One field or constant line in one spelling, whichever writer spelled it.
+
+    ``Vector3 force`` in geometry_msgs is ``geometry_msgs/Vector3 force``; ``uint8 INT8 = 1``
+    is ``uint8 INT8=1``; ``float64 w 1`` (a default, which is not on the wire) is
+    ``float64 w``.
+    """
+    line = re.sub(r'\s*=\s*', '=', line)
+    if '=' not in line:                   # a field: its default value is not on the wire
+        line = ' '.join(line.split()[:2])
+    kind, _, rest = line.partition(' ')
+    base = re.split(r'[\[<]', kind, maxsplit=1)[0]
+    suffix = kind[len(base):]
+    if '/' in base:
+        base = base.replace('/msg/', '/')
+    elif base not in _PRIMITIVES and package:
+        base = f'{package}/{base}'
+    return f'{base}{suffix} {rest}' if rest else base + suffix
+
+
+def _definition(text: str, type_name: str = '') -> dict[str, tuple[str, ...]]:
+    """A ``ros2msg`` text as {type: its field and constant lines}, in one spelling.
+
+    Comments and spacing go, relative type names are qualified with their section's package,
+    ``=`` of a constant loses its spaces: the installed ``.msg`` files and another writer's text
+    (rosbags') give the same. The main type is ``''``; dependencies are named ``pkg/Type``
+    however the writer spelled them (``pkg/msg/Type``).
     """
     sections: dict[str, tuple[str, ...]] = {}
     name: str | None = ''
+    package = type_name.split('/', 1)[0] if '/' in type_name else ''
     lines: list[str] = []
     for raw in text.splitlines():
         if raw.startswith('===='):
@@ -160,8 +188,9 @@ def _definition(text: str) -> dict[str, tuple[str, ...]]:
             name, lines = None, []
         elif name is None and raw.startswith('MSG:'):
             name = raw[4:].strip().replace('/msg/', '/')
+            package = name.split('/', 1)[0]
         elif line := ' '.join(raw.split('#', 1)[0].split()):
-            lines.append(line)
+            lines.append(_normalized(line, package))
     if name is not None:
         sections[name] = tuple(lines)
     return sections
@@ -170,7 +199,7 @@ def _definition(text: str) -> dict[str, tuple[str, ...]]:
 @functools.cache
 def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
     try:
-        return _definition(message_definition(type_name))
+        return _definition(message_definition(type_name), type_name)
     except (DefinitionNotFound, OSError):
         return None
 
@@ -195,7 +224,7 @@ def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
     if schema is not None and schema.encoding == 'ros2msg':
         installed = _installed_definition(schema.name)
         text = schema.data.decode('utf-8', 'replace')
-        if installed is not None and _definition(text) != installed:
+        if installed is not None and _definition(text, schema.name) != installed:
             raise ValueError(f'damaged schema {name!r} (its fields differ from the installed '
                              'definition)')
         if installed is not None and channel.message_encoding == 'cdr' and \
@@ -266,13 +295,25 @@ def read(path: str, topics: set[str] | None = None, exclude: set[str] | None = N
     return _read_file(path, topics, exclude, indexed)
 
 
+#: The storage files this reader takes: MCAP, and rosbag2's sqlite3 (``.db3``).
+STORAGE_SUFFIXES = ('.mcap', '.db3')
+
+
 def bag_files(directory: str) -> list[str]:
-    """The storage files of a bag directory in split order, as rosbag2's reindexer finds them."""
+    """The storage files of a bag directory in split order, as rosbag2's reindexer finds them.
+
+    ``<bag>_<n>.mcap`` or ``<bag>_<n>.db3``; a bag whose files are named otherwise (other
+    writers: ``<bag>.db3``) is found through the files its ``metadata.yaml`` lists.
+    """
     found = []
     for name in os.listdir(directory):
         m = re.fullmatch(BAG_FILE_PATTERN, name)
-        if m and name.endswith('.mcap'):
+        if m and name.endswith(STORAGE_SUFFIXES):
             found.append((int(m.group(1)), name))
+    if not found:
+        listed = _listed_files(os.path.join(directory, METADATA_FILE)) or []
+        return [os.path.join(directory, n) for n in listed
+                if n.endswith(STORAGE_SUFFIXES) and os.path.isfile(os.path.join(directory, n))]
     return [os.path.join(directory, n) for _, n in sorted(found)]
 
 
@@ -284,7 +325,7 @@ def read_bag(directory: str, topics: set[str] | None = None,
     """
     files = bag_files(directory)
     if not files:
-        raise RecordingError(f'{directory}: no <name>_<n>.mcap files in this directory')
+        raise RecordingError(f'{directory}: no <name>_<n>.mcap (or .db3) files in this directory')
     rec = Recording(directory)
     rec.summary = True
     notes = []
@@ -339,7 +380,12 @@ def _wanted(topics: set[str] | None, exclude: set[str] | None) -> Callable[[str]
 
 def _read_file(path: str, topics: set[str] | None = None, exclude: set[str] | None = None,
                indexed: bool = True) -> Recording:
-    """Read one MCAP file: through its index if it is finished, else as far as it goes."""
+    """Read one MCAP file: through its index if it is finished, else as far as it goes.
+
+    A ``.db3`` file is rosbag2's sqlite3 storage (:mod:`gear_dynamics.bag.db3`).
+    """
+    if path.endswith('.db3'):
+        return _read_db3_file(path, _wanted(topics, exclude))
     rec = _read_file_indexed(path, _wanted(topics, exclude)) if indexed else None
     return rec if rec is not None else _read_file_streaming(path, topics, exclude)
 
@@ -380,24 +426,77 @@ def _read_file_indexed(path: str, wanted: Callable[[str], bool]) -> Recording | 
         rec.metadata, rec.damage = checked_metadata({k: decode_json(v) for k, v in meta.items()})
     for topic, (count, first, last) in found['counts'].items():
         rec.counts[topic] = TopicCount(count, first, last)
-    factory, bad_payload = DecoderFactory(), payload_errors()
+    factory = DecoderFactory()
     by_topic = {ch.topic: ch for ch in channels.values()}
     for topic, raw in found['messages'].items():
         ch = by_topic[topic]
+        dec = _decoder_or_none(rec, factory, ch, schemas.get(ch.schema_id))
+        _decode_into(rec, topic, raw, dec)
+    return _checked_gear_set(rec)
+
+
+def _decoder_or_none(rec: Recording, factory: Any, channel: Any, schema: Any) -> Any:
+    """The channel's decoder, or None with the reason noted as damage."""
+    try:
+        dec = _decoder(factory, channel, schema)
+        if dec is None:
+            raise ValueError(f'no decoder for {channel.message_encoding!r}')
+        return dec
+    except payload_errors() as e:
+        rec.damage = rec.damage or f'undecodable message on {channel.topic}: {e}'
+        return None
+
+
+def _decode_into(rec: Recording, topic: str, raw: list[tuple[int, int, bytes]],
+                 dec: Any) -> None:
+    """Decode a topic's raw messages into ``rec.messages``; an undecodable one is damage."""
+    if dec is None:
+        return
+    bad_payload = payload_errors()
+    out = rec.messages[topic]
+    for log, pub, data in raw:
         try:
-            dec = _decoder(factory, ch, schemas.get(ch.schema_id))
-            if dec is None:
-                raise ValueError(f'no decoder for {ch.message_encoding!r}')
+            out.append((log, pub, dec(data)))
         except bad_payload as e:
             rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
+
+
+def _installed_text(type_name: str) -> str | None:
+    try:
+        return message_definition(type_name)
+    except (DefinitionNotFound, OSError):
+        return None
+
+
+def _read_db3_file(path: str, wanted: Callable[[str], bool]) -> Recording:
+    """One file of rosbag2's sqlite3 storage (a database: complete, or not readable at all)."""
+    from types import SimpleNamespace
+
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gear_dynamics.bag.db3 import DB_ERRORS, read_db3
+    if not os.path.isfile(path):
+        raise RecordingError(f'{path}: no such file')
+    try:
+        found = read_db3(path, wanted, _installed_text)
+    except DB_ERRORS as e:
+        raise RecordingError(f'{path}: not a readable rosbag2 sqlite3 file '
+                             f'({type(e).__name__}: {e})') from None
+    rec = Recording(path)
+    rec.files, rec.summary = [path], True
+    rec.topics.update(found['topics'])
+    for topic, (count, first, last) in found['counts'].items():
+        rec.counts[topic] = TopicCount(count, first, last)
+    factory = DecoderFactory()
+    for topic, raw in found['messages'].items():
+        schema = found['schemas'].get(topic)
+        if schema is None:
+            rec.damage = rec.damage or (f'{topic}: no definition of {rec.topics[topic]} in the '
+                                        'bag nor installed here: not decoded')
             continue
-        out = rec.messages[topic]
-        for log, pub, data in raw:
-            try:
-                out.append((log, pub, dec(data)))
-            except bad_payload as e:
-                rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
-    return _checked_gear_set(rec)
+        channel = SimpleNamespace(topic=topic, message_encoding=found['encodings'][topic])
+        _decode_into(rec, topic, raw, _decoder_or_none(rec, factory, channel, schema))
+    return rec
 
 
 def _read_file_streaming(path: str, topics: set[str] | None = None,
