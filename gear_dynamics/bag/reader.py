@@ -30,7 +30,7 @@ from gear_dynamics.bag.layout import (
     unpack_samples,
 )
 from gear_dynamics.bag.mcap_writer import MAGIC
-from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
+from gear_dynamics.bag.writer import DefinitionNotFound, message_definition, PRIMITIVES
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import VirtualGearPair
 
@@ -144,11 +144,6 @@ class Recording:
             raise RecordingError(f'{self.path}: damaged gear_dynamics metadata: {e}') from None
 
 
-#: The primitive field types of a ``ros2msg`` definition (no package to qualify them with).
-_PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
-                         'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
-
-
 def _normalized(line: str, package: str) -> str:
     """One field or constant line in one spelling, whichever writer spelled it.
 
@@ -164,7 +159,7 @@ def _normalized(line: str, package: str) -> str:
     suffix = kind[len(base):]
     if '/' in base:
         base = base.replace('/msg/', '/')
-    elif base not in _PRIMITIVES and package:
+    elif base not in PRIMITIVES and package:
         base = f'{package}/{base}'
     return f'{base}{suffix} {rest}' if rest else base + suffix
 

@@ -9,12 +9,16 @@ does. Only plain YAML is read here; the node itself checks every type and range.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+import math
 import re
 from typing import Any
 
 from gear_dynamics.model.geometry import GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.realtime.config import RealtimeConfig
+from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
 
 #: The node's gear-set parameters are ``gear.<key>``, a key of :class:`PhysicalParams`.
 GEAR_PREFIX = 'gear.'
@@ -98,6 +102,47 @@ def gear_values(phys: PhysicalParams) -> dict[str, Any]:
     for key in GEOMETRY_KEYS:
         out[GEAR_PREFIX + key] = getattr(phys.geometry, key)
     return out
+
+
+#: RealtimeConfig field -> the ROS parameter it comes from (0 for a slew limit means none).
+CONFIG_PARAMS = {
+    'sample_rate': 'rates.sample_rate', 'substeps': 'rates.substeps',
+    'window_periods': 'impact_window_periods', 'max_catch_up': 'limits.max_catch_up',
+    'torque_limit': 'limits.torque_max', 'speed_min': 'limits.speed_min',
+    'speed_max': 'limits.speed_max', 'torque_slew': 'limits.torque_slew',
+    'speed_slew': 'limits.speed_slew', 'standstill_speed': 'limits.standstill_speed',
+}
+#: InputConfig field -> its ROS parameter.
+INPUT_PARAMS = {'delay': 'inputs.delay', 'stale_after': 'inputs.stale_after',
+                'speed_time_constant': 'inputs.speed_time_constant'}
+#: Measured-input sources: ROS parameter -> the values it takes (the first: the default).
+SOURCES = {'inputs.speed_source': SPEED_SOURCES, 'inputs.torque_source': TORQUE_SOURCES}
+_SLEWS = ('torque_slew', 'speed_slew')
+
+
+def realtime_config(values: Mapping[str, Any]) -> RealtimeConfig:
+    """The real-time settings of the node's parameters (the core's defaults for the others).
+
+    Raises ParameterError naming the core key.
+    """
+    kw = {key: values[name] for key, name in CONFIG_PARAMS.items() if name in values}
+    for key in _SLEWS:
+        if key in kw:
+            kw[key] = kw[key] or math.inf
+    return RealtimeConfig(**kw)
+
+
+def input_config(values: Mapping[str, Any]) -> InputConfig:
+    """How measured inputs are applied (delay s, staleness s, speed filter time constant s).
+
+    Raises ParameterError for a source that is not one of :data:`SOURCES` or a value out of
+    range.
+    """
+    for name, allowed in SOURCES.items():
+        if values.get(name, allowed[0]) not in allowed:
+            raise ParameterError(name, values[name], 'one of ' + ', '.join(allowed))
+    return InputConfig(**{key: values[name] for key, name in INPUT_PARAMS.items()
+                          if name in values})
 
 
 def operating_torque(values: dict[str, Any]) -> float:

@@ -27,7 +27,7 @@ from gear_dynamics.model.engine import Engine, EngineState
 from gear_dynamics.model.gear_pair import PackedModel, rotation_te, static_deflection
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
-from gear_dynamics.model.validation import check_real, ParameterError
+from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime.commands import CommandShaper, Segment
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs
@@ -218,8 +218,7 @@ class VirtualGearPair:
         :class:`RunEvent`). Raises ParameterError beyond the torque limit; an out-of-order
         stamp is dropped and counted.
         """
-        torque = check_real('torque_measured', torque, lo=-self.config.torque_limit,
-                            hi=self.config.torque_limit)
+        torque = self.config.check_torque(torque, 'torque_measured')
         self._check_pending('torque_measured', self._torque_points, stamp_ns)
         if self.torque_input.accept(stamp_ns):
             self._torque_points.append((self._acts_at_ns(stamp_ns), torque))

@@ -21,9 +21,17 @@ from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline.params_file import GEAR_PREFIX, gear_set, section_applies
+from gear_dynamics.offline.params_file import (
+    CONFIG_PARAMS,
+    GEAR_PREFIX,
+    gear_set,
+    input_config,
+    INPUT_PARAMS,
+    realtime_config,
+    section_applies,
+)
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
-from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
+from gear_dynamics.realtime.inputs import InputConfig
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
@@ -173,36 +181,14 @@ def preset_physical(name: str, omega_n: float) -> PhysicalParams:
     return PhysicalParams.from_dimensionless(PRESETS[name], omega_n=omega_n)
 
 
-#: RealtimeConfig field -> the ROS parameter it comes from (0 for a slew limit means none).
-CONFIG_PARAMS = {
-    'sample_rate': 'rates.sample_rate', 'substeps': 'rates.substeps',
-    'window_periods': 'impact_window_periods', 'max_catch_up': 'limits.max_catch_up',
-    'torque_limit': 'limits.torque_max', 'speed_min': 'limits.speed_min',
-    'speed_max': 'limits.speed_max', 'torque_slew': 'limits.torque_slew',
-    'speed_slew': 'limits.speed_slew', 'standstill_speed': 'limits.standstill_speed',
-}
-#: InputConfig field -> its ROS parameter.
-INPUT_PARAMS = {'delay': 'inputs.delay', 'stale_after': 'inputs.stale_after',
-                'speed_time_constant': 'inputs.speed_time_constant'}
-#: Measured-input sources: ROS parameter -> the values it takes.
-SOURCES = {'inputs.speed_source': SPEED_SOURCES, 'inputs.torque_source': TORQUE_SOURCES}
-_SLEWS = ('torque_slew', 'speed_slew')
-
-
 def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
     """The real-time settings (raises ParameterError naming the core key)."""
-    kw = {key: values[name] for key, name in CONFIG_PARAMS.items()}
-    for key in _SLEWS:
-        kw[key] = kw[key] or math.inf
-    return RealtimeConfig(**kw)
+    return realtime_config(values)
 
 
 def inputs_from(values: Mapping[str, Any]) -> InputConfig:
     """How measured inputs are applied (raises ParameterError naming the core key)."""
-    for name, allowed in SOURCES.items():
-        if values[name] not in allowed:
-            raise ParameterError(name, values[name], 'one of ' + ', '.join(allowed))
-    return InputConfig(**{key: values[name] for key, name in INPUT_PARAMS.items()})
+    return input_config(values)
 
 
 # ---------------------------------------------------------------- names across the boundary
