@@ -281,3 +281,67 @@ def test_a_rig_bag_without_the_nodes_topics_is_read(tmp_path, no_rclpy, capsys, 
     assert main(['resimulate', str(path)]) == 1
     assert 'no gear_dynamics metadata' in capsys.readouterr().err
     assert pathlib.Path(path).is_dir()
+
+
+def _rig_bag(path, seconds=1.0, rate=1000, speeds=(300.0, 360.0), torque=120.0):
+    """A rig's own bag (rosbags' Writer, sqlite3): a drive's JointState at ``rate`` Hz ramping
+    ``speeds`` (rad/s) and a flange's WrenchStamped torque (N*m), stamped, on the rig's names."""
+    import pathlib
+
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    with Writer(pathlib.Path(path), version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        js = w.add_connection('/drive/joint_states', 'sensor_msgs/msg/JointState', typestore=store)
+        wr = w.add_connection('/flange/wrench', 'geometry_msgs/msg/WrenchStamped',
+                              typestore=store)
+        n = int(seconds * rate)
+        for i in range(n):
+            t = 1_700_000_000 * 10**9 + i * (10**9 // rate)
+            stamp = T['builtin_interfaces/msg/Time'](sec=t // 10**9, nanosec=t % 10**9)
+            header = T['std_msgs/msg/Header'](stamp=stamp, frame_id='')
+            speed = speeds[0] + (speeds[1] - speeds[0]) * i / n
+            msg = T['sensor_msgs/msg/JointState'](header=header, name=['pinion'],
+                                                  position=np.zeros(1),
+                                                  velocity=np.array([speed]), effort=np.zeros(1))
+            w.write(js, t + 200_000, store.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
+            v3 = T['geometry_msgs/msg/Vector3']
+            wrench = T['geometry_msgs/msg/Wrench'](force=v3(x=0.0, y=0.0, z=0.0),
+                                                   torque=v3(x=torque, y=0.0, z=0.0))
+            w.write(wr, t + 300_000, store.serialize_cdr(
+                T['geometry_msgs/msg/WrenchStamped'](header=header, wrench=wrench),
+                'geometry_msgs/msg/WrenchStamped'))
+
+
+def test_the_twin_follows_a_rig_bag_and_its_recording_resimulates_exactly(tmp_path, capsys):
+    """gear-dynamics twin: the rig's measured speed and torque (its own topic names, mapped the
+    ROS way) drive the twin as sim_node with the same parameter file would; the twin's bag
+    resimulates exactly and its speed follows the rig's."""
+    import json
+
+    from gear_dynamics.cli import main
+    _rig_bag(tmp_path / 'rig')
+    rig = tmp_path / 'rig.yaml'
+    rig.write_text('/**:\n  ros__parameters:\n    inputs: {speed_source: joint_state, '
+                   'torque_source: wrench, delay: 0.005}\n    gear: {khm1: 2.2e+8}\n')
+    args = ['twin', str(tmp_path / 'rig'), '--params-file', str(rig), '--out',
+            str(tmp_path / 'twins'), '-r', 'speed_measured:=/drive/joint_states']
+    assert main(args) == 1                        # the torque's topic is not mapped: named
+    assert 'map it with -r torque_measured:=TOPIC' in capsys.readouterr().err
+    assert main(args[:-2] + ['-r', 'torque_measured:=/flange/wrench']) == 1
+    assert 'map it with -r speed_measured:=TOPIC' in capsys.readouterr().err
+    assert main(args + ['-r', 'torque_measured:/flange/wrench']) == 2      # not FROM:=TO
+    capsys.readouterr()
+    assert main(args + ['-r', 'torque_measured:=/flange/wrench']) == 0
+    assert 'measurements' in capsys.readouterr().out
+    (made,) = [p for p in (tmp_path / 'twins').iterdir() if p.name.startswith('twin')]
+    twin = bag.read(str(made))
+    assert twin.gear_set().khm1 == 2.2e8
+    speeds = [m[2].velocity[0] for m in twin.messages['/joint_states']]
+    torques = [m[2].effort[0] for m in twin.messages['/joint_states']]
+    assert speeds[-1] == pytest.approx(360.0, rel=0.01) and speeds[0] < 310.0
+    assert torques[-1] == pytest.approx(120.0)
+    assert main(['resimulate', str(made), '--json']) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r['max_abs_dte_deviation_m'] == 0.0 and r['samples_compared'] > 15000

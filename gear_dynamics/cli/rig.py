@@ -94,6 +94,22 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     co.add_argument('--json', action='store_true', help='print the result as JSON')
     co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
     unit_arg(co)
+    tw = sub.add_parser('twin', help="the twin driven by a rig bag's measured speed and torque "
+                        'as sim_node would follow them, recorded as the node records')
+    tw.add_argument('file', metavar='RIG_BAG', help='a rosbag2 bag (MCAP or sqlite3) or file')
+    tw.add_argument('--params-file', required=True, metavar='FILE.yaml',
+                    help="the node's parameter file: gear set, inputs.speed_source / "
+                    'torque_source, inputs.delay, the speed filter, operating_point')
+    tw.add_argument('--node', default=params_file.NODE, metavar='NAME',
+                    help='the node whose sections of --params-file apply (default /sim_node)')
+    tw.add_argument('-r', '--remap', dest='remaps', action='append', default=[],
+                    metavar='FROM:=TO', help='the ROS way: -r speed_measured:=/drive/joint_states '
+                    '-r torque_measured:=/flange/wrench')
+    tw.add_argument('--out', default='recordings', metavar='DIR',
+                    help='where the bag directory goes (default recordings)')
+    tw.add_argument('--per-sample', action='store_true',
+                    help='also every sample as its own dte_full message (record.per_sample)')
+    tw.add_argument('--no-progress', action='store_true')
     cm = sub.add_parser('command', help='command a running sim_node through its parameters '
                         'and services (needs only rclpy: no ros2 command line)')
     cm.add_argument('--node', default='/sim_node', metavar='NAME',
@@ -117,7 +133,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     mo.add_argument('--timeout', type=float, default=10.0, metavar='S',
                     help='give up when no status came in this long (default 10)')
     return {'runup': cmd_runup, 'calibrate': cmd_calibrate, 'compare': cmd_compare,
-            'command': cmd_command, 'monitor': cmd_monitor}
+            'twin': cmd_twin, 'command': cmd_command, 'monitor': cmd_monitor}
 
 
 def _live(action: str, **kwargs: Any) -> Any:
@@ -257,6 +273,36 @@ def cmd_compare(args: argparse.Namespace) -> int:
               f"{e['max_abs_db']:.2f} dB over {e['bins']} bins; peak at "
               f"{e['peak_a_rad_s']:.4g} / {e['peak_b_rad_s']:.4g} rad/s, "
               f"{e['peak_a_m'] * 1e6:.3g} / {e['peak_b_m'] * 1e6:.3g} um")
+    return 0
+
+
+def cmd_twin(args: argparse.Namespace) -> int:
+    """``twin``: the twin of a rig bag's run, recorded; how fast it went."""
+    from gear_dynamics.offline.twin import follow_rig, rig_measurements
+    remaps = {}
+    for item in args.remaps:
+        src, sep, dst = item.partition(':=')
+        if not sep or not src.strip() or not dst.strip():
+            raise UsageError(f'-r {item!r}: expected FROM:=TO, e.g. speed_measured:=/drive/js')
+        remaps[src.strip()] = dst.strip()
+    try:
+        values = params_file.load(args.params_file, args.node)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    output_path(os.path.join(args.out, 'x'))
+    rec = read_recording(args.file)
+    n = len(rig_measurements(rec, values, remaps))
+    t = time.perf_counter()
+    done = [0.0]
+
+    def count(seconds: float) -> None:
+        done[0] += seconds
+
+    path = follow_rig(rec, values, args.out, remaps=remaps, per_sample=args.per_sample,
+                      progress=count)
+    wall = time.perf_counter() - t
+    print(f'{path}: {done[0]:.3g} s of the rig run followed ({n} measurements) in {wall:.3g} s '
+          f'({done[0] / max(wall, 1e-9):.1f}x real time)')
     return 0
 
 

@@ -36,6 +36,8 @@ DEFAULT_K_BEARING = 1.0
 #: Mean pinion torque of MODEL.md's physical set at the paper's light load f_1m = 0.25, N*m
 #: (T_1m = f_1m rm1 b khm = 0.25 * 0.055 * 35e-6 * 2e8): the node's default operating point.
 DEFAULT_TORQUE = 96.25
+#: Pinion speed of the node's default operating point, rad/s (3 750 rpm: mesh 2 250 Hz).
+DEFAULT_SPEED = 392.7
 
 
 def _phases(key: str, phases: tuple[float, ...], n: int) -> tuple[float, ...]:

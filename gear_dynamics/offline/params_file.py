@@ -15,7 +15,7 @@ import re
 from typing import Any
 
 from gear_dynamics.model.geometry import GEOMETRY_KEYS
-from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime.config import RealtimeConfig
 from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
@@ -143,6 +143,11 @@ def input_config(values: Mapping[str, Any]) -> InputConfig:
             raise ParameterError(name, values[name], 'one of ' + ', '.join(allowed))
     return InputConfig(**{key: values[name] for key, name in INPUT_PARAMS.items()
                           if name in values})
+
+
+def operating_speed(values: Mapping[str, Any]) -> float:
+    """``operating_point.speed`` of a parameter file, rad/s (default 392.7)."""
+    return float(values.get('operating_point.speed', DEFAULT_SPEED))
 
 
 def operating_torque(values: dict[str, Any]) -> float:

@@ -28,7 +28,7 @@ from gear_dynamics.bag.layout import (
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
 from gear_dynamics.model.validation import check_real, ParameterError
-from gear_dynamics.realtime import RealtimeConfig, TICK_RATE, VirtualGearPair
+from gear_dynamics.realtime import Batch, RealtimeConfig, TICK_RATE, VirtualGearPair
 
 NODE_NAME = '/runup'
 
@@ -137,31 +137,42 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
     return rec.bag
 
 
-def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
-                progress: Callable[[float], None] | None, per_sample: bool = False) -> None:
-    def channel(key: str) -> int:
+class TwinRecording:
+    """The node's recording of a twin run offline: its topics, its events, its samples.
+
+    What sim_node records for each tick (the 100 Hz outputs, the sample batch, the events
+    with the sample they took effect at, optionally every sample as ``dte_full``), written
+    by the core writer without ROS. The run-up and the twin of a rig bag record through it.
+
+    Parameters
+    ----------
+    rec : McapRecorder
+        The open bag.
+    per_sample : bool
+        Also every sample as its own ``dte_full`` message.
+    """
+
+    def __init__(self, rec: McapRecorder, per_sample: bool = False) -> None:
+        self.rec = rec
+        self.per_sample = per_sample
+        keys = ('dte', 'mesh_force', 'impact_state', 'joint_states', 'dte_samples', 'events')
+        self.channels = {key: self._channel(key)
+                         for key in keys + (('dte_full',) if per_sample else ())}
+
+    def _channel(self, key: str) -> int:
         topic = TOPICS[key]
         name = topic.name.replace('~', NODE_NAME)
         name = name if name.startswith('/') else '/' + name
-        return rec.channel(ChannelSpec(name, topic.type, (qos_profile(depth=topic.depth),)))
+        return self.rec.channel(ChannelSpec(name, topic.type, (qos_profile(depth=topic.depth),)))
 
-    ch = {key: channel(key) for key in ('dte', 'mesh_force', 'impact_state', 'joint_states',
-                                        'dte_samples', 'events')
-          + (('dte_full',) if per_sample else ())}
-    ticks = int(math.ceil(profile.duration * TICK_RATE))
-    ramp_tick = int(round(profile.dwell * TICK_RATE))
-    t0 = sim.time
-    for k in range(1, ticks + 1):
-        if k == ramp_tick + 1:
-            sim.command_speed(profile.speed_end)
-            if profile.torque_end is not None:
-                sim.command_torque(profile.torque_end)
-        batch = sim.advance_to_index(sim.sample_index_at(t0 + k / TICK_RATE), catch_up=False)
+    def write(self, sim: VirtualGearPair, batch: Batch) -> None:
+        """The core's new events, then a tick's outputs and samples (none for an empty batch)."""
+        rec, ch = self.rec, self.channels
         for ev in sim.take_events():
             rec.write(ch['events'], sim.sample_ns(ev.sample_index),
                       cdr.string(json.dumps(ev.to_dict())))
         if not batch.index.size:
-            continue
+            return
         tick = sim.tick_outputs(batch)
         t = tick.t_ns
         stamp, data = pack_samples(batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
@@ -172,8 +183,23 @@ def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
         rec.write(ch['joint_states'], t, cdr.joint_state(t, JOINT_NAMES, *tick.joints))
         rec.write(ch['dte_samples'], stamp, cdr.point_cloud(stamp, FRAME_ID, batch.index.size,
                                                             data))
-        if per_sample:
+        if self.per_sample:
             rec.write_many(ch['dte_full'], batch.t_ns, cdr.vector3_stamped_batch(
                 batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force, FRAME_ID))
+
+
+def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
+                progress: Callable[[float], None] | None, per_sample: bool = False) -> None:
+    out = TwinRecording(rec, per_sample)
+    ticks = int(math.ceil(profile.duration * TICK_RATE))
+    ramp_tick = int(round(profile.dwell * TICK_RATE))
+    t0 = sim.time
+    for k in range(1, ticks + 1):
+        if k == ramp_tick + 1:
+            sim.command_speed(profile.speed_end)
+            if profile.torque_end is not None:
+                sim.command_torque(profile.torque_end)
+        out.write(sim, sim.advance_to_index(sim.sample_index_at(t0 + k / TICK_RATE),
+                                            catch_up=False))
         if progress is not None:
             progress(1.0 / TICK_RATE)

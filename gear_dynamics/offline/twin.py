@@ -7,13 +7,19 @@ real-time core replays the run sample for sample.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 import math
 from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
-from gear_dynamics.realtime import RunEvent
+from gear_dynamics.bag.writer import McapRecorder
+from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.offline import params_file
+from gear_dynamics.offline.runup import NODE_NAME, TwinRecording
+from gear_dynamics.realtime import RunEvent, TICK_RATE, VirtualGearPair
 from gear_dynamics.realtime.time_grid import grid_after
 
 
@@ -80,3 +86,96 @@ def _align(replayed_ns: np.ndarray, recorded_ns: np.ndarray) -> np.ndarray:
             pos[i] = k
             j = k + 1
     return pos
+
+
+# ---------------------------------------------------------------- the twin of a rig's bag
+
+#: The node's measured-input topics, which ``-r NAME:=TOPIC`` maps onto a rig bag's topics.
+MEASURED_TOPICS = {'speed': TOPIC_NAMES['speed_measured'],
+                   'torque': TOPIC_NAMES['torque_measured']}
+
+
+def rig_measurements(rec: Recording, values: Mapping[str, Any],
+                     remaps: Mapping[str, str]) -> list[tuple[int, str, int, float]]:
+    """The measured inputs of a rig bag, as sim_node with parameters ``values`` takes them.
+
+    (arrival ns, 'speed' or 'torque', stamp ns, value): the velocity of ``inputs.speed_joint``
+    of every ``sensor_msgs/JointState`` (rad/s) and ``wrench.torque.x`` of every
+    ``geometry_msgs/WrenchStamped`` (N*m) on the topics ``remaps`` maps the node's
+    ``speed_measured`` / ``torque_measured`` to, for the inputs whose source is a
+    measurement; arrival is the log time, in the order the node would have received them.
+    """
+    joint = values.get('inputs.speed_joint', 'pinion')
+    out = []
+    for kind, source in (('speed', 'joint_state'), ('torque', 'wrench')):
+        if values.get(f'inputs.{kind}_source', 'command') != source:
+            continue
+        name = remaps.get(MEASURED_TOPICS[kind], MEASURED_TOPICS[kind])
+        topic = rec.topic_of(name)
+        if topic is None:
+            raise RecordingError(f'{rec.path}: no topic {name!r} for the measured {kind} '
+                                 f'(recorded: {", ".join(sorted(rec.topics))}); map it with '
+                                 f'-r {MEASURED_TOPICS[kind]}:=TOPIC')
+        for log, _, msg in rec.messages.get(topic, []):
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if kind == 'torque':
+                out.append((log, kind, stamp, float(msg.wrench.torque.x)))
+            elif joint in list(msg.name) and list(msg.name).index(joint) < len(msg.velocity):
+                out.append((log, kind, stamp, float(msg.velocity[list(msg.name).index(joint)])))
+    out.sort(key=lambda m: m[0])
+    return out
+
+
+def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
+               remaps: Mapping[str, str] | None = None, per_sample: bool = False,
+               progress: Callable[[float], None] | None = None) -> str:
+    """The twin driven by a rig bag's measured inputs, as sim_node would be; its bag directory.
+
+    Recorded as the node records (:class:`TwinRecording`).
+
+    ``values`` are the node's parameters (a parameter file, :func:`params_file.load`): the gear
+    set, the real-time settings, the inputs (sources, joint, delay, filter). The twin starts
+    at the first measurement, at the static equilibrium of ``operating_point``; every
+    measurement acts at its stamp + ``inputs.delay``, delivered at its log time (when the node
+    would have received it), tick by tick at the node's publish rate. The recording
+    resimulates exactly. Raises RecordingError for a bag without the mapped topics or without
+    any measurement.
+    """
+    measured = rig_measurements(rec, values, remaps or {})
+    if not measured:
+        raise RecordingError(f'{rec.path}: no measured input to follow (inputs.speed_source / '
+                             "inputs.torque_source of the parameter file say 'command')")
+    phys = params_file.gear_set(values)
+    sim = VirtualGearPair(phys, params_file.operating_speed(values),
+                          torque=params_file.operating_torque(dict(values)),
+                          config=params_file.realtime_config(values),
+                          inputs=params_file.input_config(values))
+    first = min(m[2] for m in measured)
+    sim.anchor(first)                                   # sample 0 at the first stamp
+    rate = float(values.get('rates.publish_rate', TICK_RATE))
+    end = max(m[0] for m in measured)
+    rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim), prefix='twin')
+    try:
+        out = TwinRecording(rec_out, per_sample)
+        i, k = 0, 1
+        while True:
+            now = first + int(round(k * 1e9 / rate))
+            while i < len(measured) and measured[i][0] <= now:
+                _, kind, stamp, value = measured[i]
+                try:
+                    (sim.measure_speed if kind == 'speed' else sim.measure_torque)(stamp, value)
+                except ParameterError:
+                    pass                                # the node rejects it, and goes on
+                i += 1
+            out.write(sim, sim.advance_to_index(sim.sample_index_at(now * 1e-9),
+                                                catch_up=False))
+            if progress is not None:
+                progress(1.0 / rate)
+            if now >= end and i >= len(measured):
+                break
+            k += 1
+    finally:
+        rec_out.close()
+    if rec_out.error:
+        raise OSError(rec_out.error)
+    return rec_out.bag

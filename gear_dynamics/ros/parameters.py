@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 import yaml
 
 from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
-from gear_dynamics.model.params import DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.params_file import (
@@ -42,7 +42,7 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
     'operating_point.torque': (DEFAULT_TORQUE, 'mean pinion torque until the first '
                                'torque_command (negative loads the coast flank)', 'N*m',
                                (-1e7, 1e7), False),
-    'operating_point.speed': (392.7, 'pinion speed until the first speed_command', 'rad/s',
+    'operating_point.speed': (DEFAULT_SPEED, 'pinion speed until the first speed_command', 'rad/s',
                               (0.0, 1e5), False),
     'rates.sample_rate': (_DEFAULT_RT.sample_rate, 'full-rate DTE samples per second', 'Hz',
                           (10.0, 1e7), True),
