@@ -1,10 +1,10 @@
 """Work on recordings and on the rig's runs, without ROS: above ``bag`` and ``realtime``.
 
 ``analysis`` (spectrum, A per window, order tracking, two recordings compared), ``plots``,
-``export`` (CSV / Parquet), ``twin`` (a recording's events and its re-simulation), ``runup``
-(a virtual run-up recorded as the node records), ``measurement`` (what the rig measured, read
-from a recording), ``calibrate`` (the twin fitted to a measurement) and ``params_file`` (the
-node's parameter file, read and written without rclpy).
+``export`` (CSV / Parquet), ``twin`` (a recording's events, its re-simulation, the twin of a
+rig's bag), ``runup`` (a virtual run-up recorded as the node records), ``measurement`` (what
+the rig measured, read from a recording), ``calibrate`` (the twin fitted to a measurement) and
+``params_file`` (the node's parameter file, read and written without rclpy).
 """
 
 from gear_dynamics.offline.analysis import analyze, compare_orders, spectrum
