@@ -13,6 +13,7 @@ import os
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -28,6 +29,9 @@ DEFAULT_WAIT = 5.0
 #: Once one publisher is matched, how long the graph must show no further unmatched subscriber
 #: before the clock starts, s: endpoints of one participant match within a moment of each other.
 SETTLE = 0.3
+
+#: Longest wait at the end for the subscribers to acknowledge what was sent, per topic, s.
+ACK_WAIT = 2.0
 
 #: Topics left out unless asked for: the 20 kHz per-sample channel (one message per sample)
 #: is what makes a replay fall behind; ``dte_samples`` carries the same samples in batches.
@@ -229,6 +233,11 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
             done_s = stats.recorded_s
             if not loop:
                 break
+        # What was sent reaches every reliable subscriber before the process ends, and its
+        # publishers with it (under load the last message was still in flight: one of 110
+        # lost in a CI run).
+        for pub in [*pubs.values(), *([clock_pub] if clock_pub else [])]:
+            pub.wait_for_all_acked(Duration(seconds=ACK_WAIT))
     except (KeyboardInterrupt, ExternalShutdownException, ShutdownRequest):
         stats.interrupted = True
     # Up to the last message sent: reading the rest of a file after it is no part of the rate.
