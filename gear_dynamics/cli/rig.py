@@ -32,15 +32,38 @@ from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.realtime.config import TICK_RATE
 
 
+def _node_arg(p: argparse.ArgumentParser) -> None:
+    """``--node``: whose sections of ``--params-file`` apply."""
+    p.add_argument('--node', default=params_file.NODE, metavar='NAME',
+                   help='the node whose sections of --params-file apply, as rcl matches them '
+                   '(default /sim_node; e.g. /rig1/sim_node)')
+
+
+def _recording_args(p: argparse.ArgumentParser) -> None:
+    """``--out`` and ``--per-sample`` of a command that records a bag as the node does."""
+    p.add_argument('--out', default='recordings', metavar='DIR',
+                   help='where the bag directory goes (default recordings)')
+    p.add_argument('--per-sample', action='store_true',
+                   help='also every sample as its own dte_full message (record.per_sample)')
+
+
+def _params_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The flat values ``--params-file`` gives ``--node`` ({} without one); one line if bad."""
+    if not args.params_file:
+        return {}
+    try:
+        return params_file.load(args.params_file, args.node)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
 def register(sub: argparse._SubParsersAction) -> Commands:
     """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
     ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
                         'real-time core, recorded like a rig recording')
     ru.add_argument('--params-file', metavar='FILE.yaml',
                     help="the node's parameter file (gear.*, operating_point.torque)")
-    ru.add_argument('--node', default=params_file.NODE, metavar='NAME',
-                    help='the node whose sections of --params-file apply, as rcl matches '
-                    'them (default /sim_node; e.g. /rig1/sim_node)')
+    _node_arg(ru)
     ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
                     help='pinion speed at the start (in --unit)')
     ru.add_argument('--to', dest='speed_to', type=float, required=True, metavar='SPEED',
@@ -55,10 +78,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='torque at the end of the ramp (default: constant)')
     ru.add_argument('--dwell', type=float, default=0.5, metavar='S',
                     help='seconds at the start and the end speed (default 0.5)')
-    ru.add_argument('--out', default='recordings', metavar='DIR',
-                    help='where the bag directory goes (default recordings)')
-    ru.add_argument('--per-sample', action='store_true',
-                    help='also every sample as its own dte_full message (record.per_sample)')
+    _recording_args(ru)
     ru.add_argument('--no-progress', action='store_true')
     ca = sub.add_parser('calibrate', help='fit gear parameters to a recording, with standard '
                         'errors; writes a parameter file sim_node runs')
@@ -71,9 +91,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     'JointState of both angles (rad; joints pinion,gear by default)')
     ca.add_argument('--params-file', metavar='FILE.yaml',
                     help="starting values (default: the recording's gear set)")
-    ca.add_argument('--node', default=params_file.NODE, metavar='NAME',
-                    help='the node whose sections of --params-file apply, as rcl matches '
-                    'them (default /sim_node; e.g. /rig1/sim_node)')
+    _node_arg(ca)
     ca.add_argument('--out', required=True, metavar='FITTED.yaml',
                     help='the fitted parameter file')
     ca.add_argument('--skip', type=float, default=0.05, metavar='S',
@@ -100,16 +118,11 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     tw.add_argument('--params-file', required=True, metavar='FILE.yaml',
                     help="the node's parameter file: gear set, inputs.speed_source / "
                     'torque_source, inputs.delay, the speed filter, operating_point')
-    tw.add_argument('--node', default=params_file.NODE, metavar='NAME',
-                    help='the node whose sections of --params-file apply (default /sim_node)')
+    _node_arg(tw)
     tw.add_argument('-r', '--remap', dest='remaps', action='append', default=[],
                     metavar='FROM:=TO', help='the ROS way: -r speed_measured:=/drive/joint_states '
                     '-r torque_measured:=/flange/wrench')
-    tw.add_argument('--out', default='recordings', metavar='DIR',
-                    help='where the bag directory goes (default recordings)')
-    tw.add_argument('--per-sample', action='store_true',
-                    help='also every sample as its own dte_full message (record.per_sample)')
-    tw.add_argument('--no-progress', action='store_true')
+    _recording_args(tw)
     cm = sub.add_parser('command', help='command a running sim_node through its parameters '
                         'and services (needs only rclpy: no ros2 command line)')
     cm.add_argument('--node', default='/sim_node', metavar='NAME',
@@ -199,8 +212,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     problem = cal.problem_from(rec, meas, keys, skip=args.skip)
     if args.params_file:
         try:
-            start = params_file.gear_set(params_file.load(args.params_file, args.node))
-        except ValueError as e:
+            start = params_file.gear_set(_params_values(args))
+        except ValueError as e:                 # a gear.* key of the file refused
             raise UsageError(str(e)) from None
         problem = dataclasses.replace(problem, base=start)
     quiet = args.json
@@ -285,10 +298,7 @@ def cmd_twin(args: argparse.Namespace) -> int:
         if not sep or not src.strip() or not dst.strip():
             raise UsageError(f'-r {item!r}: expected FROM:=TO, e.g. speed_measured:=/drive/js')
         remaps[src.strip()] = dst.strip()
-    try:
-        values = params_file.load(args.params_file, args.node)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
+    values = _params_values(args)
     output_path(os.path.join(args.out, 'x'))
     rec = read_recording(args.file)
     n = len(rig_measurements(rec, values, remaps))
@@ -309,12 +319,7 @@ def cmd_twin(args: argparse.Namespace) -> int:
 def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
     from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
-    values = {}
-    if args.params_file:
-        try:
-            values = params_file.load(args.params_file, args.node)
-        except ValueError as e:
-            raise UsageError(str(e)) from None
+    values = _params_values(args)
     phys = params_file.gear_set(values)
     scale = RPM if args.unit == 'rpm' else 1.0
     torque = params_file.operating_torque(values) if args.torque is None else args.torque

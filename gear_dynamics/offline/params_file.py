@@ -150,7 +150,7 @@ def operating_speed(values: Mapping[str, Any]) -> float:
     return float(values.get('operating_point.speed', DEFAULT_SPEED))
 
 
-def operating_torque(values: dict[str, Any]) -> float:
+def operating_torque(values: Mapping[str, Any]) -> float:
     """``operating_point.torque`` of a parameter file, N*m (default 96.25)."""
     return float(values.get('operating_point.torque', DEFAULT_TORQUE))
 

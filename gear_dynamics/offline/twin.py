@@ -147,7 +147,7 @@ def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
                              "inputs.torque_source of the parameter file say 'command')")
     phys = params_file.gear_set(values)
     sim = VirtualGearPair(phys, params_file.operating_speed(values),
-                          torque=params_file.operating_torque(dict(values)),
+                          torque=params_file.operating_torque(values),
                           config=params_file.realtime_config(values),
                           inputs=params_file.input_config(values))
     first = min(m[2] for m in measured)

@@ -7,7 +7,6 @@ The gear set lives under ``gear.*`` with the field names of
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 import difflib
 import math
 import re
@@ -24,10 +23,7 @@ from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.params_file import (
     CONFIG_PARAMS,
     GEAR_PREFIX,
-    gear_set,
-    input_config,
     INPUT_PARAMS,
-    realtime_config,
     section_applies,
 )
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
@@ -169,26 +165,11 @@ def declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
     return out
 
 
-def physical_from(values: Mapping[str, Any]) -> PhysicalParams:
-    """Build the gear set from ``gear.*`` values (raises ParameterError naming the key)."""
-    return gear_set(values)
-
-
 def preset_physical(name: str, omega_n: float) -> PhysicalParams:
     """A paper preset as a physical gear set with natural frequency omega_n (rad/s)."""
     if name not in PRESETS:
         raise ParameterError('preset.name', name, "'' or one of " + ', '.join(sorted(PRESETS)))
     return PhysicalParams.from_dimensionless(PRESETS[name], omega_n=omega_n)
-
-
-def config_from(values: Mapping[str, Any]) -> RealtimeConfig:
-    """The real-time settings (raises ParameterError naming the core key)."""
-    return realtime_config(values)
-
-
-def inputs_from(values: Mapping[str, Any]) -> InputConfig:
-    """How measured inputs are applied (raises ParameterError naming the core key)."""
-    return input_config(values)
 
 
 # ---------------------------------------------------------------- names across the boundary

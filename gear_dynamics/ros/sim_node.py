@@ -35,7 +35,13 @@ from gear_dynamics.bag.writer import COMPRESSIONS
 from gear_dynamics.model.engine import compile_kernels, KernelLoad
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline.params_file import GEAR_PREFIX, gear_values
+from gear_dynamics.offline.params_file import (
+    GEAR_PREFIX,
+    gear_set,
+    gear_values,
+    input_config,
+    realtime_config,
+)
 from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
@@ -43,13 +49,10 @@ from gear_dynamics.ros.diagnostics import gear_status, InputState, TickStats
 from gear_dynamics.ros.parameters import (
     closest,
     coerce,
-    config_from,
     declarations,
     declared_type,
-    inputs_from,
     ParameterTypeError,
     params_file_warnings,
-    physical_from,
     preset_physical,
     range_refusal,
     refusal,
@@ -139,10 +142,10 @@ class SimNode(Node):
         self._max_lag = values['limits.max_lag']
         self._per_sample = bool(values['full_rate.per_sample_topic'])
         self._reduction = values['publish.reduction']
-        cfg = config_from(values)
+        cfg = realtime_config(values)
         self.sources = {kind: values[param] for kind, (param, _, _) in MEASURED.items()}
-        self.sim = VirtualGearPair(physical_from(values), speed, torque=torque, config=cfg,
-                                   inputs=inputs_from(values))
+        self.sim = VirtualGearPair(gear_set(values), speed, torque=torque, config=cfg,
+                                   inputs=input_config(values))
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
@@ -240,8 +243,8 @@ class SimNode(Node):
     def _refusal(self, values: dict, changed: list[str]) -> str:
         """Why ``values`` cannot run ('' if they can), naming the ROS parameters."""
         try:
-            cfg = config_from(values)
-            phys = physical_from(values)
+            cfg = realtime_config(values)
+            phys = gear_set(values)
             if any(n.startswith(GEAR_PREFIX) or n.startswith('rates.') for n in changed):
                 check_step(phys, cfg)
             cfg.check_torque(values['operating_point.torque'], 'torque')
@@ -249,7 +252,7 @@ class SimNode(Node):
             if values['record.compression'] not in COMPRESSIONS:
                 raise ParameterError('record.compression', values['record.compression'],
                                      'one of ' + ', '.join(COMPRESSIONS))
-            inputs_from(values)
+            input_config(values)
             if values['publish.reduction'] not in REDUCTIONS:
                 raise ParameterError('publish.reduction', values['publish.reduction'],
                                      'one of ' + ', '.join(REDUCTIONS))
@@ -307,11 +310,11 @@ class SimNode(Node):
         names = {p.name for p in params}
         self._max_lag = values['limits.max_lag']
         self._reduction = values['publish.reduction']
-        self.sim.set_config(config_from(values))
-        self.sim.set_inputs(inputs_from(values))
+        self.sim.set_config(realtime_config(values))
+        self.sim.set_inputs(input_config(values))
         self._speed_joint = values['inputs.speed_joint']
         if any(n.startswith(GEAR_PREFIX) for n in names):
-            self.sim.set_physical(physical_from(values))
+            self.sim.set_physical(gear_set(values))
         if 'operating_point.torque' in names:
             self._accept('torque', values['operating_point.torque'])
         if 'operating_point.speed' in names:
