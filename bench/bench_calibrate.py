@@ -20,6 +20,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from benchlib import print_fit, stage_timer  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gear_dynamics import bag  # noqa: E402
@@ -52,22 +53,11 @@ def main() -> None:
               f'({problem.t_ns.size} samples), {args.workers} workers')
         print(f'one model run over the recording: {one:.2f} s')
         t = time.perf_counter()
-        last = [t]
-
-        def progress(line: str) -> None:
-            now = time.perf_counter()
-            print(f'  {now - last[0]:6.1f} s  {line}')
-            last[0] = now
-
+        progress = stage_timer()
         result = cal.calibrate(problem, workers=args.workers, progress=progress)
         total = time.perf_counter() - t
     print(f'total {total:.1f} s (target < 120 s on two cores), {result.evaluations} model runs')
-    for p in result.parameters:
-        true = cal.value_of(hidden, p.key.removeprefix('gear.'))
-        err = 'not determined' if p.value is None else (
-            f'error {100 * (p.value / true - 1):+.4f} %, '
-            f'standard error {100 * p.rel_std_error:.3g} %')
-        print(f'  {p.key:<20} {err}')
+    print_fit(result, hidden)
 
 
 if __name__ == '__main__':

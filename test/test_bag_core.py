@@ -286,32 +286,11 @@ def test_a_rig_bag_without_the_nodes_topics_is_read(tmp_path, no_rclpy, capsys, 
 def _rig_bag(path, seconds=1.0, rate=1000, speeds=(300.0, 360.0), torque=120.0):
     """A rig's own bag (rosbags' Writer, sqlite3): a drive's JointState at ``rate`` Hz ramping
     ``speeds`` (rad/s) and a flange's WrenchStamped torque (N*m), stamped, on the rig's names."""
-    import pathlib
-
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
-    store = get_typestore(Stores.ROS2_JAZZY)
-    T = store.types
-    with Writer(pathlib.Path(path), version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
-        js = w.add_connection('/drive/joint_states', 'sensor_msgs/msg/JointState', typestore=store)
-        wr = w.add_connection('/flange/wrench', 'geometry_msgs/msg/WrenchStamped',
-                              typestore=store)
-        n = int(seconds * rate)
-        for i in range(n):
-            t = 1_700_000_000 * 10**9 + i * (10**9 // rate)
-            stamp = T['builtin_interfaces/msg/Time'](sec=t // 10**9, nanosec=t % 10**9)
-            header = T['std_msgs/msg/Header'](stamp=stamp, frame_id='')
-            speed = speeds[0] + (speeds[1] - speeds[0]) * i / n
-            msg = T['sensor_msgs/msg/JointState'](header=header, name=['pinion'],
-                                                  position=np.zeros(1),
-                                                  velocity=np.array([speed]), effort=np.zeros(1))
-            w.write(js, t + 200_000, store.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
-            v3 = T['geometry_msgs/msg/Vector3']
-            wrench = T['geometry_msgs/msg/Wrench'](force=v3(x=0.0, y=0.0, z=0.0),
-                                                   torque=v3(x=torque, y=0.0, z=0.0))
-            w.write(wr, t + 300_000, store.serialize_cdr(
-                T['geometry_msgs/msg/WrenchStamped'](header=header, wrench=wrench),
-                'geometry_msgs/msg/WrenchStamped'))
+    from rig_bags import write_rig_bag
+    n = int(seconds * rate)
+    t_ns = 1_700_000_000 * 10**9 + np.arange(n) * (10**9 // rate)
+    speed = speeds[0] + (speeds[1] - speeds[0]) * np.arange(n) / n
+    write_rig_bag(path, t_ns, speed, np.full(n, torque))
 
 
 def test_the_twin_follows_a_rig_bag_and_its_recording_resimulates_exactly(tmp_path, capsys):

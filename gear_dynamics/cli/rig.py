@@ -26,7 +26,7 @@ from gear_dynamics.cli.common import (
     UsageError,
 )
 from gear_dynamics.model.geometry import RPM, SPEED_UNITS
-from gear_dynamics.model.params import PHYSICAL_SPEC
+from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.offline import params_file
 from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.realtime.config import TICK_RATE
@@ -45,6 +45,32 @@ def _recording_args(p: argparse.ArgumentParser) -> None:
                    help='where the bag directory goes (default recordings)')
     p.add_argument('--per-sample', action='store_true',
                    help='also every sample as its own dte_full message (record.per_sample)')
+
+
+def _remap_arg(p: argparse.ArgumentParser) -> None:
+    """``-r FROM:=TO``: the node's measured-input topics mapped onto a rig bag's."""
+    p.add_argument('-r', '--remap', dest='remaps', action='append', default=[],
+                   metavar='FROM:=TO', help='the ROS way: -r speed_measured:=/drive/joint_states '
+                   '-r torque_measured:=/flange/wrench')
+
+
+def _remaps(args: argparse.Namespace) -> dict[str, str]:
+    """``-r`` as {node topic: bag topic}; one line for a malformed one."""
+    remaps = {}
+    for item in args.remaps:
+        src, sep, dst = item.partition(':=')
+        if not sep or not src.strip() or not dst.strip():
+            raise UsageError(f'-r {item!r}: expected FROM:=TO, e.g. speed_measured:=/drive/js')
+        remaps[src.strip()] = dst.strip()
+    return remaps
+
+
+def _gear_set(values: dict[str, Any]) -> PhysicalParams:
+    """The gear set of parameter-file values; one line for a gear.* key the file gets wrong."""
+    try:
+        return params_file.gear_set(values)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
 
 
 def _params_values(args: argparse.Namespace) -> dict[str, Any]:
@@ -81,8 +107,10 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     _recording_args(ru)
     ru.add_argument('--no-progress', action='store_true')
     ca = sub.add_parser('calibrate', help='fit gear parameters to a recording, with standard '
-                        'errors; writes a parameter file sim_node runs')
-    ca.add_argument('file', metavar='RECORDING', help='a bag directory or MCAP file')
+                        "errors; writes a parameter file sim_node runs. A rig's own bag: "
+                        '--params-file and -r as for twin')
+    ca.add_argument('file', metavar='RECORDING', help='a bag directory or MCAP file: the '
+                    "node's, or a rig's own (rosbag2, MCAP or sqlite3)")
     ca.add_argument('--fit', required=True, metavar='KEYS',
                     help='comma-separated gear.* keys, e.g. gear.khm1,gear.ch,gear.e_r[0]')
     ca.add_argument('--signal', default='dte', metavar='SIGNAL',
@@ -90,8 +118,10 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     'TOPIC.FIELD, e.g. /rig/te.data (m), or encoders:TOPIC[:PINION,GEAR], a '
                     'JointState of both angles (rad; joints pinion,gear by default)')
     ca.add_argument('--params-file', metavar='FILE.yaml',
-                    help="starting values (default: the recording's gear set)")
+                    help="starting values (default: the recording's gear set); for a rig's "
+                    'own bag also the inputs the twin follows it with, as for twin')
     _node_arg(ca)
+    _remap_arg(ca)
     ca.add_argument('--out', required=True, metavar='FITTED.yaml',
                     help='the fitted parameter file')
     ca.add_argument('--skip', type=float, default=0.05, metavar='S',
@@ -108,6 +138,14 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                         'twin beside the rig against an offline run-up)')
     co.add_argument('file', metavar='A.mcap', help='the reference recording')
     co.add_argument('other', metavar='B.mcap', help='the recording compared with it')
+    co.add_argument('--signal', default='dte', metavar='SIGNAL',
+                    help="'dte' (default: the node's DTE of both), or encoders:TOPIC[:PINION,"
+                    "GEAR]: the TE two encoders measure, from a bag that recorded them (a rig's"
+                    " own), or replayed from a twin's bag that did not")
+    co.add_argument('--params-file', metavar='FILE.yaml',
+                    help='the gear set of a bag that has none (a rig bag; default: the other '
+                    "bag's)")
+    _node_arg(co)
     co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
     co.add_argument('--json', action='store_true', help='print the result as JSON')
     co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
@@ -119,9 +157,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help="the node's parameter file: gear set, inputs.speed_source / "
                     'torque_source, inputs.delay, the speed filter, operating_point')
     _node_arg(tw)
-    tw.add_argument('-r', '--remap', dest='remaps', action='append', default=[],
-                    metavar='FROM:=TO', help='the ROS way: -r speed_measured:=/drive/joint_states '
-                    '-r torque_measured:=/flange/wrench')
+    _remap_arg(tw)
     _recording_args(tw)
     cm = sub.add_parser('command', help='command a running sim_node through its parameters '
                         'and services (needs only rclpy: no ros2 command line)')
@@ -207,15 +243,24 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     output_path(args.out)
     # The per-sample messages hold dte_samples' samples once more: read unless the signal
     # names them.
+    remaps = _remaps(args)
     rec = read_recording(args.file, exclude=set() if 'dte_full' in args.signal else {'dte_full'})
-    meas = measurement(rec, args.signal)
-    problem = cal.problem_from(rec, meas, keys, skip=args.skip)
-    if args.params_file:
-        try:
-            start = params_file.gear_set(_params_values(args))
-        except ValueError as e:                 # a gear.* key of the file refused
-            raise UsageError(str(e)) from None
-        problem = dataclasses.replace(problem, base=start)
+    values = _params_values(args)
+    if remaps or 'snapshot' not in rec.metadata:
+        # A rig's own bag: the twin follows its measured inputs as sim_node with the
+        # parameter file would, and starts the fit from the file's gear set.
+        if not args.params_file:
+            raise UsageError(f"{args.file}: a rig's own bag (no sim_node run in it): give "
+                             "--params-file (the node's: gear set, inputs.*) and -r "
+                             'speed_measured:=TOPIC / -r torque_measured:=TOPIC')
+        gear = _gear_set(values)
+        meas = measurement(rec, args.signal, gear)
+        problem = cal.rig_problem(rec, values, meas, keys, remaps=remaps, skip=args.skip)
+    else:
+        meas = measurement(rec, args.signal)
+        problem = cal.problem_from(rec, meas, keys, skip=args.skip)
+        if args.params_file:
+            problem = dataclasses.replace(problem, base=_gear_set(values))
     quiet = args.json
     t = time.perf_counter()
     client = executor(args)
@@ -257,12 +302,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise UsageError(f'--bins {args.bins}: a number of speed bins from 1 to 10000')
     output_path(args.plot, 'plot')
     cuts = []
-    for path in (args.file, args.other):
-        result = offline.analyze(read_recording(path, ANALYZED_TOPICS))
-        if not result['orders']['speed_rad_s']:
-            raise UsageError(f'{path}: no order cuts (no full-rate samples with joint_states '
-                             'over whole mesh periods)')
-        cuts.append(result['orders'])
+    if args.signal == 'dte':
+        for path in (args.file, args.other):
+            result = offline.analyze(read_recording(path, ANALYZED_TOPICS))
+            if not result['orders']['speed_rad_s']:
+                raise UsageError(f'{path}: no order cuts (no full-rate samples with '
+                                 'joint_states over whole mesh periods)')
+            cuts.append(result['orders'])
+    else:
+        from gear_dynamics.offline.twin import measured_order_cuts
+        recs = [read_recording(path, exclude={'dte_full'}) for path in (args.file, args.other)]
+        # A rig bag has no gear set: the parameter file's, or the twin's beside it.
+        gear = _gear_set(_params_values(args)) if args.params_file else next(
+            (r.gear_set() for r in recs if 'params_si' in r.metadata), None)
+        for path, rec in zip((args.file, args.other), recs):
+            cut = measured_order_cuts(rec, args.signal, gear)
+            if not cut['speed_rad_s']:
+                raise UsageError(f'{path}: no order cuts of {args.signal} (too short?)')
+            cuts.append(cut)
     result = offline.compare_orders(*cuts, bins=args.bins)
     if result['overlap_rad_s'] is None:
         ranges = ', '.join(f"{min(c['speed_rad_s']):.4g}-{max(c['speed_rad_s']):.4g}"
@@ -292,12 +349,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_twin(args: argparse.Namespace) -> int:
     """``twin``: the twin of a rig bag's run, recorded; how fast it went."""
     from gear_dynamics.offline.twin import follow_rig, rig_measurements
-    remaps = {}
-    for item in args.remaps:
-        src, sep, dst = item.partition(':=')
-        if not sep or not src.strip() or not dst.strip():
-            raise UsageError(f'-r {item!r}: expected FROM:=TO, e.g. speed_measured:=/drive/js')
-        remaps[src.strip()] = dst.strip()
+    remaps = _remaps(args)
     values = _params_values(args)
     output_path(os.path.join(args.out, 'x'))
     rec = read_recording(args.file)
@@ -320,7 +372,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
     from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
     values = _params_values(args)
-    phys = params_file.gear_set(values)
+    phys = _gear_set(values)
     scale = RPM if args.unit == 'rpm' else 1.0
     torque = params_file.operating_torque(values) if args.torque is None else args.torque
     # Speeds are checked in the unit they were typed in, so the answer reads in it too.

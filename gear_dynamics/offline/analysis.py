@@ -149,11 +149,22 @@ def order_tracking(rec: Recording, s: dict[str, np.ndarray], z1: int,
     t = (s['t_ns'][inside] - t0) * 1e-9
     with np.errstate(all='ignore'):             # damaged stamps give non-finite phases: cut out
         phi = z1 * hermite_at(t, (jt - t0) * 1e-9, theta, omega)
-    cuts = order_cuts(t, s['dte'][inside], s['dte_rate'][inside], phi, z1,
-                      window_periods=window_periods)
-    t_first = (t0 - int(s['t_ns'][0])) * 1e-9
+    return tracked(t, s['dte'][inside], s['dte_rate'][inside], phi, z1,
+                   (t0 - int(s['t_ns'][0])) * 1e-9, window_periods)
+
+
+def tracked(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray | None, phi: np.ndarray,
+            z1: int, t_first: float = 0.0, window_periods: int = 16) -> dict[str, Any]:
+    """Order cuts of a signal x (m) at uniform times t (s) with its mesh phase phi (rad).
+
+    In :func:`order_tracking`'s form (JSON-ready, what :func:`compare_orders` takes), the
+    window times shifted by ``t_first`` (s). ``x_rate`` (m/s): central differences if None.
+    """
+    if x_rate is None:
+        x_rate = np.gradient(x, t) if t.size > 1 else np.zeros_like(x)
+    cuts = order_cuts(t, x, x_rate, phi, z1, window_periods=window_periods)
     return {'window_periods': window_periods, 'speed_rad_s': cuts['speed_rad_s'],
-            'mesh_hz': cuts['mesh_hz'], 't_s': [x + t_first for x in cuts['t_s']],
+            'mesh_hz': cuts['mesh_hz'], 't_s': [v + t_first for v in cuts['t_s']],
             'A_m': cuts['A'],
             'orders_m': {str(k): [None if v != v else v for v in vals]
                          for k, vals in cuts['orders'].items()}}

@@ -2,19 +2,29 @@
 
 The recording fixes the inputs: its events (commands, measured speed ramps, resets) drive the
 model exactly as they drove the run, whatever the gear set, so the mesh phase of every sample is
-known before any fit. A candidate gear set is run through those events
-(:meth:`VirtualGearPair.replay`) and compared with the measured signal in two stages:
+known before any fit. For a rig's own bag the twin first follows its measured speed and torque
+as sim_node would (:func:`rig_problem`), which gives the same events. A candidate gear set is
+run through those events (:meth:`VirtualGearPair.replay`) and compared with the measured signal
+in two stages:
 
 1. **Global, on order features** (robust, wide basin): per window of ``WINDOW_PERIODS`` whole
    mesh periods, the amplitudes of mesh orders 1..``ORDERS`` (angle-domain projections on the
    known phase) and the peak-to-peak A on a log scale, and the window mean. Differential
    evolution over ``[p / SPREAD, p * SPREAD]`` of every parameter (the recorded set is one
-   candidate), each generation's candidates on all workers; then least squares on the same
-   features from the best.
+   candidate), each generation's candidates on all workers, ranked without their worst
+   ``TRIM`` of the windows (where a candidate is chaotic, its features are noise); then least
+   squares on the same features from the best, without the windows that do not respond
+   smoothly there.
 2. **Time domain** (precise): the model's signal at the measured stamps minus the measurement,
-   in the windows that respond smoothly to the parameters (where the response is chaotic or on a
-   jump, a perturbation of 1e-7 grows to the size of the signal: those windows are left out and
-   said).
+   in the windows that stay in contact and respond smoothly and linearly to the parameters
+   (where the response is chaotic, on a jump or in the amplifying transient after a rattle, a
+   finite difference says nothing of the slope: those windows are left out and said).
+
+Encoders measure the rotation TE with an unknown zero: it is removed over what is compared
+(the time points; the median window for the features), never over the whole run, whose
+chaotic windows would move it. Their zero also takes any common shift of lambda and b: the
+half backlash is determined only by contact on both flanks (a torque reversal, back-side
+impacts), and flagged otherwise.
 
 The least squares are :func:`scipy.optimize.least_squares` in log-parameters (every fitted
 quantity is positive; a step is relative), with forward-difference Jacobians whose columns run
@@ -32,7 +42,7 @@ are a lower bound when the residual is not white.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 import dataclasses
 from dataclasses import dataclass, field
@@ -49,7 +59,7 @@ from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.measurement import Measurement
 from gear_dynamics.offline.params_file import GEAR_PREFIX
-from gear_dynamics.offline.twin import recorded_events
+from gear_dynamics.offline.twin import recorded_events, rig_run
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 
@@ -75,6 +85,10 @@ CONTACT_MARGIN = 0.02
 GUARD_WINDOWS = 2
 #: A window responds smoothly when d(signal)/d(log p) stays below this times its largest value.
 SENSITIVITY_LIMIT = 100.0
+#: Largest relative difference of a window's slopes over h and 10 h to count as smooth.
+LINEARITY = 0.01
+#: The global stage ranks candidates without their worst TRIM of the windows.
+TRIM = 0.1
 #: Most residuals of the time-domain stage (longer signals are decimated evenly).
 MAX_TIME_POINTS = 200_000
 
@@ -178,8 +192,9 @@ class Problem:
     windows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
     phase: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     time_points: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
-    #: The model output compared (:attr:`Measurement.quantity`); ``rotation_te`` is compared
-    #: with its mean over ``t_ns`` removed (``measured`` has its own removed).
+    #: The model output compared (:attr:`Measurement.quantity`); ``rotation_te`` has an
+    #: arbitrary zero: the time domain compares it with its mean over the time points removed
+    #: from both, the features with the median window mean.
     quantity: str = 'dte'
     #: For a proxy (see :func:`proxy_of`): the features it is compared with, per window (rows
     #: of NaN where the measurement has none), and the measured signal's rms, m.
@@ -195,8 +210,9 @@ class Problem:
             quantity: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The candidate's signal and mesh phase (rad) at ``t_ns``.
 
-        The signal (m) is ``quantity`` (default: the compared one); ``rotation_te`` comes with
-        its mean removed (the encoders' zero is unknown).
+        The signal (m) is ``quantity`` (default: the compared one), as the model has it: the
+        comparisons remove an arbitrary zero themselves, over what they compare (a mean over
+        the whole run would move with the chaotic windows in it).
         """
         v = VirtualGearPair.from_snapshot(phys, self.snapshot, self.config)
         v.reset()
@@ -207,17 +223,17 @@ class Problem:
         t, at = (out.t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
         quantity = quantity or self.quantity
         sig = np.interp(at, t, getattr(out, quantity))
-        if quantity == 'rotation_te':
-            sig -= sig.mean()
         return sig, np.interp(at, t, out.mesh_phase)
 
     def signal(self, x: np.ndarray) -> np.ndarray:
         """The candidate's DTE at ``t_ns`` for log-parameters x (NaN if the set is invalid)."""
         try:
-            phys = with_values(self.base, self.keys, np.exp(x))
+            # A set the core refuses (too stiff for its step, too) is a far-away candidate.
+            with np.errstate(over='ignore'):     # an unbounded step: inf is refused below
+                values = np.exp(x)
+            return self.run(with_values(self.base, self.keys, values))[0]
         except ParameterError:
             return np.full(self.t_ns.size, np.nan)
-        return self.run(phys)[0]
 
     @property
     def duration(self) -> float:
@@ -253,6 +269,10 @@ class Problem:
         feats = np.log(np.column_stack([amplitudes, a_pp]) + NOISE_FLOOR * 10 * rms)
         # The window mean (the static deflection and the backlash offset), relative to the rms.
         mean = np.add.reduceat(x, w[:-1]) / np.diff(w)
+        if self.quantity == 'rotation_te':
+            # Its zero is arbitrary: relative to the median window, which a few chaotic
+            # windows (a torque reversal's rattle) cannot move as they move the overall mean.
+            mean = mean - np.median(mean)
         return np.column_stack([feats, mean / rms])
 
     def window_speeds(self) -> np.ndarray:
@@ -280,7 +300,8 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     events, gear-set changes during the run, a signal shorter than two order windows, or no
     speed variation (a fit needs a run-up, a coast-down or speed steps).
     """
-    twin = rec.twin('not recorded by sim_node or runup: the inputs are unknown')
+    twin = rec.twin("not recorded by sim_node or runup: the inputs are unknown; for a rig's "
+                    'own bag give --params-file and -r speed_measured:=TOPIC')
     if rec.topic_of('events') is None:
         raise RecordingError(f'{rec.path}: no events channel: the inputs are unknown')
     events = recorded_events(rec)
@@ -288,15 +309,43 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     if changed:
         raise RecordingError(f'{rec.path}: the gear set changed during the recording (sample '
                              f'{changed[0].sample_index}); calibrate a recording without changes')
-    base, cfg, snap = twin.phys, twin.config, rec.metadata['snapshot']
-    start_ns = twin.sample_ns(twin.sample_index)          # the recording's first sample
+    return problem_for(twin.phys, twin.config, rec.metadata['snapshot'], events, meas, keys,
+                       skip=skip, source=rec.path)
+
+
+def rig_problem(rec: Recording, values: Mapping[str, Any], meas: Measurement,
+                keys: Sequence[str], *, remaps: Mapping[str, str] | None = None,
+                skip: float = DEFAULT_SKIP) -> Problem:
+    """The fit of ``keys`` to a rig bag's own sensor, driven by its measured speed and torque.
+
+    The twin follows the bag's measurements as sim_node with the parameter file ``values``
+    would (:func:`twin.rig_run`: same delay, speed filter, start at the operating point's
+    equilibrium); the parameter file's gear set is the start of the fit. ``remaps`` maps the
+    node's ``speed_measured`` / ``torque_measured`` to the bag's topics. Raises RecordingError
+    as :func:`problem_from` does.
+    """
+    run = rig_run(rec, values, remaps)
+    return problem_for(run.phys, run.config, run.snapshot, run.events, meas, keys, skip=skip,
+                       source=rec.path)
+
+
+def problem_for(base: PhysicalParams, cfg: RealtimeConfig, snap: dict, events: list[RunEvent],
+                meas: Measurement, keys: Sequence[str], *, skip: float = DEFAULT_SKIP,
+                source: str = 'the recording') -> Problem:
+    """The fit of ``keys`` to ``meas`` for a run that starts at ``snap`` and takes ``events``.
+
+    ``base`` (SI) is the start of the fit and holds what is not fitted; ``source`` names the
+    data in the errors (RecordingError, one line: too short, no speed variation).
+    """
+    grid = TimeGrid(int(snap['t0_ns']), cfg.sample_rate)
+    start_ns = int(grid.sample_ns(int(snap['n']) // cfg.substeps))     # the first sample
     keep = meas.t_ns >= start_ns + int(skip * 1e9)
     t_ns, values = meas.t_ns[keep], meas.values[keep]
     if t_ns.size < 16:
-        raise RecordingError(f'{rec.path}: too short: {t_ns.size} samples of {meas.name} after '
+        raise RecordingError(f'{source}: too short: {t_ns.size} samples of {meas.name} after '
                              f'the first {skip:g} s')
     # One sample past the last measured stamp, so that the replay covers it.
-    last = grid_after(events, twin.t0_ns, cfg.sample_rate).first_at_or_after(int(t_ns[-1])) + 1
+    last = grid_after(events, grid.t0_ns, cfg.sample_rate).first_at_or_after(int(t_ns[-1])) + 1
     if meas.offset_free:
         values = values - values.mean()
     prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values,
@@ -304,12 +353,12 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     _, phase = prob.run(base)
     idx = period_windows(phase, WINDOW_PERIODS)
     if idx.size < 2:
-        raise RecordingError(f'{rec.path}: too short: {(phase[-1] - phase[0]) / (2 * np.pi):.1f}'
+        raise RecordingError(f'{source}: too short: {(phase[-1] - phase[0]) / (2 * np.pi):.1f}'
                              f' mesh periods of {meas.name}, at least {2 * WINDOW_PERIODS} '
                              'needed')
     speeds = np.diff(phase[idx]) / (np.diff(t_ns[idx]) * 1e-9)
     if speeds.max() - speeds.min() < 0.01 * speeds.mean():
-        raise RecordingError(f'{rec.path}: no speed variation (mesh frequency '
+        raise RecordingError(f'{source}: no speed variation (mesh frequency '
                              f'{speeds.mean() / (2 * np.pi):.1f} Hz throughout): a fit needs '
                              'a run-up, a coast-down or speed steps')
     prob.windows = idx
@@ -359,7 +408,19 @@ def _residual(problem: Problem, signal: np.ndarray, stage: str,
     if stage == 'features':
         d = problem.features(signal) - target
         return d[np.isfinite(target)].ravel()
-    return signal[problem.time_points] / _scale(problem) - target
+    return _time_signal(problem, signal) - target
+
+
+def _time_signal(problem: Problem, values: np.ndarray) -> np.ndarray:
+    """A signal at the time-domain points, over the scale.
+
+    An arbitrary zero (encoders) is removed over those points alone, so that the chaotic
+    windows left out cannot shift it.
+    """
+    x = values[problem.time_points]
+    if problem.quantity == 'rotation_te' and x.size:
+        x = x - x.mean()
+    return x / _scale(problem)
 
 
 def _scale(problem: Problem) -> float:
@@ -371,7 +432,7 @@ def _target(problem: Problem, stage: str) -> np.ndarray:
         if problem.target_features is not None:
             return problem.target_features
         return problem.features(problem.measured)
-    return problem.measured[problem.time_points] / _scale(problem)
+    return _time_signal(problem, problem.measured)
 
 
 #: A recording longer than this gets a time-compressed proxy for the global stage.
@@ -439,6 +500,31 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
     return proxy
 
 
+def _smooth_windows(problem: Problem, x: np.ndarray, ev: _Evaluator,
+                    h: float = 1e-7) -> Problem:
+    """The problem with the order features of windows that do not respond smoothly left out.
+
+    A window whose features change by more than ``SENSITIVITY_LIMIT * h`` when every
+    log-parameter moves by h is chaotic or on a jump there (a torque reversal's rattle, a
+    jump between coexisting responses): its features are noise to a least-squares fit. They
+    become NaN in the features' target (which the residual skips), as do the
+    ``GUARD_WINDOWS`` windows after each.
+    """
+    a, b = ev.signals([x, x + h])
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return problem
+    change = np.abs(problem.features(b) - problem.features(a)).max(axis=1)
+    bad = np.flatnonzero(~(change <= SENSITIVITY_LIMIT * h))
+    if not bad.size:
+        return problem
+    keep = np.ones(change.size, dtype=bool)
+    for g in range(GUARD_WINDOWS + 1):
+        keep[bad[bad + g < keep.size] + g] = False
+    target = _target(problem, 'features').copy()
+    target[~keep] = np.nan
+    return dataclasses.replace(problem, target_features=target)
+
+
 def _global_stage(problem: Problem, x_start: np.ndarray, ev: _Evaluator, population: int,
                   generations: int, seed: int) -> tuple[np.ndarray, float]:
     """Differential evolution on the order features; returns (best x, its cost)."""
@@ -448,14 +534,28 @@ def _global_stage(problem: Problem, x_start: np.ndarray, ev: _Evaluator, populat
 
     def costs(_func: Any, xs: Any) -> list[float]:
         xs = [np.asarray(v, float) for v in xs]
-        return [0.5 * float(np.sum(_residual(problem, sig, 'features', target) ** 2))
-                for sig in ev.signals(xs)]
+        return [_trimmed_cost(problem, sig, target) for sig in ev.signals(xs)]
 
     res = differential_evolution(
         _unused, [(v - spread, v + spread) for v in x_start], x0=x_start, seed=seed,
         popsize=population, maxiter=generations, tol=1e-3, polish=False, init='latinhypercube',
         updating='deferred', workers=costs)
     return np.asarray(res.x), float(res.fun)
+
+
+def _trimmed_cost(problem: Problem, signal: np.ndarray, target: np.ndarray) -> float:
+    """Half the sum of squared feature errors of all windows but the worst ``TRIM``.
+
+    The few windows where a candidate's response is chaotic (a torque reversal's rattle, an
+    impact window near a jump) cost it at random whatever its distance to the truth; the
+    trimmed sum ranks the candidates on the rest.
+    """
+    if not np.all(np.isfinite(signal)):
+        return 0.5e6 * float(np.isfinite(target).sum())
+    d = problem.features(signal) - target
+    per_window = np.sort(np.nansum(d * d, axis=1))
+    keep = per_window.size - int(TRIM * per_window.size)
+    return 0.5 * float(per_window[:keep].sum())
 
 
 def _unused(x: np.ndarray) -> float:     # pragma: no cover - the workers map computes costs
@@ -489,7 +589,7 @@ def _least_squares(problem: Problem, x0: np.ndarray, stage: str,
     # 47 against 236 runs to the same point on a 60 s run-up).
     res = least_squares(fun, x0, jac=jac, method='lm', xtol=1e-12 if tight else 1e-6,
                         ftol=1e-15 if tight else 1e-8, gtol=1e-15 if tight else 1e-8,
-                        max_nfev=30 if tight else 40)
+                        max_nfev=60 if tight else 40)
     return res.x, float(res.cost)
 
 
@@ -592,22 +692,27 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
 
 
 def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
-                 h: float = 1e-7) -> np.ndarray:
+                 h: float = 1e-6) -> np.ndarray:
     """Indices of the time-domain points: windows in permanent contact that respond smoothly.
 
     A window counts when the measured signal stays beyond the fitted half backlash (plus
     ``CONTACT_MARGIN``) on one flank throughout -- no impact, so no coexisting impact and
     no-impact responses whose choice flips with a tiny change of the parameters -- and a
-    relative change h of every parameter changes the model there by at most
+    relative change h of any one parameter changes the model there by at most
     ``SENSITIVITY_LIMIT * h`` times its largest value (no chaos, no jump: there the change grows
-    to the size of the oscillation, about 1/h times more). The ``GUARD_WINDOWS``
-    windows after one that does not count are left out as well (the transient it leaves).
+    to the size of the oscillation, about 1/h times more), linearly (its slopes over h and
+    10 h agree within ``LINEARITY`` of its largest: 2 n + 1 runs for n parameters). The
+    ``GUARD_WINDOWS`` windows after one that does not count are left out as well (the
+    transient it leaves).
     Decimated evenly to at most ``MAX_TIME_POINTS``.
     """
     w = problem.windows
-    a, b = ev.signals([x, x + h])
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    # One perturbation per parameter: a jump one direction crosses can hide in their sum.
+    n = x.size
+    a, *moved = ev.signals([x] + [x + f * h * e for f in (1, 10) for e in np.eye(n)])
+    if not all(np.all(np.isfinite(v)) for v in (a, *moved)):
         return np.zeros(0, dtype=int)
+    near, far = moved[:n], moved[n:]
 
     def per_window(ufunc: np.ufunc, v: np.ndarray) -> np.ndarray:
         return ufunc.reduceat(v[:w[-1]], w[:-1])
@@ -619,8 +724,16 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     m = problem.measured if problem.quantity == 'dte' else problem.run(phys, 'dte')[0]
     contact = (per_window(np.minimum, m) > backlash) | (per_window(np.maximum, m) < -backlash)
     size = per_window(np.maximum, np.abs(a))
-    smooth = per_window(np.maximum, np.abs(b - a)) <= SENSITIVITY_LIMIT * h * np.maximum(
-        size, 1e-30)
+    change = np.max([per_window(np.maximum, np.abs(b - a)) for b in near], axis=0)
+    smooth = change <= SENSITIVITY_LIMIT * h * np.maximum(size, 1e-30)
+    # ... and linearly: the slopes over h and 10 h agree (after a rattle a perturbation is
+    # still amplified, and the fit's finite differences there would mislead it).
+    # Judged on the window's largest slope: a parameter it hardly sees has a slope of the
+    # size of the rounding, whose two estimates need not agree.
+    slopes = [(c - a) / 10 for c in far]
+    scale = np.max([per_window(np.maximum, np.abs(sl)) for sl in slopes], axis=0)
+    for b, slope in zip(near, slopes):
+        smooth &= per_window(np.maximum, np.abs((b - a) - slope)) <= LINEARITY * scale
     ok = contact & smooth
     bad = np.flatnonzero(~ok)
     for g in range(1, GUARD_WINDOWS + 1):
@@ -674,13 +787,14 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         x = x_start.copy()
         if 'global' in stages:
             gev = ev if proxy is None else _Evaluator(proxy, pool, executor, 'proxy')
-            x, cost = _global_stage(gev.problem, x_start, gev, population, generations, seed)
+            x, cost = _global_stage(_smooth_windows(gev.problem, x_start, gev), x_start, gev,
+                                    population, generations, seed)
             say('global stage (differential evolution on order features'
                 + ('' if proxy is None else f' of a {_duration(proxy):.2g} s proxy run-up')
                 + f'): cost {cost:.3g} after {gev.evaluations} runs; {_show(keys, x)}')
             ev.evaluations += gev.evaluations if gev is not ev else 0
         if 'features' in stages:
-            x, cost = _least_squares(problem, x, 'features', ev)
+            x, cost = _least_squares(_smooth_windows(problem, x, ev), x, 'features', ev)
             say(f'order features: cost {cost:.3g}; {_show(keys, x)}')
         # Time-domain windows whose response is a smooth function of the parameters: where it
         # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
@@ -688,6 +802,10 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         kept = problem.time_points.size / max(problem.t_ns.size, 1)
         if problem.time_points.size < 16:
             stages = [st for st in stages if st != 'time']
+            # The standard errors then come from every sample (decimated), honestly large.
+            every = np.arange(problem.t_ns.size)
+            problem = dataclasses.replace(problem, time_points=every[::max(
+                1, int(math.ceil(every.size / MAX_TIME_POINTS)))])
             warnings_early = ['no window of the signal stays in contact and responds smoothly '
                               'to the parameters (impacts, chaos or jumps throughout): fitted on '
                               'order features only, to their accuracy']

@@ -13,6 +13,7 @@ import numpy as np
 
 from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
+from gear_dynamics.model.params import PhysicalParams
 
 
 @dataclass
@@ -35,6 +36,9 @@ class Measurement:
     #: The model output it is compared with: ``dte`` (lambda_n), or ``rotation_te`` (what
     #: two encoders measure, :attr:`Batch.rotation_te`) up to a constant (the encoder zero).
     quantity: str = 'dte'
+    #: The mesh phase at the stamps, rad, where the sensor gives it (encoders: Z1 times the
+    #: unwrapped pinion angle, from its zero); None otherwise.
+    phase: np.ndarray | None = None
 
     @property
     def offset_free(self) -> bool:
@@ -58,7 +62,8 @@ def _messages_of(rec: Recording, topic_part: str) -> tuple[str, list]:
 ENCODER_JOINTS = JOINT_NAMES
 
 
-def encoder_measurement(rec: Recording, spec: str) -> Measurement:
+def encoder_measurement(rec: Recording, spec: str,
+                        gear: PhysicalParams | None = None) -> Measurement:
     """Transmission error from two encoders: a ``sensor_msgs/JointState`` of both angles.
 
     ``spec`` is ``TOPIC`` or ``TOPIC:PINION_JOINT,GEAR_JOINT`` (default joints ``pinion``,
@@ -90,11 +95,11 @@ def encoder_measurement(rec: Recording, spec: str) -> Measurement:
                 from None
     order = np.argsort(t_ns, kind='stable')
     theta = np.unwrap(angles[order], axis=0)
-    gear = rec.gear_set()
+    gear = rec.gear_set() if gear is None else gear
     geo = gear.geometry
     te = gear.rm1 * (theta[:, 0] - theta[:, 1] * geo.z2 / geo.z1)
     return Measurement(t_ns[order], te, f'encoders {topic} ({names[0]}, {names[1]})',
-                       'rotation_te')
+                       'rotation_te', geo.z1 * (theta[:, 0] - theta[0, 0]))
 
 
 def _field(msg: Any, path: str) -> float:
@@ -120,17 +125,19 @@ def _fields(msg: Any, prefix: str = '') -> list[str]:
     return out
 
 
-def measurement(rec: Recording, signal: str = 'dte') -> Measurement:
+def measurement(rec: Recording, signal: str = 'dte',
+                gear: PhysicalParams | None = None) -> Measurement:
     """The measured signal of a recording.
 
     ``dte``: the node's full-rate DTE (``dte_samples``); ``TOPIC.FIELD`` (or ``TOPIC:FIELD``): a
     numeric field of every message on a topic, e.g. ``/rig/te.data`` of a ``std_msgs/Float64``
     transmission error in m, at its ``header.stamp`` if it has one, else its log time;
-    ``encoders:TOPIC[:PINION,GEAR]``: the TE of two encoders (:func:`encoder_measurement`).
+    ``encoders:TOPIC[:PINION,GEAR]``: the TE of two encoders (:func:`encoder_measurement`,
+    with the gear set ``gear``, default the recording's).
     Raises RecordingError (one line) for a missing topic or field.
     """
     if signal.startswith('encoders:'):
-        return encoder_measurement(rec, signal[len('encoders:'):])
+        return encoder_measurement(rec, signal[len('encoders:'):], gear)
     if signal == 'dte':
         s = rec.samples()
         if s['dte'].size == 0:

@@ -7,7 +7,8 @@ real-time core replays the run sample for sample.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
 import math
 from typing import Any
 
@@ -16,10 +17,19 @@ import numpy as np
 from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
 from gear_dynamics.bag.writer import McapRecorder
+from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline import params_file
+from gear_dynamics.offline.analysis import tracked
+from gear_dynamics.offline.measurement import measurement
 from gear_dynamics.offline.runup import NODE_NAME, TwinRecording
-from gear_dynamics.realtime import RunEvent, TICK_RATE, VirtualGearPair
+from gear_dynamics.realtime import (
+    Batch,
+    RealtimeConfig,
+    RunEvent,
+    TICK_RATE,
+    VirtualGearPair,
+)
 from gear_dynamics.realtime.time_grid import grid_after
 
 
@@ -44,16 +54,9 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     deviation from the recorded full-rate DTE and mesh force (m, N) and the sample count
     compared: with the fixed-step integrator it is exactly 0.
     """
-    v = rec.twin()
-    if rec.topic_of('events') is None:
-        raise RecordingError(f'{rec.path}: no events channel (recorded by an older sim_node)')
-    cfg = v.config
+    out = replayed(rec)
     events = recorded_events(rec)
     s = rec.samples()
-    if s['dte'].size == 0:
-        raise RecordingError(f'{rec.path}: no full-rate samples recorded')
-    last = grid_after(events, v.t0_ns, cfg.sample_rate).nearest(int(s['t_ns'][-1]))
-    out = v.replay(events, last)
     pos = _align(out.t_ns, s['t_ns'])
     ok = pos >= 0
     dte_dev = np.abs(out.dte[pos[ok]] - s['dte'][ok])
@@ -65,6 +68,47 @@ def resimulate(rec: Recording) -> dict[str, Any]:
         'max_abs_dte_deviation_m': float(dte_dev.max()) if dte_dev.size else math.nan,
         'max_abs_force_deviation_n': float(force_dev.max()) if force_dev.size else math.nan,
     }
+
+
+def replayed(rec: Recording) -> Batch:
+    """Every sample of a node or twin recording run again from its start and events (SI).
+
+    With what the node does not record per sample: the rotation TE and the mesh phase.
+    """
+    v = rec.twin()
+    if rec.topic_of('events') is None:
+        raise RecordingError(f'{rec.path}: no events channel (recorded by an older sim_node)')
+    events = recorded_events(rec)
+    s = rec.samples()
+    if s['dte'].size == 0:
+        raise RecordingError(f'{rec.path}: no full-rate samples recorded')
+    last = grid_after(events, v.t0_ns, v.config.sample_rate).nearest(int(s['t_ns'][-1]))
+    return v.replay(events, last)
+
+
+def measured_order_cuts(rec: Recording, signal: str,
+                        gear: PhysicalParams | None = None) -> dict[str, Any]:
+    """Order cuts of what a rig's sensor measures, from a bag with it or a twin's bag.
+
+    ``signal`` is ``encoders:TOPIC[:PINION,GEAR]``. A bag that recorded the topic gives its
+    measured rotation TE against its own mesh phase (Z1 times the pinion encoder's angle);
+    a twin's bag without it gives the same quantity replayed (:func:`replayed`: the model's
+    rotation TE, which is what two encoders on it would read, and its mesh phase). ``gear``:
+    the gear set for a bag that has none (default: the bag's). In the form of
+    :func:`analysis.order_tracking`, m.
+    """
+    if not signal.startswith('encoders:'):
+        raise RecordingError(f'--signal {signal}: order cuts need the mesh phase with the '
+                             'signal: encoders:TOPIC[:PINION,GEAR]')
+    topic = signal[len('encoders:'):].partition(':')[0]
+    if rec.topic_of(topic) is not None or 'snapshot' not in rec.metadata:
+        meas = measurement(rec, signal, gear)
+        t = (meas.t_ns - meas.t_ns[0]) * 1e-9
+        z1 = (gear or rec.gear_set()).geometry.z1
+        return tracked(t, meas.values - meas.values.mean(), None, meas.phase, z1)
+    out = replayed(rec)
+    t = (out.t_ns - out.t_ns[0]) * 1e-9
+    return tracked(t, out.rotation_te, None, out.mesh_phase, rec.gear_set().geometry.z1)
 
 
 def _align(replayed_ns: np.ndarray, recorded_ns: np.ndarray) -> np.ndarray:
@@ -126,6 +170,87 @@ def rig_measurements(rec: Recording, values: Mapping[str, Any],
     return out
 
 
+@dataclass
+class RigRun:
+    """The inputs of a rig bag's run as the twin takes them: what a candidate gear set replays.
+
+    Attributes
+    ----------
+    phys : PhysicalParams
+        The parameter file's gear set (SI).
+    config : RealtimeConfig
+        The parameter file's real-time settings.
+    snapshot : dict
+        The twin's start (:meth:`VirtualGearPair.snapshot`): the first measurement's stamp is
+        sample 0, the state the static equilibrium of ``operating_point``.
+    events : list of RunEvent
+        Every command and speed ramp the measurements made, at the sample it took effect at:
+        they depend on the measurements alone, not on the gear set.
+    last_index : int
+        The last sample the twin ran to.
+    """
+
+    phys: PhysicalParams
+    config: RealtimeConfig
+    snapshot: dict
+    events: list[RunEvent] = field(repr=False)
+    last_index: int
+
+
+def _rig_twin(rec: Recording, values: Mapping[str, Any],
+              remaps: Mapping[str, str] | None) -> tuple[VirtualGearPair, list]:
+    """The twin of a parameter file anchored at a rig bag's first measurement, and them all."""
+    measured = rig_measurements(rec, values, remaps or {})
+    if not measured:
+        raise RecordingError(f'{rec.path}: no measured input to follow (inputs.speed_source / '
+                             "inputs.torque_source of the parameter file say 'command')")
+    sim = VirtualGearPair(params_file.gear_set(values), params_file.operating_speed(values),
+                          torque=params_file.operating_torque(values),
+                          config=params_file.realtime_config(values),
+                          inputs=params_file.input_config(values))
+    sim.anchor(min(m[2] for m in measured))             # sample 0 at the first stamp
+    return sim, measured
+
+
+def _follow(sim: VirtualGearPair, measured: list, rate: float) -> Iterator[Batch]:
+    """Every tick's samples, the measurements delivered at their log times, as the node does."""
+    first, end = sim.t0_ns, max(m[0] for m in measured)
+    i, k = 0, 1
+    while True:
+        now = first + int(round(k * 1e9 / rate))
+        while i < len(measured) and measured[i][0] <= now:
+            _, kind, stamp, value = measured[i]
+            try:
+                (sim.measure_speed if kind == 'speed' else sim.measure_torque)(stamp, value)
+            except ParameterError:
+                pass                                    # the node rejects it, and goes on
+            i += 1
+        yield sim.advance_to_index(sim.sample_index_at(now * 1e-9), catch_up=False)
+        if now >= end and i >= len(measured):
+            return
+        k += 1
+
+
+def _tick_rate(values: Mapping[str, Any]) -> float:
+    return float(values.get('rates.publish_rate', TICK_RATE))
+
+
+def rig_run(rec: Recording, values: Mapping[str, Any],
+            remaps: Mapping[str, str] | None = None) -> RigRun:
+    """The twin's inputs from a rig bag, as :func:`follow_rig` takes them, without recording.
+
+    One run of the twin with the parameter file's gear set collects the events; a candidate
+    gear set then replays them (:meth:`VirtualGearPair.replay`) exactly as it would have
+    followed the bag. Raises RecordingError as :func:`follow_rig` does.
+    """
+    sim, measured = _rig_twin(rec, values, remaps)
+    snapshot, events = sim.snapshot(), []
+    for _ in _follow(sim, measured, _tick_rate(values)):
+        events += sim.take_events()
+    return RigRun(sim.phys, sim.config, snapshot,
+                  [e for e in events if e.kind != 'fault'], sim.sample_index)
+
+
 def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
                remaps: Mapping[str, str] | None = None, per_sample: bool = False,
                progress: Callable[[float], None] | None = None) -> str:
@@ -141,39 +266,15 @@ def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
     resimulates exactly. Raises RecordingError for a bag without the mapped topics or without
     any measurement.
     """
-    measured = rig_measurements(rec, values, remaps or {})
-    if not measured:
-        raise RecordingError(f'{rec.path}: no measured input to follow (inputs.speed_source / '
-                             "inputs.torque_source of the parameter file say 'command')")
-    phys = params_file.gear_set(values)
-    sim = VirtualGearPair(phys, params_file.operating_speed(values),
-                          torque=params_file.operating_torque(values),
-                          config=params_file.realtime_config(values),
-                          inputs=params_file.input_config(values))
-    first = min(m[2] for m in measured)
-    sim.anchor(first)                                   # sample 0 at the first stamp
-    rate = float(values.get('rates.publish_rate', TICK_RATE))
-    end = max(m[0] for m in measured)
+    sim, measured = _rig_twin(rec, values, remaps)
+    rate = _tick_rate(values)
     rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim), prefix='twin')
     try:
         out = TwinRecording(rec_out, per_sample)
-        i, k = 0, 1
-        while True:
-            now = first + int(round(k * 1e9 / rate))
-            while i < len(measured) and measured[i][0] <= now:
-                _, kind, stamp, value = measured[i]
-                try:
-                    (sim.measure_speed if kind == 'speed' else sim.measure_torque)(stamp, value)
-                except ParameterError:
-                    pass                                # the node rejects it, and goes on
-                i += 1
-            out.write(sim, sim.advance_to_index(sim.sample_index_at(now * 1e-9),
-                                                catch_up=False))
+        for batch in _follow(sim, measured, rate):
+            out.write(sim, batch)
             if progress is not None:
                 progress(1.0 / rate)
-            if now >= end and i >= len(measured):
-                break
-            k += 1
     finally:
         rec_out.close()
     if rec_out.error:
