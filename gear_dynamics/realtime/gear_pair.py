@@ -457,9 +457,18 @@ class VirtualGearPair:
         dropped and the model restarts from equilibrium at that sample: where that happens
         depends on the trajectory alone, never on how a run is cut into calls.
         """
+        t = self._t0 + index / self.config.sample_rate if t_request is None else t_request
+        rows, idx, steps, was_reset = self._advance_rows(index, catch_up)
+        return self._batch(rows, idx, t, n_steps=steps, reset=was_reset)
+
+    def _advance_rows(self, index: int,
+                      catch_up: bool) -> tuple[np.ndarray, np.ndarray, int, bool]:
+        """:meth:`advance_to_index` without its batch.
+
+        Returns (trace rows, sample indices, steps, whether it reset); the impact window is fed.
+        """
         cfg = self.config
         sub = cfg.substeps
-        t = self._t0 + index / cfg.sample_rate if t_request is None else t_request
         n_todo = max(0, index * sub - self._n)
         if catch_up:
             n_todo = min(n_todo, int(cfg.max_catch_up * cfg.sample_rate) * sub)
@@ -495,7 +504,7 @@ class VirtualGearPair:
             self._fault(reason)
         out = out[:k]
         self._push_window(out, idx[:k])
-        return self._batch(out, idx[:k], t, n_steps=k * sub, reset=was_reset)
+        return out, idx[:k], k * sub, was_reset
 
     def replay(self, events: Iterable[RunEvent], to_index: int) -> Batch:
         """Run a recorded history again: every sample up to ``to_index``, exactly.
@@ -515,9 +524,23 @@ class VirtualGearPair:
         Batch
             Every sample produced, as one batch.
         """
-        parts = []
+        # The samples between events are made into batches only where the time grid or the
+        # gear set changes (a batch's stamps and SI values depend on them): a rig's 1 kHz
+        # measurements are an event every 10 samples, and a batch each cost 4x the samples.
+        parts: list[Batch] = []
+        group: list[tuple[np.ndarray, np.ndarray, int, bool]] = []
+
+        def flush() -> None:
+            if group:
+                rows, idx, steps, reset = zip(*group)
+                parts.append(self._batch(np.concatenate(rows), np.concatenate(idx), self.time,
+                                         n_steps=sum(steps), reset=any(reset)))
+                group.clear()
+
         for ev in sorted(events, key=lambda e: e.sample_index):   # stable: keeps their order
-            parts.append(self.advance_to_index(ev.sample_index, catch_up=False))
+            group.append(self._advance_rows(ev.sample_index, catch_up=False))
+            if ev.kind in ('skip', 'origin', 'gear', 'config'):
+                flush()
             if ev.kind == 'torque':
                 self.command_torque(ev.value)
             elif ev.kind == 'speed':
@@ -534,7 +557,8 @@ class VirtualGearPair:
                 self.set_config(RealtimeConfig.from_dict(ev.settings))
             elif ev.kind != 'fault':
                 raise ValueError(f'unknown event kind {ev.kind!r}')
-        parts.append(self.advance_to_index(to_index, catch_up=False))
+        group.append(self._advance_rows(to_index, catch_up=False))
+        flush()
         self.take_events()                        # replayed, not new
         return Batch.concat(parts)
 
