@@ -97,6 +97,17 @@ def test_calibration_from_a_rig_bag_recovers_every_hidden_value(rig, tmp_path, c
     fitted = params_file.gear_set(params_file.load(str(out)))
     for key in HIDDEN:
         assert cal.value_of(fitted, key) == pytest.approx(cal.value_of(hidden, key), rel=0.03)
+    # The fitted twin on the same run (the rig's file, then the fitted one: later files win)
+    # reads on its encoders what the rig's read.
+    assert main(['twin', path, '--params-file', start, '--params-file', str(out), *REMAPS,
+                 '--out', str(tmp_path / 'twins')]) == 0
+    capsys.readouterr()
+    (made,) = (tmp_path / 'twins').iterdir()
+    assert bag.read(str(made)).gear_set().khm1 == fitted.khm1
+    assert main(['compare', path, str(made), '--signal', f'encoders:{ENCODER_TOPIC}',
+                 '--bins', '10', '--json']) == 0
+    orders = json.loads(capsys.readouterr().out)['orders']
+    assert orders['1']['bins'] >= 8 and orders['1']['rms_db'] < 0.6, orders['1']
 
 
 def test_a_rig_bag_needs_the_parameter_file_and_its_topics_mapped(rig, tmp_path, capsys):

@@ -149,12 +149,15 @@ def finite(d: dict[str, Any]) -> dict[str, Any]:
             for k, v in d.items()}
 
 
-def progress_bar(total: int, enabled: bool):  # noqa: ANN202
-    """A tqdm bar on a terminal and its update callback, or (None, None)."""
+def progress_bar(total: int, enabled: bool, **options: Any):  # noqa: ANN202
+    """A tqdm bar on a terminal and its update callback, or (None, None).
+
+    ``options`` go to tqdm (default unit: points).
+    """
     if not enabled or not sys.stderr.isatty():
         return None, None
     from tqdm import tqdm
-    bar = tqdm(total=total, unit='pt', file=sys.stderr, leave=False)
+    bar = tqdm(total=total, file=sys.stderr, leave=False, **{'unit': 'pt', **options})
     return bar, bar.update
 
 

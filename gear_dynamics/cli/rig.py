@@ -36,7 +36,8 @@ def _node_arg(p: argparse.ArgumentParser) -> None:
     """``--node``: whose sections of ``--params-file`` apply."""
     p.add_argument('--node', default=params_file.NODE, metavar='NAME',
                    help='the node whose sections of --params-file apply, as rcl matches them '
-                   '(default /sim_node; e.g. /rig1/sim_node)')
+                   '(default /sim_node; e.g. /rig1/sim_node); --params-file is repeatable, '
+                   'later files win')
 
 
 def _recording_args(p: argparse.ArgumentParser) -> None:
@@ -74,20 +75,24 @@ def _gear_set(values: dict[str, Any]) -> PhysicalParams:
 
 
 def _params_values(args: argparse.Namespace) -> dict[str, Any]:
-    """The flat values ``--params-file`` gives ``--node`` ({} without one); one line if bad."""
-    if not args.params_file:
-        return {}
-    try:
-        return params_file.load(args.params_file, args.node)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
+    """The flat values the ``--params-file`` files give ``--node`` ({} without one).
+
+    Later files win, as in rcl; one line for a bad file.
+    """
+    values: dict[str, Any] = {}
+    for path in args.params_file or ():
+        try:
+            values.update(params_file.load(path, args.node))      # later files win, as in rcl
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    return values
 
 
 def register(sub: argparse._SubParsersAction) -> Commands:
     """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
     ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
                         'real-time core, recorded like a rig recording')
-    ru.add_argument('--params-file', metavar='FILE.yaml',
+    ru.add_argument('--params-file', action='append', metavar='FILE.yaml',
                     help="the node's parameter file (gear.*, operating_point.torque)")
     _node_arg(ru)
     ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
@@ -117,7 +122,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help="the measured transmission error: 'dte' (the node's own, full rate), "
                     'TOPIC.FIELD, e.g. /rig/te.data (m), or encoders:TOPIC[:PINION,GEAR], a '
                     'JointState of both angles (rad; joints pinion,gear by default)')
-    ca.add_argument('--params-file', metavar='FILE.yaml',
+    ca.add_argument('--params-file', action='append', metavar='FILE.yaml',
                     help="starting values (default: the recording's gear set); for a rig's "
                     'own bag also the inputs the twin follows it with, as for twin')
     _node_arg(ca)
@@ -142,7 +147,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help="'dte' (default: the node's DTE of both), or encoders:TOPIC[:PINION,"
                     "GEAR]: the TE two encoders measure, from a bag that recorded them (a rig's"
                     " own), or replayed from a twin's bag that did not")
-    co.add_argument('--params-file', metavar='FILE.yaml',
+    co.add_argument('--params-file', action='append', metavar='FILE.yaml',
                     help='the gear set of a bag that has none (a rig bag; default: the other '
                     "bag's)")
     _node_arg(co)
@@ -153,7 +158,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     tw = sub.add_parser('twin', help="the twin driven by a rig bag's measured speed and torque "
                         'as sim_node would follow them, recorded as the node records')
     tw.add_argument('file', metavar='RIG_BAG', help='a rosbag2 bag (MCAP or sqlite3) or file')
-    tw.add_argument('--params-file', required=True, metavar='FILE.yaml',
+    tw.add_argument('--params-file', required=True, action='append', metavar='FILE.yaml',
                     help="the node's parameter file: gear set, inputs.speed_source / "
                     'torque_source, inputs.delay, the speed filter, operating_point')
     _node_arg(tw)
@@ -264,12 +269,20 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     quiet = args.json
     t = time.perf_counter()
     client = executor(args)
+    # A bar over the model time the fit plans (a terminal only): its rate gives the time left.
+    planned = cal.planned_seconds(problem, args.population, args.generations)
+    bar, update = progress_bar(max(1, int(planned * 1000)), not quiet,
+                               bar_format='{l_bar}{bar}| {elapsed} elapsed, ~{remaining} left')
+    say = None if quiet else (bar.write if bar is not None else print)
     try:
-        result = cal.calibrate(problem, population=args.population,
-                               generations=args.generations, workers=workers, seed=args.seed,
-                               executor=client,
-                               progress=None if quiet else lambda line: print(f'  {line}'))
+        result = cal.calibrate(
+            problem, population=args.population, generations=args.generations,
+            workers=workers, seed=args.seed, executor=client,
+            progress=None if say is None else lambda line: say(f'  {line}'),
+            model_time=None if update is None else lambda s: update(int(round(s * 1000))))
     finally:
+        if bar is not None:
+            bar.close()
         if client is not None:
             client.close()
     wall = time.perf_counter() - t

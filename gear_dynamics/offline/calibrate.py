@@ -387,19 +387,48 @@ class _Evaluator:
     """Signals of many candidates at once: serially, on a local pool, or on a Dask client."""
 
     def __init__(self, problem: Problem, pool: Executor | None = None,
-                 client: Any = None, name: str = 'full') -> None:
+                 client: Any = None, name: str = 'full',
+                 done: Callable[[float], None] | None = None) -> None:
         self.problem, self.pool, self.client, self.name = problem, pool, client, name
         self._remote = client.scatter(problem, broadcast=True) if client is not None else None
         self.evaluations = 0
+        self.done = done
 
     def signals(self, xs: Sequence[np.ndarray]) -> list[np.ndarray]:
         self.evaluations += len(xs)
         if self.client is not None:
-            return self.client.gather([self.client.submit(_remote_signal, self._remote, x,
-                                                          pure=False) for x in xs])
-        if self.pool is not None and len(xs) > 1:
-            return list(self.pool.map(_worker_signal, [self.name] * len(xs), xs))
-        return [self.problem.signal(x) for x in xs]
+            out = self.client.gather([self.client.submit(_remote_signal, self._remote, x,
+                                                         pure=False) for x in xs])
+        elif self.pool is not None and len(xs) > 1:
+            out = list(self.pool.map(_worker_signal, [self.name] * len(xs), xs))
+        else:
+            out = [self.problem.signal(x) for x in xs]
+        if self.done is not None:
+            self.done(len(xs) * _duration(self.problem))
+        return out
+
+
+#: Runs a stage plans for n parameters, for the time estimate (the least squares stop earlier
+#: when they converge; differential evolution when its population has).
+PLANNED_RUNS = {'features': lambda n: 8 * (n + 1), 'points': lambda n: 2 * n + 1,
+                'time': lambda n: 10 * (n + 1), 'uncertainty': lambda n: n + 1}
+
+
+def planned_seconds(problem: Problem, population: int, generations: int,
+                    stages: Sequence[str] = ('global', 'features', 'time')) -> float:
+    """Seconds of model time (simulated, summed over runs) that :func:`calibrate` plans.
+
+    The total of a progress bar, whose rate then gives the time left.
+    """
+    n = len(problem.keys)
+    proxy = proxy_of(problem) if 'global' in stages else None
+    full = _duration(problem)
+    total = population * n * (generations + 1) * (_duration(proxy) if proxy else full) \
+        if 'global' in stages else 0.0
+    for stage in ('features', 'points', 'time', 'uncertainty'):
+        if stage in stages or stage in ('points', 'uncertainty'):
+            total += PLANNED_RUNS[stage](n) * full
+    return total
 
 def _residual(problem: Problem, signal: np.ndarray, stage: str,
               target: np.ndarray) -> np.ndarray:
@@ -477,6 +506,13 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
                                   samples=max(1, int(round(e.samples / c)))
                                   if e.kind == 'speed_ramp' else e.samples)
               for e in problem.events]
+    # Squeezed, a rig's 1 kHz measurements land several on a sample: the last command of a
+    # kind there is the one that acts (a ramp starts from where the speed is), so only it
+    # is kept -- the same run, without an engine call per dropped event.
+    last = {(e.sample_index, e.kind): i for i, e in enumerate(events)
+            if e.kind in ('torque', 'speed', 'speed_ramp')}
+    events = [e for i, e in enumerate(events)
+              if last.get((e.sample_index, e.kind), i) == i]
     fast = dataclasses.replace(cfg, speed_slew=cfg.speed_slew * c,
                                torque_slew=cfg.torque_slew * c)
     last = squeeze(problem.last_index)
@@ -747,7 +783,8 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
 def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
               workers: int = 1, executor: Any = None, seed: int = 0,
               stages: Sequence[str] = ('global', 'features', 'time'),
-              progress: Callable[[str], None] | None = None) -> CalibrationResult:
+              progress: Callable[[str], None] | None = None,
+              model_time: Callable[[float], None] | None = None) -> CalibrationResult:
     """Fit ``problem.keys`` to the measurement; see the module docstring for the method.
 
     Parameters
@@ -768,6 +805,9 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         [p / SPREAD, p * SPREAD], least squares on them, least squares in the time domain.
     progress : callable, optional
         Called with one line per step done.
+    model_time : callable, optional
+        Called with the seconds of model time every batch of runs simulated (a progress bar
+        over :func:`planned_seconds`).
     """
     say = progress or (lambda _line: None)
     keys = list(problem.keys)
@@ -783,10 +823,11 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                    initializer=_init_worker, initargs=(problems,))
     try:
-        ev = _Evaluator(problem, pool, executor)
+        ev = _Evaluator(problem, pool, executor, done=model_time)
         x = x_start.copy()
         if 'global' in stages:
-            gev = ev if proxy is None else _Evaluator(proxy, pool, executor, 'proxy')
+            gev = ev if proxy is None else _Evaluator(proxy, pool, executor, 'proxy',
+                                                      done=model_time)
             x, cost = _global_stage(_smooth_windows(gev.problem, x_start, gev), x_start, gev,
                                     population, generations, seed)
             say('global stage (differential evolution on order features'
