@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
-"""Calibration of four parameters from a 60 s run-up recording, on two cores, one run.
+"""Calibration of four (or five) parameters from a 60 s run-up recording, on two cores.
 
 The twin records a 60 s run-up (280 -> 420 rad/s: single-sided impacts, then permanent contact)
 of a gear set with khm1, ch, backlash_half and e_r[0] changed by +30, -40, +25 and +20 %;
-``calibrate`` starts from MODEL.md's values. Printed: the time of one model run over the
-recording, the time of every stage and in total (target under 2 minutes on two cores), the runs
-made, and each parameter's error against the hidden value with its standard error.
+``calibrate`` starts from MODEL.md's values (``--with-khm2``: the coast-flank stiffness too, the
+issue 22 target of five parameters in under 2 minutes; it must come out not determined).
+Printed: the time of one model run over the recording, the time of every stage and in total
+(target under 2 minutes on two cores), the runs made, and each parameter's error against the
+hidden value with its standard error.
 
-Run: .venv/bin/python bench/bench_calibrate.py [--seconds 60] [--workers 2]
+Run: .venv/bin/python bench/bench_calibrate.py [--seconds 60] [--workers 2] [--with-khm2]
 """
 
 from __future__ import annotations
@@ -36,10 +38,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=60.0, help='recorded seconds')
     ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--with-khm2', action='store_true',
+                    help='fit the coast-flank stiffness as a fifth parameter (unchanged, and '
+                    'not determined without back contact: it must be flagged)')
     args = ap.parse_args()
     base = PhysicalParams()
-    keys = list(CHANGED)
-    hidden = cal.with_values(base, keys, [cal.value_of(base, k) * f for k, f in CHANGED.items()])
+    keys = list(CHANGED) + (['khm2'] if args.with_khm2 else [])
+    hidden = cal.with_values(base, list(CHANGED),
+                             [cal.value_of(base, k) * f for k, f in CHANGED.items()])
     with tempfile.TemporaryDirectory() as d:
         path = run_up(hidden, RunupProfile(280.0, 420.0, 140.0 / args.seconds, dwell=0.05), d)
         rec = bag.read(path)

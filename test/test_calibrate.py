@@ -260,7 +260,13 @@ def test_calibration_from_two_encoders(runup, hidden):
     with_encoders(rec)
     rec.metadata['params_si'] = BASE.as_dict()
     meas = measurement(rec, 'encoders:/rig/encoders')
-    result = cal.calibrate(cal.problem_from(rec, meas, cal.fit_keys(FIT)), workers=2)
+    problem = cal.problem_from(rec, meas, cal.fit_keys(FIT))
+    done = []
+    result = cal.calibrate(problem, workers=2, model_time=done.append)
+    # The progress bar's count: every run's model time; the plan (its total) within a factor
+    # of 1.5 of it, so that the time left it shows means something.
+    assert sum(done) == pytest.approx(result.evaluations * problem.duration)
+    assert 1 / 1.5 < sum(done) / cal.planned_seconds(problem, 8, 25) < 1.5
     by_key = {p.key: p for p in result.parameters}
     for key in ('khm1', 'ch', 'e_r[0]'):
         p = by_key[f'gear.{key}']

@@ -85,6 +85,8 @@ CONTACT_MARGIN = 0.02
 GUARD_WINDOWS = 2
 #: A window responds smoothly when d(signal)/d(log p) stays below this times its largest value.
 SENSITIVITY_LIMIT = 100.0
+#: Parameters that set the model's time scale omega_n (the mean mesh stiffness).
+TIME_SCALE_KEYS = ('khm1', 'khm2', 'khm_ref')
 #: Largest relative difference of a window's slopes over h and 10 h to count as smooth.
 LINEARITY = 0.01
 #: The global stage ranks candidates without their worst TRIM of the windows.
@@ -483,13 +485,22 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
     thousand. Its proxy runs the recorded events with their sample indices divided by
     ``c = duration / seconds`` (slew limits times c), and is compared, window by window at the
     same speed, with the measured features interpolated in speed. Only for a recording whose
-    window speed is monotonic (a run-up or a coast-down) without changes of the settings;
-    None otherwise, or when the recording is short already. The proxy's faster sweep moves the
-    resonances a little: it finds the basin, and the stages on the whole recording then fit.
+    window speed is monotonic (a run-up or a coast-down) without changes of the settings
+    and whose torque stays on one flank; None otherwise, or when the recording is short
+    already. The proxy's faster sweep moves the resonances a little: it finds the basin, and
+    the stages on the whole recording then fit.
     """
     duration = _duration(problem)
     c = duration / seconds
     if c < 2.0 or any(e.kind == 'config' for e in problem.events):
+        return None
+    # A torque that changes flank (a reversal) passes a rattle whose time scale the pair
+    # sets, not the sweep: compressed, it is another transient, and the features of the
+    # windows after it too (measured: a 12 s rig run's proxy led the global stage to a
+    # backlash 59 % off).
+    torques = [float(problem.snapshot['torque'])] + [e.value for e in problem.events
+                                                      if e.kind == 'torque']
+    if min(torques) < 0.0 < max(torques):
         return None
     speeds = problem.window_speeds()
     step = np.diff(speeds)
@@ -556,6 +567,8 @@ def _smooth_windows(problem: Problem, x: np.ndarray, ev: _Evaluator,
     keep = np.ones(change.size, dtype=bool)
     for g in range(GUARD_WINDOWS + 1):
         keep[bad[bad + g < keep.size] + g] = False
+    if keep.sum() < max(4, len(problem.keys)):
+        return problem        # next to nothing smooth (far from the truth): keep them all
     target = _target(problem, 'features').copy()
     target[~keep] = np.nan
     return dataclasses.replace(problem, target_features=target)
@@ -706,10 +719,21 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
     # A wider step than the fit's: the rounding noise of a whole run (~1e-10 of the signal)
     # must not pass for sensitivity to a parameter the data does not see.
     h = 1e-4
-    xs = [x] + [x + h * np.eye(x.size)[j] for j in active]
+    n_active = len(active)
+    # A parameter that sets the time scale (a stiffness changes omega_n, and with it every
+    # step of a long run) also gets a column at ten times the step: the rounding of another
+    # step does not grow with it, a sensitivity does.
+    scaled = [j for j in active if problem.keys[j] in TIME_SCALE_KEYS]
+    xs = [x] + [x + h * np.eye(x.size)[j] for j in active] + \
+        [x + 10 * h * np.eye(x.size)[j] for j in scaled]
     sig = ev.signals(xs)
     f0 = _residual(problem, sig[0], 'time', target)
-    J = np.stack([(_residual(problem, s, 'time', target) - f0) / h for s in sig[1:]], axis=1)
+    cols = [(_residual(problem, s, 'time', target) - f0) / h for s in sig[1:]]
+    J = np.stack(cols[:n_active], axis=1)
+    for j, wide in zip(scaled, cols[n_active:]):
+        col = active.index(j)
+        if np.linalg.norm(J[:, col] - wide / 10) > 0.5 * np.linalg.norm(wide / 10):
+            J[:, col] = 0.0
     scale = _scale(problem)
     m, n = J.shape
     rss = float(f0 @ f0) * scale ** 2
@@ -737,7 +761,8 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     relative change h of any one parameter changes the model there by at most
     ``SENSITIVITY_LIMIT * h`` times its largest value (no chaos, no jump: there the change grows
     to the size of the oscillation, about 1/h times more), linearly (its slopes over h and
-    10 h agree within ``LINEARITY`` of its largest: 2 n + 1 runs for n parameters). The
+    10 h agree within ``LINEARITY`` of its largest, along the parameters not in
+    ``TIME_SCALE_KEYS``: 2 n + 1 runs for n parameters). The
     ``GUARD_WINDOWS`` windows after one that does not count are left out as well (the
     transient it leaves).
     Decimated evenly to at most ``MAX_TIME_POINTS``.
@@ -766,10 +791,15 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     # still amplified, and the fit's finite differences there would mislead it).
     # Judged on the window's largest slope: a parameter it hardly sees has a slope of the
     # size of the rounding, whose two estimates need not agree.
+    # Only along the parameters that keep the time scale: omega_n follows the mean mesh
+    # stiffness, and a run on another step carries other rounding, as large on a long run as
+    # the slope of a 1e-6 change (measured on a 60 s run-up). The others see a rattle's
+    # transient as well (measured on a torque reversal: ch and e_r[0] as khm1 does).
     slopes = [(c - a) / 10 for c in far]
     scale = np.max([per_window(np.maximum, np.abs(sl)) for sl in slopes], axis=0)
-    for b, slope in zip(near, slopes):
-        smooth &= per_window(np.maximum, np.abs((b - a) - slope)) <= LINEARITY * scale
+    for key, b, slope in zip(problem.keys, near, slopes):
+        if key not in TIME_SCALE_KEYS:
+            smooth &= per_window(np.maximum, np.abs((b - a) - slope)) <= LINEARITY * scale
     ok = contact & smooth
     bad = np.flatnonzero(~ok)
     for g in range(1, GUARD_WINDOWS + 1):
