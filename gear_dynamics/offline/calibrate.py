@@ -762,7 +762,7 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     ``SENSITIVITY_LIMIT * h`` times its largest value (no chaos, no jump: there the change grows
     to the size of the oscillation, about 1/h times more), linearly (its slopes over h and
     10 h agree within ``LINEARITY`` of its largest, along the parameters not in
-    ``TIME_SCALE_KEYS``: 2 n + 1 runs for n parameters). The
+    ``TIME_SCALE_KEYS``: at most 2 n + 1 runs for n parameters). The
     ``GUARD_WINDOWS`` windows after one that does not count are left out as well (the
     transient it leaves).
     Decimated evenly to at most ``MAX_TIME_POINTS``.
@@ -770,10 +770,12 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     w = problem.windows
     # One perturbation per parameter: a jump one direction crosses can hide in their sum.
     n = x.size
-    a, *moved = ev.signals([x] + [x + f * h * e for f in (1, 10) for e in np.eye(n)])
+    linear = [j for j, key in enumerate(problem.keys) if key not in TIME_SCALE_KEYS]
+    a, *moved = ev.signals([x] + [x + h * e for e in np.eye(n)]
+                           + [x + 10 * h * np.eye(n)[j] for j in linear])
     if not all(np.all(np.isfinite(v)) for v in (a, *moved)):
         return np.zeros(0, dtype=int)
-    near, far = moved[:n], moved[n:]
+    near, far = moved[:n], dict(zip(linear, moved[n:]))
 
     def per_window(ufunc: np.ufunc, v: np.ndarray) -> np.ndarray:
         return ufunc.reduceat(v[:w[-1]], w[:-1])
@@ -795,11 +797,10 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     # stiffness, and a run on another step carries other rounding, as large on a long run as
     # the slope of a 1e-6 change (measured on a 60 s run-up). The others see a rattle's
     # transient as well (measured on a torque reversal: ch and e_r[0] as khm1 does).
-    slopes = [(c - a) / 10 for c in far]
+    slopes = [(far[j] - a) / 10 if j in far else near[j] - a for j in range(n)]
     scale = np.max([per_window(np.maximum, np.abs(sl)) for sl in slopes], axis=0)
-    for key, b, slope in zip(problem.keys, near, slopes):
-        if key not in TIME_SCALE_KEYS:
-            smooth &= per_window(np.maximum, np.abs((b - a) - slope)) <= LINEARITY * scale
+    for j in linear:
+        smooth &= per_window(np.maximum, np.abs((near[j] - a) - slopes[j])) <= LINEARITY * scale
     ok = contact & smooth
     bad = np.flatnonzero(~ok)
     for g in range(1, GUARD_WINDOWS + 1):
