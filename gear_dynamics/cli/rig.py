@@ -32,8 +32,10 @@ from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.realtime.config import TICK_RATE
 
 
-def _node_arg(p: argparse.ArgumentParser) -> None:
-    """``--node``: whose sections of ``--params-file`` apply."""
+def _params_args(p: argparse.ArgumentParser, text: str, required: bool = False) -> None:
+    """``--params-file`` (repeatable; ``text`` says what it gives) and ``--node``."""
+    p.add_argument('--params-file', required=required, action='append', metavar='FILE.yaml',
+                   help=text)
     p.add_argument('--node', default=params_file.NODE, metavar='NAME',
                    help='the node whose sections of --params-file apply, as rcl matches them '
                    '(default /sim_node; e.g. /rig1/sim_node); --params-file is repeatable, '
@@ -92,9 +94,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
     ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
                         'real-time core, recorded like a rig recording')
-    ru.add_argument('--params-file', action='append', metavar='FILE.yaml',
-                    help="the node's parameter file (gear.*, operating_point.torque)")
-    _node_arg(ru)
+    _params_args(ru, "the node's parameter file (gear.*, operating_point.torque)")
     ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
                     help='pinion speed at the start (in --unit)')
     ru.add_argument('--to', dest='speed_to', type=float, required=True, metavar='SPEED',
@@ -122,10 +122,8 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help="the measured transmission error: 'dte' (the node's own, full rate), "
                     'TOPIC.FIELD, e.g. /rig/te.data (m), or encoders:TOPIC[:PINION,GEAR], a '
                     'JointState of both angles (rad; joints pinion,gear by default)')
-    ca.add_argument('--params-file', action='append', metavar='FILE.yaml',
-                    help="starting values (default: the recording's gear set); for a rig's "
-                    'own bag also the inputs the twin follows it with, as for twin')
-    _node_arg(ca)
+    _params_args(ca, "starting values (default: the recording's gear set); for a rig's "
+                 'own bag also the inputs the twin follows it with, as for twin')
     _remap_arg(ca)
     ca.add_argument('--out', required=True, metavar='FITTED.yaml',
                     help='the fitted parameter file')
@@ -147,10 +145,8 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help="'dte' (default: the node's DTE of both), or encoders:TOPIC[:PINION,"
                     "GEAR]: the TE two encoders measure, from a bag that recorded them (a rig's"
                     " own), or replayed from a twin's bag that did not")
-    co.add_argument('--params-file', action='append', metavar='FILE.yaml',
-                    help='the gear set of a bag that has none (a rig bag; default: the other '
-                    "bag's)")
-    _node_arg(co)
+    _params_args(co, 'the gear set of a bag that has none (a rig bag; default: the other '
+                 "bag's)")
     co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
     co.add_argument('--json', action='store_true', help='print the result as JSON')
     co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
@@ -158,10 +154,8 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     tw = sub.add_parser('twin', help="the twin driven by a rig bag's measured speed and torque "
                         'as sim_node would follow them, recorded as the node records')
     tw.add_argument('file', metavar='RIG_BAG', help='a rosbag2 bag (MCAP or sqlite3) or file')
-    tw.add_argument('--params-file', required=True, action='append', metavar='FILE.yaml',
-                    help="the node's parameter file: gear set, inputs.speed_source / "
-                    'torque_source, inputs.delay, the speed filter, operating_point')
-    _node_arg(tw)
+    _params_args(tw, "the node's parameter file: gear set, inputs.speed_source / "
+                 'torque_source, inputs.delay, the speed filter, operating_point', required=True)
     _remap_arg(tw)
     _recording_args(tw)
     cm = sub.add_parser('command', help='command a running sim_node through its parameters '
@@ -235,6 +229,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
     from gear_dynamics.offline import calibrate as cal
     from gear_dynamics.offline.measurement import measurement
+    from gear_dynamics.offline.twin import node_run
     from gear_dynamics.study.sweep import default_workers
     keys = cal.fit_keys(args.fit)
     if not (math.isfinite(args.skip) and args.skip >= 0):
@@ -251,7 +246,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     remaps = _remaps(args)
     rec = read_recording(args.file, exclude=set() if 'dte_full' in args.signal else {'dte_full'})
     values = _params_values(args)
-    if remaps or 'snapshot' not in rec.metadata:
+    if remaps or not node_run(rec):
         # A rig's own bag: the twin follows its measured inputs as sim_node with the
         # parameter file would, and starts the fit from the file's gear set.
         if not args.params_file:
@@ -323,11 +318,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
                                  'joint_states over whole mesh periods)')
             cuts.append(result['orders'])
     else:
-        from gear_dynamics.offline.twin import measured_order_cuts
+        from gear_dynamics.offline.twin import measured_order_cuts, node_run
         recs = [read_recording(path, exclude={'dte_full'}) for path in (args.file, args.other)]
         # A rig bag has no gear set: the parameter file's, or the twin's beside it.
         gear = _gear_set(_params_values(args)) if args.params_file else next(
-            (r.gear_set() for r in recs if 'params_si' in r.metadata), None)
+            (r.gear_set() for r in recs if node_run(r)), None)
         for path, rec in zip((args.file, args.other), recs):
             cut = measured_order_cuts(rec, args.signal, gear)
             if not cut['speed_rad_s']:

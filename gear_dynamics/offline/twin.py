@@ -54,9 +54,7 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     deviation from the recorded full-rate DTE and mesh force (m, N) and the sample count
     compared: with the fixed-step integrator it is exactly 0.
     """
-    out = replayed(rec)
-    events = recorded_events(rec)
-    s = rec.samples()
+    out, events, s = _replay(rec)
     pos = _align(out.t_ns, s['t_ns'])
     ok = pos >= 0
     dte_dev = np.abs(out.dte[pos[ok]] - s['dte'][ok])
@@ -70,11 +68,24 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     }
 
 
+def node_run(rec: Recording) -> bool:
+    """Whether a recording holds a run of the node's core (sim_node, runup, twin).
+
+    Such a run has its start state, so it can be replayed; a rig's own bag has not.
+    """
+    return 'snapshot' in rec.metadata
+
+
 def replayed(rec: Recording) -> Batch:
     """Every sample of a node or twin recording run again from its start and events (SI).
 
     With what the node does not record per sample: the rotation TE and the mesh phase.
     """
+    return _replay(rec)[0]
+
+
+def _replay(rec: Recording) -> tuple[Batch, list[RunEvent], dict[str, np.ndarray]]:
+    """(the replay, the recorded events, the recorded samples)."""
     v = rec.twin()
     if rec.topic_of('events') is None:
         raise RecordingError(f'{rec.path}: no events channel (recorded by an older sim_node)')
@@ -83,7 +94,7 @@ def replayed(rec: Recording) -> Batch:
     if s['dte'].size == 0:
         raise RecordingError(f'{rec.path}: no full-rate samples recorded')
     last = grid_after(events, v.t0_ns, v.config.sample_rate).nearest(int(s['t_ns'][-1]))
-    return v.replay(events, last)
+    return v.replay(events, last), events, s
 
 
 def measured_order_cuts(rec: Recording, signal: str,
@@ -101,7 +112,7 @@ def measured_order_cuts(rec: Recording, signal: str,
         raise RecordingError(f'--signal {signal}: order cuts need the mesh phase with the '
                              'signal: encoders:TOPIC[:PINION,GEAR]')
     topic = signal[len('encoders:'):].partition(':')[0]
-    if rec.topic_of(topic) is not None or 'snapshot' not in rec.metadata:
+    if rec.topic_of(topic) is not None or not node_run(rec):
         meas = measurement(rec, signal, gear)
         t = (meas.t_ns - meas.t_ns[0]) * 1e-9
         z1 = (gear or rec.gear_set()).geometry.z1
