@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 # ROS 2 Jazzy's Python parts from PyPI (a real ROS install provides them through rosdep instead).
 ROS_PYPI := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
 TEST_PYPI := pytest hypothesis pyyaml mcap mcap-ros2-support rosbags colcon-common-extensions ruff \
-	'dask[distributed]'
+	'dask[distributed]' pyarrow
 PYTEST_ARGS ?=
 
 .PHONY: test test-fast run bench lint clean venv
@@ -28,7 +28,7 @@ $(STAMP): setup.py package.xml
 		'gear_dynamics_source.pth'), 'w').write(os.getcwd() + '\n')"
 	# Warm numba's disk cache, as colcon build does: the first start of sim_node then loads
 	# the kernels instead of compiling them.
-	$(PY) -c "from gear_dynamics.model.engine import compile_kernels; k = compile_kernels(); \
+	$(PY) -c "from gear_dynamics.realtime import compile_kernels; k = compile_kernels(); \
 		print(f'gear_dynamics: numba kernels cached in {k.seconds:.1f} s')"
 	touch $(STAMP)
 

@@ -24,7 +24,7 @@ class InstallAndCompileKernels(install):
         lib = os.path.abspath(self.install_lib)
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [lib] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
-        code = ('from gear_dynamics.model.engine import compile_kernels; k = compile_kernels(); '
+        code = ('from gear_dynamics.realtime import compile_kernels; k = compile_kernels(); '
                 'print(f"gear_dynamics: numba kernels cached in {k.seconds:.1f} s")')
         r = subprocess.run([sys.executable, '-c', code], cwd=lib, env=env)
         if r.returncode:
@@ -61,6 +61,8 @@ setup(
     ],
     extras_require={
         'test': ['pytest>=7', 'hypothesis>=6.80'],
+        # export: Parquet files, and CSV written by Arrow's C++ writer (about 7x faster).
+        'parquet': ['pyarrow>=14'],
     },
     cmdclass={'install': InstallAndCompileKernels},
     zip_safe=False,   # numba caches compiled kernels beside the installed sources

@@ -1,18 +1,20 @@
 #!/usr/bin/env python3
-"""analyze and export of a recording with the per-sample messages, against real time.
+"""analyze and export of node recordings with the per-sample messages, against real time.
 
-A run-up of ``--duration`` s of physical time recorded as the node records with
-``record.per_sample`` (every one of the 20 000 samples a second also as its own ``dte_full``
-message), then, each in a process of its own, side by side in one run:
+Two run-ups recorded as the node records with ``record.per_sample`` (every one of the 20 000
+samples a second also as its own ``dte_full`` message): ``--duration`` s and ``--long`` times
+that. Each command runs in a process of its own, side by side in one run:
 
-1. ``gear-dynamics analyze`` (reads only what the analysis uses; every topic counted);
-2. the same analysis on a reading that decodes every message (what it did before);
-3. ``gear-dynamics export`` (the per-sample channel left undecoded: dte_samples has it all).
+1. ``gear-dynamics analyze --json`` of each (the samples streamed a block at a time);
+2. ``gear-dynamics export`` of each (CSV and, with pyarrow, Parquet; the per-sample channel
+   left out: dte_samples has it all);
+3. on the short one, the analysis of a reading that decodes every message into memory.
 
 Printed: wall time, x real time (targets: analyze >= 60x, export >= 30x) and peak memory of
-each, and the ratio of 2 to 1.
+each; the long/short ratios of time (linear: ~``--long``) and of peak memory (flat: ~1, what
+says an hour fits in < 1 GB); the ratio of 3 to 1.
 
-Run: .venv/bin/python bench/bench_analyze.py [--duration 30]
+Run: .venv/bin/python bench/bench_analyze.py [--duration 60] [--long 5]
 """
 
 from __future__ import annotations
@@ -45,29 +47,46 @@ def timed(cmd: list[str]) -> tuple[float, float]:
     return wall, int(r.stderr.strip().splitlines()[-1]) / 1024.0
 
 
+def recording(directory: str, seconds: float) -> tuple[str, float]:
+    """A run-up from 300 rad/s to 450 rad/s over ``seconds`` s: (bag, its duration in s)."""
+    speed = 300.0
+    profile = RunupProfile(speed, speed * 1.5, speed * 0.5 / seconds, dwell=0.0)
+    path = run_up(PhysicalParams(), profile, directory, per_sample=True)
+    mb = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path)) / 1e6
+    print(f'# {profile.duration:.0f} s recorded with the per-sample messages '
+          f'({profile.duration * 20000:.0f} of them), {mb:.0f} MB')
+    return path, profile.duration
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=30.0,
-                    help='seconds of physical time recorded (30)')
+    ap.add_argument('--duration', type=float, default=60.0,
+                    help='seconds of physical time of the short recording (60)')
+    ap.add_argument('--long', type=float, default=5.0,
+                    help='the long recording is this many times longer (5)')
     a = ap.parse_args()
+    cli = [sys.executable, '-m', 'gear_dynamics']
+    rows = {}
     with tempfile.TemporaryDirectory() as d:
-        speed = 300.0
-        profile = RunupProfile(speed, speed * 1.5, speed * 0.5 / a.duration, dwell=0.0)
-        path = run_up(PhysicalParams(), profile, d, per_sample=True)
-        mb = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path)) / 1e6
-        seconds = profile.duration
-        print(f'# {seconds:.0f} s recorded with the per-sample messages '
-              f'({seconds * 20000:.0f} of them), {mb:.0f} MB')
-        cli = [sys.executable, '-m', 'gear_dynamics']
-        lean, lean_mb = timed(cli + ['analyze', path, '--json'])
-        full, full_mb = timed([sys.executable, '-c', DECODE_ALL, path])
-        export, export_mb = timed(cli + ['export', path, '--out', os.path.join(d, 'csv')])
-        print(f'analyze: {lean:.2f} s = {seconds / lean:.0f}x real time (target >= 60x), '
-              f'peak {lean_mb:.0f} MB')
-        print(f'analysis decoding every message: {full:.2f} s = {seconds / full:.0f}x real '
-              f'time, peak {full_mb:.0f} MB -> analyze is {full / lean:.1f}x faster')
-        print(f'export: {export:.2f} s = {seconds / export:.0f}x real time (target >= 30x), '
-              f'peak {export_mb:.0f} MB')
+        for name, seconds in (('short', a.duration), ('long', a.duration * a.long)):
+            os.makedirs(os.path.join(d, name))
+            path, duration = recording(os.path.join(d, name), seconds)
+            out = os.path.join(d, name, 'csv')
+            rows[name] = (duration, timed(cli + ['analyze', path, '--json']),
+                          timed(cli + ['export', path, '--out', out]))
+            if name == 'short':
+                full = timed([sys.executable, '-c', DECODE_ALL, path])
+            subprocess.run(['rm', '-rf', path, out], check=True)
+    for name, (duration, (an, an_mb), (ex, ex_mb)) in rows.items():
+        print(f'{name} ({duration:.0f} s): analyze {an:.2f} s = {duration / an:.0f}x real time '
+              f'(target >= 60x), peak {an_mb:.0f} MB; export {ex:.2f} s = {duration / ex:.0f}x '
+              f'(target >= 30x), peak {ex_mb:.0f} MB')
+    (ds, (an_s, mb_s), (ex_s, xmb_s)), (dl, (an_l, mb_l), (ex_l, xmb_l)) = rows.values()
+    print(f'long/short: {dl / ds:.1f}x the recording; analyze {an_l / an_s:.2f}x the time, '
+          f'{mb_l / mb_s:.2f}x the peak memory; export {ex_l / ex_s:.2f}x the time, '
+          f'{xmb_l / xmb_s:.2f}x the peak memory')
+    print(f'analysis decoding every message (short): {full[0]:.2f} s, peak {full[1]:.0f} MB -> '
+          f'analyze is {full[0] / an_s:.1f}x faster and needs {full[1] / mb_s:.1f}x less memory')
 
 
 if __name__ == '__main__':

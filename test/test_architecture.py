@@ -1,6 +1,7 @@
 """The layers of the package: which may import which, and only the ROS glue needs rclpy.
 
-A graph, not a line: ``model`` and ``dsp`` (signal processing) are the ground; ``study`` and
+A graph, not a line: ``model`` is the ground and ``dsp`` (signal processing) stands on it only
+for its JIT switch (``model.jit``); ``study`` and
 ``realtime`` are siblings on them; ``bag`` (the recording format) stands on ``realtime``;
 ``offline`` (work on recordings) on ``bag``, ``realtime`` and ``study``; ``ros`` is the glue on
 the core, ``cli`` the top. A module may import the package root (``__version__``), its own layer
@@ -21,7 +22,7 @@ PACKAGE = ROOT / 'gear_dynamics'
 #: layer -> the layers it may import (directly). The README's Layout section draws it.
 ALLOWED = {
     'model': set(),
-    'dsp': set(),
+    'dsp': {'model'},
     'study': {'model', 'dsp'},
     'realtime': {'model', 'dsp'},
     'bag': {'model', 'realtime'},
@@ -95,6 +96,13 @@ def test_imports_follow_the_layer_graph():
                                  f'({target} {names}); {mine} may import '
                                  f'{sorted(ALLOWED[mine]) or "no other layer"}')
     assert not wrong, '\n'.join(wrong)
+
+
+def test_dsp_takes_only_the_jit_switch_from_model():
+    """Signal processing knows nothing of the gear model: of ``model`` it imports ``jit``."""
+    taken = {target for module, path in _modules().items() if _layer(module) == 'dsp'
+             for target, _, _ in _imports(path, module) if _layer(target) == 'model'}
+    assert taken == {'gear_dynamics.model.jit'}, taken
 
 
 def test_the_graph_has_no_cycle():

@@ -116,14 +116,41 @@ def test_the_fast_point_cloud_decoder_gives_the_generic_decoders_fields():
                 assert getattr(fast, name) == getattr(generic, name), name
             assert (fast.header.stamp.sec, fast.header.stamp.nanosec, fast.header.frame_id) == (
                 generic.header.stamp.sec, generic.header.stamp.nanosec, generic.header.frame_id)
-            assert [vars(f) for f in fast.fields] == [
-                {'name': g.name, 'offset': g.offset, 'datatype': g.datatype, 'count': g.count}
-                for g in generic.fields]
+            assert [(f.name, f.offset, f.datatype, f.count) for f in fast.fields] == [
+                (g.name, g.offset, g.datatype, g.count) for g in generic.fields]
             seen += 1
     assert seen > 10
     with pytest.raises(struct.error):
         cdr.decode_point_cloud(message.data[:40])                # cut short: damaged input
     assert type(bag.read(path).messages['/dte_samples'][0][2]) is type(fast)   # the one used
+
+
+def test_the_fast_joint_state_decoder_gives_the_generic_decoders_fields(tmp_path):
+    """joint_states at struct speed: the node's and another writer's (rosbags, names of any
+    length, empty sequences) decode as mcap-ros2's generic decoder decodes them."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gear_dynamics.bag import cdr
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'node_recording.mcap')
+    with open(path, 'rb') as f:
+        found = list(make_reader(f).iter_messages(topics=['/joint_states']))
+    payloads = [message.data for _, _, message in found]
+    generic = DecoderFactory().decoder_for(found[0][1].message_encoding, found[0][0])
+    payloads += [cdr.joint_state(123_456_789_012, names, p, v, e) for names, p, v, e in [
+        (['a'], [1.5], [], []), (['pinion_x', 'gear'], [], [2.0, -3.0], [0.25, 4.0]),
+        ([], [], [], []), (['ü' * 5, 'b' * 7, 'c'], [1.0, 2.0, 3.0], [4.0] * 3, [])]]
+    fields = ('name', 'position', 'velocity', 'effort')
+    for data in payloads:
+        fast, slow = cdr.decode_joint_state(data), generic(data)
+        assert [list(getattr(fast, n)) for n in fields] == [list(getattr(slow, n)) for n in fields]
+        assert (fast.header.stamp.sec, fast.header.stamp.nanosec, fast.header.frame_id) == (
+            slow.header.stamp.sec, slow.header.stamp.nanosec, slow.header.frame_id)
+    assert len(payloads) > 10
+    for cut in (10, 30, len(payloads[0]) - 3):
+        with pytest.raises(struct.error):
+            cdr.decode_joint_state(payloads[0][:cut])            # cut short: damaged input
+    assert type(bag.read(path).messages['/joint_states'][0][2]) is type(fast)  # the one used
 
 
 def _same_reading(a, b):

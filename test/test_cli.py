@@ -214,7 +214,7 @@ def test_make_venv_leaves_the_kernel_cache_warm():
     stamp = os.path.join(os.path.dirname(os.path.dirname(sys.executable)), '.installed')
     if not os.path.exists(stamp) or os.environ.get('GEAR_DYNAMICS_NO_JIT'):
         pytest.skip('not run through make (no .venv/.installed), or without JIT')
-    r = subprocess.run([sys.executable, '-c', 'from gear_dynamics.model.engine import '
+    r = subprocess.run([sys.executable, '-c', 'from gear_dynamics.realtime import '
                         'compile_kernels; print(compile_kernels().from_cache)'],
                        capture_output=True, text=True, timeout=300,
                        env=dict(os.environ, PYTHONPATH=ROOT))

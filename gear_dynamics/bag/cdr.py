@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import struct
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -84,77 +83,117 @@ class CdrWriter:
         return bytes(self._buf)
 
 
-class CdrReader:
-    """Reads CDR fields with their alignment, as :class:`CdrWriter` writes them.
+def _message_type(name: str, fields: tuple[str, ...]) -> type:
+    """A plain message class named as the ROS type, with ``fields`` as slots (in order).
 
-    Raises struct.error (or UnicodeDecodeError) for a payload that ends too early or holds no
-    text where a string is: damaged input, as the generic decoder's errors are.
+    Its ``__init__`` assigns each field by name (generated once, as dataclasses do): the
+    decoders build hundreds of thousands of these per hour of recording.
     """
+    args = ', '.join(fields)
+    body = '\n'.join(f'    self.{f} = {f}' for f in fields)
+    namespace: dict[str, Any] = {}
+    exec(f'def __init__(self, {args}):\n{body}\n', namespace)  # noqa: S102 - fixed names
 
-    def __init__(self, data: bytes) -> None:
-        if data[:2] != b'\x00\x01':
-            raise struct.error('not little-endian CDR')
-        self._data, self._pos = data, 4
-
-    def _align(self, n: int) -> None:
-        self._pos += (-(self._pos - 4)) % n
-
-    def _unpack(self, fmt: str, size: int) -> Any:
-        self._align(size)
-        (v,) = struct.unpack_from(fmt, self._data, self._pos)
-        self._pos += size
-        return v
-
-    def u8(self) -> int:
-        """A uint8 / bool / byte."""
-        return self._unpack('<B', 1)
-
-    def u32(self) -> int:
-        """A uint32."""
-        return self._unpack('<I', 4)
-
-    def i32(self) -> int:
-        """An int32."""
-        return self._unpack('<i', 4)
-
-    def string(self) -> str:
-        """A string: its length with the NUL, the bytes."""
-        n = self.u32()
-        end = self._pos + n
-        if n < 1 or end > len(self._data):
-            raise struct.error('a string past the end of the payload')
-        text = self._data[self._pos:end - 1].decode('utf-8')
-        self._pos = end
-        return text
-
-    def u8_seq(self) -> bytes:
-        """A uint8[]: its count, the bytes."""
-        n = self.u32()
-        end = self._pos + n
-        if end > len(self._data):
-            raise struct.error('a sequence past the end of the payload')
-        out, self._pos = bytes(self._data[self._pos:end]), end
-        return out
-
-    def header(self) -> SimpleNamespace:
-        """A std_msgs/Header: stamp (sec, nanosec) and frame_id."""
-        stamp = SimpleNamespace(sec=self.i32(), nanosec=self.u32())
-        return SimpleNamespace(stamp=stamp, frame_id=self.string())
+    def __repr__(self: Any) -> str:
+        return f"{name}({', '.join(f'{f}={getattr(self, f)!r}' for f in fields)})"
+    return type(name, (), {'__slots__': fields, '__init__': namespace['__init__'],
+                           '__repr__': __repr__})
 
 
-def decode_point_cloud(data: bytes) -> SimpleNamespace:
+# What the fast decoders give: the generic decoder's classes have these names and fields.
+Time = _message_type('Time', ('sec', 'nanosec'))
+Header = _message_type('Header', ('stamp', 'frame_id'))
+PointField = _message_type('PointField', ('name', 'offset', 'datatype', 'count'))
+PointCloud2 = _message_type('PointCloud2', ('header', 'height', 'width', 'fields',
+                                            'is_bigendian', 'point_step', 'row_step', 'data',
+                                            'is_dense'))
+JointState = _message_type('JointState', ('header', 'name', 'position', 'velocity', 'effort'))
+
+_U32 = struct.Struct('<I')
+_HEAD = struct.Struct('<iII')          # stamp sec, nanosec, the frame_id's length
+_FIELD_TAIL = struct.Struct('<IBxxxI')  # PointField offset, datatype, (pad), count
+
+
+def _string_at(data: bytes, pos: int) -> tuple[str, int]:
+    """The CDR string at ``pos`` (aligned) and the position after it."""
+    pos += (-(pos - 4)) % 4
+    (n,) = _U32.unpack_from(data, pos)
+    end = pos + 4 + n
+    if n < 1 or end > len(data):
+        raise struct.error('a string past the end of the payload')
+    return data[pos + 4:end - 1].decode('utf-8'), end
+
+
+def _header_at(data: bytes) -> tuple[Any, int]:
+    """The std_msgs/Header at the start of a payload and the position after it."""
+    if data[:2] != b'\x00\x01':
+        raise struct.error('not little-endian CDR')
+    sec, nsec, n = _HEAD.unpack_from(data, 4)
+    end = 16 + n
+    if n < 1 or end > len(data):
+        raise struct.error('a string past the end of the payload')
+    return Header(Time(sec, nsec), data[16:end - 1].decode('utf-8')), end
+
+
+def decode_point_cloud(data: bytes) -> Any:
     """A sensor_msgs/PointCloud2 payload decoded without the generic decoder (its fields).
 
     The ``dte_samples`` batches: a hundred a second of every node recording, each a couple of
     hundred points, read here at struct speed rather than field by field in Python.
     """
-    r = CdrReader(data)
-    msg = SimpleNamespace(header=r.header(), height=r.u32(), width=r.u32())
-    msg.fields = [SimpleNamespace(name=r.string(), offset=r.u32(), datatype=r.u8(),
-                                  count=r.u32()) for _ in range(r.u32())]
-    msg.is_bigendian, msg.point_step, msg.row_step = bool(r.u8()), r.u32(), r.u32()
-    msg.data, msg.is_dense = r.u8_seq(), bool(r.u8())
-    return msg
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 4
+    height, width, n_fields = struct.unpack_from('<III', data, pos)
+    pos += 12
+    fields = []
+    for _ in range(n_fields):
+        name, pos = _string_at(data, pos)
+        pos += (-(pos - 4)) % 4
+        offset, datatype, count = _FIELD_TAIL.unpack_from(data, pos)
+        fields.append(PointField(name, offset, datatype, count))
+        pos += 12
+    (big,) = struct.unpack_from('<B', data, pos)
+    pos += 1 + (-(pos + 1 - 4)) % 4
+    point_step, row_step, n = struct.unpack_from('<III', data, pos)
+    pos += 12
+    if pos + n + 1 > len(data):
+        raise struct.error('a sequence past the end of the payload')
+    return PointCloud2(header, height, width, fields, bool(big), point_step, row_step,
+                       data[pos:pos + n], bool(data[pos + n]))
+
+
+def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
+    """A sequence<float64> at ``pos``: its values and the position after it."""
+    pos += (-(pos - 4)) % 4
+    (n,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if n:
+        pos += (-(pos - 4)) % 8
+    end = pos + 8 * n
+    if end > len(data):
+        raise struct.error('a sequence past the end of the payload')
+    return list(struct.unpack_from(f'<{n}d', data, pos)), end
+
+
+def decode_joint_state(data: bytes) -> Any:
+    """A sensor_msgs/JointState payload at struct speed (the node's 100 a second, a rig's 1 kHz).
+
+    The same fields as the generic decoder gives (lists of str and float).
+    """
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 4
+    (n,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if n > len(data):
+        raise struct.error('a sequence past the end of the payload')
+    names = []
+    for _ in range(n):
+        name, pos = _string_at(data, pos)
+        names.append(name)
+    position, pos = _f64_seq_at(data, pos)
+    velocity, pos = _f64_seq_at(data, pos)
+    effort, _ = _f64_seq_at(data, pos)
+    return JointState(header, names, position, velocity, effort)
 
 
 def float64(value: float) -> bytes:

@@ -11,7 +11,7 @@ The log time and the publish time of a message are both its receive time (sqlite
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 import sqlite3
 from types import SimpleNamespace
 from typing import Any
@@ -30,6 +30,39 @@ def _definitions(con: sqlite3.Connection) -> dict[str, tuple[str, str]]:
     return {str(t): (str(e), str(d)) for t, e, d in rows if d}
 
 
+def _topics(con: sqlite3.Connection) -> dict[int, tuple[str, str, str]]:
+    """Topic id -> (name, type, serialization format)."""
+    return {int(i): (str(n), str(t), str(f)) for i, n, t, f in con.execute(
+        'SELECT id, name, type, serialization_format FROM topics')}
+
+
+def _rows(con: sqlite3.Connection, topics: dict[int, tuple[str, str, str]],
+          wanted: Callable[[str], bool]) -> Iterator[tuple[str, int, bytes]]:
+    """The wanted topics' (name, receive time ns, payload) in time order, row by row."""
+    ids = [i for i, (name, _, _) in topics.items() if wanted(name)]
+    if not ids:
+        return
+    marks = ','.join('?' * len(ids))
+    for topic_id, t, data in con.execute(
+            f'SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) '
+            'ORDER BY timestamp, id', ids):
+        yield topics[topic_id][0], int(t), bytes(data)
+
+
+def iter_db3(path: str, wanted: Callable[[str], bool]) -> Iterator[tuple[str, int, int, bytes]]:
+    """The wanted topics' raw messages (topic, log_ns, publish_ns, payload) in time order.
+
+    What :func:`read_db3` returns as lists, fetched row by row (memory stays flat). Raises
+    sqlite3.DatabaseError for a file that is not a readable rosbag2 database.
+    """
+    con = sqlite3.connect(f'file:{path}?mode=ro', uri=True)
+    try:
+        for name, t, data in _rows(con, _topics(con), wanted):
+            yield name, t, t, data
+    finally:
+        con.close()
+
+
 def read_db3(path: str, wanted: Callable[[str], bool],
              installed: Callable[[str], str | None]) -> dict[str, Any]:
     """Topics, counts and the wanted topics' raw messages of one ``.db3`` file.
@@ -43,8 +76,7 @@ def read_db3(path: str, wanted: Callable[[str], bool],
     """
     con = sqlite3.connect(f'file:{path}?mode=ro', uri=True)
     try:
-        topics = {int(i): (str(n), str(t), str(f)) for i, n, t, f in con.execute(
-            'SELECT id, name, type, serialization_format FROM topics')}
+        topics = _topics(con)
         own = _definitions(con)
         counts = {}
         for topic_id, n, first, last in con.execute(
@@ -58,14 +90,9 @@ def read_db3(path: str, wanted: Callable[[str], bool],
             # As an MCAP Schema record: the decoder factory keeps its decoders by id.
             schemas[name] = SimpleNamespace(id=topic_id, name=type_name, encoding=encoding,
                                             data=text.encode()) if text else None
-        ids = [i for i, (name, _, _) in topics.items() if wanted(name)]
         messages: dict[str, list[tuple[int, int, bytes]]] = {}
-        if ids:
-            marks = ','.join('?' * len(ids))
-            for topic_id, t, data in con.execute(
-                    f'SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) '
-                    'ORDER BY timestamp, id', ids):
-                messages.setdefault(topics[topic_id][0], []).append((int(t), int(t), bytes(data)))
+        for name, t, data in _rows(con, topics, wanted):
+            messages.setdefault(name, []).append((t, t, data))
         return {'topics': {n: t for n, t, _ in topics.values()}, 'schemas': schemas,
                 'encodings': {n: f for n, _, f in topics.values()}, 'counts': counts,
                 'messages': messages}

@@ -13,7 +13,7 @@ indexes, anything that does not add up): the streaming reader then reads it, dam
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 import struct
 from typing import Any, BinaryIO
 import zlib
@@ -79,34 +79,68 @@ def read_indexed(f: BinaryIO, wanted: Callable[[str], bool]) -> dict[str, Any] |
     """
     from mcap.reader import make_reader
     reader = make_reader(f)
-    summary = reader.get_summary()
-    if summary is None or not summary.chunk_indexes or any(
-            not c.message_index_offsets for c in summary.chunk_indexes if c.message_end_time):
+    summary = _usable_summary(reader)
+    if summary is None:
         return None
     channels, schemas = summary.channels, summary.schemas
     metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     counts: dict[str, list[int]] = {}
     messages: dict[str, list[tuple[int, int, bytes]]] = {}
+
+    def count(topic: str, entries: np.ndarray) -> None:
+        if entries.size:
+            c = counts.setdefault(topic, [0, int(entries['log'].min()),
+                                          int(entries['log'].max())])
+            c[0] += entries.size
+            c[1] = min(c[1], int(entries['log'].min()))
+            c[2] = max(c[2], int(entries['log'].max()))
+    for topic, log, pub, payload in _messages(f, summary, wanted, count):
+        messages.setdefault(topic, []).append((log, pub, payload))
+    return {'schemas': schemas, 'channels': channels, 'metadata': metadata,
+            'counts': {t: tuple(c) for t, c in counts.items()}, 'messages': messages}
+
+
+def iter_indexed(f: BinaryIO, wanted: Callable[[str], bool]
+                 ) -> Iterator[tuple[str, int, int, bytes]] | None:
+    """The wanted topics' raw messages (topic, log_ns, publish_ns, payload), a chunk at a time.
+
+    What :func:`read_indexed` returns as lists, as a generator: memory stays one chunk however
+    long the file. None when the file has no usable index.
+    """
+    from mcap.reader import make_reader
+    summary = _usable_summary(make_reader(f))
+    if summary is None:
+        return None
+    return _messages(f, summary, wanted, None)
+
+
+def _usable_summary(reader: Any) -> Any:
+    """The file's summary if it indexes every chunk's messages, else None."""
+    summary = reader.get_summary()
+    if summary is None or not summary.chunk_indexes or any(
+            not c.message_index_offsets for c in summary.chunk_indexes if c.message_end_time):
+        return None
+    return summary
+
+
+def _messages(f: BinaryIO, summary: Any, wanted: Callable[[str], bool],
+              count: Callable[[str, np.ndarray], None] | None
+              ) -> Iterator[tuple[str, int, int, bytes]]:
+    """Every wanted message chunk by chunk in file order; ``count`` sees every index."""
+    channels = summary.channels
     for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
         indexes = _message_indexes(f, chunk)
         records = None
         for cid, entries in indexes.items():
             topic = channels[cid].topic
-            if entries.size:
-                c = counts.setdefault(topic, [0, int(entries['log'].min()),
-                                              int(entries['log'].max())])
-                c[0] += entries.size
-                c[1] = min(c[1], int(entries['log'].min()))
-                c[2] = max(c[2], int(entries['log'].max()))
+            if count is not None:
+                count(topic, entries)
             if not wanted(topic) or not entries.size:
                 continue
             if records is None:
                 records = _chunk_records(f, chunk.chunk_start_offset, chunk.chunk_length)
-            out = messages.setdefault(topic, [])
             for offset in np.sort(entries['offset']).tolist():
                 op, length, mcid, _seq, log, pub = struct.unpack_from('<BQHIQQ', records, offset)
                 if op != _MESSAGE or mcid != cid or offset + 9 + length > len(records):
                     raise ValueError(f'no message of channel {cid} at offset {offset}')
-                out.append((log, pub, records[offset + 31:offset + 9 + length]))
-    return {'schemas': schemas, 'channels': channels, 'metadata': metadata,
-            'counts': {t: tuple(c) for t, c in counts.items()}, 'messages': messages}
+                yield topic, log, pub, records[offset + 31:offset + 9 + length]

@@ -131,6 +131,23 @@ def unpack_samples(stamp_ns: int, data: bytes, width: int) -> dict[str, np.ndarr
                               if name != 't'}}
 
 
+def unpack_batches(stamps_ns: list[int], widths: list[int],
+                   data: list[bytes]) -> dict[str, np.ndarray]:
+    """:func:`unpack_samples` of consecutive batches at once (the same values, one array each).
+
+    ``stamps_ns`` (ns), ``widths`` and ``data`` per batch, as the ``dte_samples`` messages hold
+    them; a batch whose data does not hold ``width`` points is damaged and raises ValueError.
+    """
+    if any(len(d) != w * POINT_STEP for d, w in zip(data, widths)):
+        raise ValueError('a dte_samples batch whose data does not hold its width')
+    arr = np.frombuffer(b''.join(data), dtype='<f8').reshape(-1, len(SAMPLE_FIELDS))
+    base = np.repeat(np.asarray(stamps_ns, np.int64), widths)
+    with np.errstate(invalid='ignore', over='ignore'):   # a damaged file: garbage, not a crash
+        t_ns = base + np.round(arr[:, 0] * 1e9).astype(np.int64)
+    return {'t_ns': t_ns, **{name: arr[:, i].copy() for i, name in enumerate(SAMPLE_FIELDS)
+                              if name != 't'}}
+
+
 def run_metadata(node_name: str, sim: VirtualGearPair) -> dict[str, Any]:
     """The ``gear_dynamics`` metadata record of a recording that starts now."""
     cfg = sim.config

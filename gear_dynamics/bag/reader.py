@@ -8,7 +8,7 @@ with ``Recording.damage`` saying where reading stopped.
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 import functools
 import json
@@ -25,9 +25,10 @@ from gear_dynamics.bag.layout import (
     METADATA_FILE,
     METADATA_NAME,
     physical_from_metadata,
+    POINT_STEP,
     SAMPLE_FIELDS,
     twin_from_metadata,
-    unpack_samples,
+    unpack_batches,
 )
 from gear_dynamics.bag.mcap_writer import MAGIC
 from gear_dynamics.bag.writer import DefinitionNotFound, message_definition, PRIMITIVES
@@ -94,6 +95,9 @@ class Recording:
         The MCAP files read, in order.
     counts : dict
         topic -> :class:`TopicCount` of every message in the file, decoded or not.
+    decoded : set of str
+        The topics whose messages the reader decoded into ``messages``; the others are
+        streamed from the files when asked for (:meth:`stream`).
     """
 
     path: str
@@ -104,6 +108,9 @@ class Recording:
     summary: bool = False
     files: list[str] = field(default_factory=list)
     counts: dict[str, TopicCount] = field(default_factory=lambda: defaultdict(TopicCount))
+    decoded: set[str] = field(default_factory=set)
+    #: topic -> (channel, schema) as the first file holds them: what a stream decodes with.
+    _channels: dict[str, tuple[Any, Any]] = field(default_factory=dict, repr=False)
 
     def topic_of(self, suffix: str) -> str | None:
         """The recorded topic whose name ends with ``suffix`` (namespaces vary)."""
@@ -112,15 +119,71 @@ class Recording:
                 return t
         return None
 
+    def stream(self, suffix: str) -> Iterator[tuple[int, int, Any]]:
+        """Every (log_time_ns, publish_time_ns, message) of the topic ending in ``suffix``.
+
+        In file order. From ``messages`` if the reader decoded the topic (or it was filled in
+        memory), else decoded one at a time from the files, so that an hour's topic costs one
+        message of memory: what :meth:`iter_samples` and the offline analysis read. A damaged
+        message is left out and noted in ``damage``.
+        """
+        topic = self.topic_of(suffix)
+        if topic is not None:
+            for _, log, pub, msg in self.stream_topics([topic]):
+                yield log, pub, msg
+
+    def stream_topics(self, topics: Iterable[str]) -> Iterator[tuple[str, int, int, Any]]:
+        """(topic, log_time_ns, publish_time_ns, message) of several topics in one pass.
+
+        ``topics`` are full names. Those in memory (decoded, or filled in) come first, topic by
+        topic; the others are decoded from the files in one reading, in file order.
+        """
+        from mcap_ros2.decoder import DecoderFactory
+        streamed, decoders = set(), {}
+        factory = DecoderFactory()
+        for topic in topics:
+            if topic in self.decoded or self.messages.get(topic) or not self.files:
+                for log, pub, msg in self.messages.get(topic, []):
+                    yield topic, log, pub, msg
+            elif topic in self._channels:
+                channel, schema = self._channels[topic]
+                dec = _decoder_or_none(self, factory, channel, schema)
+                if dec is not None:
+                    streamed.add(topic)
+                    decoders[topic] = dec
+        if not streamed:
+            return
+        bad_payload = payload_errors()
+        for path in self.files:
+            for topic, log, pub, payload in _raw_messages(path, streamed):
+                try:
+                    msg = decoders[topic](payload)
+                except bad_payload as e:
+                    self.damage = self.damage or f'undecodable message on {topic}: {e}'
+                    continue
+                yield topic, log, pub, msg
+
+    def iter_samples(self, block: int = 1 << 16) -> Iterator[dict[str, np.ndarray]]:
+        """The full-rate ``dte_samples`` in blocks of at least ``block`` samples (the last less).
+
+        Each block as :meth:`samples` gives the whole: ``t_ns`` and the SI sample fields, in
+        recorded order; memory stays a block however long the recording.
+        """
+        batches = SampleBlocks(self, block)
+        for _, _, msg in self.stream('dte_samples'):
+            if (out := batches.add(msg)) is not None:
+                yield out
+        if (out := batches.flush()) is not None:
+            yield out
+
     def samples(self) -> dict[str, np.ndarray]:
         """The full-rate samples from ``dte_samples``: t_ns, dte, dte_rate, mesh_force."""
-        topic = self.topic_of('dte_samples')
-        parts = [unpack_samples(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
-                                msg.data, msg.width)
-                 for _, _, msg in (self.messages.get(topic, []) if topic else [])]
         keys = ['t_ns', *SAMPLE_FIELDS[1:]]
+        parts = list(self.iter_samples())
         if not parts:
             return {k: np.empty(0, np.int64 if k == 't_ns' else float) for k in keys}
+        if len(parts) == 1:
+            return parts[0]
         return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
     def gear_set(self) -> PhysicalParams:
@@ -142,6 +205,42 @@ class Recording:
             return twin_from_metadata(self.metadata)
         except ValueError as e:
             raise RecordingError(f'{self.path}: damaged gear_dynamics metadata: {e}') from None
+
+
+class SampleBlocks:
+    """``dte_samples`` batches gathered into blocks of at least ``block`` samples.
+
+    :meth:`add` takes one decoded batch and returns a block (``t_ns`` and the SI sample
+    fields, :func:`gear_dynamics.bag.layout.unpack_batches`) once enough are held;
+    :meth:`flush` returns the rest. A batch whose data does not hold its points is left out
+    and noted in the recording's ``damage``.
+    """
+
+    def __init__(self, rec: Recording, block: int = 1 << 16) -> None:
+        self.rec, self.block = rec, block
+        self._stamps: list[int] = []
+        self._widths: list[int] = []
+        self._data: list[bytes] = []
+        self._held = 0
+
+    def add(self, msg: Any) -> dict[str, np.ndarray] | None:
+        """One batch; a block when at least ``block`` samples are held, else None."""
+        if len(msg.data) != msg.width * POINT_STEP:
+            self.rec.damage = self.rec.damage or 'a dte_samples batch with less data than points'
+            return None
+        self._stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        self._widths.append(msg.width)
+        self._data.append(msg.data if isinstance(msg.data, bytes) else bytes(msg.data))
+        self._held += msg.width
+        return self.flush() if self._held >= self.block else None
+
+    def flush(self) -> dict[str, np.ndarray] | None:
+        """The samples held (None if there are none)."""
+        if not self._stamps:
+            return None
+        out = unpack_batches(self._stamps, self._widths, self._data)
+        self._stamps, self._widths, self._data, self._held = [], [], [], 0
+        return out
 
 
 def _normalized(line: str, package: str) -> str:
@@ -202,7 +301,8 @@ def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
 #: Types decoded at struct speed (:mod:`gear_dynamics.bag.cdr`) when the file's schema is the
 #: installed definition: the ones a node recording holds by the hundred a second.
 FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
-    'sensor_msgs/msg/PointCloud2': cdr.decode_point_cloud}
+    'sensor_msgs/msg/PointCloud2': cdr.decode_point_cloud,
+    'sensor_msgs/msg/JointState': cdr.decode_joint_state}
 
 
 def _decoder(factory: Any, channel: Any, schema: Any) -> Any:
@@ -334,6 +434,9 @@ def read_bag(directory: str, topics: set[str] | None = None,
         if not rec.metadata:
             rec.metadata = part.metadata
         rec.topics.update(part.topics)
+        rec.decoded |= part.decoded
+        for topic, pair in part._channels.items():
+            rec._channels.setdefault(topic, pair)
         for topic, msgs in part.messages.items():
             rec.messages[topic].extend(msgs)
         for topic, c in part.counts.items():
@@ -416,6 +519,9 @@ def _read_file_indexed(path: str, wanted: Callable[[str], bool]) -> Recording | 
     for ch in channels.values():
         schema = schemas.get(ch.schema_id)
         rec.topics[ch.topic] = schema.name if schema else '?'
+        rec._channels[ch.topic] = (ch, schema)
+        if wanted(ch.topic):
+            rec.decoded.add(ch.topic)
     meta = found['metadata'].get(METADATA_NAME)
     if meta is not None:
         rec.metadata, rec.damage = checked_metadata({k: decode_json(v) for k, v in meta.items()})
@@ -482,6 +588,11 @@ def _read_db3_file(path: str, wanted: Callable[[str], bool]) -> Recording:
     rec.topics.update(found['topics'])
     for topic, (count, first, last) in found['counts'].items():
         rec.counts[topic] = TopicCount(count, first, last)
+    for topic in rec.topics:
+        rec._channels[topic] = (SimpleNamespace(topic=topic,
+                                                message_encoding=found['encodings'][topic]),
+                                found['schemas'].get(topic))
+    rec.decoded = {topic for topic in rec.topics if wanted(topic)}
     factory = DecoderFactory()
     for topic, raw in found['messages'].items():
         schema = found['schemas'].get(topic)
@@ -533,6 +644,9 @@ def _read_file_streaming(path: str, topics: set[str] | None = None,
                     schema = schemas.get(record.schema_id)
                     rec.topics[record.topic] = schema.name if schema else '?'
                     wanted[record.id] = want(record.topic)
+                    rec._channels.setdefault(record.topic, (record, schema))
+                    if wanted[record.id]:
+                        rec.decoded.add(record.topic)
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     rec.metadata, problem = checked_metadata(
                         {k: decode_json(v) for k, v in record.metadata.items()})
@@ -569,6 +683,58 @@ def _read_file_streaming(path: str, topics: set[str] | None = None,
     if not rec.summary and not rec.damage:
         rec.damage = 'no summary: the file was not finished (crash or still being written)'
     return _checked_gear_set(rec)
+
+
+def _raw_messages(path: str, topics: set[str]) -> Iterator[tuple[str, int, int, bytes]]:
+    """Some topics' raw (topic, log_ns, publish_ns, payload) in one storage file, streamed.
+
+    Through the index of a finished MCAP file, row by row from a ``.db3``, record by record
+    otherwise; damage ends the file's messages where it is (the reader has noted it).
+    """
+    from gear_dynamics.bag.db3 import DB_ERRORS, iter_db3
+    from gear_dynamics.bag.indexed import iter_indexed
+    wanted = topics.__contains__
+    try:
+        if path.endswith('.db3'):
+            yield from iter_db3(path, wanted)
+            return
+        with open(path, 'rb') as f:
+            f.seek(0, os.SEEK_END)
+            finished = f.tell() >= 2 * len(MAGIC)
+            if finished:
+                f.seek(-len(MAGIC), os.SEEK_END)
+                finished = f.read() == MAGIC
+            f.seek(0)
+            try:
+                found = iter_indexed(f, wanted) if finished else None
+            except (KeyError, IndexError, UnicodeDecodeError, *bad_input_errors()) as e:
+                if isinstance(e, RuntimeError) and not is_bad_input(e):
+                    raise
+                found = None
+            if found is None:
+                f.seek(0)
+                found = _streamed_records(f, wanted)
+            yield from found
+    except (OSError, KeyError, IndexError, UnicodeDecodeError, *DB_ERRORS,
+            *bad_input_errors()) as e:
+        if isinstance(e, RuntimeError) and not is_bad_input(e):
+            raise
+
+
+def _streamed_records(f: Any, wanted: Callable[[str], bool]
+                      ) -> Iterator[tuple[str, int, int, bytes]]:
+    """The wanted topics' messages of an MCAP stream, record by record (a file not finished)."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    size = os.fstat(f.fileno()).st_size
+    topics: dict[int, str] = {}
+    for record in StreamReader(f, skip_magic=False, validate_crcs=True,
+                               record_size_limit=max(size, 1024)).records:
+        if isinstance(record, Channel):
+            if wanted(record.topic):
+                topics[record.id] = record.topic
+        elif isinstance(record, Message) and record.channel_id in topics:
+            yield topics[record.channel_id], record.log_time, record.publish_time, record.data
 
 
 def _checked_gear_set(rec: Recording) -> Recording:

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.dsp.kernels import hermite_sorted, phase_resample
+
 TWO_PI = 2.0 * np.pi
 #: Orders are reported up to this fraction of the sampling rate: with at least 4 samples per
 #: cycle the cubic Hermite resampling (value and rate) keeps amplitudes within 1 % (tested);
@@ -40,36 +42,38 @@ def hermite_at(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
     Parameters
     ----------
     t : array
-        Where, s (within the knots).
+        Where, s (within the knots). Increasing times are resampled in one merging pass
+        (:func:`gear_dynamics.dsp.kernels.hermite_sorted`), others by a search per point.
     knots_t, values, rates : array
         The samples: times (s, increasing), values and d(value)/dt.
     """
+    t = np.ascontiguousarray(t, float)
+    with np.errstate(invalid='ignore'):
+        increasing = t.size < 2 or bool(np.all(np.diff(t) >= 0.0))
+    if increasing and knots_t.size >= 2:
+        out = np.empty(t.size)
+        hermite_sorted(t, np.ascontiguousarray(knots_t, float),
+                       np.ascontiguousarray(values, float), np.ascontiguousarray(rates, float),
+                       out)
+        return out
     i = np.clip(np.searchsorted(knots_t, t, side='right') - 1, 0, knots_t.size - 2)
     return _hermite(t, knots_t[i], knots_t[i + 1], values[i], values[i + 1], rates[i],
                     rates[i + 1])
 
 
-def _resolvable(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
-                phi: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The longest run of finite samples whose time and mesh phase both increase.
+def _good_steps(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
+                phi: np.ndarray) -> np.ndarray:
+    """Whether each step (sample i to i + 1) can be resolved: finite, time and phase increase.
 
     The phase may advance by at most half a mesh period per sample (what the sampling can
-    resolve); damaged data is cut out.
+    resolve); damaged data breaks the signal into runs.
     """
     ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(x_rate) & np.isfinite(phi)
-    step_ok = np.zeros(t.size, bool)
-    if t.size > 1:
+    if t.size < 2:
+        return np.zeros(0, bool)
+    with np.errstate(invalid='ignore'):
         dt, dphi = np.diff(t), np.diff(phi)
-        step_ok[1:] = ok[1:] & ok[:-1] & (dt > 0) & (dphi > 0) & (dphi < np.pi)
-    # Runs of consecutive good steps (step s joins samples s and s + 1): the first longest.
-    edges = np.diff(np.concatenate([[0], step_ok[1:].astype(np.int8), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    if not starts.size:
-        sl = slice(0, 0)
-    else:
-        k = int(np.argmax(ends - starts))
-        sl = slice(int(starts[k]), int(ends[k]) + 1)
-    return t[sl], x[sl], x_rate[sl], phi[sl]
+        return ok[1:] & ok[:-1] & (dt > 0) & (dphi > 0) & (dphi < np.pi)
 
 
 def whole_periods(phi: np.ndarray) -> tuple[float, int]:
@@ -107,6 +111,120 @@ def phase_orders(x: np.ndarray, phi: np.ndarray, windows: np.ndarray,
                      for k in range(1, orders + 1)], axis=1)
 
 
+class OrderTracker:
+    """Order cuts of a signal fed in consecutive blocks: memory is one window, not the run.
+
+    What :func:`order_cuts` returns for the whole signal, accumulated block by block (the same
+    windows, the same arithmetic per window, whatever the blocks): an hour's recording is
+    analysed a few seconds at a time. Windows of ``window_periods`` whole mesh periods follow
+    each other from the first period boundary of each run of resolvable samples; damaged
+    samples (non-finite, time or phase not increasing, more than half a mesh period per
+    sample) end a run and the next good ones start another.
+
+    Parameters
+    ----------
+    z1 : int
+        Pinion teeth (speed = dphi/dt / Z1).
+    orders, window_periods, points_per_period : int
+        As for :func:`order_cuts`.
+    """
+
+    def __init__(self, z1: int, *, orders: int = 5, window_periods: int = 16,
+                 points_per_period: int = 64) -> None:
+        self.z1, self.orders, self.window_periods = z1, orders, window_periods
+        self.points_per_period = points_per_period
+        self.result: dict[str, Any] = {
+            't_s': [], 'speed_rad_s': [], 'mesh_hz': [], 'A': [],
+            'orders': {k: [] for k in range(1, orders + 1)},
+            'phases': {k: [] for k in range(1, orders + 1)}}
+        self._run: tuple[np.ndarray, ...] | None = None   # the unused tail of the current run
+        self._first = 0.0                                 # where its windows start, rad
+        self._next = 0                                    # its next window
+        self._fs: float | None = None
+
+    def feed(self, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray) -> None:
+        """The next samples: times (s), the signal and its rate, the mesh phase (rad)."""
+        new = tuple(np.ascontiguousarray(a, float) for a in (t, x, x_rate, phi))
+        joined = self._run is not None
+        arrays = (tuple(np.concatenate([a, b]) for a, b in zip(self._run, new))
+                  if joined else new)
+        good = _good_steps(*arrays)
+        # Runs of consecutive good steps: each ends at a bad step (or goes on at the end).
+        bad = np.flatnonzero(~good)
+        start = 0
+        for b in bad.tolist():
+            if b + 1 - start >= 2:
+                self._windows(tuple(a[start:b + 1] for a in arrays), continues=joined)
+            self._run, joined, start = None, False, b + 1
+        tail = tuple(a[start:] for a in arrays)
+        if tail[0].size >= 2 or (joined and tail[0].size):
+            self._run = self._windows(tail, continues=joined)
+        else:
+            self._run = tail if tail[0].size else None      # the junction is checked next
+
+    def _windows(self, run: tuple[np.ndarray, ...], continues: bool) -> tuple[np.ndarray, ...]:
+        """Add the whole windows ``run`` holds; return what the next window needs of it."""
+        t, x, x_rate, phi = run
+        if not continues:
+            self._first, _ = whole_periods(phi)
+            self._next = 0
+        if self._fs is None and t.size >= 2:
+            self._fs = 1.0 / float(np.median(np.diff(t)))
+        P, m = self.window_periods, self.points_per_period
+        n_windows = int(np.floor((phi[-1] - self._first) / TWO_PI)) // P
+        base = np.arange(P * m) / m
+        for w0 in range(self._next, n_windows, WINDOW_BATCH):
+            ws = np.arange(w0, min(n_windows, w0 + WINDOW_BATCH))
+            self._add(t, x, x_rate, phi, self._first + TWO_PI * (ws[:, None] * P + base))
+        self._next = max(self._next, n_windows)
+        # Keep from the sample at or before the next window's first phase.
+        keep = int(np.searchsorted(phi, self._first + TWO_PI * self._next * P, 'right')) - 1
+        return tuple(a[max(keep, 0):] for a in run)
+
+    def _add(self, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray,
+             grid: np.ndarray) -> None:
+        out, m, P = self.result, self.points_per_period, self.window_periods
+        tg, xg = np.empty(grid.size), np.empty(grid.size)
+        phase_resample(phi, t, x, x_rate, grid.ravel(), tg, xg)
+        tg, xg = tg.reshape(grid.shape), xg.reshape(grid.shape)
+        spectra = np.fft.rfft(xg, axis=1) / grid.shape[1]
+        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - tg[:, 0]
+        per_period = np.diff(tg[:, ::m], axis=1)  # the fastest mesh period in each window
+        if per_period.shape[1] == 0:
+            return
+        fastest = per_period.min(axis=1)
+        ok = np.flatnonzero((durations > 0) & (fastest > 0))
+        if not ok.size:
+            return
+        duration, fastest, tg = durations[ok], fastest[ok], tg[ok]
+        mesh_hz = P / duration
+        out['t_s'] += (tg[:, 0] + 0.5 * duration).tolist()
+        out['speed_rad_s'] += (TWO_PI * mesh_hz / self.z1).tolist()
+        out['mesh_hz'] += mesh_hz.tolist()
+        # The samples in [tg[0], tg[-1]] of each window (t increases): a slice.
+        starts = np.searchsorted(t, tg[:, 0], 'left')
+        ends = np.searchsorted(t, tg[:, -1], 'right')
+        out['A'] += _peak_to_peak(x, starts, ends).tolist()
+        fs = self._fs or 0.0
+        top = np.maximum(1.0 / fastest, mesh_hz)
+        for k in range(1, self.orders + 1):
+            aliased = k * top > MAX_ORDER_FRACTION * fs
+            bins = spectra[ok, k * P]
+            out['orders'][k] += np.where(aliased, np.nan, 2.0 * np.abs(bins)).tolist()
+            out['phases'][k] += np.where(aliased, np.nan, np.angle(bins)).tolist()
+
+
+def _peak_to_peak(x: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Peak-to-peak of x over increasing, non-overlapping slices [start, end) (NaN: empty)."""
+    edges = np.empty(2 * starts.size, np.intp)
+    edges[0::2], edges[1::2] = starts, ends
+    padded = np.append(x, x[-1:])                # reduceat takes no index == len(x)
+    with np.errstate(invalid='ignore'):
+        spread = (np.maximum.reduceat(padded, edges)[0::2]
+                  - np.minimum.reduceat(padded, edges)[0::2])
+    return np.where(ends > starts, spread, np.nan)
+
+
 def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray, z1: int, *,
                orders: int = 5, window_periods: int = 16,
                points_per_period: int = 64) -> dict[str, Any]:
@@ -137,48 +255,13 @@ def order_cuts(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray
         order k lies above ``MAX_ORDER_FRACTION`` of the sampling rate (too few samples per
         cycle to resample it within 1 %), and ``phases``: {k: theta_k, rad} with order k
         ``a_k cos(k phi + theta_k)`` in the mesh phase phi (NaN where the amplitude is).
+        Damaged samples split the signal into runs, each windowed on its own
+        (:class:`OrderTracker`, which gives the same block by block).
     """
-    out: dict[str, Any] = {'t_s': [], 'speed_rad_s': [], 'mesh_hz': [], 'A': [],
-                           'orders': {k: [] for k in range(1, orders + 1)},
-                           'phases': {k: [] for k in range(1, orders + 1)}}
-    t, x, x_rate, phi = _resolvable(t, x, x_rate, phi)
-    if t.size < 4:
-        return out
-    fs = 1.0 / float(np.median(np.diff(t)))
-    first, n_periods = whole_periods(phi)
-    n_windows = n_periods // window_periods
-    m = points_per_period
-    base = np.arange(window_periods * m) / m
-    # Windows a batch at a time, each step one array operation over the batch (the same
-    # arithmetic per window as one at a time; an hour's run-up holds 10^5 windows).
-    for w0 in range(0, n_windows, WINDOW_BATCH):
-        ws = np.arange(w0, min(n_windows, w0 + WINDOW_BATCH))
-        grid = first + TWO_PI * (ws[:, None] * window_periods + base)
-        tg = np.interp(grid, phi, t)              # when the mesh reached each grid phase
-        spectra = np.fft.rfft(hermite_at(tg, t, x, x_rate), axis=1) / grid.shape[1]
-        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - tg[:, 0]
-        per_period = np.diff(tg[:, ::m], axis=1)  # the fastest mesh period in each window
-        if per_period.shape[1] == 0:
-            continue
-        fastest = per_period.min(axis=1)
-        starts = np.searchsorted(t, tg[:, 0], 'left')
-        ends = np.searchsorted(t, tg[:, -1], 'right')
-        for j in np.flatnonzero((durations > 0) & (fastest > 0)).tolist():
-            duration = float(durations[j])
-            mesh_hz = window_periods / duration
-            out['t_s'].append(float(tg[j, 0] + 0.5 * duration))
-            out['speed_rad_s'].append(TWO_PI * mesh_hz / z1)
-            out['mesh_hz'].append(mesh_hz)
-            # The samples in [tg[0], tg[-1]] of the window (t increases): a slice.
-            i0, i1 = starts[j], ends[j]
-            out['A'].append(float(np.ptp(x[i0:i1])) if i1 > i0 else float('nan'))
-            f_max = 1.0 / float(fastest[j])
-            for k in range(1, orders + 1):
-                aliased = k * max(f_max, mesh_hz) > MAX_ORDER_FRACTION * fs
-                bin_k = spectra[j, k * window_periods]
-                out['orders'][k].append(float('nan') if aliased else float(2.0 * np.abs(bin_k)))
-                out['phases'][k].append(float('nan') if aliased else float(np.angle(bin_k)))
-    return out
+    tracker = OrderTracker(z1, orders=orders, window_periods=window_periods,
+                           points_per_period=points_per_period)
+    tracker.feed(t, x, x_rate, phi)
+    return tracker.result
 
 
 def campbell(t: np.ndarray, x: np.ndarray, speed: np.ndarray, *,

@@ -6,12 +6,15 @@ Recordings are read by :mod:`gear_dynamics.bag.reader`; their layout is
 
 from __future__ import annotations
 
+import bisect
+from collections.abc import Iterator
+import math
 from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.reader import Recording
-from gear_dynamics.dsp.orders import hermite_at, order_cuts
+from gear_dynamics.bag.reader import Recording, SampleBlocks
+from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime
 
@@ -28,9 +31,71 @@ def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.fft.rfftfreq(x.size, dt), amp
 
 
-#: The topics :func:`analyze` and :func:`gear_dynamics.offline.plots.plot_analysis` decode
-#: (name suffixes for :func:`gear_dynamics.bag.read`); the others are only counted.
-ANALYZED_TOPICS = frozenset({'dte_samples', 'joint_states', 'events'})
+#: Samples of one spectrum segment: a recording up to this long gets one spectrum of all its
+#: samples (52 s at 20 kHz), a longer one the average of such segments (Welch: Hann, half
+#: overlapping, power averaged), so that an hour costs segments, not one 72-million-point FFT.
+SPECTRUM_SEGMENT = 1 << 20
+
+
+class StreamingSpectrum:
+    """:func:`spectrum` of a signal fed in blocks, in memory of two segments at most.
+
+    Up to :data:`SPECTRUM_SEGMENT` samples in all, exactly :func:`spectrum` of them; beyond,
+    the Welch average of segments of that length (the amplitude of a steady sinusoid is the
+    same either way).
+    """
+
+    def __init__(self, segment: int = SPECTRUM_SEGMENT) -> None:
+        self.segment = segment
+        self._t: list[np.ndarray] = []
+        self._x: list[np.ndarray] = []
+        self._held = 0
+        self._power: np.ndarray | None = None
+        self._count = 0
+        self._dt_ns: float | None = None
+
+    def feed(self, t_ns: np.ndarray, x: np.ndarray) -> None:
+        """The next samples: times (ns) and values."""
+        self._t.append(t_ns)
+        self._x.append(x)
+        self._held += x.size
+        while self._held >= 2 * self.segment:
+            self._welch(keep=self.segment // 2)
+
+    def _welch(self, keep: int) -> None:
+        t, x = np.concatenate(self._t), np.concatenate(self._x)
+        if self._dt_ns is None:
+            self._dt_ns = float(np.median(np.diff(t[:self.segment])))
+        n = self.segment
+        w = np.hanning(n)
+        hop = n // 2
+        start = 0
+        while start + n <= x.size - keep:
+            seg = x[start:start + n]
+            amp = 2.0 * np.abs(np.fft.rfft((seg - seg.mean()) * w)) / w.sum()
+            self._power = amp ** 2 if self._power is None else self._power + amp ** 2
+            self._count += 1
+            start += hop
+        self._t, self._x, self._held = [t[start:]], [x[start:]], x.size - start
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Hz, amplitude): :func:`spectrum` of all samples, or the segments' Welch average."""
+        if self._power is None and self._held <= self.segment:
+            if not self._x:
+                return np.empty(0), np.empty(0)
+            return spectrum(np.concatenate(self._t), np.concatenate(self._x))
+        self._welch(keep=0)
+        if not (self._dt_ns and self._dt_ns > 0.0) or self._power is None:
+            return np.empty(0), np.empty(0)
+        return (np.fft.rfftfreq(self.segment, self._dt_ns * 1e-9),
+                np.sqrt(self._power / self._count))
+
+
+#: The topics :func:`analyze` and :func:`gear_dynamics.offline.plots.plot_analysis` have
+#: decoded when a recording is read (name suffixes for :func:`gear_dynamics.bag.read`); the
+#: full-rate samples and the joint states are streamed from the files (an hour's recording in
+#: bounded memory), the others only counted.
+ANALYZED_TOPICS = frozenset({'events'})
 
 
 def analyze(rec: Recording, window_s: float = 0.1,
@@ -40,7 +105,10 @@ def analyze(rec: Recording, window_s: float = 0.1,
     Duration, per-topic counts and rates, A and regime per window of ``window_s`` seconds (each
     flagged ``steady`` unless it spans a command or a relative speed change beyond
     ``steady_change``, default :data:`STEADY_SPEED_CHANGE`), the DTE spectrum with the mesh
-    orders at a steady speed, the order cuts (:func:`order_tracking`), speed and torque.
+    orders at a steady speed (:class:`StreamingSpectrum`), the order cuts
+    (:func:`order_tracking`), speed and torque. The samples and the joint states are read in
+    one pass, a block at a time (:meth:`Recording.stream_topics`): memory does not grow with
+    the samples.
     """
     out: dict[str, Any] = {'file': rec.path, 'damage': rec.damage, 'complete': rec.summary}
     # Every topic's count and rate, decoded or not (a reader asked for ANALYZED_TOPICS only).
@@ -50,30 +118,41 @@ def analyze(rec: Recording, window_s: float = 0.1,
     out['duration_s'] = ((max(c.last_ns for c in present.values())
                           - min(c.first_ns for c in present.values())) * 1e-9
                          if present else 0.0)
-    s = rec.samples()
-    out['samples'] = int(s['dte'].size)
     gear = rec.gear_set()
     b, z1 = gear.backlash_half, gear.geometry.z1
-    speed_t, speed = joint_speed(rec)
-    torque_t, torque = joint_effort(rec)
-    windows = []
-    if s['dte'].size:
-        t = s['t_ns']
-        # Windows of whole samples in recorded order (a clock that jumped back cannot fold them).
-        step_ns = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-        per = int(round(window_s * 1e9 / step_ns)) if step_ns > 0 else 0
-        for i0 in range(0, t.size - per + 1, per) if per >= 4 else ():
-            a, c = int(t[i0]), int(t[i0 + per - 1])
-            lam = s['dte'][i0:i0 + per]
-            tq = value_at(torque_t, torque, (a + c) // 2, default=1.0)
-            windows.append({
-                't_s': i0 * step_ns * 1e-9, 'window_s': per * step_ns * 1e-9,
-                'A_m': float(lam.max() - lam.min()),
-                'regime': classify_regime(float(lam.min()), float(lam.max()), b, tq).label,
-                'speed_rad_s': value_at(speed_t, speed, (a + c) // 2),
-                'torque_nm': tq})
-        f, amp = spectrum(t, s['dte'])
-        sp = value_at(speed_t, speed, int(t[-1]))
+    joints = _JointColumns()
+    tracking = _OrderTracking(z1)
+    windows = _Windows(window_s)
+    spec: StreamingSpectrum | None = StreamingSpectrum()
+    first_ns: int | None = None
+    last_ns = 0
+
+    def samples(block: dict[str, np.ndarray]) -> None:
+        nonlocal first_ns, last_ns, spec
+        first_ns = int(block['t_ns'][0]) if first_ns is None else first_ns
+        last_ns = int(block['t_ns'][-1])
+        windows.feed(block)
+        if spec is not None and joints.speed_varies():
+            spec = None             # a changing speed: no time spectrum (see the end)
+        if spec is not None:
+            spec.feed(block['t_ns'], block['dte'])
+        tracking.feed(block, joints, first_ns)
+
+    for block in _joints_and_samples(rec, joints):
+        samples(block)
+    out['samples'] = windows.total
+    speed_t, speed = joints.present('velocity')
+    torque_t, torque = joints.present('effort')
+    varies = speed.size > 1 and float(np.ptp(speed)) > 0.01 * float(np.mean(np.abs(speed)))
+    window_list = windows.result(b, speed_t, speed, torque_t, torque)
+    if windows.total:
+        if not varies and spec is None:        # the speed settled back: a second reading
+            spec = StreamingSpectrum()
+            for block in rec.iter_samples():
+                spec.feed(block['t_ns'], block['dte'])
+        f, amp = spec.result() if spec is not None and not varies else (np.empty(0),
+                                                                          np.empty(0))
+        sp = value_at(speed_t, speed, last_ns)
         f_mesh = mesh_hz(z1, sp) if sp is not None else None
         orders = []
         if f.size and f_mesh:
@@ -82,75 +161,239 @@ def analyze(rec: Recording, window_s: float = 0.1,
                 if band.any():
                     i = np.flatnonzero(band)[np.argmax(amp[band])]
                     orders.append({'order': k, 'hz': float(f[i]), 'amplitude_m': float(amp[i])})
-        varies = speed.size > 1 and float(np.ptp(speed)) > 0.01 * float(np.mean(np.abs(speed)))
         # At a changing speed a time spectrum smears the orders: see the order cuts instead.
         out['spectrum'] = ({'mesh_hz': None, 'orders': [], 'note': 'speed varies: see orders'}
                            if varies else {'mesh_hz': f_mesh, 'orders': orders})
-        out['orders'] = order_tracking(rec, s, z1)
-        _mark_steady(windows, rec, s, speed_t, speed,
+        out['orders'] = tracking.result(joints)
+        _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change)
-    out['windows'] = windows
-    steady = [w for w in windows if w['steady']]
+    out['windows'] = window_list
+    steady = [w for w in window_list if w['steady']]
     out['regime_fractions_steady'] = {
         r: sum(w['regime'] == r for w in steady) / len(steady) for r in
         ('none', 'single', 'double')} if steady else {}
+    out['damage'] = rec.damage            # streaming the samples may have found more
     return out
+
+
+class _Windows:
+    """A and the DTE's extremes per window of whole samples, fed block by block."""
+
+    def __init__(self, window_s: float) -> None:
+        self.window_s = window_s
+        self.total = 0
+        self.per = 0
+        self.step_ns = 0.0
+        self._held_t, self._held_x = np.empty(0, np.int64), np.empty(0)
+        self._rows: list[tuple[int, int, int, float, float]] = []   # i0, a, c, lo, hi
+
+    def feed(self, block: dict[str, np.ndarray]) -> None:
+        t, lam = block['t_ns'], block['dte']
+        if self.total == 0:
+            # Windows of whole samples in recorded order (a clock that jumped back cannot fold
+            # them); the sample step from the first block.
+            self.step_ns = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+            self.per = (int(round(self.window_s * 1e9 / self.step_ns)) if self.step_ns > 0
+                        else 0)
+        per = self.per
+        if per >= 4:
+            held_t = np.concatenate([self._held_t, t])
+            held_x = np.concatenate([self._held_x, lam])
+            whole = held_x.size // per * per
+            if whole:
+                start = self.total + t.size - held_x.size     # index of held_x[0]
+                lw = held_x[:whole].reshape(-1, per)
+                ends = held_t[:whole].reshape(-1, per)
+                self._rows += zip(range(start, start + whole, per), ends[:, 0].tolist(),
+                                  ends[:, -1].tolist(), lw.min(axis=1).tolist(),
+                                  lw.max(axis=1).tolist())
+            self._held_t, self._held_x = held_t[whole:], held_x[whole:]
+        self.total += t.size
+
+    def result(self, b: float, speed_t: np.ndarray, speed: np.ndarray, torque_t: np.ndarray,
+               torque: np.ndarray) -> list[dict[str, Any]]:
+        """The windows with their regime, speed and torque (at their middle), JSON-ready."""
+        out = []
+        for i0, a, c, lo, hi in self._rows:
+            tq = value_at(torque_t, torque, (a + c) // 2, default=1.0)
+            out.append({'t_s': i0 * self.step_ns * 1e-9, 'window_s': self.per * self.step_ns
+                        * 1e-9, 'A_m': hi - lo,
+                        'regime': classify_regime(lo, hi, b, tq).label,
+                        'speed_rad_s': value_at(speed_t, speed, (a + c) // 2),
+                        'torque_nm': tq})
+        return out
 
 
 #: A window whose speed changes by more than this fraction is not a steady state.
 STEADY_SPEED_CHANGE = 0.01
 
 
-def _mark_steady(windows: list[dict[str, Any]], rec: Recording, s: dict[str, np.ndarray],
+def _mark_steady(windows: list[dict[str, Any]], rec: Recording, first_ns: int,
                  speed_t: np.ndarray, speed: np.ndarray, threshold: float) -> None:
     """Flag windows that span a command or a relative speed change beyond ``threshold``."""
-    topic = rec.topic_of('events')
-    commands = np.array([m[0] for m in rec.messages.get(topic, []) if topic], dtype=np.int64)
-    t = s['t_ns']
+    commands = np.array([m[0] for m in rec.stream('events')], dtype=np.int64)
     for w in windows:
-        a = int(t[0] + w['t_s'] * 1e9)
+        a = int(first_ns + w['t_s'] * 1e9)
         b = int(a + (w['window_s'] * 1e9 if 'window_s' in w else 0))
-        inside = speed[(speed_t >= a) & (speed_t <= b)] if speed.size else speed
+        lo, hi = np.searchsorted(speed_t, a, 'left'), np.searchsorted(speed_t, b, 'right')
+        inside = speed[lo:hi]
         change = (float(np.ptp(inside)) / max(float(np.mean(np.abs(inside))), 1e-12)
                   if inside.size > 1 else 0.0)
         event = bool(np.any((commands > a) & (commands <= b)))
         w['steady'] = change <= threshold and not event
 
 
-def order_tracking(rec: Recording, s: dict[str, np.ndarray], z1: int,
-                   window_periods: int = 16) -> dict[str, Any]:
+class _JointColumns:
+    """The pinion's entries of ``joint_states`` gathered message by message.
+
+    Also the knots of the mesh phase (finite angle and speed, log times strictly increasing)
+    and a running check of whether the speed varies.
+    """
+
+    def __init__(self) -> None:
+        self.t: list[int] = []
+        self.cols: dict[str, list[float]] = {'position': [], 'velocity': [], 'effort': []}
+        self.knots: tuple[list[int], list[float], list[float]] = ([], [], [])
+        self._lo, self._hi, self._sum, self._n = np.inf, -np.inf, 0.0, 0
+
+    def add(self, log_ns: int, msg: Any) -> None:
+        nan = float('nan')
+        self.t.append(log_ns)
+        for name, values in self.cols.items():
+            v = getattr(msg, name)
+            values.append(float(v[0]) if len(v) else nan)
+        theta, omega = self.cols['position'][-1], self.cols['velocity'][-1]
+        kt, kth, kom = self.knots
+        if math.isfinite(theta) and math.isfinite(omega) and (not kt or log_ns > kt[-1]):
+            kt.append(log_ns)
+            kth.append(theta)
+            kom.append(omega)
+        if omega == omega:
+            self._lo, self._hi = min(self._lo, omega), max(self._hi, omega)
+            self._sum += abs(omega)
+            self._n += 1
+
+    def speed_varies(self) -> bool:
+        """Whether the speed seen so far changes by more than 1 % of its mean."""
+        return self._n > 1 and self._hi - self._lo > 0.01 * self._sum / self._n
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {'t_ns': np.array(self.t, dtype=np.int64),
+                **{name: np.array(v, dtype=float) for name, v in self.cols.items()}}
+
+    def present(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(t_ns, values) of the messages that hold a ``name`` entry, in time order."""
+        return _present(self.arrays(), name)
+
+
+def joint_columns(rec: Recording) -> dict[str, np.ndarray]:
+    """The pinion's entries of ``joint_states`` as columns, in recorded order.
+
+    ``t_ns`` (log time), ``position`` (rad), ``velocity`` (rad/s) and ``effort`` (N*m): each
+    message's first entry, NaN where a message has none. Streamed (one message in memory).
+    """
+    joints = _JointColumns()
+    for log, _, m in rec.stream('joint_states'):
+        joints.add(log, m)
+    return joints.arrays()
+
+
+def _present(joints: dict[str, np.ndarray], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(t_ns, values) of the messages that hold a ``name`` entry, in time order."""
+    keep = ~np.isnan(joints[name])
+    t, v = joints['t_ns'][keep], joints[name][keep]
+    order = np.argsort(t, kind='stable')
+    return t[order], v[order]
+
+
+class _OrderTracking:
+    """:func:`order_tracking` of the DTE, fed the samples a block at a time.
+
+    A sample is tracked once a mesh-phase knot (``joint_states``) at or after it has been read;
+    until then it waits (in a recording both arrive together, tick by tick).
+    """
+
+    def __init__(self, z1: int, window_periods: int = 16) -> None:
+        self.z1, self.window_periods = z1, window_periods
+        self.tracker = OrderTracker(z1, window_periods=window_periods)
+        self.inside = 0
+        self.t_first = 0.0
+        self._first_ns: int | None = None
+        self._waiting: list[dict[str, np.ndarray]] = []
+
+    def feed(self, block: dict[str, np.ndarray] | None, joints: _JointColumns,
+             first_ns: int | None = None) -> None:
+        """The next block of samples (None: the end; nothing waits any longer).
+
+        ``first_ns``: the recording's first sample, ns (the first call's counts).
+        """
+        self._first_ns = first_ns if self._first_ns is None else self._first_ns
+        if block is not None:
+            self._waiting.append({k: block[k] for k in ('t_ns', 'dte', 'dte_rate')})
+        kt, kth, kom = joints.knots
+        if len(kt) < 2 or not self._waiting:
+            return
+        t0, last = kt[0], kt[-1]
+        self.t_first = (t0 - (self._first_ns or 0)) * 1e-9
+        waiting = {k: np.concatenate([w[k] for w in self._waiting]) for k in self._waiting[0]}
+        ts = waiting['t_ns']
+        # Before the last knot read (a later one may still come for a sample at it).
+        ready = int(np.searchsorted(ts, last, 'left')) if block is not None else ts.size
+        if ts.size > 1 and np.any(np.diff(ts) < 0):
+            ready = ts.size                          # stamps out of order: no waiting on them
+        now = {k: v[:ready] for k, v in waiting.items()}
+        rest = {k: v[ready:] for k, v in waiting.items()}
+        self._waiting = [rest] if rest['t_ns'].size else []
+        inside = (now['t_ns'] >= t0) & (now['t_ns'] <= last)
+        if not inside.any():
+            return
+        self.inside += int(inside.sum())
+        t_ns = now['t_ns'][inside]
+        # The knots around these samples (the same interval as among all of them).
+        k0 = max(0, bisect.bisect_right(kt, int(t_ns.min())) - 1)
+        k1 = min(len(kt), bisect.bisect_left(kt, int(t_ns.max())) + 1)
+        knots = (np.array(kt[k0:k1], dtype=np.int64) - t0) * 1e-9
+        t = (t_ns - t0) * 1e-9
+        with np.errstate(all='ignore'):         # damaged stamps give non-finite phases: cut out
+            phi = self.z1 * hermite_at(t, knots, np.array(kth[k0:k1]), np.array(kom[k0:k1]))
+        self.tracker.feed(t, now['dte'][inside], now['dte_rate'][inside], phi)
+
+    def result(self, joints: _JointColumns) -> dict[str, Any]:
+        self.feed(None, joints)                        # what waited for a later knot
+        if self.inside < 8:
+            return {'window_periods': self.window_periods, 'speed_rad_s': [], 'mesh_hz': [],
+                    't_s': [], 'A_m': [], 'orders_m': {}}
+        return _tracked_result(self.tracker.result, self.window_periods, self.t_first)
+
+
+def order_tracking(rec: Recording, z1: int, window_periods: int = 16) -> dict[str, Any]:
     """Order cuts of the DTE: mesh orders 1-5 against speed (m), from the mesh phase.
 
     The mesh phase at every sample comes from the recorded pinion angle and speed
-    (``joint_states``, cubic Hermite between their stamps) times Z1.
+    (``joint_states``, cubic Hermite between their stamps) times Z1. Read in one pass.
     """
-    topic = rec.topic_of('joint_states')
-    msgs = rec.messages.get(topic, []) if topic else []
-    empty = {'window_periods': window_periods, 'speed_rad_s': [], 'mesh_hz': [], 't_s': [],
-             'A_m': [], 'orders_m': {}}
-    if len(msgs) < 2 or s['dte'].size < 8:
-        return empty
-    msgs = [m for m in msgs if len(m[2].position) and len(m[2].velocity)]
-    if len(msgs) < 2:
-        return empty
-    jt = np.array([m[0] for m in msgs], dtype=np.int64)
-    theta = np.array([m[2].position[0] for m in msgs], dtype=float)
-    omega = np.array([m[2].velocity[0] for m in msgs], dtype=float)
-    order = np.argsort(jt, kind='stable')
-    jt, theta, omega = jt[order], theta[order], omega[order]
-    keep = np.isfinite(theta) & np.isfinite(omega) & np.concatenate([[True], np.diff(jt) > 0])
-    jt, theta, omega = jt[keep], theta[keep], omega[keep]
-    if jt.size < 2:
-        return empty
-    t0 = int(jt[0])
-    inside = (s['t_ns'] >= jt[0]) & (s['t_ns'] <= jt[-1])
-    if inside.sum() < 8:
-        return empty
-    t = (s['t_ns'][inside] - t0) * 1e-9
-    with np.errstate(all='ignore'):             # damaged stamps give non-finite phases: cut out
-        phi = z1 * hermite_at(t, (jt - t0) * 1e-9, theta, omega)
-    return tracked(t, s['dte'][inside], s['dte_rate'][inside], phi, z1,
-                   (t0 - int(s['t_ns'][0])) * 1e-9, window_periods)
+    joints = _JointColumns()
+    tracking = _OrderTracking(z1, window_periods)
+    first_ns = None
+    for block in _joints_and_samples(rec, joints):
+        first_ns = int(block['t_ns'][0]) if first_ns is None else first_ns
+        tracking.feed(block, joints, first_ns)
+    return tracking.result(joints)
+
+
+def _joints_and_samples(rec: Recording,
+                        joints: _JointColumns) -> Iterator[dict[str, np.ndarray]]:
+    """Blocks of ``dte_samples``, read in one pass with ``joint_states`` (added to ``joints``)."""
+    joint_topic, samples_topic = rec.topic_of('joint_states'), rec.topic_of('dte_samples')
+    blocks = SampleBlocks(rec)
+    for topic, log, _, msg in rec.stream_topics([t for t in (joint_topic, samples_topic) if t]):
+        if topic == samples_topic:
+            if (block := blocks.add(msg)) is not None:
+                yield block
+        else:
+            joints.add(log, msg)
+    if (block := blocks.flush()) is not None:
+        yield block
 
 
 def tracked(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray | None, phi: np.ndarray,
@@ -162,7 +405,12 @@ def tracked(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray | None, phi: np.nda
     """
     if x_rate is None:
         x_rate = np.gradient(x, t) if t.size > 1 else np.zeros_like(x)
-    cuts = order_cuts(t, x, x_rate, phi, z1, window_periods=window_periods)
+    return _tracked_result(order_cuts(t, x, x_rate, phi, z1, window_periods=window_periods),
+                           window_periods, t_first)
+
+
+def _tracked_result(cuts: dict[str, Any], window_periods: int,
+                    t_first: float) -> dict[str, Any]:
     return {'window_periods': window_periods, 'speed_rad_s': cuts['speed_rad_s'],
             'mesh_hz': cuts['mesh_hz'], 't_s': [v + t_first for v in cuts['t_s']],
             'A_m': cuts['A'],
@@ -236,18 +484,12 @@ def compare_orders(a: dict[str, Any], b: dict[str, Any], bins: int = 40) -> dict
 
 def joint_speed(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     """The pinion speed of ``joint_states``: (log time ns, rad/s)."""
-    topic = rec.topic_of('joint_states')
-    msgs = rec.messages.get(topic, []) if topic else []
-    return (np.array([m[0] for m in msgs], dtype=np.int64),
-            np.array([m[2].velocity[0] for m in msgs], dtype=float))
+    return _present(joint_columns(rec), 'velocity')
 
 
 def joint_effort(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     """The pinion torque of ``joint_states``: (log time ns, N*m)."""
-    topic = rec.topic_of('joint_states')
-    msgs = rec.messages.get(topic, []) if topic else []
-    return (np.array([m[0] for m in msgs], dtype=np.int64),
-            np.array([m[2].effort[0] for m in msgs], dtype=float))
+    return _present(joint_columns(rec), 'effort')
 
 
 def value_at(t: np.ndarray, v: np.ndarray, when: int,

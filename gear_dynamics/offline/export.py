@@ -6,10 +6,13 @@ from collections.abc import Callable
 import csv
 import json
 import os
+import shutil
 from typing import Any
 
+import numpy as np
+
 from gear_dynamics.bag.layout import TOPIC_NAMES
-from gear_dynamics.bag.reader import Recording
+from gear_dynamics.bag.reader import Recording, SampleBlocks
 
 #: Lists up to this long become one column per element; longer ones one JSON cell.
 _LIST_COLUMNS = 64
@@ -74,42 +77,138 @@ PER_SAMPLE = TOPIC_NAMES['dte_full']
 
 
 def reading_for_export(read: Callable[..., Recording], path: str) -> Recording:
-    """The recording as :func:`export` needs it: without decoding the per-sample messages.
+    """The recording as :func:`export` needs it: every topic streamed, nothing decoded yet.
 
-    ``read`` is :func:`gear_dynamics.bag.read` (or a caller's wrapper of it). The per-sample
-    channel is read only when there is no ``dte_samples`` to take the samples from.
+    ``read`` is :func:`gear_dynamics.bag.read` (or a caller's wrapper of it): it reads the
+    counts, the types and the metadata; :func:`export` streams each topic's messages from the
+    files one at a time.
     """
-    rec = read(path, exclude={PER_SAMPLE})
-    full = rec.topic_of(PER_SAMPLE)
-    samples = rec.topic_of('dte_samples')
-    if full and rec.counts[full].count and not (samples and rec.messages.get(samples)):
-        rec = read(path)
-    return rec
+    return read(path, topics=set())
 
 
 #: Columns of ``dte_samples.csv``: the full-rate samples in SI.
 SAMPLE_COLUMNS = {'t_ns': 't_ns', 'dte_m': 'dte', 'dte_rate_m_s': 'dte_rate',
                   'mesh_force_n': 'mesh_force'}
+#: Messages of a topic flattened and written at a time (memory stays this many rows, as Python
+#: dicts, per topic) and samples written at a time (as arrays: 3.3 s at 20 kHz, 2 MB).
+ROWS_PER_WRITE = 1 << 13
+SAMPLES_PER_WRITE = 1 << 16
 
 
-def _write_samples(rec: Recording, path: str, have_arrow: bool) -> list[str]:
-    """The full-rate samples as one CSV (and Parquet) of :data:`SAMPLE_COLUMNS`, column-wise.
+def _arrow() -> Any:
+    """pyarrow, or None when it is not installed (CSV through the csv module, no Parquet)."""
+    try:
+        import pyarrow
+        import pyarrow.csv  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+        return pyarrow
+    except ImportError:
+        return None
 
-    20 000 rows a second: written from the columns (one tuple per row, no dict), Parquet
-    straight from the arrays.
+
+class _SampleTable:
+    """The full-rate samples as one CSV (and Parquet) of :data:`SAMPLE_COLUMNS`, block by block.
+
+    20 000 rows a second: with pyarrow both files are written by its C++ writers (the CSV
+    about 7x faster than the csv module here), without it through the csv module.
     """
-    s = rec.samples()
-    columns = {name: s[key] for name, key in SAMPLE_COLUMNS.items()}
-    with open(path, 'w', newline='') as f:
-        w = csv.writer(f)
-        w.writerow(columns)
-        w.writerows(zip(*(c.tolist() for c in columns.values())))
-    if not have_arrow:
-        return [path]
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-    pq.write_table(pa.table(columns), path[:-4] + '.parquet')
-    return [path, path[:-4] + '.parquet']
+
+    def __init__(self, rec: Recording, path: str, pa: Any) -> None:
+        self.path, self.pa = path, pa
+        self.files = [path] if pa is None else [path, path[:-4] + '.parquet']
+        self._blocks = SampleBlocks(rec, SAMPLES_PER_WRITE)
+        if pa is None:
+            self._file = open(path, 'w', newline='')
+            self._csv = csv.writer(self._file)
+            self._csv.writerow(SAMPLE_COLUMNS)
+            return
+        self.schema = pa.schema([('t_ns', pa.int64())] + [(n, pa.float64())
+                                                          for n in list(SAMPLE_COLUMNS)[1:]])
+        try:                # as the csv module writes them: no quotes, CRLF (RFC 4180)
+            options = pa.csv.WriteOptions(quoting_style='none', quoting_header='none',
+                                          eol='\r\n')
+        except TypeError:   # pyarrow before 18: a quoted header
+            options = pa.csv.WriteOptions(quoting_style='none')
+        self._writers = (pa.csv.CSVWriter(path, self.schema, write_options=options),
+                         pa.parquet.ParquetWriter(self.files[1], self.schema))
+
+    def add(self, msg: Any) -> None:
+        """One ``dte_samples`` batch (a damaged one is left out: the reader says so)."""
+        self._write(self._blocks.add(msg))
+
+    def _write(self, s: dict[str, np.ndarray] | None) -> None:
+        if s is None:
+            return
+        columns = {name: s[key] for name, key in SAMPLE_COLUMNS.items()}
+        if self.pa is None:
+            self._csv.writerows(zip(*(c.tolist() for c in columns.values())))
+            return
+        table = self.pa.table(columns, schema=self.schema)
+        for w in self._writers:
+            w.write_table(table)
+
+    def close(self) -> list[str]:
+        """Write what is held, close the files; returns them."""
+        self._write(self._blocks.flush())
+        if self.pa is None:
+            self._file.close()
+        else:
+            for w in self._writers:
+                w.close()
+        return self.files
+
+
+class _TopicTable:
+    """One topic's messages as a CSV (and Parquet), a column per flat field, streamed.
+
+    Rows are written :data:`ROWS_PER_WRITE` at a time; a field that first appears later gets
+    its column then (the header, written last, names them all; earlier rows leave it empty).
+    The Parquet file is written at the end from Arrow tables (8 bytes a number, not a Python
+    object).
+    """
+
+    def __init__(self, path: str, pa: Any) -> None:
+        self.path, self.pa = path, pa
+        self.keys: dict[str, None] = {}
+        self.tables: list[Any] = []
+        self.rows: list[dict[str, Any]] = []
+        self._body = open(path + '.rows', 'w', newline='')
+
+    def add(self, log_ns: int, publish_ns: int, msg: Any) -> None:
+        """One message, logged and published at these times (ns)."""
+        self.rows.append({'log_time_ns': log_ns, 'publish_time_ns': publish_ns, **_flatten(msg)})
+        if len(self.rows) >= ROWS_PER_WRITE:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self.rows:
+            return
+        here = list(dict.fromkeys(k for r in self.rows for k in r))
+        self.keys.update(dict.fromkeys(here))
+        csv.DictWriter(self._body, fieldnames=list(self.keys)).writerows(self.rows)
+        if self.pa is not None:        # every key of the rows (from_pylist takes the first's)
+            self.tables.append(self.pa.table({k: [r.get(k) for r in self.rows] for k in here}))
+        self.rows = []
+
+    def close(self) -> list[str]:
+        """Write the header and what is held, close the files; returns them."""
+        body = self._body.name
+        try:
+            self._flush()
+            self._body.close()
+            if not self.keys:
+                return []
+            with open(self.path, 'w', newline='') as out, open(body, newline='') as f:
+                csv.writer(out).writerow(self.keys)
+                shutil.copyfileobj(f, out, 1 << 20)
+        finally:
+            self._body.close()
+            os.remove(body)
+        if self.pa is None:
+            return [self.path]
+        table = self.pa.concat_tables(self.tables, promote_options='permissive')
+        self.pa.parquet.write_table(table.select(list(self.keys)), self.path[:-4] + '.parquet')
+        return [self.path, self.path[:-4] + '.parquet']
 
 
 def export(rec: Recording, directory: str,
@@ -118,41 +217,34 @@ def export(rec: Recording, directory: str,
 
     The full-rate samples are written once, as ``dte_samples.csv`` (t_ns, dte_m, dte_rate_m_s,
     mesh_force_n): the per-sample ``dte_full`` channel holds the same samples and is left out.
-    ``note`` is told what was left out and why (no pyarrow: no Parquet).
+    Every topic is streamed from the files in one pass (:meth:`Recording.stream_topics`):
+    memory does not grow with the recording. ``note`` is told what was left out and why (no
+    pyarrow: no Parquet).
     """
     note = note or (lambda _line: None)
     os.makedirs(directory, exist_ok=True)
-    written = []
-    try:
-        import pyarrow  # noqa: F401
-        have_arrow = True
-    except ImportError:
-        have_arrow = False
+    pa = _arrow()
+    if pa is None:
         note('no Parquet files: pyarrow is not installed (pip install pyarrow)')
     full = rec.topic_of(PER_SAMPLE)
     samples = rec.topic_of('dte_samples')
-    has_samples = bool(samples and rec.messages.get(samples))
+    has_samples = bool(samples and (rec.counts[samples].count or rec.messages.get(samples)))
     if full and has_samples and rec.counts[full].count:
         note(f'{full} left out: the same samples are in the dte_samples file')
-    for topic, msgs in rec.messages.items():
-        if not msgs or (topic == full and has_samples):
+    tables: dict[str, Any] = {}
+    for topic in rec.topics:
+        if topic == full and has_samples or topic == samples and not has_samples:
             continue
-        name = topic.strip('/').replace('/', '__') or 'root'
-        path = os.path.join(directory, f'{name}.csv')
-        if topic == samples:
-            written += _write_samples(rec, path, have_arrow)
-            continue
-        rows = [{'log_time_ns': lt, 'publish_time_ns': pt, **_flatten(m)} for lt, pt, m in msgs]
-        keys = list(dict.fromkeys(k for r in rows for k in r))
-        with open(path, 'w', newline='') as f:
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            w.writerows(rows)
-        written.append(path)
-        if have_arrow:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-            table = pa.Table.from_pylist([{k: r.get(k) for k in keys} for r in rows])
-            pq.write_table(table, path[:-4] + '.parquet')
-            written.append(path[:-4] + '.parquet')
+        path = os.path.join(directory, f"{topic.strip('/').replace('/', '__') or 'root'}.csv")
+        tables[topic] = _SampleTable(rec, path, pa) if topic == samples else _TopicTable(path, pa)
+    written: list[str] = []
+    try:
+        for topic, log, pub, msg in rec.stream_topics(list(tables)):
+            if topic == samples:
+                tables[topic].add(msg)
+            else:
+                tables[topic].add(log, pub, msg)
+    finally:
+        for table in tables.values():
+            written += table.close()
     return written

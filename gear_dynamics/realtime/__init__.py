@@ -16,9 +16,9 @@ from gear_dynamics.realtime.config import (
     TICK_RATE,
 )
 from gear_dynamics.realtime.events import Batch, Health, RunEvent
-from gear_dynamics.realtime.gear_pair import VirtualGearPair
+from gear_dynamics.realtime.gear_pair import compile_kernels, VirtualGearPair
 from gear_dynamics.realtime.window import ImpactWindow
 
-__all__ = ['Batch', 'check_step', 'Health', 'ImpactWindow', 'RealtimeConfig', 'RunEvent',
-           'spectral_radius', 'STABILITY_LIMIT', 'STEP_KEY', 'TICK_RATE',
+__all__ = ['Batch', 'check_step', 'compile_kernels', 'Health', 'ImpactWindow', 'RealtimeConfig',
+           'RunEvent', 'spectral_radius', 'STABILITY_LIMIT', 'STEP_KEY', 'TICK_RATE',
            'VirtualGearPair']

@@ -21,9 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.dsp import kernels as dsp_kernels
 from gear_dynamics.dsp.orders import order_cuts, whole_periods
 from gear_dynamics.model import kernels as K
-from gear_dynamics.model.engine import Engine, EngineState
+from gear_dynamics.model.engine import compile_kernels as compile_engine
+from gear_dynamics.model.engine import Engine, EngineState, KernelLoad
 from gear_dynamics.model.gear_pair import PackedModel, rotation_te, static_deflection
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
@@ -42,6 +44,21 @@ DEFAULT_INPUTS = InputConfig()
 #: it a measurement is refused, so a stopped clock cannot make the queue grow without bound.
 PENDING_MAX = 100_000
 
+
+
+def compile_kernels() -> KernelLoad:
+    """Every compiled kernel the twin's timer calls: the engine's and the order tracking's.
+
+    Compiled, or loaded from numba's disk cache (what ``colcon build`` and ``make venv`` leave
+    warm); ``from_cache`` only if all of them came from it. The account of the engine's first
+    load (:func:`gear_dynamics.model.engine.compile_kernels`) with the order kernels' time added.
+    """
+    import time
+    engine = compile_engine()
+    start = time.perf_counter()
+    cached = dsp_kernels.compile_kernels()
+    return KernelLoad(engine.seconds + time.perf_counter() - start,
+                      engine.from_cache and (cached or not engine.jit), engine.jit)
 
 @dataclass(frozen=True)
 class OrderAmplitudes:

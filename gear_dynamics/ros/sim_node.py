@@ -32,7 +32,7 @@ from std_srvs.srv import SetBool, Trigger
 from gear_dynamics import __version__
 from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES, TOPICS
 from gear_dynamics.bag.writer import COMPRESSIONS
-from gear_dynamics.model.engine import compile_kernels, KernelLoad
+from gear_dynamics.model.engine import KernelLoad
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.params_file import (
@@ -42,7 +42,13 @@ from gear_dynamics.offline.params_file import (
     input_config,
     realtime_config,
 )
-from gear_dynamics.realtime import Batch, check_step, RunEvent, VirtualGearPair
+from gear_dynamics.realtime import (
+    Batch,
+    check_step,
+    compile_kernels,
+    RunEvent,
+    VirtualGearPair,
+)
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.diagnostics import gear_status, InputState, TickStats

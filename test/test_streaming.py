@@ -1,0 +1,219 @@
+"""The offline tools read a recording a block at a time: the same results as all at once.
+
+analyze and export stream the full-rate samples and every other topic from the files (an hour
+in bounded memory, ``bench/bench_analyze.py`` measures it); here: the order tracker fed in any
+blocks equals the whole-signal order cuts, the streaming spectrum equals the one-shot spectrum
+or (beyond one segment) keeps a sinusoid's amplitude, the streamed samples equal the decoded
+ones in every storage, the lean analysis equals the fully decoded one, and export's CSV and
+Parquet hold the same values with or without pyarrow.
+"""
+
+import csv
+import importlib
+import os
+
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from gear_dynamics import bag, offline
+from gear_dynamics.dsp.orders import order_cuts, OrderTracker
+from gear_dynamics.offline.analysis import ANALYZED_TOPICS, spectrum, StreamingSpectrum
+
+# The module (the package's ``export`` name is the function).
+export_module = importlib.import_module('gear_dynamics.offline.export')
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NODE_RECORDING = os.path.join(ROOT, 'test', 'data', 'node_recording.mcap')
+Z1 = 19
+
+
+def _run_up(n: int = 40_000, fs: float = 20_000.0):
+    """A run-up's DTE with orders 1 and 2 and its mesh phase (t in s)."""
+    t = np.arange(n) / fs
+    omega = 300.0 + 40.0 * t                  # rad/s
+    phi = Z1 * (300.0 * t + 20.0 * t * t)
+    x = 1e-6 * np.cos(phi) + 3e-7 * np.sin(2 * phi + 0.3)
+    x_rate = Z1 * omega * (-1e-6 * np.sin(phi) + 6e-7 * np.cos(2 * phi + 0.3))
+    return t, x, x_rate, phi
+
+
+def _same(a, b):
+    for key in ('t_s', 'speed_rad_s', 'mesh_hz', 'A'):
+        assert np.array_equal(a[key], b[key], equal_nan=True), key
+    for k in a['orders']:
+        assert np.array_equal(a['orders'][k], b['orders'][k], equal_nan=True), k
+        assert np.array_equal(a['phases'][k], b['phases'][k], equal_nan=True), k
+
+
+@settings(max_examples=25, deadline=None)
+@given(cuts=st.lists(st.integers(1, 39_999), max_size=12),
+       damaged=st.lists(st.integers(0, 39_999), max_size=3))
+@example(cuts=[], damaged=[])
+@example(cuts=[1, 2, 3, 20_000], damaged=[])
+@example(cuts=[17_000], damaged=[16_999, 17_000])              # damage at a block's edge
+def test_the_order_tracker_fed_in_blocks_equals_the_whole_signal(cuts, damaged):
+    t, x, x_rate, phi = _run_up()
+    x = x.copy()
+    x[damaged] = np.nan
+    whole = order_cuts(t, x, x_rate, phi, Z1)
+    tracker = OrderTracker(Z1)
+    edges = [0, *sorted(set(cuts)), t.size]
+    for a, b in zip(edges[:-1], edges[1:]):
+        tracker.feed(t[a:b], x[a:b], x_rate[a:b], phi[a:b])
+    _same(tracker.result, whole)
+    assert len(whole['t_s']) >= 40 - 4 * len(set(damaged))     # every run is windowed
+    ok = np.isfinite(whole['orders'][1])
+    assert np.allclose(np.array(whole['orders'][1])[ok], 1e-6, rtol=1e-3)
+    assert np.allclose(np.array(whole['orders'][2])[ok], 3e-7, rtol=1e-2)
+
+
+def test_damage_splits_the_signal_into_runs_each_windowed():
+    """A NaN in the middle: the windows on both sides are there, none spans it."""
+    t, x, x_rate, phi = _run_up()
+    x = x.copy()
+    x[20_000] = np.nan
+    cuts = order_cuts(t, x, x_rate, phi, Z1)
+    centres = np.array(cuts['t_s'])
+    assert (centres < t[20_000]).sum() >= 15 and (centres > t[20_000]).sum() >= 15
+    half = 0.5 * 16 / np.array(cuts['mesh_hz'])                # half a window, s
+    assert np.all(np.abs(centres - t[20_000]) > half)
+
+
+def test_the_streaming_spectrum_is_the_spectrum_up_to_a_segment_and_welch_beyond():
+    fs, n = 20_000.0, 50_000
+    t_ns = np.arange(n, dtype=np.int64) * 50_000
+    x = 2e-6 * np.sin(2 * np.pi * 1_250.0 * t_ns * 1e-9) + 1e-7
+    short = StreamingSpectrum(segment=1 << 16)
+    for i in range(0, n, 7_777):
+        short.feed(t_ns[i:i + 7_777], x[i:i + 7_777])
+    f, amp = short.result()
+    f0, amp0 = spectrum(t_ns, x)
+    assert np.array_equal(f, f0) and np.array_equal(amp, amp0)
+    long = StreamingSpectrum(segment=1 << 13)            # 8192 samples: Welch over ~11
+    for i in range(0, n, 7_777):
+        long.feed(t_ns[i:i + 7_777], x[i:i + 7_777])
+    f, amp = long.result()
+    assert f.size == (1 << 12) + 1 and np.isclose(f[1] - f[0], fs / (1 << 13))
+    peak = int(np.argmax(amp))
+    assert abs(f[peak] - 1_250.0) <= fs / (1 << 13)
+    assert amp[peak] == pytest.approx(2e-6, rel=0.2)     # Hann scalloping between bins: < 16 %
+
+
+@pytest.fixture(scope='module')
+def storages(tmp_path_factory):
+    """The node recording as it is (MCAP, indexed), unfinished (no summary) and as sqlite3."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    d = tmp_path_factory.mktemp('storages')
+    with open(NODE_RECORDING, 'rb') as f:
+        data = f.read()
+    cut = d / 'unfinished.mcap'
+    cut.write_bytes(data[:int(len(data) * 0.8)])
+    rec = bag.read(NODE_RECORDING)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out = d / 'db3'
+    with Writer(out, version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
+        channel = w.add_connection('/dte_samples', 'sensor_msgs/msg/PointCloud2',
+                                   typestore=store)
+        for log, _, raw in _raw(NODE_RECORDING, '/dte_samples'):
+            w.write(channel, log, raw)
+        joints = w.add_connection('/joint_states', 'sensor_msgs/msg/JointState', typestore=store)
+        for log, _, raw in _raw(NODE_RECORDING, '/joint_states'):
+            w.write(joints, log, raw)
+    return {'mcap': NODE_RECORDING, 'unfinished': str(cut), 'db3': str(out), 'rec': rec}
+
+
+def _raw(path, topic):
+    from mcap.reader import make_reader
+    with open(path, 'rb') as f:
+        for _, _, message in make_reader(f).iter_messages(topics=[topic]):
+            yield message.log_time, message.publish_time, message.data
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'unfinished', 'db3'])
+def test_streamed_samples_equal_the_decoded_ones_in_every_storage(storages, storage):
+    path = storages[storage]
+    whole = bag.read(path)
+    lean = bag.read(path, topics=set())
+    assert not lean.messages.get(lean.topic_of('dte_samples'))      # nothing decoded
+    blocks = list(lean.iter_samples(block=1000))
+    assert len(blocks) > 3 and all(b['t_ns'].size >= 1000 for b in blocks[:-1])
+    streamed = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    decoded = whole.samples()
+    assert decoded['dte'].size > 1000
+    assert all(np.array_equal(streamed[k], decoded[k]) for k in decoded)
+    js = [(log, m.position, m.velocity) for log, _, m in lean.stream('joint_states')]
+    assert js == [(log, list(m.position), list(m.velocity))
+                  for log, _, m in whole.messages[whole.topic_of('joint_states')]]
+
+
+def test_the_lean_analysis_equals_the_fully_decoded_one(storages):
+    full = offline.analyze(storages['rec'])
+    lean_rec = bag.read(NODE_RECORDING, ANALYZED_TOPICS)
+    assert not lean_rec.messages.get('/dte_samples') and not lean_rec.messages.get(
+        '/joint_states')
+    lean = offline.analyze(lean_rec)
+    assert lean == full
+    assert full['orders']['speed_rad_s'] and full['windows']
+
+
+def _csv_columns(path):
+    with open(path, newline='') as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def test_export_writes_the_same_values_to_csv_and_parquet_with_or_without_pyarrow(
+        tmp_path, monkeypatch):
+    pq = pytest.importorskip('pyarrow.parquet')
+    rec = bag.read(NODE_RECORDING, topics=set())
+    monkeypatch.setattr(export_module, 'ROWS_PER_WRITE', 500)     # several writes per topic
+    monkeypatch.setattr(export_module, 'SAMPLES_PER_WRITE', 3000)
+    fast = offline.export(rec, str(tmp_path / 'arrow'))
+    monkeypatch.setattr(export_module, '_arrow', lambda: None)
+    notes = []
+    plain = offline.export(bag.read(NODE_RECORDING, topics=set()), str(tmp_path / 'plain'),
+                           note=notes.append)
+    assert any('pyarrow is not installed' in n for n in notes)
+    assert [p for p in fast if p.endswith('.csv')] == [
+        p.replace(os.sep + 'plain' + os.sep, os.sep + 'arrow' + os.sep) for p in plain]
+    samples = bag.read(NODE_RECORDING).samples()
+    for path in plain:
+        twin = path.replace(os.sep + 'plain' + os.sep, os.sep + 'arrow' + os.sep)
+        h1, r1 = _csv_columns(path)
+        h2, r2 = _csv_columns(twin)
+        assert h1 == h2 and len(r1) == len(r2) > 0, path
+        if path.endswith('dte_samples.csv'):
+            a, b = np.array(r1, float), np.array(r2, float)
+            assert np.array_equal(a, b)                  # full precision either way
+            assert np.array_equal(a[:, 1], samples['dte'])
+            assert np.array_equal(np.array(r1)[:, 0].astype(np.int64), samples['t_ns'])
+        else:
+            assert r1 == r2, path
+        table = pq.read_table(twin[:-4] + '.parquet')
+        assert table.column_names == h1 and table.num_rows == len(r1)
+        if path.endswith('dte_samples.csv'):
+            assert np.array_equal(table.column('dte_m').to_numpy(), samples['dte'])
+
+
+def test_a_field_that_appears_later_gets_its_column_in_both_tables(tmp_path, monkeypatch):
+    """A JointState that gains a joint after the first writes: its columns are added, the
+    earlier rows left empty (CSV) or null (Parquet)."""
+    from gear_dynamics.bag.cdr import decode_joint_state, joint_state
+    monkeypatch.setattr(export_module, 'ROWS_PER_WRITE', 2)
+    rec = bag.Recording('memory')
+    rec.topics['/rig/encoders'] = 'sensor_msgs/msg/JointState'
+    names = [['a']] * 3 + [['a', 'b']] * 3
+    rec.messages['/rig/encoders'] = [
+        (i, i, decode_joint_state(joint_state(i, n, [float(i)] * len(n), [], [])))
+        for i, n in enumerate(names)]
+    files = offline.export(rec, str(tmp_path))
+    header, rows = _csv_columns(tmp_path / 'rig__encoders.csv')
+    assert header.index('b.position') > header.index('a.position') and len(rows) == 6
+    assert [r[header.index('b.position')] if len(r) > header.index('b.position') else ''
+            for r in rows] == ['', '', '', '3.0', '4.0', '5.0']
+    pq = pytest.importorskip('pyarrow.parquet')
+    assert str(tmp_path / 'rig__encoders.parquet') in files
+    table = pq.read_table(tmp_path / 'rig__encoders.parquet')
+    assert table.column('b.position').to_pylist() == [None, None, None, 3.0, 4.0, 5.0]
