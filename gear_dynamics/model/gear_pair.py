@@ -6,7 +6,6 @@ compiled kernels of :mod:`gear_dynamics.model.kernels` read.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 import enum
 
@@ -179,7 +178,8 @@ class PackedModel:
         if f_1m != self.p[K.P_F_1M]:
             # The load is an operating point (its limits are the caller's torque limits), not a
             # gear-set field to validate again in every tick: copy the set, set the field.
-            params = copy.copy(self.params)
+            params = object.__new__(type(self.params))     # a shallow copy (copy.copy: 4x)
+            params.__dict__.update(self.params.__dict__)
             object.__setattr__(params, 'f_1m', float(f_1m))
             self.params = params
             self.p[K.P_F_1M] = params.f_1m

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+import functools
 import math
 
 from gear_dynamics.model.validation import check_real, ParameterError
@@ -82,9 +83,9 @@ class Geometry:
         """Pinion pitch cone angle delta_1, rad."""
         return pitch_cone_angle(self.z1, self.z2, math.radians(self.shaft_angle_deg))
 
-    @property
+    @functools.cached_property
     def directions(self) -> tuple[float, float, float]:
-        """Mesh direction cosines (a1, a2, a3), dimensionless."""
+        """Mesh direction cosines (a1, a2, a3), dimensionless (computed once per geometry)."""
         return mesh_direction(math.radians(self.alpha_n_deg), math.radians(self.beta_m_deg),
                               self.delta1)
 

@@ -45,6 +45,10 @@ DEFAULT_INPUTS = InputConfig()
 PENDING_MAX = 100_000
 
 
+#: What :meth:`VirtualGearPair._advance_rows` returns when no sample is due.
+_NO_ROWS = np.empty((0, K.TRACE_COLS))
+_NO_INDEX = np.empty(0, dtype=np.int64)
+
 
 def compile_kernels() -> KernelLoad:
     """Every compiled kernel the twin's timer calls: the engine's and the order tracking's.
@@ -115,6 +119,7 @@ class VirtualGearPair:
         self._following_speed = False     # a measured speed has been applied
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
+        self._limit_cache: tuple[Any, float, float, float] | None = None   # _runaway_limit
         self.events: list[RunEvent] = []
         torque = self.config.check_torque(torque)
         self.commands = CommandShaper(torque, torque, self.config.check_speed(pinion_speed))
@@ -478,17 +483,20 @@ class VirtualGearPair:
         rows, idx, steps, was_reset = self._advance_rows(index, catch_up)
         return self._batch(rows, idx, t, n_steps=steps, reset=was_reset)
 
-    def _advance_rows(self, index: int,
-                      catch_up: bool) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    def _advance_rows(self, index: int, catch_up: bool,
+                      window: bool = True) -> tuple[np.ndarray, np.ndarray, int, bool]:
         """:meth:`advance_to_index` without its batch.
 
-        Returns (trace rows, sample indices, steps, whether it reset); the impact window is fed.
+        Returns (trace rows, sample indices, steps, whether it reset); the impact window is fed
+        unless ``window`` is False (the caller feeds it, :meth:`replay`).
         """
         cfg = self.config
         sub = cfg.substeps
         n_todo = max(0, index * sub - self._n)
         if catch_up:
             n_todo = min(n_todo, int(cfg.max_catch_up * cfg.sample_rate) * sub)
+        if n_todo == 0:               # nothing due (a second input at the same sample)
+            return _NO_ROWS, _NO_INDEX, 0, False
         out = np.empty((n_todo // sub, K.TRACE_COLS))
         idx = np.empty(n_todo // sub, dtype=np.int64)
         k = 0
@@ -520,7 +528,8 @@ class VirtualGearPair:
             was_reset = True
             self._fault(reason)
         out = out[:k]
-        self._push_window(out, idx[:k])
+        if window:
+            self._push_window(out, idx[:k])
         return out, idx[:k], k * sub, was_reset
 
     def replay(self, events: Iterable[RunEvent], to_index: int) -> Batch:
@@ -550,12 +559,14 @@ class VirtualGearPair:
         def flush() -> None:
             if group:
                 rows, idx, steps, reset = zip(*group)
-                parts.append(self._batch(np.concatenate(rows), np.concatenate(idx), self.time,
-                                         n_steps=sum(steps), reset=any(reset)))
+                rows, idx = np.concatenate(rows), np.concatenate(idx)
+                self._push_window(rows, idx)    # once per group: the same window content
+                parts.append(self._batch(rows, idx, self.time, n_steps=sum(steps),
+                                         reset=any(reset)))
                 group.clear()
 
         for ev in sorted(events, key=lambda e: e.sample_index):   # stable: keeps their order
-            group.append(self._advance_rows(ev.sample_index, catch_up=False))
+            group.append(self._advance_rows(ev.sample_index, catch_up=False, window=False))
             if ev.kind in ('skip', 'origin', 'gear', 'config'):
                 flush()
             if ev.kind == 'torque':
@@ -574,7 +585,7 @@ class VirtualGearPair:
                 self.set_config(RealtimeConfig.from_dict(ev.settings))
             elif ev.kind != 'fault':
                 raise ValueError(f'unknown event kind {ev.kind!r}')
-        group.append(self._advance_rows(to_index, catch_up=False))
+        group.append(self._advance_rows(to_index, catch_up=False, window=False))
         flush()
         self.take_events()                        # replayed, not new
         return Batch.concat(parts)
@@ -586,10 +597,7 @@ class VirtualGearPair:
         # transmission error together: a heavy load on a soft flank deflects far beyond b, and
         # a TE large against b drives lambda as far, without anything running away.
         # The softer flank's deflection: the load may swing to either flank.
-        p = self.params
-        f = abs(self.scaling.f_1m(self.commands.torque))
-        static = max(static_deflection(p, f), -static_deflection(p, -f))
-        limit = self.config.runaway_limit * (p.b + static + sum(abs(e) for e in p.F_e))
+        limit = self._runaway_limit()
         # One reduction on the hot path: NaN propagates through max, and a non-finite state
         # reaches lambda within a step, so a healthy segment costs no more than this.
         peak = float(np.max(np.abs(lam))) if lam.size else 0.0
@@ -602,6 +610,17 @@ class VirtualGearPair:
         if not np.isfinite(rows[i]).all():
             return i, 'non-finite state'
         return i, f'runaway: |lambda| = {abs(lam[i]):.3g} b'
+
+    def _runaway_limit(self) -> float:
+        """|lambda| beyond which a sample is runaway, for the set and torque now (cached)."""
+        p, torque, runaway = self.params, self.commands.torque, self.config.runaway_limit
+        cached = self._limit_cache
+        if cached is None or cached[0] is not p or cached[1:3] != (torque, runaway):
+            f = abs(self.scaling.f_1m(torque))
+            static = max(static_deflection(p, f), -static_deflection(p, -f))
+            cached = self._limit_cache = (p, torque, runaway, runaway * (
+                p.b + static + sum(abs(e) for e in p.F_e)))
+        return cached[3]
 
     def _start_segment(self, n_todo: int) -> Segment:
         """Plan the next constant-input segment and apply its inputs to the model."""
