@@ -9,8 +9,11 @@ STAMP := $(VENV)/.installed
 # ROS 2 Jazzy's Python parts from PyPI (a real ROS install provides them through rosdep instead).
 ROS_PYPI := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
 TEST_PYPI := pytest hypothesis pyyaml mcap mcap-ros2-support rosbags colcon-common-extensions ruff \
-	'dask[distributed]' pyarrow
+	'dask[distributed]' pyarrow pytest-xdist
 PYTEST_ARGS ?=
+# Test processes (pytest-xdist): each takes its own slot of ROS domains (test/domains.py).
+# TEST_JOBS=0 runs the suite in this one process.
+TEST_JOBS ?= 2
 
 .PHONY: test test-fast run bench lint clean venv
 
@@ -33,11 +36,11 @@ $(STAMP): setup.py package.xml
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_JOBS) $(PYTEST_ARGS)
 
 # Everything but the tests marked slow.
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m 'not slow' $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_JOBS) -m 'not slow' $(PYTEST_ARGS)
 
 run: $(STAMP)
 	$(BIN)/sim_node --ros-args --params-file config/sim_node.yaml

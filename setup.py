@@ -60,7 +60,7 @@ setup(
         'mcap-ros2-support>=0.5',
     ],
     extras_require={
-        'test': ['pytest>=7', 'hypothesis>=6.80'],
+        'test': ['pytest>=7', 'hypothesis>=6.80', 'pytest-xdist>=3'],
         # export: Parquet files, and CSV written by Arrow's C++ writer (about 7x faster).
         'parquet': ['pyarrow>=14'],
     },
