@@ -82,6 +82,8 @@
     full_rate:
       # also publish every sample on dte_full (Vector3Stamped; costs CPU) (read-only)
       per_sample_topic: false
+      # also publish the bearing forces: pinion_bearing and gear_bearing per tick, bearing_samples at full rate (costs CPU) (read-only)
+      bearings: false
     preset:
       # '' uses gear.*; paper-light or paper-heavy runs that dimensionless case as a physical set with natural frequency preset.omega_n (read-only)
       name: ''

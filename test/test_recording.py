@@ -533,7 +533,8 @@ def test_bag_directory_is_laid_out_as_rosbag2_lays_it_out(bag):
     import yaml
     path, *_ = bag
     name = os.path.basename(path)
-    files = sorted(f for f in os.listdir(path) if f.endswith('.mcap'))
+    files = sorted((f for f in os.listdir(path) if f.endswith('.mcap')),
+                   key=lambda f: int(f.rsplit('_', 1)[1].split('.')[0]))    # _2 before _10
     assert len(files) >= 2                                  # split
     assert files == [f'{name}_{i}.mcap' for i in range(len(files))]
     import re

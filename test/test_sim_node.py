@@ -252,7 +252,9 @@ def test_the_node_creates_every_topic_as_the_layout_table_says(harness):
     from gear_dynamics.ros.messages import message_class
     node = harness.node
     endpoints = node.recorded_endpoints()
-    assert set(endpoints) == set(TOPICS) - {'dte_full'}       # dte_full: record.per_sample only
+    # dte_full: full_rate.per_sample_topic only; the bearing forces: full_rate.bearings only.
+    assert set(endpoints) == set(TOPICS) - {'dte_full', 'pinion_bearing', 'gear_bearing',
+                                            'bearing_samples'}
     for key, endpoint in endpoints.items():
         topic = TOPICS[key]
         assert endpoint.topic_name == node.resolve_topic_name(topic.name), key
@@ -260,3 +262,44 @@ def test_the_node_creates_every_topic_as_the_layout_table_says(harness):
         assert endpoint.qos_profile.depth == topic.depth, key
         assert (endpoint.qos_profile.reliability == ReliabilityPolicy.RELIABLE) is \
             topic.reliable, key
+
+
+def test_the_bearing_forces_are_published_with_full_rate_bearings():
+    """full_rate.bearings: each tick's bearing forces per body (frames pinion and gear) and
+    every sample's in bearing_samples, as the core computes them for the same history."""
+    from gear_dynamics.bag.layout import BEARINGS, TOPICS
+    from gear_dynamics.ros.messages import message_class
+    h = Harness({'full_rate.bearings': True})
+    try:
+        assert {'pinion_bearing', 'gear_bearing', 'bearing_samples'} <= set(
+            h.node.recorded_endpoints())
+        got = {k: [] for k in ('pinion_bearing', 'gear_bearing', 'bearing_samples')}
+        for key in got:
+            h.probe.create_subscription(message_class(TOPICS[key].type), TOPICS[key].name,
+                                        got[key].append, 100)
+        h.step(0.05)
+        h.send(h.torque_pub, 150.0)
+        h.step(0.2)
+        assert h.wait_for(lambda: all(len(v) >= 5 for v in got.values()))
+        assert {m.header.frame_id for m in got['pinion_bearing']} == {'pinion'}
+        assert {m.header.frame_id for m in got['gear_bearing']} == {'gear'}
+        clouds = got['bearing_samples']
+        assert [f.name for f in clouds[-1].fields] == list(BEARINGS.fields)
+        full = BEARINGS.unpack([c.header.stamp.sec * 10**9 + c.header.stamp.nanosec
+                                for c in clouds], [c.width for c in clouds],
+                               [bytes(c.data) for c in clouds])
+        node = h.node
+        v = VirtualGearPair(node.sim.phys, 392.7, config=RealtimeConfig(), t0=0.0)
+        out = v.replay([e for e in node.event_log if e.kind != 'origin'],
+                       node.sim.sample_index)
+        names = BEARINGS.fields[1:]
+        last = np.column_stack([full[n] for n in names])[-200:]
+        np.testing.assert_array_equal(last, out.bearing_force[-200:])
+        # The tick message: the mean of that tick's samples.
+        w = got['pinion_bearing'][-1].wrench.force
+        tick = [c for c in clouds if c.header.stamp == clouds[-1].header.stamp][0]
+        mean = BEARINGS.unpack([0], [tick.width], [bytes(tick.data)])
+        assert (w.x, w.y, w.z) == pytest.approx(
+            [float(np.mean(mean[n])) for n in names[:3]], rel=1e-12)
+    finally:
+        h.close()

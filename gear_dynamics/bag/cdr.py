@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import POINT_STEP, SAMPLE_FIELDS
+from gear_dynamics.bag.layout import PointLayout, SAMPLES
 
 _FLOAT64 = 8          # sensor_msgs/PointField.FLOAT64
 
@@ -230,13 +230,15 @@ def wrench_stamped(stamp_ns: int, frame_id: str, force: Sequence[float],
     return w.bytes()
 
 
-def point_cloud(stamp_ns: int, frame_id: str, width: int, data: bytes) -> bytes:
-    """sensor_msgs/PointCloud2 of the ``dte_samples`` layout (height 1, float64 fields)."""
+def point_cloud(stamp_ns: int, frame_id: str, width: int, data: bytes,
+                layout: PointLayout = SAMPLES) -> bytes:
+    """sensor_msgs/PointCloud2 of a batch layout (height 1, float64 fields; ``dte_samples``)."""
     w = CdrWriter().header(stamp_ns, frame_id).u32(1).u32(width)
-    w.u32(len(SAMPLE_FIELDS))
-    for i, name in enumerate(SAMPLE_FIELDS):
+    w.u32(len(layout.fields))
+    for i, name in enumerate(layout.fields):
         w.string(name).u32(8 * i).u8(_FLOAT64).u32(1)
-    w.u8(0).u32(POINT_STEP).u32(POINT_STEP * width).u8_seq(data).u8(1)
+    step = layout.point_step
+    w.u8(0).u32(step).u32(step * width).u8_seq(data).u8(1)
     return w.bytes()
 
 

@@ -50,8 +50,12 @@ BAG_FILE_PATTERN = r'.+_(\d+)\.([a-zA-Z0-9])+'
 
 #: Frame of every stamped output.
 FRAME_ID = 'gear_mesh'
-#: Joint names of ``joint_states`` (and the default encoder joints of ``calibrate``).
+#: Joint names of ``joint_states`` (and the default encoder joints of ``calibrate``); also the
+#: frames of the bearing forces (``pinion_bearing``, ``gear_bearing``: the force each body's
+#: bearings transmit to the housing, N, in the paper's axes).
 JOINT_NAMES = ('pinion', 'gear')
+#: The per-tick bearing-force topics, in the order of ``TickOutputs.bearings``.
+BEARING_TOPICS = ('pinion_bearing', 'gear_bearing')
 
 @dataclass(frozen=True)
 class Topic:
@@ -84,9 +88,12 @@ TOPICS = {
     'dte': Topic('dte', 'std_msgs/msg/Float64'),
     'dte_peak_to_peak': Topic('dte_peak_to_peak', 'std_msgs/msg/Float64'),
     'mesh_force': Topic('mesh_force', 'geometry_msgs/msg/WrenchStamped'),
+    'pinion_bearing': Topic('pinion_bearing', 'geometry_msgs/msg/WrenchStamped'),
+    'gear_bearing': Topic('gear_bearing', 'geometry_msgs/msg/WrenchStamped'),
     'impact_state': Topic('impact_state', 'std_msgs/msg/UInt8'),
     'joint_states': Topic('joint_states', 'sensor_msgs/msg/JointState'),
     'dte_samples': Topic('dte_samples', 'sensor_msgs/msg/PointCloud2', 100),
+    'bearing_samples': Topic('bearing_samples', 'sensor_msgs/msg/PointCloud2', 100),
     'dte_full': Topic('dte_full', 'geometry_msgs/msg/Vector3Stamped', 100),
     'events': Topic('~/events', 'std_msgs/msg/String', 1000),
     'diagnostics': Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
@@ -98,9 +105,56 @@ TOPICS = {
 }
 #: key -> topic name as the node creates it.
 TOPIC_NAMES = {key: t.name for key, t in TOPICS.items()}
+@dataclass(frozen=True)
+class PointLayout:
+    """A full-rate batch topic: a PointCloud2 of height 1, one point per sample.
+
+    Little-endian float64 fields, the first ``t`` (the sample's time minus ``header.stamp``,
+    s); ``header.stamp`` is the exact time of the first sample (integer ns).
+    """
+
+    fields: tuple[str, ...]
+
+    @property
+    def point_step(self) -> int:
+        """Bytes per point."""
+        return 8 * len(self.fields)
+
+    def pack(self, t_ns: np.ndarray, *columns: np.ndarray) -> tuple[int, bytes]:
+        """A batch's payload: (header stamp, ns; point data bytes) of the columns after ``t``."""
+        data = np.empty((t_ns.size, len(self.fields)), '<f8')
+        data[:, 0] = (t_ns - t_ns[0]) * 1e-9
+        for i, column in enumerate(columns, 1):
+            data[:, i] = column
+        return int(t_ns[0]), data.tobytes()
+
+    def unpack(self, stamps_ns: list[int], widths: list[int],
+               data: list[bytes]) -> dict[str, np.ndarray]:
+        """Consecutive batches as one array per field: ``t_ns`` (ns) and the others.
+
+        ``stamps_ns`` (ns), ``widths`` and ``data`` per batch, as the messages hold them; a
+        batch whose data does not hold ``width`` points is damaged and raises ValueError.
+        """
+        if any(len(d) != w * self.point_step for d, w in zip(data, widths)):
+            raise ValueError('a batch whose data does not hold its width')
+        arr = np.frombuffer(b''.join(data), dtype='<f8').reshape(-1, len(self.fields))
+        base = np.repeat(np.asarray(stamps_ns, np.int64), widths)
+        with np.errstate(invalid='ignore', over='ignore'):   # a damaged file: garbage
+            t_ns = base + np.round(arr[:, 0] * 1e9).astype(np.int64)
+        return {'t_ns': t_ns, **{name: arr[:, i].copy() for i, name in enumerate(self.fields)
+                                  if name != 't'}}
+
+
+#: ``dte_samples``: lambda_n (m), its rate (m/s), the normal mesh force F_n (N).
+SAMPLES = PointLayout(('t', 'dte', 'dte_rate', 'mesh_force'))
+#: ``bearing_samples``: the force each bearing transmits to the housing, N, per axis of the
+#: paper's frame (``PhysicalParams.bearing_forces``).
+BEARINGS = PointLayout(('t', 'pinion_x', 'pinion_y', 'pinion_z', 'gear_x', 'gear_y', 'gear_z'))
+#: topic key -> the layout of its points.
+POINT_LAYOUTS = {'dte_samples': SAMPLES, 'bearing_samples': BEARINGS}
 #: Fields of a ``dte_samples`` point, in order, each float64.
-SAMPLE_FIELDS = ('t', 'dte', 'dte_rate', 'mesh_force')
-POINT_STEP = 8 * len(SAMPLE_FIELDS)
+SAMPLE_FIELDS = SAMPLES.fields
+POINT_STEP = SAMPLES.point_step
 
 
 def pack_samples(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
@@ -114,38 +168,21 @@ def pack_samples(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
     dte, dte_rate, mesh_force : array of float
         lambda_n in m, its rate in m/s, F_n in N.
     """
-    data = np.empty((t_ns.size, len(SAMPLE_FIELDS)), '<f8')
-    data[:, 0] = (t_ns - t_ns[0]) * 1e-9
-    data[:, 1] = dte
-    data[:, 2] = dte_rate
-    data[:, 3] = mesh_force
-    return int(t_ns[0]), data.tobytes()
+    return SAMPLES.pack(t_ns, dte, dte_rate, mesh_force)
 
 
 def unpack_samples(stamp_ns: int, data: bytes, width: int) -> dict[str, np.ndarray]:
     """Inverse of :func:`pack_samples`: ``t_ns`` (ns) and the SI sample fields."""
-    arr = np.frombuffer(bytes(data), dtype='<f8').reshape(width, len(SAMPLE_FIELDS))
-    with np.errstate(invalid='ignore', over='ignore'):   # a damaged file: garbage, not a crash
-        t_ns = stamp_ns + np.round(arr[:, 0] * 1e9).astype(np.int64)
-    return {'t_ns': t_ns, **{name: arr[:, i].copy() for i, name in enumerate(SAMPLE_FIELDS)
-                              if name != 't'}}
+    return SAMPLES.unpack([stamp_ns], [width], [bytes(data)])
 
 
 def unpack_batches(stamps_ns: list[int], widths: list[int],
                    data: list[bytes]) -> dict[str, np.ndarray]:
-    """:func:`unpack_samples` of consecutive batches at once (the same values, one array each).
+    """:func:`unpack_samples` of consecutive ``dte_samples`` batches at once.
 
-    ``stamps_ns`` (ns), ``widths`` and ``data`` per batch, as the ``dte_samples`` messages hold
-    them; a batch whose data does not hold ``width`` points is damaged and raises ValueError.
+    See :meth:`PointLayout.unpack`.
     """
-    if any(len(d) != w * POINT_STEP for d, w in zip(data, widths)):
-        raise ValueError('a dte_samples batch whose data does not hold its width')
-    arr = np.frombuffer(b''.join(data), dtype='<f8').reshape(-1, len(SAMPLE_FIELDS))
-    base = np.repeat(np.asarray(stamps_ns, np.int64), widths)
-    with np.errstate(invalid='ignore', over='ignore'):   # a damaged file: garbage, not a crash
-        t_ns = base + np.round(arr[:, 0] * 1e9).astype(np.int64)
-    return {'t_ns': t_ns, **{name: arr[:, i].copy() for i, name in enumerate(SAMPLE_FIELDS)
-                              if name != 't'}}
+    return SAMPLES.unpack(stamps_ns, widths, data)
 
 
 def run_metadata(node_name: str, sim: VirtualGearPair) -> dict[str, Any]:

@@ -21,14 +21,15 @@ import numpy as np
 from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
     BAG_FILE_PATTERN,
+    BEARINGS,
     checked_metadata,
     METADATA_FILE,
     METADATA_NAME,
     physical_from_metadata,
-    POINT_STEP,
+    PointLayout,
     SAMPLE_FIELDS,
+    SAMPLES,
     twin_from_metadata,
-    unpack_batches,
 )
 from gear_dynamics.bag.mcap_writer import MAGIC
 from gear_dynamics.bag.writer import DefinitionNotFound, message_definition, PRIMITIVES
@@ -186,6 +187,21 @@ class Recording:
             return parts[0]
         return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
+    def bearing_samples(self) -> dict[str, np.ndarray]:
+        """The full-rate bearing forces of ``bearing_samples``, N, and their ``t_ns``.
+
+        Per body and axis (``pinion_x`` .. ``gear_z``); empty arrays for a recording without
+        them.
+        """
+        blocks = SampleBlocks(self, 1 << 62, BEARINGS)
+        for _, _, msg in self.stream('bearing_samples'):
+            blocks.add(msg)
+        out = blocks.flush()
+        if out is None:
+            return {k: np.empty(0, np.int64 if k == 't_ns' else float)
+                    for k in ('t_ns', *BEARINGS.fields[1:])}
+        return out
+
     def gear_set(self) -> PhysicalParams:
         """The recorded SI gear set, or the default one if missing or damaged (see damage)."""
         try:
@@ -208,16 +224,17 @@ class Recording:
 
 
 class SampleBlocks:
-    """``dte_samples`` batches gathered into blocks of at least ``block`` samples.
+    """Full-rate batches (``dte_samples``, or another ``layout``) gathered into blocks.
 
-    :meth:`add` takes one decoded batch and returns a block (``t_ns`` and the SI sample
-    fields, :func:`gear_dynamics.bag.layout.unpack_batches`) once enough are held;
-    :meth:`flush` returns the rest. A batch whose data does not hold its points is left out
-    and noted in the recording's ``damage``.
+    :meth:`add` takes one decoded batch and returns a block of at least ``block`` samples
+    (``t_ns`` and the SI fields, :meth:`gear_dynamics.bag.layout.PointLayout.unpack`) once
+    enough are held; :meth:`flush` returns the rest. A batch whose data does not hold its
+    points is left out and noted in the recording's ``damage``.
     """
 
-    def __init__(self, rec: Recording, block: int = 1 << 16) -> None:
-        self.rec, self.block = rec, block
+    def __init__(self, rec: Recording, block: int = 1 << 16,
+                 layout: PointLayout = SAMPLES) -> None:
+        self.rec, self.block, self.layout = rec, block, layout
         self._stamps: list[int] = []
         self._widths: list[int] = []
         self._data: list[bytes] = []
@@ -225,8 +242,8 @@ class SampleBlocks:
 
     def add(self, msg: Any) -> dict[str, np.ndarray] | None:
         """One batch; a block when at least ``block`` samples are held, else None."""
-        if len(msg.data) != msg.width * POINT_STEP:
-            self.rec.damage = self.rec.damage or 'a dte_samples batch with less data than points'
+        if len(msg.data) != msg.width * self.layout.point_step:
+            self.rec.damage = self.rec.damage or 'a sample batch with less data than points'
             return None
         self._stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         self._widths.append(msg.width)
@@ -238,7 +255,7 @@ class SampleBlocks:
         """The samples held (None if there are none)."""
         if not self._stamps:
             return None
-        out = unpack_batches(self._stamps, self._widths, self._data)
+        out = self.layout.unpack(self._stamps, self._widths, self._data)
         self._stamps, self._widths, self._data, self._held = [], [], [], 0
         return out
 

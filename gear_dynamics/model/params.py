@@ -19,9 +19,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 import dataclasses
 from dataclasses import dataclass, field
+import functools
 import math
 import typing
 from typing import Any
+
+import numpy as np
 
 from gear_dynamics.model.geometry import BEARING_AXES, Geometry, GEOMETRY_KEYS, mesh_hz
 from gear_dynamics.model.validation import check_real, check_series, FieldSpec, ParameterError
@@ -353,6 +356,46 @@ class PhysicalParams(_FlatDict):
         z1, z2 = self.geometry.z1, self.geometry.z2
         return ((mesh_phase / z1, mesh_phase / z2), (pinion_speed, pinion_speed * z1 / z2),
                 (torque, torque * self.rm2 / self.rm1))
+
+    def bearing_forces(self, y: np.ndarray) -> np.ndarray:
+        """The force each bearing transmits to the housing, F = K x + C dx/dt per axis, N.
+
+        Parameters
+        ----------
+        y : numpy.ndarray
+            Dimensionless states, shape (..., 14): x1, y1, z1, x2, y2, z2 (in units of b) at
+            0-5, their rates d/dtau at 7-12 (tau = omega_n t).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (..., 6): pinion X, Y, Z, then gear X, Y, Z (the paper's frame), N. At
+            static equilibrium the pinion's equal the mesh force on it (a1 F, -a2 F, -a3 F)
+            and the gear's their opposite.
+        """
+        stiffness, damping = self._bearing_coefficients
+        y = np.asarray(y, dtype=float)
+        return stiffness * y[..., 0:6] + damping * y[..., 7:13]
+
+    @functools.cached_property
+    def _bearing_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """K l and C l omega_n per bearing axis: N per unit of the dimensionless state."""
+        s = self.scaling
+        return (s.length * np.array([getattr(self, f'K_{a}') for a in BEARING_AXES]),
+                s.length * s.omega_n * np.array([getattr(self, f'C_{a}') for a in BEARING_AXES]))
+
+    def body_accelerations(self, bearing_force: np.ndarray,
+                           mesh_force: np.ndarray) -> np.ndarray:
+        """Translational accelerations of the pinion and the gear, m/s^2 (shape (..., 6)).
+
+        Newton on each body: m1 a1 = (a1 F, -a2 F, -a3 F) - F_b1 and m2 a2 = -(...) - F_b2,
+        with F the normal mesh force (N, shape (...)) and F_b :meth:`bearing_forces`.
+        """
+        d1, d2, d3 = self.geometry.directions
+        f = np.asarray(mesh_force, dtype=float)[..., None] * np.array([d1, -d2, -d3])
+        on_bodies = np.concatenate([f, -f], axis=-1)
+        masses = np.repeat([self.m1, self.m2], 3)
+        return (on_bodies - np.asarray(bearing_force, dtype=float)) / masses
 
     @property
     def scaling(self) -> Scaling:

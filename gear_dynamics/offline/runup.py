@@ -19,6 +19,8 @@ import time
 
 from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
+    BEARING_TOPICS,
+    BEARINGS,
     FRAME_ID,
     JOINT_NAMES,
     pack_samples,
@@ -155,7 +157,8 @@ class TwinRecording:
     def __init__(self, rec: McapRecorder, per_sample: bool = False) -> None:
         self.rec = rec
         self.per_sample = per_sample
-        keys = ('dte', 'mesh_force', 'impact_state', 'joint_states', 'dte_samples', 'events')
+        keys = ('dte', 'mesh_force', *BEARING_TOPICS, 'impact_state', 'joint_states',
+                'dte_samples', 'bearing_samples', 'events')
         self.channels = {key: self._channel(key)
                          for key in keys + (('dte_full',) if per_sample else ())}
 
@@ -179,10 +182,15 @@ class TwinRecording:
         rec.write(ch['dte'], t, cdr.float64(tick.dte))
         rec.write(ch['mesh_force'], t, cdr.wrench_stamped(t, FRAME_ID, tick.force_xyz,
                                                           (tick.moment_x, 0.0, 0.0)))
+        for key, force, frame in zip(BEARING_TOPICS, tick.bearings, JOINT_NAMES):
+            rec.write(ch[key], t, cdr.wrench_stamped(t, frame, force, (0.0, 0.0, 0.0)))
         rec.write(ch['impact_state'], t, cdr.uint8(tick.regime))
         rec.write(ch['joint_states'], t, cdr.joint_state(t, JOINT_NAMES, *tick.joints))
         rec.write(ch['dte_samples'], stamp, cdr.point_cloud(stamp, FRAME_ID, batch.index.size,
                                                             data))
+        _, forces = BEARINGS.pack(batch.t_ns, *batch.bearing_force.T)
+        rec.write(ch['bearing_samples'], stamp, cdr.point_cloud(
+            stamp, FRAME_ID, batch.index.size, forces, BEARINGS))
         if self.per_sample:
             rec.write_many(ch['dte_full'], batch.t_ns, cdr.vector3_stamped_batch(
                 batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force, FRAME_ID))

@@ -32,6 +32,9 @@ class Batch:
         The transmission error two encoders measure, rm1 theta_1x - rm2 theta_2y, m: the
         DTE without the bearings' translations and the static TE (vibratory rotations: the
         encoder zero is arbitrary).
+    bearing_force : numpy.ndarray
+        Shape (n, 6): the force each bearing transmits to the housing, F = K x + C dx/dt, N:
+        pinion X, Y, Z, then gear X, Y, Z (:meth:`PhysicalParams.bearing_forces`).
     pinion_speed : float
         Pinion speed at the end, rad/s.
     torque : float
@@ -51,6 +54,7 @@ class Batch:
     mesh_force: np.ndarray
     mesh_phase: np.ndarray
     rotation_te: np.ndarray
+    bearing_force: np.ndarray
     pinion_speed: float
     torque: float
     lag: float
@@ -74,7 +78,7 @@ class Batch:
 
 
 _BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase',
-                 'rotation_te')
+                 'rotation_te', 'bearing_force')
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,8 @@ class TickOutputs:
         The impact regime over the impact window (:class:`Regime`).
     joints : tuple
         ((pinion, gear) angle rad, speed rad/s, torque N*m): rigid kinematics.
+    bearings : tuple
+        (pinion, gear) bearing forces on the housing (X, Y, Z) N, same reduction.
     """
 
     t_ns: int
@@ -108,6 +114,7 @@ class TickOutputs:
     moment_x: float
     regime: int
     joints: tuple[tuple[float, float], ...]
+    bearings: tuple[tuple[float, float, float], tuple[float, float, float]]
 
 
 @dataclass(frozen=True)

@@ -648,6 +648,7 @@ class VirtualGearPair:
             dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
             mesh_phase=phase.copy(),
             rotation_te=rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], phase, self.params) * b,
+            bearing_force=self.phys.bearing_forces(rows[:, K.T_STATE:K.T_STATE + K.N_STATE]),
             pinion_speed=self.pinion_speed,
             torque=self.commands.torque,
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)
@@ -671,8 +672,10 @@ class VirtualGearPair:
         """
         if reduction == 'mean':
             dte, force = float(batch.dte.mean()), float(batch.mesh_force.mean())
+            bearing = batch.bearing_force.mean(axis=0)
         else:
             dte, force = float(batch.dte[-1]), float(batch.mesh_force[-1])
+            bearing = batch.bearing_force[-1]
         regime, _ = self.window_summary()
         return TickOutputs(
             t_ns=int(batch.t_ns[-1]), dte=dte,
@@ -680,7 +683,9 @@ class VirtualGearPair:
             force_xyz=tuple(float(f) for f in self.force_components(force)),
             moment_x=float(self.mesh_moment(force)), regime=int(regime),
             joints=self.phys.joints(float(batch.mesh_phase[-1]), batch.pinion_speed,
-                                    batch.torque))
+                                    batch.torque),
+            bearings=(tuple(float(v) for v in bearing[:3]),
+                      tuple(float(v) for v in bearing[3:])))
 
     def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
         win = np.empty((rows.shape[0], len(WINDOW_COLUMNS)))

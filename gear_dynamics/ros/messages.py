@@ -23,11 +23,11 @@ from sensor_msgs.msg import JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from gear_dynamics.bag.layout import (
+    BEARINGS,
     FRAME_ID,
     JOINT_NAMES,
-    pack_samples,
-    POINT_STEP,
-    SAMPLE_FIELDS,
+    PointLayout,
+    SAMPLES,
     Topic,
     unpack_samples,
 )
@@ -73,8 +73,6 @@ def subscription_qos(publisher_qos: list[QoSProfile]) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
-POINT_FIELDS = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
-                for i, n in enumerate(SAMPLE_FIELDS)]
 
 
 def stamp(t_ns: int) -> Time:
@@ -119,15 +117,27 @@ def order_amplitudes(t_ns: int, amplitude: np.ndarray, phase: np.ndarray, mesh_h
 def samples_cloud(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
                   force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
     """Pack a batch of full-rate samples (SI; times in ns) into a PointCloud2."""
-    stamp_ns, data = pack_samples(t_ns, dte, dte_rate, force)
+    return _cloud(SAMPLES, frame_id, t_ns, dte, dte_rate, force)
+
+
+def bearing_cloud(t_ns: np.ndarray, bearing_force: np.ndarray,
+                  frame_id: str = FRAME_ID) -> PointCloud2:
+    """A batch's bearing forces (N, shape (n, 6): pinion X, Y, Z, gear X, Y, Z) as a cloud."""
+    return _cloud(BEARINGS, frame_id, t_ns, *bearing_force.T)
+
+
+def _cloud(layout: PointLayout, frame_id: str, t_ns: np.ndarray,
+           *columns: np.ndarray) -> PointCloud2:
+    stamp_ns, data = layout.pack(t_ns, *columns)
     msg = PointCloud2()
     msg.header = Header(stamp=stamp(stamp_ns), frame_id=frame_id)
     msg.height = 1
     msg.width = t_ns.size
-    msg.fields = POINT_FIELDS
+    msg.fields = [PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+                  for i, n in enumerate(layout.fields)]
     msg.is_bigendian = False
-    msg.point_step = POINT_STEP
-    msg.row_step = POINT_STEP * t_ns.size
+    msg.point_step = layout.point_step
+    msg.row_step = layout.point_step * t_ns.size
     msg.is_dense = True
     msg.data = data
     return msg

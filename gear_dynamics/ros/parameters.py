@@ -90,6 +90,9 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                           False),
     'full_rate.per_sample_topic': (False, 'also publish every sample on dte_full '
                                    '(Vector3Stamped; costs CPU)', '', None, True),
+    'full_rate.bearings': (False, 'also publish the bearing forces: pinion_bearing and '
+                           'gear_bearing per tick, bearing_samples at full rate (costs CPU)', '',
+                           None, True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
                        'commands to MCAP (also ~/set_recording)', '', None, False),
     'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,

@@ -30,7 +30,13 @@ from std_msgs.msg import Float64, Header, String, UInt8
 from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
-from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES, TOPICS
+from gear_dynamics.bag.layout import (
+    BEARING_TOPICS,
+    JOINT_NAMES,
+    run_metadata,
+    TOPIC_NAMES,
+    TOPICS,
+)
 from gear_dynamics.bag.writer import COMPRESSIONS
 from gear_dynamics.model.engine import KernelLoad
 from gear_dynamics.model.presets import PRESETS
@@ -147,6 +153,7 @@ class SimNode(Node):
         self._period = 1.0 / values['rates.publish_rate']
         self._max_lag = values['limits.max_lag']
         self._per_sample = bool(values['full_rate.per_sample_topic'])
+        self._bearings = bool(values['full_rate.bearings'])
         self._reduction = values['publish.reduction']
         cfg = realtime_config(values)
         self.sources = {kind: values[param] for kind, (param, _, _) in MEASURED.items()}
@@ -177,9 +184,11 @@ class SimNode(Node):
         self.pub_dte = publisher('dte')
         self.pub_p2p = publisher('dte_peak_to_peak')
         self.pub_force = publisher('mesh_force')
+        self.pub_bearings = [publisher(key) for key in BEARING_TOPICS] if self._bearings else []
         self.pub_impact = publisher('impact_state')
         self.pub_joints = publisher('joint_states')
         self.pub_samples = publisher('dte_samples')
+        self.pub_bearing_samples = publisher('bearing_samples') if self._bearings else None
         self.pub_full = publisher('dte_full') if self._per_sample else None
         self.pub_events = publisher('events')
         self.pub_diag = publisher('diagnostics')
@@ -483,6 +492,8 @@ class SimNode(Node):
         """Topic key -> the publisher or subscription of every topic a recording holds."""
         return {'dte': self.pub_dte, 'dte_peak_to_peak': self.pub_p2p,
                 'mesh_force': self.pub_force, 'impact_state': self.pub_impact,
+                **dict(zip(BEARING_TOPICS, self.pub_bearings)),
+                **({'bearing_samples': self.pub_bearing_samples} if self._bearings else {}),
                 'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
                 'events': self.pub_events, 'diagnostics': self.pub_diag,
                 'order_amplitudes': self.pub_orders,
@@ -578,11 +589,16 @@ class SimNode(Node):
             ('dte', self.pub_dte, Float64(data=tick.dte), t),
             ('dte_peak_to_peak', self.pub_p2p, Float64(data=tick.dte_peak_to_peak), t),
             ('mesh_force', self.pub_force, M.wrench(t, tick.force_xyz, tick.moment_x), t),
+            *((key, pub, M.wrench(t, force, 0.0, frame), t) for key, pub, force, frame in zip(
+                BEARING_TOPICS, self.pub_bearings, tick.bearings, JOINT_NAMES)),
             ('impact_state', self.pub_impact, UInt8(data=tick.regime), t),
             ('joint_states', self.pub_joints, M.joint_state(t, *tick.joints), t),
             ('dte_samples', self.pub_samples, M.samples_cloud(
                 t_ns, batch.dte, batch.dte_rate, batch.mesh_force), int(t_ns[0])),
         )
+        if self._bearings:
+            out += (('bearing_samples', self.pub_bearing_samples,
+                     M.bearing_cloud(t_ns, batch.bearing_force), int(t_ns[0])),)
         rec = self.recorder
         for key, pub, msg, log_ns in out:
             pub.publish(msg)
