@@ -9,7 +9,10 @@ JointState and a WrenchStamped at --rate Hz each (default 1000) for --duration s
 minute. Also counts what the node received (from its /diagnostics), so a feed that did not
 arrive cannot pass for flat memory.
 
+``--bearings`` also publishes and records the bearing forces (``full_rate.bearings``).
+
 Usage: bench/bench_node_memory.py [--duration 600] [--rate 1000] [--warmup 60] [--no-record]
+       [--bearings]
 """
 
 from __future__ import annotations
@@ -50,6 +53,8 @@ def main() -> int:
     ap.add_argument('--rate', type=float, default=1000.0)
     ap.add_argument('--warmup', type=float, default=60.0)
     ap.add_argument('--no-record', action='store_true')
+    ap.add_argument('--bearings', action='store_true',
+                    help='full_rate.bearings:=true (the bearing-force topics too)')
     args = ap.parse_args()
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -65,7 +70,8 @@ def main() -> int:
     params = ['-p', 'inputs.speed_source:=joint_state', '-p', 'inputs.torque_source:=wrench',
               '-p', f"record.enabled:={'false' if args.no_record else 'true'}",
               '-p', f'record.path:={rec_dir}', '-p', f'record.split_size:={64 << 20}',
-              '-p', 'record.per_sample:=false']
+              '-p', 'record.per_sample:=false',
+              '-p', f"full_rate.bearings:={'true' if args.bearings else 'false'}"]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=ROOT)
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args',
                              *params], env=env, stdout=subprocess.DEVNULL,
