@@ -154,15 +154,10 @@ class Recording:
                     decoders[topic] = dec
         if not streamed:
             return
-        bad_payload = payload_errors()
         for path in self.files:
             for topic, log, pub, payload in _raw_messages(path, streamed):
-                try:
-                    msg = decoders[topic](payload)
-                except bad_payload as e:
-                    self.damage = self.damage or f'undecodable message on {topic}: {e}'
-                    continue
-                yield topic, log, pub, msg
+                if (msg := _decoded(self, topic, decoders[topic], payload)) is not None:
+                    yield topic, log, pub, msg
 
     def iter_samples(self, block: int = 1 << 16) -> Iterator[dict[str, np.ndarray]]:
         """The full-rate ``dte_samples`` in blocks of at least ``block`` samples (the last less).
@@ -516,13 +511,8 @@ def _read_file_indexed(path: str, wanted: Callable[[str], bool]) -> Recording | 
     from gear_dynamics.bag.indexed import read_indexed
     try:
         with open(path, 'rb') as f:
-            f.seek(0, os.SEEK_END)
-            if f.tell() < 2 * len(MAGIC):
-                return None
-            f.seek(-len(MAGIC), os.SEEK_END)
-            if f.read() != MAGIC:
+            if not _finished(f):
                 return None                    # not finished: no summary to trust
-            f.seek(0)
             found = read_indexed(f, wanted)
     except (OSError, KeyError, IndexError, UnicodeDecodeError, *bad_input_errors()) as e:
         if isinstance(e, RuntimeError) and not is_bad_input(e):
@@ -570,13 +560,40 @@ def _decode_into(rec: Recording, topic: str, raw: list[tuple[int, int, bytes]],
     """Decode a topic's raw messages into ``rec.messages``; an undecodable one is damage."""
     if dec is None:
         return
-    bad_payload = payload_errors()
     out = rec.messages[topic]
     for log, pub, data in raw:
-        try:
-            out.append((log, pub, dec(data)))
-        except bad_payload as e:
-            rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
+        if (msg := _decoded(rec, topic, dec, data)) is not None:
+            out.append((log, pub, msg))
+
+
+def _decoded(rec: Recording, topic: str, dec: Any, data: bytes) -> Any:
+    """One payload decoded, or None with the reason noted as the recording's damage."""
+    try:
+        return dec(data)
+    except payload_errors() as e:
+        rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
+        return None
+
+
+def _finished(f: Any) -> bool:
+    """Whether an open MCAP file ends with the magic (is finished); leaves it at its start."""
+    f.seek(0, os.SEEK_END)
+    finished = f.tell() >= 2 * len(MAGIC)
+    if finished:
+        f.seek(-len(MAGIC), os.SEEK_END)
+        finished = f.read() == MAGIC
+    f.seek(0)
+    return finished
+
+
+def _records(f: Any) -> Iterator[Any]:
+    """The records of an open MCAP file, CRCs checked, no record larger than the file."""
+    from mcap.stream_reader import StreamReader
+    # A corrupted length is damage, not a request for gigabytes (the reader's default limit is
+    # 4 GiB); a flipped bit in a chunk stops reading there instead of giving a wrong sample.
+    size = os.fstat(f.fileno()).st_size
+    return StreamReader(f, skip_magic=False, validate_crcs=True,
+                        record_size_limit=max(size, 1024)).records
 
 
 def _installed_text(type_name: str) -> str | None:
@@ -626,7 +643,6 @@ def _read_file_streaming(path: str, topics: set[str] | None = None,
                          exclude: set[str] | None = None) -> Recording:
     """Read one MCAP file record by record, as far as it goes."""
     from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
     from mcap_ros2.decoder import DecoderFactory
 
     bad_input = bad_input_errors()
@@ -648,12 +664,7 @@ def _read_file_streaming(path: str, topics: set[str] | None = None,
         if os.fstat(f.fileno()).st_size == 0:
             raise RecordingError(f'{path}: empty file')
         try:
-            # No record is larger than the file: a corrupted length is damage, not a request
-            # for gigabytes (the reader's default limit is 4 GiB). Chunk CRCs are checked: a
-            # flipped bit in a chunk stops reading there instead of giving a wrong sample.
-            size = os.fstat(f.fileno()).st_size
-            for record in StreamReader(f, skip_magic=False, validate_crcs=True,
-                                       record_size_limit=max(size, 1024)).records:
+            for record in _records(f):
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
@@ -716,14 +727,8 @@ def _raw_messages(path: str, topics: set[str]) -> Iterator[tuple[str, int, int, 
             yield from iter_db3(path, wanted)
             return
         with open(path, 'rb') as f:
-            f.seek(0, os.SEEK_END)
-            finished = f.tell() >= 2 * len(MAGIC)
-            if finished:
-                f.seek(-len(MAGIC), os.SEEK_END)
-                finished = f.read() == MAGIC
-            f.seek(0)
             try:
-                found = iter_indexed(f, wanted) if finished else None
+                found = iter_indexed(f, wanted) if _finished(f) else None
             except (KeyError, IndexError, UnicodeDecodeError, *bad_input_errors()) as e:
                 if isinstance(e, RuntimeError) and not is_bad_input(e):
                     raise
@@ -742,11 +747,8 @@ def _streamed_records(f: Any, wanted: Callable[[str], bool]
                       ) -> Iterator[tuple[str, int, int, bytes]]:
     """The wanted topics' messages of an MCAP stream, record by record (a file not finished)."""
     from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
-    size = os.fstat(f.fileno()).st_size
     topics: dict[int, str] = {}
-    for record in StreamReader(f, skip_magic=False, validate_crcs=True,
-                               record_size_limit=max(size, 1024)).records:
+    for record in _records(f):
         if isinstance(record, Channel):
             if wanted(record.topic):
                 topics[record.id] = record.topic

@@ -50,6 +50,20 @@ def hermite_sorted(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
 
 
 @kernel
+def hermite_indexed(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray, rates: np.ndarray,
+                    interval: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Cubic Hermite through (knots_t, values, rates) at times t in any order, into ``out``.
+
+    ``interval[i]`` is the knot interval of ``t[i]`` (found by the caller's search).
+    """
+    for i in range(t.size):
+        j = interval[i]
+        h = knots_t[j + 1] - knots_t[j]
+        out[i] = _cubic((t[i] - knots_t[j]) / h, h, values[j], rates[j], values[j + 1],
+                        rates[j + 1])
+
+
+@kernel
 def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
                    grid: np.ndarray, tg: np.ndarray,
                    xg: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -71,7 +85,7 @@ def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.nda
 
 
 def compile_kernels() -> bool:
-    """Compile both kernels, or load them from numba's disk cache; True if all came from it.
+    """Compile the kernels, or load them from numba's disk cache; True if all came from it.
 
     Four points each: what a real-time caller runs before its timer starts, so that the first
     order cut of a window does not compile in a callback.
@@ -79,6 +93,8 @@ def compile_kernels() -> bool:
     t = np.arange(4.0)
     out, other = np.empty(4), np.empty(4)
     hermite_sorted(t, t, t, t, out)
+    hermite_indexed(t, t, t, t, np.zeros(4, np.int64), other)
     phase_resample(t, t, t, t, t[:2], out[:2], other[:2])
-    stats = [getattr(f, 'stats', None) for f in (hermite_sorted, phase_resample)]
+    stats = [getattr(f, 'stats', None) for f in (hermite_sorted, hermite_indexed,
+                                                 phase_resample)]
     return all(s is not None and s.cache_hits and not s.cache_misses for s in stats)

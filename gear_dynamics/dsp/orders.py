@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.dsp.kernels import hermite_sorted, phase_resample
+from gear_dynamics.dsp.kernels import hermite_indexed, hermite_sorted, phase_resample
 
 TWO_PI = 2.0 * np.pi
 #: Orders are reported up to this fraction of the sampling rate: with at least 4 samples per
@@ -23,16 +23,6 @@ TWO_PI = 2.0 * np.pi
 MAX_ORDER_FRACTION = 0.25
 #: Windows resampled and transformed together by :func:`order_cuts` (a few MB per batch).
 WINDOW_BATCH = 256
-
-
-def _hermite(t: np.ndarray, t0: np.ndarray, t1: np.ndarray, y0: np.ndarray, y1: np.ndarray,
-             d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
-    """Cubic Hermite through (t0, y0, d0), (t1, y1, d1) evaluated at t (arrays, s)."""
-    h = t1 - t0
-    s = (t - t0) / h
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * d0
-            + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * d1)
 
 
 def hermite_at(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
@@ -56,9 +46,12 @@ def hermite_at(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray,
                        np.ascontiguousarray(values, float), np.ascontiguousarray(rates, float),
                        out)
         return out
+    knots_t = np.ascontiguousarray(knots_t, float)
     i = np.clip(np.searchsorted(knots_t, t, side='right') - 1, 0, knots_t.size - 2)
-    return _hermite(t, knots_t[i], knots_t[i + 1], values[i], values[i + 1], rates[i],
-                    rates[i + 1])
+    out = np.empty(t.size)
+    hermite_indexed(t, knots_t, np.ascontiguousarray(values, float),
+                    np.ascontiguousarray(rates, float), i.astype(np.int64), out)
+    return out
 
 
 def _good_steps(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,

@@ -26,9 +26,12 @@ def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dt = float(np.median(np.diff(t_ns))) * 1e-9
     if not dt > 0.0:                # stamps that do not advance (a damaged file)
         return np.empty(0), np.empty(0)
-    w = np.hanning(x.size)
-    amp = 2.0 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w.sum()
-    return np.fft.rfftfreq(x.size, dt), amp
+    return np.fft.rfftfreq(x.size, dt), _hann_amplitude(x, np.hanning(x.size))
+
+
+def _hann_amplitude(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """One-sided amplitude of x's Hann-windowed (``w``) transform, mean removed."""
+    return 2.0 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w.sum()
 
 
 #: Samples of one spectrum segment: a recording up to this long gets one spectrum of all its
@@ -71,8 +74,7 @@ class StreamingSpectrum:
         hop = n // 2
         start = 0
         while start + n <= x.size - keep:
-            seg = x[start:start + n]
-            amp = 2.0 * np.abs(np.fft.rfft((seg - seg.mean()) * w)) / w.sum()
+            amp = _hann_amplitude(x[start:start + n], w)
             self._power = amp ** 2 if self._power is None else self._power + amp ** 2
             self._count += 1
             start += hop
@@ -283,7 +285,8 @@ class _JointColumns:
 
     def present(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(t_ns, values) of the messages that hold a ``name`` entry, in time order."""
-        return _present(self.arrays(), name)
+        return _present({'t_ns': np.array(self.t, dtype=np.int64),
+                         name: np.array(self.cols[name], dtype=float)}, name)
 
 
 def joint_columns(rec: Recording) -> dict[str, np.ndarray]:
