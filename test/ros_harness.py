@@ -33,8 +33,12 @@ class Harness:
         params = [Parameter('use_sim_time', value=True)]
         params += [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         # The probe shares the node's namespace, so relative names meet.
-        self.node = SimNode(context=self.context, parameter_overrides=params,
-                            namespace=namespace)
+        try:
+            self.node = SimNode(context=self.context, parameter_overrides=params,
+                                namespace=namespace)
+        except BaseException:          # a node that refuses to start: the context still ends
+            self.context.try_shutdown()
+            raise
         self.probe = rclpy.create_node('probe', context=self.context, namespace=namespace)
         fqn = self.node.get_fully_qualified_name()
         self.executor = SingleThreadedExecutor(context=self.context)

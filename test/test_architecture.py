@@ -1,8 +1,10 @@
 """The layers of the package: which may import which, and only the ROS glue needs rclpy.
 
 A graph, not a line: ``model`` is the ground and ``dsp`` (signal processing) stands on it only
-for its JIT switch (``model.jit``); ``study`` and
-``realtime`` are siblings on them; ``bag`` (the recording format) stands on ``realtime``;
+for its JIT switch (``model.jit``); ``sensors`` (what a rig measures: the accelerometers) on
+``model``; ``study`` and ``realtime`` are siblings on them (``realtime`` compiles the
+sensors' kernels with its own); ``bag`` (the recording format) stands on ``realtime`` and
+``sensors``;
 ``offline`` (work on recordings) on ``bag``, ``realtime`` and ``study``; ``ros`` is the glue on
 the core, ``cli`` the top. A module may import the package root (``__version__``), its own layer
 and the layers ``ALLOWED`` names for it, never another; and never another module's private
@@ -23,12 +25,13 @@ PACKAGE = ROOT / 'gear_dynamics'
 ALLOWED = {
     'model': set(),
     'dsp': {'model'},
+    'sensors': {'model'},
     'study': {'model', 'dsp'},
-    'realtime': {'model', 'dsp'},
-    'bag': {'model', 'realtime'},
-    'offline': {'model', 'dsp', 'study', 'realtime', 'bag'},
-    'ros': {'model', 'realtime', 'bag', 'offline'},
-    'cli': {'model', 'dsp', 'study', 'realtime', 'bag', 'offline', 'ros'},
+    'realtime': {'model', 'dsp', 'sensors'},
+    'bag': {'model', 'realtime', 'sensors'},
+    'offline': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag'},
+    'ros': {'model', 'sensors', 'realtime', 'bag', 'offline'},
+    'cli': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'offline', 'ros'},
 }
 LAYERS = tuple(ALLOWED)
 

@@ -264,34 +264,48 @@ def test_the_node_creates_every_topic_as_the_layout_table_says(harness):
             topic.reliable, key
 
 
+def _collect(h, keys):
+    """Subscribe to ``keys`` (layout keys), command a torque step, and return what came."""
+    from gear_dynamics.bag.layout import TOPICS
+    from gear_dynamics.ros.messages import message_class
+    got = {k: [] for k in keys}
+    for key in got:
+        h.probe.create_subscription(message_class(TOPICS[key].type), TOPICS[key].name,
+                                    got[key].append, 100)
+    h.step(0.05)
+    h.send(h.torque_pub, 150.0)
+    h.step(0.2)
+    assert h.wait_for(lambda: all(len(v) >= 5 for v in got.values()))
+    return got
+
+
+def _unpacked(layout, clouds):
+    """Batches of ``layout`` received, as one array per field."""
+    assert [f.name for f in clouds[-1].fields] == list(layout.fields)
+    return layout.unpack([c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in clouds],
+                         [c.width for c in clouds], [bytes(c.data) for c in clouds])
+
+
+def _replayed(node):
+    """The node's run replayed on a fresh core from its event log."""
+    v = VirtualGearPair(node.sim.phys, 392.7, config=RealtimeConfig(), t0=0.0)
+    return v.replay([e for e in node.event_log if e.kind != 'origin'], node.sim.sample_index)
+
+
 def test_the_bearing_forces_are_published_with_full_rate_bearings():
     """full_rate.bearings: each tick's bearing forces per body (frames pinion and gear) and
     every sample's in bearing_samples, as the core computes them for the same history."""
-    from gear_dynamics.bag.layout import BEARINGS, TOPICS
-    from gear_dynamics.ros.messages import message_class
+    from gear_dynamics.bag.layout import BEARINGS
     h = Harness({'full_rate.bearings': True})
     try:
         assert {'pinion_bearing', 'gear_bearing', 'bearing_samples'} <= set(
             h.node.recorded_endpoints())
-        got = {k: [] for k in ('pinion_bearing', 'gear_bearing', 'bearing_samples')}
-        for key in got:
-            h.probe.create_subscription(message_class(TOPICS[key].type), TOPICS[key].name,
-                                        got[key].append, 100)
-        h.step(0.05)
-        h.send(h.torque_pub, 150.0)
-        h.step(0.2)
-        assert h.wait_for(lambda: all(len(v) >= 5 for v in got.values()))
+        got = _collect(h, ('pinion_bearing', 'gear_bearing', 'bearing_samples'))
         assert {m.header.frame_id for m in got['pinion_bearing']} == {'pinion'}
         assert {m.header.frame_id for m in got['gear_bearing']} == {'gear'}
         clouds = got['bearing_samples']
-        assert [f.name for f in clouds[-1].fields] == list(BEARINGS.fields)
-        full = BEARINGS.unpack([c.header.stamp.sec * 10**9 + c.header.stamp.nanosec
-                                for c in clouds], [c.width for c in clouds],
-                               [bytes(c.data) for c in clouds])
-        node = h.node
-        v = VirtualGearPair(node.sim.phys, 392.7, config=RealtimeConfig(), t0=0.0)
-        out = v.replay([e for e in node.event_log if e.kind != 'origin'],
-                       node.sim.sample_index)
+        full = _unpacked(BEARINGS, clouds)
+        out = _replayed(h.node)
         names = BEARINGS.fields[1:]
         last = np.column_stack([full[n] for n in names])[-200:]
         np.testing.assert_array_equal(last, out.bearing_force[-200:])
@@ -303,3 +317,70 @@ def test_the_bearing_forces_are_published_with_full_rate_bearings():
             [float(np.mean(mean[n])) for n in names[:3]], rel=1e-12)
     finally:
         h.close()
+
+
+ACCEL_PARAMS = {
+    'accelerometers.names': ['hub', 'case'],
+    'accelerometers.hub.bearing': 'gear', 'accelerometers.hub.housing': 'rigid',
+    'accelerometers.hub.direction': [1.0, 0.0, 0.0],
+    'accelerometers.case.modes.frequency': [3000.0, 7000.0],
+    'accelerometers.case.modes.damping': [0.05, 0.1],
+    'accelerometers.case.modes.gain': [0.2, 0.1], 'accelerometers.case.sensitivity': 10.0,
+}
+
+
+def test_the_accelerometer_channels_are_published_as_the_core_computes_them():
+    """accelerometers.*: every sample of every channel in accel_samples (fields named after the
+    channels) and each tick's RMS and peak in accel_rms, as the sensors compute them from the
+    core's samples for the same history."""
+    from gear_dynamics.bag.layout import accel_layout
+    from gear_dynamics.sensors import Accelerometer, AccelerometerBank, HousingMode
+    h = Harness(ACCEL_PARAMS)
+    try:
+        got = _collect(h, ('accel_samples', 'accel_rms'))
+        clouds = got['accel_samples']
+        layout = accel_layout(('hub', 'case'))
+        full = _unpacked(layout, clouds)
+        node = h.node
+        out = _replayed(node)
+        channels = (Accelerometer('hub', 'gear', (1.0, 0.0, 0.0)),
+                    Accelerometer('case', 'pinion', (0.0, 0.0, 1.0),
+                                  (HousingMode(3000.0, 0.05, 0.2), HousingMode(7000.0, 0.1, 0.1)),
+                                  sensitivity=10.0))
+        assert node.accelerometers.channels == channels
+        want = AccelerometerBank(channels, node.sim.phys, 20_000.0).respond(out)
+        n = full['t_ns'].size
+        np.testing.assert_allclose(full['hub'], want[-n:, 0], rtol=1e-9,
+                                   atol=1e-9 * np.abs(want[:, 0]).max())
+        np.testing.assert_allclose(full['case'], want[-n:, 1], rtol=1e-9,
+                                   atol=1e-9 * np.abs(want[:, 1]).max())
+        assert np.abs(full['case']).max() > 1e-3        # V: a real signal at 10 mV/g
+        level = got['accel_rms'][-1]
+        assert list(level.name) == ['hub', 'case']
+        # The level is stamped with its tick's last sample, the batch with its first.
+        stamp_ns = level.header.stamp.sec * 10**9 + level.header.stamp.nanosec
+        batches = [layout.unpack([c.header.stamp.sec * 10**9 + c.header.stamp.nanosec],
+                                 [c.width], [bytes(c.data)]) for c in clouds]
+        tick = [b for b in batches if b['t_ns'][-1] == stamp_ns]
+        assert tick, 'a level without its samples'
+        s = tick[0]
+        for i, name in enumerate(('hub', 'case')):
+            assert level.position[i] == pytest.approx(float(np.sqrt(np.mean(s[name] ** 2))),
+                                                      rel=1e-12)
+            assert level.velocity[i] == pytest.approx(float(np.abs(s[name]).max()), rel=1e-12)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize('params, named', [
+    ({'accelerometers.names': ['x'], 'accelerometers.x.bearing': 'shaft'},
+     'accelerometers.x.bearing'),
+    ({'accelerometers.names': ['x'], 'accelerometers.x.modes.gain': [0.1, 0.2]},
+     'accelerometers.x.modes'),
+    ({'accelerometers.names': ['x'], 'accelerometers.x.bandwidth': 15000.0},
+     'accelerometers.x.bandwidth'),
+])
+def test_a_bad_accelerometer_channel_refuses_to_start_naming_the_parameter(params, named):
+    from gear_dynamics.ros.sim_node import StartupError
+    with pytest.raises(StartupError, match=named.replace('.', r'\.')):
+        Harness(params)

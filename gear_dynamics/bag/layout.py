@@ -39,6 +39,7 @@ import numpy as np
 from gear_dynamics import __version__
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
+from gear_dynamics.sensors import Accelerometer, AccelerometerBank, accelerometers_from
 
 #: Name of the metadata record that makes a recording explain itself.
 METADATA_NAME = 'gear_dynamics'
@@ -94,6 +95,8 @@ TOPICS = {
     'joint_states': Topic('joint_states', 'sensor_msgs/msg/JointState'),
     'dte_samples': Topic('dte_samples', 'sensor_msgs/msg/PointCloud2', 100),
     'bearing_samples': Topic('bearing_samples', 'sensor_msgs/msg/PointCloud2', 100),
+    'accel_samples': Topic('accel_samples', 'sensor_msgs/msg/PointCloud2', 100),
+    'accel_rms': Topic('accel_rms', 'sensor_msgs/msg/JointState'),
     'dte_full': Topic('dte_full', 'geometry_msgs/msg/Vector3Stamped', 100),
     'events': Topic('~/events', 'std_msgs/msg/String', 1000),
     'diagnostics': Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
@@ -150,8 +153,20 @@ SAMPLES = PointLayout(('t', 'dte', 'dte_rate', 'mesh_force'))
 #: ``bearing_samples``: the force each bearing transmits to the housing, N, per axis of the
 #: paper's frame (``PhysicalParams.bearing_forces``).
 BEARINGS = PointLayout(('t', 'pinion_x', 'pinion_y', 'pinion_z', 'gear_x', 'gear_y', 'gear_z'))
-#: topic key -> the layout of its points.
+#: topic key -> the layout of its points (``accel_samples``: :func:`accel_layout`).
 POINT_LAYOUTS = {'dte_samples': SAMPLES, 'bearing_samples': BEARINGS}
+
+
+def accel_layout(names: tuple[str, ...] | list[str]) -> PointLayout:
+    """The points of ``accel_samples``: one field per accelerometer channel, named after it.
+
+    In m/s^2, or V for a channel with a sensitivity (the metadata's ``accelerometers`` say
+    which).
+
+    ``accel_rms`` (``sensor_msgs/JointState``, per tick) names the same channels: ``position``
+    the tick's RMS, ``velocity`` its largest absolute value, in the channel's unit.
+    """
+    return PointLayout(('t', *names))
 #: Fields of a ``dte_samples`` point, in order, each float64.
 SAMPLE_FIELDS = SAMPLES.fields
 POINT_STEP = SAMPLES.point_step
@@ -185,9 +200,17 @@ def unpack_batches(stamps_ns: list[int], widths: list[int],
     return SAMPLES.unpack(stamps_ns, widths, data)
 
 
-def run_metadata(node_name: str, sim: VirtualGearPair) -> dict[str, Any]:
-    """The ``gear_dynamics`` metadata record of a recording that starts now."""
+def run_metadata(node_name: str, sim: VirtualGearPair,
+                 accelerometers: AccelerometerBank | None = None) -> dict[str, Any]:
+    """The ``gear_dynamics`` metadata record of a recording that starts now.
+
+    With the run's accelerometer channels (``accelerometers``: their definitions and the seed
+    of their noise, what :func:`accelerometers_from_metadata` reads back).
+    """
     cfg = sim.config
+    sensors = {} if accelerometers is None else {
+        'accelerometers': [c.to_dict() for c in accelerometers.channels],
+        'accelerometer_seed': accelerometers.seed}
     return {
         'package': 'gear_dynamics', 'version': __version__, 'node': node_name,
         'params_si': sim.phys.as_dict(),
@@ -198,6 +221,7 @@ def run_metadata(node_name: str, sim: VirtualGearPair) -> dict[str, Any]:
         'initial_sample_index': sim.sample_index,
         'snapshot': sim.snapshot(),
         'units': 'SI: m, N, N*m, rad/s, s; times in ns since the epoch of the node clock',
+        **sensors,
     }
 
 
@@ -208,7 +232,8 @@ METADATA_TYPES: dict[str, tuple[type, ...]] = {
     'params_dimensionless': (dict,), 'realtime': (dict,), 't0_ns': (int,),
     'sample_rate': (int, float), 'substeps': (int,), 'initial_torque': (int, float),
     'initial_speed': (int, float), 'initial_sample_index': (int,), 'snapshot': (dict,),
-    'units': (str,), 'split_index': (int,)}
+    'units': (str,), 'split_index': (int,), 'accelerometers': (list,),
+    'accelerometer_seed': (int,)}
 
 
 def checked_metadata(meta: dict[str, Any]) -> tuple[dict[str, Any], str]:
@@ -231,6 +256,18 @@ def physical_from_metadata(meta: dict[str, Any]) -> PhysicalParams:
         return PhysicalParams.from_dict(si)
     except TypeError as e:      # a value of another JSON type than the parameter's
         raise ValueError(f'params_si: {e}') from None
+
+
+def accelerometers_from_metadata(meta: dict[str, Any]) -> tuple[tuple[Accelerometer, ...], int]:
+    """The recorded accelerometer channels and their noise seed (none: ``((), 0)``).
+
+    Raises ValueError (a :class:`ParameterError` naming the key) if they are damaged.
+    """
+    try:
+        return (accelerometers_from(meta.get('accelerometers')),
+                int(meta.get('accelerometer_seed', 0)))
+    except TypeError as e:
+        raise ValueError(f'accelerometers: {e}') from None
 
 
 def twin_from_metadata(meta: dict[str, Any]) -> VirtualGearPair:

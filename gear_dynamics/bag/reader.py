@@ -197,6 +197,23 @@ class Recording:
                     for k in ('t_ns', *BEARINGS.fields[1:])}
         return out
 
+    def accelerometer_samples(self, block: int = 1 << 62) -> Iterator[dict[str, np.ndarray]]:
+        """The full-rate accelerometer channels of ``accel_samples``, in blocks.
+
+        Each block: ``t_ns`` and one array per channel, named after it (m/s^2, or V for a
+        channel with a sensitivity), at least ``block`` samples (the last less); the layout is
+        the batches' own fields. Nothing for a recording without them.
+        """
+        blocks = None
+        for _, _, msg in self.stream('accel_samples'):
+            if blocks is None:
+                names = tuple(f.name for f in msg.fields)
+                blocks = SampleBlocks(self, block, PointLayout(names))
+            if (out := blocks.add(msg)) is not None:
+                yield out
+        if blocks is not None and (out := blocks.flush()) is not None:
+            yield out
+
     def gear_set(self) -> PhysicalParams:
         """The recorded SI gear set, or the default one if missing or damaged (see damage)."""
         try:

@@ -381,6 +381,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
     from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
     values = _params_values(args)
     phys = _gear_set(values)
+    channels, seed = params_file.accelerometer_channels(values)
     scale = RPM if args.unit == 'rpm' else 1.0
     torque = params_file.operating_torque(values) if args.torque is None else args.torque
     # Speeds are checked in the unit they were typed in, so the answer reads in it too.
@@ -400,6 +401,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     try:
         path = run_up(phys, profile, args.out, per_sample=args.per_sample,
+                      accelerometers=channels, accelerometer_seed=seed,
                       progress=None if update is None else lambda s: update(round(s * TICK_RATE)))
     finally:
         if bar is not None:

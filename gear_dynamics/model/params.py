@@ -377,6 +377,23 @@ class PhysicalParams(_FlatDict):
         y = np.asarray(y, dtype=float)
         return stiffness * y[..., 0:6] + damping * y[..., 7:13]
 
+    def bearing_force_rates(self, y: np.ndarray, body_acceleration: np.ndarray) -> np.ndarray:
+        """Time derivatives of :meth:`bearing_forces`, dF/dt = K dx/dt + C d2x/dt2, N/s.
+
+        Parameters
+        ----------
+        y : numpy.ndarray
+            Dimensionless states, shape (..., 14), as :meth:`bearing_forces` takes them.
+        body_acceleration : numpy.ndarray
+            The bodies' translational accelerations, m/s^2, shape (..., 6)
+            (:meth:`body_accelerations`).
+        """
+        stiffness, damping = self._bearing_coefficients
+        omega_n = self.scaling.omega_n
+        y = np.asarray(y, dtype=float)
+        return (stiffness * omega_n * y[..., 7:13]
+                + damping / (self.scaling.length * omega_n) * body_acceleration)
+
     @functools.cached_property
     def _bearing_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
         """K l and C l omega_n per bearing axis: N per unit of the dimensionless state."""

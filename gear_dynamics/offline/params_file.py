@@ -19,6 +19,7 @@ from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_S
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime.config import RealtimeConfig
 from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
+from gear_dynamics.sensors import Accelerometer, accelerometers_from, DEFAULT_ACCELEROMETERS
 
 #: The node's gear-set parameters are ``gear.<key>``, a key of :class:`PhysicalParams`.
 GEAR_PREFIX = 'gear.'
@@ -170,3 +171,79 @@ def dump(phys: PhysicalParams, path: str, comments: list[str] = ()) -> None:
     with open(path, 'w') as f:
         f.writelines(f'# {line}\n' for line in comments)
         f.write(text)
+
+
+#: The accelerometer parameters: ``accelerometers.names`` lists the channels (``['']`` for
+#: none), each channel ``NAME`` has ``accelerometers.NAME.<field>`` (:data:`CHANNEL_PARAMS`).
+ACCEL_PREFIX = 'accelerometers.'
+#: Channel field -> (description, unit) of its ROS parameter.
+CHANNEL_PARAMS = {
+    'bearing': ("whose bearing housing it sits on: 'pinion' or 'gear'", ''),
+    'direction': ("measuring direction in the paper's frame (X, Y, Z)", '1'),
+    'housing': ("'modal' (the modes below) or 'rigid' (no modes: the body acceleration)", ''),
+    'modes.frequency': ('natural frequencies of the housing modes', 'Hz'),
+    'modes.damping': ('their damping ratios (0 < zeta <= 1)', '1'),
+    'modes.gain': ('their modal gains: accelerance above the resonance, 1/modal mass',
+                   '(m/s^2)/N'),
+    'sensitivity': ('sensor sensitivity; 0 gives the signal in m/s^2, otherwise in V', 'mV/g'),
+    'noise': ('RMS of white sensor noise at the sample rate', 'm/s^2'),
+    'bandwidth': ('the sensor -3 dB low-pass, second-order Butterworth (0: none)', 'Hz'),
+}
+HOUSINGS = ('modal', 'rigid')
+
+
+def channel_defaults(name: str) -> dict[str, Any]:
+    """The parameter values of channel ``name``.
+
+    A default channel's, else those of a pinion radial channel with the default housing mode.
+    """
+    base = next((c for c in DEFAULT_ACCELEROMETERS if c.name == name),
+                Accelerometer(name, modes=DEFAULT_ACCELEROMETERS[0].modes))
+    modes = base.modes or DEFAULT_ACCELEROMETERS[0].modes
+    return {'bearing': base.bearing, 'direction': [float(v) for v in base.direction],
+            'housing': 'modal' if base.modes else 'rigid',
+            'modes.frequency': [m.frequency for m in modes],
+            'modes.damping': [m.damping for m in modes],
+            'modes.gain': [m.gain for m in modes],
+            'sensitivity': base.sensitivity, 'noise': base.noise, 'bandwidth': base.bandwidth}
+
+
+def accelerometer_names(values: Mapping[str, Any]) -> list[str]:
+    """The channel names of ``accelerometers.names``.
+
+    Default: those of :data:`DEFAULT_ACCELEROMETERS`; ``['']`` or ``[]``: none.
+    """
+    names = values.get(ACCEL_PREFIX + 'names')
+    if names is None:
+        return [c.name for c in DEFAULT_ACCELEROMETERS]
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise ParameterError(ACCEL_PREFIX + 'names', names, 'a list of channel names')
+    return [n for n in names if n]
+
+
+def accelerometer_channels(values: Mapping[str, Any]) -> tuple[tuple[Accelerometer, ...], int]:
+    """The accelerometer channels of the node's parameters and the seed of their noise.
+
+    Raises ParameterError naming the ``accelerometers.*`` parameter that is out of range.
+    """
+    out = []
+    for name in accelerometer_names(values):
+        v = channel_defaults(name)
+        v.update({k: values[f'{ACCEL_PREFIX}{name}.{k}'] for k in CHANNEL_PARAMS
+                  if f'{ACCEL_PREFIX}{name}.{k}' in values})
+        key = f'{ACCEL_PREFIX}{name}'
+        if v['housing'] not in HOUSINGS:
+            raise ParameterError(f'{key}.housing', v['housing'], ' or '.join(HOUSINGS))
+        modes = ()
+        if v['housing'] == 'modal':
+            lists = [list(v[f'modes.{k}']) for k in ('frequency', 'damping', 'gain')]
+            if len({len(x) for x in lists}) != 1:
+                raise ParameterError(f'{key}.modes', lists, 'frequency, damping and gain '
+                                     'lists of one length')
+            modes = tuple({'frequency': f, 'damping': d, 'gain': g} for f, d, g in zip(*lists))
+        out.append({'name': name, 'bearing': v['bearing'], 'direction': list(v['direction']),
+                    'modes': modes, **{k: v[k] for k in ('sensitivity', 'noise', 'bandwidth')}})
+    seed = values.get(ACCEL_PREFIX + 'seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(ACCEL_PREFIX + 'seed', seed, 'an integer >= 0')
+    return accelerometers_from(out), seed

@@ -19,6 +19,7 @@ import time
 
 from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
+    accel_layout,
     BEARING_TOPICS,
     BEARINGS,
     FRAME_ID,
@@ -31,6 +32,12 @@ from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
 from gear_dynamics.model.validation import check_real, ParameterError
 from gear_dynamics.realtime import Batch, RealtimeConfig, TICK_RATE, VirtualGearPair
+from gear_dynamics.sensors import (
+    Accelerometer,
+    AccelerometerBank,
+    DEFAULT_ACCELEROMETERS,
+    levels,
+)
 
 NODE_NAME = '/runup'
 
@@ -102,6 +109,8 @@ class RunupProfile:
 def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
            config: RealtimeConfig | None = None, prefix: str = 'runup',
            t0: float | None = None, per_sample: bool = False,
+           accelerometers: tuple[Accelerometer, ...] = DEFAULT_ACCELEROMETERS,
+           accelerometer_seed: int = 0,
            progress: Callable[[float], None] | None = None) -> str:
     """Run the profile on the real-time core and record it as a bag directory; returns its path.
 
@@ -122,6 +131,11 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
     per_sample : bool
         Also write every sample as its own ``dte_full`` message, as the node's
         ``record.per_sample`` does.
+    accelerometers : tuple of Accelerometer
+        The virtual accelerometer channels recorded (``accel_samples``, ``accel_rms``), the
+        node's defaults unless given; ``()`` for none.
+    accelerometer_seed : int
+        Seed of their sensor noise.
     progress : callable, optional
         Called with the simulated seconds done since the last call.
     """
@@ -129,9 +143,10 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
     start = time.time() if t0 is None else t0
     sim = VirtualGearPair(phys, profile.speed_start, torque=profile.torque_start, config=cfg,
                           t0=float(int(start)))
-    rec = McapRecorder(directory, run_metadata(NODE_NAME, sim), prefix=prefix)
+    bank = AccelerometerBank(accelerometers, phys, cfg.sample_rate, accelerometer_seed)
+    rec = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank), prefix=prefix)
     try:
-        _record_run(sim, profile, rec, progress, per_sample)
+        _record_run(sim, profile, rec, progress, per_sample, bank)
     finally:
         rec.close()
     if rec.error:
@@ -152,15 +167,23 @@ class TwinRecording:
         The open bag.
     per_sample : bool
         Also every sample as its own ``dte_full`` message.
+    accelerometers : AccelerometerBank, optional
+        The accelerometer channels recorded (``accel_samples``, ``accel_rms``); none without.
     """
 
-    def __init__(self, rec: McapRecorder, per_sample: bool = False) -> None:
+    def __init__(self, rec: McapRecorder, per_sample: bool = False,
+                 accelerometers: AccelerometerBank | None = None) -> None:
         self.rec = rec
         self.per_sample = per_sample
+        self.accelerometers = accelerometers if accelerometers and accelerometers.channels \
+            else None
         keys = ('dte', 'mesh_force', *BEARING_TOPICS, 'impact_state', 'joint_states',
                 'dte_samples', 'bearing_samples', 'events')
-        self.channels = {key: self._channel(key)
-                         for key in keys + (('dte_full',) if per_sample else ())}
+        keys += ('dte_full',) if per_sample else ()
+        keys += ('accel_samples', 'accel_rms') if self.accelerometers else ()
+        self.channels = {key: self._channel(key) for key in keys}
+        if self.accelerometers:
+            self._accel_layout = accel_layout(self.accelerometers.names)
 
     def _channel(self, key: str) -> int:
         topic = TOPICS[key]
@@ -194,11 +217,20 @@ class TwinRecording:
         if self.per_sample:
             rec.write_many(ch['dte_full'], batch.t_ns, cdr.vector3_stamped_batch(
                 batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force, FRAME_ID))
+        if self.accelerometers:
+            bank = self.accelerometers
+            bank.phys = sim.phys
+            accel = bank.respond(batch)
+            _, data = self._accel_layout.pack(batch.t_ns, *accel.T)
+            rec.write(ch['accel_samples'], stamp, cdr.point_cloud(
+                stamp, FRAME_ID, batch.index.size, data, self._accel_layout))
+            rec.write(ch['accel_rms'], t, cdr.joint_state(t, bank.names, *levels(accel), ()))
 
 
 def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
-                progress: Callable[[float], None] | None, per_sample: bool = False) -> None:
-    out = TwinRecording(rec, per_sample)
+                progress: Callable[[float], None] | None, per_sample: bool = False,
+                accelerometers: AccelerometerBank | None = None) -> None:
+    out = TwinRecording(rec, per_sample, accelerometers)
     ticks = int(math.ceil(profile.duration * TICK_RATE))
     ramp_tick = int(round(profile.dwell * TICK_RATE))
     t0 = sim.time

@@ -31,6 +31,7 @@ from gear_dynamics.realtime import (
     VirtualGearPair,
 )
 from gear_dynamics.realtime.time_grid import grid_after
+from gear_dynamics.sensors import AccelerometerBank
 
 
 def recorded_events(rec: Recording) -> list[RunEvent]:
@@ -279,9 +280,11 @@ def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
     """
     sim, measured = _rig_twin(rec, values, remaps)
     rate = _tick_rate(values)
-    rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim), prefix='twin')
+    channels, seed = params_file.accelerometer_channels(values)
+    bank = AccelerometerBank(channels, sim.phys, sim.config.sample_rate, seed)
+    rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank), prefix='twin')
     try:
-        out = TwinRecording(rec_out, per_sample)
+        out = TwinRecording(rec_out, per_sample, bank)
         for batch in _follow(sim, measured, rate):
             out.write(sim, batch)
             if progress is not None:

@@ -35,6 +35,9 @@ class Batch:
     bearing_force : numpy.ndarray
         Shape (n, 6): the force each bearing transmits to the housing, F = K x + C dx/dt, N:
         pinion X, Y, Z, then gear X, Y, Z (:meth:`PhysicalParams.bearing_forces`).
+    state : numpy.ndarray
+        Shape (n, 14): the dimensionless states at the samples (x1 .. z2, lambda in units of
+        the backlash b, then their rates d/dtau), what the sensors are computed from.
     pinion_speed : float
         Pinion speed at the end, rad/s.
     torque : float
@@ -55,6 +58,7 @@ class Batch:
     mesh_phase: np.ndarray
     rotation_te: np.ndarray
     bearing_force: np.ndarray
+    state: np.ndarray
     pinion_speed: float
     torque: float
     lag: float
@@ -78,7 +82,7 @@ class Batch:
 
 
 _BATCH_ARRAYS = ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase',
-                 'rotation_te', 'bearing_force')
+                 'rotation_te', 'bearing_force', 'state')
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilte
 from gear_dynamics.realtime.time_grid import TimeGrid
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
+from gear_dynamics.sensors.accelerometer import compile_kernels as compile_sensors
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()
@@ -51,7 +52,7 @@ _NO_INDEX = np.empty(0, dtype=np.int64)
 
 
 def compile_kernels() -> KernelLoad:
-    """Every compiled kernel the twin's timer calls: the engine's and the order tracking's.
+    """Every compiled kernel the twin's timer calls: engine, order tracking, accelerometers.
 
     Compiled, or loaded from numba's disk cache (what ``colcon build`` and ``make venv`` leave
     warm); ``from_cache`` only if all of them came from it. The account of the engine's first
@@ -61,6 +62,7 @@ def compile_kernels() -> KernelLoad:
     engine = compile_engine()
     start = time.perf_counter()
     cached = dsp_kernels.compile_kernels()
+    cached = compile_sensors() and cached
     return KernelLoad(engine.seconds + time.perf_counter() - start,
                       engine.from_cache and (cached or not engine.jit), engine.jit)
 
@@ -643,12 +645,13 @@ class VirtualGearPair:
         lamd = rows[:, K.T_LAMBDA_DOT]
         force = s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h * lamd)
         phase = rows[:, K.T_PHASE]
+        state = rows[:, K.T_STATE:K.T_STATE + K.N_STATE]
         return Batch(
             index=index, t_ns=t_ns,
             dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
             mesh_phase=phase.copy(),
             rotation_te=rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], phase, self.params) * b,
-            bearing_force=self.phys.bearing_forces(rows[:, K.T_STATE:K.T_STATE + K.N_STATE]),
+            bearing_force=self.phys.bearing_forces(state), state=state,
             pinion_speed=self.pinion_speed,
             torque=self.commands.torque,
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)

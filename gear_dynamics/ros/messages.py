@@ -31,6 +31,7 @@ from gear_dynamics.bag.layout import (
     Topic,
     unpack_samples,
 )
+from gear_dynamics.sensors import levels
 
 
 def message_class(type_name: str) -> type:
@@ -117,17 +118,33 @@ def order_amplitudes(t_ns: int, amplitude: np.ndarray, phase: np.ndarray, mesh_h
 def samples_cloud(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
                   force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
     """Pack a batch of full-rate samples (SI; times in ns) into a PointCloud2."""
-    return _cloud(SAMPLES, frame_id, t_ns, dte, dte_rate, force)
+    return cloud(SAMPLES, frame_id, t_ns, dte, dte_rate, force)
 
 
 def bearing_cloud(t_ns: np.ndarray, bearing_force: np.ndarray,
                   frame_id: str = FRAME_ID) -> PointCloud2:
     """A batch's bearing forces (N, shape (n, 6): pinion X, Y, Z, gear X, Y, Z) as a cloud."""
-    return _cloud(BEARINGS, frame_id, t_ns, *bearing_force.T)
+    return cloud(BEARINGS, frame_id, t_ns, *bearing_force.T)
 
 
-def _cloud(layout: PointLayout, frame_id: str, t_ns: np.ndarray,
-           *columns: np.ndarray) -> PointCloud2:
+def channel_levels(t_ns: int, names: tuple[str, ...], values: np.ndarray) -> JointState:
+    """A tick's level per channel (``accel_rms``).
+
+    ``position`` its RMS, ``velocity`` its largest absolute value (``values`` shape
+    (n, channels), in the channels' units).
+    """
+    msg = JointState()
+    msg.header = Header(stamp=stamp(t_ns))
+    msg.name = list(names)
+    rms, peak = levels(values)
+    msg.position = [float(v) for v in rms]
+    msg.velocity = [float(v) for v in peak]
+    return msg
+
+
+def cloud(layout: PointLayout, frame_id: str, t_ns: np.ndarray,
+          *columns: np.ndarray) -> PointCloud2:
+    """Full-rate columns (after ``t``) as a ``sensor_msgs/PointCloud2`` of ``layout``."""
     stamp_ns, data = layout.pack(t_ns, *columns)
     msg = PointCloud2()
     msg.header = Header(stamp=stamp(stamp_ns), frame_id=frame_id)

@@ -21,6 +21,10 @@ from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_S
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.params_file import (
+    ACCEL_PREFIX,
+    accelerometer_names,
+    channel_defaults,
+    CHANNEL_PARAMS,
     CONFIG_PARAMS,
     GEAR_PREFIX,
     INPUT_PARAMS,
@@ -28,6 +32,7 @@ from gear_dynamics.offline.params_file import (
 )
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
 from gear_dynamics.realtime.inputs import InputConfig
+from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
@@ -93,6 +98,11 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
     'full_rate.bearings': (False, 'also publish the bearing forces: pinion_bearing and '
                            'gear_bearing per tick, bearing_samples at full rate (costs CPU)', '',
                            None, True),
+    'accelerometers.names': ([c.name for c in DEFAULT_ACCELEROMETERS],
+                             'the virtual accelerometer channels (accel_samples, accel_rms), '
+                             "each set by accelerometers.NAME.* ('' for none)", '', None, True),
+    'accelerometers.seed': (0, 'seed of the sensor noise (the same seed, the same noise)', '',
+                            (0, 2**31 - 1), True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
                        'commands to MCAP (also ~/set_recording)', '', None, False),
     'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,
@@ -139,11 +149,24 @@ def _descriptor(name: str, description: str, unit: str, rng: tuple[float, float]
     return d
 
 
-def declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
-    """Every parameter of sim_node: (name, default, descriptor)."""
+def declarations(accelerometers: list[str] | None = None
+                 ) -> list[tuple[str, Any, ParameterDescriptor]]:
+    """Every parameter of sim_node: (name, default, descriptor).
+
+    With ``accelerometers.NAME.*`` for every channel name in ``accelerometers`` (default: the
+    default channels), read-only: the channels are fixed for a run.
+    """
     out = []
     for name, (default, desc, unit, rng, ro) in NODE_PARAMS.items():
         out.append((name, default, _descriptor(name, desc, unit, rng, ro, default)))
+    names = accelerometer_names({} if accelerometers is None
+                                else {ACCEL_PREFIX + 'names': accelerometers})
+    for channel in names:
+        for key, default in channel_defaults(channel).items():
+            desc, unit = CHANNEL_PARAMS[key]
+            name = f'{ACCEL_PREFIX}{channel}.{key}'
+            out.append((name, default, _descriptor(name, f'{channel}: {desc}', unit, None, True,
+                                                   default)))
     for key, spec in PHYSICAL_SPEC.items():
         default = getattr(_DEFAULT_PHYS, key)
         if spec.series:

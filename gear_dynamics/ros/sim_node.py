@@ -31,7 +31,9 @@ from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
 from gear_dynamics.bag.layout import (
+    accel_layout,
     BEARING_TOPICS,
+    FRAME_ID,
     JOINT_NAMES,
     run_metadata,
     TOPIC_NAMES,
@@ -42,6 +44,8 @@ from gear_dynamics.model.engine import KernelLoad
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.params_file import (
+    ACCEL_PREFIX,
+    accelerometer_channels,
     GEAR_PREFIX,
     gear_set,
     gear_values,
@@ -74,6 +78,7 @@ from gear_dynamics.ros.parameters import (
 from gear_dynamics.ros.recorder import NodeRecorder, RecordingControl
 from gear_dynamics.ros.rig_topics import RigTopics
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
+from gear_dynamics.sensors import AccelerometerBank
 
 #: The input that each source parameter selects, and the topic of the other one.
 MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
@@ -112,7 +117,10 @@ class SimNode(Node):
         super().__init__('sim_node', **kwargs)
         for warning in params_file_warnings(params_files, self.get_fully_qualified_name()):
             self.get_logger().warning(warning)
-        decls = declarations()
+        # The channels' own parameters are declared for the names given (parameter file or
+        # command line): rclpy holds the overrides until a declaration reads them.
+        names = self._parameter_overrides.get(ACCEL_PREFIX + 'names')
+        decls = declarations(None if names is None else list(names.value))
         self._names = [d[0] for d in decls]
         self._types = {name: declared_type(default, d) for name, default, d in decls}
         self._descriptors = {name: d for name, _, d in decls}
@@ -159,6 +167,13 @@ class SimNode(Node):
         self.sources = {kind: values[param] for kind, (param, _, _) in MEASURED.items()}
         self.sim = VirtualGearPair(gear_set(values), speed, torque=torque, config=cfg,
                                    inputs=input_config(values))
+        try:
+            channels, seed = accelerometer_channels(values)
+            self.accelerometers = AccelerometerBank(channels, self.sim.phys, cfg.sample_rate,
+                                                    seed)
+        except ParameterError as e:
+            raise StartupError(refusal(e)) from None
+        self._accel_layout = accel_layout(self.accelerometers.names)
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
@@ -190,6 +205,9 @@ class SimNode(Node):
         self.pub_samples = publisher('dte_samples')
         self.pub_bearing_samples = publisher('bearing_samples') if self._bearings else None
         self.pub_full = publisher('dte_full') if self._per_sample else None
+        channels = bool(self.accelerometers.channels)
+        self.pub_accel_samples = publisher('accel_samples') if channels else None
+        self.pub_accel_rms = publisher('accel_rms') if channels else None
         self.pub_events = publisher('events')
         self.pub_diag = publisher('diagnostics')
         self.pub_orders = publisher('order_amplitudes')
@@ -330,6 +348,7 @@ class SimNode(Node):
         self._speed_joint = values['inputs.speed_joint']
         if any(n.startswith(GEAR_PREFIX) for n in names):
             self.sim.set_physical(gear_set(values))
+            self.accelerometers.phys = self.sim.phys
         if 'operating_point.torque' in names:
             self._accept('torque', values['operating_point.torque'])
         if 'operating_point.speed' in names:
@@ -469,7 +488,8 @@ class SimNode(Node):
                 for key, pub in self.recorded_endpoints().items()}
         full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
         bag = self.recording.start(
-            v, lambda: run_metadata(self.get_fully_qualified_name(), self.sim), pubs, full)
+            v, lambda: run_metadata(self.get_fully_qualified_name(), self.sim,
+                                    self.accelerometers), pubs, full)
         if self.recorder is not None and self.recorder.core.ok:
             self.rig_topics.start(self.recorder)
         return bag
@@ -494,6 +514,8 @@ class SimNode(Node):
                 'mesh_force': self.pub_force, 'impact_state': self.pub_impact,
                 **dict(zip(BEARING_TOPICS, self.pub_bearings)),
                 **({'bearing_samples': self.pub_bearing_samples} if self._bearings else {}),
+                **({'accel_samples': self.pub_accel_samples, 'accel_rms': self.pub_accel_rms}
+                   if self.pub_accel_samples is not None else {}),
                 'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
                 'events': self.pub_events, 'diagnostics': self.pub_diag,
                 'order_amplitudes': self.pub_orders,
@@ -599,6 +621,12 @@ class SimNode(Node):
         if self._bearings:
             out += (('bearing_samples', self.pub_bearing_samples,
                      M.bearing_cloud(t_ns, batch.bearing_force), int(t_ns[0])),)
+        if self.pub_accel_samples is not None:
+            accel = self.accelerometers.respond(batch)
+            out += (('accel_samples', self.pub_accel_samples,
+                     M.cloud(self._accel_layout, FRAME_ID, t_ns, *accel.T), int(t_ns[0])),
+                    ('accel_rms', self.pub_accel_rms,
+                     M.channel_levels(t, self.accelerometers.names, accel), t))
         rec = self.recorder
         for key, pub, msg, log_ns in out:
             pub.publish(msg)

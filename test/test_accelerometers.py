@@ -1,0 +1,231 @@
+"""Virtual accelerometers: the bearing force through a modal housing, then the sensor.
+
+Without modes a channel is the body's acceleration of the integrated state; with a mode its
+steady response at a forcing frequency is the analytical FRF (within 1 %); the mesh-order
+content follows the model's mesh force as the torque changes; the signal does not depend on
+how the samples are cut into ticks; bandwidth, noise and sensitivity act as stated.
+"""
+
+import math
+
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+from scipy.signal import sosfreqz
+
+from gear_dynamics.model.geometry import mesh_hz
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.realtime import Batch, RealtimeConfig, VirtualGearPair
+from gear_dynamics.sensors import (
+    Accelerometer,
+    AccelerometerBank,
+    accelerometers_from,
+    DEFAULT_ACCELEROMETERS,
+    HousingMode,
+)
+
+PHYS = PhysicalParams()
+#: A mesh frequency of 2 kHz: 10 samples per mesh period at 20 kHz, so that a whole number of
+#: periods is a whole number of samples (an exact DFT bin). Period-1, no impact.
+F_MESH = 2000.0
+SPEED = 2.0 * math.pi * F_MESH / PHYS.geometry.z1
+
+
+def _steady(torque=96.25, config=None, speed=SPEED, seconds=0.3, keep=0.1):
+    config = config or RealtimeConfig()
+    v = VirtualGearPair(PHYS, speed, torque=torque, config=config)
+    assert abs(mesh_hz(PHYS.geometry.z1, speed) - F_MESH) < 1e-9
+    rate = config.sample_rate
+    v.advance_to_index(int((seconds - keep) * rate), catch_up=False)
+    return v, v.advance_to_index(int(seconds * rate), catch_up=False)
+
+
+def _bin(x, f, rate):
+    """The complex amplitude of x at f (a whole number of cycles in x)."""
+    n = np.arange(x.size)
+    return 2.0 * np.mean((x - x.mean()) * np.exp(-2j * np.pi * f * n / rate))
+
+
+def test_without_modes_the_channel_is_the_body_acceleration_of_the_integrated_state():
+    """Against central differences of the integrated velocities at a fine grid."""
+    cfg = RealtimeConfig(sample_rate=400_000.0, substeps=1)
+    _, b = _steady(config=cfg, seconds=0.06, keep=0.01)
+    channels = (Accelerometer('p', 'pinion', (0.3, -0.2, 1.0)),
+                Accelerometer('g', 'gear', (1.0, 0.5, 0.0)))
+    out = AccelerometerBank(channels, PHYS, cfg.sample_rate).respond(b)
+    s = PHYS.scaling
+    velocity = b.state[:, 7:13] * s.length * s.omega_n
+    fd = (velocity[2:] - velocity[:-2]) * (cfg.sample_rate / 2.0)
+    for j, ch in enumerate(channels):
+        cols = slice(0, 3) if ch.bearing == 'pinion' else slice(3, 6)
+        want = fd[:, cols] @ np.array(ch.direction)
+        got = out[1:-1, j]
+        assert np.abs(got).max() > 1.0                         # m/s^2: a real vibration
+        assert np.abs(got - want).max() <= 1e-3 * np.abs(want).max()
+
+
+@pytest.mark.parametrize('f_ratio', [0.02, 0.1, 0.25])
+@pytest.mark.parametrize('mode_hz', [1500.0, 5000.0])
+def test_one_mode_answers_a_sinusoidal_force_with_the_analytical_frf(mode_hz, f_ratio):
+    """Steady |a / F| and phase at f (up to a quarter of the sample rate) equal
+    g s^2 / (s^2 + 2 zeta w s + w^2), within 1 % (measured: 0.8 % at worst, 5 kHz at f_s/4)."""
+    rate = 20_000.0
+    f = f_ratio * rate
+    ch = Accelerometer('p', 'gear', (1.0, 0.0, 0.0), (HousingMode(mode_hz, 0.05, 0.25),))
+    bank = AccelerometerBank((ch,), PHYS, rate)
+    n = 4000
+    t = np.arange(n) / rate
+    force, rate_of = np.zeros((n, 6)), np.zeros((n, 6))
+    force[:, 3] = 100.0 + 40.0 * np.sin(2 * np.pi * f * t + 0.3)
+    rate_of[:, 3] = 40.0 * 2 * np.pi * f * np.cos(2 * np.pi * f * t + 0.3)
+    out = bank.respond_to(np.arange(n), force, rate_of, np.zeros((n, 6)))[:, 0]
+    keep = slice(n - 2000, None)                             # 50 ms: the start has decayed
+    ratio = _bin(out[keep], f, rate) / _bin(force[keep, 3], f, rate)
+    want = complex(ch.accelerance(f))
+    assert abs(ratio / want - 1.0) < 0.01, (ratio, want)
+
+
+@pytest.mark.parametrize('mode_hz', [1500.0, 2400.0, 6000.0])
+def test_in_the_twin_one_mode_answers_the_bearing_force_with_the_analytical_frf(mode_hz):
+    """|a / F_d| and its phase at mesh order 1 of the twin's bearing force (order 2 and up
+    share their DFT bins with aliases of the higher mesh orders: the sinusoid test above)."""
+    _, b = _steady()
+    ch = Accelerometer('p', 'pinion', (0.0, 0.0, 1.0), (HousingMode(mode_hz, 0.05, 0.25),))
+    bank = AccelerometerBank((ch,), PHYS, 20_000.0)
+    out = bank.respond(b)[:, 0]
+    keep = slice(200, None)                                   # the modes' start has decayed
+    force = b.bearing_force[keep, 2]
+    ratio = _bin(out[keep], F_MESH, 20_000.0) / _bin(force, F_MESH, 20_000.0)
+    want = complex(ch.accelerance(F_MESH))
+    assert abs(ratio / want - 1.0) < 0.01, (ratio, want)
+
+
+def test_the_mesh_order_content_follows_the_mesh_force_with_torque():
+    """The housing path is linear: a channel's mesh-order amplitude changes with the torque
+    as the model's mesh force does (and that is no mere proportion to the torque)."""
+    ch = DEFAULT_ACCELEROMETERS[0]
+    amps = {}
+    for torque in (60.0, 200.0):
+        _, b = _steady(torque=torque)
+        out = AccelerometerBank((ch,), PHYS, 20_000.0).respond(b)[200:, 0]
+        amps[torque] = (abs(_bin(out, F_MESH, 20_000.0)),
+                        abs(_bin(b.mesh_force[200:], F_MESH, 20_000.0)))
+    accel_ratio = amps[200.0][0] / amps[60.0][0]
+    force_ratio = amps[200.0][1] / amps[60.0][1]
+    assert abs(accel_ratio / force_ratio - 1.0) < 0.01
+    assert abs(force_ratio - 200.0 / 60.0) > 0.1 * (200.0 / 60.0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(cuts=st.lists(st.integers(1, 400), min_size=1, max_size=12))
+@example(cuts=[1])
+@example(cuts=[199, 1, 1, 37])
+def test_the_signal_does_not_depend_on_how_the_samples_are_cut_into_ticks(cuts):
+    _, b = _steady(seconds=0.15, keep=0.1)
+    channels = (Accelerometer('a', 'pinion', (0, 0, 1), (HousingMode(5000.0, 0.05, 0.25),
+                                                           HousingMode(800.0, 0.2, -0.1)),
+                              noise=0.5, bandwidth=4000.0, sensitivity=10.0),
+                Accelerometer('b', 'gear', (1, 0, 0)))
+    whole = AccelerometerBank(channels, PHYS, 20_000.0, seed=7).respond(b)
+    bank = AccelerometerBank(channels, PHYS, 20_000.0, seed=7)
+    parts, start = [], 0
+    bounds = np.cumsum(cuts)
+    for stop in [*bounds[bounds < b.index.size], b.index.size]:
+        parts.append(bank.respond(_slice(b, start, stop)))
+        start = stop
+    got = np.concatenate(parts)
+    np.testing.assert_allclose(got, whole, rtol=1e-12, atol=1e-12 * np.abs(whole).max())
+
+
+def _slice(b, start, stop):
+    arrays = {f: getattr(b, f)[start:stop] for f in
+              ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase', 'rotation_te',
+               'bearing_force', 'state')}
+    return Batch(**arrays, pinion_speed=b.pinion_speed, torque=b.torque, lag=0.0, steps=0)
+
+
+def test_bandwidth_noise_and_sensitivity_act_as_stated():
+    _, b = _steady()
+    plain = Accelerometer('a', 'pinion', (0, 0, 1), (HousingMode(5000.0, 0.05, 0.25),))
+    lowpass = Accelerometer('a', 'pinion', (0, 0, 1), (HousingMode(5000.0, 0.05, 0.25),),
+                            bandwidth=1500.0)
+    volts = Accelerometer('a', 'pinion', (0, 0, 1), (HousingMode(5000.0, 0.05, 0.25),),
+                          sensitivity=10.0)
+    noisy = Accelerometer('a', 'pinion', (0, 0, 1), (HousingMode(5000.0, 0.05, 0.25),),
+                          noise=2.0)
+    rate = 20_000.0
+    a = AccelerometerBank((plain,), PHYS, rate).respond(b)[:, 0]
+    bank = AccelerometerBank((lowpass,), PHYS, rate)
+    lp = bank.respond(b)[:, 0]
+    _, h = sosfreqz(bank._state[0].sos, worN=[F_MESH], fs=rate)
+    ratio = _bin(lp[400:], F_MESH, rate) / _bin(a[400:], F_MESH, rate)
+    assert abs(ratio / h[0] - 1.0) < 1e-3
+    v = AccelerometerBank((volts,), PHYS, rate).respond(b)[:, 0]
+    np.testing.assert_allclose(v, a * 10e-3 / 9.80665, rtol=1e-12)
+    assert volts.unit == 'V' and plain.unit == 'm/s^2'
+    n1 = AccelerometerBank((noisy,), PHYS, rate, seed=3).respond(b)[:, 0] - a
+    n2 = AccelerometerBank((noisy,), PHYS, rate, seed=3).respond(b)[:, 0] - a
+    n3 = AccelerometerBank((noisy,), PHYS, rate, seed=4).respond(b)[:, 0] - a
+    assert np.array_equal(n1, n2) and not np.allclose(n1, n3)
+    assert abs(n1.std() / 2.0 - 1.0) < 0.05
+
+
+def test_skipped_samples_restart_the_channels_at_rest():
+    """A batch that does not follow the last one starts the modes at their static deflection:
+    a constant force then gives no ringing (the node after a skip, a resumed replay)."""
+    v = VirtualGearPair(PHYS, 0.0, torque=96.25)
+    v.advance_to_index(20_000, catch_up=False)                 # settled at standstill
+    b = v.advance_to_index(20_400, catch_up=False)
+    bank = AccelerometerBank(DEFAULT_ACCELEROMETERS, PHYS, 20_000.0)
+    assert np.abs(bank.respond(_slice(b, 0, 200))).max() < 1e-6
+    assert np.abs(bank.respond(_slice(b, 300, 400))).max() < 1e-6
+
+
+def test_channels_round_trip_and_refuse_bad_values_by_key():
+    again = accelerometers_from([c.to_dict() for c in DEFAULT_ACCELEROMETERS])
+    assert again == DEFAULT_ACCELEROMETERS
+    with pytest.raises(ParameterError, match=r'accelerometers\.x\.bearing'):
+        Accelerometer('x', 'shaft')
+    with pytest.raises(ParameterError, match=r'accelerometers\.x\.direction'):
+        Accelerometer('x', direction=(0, 0, 0))
+    with pytest.raises(ParameterError, match=r'accelerometers\.x\.modes\.damping'):
+        accelerometers_from([{'name': 'x', 'modes': [{'frequency': 1e3, 'damping': 0.0,
+                                                      'gain': 1.0}]}])
+    with pytest.raises(ParameterError, match=r'accelerometers\.x\.bandwidth'):
+        AccelerometerBank((Accelerometer('x', bandwidth=12_000.0),), PHYS, 20_000.0)
+    with pytest.raises(ParameterError, match='distinct'):
+        accelerometers_from([{'name': 'x'}, {'name': 'x'}])
+    with pytest.raises(ParameterError, match='accelerometers.names'):
+        Accelerometer('2x')
+
+
+def test_a_run_up_records_its_channels_and_a_replay_gives_them_again(tmp_path):
+    """``runup`` records accel_samples (fields named after the channels) and accel_rms, and the
+    channels in its metadata: the recording's twin, replayed, gives the same signals."""
+    from gear_dynamics import bag
+    from gear_dynamics.bag.layout import accelerometers_from_metadata
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    from gear_dynamics.offline.twin import recorded_events
+    channels = (*DEFAULT_ACCELEROMETERS,
+                Accelerometer('axial', 'pinion', (1, 0, 0), noise=0.3, bandwidth=6000.0))
+    path = run_up(PHYS, RunupProfile(300.0, 360.0, 200.0, dwell=0.05), str(tmp_path),
+                  accelerometers=channels, accelerometer_seed=11)
+    rec = bag.read(path)
+    assert accelerometers_from_metadata(rec.metadata) == (channels, 11)
+    blocks = list(rec.accelerometer_samples(block=5000))
+    assert len(blocks) > 1
+    full = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    assert list(full) == ['t_ns', 'pinion_radial', 'gear_radial', 'axial']
+    assert np.array_equal(full['t_ns'], rec.samples()['t_ns'])
+    twin = rec.twin()
+    again = twin.replay(recorded_events(rec), twin.grid.nearest(int(full['t_ns'][-1])))
+    want = AccelerometerBank(channels, rec.gear_set(), twin.config.sample_rate,
+                             11).respond(again)
+    for j, name in enumerate(('pinion_radial', 'gear_radial', 'axial')):
+        np.testing.assert_allclose(full[name], want[:, j], rtol=1e-12,
+                                   atol=1e-12 * np.abs(want[:, j]).max())
+    levels = rec.messages.get(rec.topic_of('accel_rms')) or [m for m in rec.stream('accel_rms')]
+    assert len(levels) == rec.counts[rec.topic_of('dte')].count
+    assert list(levels[-1][-1].name) == ['pinion_radial', 'gear_radial', 'axial']
