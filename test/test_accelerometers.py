@@ -229,3 +229,61 @@ def test_a_run_up_records_its_channels_and_a_replay_gives_them_again(tmp_path):
     levels = rec.messages.get(rec.topic_of('accel_rms')) or [m for m in rec.stream('accel_rms')]
     assert len(levels) == rec.counts[rec.topic_of('dte')].count
     assert list(levels[-1][-1].name) == ['pinion_radial', 'gear_radial', 'axial']
+
+
+def test_analyze_gives_each_channels_spectrum_and_order_cuts(tmp_path):
+    """At a steady speed, a channel's mesh orders in the spectrum and in the order cuts agree
+    with the transform of its samples; through a run-up, its order cuts are those of its
+    samples against the exact mesh phase."""
+    from gear_dynamics import bag
+    from gear_dynamics.offline.analysis import analyze, tracked
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    from gear_dynamics.offline.twin import recorded_events
+    steady = run_up(PHYS, RunupProfile(SPEED, SPEED, 1.0, dwell=0.25), str(tmp_path / 's'))
+    rec = bag.read(steady, {'events'})
+    result = analyze(rec)
+    ch = result['accelerometers']['pinion_radial']
+    assert ch['unit'] == 'm/s^2'
+    order1 = next(o for o in ch['spectrum']['orders'] if o['order'] == 1)
+    assert abs(order1['hz'] - F_MESH) < 2.0
+    x = np.concatenate([b['pinion_radial'] for b in rec.accelerometer_samples()])
+    direct = abs(_bin(x[-8000:], F_MESH, 20_000.0))
+    assert abs(order1['amplitude'] / direct - 1.0) < 0.02
+    cuts = ch['orders']
+    assert 'orders' in cuts and 'A' in cuts and cuts['speed_rad_s']
+    late = np.array(cuts['orders']['1'][len(cuts['orders']['1']) // 2:], dtype=float)
+    assert np.all(np.abs(late / direct - 1.0) < 0.02)
+    assert ch['rms'] == pytest.approx(float(np.sqrt(np.mean(x * x))), rel=1e-9)
+
+    ramp = run_up(PHYS, RunupProfile(300.0, 380.0, 200.0, dwell=0.05), str(tmp_path / 'r'))
+    rec = bag.read(ramp, {'events'})
+    cuts = analyze(rec)['accelerometers']['gear_radial']['orders']
+    twin = rec.twin()
+    full = {k: np.concatenate([b[k] for b in rec.accelerometer_samples()])
+            for k in ('t_ns', 'gear_radial')}
+    again = twin.replay(recorded_events(rec), twin.grid.nearest(int(full['t_ns'][-1])))
+    t = (again.t_ns - again.t_ns[0]) * 1e-9
+    want = tracked(t, full['gear_radial'], None, again.mesh_phase, PHYS.geometry.z1)
+    got_speed, want_speed = np.array(cuts['speed_rad_s']), np.array(want['speed_rad_s'])
+    # On the ramp (in the dwells many windows share a speed: no speed tells them apart).
+    lo, hi = want_speed.min(), want_speed.max()
+    ramp = (got_speed > lo + 0.02 * (hi - lo)) & (got_speed < hi - 0.02 * (hi - lo))
+    assert ramp.sum() > 20
+    for k in ('1', '2'):
+        w = np.interp(got_speed[ramp], want_speed, np.array(want['orders_m'][k], dtype=float))
+        g = np.array(cuts['orders'][k], dtype=float)[ramp]
+        assert np.nanmax(np.abs(g - w)) < 0.01 * np.nanmax(w), k
+
+
+def test_analyze_plots_a_channel_and_names_the_channels_it_has(tmp_path, capsys):
+    from gear_dynamics.cli import main as cli
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    path = run_up(PHYS, RunupProfile(300.0, 360.0, 300.0, dwell=0.02), str(tmp_path))
+    png = tmp_path / 'a.png'
+    assert cli(['analyze', path, '--plot', str(png), '--channel', 'gear_radial']) == 0
+    assert png.stat().st_size > 10_000
+    out = capsys.readouterr().out
+    assert 'accelerometer gear_radial: rms' in out and 'm/s^2' in out
+    assert cli(['analyze', path, '--plot', str(png), '--channel', 'nope']) == 2
+    err = capsys.readouterr().err
+    assert '--channel nope' in err and 'pinion_radial, gear_radial' in err

@@ -368,6 +368,7 @@ def test_the_accelerometer_channels_are_published_as_the_core_computes_them():
             assert level.position[i] == pytest.approx(float(np.sqrt(np.mean(s[name] ** 2))),
                                                       rel=1e-12)
             assert level.velocity[i] == pytest.approx(float(np.abs(s[name]).max()), rel=1e-12)
+            assert level.effort[i] == pytest.approx(float(np.mean(s[name])), rel=1e-9)
     finally:
         h.close()
 

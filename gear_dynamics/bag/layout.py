@@ -164,7 +164,8 @@ def accel_layout(names: tuple[str, ...] | list[str]) -> PointLayout:
     which).
 
     ``accel_rms`` (``sensor_msgs/JointState``, per tick) names the same channels: ``position``
-    the tick's RMS, ``velocity`` its largest absolute value, in the channel's unit.
+    the tick's RMS, ``velocity`` its largest absolute value, ``effort`` its mean, in the
+    channel's unit.
     """
     return PointLayout(('t', *names))
 #: Fields of a ``dte_samples`` point, in order, each float64.

@@ -22,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     an.add_argument('file', metavar='FILE.mcap')
     an.add_argument('--json', action='store_true', help='print the result as JSON')
     an.add_argument('--plot', metavar='OUT.png', help='trace, spectrum, A against speed')
+    an.add_argument('--channel', metavar='NAME', help='plot this accelerometer channel '
+                    '(accel_samples) instead of the DTE: its trace, spectrum or Campbell '
+                    'diagram and its order cuts over the impact regimes')
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
     unit_arg(an)
@@ -61,8 +64,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if rec.summary and not result['windows'] and result['samples']:
         raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
                          f"samples ({result['duration_s']:.3g} s)")
+    if args.channel and args.channel not in result.get('accelerometers', {}):
+        raise UsageError(f'--channel {args.channel}: no such accelerometer channel recorded '
+                         f"(channels: {', '.join(result.get('accelerometers', {})) or 'none'})")
     if args.plot:
-        offline.plot_analysis(rec, result, args.plot, args.unit)
+        offline.plot_analysis(rec, result, args.plot, args.unit, args.channel)
     result.pop('_spectrum', None)
     if args.json:
         print(json.dumps(result, default=float))
@@ -76,6 +82,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if spec and spec['mesh_hz']:
             print(f"  mesh frequency {spec['mesh_hz']:.1f} Hz; orders: " + ', '.join(
                 f"{o['order']}x {o['amplitude_m'] * 1e6:.3g} um" for o in spec['orders']))
+        for name, ch in result.get('accelerometers', {}).items():
+            orders = ch['spectrum']['orders']
+            print(f"  accelerometer {name}: rms {ch['rms']:.4g} {ch['unit']}"
+                  + ('; orders: ' + ', '.join(f"{o['order']}x {o['amplitude']:.3g}"
+                                             for o in orders) if orders else ''))
         regimes = [w['regime'] for w in result['windows']]
         if regimes:
             print('  regimes per window: ' + ', '.join(

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, SampleBlocks
 from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
@@ -156,17 +157,14 @@ def analyze(rec: Recording, window_s: float = 0.1,
                                                                           np.empty(0))
         sp = value_at(speed_t, speed, last_ns)
         f_mesh = mesh_hz(z1, sp) if sp is not None else None
-        orders = []
-        if f.size and f_mesh:
-            for k in range(1, 6):
-                band = (f > k * f_mesh * 0.97) & (f < k * f_mesh * 1.03)
-                if band.any():
-                    i = np.flatnonzero(band)[np.argmax(amp[band])]
-                    orders.append({'order': k, 'hz': float(f[i]), 'amplitude_m': float(amp[i])})
         # At a changing speed a time spectrum smears the orders: see the order cuts instead.
         out['spectrum'] = ({'mesh_hz': None, 'orders': [], 'note': 'speed varies: see orders'}
-                           if varies else {'mesh_hz': f_mesh, 'orders': orders})
+                           if varies else {'mesh_hz': f_mesh,
+                                           'orders': _mesh_orders(f, amp, f_mesh)})
         out['orders'] = tracking.result(joints)
+        if rec.topic_of('accel_samples') is not None:
+            out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
+                                                    first_ns or 0)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change)
     out['windows'] = window_list
@@ -175,6 +173,97 @@ def analyze(rec: Recording, window_s: float = 0.1,
         r: sum(w['regime'] == r for w in steady) / len(steady) for r in
         ('none', 'single', 'double')} if steady else {}
     out['damage'] = rec.damage            # streaming the samples may have found more
+    return out
+
+
+def _mesh_orders(f: np.ndarray, amp: np.ndarray, f_mesh: float | None,
+                 key: str = 'amplitude_m') -> list[dict[str, Any]]:
+    """The spectrum's peak within 3 % of each mesh order 1-5: order, Hz and amplitude."""
+    orders = []
+    if f.size and f_mesh:
+        for k in range(1, 6):
+            band = (f > k * f_mesh * 0.97) & (f < k * f_mesh * 1.03)
+            if band.any():
+                i = np.flatnonzero(band)[np.argmax(amp[band])]
+                orders.append({'order': k, 'hz': float(f[i]), key: float(amp[i])})
+    return orders
+
+
+def _accelerometers(rec: Recording, joints: _JointColumns, z1: int, f_mesh: float | None,
+                    first_ns: int) -> dict[str, Any]:
+    """Per accelerometer channel: its unit, RMS, spectrum orders and order cuts.
+
+    As for the DTE, in the channel's unit (m/s^2 or V): the spectrum's mesh orders at a steady
+    speed (``f_mesh`` Hz; None: the speed varies), the order cuts against speed from the same
+    mesh phase. The rate the resampling needs comes from central differences of the samples
+    (:func:`central_rates`). A second pass over ``accel_samples`` alone.
+    """
+    try:
+        units = {c.name: c.unit for c in accelerometers_from_metadata(rec.metadata)[0]}
+    except ValueError:
+        units = {}
+    names: list[str] = []
+    tracks: dict[str, _OrderTracking] = {}
+    spectra: dict[str, StreamingSpectrum] = {}
+    squares: dict[str, float] = {}
+    count = 0
+    for block in central_rates(rec.accelerometer_samples(1 << 16)):
+        if not names:
+            names = [k for k in block if k != 't_ns' and not k.endswith('_rate')]
+            tracks = {n: _OrderTracking(z1, signal=n, unit_suffix='') for n in names}
+            spectra = {n: StreamingSpectrum() for n in names} if f_mesh else {}
+            squares = dict.fromkeys(names, 0.0)
+        count += block['t_ns'].size
+        for n in names:
+            x = block[n]
+            squares[n] += float(np.dot(x, x))
+            tracks[n].feed(block, joints, first_ns)
+            if n in spectra:
+                spectra[n].feed(block['t_ns'], x)
+    out = {}
+    for n in names:
+        f, amp = spectra[n].result() if n in spectra else (np.empty(0), np.empty(0))
+        out[n] = {'unit': units.get(n, 'm/s^2'), 'rms': math.sqrt(squares[n] / max(count, 1)),
+                  'spectrum': {'mesh_hz': f_mesh, 'orders': _mesh_orders(f, amp, f_mesh,
+                                                                         'amplitude')}
+                  if f_mesh else {'mesh_hz': None, 'orders': [],
+                                  'note': 'speed varies: see orders'},
+                  'orders': tracks[n].result(joints)}
+    return out
+
+
+def central_rates(blocks: Iterator[dict[str, np.ndarray]]) -> Iterator[dict[str, np.ndarray]]:
+    """Blocks of samples with ``<field>_rate`` added: d/dt by central differences (per s).
+
+    ``np.gradient`` of the whole signal (second order inside, one-sided at both ends), computed
+    block by block: the last sample waits for the next block, so that every rate uses the
+    neighbours it has in the whole signal, however the signal is cut.
+    """
+    held: dict[str, np.ndarray] | None = None      # the last two samples seen
+    seen = done = 0                                # samples seen, samples given out
+    last: dict[str, np.ndarray] | None = None
+    for block in blocks:
+        joined = block if held is None else {k: np.concatenate([held[k], v])
+                                             for k, v in block.items()}
+        first = seen - (0 if held is None else held['t_ns'].size)   # joined[0]'s index
+        seen += block['t_ns'].size
+        out = _with_gradient(joined)
+        n = joined['t_ns'].size
+        if seen - 1 > done:                        # all but the newest sample
+            yield {k: v[done - first:n - 1] for k, v in out.items()}
+            done = seen - 1
+        held = {k: v[-2:] for k, v in joined.items()}
+        last = {k: v[n - 1:] for k, v in out.items()}
+    if last is not None and done < seen:
+        yield last
+
+
+def _with_gradient(block: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    t = (block['t_ns'] - block['t_ns'][0]) * 1e-9
+    out = dict(block)
+    for k, v in block.items():
+        if k != 't_ns':
+            out[f'{k}_rate'] = np.gradient(v, t) if t.size > 1 else np.zeros_like(v)
     return out
 
 
@@ -316,8 +405,10 @@ class _OrderTracking:
     until then it waits (in a recording both arrive together, tick by tick).
     """
 
-    def __init__(self, z1: int, window_periods: int = 16) -> None:
+    def __init__(self, z1: int, window_periods: int = 16, signal: str = 'dte',
+                 unit_suffix: str = '_m') -> None:
         self.z1, self.window_periods = z1, window_periods
+        self.signal, self.unit_suffix = signal, unit_suffix
         self.tracker = OrderTracker(z1, window_periods=window_periods)
         self.inside = 0
         self.t_first = 0.0
@@ -328,11 +419,14 @@ class _OrderTracking:
              first_ns: int | None = None) -> None:
         """The next block of samples (None: the end; nothing waits any longer).
 
-        ``first_ns``: the recording's first sample, ns (the first call's counts).
+        ``block`` holds ``t_ns``, the signal and ``<signal>_rate``; ``first_ns``: the
+        recording's first sample, ns (the first call's counts).
         """
         self._first_ns = first_ns if self._first_ns is None else self._first_ns
         if block is not None:
-            self._waiting.append({k: block[k] for k in ('t_ns', 'dte', 'dte_rate')})
+            sig = self.signal
+            self._waiting.append({'t_ns': block['t_ns'], 'x': block[sig],
+                                  'rate': block[f'{sig}_rate']})
         kt, kth, kom = joints.knots
         if len(kt) < 2 or not self._waiting:
             return
@@ -359,14 +453,15 @@ class _OrderTracking:
         t = (t_ns - t0) * 1e-9
         with np.errstate(all='ignore'):         # damaged stamps give non-finite phases: cut out
             phi = self.z1 * hermite_at(t, knots, np.array(kth[k0:k1]), np.array(kom[k0:k1]))
-        self.tracker.feed(t, now['dte'][inside], now['dte_rate'][inside], phi)
+        self.tracker.feed(t, now['x'][inside], now['rate'][inside], phi)
 
     def result(self, joints: _JointColumns) -> dict[str, Any]:
         self.feed(None, joints)                        # what waited for a later knot
+        u = self.unit_suffix
         if self.inside < 8:
             return {'window_periods': self.window_periods, 'speed_rad_s': [], 'mesh_hz': [],
-                    't_s': [], 'A_m': [], 'orders_m': {}}
-        return _tracked_result(self.tracker.result, self.window_periods, self.t_first)
+                    't_s': [], f'A{u}': [], f'orders{u}': {}}
+        return _tracked_result(self.tracker.result, self.window_periods, self.t_first, u)
 
 
 def order_tracking(rec: Recording, z1: int, window_periods: int = 16) -> dict[str, Any]:
@@ -412,13 +507,14 @@ def tracked(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray | None, phi: np.nda
                            window_periods, t_first)
 
 
-def _tracked_result(cuts: dict[str, Any], window_periods: int,
-                    t_first: float) -> dict[str, Any]:
+def _tracked_result(cuts: dict[str, Any], window_periods: int, t_first: float,
+                    unit_suffix: str = '_m') -> dict[str, Any]:
+    u = unit_suffix
     return {'window_periods': window_periods, 'speed_rad_s': cuts['speed_rad_s'],
             'mesh_hz': cuts['mesh_hz'], 't_s': [v + t_first for v in cuts['t_s']],
-            'A_m': cuts['A'],
-            'orders_m': {str(k): [None if v != v else v for v in vals]
-                         for k, vals in cuts['orders'].items()}}
+            f'A{u}': cuts['A'],
+            f'orders{u}': {str(k): [None if v != v else v for v in vals]
+                           for k, vals in cuts['orders'].items()}}
 
 
 def compare_orders(a: dict[str, Any], b: dict[str, Any], bins: int = 40) -> dict[str, Any]:

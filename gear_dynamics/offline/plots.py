@@ -72,34 +72,51 @@ def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str,
 
 
 def plot_analysis(rec: Recording, result: dict[str, Any], path: str,
-                  unit: str = 'rad/s') -> None:
+                  unit: str = 'rad/s', channel: str | None = None) -> None:
     """The analysis as a PNG, speeds in ``unit`` ('rad/s' or 'rpm').
 
     Time trace; spectrum (steady speed) or Campbell diagram (changing speed); A and regime
-    against speed; order cuts against speed.
+    against speed; order cuts against speed. Of the DTE, or of the accelerometer ``channel``
+    (its section of ``result['accelerometers']``), whose order cuts are drawn over the DTE's
+    regime per speed.
     """
     scale = SPEED_UNITS[unit]
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    s = rec.samples()
+    gear = rec.gear_set()
+    if channel is None:
+        s = rec.samples()
+        x, what = s['dte'] * 1e6, Signal('DTE', 'µm', 1e6, db_ref=1.0)
+        section = result
+    else:
+        section = result.get('accelerometers', {}).get(channel)
+        if section is None:
+            raise ValueError(f'no accelerometer channel {channel!r} recorded (channels: '
+                             + ', '.join(result.get('accelerometers', {})) + ')')
+        blocks = list(rec.accelerometer_samples())
+        s = {'t_ns': np.concatenate([bl['t_ns'] for bl in blocks]),
+             'x': np.concatenate([bl[channel] for bl in blocks])}
+        x, what = s['x'], Signal(channel, section['unit'], 1.0)
     fig, axes = plt.subplots(4, 1, figsize=(9, 13))
     speed_t, speed = joint_speed(rec)
-    gear = rec.gear_set()
     z1 = gear.geometry.z1
-    if s['dte'].size:
+    if x.size:
         t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
-        axes[0].plot(t, s['dte'] * 1e6, lw=0.4)
-        b = gear.backlash_half
-        for level in (b, -b):
-            axes[0].axhline(level * 1e6, color='r', lw=0.6, ls='--')
+        axes[0].plot(t, x, lw=0.4)
         axes[0].set_xlabel('t (s)')
-        axes[0].set_ylabel('DTE (µm); dashed: ±b')
-        mesh = result['spectrum']['mesh_hz']
-        if mesh or speed.size < 2:
-            _draw_spectrum(axes[1], s, mesh)
+        if channel is None:
+            b = gear.backlash_half
+            for level in (b, -b):
+                axes[0].axhline(level * 1e6, color='r', lw=0.6, ls='--')
+            axes[0].set_ylabel('DTE (µm); dashed: ±b')
         else:
-            _draw_campbell(fig, axes[1], s, speed_t, speed, z1, unit)
+            axes[0].set_ylabel(what.label)
+        mesh = section['spectrum']['mesh_hz']
+        if mesh or speed.size < 2:
+            _draw_spectrum(axes[1], s['t_ns'], x, mesh, what)
+        else:
+            _draw_campbell(fig, axes[1], s['t_ns'], x, speed_t, speed, z1, unit, what)
     w = result['windows']
     if w and any(x['speed_rad_s'] is not None for x in w):
         from gear_dynamics.study.plots import REGIME_STYLE
@@ -112,26 +129,77 @@ def plot_analysis(rec: Recording, result: dict[str, Any], path: str,
                               if x['speed_rad_s'] is not None], unit)
         axes[2].set_ylabel('A per window (µm)')
         axes[2].legend(fontsize=7)
-    cuts = result.get('orders', {})
+    cuts = section.get('orders', {})
     if cuts.get('speed_rad_s'):
-        sp = np.asarray(cuts['speed_rad_s'], dtype=float) / scale
-        for k, values in cuts['orders_m'].items():
-            v = np.array([np.nan if x is None else x for x in values]) * 1e6
-            axes[3].semilogy(*broken_at_jumps(sp, v), '.-', ms=2, lw=0.8, label=f'order {k}')
-        speed_axis(axes[3], sp, unit)
-        axes[3].set_ylabel('DTE order amplitude (µm)')
-        axes[3].set_title(f"order cuts ({cuts['window_periods']} mesh periods per window)",
-                          fontsize=9)
-        axes[3].legend(fontsize=7)
-    fig.suptitle(os.path.basename(rec.path))
+        draw_order_cuts(axes[3], cuts, what, unit, result['windows'] if channel else None)
+    name = os.path.basename(os.path.normpath(rec.path))
+    fig.suptitle(name if channel is None else f'{name}: {channel}')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def _draw_spectrum(ax: Any, s: dict[str, np.ndarray], mesh: float | None) -> None:
-    f, amp = spectrum(s['t_ns'], s['dte'])
-    ax.semilogy(f, np.maximum(amp * 1e6, 1e-9), lw=0.5)
+class Signal:
+    """What a plot shows: its name, unit and the factor from the recorded unit."""
+
+    def __init__(self, name: str, unit: str, scale: float, db_ref: float | None = None) -> None:
+        self.name, self.unit, self.scale, self.db_ref = name, unit, scale, db_ref
+
+    @property
+    def label(self) -> str:
+        """Name and unit, for an axis."""
+        return f'{self.name} ({self.unit})'
+
+
+def draw_order_cuts(ax: Any, cuts: dict[str, Any], what: Signal, unit: str,
+                    windows: list[dict[str, Any]] | None = None) -> None:
+    """Order cuts against speed, on ``ax``.
+
+    With ``windows`` (the analysis' DTE windows), the speeds where each impact regime was seen
+    are shaded behind them.
+    """
+    scale = SPEED_UNITS[unit]
+    sp = np.asarray(cuts['speed_rad_s'], dtype=float) / scale
+    orders = cuts.get('orders_m', cuts.get('orders', {}))
+    if windows:
+        _shade_regimes(ax, windows, scale)
+    for k, values in orders.items():
+        v = np.array([np.nan if x is None else x for x in values]) * what.scale
+        ax.semilogy(*broken_at_jumps(sp, v), '.-', ms=2, lw=0.8, label=f'order {k}')
+    speed_axis(ax, sp, unit)
+    ax.set_ylabel(f'{what.name} order amplitude ({what.unit})')
+    ax.set_title(f"order cuts ({cuts['window_periods']} mesh periods per window)"
+                 + ('; shaded: the DTE regime at that speed' if windows else ''), fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+
+
+#: Background colour of each regime's speeds in :func:`draw_order_cuts`.
+REGIME_SHADE = {'none': 'tab:green', 'single': 'tab:blue', 'double': 'tab:red'}
+
+
+def _shade_regimes(ax: Any, windows: list[dict[str, Any]], scale: float) -> None:
+    """A band per run of windows in one regime, over the speeds they span."""
+    sel = [w for w in windows if w['speed_rad_s'] is not None]
+    seen = set()
+    i = 0
+    while i < len(sel):
+        j = i
+        while j + 1 < len(sel) and sel[j + 1]['regime'] == sel[i]['regime']:
+            j += 1
+        regime = sel[i]['regime']
+        lo, hi = sorted((sel[i]['speed_rad_s'] / scale, sel[j]['speed_rad_s'] / scale))
+        if hi > lo:
+            ax.axvspan(lo, hi, color=REGIME_SHADE[regime], alpha=0.12, lw=0,
+                       label=None if regime in seen else f'{regime} impact' if regime != 'none'
+                       else 'no impact')
+            seen.add(regime)
+        i = j + 1
+
+
+def _draw_spectrum(ax: Any, t_ns: np.ndarray, x: np.ndarray, mesh: float | None,
+                   what: Signal) -> None:
+    f, amp = spectrum(t_ns, x)
+    ax.semilogy(f, np.maximum(amp, 1e-9 * max(float(amp.max(initial=0.0)), 1e-300)), lw=0.5)
     if mesh:
         for k in range(1, 6):
             if k * mesh > f[-1]:
@@ -140,20 +208,20 @@ def _draw_spectrum(ax: Any, s: dict[str, np.ndarray], mesh: float | None) -> Non
             ax.text(k * mesh, ax.get_ylim()[1], f'{k}x', fontsize=7, ha='center', va='top')
     ax.set_xlim(0, min(f[-1], 6 * mesh if mesh else f[-1]))
     ax.set_xlabel('frequency (Hz); dotted: mesh orders')
-    ax.set_ylabel('DTE amplitude (µm)')
+    ax.set_ylabel(f'{what.name} amplitude ({what.unit})')
 
 
-def _draw_campbell(fig: Any, ax: Any, s: dict[str, np.ndarray], speed_t: np.ndarray,
-                   speed: np.ndarray, z1: int, unit: str) -> None:
+def _draw_campbell(fig: Any, ax: Any, t_ns: np.ndarray, x: np.ndarray, speed_t: np.ndarray,
+                   speed: np.ndarray, z1: int, unit: str, what: Signal) -> None:
     """Short spectra binned by speed, on a colour scale.
 
     Windows over which the speed moved by more than 2 % (a step) are left out, so that a step
     does not smear one spectrum over the speeds between.
     """
     scale = SPEED_UNITS[unit]
-    t = (s['t_ns'] - s['t_ns'][0]) * 1e-9
-    at = np.interp(s['t_ns'], speed_t, speed)
-    c = campbell(t, s['dte'], at)
+    t = (t_ns - t_ns[0]) * 1e-9
+    at = np.interp(t_ns, speed_t, speed)
+    c = campbell(t, x, at)
     steady = c['speed_spread'] <= 0.02 * np.maximum(c['speed_rad_s'], 1e-9)
     if not steady.any():
         return
@@ -165,11 +233,12 @@ def _draw_campbell(fig: Any, ax: Any, s: dict[str, np.ndarray], speed_t: np.ndar
     img = np.full((edges.size - 1, amp.shape[1]), np.nan)
     for b in np.unique(which):
         img[b] = amp[which == b].mean(axis=0)
-    db = 20 * np.log10(np.maximum(img.T * 1e6, 1e-6))
+    ref = what.db_ref or (float(np.nanmax(img)) if np.isfinite(img).any() else 1.0)
+    db = 20 * np.log10(np.maximum(img.T / ref, 1e-6))
     centres = 0.5 * (edges[:-1] + edges[1:])
     mesh = ax.pcolormesh(centres, c['hz'], np.ma.masked_invalid(db), shading='nearest',
                          cmap='viridis')
-    fig.colorbar(mesh, ax=ax, label='DTE amplitude (dB re 1 µm)')
+    fig.colorbar(mesh, ax=ax, label=f'{what.name} amplitude (dB re {ref:.3g} {what.unit})')
     sp = np.array([edges[0], edges[-1]])
     for k in range(1, 6):
         ax.plot(sp, k * mesh_hz(z1, 1.0) * sp * scale, color='w', lw=0.6, ls=':')

@@ -224,7 +224,7 @@ class TwinRecording:
             _, data = self._accel_layout.pack(batch.t_ns, *accel.T)
             rec.write(ch['accel_samples'], stamp, cdr.point_cloud(
                 stamp, FRAME_ID, batch.index.size, data, self._accel_layout))
-            rec.write(ch['accel_rms'], t, cdr.joint_state(t, bank.names, *levels(accel), ()))
+            rec.write(ch['accel_rms'], t, cdr.joint_state(t, bank.names, *levels(accel)))
 
 
 def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,

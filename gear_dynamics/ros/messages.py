@@ -130,15 +130,16 @@ def bearing_cloud(t_ns: np.ndarray, bearing_force: np.ndarray,
 def channel_levels(t_ns: int, names: tuple[str, ...], values: np.ndarray) -> JointState:
     """A tick's level per channel (``accel_rms``).
 
-    ``position`` its RMS, ``velocity`` its largest absolute value (``values`` shape
-    (n, channels), in the channels' units).
+    ``position`` its RMS, ``velocity`` its largest absolute value, ``effort`` its mean
+    (``values`` shape (n, channels), in the channels' units).
     """
     msg = JointState()
     msg.header = Header(stamp=stamp(t_ns))
     msg.name = list(names)
-    rms, peak = levels(values)
+    rms, peak, mean = levels(values)
     msg.position = [float(v) for v in rms]
     msg.velocity = [float(v) for v in peak]
+    msg.effort = [float(v) for v in mean]
     return msg
 
 

@@ -341,12 +341,13 @@ class AccelerometerBank:
         return out
 
 
-def levels(signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each channel's RMS and largest absolute value over a tick (``accel_rms``).
+def levels(signals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each channel's RMS, largest absolute value and mean over a tick (``accel_rms``).
 
     ``signals`` shape (n, channels), n > 0: what :meth:`AccelerometerBank.respond` gives.
     """
-    return np.sqrt(np.mean(signals * signals, axis=0)), np.abs(signals).max(axis=0)
+    return (np.sqrt(np.mean(signals * signals, axis=0)), np.abs(signals).max(axis=0),
+            signals.mean(axis=0))
 
 
 def compile_kernels() -> bool:
