@@ -68,13 +68,16 @@ def eight_dof_rhs(phys: PhysicalParams, T1: float, omega_mesh: float):
     return f, lam_of
 
 
-@pytest.mark.parametrize('label,overrides,omega_h', [
+CASES = [
     ('single-sided, MODEL.md physical set', {}, 1.2),
     ('double-sided, stiff drive flank', {'k_hm1': 2.0}, 0.5),
     ('coast-flank load, two TE harmonics', {'f_1m': -0.5, 'F_e': (0.5, 0.1), 'k_hr2': (0.2, 0.1)},
      0.8),
-])
-def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
+]
+
+
+def _both_models(overrides, omega_h):
+    """The reduced model's trace rows and the 8-DOF solution from the same start, in SI."""
     d = preset('paper-light').replace(**overrides)
     phys = PhysicalParams.from_dimensionless(d, omega_n=14142.135623730951)
     assert phys.scaling.omega_n == pytest.approx(14142.135623730951)
@@ -86,7 +89,6 @@ def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
     state = EngineState.at_rest(d, omega_h)
     h = 2 * math.pi / (omega_h * n_per)
     rows = Engine(d).advance(state, h, periods * n_per, stride=8)
-    tau, lam_reduced = rows[:, 0], rows[:, 2 + 6]
 
     # The same initial configuration in SI, rotations chosen so that lambda_n = b lambda.
     y0 = state.at_rest(d, omega_h).y
@@ -100,10 +102,18 @@ def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
     s0[3] = th1
     f, lam_of = eight_dof_rhs(phys, phys.scaling.torque(d.f_1m), omega_mesh)
     assert lam_of(s0, 0.0) / b == pytest.approx(y0[6], rel=1e-12)
-    t = tau / wn
+    t = rows[:, 0] / wn
     sol = solve_ivp(f, (0, t[-1]), s0, method='DOP853', t_eval=t, rtol=1e-10, atol=1e-16,
                     max_step=2 * math.pi / omega_mesh / 64)
     assert sol.success
+    return d, phys, rows, sol, f, lam_of
+
+
+@pytest.mark.parametrize('label,overrides,omega_h', CASES)
+def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
+    d, phys, rows, sol, _, lam_of = _both_models(overrides, omega_h)
+    b = phys.backlash_half
+    lam_reduced = rows[:, 2 + 6]
     lam_8dof = np.array([lam_of(sol.y[:, i], ti) for i, ti in enumerate(sol.t)]) / b
     A = lam_reduced.max() - lam_reduced.min()
     err = np.abs(lam_8dof - lam_reduced).max()
@@ -114,3 +124,37 @@ def test_reduced_model_follows_the_8dof_equations(label, overrides, omega_h):
     rot_reduced = rotation_te(rows[:, 2:9], rows[:, 1], d)
     assert np.ptp(rot_8dof) > 0.5 * A, label       # the rotations carry most of the motion
     assert np.abs(rot_8dof - rot_reduced).max() < 2e-5 * A, label
+
+
+@pytest.mark.parametrize('label,overrides,omega_h', CASES)
+def test_bearing_forces_and_body_accelerations_follow_the_8dof_equations(label, overrides,
+                                                                         omega_h):
+    """F = K X + C dX/dt of each bearing and the bodies' accelerations, from the reduced
+    states (``PhysicalParams.bearing_forces``, ``body_accelerations``), against the 8-DOF
+    solution's and its right-hand side's, sample by sample, through impacts."""
+    d, phys, rows, sol, f, _ = _both_models(overrides, omega_h)
+    s = phys.scaling
+    y = rows[:, 2:16]
+    bearing = phys.bearing_forces(y)
+    force = s.k_hm * s.length * (rows[:, 16] + 2.0 * d.zeta_h * y[:, 13])
+    accel = phys.body_accelerations(bearing, force)
+    K = np.array([phys.K_1x, phys.K_1y, phys.K_1z, phys.K_2x, phys.K_2y, phys.K_2z])
+    C = np.array([phys.C_1x, phys.C_1y, phys.C_1z, phys.C_2x, phys.C_2y, phys.C_2z])
+    xyz = [0, 1, 2, 4, 5, 6]
+    want_bearing = (K * sol.y[xyz].T + C * sol.y[[8 + i for i in xyz]].T)
+    want_accel = np.array([f(ti, sol.y[:, i])[[8 + j for j in xyz]]
+                           for i, ti in enumerate(sol.t)])
+    scale_f = np.abs(want_bearing).max(axis=0)
+    scale_a = np.abs(want_accel).max(axis=0)
+    # As lambda_n itself (2e-5 of A): away from the instants of a flank switch, where the
+    # acceleration jumps and a sample a hair either side of it differs by the jump.
+    lam = y[:, 6]
+    b = 1.0
+    flank = np.sign(lam) * (np.abs(lam) > b)
+    steady = np.ones(lam.size, bool)
+    steady[1:] &= flank[1:] == flank[:-1]
+    steady[:-1] &= flank[1:] == flank[:-1]
+    assert (~steady).any() or label.startswith('single'), label      # impacts in the cases
+    assert np.all(np.abs(bearing - want_bearing).max(axis=0) <= 2e-5 * scale_f), label
+    err = np.abs(accel - want_accel)[steady].max(axis=0)
+    assert np.all(err <= 2e-5 * scale_a), (label, err / scale_a)
