@@ -82,8 +82,55 @@
     full_rate:
       # also publish every sample on dte_full (Vector3Stamped; costs CPU) (read-only)
       per_sample_topic: false
-      # also publish the bearing forces: pinion_bearing and gear_bearing per tick, bearing_samples at full rate (costs CPU) (read-only)
+      # also publish the bearing forces: pinion_bearing and gear_bearing per tick,
+      # bearing_samples at full rate (costs CPU) (read-only)
       bearings: false
+      # also publish encoder_samples: both shaft angles with their vibratory rotation at
+      # every full-rate sample (costs CPU) (read-only)
+      encoders: false
+    # Virtual accelerometers on the bearing housings (accel_samples at full rate, accel_rms
+    # per tick): the bearing force in a direction through a modal housing, then the sensor.
+    # All read-only. names: the channels ('' for none); each NAME has the keys below.
+    accelerometers:
+      names: [pinion_radial, gear_radial]
+      # seed of the sensor noise (the same seed, the same noise)
+      seed: 0
+      pinion_radial:
+        # whose bearing housing it sits on: 'pinion' or 'gear'
+        bearing: pinion
+        # measuring direction in the paper's frame (X, Y, Z; normalised)
+        direction: [0.0, 0.0, 1.0]
+        # 'modal' (the modes below) or 'rigid' (no modes: the body acceleration itself)
+        housing: modal
+        modes:
+          # natural frequencies [Hz], damping ratios (0 < zeta <= 1) and modal gains
+          # (accelerance above the resonance, 1/modal mass) [(m/s^2)/N], one per mode: a
+          # placeholder housing mode to fit to the rig's FRF or impact test (or calibrate)
+          frequency: [5000.0]
+          damping: [0.05]
+          gain: [0.25]
+        # sensor sensitivity (0: the signal in m/s^2, otherwise in V) [mV/g]
+        sensitivity: 0.0
+        # RMS of white sensor noise at the sample rate [m/s^2]
+        noise: 0.0
+        # the sensor -3 dB low-pass, second-order Butterworth (0: none) [Hz]
+        bandwidth: 0.0
+      gear_radial:
+        bearing: gear
+        direction: [0.0, 0.0, 1.0]
+        housing: modal
+        modes:
+          frequency: [5000.0]
+          damping: [0.05]
+          gain: [0.25]
+        sensitivity: 0.0
+        noise: 0.0
+        bandwidth: 0.0
+    tachometer:
+      # the shaft of the tachometer: 'pinion', 'gear' or 'none' (read-only)
+      shaft: pinion
+      # pulses per revolution: one pulse each time the shaft passes 2 pi k / N (read-only)
+      pulses_per_rev: 10
     preset:
       # '' uses gear.*; paper-light or paper-heavy runs that dimensionless case as a physical set with natural frequency preset.omega_n (read-only)
       name: ''

@@ -8,6 +8,7 @@ how the samples are cut into ticks; bandwidth, noise and sensitivity act as stat
 
 import math
 
+from batch_cuts import cut, slice_batch
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -17,7 +18,7 @@ from scipy.signal import sosfreqz
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.realtime import Batch, RealtimeConfig, VirtualGearPair
+from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
 from gear_dynamics.sensors import (
     Accelerometer,
     AccelerometerBank,
@@ -130,20 +131,9 @@ def test_the_signal_does_not_depend_on_how_the_samples_are_cut_into_ticks(cuts):
                 Accelerometer('b', 'gear', (1, 0, 0)))
     whole = AccelerometerBank(channels, PHYS, 20_000.0, seed=7).respond(b)
     bank = AccelerometerBank(channels, PHYS, 20_000.0, seed=7)
-    parts, start = [], 0
-    bounds = np.cumsum(cuts)
-    for stop in [*bounds[bounds < b.index.size], b.index.size]:
-        parts.append(bank.respond(_slice(b, start, stop)))
-        start = stop
+    parts = [bank.respond(piece) for piece in cut(b, cuts)]
     got = np.concatenate(parts)
     np.testing.assert_allclose(got, whole, rtol=1e-12, atol=1e-12 * np.abs(whole).max())
-
-
-def _slice(b, start, stop):
-    arrays = {f: getattr(b, f)[start:stop] for f in
-              ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'mesh_phase', 'rotation_te',
-               'bearing_force', 'state')}
-    return Batch(**arrays, pinion_speed=b.pinion_speed, torque=b.torque, lag=0.0, steps=0)
 
 
 def test_bandwidth_noise_and_sensitivity_act_as_stated():
@@ -179,8 +169,8 @@ def test_skipped_samples_restart_the_channels_at_rest():
     v.advance_to_index(20_000, catch_up=False)                 # settled at standstill
     b = v.advance_to_index(20_400, catch_up=False)
     bank = AccelerometerBank(DEFAULT_ACCELEROMETERS, PHYS, 20_000.0)
-    assert np.abs(bank.respond(_slice(b, 0, 200))).max() < 1e-6
-    assert np.abs(bank.respond(_slice(b, 300, 400))).max() < 1e-6
+    assert np.abs(bank.respond(slice_batch(b, 0, 200))).max() < 1e-6
+    assert np.abs(bank.respond(slice_batch(b, 300, 400))).max() < 1e-6
 
 
 def test_channels_round_trip_and_refuse_bad_values_by_key():
@@ -287,3 +277,61 @@ def test_analyze_plots_a_channel_and_names_the_channels_it_has(tmp_path, capsys)
     assert cli(['analyze', path, '--plot', str(png), '--channel', 'nope']) == 2
     err = capsys.readouterr().err
     assert '--channel nope' in err and 'pinion_radial, gear_radial' in err
+
+
+def test_calibrate_fits_the_gear_set_and_the_housing_to_a_noisy_accelerometer(tmp_path,
+                                                                            capsys):
+    """``calibrate --signal accel:NAME``: a run-up of a hidden gear set (khm1 +30 %, ch -30 %)
+    seen through a hidden housing (4.2 kHz, gain 0.32) and a sensor with noise; fitted from
+    the shipped parameter file, every hidden value within 3 %; the fitted file holds the
+    housing (measured noise-free: exact to 1e-8 in 384 runs)."""
+    import json
+    import os
+
+    from gear_dynamics.cli import main as cli
+    from gear_dynamics.offline import calibrate as cal
+    from gear_dynamics.offline import params_file
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    hidden = cal.with_values(PHYS, ['khm1', 'ch'], [PHYS.khm1 * 1.3, PHYS.ch * 0.7])
+    channel = Accelerometer('pinion_radial', 'pinion', (0, 0, 1),
+                            (HousingMode(4200.0, 0.05, 0.32),), noise=5.0)
+    path = run_up(hidden, RunupProfile(280.0, 420.0, 140.0, dwell=0.05), str(tmp_path),
+                  accelerometers=(channel,), accelerometer_seed=5)
+    shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           'config', 'sim_node.yaml')
+    out = tmp_path / 'fitted.yaml'
+    assert cli(['calibrate', path, '--signal', 'accel:pinion_radial', '--fit',
+                'gear.khm1,gear.ch,housing.frequency[0],housing.gain[0]', '--params-file',
+                shipped, '--out', str(out), '--workers', '2', '--population', '6',
+                '--generations', '10', '--json']) == 0
+    result = json.loads(capsys.readouterr().out)
+    want = {'gear.khm1': hidden.khm1, 'gear.ch': hidden.ch, 'housing.frequency[0]': 4200.0,
+            'housing.gain[0]': 0.32}
+    got = {p['key']: p for p in result['parameters']}
+    for key, value in want.items():
+        assert got[key]['identified'], key
+        assert abs(got[key]['value'] / value - 1.0) < 0.03, (key, got[key]['value'])
+    fitted = params_file.load(str(out))
+    (ch,), _ = params_file.accelerometer_channels(fitted)
+    assert ch.name == 'pinion_radial'
+    assert ch.modes[0].frequency == pytest.approx(got['housing.frequency[0]']['value'])
+    assert params_file.gear_set(fitted).khm1 == pytest.approx(got['gear.khm1']['value'])
+
+
+def test_housing_keys_are_refused_where_they_mean_nothing(tmp_path, capsys):
+    from gear_dynamics.cli import main as cli
+    from gear_dynamics.offline import calibrate as cal
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    with pytest.raises(ParameterError, match=r'housing\.frequency\[k\]'):
+        cal.fit_keys('housing.stiffness[0]')
+    path = run_up(PHYS, RunupProfile(280.0, 420.0, 400.0, dwell=0.05), str(tmp_path))
+    out = str(tmp_path / 'f.yaml')
+    assert cli(['calibrate', path, '--fit', 'housing.gain[0]', '--out', out]) == 2
+    assert '--signal accel:NAME' in capsys.readouterr().err
+    assert cli(['calibrate', path, '--fit', 'housing.gain[1]', '--signal',
+                'accel:gear_radial', '--out', out]) == 2
+    assert 'gear_radial has 1' in capsys.readouterr().err
+    assert cli(['calibrate', path, '--fit', 'gear.khm1', '--signal', 'accel:nope',
+                '--out', out]) == 1                 # what the recording lacks
+    assert "no channel 'nope' (channels: pinion_radial, gear_radial)" in \
+        capsys.readouterr().err

@@ -252,9 +252,10 @@ def test_the_node_creates_every_topic_as_the_layout_table_says(harness):
     from gear_dynamics.ros.messages import message_class
     node = harness.node
     endpoints = node.recorded_endpoints()
-    # dte_full: full_rate.per_sample_topic only; the bearing forces: full_rate.bearings only.
+    # dte_full: full_rate.per_sample_topic only; the bearing forces: full_rate.bearings only;
+    # the encoders: full_rate.encoders only.
     assert set(endpoints) == set(TOPICS) - {'dte_full', 'pinion_bearing', 'gear_bearing',
-                                            'bearing_samples'}
+                                            'bearing_samples', 'encoder_samples'}
     for key, endpoint in endpoints.items():
         topic = TOPICS[key]
         assert endpoint.topic_name == node.resolve_topic_name(topic.name), key
@@ -385,3 +386,29 @@ def test_a_bad_accelerometer_channel_refuses_to_start_naming_the_parameter(param
     from gear_dynamics.ros.sim_node import StartupError
     with pytest.raises(StartupError, match=named.replace('.', r'\.')):
         Harness(params)
+
+
+def test_the_encoders_and_the_tachometer_are_published_as_the_sensors_compute_them():
+    """full_rate.encoders: both shaft angles with their vibration at every sample; the
+    tachometer's pulses (frame: its shaft), as the sensors compute them for the same history."""
+    from gear_dynamics.bag.layout import ENCODERS, TACHOMETER
+    from gear_dynamics.sensors import shaft_angles, Tachometer, TachometerSpec
+    h = Harness({'full_rate.encoders': True, 'tachometer.shaft': 'gear',
+                 'tachometer.pulses_per_rev': 20})
+    try:
+        got = _collect(h, ('encoder_samples', 'tachometer'))
+        full = _unpacked(ENCODERS, got['encoder_samples'])
+        out = _replayed(h.node)
+        n = full['t_ns'].size
+        pinion, gear = shaft_angles(h.node.sim.phys, out.mesh_phase, out.rotation_te)
+        np.testing.assert_array_equal(full['pinion'], pinion[-n:])
+        np.testing.assert_array_equal(full['gear'], gear[-n:])
+        pulses = _unpacked(TACHOMETER, got['tachometer'])
+        assert {m.header.frame_id for m in got['tachometer']} == {'gear'}
+        t_ns, k = Tachometer(TachometerSpec('gear', 20), h.node.sim.phys).pulses(out)
+        t_ns = t_ns + (int(full['t_ns'][-1]) - int(out.t_ns[-1]))     # the replay's clock
+        keep = t_ns >= pulses['t_ns'][0]
+        np.testing.assert_array_equal(pulses['t_ns'], t_ns[keep][:pulses['t_ns'].size])
+        np.testing.assert_array_equal(pulses['pulse'], k[keep][:pulses['t_ns'].size])
+    finally:
+        h.close()

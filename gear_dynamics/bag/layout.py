@@ -39,7 +39,12 @@ import numpy as np
 from gear_dynamics import __version__
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import RealtimeConfig, VirtualGearPair
-from gear_dynamics.sensors import Accelerometer, AccelerometerBank, accelerometers_from
+from gear_dynamics.sensors import (
+    Accelerometer,
+    AccelerometerBank,
+    accelerometers_from,
+    TachometerSpec,
+)
 
 #: Name of the metadata record that makes a recording explain itself.
 METADATA_NAME = 'gear_dynamics'
@@ -97,6 +102,8 @@ TOPICS = {
     'bearing_samples': Topic('bearing_samples', 'sensor_msgs/msg/PointCloud2', 100),
     'accel_samples': Topic('accel_samples', 'sensor_msgs/msg/PointCloud2', 100),
     'accel_rms': Topic('accel_rms', 'sensor_msgs/msg/JointState'),
+    'tachometer': Topic('tachometer', 'sensor_msgs/msg/PointCloud2', 100),
+    'encoder_samples': Topic('encoder_samples', 'sensor_msgs/msg/PointCloud2', 100),
     'dte_full': Topic('dte_full', 'geometry_msgs/msg/Vector3Stamped', 100),
     'events': Topic('~/events', 'std_msgs/msg/String', 1000),
     'diagnostics': Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
@@ -153,8 +160,16 @@ SAMPLES = PointLayout(('t', 'dte', 'dte_rate', 'mesh_force'))
 #: ``bearing_samples``: the force each bearing transmits to the housing, N, per axis of the
 #: paper's frame (``PhysicalParams.bearing_forces``).
 BEARINGS = PointLayout(('t', 'pinion_x', 'pinion_y', 'pinion_z', 'gear_x', 'gear_y', 'gear_z'))
+#: ``encoder_samples``: both shafts' angles with their vibratory rotation, rad, each increasing
+#: in its own direction of rotation (:func:`gear_dynamics.sensors.shaft_angles`).
+ENCODERS = PointLayout(('t', 'pinion', 'gear'))
+#: ``tachometer``: a tick's pulses, ``t`` each pulse's exact time minus ``header.stamp`` (the
+#: first pulse's, ns), ``pulse`` its number k (the shaft angle passed 2 pi k / N); a tick
+#: without a pulse publishes none.
+TACHOMETER = PointLayout(('t', 'pulse'))
 #: topic key -> the layout of its points (``accel_samples``: :func:`accel_layout`).
-POINT_LAYOUTS = {'dte_samples': SAMPLES, 'bearing_samples': BEARINGS}
+POINT_LAYOUTS = {'dte_samples': SAMPLES, 'bearing_samples': BEARINGS,
+                 'encoder_samples': ENCODERS, 'tachometer': TACHOMETER}
 
 
 def accel_layout(names: tuple[str, ...] | list[str]) -> PointLayout:
@@ -202,16 +217,19 @@ def unpack_batches(stamps_ns: list[int], widths: list[int],
 
 
 def run_metadata(node_name: str, sim: VirtualGearPair,
-                 accelerometers: AccelerometerBank | None = None) -> dict[str, Any]:
+                 accelerometers: AccelerometerBank | None = None,
+                 tachometer: TachometerSpec | None = None) -> dict[str, Any]:
     """The ``gear_dynamics`` metadata record of a recording that starts now.
 
     With the run's accelerometer channels (``accelerometers``: their definitions and the seed
-    of their noise, what :func:`accelerometers_from_metadata` reads back).
+    of their noise, what :func:`accelerometers_from_metadata` reads back) and its tachometer.
     """
     cfg = sim.config
-    sensors = {} if accelerometers is None else {
+    sensors: dict[str, Any] = {} if accelerometers is None else {
         'accelerometers': [c.to_dict() for c in accelerometers.channels],
         'accelerometer_seed': accelerometers.seed}
+    if tachometer is not None:
+        sensors['tachometer'] = tachometer.to_dict()
     return {
         'package': 'gear_dynamics', 'version': __version__, 'node': node_name,
         'params_si': sim.phys.as_dict(),
@@ -234,7 +252,7 @@ METADATA_TYPES: dict[str, tuple[type, ...]] = {
     'sample_rate': (int, float), 'substeps': (int,), 'initial_torque': (int, float),
     'initial_speed': (int, float), 'initial_sample_index': (int,), 'snapshot': (dict,),
     'units': (str,), 'split_index': (int,), 'accelerometers': (list,),
-    'accelerometer_seed': (int,)}
+    'accelerometer_seed': (int,), 'tachometer': (dict,)}
 
 
 def checked_metadata(meta: dict[str, Any]) -> tuple[dict[str, Any], str]:

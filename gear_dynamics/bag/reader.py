@@ -197,15 +197,26 @@ class Recording:
                     for k in ('t_ns', *BEARINGS.fields[1:])}
         return out
 
-    def accelerometer_samples(self, block: int = 1 << 62) -> Iterator[dict[str, np.ndarray]]:
+    def accelerometer_samples(self, block: int = 1 << 62, topic: str = 'accel_samples'
+                              ) -> Iterator[dict[str, np.ndarray]]:
         """The full-rate accelerometer channels of ``accel_samples``, in blocks.
 
         Each block: ``t_ns`` and one array per channel, named after it (m/s^2, or V for a
-        channel with a sensitivity), at least ``block`` samples (the last less); the layout is
-        the batches' own fields. Nothing for a recording without them.
+        channel with a sensitivity), at least ``block`` samples (the last less). Nothing for a
+        recording without them. ``topic``: another topic (a name suffix) of batches in that
+        layout (:meth:`point_samples`).
+        """
+        return self.point_samples(topic, block)
+
+    def point_samples(self, topic: str, block: int = 1 << 62
+                      ) -> Iterator[dict[str, np.ndarray]]:
+        """A topic of full-rate batches (``PointCloud2``, float64 fields, ``t`` first), in blocks.
+
+        ``topic`` a name suffix; each block ``t_ns`` and one array per field, the layout the
+        batches' own (``accel_samples``, ``encoder_samples``, ``tachometer``, a rig's).
         """
         blocks = None
-        for _, _, msg in self.stream('accel_samples'):
+        for _, _, msg in self.stream(topic):
             if blocks is None:
                 names = tuple(f.name for f in msg.fields)
                 blocks = SampleBlocks(self, block, PointLayout(names))

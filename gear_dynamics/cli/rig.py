@@ -26,7 +26,7 @@ from gear_dynamics.cli.common import (
     UsageError,
 )
 from gear_dynamics.model.geometry import RPM, SPEED_UNITS
-from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.offline import params_file
 from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.realtime.config import TICK_RATE
@@ -117,11 +117,16 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     ca.add_argument('file', metavar='RECORDING', help='a bag directory or MCAP file: the '
                     "node's, or a rig's own (rosbag2, MCAP or sqlite3)")
     ca.add_argument('--fit', required=True, metavar='KEYS',
-                    help='comma-separated gear.* keys, e.g. gear.khm1,gear.ch,gear.e_r[0]')
+                    help='comma-separated gear.* keys, e.g. gear.khm1,gear.ch,gear.e_r[0]; '
+                    'with --signal accel:NAME also housing.frequency[k], housing.damping[k], '
+                    "housing.gain[k]: mode k of that channel's housing")
     ca.add_argument('--signal', default='dte', metavar='SIGNAL',
                     help="the measured transmission error: 'dte' (the node's own, full rate), "
                     'TOPIC.FIELD, e.g. /rig/te.data (m), or encoders:TOPIC[:PINION,GEAR], a '
-                    'JointState of both angles (rad; joints pinion,gear by default)')
+                    'JointState of both angles (rad; joints pinion,gear by default), or '
+                    'accel:NAME[:TOPIC], the accelerometer channel NAME of accel_samples (or '
+                    'of TOPIC, batches in that layout) against the model channel NAME (the '
+                    "recording's, or the parameter file's for a rig's bag)")
     _params_args(ca, "starting values (default: the recording's gear set); for a rig's "
                  'own bag also the inputs the twin follows it with, as for twin')
     _remap_arg(ca)
@@ -261,6 +266,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         problem = cal.problem_from(rec, meas, keys, skip=args.skip)
         if args.params_file:
             problem = dataclasses.replace(problem, base=_gear_set(values))
+            if problem.sensor is not None:        # the file's channel is the start too
+                problem = dataclasses.replace(problem, sensor=cal.model_channel(
+                    params_file.accelerometer_channels(values)[0], meas.quantity,
+                    'the parameter file'))
     quiet = args.json
     t = time.perf_counter()
     client = executor(args)
@@ -281,16 +290,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         if client is not None:
             client.close()
     wall = time.perf_counter() - t
+    sig_unit = problem.sensor.unit if problem.sensor is not None else 'm'
     lines = [f'gear_dynamics calibrate: {args.file}, signal {meas.name}, '
-             f'{problem.t_ns.size} samples; rms residual {result.rms_residual:.4g} m of a '
-             f'{result.rms_signal:.4g} m signal']
+             f'{problem.t_ns.size} samples; rms residual {result.rms_residual:.4g} {sig_unit} '
+             f'of a {result.rms_signal:.4g} {sig_unit} signal']
     for p in result.parameters:
-        unit = PHYSICAL_SPEC[p.key.removeprefix(GEAR_PREFIX).split('[')[0]].unit
+        unit = cal.key_unit(p.key.removeprefix(GEAR_PREFIX))
         lines.append(f'{p.key} = {p.value:.8g} +- {p.std_error:.3g} {unit} '
                      f'({100 * p.rel_std_error:.3g} %), from {p.start:.6g}' if p.identified
                      else f'{p.key}: NOT DETERMINED by this data')
     lines += result.warnings
-    params_file.dump(result.phys, args.out, lines)
+    params_file.dump(result.phys, args.out, lines, result.sensor)
     if quiet:
         print(json.dumps({**result.to_dict(), 'out': args.out, 'seconds': wall}))
         return 0
@@ -382,6 +392,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
     values = _params_values(args)
     phys = _gear_set(values)
     channels, seed = params_file.accelerometer_channels(values)
+    tachometer = params_file.tachometer_spec(values)
     scale = RPM if args.unit == 'rpm' else 1.0
     torque = params_file.operating_torque(values) if args.torque is None else args.torque
     # Speeds are checked in the unit they were typed in, so the answer reads in it too.
@@ -401,7 +412,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     try:
         path = run_up(phys, profile, args.out, per_sample=args.per_sample,
-                      accelerometers=channels, accelerometer_seed=seed,
+                      accelerometers=channels, accelerometer_seed=seed, tachometer=tachometer,
                       progress=None if update is None else lambda s: update(round(s * TICK_RATE)))
     finally:
         if bar is not None:

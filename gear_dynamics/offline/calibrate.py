@@ -53,15 +53,17 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.dsp.orders import period_windows, phase_orders
 from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.measurement import Measurement
-from gear_dynamics.offline.params_file import GEAR_PREFIX
+from gear_dynamics.offline.params_file import accelerometer_channels, GEAR_PREFIX
 from gear_dynamics.offline.twin import recorded_events, rig_run
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
+from gear_dynamics.sensors import Accelerometer, AccelerometerBank, HousingMode
 
 #: Mesh periods per order-feature window, and the orders compared.
 WINDOW_PERIODS = 16
@@ -95,6 +97,26 @@ TRIM = 0.1
 MAX_TIME_POINTS = 200_000
 
 _SERIES_KEY = re.compile(r'^([A-Za-z_0-9]+)\[(\d+)\]$')
+#: Fit keys of the compared accelerometer channel's housing modes: ``housing.gain[0]`` is the
+#: modal gain of its first mode ((m/s^2)/N), ``housing.frequency[k]`` (Hz) and
+#: ``housing.damping[k]`` the others (``--signal accel:NAME`` only).
+HOUSING_PREFIX = 'housing.'
+_HOUSING_KEY = re.compile(r'^housing\.(frequency|damping|gain)\[(\d+)\]$')
+#: The unit of each housing field.
+HOUSING_UNITS = {'frequency': 'Hz', 'damping': '1', 'gain': '(m/s^2)/N'}
+
+
+def display_key(key: str) -> str:
+    """A fit key as the user writes it: ``gear.khm1``, ``housing.frequency[0]``."""
+    return key if key.startswith(HOUSING_PREFIX) else GEAR_PREFIX + key
+
+
+def key_unit(key: str) -> str:
+    """The SI unit of a fit key's value."""
+    m = _HOUSING_KEY.match(key)
+    if m:
+        return HOUSING_UNITS[m.group(1)]
+    return PHYSICAL_SPEC[key.split('[')[0]].unit
 
 
 def fit_keys(text: str | Sequence[str]) -> list[str]:
@@ -107,6 +129,15 @@ def fit_keys(text: str | Sequence[str]) -> list[str]:
     out = []
     for raw in items:
         key = raw.strip().removeprefix(GEAR_PREFIX)
+        if key.startswith(HOUSING_PREFIX):
+            if not _HOUSING_KEY.match(key):
+                raise ParameterError('--fit', raw.strip(), 'housing.frequency[k], '
+                                     'housing.damping[k] or housing.gain[k]: mode k of the '
+                                     'compared accelerometer channel')
+            if key in out:
+                raise ParameterError('--fit', raw.strip(), 'each parameter once')
+            out.append(key)
+            continue
         m = _SERIES_KEY.match(key)
         base = m.group(1) if m else key
         spec = PHYSICAL_SPEC.get(base)
@@ -123,8 +154,16 @@ def fit_keys(text: str | Sequence[str]) -> list[str]:
     return out
 
 
-def value_of(phys: PhysicalParams, key: str) -> float:
-    """The value of a fit key in a gear set (SI)."""
+def value_of(phys: PhysicalParams, key: str, sensor: Accelerometer | None = None) -> float:
+    """The value of a fit key in a gear set, or in the channel ``sensor``'s modes (SI)."""
+    h = _HOUSING_KEY.match(key)
+    if h:
+        i = int(h.group(2))
+        if sensor is None or i >= len(sensor.modes):
+            raise ParameterError('--fit', key, 'a mode of the compared accelerometer channel ('
+                                 + (f'{sensor.name} has {len(sensor.modes)}' if sensor else
+                                    'none: --signal accel:NAME') + ')')
+        return float(getattr(sensor.modes[i], h.group(1)))
     m = _SERIES_KEY.match(key)
     if m:
         series = getattr(phys, m.group(1))
@@ -135,9 +174,11 @@ def value_of(phys: PhysicalParams, key: str) -> float:
 
 def with_values(phys: PhysicalParams, keys: Sequence[str],
                 values: Sequence[float]) -> PhysicalParams:
-    """The gear set with ``keys`` set to ``values`` (SI; validated)."""
+    """The gear set with ``keys`` set to ``values`` (SI; validated); housing keys are not its."""
     d = phys.as_dict()
     for key, v in zip(keys, values):
+        if key.startswith(HOUSING_PREFIX):
+            continue
         m = _SERIES_KEY.match(key)
         if m:
             series = list(d[m.group(1)])
@@ -148,6 +189,19 @@ def with_values(phys: PhysicalParams, keys: Sequence[str],
         else:
             d[key] = float(v)
     return PhysicalParams.from_dict(d)
+
+
+def sensor_with(sensor: Accelerometer | None, keys: Sequence[str],
+                values: Sequence[float]) -> Accelerometer | None:
+    """The channel with its housing keys among ``keys`` set to ``values`` (validated)."""
+    changes = [(_HOUSING_KEY.match(k), v) for k, v in zip(keys, values)]
+    changes = [(m, v) for m, v in changes if m]
+    if sensor is None or not changes:
+        return sensor
+    modes = [m.to_dict() for m in sensor.modes]
+    for m, v in changes:
+        modes[int(m.group(2))][m.group(1)] = float(v)
+    return dataclasses.replace(sensor, modes=tuple(HousingMode(**m) for m in modes))
 
 
 # ---------------------------------------------------------------- the problem
@@ -202,19 +256,27 @@ class Problem:
     #: of NaN where the measurement has none), and the measured signal's rms, m.
     target_features: np.ndarray | None = field(repr=False, default=None)
     signal_rms: float = 0.0
+    #: The accelerometer channel compared (``quantity`` ``accel:NAME``), without its noise:
+    #: the model's channel, whose housing modes may be fitted too.
+    sensor: Accelerometer | None = None
+
+    def value_of(self, key: str) -> float:
+        """A fit key's value in the problem's gear set or channel (SI)."""
+        return value_of(self.base, key, self.sensor)
 
     @property
     def rms(self) -> float:
         """RMS of the measured signal, m."""
         return self.signal_rms or max(float(np.sqrt(np.mean(self.measured ** 2))), 1e-30)
 
-    def run(self, phys: PhysicalParams,
-            quantity: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, phys: PhysicalParams, quantity: str | None = None,
+            sensor: Accelerometer | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The candidate's signal and mesh phase (rad) at ``t_ns``.
 
-        The signal (m) is ``quantity`` (default: the compared one), as the model has it: the
-        comparisons remove an arbitrary zero themselves, over what they compare (a mean over
-        the whole run would move with the chaotic windows in it).
+        The signal (m; an accelerometer's m/s^2 or V) is ``quantity`` (default: the compared
+        one), as the model has it: the comparisons remove an arbitrary zero themselves, over
+        what they compare (a mean over the whole run would move with the chaotic windows in
+        it). ``sensor``: the channel of an ``accel:NAME`` quantity (default the problem's).
         """
         v = VirtualGearPair.from_snapshot(phys, self.snapshot, self.config)
         v.reset()
@@ -224,8 +286,12 @@ class Problem:
         ref = int(self.t_ns[0])
         t, at = (out.t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
         quantity = quantity or self.quantity
-        sig = np.interp(at, t, getattr(out, quantity))
-        return sig, np.interp(at, t, out.mesh_phase)
+        if quantity.startswith('accel:'):
+            bank = AccelerometerBank((sensor or self.sensor,), phys, self.config.sample_rate)
+            series = bank.respond(out)[:, 0]
+        else:
+            series = getattr(out, quantity)
+        return np.interp(at, t, series), np.interp(at, t, out.mesh_phase)
 
     def signal(self, x: np.ndarray) -> np.ndarray:
         """The candidate's DTE at ``t_ns`` for log-parameters x (NaN if the set is invalid)."""
@@ -233,7 +299,8 @@ class Problem:
             # A set the core refuses (too stiff for its step, too) is a far-away candidate.
             with np.errstate(over='ignore'):     # an unbounded step: inf is refused below
                 values = np.exp(x)
-            return self.run(with_values(self.base, self.keys, values))[0]
+            return self.run(with_values(self.base, self.keys, values),
+                            sensor=sensor_with(self.sensor, self.keys, values))[0]
         except ParameterError:
             return np.full(self.t_ns.size, np.nan)
 
@@ -311,8 +378,26 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
     if changed:
         raise RecordingError(f'{rec.path}: the gear set changed during the recording (sample '
                              f'{changed[0].sample_index}); calibrate a recording without changes')
+    sensor = None
+    if meas.quantity.startswith('accel:'):
+        try:
+            channels = accelerometers_from_metadata(rec.metadata)[0]
+        except ValueError as e:
+            raise RecordingError(f'{rec.path}: damaged accelerometer channels ({e})') from None
+        sensor = model_channel(channels, meas.quantity, rec.path)
     return problem_for(twin.phys, twin.config, rec.metadata['snapshot'], events, meas, keys,
-                       skip=skip, source=rec.path)
+                       skip=skip, source=rec.path, sensor=sensor)
+
+
+def model_channel(channels: Sequence[Accelerometer], quantity: str,
+             source: str) -> Accelerometer:
+    """The channel an ``accel:NAME`` quantity names, without its noise (the model's)."""
+    name = quantity[len('accel:'):]
+    for c in channels:
+        if c.name == name:
+            return dataclasses.replace(c, noise=0.0)
+    raise RecordingError(f'{source}: no accelerometer channel {name!r} to compare with '
+                         f'(channels: {", ".join(c.name for c in channels) or "none"})')
 
 
 def rig_problem(rec: Recording, values: Mapping[str, Any], meas: Measurement,
@@ -327,18 +412,31 @@ def rig_problem(rec: Recording, values: Mapping[str, Any], meas: Measurement,
     as :func:`problem_from` does.
     """
     run = rig_run(rec, values, remaps)
+    sensor = None
+    if meas.quantity.startswith('accel:'):
+        sensor = model_channel(accelerometer_channels(values)[0], meas.quantity,
+                          'the parameter file')
     return problem_for(run.phys, run.config, run.snapshot, run.events, meas, keys, skip=skip,
-                       source=rec.path)
+                       source=rec.path, sensor=sensor)
 
 
 def problem_for(base: PhysicalParams, cfg: RealtimeConfig, snap: dict, events: list[RunEvent],
                 meas: Measurement, keys: Sequence[str], *, skip: float = DEFAULT_SKIP,
-                source: str = 'the recording') -> Problem:
+                source: str = 'the recording',
+                sensor: Accelerometer | None = None) -> Problem:
     """The fit of ``keys`` to ``meas`` for a run that starts at ``snap`` and takes ``events``.
 
     ``base`` (SI) is the start of the fit and holds what is not fitted; ``source`` names the
-    data in the errors (RecordingError, one line: too short, no speed variation).
+    data in the errors (RecordingError, one line: too short, no speed variation); ``sensor``
+    is the model's channel of an accelerometer measurement (``accel:NAME``), whose modes
+    ``housing.*`` keys fit.
     """
+    for key in keys:
+        if key.startswith(HOUSING_PREFIX):
+            if not meas.quantity.startswith('accel:'):
+                raise ParameterError('--fit', key, 'housing.* keys with an accelerometer '
+                                     'signal (--signal accel:NAME)')
+            value_of(base, key, sensor)              # a mode the channel has
     grid = TimeGrid(int(snap['t0_ns']), cfg.sample_rate)
     start_ns = int(grid.sample_ns(int(snap['n']) // cfg.substeps))     # the first sample
     keep = meas.t_ns >= start_ns + int(skip * 1e9)
@@ -351,7 +449,7 @@ def problem_for(base: PhysicalParams, cfg: RealtimeConfig, snap: dict, events: l
     if meas.offset_free:
         values = values - values.mean()
     prob = Problem(base, cfg, snap, events, last, list(keys), t_ns, values,
-                   quantity=meas.quantity)
+                   quantity=meas.quantity, sensor=sensor)
     _, phase = prob.run(base)
     idx = period_windows(phase, WINDOW_PERIODS)
     if idx.size < 2:
@@ -531,7 +629,8 @@ def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None
     start = squeeze(grid.nearest(int(problem.t_ns[0])))
     t_ns = grid.sample_ns(np.arange(start, last))
     proxy = Problem(problem.base, fast, problem.snapshot, events, last, problem.keys, t_ns,
-                    np.zeros(t_ns.size), quantity=problem.quantity, signal_rms=problem.rms)
+                    np.zeros(t_ns.size), quantity=problem.quantity, signal_rms=problem.rms,
+                    sensor=problem.sensor)
     _, phase = proxy.run(problem.base)
     proxy.windows = period_windows(phase, WINDOW_PERIODS)
     proxy.phase = phase
@@ -691,6 +790,8 @@ class CalibrationResult:
         Candidates of the global stage.
     warnings : list of str
         One line per parameter the data does not determine, and anything else worth saying.
+    sensor : Accelerometer or None
+        The compared accelerometer channel with its fitted housing modes (``accel:NAME``).
     """
 
     parameters: list[ParameterFit]
@@ -701,6 +802,7 @@ class CalibrationResult:
     evaluations: int
     population: int
     warnings: list[str] = dataclasses.field(default_factory=list)
+    sensor: Accelerometer | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly."""
@@ -842,10 +944,10 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
     """
     say = progress or (lambda _line: None)
     keys = list(problem.keys)
-    x_start = np.log([max(value_of(problem.base, k), 1e-300) for k in keys])
+    x_start = np.log([max(problem.value_of(k), 1e-300) for k in keys])
     for k, v in zip(keys, np.exp(x_start)):
         if not v > 0:
-            raise ParameterError(f'gear.{k}', v, 'a positive starting value to fit from')
+            raise ParameterError(display_key(k), v, 'a positive starting value to fit from')
     proxy = proxy_of(problem) if 'global' in stages else None
     problems = {'full': problem, **({'proxy': proxy} if proxy is not None else {})}
     pool = None
@@ -903,19 +1005,19 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         start = float(math.exp(x_start[j]))
         if not ident[j]:
             warnings.append(
-                f'gear.{key} is not determined by this data (relative standard error '
+                f'{display_key(key)} is not determined by this data (relative standard error '
                 + (f'{rel[j]:.3g}' if np.isfinite(rel[j]) else 'infinite: the signal does not '
                    'depend on it') + '); ' + (f'held at {start:.6g}' if blind[j] else
                                               f'the file keeps the best fit {values[j]:.6g}'))
-        params.append(ParameterFit(f'gear.{key}', start,
+        params.append(ParameterFit(display_key(key), start,
                                    float(values[j]) if ident[j] else None,
                                    float(values[j] * rel[j]) if ident[j] else None,
                                    bool(ident[j]), float(rel[j])))
     sub = cov[np.ix_(ident, ident)]
     d = np.sqrt(np.diag(sub))
     corr = sub / np.outer(d, d) if d.size else sub
-    phys = with_values(problem.base, keys, [p.start if b else v
-                                            for v, p, b in zip(values, params, blind)])
-    return CalibrationResult(params, corr, rms, _scale(problem), phys, ev.evaluations,
-                             population * len(keys),
-                             warnings)
+    kept = [p.start if b else v for v, p, b in zip(values, params, blind)]
+    return CalibrationResult(params, corr, rms, _scale(problem),
+                             with_values(problem.base, keys, kept), ev.evaluations,
+                             population * len(keys), warnings,
+                             sensor_with(problem.sensor, keys, kept))

@@ -25,7 +25,7 @@ class Measurement:
     t_ns : numpy.ndarray
         Stamps, integer ns on the recording's clock, increasing.
     values : numpy.ndarray
-        The signal, m (a transmission error).
+        The signal, m (a transmission error; an accelerometer's m/s^2 or V).
     name : str
         Where it came from (``dte``, ``/rig/te.data``).
     """
@@ -33,8 +33,9 @@ class Measurement:
     t_ns: np.ndarray
     values: np.ndarray
     name: str
-    #: The model output it is compared with: ``dte`` (lambda_n), or ``rotation_te`` (what
-    #: two encoders measure, :attr:`Batch.rotation_te`) up to a constant (the encoder zero).
+    #: The model output it is compared with: ``dte`` (lambda_n), ``rotation_te`` (what
+    #: two encoders measure, :attr:`Batch.rotation_te`) up to a constant (the encoder zero),
+    #: or ``accel:NAME`` (the model's accelerometer channel NAME).
     quantity: str = 'dte'
     #: The mesh phase at the stamps, rad, where the sensor gives it (encoders: Z1 times the
     #: unwrapped pinion angle, from its zero); None otherwise.
@@ -68,17 +69,20 @@ def encoder_measurement(rec: Recording, spec: str,
 
     ``spec`` is ``TOPIC`` or ``TOPIC:PINION_JOINT,GEAR_JOINT`` (default joints ``pinion``,
     ``gear``). Each message carries both joints' ``position`` (rad, each increasing in its own
-    direction of rotation when the pair runs forward), stamped by ``header.stamp``. The angles
-    are unwrapped and combined with the recorded gear set into the TE at the pinion's mean
-    radius, ``TE = rm1 (theta_1 - theta_2 Z2 / Z1)`` (m; positive when the pinion leads, as
-    lambda_n on the drive flank), which is ``rm1 theta_1x - rm2 theta_2y`` of the model plus
-    the encoders' zero offset: it is compared with the model's :attr:`Batch.rotation_te` with
-    the mean of both removed.
+    direction of rotation when the pair runs forward), stamped by ``header.stamp``; or the
+    topic holds full-rate batches with a field per joint (the twin's ``encoder_samples``).
+    The angles are unwrapped and combined with the recorded gear set into the TE at the
+    pinion's mean radius, ``TE = rm1 (theta_1 - theta_2 Z2 / Z1)`` (m; positive when the
+    pinion leads, as lambda_n on the drive flank), which is ``rm1 theta_1x - rm2 theta_2y`` of
+    the model plus the encoders' zero offset: it is compared with the model's
+    :attr:`Batch.rotation_te` with the mean of both removed.
     """
     topic_part, _, joints = spec.partition(':')
     names = tuple(j.strip() for j in joints.split(',')) if joints else ENCODER_JOINTS
     if len(names) != 2 or not all(names):
         raise RecordingError(f'--signal encoders:{spec}: name two joints, PINION,GEAR')
+    if rec.topics.get(rec.topic_of(topic_part) or '', '').endswith('PointCloud2'):
+        return _encoder_batches(rec, topic_part, names, gear)
     topic, msgs = _messages_of(rec, topic_part)
     angles = np.empty((len(msgs), 2))
     t_ns = np.empty(len(msgs), dtype=np.int64)
@@ -93,13 +97,33 @@ def encoder_measurement(rec: Recording, spec: str,
                 f'both joints {names[0]!r} and {names[1]!r} (a sensor_msgs/JointState with '
                 f'name and position; joints: {", ".join(map(str, getattr(m, "name", [])))})') \
                 from None
+    return _encoder_te(rec, t_ns, angles, f'encoders {topic} ({names[0]}, {names[1]})', gear)
+
+
+def _encoder_te(rec: Recording, t_ns: np.ndarray, angles: np.ndarray, name: str,
+                gear: PhysicalParams | None) -> Measurement:
+    """Both angles (rad, shape (n, 2)) at ``t_ns`` as the TE at the pinion's mean radius."""
     order = np.argsort(t_ns, kind='stable')
     theta = np.unwrap(angles[order], axis=0)
     gear = rec.gear_set() if gear is None else gear
     geo = gear.geometry
     te = gear.rm1 * (theta[:, 0] - theta[:, 1] * geo.z2 / geo.z1)
-    return Measurement(t_ns[order], te, f'encoders {topic} ({names[0]}, {names[1]})',
-                       'rotation_te', geo.z1 * (theta[:, 0] - theta[0, 0]))
+    return Measurement(t_ns[order], te, name, 'rotation_te', geo.z1 * (theta[:, 0] - theta[0, 0]))
+
+
+def _encoder_batches(rec: Recording, topic_part: str, names: tuple[str, ...],
+                     gear: PhysicalParams | None) -> Measurement:
+    """Encoders recorded as full-rate batches (``encoder_samples``: fields per joint)."""
+    blocks = list(rec.point_samples(topic_part))
+    if not blocks or any(n not in blocks[0] for n in names):
+        fields = [k for k in blocks[0] if k != 't_ns'] if blocks else []
+        raise RecordingError(f'{rec.path}: {topic_part} has no angles of both joints '
+                             f'{names[0]!r} and {names[1]!r} (fields: '
+                             + (', '.join(fields) or 'no messages') + ')')
+    t_ns = np.concatenate([b['t_ns'] for b in blocks])
+    angles = np.column_stack([np.concatenate([b[n] for b in blocks]) for n in names])
+    return _encoder_te(rec, t_ns, angles, f'encoders {topic_part} ({names[0]}, {names[1]})',
+                       gear)
 
 
 def _field(msg: Any, path: str) -> float:
@@ -133,11 +157,16 @@ def measurement(rec: Recording, signal: str = 'dte',
     numeric field of every message on a topic, e.g. ``/rig/te.data`` of a ``std_msgs/Float64``
     transmission error in m, at its ``header.stamp`` if it has one, else its log time;
     ``encoders:TOPIC[:PINION,GEAR]``: the TE of two encoders (:func:`encoder_measurement`,
-    with the gear set ``gear``, default the recording's).
+    with the gear set ``gear``, default the recording's); ``accel:NAME[:TOPIC]``: the
+    accelerometer channel NAME, a field of the full-rate batches of ``accel_samples`` (or of
+    another ``sensor_msgs/PointCloud2`` topic in that layout), compared with the model's
+    channel of that name (:func:`accelerometer_measurement`).
     Raises RecordingError (one line) for a missing topic or field.
     """
     if signal.startswith('encoders:'):
         return encoder_measurement(rec, signal[len('encoders:'):], gear)
+    if signal.startswith('accel:'):
+        return accelerometer_measurement(rec, signal[len('accel:'):])
     if signal == 'dte':
         s = rec.samples()
         if s['dte'].size == 0:
@@ -158,6 +187,32 @@ def measurement(rec: Recording, signal: str = 'dte',
                      if stamped else m[0] for m in msgs], dtype=np.int64)
     order = np.argsort(t_ns, kind='stable')
     return Measurement(t_ns[order], values[order], f'{topic}.{path}')
+
+
+def accelerometer_measurement(rec: Recording, spec: str) -> Measurement:
+    """An accelerometer channel: ``NAME`` or ``NAME:TOPIC`` (default topic ``accel_samples``).
+
+    The topic holds full-rate batches (``sensor_msgs/PointCloud2`` of float64 fields, the
+    first ``t``: :func:`gear_dynamics.bag.layout.accel_layout`); NAME is one of its fields, in
+    the unit of the model's channel of that name (m/s^2, or V with a sensitivity).
+    """
+    name, _, topic_part = spec.partition(':')
+    topic_part = topic_part or 'accel_samples'
+    if rec.topic_of(topic_part) is None:
+        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
+                             + ', '.join(sorted(rec.topics)) + ')')
+    blocks = list(rec.accelerometer_samples(topic=topic_part))
+    if not blocks:
+        raise RecordingError(f'{rec.path}: no messages on {topic_part}')
+    if name not in blocks[0]:
+        fields = [k for k in blocks[0] if k != 't_ns']
+        raise RecordingError(f'{rec.path}: {topic_part} has no channel {name!r} (channels: '
+                             + ', '.join(fields) + ')')
+    t_ns = np.concatenate([b['t_ns'] for b in blocks])
+    values = np.concatenate([b[name] for b in blocks])
+    order = np.argsort(t_ns, kind='stable')
+    return Measurement(t_ns[order], values[order], f'accelerometer {name} ({topic_part})',
+                       f'accel:{name}')
 
 
 def _split_topic(rec: Recording, signal: str) -> tuple[str, str]:

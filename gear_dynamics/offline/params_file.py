@@ -19,7 +19,13 @@ from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_S
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime.config import RealtimeConfig
 from gear_dynamics.realtime.inputs import InputConfig, SPEED_SOURCES, TORQUE_SOURCES
-from gear_dynamics.sensors import Accelerometer, accelerometers_from, DEFAULT_ACCELEROMETERS
+from gear_dynamics.sensors import (
+    Accelerometer,
+    accelerometers_from,
+    DEFAULT_ACCELEROMETERS,
+    DEFAULT_TACHOMETER,
+    TachometerSpec,
+)
 
 #: The node's gear-set parameters are ``gear.<key>``, a key of :class:`PhysicalParams`.
 GEAR_PREFIX = 'gear.'
@@ -156,18 +162,25 @@ def operating_torque(values: Mapping[str, Any]) -> float:
     return float(values.get('operating_point.torque', DEFAULT_TORQUE))
 
 
-def dump(phys: PhysicalParams, path: str, comments: list[str] = ()) -> None:
+def dump(phys: PhysicalParams, path: str, comments: list[str] = (),
+         accelerometer: Accelerometer | None = None) -> None:
     """Write a gear set as a parameter file ``sim_node --ros-args --params-file`` runs as it is.
 
     Every ``gear.*`` parameter of the node under ``/**``, in SI; ``comments`` go on top, one
     ``#`` line each. :func:`gear_set` reads it back (an empty series as ``[0.0]``, the same
-    gear set).
+    gear set). With ``accelerometer``, that channel as the only one (``accelerometers.names``
+    and its ``accelerometers.NAME.*``: a fitted housing; :func:`accelerometer_channels` reads
+    it back).
     """
     import yaml
     # An empty list carries no type in ROS parameters: 'no harmonics' is [0.0].
     gear = {key.removeprefix(GEAR_PREFIX): (value or [0.0]) if isinstance(value, list) else value
             for key, value in gear_values(phys).items()}
-    text = yaml.safe_dump({'/**': {'ros__parameters': {'gear': gear}}}, sort_keys=False)
+    params: dict[str, Any] = {'gear': gear}
+    if accelerometer is not None:
+        params['accelerometers'] = {'names': [accelerometer.name],
+                                    accelerometer.name: _nested(channel_values(accelerometer))}
+    text = yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=False)
     with open(path, 'w') as f:
         f.writelines(f'# {line}\n' for line in comments)
         f.write(text)
@@ -197,15 +210,32 @@ def channel_defaults(name: str) -> dict[str, Any]:
 
     A default channel's, else those of a pinion radial channel with the default housing mode.
     """
-    base = next((c for c in DEFAULT_ACCELEROMETERS if c.name == name),
-                Accelerometer(name, modes=DEFAULT_ACCELEROMETERS[0].modes))
-    modes = base.modes or DEFAULT_ACCELEROMETERS[0].modes
-    return {'bearing': base.bearing, 'direction': [float(v) for v in base.direction],
-            'housing': 'modal' if base.modes else 'rigid',
+    return channel_values(next((c for c in DEFAULT_ACCELEROMETERS if c.name == name),
+                               Accelerometer(name, modes=DEFAULT_ACCELEROMETERS[0].modes)))
+
+
+def channel_values(channel: Accelerometer) -> dict[str, Any]:
+    """A channel's ``accelerometers.NAME.*`` values (:data:`CHANNEL_PARAMS`' fields)."""
+    modes = channel.modes or DEFAULT_ACCELEROMETERS[0].modes      # kept, unused when rigid
+    return {'bearing': channel.bearing, 'direction': [float(v) for v in channel.direction],
+            'housing': 'modal' if channel.modes else 'rigid',
             'modes.frequency': [m.frequency for m in modes],
             'modes.damping': [m.damping for m in modes],
             'modes.gain': [m.gain for m in modes],
-            'sensitivity': base.sensitivity, 'noise': base.noise, 'bandwidth': base.bandwidth}
+            'sensitivity': channel.sensitivity, 'noise': channel.noise,
+            'bandwidth': channel.bandwidth}
+
+
+def _nested(flat: dict[str, Any]) -> dict[str, Any]:
+    """``{'a.b': 1}`` as ``{'a': {'b': 1}}`` (a YAML parameter file's nesting)."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, last = key.split('.')
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
 
 
 def accelerometer_names(values: Mapping[str, Any]) -> list[str]:
@@ -247,3 +277,15 @@ def accelerometer_channels(values: Mapping[str, Any]) -> tuple[tuple[Acceleromet
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ParameterError(ACCEL_PREFIX + 'seed', seed, 'an integer >= 0')
     return accelerometers_from(out), seed
+
+
+def tachometer_spec(values: Mapping[str, Any]) -> TachometerSpec | None:
+    """The tachometer of ``tachometer.shaft`` / ``tachometer.pulses_per_rev`` (None: 'none').
+
+    Default: 10 pulses per pinion revolution. Raises ParameterError naming the parameter.
+    """
+    shaft = values.get('tachometer.shaft', 'pinion')
+    if shaft == 'none':
+        return None
+    return TachometerSpec(shaft, values.get('tachometer.pulses_per_rev',
+                                            DEFAULT_TACHOMETER.pulses_per_rev))

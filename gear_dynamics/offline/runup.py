@@ -22,10 +22,12 @@ from gear_dynamics.bag.layout import (
     accel_layout,
     BEARING_TOPICS,
     BEARINGS,
+    ENCODERS,
     FRAME_ID,
     JOINT_NAMES,
     pack_samples,
     run_metadata,
+    TACHOMETER,
     TOPICS,
 )
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
@@ -36,7 +38,11 @@ from gear_dynamics.sensors import (
     Accelerometer,
     AccelerometerBank,
     DEFAULT_ACCELEROMETERS,
+    DEFAULT_TACHOMETER,
     levels,
+    shaft_angles,
+    Tachometer,
+    TachometerSpec,
 )
 
 NODE_NAME = '/runup'
@@ -111,6 +117,7 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
            t0: float | None = None, per_sample: bool = False,
            accelerometers: tuple[Accelerometer, ...] = DEFAULT_ACCELEROMETERS,
            accelerometer_seed: int = 0,
+           tachometer: TachometerSpec | None = DEFAULT_TACHOMETER,
            progress: Callable[[float], None] | None = None) -> str:
     """Run the profile on the real-time core and record it as a bag directory; returns its path.
 
@@ -136,6 +143,8 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
         node's defaults unless given; ``()`` for none.
     accelerometer_seed : int
         Seed of their sensor noise.
+    tachometer : TachometerSpec or None
+        The tachometer recorded (``tachometer``; default 10 pulses per pinion revolution).
     progress : callable, optional
         Called with the simulated seconds done since the last call.
     """
@@ -144,9 +153,10 @@ def run_up(phys: PhysicalParams, profile: RunupProfile, directory: str, *,
     sim = VirtualGearPair(phys, profile.speed_start, torque=profile.torque_start, config=cfg,
                           t0=float(int(start)))
     bank = AccelerometerBank(accelerometers, phys, cfg.sample_rate, accelerometer_seed)
-    rec = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank), prefix=prefix)
+    rec = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank, tachometer), prefix=prefix)
     try:
-        _record_run(sim, profile, rec, progress, per_sample, bank)
+        _record_run(sim, profile, rec, progress, TwinRecording(rec, per_sample, bank,
+                                                               tachometer))
     finally:
         rec.close()
     if rec.error:
@@ -169,18 +179,25 @@ class TwinRecording:
         Also every sample as its own ``dte_full`` message.
     accelerometers : AccelerometerBank, optional
         The accelerometer channels recorded (``accel_samples``, ``accel_rms``); none without.
+    tachometer : TachometerSpec, optional
+        The tachometer recorded (``tachometer``); none without. The encoders
+        (``encoder_samples``) are recorded always.
     """
 
     def __init__(self, rec: McapRecorder, per_sample: bool = False,
-                 accelerometers: AccelerometerBank | None = None) -> None:
+                 accelerometers: AccelerometerBank | None = None,
+                 tachometer: TachometerSpec | None = None) -> None:
         self.rec = rec
         self.per_sample = per_sample
         self.accelerometers = accelerometers if accelerometers and accelerometers.channels \
             else None
+        self.tachometer: Tachometer | None = None
+        self._tachometer_spec = tachometer
         keys = ('dte', 'mesh_force', *BEARING_TOPICS, 'impact_state', 'joint_states',
-                'dte_samples', 'bearing_samples', 'events')
+                'dte_samples', 'bearing_samples', 'encoder_samples', 'events')
         keys += ('dte_full',) if per_sample else ()
         keys += ('accel_samples', 'accel_rms') if self.accelerometers else ()
+        keys += ('tachometer',) if tachometer else ()
         self.channels = {key: self._channel(key) for key in keys}
         if self.accelerometers:
             self._accel_layout = accel_layout(self.accelerometers.names)
@@ -217,6 +234,19 @@ class TwinRecording:
         if self.per_sample:
             rec.write_many(ch['dte_full'], batch.t_ns, cdr.vector3_stamped_batch(
                 batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force, FRAME_ID))
+        _, angles = ENCODERS.pack(batch.t_ns, *shaft_angles(sim.phys, batch.mesh_phase,
+                                                            batch.rotation_te))
+        rec.write(ch['encoder_samples'], stamp, cdr.point_cloud(
+            stamp, FRAME_ID, batch.index.size, angles, ENCODERS))
+        if self._tachometer_spec is not None:
+            if self.tachometer is None:
+                self.tachometer = Tachometer(self._tachometer_spec, sim.phys)
+            self.tachometer.phys = sim.phys
+            pulses, number = self.tachometer.pulses(batch)
+            if pulses.size:
+                first, data = TACHOMETER.pack(pulses, number.astype(float))
+                rec.write(ch['tachometer'], first, cdr.point_cloud(
+                    first, self._tachometer_spec.shaft, pulses.size, data, TACHOMETER))
         if self.accelerometers:
             bank = self.accelerometers
             bank.phys = sim.phys
@@ -228,9 +258,7 @@ class TwinRecording:
 
 
 def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,
-                progress: Callable[[float], None] | None, per_sample: bool = False,
-                accelerometers: AccelerometerBank | None = None) -> None:
-    out = TwinRecording(rec, per_sample, accelerometers)
+                progress: Callable[[float], None] | None, out: TwinRecording) -> None:
     ticks = int(math.ceil(profile.duration * TICK_RATE))
     ramp_tick = int(round(profile.dwell * TICK_RATE))
     t0 = sim.time

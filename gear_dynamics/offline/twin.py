@@ -282,9 +282,10 @@ def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
     rate = _tick_rate(values)
     channels, seed = params_file.accelerometer_channels(values)
     bank = AccelerometerBank(channels, sim.phys, sim.config.sample_rate, seed)
-    rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank), prefix='twin')
+    tach = params_file.tachometer_spec(values)
+    rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank, tach), prefix='twin')
     try:
-        out = TwinRecording(rec_out, per_sample, bank)
+        out = TwinRecording(rec_out, per_sample, bank, tach)
         for batch in _follow(sim, measured, rate):
             out.write(sim, batch)
             if progress is not None:

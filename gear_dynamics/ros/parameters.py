@@ -32,7 +32,7 @@ from gear_dynamics.offline.params_file import (
 )
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
 from gear_dynamics.realtime.inputs import InputConfig
-from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS
+from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS, DEFAULT_TACHOMETER
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
@@ -103,6 +103,14 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                              "each set by accelerometers.NAME.* ('' for none)", '', None, True),
     'accelerometers.seed': (0, 'seed of the sensor noise (the same seed, the same noise)', '',
                             (0, 2**31 - 1), True),
+    'tachometer.shaft': (DEFAULT_TACHOMETER.shaft, "the shaft of the tachometer: 'pinion', "
+                         "'gear' or 'none'", '', None, True),
+    'tachometer.pulses_per_rev': (DEFAULT_TACHOMETER.pulses_per_rev,
+                                  'tachometer pulses per revolution', '1',
+                                  (1, 100_000), True),
+    'full_rate.encoders': (False, 'also publish encoder_samples: both shaft angles with their '
+                           'vibratory rotation at every full-rate sample (costs CPU)', '', None,
+                           True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
                        'commands to MCAP (also ~/set_recording)', '', None, False),
     'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,

@@ -33,9 +33,11 @@ from gear_dynamics import __version__
 from gear_dynamics.bag.layout import (
     accel_layout,
     BEARING_TOPICS,
+    ENCODERS,
     FRAME_ID,
     JOINT_NAMES,
     run_metadata,
+    TACHOMETER,
     TOPIC_NAMES,
     TOPICS,
 )
@@ -51,6 +53,7 @@ from gear_dynamics.offline.params_file import (
     gear_values,
     input_config,
     realtime_config,
+    tachometer_spec,
 )
 from gear_dynamics.realtime import (
     Batch,
@@ -78,7 +81,7 @@ from gear_dynamics.ros.parameters import (
 from gear_dynamics.ros.recorder import NodeRecorder, RecordingControl
 from gear_dynamics.ros.rig_topics import RigTopics
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
-from gear_dynamics.sensors import AccelerometerBank
+from gear_dynamics.sensors import AccelerometerBank, shaft_angles, Tachometer
 
 #: The input that each source parameter selects, and the topic of the other one.
 MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
@@ -171,8 +174,11 @@ class SimNode(Node):
             channels, seed = accelerometer_channels(values)
             self.accelerometers = AccelerometerBank(channels, self.sim.phys, cfg.sample_rate,
                                                     seed)
+            tach = tachometer_spec(values)
         except ParameterError as e:
             raise StartupError(refusal(e)) from None
+        self.tachometer = None if tach is None else Tachometer(tach, self.sim.phys)
+        self._encoders = bool(values['full_rate.encoders'])
         self._accel_layout = accel_layout(self.accelerometers.names)
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
@@ -208,6 +214,8 @@ class SimNode(Node):
         channels = bool(self.accelerometers.channels)
         self.pub_accel_samples = publisher('accel_samples') if channels else None
         self.pub_accel_rms = publisher('accel_rms') if channels else None
+        self.pub_tachometer = publisher('tachometer') if self.tachometer else None
+        self.pub_encoders = publisher('encoder_samples') if self._encoders else None
         self.pub_events = publisher('events')
         self.pub_diag = publisher('diagnostics')
         self.pub_orders = publisher('order_amplitudes')
@@ -349,6 +357,8 @@ class SimNode(Node):
         if any(n.startswith(GEAR_PREFIX) for n in names):
             self.sim.set_physical(gear_set(values))
             self.accelerometers.phys = self.sim.phys
+            if self.tachometer is not None:
+                self.tachometer.phys = self.sim.phys
         if 'operating_point.torque' in names:
             self._accept('torque', values['operating_point.torque'])
         if 'operating_point.speed' in names:
@@ -489,7 +499,9 @@ class SimNode(Node):
         full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
         bag = self.recording.start(
             v, lambda: run_metadata(self.get_fully_qualified_name(), self.sim,
-                                    self.accelerometers), pubs, full)
+                                    self.accelerometers,
+                                    self.tachometer.spec if self.tachometer else None),
+            pubs, full)
         if self.recorder is not None and self.recorder.core.ok:
             self.rig_topics.start(self.recorder)
         return bag
@@ -516,6 +528,8 @@ class SimNode(Node):
                 **({'bearing_samples': self.pub_bearing_samples} if self._bearings else {}),
                 **({'accel_samples': self.pub_accel_samples, 'accel_rms': self.pub_accel_rms}
                    if self.pub_accel_samples is not None else {}),
+                **({'tachometer': self.pub_tachometer} if self.tachometer else {}),
+                **({'encoder_samples': self.pub_encoders} if self._encoders else {}),
                 'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
                 'events': self.pub_events, 'diagnostics': self.pub_diag,
                 'order_amplitudes': self.pub_orders,
@@ -627,6 +641,16 @@ class SimNode(Node):
                      M.cloud(self._accel_layout, FRAME_ID, t_ns, *accel.T), int(t_ns[0])),
                     ('accel_rms', self.pub_accel_rms,
                      M.channel_levels(t, self.accelerometers.names, accel), t))
+        if self.tachometer is not None:
+            pulses, number = self.tachometer.pulses(batch)
+            if pulses.size:
+                out += (('tachometer', self.pub_tachometer,
+                         M.cloud(TACHOMETER, self.tachometer.spec.shaft, pulses,
+                                 number.astype(float)), int(pulses[0])),)
+        if self._encoders:
+            out += (('encoder_samples', self.pub_encoders, M.cloud(
+                ENCODERS, FRAME_ID, t_ns, *shaft_angles(self.sim.phys, batch.mesh_phase,
+                                                        batch.rotation_te)), int(t_ns[0])),)
         rec = self.recorder
         for key, pub, msg, log_ns in out:
             pub.publish(msg)
