@@ -94,7 +94,8 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
     ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
                         'real-time core, recorded like a rig recording')
-    _params_args(ru, "the node's parameter file (gear.*, operating_point.torque)")
+    _params_args(ru, "the node's parameter file (gear.*, operating_point.torque, rates.*, "
+                 'accelerometers.*, tachometer.*)')
     ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
                     help='pinion speed at the start (in --unit)')
     ru.add_argument('--to', dest='speed_to', type=float, required=True, metavar='SPEED',
@@ -412,6 +413,7 @@ def cmd_runup(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     try:
         path = run_up(phys, profile, args.out, per_sample=args.per_sample,
+                      config=params_file.realtime_config(values),
                       accelerometers=channels, accelerometer_seed=seed, tachometer=tachometer,
                       progress=None if update is None else lambda s: update(round(s * TICK_RATE)))
     finally:

@@ -408,11 +408,16 @@ class PhysicalParams(_FlatDict):
         Newton on each body: m1 a1 = (a1 F, -a2 F, -a3 F) - F_b1 and m2 a2 = -(...) - F_b2,
         with F the normal mesh force (N, shape (...)) and F_b :meth:`bearing_forces`.
         """
+        per_newton, inverse_mass = self._newton_coefficients
+        return (np.asarray(mesh_force, dtype=float)[..., None] * per_newton
+                - np.asarray(bearing_force, dtype=float) * inverse_mass)
+
+    @functools.cached_property
+    def _newton_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per body axis: the mesh force's share over the mass (1/kg), and 1/mass (1/kg)."""
         d1, d2, d3 = self.geometry.directions
-        f = np.asarray(mesh_force, dtype=float)[..., None] * np.array([d1, -d2, -d3])
-        on_bodies = np.concatenate([f, -f], axis=-1)
-        masses = np.repeat([self.m1, self.m2], 3)
-        return (on_bodies - np.asarray(bearing_force, dtype=float)) / masses
+        inverse_mass = 1.0 / np.repeat([self.m1, self.m2], 3)
+        return np.array([d1, -d2, -d3, -d1, d2, d3]) * inverse_mass, inverse_mass
 
     @property
     def scaling(self) -> Scaling:

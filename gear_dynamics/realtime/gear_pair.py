@@ -37,7 +37,7 @@ from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilte
 from gear_dynamics.realtime.time_grid import TimeGrid
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
-from gear_dynamics.sensors.accelerometer import compile_kernels as compile_sensors
+from gear_dynamics.sensors.kernels import compile_kernels as compile_sensors
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()

@@ -348,15 +348,3 @@ def levels(signals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     return (np.sqrt(np.mean(signals * signals, axis=0)), np.abs(signals).max(axis=0),
             signals.mean(axis=0))
-
-
-def compile_kernels() -> bool:
-    """Compile the modal kernel (or load it from numba's disk cache); True if from the cache.
-
-    What a real-time caller runs before its timer starts, so that no tick compiles.
-    """
-    one = np.zeros(1)
-    modal_response(one, one, 1.0, np.zeros((0, 2, 2)), np.zeros((0, 4, 2)), np.zeros((0, 2)),
-                   np.zeros(0), np.zeros((0, 2)), np.zeros(3), one.copy())
-    stats = getattr(modal_response, 'stats', None)
-    return stats is not None and bool(stats.cache_hits) and not stats.cache_misses

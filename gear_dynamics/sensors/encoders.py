@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.sensors.kernels import pulse_crossings
 
 #: The shafts, as ``joint_states`` names them.
 SHAFTS = ('pinion', 'gear')
@@ -126,20 +127,9 @@ class Tachometer:
         self._last = (int(index[-1]), int(t[-1]), float(a[-1]))
         if a.size < 2:
             return np.empty(0, np.int64), np.empty(0, np.int64)
-        count = np.floor(a * per_rad)
-        lo, hi = np.minimum(count[:-1], count[1:]), np.maximum(count[:-1], count[1:])
-        steps = np.flatnonzero(hi > lo)
-        if steps.size == 0:
-            return np.empty(0, np.int64), np.empty(0, np.int64)
-        # Pulse k lies between samples i and i + 1 where the count changes: k in (lo, hi]
-        # (either direction of rotation).
-        n = (hi - lo)[steps].astype(np.int64)
-        where = np.repeat(steps, n)
-        rising = count[1:][where] > count[:-1][where]
-        first = lo[where] + 1
-        k = first + (np.arange(where.size) - np.repeat(np.cumsum(n) - n, n))
-        k = np.where(rising, k, hi[where] + lo[where] + 1 - k)     # falling: in time order
-        a0, a1 = a[where], a[where + 1]
-        frac = (k / per_rad - a0) / (a1 - a0)
-        times = t[where] + np.round(frac * (t[where + 1] - t[where])).astype(np.int64)
-        return times, k.astype(np.int64)
+        # At most one pulse per level between the lowest and highest count, per sample pair.
+        cap = int(np.abs(np.diff(a)).sum() * per_rad) + a.size
+        out_t, out_k = np.empty(cap, np.int64), np.empty(cap, np.int64)
+        n = pulse_crossings(np.ascontiguousarray(t), np.ascontiguousarray(a), per_rad, out_t,
+                            out_k)
+        return out_t[:n], out_k[:n]

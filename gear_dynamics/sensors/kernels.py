@@ -1,7 +1,8 @@
-"""Numba kernels of the sensors: the housing modes stepped on the full-rate grid.
+"""Numba kernels of the sensors: the housing modes, the tachometer's level crossings.
 
-Flat loops over arrays; the orchestration (discretisation, channels, filters) is in
-:mod:`gear_dynamics.sensors.accelerometer`.
+Flat loops over arrays; the orchestration (discretisation, channels, filters, the state carried
+from batch to batch) is in :mod:`gear_dynamics.sensors.accelerometer` and
+:mod:`gear_dynamics.sensors.encoders`.
 """
 
 from __future__ import annotations
@@ -59,3 +60,49 @@ def modal_response(u: np.ndarray, du: np.ndarray, h: float, phi: np.ndarray,
         for m in range(n_modes):
             acc += out_c[m, 0] * state[m, 0] + out_c[m, 1] * state[m, 1] + out_d[m] * u1
         out[i] += acc
+
+
+@kernel
+def pulse_crossings(t_ns: np.ndarray, angle: np.ndarray, per_rad: float, out_t: np.ndarray,
+                    out_k: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The pulses of a shaft angle: where it passes k / per_rad, into out_t (ns) and out_k.
+
+    Between two samples whose counts floor(angle per_rad) differ, pulse k (each level
+    crossed, in time order either way round) is at the linear interpolation of the angle;
+    returns the number of pulses written (``out_*`` hold at least as many).
+    """
+    n = 0
+    c0 = np.floor(angle[0] * per_rad)
+    for i in range(1, angle.size):
+        c1 = np.floor(angle[i] * per_rad)
+        if c1 != c0:
+            a0 = angle[i - 1]
+            span = angle[i] - a0
+            dt = t_ns[i] - t_ns[i - 1]
+            step = 1.0 if c1 > c0 else -1.0
+            k = c0 + 1.0 if c1 > c0 else c0
+            last = c1 if c1 > c0 else c1 + 1.0
+            while True:
+                frac = (k / per_rad - a0) / span
+                out_t[n] = t_ns[i - 1] + np.int64(np.round(frac * dt))
+                out_k[n] = np.int64(k)
+                n += 1
+                if k == last:
+                    break
+                k += step
+            c0 = c1
+    return n
+
+
+def compile_kernels() -> bool:
+    """Compile the sensors' kernels (or load them from numba's disk cache); True if cached.
+
+    What a real-time caller runs before its timer starts, so that no tick compiles.
+    """
+    one = np.zeros(1)
+    modal_response(one, one, 1.0, np.zeros((0, 2, 2)), np.zeros((0, 4, 2)), np.zeros((0, 2)),
+                   np.zeros(0), np.zeros((0, 2)), np.zeros(3), one.copy())
+    pulse_crossings(np.zeros(2, np.int64), np.array([0.0, 1.0]), 1.0, np.zeros(2, np.int64),
+                    np.zeros(2, np.int64))
+    stats = [getattr(f, 'stats', None) for f in (modal_response, pulse_crossings)]
+    return all(s is not None and bool(s.cache_hits) and not s.cache_misses for s in stats)
