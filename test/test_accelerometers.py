@@ -335,3 +335,22 @@ def test_housing_keys_are_refused_where_they_mean_nothing(tmp_path, capsys):
                 '--out', out]) == 1                 # what the recording lacks
     assert "no channel 'nope' (channels: pinion_radial, gear_radial)" in \
         capsys.readouterr().err
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_rigs_accelerometer_in_a_bag_another_writer_wrote_is_read(tmp_path, storage):
+    """``accel:NAME:TOPIC``: a rig's accelerometer batches (rosbags' Writer, both storages)."""
+    from rig_bags import ACCEL_TOPIC, write_rig_bag
+
+    from gear_dynamics import bag
+    from gear_dynamics.offline.measurement import measurement
+    t0 = 1_700_000_000 * 10**9
+    t_ns = t0 + np.arange(2000) * 50_000
+    values = np.sin(np.arange(2000) * 0.3) * 40.0
+    write_rig_bag(tmp_path / 'rig', t0 + np.arange(3) * 10**6, [300.0] * 3, [90.0] * 3,
+                  storage=storage, accel=(t_ns, values, 'case'))
+    rec = bag.read(str(tmp_path / 'rig'))
+    meas = measurement(rec, f'accel:case:{ACCEL_TOPIC}')
+    assert meas.quantity == 'accel:case'
+    assert np.array_equal(meas.t_ns, t_ns)
+    np.testing.assert_allclose(meas.values, values, rtol=0, atol=1e-12)

@@ -146,3 +146,47 @@ def test_compare_puts_the_rigs_encoder_orders_beside_the_twins(rig, tmp_path, ca
     assert other['orders']['1']['rms_db'] > max(1.5, 4 * same['orders']['1']['rms_db'])
     assert main(['compare', path, hidden_twin, '--signal', '/rig/te.data']) == 1
     assert 'order cuts need the mesh phase' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_calibration_to_a_rigs_accelerometer_recovers_the_gear_set_and_the_housing(
+        tmp_path, capsys):
+    """A rig bag (rosbags' Writer, MCAP) of measured speed and torque and an accelerometer on
+    the pinion housing (PointCloud2 batches, 2 m/s^2 of noise), made by a twin with a hidden
+    gear set and a hidden housing: ``calibrate --signal accel:pinion_radial:/rig/accel``
+    from a parameter file with the default housing recovers all four within 3 %."""
+    from rig_bags import ACCEL_TOPIC
+
+    from gear_dynamics.sensors import Accelerometer, HousingMode
+    hidden = cal.with_values(BASE, ['khm1', 'ch'], [BASE.khm1 * 1.3, BASE.ch * 0.7])
+    rng = np.random.default_rng(11)
+    n = 1000
+    s = np.arange(n) / 1000
+    t_ns = 1_700_000_000 * 10**9 + np.arange(n) * 1_000_000
+    speed = 280.0 + 140.0 * s + 0.3 * rng.standard_normal(n)
+    torque = 96.25 + 1.0 * rng.standard_normal(n)
+    write_rig_bag(tmp_path / 'inputs', t_ns, speed, torque)
+    truth_file = tmp_path / 'truth.yaml'
+    params_file.dump(hidden, str(truth_file), [], Accelerometer(
+        'pinion_radial', 'pinion', (0, 0, 1), (HousingMode(4200.0, 0.05, 0.32),), noise=2.0))
+    truth = {**params_file.load(str(truth_file)),
+             **params_file.load(parameter_file(tmp_path / 'inputs.yaml'))}
+    remaps = {'speed_measured': SPEED_TOPIC, 'torque_measured': TORQUE_TOPIC}
+    twin = bag.read(follow_rig(bag.read(str(tmp_path / 'inputs')), truth, str(tmp_path / 'tw'),
+                               remaps=remaps))
+    samples = list(twin.accelerometer_samples())
+    a_ns = np.concatenate([b['t_ns'] for b in samples])
+    values = np.concatenate([b['pinion_radial'] for b in samples])
+    write_rig_bag(tmp_path / 'rig', t_ns, speed, torque, storage='mcap',
+                  accel=(a_ns, values, 'pinion_radial'))
+    out = tmp_path / 'fitted.yaml'
+    assert main(['calibrate', str(tmp_path / 'rig'), '--params-file',
+                 parameter_file(tmp_path / 'start.yaml'), *REMAPS, '--signal',
+                 f'accel:pinion_radial:{ACCEL_TOPIC}', '--fit',
+                 'gear.khm1,gear.ch,housing.frequency[0],housing.gain[0]', '--out', str(out),
+                 '--json', '--workers', '2', '--population', '6', '--generations', '10']) == 0
+    result = json.loads(capsys.readouterr().out)
+    want = {'gear.khm1': hidden.khm1, 'gear.ch': hidden.ch, 'housing.frequency[0]': 4200.0,
+            'housing.gain[0]': 0.32}
+    for p in result['parameters']:
+        assert p['identified'] and abs(p['value'] / want[p['key']] - 1) < 0.03, p

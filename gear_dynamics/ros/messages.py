@@ -6,6 +6,7 @@ The field layout of ``dte_samples`` and the frame are the recording layout's
 
 from __future__ import annotations
 
+import array
 import importlib
 
 from builtin_interfaces.msg import Time
@@ -137,10 +138,19 @@ def channel_levels(t_ns: int, names: tuple[str, ...], values: np.ndarray) -> Joi
     msg.header = Header(stamp=stamp(t_ns))
     msg.name = list(names)
     rms, peak, mean = levels(values)
-    msg.position = [float(v) for v in rms]
-    msg.velocity = [float(v) for v in peak]
-    msg.effort = [float(v) for v in mean]
+    msg.position, msg.velocity, msg.effort = _doubles(rms), _doubles(peak), _doubles(mean)
     return msg
+
+
+def _doubles(values: np.ndarray) -> array.array:
+    """A float64 array as the ``array('d')`` a message's float64[] field takes unchecked.
+
+    The generated setters check a list element by element (tens of us for a JointState);
+    an ``array.array`` of the right type code is taken as it is.
+    """
+    out = array.array('d')
+    out.frombytes(np.ascontiguousarray(values, dtype='<f8').tobytes())
+    return out
 
 
 def cloud(layout: PointLayout, frame_id: str, t_ns: np.ndarray,

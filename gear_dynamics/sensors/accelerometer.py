@@ -346,5 +346,6 @@ def levels(signals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     ``signals`` shape (n, channels), n > 0: what :meth:`AccelerometerBank.respond` gives.
     """
-    return (np.sqrt(np.mean(signals * signals, axis=0)), np.abs(signals).max(axis=0),
-            signals.mean(axis=0))
+    n = signals.shape[0]
+    return (np.sqrt(np.einsum('ij,ij->j', signals, signals) / n), np.abs(signals).max(axis=0),
+            signals.sum(axis=0) / n)
