@@ -784,3 +784,22 @@ def test_the_rigs_topics_are_recorded_raw_beside_the_twins(tmp_path, capsys):
     assert cli(['resimulate', path, '--json']) == 0
     r = json.loads(capsys.readouterr().out)
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['samples_compared'] > 0
+
+
+def test_the_recording_holds_the_sensors(recorded):
+    """The node records its accelerometers at every sample, their levels per tick and the
+    tachometer's pulses; analyze reads the channels."""
+    from gear_dynamics.offline.analysis import analyze
+    path = recorded[0]
+    rec = bag_format.read(path)
+    assert {'/accel_samples', '/accel_rms', '/tachometer'} <= set(rec.topics)
+    accel = list(rec.accelerometer_samples())
+    t_ns = np.concatenate([b['t_ns'] for b in accel])
+    assert np.array_equal(t_ns, rec.samples()['t_ns'])
+    assert rec.counts['/accel_rms'].count == rec.counts['/dte'].count
+    pulses = np.concatenate([b['t_ns'] for b in rec.point_samples('tachometer')])
+    numbers = np.concatenate([b['pulse'] for b in rec.point_samples('tachometer')])
+    assert pulses.size > 10 and np.all(np.diff(pulses) > 0) and np.all(np.diff(numbers) == 1)
+    channels = analyze(bag_format.read(path, {'events'}))['accelerometers']
+    assert set(channels) == {'pinion_radial', 'gear_radial'}
+    assert all(c['rms'] > 1.0 and c['unit'] == 'm/s^2' for c in channels.values())
