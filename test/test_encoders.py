@@ -121,3 +121,16 @@ def test_a_bad_tachometer_is_refused_by_name():
         TachometerSpec('spindle')
     with pytest.raises(ParameterError, match='tachometer.pulses_per_rev'):
         TachometerSpec('gear', 0)
+
+
+def test_analyze_reads_the_speed_off_the_tachometer(tmp_path):
+    """Speed from the pulse intervals: the run-up's 300 and 400 rad/s (within the vibration),
+    no pulse missing."""
+    from gear_dynamics.offline.analysis import analyze
+    path = run_up(PHYS, RunupProfile(300.0, 400.0, 400.0, dwell=0.1), str(tmp_path),
+                  tachometer=TachometerSpec('gear', 25))
+    tach = analyze(bag.read(path, {'events'}))['tachometer']
+    ratio = PHYS.geometry.z1 / PHYS.geometry.z2                  # the gear turns slower
+    assert tach['shaft'] == 'gear' and tach['pulses_per_rev'] == 25 and tach['missing'] == 0
+    assert tach['speed_rad_s']['min'] == pytest.approx(300.0 * ratio, rel=0.01)
+    assert tach['speed_rad_s']['max'] == pytest.approx(400.0 * ratio, rel=0.01)

@@ -87,6 +87,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             print(f"  accelerometer {name}: rms {ch['rms']:.4g} {ch['unit']}"
                   + ('; orders: ' + ', '.join(f"{o['order']}x {o['amplitude']:.3g}"
                                              for o in orders) if orders else ''))
+        tach = result.get('tachometer')
+        if tach and tach['speed_rad_s']:
+            sp = tach['speed_rad_s']
+            print(f"  tachometer ({tach['shaft']}, {tach['pulses_per_rev']} a revolution): "
+                  f"{tach['pulses']} pulses, {tach['missing']} missing; speed "
+                  f"{sp['min']:.4g} .. {sp['max']:.4g} rad/s")
         regimes = [w['regime'] for w in result['windows']]
         if regimes:
             print('  regimes per window: ' + ', '.join(

@@ -165,6 +165,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
         if rec.topic_of('accel_samples') is not None:
             out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
                                                     first_ns or 0)
+    if rec.topic_of('tachometer') is not None:
+        out['tachometer'] = tachometer_summary(rec)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change)
     out['windows'] = window_list
@@ -229,6 +231,30 @@ def _accelerometers(rec: Recording, joints: _JointColumns, z1: int, f_mesh: floa
                   if f_mesh else {'mesh_hz': None, 'orders': [],
                                   'note': 'speed varies: see orders'},
                   'orders': tracks[n].result(joints)}
+    return out
+
+
+def tachometer_summary(rec: Recording) -> dict[str, Any]:
+    """The recorded tachometer: its shaft, pulses, missing pulses and the speed they give.
+
+    The speed between consecutive pulses k and k + 1 is 2 pi / (N dt) (rad/s, N pulses per
+    revolution, from the metadata's ``tachometer``; 10 if it is not there): its mean, least
+    and largest, and the pulse numbers that are missing (a gap in k).
+    """
+    spec = rec.metadata.get('tachometer') if isinstance(rec.metadata.get('tachometer'),
+                                                         dict) else {}
+    n = int(spec.get('pulses_per_rev', 10))
+    blocks = list(rec.point_samples('tachometer'))
+    t_ns = np.concatenate([b['t_ns'] for b in blocks]) if blocks else np.empty(0, np.int64)
+    k = np.concatenate([b['pulse'] for b in blocks]) if blocks else np.empty(0)
+    out: dict[str, Any] = {'shaft': spec.get('shaft'), 'pulses_per_rev': n,
+                           'pulses': int(t_ns.size), 'missing': 0, 'speed_rad_s': None}
+    if t_ns.size > 1:
+        dk, dt = np.diff(k), np.diff(t_ns) * 1e-9
+        out['missing'] = int(np.sum(np.abs(dk[np.abs(dk) > 1]) - 1))
+        speed = 2.0 * np.pi * np.abs(dk) / (n * dt)
+        out['speed_rad_s'] = {'mean': float(speed.mean()), 'min': float(speed.min()),
+                              'max': float(speed.max())}
     return out
 
 
