@@ -354,3 +354,30 @@ def test_a_rigs_accelerometer_in_a_bag_another_writer_wrote_is_read(tmp_path, st
     assert meas.quantity == 'accel:case'
     assert np.array_equal(meas.t_ns, t_ns)
     np.testing.assert_allclose(meas.values, values, rtol=0, atol=1e-12)
+
+
+def test_export_writes_every_full_rate_batch_a_row_per_sample(tmp_path):
+    """accel_samples, encoder_samples, tachometer and bearing_samples: t_ns and a column per
+    field, every sample once, as the reader gives them."""
+    import csv
+
+    from gear_dynamics import bag
+    from gear_dynamics.offline.export import export, reading_for_export
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    path = run_up(PHYS, RunupProfile(300.0, 330.0, 300.0, dwell=0.02), str(tmp_path / 'r'))
+    export(reading_for_export(bag.read, path), str(tmp_path / 'x'))
+    rec = bag.read(path)
+    for topic, fields in (('accel_samples', ['pinion_radial', 'gear_radial']),
+                          ('encoder_samples', ['pinion', 'gear']), ('tachometer', ['pulse']),
+                          ('bearing_samples', ['pinion_x', 'pinion_y', 'pinion_z', 'gear_x',
+                                               'gear_y', 'gear_z'])):
+        with open(tmp_path / 'x' / f'{topic}.csv', newline='') as f:
+            rows = list(csv.reader(f))
+        assert rows[0] == ['t_ns', *fields], topic
+        want = {k: np.concatenate([b[k] for b in rec.point_samples(topic)])
+                for k in ['t_ns', *fields]}
+        assert len(rows) - 1 == want['t_ns'].size > 10, topic
+        got = np.array([r[1:] for r in rows[1:]], dtype=float)
+        assert np.array_equal(np.array([int(r[0]) for r in rows[1:]]), want['t_ns']), topic
+        for j, k in enumerate(fields):
+            np.testing.assert_array_equal(got[:, j], want[k])

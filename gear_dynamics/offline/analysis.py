@@ -165,10 +165,10 @@ def analyze(rec: Recording, window_s: float = 0.1,
         if rec.topic_of('accel_samples') is not None:
             out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
                                                     first_ns or 0)
-    if rec.topic_of('tachometer') is not None:
-        out['tachometer'] = tachometer_summary(rec)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change)
+    if rec.topic_of('tachometer') is not None:
+        out['tachometer'] = tachometer_summary(rec)
     out['windows'] = window_list
     steady = [w for w in window_list if w['steady']]
     out['regime_fractions_steady'] = {

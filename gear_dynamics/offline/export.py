@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import TOPIC_NAMES
+from gear_dynamics.bag.layout import PointLayout, SAMPLES, TOPIC_NAMES
 from gear_dynamics.bag.reader import Recording, SampleBlocks
 
 #: Lists up to this long become one column per element; longer ones one JSON cell.
@@ -107,23 +107,27 @@ def _arrow() -> Any:
 
 
 class _SampleTable:
-    """The full-rate samples as one CSV (and Parquet) of :data:`SAMPLE_COLUMNS`, block by block.
+    """Full-rate batches as one CSV (and Parquet) of a row per sample, block by block.
 
-    20 000 rows a second: with pyarrow both files are written by its C++ writers (the CSV
-    about 7x faster than the csv module here), without it through the csv module.
+    ``columns`` (column name -> field of the unpacked samples, ``t_ns`` first):
+    :data:`SAMPLE_COLUMNS` for ``dte_samples``, the batches' own fields for the others. 20 000
+    rows a second: with pyarrow both files are written by its C++ writers (the CSV about 7x
+    faster than the csv module here), without it through the csv module.
     """
 
-    def __init__(self, rec: Recording, path: str, pa: Any) -> None:
+    def __init__(self, rec: Recording, path: str, pa: Any,
+                 columns: dict[str, str] | None = None, layout: PointLayout = SAMPLES) -> None:
         self.path, self.pa = path, pa
+        self.columns = SAMPLE_COLUMNS if columns is None else columns
         self.files = [path] if pa is None else [path, path[:-4] + '.parquet']
-        self._blocks = SampleBlocks(rec, SAMPLES_PER_WRITE)
+        self._blocks = SampleBlocks(rec, SAMPLES_PER_WRITE, layout)
         if pa is None:
             self._file = open(path, 'w', newline='')
             self._csv = csv.writer(self._file)
-            self._csv.writerow(SAMPLE_COLUMNS)
+            self._csv.writerow(self.columns)
             return
         self.schema = pa.schema([('t_ns', pa.int64())] + [(n, pa.float64())
-                                                          for n in list(SAMPLE_COLUMNS)[1:]])
+                                                          for n in list(self.columns)[1:]])
         try:                # as the csv module writes them: no quotes, CRLF (RFC 4180)
             options = pa.csv.WriteOptions(quoting_style='none', quoting_header='none',
                                           eol='\r\n')
@@ -139,7 +143,7 @@ class _SampleTable:
     def _write(self, s: dict[str, np.ndarray] | None) -> None:
         if s is None:
             return
-        columns = {name: s[key] for name, key in SAMPLE_COLUMNS.items()}
+        columns = {name: s[key] for name, key in self.columns.items()}
         if self.pa is None:
             self._csv.writerows(zip(*(c.tolist() for c in columns.values())))
             return
@@ -211,12 +215,50 @@ class _TopicTable:
         return [self.path, self.path[:-4] + '.parquet']
 
 
+class _BatchTable:
+    """A ``PointCloud2`` topic: a row per sample if it holds full-rate batches, else rows.
+
+    Batches (:class:`gear_dynamics.bag.layout.PointLayout`: float64 fields, ``t`` first, one
+    point per sample: ``bearing_samples``, ``accel_samples``, ``encoder_samples``,
+    ``tachometer``, a rig's DAQ in that layout) become ``t_ns`` and a column per field;
+    anything else (a point cloud of a scene) a row per message, as any topic.
+    """
+
+    def __init__(self, rec: Recording, path: str, pa: Any) -> None:
+        self.rec, self.path, self.pa = rec, path, pa
+        self.table: _SampleTable | _TopicTable | None = None
+
+    def add(self, log_ns: int, publish_ns: int, msg: Any) -> None:
+        if self.table is None:
+            names = tuple(f.name for f in msg.fields)
+            batches = (bool(names) and names[0] == 't' and msg.height == 1
+                       and all(f.datatype == FLOAT64 and f.count == 1 and f.offset == 8 * i
+                               for i, f in enumerate(msg.fields)))
+            self.table = (_SampleTable(self.rec, self.path, self.pa,
+                                       {'t_ns': 't_ns', **{n: n for n in names[1:]}},
+                                       PointLayout(names))
+                          if batches else _TopicTable(self.path, self.pa))
+        if isinstance(self.table, _SampleTable):
+            self.table.add(msg)
+        else:
+            self.table.add(log_ns, publish_ns, msg)
+
+    def close(self) -> list[str]:
+        return [] if self.table is None else self.table.close()
+
+
+#: sensor_msgs/PointField's FLOAT64 datatype.
+FLOAT64 = 8
+
+
 def export(rec: Recording, directory: str,
            note: Callable[[str], None] | None = None) -> list[str]:
     """One CSV per topic (and Parquet too if pyarrow is installed); returns the files.
 
     The full-rate samples are written once, as ``dte_samples.csv`` (t_ns, dte_m, dte_rate_m_s,
     mesh_force_n): the per-sample ``dte_full`` channel holds the same samples and is left out.
+    The other full-rate batches (bearing forces, accelerometers, encoders, tachometer pulses)
+    get a row per sample too, ``t_ns`` and a column per field.
     Every topic is streamed from the files in one pass (:meth:`Recording.stream_topics`):
     memory does not grow with the recording. ``note`` is told what was left out and why (no
     pyarrow: no Parquet).
@@ -236,7 +278,9 @@ def export(rec: Recording, directory: str,
         if topic == full and has_samples or topic == samples and not has_samples:
             continue
         path = os.path.join(directory, f"{topic.strip('/').replace('/', '__') or 'root'}.csv")
-        tables[topic] = _SampleTable(rec, path, pa) if topic == samples else _TopicTable(path, pa)
+        tables[topic] = (_SampleTable(rec, path, pa) if topic == samples else
+                         _BatchTable(rec, path, pa) if rec.topics[topic].endswith('PointCloud2')
+                         else _TopicTable(path, pa))
     written: list[str] = []
     try:
         for topic, log, pub, msg in rec.stream_topics(list(tables)):
