@@ -86,7 +86,7 @@ class EngineState:
 
     def is_finite(self) -> bool:
         """True if every state and clock entry is finite."""
-        return bool(np.isfinite(self.y).all() and np.isfinite(self.clock).all())
+        return bool(K.all_finite(self.y, self.clock))
 
 
 def new_stats() -> np.ndarray:
@@ -194,7 +194,9 @@ def compile_kernels() -> KernelLoad:
     start = time.perf_counter()
     params = DimensionlessParams()
     state = EngineState.at_rest(params, 1.0)
-    Engine(params).advance(state, 0.1, 1, stride=1)
+    rows = Engine(params).advance(state, 0.1, 1, stride=1)
+    state.is_finite()
+    K.first_beyond(rows, K.T_LAMBDA, 1.0)
     stats = getattr(K.advance, 'stats', None)
     jit = stats is not None
     from_cache = bool(jit and stats.cache_hits and not stats.cache_misses)

@@ -662,3 +662,29 @@ def plain_rk4_steps(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, m:
     clock[C_TAU] = tau
     clock[C_PHASE] = phase
     clock[C_REGION] = region_of(y[Y_LAMBDA], b)
+
+
+@kernel
+def first_beyond(rows: np.ndarray, col: int, limit: float) -> int:  # pragma: no cover
+    """The first row whose ``col`` is not within +-limit (NaN is not), or -1 if none.
+
+    The health check of a segment's trace rows in one pass (lambda against the runaway
+    limit: a non-finite state reaches lambda within a step).
+    """
+    for i in range(rows.shape[0]):
+        v = rows[i, col]
+        if not (-limit <= v <= limit):
+            return i
+    return -1
+
+
+@kernel
+def all_finite(a: np.ndarray, b: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Whether every entry of two 1-D arrays is finite (the state and the clock)."""
+    for i in range(a.size):
+        if not np.isfinite(a[i]):
+            return False
+    for i in range(b.size):
+        if not np.isfinite(b[i]):
+            return False
+    return True

@@ -594,35 +594,37 @@ class VirtualGearPair:
 
     def _first_unhealthy(self, rows: np.ndarray) -> tuple[int, str]:
         """Row of the first non-finite or runaway sample (-1 if none) and why."""
-        lam = rows[:, K.T_LAMBDA]
         # Runaway is measured against b, the static deflection under the load and the static
         # transmission error together: a heavy load on a soft flank deflects far beyond b, and
         # a TE large against b drives lambda as far, without anything running away.
         # The softer flank's deflection: the load may swing to either flank.
         limit = self._runaway_limit()
-        # One reduction on the hot path: NaN propagates through max, and a non-finite state
+        # One compiled pass on the hot path: NaN fails the comparison, and a non-finite state
         # reaches lambda within a step, so a healthy segment costs no more than this.
-        peak = float(np.max(np.abs(lam))) if lam.size else 0.0
-        if peak <= limit:
+        i = int(K.first_beyond(rows, K.T_LAMBDA, limit)) if rows.shape[0] else -1
+        if i < 0:
             if self.state.is_finite():
                 return -1, ''
             return rows.shape[0] - 1, 'non-finite state'
-        bad = ~np.isfinite(lam) | (np.abs(lam) > limit)
-        i = int(np.argmax(bad))
         if not np.isfinite(rows[i]).all():
             return i, 'non-finite state'
-        return i, f'runaway: |lambda| = {abs(lam[i]):.3g} b'
+        return i, f'runaway: |lambda| = {abs(rows[i, K.T_LAMBDA]):.3g} b'
 
     def _runaway_limit(self) -> float:
-        """|lambda| beyond which a sample is runaway, for the set and torque now (cached)."""
-        p, torque, runaway = self.params, self.commands.torque, self.config.runaway_limit
+        """|lambda| beyond which a sample is runaway, for the set and torque now.
+
+        runaway (b + the softer flank's static deflection under |f_1m| + sum |F_e|): linear in
+        |torque|, so the set's two coefficients are cached (a rig's measured torque changes at
+        every measurement).
+        """
+        p, runaway = self.params, self.config.runaway_limit
         cached = self._limit_cache
-        if cached is None or cached[0] is not p or cached[1:3] != (torque, runaway):
-            f = abs(self.scaling.f_1m(torque))
-            static = max(static_deflection(p, f), -static_deflection(p, -f))
-            cached = self._limit_cache = (p, torque, runaway, runaway * (
-                p.b + static + sum(abs(e) for e in p.F_e)))
-        return cached[3]
+        if cached is None or cached[0] is not p or cached[1] != runaway:
+            per_load = max(static_deflection(p, 1.0), -static_deflection(p, -1.0))
+            cached = self._limit_cache = (
+                p, runaway, runaway * (p.b + sum(abs(e) for e in p.F_e)),
+                runaway * per_load * abs(self.scaling.f_1m(1.0)))
+        return cached[2] + cached[3] * abs(self.commands.torque)
 
     def _start_segment(self, n_todo: int) -> Segment:
         """Plan the next constant-input segment and apply its inputs to the model."""
