@@ -17,7 +17,7 @@ import numpy as np
 
 from gear_dynamics.bag.layout import PointLayout, SAMPLES
 
-_FLOAT64 = 8          # sensor_msgs/PointField.FLOAT64
+FLOAT64 = 8           # sensor_msgs/PointField.FLOAT64
 
 
 class CdrWriter:
@@ -236,7 +236,7 @@ def point_cloud(stamp_ns: int, frame_id: str, width: int, data: bytes,
     w = CdrWriter().header(stamp_ns, frame_id).u32(1).u32(width)
     w.u32(len(layout.fields))
     for i, name in enumerate(layout.fields):
-        w.string(name).u32(8 * i).u8(_FLOAT64).u32(1)
+        w.string(name).u32(8 * i).u8(FLOAT64).u32(1)
     step = layout.point_step
     w.u8(0).u32(step).u32(step * width).u8_seq(data).u8(1)
     return w.bytes()

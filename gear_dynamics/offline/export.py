@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.cdr import FLOAT64
 from gear_dynamics.bag.layout import PointLayout, SAMPLES, TOPIC_NAMES
 from gear_dynamics.bag.reader import Recording, SampleBlocks
 
@@ -246,9 +247,6 @@ class _BatchTable:
     def close(self) -> list[str]:
         return [] if self.table is None else self.table.close()
 
-
-#: sensor_msgs/PointField's FLOAT64 datatype.
-FLOAT64 = 8
 
 
 def export(rec: Recording, directory: str,
