@@ -66,7 +66,10 @@ def _valid(node, kind, v):
 # What random search once found stays here: a real where a list of reals is declared; a
 # vanishing speed_min (its impact window overflowed an int); a tiny gear.khm1 (a huge scaled load);
 # a half backlash of 3.5e-206 m (the static TE was 1e200 b: every sample counted as runaway);
-# one of 1e-308 m (every length overflowed: b is now at least 1 nm).
+# one of 1e-308 m (every length overflowed: b is now at least 1 nm); a vanishing drive-flank
+# stiffness at no torque (the runaway limit's infinite deflection per load times 0 was NaN:
+# every sample a runaway, nothing published).
+@example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0), ('gear.khm1', 1e-300)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.backlash_half', 3.533535881229472e-206)], False)])
 @example(bursts=[([('torque', 2000.0)], [('gear.backlash_half', 1.1125369292536007e-308),

@@ -107,3 +107,14 @@ def test_coast_stiffness_matters_with_back_contact(light):
     runs = [simulate(light.replace(k_hm1=2.0, k_hm2=k), 0.5) for k in (0.5, 2.0)]
     assert runs[0].summary.regime == Regime.DOUBLE
     assert runs[0].summary.A != pytest.approx(runs[1].summary.A, rel=1e-3)
+
+
+def test_a_vanishing_flank_stiffness_at_no_torque_is_no_runaway():
+    """The runaway limit is b + the static deflection under the load + the TE: with no load
+    the deflection adds nothing, however soft the flank (found by the node's fuzz test)."""
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.realtime import VirtualGearPair
+    p = PhysicalParams().replace(khm1=1e-300, khr1=(0.0,))
+    v = VirtualGearPair(p, 300.0, torque=0.0)
+    b = v.advance_to_index(400, catch_up=False)
+    assert b.index.size == 400 and v.health.resets == 0

@@ -615,7 +615,8 @@ class VirtualGearPair:
 
         runaway (b + the softer flank's static deflection under |f_1m| + sum |F_e|): linear in
         |torque|, so the set's two coefficients are cached (a rig's measured torque changes at
-        every measurement).
+        every measurement). No load adds nothing, even where a vanishing stiffness makes the
+        deflection per unit load infinite (inf * 0 would be NaN: every sample a runaway).
         """
         p, runaway = self.params, self.config.runaway_limit
         cached = self._limit_cache
@@ -624,7 +625,8 @@ class VirtualGearPair:
             cached = self._limit_cache = (
                 p, runaway, runaway * (p.b + sum(abs(e) for e in p.F_e)),
                 runaway * per_load * abs(self.scaling.f_1m(1.0)))
-        return cached[2] + cached[3] * abs(self.commands.torque)
+        torque = abs(self.commands.torque)
+        return cached[2] + cached[3] * torque if torque else cached[2]
 
     def _start_segment(self, n_todo: int) -> Segment:
         """Plan the next constant-input segment and apply its inputs to the model."""
