@@ -12,6 +12,7 @@ import enum
 import numpy as np
 
 from gear_dynamics.model import kernels as K
+from gear_dynamics.model import tooth_kernels as TK
 from gear_dynamics.model.geometry import BEARING_AXES
 from gear_dynamics.model.params import DimensionlessParams
 
@@ -60,15 +61,31 @@ def mesh_stiffness(phase: np.ndarray | float, params: DimensionlessParams,
     for r, (a, ph) in enumerate(zip(getattr(params, f'k_hr{j}'), getattr(params, f'phi_hr{j}')),
                                 start=1):
         g = g + a * np.cos(r * phase + ph)
+    if not params.faults.healthy:
+        g = g * _faults_at(phase, params, int(flank))[1]   # a crack on this flank
     return g
 
 
+def _faults_at(phase: np.ndarray, params: DimensionlessParams, region: int) -> np.ndarray:
+    """The faults' TE deviation / l and crack factor at each phase, shape (2,) + phase.shape."""
+    flat = np.ascontiguousarray(phase, dtype=float).reshape(-1)
+    out = np.empty((2, flat.size))
+    TK.fault_te(flat, np.full(flat.size, region, dtype=np.int64),
+                params.faults.packed(params.geometry.z1, params.geometry.z2), out)
+    return out.reshape((2,) + np.shape(phase))
+
+
 def static_te(phase: np.ndarray | float, params: DimensionlessParams) -> np.ndarray:
-    """Static transmission error e(phi)/l = sum_r F_e,r cos(r phi + phi_e,r), dimensionless."""
+    """Static transmission error e(phi)/l = sum_r F_e,r cos(r phi + phi_e,r), dimensionless.
+
+    With tooth faults, their TE deviation (spall, pitch errors, runout) is added.
+    """
     phase = np.asarray(phase, dtype=float)
     e = np.zeros_like(phase)
     for r, (a, ph) in enumerate(zip(params.F_e, params.phi_e), start=1):
         e = e + a * np.cos(r * phase + ph)
+    if not params.faults.healthy:
+        e = e + _faults_at(phase, params, 0)[0]
     return e
 
 
@@ -132,6 +149,8 @@ class PackedModel:
     kh1, kh2, te, rip : numpy.ndarray
         (n, 2) harmonic series as rows (A_r cos psi_r, A_r sin psi_r): drive and coast flank
         stiffness, static TE, ripple load.
+    flt : numpy.ndarray
+        The tooth faults (:meth:`ToothFaults.packed`), empty for a healthy pair.
     """
 
     params: DimensionlessParams
@@ -140,6 +159,7 @@ class PackedModel:
     kh2: np.ndarray
     te: np.ndarray
     rip: np.ndarray
+    flt: np.ndarray
 
     @classmethod
     def from_params(cls, params: DimensionlessParams) -> PackedModel:
@@ -161,12 +181,13 @@ class PackedModel:
         p[K.P_OMEGA_T] = params.omega_T
         return cls(params, p, _series(params.k_hr1, params.phi_hr1),
                    _series(params.k_hr2, params.phi_hr2), _series(params.F_e, params.phi_e),
-                   _series(params.f_1v, (0.0,) * len(params.f_1v)))
+                   _series(params.f_1v, (0.0,) * len(params.f_1v)),
+                   params.faults.packed(params.geometry.z1, params.geometry.z2))
 
     @property
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(p, kh1, kh2, te, rip): the one argument through which every kernel reads the model."""
-        return self.p, self.kh1, self.kh2, self.te, self.rip
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """(p, kh1, kh2, te, rip, flt): the one argument every kernel reads the model through."""
+        return self.p, self.kh1, self.kh2, self.te, self.rip, self.flt
 
     @property
     def load(self) -> float:

@@ -7,7 +7,7 @@ and tracebacks then see the kernel code. Compiled kernels are cached on disk (nu
 :func:`kernel` compiles without numba's reference-counting runtime: for the functions of the
 stepping loop, which take arrays and never allocate. With the runtime, every call that passes
 arrays increments and decrements their reference counts (atomic operations, and the tuple of
-the packed model alone holds five arrays): that cost 2.8x the whole step (391 ns against
+the packed model alone holds six arrays): that cost 2.8x the whole step (391 ns against
 139 ns per step, ``bench/bench_step.py``). What allocates (the work arrays) stays in a thin
 :func:`njit` wrapper that calls the kernel once.
 """

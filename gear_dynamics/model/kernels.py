@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from gear_dynamics.model.jit import kernel, njit
+from gear_dynamics.model.tooth_kernels import fault_inputs
 
 # Indices into the packed parameter vector p.
 P_ZETA = 0      # 0..5: zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z
@@ -62,7 +63,8 @@ T_MIN = 17
 T_MAX = 18
 TRACE_COLS = 19
 
-# The packed model every kernel reads: the tuple (p, kh1, kh2, te, rip) of PackedModel.arrays,
+# The packed model every kernel reads: the tuple (p, kh1, kh2, te, rip, flt) of
+# PackedModel.arrays, the tooth faults flt last (tooth_kernels),
 # scalars laid out as the P_* indices and (n, 2) harmonic rows (A cos psi, A sin psi) of the
 # drive / coast flank stiffness, the static TE and the torque ripple.
 
@@ -118,13 +120,17 @@ def flank_stiffness(phase: float, mean: float, harm: np.ndarray) -> float:
 @kernel
 def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     """P = g(lambda) f(lambda), the elastic mesh load of a flank region (smooth extension)."""
-    p, kh1, kh2 = m[0], m[1], m[2]
+    p, kh1, kh2, flt = m[0], m[1], m[2], m[5]
     b = p[P_B]
+    if region == 0:
+        return 0.0
     if region > 0:
-        return flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b)
-    if region < 0:
-        return flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b)
-    return 0.0
+        load = flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b)
+    else:
+        load = flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b)
+    if flt.shape[0] > 0:          # a cracked tooth's flank in mesh
+        load *= fault_inputs(phase, 0.0, 0.0, region, flt)[0]
+    return load
 
 
 @kernel(inline='always')
@@ -137,14 +143,18 @@ def excitation(tau: float, phase: float, omega: float, alpha: float, region: int
     ``alpha`` = d2phi/dtau2 in fe = -e''/l = sum_r F_e,r [(r omega)^2 cos(r phi + phi_e)
     + r alpha sin(r phi + phi_e)], which keeps the excitation exact through a speed ramp.
     """
-    return excitation_at(tau, math.cos(phase), math.sin(phase), omega, alpha, region, m)
+    return excitation_at(tau, phase, math.cos(phase), math.sin(phase), omega, alpha, region, m)
 
 
 @kernel(inline='always')
-def excitation_at(tau: float, c1: float, s1: float, omega: float, alpha: float, region: int,
-                  m: tuple) -> tuple[float, float]:
-    """:func:`excitation` from c1 = cos(phi), s1 = sin(phi) (a caller that has them)."""
-    p, kh1, kh2, te, rip = m
+def excitation_at(tau: float, phase: float, c1: float, s1: float, omega: float, alpha: float,
+                  region: int, m: tuple) -> tuple[float, float]:
+    """:func:`excitation` from c1 = cos(phi), s1 = sin(phi) (a caller that has them).
+
+    The tooth faults (an empty ``m[5]`` for a healthy pair) scale the flank stiffness and add
+    their TE's forcing; they alone read ``phase`` itself.
+    """
+    p, kh1, kh2, te, rip, flt = m
     # Branch-free selection between the flanks (branching between them cost ~1.6x in the stage
     # loop); apart, no flank stiffness is evaluated at all.
     g = 0.0
@@ -166,7 +176,12 @@ def excitation_at(tau: float, c1: float, s1: float, omega: float, alpha: float, 
     f1v = 0.0
     if rip.shape[0] > 0:
         f1v = harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau), rip)
-    return g, p[P_A3] * (p[P_F_1M] + f1v) + fe
+    drive = p[P_A3] * (p[P_F_1M] + f1v) + fe
+    if flt.shape[0] > 0:
+        factor, fault_fe = fault_inputs(phase, omega, alpha, region, flt)
+        g *= factor
+        drive += fault_fe
+    return g, drive
 
 
 @kernel(inline='always')
@@ -242,11 +257,11 @@ def inputs_after(tau: float, phase: float, omega: float, alpha: float, dt: float
     the phase at tau + dt, computed by the caller by rotation; in a ramp (the phase is
     quadratic in time) the phase is evaluated directly.
     """
+    at = phase + omega * dt + 0.5 * alpha * dt * dt
     if alpha != 0.0:
-        at = phase + omega * dt + 0.5 * alpha * dt * dt
         c, sn = math.cos(at), math.sin(at)
     # One inlined copy of the series per stage (two would double rk6's compile time).
-    return excitation_at(tau + dt, c, sn, omega + alpha * dt, alpha, region, m)
+    return excitation_at(tau + dt, at, c, sn, omega + alpha * dt, alpha, region, m)
 
 
 # Butcher's coefficients that are not exact binary fractions, as products: a division by a

@@ -26,6 +26,13 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.model.faults import (
+    FAULT_KEYS,
+    FAULT_PREFIX,
+    MAX_DEVIATION,
+    parse_fault,
+    ToothFaults,
+)
 from gear_dynamics.model.geometry import BEARING_AXES, Geometry, GEOMETRY_KEYS, mesh_hz
 from gear_dynamics.model.validation import check_real, check_series, FieldSpec, ParameterError
 
@@ -62,6 +69,8 @@ class _FlatDict:
             v = getattr(self, f.name)
             if isinstance(v, Geometry):
                 out.update(dataclasses.asdict(v))
+            elif isinstance(v, ToothFaults):
+                out.update(v.as_dict())           # nothing for a healthy pair
             elif isinstance(v, tuple):
                 out[f.name] = list(v)
             else:
@@ -77,15 +86,20 @@ class _FlatDict:
         fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         kw: dict[str, Any] = {}
         geometry: dict[str, Any] = {}
+        faults: dict[str, Any] = {}
         for key, value in d.items():
             if 'geometry' in fields and key in GEOMETRY_KEYS:
                 geometry[key] = value
+            elif 'faults' in fields and key.startswith(FAULT_PREFIX):
+                faults[key] = value
             elif key in fields and key != 'geometry':
                 kw[key] = tuple(value) if isinstance(value, list) else value
             else:
                 raise ParameterError(key, value, f'a key of {cls.__name__}')
         if 'geometry' in fields:
             kw['geometry'] = Geometry(**geometry)
+        if faults:
+            kw['faults'] = ToothFaults.from_dict(faults)
         return cls(**kw)
 
 
@@ -128,6 +142,9 @@ class DimensionlessParams(_FlatDict):
         Half backlash, relative to l (1 by definition of the scaling), > 0.
     geometry : Geometry
         Pressure angle, spiral angle, tooth numbers, shaft angle.
+    faults : ToothFaults
+        Tooth faults (:mod:`gear_dynamics.model.faults`), lengths relative to l; healthy by
+        default.
     """
 
     zeta_1x: float = 0.01
@@ -160,6 +177,7 @@ class DimensionlessParams(_FlatDict):
     phi_e: tuple[float, ...] = (0.0,)
     b: float = 1.0
     geometry: Geometry = field(default_factory=Geometry)
+    faults: ToothFaults = field(default_factory=ToothFaults)
 
     def __post_init__(self) -> None:
         for axis in BEARING_AXES:
@@ -191,6 +209,7 @@ class DimensionlessParams(_FlatDict):
                                      '(the flank stiffness must stay positive)')
         if not isinstance(self.geometry, Geometry):
             raise ParameterError('geometry', self.geometry, 'a Geometry instance')
+        _check_faults(self.faults, self.geometry)
 
     def replace(self, **changes: Any) -> DimensionlessParams:
         """Return a copy with some keys changed (group keys ``zeta_ij``, ``k_ij`` allowed)."""
@@ -277,6 +296,8 @@ class PhysicalParams(_FlatDict):
         Reference mesh stiffness of the scaling, N/m; None means MODEL.md's (khm1 + khm2) / 2.
     geometry : Geometry
         Pressure angle, spiral angle, tooth numbers, shaft angle.
+    faults : ToothFaults
+        Tooth faults (:mod:`gear_dynamics.model.faults`), lengths in m; healthy by default.
     """
 
     rm1: float = 0.055
@@ -311,6 +332,7 @@ class PhysicalParams(_FlatDict):
     omega_T: float = 0.0
     khm_ref: float | None = None
     geometry: Geometry = field(default_factory=Geometry)
+    faults: ToothFaults = field(default_factory=ToothFaults)
 
     def __post_init__(self) -> None:
         for key, spec in PHYSICAL_SPEC.items():
@@ -326,6 +348,8 @@ class PhysicalParams(_FlatDict):
             _set(self, ph, _phases(ph, getattr(self, ph), len(getattr(self, amp))))
         if not isinstance(self.geometry, Geometry):
             raise ParameterError('geometry', self.geometry, 'a Geometry instance')
+        _check_faults(self.faults, self.geometry)
+        self.faults.check_deviations(MAX_DEVIATION)
         for j in (1, 2):
             # Checked here in SI keys, so that a refusal names what the user set.
             khm, khr = getattr(self, f'khm{j}'), getattr(self, f'khr{j}')
@@ -456,7 +480,7 @@ class PhysicalParams(_FlatDict):
             f_1v=tuple(t / self.rm1 / f_scale for t in self.T1v),
             omega_T=self.omega_T / wn,
             F_e=tuple(e / s.length for e in self.e_r), phi_e=self.phi_e,
-            b=1.0, geometry=self.geometry,
+            b=1.0, geometry=self.geometry, faults=self.faults.scaled(1.0 / s.length),
         )
 
     @classmethod
@@ -511,6 +535,7 @@ class PhysicalParams(_FlatDict):
             e_r=tuple(e * backlash_half for e in d.F_e), phi_e=d.phi_e,
             T1v=tuple(f * force * rm1 for f in d.f_1v),
             omega_T=d.omega_T * omega_n, khm_ref=khm, geometry=d.geometry,
+            faults=d.faults.scaled(backlash_half),
         )
 
     def replace(self, **changes: Any) -> PhysicalParams:
@@ -581,17 +606,24 @@ def _set(obj: Any, key: str, value: Any) -> None:
     object.__setattr__(obj, key, value)
 
 
+def _check_faults(faults: Any, geometry: Geometry) -> None:
+    if not isinstance(faults, ToothFaults):
+        raise ParameterError('faults', faults, 'a ToothFaults instance')
+    faults.check_teeth(geometry.z1, geometry.z2)
+
+
 # --------------------------------------------------------------------------- overrides and presets
 
 _SERIES_KEYS = frozenset(name for name, hint in typing.get_type_hints(DimensionlessParams).items()
                          if typing.get_origin(hint) is tuple)
 _SCALAR_KEYS = frozenset(f.name for f in dataclasses.fields(DimensionlessParams)
-                         if f.name != 'geometry') - _SERIES_KEYS
+                         if f.name not in ('geometry', 'faults')) - _SERIES_KEYS
 GROUP_KEYS = {
     'zeta_ij': tuple(f'zeta_{a}' for a in BEARING_AXES),
     'k_ij': tuple(f'k_{a}' for a in BEARING_AXES),
 }
-ALL_KEYS = tuple(sorted(_SCALAR_KEYS | _SERIES_KEYS | set(GROUP_KEYS) | set(GEOMETRY_KEYS)))
+ALL_KEYS = tuple(sorted(_SCALAR_KEYS | _SERIES_KEYS | set(GROUP_KEYS) | set(GEOMETRY_KEYS)
+                        | set(FAULT_KEYS)))
 
 
 def parse_value(key: str, text: str) -> Any:
@@ -599,6 +631,8 @@ def parse_value(key: str, text: str) -> Any:
     base = key
     if base not in ALL_KEYS:
         raise ParameterError(key, text, 'one of the keys ' + ', '.join(ALL_KEYS))
+    if base in FAULT_KEYS:
+        return parse_fault(key, text)
     try:
         if base in _SERIES_KEYS:
             text = text.strip()
@@ -617,6 +651,7 @@ def with_overrides(base: DimensionlessParams,
     """
     changes: dict[str, Any] = {}
     geo: dict[str, Any] = {}
+    faults: dict[str, Any] = {}
     for key, value in overrides.items():
         if isinstance(value, str):
             value = parse_value(key, value)
@@ -627,6 +662,8 @@ def with_overrides(base: DimensionlessParams,
                 changes[k] = value
         elif key in GEOMETRY_KEYS:
             geo[key] = value
+        elif key in FAULT_KEYS:
+            faults[key] = value
         else:
             changes[key] = value
     # Phases are broadcast against the new amplitude count, not the old one.
@@ -636,4 +673,6 @@ def with_overrides(base: DimensionlessParams,
             changes[ph] = old[:1] if len(set(old)) <= 1 else old
     if geo:
         changes['geometry'] = dataclasses.replace(base.geometry, **geo)
+    if faults:
+        changes['faults'] = base.faults.replace(faults)
     return dataclasses.replace(base, **changes)
