@@ -138,6 +138,36 @@
       omega_n: 14142.13562373095
       # dimensionless mesh frequency of the preset case (sets the speed) [1] (read-only)
       omega_h: 1.0
+    faults:
+      # Tooth faults of the pinion and the gear (README, Tooth faults); settable live.
+      # total contact ratio: mesh cycles a tooth stays in mesh (the load shares of the tooth faults) [1]
+      contact_ratio: 2.5
+      pinion:
+        # pinion: the damaged tooth, 1..Z (0: none); the crack and the spall are on it
+        tooth: 0
+        # pinion: crack: fraction of the flank's mesh stiffness lost at the tooth's full load share [1]
+        stiffness_loss: 0.0
+        # pinion: the cracked flank: 'drive', 'coast' or 'both'
+        flank: drive
+        # pinion: spall (pitting): TE deviation at the tooth's full load share [m]
+        spall_depth: 0.0
+        # pinion: pitch error of every tooth, Z values ([0.0]: none) [m]
+        pitch_errors: [0.0]
+        # pinion: runout: amplitude of the once-per-revolution TE [m]
+        runout: 0.0
+      gear:
+        # gear: the damaged tooth, 1..Z (0: none); the crack and the spall are on it
+        tooth: 0
+        # gear: crack: fraction of the flank's mesh stiffness lost at the tooth's full load share [1]
+        stiffness_loss: 0.0
+        # gear: the cracked flank: 'drive', 'coast' or 'both'
+        flank: drive
+        # gear: spall (pitting): TE deviation at the tooth's full load share [m]
+        spall_depth: 0.0
+        # gear: pitch error of every tooth, Z values ([0.0]: none) [m]
+        pitch_errors: [0.0]
+        # gear: runout: amplitude of the once-per-revolution TE [m]
+        runout: 0.0
     gear:
       # mean pitch radius of the pinion [m]
       rm1: 0.055

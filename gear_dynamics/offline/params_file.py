@@ -14,6 +14,13 @@ import math
 import re
 from typing import Any
 
+from gear_dynamics.model.faults import (
+    DEFAULT_CONTACT_RATIO,
+    FAULT_KEYS,
+    FAULT_PREFIX,
+    MAX_DEVIATION,
+    ToothFaults,
+)
 from gear_dynamics.model.geometry import GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
@@ -88,16 +95,49 @@ def load(path: str, fqn: str = NODE) -> dict[str, Any]:
 def gear_set(values: dict[str, Any]) -> PhysicalParams:
     """The SI gear set of a parameter file: MODEL.md's defaults with its ``gear.*`` values.
 
-    Raises ParameterError naming a ``gear.*`` key that is unknown or out of range.
+    And its tooth faults, the ``faults.*`` values. Raises ParameterError naming a ``gear.*``
+    or ``faults.*`` key that is unknown or out of range.
     """
     base = PhysicalParams().as_dict()
+    faults = {}
     for key, value in values.items():
         if key.startswith(GEAR_PREFIX):
             name = key[len(GEAR_PREFIX):]
             if name not in base:
                 raise ParameterError(key, value, 'a gear.* parameter of sim_node')
             base[name] = value
-    return PhysicalParams.from_dict(base)
+        elif key.startswith(FAULT_PREFIX):
+            if key not in FAULT_KEYS:
+                raise ParameterError(key, value, 'a faults.* parameter of sim_node: '
+                                     + ', '.join(FAULT_KEYS))
+            faults[key] = value
+    return PhysicalParams.from_dict({**base, **ToothFaults.from_dict(faults).as_dict()})
+
+
+#: The tooth-fault parameters of each member, ``faults.<pinion|gear>.<field>``:
+#: field -> (default, description, unit, (lo, hi) or None). ``faults.contact_ratio`` is
+#: :data:`CONTACT_RATIO_PARAM`.
+FAULT_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None]] = {
+    'tooth': (0, 'the damaged tooth, 1..Z (0: none); the crack and the spall are on it', '',
+              (0, 500)),
+    'stiffness_loss': (0.0, "crack: fraction of the flank's mesh stiffness lost at the tooth's "
+                       'full load share', '1', (0.0, 0.95)),
+    'flank': ('drive', "the cracked flank: 'drive', 'coast' or 'both'", '', None),
+    'spall_depth': (0.0, "spall (pitting): TE deviation at the tooth's full load share", 'm',
+                    (-MAX_DEVIATION, MAX_DEVIATION)),
+    'pitch_errors': ([0.0], 'pitch error of every tooth, Z values ([0.0]: none)', 'm', None),
+    'runout': (0.0, 'runout: amplitude of the once-per-revolution TE', 'm',
+               (0.0, MAX_DEVIATION)),
+}
+CONTACT_RATIO_PARAM = (FAULT_PREFIX + 'contact_ratio', DEFAULT_CONTACT_RATIO,
+                       'total contact ratio: mesh cycles a tooth stays in mesh (the load shares '
+                       'of the tooth faults)', '1', (1.0, 4.0))
+
+
+def fault_values(phys: PhysicalParams) -> dict[str, Any]:
+    """The ``faults.*`` parameter values of a gear set (``[0.0]`` for no pitch errors)."""
+    return {k: (v or [0.0]) if isinstance(v, list) else v
+            for k, v in phys.faults.all_keys().items()}
 
 
 def gear_values(phys: PhysicalParams) -> dict[str, Any]:
@@ -177,6 +217,9 @@ def dump(phys: PhysicalParams, path: str, comments: list[str] = (),
     gear = {key.removeprefix(GEAR_PREFIX): (value or [0.0]) if isinstance(value, list) else value
             for key, value in gear_values(phys).items()}
     params: dict[str, Any] = {'gear': gear}
+    if not phys.faults.healthy:
+        params['faults'] = _nested({k.removeprefix(FAULT_PREFIX): v
+                                    for k, v in fault_values(phys).items()})
     if accelerometer is not None:
         params['accelerometers'] = {'names': [accelerometer.name],
                                     accelerometer.name: _nested(channel_values(accelerometer))}

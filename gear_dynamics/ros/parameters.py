@@ -16,6 +16,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.parameter import Parameter
 import yaml
 
+from gear_dynamics.model.faults import FAULT_PREFIX, MEMBERS
 from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.presets import PRESETS
@@ -26,6 +27,8 @@ from gear_dynamics.offline.params_file import (
     channel_defaults,
     CHANNEL_PARAMS,
     CONFIG_PARAMS,
+    CONTACT_RATIO_PARAM,
+    FAULT_PARAMS,
     GEAR_PREFIX,
     INPUT_PARAMS,
     section_applies,
@@ -190,6 +193,15 @@ def declarations(accelerometers: list[str] | None = None
             desc = spec.description + (f' (> {spec.lo:g})' if spec.lo_open else '')
             d = _descriptor(GEAR_PREFIX + key, desc, spec.unit, rng, False, 1.0)
         out.append((GEAR_PREFIX + key, default, d))
+    name, default, desc, unit, rng = CONTACT_RATIO_PARAM
+    out.append((name, default, _descriptor(name, desc, unit, rng, False, default)))
+    for member in MEMBERS:
+        for key, (default, desc, unit, rng) in FAULT_PARAMS.items():
+            name = f'{FAULT_PREFIX}{member}.{key}'
+            d = _descriptor(name, f'{member}: {desc}', unit, rng, False, default)
+            if isinstance(default, list):
+                d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+            out.append((name, default, d))
     geo = Geometry()
     for key in GEOMETRY_KEYS:
         default = getattr(geo, key)

@@ -43,6 +43,7 @@ from gear_dynamics.bag.layout import (
 )
 from gear_dynamics.bag.writer import COMPRESSIONS
 from gear_dynamics.model.engine import KernelLoad
+from gear_dynamics.model.faults import FAULT_PREFIX
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.params_file import (
@@ -286,7 +287,7 @@ class SimNode(Node):
         try:
             cfg = realtime_config(values)
             phys = gear_set(values)
-            if any(n.startswith(GEAR_PREFIX) or n.startswith('rates.') for n in changed):
+            if any(n.startswith((GEAR_PREFIX, FAULT_PREFIX, 'rates.')) for n in changed):
                 check_step(phys, cfg)
             cfg.check_torque(values['operating_point.torque'], 'torque')
             cfg.check_speed(values['operating_point.speed'])
@@ -298,7 +299,8 @@ class SimNode(Node):
                 raise ParameterError('publish.reduction', values['publish.reduction'],
                                      'one of ' + ', '.join(REDUCTIONS))
         except (ParameterError, TypeError, ValueError) as e:
-            return refusal(e, [n for n in changed if n.startswith(GEAR_PREFIX)] or changed)
+            return refusal(e, [n for n in changed if n.startswith((GEAR_PREFIX, FAULT_PREFIX))]
+                           or changed)
         return ''
 
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -354,8 +356,8 @@ class SimNode(Node):
         self.sim.set_config(realtime_config(values))
         self.sim.set_inputs(input_config(values))
         self._speed_joint = values['inputs.speed_joint']
-        if any(n.startswith(GEAR_PREFIX) for n in names):
-            self.sim.set_physical(gear_set(values))
+        if any(n.startswith((GEAR_PREFIX, FAULT_PREFIX)) for n in names):
+            self.sim.set_physical(gear_set(values))   # a 'gear' event: the faults with it
             self.accelerometers.phys = self.sim.phys
             if self.tachometer is not None:
                 self.tachometer.phys = self.sim.phys
