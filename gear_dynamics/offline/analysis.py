@@ -18,6 +18,7 @@ from gear_dynamics.bag.reader import Recording, SampleBlocks
 from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime
+from gear_dynamics.offline.condition import condition
 
 
 def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -167,6 +168,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
                                                     first_ns or 0)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change)
+        out['condition'] = condition(rec, window_list, first_ns or 0, joints.knots)
     if rec.topic_of('tachometer') is not None:
         out['tachometer'] = tachometer_summary(rec)
     out['windows'] = window_list

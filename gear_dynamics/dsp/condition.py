@@ -1,0 +1,248 @@
+"""Condition indicators of a gear from the time-synchronous average (TSA) of a signal.
+
+The TSA of one shaft is the signal resampled by that shaft's angle, ``points_per_tooth`` Z
+points a revolution, and averaged over whole revolutions: what is not synchronous with the
+shaft averages out. Its spectrum has a bin at every shaft order k; the mesh orders are the
+multiples of Z. From it (definitions in the README, Condition indicators):
+
+* ``rms``, ``kurtosis``, ``crest_factor`` of the TSA (its mean removed);
+* ``fm0`` (Stewart 1977): peak-to-peak of the TSA over the sum of the mesh harmonics'
+  amplitudes;
+* ``fm4`` (Stewart 1977): kurtosis of the difference signal d, the TSA without its mean, the
+  mesh harmonics and their first sidebands (k = hZ, hZ +- 1);
+* ``na4`` (Zakrajsek 1993): kurtosis of the residual signal r (the TSA without its mean and the
+  mesh harmonics) over the square of the mean variance of the residuals of the run so far;
+* ``m6a`` (Martin 1989): the sixth moment of d over the cube of its variance;
+* ``ser``, the sideband energy ratio: the amplitudes of the first six sidebands on each side
+  of mesh order 1 (k = Z +- 1..6) over the amplitude of mesh order 1;
+* ``tsa_peak_tooth``: the tooth whose engagement holds the largest |r|.
+
+A pair that answers with period n > 1 (a subharmonic of its mesh) puts energy at shaft orders
+kZ/n: locked to the mesh, not to a tooth. Given that period (``subharmonic_period``), those
+orders are taken out of r and d like the mesh harmonics and left out of ``ser``: a fault's
+sidebands are at every shaft order, a subharmonic's only at multiples of Z/n.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+import math
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+#: Sidebands on each side of mesh order 1 in ``ser``.
+SER_SIDEBANDS = 6
+#: TSA points per tooth pitch (the TSA of a Z-tooth member has this times Z points).
+POINTS_PER_TOOTH = 16
+
+
+def response_period(poincare: np.ndarray, scale: float, rtol: float = 0.02,
+                    max_period: int = 16) -> int:
+    """Period n (mesh periods) of a response from its once-per-mesh-period samples (0: none).
+
+    The smallest n whose samples n apart differ by at most ``rtol`` times ``scale`` (the
+    signal's standard deviation) in RMS: sensor noise below that does not hide a period, and
+    a tooth fault (once per revolution, more mesh periods than ``max_period``) shows none.
+    """
+    x = np.asarray(poincare, dtype=float)
+    for n in range(1, min(max_period, x.size // 4) + 1):
+        if math.sqrt(float(np.mean((x[n:] - x[:-n]) ** 2))) <= rtol * scale:
+            return n
+    return 0
+
+
+def kurtosis(x: np.ndarray) -> float:
+    """Normalised fourth moment N sum (x - mean)^4 / (sum (x - mean)^2)^2 (3 for a Gaussian)."""
+    d = np.asarray(x, dtype=float) - np.mean(x)
+    s2 = float(np.sum(d * d))
+    return float(d.size * np.sum(d**4) / (s2 * s2)) if s2 > 0 else 0.0
+
+
+def order_amplitudes(tsa: np.ndarray) -> np.ndarray:
+    """Amplitude of every shaft order k = 0 .. N/2 of a TSA of N points (one revolution)."""
+    x = np.asarray(tsa, dtype=float)
+    amp = np.abs(np.fft.rfft(x)) * (2.0 / x.size)
+    amp[0] *= 0.5
+    if x.size % 2 == 0:
+        amp[-1] *= 0.5
+    return amp
+
+
+def _without(tsa: np.ndarray, orders: np.ndarray) -> np.ndarray:
+    """The TSA with its mean and the given shaft orders taken out (exactly, in the FFT)."""
+    spec = np.fft.rfft(np.asarray(tsa, dtype=float))
+    spec[0] = 0.0
+    keep = orders[(orders >= 0) & (orders < spec.size)]
+    spec[keep] = 0.0
+    return np.fft.irfft(spec, n=len(tsa))
+
+
+def mesh_orders(z: int, n_points: int) -> np.ndarray:
+    """Shaft orders of the mesh harmonics hZ (h >= 1) a TSA of ``n_points`` holds."""
+    return np.arange(z, n_points // 2 + 1, z)
+
+
+def subharmonic_orders(z: int, period: int, n_points: int) -> np.ndarray:
+    """Shaft orders kZ/n of a period-n response that are whole (n <= 1: none)."""
+    if period <= 1:
+        return np.empty(0, dtype=int)
+    step = z // math.gcd(z, period)          # the smallest whole multiple of Z/n
+    return np.array([k for k in range(step, n_points // 2 + 1, step) if k % z], dtype=int)
+
+
+@dataclass(frozen=True)
+class ConditionIndicators:
+    """The condition indicators of one shaft's TSA (see the module docstring).
+
+    Attributes
+    ----------
+    rms : float
+        RMS of the TSA without its mean, in the signal's unit.
+    kurtosis, crest_factor, fm0, fm4, na4, m6a, ser : float
+        Dimensionless indicators.
+    tsa_peak_tooth : int
+        The tooth (1..Z) whose engagement holds the largest absolute residual.
+    revolutions : int
+        Revolutions averaged.
+    excluded_orders : tuple of int
+        Shaft orders of a subharmonic left out of r, d and ser.
+    """
+
+    rms: float
+    kurtosis: float
+    crest_factor: float
+    fm0: float
+    fm4: float
+    na4: float
+    m6a: float
+    ser: float
+    tsa_peak_tooth: int
+    revolutions: int = 0
+    excluded_orders: tuple[int, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        d = asdict(self)
+        d['excluded_orders'] = list(self.excluded_orders)
+        return d
+
+
+def indicators(tsa: np.ndarray, z: int, *, contact_ratio: float = 2.5,
+               subharmonic_period: int = 0, residual_variance: float | None = None,
+               revolutions: int = 0) -> ConditionIndicators:
+    """The condition indicators of a TSA of one revolution of a Z-tooth member.
+
+    Parameters
+    ----------
+    tsa : numpy.ndarray
+        The TSA, N points over one revolution from the angle of tooth 1's entry (N >= 4Z).
+    z : int
+        Teeth of the member.
+    contact_ratio : float
+        Mesh cycles a tooth is in mesh: ``tsa_peak_tooth`` is the tooth whose load share peaks
+        nearest the largest |residual| (its engagement's middle).
+    subharmonic_period : int
+        Period n (mesh periods) of the pair's own response; its whole orders kZ/n are left out.
+    residual_variance : float, optional
+        Mean variance of the residuals of the run's earlier records, for ``na4``; None: this
+        record's own (``na4`` is then the residual's kurtosis).
+    revolutions : int
+        Revolutions the TSA averaged (reported).
+    """
+    x = np.asarray(tsa, dtype=float)
+    n = x.size
+    if n < 4 * z:
+        raise ValueError(f'a TSA of {n} points cannot resolve {z} teeth (at least {4 * z})')
+    amp = order_amplitudes(x)
+    mesh = mesh_orders(z, n)
+    sub = subharmonic_orders(z, subharmonic_period, n)
+    centred = x - x.mean()
+    rms = float(np.sqrt(np.mean(centred**2)))
+    r = _without(x, np.concatenate([mesh, sub]))
+    d = _without(x, np.concatenate([mesh, mesh - 1, mesh + 1, sub]))
+    var_r = float(np.mean(r**2))
+    ref = var_r if residual_variance is None else residual_variance
+    d2 = float(np.sum(d**2))
+    sidebands = [k for k in range(z - SER_SIDEBANDS, z + SER_SIDEBANDS + 1)
+                 if k != z and k not in set(sub.tolist())]
+    peak = int(np.argmax(np.abs(r)))
+    # The tooth whose load share peaks nearest: tooth j's engagement is [j - 1, j - 1 + eps).
+    x_peak = peak * z / n
+    tooth = int(math.floor(x_peak - 0.5 * contact_ratio + 0.5)) % z + 1
+    harmonics = float(np.sum(amp[mesh]))
+    return ConditionIndicators(
+        rms=rms,
+        kurtosis=kurtosis(x),
+        crest_factor=float(np.max(np.abs(centred)) / rms) if rms > 0 else 0.0,
+        fm0=float(np.ptp(x)) / harmonics if harmonics > 0 else 0.0,
+        fm4=kurtosis(d),
+        na4=float(np.mean(r**4) / (ref * ref)) if ref > 0 else 0.0,
+        m6a=float(n * n * np.sum(d**6) / d2**3) if d2 > 0 else 0.0,
+        ser=float(np.sum(amp[sidebands]) / amp[z]) if amp[z] > 0 else 0.0,
+        tsa_peak_tooth=tooth, revolutions=revolutions,
+        excluded_orders=tuple(int(k) for k in sub))
+
+
+class SynchronousAverage:
+    """The TSA of a signal over one shaft's whole revolutions, fed a block at a time.
+
+    Parameters
+    ----------
+    z : int
+        Teeth of the member (the TSA has ``points_per_tooth`` z points a revolution).
+    points_per_tooth : int
+        TSA points per tooth pitch.
+
+    A revolution starts where the shaft angle is a whole multiple of 2 pi (tooth 1 entering);
+    between samples the signal is a cubic spline of the angle. Memory: one revolution's sums
+    and the samples of the revolution in progress.
+    """
+
+    def __init__(self, z: int, points_per_tooth: int = POINTS_PER_TOOTH) -> None:
+        self.z = z
+        self.n = points_per_tooth * z
+        self.sum = np.zeros(self.n)
+        self.revolutions = 0
+        self._angle = np.empty(0)
+        self._x = np.empty(0)
+
+    def feed(self, angle: np.ndarray, x: np.ndarray) -> None:
+        """Samples of the signal ``x`` at shaft angles ``angle`` (rad, increasing)."""
+        a = np.concatenate([self._angle, np.asarray(angle, dtype=float)])
+        v = np.concatenate([self._x, np.asarray(x, dtype=float)])
+        if a.size < 4:
+            self._angle, self._x = a, v
+            return
+        first = math.ceil(a[0] / (2 * math.pi))
+        last = math.floor(a[-2] / (2 * math.pi))       # a whole revolution before the end
+        if last > first:
+            grid = 2 * math.pi * (first + np.arange((last - first) * self.n) / self.n)
+            values = CubicSpline(a, v)(grid)
+            self.sum += values.reshape(-1, self.n).sum(axis=0)
+            self.revolutions += last - first
+        # Keep what the next revolution needs (and a few samples before it, for the spline).
+        keep = max(0, int(np.searchsorted(a, 2 * math.pi * max(first, last))) - 4)
+        self._angle, self._x = a[keep:], v[keep:]
+
+    def reset(self) -> None:
+        """Forget every revolution (a new record)."""
+        self.sum[:] = 0.0
+        self.revolutions = 0
+        self._angle, self._x = np.empty(0), np.empty(0)
+
+    @property
+    def tsa(self) -> np.ndarray | None:
+        """The average revolution (None before the first whole one)."""
+        return self.sum / self.revolutions if self.revolutions else None
+
+
+def synchronous_average(angle: np.ndarray, x: np.ndarray, z: int,
+                        points_per_tooth: int = POINTS_PER_TOOTH) -> tuple[np.ndarray, int]:
+    """The TSA of ``x`` sampled at shaft angles ``angle`` (rad): (TSA, revolutions)."""
+    avg = SynchronousAverage(z, points_per_tooth)
+    avg.feed(angle, x)
+    if avg.tsa is None:
+        raise ValueError('less than one whole revolution of the shaft')
+    return avg.tsa, avg.revolutions

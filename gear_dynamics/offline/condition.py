@@ -1,0 +1,140 @@
+"""The ``condition`` section of ``analyze``: each shaft's indicators where the speed is steady.
+
+The longest stretch of steady windows (``analyze``'s) is read again: each sample's mesh phase
+phi comes from the recorded pinion angle and speed (``joint_states``, cubic Hermite between
+their stamps, times Z1), the pinion's angle is phi / Z1 and the gear's phi / Z2, and the DTE
+(and each accelerometer channel) is averaged over each shaft's whole revolutions
+(:class:`gear_dynamics.dsp.condition.SynchronousAverage`). The pair's own period comes from
+the DTE once per mesh period (phi = 2 pi k): a period-n response's whole orders kZ/n are left
+out of the indicators (see :mod:`gear_dynamics.dsp.condition`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+import math
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.bag.reader import Recording
+from gear_dynamics.dsp.condition import indicators, response_period, SynchronousAverage
+from gear_dynamics.dsp.orders import hermite_at
+from gear_dynamics.model.faults import MEMBERS
+from gear_dynamics.model.params import PhysicalParams
+
+#: Revolutions of the slower shaft a steady stretch needs for a TSA.
+MIN_REVOLUTIONS = 4
+#: The once-per-mesh samples kept to find the response's period.
+POINCARE_KEPT = 2048
+
+
+def steady_span(windows: Sequence[dict[str, Any]]) -> tuple[float, float] | None:
+    """(start, end) in s from the first sample of the longest run of steady windows."""
+    best, run = None, None
+    for w in windows:
+        if w.get('steady'):
+            run = (run[0] if run else w['t_s'], w['t_s'] + w['window_s'])
+            if best is None or run[1] - run[0] > best[1] - best[0]:
+                best = run
+        else:
+            run = None
+    return best
+
+
+class _Shafts:
+    """The two shafts' averages of one signal."""
+
+    def __init__(self, gear: PhysicalParams) -> None:
+        z = (gear.geometry.z1, gear.geometry.z2)
+        self.z = dict(zip(MEMBERS, z))
+        self.avg = {m: SynchronousAverage(self.z[m]) for m in MEMBERS}
+
+    def feed(self, phi: np.ndarray, x: np.ndarray) -> None:
+        for m in MEMBERS:
+            self.avg[m].feed(phi / self.z[m], x)
+
+    def result(self, contact_ratio: float, period: int) -> dict[str, Any] | None:
+        out = {}
+        for m in MEMBERS:
+            a = self.avg[m]
+            if a.revolutions < MIN_REVOLUTIONS:
+                return None
+            out[m] = indicators(a.tsa, self.z[m], contact_ratio=contact_ratio,
+                                subharmonic_period=period,
+                                revolutions=a.revolutions).to_dict()
+        return out
+
+
+def _phased(blocks: Iterator[dict[str, np.ndarray]], knots: tuple[list, list, list], z1: int,
+            lo_ns: int, hi_ns: int) -> Iterator[tuple[dict[str, np.ndarray], np.ndarray]]:
+    """The blocks' samples inside [lo_ns, hi_ns] and their mesh phase."""
+    kt = np.asarray(knots[0], dtype=np.int64)
+    t_knots = (kt - kt[0]) * 1e-9
+    theta, omega = np.asarray(knots[1]), np.asarray(knots[2])
+    for block in blocks:
+        t_ns = block['t_ns']
+        keep = (t_ns >= max(lo_ns, kt[0])) & (t_ns <= min(hi_ns, kt[-1]))
+        if not keep.any():
+            continue
+        phi = z1 * hermite_at((t_ns[keep] - kt[0]) * 1e-9, t_knots, theta, omega)
+        yield {k: v[keep] for k, v in block.items()}, phi
+
+
+def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
+              knots: tuple[list, list, list]) -> dict[str, Any] | None:
+    """The ``condition`` section: indicators per shaft of the DTE and of each accelerometer.
+
+    Parameters
+    ----------
+    rec : Recording
+        The recording (its samples are read again, a block at a time).
+    windows : sequence of dict
+        ``analyze``'s windows (``t_s``, ``window_s``, ``steady``).
+    first_ns : int
+        The first sample's stamp, ns (the windows' origin).
+    knots : tuple of lists
+        Pinion angle knots: log times (ns), angles (rad), speeds (rad/s).
+
+    Returns None where no steady stretch holds ``MIN_REVOLUTIONS`` of both shafts.
+    """
+    span = steady_span(windows)
+    if span is None or len(knots[0]) < 2:
+        return None
+    gear = rec.gear_set()
+    z1 = gear.geometry.z1
+    lo, hi = first_ns + int(span[0] * 1e9), first_ns + int(span[1] * 1e9)
+    dte = _Shafts(gear)
+    poincare: list[np.ndarray] = []
+    sums = np.zeros(3)                           # count, sum, sum of squares of the DTE
+    for block, phi in _phased(rec.iter_samples(), knots, z1, lo, hi):
+        x = block['dte']
+        dte.feed(phi, x)
+        sums += (x.size, x.sum(), np.dot(x, x))
+        if phi.size > 1 and np.all(np.diff(phi) > 0):
+            k = np.arange(math.ceil(phi[0] / (2 * math.pi)),
+                          math.floor(phi[-1] / (2 * math.pi)) + 1)
+            if k.size:
+                t = (block['t_ns'] - block['t_ns'][0]) * 1e-9
+                at = np.interp(2 * math.pi * k, phi, t)
+                poincare.append(hermite_at(at, t, x, block['dte_rate']))
+                if len(poincare) > 64:                 # bounded, however long the stretch
+                    poincare = [np.concatenate(poincare)[-POINCARE_KEPT:]]
+    seen = np.concatenate(poincare)[-POINCARE_KEPT:] if poincare else np.empty(0)
+    std = math.sqrt(max(0.0, sums[2] / max(sums[0], 1) - (sums[1] / max(sums[0], 1)) ** 2))
+    period = response_period(seen, std) if seen.size > 32 else 0
+    eps = gear.faults.contact_ratio
+    shafts = dte.result(eps, period)
+    if shafts is None:
+        return None
+    out: dict[str, Any] = {
+        't_s': [span[0], span[1]], 'signal': 'dte', 'unit': 'm', 'contact_ratio': eps,
+        'response_period': period, **shafts}
+    if rec.topic_of('accel_samples') is not None:
+        channels: dict[str, _Shafts] = {}
+        for block, phi in _phased(rec.accelerometer_samples(1 << 16), knots, z1, lo, hi):
+            for name in block:
+                if name != 't_ns':
+                    channels.setdefault(name, _Shafts(gear)).feed(phi, block[name])
+        out['accelerometers'] = {name: s.result(eps, period) for name, s in channels.items()}
+    return out
