@@ -32,10 +32,26 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from gear_dynamics.dsp.orders import hermite_at
+
 #: Sidebands on each side of mesh order 1 in ``ser``.
 SER_SIDEBANDS = 6
 #: TSA points per tooth pitch (the TSA of a Z-tooth member has this times Z points).
 POINTS_PER_TOOTH = 16
+
+
+def once_per_mesh(t: np.ndarray, phi: np.ndarray, x: np.ndarray,
+                  x_rate: np.ndarray) -> np.ndarray:
+    """The signal at every whole mesh cycle (phi = 2 pi k) inside the samples.
+
+    ``t`` in s, ``phi`` the mesh phase in rad (increasing), ``x`` and its rate ``x_rate``
+    (per s): the time of each crossing from phi, the value there by cubic Hermite in time.
+    """
+    if phi.size < 2 or not np.all(np.diff(phi) > 0):
+        return np.empty(0)
+    k = np.arange(math.ceil(phi[0] / (2 * math.pi)), math.floor(phi[-1] / (2 * math.pi)) + 1)
+    return hermite_at(np.interp(2 * math.pi * k, phi, t), t, x, x_rate) if k.size else \
+        np.empty(0)
 
 
 def response_period(poincare: np.ndarray, scale: float, rtol: float = 0.02,
@@ -51,6 +67,35 @@ def response_period(poincare: np.ndarray, scale: float, rtol: float = 0.02,
         if math.sqrt(float(np.mean((x[n:] - x[:-n]) ** 2))) <= rtol * scale:
             return n
     return 0
+
+
+class ResponsePeriod:
+    """:func:`response_period` of a signal fed a block at a time, in bounded memory.
+
+    Keeps the last ``kept`` once-per-mesh samples and the signal's running moments.
+    """
+
+    def __init__(self, kept: int = 2048) -> None:
+        self.kept = kept
+        self._seen: list[np.ndarray] = []
+        self._sums = np.zeros(3)                     # count, sum, sum of squares
+
+    def feed(self, t: np.ndarray, phi: np.ndarray, x: np.ndarray, x_rate: np.ndarray) -> None:
+        """Samples: times (s), mesh phase (rad), the signal and its rate (per s)."""
+        self._sums += (x.size, float(np.sum(x)), float(np.dot(x, x)))
+        self._seen.append(once_per_mesh(t, phi, x, x_rate))
+        if len(self._seen) > 64:
+            self._seen = [np.concatenate(self._seen)[-self.kept:]]
+
+    @property
+    def period(self) -> int:
+        """The response's period in mesh periods (0: none found, or too few samples)."""
+        seen = np.concatenate(self._seen)[-self.kept:] if self._seen else np.empty(0)
+        n, total, squares = self._sums
+        if seen.size <= 32 or n < 2:
+            return 0
+        std = math.sqrt(max(0.0, squares / n - (total / n) ** 2))
+        return response_period(seen, std)
 
 
 def kurtosis(x: np.ndarray) -> float:

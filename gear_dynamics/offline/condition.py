@@ -12,13 +12,12 @@ out of the indicators (see :mod:`gear_dynamics.dsp.condition`).
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-import math
 from typing import Any
 
 import numpy as np
 
 from gear_dynamics.bag.reader import Recording
-from gear_dynamics.dsp.condition import indicators, response_period, SynchronousAverage
+from gear_dynamics.dsp.condition import indicators, ResponsePeriod, SynchronousAverage
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.faults import MEMBERS
 from gear_dynamics.model.params import PhysicalParams
@@ -105,24 +104,12 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     z1 = gear.geometry.z1
     lo, hi = first_ns + int(span[0] * 1e9), first_ns + int(span[1] * 1e9)
     dte = _Shafts(gear)
-    poincare: list[np.ndarray] = []
-    sums = np.zeros(3)                           # count, sum, sum of squares of the DTE
+    response = ResponsePeriod(POINCARE_KEPT)
     for block, phi in _phased(rec.iter_samples(), knots, z1, lo, hi):
-        x = block['dte']
-        dte.feed(phi, x)
-        sums += (x.size, x.sum(), np.dot(x, x))
-        if phi.size > 1 and np.all(np.diff(phi) > 0):
-            k = np.arange(math.ceil(phi[0] / (2 * math.pi)),
-                          math.floor(phi[-1] / (2 * math.pi)) + 1)
-            if k.size:
-                t = (block['t_ns'] - block['t_ns'][0]) * 1e-9
-                at = np.interp(2 * math.pi * k, phi, t)
-                poincare.append(hermite_at(at, t, x, block['dte_rate']))
-                if len(poincare) > 64:                 # bounded, however long the stretch
-                    poincare = [np.concatenate(poincare)[-POINCARE_KEPT:]]
-    seen = np.concatenate(poincare)[-POINCARE_KEPT:] if poincare else np.empty(0)
-    std = math.sqrt(max(0.0, sums[2] / max(sums[0], 1) - (sums[1] / max(sums[0], 1)) ** 2))
-    period = response_period(seen, std) if seen.size > 32 else 0
+        dte.feed(phi, block['dte'])
+        response.feed((block['t_ns'] - block['t_ns'][0]) * 1e-9, phi, block['dte'],
+                      block['dte_rate'])
+    period = response.period
     eps = gear.faults.contact_ratio
     shafts = dte.result(eps, period)
     if shafts is None:
