@@ -259,3 +259,22 @@ def test_continuation_in_a_parameter_key_follows_the_orbits_it_passes():
         direct = shoot(LIGHT.replace(k_hm1=p.value), 1.2, p.y0, steps_per_period=24)
         assert abs(direct.A - p.A) <= 1e-9 * p.A and np.abs(direct.y0 - p.y0).max() < 1e-8
     assert all(r['k_hm1'] == p.value for r, p in zip(branch.rows(), branch.points))
+
+
+def test_a_faulty_pair_repeats_over_the_revolution_of_its_faulty_member():
+    from gear_dynamics.model.faults import MemberFaults, model_period, ToothFaults
+    from gear_dynamics.model.params import DimensionlessParams
+    from gear_dynamics.model.validation import ParameterError
+    cracked = ToothFaults(pinion=MemberFaults(tooth=7, stiffness_loss=0.3))
+    p = DimensionlessParams(faults=cracked)
+    orbit = shoot(p, 0.9, period_n=None)
+    assert orbit.period_n == 36 and orbit.stable and orbit.residual < 1e-10
+    brute = simulate(p, 0.9, transient_periods=36 * 40, periods=36 * 5).summary
+    assert orbit.A == pytest.approx(brute.A, rel=1e-3)
+    # A sweep's window is whole revolutions of the pinion, sampled once a revolution.
+    swept = simulate(p, 0.9, transient_periods=36 * 40, periods=100).summary
+    assert swept.period == 36 and swept.poincare.size == 4
+    with pytest.raises(ParameterError, match='a multiple of 36 mesh periods'):
+        shoot(p, 0.9, period_n=1)
+    both = ToothFaults(pinion=cracked.pinion, gear=MemberFaults(runout=0.01))
+    assert model_period(both, 36, 40) == 360 and model_period(ToothFaults(), 36, 40) == 1

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from gear_dynamics.model import kernels as K
+from gear_dynamics.model.faults import model_period
 from gear_dynamics.model.gear_pair import equilibrium, LAMBDA, LAMBDA_DOT, MeshPhase, PackedModel
 from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import SteadyState, summarize
@@ -264,7 +265,8 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
     transient_periods : int
         Mesh periods discarded before the window.
     periods : int
-        Mesh periods in the analysed window.
+        Mesh periods in the analysed window; for a faulty pair rounded up to whole periods of
+        the faults (:func:`~gear_dynamics.model.faults.model_period`), at least 4 of them.
     method : {'fixed', 'rk6', 'reference'}
         Compiled fixed-step RK4, compiled fixed-step sixth order, or scipy DOP853 with event
         location.
@@ -278,6 +280,9 @@ def simulate(params: DimensionlessParams, omega_h: float, *, transient_periods: 
     _check_run(omega_h, transient_periods, periods, steps_per_period)
     if method not in METHODS:
         raise ParameterError('method', method, 'one of ' + ', '.join(METHODS))
+    base = model_period(params.faults, params.geometry.z1, params.geometry.z2)
+    if base > 1:                 # a Poincare section of several periods of the faults
+        periods = max(4, -(-periods // base)) * base
     if state is None:
         state = EngineState.at_rest(params, omega_h)
     else:

@@ -258,3 +258,16 @@ def _validated(name: str, m: Any) -> MemberFaults:
 def hunting_period(z1: int, z2: int) -> int:
     """Mesh periods after which the same pair of teeth meets again: lcm(Z1, Z2)."""
     return z1 * z2 // math.gcd(z1, z2)
+
+
+def model_period(faults: ToothFaults, z1: int, z2: int) -> int:
+    """Mesh periods over which a pair with these faults repeats: the forcing's own period.
+
+    1 for a healthy pair, Z1 (one pinion revolution) with faults on the pinion alone, Z2 with
+    faults on the gear alone, the hunting period lcm(Z1, Z2) with faults on both.
+    """
+    period = 1
+    for m, z in ((faults.pinion, z1), (faults.gear, z2)):
+        if not m.healthy:
+            period = period * z // math.gcd(period, z)
+    return period

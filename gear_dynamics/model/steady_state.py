@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.model.faults import model_period
 from gear_dynamics.model.params import DimensionlessParams
 
 
@@ -129,10 +130,18 @@ class SteadyState:
 
 def summarize(omega_h: float, params: DimensionlessParams, lambda_min: float, lambda_max: float,
               lambda_mean: float, poincare: np.ndarray, switches: int = 0) -> SteadyState:
-    """Build the :class:`SteadyState` of a window from its lambda statistics."""
+    """Build the :class:`SteadyState` of a window from its lambda statistics.
+
+    ``poincare``: lambda at the end of every mesh period. A faulty pair repeats only over its
+    own period P (:func:`~gear_dynamics.model.faults.model_period`): its Poincare section is
+    every P-th of them, and its period a multiple of P.
+    """
+    geo = params.geometry
+    base = model_period(params.faults, geo.z1, geo.z2)
+    section = np.asarray(poincare, dtype=float)[base - 1::base]
     return SteadyState(
         omega_h=float(omega_h), A=float(lambda_max - lambda_min),
         regime=classify_regime(lambda_min, lambda_max, params.b, params.f_1m),
         lambda_min=float(lambda_min), lambda_max=float(lambda_max),
-        lambda_mean=float(lambda_mean), poincare=np.asarray(poincare, dtype=float),
-        switches=int(switches), period=detect_period(poincare))
+        lambda_mean=float(lambda_mean), poincare=section,
+        switches=int(switches), period=base * detect_period(section))

@@ -28,6 +28,7 @@ import numpy as np
 
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import Engine, EngineState, new_stats, simulate, step_size
+from gear_dynamics.model.faults import model_period
 from gear_dynamics.model.gear_pair import MeshPhase, PackedModel
 from gear_dynamics.model.params import DimensionlessParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
@@ -105,11 +106,18 @@ class PeriodicOrbit:
                 'residual': self.residual}
 
 
-def _check_orbit_args(omega_h: float, period_n: int, steps_per_period: int) -> None:
+def _check_orbit_args(omega_h: float, period_n: int, steps_per_period: int,
+                      base: int = 1) -> None:
+    """``base``: the model's own period (mesh periods, :func:`model_period`)."""
     if not (isinstance(omega_h, (int, float)) and math.isfinite(omega_h) and omega_h > 0):
         raise ParameterError('omega_h', omega_h, 'a number > 0')
-    if isinstance(period_n, bool) or int(period_n) != period_n or not 1 <= period_n <= 64:
-        raise ParameterError('period_n', period_n, 'an integer from 1 to 64')
+    if isinstance(period_n, bool) or int(period_n) != period_n or not 1 <= period_n <= 64 * base:
+        raise ParameterError('period_n', period_n, f'an integer from 1 to {64 * base}')
+    if period_n % base:
+        raise ParameterError('period_n', period_n,
+                             f'a multiple of {base} mesh periods: the tooth faults repeat only '
+                             'over that (one revolution of the faulty member, or the hunting '
+                             'period lcm(Z1, Z2) with faults on both)')
     if isinstance(steps_per_period, bool) or int(steps_per_period) != steps_per_period \
             or not 8 <= steps_per_period <= 100_000:
         raise ParameterError('steps_per_period', steps_per_period, 'an integer from 8 to 100000')
@@ -251,10 +259,13 @@ def shoot(params: DimensionlessParams | PackedModel, omega_h: float,
         poor start).
     """
     model = params if isinstance(params, PackedModel) else PackedModel.from_params(params)
-    _check_orbit_args(omega_h, period_n or 1, steps_per_period)
+    geo = model.params.geometry
+    base = model_period(model.params.faults, geo.z1, geo.z2)
+    _check_orbit_args(omega_h, period_n or base, steps_per_period, base)
     if y0 is None:
         y0, detected = _transient(model.params, omega_h, transient_periods, None, None, 0.0)
-        period_n = period_n or detected or 1
+        # A faulty pair repeats over its own period, not one found once per mesh period.
+        period_n = period_n or (detected or 1 if base == 1 else base)
     elif period_n is None:
         raise ParameterError('period_n', period_n, 'an integer when a start state is given')
     y = np.array(y0, dtype=float)
