@@ -18,6 +18,7 @@ from typing import Any
 from gear_dynamics.cli.common import (
     Commands,
     executor,
+    long_run,
     output_path,
     progress_bar,
     read_recording,
@@ -186,8 +187,50 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='exit after this long (default: until Ctrl-C)')
     mo.add_argument('--timeout', type=float, default=10.0, metavar='S',
                     help='give up when no status came in this long (default 10)')
+    ds = sub.add_parser('dataset', help='labelled twin data over faults and operating points: '
+                        'one NPZ per case and an index table, on the local cores or Dask')
+    _params_args(ds, "the node's parameter file (gear.*, rates.*, accelerometers.*): the pair "
+                 'the faults are put on')
+    ds.add_argument('--out', required=True, metavar='DIR', help='where the dataset goes')
+    ds.add_argument('--faults', default='healthy,crack,spall', metavar='LIST',
+                    help='fault types: healthy, crack, spall, pitch, runout (default '
+                    'healthy,crack,spall)')
+    ds.add_argument('--members', default='pinion,gear', metavar='LIST',
+                    help='members a fault goes on (default pinion,gear)')
+    ds.add_argument('--teeth', default='7', metavar='LIST',
+                    help="teeth a crack or spall goes on, 1..Z, or 'all' (default 7)")
+    for fault, unit, default in (('crack', 'stiffness loss, fraction', '0.15,0.3'),
+                                 ('spall', 'spall depth, m', '2e-6,5e-6'),
+                                 ('pitch', 'RMS of random pitch errors, m', '1e-6'),
+                                 ('runout', 'runout amplitude, m', '2e-6')):
+        ds.add_argument(f'--{fault}', default=default, metavar='LIST',
+                        help=f'severities of a {fault} ({unit}; default {default})')
+    ds.add_argument('--flanks', default='drive', metavar='LIST',
+                    help='flanks a crack goes on: drive, coast, both (default drive)')
+    ds.add_argument('--speeds', default='3375', metavar='LIST',
+                    help='pinion speeds (in --unit; default 3375)')
+    ds.add_argument('--unit', choices=tuple(SPEED_UNITS), default='rpm',
+                    help='unit of --speeds (default rpm)')
+    ds.add_argument('--torques', default=None, metavar='LIST',
+                    help='mean pinion torques, N*m (default: the parameter file, 96.25)')
+    ds.add_argument('--noise', default='0', metavar='LIST',
+                    help='RMS of white noise on the DTE, m (default 0)')
+    ds.add_argument('--random', type=int, default=None, metavar='N',
+                    help='N random draws instead of the grid (speed and torque uniform between '
+                    'the smallest and largest given, a severity between its extremes)')
+    ds.add_argument('--seed', type=int, default=0, help='the seed of the draws and the noise')
+    ds.add_argument('--settle', type=float, default=1.0, metavar='S',
+                    help='seconds run to the steady state before recording (default 1)')
+    ds.add_argument('--seconds', type=float, default=1.0, metavar='S',
+                    help='seconds recorded per case (default 1)')
+    ds.add_argument('--workers', type=int, default=None, help='local processes (default: all '
+                    'cores)')
+    scheduler_arg(ds)
+    ds.add_argument('--json', action='store_true', help='the summary as JSON')
+    ds.add_argument('--no-progress', action='store_true')
     return {'runup': cmd_runup, 'calibrate': cmd_calibrate, 'compare': cmd_compare,
-            'twin': cmd_twin, 'command': cmd_command, 'monitor': cmd_monitor}
+            'twin': cmd_twin, 'command': cmd_command, 'monitor': cmd_monitor,
+            'dataset': cmd_dataset}
 
 
 def _live(action: str, **kwargs: Any) -> Any:
@@ -425,4 +468,57 @@ def cmd_runup(args: argparse.Namespace) -> int:
           f'({profile.duration / wall:.1f}x real time); pinion {profile.speed_start:.6g} -> '
           f'{profile.speed_end:.6g} rad/s, mesh {hz(profile.speed_start):.5g} -> '
           f'{hz(profile.speed_end):.5g} Hz')
+    return 0
+
+
+def _list(text: str, option: str, kind: type = float) -> tuple[Any, ...]:
+    """A comma list of ``kind`` for ``option``; one line for a bad item."""
+    items = [t.strip() for t in text.split(',') if t.strip()]
+    try:
+        return tuple(kind(t) for t in items)
+    except ValueError:
+        raise UsageError(f'{option} {text!r}: a comma list of {kind.__name__} values') from None
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    """``dataset``: labelled cases of the twin with tooth faults, written as NPZ + index."""
+    from gear_dynamics.offline.dataset import CaseSetup, DatasetSpec, teeth_of, write_dataset
+    values = _params_values(args)
+    _gear_set(values)                                  # one line for a bad parameter file
+    to_rpm = 1.0 if args.unit == 'rpm' else 1.0 / RPM
+    torques = (_list(args.torques, '--torques') if args.torques is not None
+               else (params_file.operating_torque(values),))
+    try:
+        spec = DatasetSpec(
+            faults=_list(args.faults, '--faults', str), members=_list(args.members, '--members',
+                                                                      str),
+            teeth=() if args.teeth.strip() == 'all' else _list(args.teeth, '--teeth', int),
+            severities={f: _list(getattr(args, f), f'--{f}')
+                        for f in ('crack', 'spall', 'pitch', 'runout')},
+            flanks=_list(args.flanks, '--flanks', str),
+            speeds_rpm=tuple(v * to_rpm for v in _list(args.speeds, '--speeds')),
+            torques_nm=torques, noises_m=_list(args.noise, '--noise'),
+            settle_s=args.settle, seconds=args.seconds, seed=args.seed)
+        z = teeth_of(values)
+        cases = spec.draws(args.random, z) if args.random is not None else spec.grid(z)
+        base = params_file.gear_set(values)
+        for c in cases:                                # a tooth beyond Z: one line, up front
+            base.replace(faults=c.faults(z))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    output_path(os.path.join(args.out, 'x'))
+    setup = CaseSetup(values, spec.settle_s, spec.seconds)
+    t = time.perf_counter()
+    with long_run(args, len(cases)) as (update, client):
+        rows = write_dataset(cases, setup, args.out, spec, workers=args.workers,
+                             executor=client, progress=update)
+    wall = time.perf_counter() - t
+    summary = {'directory': args.out, 'cases': len(rows), 'seconds': wall,
+               'cases_per_second': len(rows) / wall if wall > 0 else None,
+               'faults': {f: sum(r['fault'] == f for r in rows) for f in spec.faults}}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{args.out}: {len(rows)} cases in {wall:.3g} s ({summary['cases_per_second']:.3g} "
+              'cases/s); index.csv, cases/*.npz')
     return 0

@@ -134,22 +134,48 @@ def run_chains(chains: Sequence[Chain], *, workers: int | None = None,
         if workers < 1:
             raise ParameterError('workers', workers, '>= 1')
         if workers == 1 or len(chains) == 1:
-            return [run_chain(c, progress) for c in chains]
-        with local_executor(min(workers, len(chains))) as pool:
-            return _collect(pool, chains, progress)
-    return _collect(executor, chains, progress)
+            return [run_chain(c, progress) for c in chains]    # points as they finish
+    return run_tasks(run_chain, chains, workers=workers, executor=executor, progress=progress,
+                     weight=lambda c: len(c.omegas))
 
 
-def _collect(executor: Any, chains: Sequence[Chain],
-             progress: Callable[[int], None] | None) -> list[list[SteadyState]]:
-    futures = {executor.submit(run_chain, c): i for i, c in enumerate(chains)}
-    results: list[list[SteadyState] | None] = [None] * len(chains)
+def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, workers: int | None = None,
+              executor: Executor | Any | None = None,
+              progress: Callable[[int], None] | None = None,
+              weight: Callable[[Any], int] = lambda item: 1) -> list[Any]:
+    """``[fn(item) for item in items]`` on the local cores or an executor, in input order.
+
+    ``fn`` and the items must pickle (a module-level function). ``workers``: local processes
+    (default all cores; 1 runs here); ``executor``: anything with ``submit`` (a process pool,
+    a Dask client) instead. ``progress(weight(item))`` is called as each finishes.
+    """
+    if executor is None:
+        workers = default_workers() if workers is None else int(workers)
+        if workers < 1:
+            raise ParameterError('workers', workers, '>= 1')
+        if workers == 1 or len(items) <= 1:
+            out = []
+            for item in items:
+                out.append(fn(item))
+                if progress is not None:
+                    progress(weight(item))
+            return out
+        with local_executor(min(workers, len(items))) as pool:
+            return _collect(pool, fn, items, progress, weight)
+    return _collect(executor, fn, items, progress, weight)
+
+
+def _collect(executor: Any, fn: Callable[[Any], Any], items: Sequence[Any],
+             progress: Callable[[int], None] | None,
+             weight: Callable[[Any], int]) -> list[Any]:
+    futures = {executor.submit(fn, item): i for i, item in enumerate(items)}
+    results: list[Any] = [None] * len(items)
     for fut in _as_completed(futures):
         i = futures[fut]
         results[i] = fut.result()
         if progress is not None:
-            progress(len(chains[i].omegas))
-    return results  # type: ignore[return-value]
+            progress(weight(items[i]))
+    return results
 
 
 def _as_completed(futures: Iterable[Any]) -> Iterable[Any]:
