@@ -126,6 +126,11 @@
         sensitivity: 0.0
         noise: 0.0
         bandwidth: 0.0
+    condition:
+      # publish the condition indicators of the DTE per shaft (rms, kurtosis, crest factor, FM0, FM4, NA4, M6A, SER, the peak tooth) on /diagnostics once a record (read-only)
+      enabled: true
+      # seconds of samples per condition record (at least 4 revolutions of the gear) [s] (read-only)
+      record_s: 1.0
     tachometer:
       # the shaft of the tachometer: 'pinion', 'gear' or 'none' (read-only)
       shaft: pinion

@@ -56,3 +56,36 @@ def test_a_crack_set_live_is_an_event_and_the_recording_resimulates_exactly(tmp_
     r = json.loads(capsys.readouterr().out)
     assert r['samples_compared'] == r['samples_recorded'] > 0
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
+
+
+def test_the_node_publishes_what_the_cores_condition_monitor_computes():
+    from gear_dynamics.model.faults import ToothFaults
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.realtime import VirtualGearPair
+    from gear_dynamics.realtime.condition import ConditionMonitor
+    overrides = {'faults.pinion.tooth': 7, 'faults.pinion.stiffness_loss': 0.3,
+                 'operating_point.speed': 353.4, 'condition.record_s': 0.4}
+    h = Harness(overrides)
+    try:
+        h.step(1.5)
+        widths = [m.width for m in h.got['samples']]
+    finally:
+        h.close()
+    got = [s for m in h.got['diag'] for s in m.status if s.name.endswith(': condition')]
+    assert len(got) >= 2
+    values = [{kv.key: kv.value for kv in s.values} for s in got]
+    assert all(v['pinion.tsa_peak_tooth'] == '7' for v in values)
+    assert all(float(v['pinion.ser']) > 10 * float(v['gear.ser']) for v in values)
+    # The core, fed the same ticks (the node's batch sizes), gives the same records.
+    phys = PhysicalParams(faults=ToothFaults(pinion=MemberFaults(7, 0.3)))
+    sim = VirtualGearPair(phys, 353.4)
+    monitor = ConditionMonitor(phys, 0.4)
+    records, end = [], 0
+    for w in widths:
+        end += w
+        if (r := monitor.feed(sim.advance_to_index(end, catch_up=False))) is not None:
+            records.append(r.key_values())
+    assert len(records) >= len(values)
+    for node, core in zip(values, records):
+        for key in ('pinion.ser', 'pinion.fm4', 'gear.na4', 'pinion.rms'):
+            assert float(node[key]) == pytest.approx(core[key], rel=1e-5), key   # 6 digits

@@ -38,6 +38,8 @@ from gear_dynamics.dsp.orders import hermite_at
 SER_SIDEBANDS = 6
 #: TSA points per tooth pitch (the TSA of a Z-tooth member has this times Z points).
 POINTS_PER_TOOTH = 16
+#: Revolutions of the slower shaft a TSA needs before its indicators are reported.
+MIN_REVOLUTIONS = 4
 
 
 def once_per_mesh(t: np.ndarray, phi: np.ndarray, x: np.ndarray,
@@ -153,6 +155,8 @@ class ConditionIndicators:
         Revolutions averaged.
     excluded_orders : tuple of int
         Shaft orders of a subharmonic left out of r, d and ser.
+    residual_variance : float
+        Variance of the residual r, in the signal's unit squared (``na4``'s trend takes it).
     """
 
     rms: float
@@ -166,6 +170,7 @@ class ConditionIndicators:
     tsa_peak_tooth: int
     revolutions: int = 0
     excluded_orders: tuple[int, ...] = ()
+    residual_variance: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -227,7 +232,7 @@ def indicators(tsa: np.ndarray, z: int, *, contact_ratio: float = 2.5,
         m6a=float(n * n * np.sum(d**6) / d2**3) if d2 > 0 else 0.0,
         ser=float(np.sum(amp[sidebands]) / amp[z]) if amp[z] > 0 else 0.0,
         tsa_peak_tooth=tooth, revolutions=revolutions,
-        excluded_orders=tuple(int(k) for k in sub))
+        excluded_orders=tuple(int(k) for k in sub), residual_variance=var_r)
 
 
 class SynchronousAverage:

@@ -17,13 +17,16 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag.reader import Recording
-from gear_dynamics.dsp.condition import indicators, ResponsePeriod, SynchronousAverage
+from gear_dynamics.dsp.condition import (
+    indicators,
+    MIN_REVOLUTIONS,
+    ResponsePeriod,
+    SynchronousAverage,
+)
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.faults import MEMBERS
 from gear_dynamics.model.params import PhysicalParams
 
-#: Revolutions of the slower shaft a steady stretch needs for a TSA.
-MIN_REVOLUTIONS = 4
 #: The once-per-mesh samples kept to find the response's period.
 POINCARE_KEPT = 2048
 

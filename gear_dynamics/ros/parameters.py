@@ -114,6 +114,11 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
     'full_rate.encoders': (False, 'also publish encoder_samples: both shaft angles with their '
                            'vibratory rotation at every full-rate sample (costs CPU)', '', None,
                            True),
+    'condition.enabled': (True, 'publish the condition indicators of the DTE per shaft (rms, '
+                          'kurtosis, crest factor, FM0, FM4, NA4, M6A, SER, the peak tooth) on '
+                          '/diagnostics once a record', '', None, True),
+    'condition.record_s': (1.0, 'seconds of samples per condition record (at least 4 '
+                           'revolutions of the gear)', 's', (0.1, 60.0), True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
                        'commands to MCAP (also ~/set_recording)', '', None, False),
     'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,

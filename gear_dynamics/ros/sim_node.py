@@ -63,6 +63,7 @@ from gear_dynamics.realtime import (
     RunEvent,
     VirtualGearPair,
 )
+from gear_dynamics.realtime.condition import ConditionMonitor, ConditionRecord
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.diagnostics import gear_status, InputState, TickStats
@@ -180,6 +181,8 @@ class SimNode(Node):
             raise StartupError(refusal(e)) from None
         self.tachometer = None if tach is None else Tachometer(tach, self.sim.phys)
         self._encoders = bool(values['full_rate.encoders'])
+        self.condition = (ConditionMonitor(self.sim.phys, values['condition.record_s'])
+                          if values['condition.enabled'] else None)
         self._accel_layout = accel_layout(self.accelerometers.names)
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
@@ -359,6 +362,8 @@ class SimNode(Node):
         if any(n.startswith((GEAR_PREFIX, FAULT_PREFIX)) for n in names):
             self.sim.set_physical(gear_set(values))   # a 'gear' event: the faults with it
             self.accelerometers.phys = self.sim.phys
+            if self.condition is not None:
+                self.condition.set_physical(self.sim.phys)
             if self.tachometer is not None:
                 self.tachometer.phys = self.sim.phys
         if 'operating_point.torque' in names:
@@ -603,6 +608,8 @@ class SimNode(Node):
         batch = self.sim.advance_to(now)
         self._flush_events()
         self._publish(batch)
+        if self.condition is not None and (record := self.condition.feed(batch)) is not None:
+            self._publish_condition(record)
         standstill = self.sim.pinion_speed == 0.0
         if standstill != self._at_standstill:
             self._at_standstill = standstill
@@ -705,6 +712,19 @@ class SimNode(Node):
         self.pub_orders.publish(msg)
         if self.recorder is not None:
             self.recorder.write('order_amplitudes', msg, M.nanoseconds(msg.header.stamp))
+
+    def _publish_condition(self, record: ConditionRecord) -> None:
+        """One record's condition indicators as a status of their own on /diagnostics."""
+        p, g = record.shafts['pinion'], record.shafts['gear']
+        msg = (f'SER pinion {p.ser:.3g} (tooth {p.tsa_peak_tooth}), gear {g.ser:.3g} '
+               f'(tooth {g.tsa_peak_tooth}); FM4 {p.fm4:.3g} / {g.fm4:.3g}')
+        arr = DiagnosticArray()
+        arr.header = Header(stamp=M.stamp(record.t_ns))
+        arr.status = [M.status(f'{self.get_fully_qualified_name()}: condition', 'OK', msg,
+                               record.key_values())]
+        self.pub_diag.publish(arr)
+        if self.recorder is not None:
+            self.recorder.write('diagnostics', arr, self.get_clock().now().nanoseconds)
 
     def _publish_diagnostics(self) -> None:
         self.rig_topics.discover()                # a rig topic that appeared since
