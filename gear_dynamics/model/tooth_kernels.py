@@ -72,33 +72,44 @@ def member_faults(x: float, region: int, flt: np.ndarray,
     eps = flt[F_EPS]
     z = int(flt[at + M_Z])
     tooth = int(flt[at + M_TOOTH]) - 1
+    pitch = int(flt[at + M_PITCH])
+    runout = flt[at + M_RUNOUT]
+    if tooth < 0 and pitch < 0 and runout == 0.0:
+        return 1.0, 0.0, 0.0, 0.0                 # a healthy member beside a faulty one
     flank = int(flt[at + M_FLANK])
     cracked = region != 0 and (flank == 0 or flank == region)
     loss = flt[at + M_LOSS] if cracked else 0.0
     spall = flt[at + M_SPALL]
-    pitch = int(flt[at + M_PITCH])
     share = 0.0
     e = 0.0
     de = 0.0
     dde = 0.0
-    first = math.floor(x)
-    for k in range(int(math.ceil(eps)) + 1):
-        cycle = first - k
-        s = x - cycle
-        if s >= eps:
-            break
-        h, dh, ddh = load_share(s, eps)
-        j = int(cycle % z)
-        amp = 0.0
-        if j == tooth:
-            share += h
-            amp = spall
-        if pitch >= 0:
-            amp += flt[pitch + j]
-        e += amp * h
-        de += amp * dh
-        dde += amp * ddh
-    runout = flt[at + M_RUNOUT]
+    if pitch < 0:
+        # The damaged tooth alone: its engagement nearest x, s cycles in (tooth 1 at x = 0).
+        if tooth >= 0:
+            s = (x - tooth) % z
+            if s < eps:
+                h, dh, ddh = load_share(s, eps)
+                share = h
+                e = spall * h
+                de = spall * dh
+                dde = spall * ddh
+    else:
+        first = math.floor(x)
+        for k in range(int(math.ceil(eps)) + 1):
+            cycle = first - k
+            s = x - cycle
+            if s >= eps:
+                break
+            j = int(cycle % z)
+            h, dh, ddh = load_share(s, eps)
+            amp = flt[pitch + j]
+            if j == tooth:
+                share += h
+                amp += spall
+            e += amp * h
+            de += amp * dh
+            dde += amp * ddh
     if runout != 0.0:          # once per revolution: x / z revolutions
         w = (2.0 * math.pi) / z
         c = math.cos(w * x)
