@@ -102,3 +102,29 @@ def test_a_coast_flank_crack_shows_once_double_sided_impacts_begin() -> None:
     for r in (light, heavy):
         assert abs(r['pinion'].tsa_peak_tooth - 7) <= 1
         assert r['gear'].ser < 0.1 * r['pinion'].ser
+
+
+def test_analyze_and_condition_read_a_crack_from_recordings(tmp_path, capsys):
+    import json
+
+    from gear_dynamics.cli import main as cli
+    cracked = tmp_path / 'crack.yaml'
+    cracked.write_text('/**:\n  ros__parameters:\n    faults:\n      pinion:\n'
+                       '        tooth: 7\n        stiffness_loss: 0.3\n')
+    runs = []
+    for name, extra in (('healthy', []), ('cracked', ['--params-file', str(cracked)])):
+        assert cli(['runup', *extra, '--from', '3375', '--to', '3375', '--rate', '1',
+                    '--dwell', '1.5', '--out', str(tmp_path / name), '--no-progress']) == 0
+        runs.append(str(next((tmp_path / name).iterdir())))
+    capsys.readouterr()
+    assert cli(['analyze', runs[1], '--json']) == 0
+    section = json.loads(capsys.readouterr().out)['condition']
+    assert section['pinion']['tsa_peak_tooth'] == 7 and section['pinion']['ser'] > 0.05
+    assert set(section['accelerometers']) == {'pinion_radial', 'gear_radial'}
+    assert '_tsa' not in section
+    plot = tmp_path / 'tsa.png'
+    assert cli(['condition', *runs, '--json', '--plot', str(plot)]) == 0
+    healthy, crack = json.loads(capsys.readouterr().out)
+    assert healthy['pinion']['ser'] < 1e-3 < crack['pinion']['ser']
+    assert crack['pinion'] == section['pinion']
+    assert plot.stat().st_size > 20_000

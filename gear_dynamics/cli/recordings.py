@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 from gear_dynamics.cli.common import (
@@ -28,6 +29,16 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
     unit_arg(an)
+    co = sub.add_parser('condition', help="each shaft's condition indicators of recordings side "
+                        'by side (the TSA where the speed is steady), e.g. healthy and cracked')
+    co.add_argument('files', nargs='+', metavar='FILE.mcap')
+    co.add_argument('--shaft', choices=('pinion', 'gear'), default='pinion',
+                    help='the shaft the plot shows (default pinion)')
+    co.add_argument('--channel', metavar='NAME', help='an accelerometer channel instead of the '
+                    'DTE')
+    co.add_argument('--plot', metavar='OUT.png', help='the TSAs, their residuals and the orders '
+                    'around mesh order 1, one colour per recording')
+    co.add_argument('--json', action='store_true', help='print the sections as JSON')
     ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
     ex.add_argument('file', metavar='FILE.mcap')
     ex.add_argument('--out', required=True, metavar='DIR')
@@ -48,8 +59,45 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     'default: all but the 20 kHz dte_full)')
     rp.add_argument('--clock', action='store_true',
                     help='also publish /clock with the recorded time (for use_sim_time nodes)')
-    return {'analyze': cmd_analyze, 'export': cmd_export, 'resimulate': cmd_resimulate,
-            'replay': cmd_replay}
+    return {'analyze': cmd_analyze, 'condition': cmd_condition, 'export': cmd_export,
+            'resimulate': cmd_resimulate, 'replay': cmd_replay}
+
+
+def cmd_condition(args: argparse.Namespace) -> int:
+    """``condition``: the condition sections of recordings, side by side."""
+    from gear_dynamics import offline
+    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
+    from gear_dynamics.offline.condition import without_tsa
+    output_path(args.plot, 'plot')
+    runs = []
+    for path in args.files:
+        section = offline.analyze(read_recording(path, ANALYZED_TOPICS)).get('condition')
+        if section is None:
+            raise UsageError(f'{path}: no steady stretch of at least four revolutions of both '
+                             'shafts (see analyze --json, windows)')
+        if args.channel:
+            channels = section.get('accelerometers', {})
+            if args.channel not in channels or channels[args.channel] is None:
+                raise UsageError(f'{path}: --channel {args.channel}: no such accelerometer '
+                                 f"channel recorded (channels: {', '.join(channels) or 'none'})")
+            section = {**section, **channels[args.channel], 'signal': args.channel}
+        runs.append((path, section))
+    if args.plot:
+        offline.plot_condition([(os.path.basename(os.path.normpath(p)), s) for p, s in runs],
+                               args.shaft, args.plot)
+    if args.json:
+        print(json.dumps([{'file': p, **without_tsa(s)} for p, s in runs], default=float))
+        return 0
+    keys = ('rms', 'kurtosis', 'crest_factor', 'fm0', 'fm4', 'na4', 'm6a', 'ser',
+            'tsa_peak_tooth')
+    for path, s in runs:
+        print(f"{path}: {s['signal']}, {s['t_s'][1] - s['t_s'][0]:.3g} s steady, response "
+              f"period {s['response_period'] or 'none'}")
+        for shaft in ('pinion', 'gear'):
+            ind = s[shaft]
+            print(f"  {shaft:<6} ({ind['revolutions']} rev) " + '  '.join(
+                f'{k} {ind[k]:.4g}' for k in keys))
+    return 0
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -70,6 +118,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.plot:
         offline.plot_analysis(rec, result, args.plot, args.unit, args.channel)
     result.pop('_spectrum', None)
+    if 'condition' in result:
+        from gear_dynamics.offline.condition import without_tsa
+        result['condition'] = without_tsa(result['condition'])
     if args.json:
         print(json.dumps(result, default=float))
     else:

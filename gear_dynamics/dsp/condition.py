@@ -30,7 +30,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from gear_dynamics.dsp.orders import hermite_at
 
@@ -117,7 +116,7 @@ def order_amplitudes(tsa: np.ndarray) -> np.ndarray:
     return amp
 
 
-def _without(tsa: np.ndarray, orders: np.ndarray) -> np.ndarray:
+def without_orders(tsa: np.ndarray, orders: np.ndarray) -> np.ndarray:
     """The TSA with its mean and the given shaft orders taken out (exactly, in the FFT)."""
     spec = np.fft.rfft(np.asarray(tsa, dtype=float))
     spec[0] = 0.0
@@ -210,8 +209,8 @@ def indicators(tsa: np.ndarray, z: int, *, contact_ratio: float = 2.5,
     sub = subharmonic_orders(z, subharmonic_period, n)
     centred = x - x.mean()
     rms = float(np.sqrt(np.mean(centred**2)))
-    r = _without(x, np.concatenate([mesh, sub]))
-    d = _without(x, np.concatenate([mesh, mesh - 1, mesh + 1, sub]))
+    r = without_orders(x, np.concatenate([mesh, sub]))
+    d = without_orders(x, np.concatenate([mesh, mesh - 1, mesh + 1, sub]))
     var_r = float(np.mean(r**2))
     ref = var_r if residual_variance is None else residual_variance
     d2 = float(np.sum(d**2))
@@ -260,6 +259,7 @@ class SynchronousAverage:
 
     def feed(self, angle: np.ndarray, x: np.ndarray) -> None:
         """Samples of the signal ``x`` at shaft angles ``angle`` (rad, increasing)."""
+        from scipy.interpolate import CubicSpline  # 0.6 s to import: only when used
         a = np.concatenate([self._angle, np.asarray(angle, dtype=float)])
         v = np.concatenate([self._x, np.asarray(x, dtype=float)])
         if a.size < 4:

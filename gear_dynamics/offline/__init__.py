@@ -9,8 +9,8 @@ the rig measured, read from a recording), ``calibrate`` (the twin fitted to a me
 
 from gear_dynamics.offline.analysis import analyze, compare_orders, spectrum
 from gear_dynamics.offline.export import export
-from gear_dynamics.offline.plots import plot_analysis, plot_comparison
+from gear_dynamics.offline.plots import plot_analysis, plot_comparison, plot_condition
 from gear_dynamics.offline.twin import recorded_events, resimulate
 
 __all__ = ['analyze', 'compare_orders', 'export', 'plot_analysis', 'plot_comparison',
-           'recorded_events', 'resimulate', 'spectrum']
+           'plot_condition', 'recorded_events', 'resimulate', 'spectrum']

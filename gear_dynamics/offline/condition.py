@@ -57,7 +57,8 @@ class _Shafts:
             self.avg[m].feed(phi / self.z[m], x)
 
     def result(self, contact_ratio: float, period: int) -> dict[str, Any] | None:
-        out = {}
+        """Each shaft's indicators, and under ``_tsa`` their TSAs (not JSON: for plots)."""
+        out: dict[str, Any] = {'_tsa': {}}
         for m in MEMBERS:
             a = self.avg[m]
             if a.revolutions < MIN_REVOLUTIONS:
@@ -65,6 +66,7 @@ class _Shafts:
             out[m] = indicators(a.tsa, self.z[m], contact_ratio=contact_ratio,
                                 subharmonic_period=period,
                                 revolutions=a.revolutions).to_dict()
+            out['_tsa'][m] = a.tsa
         return out
 
 
@@ -98,7 +100,8 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     knots : tuple of lists
         Pinion angle knots: log times (ns), angles (rad), speeds (rad/s).
 
-    Returns None where no steady stretch holds ``MIN_REVOLUTIONS`` of both shafts.
+    Returns None where no steady stretch holds ``MIN_REVOLUTIONS`` of both shafts. Each
+    signal's ``_tsa`` holds its TSA per shaft (arrays: :func:`without_tsa` for JSON).
     """
     span = steady_span(windows)
     if span is None or len(knots[0]) < 2:
@@ -127,4 +130,14 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
                 if name != 't_ns':
                     channels.setdefault(name, _Shafts(gear)).feed(phi, block[name])
         out['accelerometers'] = {name: s.result(eps, period) for name, s in channels.items()}
+    return out
+
+
+def without_tsa(section: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The condition section as JSON takes it: the TSAs (``_tsa``) left out."""
+    if section is None:
+        return None
+    out = {k: v for k, v in section.items() if k != '_tsa'}
+    if 'accelerometers' in out:
+        out['accelerometers'] = {n: without_tsa(c) for n, c in out['accelerometers'].items()}
     return out

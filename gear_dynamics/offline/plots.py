@@ -12,6 +12,12 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag.reader import Recording
+from gear_dynamics.dsp.condition import (
+    mesh_orders,
+    order_amplitudes,
+    POINTS_PER_TOOTH,
+    without_orders,
+)
 from gear_dynamics.dsp.orders import campbell
 from gear_dynamics.model.geometry import mesh_hz, SPEED_UNITS
 from gear_dynamics.offline.analysis import joint_speed, spectrum
@@ -66,6 +72,57 @@ def plot_comparison(result: dict[str, Any], labels: tuple[str, str], path: str,
     for ax in axes:
         ax.legend(fontsize=6, ncol=2)
     fig.suptitle(f'order cuts: {labels[0]} (solid) against {labels[1]} (dashed)', fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_condition(runs: list[tuple[str, dict[str, Any]]], shaft: str, path: str) -> None:
+    """The TSAs of one shaft of several recordings, their residuals and sidebands, as a PNG.
+
+    ``runs``: (label, condition section with its ``_tsa``) per recording. Top: the TSA over
+    one revolution (the mean removed), the teeth marked; middle: the residual (the TSA without
+    its mesh harmonics) with each run's peak tooth; bottom: the shaft orders around mesh
+    order 1 (Z - 8 .. Z + 8, the SER's six sidebands each side shaded), log scale.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9))
+    stems = []
+    for i, (label, section) in enumerate(runs):
+        tsa = np.asarray(section['_tsa'][shaft])
+        ind = section[shaft]
+        unit, scale = ('µm', 1e6) if section.get('unit', 'm') == 'm' else (section['unit'], 1.0)
+        n = tsa.size
+        z = n // POINTS_PER_TOOTH
+        teeth = np.arange(n) * z / n                         # mesh cycles from tooth 1's entry
+        name = f"{label}: SER {ind['ser']:.3g}, FM4 {ind['fm4']:.3g}"
+        axes[0].plot(teeth, (tsa - tsa.mean()) * scale, color=f'C{i}', lw=0.8, label=name)
+        residual = without_orders(tsa, mesh_orders(z, n)) * scale
+        axes[1].plot(teeth, residual, color=f'C{i}', lw=0.8,
+                     label=f"{label}: peak tooth {ind['tsa_peak_tooth']}")
+        amp = order_amplitudes(tsa) * scale
+        k = np.arange(max(1, z - 8), min(amp.size, z + 9))
+        x = k + 0.15 * (i - (len(runs) - 1) / 2)
+        axes[2].semilogy(x, amp[k], 'o', color=f'C{i}', ms=4, label=label)
+        stems.append((x, amp[k], f'C{i}'))
+    floor = 0.3 * min((float(a[a > 0].min()) for _, a, _ in stems if np.any(a > 0)), default=1.0)
+    for x, a, colour in stems:
+        axes[2].vlines(x, floor, a, color=colour, lw=0.8)
+    axes[2].axvspan(z - 6.5, z - 0.5, color='0.9')
+    axes[2].axvspan(z + 0.5, z + 6.5, color='0.9')
+    axes[0].set_ylabel(f'TSA of the {shaft} ({unit})')
+    axes[1].set_ylabel(f'residual ({unit})')
+    for ax in axes[:2]:
+        ax.set_xlabel(f'teeth of the {shaft} from tooth 1 entering (mesh cycles)')
+        ax.set_xlim(0, z)
+        ax.legend(fontsize=7)
+    axes[2].set_xlabel(f'{shaft} shaft order (mesh order 1 = {z}); the SER sidebands shaded')
+    axes[2].set_ylabel(f'amplitude ({unit})')
+    axes[2].legend(fontsize=7)
+    fig.suptitle(f'time-synchronous average of the {shaft}: '
+                 + ' against '.join(label for label, _ in runs), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
