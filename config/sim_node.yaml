@@ -152,9 +152,9 @@
         tooth: 0
         # pinion: crack: fraction of the flank's mesh stiffness lost at the tooth's full load share [1]
         stiffness_loss: 0.0
-        # pinion: the cracked flank: 'drive', 'coast' or 'both'
+        # pinion: the flank of the crack and the spall: 'drive', 'coast' or 'both'
         flank: drive
-        # pinion: spall (pitting): TE deviation at the tooth's full load share [m]
+        # pinion: spall (pitting): the deviation of the tooth's flank surface (a TE on that flank) at its full load share [m]
         spall_depth: 0.0
         # pinion: pitch error of every tooth, Z values ([0.0]: none) [m]
         pitch_errors: [0.0]
@@ -165,9 +165,9 @@
         tooth: 0
         # gear: crack: fraction of the flank's mesh stiffness lost at the tooth's full load share [1]
         stiffness_loss: 0.0
-        # gear: the cracked flank: 'drive', 'coast' or 'both'
+        # gear: the flank of the crack and the spall: 'drive', 'coast' or 'both'
         flank: drive
-        # gear: spall (pitting): TE deviation at the tooth's full load share [m]
+        # gear: spall (pitting): the deviation of the tooth's flank surface (a TE on that flank) at its full load share [m]
         spall_depth: 0.0
         # gear: pitch error of every tooth, Z values ([0.0]: none) [m]
         pitch_errors: [0.0]

@@ -10,7 +10,14 @@ import pytest
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model import tooth_kernels as TK
 from gear_dynamics.model.faults import hunting_period, MemberFaults, ToothFaults
-from gear_dynamics.model.gear_pair import mesh_stiffness, MeshPhase, PackedModel, static_te
+from gear_dynamics.model.gear_pair import (
+    flank_shift,
+    mesh_load,
+    mesh_stiffness,
+    MeshPhase,
+    PackedModel,
+    static_te,
+)
 from gear_dynamics.model.params import DimensionlessParams, PhysicalParams, with_overrides
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline import params_file
@@ -87,26 +94,34 @@ def test_the_gear_tooth_repeats_every_z2_mesh_cycles() -> None:
     assert ratio[2] == 1.0
 
 
-def test_spall_pitch_errors_and_runout_add_their_te() -> None:
+def test_pitch_errors_and_runout_add_their_te_and_a_spall_shifts_its_flank() -> None:
     eps = 2.5
     pitch = tuple(0.01 * np.sin(np.arange(Z1)))
     p = _dimless(pinion=MemberFaults(tooth=5, spall_depth=0.2, pitch_errors=pitch,
-                                     runout=0.05))
+                                     runout=0.05, flank='drive'))
     x = np.linspace(0.0, 2 * Z1, 5001)
-    e = static_te(2 * np.pi * x, p) - static_te(2 * np.pi * x, DimensionlessParams())
+    phase = 2 * np.pi * x
+    e = static_te(phase, p) - static_te(phase, DimensionlessParams())
     expected = 0.05 * np.sin(2 * np.pi * x / Z1)
+    spall = np.zeros_like(x)
     for i, xi in enumerate(x):
         for m in range(math.floor(xi) - 3, math.floor(xi) + 1):
             if 0 <= xi - m < eps:
-                tooth = m % Z1
-                amp = pitch[tooth] + (0.2 if tooth == 4 else 0.0)
-                expected[i] += amp * TK.load_share(xi - m, eps)[0]
+                expected[i] += pitch[m % Z1] * TK.load_share(xi - m, eps)[0]
+                if m % Z1 == 4:
+                    spall[i] += 0.2 * TK.load_share(xi - m, eps)[0]
     np.testing.assert_allclose(e, expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(flank_shift(phase, p, MeshPhase.DRIVE), spall, rtol=0, atol=1e-14)
+    assert not flank_shift(phase, p, MeshPhase.COAST).any()
+    # The mesh load sees the shifted contact: drive contact only beyond b + shift.
+    lam = 1.0 + 0.5 * spall.max()
+    middle = np.argmax(spall)
+    assert mesh_load(lam, phase[middle], p) == 0.0 < mesh_load(lam, phase[0], p)
 
 
 @pytest.mark.parametrize('alpha', [0.0, 0.003])
 def test_the_fault_forcing_is_minus_the_second_derivative_of_their_te(alpha: float) -> None:
-    p = _dimless(pinion=MemberFaults(tooth=2, spall_depth=0.3, runout=0.1),
+    p = _dimless(pinion=MemberFaults(runout=0.1),
                  gear=MemberFaults(pitch_errors=tuple(0.02 * np.cos(np.arange(Z2)))))
     flt = PackedModel.from_params(p).flt
     omega, phi0, h = 0.9, 2 * np.pi * 1.3, 1e-3
@@ -117,7 +132,7 @@ def test_the_fault_forcing_is_minus_the_second_derivative_of_their_te(alpha: flo
 
     for tau in np.linspace(0.0, 20.0, 41):
         phase = phi0 + omega * tau + 0.5 * alpha * tau * tau
-        _, fe = TK.fault_inputs(phase, omega + alpha * tau, alpha, 1, flt)
+        _, fe, _ = TK.fault_inputs(phase, omega + alpha * tau, alpha, 1, flt)
         second = (e(tau + h) - 2 * e(tau) + e(tau - h)) / h**2
         assert fe == pytest.approx(-second, abs=2e-5)
 
@@ -218,3 +233,40 @@ def test_the_kernels_packed_tuple_is_what_they_read() -> None:
     healthy = K.mesh_load(1.5, phase, 1, PackedModel.from_params(DimensionlessParams()).arrays)
     assert K.mesh_load(1.5, phase, 1, m.arrays) == pytest.approx(
         healthy * (1 - 0.5 * TK.load_share(1.25, 2.5)[0]), rel=1e-14)
+
+
+def _dte(faults: ToothFaults, speed: float = 353.4, torque: float = 96.25,
+         n: int = 20000) -> np.ndarray:
+    sim = VirtualGearPair(PhysicalParams(faults=faults), speed, torque=torque)
+    return sim.advance_to_index(n, catch_up=False).dte
+
+
+def test_a_spall_acts_on_its_flank_only() -> None:
+    spall = {f: ToothFaults(pinion=MemberFaults(tooth=7, spall_depth=3e-6, flank=f))
+             for f in ('drive', 'coast', 'both')}
+    healthy = _dte(ToothFaults())
+    assert healthy.min() > -35e-6                    # never on the coast flank
+    np.testing.assert_array_equal(_dte(spall['coast']), healthy)
+    np.testing.assert_array_equal(_dte(spall['both']), _dte(spall['drive']))
+    assert np.abs(_dte(spall['drive']) - healthy).max() > 1e-7
+    # Double-sided impacts (20 N*m at 2000 rpm): now the coast-flank spall shows.
+    rattle = dict(speed=209.44, torque=20.0, n=40000)
+    healthy = _dte(ToothFaults(), **rattle)
+    assert healthy.min() < -35e-6 < 35e-6 < healthy.max()
+    assert np.abs(_dte(spall['coast'], **rattle) - healthy).max() > 1e-7
+
+
+def test_a_slow_drive_flank_spall_deepens_the_dte_by_its_depth() -> None:
+    # Quasi-static (20 rpm, 12 Hz mesh against 2.3 kHz natural): lambda - shift follows the load,
+    # so lambda itself follows the spall's shift d H(s) over tooth 7's engagement.
+    depth = 2e-6
+    spalled = ToothFaults(pinion=MemberFaults(tooth=7, spall_depth=depth))
+    sim = VirtualGearPair(PhysicalParams(faults=spalled), 2.1)
+    b = sim.advance_to_index(40000, catch_up=False)
+    ref = VirtualGearPair(PhysicalParams(), 2.1).advance_to_index(40000, catch_up=False)
+    x = b.mesh_phase / (2 * np.pi)
+    s = x - 6.0
+    inside = (s >= 0) & (s < 2.5)
+    assert inside.sum() > 1000
+    expected = depth * np.array([TK.load_share(v, 2.5)[0] for v in s[inside]])
+    np.testing.assert_allclose((b.dte - ref.dte)[inside], expected, atol=0.03 * depth)

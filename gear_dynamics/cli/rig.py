@@ -206,7 +206,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
         ds.add_argument(f'--{fault}', default=default, metavar='LIST',
                         help=f'severities of a {fault} ({unit}; default {default})')
     ds.add_argument('--flanks', default='drive', metavar='LIST',
-                    help='flanks a crack goes on: drive, coast, both (default drive)')
+                    help='flanks a crack or spall goes on: drive, coast, both (default drive)')
     ds.add_argument('--speeds', default='3375', metavar='LIST',
                     help='pinion speeds (in --unit; default 3375)')
     ds.add_argument('--unit', choices=tuple(SPEED_UNITS), default='rpm',

@@ -6,8 +6,8 @@ the mesh at mesh phase 0) and acts through that tooth's load share over its enga
 
 * a **crack** lowers the stiffness of one flank (drive, coast or both) by ``stiffness_loss``
   times the tooth's load share: the mesh stiffness g_j(phi) becomes g_j(phi) (1 - L H(s));
-* a **spall** (pitting) is a deviation of the transmission error, ``spall_depth`` times the
-  load share, added to the static TE e(t) (this model has one static TE for both flanks);
+* a **spall** (pitting) is a deviation of the tooth's flank surface, ``spall_depth`` times the
+  load share, on the member's ``flank``: that flank's contact moves to lambda - shift = +-b;
 * **pitch errors** (one per tooth) are TE deviations blended by the load shares: while one
   tooth carries the load the TE is its error, and it passes to the next over the hand-over;
 * **runout** is a TE of amplitude ``runout`` once per revolution of that member.
@@ -59,9 +59,10 @@ class MemberFaults:
     stiffness_loss : float
         Crack: fraction of the flank's mesh stiffness lost at a full load share, in [0, 0.95].
     flank : str
-        The cracked flank: 'drive', 'coast' or 'both'.
+        The flank of the crack and the spall: 'drive', 'coast' or 'both'.
     spall_depth : float
-        Spall: TE deviation at a full load share, m (relative to l in the dimensionless set).
+        Spall: the flank surface's deviation (a TE on that flank) at a full load share, m
+        (relative to l in the dimensionless set).
     pitch_errors : tuple of float
         One pitch error per tooth, m (or relative to l); empty for none.
     runout : float
@@ -135,6 +136,7 @@ class ToothFaults:
         self.check_teeth(z1, z2)
         out = np.zeros(TK.F_HEADER)
         out[TK.F_EPS] = self.contact_ratio
+        out[TK.F_SPALLED] = float(bool(self.pinion.spall_depth or self.gear.spall_depth))
         pitches = []
         for name, at, z in (('pinion', TK.F_PINION, z1), ('gear', TK.F_GEAR, z2)):
             m = getattr(self, name)

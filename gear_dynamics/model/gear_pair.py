@@ -67,18 +67,23 @@ def mesh_stiffness(phase: np.ndarray | float, params: DimensionlessParams,
 
 
 def _faults_at(phase: np.ndarray, params: DimensionlessParams, region: int) -> np.ndarray:
-    """The faults' TE deviation / l and crack factor at each phase, shape (2,) + phase.shape."""
+    """The faults at each phase: TE / l, crack factor, spall shift; shape (3,) + phase.shape.
+
+    The TE is the pitch errors' and the runout's; the crack factor and the spalls' shift those
+    of flank ``region``.
+    """
     flat = np.ascontiguousarray(phase, dtype=float).reshape(-1)
-    out = np.empty((2, flat.size))
+    out = np.empty((3, flat.size))
     TK.fault_te(flat, np.full(flat.size, region, dtype=np.int64),
                 params.faults.packed(params.geometry.z1, params.geometry.z2), out)
-    return out.reshape((2,) + np.shape(phase))
+    return out.reshape((3,) + np.shape(phase))
 
 
 def static_te(phase: np.ndarray | float, params: DimensionlessParams) -> np.ndarray:
     """Static transmission error e(phi)/l = sum_r F_e,r cos(r phi + phi_e,r), dimensionless.
 
-    With tooth faults, their TE deviation (spall, pitch errors, runout) is added.
+    With tooth faults, the pitch errors' and the runout's TE is added (a spall shifts its
+    flank's contact instead: :func:`flank_shift`).
     """
     phase = np.asarray(phase, dtype=float)
     e = np.zeros_like(phase)
@@ -87,6 +92,18 @@ def static_te(phase: np.ndarray | float, params: DimensionlessParams) -> np.ndar
     if not params.faults.healthy:
         e = e + _faults_at(phase, params, 0)[0]
     return e
+
+
+def flank_shift(phase: np.ndarray | float, params: DimensionlessParams,
+                flank: MeshPhase) -> np.ndarray:
+    """The spalls' deviation of a flank's surface, / l: its contact is at lambda - shift = +-b.
+
+    0 for a healthy pair, for a flank without a spall and for SEPARATED.
+    """
+    phase = np.asarray(phase, dtype=float)
+    if params.faults.healthy or flank == MeshPhase.SEPARATED:
+        return np.zeros_like(phase)
+    return _faults_at(phase, params, int(flank))[2]
 
 
 def rotation_te(y: np.ndarray, phase: np.ndarray | float,
@@ -115,12 +132,17 @@ def rotation_te(y: np.ndarray, phase: np.ndarray | float,
 
 def mesh_load(lam: np.ndarray | float, phase: np.ndarray | float,
               params: DimensionlessParams) -> np.ndarray:
-    """Elastic mesh load P = g(lambda) f(lambda), dimensionless (force / (k_hm l))."""
+    """Elastic mesh load P = g(lambda) f(lambda), dimensionless (force / (k_hm l)).
+
+    With spalls, each flank's contact is at lambda - shift = +-b (:func:`flank_shift`).
+    """
     lam = np.asarray(lam, dtype=float)
     drive = mesh_stiffness(phase, params, MeshPhase.DRIVE)
     coast = mesh_stiffness(phase, params, MeshPhase.COAST)
-    f = backlash(lam, params.b)
-    return np.where(lam > params.b, drive * f, np.where(lam < -params.b, coast * f, 0.0))
+    ld = lam - flank_shift(phase, params, MeshPhase.DRIVE)
+    lc = lam - flank_shift(phase, params, MeshPhase.COAST)
+    b = params.b
+    return np.where(ld > b, drive * (ld - b), np.where(lc < -b, coast * (lc + b), 0.0))
 
 
 def _series(amps: tuple[float, ...], phases: tuple[float, ...]) -> np.ndarray:

@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from gear_dynamics.model.jit import kernel, njit
-from gear_dynamics.model.tooth_kernels import fault_inputs
+from gear_dynamics.model.tooth_kernels import F_SPALLED, fault_inputs, flank_shift
 
 # Indices into the packed parameter vector p.
 P_ZETA = 0      # 0..5: zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z
@@ -124,21 +124,26 @@ def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     b = p[P_B]
     if region == 0:
         return 0.0
+    factor = 1.0
+    shift = 0.0
+    if flt.shape[0] > 0:          # a cracked tooth's flank in mesh, a spall on it
+        factor, _, shift = fault_inputs(phase, 0.0, 0.0, region, flt)
     if region > 0:
-        load = flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b)
+        load = flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b - shift)
     else:
-        load = flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b)
-    if flt.shape[0] > 0:          # a cracked tooth's flank in mesh
-        load *= fault_inputs(phase, 0.0, 0.0, region, flt)[0]
+        load = flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b - shift)
+    if flt.shape[0] > 0:
+        load *= factor
     return load
 
 
 @kernel(inline='always')
 def excitation(tau: float, phase: float, omega: float, alpha: float, region: int,
-               m: tuple) -> tuple[float, float]:
-    """The time-varying inputs at one instant: (g, drive); harmonic rows are (A cos, A sin).
+               m: tuple) -> tuple[float, float, float]:
+    """The time-varying inputs at one instant: (g, drive, shift); harmonic rows (A cos, A sin).
 
-    g is the stiffness of the region's flank (0 when separated); drive is the external forcing
+    g is the stiffness of the region's flank (0 when separated), shift its surface deviation
+    (a spall; 0 for a healthy pair: :func:`dynamics`); drive is the external forcing
     of the lambda equation, a3 f_1m + a3 f_1v(tau) + fe(tau), with ``omega`` = dphi/dtau and
     ``alpha`` = d2phi/dtau2 in fe = -e''/l = sum_r F_e,r [(r omega)^2 cos(r phi + phi_e)
     + r alpha sin(r phi + phi_e)], which keeps the excitation exact through a speed ramp.
@@ -148,11 +153,11 @@ def excitation(tau: float, phase: float, omega: float, alpha: float, region: int
 
 @kernel(inline='always')
 def excitation_at(tau: float, phase: float, c1: float, s1: float, omega: float, alpha: float,
-                  region: int, m: tuple) -> tuple[float, float]:
+                  region: int, m: tuple) -> tuple[float, float, float]:
     """:func:`excitation` from c1 = cos(phi), s1 = sin(phi) (a caller that has them).
 
-    The tooth faults (an empty ``m[5]`` for a healthy pair) scale the flank stiffness and add
-    their TE's forcing; they alone read ``phase`` itself.
+    The tooth faults (an empty ``m[5]`` for a healthy pair) scale the flank stiffness, add
+    their TE's forcing and shift the flank's contact (a spall); they alone read ``phase``.
     """
     p, kh1, kh2, te, rip, flt = m
     # Branch-free selection between the flanks (branching between them cost ~1.6x in the stage
@@ -177,20 +182,25 @@ def excitation_at(tau: float, phase: float, c1: float, s1: float, omega: float, 
     if rip.shape[0] > 0:
         f1v = harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau), rip)
     drive = p[P_A3] * (p[P_F_1M] + f1v) + fe
+    shift = 0.0
     if flt.shape[0] > 0:
-        factor, fault_fe = fault_inputs(phase, omega, alpha, region, flt)
+        factor, fault_fe, shift = fault_inputs(phase, omega, alpha, region, flt)
         g *= factor
         drive += fault_fe
-    return g, drive
+    return g, drive, shift
 
 
 @kernel(inline='always')
-def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
+def dynamics(y: np.ndarray, g: float, drive: float, shift: float, region: int, p: np.ndarray,
              dy: np.ndarray) -> float:
-    """The algebraic part of (2.9): writes dy/dtau for given inputs and returns P = g f(lambda)."""
+    """The algebraic part of (2.9): writes dy/dtau for given inputs and returns P = g f(lambda).
+
+    ``shift``: the flank's surface deviation (a spall, / l; 0 for a healthy pair, the same
+    bits): the load is g (lambda - region b - shift).
+    """
     lam = y[Y_LAMBDA]
     lamd = y[Y_LAMBDA_DOT]
-    load = g * (lam - region * p[P_B])   # g = 0 when separated
+    load = g * (lam - region * p[P_B] - shift)   # g = 0 when separated
     a1 = p[P_A1]
     a2 = p[P_A2]
     a3 = p[P_A3]
@@ -215,8 +225,8 @@ def dynamics(y: np.ndarray, g: float, drive: float, region: int, p: np.ndarray,
 def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, region: int,
         m: tuple, dy: np.ndarray) -> float:
     """Right-hand side of (2.9) in region ``region``; writes dy and returns the mesh load P."""
-    g, drive = excitation(tau, phase, omega, alpha, region, m)
-    return dynamics(y, g, drive, region, m[0], dy)
+    g, drive, shift = excitation(tau, phase, omega, alpha, region, m)
+    return dynamics(y, g, drive, shift, region, m[0], dy)
 
 
 @kernel
@@ -229,28 +239,28 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     """
     p = m[0]
     hh = 0.5 * h
-    g, drive = excitation(tau, phase, omega, alpha, region, m)
-    dynamics(y, g, drive, region, p, w[0])
+    g, drive, sh = excitation(tau, phase, omega, alpha, region, m)
+    dynamics(y, g, drive, sh, region, p, w[0])
     for i in range(N_STATE):
         w[4, i] = y[i] + hh * w[0, i]
-    g, drive = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
+    g, drive, sh = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
                           omega + alpha * hh, alpha, region, m)
-    dynamics(w[4], g, drive, region, p, w[1])
+    dynamics(w[4], g, drive, sh, region, p, w[1])
     for i in range(N_STATE):
         w[4, i] = y[i] + hh * w[1, i]
-    dynamics(w[4], g, drive, region, p, w[2])
+    dynamics(w[4], g, drive, sh, region, p, w[2])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * w[2, i]
-    g, drive = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
+    g, drive, sh = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
                           alpha, region, m)
-    dynamics(w[4], g, drive, region, p, w[3])
+    dynamics(w[4], g, drive, sh, region, p, w[3])
     for i in range(N_STATE):
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
 
 
 @kernel(inline='always')
 def inputs_after(tau: float, phase: float, omega: float, alpha: float, dt: float, region: int,
-                 m: tuple, c: float, sn: float) -> tuple[float, float]:
+                 m: tuple, c: float, sn: float) -> tuple[float, float, float]:
     """:func:`excitation` at tau + dt on the step's clock.
 
     At constant speed (alpha = 0) the phase advances linearly and (c, sn) is (cos, sin) of
@@ -289,34 +299,34 @@ def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     cb, sb = ca * cr - sa * sr, sa * cr + ca * sr                    # c = 1/2
     cc, sc = ca * c2 - sa * s2, sa * c2 + ca * s2                    # c = 2/3
     cd, sd = cc * c2 - sc * s2, sc * c2 + cc * s2                    # c = 1
-    g, drive = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
-    dynamics(y, g, drive, region, p, w[0])
+    g, drive, sh = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
+    dynamics(y, g, drive, sh, region, p, w[0])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * (THIRD * w[0, i])
-    g3, drive3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
-    dynamics(w[4], g3, drive3, region, p, w[1])
+    g3, drive3, sh3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
+    dynamics(w[4], g3, drive3, sh3, region, p, w[1])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * (2.0 / 3.0 * w[1, i])
-    g, drive = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
-    dynamics(w[4], g, drive, region, p, w[2])
+    g, drive, sh = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
+    dynamics(w[4], g, drive, sh, region, p, w[2])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * (TWELFTH * (w[0, i] - w[2, i]) + THIRD * w[1, i])
-    dynamics(w[4], g3, drive3, region, p, w[3])
+    dynamics(w[4], g3, drive3, sh3, region, p, w[3])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * (-0.0625 * w[0, i] + 1.125 * w[1, i] - 0.1875 * w[2, i]
                               - 0.375 * w[3, i])
-    g2, drive2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
-    dynamics(w[4], g2, drive2, region, p, w[6])
+    g2, drive2, sh2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
+    dynamics(w[4], g2, drive2, sh2, region, p, w[6])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * (1.125 * w[1, i] - 0.375 * w[2, i] - 0.75 * w[3, i]
                               + 0.5 * w[6, i])
-    dynamics(w[4], g2, drive2, region, p, w[7])
+    dynamics(w[4], g2, drive2, sh2, region, p, w[7])
     for i in range(N_STATE):
         w[4, i] = y[i] + h * (9.0 / 44.0 * w[0, i] - 9.0 / 11.0 * w[1, i]
                               + 63.0 / 44.0 * w[2, i] + 18.0 / 11.0 * w[3, i]
                               - 16.0 / 11.0 * w[7, i])
-    g, drive = inputs_after(tau, phase, omega, alpha, h, region, m, cd, sd)
-    dynamics(w[4], g, drive, region, p, w[8])
+    g, drive, sh = inputs_after(tau, phase, omega, alpha, h, region, m, cd, sd)
+    dynamics(w[4], g, drive, sh, region, p, w[8])
     for i in range(N_STATE):
         w[5, i] = y[i] + h * (11.0 / 120.0 * (w[0, i] + w[8, i])
                               + 27.0 / 40.0 * (w[2, i] + w[3, i])
@@ -460,26 +470,36 @@ def jacobian_rk4(phi: np.ndarray, tau: float, phase: float, omega: float, alpha:
     p = m[0]
     hh = 0.5 * h
     # The stage times of :func:`rk4`: A depends on them only (the equations are linear in y).
-    g0, _ = excitation(tau, phase, omega, alpha, region, m)
-    g1, _ = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh, omega + alpha * hh,
+    g0, _, _ = excitation(tau, phase, omega, alpha, region, m)
+    g1, _, _ = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh, omega + alpha * hh,
                        alpha, region, m)
-    g2, _ = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
+    g2, _, _ = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
                        alpha, region, m)
     for j in range(N_STATE):
         for i in range(N_STATE):
             wv[4, i] = phi[i, j]
-        dynamics(wv[4], g0, 0.0, 0, p, wv[0])
+        dynamics(wv[4], g0, 0.0, 0.0, 0, p, wv[0])
         for i in range(N_STATE):
             wv[4, i] = phi[i, j] + hh * wv[0, i]
-        dynamics(wv[4], g1, 0.0, 0, p, wv[1])
+        dynamics(wv[4], g1, 0.0, 0.0, 0, p, wv[1])
         for i in range(N_STATE):
             wv[4, i] = phi[i, j] + hh * wv[1, i]
-        dynamics(wv[4], g1, 0.0, 0, p, wv[2])
+        dynamics(wv[4], g1, 0.0, 0.0, 0, p, wv[2])
         for i in range(N_STATE):
             wv[4, i] = phi[i, j] + h * wv[2, i]
-        dynamics(wv[4], g2, 0.0, 0, p, wv[3])
+        dynamics(wv[4], g2, 0.0, 0.0, 0, p, wv[3])
         for i in range(N_STATE):
             phi[i, j] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])
+
+
+@kernel(inline='always')
+def region_shifted(lam: float, b: float, drive_shift: float, coast_shift: float) -> int:
+    """:func:`region_of` with the flanks' surfaces shifted (spalls): lambda - shift vs +-b."""
+    if lam - drive_shift > b:
+        return 1
+    if lam - coast_shift < -b:
+        return -1
+    return 0
 
 
 @kernel(inline='always')
@@ -518,6 +538,9 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
     passed as scalars: kept in arrays, every store into y or w would force LLVM to reload it.
     """
     b = m[0][P_B]
+    flt = m[5]
+    # A spall moves its flank's contact: lambda - shift = +-b.
+    spalled = flt.shape[0] > 0 and flt[F_SPALLED] != 0.0
     done = 0.0
     switches = 0
     for seg in range(_MAX_SEGMENTS):
@@ -528,7 +551,13 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         integrate(order, y, t0, ph0, om0, alpha, rem, region, m, w)
         if seg == 0:                # lambda'' at the step's start, for the extreme refinement
             w[W_START, 0] = w[0, Y_LAMBDA_DOT]
-        r_end = region_of(w[5, Y_LAMBDA], b)
+        ph1 = ph0 + om0 * rem + 0.5 * alpha * rem * rem
+        om1 = om0 + alpha * rem
+        if spalled:
+            r_end = region_shifted(w[5, Y_LAMBDA], b, flank_shift(ph1, om1, 1, flt)[0],
+                                   flank_shift(ph1, om1, -1, flt)[0])
+        else:
+            r_end = region_of(w[5, Y_LAMBDA], b)
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
             if phi.shape[0]:
                 jacobian_rk4(phi, t0, ph0, om0, alpha, rem, region, m, wv)
@@ -539,7 +568,15 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
                 region = r_end
             break
         level = crossing_level(region, r_end, b)
-        s = crossing_fraction(y, w, rem, level) * rem
+        if spalled:
+            # The crossing of lambda - shift on the cubic Hermite of both, the flank's shift.
+            flank = 1 if level > 0 else -1
+            u0, du0 = flank_shift(ph0, om0, flank, flt)
+            u1, du1 = flank_shift(ph1, om1, flank, flt)
+            s = hermite_crossing(y[Y_LAMBDA] - u0, y[Y_LAMBDA_DOT] - du0, w[5, Y_LAMBDA] - u1,
+                                 w[5, Y_LAMBDA_DOT] - du1, rem, level) * rem
+        else:
+            s = crossing_fraction(y, w, rem, level) * rem
         integrate(order, y, t0, ph0, om0, alpha, s, region, m, w)
         if phi.shape[0]:
             jacobian_rk4(phi, t0, ph0, om0, alpha, s, region, m, wv)
@@ -547,7 +584,11 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
             y[i] = w[5, i]
         done += s
         switches += 1
-        region = region_after(level, y[Y_LAMBDA_DOT])
+        rate = y[Y_LAMBDA_DOT]
+        if spalled:
+            rate -= flank_shift(phase + omega * done + 0.5 * alpha * done * done,
+                                omega + alpha * done, 1 if level > 0 else -1, flt)[1]
+        region = region_after(level, rate)
     return region, switches
 
 

@@ -37,7 +37,8 @@ M_SPALL = 4         # spall: TE deviation at a full load share, / l
 M_RUNOUT = 5        # runout: once-per-revolution TE amplitude, / l
 M_PITCH = 6         # index in flt of the Z pitch errors (/ l), -1 for none
 M_SIZE = 7
-F_HEADER = F_GEAR + M_SIZE     # the pitch errors follow
+F_SPALLED = F_GEAR + M_SIZE    # 1 if a spall moves a flank's contact (the switch location)
+F_HEADER = F_SPALLED + 1       # the pitch errors follow
 
 
 @kernel(inline='always')
@@ -63,11 +64,13 @@ def load_share(s: float, eps: float) -> tuple[float, float, float]:
 
 @kernel
 def member_faults(x: float, region: int, flt: np.ndarray,
-                  at: int) -> tuple[float, float, float, float]:
-    """One member's faults at mesh cycle x: (crack factor, e, de/dx, d2e/dx2).
+                  at: int) -> tuple[float, float, float, float, float, float]:
+    """One member's faults at mesh cycle x: (crack factor, e, de/dx, d2e/dx2, u, du/dx).
 
     The crack factor multiplies the stiffness of the flank in contact ``region`` (+1 drive,
-    -1 coast, 0 none); e is the TE deviation of the spall, the pitch errors and the runout, / l.
+    -1 coast, 0 none); e is the TE of the pitch errors and the runout, / l (both flanks); u is
+    the spall's deviation of its tooth's flank surface, / l (the caller applies it to the
+    member's flank, :func:`flank_shift`).
     """
     eps = flt[F_EPS]
     z = int(flt[at + M_Z])
@@ -75,12 +78,13 @@ def member_faults(x: float, region: int, flt: np.ndarray,
     pitch = int(flt[at + M_PITCH])
     runout = flt[at + M_RUNOUT]
     if tooth < 0 and pitch < 0 and runout == 0.0:
-        return 1.0, 0.0, 0.0, 0.0                 # a healthy member beside a faulty one
+        return 1.0, 0.0, 0.0, 0.0, 0.0, 0.0     # a healthy member beside a faulty one
     flank = int(flt[at + M_FLANK])
     cracked = region != 0 and (flank == 0 or flank == region)
     loss = flt[at + M_LOSS] if cracked else 0.0
     spall = flt[at + M_SPALL]
     share = 0.0
+    dshare = 0.0
     e = 0.0
     de = 0.0
     dde = 0.0
@@ -89,11 +93,7 @@ def member_faults(x: float, region: int, flt: np.ndarray,
         if tooth >= 0:
             s = (x - tooth) % z
             if s < eps:
-                h, dh, ddh = load_share(s, eps)
-                share = h
-                e = spall * h
-                de = spall * dh
-                dde = spall * ddh
+                share, dshare, _ = load_share(s, eps)
     else:
         first = math.floor(x)
         for k in range(int(math.ceil(eps)) + 1):
@@ -106,7 +106,7 @@ def member_faults(x: float, region: int, flt: np.ndarray,
             amp = flt[pitch + j]
             if j == tooth:
                 share += h
-                amp += spall
+                dshare += dh
             e += amp * h
             de += amp * dh
             dde += amp * ddh
@@ -117,32 +117,65 @@ def member_faults(x: float, region: int, flt: np.ndarray,
         e += runout * sn
         de += runout * w * c
         dde -= runout * w * w * sn
-    return 1.0 - loss * share, e, de, dde
+    return 1.0 - loss * share, e, de, dde, spall * share, spall * dshare
+
+
+@kernel(inline='always')
+def _on_flank(flt: np.ndarray, at: int, flank: int) -> bool:
+    """Whether the member's faulty flank (drive +1, coast -1, both 0) is ``flank``."""
+    code = int(flt[at + M_FLANK])
+    return flank != 0 and (code == 0 or code == flank)
 
 
 @kernel
 def fault_inputs(phase: float, omega: float, alpha: float, region: int,
-                 flt: np.ndarray) -> tuple[float, float]:
-    """The faults' inputs at one instant: (stiffness factor, fe), fe = -e''(tau) of their TE.
+                 flt: np.ndarray) -> tuple[float, float, float]:
+    """The faults' inputs at one instant: (stiffness factor, fe, shift) in flank ``region``.
 
-    With x = phi / (2 pi): e'' = e_xx (omega / 2 pi)^2 + e_x alpha / (2 pi), the same
-    exactness through a speed ramp as the static TE's harmonics.
+    fe = -e''(tau) of the pitch errors' and runout's TE; with x = phi / (2 pi),
+    e'' = e_xx (omega / 2 pi)^2 + e_x alpha / (2 pi), exact through a speed ramp as the static
+    TE's harmonics. ``shift``: the spalls on that flank, / l: its contact is at
+    lambda - shift = +-b and its load g (lambda -+ b - shift).
     """
     x = phase / (2.0 * math.pi)
-    cp, e1, de1, dde1 = member_faults(x, region, flt, F_PINION)
-    cg, e2, de2, dde2 = member_faults(x, region, flt, F_GEAR)
+    cp, e1, de1, dde1, u1, _ = member_faults(x, region, flt, F_PINION)
+    cg, e2, de2, dde2, u2, _ = member_faults(x, region, flt, F_GEAR)
     rate = omega / (2.0 * math.pi)
     fe = -((dde1 + dde2) * rate * rate + (de1 + de2) * alpha / (2.0 * math.pi))
-    return cp * cg, fe
+    shift = 0.0
+    if _on_flank(flt, F_PINION, region):
+        shift += u1
+    if _on_flank(flt, F_GEAR, region):
+        shift += u2
+    return cp * cg, fe, shift
+
+
+@kernel
+def flank_shift(phase: float, omega: float, flank: int,
+                flt: np.ndarray) -> tuple[float, float]:
+    """The spalls' shift of flank ``flank`` (+1 drive, -1 coast) and its rate d/dtau, / l."""
+    x = phase / (2.0 * math.pi)
+    rate = omega / (2.0 * math.pi)
+    u = 0.0
+    du = 0.0
+    for at in (F_PINION, F_GEAR):
+        if _on_flank(flt, at, flank):
+            _, _, _, _, v, dv = member_faults(x, 0, flt, at)
+            u += v
+            du += dv * rate
+    return u, du
 
 
 @kernel
 def fault_te(phases: np.ndarray, regions: np.ndarray, flt: np.ndarray,
              out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """At every phase: out[0] the faults' TE deviation / l, out[1] the crack factor (2 x n)."""
+    """At every phase: the faults' TE / l, the crack factor and the spalls' shift (3 x n)."""
     for i in range(phases.shape[0]):
+        region = int(regions[i])
+        factor, _, shift = fault_inputs(phases[i], 0.0, 0.0, region, flt)
         x = phases[i] / (2.0 * math.pi)
-        cp, e1, _, _ = member_faults(x, int(regions[i]), flt, F_PINION)
-        cg, e2, _, _ = member_faults(x, int(regions[i]), flt, F_GEAR)
+        e1 = member_faults(x, region, flt, F_PINION)[1]
+        e2 = member_faults(x, region, flt, F_GEAR)[1]
         out[0, i] = e1 + e2
-        out[1, i] = cp * cg
+        out[1, i] = factor
+        out[2, i] = shift

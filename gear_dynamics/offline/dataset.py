@@ -63,7 +63,7 @@ class Case:
     severity : float
         See the module docstring (0 when healthy).
     flank : str
-        The cracked flank ('drive', 'coast', 'both').
+        The flank of a crack or a spall ('drive', 'coast', 'both').
     speed_rpm : float
         Pinion speed, rpm.
     torque_nm : float
@@ -93,7 +93,7 @@ class Case:
         if self.fault == 'crack':
             kw = {'tooth': self.tooth, 'stiffness_loss': self.severity, 'flank': self.flank}
         elif self.fault == 'spall':
-            kw = {'tooth': self.tooth, 'spall_depth': self.severity}
+            kw = {'tooth': self.tooth, 'spall_depth': self.severity, 'flank': self.flank}
         elif self.fault == 'pitch':
             rng = np.random.default_rng(self.seed)
             kw = {'pitch_errors': tuple(self.severity * rng.standard_normal(z[self.member]))}
@@ -117,7 +117,7 @@ class DatasetSpec:
     severities : dict
         Fault type -> its severities (see the module docstring).
     flanks : tuple of str
-        Flanks a crack is put on.
+        Flanks a crack or a spall is put on.
     speeds_rpm, torques_nm, noises_m : tuple of float
         Pinion speeds (rpm), torques (N*m), DTE measurement noise RMS (m). A random draw takes
         speed and torque uniformly between the smallest and largest given.
@@ -169,7 +169,7 @@ class DatasetSpec:
                 combos = [(m, t, s, fl) for m in self.members
                           for t in (self._teeth(m, z) if fault in ('crack', 'spall') else (0,))
                           for s in self.severities[fault]
-                          for fl in (self.flanks if fault == 'crack' else ('drive',))]
+                          for fl in (self.flanks if fault in ('crack', 'spall') else ('drive',))]
             for (member, tooth, sev, flank), (speed, torque, noise) in itertools.product(
                     combos, points):
                 out.append(self._case(len(out), fault, member, tooth, sev, flank, speed,
@@ -190,7 +190,8 @@ class DatasetSpec:
                 i, fault, '' if fault == 'healthy' else member,
                 int(teeth[rng.integers(len(teeth))]) if fault in ('crack', 'spall') else 0,
                 0.0 if fault == 'healthy' else float(lo + (hi - lo) * rng.random()),
-                self.flanks[rng.integers(len(self.flanks))] if fault == 'crack' else 'drive',
+                self.flanks[rng.integers(len(self.flanks))] if fault in ('crack', 'spall')
+                else 'drive',
                 float(rng.uniform(min(self.speeds_rpm), max(self.speeds_rpm))),
                 float(rng.uniform(min(self.torques_nm), max(self.torques_nm))),
                 float(self.noises_m[rng.integers(len(self.noises_m))])))

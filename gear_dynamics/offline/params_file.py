@@ -122,9 +122,10 @@ FAULT_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None]] = {
               (0, 500)),
     'stiffness_loss': (0.0, "crack: fraction of the flank's mesh stiffness lost at the tooth's "
                        'full load share', '1', (0.0, 0.95)),
-    'flank': ('drive', "the cracked flank: 'drive', 'coast' or 'both'", '', None),
-    'spall_depth': (0.0, "spall (pitting): TE deviation at the tooth's full load share", 'm',
-                    (-MAX_DEVIATION, MAX_DEVIATION)),
+    'flank': ('drive', "the flank of the crack and the spall: 'drive', 'coast' or 'both'", '',
+              None),
+    'spall_depth': (0.0, "spall (pitting): the deviation of the tooth's flank surface (a TE on "
+                    'that flank) at its full load share', 'm', (-MAX_DEVIATION, MAX_DEVIATION)),
     'pitch_errors': ([0.0], 'pitch error of every tooth, Z values ([0.0]: none)', 'm', None),
     'runout': (0.0, 'runout: amplitude of the once-per-revolution TE', 'm',
                (0.0, MAX_DEVIATION)),
