@@ -151,3 +151,37 @@ def test_the_tsa_does_not_depend_on_how_the_samples_are_cut(cuts: list[int]) -> 
         avg.feed(angle[a:b], x[a:b])
     assert avg.revolutions == revs
     np.testing.assert_allclose(avg.tsa, whole, atol=1e-6)
+
+
+def test_a_standstill_or_a_nan_angle_is_left_out_not_a_crash():
+    # Found by the node's fuzz test: a speed command of 0 holds the mesh phase.
+    t = np.linspace(0.0, 0.2, 20_000)
+    angle = 2 * np.pi * 56.0 * t
+    held = np.concatenate([angle[:5000], np.full(1000, angle[4999]), angle[5000:]])
+    x = _shaft_signal(held)
+    held[7000] = np.nan                             # and a damaged sample
+    avg = SynchronousAverage(Z)
+    for a, b in ((0, 5500), (5500, held.size)):
+        avg.feed(held[a:b], x[a:b])
+    whole, revs = synchronous_average(angle, _shaft_signal(angle), Z)
+    assert avg.revolutions == revs
+    np.testing.assert_allclose(avg.tsa, whole, atol=1e-5)     # the NaN's gap: one point
+
+
+def test_the_live_monitor_restarts_its_record_after_a_standstill():
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.realtime import VirtualGearPair
+    from gear_dynamics.realtime.condition import ConditionMonitor
+    sim = VirtualGearPair(PhysicalParams(), 353.4)
+    monitor = ConditionMonitor(sim.phys, 0.3)
+    records = []
+    for k in range(1, 301):
+        if k == 100:
+            sim.command_speed(0.0)                  # to standstill at once (no slew limit)
+        if k == 140:
+            sim.command_speed(353.4)
+        r = monitor.feed(sim.advance_to_index(k * 200, catch_up=False))
+        if r is not None:
+            records.append(r.t_ns * 1e-9)
+    # Stopped from 1.0 to 1.4 s: the record in progress is dropped; the next takes 0.3 s after.
+    assert [round(t, 2) for t in records[:4]] == [0.31, 0.62, 0.93, 1.7]

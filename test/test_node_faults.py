@@ -64,28 +64,36 @@ def test_the_node_publishes_what_the_cores_condition_monitor_computes():
     from gear_dynamics.realtime import VirtualGearPair
     from gear_dynamics.realtime.condition import ConditionMonitor
     overrides = {'faults.pinion.tooth': 7, 'faults.pinion.stiffness_loss': 0.3,
-                 'operating_point.speed': 353.4, 'condition.record_s': 0.4}
+                 'operating_point.speed': 353.4, 'condition.record_s': 0.4,
+                 'rates.diagnostics_rate': 10.0}
     h = Harness(overrides)
     try:
         h.step(1.5)
         widths = [m.width for m in h.got['samples']]
+        t0 = h.node.sim.t0_ns
     finally:
         h.close()
-    got = [s for m in h.got['diag'] for s in m.status if s.name.endswith(': condition')]
+    # /diagnostics: the node's status first (as before), then the last condition record's.
+    arrays = [m for m in h.got['diag'] if len(m.status) == 2]
+    assert arrays and all(m.status[0].name.endswith(': gear model') for m in h.got['diag'])
+    got = {}
+    for m in arrays:
+        assert m.status[1].name.endswith(': condition')
+        values = {kv.key: kv.value for kv in m.status[1].values}
+        got[int(values['t_ns']) - t0] = values
     assert len(got) >= 2
-    values = [{kv.key: kv.value for kv in s.values} for s in got]
-    assert all(v['pinion.tsa_peak_tooth'] == '7' for v in values)
-    assert all(float(v['pinion.ser']) > 10 * float(v['gear.ser']) for v in values)
+    assert all(v['pinion.tsa_peak_tooth'] == '7' for v in got.values())
+    assert all(float(v['pinion.ser']) > 10 * float(v['gear.ser']) for v in got.values())
     # The core, fed the same ticks (the node's batch sizes), gives the same records.
     phys = PhysicalParams(faults=ToothFaults(pinion=MemberFaults(7, 0.3)))
     sim = VirtualGearPair(phys, 353.4)
     monitor = ConditionMonitor(phys, 0.4)
-    records, end = [], 0
+    records, end = {}, 0
     for w in widths:
         end += w
         if (r := monitor.feed(sim.advance_to_index(end, catch_up=False))) is not None:
-            records.append(r.key_values())
-    assert len(records) >= len(values)
-    for node, core in zip(values, records):
+            records[r.t_ns - sim.t0_ns] = r.key_values()
+    assert set(got) <= set(records)
+    for t, node in got.items():
         for key in ('pinion.ser', 'pinion.fm4', 'gear.na4', 'pinion.rms'):
-            assert float(node[key]) == pytest.approx(core[key], rel=1e-5), key   # 6 digits
+            assert float(node[key]) == pytest.approx(records[t][key], rel=1e-5), key

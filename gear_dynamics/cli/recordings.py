@@ -71,7 +71,8 @@ def cmd_condition(args: argparse.Namespace) -> int:
     output_path(args.plot, 'plot')
     runs = []
     for path in args.files:
-        section = offline.analyze(read_recording(path, ANALYZED_TOPICS)).get('condition')
+        section = offline.analyze(read_recording(path, ANALYZED_TOPICS), tsa=True).get(
+            'condition')
         if section is None:
             raise UsageError(f'{path}: no steady stretch of at least four revolutions of both '
                              'shafts (see analyze --json, windows)')
@@ -118,9 +119,6 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.plot:
         offline.plot_analysis(rec, result, args.plot, args.unit, args.channel)
     result.pop('_spectrum', None)
-    if 'condition' in result:
-        from gear_dynamics.offline.condition import without_tsa
-        result['condition'] = without_tsa(result['condition'])
     if args.json:
         print(json.dumps(result, default=float))
     else:

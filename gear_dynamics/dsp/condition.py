@@ -258,10 +258,18 @@ class SynchronousAverage:
         self._x = np.empty(0)
 
     def feed(self, angle: np.ndarray, x: np.ndarray) -> None:
-        """Samples of the signal ``x`` at shaft angles ``angle`` (rad, increasing)."""
+        """Samples of the signal ``x`` at shaft angles ``angle`` (rad, increasing).
+
+        A sample whose angle is not beyond all before it (a standstill, a NaN) is left out.
+        """
         from scipy.interpolate import CubicSpline  # 0.6 s to import: only when used
         a = np.concatenate([self._angle, np.asarray(angle, dtype=float)])
         v = np.concatenate([self._x, np.asarray(x, dtype=float)])
+        # Only angles beyond every earlier one (a standstill holds the angle; NaN is dropped).
+        with np.errstate(invalid='ignore'):
+            ahead = a > np.concatenate([[-np.inf], np.fmax.accumulate(a)[:-1]])
+        if not ahead.all():
+            a, v = a[ahead], v[ahead]
         if a.size < 4:
             self._angle, self._x = a, v
             return

@@ -18,7 +18,7 @@ from gear_dynamics.bag.reader import Recording, SampleBlocks
 from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime
-from gear_dynamics.offline.condition import condition
+from gear_dynamics.offline.condition import condition, without_tsa
 
 
 def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,16 +103,17 @@ ANALYZED_TOPICS = frozenset({'events'})
 
 
 def analyze(rec: Recording, window_s: float = 0.1,
-            steady_change: float | None = None) -> dict[str, Any]:
+            steady_change: float | None = None, tsa: bool = False) -> dict[str, Any]:
     """Summarise a recording.
 
     Duration, per-topic counts and rates, A and regime per window of ``window_s`` seconds (each
     flagged ``steady`` unless it spans a command or a relative speed change beyond
     ``steady_change``, default :data:`STEADY_SPEED_CHANGE`), the DTE spectrum with the mesh
     orders at a steady speed (:class:`StreamingSpectrum`), the order cuts
-    (:func:`order_tracking`), speed and torque. The samples and the joint states are read in
-    one pass, a block at a time (:meth:`Recording.stream_topics`): memory does not grow with
-    the samples.
+    (:func:`order_tracking`), speed and torque, and each shaft's condition indicators where
+    the speed is steady (:func:`gear_dynamics.offline.condition.condition`; ``tsa``: with the
+    TSAs, arrays, under ``_tsa``). The samples and the joint states are read in one pass, a
+    block at a time (:meth:`Recording.stream_topics`): memory does not grow with the samples.
     """
     out: dict[str, Any] = {'file': rec.path, 'damage': rec.damage, 'complete': rec.summary}
     # Every topic's count and rate, decoded or not (a reader asked for ANALYZED_TOPICS only).
@@ -168,7 +169,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
                                                     first_ns or 0)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change)
-        out['condition'] = condition(rec, window_list, first_ns or 0, joints.knots)
+        section = condition(rec, window_list, first_ns or 0, joints.knots)
+        out['condition'] = section if tsa else without_tsa(section)
     if rec.topic_of('tachometer') is not None:
         out['tachometer'] = tachometer_summary(rec)
     out['windows'] = window_list

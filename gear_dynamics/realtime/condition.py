@@ -5,7 +5,8 @@ The node's ``condition`` output (``/diagnostics``, once a record): the same defi
 last record (``record_s`` seconds, at least ``MIN_REVOLUTIONS`` of the slower shaft), with the
 mesh phase of every sample from the core itself. ``na4`` takes the mean residual variance of
 the records since the start (or the last change of the gear set), its trend form. A record
-that a reset, a skip, a gear-set change or a speed change beyond 1 % interrupts starts again.
+that a reset, a skip, a standstill, a gear-set change or a speed change beyond 1 %
+interrupts starts again.
 Memory: one revolution's samples per shaft and the averages.
 """
 
@@ -77,6 +78,7 @@ class ConditionMonitor:
     """
 
     def __init__(self, phys: PhysicalParams, record_s: float = 1.0) -> None:
+        import scipy.interpolate  # noqa: F401 - imported now, not in a tick (0.6 s)
         self.record_s = record_s
         self.latest: ConditionRecord | None = None
         self.set_physical(phys)
@@ -111,8 +113,11 @@ class ConditionMonitor:
         """
         if batch.index.size == 0:
             return None
-        if batch.reset or (self._next_index is not None and batch.index[0] != self._next_index):
-            self._clear()
+        if batch.reset or batch.pinion_speed <= 0.0 or (
+                self._next_index is not None and batch.index[0] != self._next_index):
+            self._clear()                          # a standstill, a reset or a skip
+            if batch.pinion_speed <= 0.0:
+                return None
         self._next_index = int(batch.index[-1]) + 1
         if self._first is None:
             self._first = int(batch.t_ns[0])

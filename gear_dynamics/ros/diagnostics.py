@@ -12,6 +12,11 @@ from typing import Any
 from gear_dynamics.realtime import VirtualGearPair
 from gear_dynamics.realtime.inputs import MeasuredInput
 
+#: The statuses a sim_node publishes on /diagnostics, named ``<node>: <name>``: its own (first
+#: in every array) and the last condition record's.
+NODE_STATUS = 'gear model'
+CONDITION_STATUS = 'condition'
+
 
 @dataclass
 class TickStats:

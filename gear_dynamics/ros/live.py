@@ -26,6 +26,7 @@ import yaml
 
 from gear_dynamics.bag.layout import TOPIC_NAMES
 from gear_dynamics.model.geometry import RPM
+from gear_dynamics.ros.diagnostics import CONDITION_STATUS, NODE_STATUS
 
 
 def node_name(target: str) -> str:
@@ -166,6 +167,7 @@ class Monitor:
     def __init__(self, node: Node, target: str) -> None:
         self.fqn = node_name(target)
         self.status = None
+        self.condition = None
         self.orders: JointState | None = None
         self.updates = 0
         node.create_subscription(DiagnosticArray, TOPIC_NAMES['diagnostics'], self._on_diag, 10)
@@ -174,10 +176,12 @@ class Monitor:
                                  self._on_orders, 10)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.startswith(f'{self.fqn}: '):   # statuses of other nodes are theirs
+        for status in msg.status:                 # statuses of other nodes are theirs
+            if status.name == f'{self.fqn}: {NODE_STATUS}':
                 self.status = status
                 self.updates += 1
+            elif status.name == f'{self.fqn}: {CONDITION_STATUS}':
+                self.condition = status
 
     def _on_orders(self, msg: JointState) -> None:
         self.orders = msg
@@ -187,8 +191,11 @@ class Monitor:
         if self.status is None:
             return []
         level = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}.get(self.status.level[0], '?')
-        return view(self.fqn, level, self.status.message,
-                    {kv.key: kv.value for kv in self.status.values}, self.orders)
+        lines = view(self.fqn, level, self.status.message,
+                     {kv.key: kv.value for kv in self.status.values}, self.orders)
+        if self.condition is not None:
+            lines.append(f'  condition {self.condition.message}')
+        return lines
 
 
 def monitor(node: Node, executor: SingleThreadedExecutor, target: str, out: TextIO, *,

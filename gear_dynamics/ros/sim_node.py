@@ -63,10 +63,16 @@ from gear_dynamics.realtime import (
     RunEvent,
     VirtualGearPair,
 )
-from gear_dynamics.realtime.condition import ConditionMonitor, ConditionRecord
+from gear_dynamics.realtime.condition import ConditionMonitor
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
-from gear_dynamics.ros.diagnostics import gear_status, InputState, TickStats
+from gear_dynamics.ros.diagnostics import (
+    CONDITION_STATUS,
+    gear_status,
+    InputState,
+    NODE_STATUS,
+    TickStats,
+)
 from gear_dynamics.ros.parameters import (
     closest,
     coerce,
@@ -608,8 +614,8 @@ class SimNode(Node):
         batch = self.sim.advance_to(now)
         self._flush_events()
         self._publish(batch)
-        if self.condition is not None and (record := self.condition.feed(batch)) is not None:
-            self._publish_condition(record)
+        if self.condition is not None:
+            self.condition.feed(batch)                 # /diagnostics carries its last record
         standstill = self.sim.pinion_speed == 0.0
         if standstill != self._at_standstill:
             self._at_standstill = standstill
@@ -686,7 +692,7 @@ class SimNode(Node):
         values.update(self.rig_topics.status())
         # Named by the fully qualified node name, as ROS drivers do: two rigs, or a twin beside a
         # replayed recording, publish on the one /diagnostics and must be told apart there.
-        return M.status(f'{self.get_fully_qualified_name()}: gear model', level, msg, values)
+        return M.status(f'{self.get_fully_qualified_name()}: {NODE_STATUS}', level, msg, values)
 
     def _measured_input(self, kind: str) -> MeasuredInput:
         return self.sim.speed_input if kind == 'speed' else self.sim.torque_input
@@ -713,25 +719,24 @@ class SimNode(Node):
         if self.recorder is not None:
             self.recorder.write('order_amplitudes', msg, M.nanoseconds(msg.header.stamp))
 
-    def _publish_condition(self, record: ConditionRecord) -> None:
-        """One record's condition indicators as a status of their own on /diagnostics."""
+    def condition_status(self) -> M.DiagnosticStatus | None:
+        """The last condition record's indicators as a status (None before the first)."""
+        record = None if self.condition is None else self.condition.latest
+        if record is None:
+            return None
         p, g = record.shafts['pinion'], record.shafts['gear']
         msg = (f'SER pinion {p.ser:.3g} (tooth {p.tsa_peak_tooth}), gear {g.ser:.3g} '
                f'(tooth {g.tsa_peak_tooth}); FM4 {p.fm4:.3g} / {g.fm4:.3g}')
-        arr = DiagnosticArray()
-        arr.header = Header(stamp=M.stamp(record.t_ns))
-        arr.status = [M.status(f'{self.get_fully_qualified_name()}: condition', 'OK', msg,
-                               record.key_values())]
-        self.pub_diag.publish(arr)
-        if self.recorder is not None:
-            self.recorder.write('diagnostics', arr, self.get_clock().now().nanoseconds)
+        return M.status(f'{self.get_fully_qualified_name()}: {CONDITION_STATUS}', 'OK', msg,
+                        {**record.key_values(), 't_ns': record.t_ns})
 
     def _publish_diagnostics(self) -> None:
         self.rig_topics.discover()                # a rig topic that appeared since
         arr = DiagnosticArray()
         now = self.get_clock().now()
         arr.header = Header(stamp=now.to_msg())
-        arr.status = [self.diagnostics()]
+        # The node's status first (what a reader of one status takes), then the condition's.
+        arr.status = [self.diagnostics()] + [s for s in (self.condition_status(),) if s]
         self.stats.new_interval(time.monotonic())
         self.pub_diag.publish(arr)
         if self.recorder is not None:
