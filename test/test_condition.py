@@ -185,3 +185,19 @@ def test_the_live_monitor_restarts_its_record_after_a_standstill():
             records.append(r.t_ns * 1e-9)
     # Stopped from 1.0 to 1.4 s: the record in progress is dropped; the next takes 0.3 s after.
     assert [round(t, 2) for t in records[:4]] == [0.31, 0.62, 0.93, 1.7]
+
+
+def test_the_live_monitors_block_seams_do_not_show_in_a_healthy_tsa():
+    # A healthy period-1 TSA's difference signal is ~1e-13 of the signal: a seam of the
+    # 0.1 s blocks would dominate its kurtosis (FM4 445 with a 4-sample margin, found live).
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.realtime import VirtualGearPair
+    from gear_dynamics.realtime.condition import ConditionMonitor
+    sim = VirtualGearPair(PhysicalParams(), 353.4)
+    monitor = ConditionMonitor(sim.phys, 1.0)
+    records = [r for k in range(1, 401)
+               if (r := monitor.feed(sim.advance_to_index(k * 200, catch_up=False)))]
+    assert len(records) == 3
+    for r in records[1:]:                           # after the start's transient
+        for shaft in ('pinion', 'gear'):
+            assert r.shafts[shaft].ser < 1e-5 and 2.0 < r.shafts[shaft].fm4 < 3.5

@@ -196,9 +196,11 @@ def test_a_bad_fault_names_its_key_value_and_range(key: str, value, words: str) 
     assert e.value.key.startswith(key) and words in str(e.value)
 
 
-def test_a_crack_needs_a_tooth() -> None:
-    with pytest.raises(ParameterError, match='faults.pinion.tooth'):
-        params_file.gear_set({'faults.pinion.stiffness_loss': 0.2})
+def test_a_crack_or_spall_needs_its_tooth_and_says_so() -> None:
+    for key in ('faults.pinion.stiffness_loss', 'faults.gear.spall_depth'):
+        with pytest.raises(ParameterError) as e:
+            params_file.gear_set({key: 0.2 if 'loss' in key else 1e-6})
+        assert e.value.key == key and 'tooth is 0 (no tooth): set the tooth' in str(e.value)
 
 
 def test_faults_through_the_parameter_file_and_set(tmp_path) -> None:

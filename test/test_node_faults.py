@@ -26,7 +26,9 @@ def test_a_crack_set_live_is_an_event_and_the_recording_resimulates_exactly(tmp_
         assert not res[0].successful and 'faults.pinion.tooth' in res[0].reason
         assert 'Z = 36' in res[0].reason
         res = h.set_parameters({'faults.pinion.stiffness_loss': 0.3})      # no tooth yet
-        assert not res[0].successful and 'faults.pinion.tooth' in res[0].reason
+        assert not res[0].successful
+        assert res[0].reason.startswith('faults.pinion.stiffness_loss')
+        assert 'set the tooth (1..Z) before' in res[0].reason
         # One call sets the crack: the tooth and its loss together.
         res = h.set_parameters({'faults.pinion.tooth': 7, 'faults.pinion.stiffness_loss': 0.3,
                                 'faults.pinion.flank': 'drive'})
@@ -37,7 +39,7 @@ def test_a_crack_set_live_is_an_event_and_the_recording_resimulates_exactly(tmp_
         h.step(0.2)
         # One parameter at a time (as `ros2 param set` does): the loss goes before its tooth.
         res = h.set_parameters({'faults.pinion.tooth': 0})
-        assert not res[0].successful and 'faults.pinion.tooth' in res[0].reason
+        assert not res[0].successful and 'clear them before the tooth' in res[0].reason
         for name in ('faults.pinion.stiffness_loss', 'faults.pinion.tooth', 'faults.gear.runout'):
             res = h.set_parameters({name: 0 if name.endswith('tooth') else 0.0})
             assert res[0].successful, res[0].reason

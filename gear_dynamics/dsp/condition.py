@@ -37,6 +37,8 @@ from gear_dynamics.dsp.orders import hermite_at
 SER_SIDEBANDS = 6
 #: TSA points per tooth pitch (the TSA of a Z-tooth member has this times Z points).
 POINTS_PER_TOOTH = 16
+#: Samples of the resampling spline kept beyond both ends of what it averages.
+SPLINE_MARGIN = 16
 #: Revolutions of the slower shaft a TSA needs before its indicators are reported.
 MIN_REVOLUTIONS = 4
 
@@ -270,18 +272,23 @@ class SynchronousAverage:
             ahead = a > np.concatenate([[-np.inf], np.fmax.accumulate(a)[:-1]])
         if not ahead.all():
             a, v = a[ahead], v[ahead]
-        if a.size < 4:
+        margin = SPLINE_MARGIN
+        if a.size < 2 * margin:
             self._angle, self._x = a, v
             return
         first = math.ceil(a[0] / (2 * math.pi))
-        last = math.floor(a[-2] / (2 * math.pi))       # a whole revolution before the end
+        # Whole revolutions that end ``margin`` samples before the buffer does: the spline's
+        # ends (its not-a-knot conditions) stay that far from every point averaged, so where
+        # the blocks are cut does not show (a healthy TSA's difference signal is ~1e-13 of the
+        # signal, and a kurtosis sees any seam in it).
+        last = math.floor(a[-margin] / (2 * math.pi))
         if last > first:
             grid = 2 * math.pi * (first + np.arange((last - first) * self.n) / self.n)
             values = CubicSpline(a, v)(grid)
             self.sum += values.reshape(-1, self.n).sum(axis=0)
             self.revolutions += last - first
-        # Keep what the next revolution needs (and a few samples before it, for the spline).
-        keep = max(0, int(np.searchsorted(a, 2 * math.pi * max(first, last))) - 4)
+        # Keep what the next revolution needs, and ``margin`` samples before it.
+        keep = max(0, int(np.searchsorted(a, 2 * math.pi * max(first, last))) - margin)
         self._angle, self._x = a[keep:], v[keep:]
 
     def reset(self) -> None:

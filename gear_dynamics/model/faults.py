@@ -252,8 +252,11 @@ def _validated(name: str, m: Any) -> MemberFaults:
     if not any(pitch):
         pitch = ()             # [0.0] is how a ROS parameter says none (no empty typed list)
     if (loss or spall) and not tooth:
-        raise ParameterError(key + 'tooth', tooth,
-                             'a tooth from 1 for a crack or a spall (0 means no tooth)')
+        # Named by the damage, which needs its tooth: set the tooth first, clear it last.
+        name, value = ('stiffness_loss', loss) if loss else ('spall_depth', spall)
+        raise ParameterError(key + name, value, f'0 while {key}tooth is 0 (no tooth): set '
+                             'the tooth (1..Z) before a crack or a spall, and clear them '
+                             'before the tooth')
     return MemberFaults(int(tooth), loss, m.flank, spall, tuple(float(p) for p in pitch), runout)
 
 
