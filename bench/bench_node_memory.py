@@ -9,10 +9,12 @@ JointState and a WrenchStamped at --rate Hz each (default 1000) for --duration s
 minute. Also counts what the node received (from its /diagnostics), so a feed that did not
 arrive cannot pass for flat memory.
 
-``--bearings`` also publishes and records the bearing forces (``full_rate.bearings``).
+``--bearings`` also publishes and records the bearing forces (``full_rate.bearings``);
+``--crack`` runs with a 30 % crack on pinion tooth 7 (``faults.pinion.*``). The live condition
+indicators (``condition.enabled``, on by default) run in every case.
 
 Usage: bench/bench_node_memory.py [--duration 600] [--rate 1000] [--warmup 60] [--no-record]
-       [--bearings]
+       [--bearings] [--crack]
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ def main() -> int:
     ap.add_argument('--no-record', action='store_true')
     ap.add_argument('--bearings', action='store_true',
                     help='full_rate.bearings:=true (the bearing-force topics too)')
+    ap.add_argument('--crack', action='store_true',
+                    help='faults.pinion.tooth:=7, faults.pinion.stiffness_loss:=0.3')
     args = ap.parse_args()
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -72,6 +76,8 @@ def main() -> int:
               '-p', f'record.path:={rec_dir}', '-p', f'record.split_size:={64 << 20}',
               '-p', 'record.per_sample:=false',
               '-p', f"full_rate.bearings:={'true' if args.bearings else 'false'}"]
+    if args.crack:
+        params += ['-p', 'faults.pinion.tooth:=7', '-p', 'faults.pinion.stiffness_loss:=0.3']
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=ROOT)
     proc = subprocess.Popen([sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args',
                              *params], env=env, stdout=subprocess.DEVNULL,
