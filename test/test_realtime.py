@@ -158,3 +158,43 @@ def test_command_shaper_plans_ramps_on_whole_samples():
     # Without a slew limit a speed change is a step at the segment's start.
     seg = c.next_segment(32, n, 4, math.inf, 1.5, 2.0, math.inf, 0.01)
     assert seg.omega_start == 2.0 and seg.alpha == 0.0 and seg.steps == 32
+
+
+def test_a_replay_steps_measured_inputs_slews_and_faults_exactly_as_the_ticks_did():
+    """The compiled replay of a run's events (one kernel call for all of them) against the run
+    itself, stepped tick by tick with measurements queued in Python: noisy 1 kHz speeds and
+    torques, a torque reversal through its slew limit, and a runaway restarted mid-run."""
+    from gear_dynamics.realtime.inputs import InputConfig
+    cfg = RealtimeConfig(torque_slew=3000.0, speed_slew=4000.0)
+    inputs = InputConfig(delay=0.005, speed_time_constant=0.005)
+
+    def twin():
+        v = VirtualGearPair(PHYS, 380.0, config=cfg, inputs=inputs)
+        v.anchor(0)
+        return v
+
+    live, rng, parts, kicked = twin(), np.random.default_rng(5), [], 0
+    for k in range(1, 61):                          # 60 ticks of 10 ms
+        for j in range(10):
+            stamp = (k - 1) * 10_000_000 + j * 1_000_000
+            live.measure_speed(stamp, 380.0 + 60.0 * stamp * 1e-9 + 0.3 * rng.standard_normal())
+            live.measure_torque(stamp, (96.25 if k < 30 else -96.25) + rng.standard_normal())
+        if k == 45:
+            kicked = live.sample_index
+            live.state.y[LAMBDA] = 1e6              # far beyond the runaway limit
+        parts.append(live.advance_to_index(live.sample_index_at(k * 0.01)))
+    events = live.take_events()
+    assert {e.kind for e in events} >= {'torque', 'speed_ramp', 'fault'}
+    assert live.health.resets == 1 and 'runaway' in live.health.last_reset_reason
+    again = twin()
+    first = again.replay([e for e in events if e.sample_index < kicked], kicked)
+    again.state.y[LAMBDA] = 1e6
+    rest = again.replay([e for e in events if e.sample_index >= kicked], live.sample_index)
+    assert again.health.resets == 1
+    assert again.health.last_reset_reason == live.health.last_reset_reason
+    for field in ('dte', 'mesh_phase', 'mesh_force', 'state'):
+        np.testing.assert_array_equal(
+            np.concatenate([getattr(first, field), getattr(rest, field)]),
+            np.concatenate([getattr(b, field) for b in parts]), err_msg=field)
+    assert again.torque == live.torque and again.commands.ramp == live.commands.ramp
+    assert again.params.f_1m == again.engine.model.load == again.scaling.f_1m(again.torque)

@@ -218,14 +218,15 @@ class PackedModel:
 
     def set_load(self, f_1m: float) -> None:
         """Apply a mean load f_1m (dimensionless; F_1m / (m_e b omega_n^2) of MODEL.md)."""
-        if f_1m != self.p[K.P_F_1M]:
+        if f_1m != self.params.f_1m:
             # The load is an operating point (its limits are the caller's torque limits), not a
             # gear-set field to validate again in every tick: copy the set, set the field.
             params = object.__new__(type(self.params))     # a shallow copy (copy.copy: 4x)
             params.__dict__.update(self.params.__dict__)
             object.__setattr__(params, 'f_1m', float(f_1m))
             self.params = params
-            self.p[K.P_F_1M] = params.f_1m
+        # Written always: a compiled segment loop writes the packed scalar itself.
+        self.p[K.P_F_1M] = self.params.f_1m
 
     def rhs(self, tau: float, y: np.ndarray, phase: float, omega: float, region: int,
             alpha: float = 0.0) -> tuple[np.ndarray, float]:

@@ -3,13 +3,18 @@
 A torque command is a step, or with a slew limit a ramp of per-sample increments; a speed
 command is a step of the mesh frequency, or an exact linear ramp of omega_h planned once
 (slope, end step, goal) that ends on a sample boundary. Because a ramp is planned in integrator
-steps and continued across calls, how a run is cut into calls cannot change a bit of it.
+steps and continued across calls, how a run is cut into calls cannot change a bit of it. The
+planning itself is compiled (:func:`gear_dynamics.realtime.kernels.plan_segment`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+
+import numpy as np
+
+from gear_dynamics.realtime import kernels as RK
 
 
 @dataclass(frozen=True)
@@ -37,11 +42,13 @@ class Segment:
     omega_end: float | None = None
 
 
-@dataclass
 class CommandShaper:
     """The commanded and applied inputs, and the speed ramp in progress.
 
-    Attributes
+    Held in one float array, ``state`` (the ``CMD_*`` layout of
+    :mod:`gear_dynamics.realtime.kernels`), which the compiled segment loop reads and moves on.
+
+    Parameters
     ----------
     torque : float
         Torque applied now, N*m.
@@ -53,15 +60,68 @@ class CommandShaper:
         The speed ramp in progress: (alpha, integrator step it ends at, goal omega_h).
     """
 
-    torque: float
-    torque_target: float
-    speed_target: float
-    ramp: tuple[float, int, float] | None = None
+    def __init__(self, torque: float, torque_target: float, speed_target: float,
+                 ramp: tuple[float, int, float] | None = None) -> None:
+        self.state = np.zeros(RK.N_CMD)
+        self.torque = torque
+        self.torque_target = torque_target
+        self.speed_target = speed_target
+        self.ramp = ramp
+
+    @property
+    def torque(self) -> float:
+        """Torque applied now, N*m."""
+        return float(self.state[RK.CMD_TORQUE])
+
+    @torque.setter
+    def torque(self, value: float) -> None:
+        self.state[RK.CMD_TORQUE] = value
+
+    @property
+    def torque_target(self) -> float:
+        """Commanded torque, N*m."""
+        return float(self.state[RK.CMD_TARGET])
+
+    @torque_target.setter
+    def torque_target(self, value: float) -> None:
+        self.state[RK.CMD_TARGET] = value
+
+    @property
+    def speed_target(self) -> float:
+        """Commanded pinion speed, rad/s."""
+        return float(self.state[RK.CMD_SPEED])
+
+    @speed_target.setter
+    def speed_target(self, value: float) -> None:
+        self.state[RK.CMD_SPEED] = value
+
+    @property
+    def ramp(self) -> tuple[float, int, float] | None:
+        """The speed ramp in progress: (d(omega_h)/dtau, the step it ends at, goal omega_h)."""
+        s = self.state
+        if not s[RK.CMD_RAMP]:
+            return None
+        return float(s[RK.CMD_ALPHA]), int(s[RK.CMD_END]), float(s[RK.CMD_GOAL])
+
+    @ramp.setter
+    def ramp(self, value: tuple[float, int, float] | None) -> None:
+        if value is None:
+            self.state[RK.CMD_RAMP] = 0.0
+        else:
+            self.state[RK.CMD_RAMP] = 1.0
+            self.state[RK.CMD_ALPHA], self.state[RK.CMD_END], self.state[RK.CMD_GOAL] = value
+
+    def __repr__(self) -> str:
+        return (f'CommandShaper(torque={self.torque!r}, torque_target={self.torque_target!r}, '
+                f'speed_target={self.speed_target!r}, ramp={self.ramp!r})')
 
     def next_segment(self, n_todo: int, n: int, substeps: int, torque_per_sample: float,
                      omega_now: float, omega_goal: float, omega_rate: float,
                      h: float) -> Segment:
         """Plan the next segment from integrator step ``n``, at most ``n_todo`` steps long.
+
+        The Python face of :func:`gear_dynamics.realtime.kernels.plan_segment`, the one
+        planner (the twin's compiled segment loop calls it directly).
 
         Parameters
         ----------
@@ -86,30 +146,10 @@ class CommandShaper:
             Its length and inputs. The shaper moves on to it: ``torque`` is the segment's, and
             a planned or finished ramp is remembered.
         """
-        steps = n_todo
-        delta = self.torque_target - self.torque
-        if delta:
-            if abs(delta) <= torque_per_sample:
-                self.torque = self.torque_target
-            else:
-                self.torque += math.copysign(torque_per_sample, delta)
-                steps = min(steps, substeps)          # one sample per increment
-        if self.ramp is not None and self.ramp[2] != omega_goal:
-            self.ramp = None                          # a new target: plan again from here
-        if self.ramp is None and omega_now != omega_goal:
-            # A relative tolerance: the quotient of a round ramp is an integer up to the
-            # rounding of the scaling, and the ramp length must not depend on the gear set.
-            q = abs(omega_goal - omega_now) / (omega_rate * h * substeps)
-            samples = int(math.ceil(q - 1e-9 * max(1.0, q)))
-            if samples <= 0:
-                return Segment(steps, self.torque, omega_start=omega_goal)
-            alpha = (omega_goal - omega_now) / (samples * substeps * h)
-            self.ramp = (alpha, n + samples * substeps, omega_goal)
-        if self.ramp is None:
-            return Segment(steps, self.torque)
-        alpha, n_end, goal = self.ramp
-        steps = min(steps, n_end - n)
-        if n + steps == n_end:
-            self.ramp = None
-            return Segment(steps, self.torque, alpha, omega_end=goal)
-        return Segment(steps, self.torque, alpha)
+        seg = np.empty(RK.N_SEG)
+        RK.plan_segment(self.state, int(n_todo), int(n), int(substeps), float(torque_per_sample),
+                        float(omega_now), float(omega_goal), float(omega_rate), float(h), seg)
+        start, end = seg[RK.SEG_START], seg[RK.SEG_END]
+        return Segment(int(seg[RK.SEG_STEPS]), self.torque, float(seg[RK.SEG_ALPHA]),
+                       None if math.isnan(start) else float(start),
+                       None if math.isnan(end) else float(end))

@@ -25,12 +25,13 @@ from gear_dynamics.dsp import kernels as dsp_kernels
 from gear_dynamics.dsp.orders import order_cuts, whole_periods
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import compile_kernels as compile_engine
-from gear_dynamics.model.engine import Engine, EngineState, KernelLoad
+from gear_dynamics.model.engine import Engine, EngineState, KernelLoad, new_stats
 from gear_dynamics.model.gear_pair import PackedModel, rotation_te, static_deflection
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.realtime.commands import CommandShaper, Segment
+from gear_dynamics.realtime import kernels as RK
+from gear_dynamics.realtime.commands import CommandShaper
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
@@ -63,6 +64,13 @@ def compile_kernels() -> KernelLoad:
     start = time.perf_counter()
     cached = dsp_kernels.compile_kernels()
     cached = compile_sensors() and cached
+    # The segment loop's kernels, on both of its paths: a tick and a replay.
+    v = VirtualGearPair(PhysicalParams(), 100.0)
+    v.replay([RunEvent(1, 'torque', 0, value=1.0)], 2)
+    v.advance_to_index(3)
+    stats = [getattr(f, 'stats', None) for f in (RK.run_segment, RK.follow_events)]
+    cached = cached and all(s is not None and bool(s.cache_hits) and not s.cache_misses
+                            for s in stats)
     return KernelLoad(engine.seconds + time.perf_counter() - start,
                       engine.from_cache and (cached or not engine.jit), engine.jit)
 
@@ -121,7 +129,13 @@ class VirtualGearPair:
         self._following_speed = False     # a measured speed has been applied
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
-        self._limit_cache: tuple[Any, float, float, float] | None = None   # _runaway_limit
+        self._constants: tuple[Any, Any, np.ndarray] | None = None    # _segment_constants
+        # The compiled segment loop's work arrays (it allocates nothing).
+        self._at = np.zeros(RK.N_AT, dtype=np.int64)
+        self._seg = np.zeros(RK.N_SEG)
+        self._stats = new_stats()
+        self._w = np.empty((K.W_ROWS, K.N_STATE))
+        self._no_phi = np.empty((0, K.N_STATE))
         self.events: list[RunEvent] = []
         torque = self.config.check_torque(torque)
         self.commands = CommandShaper(torque, torque, self.config.check_speed(pinion_speed))
@@ -490,7 +504,9 @@ class VirtualGearPair:
         """:meth:`advance_to_index` without its batch.
 
         Returns (trace rows, sample indices, steps, whether it reset); the impact window is fed
-        unless ``window`` is False (the caller feeds it, :meth:`replay`).
+        unless ``window`` is False (the caller feeds it, :meth:`replay`). Each segment ends
+        where a measurement comes due; the segments themselves are compiled
+        (:func:`gear_dynamics.realtime.kernels.run_segment`).
         """
         cfg = self.config
         sub = cfg.substeps
@@ -501,38 +517,93 @@ class VirtualGearPair:
             return _NO_ROWS, _NO_INDEX, 0, False
         out = np.empty((n_todo // sub, K.TRACE_COLS))
         idx = np.empty(n_todo // sub, dtype=np.int64)
-        k = 0
+        end = self._n + n_todo
+        at = self._start_at()
         was_reset = False
-        while n_todo > 0:
+        while self._n < end:
             due = self._due_measurements()
-            cap = n_todo if due < 0 else min(n_todo, due * sub - self._n)
-            segment = self._start_segment(cap)
-            seg = segment.steps
-            first = self._n // sub + 1
-            rows = self.engine.advance(self.state, self._h, seg, stride=sub, alpha=segment.alpha,
-                                       out=out[k:k + seg // sub])
-            bad, reason = self._first_unhealthy(rows)
-            if bad < 0:
-                idx[k:k + rows.shape[0]] = first + np.arange(rows.shape[0])
-                k += rows.shape[0]
-                self._n += seg
-                n_todo -= seg
-                if segment.omega_end is not None:   # the ramp ends exactly on its goal
-                    self.state.clock[K.C_OMEGA] = segment.omega_end
-                continue
-            # Keep the samples before the fault, restart from equilibrium at the faulty one.
-            idx[k:k + bad] = first + np.arange(bad)
-            k += bad
-            done = (bad + 1) * sub
-            self._n += done
-            n_todo -= done
-            self.state.clock[K.C_PHASE] = rows[bad, 1]
-            was_reset = True
-            self._fault(reason)
-        out = out[:k]
+            cap = end - self._n if due < 0 else min(end - self._n, due * sub - self._n)
+            bad = RK.run_segment(self.state.y, self.state.clock, self.engine.model.arrays,
+                                 self.commands.state, self._segment_constants(), at, cap, out,
+                                 idx, self._w, self._no_phi, self._stats, self._seg)
+            self._n = int(at[RK.AT_N])
+            if bad >= 0:
+                self._fault_at(out[bad])
+                was_reset = True
+        self._apply_torque(self.commands.torque)          # the packed load, to params.f_1m
+        k = int(at[RK.AT_ROWS])
+        out, idx = out[:k], idx[:k]
         if window:
-            self._push_window(out, idx[:k])
-        return out, idx[:k], k * sub, was_reset
+            self._push_window(out, idx)
+        return out, idx, k * sub, was_reset
+
+    def _start_at(self) -> np.ndarray:
+        """The compiled loop's position, at this step with no rows written."""
+        at = self._at
+        at[:] = 0
+        at[RK.AT_N] = self._n
+        return at
+
+    def _fault_at(self, row: np.ndarray) -> None:
+        """Restart from equilibrium at a sample the segment loop found unhealthy (its row).
+
+        Non-finite, or runaway: |lambda| beyond the limit of the torque it was integrated with
+        (the loop also stops where lambda is within it but another state is not finite).
+        """
+        self._apply_torque(self.commands.torque)
+        limit = self._runaway_limit()
+        lam = row[K.T_LAMBDA]
+        if not np.isfinite(row).all() or -limit <= lam <= limit:
+            self._fault('non-finite state')
+        else:
+            self._fault(f'runaway: |lambda| = {abs(lam):.3g} b')
+
+    #: Events :meth:`replay` applies inside the compiled loop (the rest change the time grid,
+    #: the gear set or the state, or are unknown: each its own step).
+    _FOLLOWED = {'torque': RK.EV_TORQUE, 'speed': RK.EV_SPEED, 'speed_ramp': RK.EV_RAMP,
+                 'fault': RK.EV_NONE}
+
+    def _follow_events(self, events: list[RunEvent]) -> tuple[np.ndarray, np.ndarray, int, bool]:
+        """Advance to each event's sample and apply it (torque, speed, ramp), compiled.
+
+        What applying them one by one does (:meth:`replay`), without Python between them: a
+        rig's 1 kHz inputs are an event every 10 samples. Returns what :meth:`_advance_rows`
+        does; the window is not fed.
+        """
+        cfg = self.config
+        kinds = np.array([self._FOLLOWED[e.kind] for e in events], dtype=np.int64)
+        index = np.array([e.sample_index for e in events], dtype=np.int64)
+        values = np.zeros(len(events))
+        ends = np.zeros(len(events), dtype=np.int64)
+        for i, e in enumerate(events):
+            if e.kind == 'speed':
+                values[i] = cfg.check_speed(e.value)
+            elif e.kind == 'speed_ramp':
+                values[i], ends[i] = e.value, e.sample_index + e.samples
+            elif e.kind == 'torque':
+                values[i] = e.value
+        torques = values[kinds == RK.EV_TORQUE]
+        if not (np.abs(torques) <= cfg.torque_limit).all():
+            for value in (e.value for e in events if e.kind == 'torque'):
+                cfg.check_torque(value)          # raises for the first refused one
+        rows = max(0, int(index[-1]) - self.sample_index)
+        out = np.empty((rows, K.TRACE_COLS))
+        idx = np.empty(rows, dtype=np.int64)
+        at = self._start_at()
+        was_reset = False
+        while True:
+            bad = RK.follow_events(self.state.y, self.state.clock, self.engine.model.arrays,
+                                   self.commands.state, self._segment_constants(), at, index,
+                                   kinds, values, ends, out, idx, self._w, self._no_phi,
+                                   self._stats, self._seg)
+            self._n = int(at[RK.AT_N])
+            if bad < 0:
+                break
+            self._fault_at(out[bad])
+            was_reset = True
+        self._apply_torque(self.commands.torque)
+        k = int(at[RK.AT_ROWS])
+        return out[:k], idx[:k], k * self.config.substeps, was_reset
 
     def replay(self, events: Iterable[RunEvent], to_index: int) -> Batch:
         """Run a recorded history again: every sample up to ``to_index``, exactly.
@@ -567,7 +638,18 @@ class VirtualGearPair:
                                          reset=any(reset)))
                 group.clear()
 
-        for ev in sorted(events, key=lambda e: e.sample_index):   # stable: keeps their order
+        evs = sorted(events, key=lambda e: e.sample_index)     # stable: keeps their order
+        i = 0
+        while i < len(evs):
+            j = i
+            while j < len(evs) and evs[j].kind in self._FOLLOWED:
+                j += 1
+            if j > i and not (self._speed_points or self._torque_points):
+                group.append(self._follow_events(evs[i:j]))
+                i = j
+                continue
+            ev = evs[i]
+            i += 1
             group.append(self._advance_rows(ev.sample_index, catch_up=False, window=False))
             if ev.kind in ('skip', 'origin', 'gear', 'config'):
                 flush()
@@ -592,53 +674,47 @@ class VirtualGearPair:
         self.take_events()                        # replayed, not new
         return Batch.concat(parts)
 
-    def _first_unhealthy(self, rows: np.ndarray) -> tuple[int, str]:
-        """Row of the first non-finite or runaway sample (-1 if none) and why."""
-        # Runaway is measured against b, the static deflection under the load and the static
-        # transmission error together: a heavy load on a soft flank deflects far beyond b, and
-        # a TE large against b drives lambda as far, without anything running away.
-        # The softer flank's deflection: the load may swing to either flank.
-        limit = self._runaway_limit()
-        # One compiled pass on the hot path: NaN fails the comparison, and a non-finite state
-        # reaches lambda within a step, so a healthy segment costs no more than this.
-        i = int(K.first_beyond(rows, K.T_LAMBDA, limit)) if rows.shape[0] else -1
-        if i < 0:
-            if self.state.is_finite():
-                return -1, ''
-            return rows.shape[0] - 1, 'non-finite state'
-        if not np.isfinite(rows[i]).all():
-            return i, 'non-finite state'
-        return i, f'runaway: |lambda| = {abs(rows[i, K.T_LAMBDA]):.3g} b'
+    def _segment_constants(self) -> np.ndarray:
+        """The compiled segment loop's constants (``Q_*``) for the gear set and settings now.
+
+        The runaway limit is linear in |torque|, LIM0 + LIM1 |torque|: runaway (b + sum |F_e|)
+        and runaway times the softer flank's static deflection per unit load (a rig's measured
+        torque changes at every measurement; the set's coefficients do not). Runaway is
+        measured against b, the static deflection under the load and the static TE together:
+        a heavy load on a soft flank deflects far beyond b, and a TE large against b drives
+        lambda as far, without anything running away.
+        """
+        model, cfg = self.engine.model, self.config
+        cached = self._constants
+        if cached is not None and cached[0] is model and cached[1] is cfg:
+            return cached[2]
+        p, sc = model.params, self.scaling
+        per_load = max(static_deflection(p, 1.0), -static_deflection(p, -1.0))
+        q = np.zeros(RK.N_Q)
+        q[RK.Q_SUB] = cfg.substeps
+        q[RK.Q_TORQUE_RATE] = cfg.torque_slew / cfg.sample_rate
+        q[RK.Q_OMEGA_RATE] = cfg.speed_slew * sc.z1 / sc.omega_n**2     # d(omega_h)/dtau
+        q[RK.Q_H] = self._h
+        q[RK.Q_Z1] = sc.z1
+        q[RK.Q_OMEGA_N] = sc.omega_n
+        q[RK.Q_RM1] = sc.rm1
+        q[RK.Q_FORCE] = sc.force
+        q[RK.Q_LIM0] = cfg.runaway_limit * (p.b + sum(abs(e) for e in p.F_e))
+        q[RK.Q_LIM1] = cfg.runaway_limit * per_load * abs(sc.f_1m(1.0))
+        q[RK.Q_ORDER] = self.engine.order
+        self._constants = (model, cfg, q)
+        return q
 
     def _runaway_limit(self) -> float:
         """|lambda| beyond which a sample is runaway, for the set and torque now.
 
-        runaway (b + the softer flank's static deflection under |f_1m| + sum |F_e|): linear in
-        |torque|, so the set's two coefficients are cached (a rig's measured torque changes at
-        every measurement). No load adds nothing, even where a vanishing stiffness makes the
-        deflection per unit load infinite (inf * 0 would be NaN: every sample a runaway).
+        See :meth:`_segment_constants`. No load adds nothing, even where a vanishing stiffness
+        makes the deflection per unit load infinite (inf * 0 would be NaN: every sample a
+        runaway).
         """
-        p, runaway = self.params, self.config.runaway_limit
-        cached = self._limit_cache
-        if cached is None or cached[0] is not p or cached[1] != runaway:
-            per_load = max(static_deflection(p, 1.0), -static_deflection(p, -1.0))
-            cached = self._limit_cache = (
-                p, runaway, runaway * (p.b + sum(abs(e) for e in p.F_e)),
-                runaway * per_load * abs(self.scaling.f_1m(1.0)))
+        q = self._segment_constants()
         torque = abs(self.commands.torque)
-        return cached[2] + cached[3] * torque if torque else cached[2]
-
-    def _start_segment(self, n_todo: int) -> Segment:
-        """Plan the next constant-input segment and apply its inputs to the model."""
-        cfg, sc = self.config, self.scaling
-        seg = self.commands.next_segment(
-            n_todo, self._n, cfg.substeps, cfg.torque_slew / cfg.sample_rate,
-            float(self.state.clock[K.C_OMEGA]), sc.omega_h(self.commands.speed_target),
-            cfg.speed_slew * sc.z1 / sc.omega_n**2, self._h)          # d(omega_h)/dtau
-        self._apply_torque(seg.torque)
-        if seg.omega_start is not None:
-            self.state.clock[K.C_OMEGA] = seg.omega_start            # a speed step
-        return seg
+        return float(q[RK.Q_LIM0] + q[RK.Q_LIM1] * torque if torque else q[RK.Q_LIM0])
 
     def _batch(self, rows: np.ndarray, index: np.ndarray, t_req: float, n_steps: int,
                reset: bool) -> Batch:
