@@ -134,3 +134,17 @@ def test_analyze_reads_the_speed_off_the_tachometer(tmp_path):
     assert tach['shaft'] == 'gear' and tach['pulses_per_rev'] == 25 and tach['missing'] == 0
     assert tach['speed_rad_s']['min'] == pytest.approx(300.0 * ratio, rel=0.01)
     assert tach['speed_rad_s']['max'] == pytest.approx(400.0 * ratio, rel=0.01)
+
+
+def test_a_runaway_angle_gives_no_pulses_instead_of_a_huge_allocation():
+    """Found by the node's input storm: a shaft angle of 7e110 rad inside one batch (a state
+    running away) made the pulse buffer 'exceed the maximum dimension' and stopped the tick."""
+    tach = Tachometer(TachometerSpec('pinion', 10), PHYS)
+    angle = np.array([3558.08, 3558.10, 7.186e110, 7.186e110])
+    t, k = tach.pulses_at(np.arange(4), np.arange(4) * 50_000, angle)
+    assert t.size == 0 and k.size == 0
+    t, k = tach.pulses_at(np.arange(4, 6), np.arange(4, 6) * 50_000, np.array([np.nan, 1.0]))
+    assert t.size == 0
+    # A sane batch after the model's restart (a gap on the grid) counts again.
+    t, k = tach.pulses_at(np.arange(9, 12), np.arange(9, 12) * 50_000, np.array([0.1, 0.5, 0.9]))
+    assert list(k) == [1]

@@ -68,7 +68,11 @@ def _valid(node, kind, v):
 # a half backlash of 3.5e-206 m (the static TE was 1e200 b: every sample counted as runaway);
 # one of 1e-308 m (every length overflowed: b is now at least 1 nm); a vanishing drive-flank
 # stiffness at no torque (the runaway limit's infinite deflection per load times 0 was NaN:
-# every sample a runaway, nothing published).
+# every sample a runaway, nothing published); a soft drive flank under load (a state running
+# away finite, under a runaway limit its huge deflection per load made infinite: a shaft angle
+# of 7e110 rad asked the tachometer for a buffer beyond numpy's largest).
+@example(bursts=[([('torque', 96.25)], [('gear.khr1', 0.0), ('gear.khm1', 1e-12)], False),
+                 ([('speed', 1694.96)], [], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0), ('gear.khm1', 1e-300)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.khr1', 0.0)], False)])
 @example(bursts=[([('torque', 0.0)], [('gear.backlash_half', 3.533535881229472e-206)], False)])

@@ -25,6 +25,7 @@ sidebands are at every shaft order, a subharmonic's only at multiples of Z/n.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 import math
 from typing import Any
@@ -301,6 +302,39 @@ class SynchronousAverage:
     def tsa(self) -> np.ndarray | None:
         """The average revolution (None before the first whole one)."""
         return self.sum / self.revolutions if self.revolutions else None
+
+
+class ShaftAverages:
+    """One signal's synchronous averages on every shaft of a pair, and their indicators.
+
+    Parameters
+    ----------
+    teeth : mapping of str to int
+        Each shaft's name and tooth number (``{'pinion': Z1, 'gear': Z2}``); the mesh phase
+        is Z times a shaft's angle.
+    """
+
+    def __init__(self, teeth: Mapping[str, int]) -> None:
+        self.teeth = dict(teeth)
+        self.averages = {name: SynchronousAverage(z) for name, z in self.teeth.items()}
+
+    def feed(self, mesh_phase: np.ndarray, x: np.ndarray) -> None:
+        """Samples of ``x`` at mesh phases ``mesh_phase`` (rad, increasing)."""
+        for name, z in self.teeth.items():
+            self.averages[name].feed(mesh_phase / z, x)
+
+    @property
+    def revolutions(self) -> int:
+        """Whole revolutions averaged on the shaft with the fewest."""
+        return min(a.revolutions for a in self.averages.values())
+
+    def indicators(self, contact_ratio: float,
+                   subharmonic_period: int = 0) -> dict[str, ConditionIndicators]:
+        """Each shaft's :func:`indicators` (at least one whole revolution on every shaft)."""
+        return {name: indicators(a.tsa, self.teeth[name], contact_ratio=contact_ratio,
+                                 subharmonic_period=subharmonic_period,
+                                 revolutions=a.revolutions)
+                for name, a in self.averages.items()}
 
 
 def synchronous_average(angle: np.ndarray, x: np.ndarray, z: int,

@@ -4,7 +4,7 @@ The longest stretch of steady windows (``analyze``'s) is read again: each sample
 phi comes from the recorded pinion angle and speed (``joint_states``, cubic Hermite between
 their stamps, times Z1), the pinion's angle is phi / Z1 and the gear's phi / Z2, and the DTE
 (and each accelerometer channel) is averaged over each shaft's whole revolutions
-(:class:`gear_dynamics.dsp.condition.SynchronousAverage`). The pair's own period comes from
+(:class:`gear_dynamics.dsp.condition.ShaftAverages`). The pair's own period comes from
 the DTE once per mesh period (phi = 2 pi k): a period-n response's whole orders kZ/n are left
 out of the indicators (see :mod:`gear_dynamics.dsp.condition`).
 """
@@ -17,12 +17,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag.reader import Recording
-from gear_dynamics.dsp.condition import (
-    indicators,
-    MIN_REVOLUTIONS,
-    ResponsePeriod,
-    SynchronousAverage,
-)
+from gear_dynamics.dsp.condition import MIN_REVOLUTIONS, ResponsePeriod, ShaftAverages
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.faults import MEMBERS
 from gear_dynamics.model.params import PhysicalParams
@@ -44,30 +39,19 @@ def steady_span(windows: Sequence[dict[str, Any]]) -> tuple[float, float] | None
     return best
 
 
-class _Shafts:
+def _shafts(gear: PhysicalParams) -> ShaftAverages:
     """The two shafts' averages of one signal."""
+    return ShaftAverages(dict(zip(MEMBERS, (gear.geometry.z1, gear.geometry.z2))))
 
-    def __init__(self, gear: PhysicalParams) -> None:
-        z = (gear.geometry.z1, gear.geometry.z2)
-        self.z = dict(zip(MEMBERS, z))
-        self.avg = {m: SynchronousAverage(self.z[m]) for m in MEMBERS}
 
-    def feed(self, phi: np.ndarray, x: np.ndarray) -> None:
-        for m in MEMBERS:
-            self.avg[m].feed(phi / self.z[m], x)
-
-    def result(self, contact_ratio: float, period: int) -> dict[str, Any] | None:
-        """Each shaft's indicators, and under ``_tsa`` their TSAs (not JSON: for plots)."""
-        out: dict[str, Any] = {'_tsa': {}}
-        for m in MEMBERS:
-            a = self.avg[m]
-            if a.revolutions < MIN_REVOLUTIONS:
-                return None
-            out[m] = indicators(a.tsa, self.z[m], contact_ratio=contact_ratio,
-                                subharmonic_period=period,
-                                revolutions=a.revolutions).to_dict()
-            out['_tsa'][m] = a.tsa
-        return out
+def _result(shafts: ShaftAverages, contact_ratio: float, period: int) -> dict[str, Any] | None:
+    """Each shaft's indicators, and under ``_tsa`` their TSAs (not JSON: for plots)."""
+    if shafts.revolutions < MIN_REVOLUTIONS:
+        return None
+    out: dict[str, Any] = {m: ind.to_dict() for m, ind in
+                           shafts.indicators(contact_ratio, period).items()}
+    out['_tsa'] = {m: a.tsa for m, a in shafts.averages.items()}
+    return out
 
 
 def _phased(blocks: Iterator[dict[str, np.ndarray]], knots: tuple[list, list, list], z1: int,
@@ -109,7 +93,7 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     gear = rec.gear_set()
     z1 = gear.geometry.z1
     lo, hi = first_ns + int(span[0] * 1e9), first_ns + int(span[1] * 1e9)
-    dte = _Shafts(gear)
+    dte = _shafts(gear)
     response = ResponsePeriod(POINCARE_KEPT)
     for block, phi in _phased(rec.iter_samples(), knots, z1, lo, hi):
         dte.feed(phi, block['dte'])
@@ -117,19 +101,19 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
                       block['dte_rate'])
     period = response.period
     eps = gear.faults.contact_ratio
-    shafts = dte.result(eps, period)
+    shafts = _result(dte, eps, period)
     if shafts is None:
         return None
     out: dict[str, Any] = {
         't_s': [span[0], span[1]], 'signal': 'dte', 'unit': 'm', 'contact_ratio': eps,
         'response_period': period, **shafts}
     if rec.topic_of('accel_samples') is not None:
-        channels: dict[str, _Shafts] = {}
+        channels: dict[str, ShaftAverages] = {}
         for block, phi in _phased(rec.accelerometer_samples(1 << 16), knots, z1, lo, hi):
             for name in block:
                 if name != 't_ns':
-                    channels.setdefault(name, _Shafts(gear)).feed(phi, block[name])
-        out['accelerometers'] = {name: s.result(eps, period) for name, s in channels.items()}
+                    channels.setdefault(name, _shafts(gear)).feed(phi, block[name])
+        out['accelerometers'] = {name: _result(s, eps, period) for name, s in channels.items()}
     return out
 
 

@@ -20,10 +20,9 @@ import numpy as np
 
 from gear_dynamics.dsp.condition import (
     ConditionIndicators,
-    indicators,
     MIN_REVOLUTIONS,
     ResponsePeriod,
-    SynchronousAverage,
+    ShaftAverages,
 )
 from gear_dynamics.model.faults import MEMBERS
 from gear_dynamics.model.params import PhysicalParams
@@ -91,7 +90,7 @@ class ConditionMonitor:
         self._clear()
 
     def _clear(self) -> None:
-        self._avg = {m: SynchronousAverage(self.z[m]) for m in MEMBERS}
+        self._avg = ShaftAverages(self.z)
         self._response = ResponsePeriod()
         self._first: int | None = None                         # the record's first stamp, ns
         self._next_index: int | None = None
@@ -101,8 +100,7 @@ class ConditionMonitor:
     def _average_held(self, t0: int) -> None:
         t_ns, phi, dte, rate = (np.concatenate(c) for c in zip(*self._held))
         self._held = []
-        for m in MEMBERS:
-            self._avg[m].feed(phi / self.z[m], dte)
+        self._avg.feed(phi, dte)
         self._response.feed((t_ns - t0) * 1e-9, phi, dte, rate)
 
     def feed(self, batch: Any) -> ConditionRecord | None:
@@ -129,8 +127,7 @@ class ConditionMonitor:
         v = float(batch.pinion_speed)
         self._speed = (min(lo, v), max(hi, v), total + abs(v), n + 1)
         seconds = (int(batch.t_ns[-1]) - t0) * 1e-9
-        if seconds < self.record_s or min(a.revolutions for a in self._avg.values()) \
-                < MIN_REVOLUTIONS:
+        if seconds < self.record_s or self._avg.revolutions < MIN_REVOLUTIONS:
             return None
         lo, hi, total, n = self._speed
         avg, period = self._avg, self._response.period
@@ -138,9 +135,7 @@ class ConditionMonitor:
         if hi - lo > STEADY_CHANGE * max(total / n, 1e-12):
             return None                                     # not a steady record
         shafts = {}
-        for m in MEMBERS:
-            own = indicators(avg[m].tsa, self.z[m], contact_ratio=self.phys.faults.contact_ratio,
-                             subharmonic_period=period, revolutions=avg[m].revolutions)
+        for m, own in avg.indicators(self.phys.faults.contact_ratio, period).items():
             trend = self._variances[m]
             trend[0] += own.residual_variance
             trend[1] += 1

@@ -47,6 +47,12 @@ DEFAULT_INPUTS = InputConfig()
 PENDING_MAX = 100_000
 
 
+#: The largest runaway limit, |lambda| in units of b, whatever the load: a vanishing mesh
+#: stiffness makes the static deflection under a load (and the limit it sets) infinite, and
+#: a state then runs away finite and unchecked (a shaft angle of 1e110 rad reached the
+#: tachometer in the node's input storm).
+RUNAWAY_MAX = 1e12
+
 #: What :meth:`VirtualGearPair._advance_rows` returns when no sample is due.
 _NO_ROWS = np.empty((0, K.TRACE_COLS))
 _NO_INDEX = np.empty(0, dtype=np.int64)
@@ -702,6 +708,7 @@ class VirtualGearPair:
         q[RK.Q_LIM0] = cfg.runaway_limit * (p.b + sum(abs(e) for e in p.F_e))
         q[RK.Q_LIM1] = cfg.runaway_limit * per_load * abs(sc.f_1m(1.0))
         q[RK.Q_ORDER] = self.engine.order
+        q[RK.Q_LIM_MAX] = RUNAWAY_MAX
         self._constants = (model, cfg, q)
         return q
 
@@ -710,11 +717,12 @@ class VirtualGearPair:
 
         See :meth:`_segment_constants`. No load adds nothing, even where a vanishing stiffness
         makes the deflection per unit load infinite (inf * 0 would be NaN: every sample a
-        runaway).
+        runaway); and a load on it reaches at most :data:`RUNAWAY_MAX`.
         """
         q = self._segment_constants()
         torque = abs(self.commands.torque)
-        return float(q[RK.Q_LIM0] + q[RK.Q_LIM1] * torque if torque else q[RK.Q_LIM0])
+        return float(min(q[RK.Q_LIM0] + q[RK.Q_LIM1] * torque if torque else q[RK.Q_LIM0],
+                         q[RK.Q_LIM_MAX]))
 
     def _batch(self, rows: np.ndarray, index: np.ndarray, t_req: float, n_steps: int,
                reset: bool) -> Batch:

@@ -48,7 +48,8 @@ N_SEG = 4
 
 # The run's constants: substeps, largest torque change per sample (N*m), largest d(omega_h)/dtau,
 # the step h (tau), the scaling (Z1, omega_n in rad/s, rm1 in m, the force unit in N), the
-# runaway limit's coefficients (|lambda| <= LIM0 + LIM1 |torque|) and the scheme's order.
+# runaway limit's coefficients (|lambda| <= min(LIM0 + LIM1 |torque|, LIM_MAX)) and the
+# scheme's order.
 Q_SUB = 0
 Q_TORQUE_RATE = 1
 Q_OMEGA_RATE = 2
@@ -60,7 +61,8 @@ Q_FORCE = 7
 Q_LIM0 = 8
 Q_LIM1 = 9
 Q_ORDER = 10
-N_Q = 11
+Q_LIM_MAX = 11
+N_Q = 12
 
 # Where a run is (an int64 array): integrator steps since sample 0, trace rows written, the next
 # event to apply (its advance may be under way), the trace row of an unhealthy sample.
@@ -153,7 +155,8 @@ def run_segment(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: 
     trace = out[k:k + rows]
     K.advance_steps(y, clock, seg[SEG_ALPHA], q[Q_H], steps, sub, m, trace, stats,
                     int(q[Q_ORDER]), w, no_phi)
-    limit = q[Q_LIM0] + q[Q_LIM1] * abs(torque) if torque != 0.0 else q[Q_LIM0]
+    limit = min(q[Q_LIM0] + q[Q_LIM1] * abs(torque) if torque != 0.0 else q[Q_LIM0],
+                q[Q_LIM_MAX])
     bad = K.first_beyond(trace, K.T_LAMBDA, limit)
     if bad < 0 and not K.all_finite(y, clock):
         bad = rows - 1                                   # lambda finite, the state not

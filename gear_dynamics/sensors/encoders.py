@@ -36,6 +36,9 @@ from gear_dynamics.sensors.kernels import pulse_crossings
 SHAFTS = ('pinion', 'gear')
 #: Most pulses per revolution of a tachometer (a fine encoder's line count).
 MAX_PULSES_PER_REV = 100_000
+#: Most pulses one batch can give (a second's batch at 10 kHz of pulses is 1e4): beyond it the
+#: shaft angle is a runaway state's, not a shaft's, and the batch gives none.
+MAX_PULSES_PER_BATCH = 10_000_000
 
 
 def shaft_angles(phys: Any, mesh_phase: np.ndarray,
@@ -128,7 +131,13 @@ class Tachometer:
         if a.size < 2:
             return np.empty(0, np.int64), np.empty(0, np.int64)
         # At most one pulse per level between the lowest and highest count, per sample pair.
-        cap = int(np.abs(np.diff(a)).sum() * per_rad) + a.size
+        turned = float(np.abs(np.diff(a)).sum()) * per_rad
+        if not turned <= MAX_PULSES_PER_BATCH:
+            # A state running away within its batch (a shaft angle of 1e110 rad was seen
+            # before the model's health check caught it): no pulse to count, and no
+            # allocation of that size. NaN lands here too.
+            return np.empty(0, np.int64), np.empty(0, np.int64)
+        cap = int(turned) + a.size
         out_t, out_k = np.empty(cap, np.int64), np.empty(cap, np.int64)
         n = pulse_crossings(np.ascontiguousarray(t), np.ascontiguousarray(a), per_rad, out_t,
                             out_k)
