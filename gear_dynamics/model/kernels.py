@@ -551,12 +551,15 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         integrate(order, y, t0, ph0, om0, alpha, rem, region, m, w)
         if seg == 0:                # lambda'' at the step's start, for the extreme refinement
             w[W_START, 0] = w[0, Y_LAMBDA_DOT]
-        ph1 = ph0 + om0 * rem + 0.5 * alpha * rem * rem
-        om1 = om0 + alpha * rem
         if spalled:
-            r_end = region_shifted(w[5, Y_LAMBDA], b, flank_shift(ph1, om1, 1, flt)[0],
-                                   flank_shift(ph1, om1, -1, flt)[0])
+            # Both flanks' shifts at the trial's end: the region, and the crossing's far end.
+            ph1 = ph0 + om0 * rem + 0.5 * alpha * rem * rem
+            om1 = om0 + alpha * rem
+            ud, dud = flank_shift(ph1, om1, 1, flt)
+            uc, duc = flank_shift(ph1, om1, -1, flt)
+            r_end = region_shifted(w[5, Y_LAMBDA], b, ud, uc)
         else:
+            ud = dud = uc = duc = 0.0
             r_end = region_of(w[5, Y_LAMBDA], b)
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
             if phi.shape[0]:
@@ -572,7 +575,7 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
             # The crossing of lambda - shift on the cubic Hermite of both, the flank's shift.
             flank = 1 if level > 0 else -1
             u0, du0 = flank_shift(ph0, om0, flank, flt)
-            u1, du1 = flank_shift(ph1, om1, flank, flt)
+            u1, du1 = (ud, dud) if flank > 0 else (uc, duc)
             s = hermite_crossing(y[Y_LAMBDA] - u0, y[Y_LAMBDA_DOT] - du0, w[5, Y_LAMBDA] - u1,
                                  w[5, Y_LAMBDA_DOT] - du1, rem, level) * rem
         else:

@@ -142,12 +142,18 @@ def fault_inputs(phase: float, omega: float, alpha: float, region: int,
     cg, e2, de2, dde2, u2, _ = member_faults(x, region, flt, F_GEAR)
     rate = omega / (2.0 * math.pi)
     fe = -((dde1 + dde2) * rate * rate + (de1 + de2) * alpha / (2.0 * math.pi))
+    return cp * cg, fe, _shift_on(flt, region, u1, u2)
+
+
+@kernel(inline='always')
+def _shift_on(flt: np.ndarray, flank: int, u_pinion: float, u_gear: float) -> float:
+    """The spalls' shifts of both members (``member_faults``' u) that lie on ``flank``."""
     shift = 0.0
-    if _on_flank(flt, F_PINION, region):
-        shift += u1
-    if _on_flank(flt, F_GEAR, region):
-        shift += u2
-    return cp * cg, fe, shift
+    if _on_flank(flt, F_PINION, flank):
+        shift += u_pinion
+    if _on_flank(flt, F_GEAR, flank):
+        shift += u_gear
+    return shift
 
 
 @kernel
@@ -172,10 +178,9 @@ def fault_te(phases: np.ndarray, regions: np.ndarray, flt: np.ndarray,
     """At every phase: the faults' TE / l, the crack factor and the spalls' shift (3 x n)."""
     for i in range(phases.shape[0]):
         region = int(regions[i])
-        factor, _, shift = fault_inputs(phases[i], 0.0, 0.0, region, flt)
         x = phases[i] / (2.0 * math.pi)
-        e1 = member_faults(x, region, flt, F_PINION)[1]
-        e2 = member_faults(x, region, flt, F_GEAR)[1]
+        cp, e1, _, _, u1, _ = member_faults(x, region, flt, F_PINION)
+        cg, e2, _, _, u2, _ = member_faults(x, region, flt, F_GEAR)
         out[0, i] = e1 + e2
-        out[1, i] = factor
-        out[2, i] = shift
+        out[1, i] = cp * cg
+        out[2, i] = _shift_on(flt, region, u1, u2)
