@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Any
 
 import numpy as np
 
@@ -42,6 +43,19 @@ class Segment:
     omega_end: float | None = None
 
 
+class _Slot:
+    """A float attribute kept in its owner's ``state`` array at ``index``."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
+
+    def __get__(self, obj: CommandShaper | None, owner: type | None = None) -> Any:
+        return self if obj is None else float(obj.state[self.index])
+
+    def __set__(self, obj: CommandShaper, value: float) -> None:
+        obj.state[self.index] = value
+
+
 class CommandShaper:
     """The commanded and applied inputs, and the speed ramp in progress.
 
@@ -68,32 +82,9 @@ class CommandShaper:
         self.speed_target = speed_target
         self.ramp = ramp
 
-    @property
-    def torque(self) -> float:
-        """Torque applied now, N*m."""
-        return float(self.state[RK.CMD_TORQUE])
-
-    @torque.setter
-    def torque(self, value: float) -> None:
-        self.state[RK.CMD_TORQUE] = value
-
-    @property
-    def torque_target(self) -> float:
-        """Commanded torque, N*m."""
-        return float(self.state[RK.CMD_TARGET])
-
-    @torque_target.setter
-    def torque_target(self, value: float) -> None:
-        self.state[RK.CMD_TARGET] = value
-
-    @property
-    def speed_target(self) -> float:
-        """Commanded pinion speed, rad/s."""
-        return float(self.state[RK.CMD_SPEED])
-
-    @speed_target.setter
-    def speed_target(self, value: float) -> None:
-        self.state[RK.CMD_SPEED] = value
+    torque = _Slot(RK.CMD_TORQUE)
+    torque_target = _Slot(RK.CMD_TARGET)
+    speed_target = _Slot(RK.CMD_SPEED)
 
     @property
     def ramp(self) -> tuple[float, int, float] | None:
