@@ -8,7 +8,8 @@ import pytest
 from gear_dynamics.model.gear_pair import LAMBDA
 from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.realtime import check_step, RealtimeConfig, VirtualGearPair
+from gear_dynamics.realtime import check_step, RealtimeConfig, RunEvent, VirtualGearPair
+from gear_dynamics.realtime.events import ReplayScript
 
 PHYS = PhysicalParams()
 RAMPING = RealtimeConfig(speed_slew=5000.0)
@@ -198,3 +199,41 @@ def test_a_replay_steps_measured_inputs_slews_and_faults_exactly_as_the_ticks_di
             np.concatenate([getattr(b, field) for b in parts]), err_msg=field)
     assert again.torque == live.torque and again.commands.ramp == live.commands.ramp
     assert again.params.f_1m == again.engine.model.load == again.scaling.f_1m(again.torque)
+    # A fit's replay: the script prepared once, one output with its stamps and phase; the
+    # same samples as the batch, bit for bit, again and again.
+    script = ReplayScript.of([e for e in events if e.sample_index < kicked])
+    whole = twin().replay(script, kicked)
+    for quantity in VirtualGearPair.SERIES:
+        t_ns, series, phase = twin().replay_series(script, kicked, quantity)
+        np.testing.assert_array_equal(t_ns, whole.t_ns)
+        np.testing.assert_array_equal(series, getattr(whole, quantity), err_msg=quantity)
+        np.testing.assert_array_equal(phase, whole.mesh_phase)
+    np.testing.assert_array_equal(whole.dte, first.dte)
+    with pytest.raises(ValueError, match='one of dte'):
+        twin().replay_series(script, kicked, 'state')
+
+
+def test_a_replay_with_measurements_pending_takes_its_events_one_by_one_then_compiled():
+    """Measurements queued before a replay are applied between its events as a live run does:
+    the replay takes events one at a time while any is pending, then the rest in one kernel
+    call; the same samples as applying every event by hand."""
+    from gear_dynamics.realtime.inputs import InputConfig
+    cfg = RealtimeConfig(torque_slew=3000.0)
+
+    def twin():
+        v = VirtualGearPair(PHYS, 380.0, config=cfg, inputs=InputConfig(delay=0.004))
+        v.anchor(0)
+        return v
+
+    events = [RunEvent(40 * k, 'torque', 0, value=96.25 + 5.0 * (-1) ** k) for k in range(1, 9)]
+    pending, by_hand = twin(), twin()
+    for v in (pending, by_hand):
+        v.measure_speed(1_000_000, 390.0)              # due at sample 100, amid the events
+    out = pending.replay(ReplayScript.of(events), 400)
+    rows = []
+    for e in events:
+        rows.append(by_hand.advance_to_index(e.sample_index))
+        by_hand.command_torque(e.value)
+    rows.append(by_hand.advance_to_index(400))
+    np.testing.assert_array_equal(out.dte, np.concatenate([b.dte for b in rows]))
+    assert pending.pinion_speed == by_hand.pinion_speed != 380.0

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from gear_dynamics.realtime import kernels as RK
 
 
 @dataclass
@@ -185,3 +187,75 @@ class Health:
 
     resets: int = 0
     last_reset_reason: str = ''
+
+
+#: Event kinds the compiled loop applies itself (``RK.EV_*``; a fault needs nothing): the
+#: rest change the time grid, the gear set or the state, each its own step.
+FOLLOWED_KINDS = {'torque': RK.EV_TORQUE, 'speed': RK.EV_SPEED, 'speed_ramp': RK.EV_RAMP,
+                  'fault': RK.EV_NONE}
+
+
+@dataclass(frozen=True)
+class FollowedEvents:
+    """Consecutive events of :data:`FOLLOWED_KINDS`, as the compiled loop takes them.
+
+    Attributes
+    ----------
+    events : tuple of RunEvent
+        The events, sorted by sample.
+    kinds, index, values, ends : numpy.ndarray
+        Their ``RK.EV_*`` kind, sample, value as recorded (N*m, rad/s; 0 for a fault) and a
+        ramp's end sample (0 otherwise).
+    """
+
+    events: tuple[RunEvent, ...]
+    kinds: np.ndarray
+    index: np.ndarray
+    values: np.ndarray
+    ends: np.ndarray
+
+    @classmethod
+    def of(cls, events: Sequence[RunEvent]) -> FollowedEvents:
+        """The arrays of ``events`` (all of :data:`FOLLOWED_KINDS`, sorted)."""
+        values = np.array([e.value if e.kind != 'fault' else 0.0 for e in events], float)
+        ends = np.array([e.sample_index + e.samples if e.kind == 'speed_ramp' else 0
+                         for e in events], dtype=np.int64)
+        return cls(tuple(events), np.array([FOLLOWED_KINDS[e.kind] for e in events], np.int64),
+                   np.array([e.sample_index for e in events], dtype=np.int64), values, ends)
+
+    def rest(self) -> FollowedEvents | None:
+        """The events after the first (None if it is the only one)."""
+        if len(self.events) == 1:
+            return None
+        return FollowedEvents(self.events[1:], self.kinds[1:], self.index[1:],
+                              self.values[1:], self.ends[1:])
+
+
+@dataclass(frozen=True)
+class ReplayScript:
+    """A recorded history, sorted and grouped once for :meth:`VirtualGearPair.replay`.
+
+    ``items``: single events, and runs of consecutive followed ones with their arrays. A fit
+    replays the same history for every candidate: a rig's 1 kHz inputs are tens of thousands
+    of events, prepared once instead of once per run.
+    """
+
+    items: tuple[RunEvent | FollowedEvents, ...]
+
+    @classmethod
+    def of(cls, events: Iterable[RunEvent]) -> ReplayScript:
+        """The script of ``events`` (in any order; stable by sample index)."""
+        evs = sorted(events, key=lambda e: e.sample_index)     # stable: keeps their order
+        items: list[RunEvent | FollowedEvents] = []
+        i = 0
+        while i < len(evs):
+            j = i
+            while j < len(evs) and evs[j].kind in FOLLOWED_KINDS:
+                j += 1
+            if j > i:
+                items.append(FollowedEvents.of(evs[i:j]))
+                i = j
+            else:
+                items.append(evs[i])
+                i += 1
+        return cls(tuple(items))

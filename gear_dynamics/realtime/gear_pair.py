@@ -14,7 +14,7 @@ commands were applied: replaying the same history reproduces every output bit fo
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 import math
 from typing import Any
@@ -33,12 +33,22 @@ from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.commands import CommandShaper
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
-from gear_dynamics.realtime.events import Batch, Health, RunEvent, TickOutputs
+from gear_dynamics.realtime.events import (
+    Batch,
+    FollowedEvents,
+    Health,
+    ReplayScript,
+    RunEvent,
+    TickOutputs,
+)
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
 from gear_dynamics.realtime.time_grid import TimeGrid
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
 from gear_dynamics.sensors.kernels import compile_kernels as compile_sensors
+
+#: One stretch of trace rows: (rows, sample indices, integrator steps, reset in it).
+_Rows = tuple[np.ndarray, np.ndarray, int, bool]
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()
@@ -564,12 +574,7 @@ class VirtualGearPair:
         else:
             self._fault(f'runaway: |lambda| = {abs(lam):.3g} b')
 
-    #: Events :meth:`replay` applies inside the compiled loop (the rest change the time grid,
-    #: the gear set or the state, or are unknown: each its own step).
-    _FOLLOWED = {'torque': RK.EV_TORQUE, 'speed': RK.EV_SPEED, 'speed_ramp': RK.EV_RAMP,
-                 'fault': RK.EV_NONE}
-
-    def _follow_events(self, events: list[RunEvent]) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    def _follow_events(self, run: FollowedEvents) -> _Rows:
         """Advance to each event's sample and apply it (torque, speed, ramp), compiled.
 
         What applying them one by one does (:meth:`replay`), without Python between them: a
@@ -577,21 +582,19 @@ class VirtualGearPair:
         does; the window is not fed.
         """
         cfg = self.config
-        kinds = np.array([self._FOLLOWED[e.kind] for e in events], dtype=np.int64)
-        index = np.array([e.sample_index for e in events], dtype=np.int64)
-        values = np.zeros(len(events))
-        ends = np.zeros(len(events), dtype=np.int64)
-        for i, e in enumerate(events):
-            if e.kind == 'speed':
-                values[i] = cfg.check_speed(e.value)
-            elif e.kind == 'speed_ramp':
-                values[i], ends[i] = e.value, e.sample_index + e.samples
-            elif e.kind == 'torque':
-                values[i] = e.value
-        torques = values[kinds == RK.EV_TORQUE]
-        if not (np.abs(torques) <= cfg.torque_limit).all():
-            for value in (e.value for e in events if e.kind == 'torque'):
-                cfg.check_torque(value)          # raises for the first refused one
+        kinds, index, ends = run.kinds, run.index, run.ends
+        values = run.values.copy()
+        speeds = kinds == RK.EV_SPEED
+        v = values[speeds]
+        if not ((v >= max(cfg.speed_min, 0.0)) & (v <= cfg.speed_max)).all():
+            for e in run.events:
+                if e.kind == 'speed':
+                    cfg.check_speed(e.value)     # raises for the first refused one
+        values[speeds] = np.where(v < cfg.standstill_speed, 0.0, v)    # as check_speed
+        if not (np.abs(values[kinds == RK.EV_TORQUE]) <= cfg.torque_limit).all():
+            for e in run.events:
+                if e.kind == 'torque':
+                    cfg.check_torque(e.value)    # raises for the first refused one
         rows = max(0, int(index[-1]) - self.sample_index)
         out = np.empty((rows, K.TRACE_COLS))
         idx = np.empty(rows, dtype=np.int64)
@@ -611,13 +614,14 @@ class VirtualGearPair:
         k = int(at[RK.AT_ROWS])
         return out[:k], idx[:k], k * self.config.substeps, was_reset
 
-    def replay(self, events: Iterable[RunEvent], to_index: int) -> Batch:
+    def replay(self, events: Iterable[RunEvent] | ReplayScript, to_index: int) -> Batch:
         """Run a recorded history again: every sample up to ``to_index``, exactly.
 
         Parameters
         ----------
-        events : iterable of RunEvent
-            What the original run received or did, in the order it happened: commands and
+        events : iterable of RunEvent, or ReplayScript
+            What the original run received or did, in the order it happened (or its
+            :class:`ReplayScript`, prepared once for many replays): commands and
             resets are applied at their sample; skips and clock jumps move the time grid to
             their origin, so the samples come back with their recorded stamps; a fault needs
             nothing (the model faults again at the same sample by itself).
@@ -629,33 +633,89 @@ class VirtualGearPair:
         Batch
             Every sample produced, as one batch.
         """
-        # The samples between events are made into batches only where the time grid or the
-        # gear set changes (a batch's stamps and SI values depend on them): a rig's 1 kHz
-        # measurements are an event every 10 samples, and a batch each cost 4x the samples.
         parts: list[Batch] = []
-        group: list[tuple[np.ndarray, np.ndarray, int, bool]] = []
+
+        def emit(group: list[_Rows]) -> None:
+            rows, idx, steps, reset = zip(*group)
+            rows, idx = np.concatenate(rows), np.concatenate(idx)
+            self._push_window(rows, idx)    # once per group: the same window content
+            parts.append(self._batch(rows, idx, self.time, n_steps=sum(steps),
+                                     reset=any(reset)))
+
+        self._replay(events, to_index, emit)
+        return Batch.concat(parts)
+
+    #: Per-sample outputs :meth:`replay_series` gives, from a trace's rows.
+    SERIES = ('dte', 'dte_rate', 'mesh_force', 'rotation_te')
+
+    def replay_series(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
+                      quantity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One output of :meth:`replay`, with the stamps and the mesh phase: what a fit runs.
+
+        The same samples, bit for bit, without the rest of the batch (bearing forces, states)
+        and without feeding the regime window. ``quantity``: one of :data:`SERIES`. Returns
+        (t_ns int64 ns, the quantity in its :class:`Batch` unit, mesh phase rad).
+        """
+        if quantity not in self.SERIES:
+            raise ValueError(f'quantity {quantity!r}: one of {", ".join(self.SERIES)}')
+        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+        def emit(group: list[_Rows]) -> None:
+            for rows, idx, _, _ in group:
+                parts.append((self.sample_ns(idx) if idx.size else np.empty(0, np.int64),
+                              self._series(rows, quantity), rows[:, K.T_PHASE].copy()))
+
+        self._replay(events, to_index, emit)
+        t_ns, series, phase = (np.concatenate(p) for p in zip(*parts))
+        return t_ns, series, phase
+
+    def _series(self, rows: np.ndarray, quantity: str) -> np.ndarray:
+        """A :class:`Batch` output from trace rows, in the gear set's units now."""
+        s = self.scaling
+        b = s.length
+        if quantity == 'dte':
+            return rows[:, K.T_LAMBDA] * b
+        if quantity == 'dte_rate':
+            return rows[:, K.T_LAMBDA_DOT] * b * s.omega_n
+        if quantity == 'mesh_force':
+            return s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h
+                                 * rows[:, K.T_LAMBDA_DOT])
+        return rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], rows[:, K.T_PHASE], self.params) * b
+
+    def _replay(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
+                emit: Callable[[list[_Rows]], None]) -> None:
+        """:meth:`replay`'s loop: ``emit`` takes the rows of each stretch of one time grid.
+
+        The samples between events are handed on only where the time grid or the gear set
+        changes (their stamps and SI values depend on them): a rig's 1 kHz measurements are
+        an event every 10 samples, and a batch each cost 4x the samples.
+        """
+        group: list[_Rows] = []
 
         def flush() -> None:
             if group:
-                rows, idx, steps, reset = zip(*group)
-                rows, idx = np.concatenate(rows), np.concatenate(idx)
-                self._push_window(rows, idx)    # once per group: the same window content
-                parts.append(self._batch(rows, idx, self.time, n_steps=sum(steps),
-                                         reset=any(reset)))
+                emit(group)
                 group.clear()
 
-        evs = sorted(events, key=lambda e: e.sample_index)     # stable: keeps their order
-        i = 0
-        while i < len(evs):
-            j = i
-            while j < len(evs) and evs[j].kind in self._FOLLOWED:
-                j += 1
-            if j > i and not (self._speed_points or self._torque_points):
-                group.append(self._follow_events(evs[i:j]))
-                i = j
-                continue
-            ev = evs[i]
-            i += 1
+        script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
+        items = list(script.items)
+        pos = 0
+        while pos < len(items):
+            item = items[pos]
+            if isinstance(item, FollowedEvents):
+                if not (self._speed_points or self._torque_points):
+                    group.append(self._follow_events(item))
+                    pos += 1
+                    continue
+                # Measurements pending: one event by Python, then the rest compiled again.
+                ev, rest = item.events[0], item.rest()
+                if rest is None:
+                    pos += 1
+                else:
+                    items[pos] = rest
+            else:
+                ev = item
+                pos += 1
             group.append(self._advance_rows(ev.sample_index, catch_up=False, window=False))
             if ev.kind in ('skip', 'origin', 'gear', 'config'):
                 flush()
@@ -678,7 +738,6 @@ class VirtualGearPair:
         group.append(self._advance_rows(to_index, catch_up=False, window=False))
         flush()
         self.take_events()                        # replayed, not new
-        return Batch.concat(parts)
 
     def _segment_constants(self) -> np.ndarray:
         """The compiled segment loop's constants (``Q_*``) for the gear set and settings now.
@@ -726,19 +785,11 @@ class VirtualGearPair:
 
     def _batch(self, rows: np.ndarray, index: np.ndarray, t_req: float, n_steps: int,
                reset: bool) -> Batch:
-        s = self.scaling
-        b = s.length
         t_ns = self.sample_ns(index) if index.size else np.empty(0, dtype=np.int64)
-        lam = rows[:, K.T_LAMBDA]
-        lamd = rows[:, K.T_LAMBDA_DOT]
-        force = s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h * lamd)
-        phase = rows[:, K.T_PHASE]
         state = rows[:, K.T_STATE:K.T_STATE + K.N_STATE]
         return Batch(
-            index=index, t_ns=t_ns,
-            dte=lam * b, dte_rate=lamd * b * s.omega_n, mesh_force=force,
-            mesh_phase=phase.copy(),
-            rotation_te=rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], phase, self.params) * b,
+            index=index, t_ns=t_ns, **{q: self._series(rows, q) for q in self.SERIES},
+            mesh_phase=rows[:, K.T_PHASE].copy(),
             bearing_force=self.phys.bearing_forces(state), state=state,
             pinion_speed=self.pinion_speed,
             torque=self.commands.torque,
