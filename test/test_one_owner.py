@@ -8,7 +8,13 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from gear_dynamics.dsp.orders import order_cuts, period_windows, phase_orders, whole_periods
+from gear_dynamics.dsp.orders import (
+    order_basis,
+    order_cuts,
+    period_windows,
+    phase_orders,
+    whole_periods,
+)
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline import params_file
@@ -100,6 +106,8 @@ def test_the_order_amplitudes_of_both_estimators_agree_through_a_run_up():
     w = period_windows(phi, 16)
     assert w.size > 10 and np.all(np.diff(w) > 0)
     fast = phase_orders(x, phi, w, 3)
+    # With the basis computed once (a fit's many candidates on one phase): the same bits.
+    np.testing.assert_array_equal(phase_orders(x, phi, w, 3, order_basis(phi[:w[-1]], 3)), fast)
     cuts = order_cuts(t, x, x_rate, phi - phi[0], z1, orders=3, window_periods=16)
     for k, amp in a.items():
         assert np.allclose(fast[:, k - 1], amp, rtol=0.01), k
