@@ -52,6 +52,7 @@ def main() -> None:
         rec.metadata['params_si'] = base.as_dict()          # start from MODEL.md's values
         problem = cal.problem_from(rec, measurement(rec), keys)
         x0 = np.log([cal.value_of(base, k) for k in keys])
+        problem.signal(x0)             # warm (caches, the order basis): the second is timed
         t = time.perf_counter()
         problem.signal(x0)
         one = time.perf_counter() - t

@@ -85,8 +85,10 @@ def main() -> None:
         meas = measurement(rec, 'encoders:/rig/encoders', base)
         problem = cal.rig_problem(rec, INPUTS, meas, keys, remaps=REMAPS)
         setup = time.perf_counter() - t
+        x0 = np.log([cal.value_of(base, k) for k in keys])
+        problem.signal(x0)             # warm (caches, the order basis): the second is timed
         t = time.perf_counter()
-        problem.signal(np.log([cal.value_of(base, k) for k in keys]))
+        problem.signal(x0)
         one = time.perf_counter() - t
         print(f'# calibrate {", ".join(keys)} from a {args.seconds:g} s rig bag (encoders, '
               f'{problem.t_ns.size} samples), {args.workers} workers, population '

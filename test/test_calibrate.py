@@ -273,3 +273,25 @@ def test_calibration_from_two_encoders(runup, hidden):
         assert p.identified and abs(p.value / cal.value_of(hidden, key) - 1) < 1e-3, p
     for key in ('backlash_half', 'khm2'):
         assert not by_key[f'gear.{key}'].identified and by_key[f'gear.{key}'].value is None
+
+
+def test_the_time_stage_stops_where_the_gauss_newton_step_is_within_the_noise():
+    """Stopped when the rest of the way (the Gauss-Newton step) is a small fraction of every
+    standard error; a direction the data does not see (a zero column) does not hold it up."""
+    rng = np.random.default_rng(3)
+    J = rng.standard_normal((2000, 3))
+    J[:, 2] = 0.0                                      # a parameter the points do not see
+    e = 0.01 * rng.standard_normal(2000)
+    e -= J[:, :2] @ np.linalg.lstsq(J[:, :2], e, rcond=None)[0]   # the fit is at x = 0
+    se = 0.01 * np.sqrt(np.diag(np.linalg.inv(J[:, :2].T @ J[:, :2])))
+
+    def at(dx):
+        return e + J @ dx
+    assert cal._negligible_step(J, at(np.array([0.5, -0.5, 40.0]) * cal.STEP_TOL
+                                      * np.append(se, 1)))
+    assert not cal._negligible_step(J, at(np.array([0.0, 2.0, 0.0]) * cal.STEP_TOL
+                                          * np.append(se, 1)))
+    # Without noise the errors are those of the noise floor, not zero: a fit on exact data
+    # stops too.
+    assert cal._negligible_step(J, J @ (np.array([0.5, 0.5, 0.0]) * cal.STEP_TOL
+                                        * cal.NOISE_FLOOR * np.append(se, 1) / 0.01))

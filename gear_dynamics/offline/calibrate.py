@@ -55,13 +55,14 @@ import numpy as np
 
 from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, RecordingError
-from gear_dynamics.dsp.orders import period_windows, phase_orders
+from gear_dynamics.dsp.orders import order_basis, period_windows, phase_orders
 from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.measurement import Measurement
 from gear_dynamics.offline.params_file import accelerometer_channels, GEAR_PREFIX
 from gear_dynamics.offline.twin import recorded_events, rig_run
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
+from gear_dynamics.realtime.events import ReplayScript
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 from gear_dynamics.sensors import Accelerometer, AccelerometerBank, HousingMode
 
@@ -259,6 +260,19 @@ class Problem:
     #: The accelerometer channel compared (``quantity`` ``accel:NAME``), without its noise:
     #: the model's channel, whose housing modes may be fitted too.
     sensor: Accelerometer | None = None
+    _script: ReplayScript | None = field(default=None, init=False, repr=False, compare=False)
+    _basis: tuple | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The order basis is rebuilt where it is used: 80 bytes a sample, not worth sending.
+        return {**self.__dict__, '_basis': None}
+
+    @property
+    def script(self) -> ReplayScript:
+        """``events`` sorted and grouped once, for the fit's many replays."""
+        if self._script is None:
+            self._script = ReplayScript.of(self.events)
+        return self._script
 
     def value_of(self, key: str) -> float:
         """A fit key's value in the problem's gear set or channel (SI)."""
@@ -280,18 +294,18 @@ class Problem:
         """
         v = VirtualGearPair.from_snapshot(phys, self.snapshot, self.config)
         v.reset()
-        out = v.replay(self.events, self.last_index)
+        quantity = quantity or self.quantity
+        if quantity.startswith('accel:'):
+            out = v.replay(self.script, self.last_index)
+            bank = AccelerometerBank((sensor or self.sensor,), phys, self.config.sample_rate)
+            t_ns, series, phase = out.t_ns, bank.respond(out)[:, 0], out.mesh_phase
+        else:      # the one output compared: no bearing forces, states, window
+            t_ns, series, phase = v.replay_series(self.script, self.last_index, quantity)
         # Relative to the first stamp: epoch nanoseconds (~1.8e18) as float64 would be
         # rounded to 256 ns, a quarter of a percent of a sample.
         ref = int(self.t_ns[0])
-        t, at = (out.t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
-        quantity = quantity or self.quantity
-        if quantity.startswith('accel:'):
-            bank = AccelerometerBank((sensor or self.sensor,), phys, self.config.sample_rate)
-            series = bank.respond(out)[:, 0]
-        else:
-            series = getattr(out, quantity)
-        return np.interp(at, t, series), np.interp(at, t, out.mesh_phase)
+        t, at = (t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
+        return np.interp(at, t, series), np.interp(at, t, phase)
 
     def signal(self, x: np.ndarray) -> np.ndarray:
         """The candidate's DTE at ``t_ns`` for log-parameters x (NaN if the set is invalid)."""
@@ -332,7 +346,11 @@ class Problem:
         """
         w = self.windows
         x = values[:int(w[-1])]
-        amplitudes = phase_orders(values, self.phase, w, ORDERS)
+        end = int(w[-1])
+        if self._basis is None or self._basis[0] is not self.phase or self._basis[1] != end:
+            # The phase is the same for every candidate: its basis once per process.
+            self._basis = (self.phase, end, order_basis(self.phase[:end], ORDERS))
+        amplitudes = phase_orders(values, self.phase, w, ORDERS, self._basis[2])
         a_pp = np.maximum.reduceat(x, w[:-1]) - np.minimum.reduceat(x, w[:-1])
         rms = self.rms
         feats = np.log(np.column_stack([amplitudes, a_pp]) + NOISE_FLOOR * 10 * rms)
@@ -475,16 +493,27 @@ def _init_worker(problems: dict[str, Problem]) -> None:
     _WORKER_PROBLEMS.update(problems)
 
 
-def _worker_signal(name: str, x: np.ndarray) -> np.ndarray:
-    return _WORKER_PROBLEMS[name].signal(x)
+def _evaluate(problem: Problem, what: str, x: np.ndarray) -> np.ndarray | None:
+    """A candidate's signal (``what`` 'signal') or its order features ('features').
+
+    Features are None for a non-finite signal: an invalid or runaway candidate.
+    """
+    signal = problem.signal(x)
+    if what == 'signal':
+        return signal
+    return problem.features(signal) if np.all(np.isfinite(signal)) else None
 
 
-def _remote_signal(problem: Problem, x: np.ndarray) -> np.ndarray:
-    return problem.signal(x)
+def _worker_evaluate(name: str, what: str, x: np.ndarray) -> np.ndarray | None:
+    return _evaluate(_WORKER_PROBLEMS[name], what, x)
 
 
 class _Evaluator:
-    """Signals of many candidates at once: serially, on a local pool, or on a Dask client."""
+    """Signals or features of many candidates at once: serially, on a pool or on Dask.
+
+    Features are computed where the signal is (a worker sends back a few kB, not the signal,
+    and the order analysis of a generation's candidates runs in parallel too).
+    """
 
     def __init__(self, problem: Problem, pool: Executor | None = None,
                  client: Any = None, name: str = 'full',
@@ -495,14 +524,23 @@ class _Evaluator:
         self.done = done
 
     def signals(self, xs: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The candidates' signals at ``problem.t_ns`` (NaN for an invalid set)."""
+        return self._map('signal', xs)
+
+    def features(self, xs: Sequence[np.ndarray]) -> list[np.ndarray | None]:
+        """The candidates' order features (:meth:`Problem.features`), None where non-finite."""
+        return self._map('features', xs)
+
+    def _map(self, what: str, xs: Sequence[np.ndarray]) -> list[Any]:
         self.evaluations += len(xs)
         if self.client is not None:
-            out = self.client.gather([self.client.submit(_remote_signal, self._remote, x,
+            out = self.client.gather([self.client.submit(_evaluate, self._remote, what, x,
                                                          pure=False) for x in xs])
         elif self.pool is not None and len(xs) > 1:
-            out = list(self.pool.map(_worker_signal, [self.name] * len(xs), xs))
+            out = list(self.pool.map(_worker_evaluate, [self.name] * len(xs),
+                                     [what] * len(xs), xs))
         else:
-            out = [self.problem.signal(x) for x in xs]
+            out = [_evaluate(self.problem, what, x) for x in xs]
         if self.done is not None:
             self.done(len(xs) * _duration(self.problem))
         return out
@@ -532,12 +570,20 @@ def planned_seconds(problem: Problem, population: int, generations: int,
 
 def _residual(problem: Problem, signal: np.ndarray, stage: str,
               target: np.ndarray) -> np.ndarray:
+    if stage == 'features':
+        return _feature_residual(problem.features(signal) if np.all(np.isfinite(signal))
+                                 else None, target)
     if not np.all(np.isfinite(signal)):      # an invalid or runaway candidate: far away
         return np.full(int(np.isfinite(target).sum()), 1e3)
-    if stage == 'features':
-        d = problem.features(signal) - target
-        return d[np.isfinite(target)].ravel()
     return _time_signal(problem, signal) - target
+
+
+def _feature_residual(features: np.ndarray | None, target: np.ndarray) -> np.ndarray:
+    """Features (None: a non-finite candidate, far away) against the target's finite ones."""
+    if features is None:
+        return np.full(int(np.isfinite(target).sum()), 1e3)
+    d = features - target
+    return d[np.isfinite(target)].ravel()
 
 
 def _time_signal(problem: Problem, values: np.ndarray) -> np.ndarray:
@@ -656,10 +702,10 @@ def _smooth_windows(problem: Problem, x: np.ndarray, ev: _Evaluator,
     become NaN in the features' target (which the residual skips), as do the
     ``GUARD_WINDOWS`` windows after each.
     """
-    a, b = ev.signals([x, x + h])
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    a, b = ev.features([x, x + h])
+    if a is None or b is None:
         return problem
-    change = np.abs(problem.features(b) - problem.features(a)).max(axis=1)
+    change = np.abs(b - a).max(axis=1)
     bad = np.flatnonzero(~(change <= SENSITIVITY_LIMIT * h))
     if not bad.size:
         return problem
@@ -682,7 +728,7 @@ def _global_stage(problem: Problem, x_start: np.ndarray, ev: _Evaluator, populat
 
     def costs(_func: Any, xs: Any) -> list[float]:
         xs = [np.asarray(v, float) for v in xs]
-        return [_trimmed_cost(problem, sig, target) for sig in ev.signals(xs)]
+        return [_trimmed_cost(f, target) for f in ev.features(xs)]
 
     res = differential_evolution(
         _unused, [(v - spread, v + spread) for v in x_start], x0=x_start, seed=seed,
@@ -691,16 +737,16 @@ def _global_stage(problem: Problem, x_start: np.ndarray, ev: _Evaluator, populat
     return np.asarray(res.x), float(res.fun)
 
 
-def _trimmed_cost(problem: Problem, signal: np.ndarray, target: np.ndarray) -> float:
+def _trimmed_cost(features: np.ndarray | None, target: np.ndarray) -> float:
     """Half the sum of squared feature errors of all windows but the worst ``TRIM``.
 
     The few windows where a candidate's response is chaotic (a torque reversal's rattle, an
     impact window near a jump) cost it at random whatever its distance to the truth; the
     trimmed sum ranks the candidates on the rest.
     """
-    if not np.all(np.isfinite(signal)):
+    if features is None:
         return 0.5e6 * float(np.isfinite(target).sum())
-    d = problem.features(signal) - target
+    d = features - target
     per_window = np.sort(np.nansum(d * d, axis=1))
     keep = per_window.size - int(TRIM * per_window.size)
     return 0.5 * float(per_window[:keep].sum())
@@ -710,34 +756,87 @@ def _unused(x: np.ndarray) -> float:     # pragma: no cover - the workers map co
     raise AssertionError('costs are computed in batches')
 
 
-def _least_squares(problem: Problem, x0: np.ndarray, stage: str,
-                   ev: _Evaluator) -> tuple[np.ndarray, float]:
-    """One least-squares run of a stage from x0; returns (x, cost)."""
+#: The finite-difference step of each least-squares stage, in log-parameter.
+FD_STEP = {'features': 1e-4, 'time': 1e-6}
+#: The time stage stops at an accepted point where the full Gauss-Newton step (on the last
+#: Jacobian) would move every parameter by less than this fraction of its standard error
+#: (the residual's rms there, at least the noise floor): further steps only chase the noise.
+STEP_TOL = 0.05
+
+
+def _negligible_step(J: np.ndarray, f: np.ndarray) -> bool:
+    """Whether the Gauss-Newton step -J^+ f is within ``STEP_TOL`` of the standard errors.
+
+    Every parameter's; a direction the data does not see does not move. The errors are for
+    a residual of f's rms, at least the noise floor.
+    """
+    m, n = J.shape
+    s = max(math.sqrt(float(f @ f) / max(m - n, 1)), NOISE_FLOOR)
+    u, sv, vt = np.linalg.svd(J, full_matrices=False)
+    seen = sv > 1e-9 * max(float(sv.max()), 1e-300)
+    step = -(vt[seen].T / sv[seen]) @ (u[:, seen].T @ f)
+    se = np.sqrt(np.abs(np.diag(_covariance(J, s))))
+    return bool(np.all(np.abs(step) <= STEP_TOL * se))
+
+
+class _Converged(Exception):
+    """Raised inside the least squares when its steps have become negligible."""
+
+    def __init__(self, z: np.ndarray) -> None:
+        super().__init__()
+        self.z = z
+
+
+def _least_squares(problem: Problem, x0: np.ndarray, stage: str, ev: _Evaluator,
+                   start: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, float]:
+    """One least-squares run of a stage from x0; returns (x, cost).
+
+    ``start``: the residual at x0 and its Jacobian over ``FD_STEP[stage]``, when the caller
+    has them already (a round of runs fewer). The time stage also stops by ``STEP_TOL``.
+    """
     from scipy.optimize import least_squares
     target = _target(problem, stage)
-    h = 1e-6 if stage == 'time' else 1e-4
-    cache: dict[bytes, np.ndarray] = {}
+    h = FD_STEP[stage]
+    cache: dict[bytes, np.ndarray] = {} if start is None else {x0.tobytes(): start[0]}
+    last: list[np.ndarray] = []          # the last Jacobian
+
+    def residuals(xs: list[np.ndarray]) -> list[np.ndarray]:
+        if stage == 'features':
+            return [_feature_residual(f, target) for f in ev.features(xs)]
+        return [_residual(problem, s, stage, target) for s in ev.signals(xs)]
 
     def fun(x: np.ndarray) -> np.ndarray:
         key = x.tobytes()
         if key not in cache:
             cache.clear()
-            cache[key] = _residual(problem, ev.signals([x])[0], stage, target)
+            cache[key] = residuals([x])[0]
         return cache[key]
 
     def jac(x: np.ndarray) -> np.ndarray:
         f0 = fun(x)
-        xs = [x + h * e for e in np.eye(x.size)]
-        cols = [(_residual(problem, s, stage, target) - f0) / h for s in ev.signals(xs)]
-        return np.stack(cols, axis=1)
+        # Called at every accepted point: is the rest of the way within the noise?
+        if stage == 'time' and last and _negligible_step(last[0], f0):
+            raise _Converged(x)
+        if start is not None and not last and np.array_equal(x, x0):
+            J = start[1]
+        else:
+            J = np.stack([(r - f0) / h for r in residuals([x + h * e
+                                                           for e in np.eye(x.size)])], axis=1)
+        last[:] = [J]
+        return J
 
     tight = stage == 'time'
     # Levenberg-Marquardt: unbounded (an invalid candidate is a far-away residual), and far
     # fewer runs than a trust region with bounds on these ill-conditioned problems (measured:
     # 47 against 236 runs to the same point on a 60 s run-up).
-    res = least_squares(fun, x0, jac=jac, method='lm', xtol=1e-12 if tight else 1e-6,
-                        ftol=1e-15 if tight else 1e-8, gtol=1e-15 if tight else 1e-8,
-                        max_nfev=60 if tight else 40)
+    try:
+        res = least_squares(fun, x0, jac=jac, method='lm', xtol=1e-12 if tight else 1e-6,
+                            ftol=1e-15 if tight else 1e-8, gtol=1e-15 if tight else 1e-8,
+                            max_nfev=60 if tight else 40)
+    except _Converged as done:
+        r = fun(done.z)
+        return done.z, 0.5 * float(r @ r)
     return res.x, float(res.cost)
 
 
@@ -834,28 +933,54 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
     J = np.stack(cols[:n_active], axis=1)
     for j, wide in zip(scaled, cols[n_active:]):
         col = active.index(j)
-        if np.linalg.norm(J[:, col] - wide / 10) > 0.5 * np.linalg.norm(wide / 10):
-            J[:, col] = 0.0
+        J[:, col] = _rounding_free(J[:, col], wide / 10)
     scale = _scale(problem)
     m, n = J.shape
     rss = float(f0 @ f0) * scale ** 2
     rms = math.sqrt(rss / max(m, 1))
     s = max(math.sqrt(rss / max(m - n, 1)), NOISE_FLOOR * scale)
-    Js = J * scale                              # residual in m per unit log-parameter
-    # cov = s^2 (Js^T Js)^-1 through the SVD: a direction the data does not see (no singular
-    # value to speak of) has an infinite variance, never the zero a pseudo-inverse would give.
-    _, sv, vt = np.linalg.svd(Js, full_matrices=False)
+    return _covariance(J * scale, s), rms, s     # J * scale: m per unit log-parameter
+
+
+def _covariance(J: np.ndarray, s: float) -> np.ndarray:
+    """s^2 (J^T J)^-1 of a residual with standard deviation s, through the SVD.
+
+    A direction the data does not see (no singular value to speak of) has an infinite
+    variance, never the zero a pseudo-inverse would give.
+    """
+    _, sv, vt = np.linalg.svd(J, full_matrices=False)
     seen = sv > 1e-9 * max(float(sv.max()), 1e-300)
     cov = s ** 2 * (vt[seen].T / sv[seen] ** 2) @ vt[seen]
     blind = (np.abs(vt[~seen]) > 1e-6).any(axis=0)
     cov[blind, :] = np.inf
     cov[:, blind] = np.inf
-    return cov, rms, s
+    return cov
 
 
-def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
-                 h: float = 1e-6) -> np.ndarray:
-    """Indices of the time-domain points: windows in permanent contact that respond smoothly.
+def _rounding_free(near: np.ndarray, wide: np.ndarray) -> np.ndarray:
+    """A sensitivity column over h, or zeros where it is rounding, not sensitivity.
+
+    Rounding: the column over 10 h (``wide``, per h too) disagrees by more than half (a key in
+    ``TIME_SCALE_KEYS`` moves every step of a run, and with them the run's rounding).
+    """
+    if np.linalg.norm(near - wide) > 0.5 * np.linalg.norm(wide):
+        return np.zeros_like(near)
+    return near
+
+
+@dataclass
+class _TimePoints:
+    """What :func:`_time_points` finds: the points, and the time stage's start there."""
+
+    #: Indices into ``t_ns`` of the points compared.
+    index: np.ndarray
+    #: The time residual at x and its Jacobian over FD_STEP['time'] (columns per parameter).
+    residual: np.ndarray
+    jacobian: np.ndarray
+
+
+def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator) -> _TimePoints:
+    """The time-domain points: windows in permanent contact that respond smoothly.
 
     A window counts when the measured signal stays beyond the fitted half backlash (plus
     ``CONTACT_MARGIN``) on one flank throughout -- no impact, so no coexisting impact and
@@ -868,15 +993,19 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     ``GUARD_WINDOWS`` windows after one that does not count are left out as well (the
     transient it leaves).
     Decimated evenly to at most ``MAX_TIME_POINTS``.
+
+    The same runs give the time stage its start: the residual and Jacobian at x.
     """
     w = problem.windows
+    h = FD_STEP['time']
     # One perturbation per parameter: a jump one direction crosses can hide in their sum.
     n = x.size
     linear = [j for j, key in enumerate(problem.keys) if key not in TIME_SCALE_KEYS]
     a, *moved = ev.signals([x] + [x + h * e for e in np.eye(n)]
                            + [x + 10 * h * np.eye(n)[j] for j in linear])
+    none = _TimePoints(np.zeros(0, dtype=int), np.zeros(0), np.zeros((0, n)))
     if not all(np.all(np.isfinite(v)) for v in (a, *moved)):
-        return np.zeros(0, dtype=int)
+        return none
     near, far = moved[:n], dict(zip(linear, moved[n:]))
 
     def per_window(ufunc: np.ufunc, v: np.ndarray) -> np.ndarray:
@@ -910,7 +1039,14 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator,
     idx = np.concatenate([np.arange(w[i], w[i + 1]) for i in np.flatnonzero(ok)]
                          or [np.zeros(0, dtype=int)])
     step = max(1, int(math.ceil(idx.size / MAX_TIME_POINTS)))
-    return idx[::step]
+    idx = idx[::step]
+    if not idx.size:
+        return none
+    points = dataclasses.replace(problem, time_points=idx)
+    target = _target(points, 'time')
+    f0 = _residual(points, a, 'time', target)
+    J = np.stack([(_residual(points, b, 'time', target) - f0) / h for b in near], axis=1)
+    return _TimePoints(idx, f0, J)
 
 
 def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
@@ -972,7 +1108,8 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
             say(f'order features: cost {cost:.3g}; {_show(keys, x)}')
         # Time-domain windows whose response is a smooth function of the parameters: where it
         # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
-        problem = dataclasses.replace(problem, time_points=_time_points(problem, x, ev))
+        points = _time_points(problem, x, ev)
+        problem = dataclasses.replace(problem, time_points=points.index)
         kept = problem.time_points.size / max(problem.t_ns.size, 1)
         if problem.time_points.size < 16:
             stages = [st for st in stages if st != 'time']
@@ -988,7 +1125,7 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         say(f'time-domain points: {problem.time_points.size} ({100 * kept:.0f} % of the '
             'signal: in contact, responding smoothly)')
         if 'time' in stages:
-            x, cost = _least_squares(problem, x, 'time', ev)
+            x, cost = _least_squares(problem, x, 'time', ev, (points.residual, points.jacobian))
             say(f'time domain: cost {cost:.3g}; {_show(keys, x)}')
         cov, rms, _ = _uncertainty(problem, x, ev, list(range(len(keys))))
     finally:
