@@ -288,6 +288,8 @@ def test_calibrate_fits_the_gear_set_and_the_housing_to_a_noisy_accelerometer(tm
     import json
     import os
 
+    import yaml
+
     from gear_dynamics.cli import main as cli
     from gear_dynamics.offline import calibrate as cal
     from gear_dynamics.offline import params_file
@@ -299,10 +301,17 @@ def test_calibrate_fits_the_gear_set_and_the_housing_to_a_noisy_accelerometer(tm
                   accelerometers=(channel,), accelerometer_seed=5)
     shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                            'config', 'sim_node.yaml')
+    # The parameter file's channel has the rig sensor's noise: the fit compares the model's
+    # channel without it, and the fitted file keeps it (a sensor property, not fitted).
+    with open(shipped) as f:
+        start = yaml.safe_load(f)
+    start['/**']['ros__parameters']['accelerometers']['pinion_radial']['noise'] = 5.0
+    start_file = tmp_path / 'start.yaml'
+    start_file.write_text(yaml.safe_dump(start))
     out = tmp_path / 'fitted.yaml'
     assert cli(['calibrate', path, '--signal', 'accel:pinion_radial', '--fit',
                 'gear.khm1,gear.ch,housing.frequency[0],housing.gain[0]', '--params-file',
-                shipped, '--out', str(out), '--workers', '2', '--population', '6',
+                str(start_file), '--out', str(out), '--workers', '2', '--population', '6',
                 '--generations', '10', '--json']) == 0
     result = json.loads(capsys.readouterr().out)
     want = {'gear.khm1': hidden.khm1, 'gear.ch': hidden.ch, 'housing.frequency[0]': 4200.0,
@@ -313,7 +322,7 @@ def test_calibrate_fits_the_gear_set_and_the_housing_to_a_noisy_accelerometer(tm
         assert abs(got[key]['value'] / value - 1.0) < 0.03, (key, got[key]['value'])
     fitted = params_file.load(str(out))
     (ch,), _ = params_file.accelerometer_channels(fitted)
-    assert ch.name == 'pinion_radial'
+    assert ch.name == 'pinion_radial' and ch.noise == 5.0
     assert ch.modes[0].frequency == pytest.approx(got['housing.frequency[0]']['value'])
     assert params_file.gear_set(fitted).khm1 == pytest.approx(got['gear.khm1']['value'])
 

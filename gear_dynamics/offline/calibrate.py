@@ -257,8 +257,8 @@ class Problem:
     #: of NaN where the measurement has none), and the measured signal's rms, m.
     target_features: np.ndarray | None = field(repr=False, default=None)
     signal_rms: float = 0.0
-    #: The accelerometer channel compared (``quantity`` ``accel:NAME``), without its noise:
-    #: the model's channel, whose housing modes may be fitted too.
+    #: The accelerometer channel compared (``quantity`` ``accel:NAME``), whose housing modes
+    #: may be fitted too. The model runs it without its noise; the fitted channel keeps it.
     sensor: Accelerometer | None = None
     _script: ReplayScript | None = field(default=None, init=False, repr=False, compare=False)
     _basis: tuple | None = field(default=None, init=False, repr=False, compare=False)
@@ -297,7 +297,8 @@ class Problem:
         quantity = quantity or self.quantity
         if quantity.startswith('accel:'):
             out = v.replay(self.script, self.last_index)
-            bank = AccelerometerBank((sensor or self.sensor,), phys, self.config.sample_rate)
+            channel = dataclasses.replace(sensor or self.sensor, noise=0.0)    # the model's
+            bank = AccelerometerBank((channel,), phys, self.config.sample_rate)
             t_ns, series, phase = out.t_ns, bank.respond(out)[:, 0], out.mesh_phase
         else:      # the one output compared: no bearing forces, states, window
             t_ns, series, phase = v.replay_series(self.script, self.last_index, quantity)
@@ -409,11 +410,11 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
 
 def model_channel(channels: Sequence[Accelerometer], quantity: str,
              source: str) -> Accelerometer:
-    """The channel an ``accel:NAME`` quantity names, without its noise (the model's)."""
+    """The channel an ``accel:NAME`` quantity names (the fit runs it without its noise)."""
     name = quantity[len('accel:'):]
     for c in channels:
         if c.name == name:
-            return dataclasses.replace(c, noise=0.0)
+            return c
     raise RecordingError(f'{source}: no accelerometer channel {name!r} to compare with '
                          f'(channels: {", ".join(c.name for c in channels) or "none"})')
 
