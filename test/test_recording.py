@@ -500,12 +500,14 @@ def decode_qos(profile):
 
 @pytest.fixture(scope='module')
 def bag(tmp_path_factory):
-    """A split bag: lag beyond limits.max_lag (a skip), a clock jump back, a reset, commands."""
+    """A split bag: lag beyond limits.max_lag (a skip), a clock jump back, a reset, commands;
+    a noisy, band-limited accelerometer channel."""
     from std_srvs.srv import Trigger
     d = tmp_path_factory.mktemp('bag')
     h = Harness({'record.enabled': True, 'record.path': str(d), 'record.split_size': 200000,
                  'record.per_sample': True,
-                 'record.chunk_size': 32768})
+                 'record.chunk_size': 32768, 'accelerometers.pinion_radial.noise': 0.5,
+                 'accelerometers.pinion_radial.bandwidth': 4000.0})
     h.step(0.2)
     h.send(h.torque_pub, 150.0)
     h.step(0.2)
@@ -633,6 +635,8 @@ def test_resimulate_follows_skips_clock_jumps_and_resets_exactly(bag, capsys):
     assert r['samples_compared'] == r['samples_recorded'] == published
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['max_abs_force_deviation_n'] == 0.0
     assert r['events_replayed'] >= 3 + skips + jumps + 1 + 2
+    # The accelerometers too, noise and sensor filter through every skip, reset and change.
+    assert r['max_abs_accel_deviation'] == {'pinion_radial': 0.0, 'gear_radial': 0.0}
     from gear_dynamics.bag import read
     from gear_dynamics.offline import recorded_events
     kinds = [e.kind for e in recorded_events(read(path))]

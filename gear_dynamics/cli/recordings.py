@@ -167,9 +167,11 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
+        accel = result['max_abs_accel_deviation'] or {}
         print(f"{result['samples_compared']} samples, {result['commands_replayed']} commands: "
               f"max |DTE deviation| = {result['max_abs_dte_deviation_m']:.3g} m, "
-              f"max |force deviation| = {result['max_abs_force_deviation_n']:.3g} N")
+              f"max |force deviation| = {result['max_abs_force_deviation_n']:.3g} N"
+              + ''.join(f', {name} {dev:.3g}' for name, dev in accel.items()))
     return 0
 
 

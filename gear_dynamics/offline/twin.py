@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import run_metadata, TOPIC_NAMES
+from gear_dynamics.bag.layout import accelerometers_from_metadata, run_metadata, TOPIC_NAMES
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
 from gear_dynamics.bag.writer import McapRecorder
 from gear_dynamics.model.params import PhysicalParams
@@ -53,7 +53,10 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     The events channel holds every command, reset, skip and clock jump with the sample it took
     effect at, so the replay follows the run whatever happened to it. Returns the largest
     deviation from the recorded full-rate DTE and mesh force (m, N) and the sample count
-    compared: with the fixed-step integrator it is exactly 0.
+    compared: with the fixed-step integrator it is exactly 0. And of the recorded
+    accelerometer channels (``accel_samples``), each in its unit (m/s^2, or V), noise and
+    all (its seed is recorded): ``max_abs_accel_deviation`` per channel, None when none
+    was recorded or the sample rate changed during the run.
     """
     out, events, s = _replay(rec)
     pos = _align(out.t_ns, s['t_ns'])
@@ -61,12 +64,53 @@ def resimulate(rec: Recording) -> dict[str, Any]:
     dte_dev = np.abs(out.dte[pos[ok]] - s['dte'][ok])
     force_dev = np.abs(out.mesh_force[pos[ok]] - s['mesh_force'][ok])
     return {
+        'max_abs_accel_deviation': _accelerometer_deviation(rec, out, events),
         'samples_compared': int(ok.sum()), 'samples_recorded': int(ok.size),
         'commands_replayed': sum(1 for e in events if e.kind in ('torque', 'speed')),
         'events_replayed': len(events),
         'max_abs_dte_deviation_m': float(dte_dev.max()) if dte_dev.size else math.nan,
         'max_abs_force_deviation_n': float(force_dev.max()) if force_dev.size else math.nan,
     }
+
+
+def _accelerometer_deviation(rec: Recording, out: Batch,
+                             events: list[RunEvent]) -> dict[str, float] | None:
+    """Per channel, the largest |replayed - recorded| accelerometer sample (its unit)."""
+    if rec.topic_of('accel_samples') is None:
+        return None
+    try:
+        channels, seed = accelerometers_from_metadata(rec.metadata)
+    except ValueError as e:
+        raise RecordingError(f'{rec.path}: damaged accelerometer channels ({e})') from None
+    v = rec.twin()
+    rates = {RealtimeConfig.from_dict(e.settings).sample_rate
+             for e in events if e.kind == 'config'}
+    if not channels or rates - {v.config.sample_rate}:
+        return None
+    blocks = list(rec.accelerometer_samples())
+    if not blocks:
+        return None
+    recorded = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    # The node's bank: its gear set follows the run's changes, and a gap in the samples (a
+    # skip) restarts its channels where the live bank's next call did.
+    bank = AccelerometerBank(channels, v.phys, v.config.sample_rate, seed)
+    cuts = {0, out.index.size}
+    cuts.update((np.flatnonzero(np.diff(out.index) != 1) + 1).tolist())
+    gear = [e for e in events if e.kind == 'gear']
+    cuts.update(int(np.searchsorted(out.index, e.sample_index, side='right')) for e in gear)
+    parts, g = [], 0
+    for a, b in zip(sorted(cuts), sorted(cuts)[1:]):
+        while g < len(gear) and out.index[a] > gear[g].sample_index:
+            bank.phys = PhysicalParams.from_dict(gear[g].settings)
+            g += 1
+        body = bank.phys.body_accelerations(out.bearing_force[a:b], out.mesh_force[a:b])
+        rate = bank.phys.bearing_force_rates(out.state[a:b], body)
+        parts.append(bank.respond_to(out.index[a:b], out.bearing_force[a:b], rate, body))
+    replayed = np.concatenate(parts) if parts else np.zeros((0, len(channels)))
+    pos = _align(out.t_ns, recorded['t_ns'])
+    ok = pos >= 0
+    return {c.name: float(np.abs(replayed[pos[ok], i] - recorded[c.name][ok]).max())
+            if ok.any() else math.nan for i, c in enumerate(channels)}
 
 
 def node_run(rec: Recording) -> bool:
