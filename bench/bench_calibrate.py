@@ -7,9 +7,12 @@ of a gear set with khm1, ch, backlash_half and e_r[0] changed by +30, -40, +25 a
 issue 22 target of five parameters in under 2 minutes; it must come out not determined).
 Printed: the time of one model run over the recording, the time of every stage and in total
 (target under 2 minutes on two cores), the runs made, and each parameter's error against the
-hidden value with its standard error.
+hidden value with its standard error. ``--against DIR`` then fits the same recording with
+another checkout of the package (the tree before a change), in a process of its own right
+after, and prints the ratio of the two totals.
 
 Run: .venv/bin/python bench/bench_calibrate.py [--seconds 60] [--workers 2] [--with-khm2]
+     [--against DIR]
 """
 
 from __future__ import annotations
@@ -20,16 +23,19 @@ import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchlib import package_tree, print_fit, stage_timer, total_against
 
-from benchlib import print_fit, stage_timer  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, package_tree(ROOT))
+
 import numpy as np  # noqa: E402
 
 from gear_dynamics import bag  # noqa: E402
-from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.params import PhysicalParams  # noqa: E402
 from gear_dynamics.offline import calibrate as cal  # noqa: E402
 from gear_dynamics.offline.measurement import measurement  # noqa: E402
 from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
+from gear_dynamics.realtime import compile_kernels  # noqa: E402
 
 CHANGED = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
 
@@ -41,13 +47,19 @@ def main() -> None:
     ap.add_argument('--with-khm2', action='store_true',
                     help='fit the coast-flank stiffness as a fifth parameter (unchanged, and '
                     'not determined without back contact: it must be flagged)')
+    ap.add_argument('--tree', default=package_tree(ROOT), help='the package tree to time')
+    ap.add_argument('--against', metavar='DIR', help='then the same recording with this tree')
+    ap.add_argument('--recording', metavar='DIR', help='fit this run-up instead of recording')
     args = ap.parse_args()
     base = PhysicalParams()
     keys = list(CHANGED) + (['khm2'] if args.with_khm2 else [])
     hidden = cal.with_values(base, list(CHANGED),
                              [cal.value_of(base, k) * f for k, f in CHANGED.items()])
+    compile_kernels()              # numba's cache: a cold tree's compilation is not timed
     with tempfile.TemporaryDirectory() as d:
-        path = run_up(hidden, RunupProfile(280.0, 420.0, 140.0 / args.seconds, dwell=0.05), d)
+        path = args.recording or run_up(
+            hidden, RunupProfile(280.0, 420.0, 140.0 / args.seconds, dwell=0.05), d)
+        print(f'# tree {args.tree}')
         rec = bag.read(path)
         rec.metadata['params_si'] = base.as_dict()          # start from MODEL.md's values
         problem = cal.problem_from(rec, measurement(rec), keys)
@@ -63,8 +75,18 @@ def main() -> None:
         progress = stage_timer()
         result = cal.calibrate(problem, workers=args.workers, progress=progress)
         total = time.perf_counter() - t
-    print(f'total {total:.1f} s (target < 120 s on two cores), {result.evaluations} model runs')
-    print_fit(result, hidden)
+        print(f'total {total:.1f} s (target < 120 s on two cores), {result.evaluations} '
+              'model runs')
+        print_fit(result, hidden)
+        if args.against:
+            other, before = total_against(
+                os.path.abspath(__file__), args.against,
+                ['--recording', path, '--workers', args.workers, '--seconds', args.seconds]
+                + (['--with-khm2'] if args.with_khm2 else []))
+            print(other, end='')
+            print(f'ratio: {args.against} takes {before / total:.2f}x the time of this tree '
+                  f'({before:.1f} s against {total:.1f} s, the same recording, one after the '
+                  'other)')
 
 
 if __name__ == '__main__':

@@ -9,23 +9,30 @@ RIG_BAG --params-file -r ... --signal encoders:/rig/encoders`` does. Printed: th
 model run over the bag, every stage's time, the total (target: 4 parameters from a 12 s bag in
 under 60 s on 2 cores) and each parameter's error with its standard error.
 
+``--against DIR`` then fits the same bag with another checkout of the package (``git worktree
+add /tmp/base COMMIT``: the tree before a change), in a process of its own right after, and
+prints the ratio of the two totals (``--tree DIR`` times that checkout alone; ``--bag DIR``
+fits a bag an earlier run kept with ``--keep-bag DIR``).
+
 Run: .venv/bin/python bench/bench_rig_calibrate.py [--seconds 12] [--population 8]
-     [--generations 25]
+     [--generations 25] [--against DIR]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, 'test'))      # the rig-bag writer the tests use
+from benchlib import package_tree, print_fit, stage_timer, total_against
 
-from benchlib import print_fit, stage_timer  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, package_tree(ROOT))
+sys.path.insert(1, os.path.join(ROOT, 'test'))      # the rig-bag writer the tests use
+
 import numpy as np  # noqa: E402
 from rig_bags import SPEED_TOPIC, TORQUE_TOPIC, write_rig_bag  # noqa: E402
 
@@ -34,6 +41,7 @@ from gear_dynamics.model.params import PhysicalParams  # noqa: E402
 from gear_dynamics.offline import calibrate as cal  # noqa: E402
 from gear_dynamics.offline.measurement import measurement  # noqa: E402
 from gear_dynamics.offline.twin import follow_rig, recorded_events  # noqa: E402
+from gear_dynamics.realtime import compile_kernels  # noqa: E402
 
 HIDDEN = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}
 INPUTS = {'inputs.speed_source': 'joint_state', 'inputs.torque_source': 'wrench',
@@ -75,12 +83,21 @@ def main() -> None:
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--population', type=int, default=8)
     ap.add_argument('--generations', type=int, default=25)
+    ap.add_argument('--tree', default=package_tree(ROOT), help='the package tree to time')
+    ap.add_argument('--against', metavar='DIR', help='then the same bag with this tree')
+    ap.add_argument('--bag', metavar='DIR', help='fit this rig bag instead of writing one')
+    ap.add_argument('--keep-bag', metavar='DIR', help='keep the rig bag written here')
     args = ap.parse_args()
     base = PhysicalParams()
     keys = list(HIDDEN)
     hidden = cal.with_values(base, keys, [cal.value_of(base, k) * f for k, f in HIDDEN.items()])
+    compile_kernels()              # numba's cache: a cold tree's compilation is not timed
     with tempfile.TemporaryDirectory() as d:
-        rec = bag.read(rig_bag(d, args.seconds, hidden))
+        path = args.bag or rig_bag(d, args.seconds, hidden)
+        if args.keep_bag:
+            shutil.copytree(path, args.keep_bag)
+        print(f'# tree {args.tree}')
+        rec = bag.read(path)
         t = time.perf_counter()
         meas = measurement(rec, 'encoders:/rig/encoders', base)
         problem = cal.rig_problem(rec, INPUTS, meas, keys, remaps=REMAPS)
@@ -100,9 +117,18 @@ def main() -> None:
         result = cal.calibrate(problem, workers=args.workers, population=args.population,
                                generations=args.generations, progress=progress)
         total = time.perf_counter() - t + setup
-    print(f'total {total:.1f} s (target < 60 s for 12 s on two cores), {result.evaluations} '
-          f'model runs = {result.evaluations * one:.0f} s of single-core model time')
-    print_fit(result, hidden)
+        print(f'total {total:.1f} s (target < 60 s for 12 s on two cores), '
+              f'{result.evaluations} model runs = {result.evaluations * one:.0f} s of '
+              'single-core model time')
+        print_fit(result, hidden)
+        if args.against:
+            other, before = total_against(
+                os.path.abspath(__file__), args.against,
+                ['--bag', path, '--workers', args.workers, '--population', args.population,
+                 '--generations', args.generations])
+            print(other, end='')
+            print(f'ratio: {args.against} takes {before / total:.2f}x the time of this tree '
+                  f'({before:.1f} s against {total:.1f} s, the same bag, one after the other)')
 
 
 if __name__ == '__main__':

@@ -38,3 +38,29 @@ def print_fit(result, hidden) -> None:  # noqa: ANN001
             f'error {100 * (p.value / true - 1):+.4f} %, '
             f'standard error {100 * p.rel_std_error:.3g} %')
         print(f'  {p.key:<20} {err}')
+
+
+def package_tree(default: str) -> str:
+    """The package tree a benchmark times: ``--tree DIR`` on its command line, else default.
+
+    Read before the package is imported (``sys.path.insert(0, package_tree(ROOT))``).
+    """
+    import os
+    import sys
+    if '--tree' in sys.argv:
+        return os.path.abspath(sys.argv[sys.argv.index('--tree') + 1])
+    return default
+
+
+def total_against(script: str, tree: str, args: list) -> tuple:  # noqa: ANN001
+    """Run the benchmark ``script`` on the package ``tree``, in a process of its own.
+
+    Returns its output and the seconds of its ``total N s`` line: the other side of a ratio
+    measured one after the other on the same data.
+    """
+    import re
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, script, '--tree', tree, *map(str, args)],
+                         capture_output=True, text=True, check=True).stdout
+    return out, float(re.search(r'^total ([0-9.]+) s', out, re.M).group(1))
