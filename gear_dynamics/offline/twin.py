@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 import math
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -103,9 +104,9 @@ def _accelerometer_deviation(rec: Recording, out: Batch,
         while g < len(gear) and out.index[a] > gear[g].sample_index:
             bank.phys = PhysicalParams.from_dict(gear[g].settings)
             g += 1
-        body = bank.phys.body_accelerations(out.bearing_force[a:b], out.mesh_force[a:b])
-        rate = bank.phys.bearing_force_rates(out.state[a:b], body)
-        parts.append(bank.respond_to(out.index[a:b], out.bearing_force[a:b], rate, body))
+        parts.append(bank.respond(SimpleNamespace(
+            index=out.index[a:b], state=out.state[a:b], bearing_force=out.bearing_force[a:b],
+            mesh_force=out.mesh_force[a:b])))
     replayed = np.concatenate(parts) if parts else np.zeros((0, len(channels)))
     pos = _align(out.t_ns, recorded['t_ns'])
     ok = pos >= 0

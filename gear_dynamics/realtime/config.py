@@ -118,6 +118,23 @@ class RealtimeConfig:
                                  f'[{self.speed_min:g}, {self.speed_max:g}] rad/s')
         return 0.0 if speed < self.standstill_speed else speed
 
+    def check_torques(self, torques: np.ndarray) -> np.ndarray:
+        """:meth:`check_torque` of many torque commands at once (N*m): the first refused raises."""
+        ok = np.abs(torques) <= self.torque_limit
+        if not ok.all():
+            self.check_torque(float(torques[np.argmin(ok)]))
+        return torques
+
+    def check_speeds(self, speeds: np.ndarray) -> np.ndarray:
+        """:meth:`check_speed` of many speed commands at once, rad/s, as applied.
+
+        The first refused one raises; those below the standstill speed are 0.
+        """
+        ok = (speeds >= max(self.speed_min, 0.0)) & (speeds <= self.speed_max)
+        if not ok.all():
+            self.check_speed(float(speeds[np.argmin(ok)]))
+        return np.where(speeds < self.standstill_speed, 0.0, speeds)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly: "no limit" (inf) is written None, the one spelling JSON has."""
         return {f.name: (None if getattr(self, f.name) == math.inf else getattr(self, f.name))

@@ -585,16 +585,8 @@ class VirtualGearPair:
         kinds, index, ends = run.kinds, run.index, run.ends
         values = run.values.copy()
         speeds = kinds == RK.EV_SPEED
-        v = values[speeds]
-        if not ((v >= max(cfg.speed_min, 0.0)) & (v <= cfg.speed_max)).all():
-            for e in run.events:
-                if e.kind == 'speed':
-                    cfg.check_speed(e.value)     # raises for the first refused one
-        values[speeds] = np.where(v < cfg.standstill_speed, 0.0, v)    # as check_speed
-        if not (np.abs(values[kinds == RK.EV_TORQUE]) <= cfg.torque_limit).all():
-            for e in run.events:
-                if e.kind == 'torque':
-                    cfg.check_torque(e.value)    # raises for the first refused one
+        values[speeds] = cfg.check_speeds(values[speeds])
+        cfg.check_torques(values[kinds == RK.EV_TORQUE])
         rows = max(0, int(index[-1]) - self.sample_index)
         out = np.empty((rows, K.TRACE_COLS))
         idx = np.empty(rows, dtype=np.int64)
