@@ -208,17 +208,31 @@ def dynamics(y: np.ndarray, g: float, drive: float, shift: float, region: int, p
     mesh2 = 2.0 * p[P_ZETA_2H] * lamd + p[P_K_2H] * load
     for i in range(7):
         dy[i] = y[7 + i]
-    for i in range(6):
-        dy[7 + i] = -2.0 * p[P_ZETA + i] * y[7 + i] - p[P_K + i] * y[i]
-    dy[7] += a1 * mesh1
-    dy[8] -= a2 * mesh1
-    dy[9] -= a3 * mesh1
-    dy[10] -= a1 * mesh2
-    dy[11] += a2 * mesh2
-    dy[12] += a3 * mesh2
-    dy[Y_LAMBDA_DOT] = (drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load
-              - (a1 * dy[7] - a2 * dy[8] - a3 * dy[9] - a1 * dy[10] + a2 * dy[11] + a3 * dy[12]))
+    accelerations(y, p, mesh1, mesh2, drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load,
+                  a1, a2, a3, dy)
     return load
+
+
+@kernel(inline='always')
+def accelerations(y: np.ndarray, c: np.ndarray, mesh1: float, mesh2: float, head: float,
+                  a1: float, a2: float, a3: float, out: np.ndarray) -> None:
+    """The rate equations of (2.9), out[7:14], from their mesh terms.
+
+    Shared by the right-hand side and its parameter derivative. ``c``: the bearing
+    coefficients in the P_ZETA / P_K layout (the parameters, or their derivative); ``mesh1``
+    and ``mesh2`` the mesh force seen by each body; ``head`` the lambda equation's own terms
+    (its drive, damping and load), before the bodies' coupling.
+    """
+    for i in range(6):
+        out[7 + i] = -2.0 * c[P_ZETA + i] * y[7 + i] - c[P_K + i] * y[i]
+    out[7] += a1 * mesh1
+    out[8] -= a2 * mesh1
+    out[9] -= a3 * mesh1
+    out[10] -= a1 * mesh2
+    out[11] += a2 * mesh2
+    out[12] += a3 * mesh2
+    out[Y_LAMBDA_DOT] = head - (a1 * out[7] - a2 * out[8] - a3 * out[9] - a1 * out[10]
+                                + a2 * out[11] + a3 * out[12])
 
 
 @kernel
@@ -458,38 +472,157 @@ def quintic_extremum(l0: float, m0: float, a0: float, l1: float, m1: float, a1: 
             + 0.5 * (t3 - 2.0 * t4 + t5) * s1)
 
 
-@kernel
-def jacobian_rk4(phi: np.ndarray, tau: float, phase: float, omega: float, alpha: float,
-                 h: float, region: int, m: tuple, wv: np.ndarray) -> None:
-    """One RK4 step of the variational equation dPhi/dtau = A(tau, region) Phi, in place.
+#: Rows of the tangent work array ``wv``: the four stage slopes, the stage tangent, the stage
+#: state and the parameter forcing.
+WV_ROWS = 7
 
-    A v is the linear part of the right-hand side: :func:`dynamics` with no drive and no
-    backlash offset (region 0), at the flank stiffness g of ``region``. ``wv`` is a (5, 14)
-    work array.
+
+@kernel(inline='always')
+def flat_harmonic_sum(c1: float, s1: float, v: np.ndarray, off: int, n: int) -> float:
+    """:func:`harmonic_sum` of n rows stored flat in ``v`` from ``off`` (A cos psi, A sin psi)."""
+    total = 0.0
+    cr = c1
+    sr = s1
+    for r in range(n):
+        total += v[off + 2 * r] * cr - v[off + 2 * r + 1] * sr
+        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
+    return total
+
+
+@kernel(inline='always')
+def input_tangent(tau: float, phase: float, c1: float, s1: float, omega: float, alpha: float,
+                  region: int, m: tuple, dp: np.ndarray) -> tuple[float, float]:
+    """d(g, drive) along a parameter direction ``dp`` (a row of ``dm``: :func:`tangent_rk4`).
+
+    The derivative of :func:`excitation_at` at fixed time, phase and speed: g and the drive
+    are linear in the flank stiffness, static-TE and ripple rows and in f_1m; a tooth fault's
+    stiffness factor scales dg as it scales g.
+    """
+    p, kh1, kh2, te, rip, flt = m
+    off1 = N_PARAMS
+    off2 = off1 + 2 * kh1.shape[0]
+    off3 = off2 + 2 * kh2.shape[0]
+    off4 = off3 + 2 * te.shape[0]
+    dg = 0.0
+    if region > 0:
+        dg = dp[P_K_HM1] + flat_harmonic_sum(c1, s1, dp, off1, kh1.shape[0])
+    elif region < 0:
+        dg = dp[P_K_HM2] + flat_harmonic_sum(c1, s1, dp, off2, kh2.shape[0])
+    dfe = 0.0
+    cr = c1
+    sr = s1
+    for r in range(te.shape[0]):
+        a, b = dp[off3 + 2 * r], dp[off3 + 2 * r + 1]
+        dfe += (r + 1) * (r + 1) * omega * omega * (a * cr - b * sr)
+        if alpha != 0.0:
+            dfe += (r + 1) * alpha * (a * sr + b * cr)
+        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
+    df1v = 0.0
+    if rip.shape[0] > 0:
+        df1v = flat_harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau),
+                                 dp, off4, rip.shape[0])
+    if flt.shape[0] > 0 and region != 0:
+        dg *= fault_inputs(phase, omega, alpha, region, flt)[0]
+    return dg, p[P_A3] * (dp[P_F_1M] + df1v) + dfe
+
+
+@kernel(inline='always')
+def parameter_forcing(y: np.ndarray, g: float, shift: float, dg: float, ddrive: float,
+                      region: int, p: np.ndarray, dp: np.ndarray, out: np.ndarray) -> None:
+    """dF/dtheta of (2.9) at the state y along a parameter direction: writes ``out``.
+
+    The derivative of :func:`dynamics` with y held: ``dp`` holds d(P_* scalars) first, dg and
+    ddrive the inputs' (:func:`input_tangent`). With the flow's part (:func:`dynamics` of the
+    tangent, linear) it is the right-hand side of the forward sensitivity equation
+    ds/dtau = A s + dF/dtheta.
+    """
+    lam = y[Y_LAMBDA]
+    lamd = y[Y_LAMBDA_DOT]
+    gap = lam - region * p[P_B] - shift
+    load = g * gap
+    dload = dg * gap - g * region * dp[P_B]
+    a1 = p[P_A1]
+    a2 = p[P_A2]
+    a3 = p[P_A3]
+    dmesh1 = 2.0 * dp[P_ZETA_1H] * lamd + dp[P_K_1H] * load + p[P_K_1H] * dload
+    dmesh2 = 2.0 * dp[P_ZETA_2H] * lamd + dp[P_K_2H] * load + p[P_K_2H] * dload
+    for i in range(7):
+        out[i] = 0.0
+    accelerations(y, dp, dmesh1, dmesh2,
+                  ddrive - 2.0 * a3 * a3 * dp[P_ZETA_H] * lamd - a3 * a3 * dload, a1, a2, a3, out)
+
+
+@kernel(inline='always')
+def tangent_stage(d: int, dm: np.ndarray, y: np.ndarray, w: np.ndarray,
+                  c: float, k: int, g: float, shift: float, dg: float, ddrive: float,
+                  region: int, p: np.ndarray, wv: np.ndarray) -> None:
+    """Stage k (0..3) slope of tangent d into wv[k], from the stage tangent in wv[4].
+
+    The flow's part A s (:func:`dynamics` with no drive, region 0: the linear part); with
+    parameter directions, plus dF/dtheta at the state's own stage y + c h k_{k-1} (c given
+    as the multiple of h, its slope in w[k - 1]).
+    """
+    dynamics(wv[4], g, 0.0, 0.0, 0, p, wv[k])
+    if dm.shape[1] == 0:
+        return
+    for i in range(N_STATE):
+        wv[5, i] = y[i] + c * w[k - 1, i] if k > 0 else y[i]
+    parameter_forcing(wv[5], g, shift, dg, ddrive, region, p, dm[d], wv[6])
+    for i in range(N_STATE):
+        wv[k, i] += wv[6, i]
+
+
+@kernel
+def tangent_rk4(tan: np.ndarray, dm: np.ndarray, y: np.ndarray, w: np.ndarray, tau: float,
+                phase: float, omega: float, alpha: float, h: float, region: int, m: tuple,
+                wv: np.ndarray) -> None:
+    """One RK4 step of the tangents ``tan`` (n x 14), in place, beside the state's step.
+
+    Each row is a tangent vector s. With ``dm`` of no columns they are columns of the flow
+    Jacobian: ds/dtau = A(tau, region) s, A the linear part of the right-hand side
+    (:func:`dynamics` with no drive and no backlash offset, at the flank stiffness g of
+    ``region``). With ``dm`` (n x L: d(packed model)/dtheta per row, the P_* scalars, then the
+    kh1, kh2, te and rip rows flat) they are forward sensitivities, ds/dtau = A s + dF/dtheta,
+    whose forcing is evaluated at the state's RK4 stages: ``y`` is the step's start and ``w``
+    holds the state's stage slopes (:func:`rk4` just called on the same sub-step), so the result
+    is the exact derivative of the RK4 step. ``wv``: a (WV_ROWS, 14) work array.
     """
     p = m[0]
     hh = 0.5 * h
     # The stage times of :func:`rk4`: A depends on them only (the equations are linear in y).
-    g0, _, _ = excitation(tau, phase, omega, alpha, region, m)
-    g1, _, _ = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh, omega + alpha * hh,
-                       alpha, region, m)
-    g2, _, _ = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
-                       alpha, region, m)
-    for j in range(N_STATE):
+    ph1 = phase + omega * hh + 0.5 * alpha * hh * hh
+    ph2 = phase + omega * h + 0.5 * alpha * h * h
+    g0, _, sh0 = excitation(tau, phase, omega, alpha, region, m)
+    g1, _, sh1 = excitation(tau + hh, ph1, omega + alpha * hh, alpha, region, m)
+    g2, _, sh2 = excitation(tau + h, ph2, omega + alpha * h, alpha, region, m)
+    forced = dm.shape[1] > 0
+    c0 = s0 = c1 = s1 = c2 = s2 = 0.0
+    if forced:
+        c0, s0 = math.cos(phase), math.sin(phase)
+        c1, s1 = math.cos(ph1), math.sin(ph1)
+        c2, s2 = math.cos(ph2), math.sin(ph2)
+    dg0 = dd0 = dg1 = dd1 = dg2 = dd2 = 0.0
+    for d in range(tan.shape[0]):
+        if forced:
+            dg0, dd0 = input_tangent(tau, phase, c0, s0, omega, alpha, region, m, dm[d])
+            dg1, dd1 = input_tangent(tau + hh, ph1, c1, s1, omega + alpha * hh, alpha, region,
+                                     m, dm[d])
+            dg2, dd2 = input_tangent(tau + h, ph2, c2, s2, omega + alpha * h, alpha, region, m,
+                                     dm[d])
         for i in range(N_STATE):
-            wv[4, i] = phi[i, j]
-        dynamics(wv[4], g0, 0.0, 0.0, 0, p, wv[0])
+            wv[4, i] = tan[d, i]
+        tangent_stage(d, dm, y, w, 0.0, 0, g0, sh0, dg0, dd0, region, p, wv)
         for i in range(N_STATE):
-            wv[4, i] = phi[i, j] + hh * wv[0, i]
-        dynamics(wv[4], g1, 0.0, 0.0, 0, p, wv[1])
+            wv[4, i] = tan[d, i] + hh * wv[0, i]
+        tangent_stage(d, dm, y, w, hh, 1, g1, sh1, dg1, dd1, region, p, wv)
         for i in range(N_STATE):
-            wv[4, i] = phi[i, j] + hh * wv[1, i]
-        dynamics(wv[4], g1, 0.0, 0.0, 0, p, wv[2])
+            wv[4, i] = tan[d, i] + hh * wv[1, i]
+        tangent_stage(d, dm, y, w, hh, 2, g1, sh1, dg1, dd1, region, p, wv)
         for i in range(N_STATE):
-            wv[4, i] = phi[i, j] + h * wv[2, i]
-        dynamics(wv[4], g2, 0.0, 0.0, 0, p, wv[3])
+            wv[4, i] = tan[d, i] + h * wv[2, i]
+        tangent_stage(d, dm, y, w, h, 3, g2, sh2, dg2, dd2, region, p, wv)
         for i in range(N_STATE):
-            phi[i, j] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])
+            tan[d, i] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])
 
 
 @kernel(inline='always')
@@ -525,13 +658,15 @@ def region_after(level: float, lambda_dot: float) -> int:
 
 @kernel(inline='always')
 def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alpha: float,
-         h: float, m: tuple, w: np.ndarray, phi: np.ndarray, wv: np.ndarray,
-         order: int) -> tuple[int, int]:
+         h: float, m: tuple, w: np.ndarray, tangents: tuple, order: int) -> tuple[int, int]:
     """Advance y by one fixed step h from (tau, phase, omega), locating flank switches inside it.
 
     Returns (region at the end, number of flank switches). ``order`` picks the scheme (4 or 6,
-    :func:`integrate`). With a non-empty ``phi`` (14 x 14) the flow Jacobian is carried through
-    the same sub-steps (work array ``wv``, 5 x 14; order 4 only). A trial step in the current
+    :func:`integrate`). ``tangents`` = (tan, dm, wv): with rows in ``tan`` (n x 14), tangent
+    vectors are carried through the same sub-steps (:func:`tangent_rk4`, work array ``wv``,
+    WV_ROWS x 14; order 4 only): flow-Jacobian columns, or with ``dm`` forward sensitivities to
+    parameters. A tangent is continuous at a switch: the right-hand side is (see
+    :mod:`gear_dynamics.model.variational`). A trial step in the current
     region that ends in another region is cut at the crossing (located on the step's cubic
     Hermite, accurate to O(h^4), which costs only O(h^12) in the solution since the RHS is
     continuous there) and the rest of the step is integrated in the new region. The clock is
@@ -539,6 +674,7 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
     """
     b = m[0][P_B]
     flt = m[5]
+    tan, dm, wv = tangents
     # A spall moves its flank's contact: lambda - shift = +-b.
     spalled = flt.shape[0] > 0 and flt[F_SPALLED] != 0.0
     done = 0.0
@@ -562,8 +698,8 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
             ud = dud = uc = duc = 0.0
             r_end = region_of(w[5, Y_LAMBDA], b)
         if r_end == region or seg == _MAX_SEGMENTS - 1 or rem <= 1e-12 * h:
-            if phi.shape[0]:
-                jacobian_rk4(phi, t0, ph0, om0, alpha, rem, region, m, wv)
+            if tan.shape[0]:
+                tangent_rk4(tan, dm, y, w, t0, ph0, om0, alpha, rem, region, m, wv)
             for i in range(N_STATE):
                 y[i] = w[5, i]
             if r_end != region:
@@ -581,8 +717,8 @@ def step(y: np.ndarray, tau: float, phase: float, omega: float, region: int, alp
         else:
             s = crossing_fraction(y, w, rem, level) * rem
         integrate(order, y, t0, ph0, om0, alpha, s, region, m, w)
-        if phi.shape[0]:
-            jacobian_rk4(phi, t0, ph0, om0, alpha, s, region, m, wv)
+        if tan.shape[0]:
+            tangent_rk4(tan, dm, y, w, t0, ph0, om0, alpha, s, region, m, wv)
         for i in range(N_STATE):
             y[i] = w[5, i]
         done += s
@@ -607,16 +743,28 @@ def advance(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: i
     scheme, 4 or 6 (:func:`integrate`). Returns the number of rows written.
     Everything accumulates per step, so splitting a run into calls does not change a bit of it.
     """
-    w = np.empty((W_ROWS, N_STATE))
-    no_phi = np.empty((0, N_STATE))        # no flow Jacobian carried (see variational.py)
-    return advance_steps(y, clock, alpha, h, n_steps, stride, m, trace, stats, order, w, no_phi)
+    return advance_steps(y, clock, alpha, h, n_steps, stride, m, trace, stats, order,
+                         np.empty((W_ROWS, N_STATE)), no_tangents())
+
+
+@njit
+def no_tangents() -> tuple:
+    """The ``tangents`` of a step that carries none (three empty arrays: one compiled type)."""
+    none = np.empty((0, N_STATE))
+    return none, np.empty((0, 0)), none
 
 
 @kernel
 def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_steps: int,
                   stride: int, m: tuple, trace: np.ndarray, stats: np.ndarray, order: int,
-                  w: np.ndarray, no_phi: np.ndarray) -> int:
-    """:func:`advance` with its work arrays given: ``w`` (W_ROWS x 14), ``no_phi`` (0 x 14)."""
+                  w: np.ndarray, tangents: tuple) -> int:
+    """:func:`advance` with its work arrays given: ``w`` (W_ROWS x 14) and the ``tangents``.
+
+    ``tangents``: (tan, dm, wv) of :func:`step` (:func:`no_tangents` for none). Carried, each
+    recorded row also gets the n tangents in the columns after TRACE_COLS (tangent d's 14
+    entries from TRACE_COLS + 14 d): the trace must be that wide.
+    """
+    tan = tangents[0]
     rows = trace.shape[0]
     k = 0
     lo = stats[S_MIN]
@@ -633,7 +781,7 @@ def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_st
     for i in range(n_steps):
         l0 = y[Y_LAMBDA]
         m0 = y[Y_LAMBDA_DOT]
-        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w, no_phi, no_phi, order)
+        region, sw = step(y, tau, phase, omega, region, alpha, h, m, w, tangents, order)
         switches += sw
         tau += h
         phase += omega * h + 0.5 * alpha * h * h
@@ -665,6 +813,9 @@ def advance_steps(y: np.ndarray, clock: np.ndarray, alpha: float, h: float, n_st
             trace[k, T_LOAD] = mesh_load(l1, phase, region, m)
             trace[k, T_MIN] = row_lo
             trace[k, T_MAX] = row_hi
+            for d in range(tan.shape[0]):
+                for j in range(N_STATE):
+                    trace[k, TRACE_COLS + N_STATE * d + j] = tan[d, j]
             row_lo = np.inf
             row_hi = -np.inf
             k += 1

@@ -451,7 +451,8 @@ class PhysicalParams(_FlatDict):
         return Scaling(m_e=me, k_hm=khm, length=self.backlash_half, rm1=self.rm1, rm2=self.rm2,
                        z1=self.geometry.z1, c_h=self.ch)
 
-    def to_dimensionless(self, torque: float = 0.0) -> DimensionlessParams:
+    def to_dimensionless(self, torque: float = 0.0,
+                         scaling: Scaling | None = None) -> DimensionlessParams:
         """Exact conversion to the dimensionless set (MODEL.md, Scaling).
 
         Parameters
@@ -459,8 +460,17 @@ class PhysicalParams(_FlatDict):
         torque : float
             Mean pinion torque T_1m of the operating point, N*m (negative loads the coast
             flank); it becomes ``f_1m``. The load is an input, not part of the gear set.
+        scaling : Scaling, optional
+            Scales to use instead of the set's own (:attr:`scaling`): another set's, with the
+            same m_e, so that a stiffness or the backlash moves only its own dimensionless
+            value (b = backlash_half / l is then not 1). The sensitivities hold the scales
+            (:mod:`gear_dynamics.model.sensitivity`).
         """
-        s = self.scaling
+        own = self.scaling
+        s = own if scaling is None else scaling
+        if scaling is not None and not math.isclose(s.m_e, own.m_e, rel_tol=1e-12):
+            raise ParameterError('scaling.m_e', s.m_e, f"the set's own m_e {own.m_e:.9g} kg "
+                                 '(the dimensionless equations assume it)')
         wn = s.omega_n
         kw = {}
         for axis in BEARING_AXES:
@@ -480,7 +490,8 @@ class PhysicalParams(_FlatDict):
             f_1v=tuple(t / self.rm1 / f_scale for t in self.T1v),
             omega_T=self.omega_T / wn,
             F_e=tuple(e / s.length for e in self.e_r), phi_e=self.phi_e,
-            b=1.0, geometry=self.geometry, faults=self.faults.scaled(1.0 / s.length),
+            b=1.0 if scaling is None else self.backlash_half / s.length, geometry=self.geometry,
+            faults=self.faults.scaled(1.0 / s.length),
         )
 
     @classmethod

@@ -26,6 +26,7 @@ from gear_dynamics.model.kernels import (
     N_STATE,
     step,
     W_ROWS,
+    WV_ROWS,
 )
 
 
@@ -39,21 +40,25 @@ def advance_with_jacobian(y: np.ndarray, clock: np.ndarray, h: float, n_steps: i
     region); ``phi`` (14 x 14) is carried through the same sub-steps. Returns the number of
     flank switches.
     """
-    return jacobian_steps(y, clock, h, n_steps, m, phi, np.empty((W_ROWS, N_STATE)),
-                          np.empty((5, N_STATE)))
+    tan = np.ascontiguousarray(phi.T)          # the tangents are rows: Phi's columns
+    switches = jacobian_steps(y, clock, h, n_steps, m,
+                              (tan, np.empty((0, 0)), np.empty((WV_ROWS, N_STATE))),
+                              np.empty((W_ROWS, N_STATE)))
+    phi[:, :] = tan.T
+    return switches
 
 
 @kernel
 def jacobian_steps(y: np.ndarray, clock: np.ndarray, h: float, n_steps: int, m: tuple,
-                   phi: np.ndarray, w: np.ndarray, wv: np.ndarray) -> int:
-    """:func:`advance_with_jacobian` with its work arrays given (W_ROWS x 14 and 5 x 14)."""
+                   tangents: tuple, w: np.ndarray) -> int:
+    """:func:`advance_with_jacobian` with the tangents (:func:`step`) and ``w`` given."""
     tau = clock[C_TAU]
     phase = clock[C_PHASE]
     omega = clock[C_OMEGA]
     region = int(clock[C_REGION])
     switches = 0
     for _ in range(n_steps):
-        region, sw = step(y, tau, phase, omega, region, 0.0, h, m, w, phi, wv, 4)
+        region, sw = step(y, tau, phase, omega, region, 0.0, h, m, w, tangents, 4)
         switches += sw
         tau += h
         phase += omega * h

@@ -223,6 +223,14 @@ class FollowedEvents:
         return cls(tuple(events), np.array([FOLLOWED_KINDS[e.kind] for e in events], np.int64),
                    np.array([e.sample_index for e in events], dtype=np.int64), values, ends)
 
+    def split(self, sample: int) -> tuple[FollowedEvents | None, FollowedEvents | None]:
+        """(the events before ``sample``, those at or after it); None for an empty side."""
+        k = int(np.searchsorted(self.index, sample, side='left'))
+        return (FollowedEvents(self.events[:k], self.kinds[:k], self.index[:k],
+                               self.values[:k], self.ends[:k]) if k else None,
+                FollowedEvents(self.events[k:], self.kinds[k:], self.index[k:],
+                               self.values[k:], self.ends[k:]) if k < len(self.events) else None)
+
     def rest(self) -> FollowedEvents | None:
         """The events after the first (None if it is the only one)."""
         if len(self.events) == 1:
@@ -237,10 +245,12 @@ class ReplayScript:
 
     ``items``: single events, and runs of consecutive followed ones with their arrays. A fit
     replays the same history for every candidate: a rig's 1 kHz inputs are tens of thousands
-    of events, prepared once instead of once per run.
+    of events, prepared once instead of once per run. A stop (:meth:`cut`) is a sample index:
+    the replay advances to it and restarts what it carries beside the state (its
+    sensitivities) there.
     """
 
-    items: tuple[RunEvent | FollowedEvents, ...]
+    items: tuple[RunEvent | FollowedEvents | int, ...]
 
     @classmethod
     def of(cls, events: Iterable[RunEvent]) -> ReplayScript:
@@ -259,3 +269,28 @@ class ReplayScript:
                 items.append(evs[i])
                 i += 1
         return cls(tuple(items))
+
+    def cut(self, samples: Iterable[int]) -> ReplayScript:
+        """The script with a stop at each of ``samples`` (before the events at that sample).
+
+        The same run, bit for bit: a stop only ends a compiled stretch there.
+        """
+        items: list[RunEvent | FollowedEvents | int] = []
+        stops = sorted(int(k) for k in samples)
+        i = 0
+        for item in self.items:
+            at = item if isinstance(item, int) else (
+                int(item.index[0]) if isinstance(item, FollowedEvents) else item.sample_index)
+            while i < len(stops) and stops[i] <= at:
+                items.append(stops[i])
+                i += 1
+            while isinstance(item, FollowedEvents) and i < len(stops) and \
+                    stops[i] <= int(item.index[-1]):
+                before, item = item.split(stops[i])
+                if before is not None:
+                    items.append(before)
+                items.append(stops[i])
+                i += 1
+            items.append(item)
+        items.extend(stops[i:])
+        return ReplayScript(tuple(items))

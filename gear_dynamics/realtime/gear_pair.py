@@ -26,8 +26,14 @@ from gear_dynamics.dsp.orders import order_cuts, whole_periods
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import compile_kernels as compile_engine
 from gear_dynamics.model.engine import Engine, EngineState, KernelLoad, new_stats
-from gear_dynamics.model.gear_pair import PackedModel, rotation_te, static_deflection
+from gear_dynamics.model.gear_pair import (
+    PackedModel,
+    rotation_te,
+    static_deflection,
+    static_te,
+)
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
+from gear_dynamics.model.sensitivity import equilibrium_tangent, static_te_tangent
 from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import kernels as RK
@@ -63,9 +69,12 @@ PENDING_MAX = 100_000
 #: tachometer in the node's input storm).
 RUNAWAY_MAX = 1e12
 
-#: What :meth:`VirtualGearPair._advance_rows` returns when no sample is due.
-_NO_ROWS = np.empty((0, K.TRACE_COLS))
+#: The sample indices of :meth:`VirtualGearPair._advance_rows` when no sample is due.
 _NO_INDEX = np.empty(0, dtype=np.int64)
+
+
+class SensitivityError(ValueError):
+    """A run whose sensitivities cannot be carried (a fault's restart, another gear set)."""
 
 
 def compile_kernels() -> KernelLoad:
@@ -151,7 +160,8 @@ class VirtualGearPair:
         self._seg = np.zeros(RK.N_SEG)
         self._stats = new_stats()
         self._w = np.empty((K.W_ROWS, K.N_STATE))
-        self._no_phi = np.empty((0, K.N_STATE))
+        # The tangents carried through the steps (none but in replay_sensitivity).
+        self._tangents = K.no_tangents()
         self.events: list[RunEvent] = []
         torque = self.config.check_torque(torque)
         self.commands = CommandShaper(torque, torque, self.config.check_speed(pinion_speed))
@@ -402,6 +412,9 @@ class VirtualGearPair:
 
     def _fault(self, reason: str) -> None:
         """Reset after a non-finite or runaway state: counted, logged as ``'fault'``."""
+        if self._tangents[0].shape[0]:
+            raise SensitivityError(f'the run faulted ({reason}) at sample '
+                                   f'{self.sample_index}: no sensitivity through a restart')
         self.health.resets += 1
         self.health.last_reset_reason = reason
         self._log('fault', reason=reason)
@@ -413,10 +426,17 @@ class VirtualGearPair:
         phase = old.phase if old is not None and math.isfinite(old.phase) else 0.0
         self._apply_torque(self.commands.torque_target)
         speed = self.commands.speed_target
+        f_1m = self.scaling.f_1m(self.commands.torque)
         self.state = EngineState.at_rest(self.params, self.scaling.omega_h(speed),
-                                         tau=self._n * self._h, phase=phase,
-                                         f_1m=self.scaling.f_1m(self.commands.torque))
+                                         tau=self._n * self._h, phase=phase, f_1m=f_1m)
+        self._tangents_at_rest(f_1m)
         self._window.clear()
+
+    def _tangents_at_rest(self, f_1m: float) -> None:
+        """Set the carried sensitivities to the static equilibrium's under the load f_1m."""
+        tan, dm, _ = self._tangents
+        for d in range(tan.shape[0]):
+            tan[d] = equilibrium_tangent(self.params, dm[d], f_1m)
 
     def snapshot(self) -> dict:
         """Everything needed to continue this run exactly elsewhere (JSON-friendly floats)."""
@@ -530,8 +550,8 @@ class VirtualGearPair:
         if catch_up:
             n_todo = min(n_todo, int(cfg.max_catch_up * cfg.sample_rate) * sub)
         if n_todo == 0:               # nothing due (a second input at the same sample)
-            return _NO_ROWS, _NO_INDEX, 0, False
-        out = np.empty((n_todo // sub, K.TRACE_COLS))
+            return np.empty((0, self._trace_cols)), _NO_INDEX, 0, False
+        out = np.empty((n_todo // sub, self._trace_cols))
         idx = np.empty(n_todo // sub, dtype=np.int64)
         end = self._n + n_todo
         at = self._start_at()
@@ -541,7 +561,7 @@ class VirtualGearPair:
             cap = end - self._n if due < 0 else min(end - self._n, due * sub - self._n)
             bad = RK.run_segment(self.state.y, self.state.clock, self.engine.model.arrays,
                                  self.commands.state, self._segment_constants(), at, cap, out,
-                                 idx, self._w, self._no_phi, self._stats, self._seg)
+                                 idx, self._w, self._tangents, self._stats, self._seg)
             self._n = int(at[RK.AT_N])
             if bad >= 0:
                 self._fault_at(out[bad])
@@ -588,14 +608,14 @@ class VirtualGearPair:
         values[speeds] = cfg.check_speeds(values[speeds])
         cfg.check_torques(values[kinds == RK.EV_TORQUE])
         rows = max(0, int(index[-1]) - self.sample_index)
-        out = np.empty((rows, K.TRACE_COLS))
+        out = np.empty((rows, self._trace_cols))
         idx = np.empty(rows, dtype=np.int64)
         at = self._start_at()
         was_reset = False
         while True:
             bad = RK.follow_events(self.state.y, self.state.clock, self.engine.model.arrays,
                                    self.commands.state, self._segment_constants(), at, index,
-                                   kinds, values, ends, out, idx, self._w, self._no_phi,
+                                   kinds, values, ends, out, idx, self._w, self._tangents,
                                    self._stats, self._seg)
             self._n = int(at[RK.AT_N])
             if bad < 0:
@@ -661,6 +681,100 @@ class VirtualGearPair:
         t_ns, series, phase = (np.concatenate(p) for p in zip(*parts))
         return t_ns, series, phase
 
+    #: The outputs :meth:`replay_sensitivity` differentiates (linear in the state).
+    SENSITIVE_SERIES = ('dte', 'dte_rate', 'rotation_te')
+
+    def replay_sensitivity(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
+                           quantity: str, directions: np.ndarray,
+                           restarts: Iterable[int] = ()
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`replay_series` from the static equilibrium, with the output's sensitivities.
+
+        Parameters
+        ----------
+        events, to_index
+            As :meth:`replay_series`.
+        quantity : str
+            One of :data:`SENSITIVE_SERIES`.
+        directions : numpy.ndarray
+            (n, L) parameter directions of this gear set
+            (:func:`gear_dynamics.model.sensitivity.parameter_direction`).
+        restarts : iterable of int
+            Samples where the sensitivities start again from the static equilibrium's under
+            the load there: from there on they are those of the run given its dynamic state
+            there (a fit's stretch after one it leaves out, whose outcome a linearisation
+            cannot follow: a rattle), the static deflection and the backlash offset moving
+            with the parameters as they do.
+
+        Returns
+        -------
+        t_ns, series, phase : numpy.ndarray
+            What :meth:`replay_series` returns after :meth:`reset`, the same bits.
+        slopes : numpy.ndarray
+            (n, samples): d(quantity)/d(log theta_j), in the quantity's unit, from the forward
+            sensitivity equation carried through the same steps (the gear set's scales held).
+
+        Raises SensitivityError where a sample faults (no sensitivity through a restart) or
+        the gear set changes, ValueError for an unsupported quantity or a scheme other than
+        RK4.
+        """
+        if quantity not in self.SENSITIVE_SERIES:
+            raise ValueError(f'quantity {quantity!r}: sensitivities of '
+                             + ', '.join(self.SENSITIVE_SERIES))
+        if self.engine.order != 4:
+            raise ValueError('sensitivities are carried by the RK4 scheme only')
+        dm = np.ascontiguousarray(directions, dtype=float)
+        n = dm.shape[0]
+        model = self.engine.model
+        width = K.N_PARAMS + sum(a.size for a in model.arrays[1:5])
+        if dm.ndim != 2 or dm.shape[1] != width:
+            raise ValueError(f'directions: shape {dm.shape}, (n, {width}) for this gear set')
+        self._tangents = (np.zeros((n, K.N_STATE)), dm, np.empty((K.WV_ROWS, K.N_STATE)))
+        parts: list[tuple[np.ndarray, ...]] = []
+
+        def emit(group: list[_Rows]) -> None:
+            if self.engine.model is not model:
+                raise SensitivityError('the gear set changed: its directions no longer apply')
+            for rows, idx, _, _ in group:
+                parts.append((self.sample_ns(idx) if idx.size else np.empty(0, np.int64),
+                              self._series(rows, quantity), rows[:, K.T_PHASE].copy(),
+                              self._series_slopes(rows, quantity)))
+
+        script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
+        restarts = list(restarts)
+        try:
+            self._to_equilibrium()
+            self._replay(script.cut(restarts) if restarts else script, to_index, emit)
+        finally:
+            self._tangents = K.no_tangents()
+        t_ns, series, phase, slopes = (np.concatenate(p, axis=-1) for p in zip(*parts))
+        return t_ns, series, phase, slopes
+
+    @property
+    def _trace_cols(self) -> int:
+        """Columns of a trace: TRACE_COLS, then 14 per carried tangent."""
+        return K.TRACE_COLS + K.N_STATE * self._tangents[0].shape[0]
+
+    def _series_slopes(self, rows: np.ndarray, quantity: str) -> np.ndarray:
+        """(n, rows): the carried tangents' derivative of a :data:`SENSITIVE_SERIES` output."""
+        s = self.scaling
+        b = s.length
+        tan, dm, _ = self._tangents
+        out = np.empty((tan.shape[0], rows.shape[0]))
+        for d in range(tan.shape[0]):
+            t = rows[:, K.TRACE_COLS + K.N_STATE * d:K.TRACE_COLS + K.N_STATE * (d + 1)]
+            if quantity == 'dte':
+                out[d] = t[:, K.Y_LAMBDA] * b
+            elif quantity == 'dte_rate':
+                out[d] = t[:, K.Y_LAMBDA_DOT] * b * s.omega_n
+            else:   # rotation_te is linear in the state, plus the static TE's own change
+                a3 = self.directions[2]
+                out[d] = (rotation_te(t, rows[:, K.T_PHASE], self.params)
+                          - static_te(rows[:, K.T_PHASE], self.params) / a3
+                          + static_te_tangent(rows[:, K.T_PHASE], dm[d], self.engine.model)
+                          / a3) * b
+        return out
+
     def _series(self, rows: np.ndarray, quantity: str) -> np.ndarray:
         """A :class:`Batch` output from trace rows, in the gear set's units now."""
         s = self.scaling
@@ -694,6 +808,12 @@ class VirtualGearPair:
         pos = 0
         while pos < len(items):
             item = items[pos]
+            if isinstance(item, int):         # a stop: the tangents restart from here
+                pos += 1
+                if item < to_index:
+                    group.append(self._advance_rows(item, catch_up=False, window=False))
+                    self._tangents_at_rest(self.scaling.f_1m(self.commands.torque))
+                continue
             if isinstance(item, FollowedEvents):
                 if not (self._speed_points or self._torque_points):
                     group.append(self._follow_events(item))

@@ -130,7 +130,7 @@ def plan_segment(cmd: np.ndarray, n_todo: int, n: int, sub: int, torque_rate: fl
 @kernel
 def run_segment(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: np.ndarray,
                 at: np.ndarray, n_todo: int, out: np.ndarray, idx: np.ndarray, w: np.ndarray,
-                no_phi: np.ndarray, stats: np.ndarray,
+                tangents: tuple, stats: np.ndarray,
                 seg: np.ndarray) -> int:  # pragma: no cover - compiled
     """One constant-input segment of at most ``n_todo`` steps; its samples go to ``out``/``idx``.
 
@@ -139,7 +139,8 @@ def run_segment(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: 
     limit, or a non-finite state. Returns -1 and moves ``at`` on past the segment when it is
     healthy; else the trace row of the first unhealthy sample (``at[AT_BAD]``, not counted in
     ``at[AT_ROWS]``), with the steps up to it done and the clock's phase at it: the caller
-    restarts the model there.
+    restarts the model there. ``tangents``: carried through the steps and recorded with the
+    rows (:func:`gear_dynamics.model.kernels.advance_steps`).
     """
     sub = int(q[Q_SUB])
     n = at[AT_N]
@@ -154,7 +155,7 @@ def run_segment(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: 
     rows = steps // sub
     trace = out[k:k + rows]
     K.advance_steps(y, clock, seg[SEG_ALPHA], q[Q_H], steps, sub, m, trace, stats,
-                    int(q[Q_ORDER]), w, no_phi)
+                    int(q[Q_ORDER]), w, tangents)
     limit = min(q[Q_LIM0] + q[Q_LIM1] * abs(torque) if torque != 0.0 else q[Q_LIM0],
                 q[Q_LIM_MAX])
     bad = K.first_beyond(trace, K.T_LAMBDA, limit)
@@ -182,7 +183,7 @@ def run_segment(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: 
 def follow_events(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: np.ndarray,
                   at: np.ndarray, ev_index: np.ndarray, ev_kind: np.ndarray,
                   ev_value: np.ndarray, ev_end: np.ndarray, out: np.ndarray, idx: np.ndarray,
-                  w: np.ndarray, no_phi: np.ndarray, stats: np.ndarray,
+                  w: np.ndarray, tangents: tuple, stats: np.ndarray,
                   seg: np.ndarray) -> int:  # pragma: no cover - compiled
     """Advance to each event's sample and apply it, from event ``at[AT_EVENT]`` to the last.
 
@@ -197,7 +198,8 @@ def follow_events(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q
         at[AT_EVENT] = e
         n_todo = ev_index[e] * sub - at[AT_N]
         while n_todo > 0:
-            bad = run_segment(y, clock, m, cmd, q, at, n_todo, out, idx, w, no_phi, stats, seg)
+            bad = run_segment(y, clock, m, cmd, q, at, n_todo, out, idx, w, tangents, stats,
+                                  seg)
             if bad >= 0:
                 return bad
             n_todo = ev_index[e] * sub - at[AT_N]
