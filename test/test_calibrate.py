@@ -277,7 +277,8 @@ def test_calibration_from_two_encoders(runup, hidden):
 
 def test_the_time_stage_stops_where_the_gauss_newton_step_is_within_the_noise():
     """Stopped when the rest of the way (the Gauss-Newton step) is a small fraction of every
-    standard error; a direction the data does not see (a zero column) does not hold it up."""
+    standard error, or a larger one where the last accepted step crept; a direction the data
+    does not see (a zero column) does not hold it up."""
     rng = np.random.default_rng(3)
     J = rng.standard_normal((2000, 3))
     J[:, 2] = 0.0                                      # a parameter the points do not see
@@ -295,3 +296,14 @@ def test_the_time_stage_stops_where_the_gauss_newton_step_is_within_the_noise():
     # stops too.
     assert cal._negligible_step(J, J @ (np.array([0.5, 0.5, 0.0]) * cal.STEP_TOL
                                         * cal.NOISE_FLOOR * np.append(se, 1) / 0.01))
+    # Where the residual is rough (the last accepted step crept: within STEP_TOL), a step of
+    # up to ROUGH_STEP errors is the noise's as well; after a real step, or for a longer one,
+    # it goes on.
+    errors = np.append(se, 1)
+    mid = at(np.array([0.0, 0.6, 0.0]) * cal.ROUGH_STEP * errors)
+    crept = np.array([0.5, -0.5, 0.0]) * cal.STEP_TOL * errors
+    assert not cal._negligible_step(J, mid)
+    assert cal._negligible_step(J, mid, crept)
+    assert not cal._negligible_step(J, mid, 3 * crept)
+    far = at(np.array([0.0, 1.5, 0.0]) * cal.ROUGH_STEP * errors)
+    assert not cal._negligible_step(J, far, crept)

@@ -15,6 +15,7 @@ from gear_dynamics.model.gear_pair import equilibrium
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.sensitivity import equilibrium_tangent, parameter_direction
 from gear_dynamics.offline import calibrate as cal
+from gear_dynamics.offline.measurement import Measurement
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.events import FollowedEvents, ReplayScript
 
@@ -133,3 +134,24 @@ def test_followed_events_split_at_a_sample():
     assert none is None and whole.events == run.events
     whole, none = run.split(6000)
     assert none is None and whole.events == run.events
+
+
+def test_a_fits_jacobian_is_exact_where_the_model_has_directions_and_differenced_elsewhere():
+    """Mixed keys: the damping's column from the sensitivities (within 1e-4 of a forward
+    difference over 1e-6, the fit's step), the mass's differenced (the same runs as with
+    differences throughout); a column the data does not see is exactly zero."""
+    t_ns, dte, _ = twin().replay_series(EVENTS, LAST, 'dte')
+    meas = Measurement(t_ns[200:-2], dte[200:-2], 'dte')
+    problem = cal.problem_for(PHYS, CFG, twin().snapshot(), EVENTS, meas, ['ch', 'm1', 'khm2'],
+                              skip=0.0)
+    problem = cal.dataclasses.replace(problem, time_points=np.arange(0, meas.t_ns.size, 3))
+    x = np.log([cal.value_of(PHYS, k) for k in problem.keys]) + 0.01
+    assert problem.exact_columns(x) == [0, 2]
+    ev = cal._Evaluator(problem)
+    f0 = cal._residual(problem, problem.signal(x), 'time', cal._target(problem, 'time'))
+    exact, columns = cal._time_jacobian(problem, x, f0, ev, 1e-6)
+    diff, none = cal._time_jacobian(problem, x, f0, ev, 1e-6, exact=False)
+    assert columns == [0, 2] and none == []
+    assert np.abs(exact[:, 0] - diff[:, 0]).max() < 1e-4 * np.abs(diff[:, 0]).max()
+    np.testing.assert_array_equal(exact[:, 1], diff[:, 1])
+    assert not exact[:, 2].any()

@@ -142,6 +142,9 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     ca.add_argument('--generations', type=int, default=25,
                     help='global stage: most generations (default 25)')
     ca.add_argument('--seed', type=int, default=0)
+    ca.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
+                    help="time domain's Jacobians: the model's forward sensitivities where it "
+                    'has them (default), or finite differences throughout')
     ca.add_argument('--json', action='store_true', help='print the result as JSON')
     scheduler_arg(ca)
     co = sub.add_parser('compare', help='order cuts of two recordings side by side (e.g. the '
@@ -325,7 +328,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     try:
         result = cal.calibrate(
             problem, population=args.population, generations=args.generations,
-            workers=workers, seed=args.seed, executor=client,
+            workers=workers, seed=args.seed, executor=client, jacobian=args.jacobian,
             progress=None if say is None else lambda line: say(f'  {line}'),
             model_time=None if update is None else lambda s: update(int(round(s * 1000))))
     finally:

@@ -57,12 +57,14 @@ from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.dsp.orders import order_basis, period_windows, phase_orders
 from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.model.sensitivity import parameter_direction
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.measurement import Measurement
 from gear_dynamics.offline.params_file import accelerometer_channels, GEAR_PREFIX
 from gear_dynamics.offline.twin import recorded_events, rig_run
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.events import ReplayScript
+from gear_dynamics.realtime.gear_pair import SensitivityError
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 from gear_dynamics.sensors import Accelerometer, AccelerometerBank, HousingMode
 
@@ -90,6 +92,9 @@ GUARD_WINDOWS = 2
 SENSITIVITY_LIMIT = 100.0
 #: Parameters that set the model's time scale omega_n (the mean mesh stiffness).
 TIME_SCALE_KEYS = ('khm1', 'khm2', 'khm_ref')
+#: Sensitivities carried into a window after windows left out beyond this many times the
+#: slopes a difference sees there grew through chaos: they restart there.
+CHAOS_GROWTH = 10.0
 #: Largest relative difference of a window's slopes over h and 10 h to count as smooth.
 LINEARITY = 0.01
 #: The global stage ranks candidates without their worst TRIM of the windows.
@@ -249,6 +254,10 @@ class Problem:
     windows: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
     phase: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     time_points: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
+    #: Samples where the sensitivities restart (:meth:`slopes`): the first time point on the
+    #: other flank after a change of the loaded flank (a torque reversal's rattle);
+    #: :func:`calibrate` chooses them with the points.
+    restarts: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, np.int64))
     #: The model output compared (:attr:`Measurement.quantity`); ``rotation_te`` has an
     #: arbitrary zero: the time domain compares it with its mean over the time points removed
     #: from both, the features with the median window mean.
@@ -318,6 +327,59 @@ class Problem:
                             sensor=sensor_with(self.sensor, self.keys, values))[0]
         except ParameterError:
             return np.full(self.t_ns.size, np.nan)
+
+    def exact_columns(self, x: np.ndarray) -> list[int]:
+        """The fitted keys whose sensitivities the model carries at log-parameters x.
+
+        A gear parameter that keeps the scales' m_e (a stiffness, a damping, the backlash, a
+        harmonic: :func:`gear_dynamics.model.sensitivity.parameter_direction`) of an output
+        that is linear in the state (dte, dte_rate, rotation_te); not a housing mode, an
+        accelerometer signal or a mass. The others are differenced.
+        """
+        return [j for j, d in enumerate(self._directions(x)) if d is not None]
+
+    def _directions(self, x: np.ndarray) -> list[np.ndarray | None]:
+        if self.quantity not in VirtualGearPair.SENSITIVE_SERIES:
+            return [None] * len(self.keys)
+        try:
+            phys = with_values(self.base, self.keys, np.exp(x))
+        except ParameterError:
+            return [None] * len(self.keys)
+        return [None if key.startswith(HOUSING_PREFIX) else parameter_direction(
+            phys, lambda f, key=key, v=v: with_values(phys, [key], [v * f]))
+            for key, v in zip(self.keys, np.exp(x))]
+
+    def slopes(self, x: np.ndarray, which: Sequence[int],
+               restarts: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The candidate's signal at ``t_ns`` and its derivatives along ``which`` keys.
+
+        Returns (signal, slopes) with ``slopes[i]`` = d signal / d x_which[i] (the signal's
+        unit per unit log-parameter), from the forward sensitivities of one run
+        (:meth:`VirtualGearPair.replay_sensitivity`); None where they cannot be carried (a
+        key without a direction, an invalid set, a fault in the run). After each of
+        ``restarts`` (default :attr:`restarts`) they are those of the stretch given its
+        dynamic state at its start (restarted at the static equilibrium's,
+        :meth:`VirtualGearPair.replay_sensitivity`): a torque reversal's rattle through the
+        backlash, left out, carries into the first windows after it a linearisation that
+        grows chaotically, by orders of magnitude over a change of 1e-4 (measured on a 1 s rig
+        run), and would lead the steps astray.
+        """
+        directions = self._directions(x)
+        if any(directions[j] is None for j in which):
+            return None
+        phys = with_values(self.base, self.keys, np.exp(x))
+        v = VirtualGearPair.from_snapshot(phys, self.snapshot, self.config)
+        v.reset()
+        try:
+            t_ns, series, phase, d = v.replay_sensitivity(
+                self.script, self.last_index, self.quantity,
+                np.array([directions[j] for j in which]),
+                self.restarts if restarts is None else restarts)
+        except SensitivityError:
+            return None
+        ref = int(self.t_ns[0])
+        t, at = (t_ns - ref).astype(float), (self.t_ns - ref).astype(float)
+        return np.interp(at, t, series), np.stack([np.interp(at, t, row) for row in d])
 
     @property
     def duration(self) -> float:
@@ -494,18 +556,22 @@ def _init_worker(problems: dict[str, Problem]) -> None:
     _WORKER_PROBLEMS.update(problems)
 
 
-def _evaluate(problem: Problem, what: str, x: np.ndarray) -> np.ndarray | None:
-    """A candidate's signal (``what`` 'signal') or its order features ('features').
+def _evaluate(problem: Problem, what: str | tuple, x: np.ndarray) -> Any:
+    """A candidate's signal (``what`` 'signal'), order features ('features') or slopes.
 
+    A tuple (key indices, restarts): the signal and its slopes along those keys
+    (:meth:`Problem.slopes`).
     Features are None for a non-finite signal: an invalid or runaway candidate.
     """
+    if isinstance(what, tuple):
+        return problem.slopes(x, *what)
     signal = problem.signal(x)
     if what == 'signal':
         return signal
     return problem.features(signal) if np.all(np.isfinite(signal)) else None
 
 
-def _worker_evaluate(name: str, what: str, x: np.ndarray) -> np.ndarray | None:
+def _worker_evaluate(name: str, what: str | tuple, x: np.ndarray) -> Any:
     return _evaluate(_WORKER_PROBLEMS[name], what, x)
 
 
@@ -518,11 +584,16 @@ class _Evaluator:
 
     def __init__(self, problem: Problem, pool: Executor | None = None,
                  client: Any = None, name: str = 'full',
-                 done: Callable[[float], None] | None = None) -> None:
+                 done: Callable[[float], None] | None = None, exact: bool = True) -> None:
         self.problem, self.pool, self.client, self.name = problem, pool, client, name
         self._remote = client.scatter(problem, broadcast=True) if client is not None else None
         self.evaluations = 0
         self.done = done
+        #: Whether the time domain's Jacobians take the model's sensitivities where it has them.
+        self.exact = exact
+        #: Processes a batch runs on at once: the tangents of a Jacobian are split over them.
+        self.width = (getattr(pool, '_max_workers', 1) if pool is not None else
+                      len(client.nthreads()) if client is not None else 1)
 
     def signals(self, xs: Sequence[np.ndarray]) -> list[np.ndarray]:
         """The candidates' signals at ``problem.t_ns`` (NaN for an invalid set)."""
@@ -532,16 +603,37 @@ class _Evaluator:
         """The candidates' order features (:meth:`Problem.features`), None where non-finite."""
         return self._map('features', xs)
 
+    def jacobian_parts(self, x: np.ndarray, exact: Sequence[int],
+                       points: Sequence[np.ndarray], restarts: Sequence[int] = ()
+                       ) -> tuple[list[tuple[int, ...]], list[Any], list[np.ndarray]]:
+        """One batch: the slopes of the ``exact`` keys at x, and the signals at ``points``.
+
+        The slopes (restarted at ``restarts``: :meth:`Problem.slopes`) are split over the
+        processes. Returns (the chunks of ``exact``, per chunk (signal, slopes) or None, the
+        signals).
+        """
+        chunks = [tuple(int(j) for j in c) for c in np.array_split(
+            np.asarray(exact, dtype=int), min(len(exact), self.width)) if c.size] \
+            if len(exact) else []
+        stops = tuple(int(k) for k in restarts)
+        out = self._tasks([((c, stops), x) for c in chunks] + [('signal', p) for p in points])
+        return chunks, out[:len(chunks)], out[len(chunks):]
+
     def _map(self, what: str, xs: Sequence[np.ndarray]) -> list[Any]:
-        self.evaluations += len(xs)
+        return self._tasks([(what, x) for x in xs])
+
+    def _tasks(self, tasks: Sequence[tuple[Any, np.ndarray]]) -> list[Any]:
+        """Run (what, x) pairs (:func:`_evaluate`): serially, on the pool or on Dask."""
+        self.evaluations += len(tasks)
+        whats, xs = [t[0] for t in tasks], [t[1] for t in tasks]
         if self.client is not None:
             out = self.client.gather([self.client.submit(_evaluate, self._remote, what, x,
-                                                         pure=False) for x in xs])
+                                                         pure=False)
+                                      for what, x in zip(whats, xs)])
         elif self.pool is not None and len(xs) > 1:
-            out = list(self.pool.map(_worker_evaluate, [self.name] * len(xs),
-                                     [what] * len(xs), xs))
+            out = list(self.pool.map(_worker_evaluate, [self.name] * len(xs), whats, xs))
         else:
-            out = [_evaluate(self.problem, what, x) for x in xs]
+            out = [_evaluate(self.problem, what, x) for what, x in zip(whats, xs)]
         if self.done is not None:
             self.done(len(xs) * _duration(self.problem))
         return out
@@ -757,27 +849,109 @@ def _unused(x: np.ndarray) -> float:     # pragma: no cover - the workers map co
     raise AssertionError('costs are computed in batches')
 
 
+#: A Jacobian column below this fraction of the largest is a direction the data does not see.
+BLIND = 1e-9
+#: How the time domain's Jacobians are taken (:func:`calibrate`'s ``jacobian``).
+JACOBIANS = ('exact', 'differences')
 #: The finite-difference step of each least-squares stage, in log-parameter.
 FD_STEP = {'features': 1e-4, 'time': 1e-6}
 #: The time stage stops at an accepted point where the full Gauss-Newton step (on the last
 #: Jacobian) would move every parameter by less than this fraction of its standard error
 #: (the residual's rms there, at least the noise floor): further steps only chase the noise.
 STEP_TOL = 0.05
+#: ... or within this fraction when the last accepted step was within STEP_TOL (it creeps).
+ROUGH_STEP = 0.5
 
 
-def _negligible_step(J: np.ndarray, f: np.ndarray) -> bool:
-    """Whether the Gauss-Newton step -J^+ f is within ``STEP_TOL`` of the standard errors.
+def _step_in_errors(J: np.ndarray, f: np.ndarray,
+                    moved: np.ndarray | None = None) -> tuple[float, float]:
+    """The largest entries of the Gauss-Newton step -J^+ f and of ``moved``, in errors.
 
-    Every parameter's; a direction the data does not see does not move. The errors are for
-    a residual of f's rms, at least the noise floor.
+    In units of each parameter's standard error; ``moved`` is the last accepted step (0 if
+    None). A direction the data does not see does not move. The errors are for a residual of f's
+    rms, at least the noise floor.
     """
     m, n = J.shape
     s = max(math.sqrt(float(f @ f) / max(m - n, 1)), NOISE_FLOOR)
     u, sv, vt = np.linalg.svd(J, full_matrices=False)
-    seen = sv > 1e-9 * max(float(sv.max()), 1e-300)
+    seen = sv > BLIND * max(float(sv.max()), 1e-300)
     step = -(vt[seen].T / sv[seen]) @ (u[:, seen].T @ f)
     se = np.sqrt(np.abs(np.diag(_covariance(J, s))))
-    return bool(np.all(np.abs(step) <= STEP_TOL * se))
+
+    def largest(v: np.ndarray) -> float:
+        with np.errstate(divide='ignore', invalid='ignore'):
+            return float(np.where(v == 0.0, 0.0, np.abs(v) / se).max(initial=0.0))
+    return largest(step), 0.0 if moved is None else largest(moved)
+
+
+def _negligible_step(J: np.ndarray, f: np.ndarray, moved: np.ndarray | None = None) -> bool:
+    """Whether the time stage has arrived: the rest of the way is within the noise.
+
+    The Gauss-Newton step is within ``STEP_TOL`` of every standard error; or within
+    ``ROUGH_STEP`` of them while the last accepted step (``moved``) was within ``STEP_TOL``:
+    the residual is rough on the scale of the step, Levenberg-Marquardt's steps are rejected
+    and it creeps (on noise-free data, the rounding carried out of the chaotic stretches left
+    out, about 1e-8 of the signal's energy; measured on a 60 s run-up).
+    """
+    ratio, crept = _step_in_errors(J, f, moved)
+    return ratio <= STEP_TOL or (moved is not None and ratio <= ROUGH_STEP
+                                 and crept <= STEP_TOL)
+
+
+def _time_jacobian(problem: Problem, x: np.ndarray, f0: np.ndarray, ev: _Evaluator,
+                   h: float, exact: bool = True,
+                   blind: Sequence[int] = ()) -> tuple[np.ndarray, list[int]]:
+    """The time residual's Jacobian at x (residual f0) in log-parameters; and its exact columns.
+
+    Exact (the model's forward sensitivities, :meth:`Problem.slopes`) along the keys that have
+    them, if ``exact`` and ``ev.exact``; forward differences over h along the others, and along
+    all of them where a run cannot carry its sensitivities (a fault). One batch of runs.
+    ``blind``: exact columns known to be zero (the data does not see them), not computed.
+    """
+    n = x.size
+    columns = problem.exact_columns(x) if exact and ev.exact else []
+    differenced = [j for j in range(n) if j not in columns]
+    carried = [j for j in columns if j not in blind]
+    chunks, parts, signals = ev.jacobian_parts(
+        x, carried, [x + h * np.eye(n)[j] for j in differenced], problem.restarts)
+    if any(part is None for part in parts):
+        return _time_jacobian(problem, x, f0, ev, h, exact=False)
+    target = _target(problem, 'time')
+    J = np.zeros((f0.size, n))
+    for chunk, (_, slopes) in zip(chunks, parts):
+        for j, slope in zip(chunk, slopes):
+            J[:, j] = _time_signal(problem, slope)   # linear: the residual's own derivative
+    if not _followable(problem, parts, J):
+        return _time_jacobian(problem, x, f0, ev, h, exact=False)
+    for j, signal in zip(differenced, signals):
+        J[:, j] = (_residual(problem, signal, 'time', target) - f0) / h
+    return _seen(J), list(columns)
+
+
+def _followable(problem: Problem, parts: Sequence[Any], J: np.ndarray) -> bool:
+    """Whether exact columns J (from the slope runs ``parts``) are the response's slopes.
+
+    A linearisation carried through a chaotic stretch left out grows without bound (1e65 on
+    the 1 s encoder run-up of the tests, from a wrong basin): beyond the points' smoothness
+    limit (``SENSITIVITY_LIMIT`` times the signal there) it is not, and differences take over.
+    """
+    if not parts:
+        return True
+    size = np.abs(_time_signal(problem, parts[0][0])).max(initial=0.0)
+    return bool(np.abs(J).max(initial=0.0) <= SENSITIVITY_LIMIT * max(size, 1e-300))
+
+
+def _seen(J: np.ndarray) -> np.ndarray:
+    """J with the columns of parameters the data does not see set to zero, in place.
+
+    Such a column (the coast flank's stiffness without back contact; the half backlash of
+    encoders, whose zero takes it) is exact rounding, 1e-27 of the others: scaled by its norm,
+    a Levenberg-Marquardt step would send the parameter 1e22 away, and its rounding would
+    make the others' errors look infinite. Zero, it does not move and it alone is blind.
+    """
+    norms = np.linalg.norm(J, axis=0)
+    J[:, norms <= BLIND * norms.max(initial=0.0)] = 0.0
+    return J
 
 
 class _Converged(Exception):
@@ -789,18 +963,22 @@ class _Converged(Exception):
 
 
 def _least_squares(problem: Problem, x0: np.ndarray, stage: str, ev: _Evaluator,
-                   start: tuple[np.ndarray, np.ndarray] | None = None
+                   start: tuple[np.ndarray, np.ndarray | None] | None = None
                    ) -> tuple[np.ndarray, float]:
     """One least-squares run of a stage from x0; returns (x, cost).
 
-    ``start``: the residual at x0 and its Jacobian over ``FD_STEP[stage]``, when the caller
-    has them already (a round of runs fewer). The time stage also stops by ``STEP_TOL``.
+    ``start``: the residual at x0 and its Jacobian (None: to be computed), when the caller
+    has them already (a round of runs fewer). The time stage's Jacobians are
+    :func:`_time_jacobian`'s (exact columns where the model has them); it also stops by
+    ``STEP_TOL``.
     """
     from scipy.optimize import least_squares
     target = _target(problem, stage)
     h = FD_STEP[stage]
     cache: dict[bytes, np.ndarray] = {} if start is None else {x0.tobytes(): start[0]}
     last: list[np.ndarray] = []          # the last Jacobian
+    points: list[np.ndarray] = []        # the accepted points
+    blind: list[int] = []                # exact columns found zero
 
     def residuals(xs: list[np.ndarray]) -> list[np.ndarray]:
         if stage == 'features':
@@ -817,10 +995,17 @@ def _least_squares(problem: Problem, x0: np.ndarray, stage: str, ev: _Evaluator,
     def jac(x: np.ndarray) -> np.ndarray:
         f0 = fun(x)
         # Called at every accepted point: is the rest of the way within the noise?
-        if stage == 'time' and last and _negligible_step(last[0], f0):
+        if stage == 'time' and last and _negligible_step(last[0], f0,
+                                                         x - points[-1] if points else None):
             raise _Converged(x)
-        if start is not None and not last and np.array_equal(x, x0):
+        points.append(x.copy())
+        if start is not None and start[1] is not None and not last and np.array_equal(x, x0):
             J = start[1]
+        elif stage == 'time':
+            J, exact = _time_jacobian(problem, x, f0, ev, h, blind=blind)
+            # An exact column that is zero stays zero (the points never engage that flank):
+            # its sensitivity is not carried again.
+            blind[:] = [j for j in exact if not J[:, j].any()]
         else:
             J = np.stack([(r - f0) / h for r in residuals([x + h * e
                                                            for e in np.eye(x.size)])], axis=1)
@@ -916,31 +1101,53 @@ class CalibrationResult:
 
 def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
                  active: list[int]) -> tuple[np.ndarray, float, float]:
-    """(covariance of log-parameters of ``active``, rms residual m, s used)."""
+    """(covariance of log-parameters of ``active``, rms residual m, s used).
+
+    J is exact along the keys the model has sensitivities for (:func:`_time_jacobian`),
+    differenced along the others.
+    """
     target = _target(problem, 'time')
     # A wider step than the fit's: the rounding noise of a whole run (~1e-10 of the signal)
     # must not pass for sensitivity to a parameter the data does not see.
     h = 1e-4
-    n_active = len(active)
-    # A parameter that sets the time scale (a stiffness changes omega_n, and with it every
-    # step of a long run) also gets a column at ten times the step: the rounding of another
-    # step does not grow with it, a sensitivity does.
-    scaled = [j for j in active if problem.keys[j] in TIME_SCALE_KEYS]
-    xs = [x] + [x + h * np.eye(x.size)[j] for j in active] + \
-        [x + 10 * h * np.eye(x.size)[j] for j in scaled]
-    sig = ev.signals(xs)
-    f0 = _residual(problem, sig[0], 'time', target)
-    cols = [(_residual(problem, s, 'time', target) - f0) / h for s in sig[1:]]
-    J = np.stack(cols[:n_active], axis=1)
-    for j, wide in zip(scaled, cols[n_active:]):
+    eye = np.eye(x.size)
+    exact = [j for j in (problem.exact_columns(x) if ev.exact else []) if j in active]
+    while True:
+        differenced = [j for j in active if j not in exact]
+        # A parameter that sets the time scale (a stiffness changes omega_n, and with it every
+        # step of a long run) also gets a column at ten times the step: the rounding of
+        # another step does not grow with it, a sensitivity does.
+        scaled = [j for j in differenced if problem.keys[j] in TIME_SCALE_KEYS]
+        chunks, parts, sig = ev.jacobian_parts(
+            x, exact, ([] if exact else [x]) + [x + h * eye[j] for j in differenced]
+            + [x + 10 * h * eye[j] for j in scaled], problem.restarts)
+        J = np.zeros((f0_size(problem), len(active)))
+        if all(part is not None for part in parts):
+            for chunk, (_, slopes) in zip(chunks, parts):
+                for j, slope in zip(chunk, slopes):
+                    J[:, active.index(j)] = _time_signal(problem, slope)
+            if _followable(problem, parts, J):
+                break
+        exact = []                # a fault in the run, or chaos followed: differences
+    f0 = _residual(problem, parts[0][0] if exact else sig.pop(0), 'time', target)
+    cols = [(_residual(problem, s, 'time', target) - f0) / h for s in sig]
+    for j, col in zip(differenced, cols):
+        J[:, active.index(j)] = col
+    for j, wide in zip(scaled, cols[len(differenced):]):
         col = active.index(j)
         J[:, col] = _rounding_free(J[:, col], wide / 10)
+    J = _seen(J)
     scale = _scale(problem)
     m, n = J.shape
     rss = float(f0 @ f0) * scale ** 2
     rms = math.sqrt(rss / max(m, 1))
     s = max(math.sqrt(rss / max(m - n, 1)), NOISE_FLOOR * scale)
     return _covariance(J * scale, s), rms, s     # J * scale: m per unit log-parameter
+
+
+def f0_size(problem: Problem) -> int:
+    """The number of time-domain residuals (the points compared)."""
+    return int(problem.time_points.size)
 
 
 def _covariance(J: np.ndarray, s: float) -> np.ndarray:
@@ -950,7 +1157,7 @@ def _covariance(J: np.ndarray, s: float) -> np.ndarray:
     variance, never the zero a pseudo-inverse would give.
     """
     _, sv, vt = np.linalg.svd(J, full_matrices=False)
-    seen = sv > 1e-9 * max(float(sv.max()), 1e-300)
+    seen = sv > BLIND * max(float(sv.max()), 1e-300)
     cov = s ** 2 * (vt[seen].T / sv[seen] ** 2) @ vt[seen]
     blind = (np.abs(vt[~seen]) > 1e-6).any(axis=0)
     cov[blind, :] = np.inf
@@ -978,6 +1185,9 @@ class _TimePoints:
     #: The time residual at x and its Jacobian over FD_STEP['time'] (columns per parameter).
     residual: np.ndarray
     jacobian: np.ndarray
+    #: Samples where the points continue on the other flank (the sensitivities restart
+    #: there: :attr:`Problem.restarts`).
+    restarts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator) -> _TimePoints:
@@ -1017,7 +1227,8 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator) -> _TimePoints
     # Contact is judged on the DTE: measured, or (encoders: their zero is unknown) the
     # model's at x, which fits the measurement there.
     m = problem.measured if problem.quantity == 'dte' else problem.run(phys, 'dte')[0]
-    contact = (per_window(np.minimum, m) > backlash) | (per_window(np.maximum, m) < -backlash)
+    drive = per_window(np.minimum, m) > backlash
+    contact = drive | (per_window(np.maximum, m) < -backlash)
     size = per_window(np.maximum, np.abs(a))
     change = np.max([per_window(np.maximum, np.abs(b - a)) for b in near], axis=0)
     smooth = change <= SENSITIVITY_LIMIT * h * np.maximum(size, 1e-30)
@@ -1039,6 +1250,7 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator) -> _TimePoints
         ok[bad[bad + g < ok.size] + g] = False
     idx = np.concatenate([np.arange(w[i], w[i + 1]) for i in np.flatnonzero(ok)]
                          or [np.zeros(0, dtype=int)])
+    restarts = _restarts(problem, x, ev, ok, drive, [(b - a) / h for b in near])
     step = max(1, int(math.ceil(idx.size / MAX_TIME_POINTS)))
     idx = idx[::step]
     if not idx.size:
@@ -1047,14 +1259,51 @@ def _time_points(problem: Problem, x: np.ndarray, ev: _Evaluator) -> _TimePoints
     target = _target(points, 'time')
     f0 = _residual(points, a, 'time', target)
     J = np.stack([(_residual(points, b, 'time', target) - f0) / h for b in near], axis=1)
-    return _TimePoints(idx, f0, J)
+    return _TimePoints(idx, f0, J, restarts)
+
+
+def _restarts(problem: Problem, x: np.ndarray, ev: _Evaluator, ok: np.ndarray,
+              drive: np.ndarray, differences: Sequence[np.ndarray]) -> np.ndarray:
+    """The samples where the time stage's sensitivities restart (:attr:`Problem.restarts`).
+
+    At the first window compared after windows left out when the loaded flank changed across
+    them (a torque reversal: the pair rattles through the backlash), or when the
+    sensitivities carried through them (run once at x) exceed there ``CHAOS_GROWTH`` times the
+    slopes the points' ``differences`` (per parameter, over their step) see: the stretch
+    left out was chaotic, and a linearisation through it grew where a difference saturates.
+    """
+    w = problem.windows
+    kept = np.flatnonzero(ok)
+    if not ev.exact or not kept.size:
+        return np.zeros(0, dtype=np.int64)                  # differences: nothing carried
+    starts = kept[np.diff(kept, prepend=-1) != 1]            # after windows left out
+    before = np.full(starts.size, -1)
+    before[starts != kept[0]] = kept[np.searchsorted(kept, starts[starts != kept[0]]) - 1]
+    chosen = {int(k) for k, b in zip(starts, before) if b >= 0 and drive[k] != drive[b]}
+    exact = problem.exact_columns(x)
+    if exact and starts.size:
+        chunks, parts, _ = ev.jacobian_parts(x, exact, [])
+        if all(part is not None for part in parts):
+            slopes = dict(zip([j for c in chunks for j in c],
+                              [row for _, rows in parts for row in rows]))
+            for k in starts:
+                window = slice(int(w[k]), int(w[k + 1]))
+                carried = max(float(np.abs(slopes[j][window]).max()) for j in exact)
+                seen = max(float(np.abs(differences[j][window]).max()) for j in exact)
+                if not carried <= CHAOS_GROWTH * seen:
+                    chosen.add(int(k))
+    grid = grid_after(problem.events, int(problem.snapshot['t0_ns']),
+                      problem.config.sample_rate)
+    return np.array([grid.first_at_or_after(int(problem.t_ns[w[k]])) - 1
+                     for k in sorted(chosen)], dtype=np.int64)
 
 
 def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
               workers: int = 1, executor: Any = None, seed: int = 0,
               stages: Sequence[str] = ('global', 'features', 'time'),
               progress: Callable[[str], None] | None = None,
-              model_time: Callable[[float], None] | None = None) -> CalibrationResult:
+              model_time: Callable[[float], None] | None = None,
+              jacobian: str = 'exact') -> CalibrationResult:
     """Fit ``problem.keys`` to the measurement; see the module docstring for the method.
 
     Parameters
@@ -1078,7 +1327,13 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
     model_time : callable, optional
         Called with the seconds of model time every batch of runs simulated (a progress bar
         over :func:`planned_seconds`).
+    jacobian : {'exact', 'differences'}
+        The time domain's Jacobians (its least squares and the standard errors): the model's
+        forward sensitivities along the keys that have them (:meth:`Problem.exact_columns`;
+        forward differences along the rest), or forward differences throughout.
     """
+    if jacobian not in JACOBIANS:
+        raise ParameterError('jacobian', jacobian, ' or '.join(JACOBIANS))
     say = progress or (lambda _line: None)
     keys = list(problem.keys)
     x_start = np.log([max(problem.value_of(k), 1e-300) for k in keys])
@@ -1093,7 +1348,7 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                    initializer=_init_worker, initargs=(problems,))
     try:
-        ev = _Evaluator(problem, pool, executor, done=model_time)
+        ev = _Evaluator(problem, pool, executor, done=model_time, exact=jacobian == 'exact')
         x = x_start.copy()
         if 'global' in stages:
             gev = ev if proxy is None else _Evaluator(proxy, pool, executor, 'proxy',
@@ -1110,7 +1365,8 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         # Time-domain windows whose response is a smooth function of the parameters: where it
         # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
         points = _time_points(problem, x, ev)
-        problem = dataclasses.replace(problem, time_points=points.index)
+        problem = dataclasses.replace(problem, time_points=points.index,
+                                      restarts=points.restarts)
         kept = problem.time_points.size / max(problem.t_ns.size, 1)
         if problem.time_points.size < 16:
             stages = [st for st in stages if st != 'time']
@@ -1124,9 +1380,15 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         else:
             warnings_early = []
         say(f'time-domain points: {problem.time_points.size} ({100 * kept:.0f} % of the '
-            'signal: in contact, responding smoothly)')
+            'signal: in contact, responding smoothly)'
+            + (f'; the sensitivities restart at {problem.restarts.size} of the stretches after '
+               'those left out' if problem.restarts.size else ''))
         if 'time' in stages:
-            x, cost = _least_squares(problem, x, 'time', ev, (points.residual, points.jacobian))
+            # The points' Jacobian is differenced (it judges linearity); the model's own
+            # sensitivities replace it where it has them.
+            exact = ev.exact and bool(problem.exact_columns(x))
+            x, cost = _least_squares(problem, x, 'time', ev,
+                                     (points.residual, None if exact else points.jacobian))
             say(f'time domain: cost {cost:.3g}; {_show(keys, x)}')
         cov, rms, _ = _uncertainty(problem, x, ev, list(range(len(keys))))
     finally:
