@@ -3,13 +3,15 @@
 
 The twin records a 60 s run-up (280 -> 420 rad/s: single-sided impacts, then permanent contact)
 of a gear set with khm1, ch, backlash_half and e_r[0] changed by +30, -40, +25 and +20 %;
-``calibrate`` starts from MODEL.md's values (``--with-khm2``: the coast-flank stiffness too, the
-issue 22 target of five parameters in under 2 minutes; it must come out not determined).
+``calibrate`` starts from MODEL.md's values (``--with-khm2``: the coast-flank stiffness too,
+the issue 22 target of five parameters in under 2 minutes; it must come out not determined).
 Printed: the time of one model run over the recording, the time of every stage and in total
 (target under 2 minutes on two cores), the runs made, and each parameter's error against the
-hidden value with its standard error. ``--against DIR`` then fits the same recording with
-another checkout of the package (the tree before a change), in a process of its own right
-after, and prints the ratio of the two totals.
+hidden value with its standard error. ``--both-jacobians`` fits the same recording again with
+the other Jacobian (``--jacobian``: the model's exact sensitivities, the default, or finite
+differences) in this process and prints the ratio of the two totals. ``--against DIR`` then
+fits the same recording with another checkout of the package (the tree before a change), in a
+process of its own right after, and prints the ratio of the two totals.
 
 Run: .venv/bin/python bench/bench_calibrate.py [--seconds 60] [--workers 2] [--with-khm2]
      [--against DIR]
@@ -23,7 +25,14 @@ import sys
 import tempfile
 import time
 
-from benchlib import package_tree, print_fit, stage_timer, total_against
+from benchlib import (
+    jacobians,
+    package_tree,
+    print_fit,
+    print_jacobian_ratio,
+    stage_timer,
+    total_against,
+)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, package_tree(ROOT))
@@ -48,6 +57,10 @@ def main() -> None:
                     help='fit the coast-flank stiffness as a fifth parameter (unchanged, and '
                     'not determined without back contact: it must be flagged)')
     ap.add_argument('--tree', default=package_tree(ROOT), help='the package tree to time')
+    ap.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
+                    help="the time domain's Jacobians (calibrate's jacobian)")
+    ap.add_argument('--both-jacobians', action='store_true',
+                    help='then the same recording with the other Jacobian, in this process')
     ap.add_argument('--against', metavar='DIR', help='then the same recording with this tree')
     ap.add_argument('--recording', metavar='DIR', help='fit this run-up instead of recording')
     args = ap.parse_args()
@@ -71,13 +84,19 @@ def main() -> None:
         print(f'# calibrate {", ".join(keys)} from a {args.seconds:g} s run-up '
               f'({problem.t_ns.size} samples), {args.workers} workers')
         print(f'one model run over the recording: {one:.2f} s')
-        t = time.perf_counter()
-        progress = stage_timer()
-        result = cal.calibrate(problem, workers=args.workers, progress=progress)
-        total = time.perf_counter() - t
-        print(f'total {total:.1f} s (target < 120 s on two cores), {result.evaluations} '
-              'model runs')
-        print_fit(result, hidden)
+        totals = {}
+        for jacobian in jacobians(args):
+            t = time.perf_counter()
+            progress = stage_timer()
+            print(f'# jacobian: {jacobian}')
+            result = cal.calibrate(problem, workers=args.workers, progress=progress,
+                                   jacobian=jacobian)
+            total = totals[jacobian] = time.perf_counter() - t
+            print(f'total {total:.1f} s (target < 120 s on two cores), {result.evaluations} '
+                  'model runs')
+            print_fit(result, hidden)
+        print_jacobian_ratio(totals)
+        total = totals[args.jacobian]
         if args.against:
             other, before = total_against(
                 os.path.abspath(__file__), args.against,

@@ -9,10 +9,12 @@ RIG_BAG --params-file -r ... --signal encoders:/rig/encoders`` does. Printed: th
 model run over the bag, every stage's time, the total (target: 4 parameters from a 12 s bag in
 under 60 s on 2 cores) and each parameter's error with its standard error.
 
-``--against DIR`` then fits the same bag with another checkout of the package (``git worktree
-add /tmp/base COMMIT``: the tree before a change), in a process of its own right after, and
-prints the ratio of the two totals (``--tree DIR`` times that checkout alone; ``--bag DIR``
-fits a bag an earlier run kept with ``--keep-bag DIR``).
+``--both-jacobians`` fits the same bag again with the other Jacobian (``--jacobian``: the
+model's exact sensitivities, the default, or finite differences) in this process and prints the
+ratio of the two totals. ``--against DIR`` then fits the same bag with another checkout of the
+package (``git worktree add /tmp/base COMMIT``: the tree before a change), in a process of its
+own right after, and prints the ratio of the two totals (``--tree DIR`` times that checkout
+alone; ``--bag DIR`` fits a bag an earlier run kept with ``--keep-bag DIR``).
 
 Run: .venv/bin/python bench/bench_rig_calibrate.py [--seconds 12] [--population 8]
      [--generations 25] [--against DIR]
@@ -27,7 +29,14 @@ import sys
 import tempfile
 import time
 
-from benchlib import package_tree, print_fit, stage_timer, total_against
+from benchlib import (
+    jacobians,
+    package_tree,
+    print_fit,
+    print_jacobian_ratio,
+    stage_timer,
+    total_against,
+)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, package_tree(ROOT))
@@ -84,6 +93,10 @@ def main() -> None:
     ap.add_argument('--population', type=int, default=8)
     ap.add_argument('--generations', type=int, default=25)
     ap.add_argument('--tree', default=package_tree(ROOT), help='the package tree to time')
+    ap.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
+                    help="the time domain's Jacobians (calibrate's jacobian)")
+    ap.add_argument('--both-jacobians', action='store_true',
+                    help='then the same bag with the other Jacobian, in this process')
     ap.add_argument('--against', metavar='DIR', help='then the same bag with this tree')
     ap.add_argument('--bag', metavar='DIR', help='fit this rig bag instead of writing one')
     ap.add_argument('--keep-bag', metavar='DIR', help='keep the rig bag written here')
@@ -112,15 +125,21 @@ def main() -> None:
               f'{args.population}, generations {args.generations}')
         print(f'reading the encoders and following the inputs: {setup:.2f} s; one model run '
               f'over the bag: {one:.2f} s')
-        t = time.perf_counter()
-        progress = stage_timer()
-        result = cal.calibrate(problem, workers=args.workers, population=args.population,
-                               generations=args.generations, progress=progress)
-        total = time.perf_counter() - t + setup
-        print(f'total {total:.1f} s (target < 60 s for 12 s on two cores), '
-              f'{result.evaluations} model runs = {result.evaluations * one:.0f} s of '
-              'single-core model time')
-        print_fit(result, hidden)
+        totals = {}
+        for jacobian in jacobians(args):
+            t = time.perf_counter()
+            progress = stage_timer()
+            print(f'# jacobian: {jacobian}')
+            result = cal.calibrate(problem, workers=args.workers, population=args.population,
+                                   generations=args.generations, progress=progress,
+                                   jacobian=jacobian)
+            total = totals[jacobian] = time.perf_counter() - t + setup
+            print(f'total {total:.1f} s (target < 60 s for 12 s on two cores), '
+                  f'{result.evaluations} model runs = {result.evaluations * one:.0f} s of '
+                  'single-core model time')
+            print_fit(result, hidden)
+        print_jacobian_ratio(totals)
+        total = totals[args.jacobian]
         if args.against:
             other, before = total_against(
                 os.path.abspath(__file__), args.against,

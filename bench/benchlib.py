@@ -64,3 +64,18 @@ def total_against(script: str, tree: str, args: list) -> tuple:  # noqa: ANN001
     out = subprocess.run([sys.executable, script, '--tree', tree, *map(str, args)],
                          capture_output=True, text=True, check=True).stdout
     return out, float(re.search(r'^total ([0-9.]+) s', out, re.M).group(1))
+
+
+def jacobians(args) -> list:  # noqa: ANN001
+    """The Jacobians a calibration benchmark fits with: ``--jacobian``, then with
+    ``--both-jacobians`` the other."""
+    other = {'exact': 'differences', 'differences': 'exact'}[args.jacobian]
+    return [args.jacobian] + ([other] if args.both_jacobians else [])
+
+
+def print_jacobian_ratio(totals: dict) -> None:
+    """The ratio of the two fits' totals, when both Jacobians were timed (same process, data)."""
+    if len(totals) == 2:
+        print(f"ratio: differences take {totals['differences'] / totals['exact']:.2f}x the "
+              f"time of exact sensitivities ({totals['differences']:.1f} s against "
+              f"{totals['exact']:.1f} s, the same data, one after the other)")
