@@ -27,8 +27,12 @@ half backlash is determined only by contact on both flanks (a torque reversal, b
 impacts), and flagged otherwise.
 
 The least squares are :func:`scipy.optimize.least_squares` in log-parameters (every fitted
-quantity is positive; a step is relative), with forward-difference Jacobians whose columns run
-in parallel.
+quantity is positive; a step is relative). The order features' Jacobian is forward differences
+whose columns run in parallel; the time domain's is exact along every key that has a
+direction (:func:`gear_dynamics.model.sensitivity.parameter_direction`): the model's forward
+sensitivities, carried beside the state through one run per worker
+(:meth:`Problem.slopes`), restarted after a torque reversal or a chaotic stretch left out
+(:attr:`Problem.restarts`); differenced along the others (``jacobian='differences'``: all).
 
 Uncertainty: with J the Jacobian of the time-domain residual in log-parameters at the optimum,
 ``cov = s^2 (J^T J)^+`` with ``s^2 = max(RSS / (m - n), (NOISE_FLOOR * rms(signal))^2)``; the
