@@ -1125,7 +1125,7 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
         chunks, parts, sig = ev.jacobian_parts(
             x, exact, ([] if exact else [x]) + [x + h * eye[j] for j in differenced]
             + [x + 10 * h * eye[j] for j in scaled], problem.restarts)
-        J = np.zeros((f0_size(problem), len(active)))
+        J = np.zeros((problem.time_points.size, len(active)))
         if all(part is not None for part in parts):
             for chunk, (_, slopes) in zip(chunks, parts):
                 for j, slope in zip(chunk, slopes):
@@ -1147,11 +1147,6 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: _Evaluator,
     rms = math.sqrt(rss / max(m, 1))
     s = max(math.sqrt(rss / max(m - n, 1)), NOISE_FLOOR * scale)
     return _covariance(J * scale, s), rms, s     # J * scale: m per unit log-parameter
-
-
-def f0_size(problem: Problem) -> int:
-    """The number of time-domain residuals (the points compared)."""
-    return int(problem.time_points.size)
 
 
 def _covariance(J: np.ndarray, s: float) -> np.ndarray:
