@@ -10,11 +10,13 @@ minute. Also counts what the node received (from its /diagnostics), so a feed th
 arrive cannot pass for flat memory.
 
 ``--bearings`` also publishes and records the bearing forces (``full_rate.bearings``);
-``--crack`` runs with a 30 % crack on pinion tooth 7 (``faults.pinion.*``). The live condition
+``--crack`` runs with a 30 % crack on pinion tooth 7 (``faults.pinion.*``); ``--rig-topics`` also
+records a rig's own topics (``record.topics``): two encoders as a JointState and a Float64 TE
+sensor at --rig-rate Hz each (default 200), and one topic nobody publishes. The live condition
 indicators (``condition.enabled``, on by default) run in every case.
 
 Usage: bench/bench_node_memory.py [--duration 600] [--rate 1000] [--warmup 60] [--no-record]
-       [--bearings] [--crack]
+       [--bearings] [--crack] [--rig-topics [--rig-rate 200]]
 """
 
 from __future__ import annotations
@@ -59,6 +61,10 @@ def main() -> int:
                     help='full_rate.bearings:=true (the bearing-force topics too)')
     ap.add_argument('--crack', action='store_true',
                     help='faults.pinion.tooth:=7, faults.pinion.stiffness_loss:=0.3')
+    ap.add_argument('--rig-topics', action='store_true',
+                    help='record.topics: /rig/encoders, /rig/te (published) and /rig/never')
+    ap.add_argument('--rig-rate', type=float, default=200.0,
+                    help='rate of each rig topic with --rig-topics, Hz')
     args = ap.parse_args()
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -66,6 +72,7 @@ def main() -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
 
     from gear_dynamics.ros import messages as M
 
@@ -76,6 +83,8 @@ def main() -> int:
               '-p', f'record.path:={rec_dir}', '-p', f'record.split_size:={64 << 20}',
               '-p', 'record.per_sample:=false',
               '-p', f"full_rate.bearings:={'true' if args.bearings else 'false'}"]
+    if args.rig_topics:
+        params += ['-p', 'record.topics:=[/rig/encoders, /rig/te, /rig/never]']
     if args.crack:
         params += ['-p', 'faults.pinion.tooth:=7', '-p', 'faults.pinion.stiffness_loss:=0.3']
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=ROOT)
@@ -89,6 +98,9 @@ def main() -> int:
     ex.add_node(node)
     speed_pub = node.create_publisher(JointState, 'speed_measured', 100)
     torque_pub = node.create_publisher(WrenchStamped, 'torque_measured', 100)
+    encoders_pub = node.create_publisher(JointState, '/rig/encoders', 100)
+    te_pub = node.create_publisher(Float64, '/rig/te', 100)
+    rig_every = max(1, round(args.rate / args.rig_rate)) if args.rig_topics else 0
     diag = {}
 
     def on_diag(msg: DiagnosticArray) -> None:
@@ -110,6 +122,7 @@ def main() -> int:
         t_next = start
         next_sample = start
         sent = 0
+        rig_sent = 0
         while True:
             now = time.monotonic()
             elapsed = now - start
@@ -125,6 +138,13 @@ def main() -> int:
                 w.wrench.torque.x = 96.25 + 5.0 * (k / 1000.0)
                 speed_pub.publish(js)
                 torque_pub.publish(w)
+                if rig_every and sent % rig_every == 0:
+                    angle = 1e-3 * sent
+                    enc = JointState(name=['pinion', 'gear'], position=[angle, angle * 0.6])
+                    enc.header.stamp = stamp
+                    encoders_pub.publish(enc)
+                    te_pub.publish(Float64(data=1e-6 * (k / 1000.0)))
+                    rig_sent += 1
                 sent += 1
                 t_next += period
             if now >= next_sample:
@@ -148,6 +168,10 @@ def main() -> int:
           f"{'off' if args.no_record else 'on'}, {args.duration:g} s:")
     print(f'  sent {sent} measurement pairs; the node received {received[0]} speeds and '
           f'{received[1]} torques')
+    if args.rig_topics:
+        print(f'  rig topics: sent {rig_sent} of each at {args.rate / rig_every:g} Hz; the node '
+              f"recorded {diag.get('rig_topics_recorded', '?')}; missing "
+              f"{diag.get('rig_topics_missing', '?')}")
     print('  at the end: pending measurements ' + ', '.join(
         f"{k} {diag.get(k + '_input_pending', '?')}" for k in ('speed', 'torque'))
         + f"; late {diag.get('speed_input_late', '?')} / {diag.get('torque_input_late', '?')}"
