@@ -333,6 +333,11 @@ def test_the_twin_follows_a_rig_bag_and_its_recording_resimulates_exactly(tmp_pa
                    'torque_source: wrench, delay: 0.005}\n    gear: {khm1: 2.2e+8}\n')
     args = ['twin', str(tmp_path / 'rig'), '--params-file', str(rig), '--out',
             str(tmp_path / 'twins'), '-r', 'speed_measured:=/drive/joint_states']
+    wrong = tmp_path / 'wrong.yaml'                # a source sim_node refuses, by its key
+    wrong.write_text(rig.read_text().replace('joint_state', 'measured'))
+    assert main([a.replace(str(rig), str(wrong)) for a in args]) == 2
+    assert ("inputs.speed_source = 'measured' is not allowed: one of command, joint_state"
+            in capsys.readouterr().err)
     assert main(args) == 1                        # the torque's topic is not mapped: named
     assert 'map it with -r torque_measured:=TOPIC' in capsys.readouterr().err
     assert main(args[:-2] + ['-r', 'torque_measured:=/flange/wrench']) == 1

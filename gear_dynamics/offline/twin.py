@@ -205,7 +205,10 @@ def rig_measurements(rec: Recording, values: Mapping[str, Any],
     ``geometry_msgs/WrenchStamped`` (N*m) on the topics ``remaps`` maps the node's
     ``speed_measured`` / ``torque_measured`` to, for the inputs whose source is a
     measurement; arrival is the log time, in the order the node would have received them.
+    Raises ParameterError for an input setting sim_node refuses (a source not one of
+    :data:`gear_dynamics.offline.params_file.SOURCES`).
     """
+    params_file.input_config(values)     # a source sim_node refuses: ParameterError by name
     joint = values.get('inputs.speed_joint', 'pinion')
     out = []
     for kind, source in (('speed', 'joint_state'), ('torque', 'wrench')):
