@@ -92,3 +92,83 @@ def write_rig_bag(path, t_ns, speed, torque, *, encoders=None, storage='sqlite3'
                                               typestore=store)
         for log, kind, data in messages:
             w.write(conns[kind], log, data)
+
+
+#: The topics of :func:`write_mixed_rig_bag`: a rig's signals in the types rigs publish them.
+MIXED_TOPICS = {
+    '/drive/joint_states': 'sensor_msgs/msg/JointState',
+    '/rig/speed': 'std_msgs/msg/Float64',
+    '/flange/wrench': 'geometry_msgs/msg/WrenchStamped',
+    '/rig/torque': 'std_msgs/msg/Float64',
+    '/rig/imu': 'sensor_msgs/msg/Imu',
+    '/rig/accel': 'geometry_msgs/msg/AccelStamped',
+    '/rig/tach': 'sensor_msgs/msg/TimeReference',
+}
+
+
+def write_mixed_rig_bag(path, t_ns, speed, torque, *, storage='mcap', joint='pinion',
+                        accel_ns=None, accel=None, pulses_ns=()):
+    """A rig bag of every common type: what a new user's rig records, and nothing of the node.
+
+    At each of ``t_ns``: ``speed`` (rad/s) as a JointState of ``joint`` and as a Float64, the
+    ``torque`` (N*m) as a WrenchStamped and as a Float64; at each of ``accel_ns`` the
+    acceleration ``accel`` (m/s^2) as an Imu (``linear_acceleration.x``) and an AccelStamped
+    (``accel.linear.x``); a TimeReference per tachometer pulse at ``pulses_ns``.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
+
+    def stamp(t):
+        return T['builtin_interfaces/msg/Time'](sec=int(t) // 10**9, nanosec=int(t) % 10**9)
+
+    def header(t):
+        return T['std_msgs/msg/Header'](stamp=stamp(t), frame_id='rig')
+
+    def v3(x=0.0):
+        return T['geometry_msgs/msg/Vector3'](x=float(x), y=0.0, z=0.0)
+
+    def ser(msg, topic):
+        return store.serialize_cdr(msg, MIXED_TOPICS[topic])
+
+    quat = T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)
+    cov = np.zeros(9)
+    messages = []
+    for t, w, q in zip(t_ns, speed, torque):
+        t = int(t)
+        messages += [
+            (t + LATENCY_NS['speed'], '/drive/joint_states', ser(T['sensor_msgs/msg/JointState'](
+                header=header(t), name=[joint], position=np.zeros(1),
+                velocity=np.array([float(w)]), effort=np.zeros(1)), '/drive/joint_states')),
+            (t + LATENCY_NS['speed'], '/rig/speed',
+             ser(T['std_msgs/msg/Float64'](data=float(w)), '/rig/speed')),
+            (t + LATENCY_NS['torque'], '/flange/wrench', ser(T['geometry_msgs/msg/WrenchStamped'](
+                header=header(t), wrench=T['geometry_msgs/msg/Wrench'](force=v3(),
+                                                                       torque=v3(q))),
+                '/flange/wrench')),
+            (t + LATENCY_NS['torque'], '/rig/torque',
+             ser(T['std_msgs/msg/Float64'](data=float(q)), '/rig/torque'))]
+    for t, a in zip(() if accel_ns is None else accel_ns, () if accel is None else accel):
+        t = int(t)
+        messages += [
+            (t + LATENCY_NS['accel'], '/rig/imu', ser(T['sensor_msgs/msg/Imu'](
+                header=header(t), orientation=quat, orientation_covariance=cov,
+                angular_velocity=v3(), angular_velocity_covariance=cov,
+                linear_acceleration=v3(a), linear_acceleration_covariance=cov), '/rig/imu')),
+            (t + LATENCY_NS['accel'], '/rig/accel', ser(T['geometry_msgs/msg/AccelStamped'](
+                header=header(t), accel=T['geometry_msgs/msg/Accel'](linear=v3(a),
+                                                                     angular=v3())),
+                '/rig/accel'))]
+    for t in pulses_ns:
+        t = int(t)
+        messages.append((t + LATENCY_NS['encoders'], '/rig/tach',
+                         ser(T['sensor_msgs/msg/TimeReference'](
+                             header=header(t), time_ref=stamp(t), source='tach'), '/rig/tach')))
+    messages.sort(key=lambda m: m[0])
+    with Writer(pathlib.Path(path), version=9, storage_plugin=plugin) as w:
+        conns = {topic: w.add_connection(topic, kind, typestore=store)
+                 for topic, kind in MIXED_TOPICS.items()}
+        for log, topic, data in messages:
+            w.write(conns[topic], log, data)

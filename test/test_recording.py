@@ -587,6 +587,32 @@ def test_bag_directory_is_laid_out_as_rosbag2_lays_it_out(bag):
                     decode_qos(profile)
 
 
+def test_every_topic_is_recorded_with_the_qos_the_node_used(bag):
+    """metadata.yaml and every MCAP channel give each topic the QoS the node published or
+    subscribed with: the measured inputs best effort (the sensor-data profile), so a ``ros2 bag
+    play`` republishes them as the rig sent them; outputs reliable with their depths."""
+    import yaml
+    from mcap.reader import make_reader
+    from gear_dynamics.bag.layout import TOPICS
+    path, *_ = bag
+    with open(os.path.join(path, 'metadata.yaml')) as f:
+        info = yaml.safe_load(f)['rosbag2_bagfile_information']
+    recorded = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+                for t in info['topics_with_message_count']}
+    with open(glob.glob(os.path.join(path, '*.mcap'))[0], 'rb') as fh:
+        inner = {ch.topic: yaml.safe_load(ch.metadata['offered_qos_profiles'])
+                 for ch in make_reader(fh).get_summary().channels.values()}
+    by_name = {('/sim_node/' + t.name[2:] if t.name.startswith('~/') else
+                t.name if t.name.startswith('/') else '/' + t.name): t for t in TOPICS.values()}
+    assert {'/speed_measured', '/torque_measured'} <= set(recorded)
+    for name, profiles in recorded.items():
+        topic = by_name[name]
+        (profile,) = profiles
+        assert profile['reliability'] == ('reliable' if topic.reliable else 'best_effort'), name
+        assert profile['durability'] == 'volatile' and profile['depth'] == topic.depth, name
+        assert inner.get(name, profiles) == profiles, name
+
+
 def test_type_hashes_are_those_rclpy_reports(bag):
     """The recorded hash of every type is what rclpy's graph reports for a live publisher."""
     from gear_dynamics.bag.writer import type_hash

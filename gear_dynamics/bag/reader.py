@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag import cdr
+from gear_dynamics.bag.fields import stamp_ns
 from gear_dynamics.bag.layout import (
     BAG_FILE_PATTERN,
     BEARINGS,
@@ -268,7 +269,7 @@ class SampleBlocks:
         if len(msg.data) != msg.width * self.layout.point_step:
             self.rec.damage = self.rec.damage or 'a sample batch with less data than points'
             return None
-        self._stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        self._stamps.append(stamp_ns(msg.header.stamp))
         self._widths.append(msg.width)
         self._data.append(msg.data if isinstance(msg.data, bytes) else bytes(msg.data))
         self._held += msg.width
@@ -734,11 +735,22 @@ def _read_file_streaming(path: str, topics: set[str] | None = None,
                 raise
             what = f'{type(e).__name__}{": " + str(e) if str(e) else ""}'
             if count == 0 and not rec.topics:
-                raise RecordingError(f'{path}: not a readable MCAP file ({what})') from None
+                raise RecordingError(f'{path}: {_unreadable(path)} ({what})') from None
             rec.damage = f'reading stopped after {count} messages ({what})'
     if not rec.summary and not rec.damage:
         rec.damage = 'no summary: the file was not finished (crash or still being written)'
     return _checked_gear_set(rec)
+
+
+def _unreadable(path: str) -> str:
+    """Why an MCAP file gave nothing: cut short (it starts as one) or not MCAP at all."""
+    with open(path, 'rb') as f:
+        head = f.read(8)
+    size = os.path.getsize(path)
+    if len(head) == len(MAGIC) and head == MAGIC:
+        return (f'not a complete recording: the MCAP file ends after {size} bytes, before its '
+                'first message (cut short, or still being written)')
+    return 'not a readable MCAP file'
 
 
 def _raw_messages(path: str, topics: set[str]) -> Iterator[tuple[str, int, int, bytes]]:

@@ -169,6 +169,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             w.writerow(('tau',) + STATE_NAMES)
             w.writerows(r.trace.tolist())
     s = r.summary
+    if args.out:
+        print(f'{args.out}: written ({len(r.trace)} rows of tau and the state)',
+              file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(finite({**s.to_dict(), 'method': args.method})))
     else:

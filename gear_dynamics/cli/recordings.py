@@ -38,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     'DTE')
     co.add_argument('--plot', metavar='OUT.png', help='the TSAs, their residuals and the orders '
                     'around mesh order 1, one colour per recording')
+    co.add_argument('--label', action='append', default=[], metavar='TEXT',
+                    help='the name of a recording in the plot and the output, one per file in '
+                    'their order (default: the path as given, e.g. healthy/runup_...)')
     co.add_argument('--json', action='store_true', help='print the sections as JSON')
     ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
     ex.add_argument('file', metavar='FILE.mcap')
@@ -69,6 +72,10 @@ def cmd_condition(args: argparse.Namespace) -> int:
     from gear_dynamics.offline.analysis import ANALYZED_TOPICS
     from gear_dynamics.offline.condition import without_tsa
     output_path(args.plot, 'plot')
+    if args.label and len(args.label) != len(args.files):
+        raise UsageError(f'--label given {len(args.label)} times for {len(args.files)} '
+                         'recordings: one per recording, in their order')
+    labels = args.label or [os.path.normpath(p) for p in args.files]
     runs = []
     for path in args.files:
         section = offline.analyze(read_recording(path, ANALYZED_TOPICS), tsa=True).get(
@@ -84,8 +91,10 @@ def cmd_condition(args: argparse.Namespace) -> int:
             section = {**section, **channels[args.channel], 'signal': args.channel}
         runs.append((path, section))
     if args.plot:
-        offline.plot_condition([(os.path.basename(os.path.normpath(p)), s) for p, s in runs],
+        offline.plot_condition([(label, s) for label, (_, s) in zip(labels, runs)],
                                args.shaft, args.plot)
+        print(f'{args.plot}: written ({len(runs)} recordings, {args.shaft})', file=sys.stderr
+              if args.json else sys.stdout)
     if args.json:
         print(json.dumps([{'file': p, **without_tsa(s)} for p, s in runs], default=float))
         return 0
@@ -118,6 +127,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                          f"(channels: {', '.join(result.get('accelerometers', {})) or 'none'})")
     if args.plot:
         offline.plot_analysis(rec, result, args.plot, args.unit, args.channel)
+        print(f'{args.plot}: written ({args.channel or "dte"})', file=sys.stderr
+              if args.json else sys.stdout)
     result.pop('_spectrum', None)
     if args.json:
         print(json.dumps(result, default=float))

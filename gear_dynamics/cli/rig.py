@@ -370,10 +370,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.signal == 'dte':
         for path in (args.file, args.other):
             result = offline.analyze(read_recording(path, ANALYZED_TOPICS))
-            if not result['orders']['speed_rad_s']:
-                raise UsageError(f'{path}: no order cuts (no full-rate samples with '
-                                 'joint_states over whole mesh periods)')
-            cuts.append(result['orders'])
+            orders = result.get('orders') or {}
+            if not orders.get('speed_rad_s'):
+                raise UsageError(f'{path}: no order cuts of the DTE (no dte_samples with '
+                                 'joint_states over whole mesh periods, as the node, runup and '
+                                 "twin record); a rig's own bag: --signal encoders:TOPIC "
+                                 '--params-file FILE')
+            cuts.append(orders)
     else:
         from gear_dynamics.offline.twin import measured_order_cuts, node_run
         recs = [read_recording(path, exclude={'dte_full'}) for path in (args.file, args.other)]
@@ -394,6 +397,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         offline.plot_comparison(result, (os.path.basename(os.path.normpath(args.file)),
                                          os.path.basename(os.path.normpath(args.other))),
                                 args.plot, args.unit)
+        print(f'{args.plot}: written', file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -413,12 +417,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_twin(args: argparse.Namespace) -> int:
     """``twin``: the twin of a rig bag's run, recorded; how fast it went."""
-    from gear_dynamics.offline.twin import follow_rig, rig_measurements
+    from gear_dynamics.offline.rig_inputs import rig_inputs
+    from gear_dynamics.offline.twin import follow_rig
     remaps = _remaps(args)
     values = _params_values(args)
     output_path(os.path.join(args.out, 'x'))
     rec = read_recording(args.file)
-    n = len(rig_measurements(rec, values, remaps))
+    inputs = rig_inputs(rec, values, remaps)
+    for note in inputs.notes:
+        print(f'gear-dynamics twin: warning: {note}', file=sys.stderr)
+    n = len(inputs)
     t = time.perf_counter()
     done = [0.0]
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.fields import field_unit, header_ns
 from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.model.params import PhysicalParams
@@ -90,7 +91,7 @@ def encoder_measurement(rec: Recording, spec: str,
         try:
             listed = list(m.name)
             angles[i] = [m.position[listed.index(n)] for n in names]
-            t_ns[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            t_ns[i] = header_ns(m)
         except (AttributeError, IndexError, TypeError, ValueError):
             raise RecordingError(
                 f'{rec.path}: {topic} ({rec.topics[topic]}) message {i} has no position of '
@@ -176,6 +177,22 @@ def measurement(rec: Recording, signal: str = 'dte',
     if not sep:
         topic_part, path = _split_topic(rec, signal)
     topic, msgs = _messages_of(rec, topic_part)
+    unit = field_unit(rec.topics[topic], path)
+    if unit not in (None, 'm'):
+        raise RecordingError(
+            f'--signal {signal}: {topic} {path} is in {unit} ({rec.topics[topic]}), not a '
+            'transmission error in m; an accelerometer is --signal accel:NAME:TOPIC.FIELD, '
+            'two encoders --signal encoders:TOPIC')
+    t_ns, values = _field_series(rec, topic, msgs, path)
+    return Measurement(t_ns, values, f'{topic}.{path}')
+
+
+def _field_series(rec: Recording, topic: str, msgs: list,
+                  path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps ns, values) of the numeric field ``path`` of every message, in stamp order.
+
+    At each message's ``header.stamp``, or its log time for a message without a header.
+    """
     try:
         values = np.array([_field(m[2], path) for m in msgs])
     except (AttributeError, IndexError, TypeError, ValueError):
@@ -183,10 +200,9 @@ def measurement(rec: Recording, signal: str = 'dte',
                              f'{path!r} (fields: ' + ', '.join(_fields(msgs[0][2])) + ')') \
             from None
     stamped = all(hasattr(m[2], 'header') for m in msgs)
-    t_ns = np.array([m[2].header.stamp.sec * 1_000_000_000 + m[2].header.stamp.nanosec
-                     if stamped else m[0] for m in msgs], dtype=np.int64)
+    t_ns = np.array([header_ns(m[2]) if stamped else m[0] for m in msgs], dtype=np.int64)
     order = np.argsort(t_ns, kind='stable')
-    return Measurement(t_ns[order], values[order], f'{topic}.{path}')
+    return t_ns[order], values[order]
 
 
 def accelerometer_measurement(rec: Recording, spec: str) -> Measurement:
@@ -199,8 +215,14 @@ def accelerometer_measurement(rec: Recording, spec: str) -> Measurement:
     name, _, topic_part = spec.partition(':')
     topic_part = topic_part or 'accel_samples'
     if rec.topic_of(topic_part) is None:
-        raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
-                             + ', '.join(sorted(rec.topics)) + ')')
+        topic, path = _split_topic(rec, topic_part)
+        if rec.topic_of(topic) is None or not path:
+            raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
+                                 + ', '.join(sorted(rec.topics)) + ')')
+        return _message_accelerometer(rec, name, topic, path)
+    topic = rec.topic_of(topic_part)
+    if rec.topics[topic] != POINT_CLOUD:
+        return _message_accelerometer(rec, name, topic, '')
     blocks = list(rec.accelerometer_samples(topic=topic_part))
     if not blocks:
         raise RecordingError(f'{rec.path}: no messages on {topic_part}')
@@ -213,6 +235,36 @@ def accelerometer_measurement(rec: Recording, spec: str) -> Measurement:
     order = np.argsort(t_ns, kind='stable')
     return Measurement(t_ns[order], values[order], f'accelerometer {name} ({topic_part})',
                        f'accel:{name}')
+
+
+#: Type of the batches of full-rate samples (the node's layout, a DAQ's buffers).
+POINT_CLOUD = 'sensor_msgs/msg/PointCloud2'
+#: An accelerometer published a sample a message: the field of each type that holds it.
+ACCEL_FIELDS = {'sensor_msgs/msg/Imu': 'linear_acceleration.x|y|z',
+                'geometry_msgs/msg/AccelStamped': 'accel.linear.x|y|z',
+                'std_msgs/msg/Float64': 'data'}
+
+
+def _message_accelerometer(rec: Recording, name: str, topic: str, path: str) -> Measurement:
+    """An accelerometer published one sample a message: ``path`` of each (m/s^2, or V)."""
+    topic = rec.topic_of(topic) or topic
+    type_name = rec.topics[topic]
+    if type_name not in ACCEL_FIELDS:
+        raise RecordingError(
+            f'--signal accel:{name}:{topic}: {topic} is a {type_name}; an accelerometer is a '
+            f'{POINT_CLOUD} of batches or one sample a message of '
+            + ', '.join(f'{t} (.{f})' for t, f in ACCEL_FIELDS.items()))
+    path = path or ('data' if type_name == 'std_msgs/msg/Float64' else '')
+    if not path:
+        raise RecordingError(f'--signal accel:{name}:{topic}: name the axis of the '
+                             f'{type_name}: accel:{name}:{topic}.{ACCEL_FIELDS[type_name]}')
+    unit = field_unit(type_name, path)
+    if unit not in (None, 'm/s^2'):
+        raise RecordingError(f'--signal accel:{name}:{topic}.{path}: that field is in {unit}, '
+                             'not an acceleration in m/s^2')
+    _, msgs = _messages_of(rec, topic)
+    t_ns, values = _field_series(rec, topic, msgs, path)
+    return Measurement(t_ns, values, f'accelerometer {name} ({topic}.{path})', f'accel:{name}')
 
 
 def _split_topic(rec: Recording, signal: str) -> tuple[str, str]:

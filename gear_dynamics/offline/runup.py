@@ -182,12 +182,15 @@ class TwinRecording:
     tachometer : TachometerSpec, optional
         The tachometer recorded (``tachometer``); none without. The encoders
         (``encoder_samples``) are recorded always.
+    node : str
+        The node name the topics are under (``/runup/events``, ``/twin/events``).
     """
 
     def __init__(self, rec: McapRecorder, per_sample: bool = False,
                  accelerometers: AccelerometerBank | None = None,
-                 tachometer: TachometerSpec | None = None) -> None:
+                 tachometer: TachometerSpec | None = None, node: str = NODE_NAME) -> None:
         self.rec = rec
+        self.node = node
         self.per_sample = per_sample
         self.accelerometers = accelerometers if accelerometers and accelerometers.channels \
             else None
@@ -204,9 +207,10 @@ class TwinRecording:
 
     def _channel(self, key: str) -> int:
         topic = TOPICS[key]
-        name = topic.name.replace('~', NODE_NAME)
+        name = topic.name.replace('~', self.node)
         name = name if name.startswith('/') else '/' + name
-        return self.rec.channel(ChannelSpec(name, topic.type, (qos_profile(depth=topic.depth),)))
+        return self.rec.channel(ChannelSpec(name, topic.type, (qos_profile(topic.reliable,
+                                                                         topic.depth),)))
 
     def write(self, sim: VirtualGearPair, batch: Batch) -> None:
         """The core's new events, then a tick's outputs and samples (none for an empty batch)."""

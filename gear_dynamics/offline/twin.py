@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.layout import accelerometers_from_metadata, run_metadata, TOPIC_NAMES
+from gear_dynamics.bag.layout import accelerometers_from_metadata, run_metadata
 from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
 from gear_dynamics.bag.writer import McapRecorder
 from gear_dynamics.model.params import PhysicalParams
@@ -23,7 +23,8 @@ from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline import params_file
 from gear_dynamics.offline.analysis import tracked
 from gear_dynamics.offline.measurement import measurement
-from gear_dynamics.offline.runup import NODE_NAME, TwinRecording
+from gear_dynamics.offline.rig_inputs import rig_inputs
+from gear_dynamics.offline.runup import TwinRecording
 from gear_dynamics.realtime import (
     Batch,
     RealtimeConfig,
@@ -191,43 +192,8 @@ def _align(replayed_ns: np.ndarray, recorded_ns: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------- the twin of a rig's bag
 
-#: The node's measured-input topics, which ``-r NAME:=TOPIC`` maps onto a rig bag's topics.
-MEASURED_TOPICS = {'speed': TOPIC_NAMES['speed_measured'],
-                   'torque': TOPIC_NAMES['torque_measured']}
-
-
-def rig_measurements(rec: Recording, values: Mapping[str, Any],
-                     remaps: Mapping[str, str]) -> list[tuple[int, str, int, float]]:
-    """The measured inputs of a rig bag, as sim_node with parameters ``values`` takes them.
-
-    (arrival ns, 'speed' or 'torque', stamp ns, value): the velocity of ``inputs.speed_joint``
-    of every ``sensor_msgs/JointState`` (rad/s) and ``wrench.torque.x`` of every
-    ``geometry_msgs/WrenchStamped`` (N*m) on the topics ``remaps`` maps the node's
-    ``speed_measured`` / ``torque_measured`` to, for the inputs whose source is a
-    measurement; arrival is the log time, in the order the node would have received them.
-    Raises ParameterError for an input setting sim_node refuses (a source not one of
-    :data:`gear_dynamics.offline.params_file.SOURCES`).
-    """
-    params_file.input_config(values)     # a source sim_node refuses: ParameterError by name
-    joint = values.get('inputs.speed_joint', 'pinion')
-    out = []
-    for kind, source in (('speed', 'joint_state'), ('torque', 'wrench')):
-        if values.get(f'inputs.{kind}_source', 'command') != source:
-            continue
-        name = remaps.get(MEASURED_TOPICS[kind], MEASURED_TOPICS[kind])
-        topic = rec.topic_of(name)
-        if topic is None:
-            raise RecordingError(f'{rec.path}: no topic {name!r} for the measured {kind} '
-                                 f'(recorded: {", ".join(sorted(rec.topics))}); map it with '
-                                 f'-r {MEASURED_TOPICS[kind]}:=TOPIC')
-        for log, _, msg in rec.messages.get(topic, []):
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            if kind == 'torque':
-                out.append((log, kind, stamp, float(msg.wrench.torque.x)))
-            elif joint in list(msg.name) and list(msg.name).index(joint) < len(msg.velocity):
-                out.append((log, kind, stamp, float(msg.velocity[list(msg.name).index(joint)])))
-    out.sort(key=lambda m: m[0])
-    return out
+#: The node name a twin of a rig bag records under (``/twin/events``).
+TWIN_NODE = '/twin'
 
 
 @dataclass
@@ -260,7 +226,7 @@ class RigRun:
 def _rig_twin(rec: Recording, values: Mapping[str, Any],
               remaps: Mapping[str, str] | None) -> tuple[VirtualGearPair, list]:
     """The twin of a parameter file anchored at a rig bag's first measurement, and them all."""
-    measured = rig_measurements(rec, values, remaps or {})
+    measured = rig_inputs(rec, values, remaps or {}).measured
     if not measured:
         raise RecordingError(f'{rec.path}: no measured input to follow (inputs.speed_source / '
                              "inputs.torque_source of the parameter file say 'command')")
@@ -331,9 +297,9 @@ def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
     channels, seed = params_file.accelerometer_channels(values)
     bank = AccelerometerBank(channels, sim.phys, sim.config.sample_rate, seed)
     tach = params_file.tachometer_spec(values)
-    rec_out = McapRecorder(directory, run_metadata(NODE_NAME, sim, bank, tach), prefix='twin')
+    rec_out = McapRecorder(directory, run_metadata(TWIN_NODE, sim, bank, tach), prefix='twin')
     try:
-        out = TwinRecording(rec_out, per_sample, bank, tach)
+        out = TwinRecording(rec_out, per_sample, bank, tach, TWIN_NODE)
         for batch in _follow(sim, measured, rate):
             out.write(sim, batch)
             if progress is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import array
 import importlib
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -23,6 +24,7 @@ from rclpy.qos import (
 from sensor_msgs.msg import JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
+from gear_dynamics.bag.fields import stamp_ns
 from gear_dynamics.bag.layout import (
     BEARINGS,
     FRAME_ID,
@@ -32,6 +34,7 @@ from gear_dynamics.bag.layout import (
     Topic,
     unpack_samples,
 )
+from gear_dynamics.bag.writer import qos_profile
 from gear_dynamics.sensors import levels
 
 
@@ -52,6 +55,17 @@ def qos(topic: Topic) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic.depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def recorded_qos(profile: QoSProfile) -> dict[str, Any]:
+    """The QoS an endpoint has, in the bag's form (``offered_qos_profiles``, version 9).
+
+    What a recording says of each topic is what the node published or subscribed with, so a
+    ``ros2 bag play`` republishes it with the QoS the rig used (best effort for the measured
+    inputs and a best-effort rig topic).
+    """
+    return qos_profile(profile.reliability == ReliabilityPolicy.RELIABLE, profile.depth,
+                       profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 #: History depth of the subscriptions to a rig's topics (``record.topics``): 0.1 s at 1 kHz.
@@ -89,8 +103,8 @@ def seconds(t: Time) -> float:
 
 
 def nanoseconds(t: Time) -> int:
-    """Integer nanoseconds from a builtin_interfaces/Time."""
-    return t.sec * 1_000_000_000 + t.nanosec
+    """Integer nanoseconds from a builtin_interfaces/Time (:func:`bag.fields.stamp_ns`)."""
+    return stamp_ns(t)
 
 
 #: Names of the ``order_amplitudes`` entries: mesh orders 1-5, then A.
@@ -173,7 +187,7 @@ def cloud(layout: PointLayout, frame_id: str, t_ns: np.ndarray,
 
 def cloud_samples(msg: PointCloud2) -> dict[str, np.ndarray]:
     """Unpack :func:`samples_cloud`: ``t_ns`` (ns), ``t`` (s), and the SI sample fields."""
-    out = unpack_samples(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+    out = unpack_samples(stamp_ns(msg.header.stamp),
                          msg.data, msg.width)
     out['t'] = out['t_ns'] * 1e-9
     return out

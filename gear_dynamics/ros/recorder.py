@@ -35,17 +35,18 @@ class NodeRecorder:
     recorder : McapRecorder
         The open core writer.
     publishers : dict
-        topic key -> (resolved topic name, message class, depth) of every published topic.
+        topic key -> (resolved topic name, message class, QoS in the bag's form) of every
+        topic the node publishes or subscribes to (:func:`messages.recorded_qos`).
     full_topic : str or None
         Resolved name of the per-sample channel (``.../dte_full``); None to leave it out.
     """
 
-    def __init__(self, recorder: McapRecorder, publishers: dict[str, tuple[str, type, int]],
+    def __init__(self, recorder: McapRecorder,
+                 publishers: dict[str, tuple[str, type, dict[str, Any]]],
                  full_topic: str | None) -> None:
         self.core = recorder
-        self.handles = {key: recorder.channel(ChannelSpec(topic, type_name(cls),
-                                                          (qos_profile(depth=depth),)))
-                        for key, (topic, cls, depth) in publishers.items()}
+        self.handles = {key: recorder.channel(ChannelSpec(topic, type_name(cls), (qos,)))
+                        for key, (topic, cls, qos) in publishers.items()}
         self.full = (recorder.channel(ChannelSpec(full_topic, 'geometry_msgs/msg/Vector3Stamped',
                                                   (qos_profile(depth=100),)))
                      if full_topic else None)

@@ -14,11 +14,10 @@ from __future__ import annotations
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
-from gear_dynamics.bag.writer import DefinitionNotFound, message_definition, qos_profile
-from gear_dynamics.ros.messages import message_class, RIG_DEPTH, subscription_qos
+from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
+from gear_dynamics.ros.messages import message_class, recorded_qos, subscription_qos
 from gear_dynamics.ros.recorder import NodeRecorder
 
 
@@ -83,9 +82,7 @@ class RigTopics:
             publishers = [i.qos_profile for i in
                           self._node.get_publishers_info_by_topic(name)]
             qos = subscription_qos(publishers)
-            self._recorder.add_topic(name, name, type_name, qos_profile(
-                qos.reliability == ReliabilityPolicy.RELIABLE, RIG_DEPTH,
-                qos.durability == DurabilityPolicy.TRANSIENT_LOCAL))
+            self._recorder.add_topic(name, name, type_name, recorded_qos(qos))
             self._subs[name] = self._node.create_subscription(
                 msg_class, name, lambda data, n=name: self._on_message(n, data), qos, raw=True)
             self.types[name] = type_name

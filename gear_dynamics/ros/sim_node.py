@@ -507,7 +507,7 @@ class SimNode(Node):
     def start_recording(self) -> str:
         """Open a new bag; returns its directory ('' and an ERROR diagnostic on failure)."""
         v = self._values()
-        pubs = {key: (pub.topic_name, pub.msg_type, pub.qos_profile.depth)
+        pubs = {key: (pub.topic_name, pub.msg_type, M.recorded_qos(pub.qos_profile))
                 for key, pub in self.recorded_endpoints().items()}
         full = self.resolve_topic_name(TOPIC_NAMES['dte_full']) if v['record.per_sample'] else None
         bag = self.recording.start(
