@@ -292,8 +292,8 @@ def test_calibrate_fits_the_gear_set_and_the_housing_to_a_noisy_accelerometer(tm
 
     from gear_dynamics.cli import main as cli
     from gear_dynamics.offline import calibrate as cal
-    from gear_dynamics.offline import params_file
     from gear_dynamics.offline.runup import run_up, RunupProfile
+    from gear_dynamics.settings import params_file
     hidden = cal.with_values(PHYS, ['khm1', 'ch'], [PHYS.khm1 * 1.3, PHYS.ch * 0.7])
     channel = Accelerometer('pinion_radial', 'pinion', (0, 0, 1),
                             (HousingMode(4200.0, 0.05, 0.32),), noise=5.0)

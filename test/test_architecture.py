@@ -4,11 +4,12 @@ A graph, not a line: ``model`` is the ground and ``dsp`` (signal processing) sta
 for its JIT switch (``model.jit``); ``sensors`` (what a rig measures: the accelerometers) on
 ``model``; ``study`` and ``realtime`` are siblings on them (``realtime`` compiles the
 sensors' kernels with its own); ``bag`` (the recording format) stands on ``realtime`` and
-``sensors``;
-``offline`` (work on recordings) on ``bag``, ``realtime`` and ``study``; ``ros`` is the glue on
-the core, ``cli`` the top. A module may import the package root (``__version__``), its own layer
-and the layers ``ALLOWED`` names for it, never another; and never another module's private
-names, neither ``from module import _name`` nor ``module._name``.
+``sensors``; ``settings`` (the node's parameter file) on ``realtime`` and ``sensors``;
+``offline`` (work on recordings) on ``bag``, ``settings``, ``realtime`` and ``study``; ``ros``
+is the glue on the core (never ``offline``), ``cli`` the top. A module may import the package
+root (``__version__``), its own layer and the layers ``ALLOWED`` names for it, never another;
+and never another module's private names, neither ``from module import _name`` nor
+``module._name``.
 """
 
 import ast
@@ -29,9 +30,11 @@ ALLOWED = {
     'study': {'model', 'dsp'},
     'realtime': {'model', 'dsp', 'sensors'},
     'bag': {'model', 'realtime', 'sensors'},
-    'offline': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag'},
-    'ros': {'model', 'sensors', 'realtime', 'bag', 'offline'},
-    'cli': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'offline', 'ros'},
+    'settings': {'model', 'realtime', 'sensors'},
+    'offline': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings'},
+    'ros': {'model', 'sensors', 'realtime', 'bag', 'settings'},
+    'cli': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings', 'offline',
+            'ros'},
 }
 LAYERS = tuple(ALLOWED)
 
@@ -226,7 +229,7 @@ def test_the_private_attribute_check_catches_module_dot_private(tmp_path):
 #: (None: no module; the fact has a name, which is used instead). A second place that writes
 #: the fact out again fails here, naming both.
 FACTS = {
-    r"'gear\.'": 'offline/params_file.py',                           # the gear.* parameter names
+    r"'gear\.'": 'settings/params_file.py',                           # the gear.* parameter names
     r'2\.0 \* math\.pi / \(omega_h': 'model/engine.py',              # the step h = 2 pi/(w N)
     r'math\.pi / 60': 'model/geometry.py',                           # rad/s per rpm
     r'1e9 / (self\.|cfg\.|self\.config\.)?sample_rate': 'realtime/time_grid.py',   # ns <-> sample

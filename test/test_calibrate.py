@@ -27,10 +27,10 @@ from gear_dynamics.cli import main as cli
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline import calibrate as cal
-from gear_dynamics.offline import params_file
 from gear_dynamics.offline.measurement import measurement
 from gear_dynamics.offline.runup import run_up, RunupProfile
 from gear_dynamics.offline.twin import recorded_events
+from gear_dynamics.settings import params_file
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHIPPED = os.path.join(ROOT, 'config', 'sim_node.yaml')

@@ -20,8 +20,8 @@ from gear_dynamics.model.gear_pair import (
 )
 from gear_dynamics.model.params import DimensionlessParams, PhysicalParams, with_overrides
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline import params_file
 from gear_dynamics.realtime import VirtualGearPair
+from gear_dynamics.settings import params_file
 
 Z1, Z2 = 36, 40
 

@@ -17,9 +17,9 @@ from gear_dynamics.dsp.orders import (
 )
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline import params_file
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
+from gear_dynamics.settings import params_file
 
 # ---------------------------------------------------------------- the time grid
 

@@ -591,8 +591,9 @@ def test_every_topic_is_recorded_with_the_qos_the_node_used(bag):
     """metadata.yaml and every MCAP channel give each topic the QoS the node published or
     subscribed with: the measured inputs best effort (the sensor-data profile), so a ``ros2 bag
     play`` republishes them as the rig sent them; outputs reliable with their depths."""
-    import yaml
     from mcap.reader import make_reader
+    import yaml
+
     from gear_dynamics.bag.layout import TOPICS
     path, *_ = bag
     with open(os.path.join(path, 'metadata.yaml')) as f:

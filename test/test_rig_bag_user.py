@@ -260,7 +260,7 @@ def test_the_signal_grammar_over_every_common_type_never_traces_back(every_type,
                                                                      junk):
     path, topics = every_type
     topic, _ = topics[index % len(topics)]
-    from gear_dynamics.offline import params_file
+    from gear_dynamics.settings import params_file
     gear = params_file.gear_set({})           # a rig bag has none: the parameter file's
     try:
         measurement(_cached_read(path), form.format(t=topic) + junk, gear)

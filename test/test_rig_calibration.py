@@ -21,8 +21,8 @@ from gear_dynamics import bag
 from gear_dynamics.cli import main
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.offline import calibrate as cal
-from gear_dynamics.offline import params_file
 from gear_dynamics.offline.twin import follow_rig, recorded_events
+from gear_dynamics.settings import params_file
 
 BASE = PhysicalParams()
 HIDDEN = {'khm1': 1.3, 'ch': 0.6, 'backlash_half': 1.25, 'e_r[0]': 1.2}

@@ -28,9 +28,9 @@ from gear_dynamics.cli.common import (
 )
 from gear_dynamics.model.geometry import RPM, SPEED_UNITS
 from gear_dynamics.model.params import PhysicalParams
-from gear_dynamics.offline import params_file
-from gear_dynamics.offline.params_file import GEAR_PREFIX
 from gear_dynamics.realtime.config import TICK_RATE
+from gear_dynamics.settings import params_file
+from gear_dynamics.settings.params_file import GEAR_PREFIX
 
 
 def _params_args(p: argparse.ArgumentParser, text: str, required: bool = False) -> None:

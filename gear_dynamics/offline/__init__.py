@@ -3,8 +3,9 @@
 ``analysis`` (spectrum, A per window, order tracking, two recordings compared), ``plots``,
 ``export`` (CSV / Parquet), ``twin`` (a recording's events, its re-simulation, the twin of a
 rig's bag), ``runup`` (a virtual run-up recorded as the node records), ``measurement`` (what
-the rig measured, read from a recording), ``calibrate`` (the twin fitted to a measurement) and
-``params_file`` (the node's parameter file, read and written without rclpy).
+the rig measured, read from a recording), ``rig_inputs`` (a rig bag's measured speed and
+torque) and ``calibrate`` (the twin fitted to a measurement). The parameter file they read is
+:mod:`gear_dynamics.settings`.
 """
 
 from gear_dynamics.offline.analysis import analyze, compare_orders, spectrum

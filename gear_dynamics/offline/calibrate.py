@@ -64,13 +64,13 @@ from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.sensitivity import parameter_direction
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.measurement import Measurement
-from gear_dynamics.offline.params_file import accelerometer_channels, GEAR_PREFIX
 from gear_dynamics.offline.twin import recorded_events, rig_run
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.events import ReplayScript
 from gear_dynamics.realtime.gear_pair import SensitivityError
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 from gear_dynamics.sensors import Accelerometer, AccelerometerBank, HousingMode
+from gear_dynamics.settings.params_file import accelerometer_channels, GEAR_PREFIX
 
 #: Mesh periods per order-feature window, and the orders compared.
 WINDOW_PERIODS = 16

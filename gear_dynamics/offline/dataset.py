@@ -33,9 +33,9 @@ from gear_dynamics.model.faults import MemberFaults, MEMBERS, ToothFaults
 from gear_dynamics.model.geometry import RPM
 from gear_dynamics.model.steady_state import classify_regime
 from gear_dynamics.model.validation import check_real, ParameterError
-from gear_dynamics.offline import params_file
 from gear_dynamics.realtime import VirtualGearPair
 from gear_dynamics.sensors import AccelerometerBank, shaft_angles
+from gear_dynamics.settings import params_file
 from gear_dynamics.study.sweep import run_tasks
 
 #: Fault types, and the field of :class:`MemberFaults` their severity sets.

@@ -17,8 +17,8 @@ from gear_dynamics.bag.fields import header_ns
 from gear_dynamics.bag.layout import TOPIC_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline import params_file
 from gear_dynamics.realtime.config import RealtimeConfig
+from gear_dynamics.settings import params_file
 
 #: The node's measured-input topics, which ``-r NAME:=TOPIC`` maps onto a rig bag's topics.
 MEASURED_TOPICS = {'speed': TOPIC_NAMES['speed_measured'],

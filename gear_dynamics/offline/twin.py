@@ -20,7 +20,6 @@ from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
 from gear_dynamics.bag.writer import McapRecorder
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline import params_file
 from gear_dynamics.offline.analysis import tracked
 from gear_dynamics.offline.measurement import measurement
 from gear_dynamics.offline.rig_inputs import rig_inputs
@@ -34,6 +33,7 @@ from gear_dynamics.realtime import (
 )
 from gear_dynamics.realtime.time_grid import grid_after
 from gear_dynamics.sensors import AccelerometerBank
+from gear_dynamics.settings import params_file
 
 
 def recorded_events(rec: Recording) -> list[RunEvent]:

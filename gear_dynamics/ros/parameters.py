@@ -21,7 +21,10 @@ from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline.params_file import (
+from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
+from gear_dynamics.realtime.inputs import InputConfig
+from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS, DEFAULT_TACHOMETER
+from gear_dynamics.settings.params_file import (
     ACCEL_PREFIX,
     accelerometer_names,
     channel_defaults,
@@ -33,9 +36,6 @@ from gear_dynamics.offline.params_file import (
     INPUT_PARAMS,
     section_applies,
 )
-from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
-from gear_dynamics.realtime.inputs import InputConfig
-from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS, DEFAULT_TACHOMETER
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()

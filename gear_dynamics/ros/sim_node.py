@@ -46,16 +46,6 @@ from gear_dynamics.model.engine import KernelLoad
 from gear_dynamics.model.faults import FAULT_PREFIX
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline.params_file import (
-    ACCEL_PREFIX,
-    accelerometer_channels,
-    GEAR_PREFIX,
-    gear_set,
-    gear_values,
-    input_config,
-    realtime_config,
-    tachometer_spec,
-)
 from gear_dynamics.realtime import (
     Batch,
     check_step,
@@ -90,6 +80,16 @@ from gear_dynamics.ros.recorder import NodeRecorder, RecordingControl
 from gear_dynamics.ros.rig_topics import RigTopics
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
 from gear_dynamics.sensors import AccelerometerBank, shaft_angles, Tachometer
+from gear_dynamics.settings.params_file import (
+    ACCEL_PREFIX,
+    accelerometer_channels,
+    GEAR_PREFIX,
+    gear_set,
+    gear_values,
+    input_config,
+    realtime_config,
+    tachometer_spec,
+)
 
 #: The input that each source parameter selects, and the topic of the other one.
 MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
