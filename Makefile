@@ -12,8 +12,10 @@ TEST_PYPI := pytest hypothesis pyyaml mcap mcap-ros2-support rosbags colcon-comm
 	'dask[distributed]' pyarrow pytest-xdist
 PYTEST_ARGS ?=
 # Test processes (pytest-xdist): each takes its own slot of ROS domains (test/domains.py).
-# TEST_JOBS=0 runs the suite in this one process.
+# TEST_JOBS=0 runs the suite in this one process. loadgroup: the tests of one xdist_group (a
+# shared node and what it counted) run on one worker, in order.
 TEST_JOBS ?= 2
+XDIST := -n $(TEST_JOBS) --dist loadgroup
 
 .PHONY: test test-fast run bench lint clean venv
 
@@ -36,11 +38,11 @@ $(STAMP): setup.py package.xml
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_JOBS) $(PYTEST_ARGS)
+	$(PY) -m pytest -q $(XDIST) $(PYTEST_ARGS)
 
 # Everything but the tests marked slow.
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_JOBS) -m 'not slow' $(PYTEST_ARGS)
+	$(PY) -m pytest -q $(XDIST) -m 'not slow' $(PYTEST_ARGS)
 
 run: $(STAMP)
 	$(BIN)/sim_node --ros-args --params-file config/sim_node.yaml

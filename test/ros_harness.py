@@ -69,7 +69,7 @@ class Harness:
         while time.monotonic() < end:
             if (self.clock_pub.get_subscription_count()
                     and self.torque_pub.get_subscription_count()
-                    and self.node.pub_samples.get_subscription_count()):
+                    and self.node.pubs['dte_samples'].get_subscription_count()):
                 return
             self.executor.spin_once(timeout_sec=0.01)
         raise TimeoutError('nodes did not discover each other')

@@ -20,7 +20,9 @@ from rclpy.parameter import Parameter  # noqa: E402
 from ros_harness import Harness  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-pytestmark = pytest.mark.ros
+# The storm and the check after it share one node and its counts: one test process, in order
+# (pytest-xdist's loadgroup, which the Makefile selects, keeps a group on one worker).
+pytestmark = [pytest.mark.ros, pytest.mark.xdist_group('node_storm')]
 
 values = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -120,7 +122,7 @@ def test_the_node_survives_any_input_storm(harness, bursts):
             print('not publishing (samples before/after, index now/before, subscribers, ticks, '
                   'clock, harness time, model time, config, dte count):',
                   n, len(h.got['samples']), node.sim.sample_index, index,
-                  node.pub_samples.get_subscription_count(), node.stats.ticks,
+                  node.pubs['dte_samples'].get_subscription_count(), node.stats.ticks,
                   node.get_clock().now().nanoseconds, h.now, node.sim.time,
                   node.sim.config, len(h.got['dte']), node.sim.health, node.sim.pinion_speed,
                   node.sim.torque, node.sim.phys.khm1, node.sim.phys.backlash_half,

@@ -72,7 +72,9 @@ def test_mcap_reader_with_ros2_support_decodes_everything(recorded):
     assert counts['/torque_command'] == 2 and counts['/speed_command'] == 1
     for ch in summary.channels.values():
         assert ch.message_encoding == 'cdr'
-        assert 'reliability: reliable' in ch.metadata['offered_qos_profiles']
+        # The node's subscriptions to measured inputs are best effort (the sensor-data profile).
+        reliability = 'best_effort' if ch.topic.endswith('_measured') else 'reliable'
+        assert f'reliability: {reliability}' in ch.metadata['offered_qos_profiles'], ch.topic
     for schema in summary.schemas.values():
         assert schema.encoding == 'ros2msg'
         assert schema.data.decode() == message_definition(schema.name)   # installed .msg text

@@ -412,3 +412,31 @@ def test_the_encoders_and_the_tachometer_are_published_as_the_sensors_compute_th
         np.testing.assert_array_equal(pulses['pulse'], k[keep][:pulses['t_ns'].size])
     finally:
         h.close()
+
+
+def test_the_overrides_rclpy_keeps_are_what_parameter_overrides_reads():
+    """Pins the one read of rclpy's private override store (no public API in Jazzy): a change in
+    rclpy that renames it, empties it before the declarations or stops taking the command line
+    into it fails here, not in a user's sim_node start."""
+    from domains import domain
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from gear_dynamics.ros.parameters import parameter_overrides
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain(0),
+               args=['x', '--ros-args', '-p', 'gear.khm1:=3.0e+8', '-p', 'a.b:=[1, 2]'])
+    node = None
+    try:
+        node = Node('pin', context=context,
+                    parameter_overrides=[Parameter('rates.publish_rate', value=50.0)])
+        seen = parameter_overrides(node)
+        assert {n: p.value for n, p in seen.items()} == {
+            'gear.khm1': 3.0e8, 'a.b': [1, 2], 'rates.publish_rate': 50.0}
+        # A live view: what is replaced there is what the declaration takes.
+        seen['gear.khm1'] = Parameter('gear.khm1', value=2.5e8)
+        assert node.declare_parameter('gear.khm1', 1.0).value == 2.5e8
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -13,6 +13,7 @@ import re
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 import yaml
 
@@ -374,6 +375,20 @@ def range_refusal(name: str, value: Any, descriptor: ParameterDescriptor) -> str
     else:
         allowed = f'from {lo:g} to {hi:g}{u}'
     return f'{name} = {value!r}{u} is out of range: allowed {allowed}'
+
+
+def parameter_overrides(node: Node) -> dict[str, Parameter]:
+    """The overrides a node was started with (command line, parameter files, constructor).
+
+    A live view: replacing an entry changes the value its declaration will take. rclpy
+    (Jazzy, 7.1) has no public API that shows the overrides before ``declare_parameter`` reads
+    them: ``Node.__init__`` keeps them in ``Node._parameter_overrides`` (filled from the private
+    C++ node) and only ``declare_parameter`` consults it, raising a traceback for a wrong type
+    or a value out of range where a person who mistyped a value needs one line, and the
+    accelerometer channels' parameters are declared for the names given. This is the one place
+    that reads it; ``test_parameters.py`` pins it and fails when rclpy changes it.
+    """
+    return node._parameter_overrides  # noqa: SLF001 - no public API (see above)
 
 
 def ros_args_files(argv: list[str]) -> list[str]:

@@ -11,7 +11,6 @@ from collections.abc import Callable
 import json
 import sys
 import time
-from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
@@ -68,6 +67,7 @@ from gear_dynamics.ros.parameters import (
     coerce,
     declarations,
     declared_type,
+    parameter_overrides,
     ParameterTypeError,
     params_file_warnings,
     preset_physical,
@@ -94,6 +94,16 @@ from gear_dynamics.settings.params_file import (
 #: The input that each source parameter selects, and the topic of the other one.
 MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
             'torque': ('inputs.torque_source', 'wrench', 'torque_measured')}
+
+
+#: The topics the node subscribes to (keys of :data:`TOPICS`); it publishes all the others.
+SUBSCRIBED = ('torque_command', 'speed_command', 'speed_measured', 'torque_measured')
+#: Output topics that exist only with a setting on: key -> the setting (``full_rate.*``, a
+#: channel or the tachometer configured).
+OPTIONAL = {'pinion_bearing': 'bearings', 'gear_bearing': 'bearings',
+            'bearing_samples': 'bearings', 'accel_samples': 'accelerometers',
+            'accel_rms': 'accelerometers', 'tachometer': 'tachometer',
+            'encoder_samples': 'encoders', 'dte_full': 'per_sample'}
 
 
 class StartupError(ValueError):
@@ -130,12 +140,13 @@ class SimNode(Node):
             self.get_logger().warning(warning)
         # The channels' own parameters are declared for the names given (parameter file or
         # command line): rclpy holds the overrides until a declaration reads them.
-        names = self._parameter_overrides.get(ACCEL_PREFIX + 'names')
+        overrides = parameter_overrides(self)
+        names = overrides.get(ACCEL_PREFIX + 'names')
         decls = declarations(None if names is None else list(names.value))
         self._names = [d[0] for d in decls]
         self._types = {name: declared_type(default, d) for name, default, d in decls}
         self._descriptors = {name: d for name, _, d in decls}
-        given = [n for n in self._parameter_overrides if n in self._types]
+        given = [n for n in overrides if n in self._types]
         self._check_overrides()
         for name, default, descriptor in decls:
             try:
@@ -203,38 +214,23 @@ class SimNode(Node):
         self._started = False
         self.recording = RecordingControl(bool(values['record.enabled']), self.get_logger())
 
-        def publisher(key: str) -> Publisher:
-            topic = TOPICS[key]
-            return self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic))
-
-        def subscription(key: str, callback: Callable[[Any], None]) -> Subscription:
-            topic = TOPICS[key]
-            return self.create_subscription(M.message_class(topic.type), topic.name, callback,
-                                            M.qos(topic))
-
-        self.pub_dte = publisher('dte')
-        self.pub_p2p = publisher('dte_peak_to_peak')
-        self.pub_force = publisher('mesh_force')
-        self.pub_bearings = [publisher(key) for key in BEARING_TOPICS] if self._bearings else []
-        self.pub_impact = publisher('impact_state')
-        self.pub_joints = publisher('joint_states')
-        self.pub_samples = publisher('dte_samples')
-        self.pub_bearing_samples = publisher('bearing_samples') if self._bearings else None
-        self.pub_full = publisher('dte_full') if self._per_sample else None
-        channels = bool(self.accelerometers.channels)
-        self.pub_accel_samples = publisher('accel_samples') if channels else None
-        self.pub_accel_rms = publisher('accel_rms') if channels else None
-        self.pub_tachometer = publisher('tachometer') if self.tachometer else None
-        self.pub_encoders = publisher('encoder_samples') if self._encoders else None
-        self.pub_events = publisher('events')
-        self.pub_diag = publisher('diagnostics')
-        self.pub_orders = publisher('order_amplitudes')
-        self._command_topics = {
-            kind: subscription(f'{kind}_command', lambda msg, k=kind: self._on_command(k, msg))
-            for kind in ('torque', 'speed')}
-        self._measured_topics = {
-            'speed': subscription('speed_measured', self._on_speed_measured),
-            'torque': subscription('torque_measured', self._on_torque_measured)}
+        on = {'bearings': self._bearings, 'accelerometers': bool(self.accelerometers.channels),
+              'tachometer': self.tachometer is not None, 'encoders': self._encoders,
+              'per_sample': self._per_sample}
+        #: Every output topic the node publishes now: key of :data:`TOPICS` -> its publisher.
+        self.pubs: dict[str, Publisher] = {
+            key: self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic))
+            for key, topic in TOPICS.items()
+            if key not in SUBSCRIBED and on.get(OPTIONAL.get(key, ''), True)}
+        callbacks = {'torque_command': lambda msg: self._on_command('torque', msg),
+                     'speed_command': lambda msg: self._on_command('speed', msg),
+                     'speed_measured': lambda msg: self._on_measured('speed', msg),
+                     'torque_measured': lambda msg: self._on_measured('torque', msg)}
+        #: Every input topic: key -> its subscription.
+        self.subs: dict[str, Subscription] = {
+            key: self.create_subscription(M.message_class(TOPICS[key].type), TOPICS[key].name,
+                                          callbacks[key], M.qos(TOPICS[key]))
+            for key in SUBSCRIBED}
         self.rig_topics = self._rig_topics(values['record.topics'])
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
@@ -268,13 +264,10 @@ class SimNode(Node):
     def _check_overrides(self) -> None:
         """Take integers for reals; tell wrong types, values out of range, unknown names.
 
-        Each in one line. The overrides are those of the command line and parameter files.
-        rclpy keeps them in ``Node._parameter_overrides`` until the declarations read them,
-        and has no public API
-        that shows them before: ``declare_parameter`` raises a traceback for a wrong type or a
-        value out of range, where a person who mistyped a value needs one line.
+        Each in one line. The overrides are those of the command line and parameter files
+        (:func:`parameter_overrides`: why rclpy's own store is read).
         """
-        overrides = self._parameter_overrides
+        overrides = parameter_overrides(self)
         for name, param in list(overrides.items()):
             if name not in self._types:
                 if name not in _ROS_OWN and not name.startswith('qos_overrides.'):
@@ -463,12 +456,6 @@ class SimNode(Node):
             self.recorder.write(key, msg, stamp_ns + int(round(self.sim.inputs.delay * 1e9)),
                                 self.get_clock().now().nanoseconds)
 
-    def _on_speed_measured(self, msg: JointState) -> None:
-        self._on_measured('speed', msg)
-
-    def _on_torque_measured(self, msg: WrenchStamped) -> None:
-        self._on_measured('torque', msg)
-
     def _measurement_event(self, ev: RunEvent) -> bool:
         """Whether an event is what the core did with one measured input.
 
@@ -493,7 +480,7 @@ class SimNode(Node):
                 continue
             msg = String(data=json.dumps(ev.to_dict()))
             if not measured:
-                self.pub_events.publish(msg)
+                self.pubs['events'].publish(msg)
             if self.recorder is not None:
                 self.recorder.write('events', msg, self.sim.sample_ns(ev.sample_index))
 
@@ -534,22 +521,12 @@ class SimNode(Node):
         return rig
 
     def recorded_endpoints(self) -> dict[str, Publisher | Subscription]:
-        """Topic key -> the publisher or subscription of every topic a recording holds."""
-        return {'dte': self.pub_dte, 'dte_peak_to_peak': self.pub_p2p,
-                'mesh_force': self.pub_force, 'impact_state': self.pub_impact,
-                **dict(zip(BEARING_TOPICS, self.pub_bearings)),
-                **({'bearing_samples': self.pub_bearing_samples} if self._bearings else {}),
-                **({'accel_samples': self.pub_accel_samples, 'accel_rms': self.pub_accel_rms}
-                   if self.pub_accel_samples is not None else {}),
-                **({'tachometer': self.pub_tachometer} if self.tachometer else {}),
-                **({'encoder_samples': self.pub_encoders} if self._encoders else {}),
-                'joint_states': self.pub_joints, 'dte_samples': self.pub_samples,
-                'events': self.pub_events, 'diagnostics': self.pub_diag,
-                'order_amplitudes': self.pub_orders,
-                'torque_command': self._command_topics['torque'],
-                'speed_command': self._command_topics['speed'],
-                'speed_measured': self._measured_topics['speed'],
-                'torque_measured': self._measured_topics['torque']}
+        """Topic key -> the publisher or subscription of every topic a recording holds.
+
+        Every topic but ``dte_full``, which the recorder writes from the batch itself when
+        ``record.per_sample`` is on.
+        """
+        return {**{k: p for k, p in self.pubs.items() if k != 'dte_full'}, **self.subs}
 
     def _on_set_recording(self, request: SetBool.Request,
                           response: SetBool.Response) -> SetBool.Response:
@@ -636,47 +613,45 @@ class SimNode(Node):
         t_ns = batch.t_ns
         tick = self.sim.tick_outputs(batch, self._reduction)
         t = tick.t_ns
-        out = (
-            ('dte', self.pub_dte, Float64(data=tick.dte), t),
-            ('dte_peak_to_peak', self.pub_p2p, Float64(data=tick.dte_peak_to_peak), t),
-            ('mesh_force', self.pub_force, M.wrench(t, tick.force_xyz, tick.moment_x), t),
-            *((key, pub, M.wrench(t, force, 0.0, frame), t) for key, pub, force, frame in zip(
-                BEARING_TOPICS, self.pub_bearings, tick.bearings, JOINT_NAMES)),
-            ('impact_state', self.pub_impact, UInt8(data=tick.regime), t),
-            ('joint_states', self.pub_joints, M.joint_state(t, *tick.joints), t),
-            ('dte_samples', self.pub_samples, M.samples_cloud(
-                t_ns, batch.dte, batch.dte_rate, batch.mesh_force), int(t_ns[0])),
-        )
+        first = int(t_ns[0])
+        out = [
+            ('dte', Float64(data=tick.dte), t),
+            ('dte_peak_to_peak', Float64(data=tick.dte_peak_to_peak), t),
+            ('mesh_force', M.wrench(t, tick.force_xyz, tick.moment_x), t),
+            ('impact_state', UInt8(data=tick.regime), t),
+            ('joint_states', M.joint_state(t, *tick.joints), t),
+            ('dte_samples', M.samples_cloud(t_ns, batch.dte, batch.dte_rate, batch.mesh_force),
+             first)]
         if self._bearings:
-            out += (('bearing_samples', self.pub_bearing_samples,
-                     M.bearing_cloud(t_ns, batch.bearing_force), int(t_ns[0])),)
-        if self.pub_accel_samples is not None:
+            out += [(key, M.wrench(t, force, 0.0, frame), t) for key, force, frame in zip(
+                BEARING_TOPICS, tick.bearings, JOINT_NAMES)]
+            out.append(('bearing_samples', M.bearing_cloud(t_ns, batch.bearing_force), first))
+        if 'accel_samples' in self.pubs:
             accel = self.accelerometers.respond(batch)
-            out += (('accel_samples', self.pub_accel_samples,
-                     M.cloud(self._accel_layout, FRAME_ID, t_ns, *accel.T), int(t_ns[0])),
-                    ('accel_rms', self.pub_accel_rms,
-                     M.channel_levels(t, self.accelerometers.names, accel), t))
+            out += [('accel_samples', M.cloud(self._accel_layout, FRAME_ID, t_ns, *accel.T),
+                     first),
+                    ('accel_rms', M.channel_levels(t, self.accelerometers.names, accel), t)]
         if self.tachometer is not None:
             pulses, number = self.tachometer.pulses(batch)
             if pulses.size:
-                out += (('tachometer', self.pub_tachometer,
-                         M.cloud(TACHOMETER, self.tachometer.spec.shaft, pulses,
-                                 number.astype(float)), int(pulses[0])),)
+                out.append(('tachometer', M.cloud(TACHOMETER, self.tachometer.spec.shaft, pulses,
+                                                  number.astype(float)), int(pulses[0])))
         if self._encoders:
-            out += (('encoder_samples', self.pub_encoders, M.cloud(
+            out.append(('encoder_samples', M.cloud(
                 ENCODERS, FRAME_ID, t_ns, *shaft_angles(self.sim.phys, batch.mesh_phase,
-                                                        batch.rotation_te)), int(t_ns[0])),)
+                                                        batch.rotation_te)), first))
         rec = self.recorder
-        for key, pub, msg, log_ns in out:
-            pub.publish(msg)
+        for key, msg, log_ns in out:
+            self.pubs[key].publish(msg)
             if rec is not None:
                 rec.write(key, msg, log_ns)
         if rec is not None:
             rec.write_samples(t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
-        if self.pub_full is not None:
+        full = self.pubs.get('dte_full')
+        if full is not None:
             for i in range(batch.index.size):
-                self.pub_full.publish(M.per_sample(int(t_ns[i]), batch.dte[i],
-                                                   batch.dte_rate[i], batch.mesh_force[i]))
+                full.publish(M.per_sample(int(t_ns[i]), batch.dte[i], batch.dte_rate[i],
+                                          batch.mesh_force[i]))
 
     # ---------------------------------------------------------------- diagnostics
 
@@ -715,7 +690,7 @@ class SimNode(Node):
         _, a_pp = self.sim.window_summary()
         msg = M.order_amplitudes(self.sim.sample_ns(self.sim.sample_index), orders.amplitude,
                                  orders.phase, orders.mesh_hz, a_pp)
-        self.pub_orders.publish(msg)
+        self.pubs['order_amplitudes'].publish(msg)
         if self.recorder is not None:
             self.recorder.write('order_amplitudes', msg, M.nanoseconds(msg.header.stamp))
 
@@ -738,7 +713,7 @@ class SimNode(Node):
         # The node's status first (what a reader of one status takes), then the condition's.
         arr.status = [self.diagnostics()] + [s for s in (self.condition_status(),) if s]
         self.stats.new_interval(time.monotonic())
-        self.pub_diag.publish(arr)
+        self.pubs['diagnostics'].publish(arr)
         if self.recorder is not None:
             self.recorder.write('diagnostics', arr, now.nanoseconds)
 
