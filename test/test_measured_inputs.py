@@ -230,3 +230,29 @@ def test_measurements_waiting_through_a_skip_act_at_their_stamps():
     sim.skip_to(2.0)
     sim.advance_to(2.01)
     assert sim.torque == 140.0 and sim.torque_input.late == 1
+
+
+@pytest.mark.parametrize('jitter', [0.0, 0.1])
+def test_a_regular_streams_gaps_are_counted_as_missing_even_before_its_period_is_known(jitter):
+    from gear_dynamics.realtime.inputs import MeasuredInput
+    rng = np.random.default_rng(3)
+    slots = np.arange(5000)
+    lost = {3, 4, 10, 200, 201, 202, 999, 4000}       # gaps in and after the first window
+    stamps = 10**12 + slots * 1_000_000 + (rng.uniform(-jitter, jitter, slots.size)
+                                           * 1_000_000).astype(np.int64)
+    m = MeasuredInput()
+    for k, st in zip(slots, stamps):
+        if k not in lost:
+            assert m.accept(int(st))
+    assert m.period_ns == pytest.approx(1_000_000, rel=0.02)
+    assert m.missing == len(lost) and m.received == slots.size - len(lost)
+    assert m.received + m.missing == slots.size        # every slot taken or missing
+
+
+def test_an_irregular_stream_has_no_period_and_nothing_missing():
+    from gear_dynamics.realtime.inputs import MeasuredInput
+    rng = np.random.default_rng(4)
+    m = MeasuredInput()
+    for st in np.cumsum(rng.exponential(1e6, 3000)).astype(np.int64) + 10**12:
+        m.accept(int(st))
+    assert m.period_ns is None and m.missing == 0

@@ -171,3 +171,53 @@ def test_order_amplitudes_are_published_with_named_fields_and_standstill_is_said
     assert h.node.diagnostics().message.startswith('standstill')
     h.send(h.speed_pub, -3.0)
     assert h.wait_for(lambda: h.node.rejected['speed_command'] == 1)
+
+
+def test_every_measured_input_is_accounted_for_taken_or_missing(harness, tmp_path):
+    """1 kHz of speed and torque with stamps a DAQ would give, every 50th speed lost on the way:
+    what the node took is what it recorded and reports, and what it did not take is counted
+    from the gaps in the stamps, on /diagnostics and in the recording (not a timing test:
+    whatever the executor drops, taken + missing covers every slot of the stream)."""
+    import glob
+
+    from gear_dynamics import bag
+    h = harness({'inputs.speed_source': 'joint_state', 'inputs.speed_joint': 'pinion',
+                 'inputs.torque_source': 'wrench', 'record.enabled': True,
+                 'record.path': str(tmp_path)})
+    h0 = h.now
+    lost_on_the_way = 0
+    k = 0
+    for _ in range(200):                              # 2 s of 10 ms ticks
+        for _ in range(10):
+            k += 1
+            st = h0 + 0.001 * k
+            if k % 50:
+                h.speed_meas.publish(joint_state(st, 350.0))
+            else:
+                lost_on_the_way += 1
+            h.torque_meas.publish(wrench(st, 96.25))
+            if k % 5 == 0:
+                h.drain(0.002)
+        h.step(0.01)
+    h.step(1.0)                                       # a diagnostics interval after the last
+    sim = h.node.sim
+    diag = h.got['diag'][-1].status[0]
+    for kind, m in (('speed', sim.speed_input), ('torque', sim.torque_input)):
+        assert int(value(diag, f'{kind}_input_received')) == m.received
+        assert int(value(diag, f'{kind}_input_missing')) == m.missing
+        assert float(value(diag, f'{kind}_input_period_ms')) == pytest.approx(1.0)
+        assert m.out_of_order == 0 and m.received > 0
+    # Every slot of the 1 kHz streams between the first and the last taken: taken or missing.
+    for m in (sim.speed_input, sim.torque_input):
+        slots = (m.last_stamp_ns - m.first_stamp_ns) // 1_000_000 + 1
+        assert m.received + m.missing == slots
+    assert sim.speed_input.missing >= lost_on_the_way - 2      # but at the stream's two ends
+    h.node.stop_recording()
+    rec = bag.read(glob.glob(str(tmp_path / '*'))[0])
+    assert rec.counts['/speed_measured'].count == sim.speed_input.received
+    assert rec.counts['/torque_measured'].count == sim.torque_input.received
+    recorded = [m for _, _, m in rec.messages['/diagnostics']][-1].status[0]
+    assert int(value(recorded, 'speed_input_missing')) == sim.speed_input.missing
+    # Said as a WARN in the interval the gaps came in.
+    warned = [d.status[0].message for d in h.got['diag'] if 'missing from' in d.status[0].message]
+    assert warned and 'speed input:' in warned[0]

@@ -171,14 +171,29 @@ def one_life(tmp, dom, moment, sig, rng):
             probe.close()
 
 
+#: Lives run side by side: a node's start waits on I/O and on its random delays, so two at a
+#: once halve the wall time of the hundred (each in its own ROS domain) and load the machine as
+#: a busy rig PC would, which the exit bound allows for.
+CONCURRENT_LIVES = 2
+
+
 def lives(n, seed, tmp_path_factory):
-    rng = random.Random(seed)
-    times = {}
-    for i in range(n):
+    from concurrent.futures import ThreadPoolExecutor
+
+    tmps = [tmp_path_factory.mktemp(f'life{i}') for i in range(n)]   # not from the threads
+
+    def life(i):
         moment = MOMENTS[i % len(MOMENTS)]
         sig = (signal.SIGINT, signal.SIGTERM)[(i // len(MOMENTS)) % 2]
-        tmp = tmp_path_factory.mktemp(f'life{i}')
-        times.setdefault(moment, []).append(one_life(tmp, domain(12 + i % 8), moment, sig, rng))
+        tmp = tmps[i]
+        # Each life its own draws: the same delays whatever the order the threads run in.
+        return moment, one_life(tmp, domain(12 + i % 8), moment, sig,
+                                random.Random(seed * 100_003 + i))
+
+    times = {}
+    with ThreadPoolExecutor(CONCURRENT_LIVES) as pool:
+        for moment, took in pool.map(life, range(n)):
+            times.setdefault(moment, []).append(took)
     print('\nexit after the signal, s (max per moment): ' + ', '.join(
         f'{m} {max(t):.2f}' for m, t in times.items()))
 

@@ -59,10 +59,13 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     rep.add_argument('--out', default='figures', metavar='DIR',
                      help='where the figures go (default figures; the repository keeps its own '
                      'in docs/figures)')
-    rep.add_argument('--transient-periods', type=int, default=300, metavar='N')
-    rep.add_argument('--periods', type=int, default=100, metavar='M')
-    rep.add_argument('--workers', type=int, default=None)
-    rep.add_argument('--no-progress', action='store_true')
+    rep.add_argument('--transient-periods', type=int, default=300, metavar='N',
+                     help='mesh periods run before each sweep point is recorded (default 300)')
+    rep.add_argument('--periods', type=int, default=100, metavar='M',
+                     help='mesh periods recorded per sweep point (default 100)')
+    rep.add_argument('--workers', type=int, default=None,
+                     help='processes (default: all cores)')
+    rep.add_argument('--no-progress', action='store_true', help='no progress bar')
     rep.add_argument('--fitted', action='store_true',
                      help="with the paper fit's presets (paper-light-fit, paper-heavy-fit)")
     rep.add_argument('--sensitivity', action='store_true',

@@ -8,13 +8,7 @@ import math
 import os
 import sys
 
-from gear_dynamics.cli.common import (
-    Commands,
-    output_path,
-    read_recording,
-    unit_arg,
-    UsageError,
-)
+from gear_dynamics.cli.common import Commands, output_path, read_recording, unit_arg, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> Commands:

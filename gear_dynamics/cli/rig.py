@@ -404,15 +404,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     lo, hi = result['overlap_rad_s']
     print(f'common speeds {lo:.4g}-{hi:.4g} rad/s ({lo / RPM:.0f}-'
           f'{hi / RPM:.0f} rpm), {args.bins} bins; B against A:')
-    for k, e in result['orders'].items():
-        if not e['bins']:
-            print(f"  {'A' if k == 'A' else 'order ' + k:<8} nothing to compare")
-            continue
-        print(f"  {'A' if k == 'A' else 'order ' + k:<8} rms {e['rms_db']:.2f} dB, max "
-              f"{e['max_abs_db']:.2f} dB over {e['bins']} bins; peak at "
-              f"{e['peak_a_rad_s']:.4g} / {e['peak_b_rad_s']:.4g} rad/s, "
-              f"{e['peak_a_m'] * 1e6:.3g} / {e['peak_b_m'] * 1e6:.3g} um")
+    print('\n'.join(_comparison_line(k, e) for k, e in result['orders'].items()))
     return 0
+
+
+def _comparison_line(key: str, e: dict[str, Any]) -> str:
+    """One order's (or A's) line of ``compare``: rms and largest dB difference, the peaks."""
+    label = f"  {'A' if key == 'A' else 'order ' + key:<8}"
+    if not e['bins']:
+        return f'{label} nothing to compare'
+    return (f"{label} rms {e['rms_db']:.2f} dB, max {e['max_abs_db']:.2f} dB over {e['bins']} "
+            f"bins; peak at {e['peak_a_rad_s']:.4g} / {e['peak_b_rad_s']:.4g} rad/s, "
+            f"{e['peak_a_m'] * 1e6:.3g} / {e['peak_b_m'] * 1e6:.3g} um")
 
 
 def cmd_twin(args: argparse.Namespace) -> int:

@@ -28,7 +28,7 @@ transport latency) is applied at the next sample boundary and counted as late.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 from gear_dynamics.model.validation import check_real
@@ -97,6 +97,12 @@ class SpeedFilter:
         return self.y
 
 
+#: Intervals of a measured stream its period is the median of (renewed each as many).
+PERIOD_WINDOW = 64
+#: An interval beyond this many periods is a gap: measurements the node did not take.
+GAP_PERIODS = 1.5
+
+
 @dataclass
 class MeasuredInput:
     """One measured input stream: ordering, staleness, and the counts /diagnostics shows.
@@ -105,29 +111,68 @@ class MeasuredInput:
     ----------
     last_stamp_ns : int or None
         Stamp of the newest accepted measurement, ns.
+    first_stamp_ns : int or None
+        Stamp of the first, ns: with ``period_ns`` the slots of a regular stream, every one
+        ``received`` or ``missing``.
     received, late, out_of_order, stale_episodes : int
         Accepted measurements; those applied after their sample; those older than the newest
         (dropped); times the input went stale.
     stale : bool
         Whether the input is stale now.
+    missing : int
+        Measurements a regular stream skipped, estimated from its stamps: a gap of k periods
+        (k >= 2, to the nearest period) counts k - 1. A rig's DAQ bridge publishes every channel
+        at a fixed rate, so this is what the node did not take (lost in transport or to a full
+        history) though no message names its sequence number; 0 for an irregular stream.
+    period_ns : int or None
+        The stream's period, ns: the median of :data:`PERIOD_WINDOW` intervals, renewed every
+        :data:`PERIOD_WINDOW` measurements (None until the first window is full).
     """
 
     last_stamp_ns: int | None = None
+    first_stamp_ns: int | None = None
     received: int = 0
     late: int = 0
     out_of_order: int = 0
     stale_episodes: int = 0
     stale: bool = False
+    missing: int = 0
+    period_ns: int | None = None
+    _intervals: list[int] = field(default_factory=list, repr=False)
 
     def accept(self, stamp_ns: int) -> bool:
         """Whether a measurement at ``stamp_ns`` is newer than the last (counted either way)."""
-        if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
+        last = self.last_stamp_ns
+        if last is not None and stamp_ns <= last:
             self.out_of_order += 1
             return False
+        if last is not None:
+            self._count_gap(stamp_ns - last)
+        else:
+            self.first_stamp_ns = stamp_ns
         self.last_stamp_ns = stamp_ns
         self.received += 1
         self.stale = False
         return True
+
+    def _count_gap(self, interval: int) -> None:
+        period = self.period_ns
+        # A stream whose intervals scatter by more than a third of the period is not regular:
+        # its gaps say nothing of what was lost.
+        if period is not None and interval > GAP_PERIODS * period:
+            self.missing += int(round(interval / period)) - 1
+        else:
+            self._intervals.append(interval)
+            if len(self._intervals) == PERIOD_WINDOW:
+                ordered = sorted(self._intervals)
+                median = ordered[PERIOD_WINDOW // 2]
+                spread = ordered[3 * PERIOD_WINDOW // 4] - ordered[PERIOD_WINDOW // 4]
+                first = self.period_ns is None
+                self.period_ns = median if spread <= median / 3 else None
+                if first and self.period_ns:        # the gaps before the period was known
+                    self.missing += sum(int(round(i / median)) - 1 for i in ordered
+                                        if i > GAP_PERIODS * median)
+                self._intervals.clear()
 
     def check_stale(self, now_ns: int, config: InputConfig) -> bool:
         """Mark the input stale if its newest measurement acts more than ``stale_after`` ago.

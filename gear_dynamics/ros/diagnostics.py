@@ -86,6 +86,9 @@ class InputState:
         Its received / late / out-of-order / stale-episode counts.
     pending : int
         Measurements waiting for their sample.
+    missing_now : int
+        Measurements missing from the stream in this diagnostics interval
+        (:attr:`MeasuredInput.missing` since the interval began).
     """
 
     kind: str
@@ -94,6 +97,7 @@ class InputState:
     stale: bool
     counters: MeasuredInput
     pending: int
+    missing_now: int = 0
 
 
 def gear_status(sim: VirtualGearPair, stats: TickStats, span: float, rejected: dict[str, int],
@@ -123,6 +127,11 @@ def gear_status(sim: VirtualGearPair, stats: TickStats, span: float, rejected: d
             ([' and '.join(i.kind for i in stale) + ' input stale: holding the last value']
              if stale else [])
             + [f'no measurement yet on {i.topic}' for i in waiting])
+    lossy = [i for i in inputs if i.measured and i.missing_now]
+    if lossy and level == 'OK':
+        level, msg = 'WARN', '; '.join(
+            f'{i.kind} input: {i.missing_now} measurements missing from {i.topic} (gaps in '
+            'its stamps)' for i in lossy)
     elif level == 'OK' and sim.pinion_speed == 0.0:
         msg = 'standstill: mesh phase held, static equilibrium'
     values: dict[str, Any] = {
@@ -154,6 +163,9 @@ def gear_status(sim: VirtualGearPair, stats: TickStats, span: float, rejected: d
         if i.measured:
             m = i.counters
             values.update({f'{i.kind}_input_received': m.received,
+                           f'{i.kind}_input_missing': m.missing,
+                           f'{i.kind}_input_period_ms': (m.period_ns * 1e-6 if m.period_ns
+                                                         else 'irregular'),
                            f'{i.kind}_input_late': m.late,
                            f'{i.kind}_input_out_of_order': m.out_of_order,
                            f'{i.kind}_input_stale': i.stale,

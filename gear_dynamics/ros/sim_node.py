@@ -211,6 +211,9 @@ class SimNode(Node):
         # recording's events channel (~/events carries all but the measured inputs' events).
         self.event_log: deque[RunEvent] = deque(maxlen=EVENT_LOG_LENGTH)
         self.stats = TickStats(interval_wall_start=time.monotonic())
+        # Each input's missing count when the diagnostics interval began (its WARN is per
+        # interval; the whole run's count is a key value).
+        self._missing_before = dict.fromkeys(MEASURED, 0)
         self._started = False
         self.recording = RecordingControl(bool(values['record.enabled']), self.get_logger())
 
@@ -659,7 +662,8 @@ class SimNode(Node):
         """The node's status over the current diagnostics interval (no side effects)."""
         pending = dict(zip(MEASURED, self.sim.pending_measurements))
         inputs = [InputState(kind, self._source_topic(kind), self.sources[kind] != 'command',
-                             self._input_stale(kind), self._measured_input(kind), pending[kind])
+                             self._input_stale(kind), self._measured_input(kind), pending[kind],
+                             self._measured_input(kind).missing - self._missing_before[kind])
                   for kind in MEASURED]
         level, msg, values = gear_status(
             self.sim, self.stats, time.monotonic() - self.stats.interval_wall_start,
@@ -713,6 +717,7 @@ class SimNode(Node):
         # The node's status first (what a reader of one status takes), then the condition's.
         arr.status = [self.diagnostics()] + [s for s in (self.condition_status(),) if s]
         self.stats.new_interval(time.monotonic())
+        self._missing_before = {kind: self._measured_input(kind).missing for kind in MEASURED}
         self.pubs['diagnostics'].publish(arr)
         if self.recorder is not None:
             self.recorder.write('diagnostics', arr, now.nanoseconds)
