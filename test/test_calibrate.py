@@ -288,13 +288,13 @@ def test_the_time_stage_stops_where_the_gauss_newton_step_is_within_the_noise():
 
     def at(dx):
         return e + J @ dx
-    assert cal._negligible_step(J, at(np.array([0.5, -0.5, 40.0]) * cal.STEP_TOL
+    assert cal.negligible_step(J, at(np.array([0.5, -0.5, 40.0]) * cal.STEP_TOL
                                       * np.append(se, 1)))
-    assert not cal._negligible_step(J, at(np.array([0.0, 2.0, 0.0]) * cal.STEP_TOL
+    assert not cal.negligible_step(J, at(np.array([0.0, 2.0, 0.0]) * cal.STEP_TOL
                                           * np.append(se, 1)))
     # Without noise the errors are those of the noise floor, not zero: a fit on exact data
     # stops too.
-    assert cal._negligible_step(J, J @ (np.array([0.5, 0.5, 0.0]) * cal.STEP_TOL
+    assert cal.negligible_step(J, J @ (np.array([0.5, 0.5, 0.0]) * cal.STEP_TOL
                                         * cal.NOISE_FLOOR * np.append(se, 1) / 0.01))
     # Where the residual is rough (the last accepted step crept: within STEP_TOL), a step of
     # up to ROUGH_STEP errors is the noise's as well; after a real step, or for a longer one,
@@ -302,8 +302,8 @@ def test_the_time_stage_stops_where_the_gauss_newton_step_is_within_the_noise():
     errors = np.append(se, 1)
     mid = at(np.array([0.0, 0.6, 0.0]) * cal.ROUGH_STEP * errors)
     crept = np.array([0.5, -0.5, 0.0]) * cal.STEP_TOL * errors
-    assert not cal._negligible_step(J, mid)
-    assert cal._negligible_step(J, mid, crept)
-    assert not cal._negligible_step(J, mid, 3 * crept)
+    assert not cal.negligible_step(J, mid)
+    assert cal.negligible_step(J, mid, crept)
+    assert not cal.negligible_step(J, mid, 3 * crept)
     far = at(np.array([0.0, 1.5, 0.0]) * cal.ROUGH_STEP * errors)
-    assert not cal._negligible_step(J, far, crept)
+    assert not cal.negligible_step(J, far, crept)

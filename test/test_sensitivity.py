@@ -8,6 +8,8 @@ rate; the state's bits do not change when sensitivities are carried; a parameter
 mass scale has no direction and is differenced; the restarts of a fit's stretches.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -144,13 +146,13 @@ def test_a_fits_jacobian_is_exact_where_the_model_has_directions_and_differenced
     meas = Measurement(t_ns[200:-2], dte[200:-2], 'dte')
     problem = cal.problem_for(PHYS, CFG, twin().snapshot(), EVENTS, meas, ['ch', 'm1', 'khm2'],
                               skip=0.0)
-    problem = cal.dataclasses.replace(problem, time_points=np.arange(0, meas.t_ns.size, 3))
+    problem = dataclasses.replace(problem, time_points=np.arange(0, meas.t_ns.size, 3))
     x = np.log([cal.value_of(PHYS, k) for k in problem.keys]) + 0.01
     assert problem.exact_columns(x) == [0, 2]
-    ev = cal._Evaluator(problem)
-    f0 = cal._residual(problem, problem.signal(x), 'time', cal._target(problem, 'time'))
-    exact, columns = cal._time_jacobian(problem, x, f0, ev, 1e-6)
-    diff, none = cal._time_jacobian(problem, x, f0, ev, 1e-6, exact=False)
+    ev = cal.Evaluator(problem)
+    f0 = cal.stage_residual(problem, problem.signal(x), 'time', cal.stage_target(problem, 'time'))
+    exact, columns = cal.time_jacobian(problem, x, f0, ev, 1e-6)
+    diff, none = cal.time_jacobian(problem, x, f0, ev, 1e-6, exact=False)
     assert columns == [0, 2] and none == []
     assert np.abs(exact[:, 0] - diff[:, 0]).max() < 1e-4 * np.abs(diff[:, 0]).max()
     np.testing.assert_array_equal(exact[:, 1], diff[:, 1])
