@@ -1,6 +1,7 @@
 """The virtual gear pair on a physical time grid: what the ROS node steps, without ROS.
 
-``VirtualGearPair`` (``gear_pair``: the stepper and its replay of a run), its ``TimeGrid``
+``VirtualGearPair`` (``gear_pair``: the stepper; ``replay``: its replay of a run; ``outputs``:
+its per-tick outputs, regime and orders), its ``TimeGrid``
 (``time_grid``: sample index <-> integer ns), the command shaping (``commands``), the impact
 window (``window``), measured inputs (``inputs``), ``RealtimeConfig`` with the command limits
 and the stability check of the fixed step (``config``), the ``Batch`` of samples it returns and

@@ -14,47 +14,36 @@ commands were applied: replaying the same history reproduces every output bit fo
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 import math
 from typing import Any
 
 import numpy as np
 
 from gear_dynamics.dsp import kernels as dsp_kernels
-from gear_dynamics.dsp.orders import order_cuts, whole_periods
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import compile_kernels as compile_engine
 from gear_dynamics.model.engine import Engine, EngineState, KernelLoad, new_stats
 from gear_dynamics.model.gear_pair import (
     PackedModel,
-    rotation_te,
     static_deflection,
-    static_te,
 )
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
-from gear_dynamics.model.sensitivity import equilibrium_tangent, static_te_tangent
-from gear_dynamics.model.steady_state import classify_regime, Regime
+from gear_dynamics.model.sensitivity import equilibrium_tangent
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.commands import CommandShaper
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import (
     Batch,
-    FollowedEvents,
     Health,
-    ReplayScript,
     RunEvent,
-    TickOutputs,
 )
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
+from gear_dynamics.realtime.outputs import OutputsMixin
+from gear_dynamics.realtime.replay import ReplayMixin, SensitivityError
 from gear_dynamics.realtime.time_grid import TimeGrid
-from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 from gear_dynamics.realtime.window import ImpactWindow
 from gear_dynamics.sensors.kernels import compile_kernels as compile_sensors
-
-#: One stretch of trace rows: (rows, sample indices, integrator steps, reset in it).
-_Rows = tuple[np.ndarray, np.ndarray, int, bool]
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()
@@ -71,10 +60,6 @@ RUNAWAY_MAX = 1e12
 
 #: The sample indices of :meth:`VirtualGearPair._advance_rows` when no sample is due.
 _NO_INDEX = np.empty(0, dtype=np.int64)
-
-
-class SensitivityError(ValueError):
-    """A run whose sensitivities cannot be carried (a fault's restart, another gear set)."""
 
 
 def compile_kernels() -> KernelLoad:
@@ -99,26 +84,7 @@ def compile_kernels() -> KernelLoad:
     return KernelLoad(engine.seconds + time.perf_counter() - start,
                       engine.from_cache and (cached or not engine.jit), engine.jit)
 
-@dataclass(frozen=True)
-class OrderAmplitudes:
-    """The window's mesh orders of the DTE: order k is ``amplitude[k-1] cos(k phi + phase[k-1])``.
-
-    Attributes
-    ----------
-    amplitude : numpy.ndarray
-        a_k, m (NaN above a quarter of the sampling rate).
-    phase : numpy.ndarray
-        theta_k against the mesh phase phi, rad.
-    mesh_hz : float
-        Mesh frequency over the window, Hz (order k is at k times it).
-    """
-
-    amplitude: np.ndarray
-    phase: np.ndarray
-    mesh_hz: float
-
-
-class VirtualGearPair:
+class VirtualGearPair(ReplayMixin, OutputsMixin):
     """The gear pair stepped in physical time, with torque and speed commands.
 
     Parameters
@@ -594,262 +560,10 @@ class VirtualGearPair:
         else:
             self._fault(f'runaway: |lambda| = {abs(lam):.3g} b')
 
-    def _follow_events(self, run: FollowedEvents) -> _Rows:
-        """Advance to each event's sample and apply it (torque, speed, ramp), compiled.
-
-        What applying them one by one does (:meth:`replay`), without Python between them: a
-        rig's 1 kHz inputs are an event every 10 samples. Returns what :meth:`_advance_rows`
-        does; the window is not fed.
-        """
-        cfg = self.config
-        kinds, index, ends = run.kinds, run.index, run.ends
-        values = run.values.copy()
-        speeds = kinds == RK.EV_SPEED
-        values[speeds] = cfg.check_speeds(values[speeds])
-        cfg.check_torques(values[kinds == RK.EV_TORQUE])
-        rows = max(0, int(index[-1]) - self.sample_index)
-        out = np.empty((rows, self._trace_cols))
-        idx = np.empty(rows, dtype=np.int64)
-        at = self._start_at()
-        was_reset = False
-        while True:
-            bad = RK.follow_events(self.state.y, self.state.clock, self.engine.model.arrays,
-                                   self.commands.state, self._segment_constants(), at, index,
-                                   kinds, values, ends, out, idx, self._w, self._tangents,
-                                   self._stats, self._seg)
-            self._n = int(at[RK.AT_N])
-            if bad < 0:
-                break
-            self._fault_at(out[bad])
-            was_reset = True
-        self._apply_torque(self.commands.torque)
-        k = int(at[RK.AT_ROWS])
-        return out[:k], idx[:k], k * self.config.substeps, was_reset
-
-    def replay(self, events: Iterable[RunEvent] | ReplayScript, to_index: int) -> Batch:
-        """Run a recorded history again: every sample up to ``to_index``, exactly.
-
-        Parameters
-        ----------
-        events : iterable of RunEvent, or ReplayScript
-            What the original run received or did, in the order it happened (or its
-            :class:`ReplayScript`, prepared once for many replays): commands and
-            resets are applied at their sample; skips and clock jumps move the time grid to
-            their origin, so the samples come back with their recorded stamps; a fault needs
-            nothing (the model faults again at the same sample by itself).
-        to_index : int
-            The last sample to produce.
-
-        Returns
-        -------
-        Batch
-            Every sample produced, as one batch.
-        """
-        parts: list[Batch] = []
-
-        def emit(group: list[_Rows]) -> None:
-            rows, idx, steps, reset = zip(*group)
-            rows, idx = np.concatenate(rows), np.concatenate(idx)
-            self._push_window(rows, idx)    # once per group: the same window content
-            parts.append(self._batch(rows, idx, self.time, n_steps=sum(steps),
-                                     reset=any(reset)))
-
-        self._replay(events, to_index, emit)
-        return Batch.concat(parts)
-
-    #: Per-sample outputs :meth:`replay_series` gives, from a trace's rows.
-    SERIES = ('dte', 'dte_rate', 'mesh_force', 'rotation_te')
-
-    def replay_series(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
-                      quantity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One output of :meth:`replay`, with the stamps and the mesh phase: what a fit runs.
-
-        The same samples, bit for bit, without the rest of the batch (bearing forces, states)
-        and without feeding the regime window. ``quantity``: one of :data:`SERIES`. Returns
-        (t_ns int64 ns, the quantity in its :class:`Batch` unit, mesh phase rad).
-        """
-        if quantity not in self.SERIES:
-            raise ValueError(f'quantity {quantity!r}: one of {", ".join(self.SERIES)}')
-        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-
-        def emit(group: list[_Rows]) -> None:
-            for rows, idx, _, _ in group:
-                parts.append((self.sample_ns(idx) if idx.size else np.empty(0, np.int64),
-                              self._series(rows, quantity), rows[:, K.T_PHASE].copy()))
-
-        self._replay(events, to_index, emit)
-        t_ns, series, phase = (np.concatenate(p) for p in zip(*parts))
-        return t_ns, series, phase
-
-    #: The outputs :meth:`replay_sensitivity` differentiates (linear in the state).
-    SENSITIVE_SERIES = ('dte', 'dte_rate', 'rotation_te')
-
-    def replay_sensitivity(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
-                           quantity: str, directions: np.ndarray,
-                           restarts: Iterable[int] = ()
-                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`replay_series` from the static equilibrium, with the output's sensitivities.
-
-        Parameters
-        ----------
-        events, to_index
-            As :meth:`replay_series`.
-        quantity : str
-            One of :data:`SENSITIVE_SERIES`.
-        directions : numpy.ndarray
-            (n, L) parameter directions of this gear set
-            (:func:`gear_dynamics.model.sensitivity.parameter_direction`).
-        restarts : iterable of int
-            Samples where the sensitivities start again from the static equilibrium's under
-            the load there: from there on they are those of the run given its dynamic state
-            there (a fit's stretch after one it leaves out, whose outcome a linearisation
-            cannot follow: a rattle), the static deflection and the backlash offset moving
-            with the parameters as they do.
-
-        Returns
-        -------
-        t_ns, series, phase : numpy.ndarray
-            What :meth:`replay_series` returns after :meth:`reset`, the same bits.
-        slopes : numpy.ndarray
-            (n, samples): d(quantity)/d(log theta_j), in the quantity's unit, from the forward
-            sensitivity equation carried through the same steps (the gear set's scales held).
-
-        Raises SensitivityError where a sample faults (no sensitivity through a restart) or
-        the gear set changes, ValueError for an unsupported quantity or a scheme other than
-        RK4.
-        """
-        if quantity not in self.SENSITIVE_SERIES:
-            raise ValueError(f'quantity {quantity!r}: sensitivities of '
-                             + ', '.join(self.SENSITIVE_SERIES))
-        if self.engine.order != 4:
-            raise ValueError('sensitivities are carried by the RK4 scheme only')
-        dm = np.ascontiguousarray(directions, dtype=float)
-        n = dm.shape[0]
-        model = self.engine.model
-        width = K.N_PARAMS + sum(a.size for a in model.arrays[1:5])
-        if dm.ndim != 2 or dm.shape[1] != width:
-            raise ValueError(f'directions: shape {dm.shape}, (n, {width}) for this gear set')
-        self._tangents = (np.zeros((n, K.N_STATE)), dm, np.empty((K.WV_ROWS, K.N_STATE)))
-        parts: list[tuple[np.ndarray, ...]] = []
-
-        def emit(group: list[_Rows]) -> None:
-            if self.engine.model is not model:
-                raise SensitivityError('the gear set changed: its directions no longer apply')
-            for rows, idx, _, _ in group:
-                parts.append((self.sample_ns(idx) if idx.size else np.empty(0, np.int64),
-                              self._series(rows, quantity), rows[:, K.T_PHASE].copy(),
-                              self._series_slopes(rows, quantity)))
-
-        script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
-        restarts = list(restarts)
-        try:
-            self._to_equilibrium()
-            self._replay(script.cut(restarts) if restarts else script, to_index, emit)
-        finally:
-            self._tangents = K.no_tangents()
-        t_ns, series, phase, slopes = (np.concatenate(p, axis=-1) for p in zip(*parts))
-        return t_ns, series, phase, slopes
-
     @property
     def _trace_cols(self) -> int:
         """Columns of a trace: TRACE_COLS, then 14 per carried tangent."""
         return K.TRACE_COLS + K.N_STATE * self._tangents[0].shape[0]
-
-    def _series_slopes(self, rows: np.ndarray, quantity: str) -> np.ndarray:
-        """(n, rows): the carried tangents' derivative of a :data:`SENSITIVE_SERIES` output."""
-        s = self.scaling
-        b = s.length
-        tan, dm, _ = self._tangents
-        out = np.empty((tan.shape[0], rows.shape[0]))
-        for d in range(tan.shape[0]):
-            t = rows[:, K.TRACE_COLS + K.N_STATE * d:K.TRACE_COLS + K.N_STATE * (d + 1)]
-            if quantity == 'dte':
-                out[d] = t[:, K.Y_LAMBDA] * b
-            elif quantity == 'dte_rate':
-                out[d] = t[:, K.Y_LAMBDA_DOT] * b * s.omega_n
-            else:   # rotation_te is linear in the state, plus the static TE's own change
-                a3 = self.directions[2]
-                out[d] = (rotation_te(t, rows[:, K.T_PHASE], self.params)
-                          - static_te(rows[:, K.T_PHASE], self.params) / a3
-                          + static_te_tangent(rows[:, K.T_PHASE], dm[d], self.engine.model)
-                          / a3) * b
-        return out
-
-    def _series(self, rows: np.ndarray, quantity: str) -> np.ndarray:
-        """A :class:`Batch` output from trace rows, in the gear set's units now."""
-        s = self.scaling
-        b = s.length
-        if quantity == 'dte':
-            return rows[:, K.T_LAMBDA] * b
-        if quantity == 'dte_rate':
-            return rows[:, K.T_LAMBDA_DOT] * b * s.omega_n
-        if quantity == 'mesh_force':
-            return s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h
-                                 * rows[:, K.T_LAMBDA_DOT])
-        return rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], rows[:, K.T_PHASE], self.params) * b
-
-    def _replay(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
-                emit: Callable[[list[_Rows]], None]) -> None:
-        """:meth:`replay`'s loop: ``emit`` takes the rows of each stretch of one time grid.
-
-        The samples between events are handed on only where the time grid or the gear set
-        changes (their stamps and SI values depend on them): a rig's 1 kHz measurements are
-        an event every 10 samples, and a batch each cost 4x the samples.
-        """
-        group: list[_Rows] = []
-
-        def flush() -> None:
-            if group:
-                emit(group)
-                group.clear()
-
-        script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
-        items = list(script.items)
-        pos = 0
-        while pos < len(items):
-            item = items[pos]
-            if isinstance(item, int):         # a stop: the tangents restart from here
-                pos += 1
-                if item < to_index:
-                    group.append(self._advance_rows(item, catch_up=False, window=False))
-                    self._tangents_at_rest(self.scaling.f_1m(self.commands.torque))
-                continue
-            if isinstance(item, FollowedEvents):
-                if not (self._speed_points or self._torque_points):
-                    group.append(self._follow_events(item))
-                    pos += 1
-                    continue
-                # Measurements pending: one event by Python, then the rest compiled again.
-                ev, rest = item.events[0], item.rest()
-                if rest is None:
-                    pos += 1
-                else:
-                    items[pos] = rest
-            else:
-                ev = item
-                pos += 1
-            group.append(self._advance_rows(ev.sample_index, catch_up=False, window=False))
-            if ev.kind in ('skip', 'origin', 'gear', 'config'):
-                flush()
-            if ev.kind == 'torque':
-                self.command_torque(ev.value)
-            elif ev.kind == 'speed':
-                self.command_speed(ev.value)
-            elif ev.kind == 'speed_ramp':
-                self._begin_ramp(ev.value, ev.sample_index + ev.samples)
-            elif ev.kind == 'reset':
-                self.reset()
-            elif ev.kind in ('skip', 'origin'):
-                self._t0_ns = ev.t0_ns
-            elif ev.kind == 'gear':
-                self.set_physical(PhysicalParams.from_dict(ev.settings))
-            elif ev.kind == 'config':
-                self.set_config(RealtimeConfig.from_dict(ev.settings))
-            elif ev.kind != 'fault':
-                raise ValueError(f'unknown event kind {ev.kind!r}')
-        group.append(self._advance_rows(to_index, catch_up=False, window=False))
-        flush()
-        self.take_events()                        # replayed, not new
 
     def _segment_constants(self) -> np.ndarray:
         """The compiled segment loop's constants (``Q_*``) for the gear set and settings now.
@@ -907,81 +621,8 @@ class VirtualGearPair:
             torque=self.commands.torque,
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)
 
-    # ---------------------------------------------------------------- derived outputs
 
-    def force_components(self, mesh_force: float | np.ndarray):
-        """Mesh force on the pinion in the paper's frame, N: (a1 F, -a2 F, -a3 F)."""
-        a1, a2, a3 = self.directions
-        return a1 * mesh_force, -a2 * mesh_force, -a3 * mesh_force
 
-    def mesh_moment(self, mesh_force: float | np.ndarray):
-        """Moment of the mesh force about the pinion axis, F_z rm1, N*m (balances the torque)."""
-        return -self.directions[2] * mesh_force * self.scaling.rm1
 
-    def tick_outputs(self, batch: Batch, reduction: str = 'mean') -> TickOutputs:
-        """A non-empty batch's per-tick outputs (the node's 100 Hz topics).
 
-        ``reduction``: ``mean`` (the tick mean: no aliasing of the mesh frequency into the
-        mean) or ``last`` (the last sample).
-        """
-        if reduction == 'mean':
-            dte, force = float(batch.dte.mean()), float(batch.mesh_force.mean())
-            bearing = batch.bearing_force.mean(axis=0)
-        else:
-            dte, force = float(batch.dte[-1]), float(batch.mesh_force[-1])
-            bearing = batch.bearing_force[-1]
-        regime, _ = self.window_summary()
-        return TickOutputs(
-            t_ns=int(batch.t_ns[-1]), dte=dte,
-            dte_peak_to_peak=float(batch.dte.max() - batch.dte.min()), mesh_force=force,
-            force_xyz=tuple(float(f) for f in self.force_components(force)),
-            moment_x=float(self.mesh_moment(force)), regime=int(regime),
-            joints=self.phys.joints(float(batch.mesh_phase[-1]), batch.pinion_speed,
-                                    batch.torque),
-            bearings=(tuple(float(v) for v in bearing[:3]),
-                      tuple(float(v) for v in bearing[3:])))
 
-    def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
-        win = np.empty((rows.shape[0], len(WINDOW_COLUMNS)))
-        win[:, 0] = rows[:, K.T_MIN]
-        win[:, 1] = rows[:, K.T_MAX]
-        win[:, 2] = index / self.config.sample_rate
-        win[:, 3] = rows[:, K.T_LAMBDA]
-        win[:, 4] = rows[:, K.T_LAMBDA_DOT]
-        win[:, 5] = rows[:, K.T_PHASE]
-        self._window.push(win)
-
-    def window_summary(self) -> tuple[Regime, float]:
-        """Impact regime and A (peak-to-peak DTE, m) over the last ``window_periods`` periods."""
-        if self._window.count == 0:
-            return Regime.NONE, 0.0
-        lo, hi = self._window.extremes(self._window_samples(self.pinion_speed))
-        regime = classify_regime(lo, hi, self.params.b, self.commands.torque)
-        return regime, (hi - lo) * self.scaling.length
-
-    def order_amplitudes(self, orders: int = 5) -> OrderAmplitudes | None:
-        """The DTE's mesh orders 1..``orders`` over the window's whole mesh periods.
-
-        Order tracking of :func:`gear_dynamics.dsp.orders.order_cuts` on the window: the DTE
-        resampled to the mesh phase, one angle-domain FFT bin per order, so a speed change
-        inside the window does not smear it. NaN for an order above a quarter of the sampling
-        rate; None while the window holds less than one whole mesh period (standstill).
-        """
-        if self.pinion_speed == 0.0:
-            return None
-        rows = self._window.last(self._window_samples(self.pinion_speed))
-        if rows.shape[0] < 4:
-            return None
-        phase = rows[:, 5]
-        _, periods = whole_periods(phase)
-        if periods < 1:
-            return None
-        b = self.scaling.length
-        cut = order_cuts(rows[:, 2], rows[:, 3] * b, rows[:, 4] * b * self.scaling.omega_n,
-                         phase, self.scaling.z1, orders=orders, window_periods=periods)
-        if not cut['t_s']:
-            return None
-        ks = range(1, orders + 1)
-        return OrderAmplitudes(np.array([cut['orders'][k][-1] for k in ks]),
-                               np.array([cut['phases'][k][-1] for k in ks]),
-                               cut['mesh_hz'][-1])

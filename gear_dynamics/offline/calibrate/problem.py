@@ -30,7 +30,7 @@ from gear_dynamics.offline.measurement import Measurement
 from gear_dynamics.offline.twin import recorded_events, rig_run
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
 from gear_dynamics.realtime.events import ReplayScript
-from gear_dynamics.realtime.gear_pair import SensitivityError
+from gear_dynamics.realtime.replay import SensitivityError
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 from gear_dynamics.sensors import Accelerometer, AccelerometerBank
 from gear_dynamics.settings.params_file import accelerometer_channels
