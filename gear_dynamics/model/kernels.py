@@ -2,7 +2,11 @@
 
 Kernels are small and flat: they take packed float arrays (see
 :mod:`gear_dynamics.model.gear_pair` for the packing) and never allocate in the inner loop.
-Python-level orchestration lives in :mod:`gear_dynamics.model.engine`.
+Python-level orchestration lives in :mod:`gear_dynamics.model.engine`. This module steps:
+the switch location and the fixed step across flank changes (:func:`step`), and the loops
+over steps; the right-hand side and the schemes are :mod:`~gear_dynamics.model.rhs_kernels`,
+the tangents :mod:`~gear_dynamics.model.tangent_kernels`, the index layouts
+:mod:`~gear_dynamics.model.layout` (re-exported here: ``K.N_STATE``).
 
 State vector ``y`` (14): x1, y1, z1, x2, y2, z2, lambda, then their tau-derivatives.
 Clock vector ``clock`` (4): tau, mesh phase phi, omega_h = dphi/dtau, flank region.
@@ -20,341 +24,59 @@ import math
 import numpy as np
 
 from gear_dynamics.model.jit import kernel, njit
-from gear_dynamics.model.tooth_kernels import F_SPALLED, fault_inputs, flank_shift
 
-# Indices into the packed parameter vector p.
-P_ZETA = 0      # 0..5: zeta_1x, zeta_1y, zeta_1z, zeta_2x, zeta_2y, zeta_2z
-P_K = 6         # 6..11: k_1x ... k_2z
-P_ZETA_1H = 12
-P_ZETA_2H = 13
-P_K_1H = 14
-P_K_2H = 15
-P_ZETA_H = 16
-P_A1 = 17
-P_A2 = 18
-P_A3 = 19
-P_B = 20
-P_F_1M = 21
-P_K_HM1 = 22
-P_K_HM2 = 23
-P_OMEGA_T = 24
-N_PARAMS = 25
-
-# Clock vector layout.
-C_TAU = 0
-C_PHASE = 1
-C_OMEGA = 2
-C_REGION = 3
-
-# State vector y: the 7 coordinates (x1, y1, z1, x2, y2, z2, lambda), then their rates.
-N_STATE = 14
-Y_LAMBDA = 6
-Y_LAMBDA_DOT = 13
-
-# Columns of a recorded trace: tau, phase, the 14 states, the mesh load P = g(lambda) f(lambda),
-# then the refined min and max of lambda since the previous recorded row.
-T_TAU = 0
-T_PHASE = 1
-T_STATE = 2                       # first of the 14 state columns
-T_LAMBDA = T_STATE + Y_LAMBDA
-T_LAMBDA_DOT = T_STATE + Y_LAMBDA_DOT
-T_LOAD = 16
-T_MIN = 17
-T_MAX = 18
-TRACE_COLS = 19
-
-# The packed model every kernel reads: the tuple (p, kh1, kh2, te, rip, flt) of
-# PackedModel.arrays, the tooth faults flt last (tooth_kernels),
-# scalars laid out as the P_* indices and (n, 2) harmonic rows (A cos psi, A sin psi) of the
-# drive / coast flank stiffness, the static TE and the torque ripple.
-
-# Stats vector: lambda min, max, sum, sample count, flank switches.
-S_MIN = 0
-S_MAX = 1
-S_SUM = 2
-S_COUNT = 3
-S_SWITCHES = 4
-N_STATS = 5
-
-_MAX_SEGMENTS = 6
-
-#: Rows of the stepping work array: stages, the stage state (4), the result (5), and row 9,
-#: whose first entry keeps lambda'' at the step's start (the first stage's, for the quintic
-#: extreme refinement).
-W_ROWS = 10
-W_START = 9
-
-
-@kernel(inline='always')
-def region_of(lam: float, b: float) -> int:
-    """Flank region of lambda: +1 drive contact (lam > b), -1 coast contact (lam < -b), else 0."""
-    if lam > b:
-        return 1
-    if lam < -b:
-        return -1
-    return 0
-
-
-@kernel(inline='always')
-def harmonic_sum(c1: float, s1: float, harm: np.ndarray) -> float:
-    """sum_r A_r cos(r phi + psi_r) from c1 = cos(phi), s1 = sin(phi).
-
-    ``harm`` rows hold (A_r cos psi_r, A_r sin psi_r); cos(r phi), sin(r phi) follow by the
-    angle-addition recurrence, so any number of harmonics costs one cos and one sin in all.
-    """
-    total = 0.0
-    cr = c1
-    sr = s1
-    for r in range(harm.shape[0]):
-        total += harm[r, 0] * cr - harm[r, 1] * sr
-        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
-    return total
-
-
-@kernel
-def flank_stiffness(phase: float, mean: float, harm: np.ndarray) -> float:
-    """g_j(phi) = k_hmj + sum_r k_har_j cos(r phi + phi_hr_j) (harm rows: A cos psi, A sin psi)."""
-    return mean + harmonic_sum(math.cos(phase), math.sin(phase), harm)
-
-
-@kernel
-def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
-    """P = g(lambda) f(lambda), the elastic mesh load of a flank region (smooth extension)."""
-    p, kh1, kh2, flt = m[0], m[1], m[2], m[5]
-    b = p[P_B]
-    if region == 0:
-        return 0.0
-    factor = 1.0
-    shift = 0.0
-    if flt.shape[0] > 0:          # a cracked tooth's flank in mesh, a spall on it
-        factor, _, shift = fault_inputs(phase, 0.0, 0.0, region, flt)
-    if region > 0:
-        load = flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b - shift)
-    else:
-        load = flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b - shift)
-    if flt.shape[0] > 0:
-        load *= factor
-    return load
-
-
-@kernel(inline='always')
-def excitation(tau: float, phase: float, omega: float, alpha: float, region: int,
-               m: tuple) -> tuple[float, float, float]:
-    """The time-varying inputs at one instant: (g, drive, shift); harmonic rows (A cos, A sin).
-
-    g is the stiffness of the region's flank (0 when separated), shift its surface deviation
-    (a spall; 0 for a healthy pair: :func:`dynamics`); drive is the external forcing
-    of the lambda equation, a3 f_1m + a3 f_1v(tau) + fe(tau), with ``omega`` = dphi/dtau and
-    ``alpha`` = d2phi/dtau2 in fe = -e''/l = sum_r F_e,r [(r omega)^2 cos(r phi + phi_e)
-    + r alpha sin(r phi + phi_e)], which keeps the excitation exact through a speed ramp.
-    """
-    return excitation_at(tau, phase, math.cos(phase), math.sin(phase), omega, alpha, region, m)
-
-
-@kernel(inline='always')
-def excitation_at(tau: float, phase: float, c1: float, s1: float, omega: float, alpha: float,
-                  region: int, m: tuple) -> tuple[float, float, float]:
-    """:func:`excitation` from c1 = cos(phi), s1 = sin(phi) (a caller that has them).
-
-    The tooth faults (an empty ``m[5]`` for a healthy pair) scale the flank stiffness, add
-    their TE's forcing and shift the flank's contact (a spall); they alone read ``phase``.
-    """
-    p, kh1, kh2, te, rip, flt = m
-    # Branch-free selection between the flanks (branching between them cost ~1.6x in the stage
-    # loop); apart, no flank stiffness is evaluated at all.
-    g = 0.0
-    if region != 0:
-        drive_side = 1.0 if region > 0 else 0.0
-        coast_side = 1.0 - drive_side
-        g = (drive_side * (p[P_K_HM1] + harmonic_sum(c1, s1, kh1))
-             + coast_side * (p[P_K_HM2] + harmonic_sum(c1, s1, kh2)))
-    # fe = sum_r F_r [(r omega)^2 cos(r phi + psi_r) + r alpha sin(r phi + psi_r)]
-    fe = 0.0
-    cr = c1
-    sr = s1
-    for r in range(te.shape[0]):
-        cos_r = te[r, 0] * cr - te[r, 1] * sr
-        fe += (r + 1) * (r + 1) * omega * omega * cos_r
-        if alpha != 0.0:  # only during a speed ramp
-            fe += (r + 1) * alpha * (te[r, 0] * sr + te[r, 1] * cr)
-        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
-    f1v = 0.0
-    if rip.shape[0] > 0:
-        f1v = harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau), rip)
-    drive = p[P_A3] * (p[P_F_1M] + f1v) + fe
-    shift = 0.0
-    if flt.shape[0] > 0:
-        factor, fault_fe, shift = fault_inputs(phase, omega, alpha, region, flt)
-        g *= factor
-        drive += fault_fe
-    return g, drive, shift
-
-
-@kernel(inline='always')
-def dynamics(y: np.ndarray, g: float, drive: float, shift: float, region: int, p: np.ndarray,
-             dy: np.ndarray) -> float:
-    """The algebraic part of (2.9): writes dy/dtau for given inputs and returns P = g f(lambda).
-
-    ``shift``: the flank's surface deviation (a spall, / l; 0 for a healthy pair, the same
-    bits): the load is g (lambda - region b - shift).
-    """
-    lam = y[Y_LAMBDA]
-    lamd = y[Y_LAMBDA_DOT]
-    load = g * (lam - region * p[P_B] - shift)   # g = 0 when separated
-    a1 = p[P_A1]
-    a2 = p[P_A2]
-    a3 = p[P_A3]
-    mesh1 = 2.0 * p[P_ZETA_1H] * lamd + p[P_K_1H] * load
-    mesh2 = 2.0 * p[P_ZETA_2H] * lamd + p[P_K_2H] * load
-    for i in range(7):
-        dy[i] = y[7 + i]
-    accelerations(y, p, mesh1, mesh2, drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load,
-                  a1, a2, a3, dy)
-    return load
-
-
-@kernel(inline='always')
-def accelerations(y: np.ndarray, c: np.ndarray, mesh1: float, mesh2: float, head: float,
-                  a1: float, a2: float, a3: float, out: np.ndarray) -> None:
-    """The rate equations of (2.9), out[7:14], from their mesh terms.
-
-    Shared by the right-hand side and its parameter derivative. ``c``: the bearing
-    coefficients in the P_ZETA / P_K layout (the parameters, or their derivative); ``mesh1``
-    and ``mesh2`` the mesh force seen by each body; ``head`` the lambda equation's own terms
-    (its drive, damping and load), before the bodies' coupling.
-    """
-    for i in range(6):
-        out[7 + i] = -2.0 * c[P_ZETA + i] * y[7 + i] - c[P_K + i] * y[i]
-    out[7] += a1 * mesh1
-    out[8] -= a2 * mesh1
-    out[9] -= a3 * mesh1
-    out[10] -= a1 * mesh2
-    out[11] += a2 * mesh2
-    out[12] += a3 * mesh2
-    out[Y_LAMBDA_DOT] = head - (a1 * out[7] - a2 * out[8] - a3 * out[9] - a1 * out[10]
-                                + a2 * out[11] + a3 * out[12])
-
-
-@kernel
-def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, region: int,
-        m: tuple, dy: np.ndarray) -> float:
-    """Right-hand side of (2.9) in region ``region``; writes dy and returns the mesh load P."""
-    g, drive, shift = excitation(tau, phase, omega, alpha, region, m)
-    return dynamics(y, g, drive, shift, region, m[0], dy)
-
-
-@kernel
-def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
-        region: int, m: tuple, w: np.ndarray) -> None:
-    """One classical RK4 step of length h in a fixed region; the result goes to w[5].
-
-    ``w`` is a work array of at least 6 rows of 14: k1..k4, a stage state, the result. The
-    inputs are evaluated at the three distinct stage times only (stages 2 and 3 share theirs).
-    """
-    p = m[0]
-    hh = 0.5 * h
-    g, drive, sh = excitation(tau, phase, omega, alpha, region, m)
-    dynamics(y, g, drive, sh, region, p, w[0])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + hh * w[0, i]
-    g, drive, sh = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
-                          omega + alpha * hh, alpha, region, m)
-    dynamics(w[4], g, drive, sh, region, p, w[1])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + hh * w[1, i]
-    dynamics(w[4], g, drive, sh, region, p, w[2])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * w[2, i]
-    g, drive, sh = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
-                          alpha, region, m)
-    dynamics(w[4], g, drive, sh, region, p, w[3])
-    for i in range(N_STATE):
-        w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
-
-
-@kernel(inline='always')
-def inputs_after(tau: float, phase: float, omega: float, alpha: float, dt: float, region: int,
-                 m: tuple, c: float, sn: float) -> tuple[float, float, float]:
-    """:func:`excitation` at tau + dt on the step's clock.
-
-    At constant speed (alpha = 0) the phase advances linearly and (c, sn) is (cos, sin) of
-    the phase at tau + dt, computed by the caller by rotation; in a ramp (the phase is
-    quadratic in time) the phase is evaluated directly.
-    """
-    at = phase + omega * dt + 0.5 * alpha * dt * dt
-    if alpha != 0.0:
-        c, sn = math.cos(at), math.sin(at)
-    # One inlined copy of the series per stage (two would double rk6's compile time).
-    return excitation_at(tau + dt, at, c, sn, omega + alpha * dt, alpha, region, m)
-
-
-# Butcher's coefficients that are not exact binary fractions, as products: a division by a
-# constant is not turned into a multiplication without fast-math, and costs far more.
-THIRD = 1.0 / 3.0
-TWELFTH = 1.0 / 12.0
-
-
-@kernel
-def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
-        region: int, m: tuple, w: np.ndarray) -> None:
-    """One step of Butcher's seven-stage sixth-order Runge-Kutta method in a fixed region.
-
-    The result goes to w[5], as :func:`rk4`'s. ``w`` is a (W_ROWS, 14) work array: k1..k4 in
-    rows 0-3, the stage state in row 4, k5..k7 in rows 6-8. The inputs are evaluated at the five
-    distinct stage times c = 0, 1/3, 2/3, 1/2, 1 (stages 4 and 6 share theirs with 2 and 5).
-    """
-    p = m[0]
-    # cos and sin of the stage phases phi + k omega h / 6 (k = 0, 2, 3, 4, 6) from two pairs,
-    # by rotation (used at constant speed only: see inputs_after).
-    c0, s0 = math.cos(phase), math.sin(phase)
-    cr, sr = math.cos(omega * h / 6.0), math.sin(omega * h / 6.0)
-    c2, s2 = cr * cr - sr * sr, 2.0 * sr * cr                        # rotation by 2 h / 6
-    ca, sa = c0 * c2 - s0 * s2, s0 * c2 + c0 * s2                    # c = 1/3
-    cb, sb = ca * cr - sa * sr, sa * cr + ca * sr                    # c = 1/2
-    cc, sc = ca * c2 - sa * s2, sa * c2 + ca * s2                    # c = 2/3
-    cd, sd = cc * c2 - sc * s2, sc * c2 + cc * s2                    # c = 1
-    g, drive, sh = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
-    dynamics(y, g, drive, sh, region, p, w[0])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * (THIRD * w[0, i])
-    g3, drive3, sh3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
-    dynamics(w[4], g3, drive3, sh3, region, p, w[1])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * (2.0 / 3.0 * w[1, i])
-    g, drive, sh = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
-    dynamics(w[4], g, drive, sh, region, p, w[2])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * (TWELFTH * (w[0, i] - w[2, i]) + THIRD * w[1, i])
-    dynamics(w[4], g3, drive3, sh3, region, p, w[3])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * (-0.0625 * w[0, i] + 1.125 * w[1, i] - 0.1875 * w[2, i]
-                              - 0.375 * w[3, i])
-    g2, drive2, sh2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
-    dynamics(w[4], g2, drive2, sh2, region, p, w[6])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * (1.125 * w[1, i] - 0.375 * w[2, i] - 0.75 * w[3, i]
-                              + 0.5 * w[6, i])
-    dynamics(w[4], g2, drive2, sh2, region, p, w[7])
-    for i in range(N_STATE):
-        w[4, i] = y[i] + h * (9.0 / 44.0 * w[0, i] - 9.0 / 11.0 * w[1, i]
-                              + 63.0 / 44.0 * w[2, i] + 18.0 / 11.0 * w[3, i]
-                              - 16.0 / 11.0 * w[7, i])
-    g, drive, sh = inputs_after(tau, phase, omega, alpha, h, region, m, cd, sd)
-    dynamics(w[4], g, drive, sh, region, p, w[8])
-    for i in range(N_STATE):
-        w[5, i] = y[i] + h * (11.0 / 120.0 * (w[0, i] + w[8, i])
-                              + 27.0 / 40.0 * (w[2, i] + w[3, i])
-                              - 4.0 / 15.0 * (w[6, i] + w[7, i]))
-
-
-@kernel(inline='always')
-def integrate(order: int, y: np.ndarray, tau: float, phase: float, omega: float, alpha: float,
-              h: float, region: int, m: tuple, w: np.ndarray) -> None:
-    """One step of the scheme of ``order`` (4 or 6) in a fixed region; the result in w[5]."""
-    if order == 6:
-        rk6(y, tau, phase, omega, alpha, h, region, m, w)
-    else:
-        rk4(y, tau, phase, omega, alpha, h, region, m, w)
+# The layouts, the right-hand side and the tangents, re-exported: K.N_STATE, K.rhs, ...
+from gear_dynamics.model.layout import (  # noqa: F401
+    C_OMEGA,
+    C_PHASE,
+    C_REGION,
+    C_TAU,
+    N_PARAMS,
+    N_STATE,
+    N_STATS,
+    P_A1,
+    P_A2,
+    P_A3,
+    P_B,
+    P_F_1M,
+    P_K,
+    P_K_1H,
+    P_K_2H,
+    P_K_HM1,
+    P_K_HM2,
+    P_OMEGA_T,
+    P_ZETA,
+    P_ZETA_1H,
+    P_ZETA_2H,
+    P_ZETA_H,
+    S_COUNT,
+    S_MAX,
+    S_MIN,
+    S_SUM,
+    S_SWITCHES,
+    T_LAMBDA,
+    T_LAMBDA_DOT,
+    T_LOAD,
+    T_MAX,
+    T_MIN,
+    T_PHASE,
+    T_STATE,
+    T_TAU,
+    TRACE_COLS,
+    W_ROWS,
+    W_START,
+    Y_LAMBDA,
+    Y_LAMBDA_DOT,
+)
+from gear_dynamics.model.rhs_kernels import (  # noqa: F401
+    harmonic_sum,
+    integrate,
+    mesh_load,
+    region_of,
+    rhs,
+)
+from gear_dynamics.model.tangent_kernels import tangent_rk4, WV_ROWS  # noqa: F401
+from gear_dynamics.model.tooth_kernels import F_SPALLED, flank_shift
 
 
 @kernel(inline='always')
@@ -472,157 +194,8 @@ def quintic_extremum(l0: float, m0: float, a0: float, l1: float, m1: float, a1: 
             + 0.5 * (t3 - 2.0 * t4 + t5) * s1)
 
 
-#: Rows of the tangent work array ``wv``: the four stage slopes, the stage tangent, the stage
-#: state and the parameter forcing.
-WV_ROWS = 7
-
-
-@kernel(inline='always')
-def flat_harmonic_sum(c1: float, s1: float, v: np.ndarray, off: int, n: int) -> float:
-    """:func:`harmonic_sum` of n rows stored flat in ``v`` from ``off`` (A cos psi, A sin psi)."""
-    total = 0.0
-    cr = c1
-    sr = s1
-    for r in range(n):
-        total += v[off + 2 * r] * cr - v[off + 2 * r + 1] * sr
-        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
-    return total
-
-
-@kernel(inline='always')
-def input_tangent(tau: float, phase: float, c1: float, s1: float, omega: float, alpha: float,
-                  region: int, m: tuple, dp: np.ndarray) -> tuple[float, float]:
-    """d(g, drive) along a parameter direction ``dp`` (a row of ``dm``: :func:`tangent_rk4`).
-
-    The derivative of :func:`excitation_at` at fixed time, phase and speed: g and the drive
-    are linear in the flank stiffness, static-TE and ripple rows and in f_1m; a tooth fault's
-    stiffness factor scales dg as it scales g.
-    """
-    p, kh1, kh2, te, rip, flt = m
-    off1 = N_PARAMS
-    off2 = off1 + 2 * kh1.shape[0]
-    off3 = off2 + 2 * kh2.shape[0]
-    off4 = off3 + 2 * te.shape[0]
-    dg = 0.0
-    if region > 0:
-        dg = dp[P_K_HM1] + flat_harmonic_sum(c1, s1, dp, off1, kh1.shape[0])
-    elif region < 0:
-        dg = dp[P_K_HM2] + flat_harmonic_sum(c1, s1, dp, off2, kh2.shape[0])
-    dfe = 0.0
-    cr = c1
-    sr = s1
-    for r in range(te.shape[0]):
-        a, b = dp[off3 + 2 * r], dp[off3 + 2 * r + 1]
-        dfe += (r + 1) * (r + 1) * omega * omega * (a * cr - b * sr)
-        if alpha != 0.0:
-            dfe += (r + 1) * alpha * (a * sr + b * cr)
-        cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
-    df1v = 0.0
-    if rip.shape[0] > 0:
-        df1v = flat_harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau),
-                                 dp, off4, rip.shape[0])
-    if flt.shape[0] > 0 and region != 0:
-        dg *= fault_inputs(phase, omega, alpha, region, flt)[0]
-    return dg, p[P_A3] * (dp[P_F_1M] + df1v) + dfe
-
-
-@kernel(inline='always')
-def parameter_forcing(y: np.ndarray, g: float, shift: float, dg: float, ddrive: float,
-                      region: int, p: np.ndarray, dp: np.ndarray, out: np.ndarray) -> None:
-    """dF/dtheta of (2.9) at the state y along a parameter direction: writes ``out``.
-
-    The derivative of :func:`dynamics` with y held: ``dp`` holds d(P_* scalars) first, dg and
-    ddrive the inputs' (:func:`input_tangent`). With the flow's part (:func:`dynamics` of the
-    tangent, linear) it is the right-hand side of the forward sensitivity equation
-    ds/dtau = A s + dF/dtheta.
-    """
-    lam = y[Y_LAMBDA]
-    lamd = y[Y_LAMBDA_DOT]
-    gap = lam - region * p[P_B] - shift
-    load = g * gap
-    dload = dg * gap - g * region * dp[P_B]
-    a1 = p[P_A1]
-    a2 = p[P_A2]
-    a3 = p[P_A3]
-    dmesh1 = 2.0 * dp[P_ZETA_1H] * lamd + dp[P_K_1H] * load + p[P_K_1H] * dload
-    dmesh2 = 2.0 * dp[P_ZETA_2H] * lamd + dp[P_K_2H] * load + p[P_K_2H] * dload
-    for i in range(7):
-        out[i] = 0.0
-    accelerations(y, dp, dmesh1, dmesh2,
-                  ddrive - 2.0 * a3 * a3 * dp[P_ZETA_H] * lamd - a3 * a3 * dload, a1, a2, a3, out)
-
-
-@kernel(inline='always')
-def tangent_stage(d: int, dm: np.ndarray, y: np.ndarray, w: np.ndarray,
-                  c: float, k: int, g: float, shift: float, dg: float, ddrive: float,
-                  region: int, p: np.ndarray, wv: np.ndarray) -> None:
-    """Stage k (0..3) slope of tangent d into wv[k], from the stage tangent in wv[4].
-
-    The flow's part A s (:func:`dynamics` with no drive, region 0: the linear part); with
-    parameter directions, plus dF/dtheta at the state's own stage y + c h k_{k-1} (c given
-    as the multiple of h, its slope in w[k - 1]).
-    """
-    dynamics(wv[4], g, 0.0, 0.0, 0, p, wv[k])
-    if dm.shape[1] == 0:
-        return
-    for i in range(N_STATE):
-        wv[5, i] = y[i] + c * w[k - 1, i] if k > 0 else y[i]
-    parameter_forcing(wv[5], g, shift, dg, ddrive, region, p, dm[d], wv[6])
-    for i in range(N_STATE):
-        wv[k, i] += wv[6, i]
-
-
-@kernel
-def tangent_rk4(tan: np.ndarray, dm: np.ndarray, y: np.ndarray, w: np.ndarray, tau: float,
-                phase: float, omega: float, alpha: float, h: float, region: int, m: tuple,
-                wv: np.ndarray) -> None:
-    """One RK4 step of the tangents ``tan`` (n x 14), in place, beside the state's step.
-
-    Each row is a tangent vector s. With ``dm`` of no columns they are columns of the flow
-    Jacobian: ds/dtau = A(tau, region) s, A the linear part of the right-hand side
-    (:func:`dynamics` with no drive and no backlash offset, at the flank stiffness g of
-    ``region``). With ``dm`` (n x L: d(packed model)/dtheta per row, the P_* scalars, then the
-    kh1, kh2, te and rip rows flat) they are forward sensitivities, ds/dtau = A s + dF/dtheta,
-    whose forcing is evaluated at the state's RK4 stages: ``y`` is the step's start and ``w``
-    holds the state's stage slopes (:func:`rk4` just called on the same sub-step), so the result
-    is the exact derivative of the RK4 step. ``wv``: a (WV_ROWS, 14) work array.
-    """
-    p = m[0]
-    hh = 0.5 * h
-    # The stage times of :func:`rk4`: A depends on them only (the equations are linear in y).
-    ph1 = phase + omega * hh + 0.5 * alpha * hh * hh
-    ph2 = phase + omega * h + 0.5 * alpha * h * h
-    g0, _, sh0 = excitation(tau, phase, omega, alpha, region, m)
-    g1, _, sh1 = excitation(tau + hh, ph1, omega + alpha * hh, alpha, region, m)
-    g2, _, sh2 = excitation(tau + h, ph2, omega + alpha * h, alpha, region, m)
-    forced = dm.shape[1] > 0
-    c0 = s0 = c1 = s1 = c2 = s2 = 0.0
-    if forced:
-        c0, s0 = math.cos(phase), math.sin(phase)
-        c1, s1 = math.cos(ph1), math.sin(ph1)
-        c2, s2 = math.cos(ph2), math.sin(ph2)
-    dg0 = dd0 = dg1 = dd1 = dg2 = dd2 = 0.0
-    for d in range(tan.shape[0]):
-        if forced:
-            dg0, dd0 = input_tangent(tau, phase, c0, s0, omega, alpha, region, m, dm[d])
-            dg1, dd1 = input_tangent(tau + hh, ph1, c1, s1, omega + alpha * hh, alpha, region,
-                                     m, dm[d])
-            dg2, dd2 = input_tangent(tau + h, ph2, c2, s2, omega + alpha * h, alpha, region, m,
-                                     dm[d])
-        for i in range(N_STATE):
-            wv[4, i] = tan[d, i]
-        tangent_stage(d, dm, y, w, 0.0, 0, g0, sh0, dg0, dd0, region, p, wv)
-        for i in range(N_STATE):
-            wv[4, i] = tan[d, i] + hh * wv[0, i]
-        tangent_stage(d, dm, y, w, hh, 1, g1, sh1, dg1, dd1, region, p, wv)
-        for i in range(N_STATE):
-            wv[4, i] = tan[d, i] + hh * wv[1, i]
-        tangent_stage(d, dm, y, w, hh, 2, g1, sh1, dg1, dd1, region, p, wv)
-        for i in range(N_STATE):
-            wv[4, i] = tan[d, i] + h * wv[2, i]
-        tangent_stage(d, dm, y, w, h, 3, g2, sh2, dg2, dd2, region, p, wv)
-        for i in range(N_STATE):
-            tan[d, i] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])
+#: Most pieces a step is cut into at flank switches (more in one step is a chattering state).
+_MAX_SEGMENTS = 6
 
 
 @kernel(inline='always')
