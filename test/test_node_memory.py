@@ -64,8 +64,8 @@ class _Rig:
             for _ in range(10):
                 self.now_ns += 10**6
                 js, w = _measurements(self.now_ns)
-                self.node._on_speed_measured(js)
-                self.node._on_torque_measured(w)
+                self.node._on_measured('speed', js)
+                self.node._on_measured('torque', w)
             self._set_clock()
             self.node._tick()
 
@@ -106,8 +106,8 @@ def test_measurements_far_ahead_of_a_stopped_clock_are_refused_not_queued(tmp_pa
         node = rig.node
         for i in range(1, 201):           # the clock stands still: none of them comes due
             js, w = _measurements(T0_NS + i * 10**8)
-            node._on_speed_measured(js)
-            node._on_torque_measured(w)
+            node._on_measured('speed', js)
+            node._on_measured('torque', w)
         assert node.sim.pending_measurements == (50, 50)
         assert node.rejected['speed_measured'] == node.rejected['torque_measured'] == 150
         # The clock moves on by 30 s: the model skips ahead (beyond limits.max_lag), and the
