@@ -196,6 +196,22 @@ def decode_joint_state(data: bytes) -> Any:
     return JointState(header, names, position, velocity, effort)
 
 
+
+
+def wrench_torque_x(data: bytes) -> tuple[int, float]:
+    """(header stamp ns, ``wrench.torque.x``) of a geometry_msgs/WrenchStamped payload.
+
+    A measured torque (N*m) taken straight from the bytes: no message object is built.
+    """
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 8
+    if pos + 48 > len(data):
+        raise struct.error('a wrench past the end of the payload')
+    (torque_x,) = struct.unpack_from('<d', data, pos + 24)
+    stamp = header.stamp
+    return stamp.sec * 1_000_000_000 + stamp.nanosec, torque_x
+
+
 def float64(value: float) -> bytes:
     """std_msgs/Float64."""
     return CdrWriter().f64(value).bytes()

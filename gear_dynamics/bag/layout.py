@@ -86,10 +86,14 @@ class Topic:
     reliable: bool = True
 
 
+#: History of a measured input's subscription: 0.2 s of a rig's 1 kHz stream, what arrives
+#: while a tick integrates and publishes (a few ms) waits there instead of being dropped.
+MEASURED_DEPTH = 200
+
 #: The node's topics, key -> :class:`Topic`: the one table of names, types and QoS depths.
 #: Outputs keep the last 10 (what ``ros2 topic echo`` and rosbag2 expect by default); sample
 #: batches 100, so a slow subscriber does not lose samples to a short burst; events (inputs,
-#: skips, clock jumps, resets) 1000, none may be lost; measured inputs: the sensor-data profile.
+#: skips, clock jumps, resets) 1000, none may be lost; measured inputs: best effort, 200.
 TOPICS = {
     'dte': Topic('dte', 'std_msgs/msg/Float64'),
     'dte_peak_to_peak': Topic('dte_peak_to_peak', 'std_msgs/msg/Float64'),
@@ -110,8 +114,10 @@ TOPICS = {
     'order_amplitudes': Topic('order_amplitudes', 'sensor_msgs/msg/JointState'),
     'torque_command': Topic('torque_command', 'std_msgs/msg/Float64'),
     'speed_command': Topic('speed_command', 'std_msgs/msg/Float64'),
-    'speed_measured': Topic('speed_measured', 'sensor_msgs/msg/JointState', 5, False),
-    'torque_measured': Topic('torque_measured', 'geometry_msgs/msg/WrenchStamped', 5, False),
+    'speed_measured': Topic('speed_measured', 'sensor_msgs/msg/JointState', MEASURED_DEPTH,
+                            False),
+    'torque_measured': Topic('torque_measured', 'geometry_msgs/msg/WrenchStamped', MEASURED_DEPTH,
+                             False),
 }
 #: key -> topic name as the node creates it.
 TOPIC_NAMES = {key: t.name for key, t in TOPICS.items()}

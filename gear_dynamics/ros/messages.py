@@ -17,7 +17,6 @@ import numpy as np
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
-    qos_profile_sensor_data,
     QoSProfile,
     ReliabilityPolicy,
 )
@@ -47,13 +46,13 @@ def message_class(type_name: str) -> type:
 def qos(topic: Topic) -> QoSProfile:
     """The QoS of one of the node's topics (:data:`gear_dynamics.bag.layout.TOPICS`).
 
-    Reliable, volatile, keep the last ``depth``; or the sensor-data profile (best effort) for
-    a measured input.
+    Reliable, volatile, keep the last ``depth``; for a measured input best effort (what the
+    sensor-data profile is, and what matches a rig's publishers either way) with its own depth:
+    the measurements that arrive while a tick runs wait in the history, not beyond it.
     """
-    if not topic.reliable:
-        return qos_profile_sensor_data
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic.depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
+                      reliability=(ReliabilityPolicy.RELIABLE if topic.reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
                       durability=DurabilityPolicy.VOLATILE)
 
 

@@ -55,9 +55,11 @@ class NodeRecorder:
         """A further channel (a rig's topic): ``type_name`` ``pkg/msg/Type``, its offered QoS."""
         self.handles[key] = self.core.channel(ChannelSpec(topic, type_name, (qos,)))
 
-    def write_raw(self, key: str, data: bytes, t_ns: int) -> None:
-        """Write CDR bytes as they arrived on a further channel, at ``t_ns`` (log and publish)."""
-        self.core.write(self.handles[key], t_ns, data, t_ns)
+    def write_raw(self, key: str, data: bytes, t_ns: int, publish_ns: int | None = None) -> None:
+        """Write CDR bytes as they arrived, at log time ``t_ns`` (publish time: the same)."""
+        if key in self.handles:
+            self.core.write(self.handles[key], t_ns, data, t_ns if publish_ns is None
+                            else publish_ns)
 
     def write(self, key: str, msg: Any, t_ns: int, publish_ns: int | None = None) -> None:
         """Serialize and write one message of a recorded topic."""

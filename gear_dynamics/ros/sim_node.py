@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 import json
+import os
+import struct
 import sys
 import time
 
@@ -17,10 +19,16 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (
+    Executor,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
@@ -29,6 +37,7 @@ from std_msgs.msg import Float64, Header, String, UInt8
 from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
+from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
     accel_layout,
     BEARING_TOPICS,
@@ -96,6 +105,8 @@ MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
             'torque': ('inputs.torque_source', 'wrench', 'torque_measured')}
 
 
+#: The measured inputs' topic keys.
+MEASURED_KEYS = tuple(key for _, _, key in MEASURED.values())
 #: The topics the node subscribes to (keys of :data:`TOPICS`); it publishes all the others.
 SUBSCRIBED = ('torque_command', 'speed_command', 'speed_measured', 'torque_measured')
 #: Output topics that exist only with a setting on: key -> the setting (``full_rate.*``, a
@@ -227,12 +238,14 @@ class SimNode(Node):
             if key not in SUBSCRIBED and on.get(OPTIONAL.get(key, ''), True)}
         callbacks = {'torque_command': lambda msg: self._on_command('torque', msg),
                      'speed_command': lambda msg: self._on_command('speed', msg),
-                     'speed_measured': lambda msg: self._on_measured('speed', msg),
-                     'torque_measured': lambda msg: self._on_measured('torque', msg)}
-        #: Every input topic: key -> its subscription.
+                     'speed_measured': lambda data: self._on_measured_raw('speed', data),
+                     'torque_measured': lambda data: self._on_measured_raw('torque', data)}
+        #: Every input topic: key -> its subscription. The measured inputs come raw (CDR
+        #: bytes): a rig's 1 kHz streams cost no message objects (README: Executor).
         self.subs: dict[str, Subscription] = {
             key: self.create_subscription(M.message_class(TOPICS[key].type), TOPICS[key].name,
-                                          callbacks[key], M.qos(TOPICS[key]))
+                                          callbacks[key], M.qos(TOPICS[key]),
+                                          raw=key in MEASURED_KEYS)
             for key in SUBSCRIBED}
         self.rig_topics = self._rig_topics(values['record.topics'])
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -422,29 +435,43 @@ class SimNode(Node):
                                     self.sim.sample_ns(self.sim.sample_index),
                                     self.get_clock().now().nanoseconds)
 
-    def _measured(self, kind: str, msg: JointState | WrenchStamped) -> float | None:
-        """The value of a measured input message, or None (rejected, with the reason)."""
+    def _measured(self, kind: str, data: bytes) -> tuple[int, float] | None:
+        """(stamp ns, value) of a measured input's CDR payload, or None (rejected, said why).
+
+        Taken from the bytes (:mod:`gear_dynamics.bag.cdr`) without a message object: a rig
+        sends a thousand of each a second.
+        """
         key = MEASURED[kind][2]
         if self.sources[kind] != MEASURED[kind][1]:
-            self._reject(key, type(msg).__name__, self._two_sources(kind, key))
+            self._reject(key, TOPICS[key].type, self._two_sources(kind, key))
             return None
-        if kind == 'torque':
-            return msg.wrench.torque.x
+        try:
+            if kind == 'torque':
+                return cdr.wrench_torque_x(data)
+            msg = cdr.decode_joint_state(data)
+        except (struct.error, UnicodeDecodeError) as e:
+            self._reject(key, f'{len(data)} bytes', f'a {TOPICS[key].type} ({e})')
+            return None
         if self._speed_joint not in msg.name:
             self._reject(key, list(msg.name), f"a JointState naming '{self._speed_joint}' "
                          '(inputs.speed_joint)')
             return None
-        i = list(msg.name).index(self._speed_joint)
+        i = msg.name.index(self._speed_joint)
         if i >= len(msg.velocity):
             self._reject(key, list(msg.velocity), f"a velocity for '{self._speed_joint}'")
             return None
-        return msg.velocity[i]
+        stamp = msg.header.stamp
+        return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.velocity[i]
 
     def _on_measured(self, kind: str, msg: JointState | WrenchStamped) -> None:
-        value = self._measured(kind, msg)
-        if value is None:
+        """A measured input as a message object (what a caller in this process has)."""
+        self._on_measured_raw(kind, serialize_message(msg))
+
+    def _on_measured_raw(self, kind: str, data: bytes) -> None:
+        taken = self._measured(kind, data)
+        if taken is None:
             return
-        stamp_ns = M.nanoseconds(msg.header.stamp)
+        stamp_ns, value = taken
         key = MEASURED[kind][2]
         if stamp_ns == 0:
             self._reject(key, value, 'a stamped measurement (header.stamp is 0)')
@@ -456,8 +483,9 @@ class SimNode(Node):
             self._reject(key, value, ros_words(e.allowed))
             return
         if self.recorder is not None:
-            self.recorder.write(key, msg, stamp_ns + int(round(self.sim.inputs.delay * 1e9)),
-                                self.get_clock().now().nanoseconds)
+            # The bytes as they came: recorded without a second serialisation.
+            self.recorder.write_raw(key, data, stamp_ns + int(round(self.sim.inputs.delay * 1e9)),
+                                    self.get_clock().now().nanoseconds)
 
     def _measurement_event(self, ev: RunEvent) -> bool:
         """Whether an event is what the core did with one measured input.
@@ -723,7 +751,26 @@ class SimNode(Node):
             self.recorder.write('diagnostics', arr, now.nanoseconds)
 
 
-def spin_until_signal(executor: SingleThreadedExecutor, gate: SignalGate,
+#: The executors ``GEAR_DYNAMICS_EXECUTOR`` selects (README: Executor, measured side by side).
+EXECUTORS = ('single', 'multi', 'events')
+DEFAULT_EXECUTOR = 'events'
+
+
+def make_executor(name: str) -> Executor:
+    """The executor ``name`` (one of :data:`EXECUTORS`); StartupError naming them otherwise."""
+    if name == 'single':
+        return SingleThreadedExecutor()
+    if name == 'multi':
+        # The tick, the inputs and the services in their own groups (SimNode's callback
+        # groups): an input is taken while a tick integrates.
+        return MultiThreadedExecutor(num_threads=2)
+    if name == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    raise StartupError(f"GEAR_DYNAMICS_EXECUTOR = {name!r}: one of {', '.join(EXECUTORS)}")
+
+
+def spin_until_signal(executor: Executor, gate: SignalGate,
                       wake_period: float = 0.05) -> None:
     """Spin until ``gate`` has seen a signal (or the context shuts down).
 
@@ -766,7 +813,7 @@ def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
                 return compile_kernels()
 
         node = SimNode(params_files=ros_args_files(argv), load_kernels=load_kernels)
-        executor = SingleThreadedExecutor()
+        executor = make_executor(os.environ.get('GEAR_DYNAMICS_EXECUTOR', DEFAULT_EXECUTOR))
         executor.add_node(node)
         spin_until_signal(executor, gate)
     except ShutdownRequest:
