@@ -165,10 +165,11 @@ def run(executor: str, args: argparse.Namespace, domain: int) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=60.0)
-    ap.add_argument('--rate', type=float, default=1000.0)
-    ap.add_argument('--rig-rate', type=float, default=1000.0)
-    ap.add_argument('--executors', default='single,multi,events')
+    ap.add_argument('--duration', type=float, default=60.0, help='seconds of feed per executor')
+    ap.add_argument('--rate', type=float, default=1000.0, help='speed and torque rate, Hz each')
+    ap.add_argument('--rig-rate', type=float, default=1000.0, help='rig topics rate, Hz each')
+    ap.add_argument('--executors', default='single,multi,events',
+                    help='GEAR_DYNAMICS_EXECUTOR values to run, in turn')
     ap.add_argument('--load', type=int, default=0, help='busy processes beside the node')
     args = ap.parse_args()
     load = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
