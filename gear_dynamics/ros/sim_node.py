@@ -16,14 +16,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import (
-    Executor,
     ExternalShutdownException,
-    MultiThreadedExecutor,
-    SingleThreadedExecutor,
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -49,14 +45,12 @@ from gear_dynamics.bag.layout import (
     TOPIC_NAMES,
     TOPICS,
 )
-from gear_dynamics.bag.writer import COMPRESSIONS
 from gear_dynamics.model.engine import KernelLoad
 from gear_dynamics.model.faults import FAULT_PREFIX
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import (
     Batch,
-    check_step,
     compile_kernels,
     RunEvent,
     VirtualGearPair,
@@ -71,16 +65,19 @@ from gear_dynamics.ros.diagnostics import (
     NODE_STATUS,
     TickStats,
 )
+from gear_dynamics.ros.executors import DEFAULT_EXECUTOR, make_executor, spin_until_signal
+from gear_dynamics.ros.node_parameters import (  # noqa: F401 - StartupError re-exported
+    MEASURED,
+    ParameterChecks,
+    REDUCTIONS,
+    StartupError,
+)
 from gear_dynamics.ros.parameters import (
-    closest,
-    coerce,
     declarations,
     declared_type,
     parameter_overrides,
-    ParameterTypeError,
     params_file_warnings,
     preset_physical,
-    range_refusal,
     refusal,
     ros_args_files,
     ros_words,
@@ -100,11 +97,6 @@ from gear_dynamics.settings.params_file import (
     tachometer_spec,
 )
 
-#: The input that each source parameter selects, and the topic of the other one.
-MEASURED = {'speed': ('inputs.speed_source', 'joint_state', 'speed_measured'),
-            'torque': ('inputs.torque_source', 'wrench', 'torque_measured')}
-
-
 #: The measured inputs' topic keys.
 MEASURED_KEYS = tuple(key for _, _, key in MEASURED.values())
 #: The topics the node subscribes to (keys of :data:`TOPICS`); it publishes all the others.
@@ -117,19 +109,10 @@ OPTIONAL = {'pinion_bearing': 'bearings', 'gear_bearing': 'bearings',
             'encoder_samples': 'encoders', 'dte_full': 'per_sample'}
 
 
-class StartupError(ValueError):
-    """A parameter the node cannot start with (one line for the user, exit code 2)."""
-
-
 #: How many of the newest run events the node keeps in memory (``SimNode.event_log``).
 EVENT_LOG_LENGTH = 1000
 
-#: Node parameters that rclpy itself declares or reads: not misspellings of ours.
-_ROS_OWN = ('use_sim_time', 'start_type_description_service')
-REDUCTIONS = ('mean', 'last')
-
-
-class SimNode(Node):
+class SimNode(ParameterChecks, Node):
     """Steps the gear model in real time and publishes DTE, mesh force and impact state.
 
     Parameters
@@ -269,102 +252,10 @@ class SimNode(Node):
 
     # ---------------------------------------------------------------- parameters
 
-    def _values(self) -> dict:
-        return {n: self.get_parameter(n).value for n in self._names}
-
     @property
     def started(self) -> bool:
         """Whether the first timer tick has anchored the time grid."""
         return self._started
-
-    def _check_overrides(self) -> None:
-        """Take integers for reals; tell wrong types, values out of range, unknown names.
-
-        Each in one line. The overrides are those of the command line and parameter files
-        (:func:`parameter_overrides`: why rclpy's own store is read).
-        """
-        overrides = parameter_overrides(self)
-        for name, param in list(overrides.items()):
-            if name not in self._types:
-                if name not in _ROS_OWN and not name.startswith('qos_overrides.'):
-                    self.get_logger().warning(
-                        f"unknown parameter '{name}' is ignored{closest(name, self._names)}")
-                continue
-            try:
-                value = coerce(name, param.value, self._types[name])
-            except ParameterTypeError as e:
-                raise StartupError(str(e)) from None
-            reason = range_refusal(name, value, self._descriptors[name])
-            if reason:
-                raise StartupError(reason)
-            if value is not param.value:
-                overrides[name] = Parameter(name, value=value)
-
-    def _refusal(self, values: dict, changed: list[str]) -> str:
-        """Why ``values`` cannot run ('' if they can), naming the ROS parameters."""
-        try:
-            cfg = realtime_config(values)
-            phys = gear_set(values)
-            if any(n.startswith((GEAR_PREFIX, FAULT_PREFIX, 'rates.')) for n in changed):
-                check_step(phys, cfg)
-            cfg.check_torque(values['operating_point.torque'], 'torque')
-            cfg.check_speed(values['operating_point.speed'])
-            if values['record.compression'] not in COMPRESSIONS:
-                raise ParameterError('record.compression', values['record.compression'],
-                                     'one of ' + ', '.join(COMPRESSIONS))
-            input_config(values)
-            if values['publish.reduction'] not in REDUCTIONS:
-                raise ParameterError('publish.reduction', values['publish.reduction'],
-                                     'one of ' + ', '.join(REDUCTIONS))
-        except (ParameterError, TypeError, ValueError) as e:
-            return refusal(e, [n for n in changed if n.startswith((GEAR_PREFIX, FAULT_PREFIX))]
-                           or changed)
-        return ''
-
-    def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        values = self._values()
-        values.update({p.name: p.value for p in params})
-        names = [p.name for p in params]
-        reason = self._refusal(values, names)
-        for kind in MEASURED if hasattr(self, 'sim') else ():    # after the start only
-            name = f'operating_point.{kind}'
-            if not reason and name in names and self.sources[kind] != 'command':
-                reason = self._two_sources(kind, name)
-        return SetParametersResult(successful=not reason, reason=reason)
-
-    def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
-        """Take integers for reals, name what is refused, and count every refusal.
-
-        The parameter services call this; rclpy refuses descriptor violations before the
-        on-set callback runs, so the count lives here.
-        """
-        unknown = [p.name for p in parameter_list if p.name not in self._types]
-        try:
-            if unknown:
-                raise ParameterTypeError('undeclared parameter(s) ' + ', '.join(
-                    f"'{n}'{closest(n, self._names)}" for n in unknown))
-            parameter_list = [Parameter(p.name, value=coerce(p.name, p.value,
-                                                             self._types[p.name]))
-                              for p in parameter_list]
-        except ParameterTypeError as e:
-            result = SetParametersResult(successful=False, reason=str(e))
-        else:
-            # Out of the declared range: the same line as at start (parameter, value, unit and
-            # range), not rclpy's own wording.
-            reason = '; '.join(filter(None, (range_refusal(p.name, p.value,
-                                                           self._descriptors[p.name])
-                                             for p in parameter_list)))
-            result = (SetParametersResult(successful=False, reason=reason) if reason else
-                      super().set_parameters_atomically(parameter_list))
-        if not result.successful:
-            self._count_rejected_parameter()
-            self.get_logger().warning(f'refused parameters: {result.reason}',
-                                      throttle_duration_sec=1.0)
-        return result
-
-    def _count_rejected_parameter(self) -> None:
-        self.rejected['parameters'] += 1
-        self.stats.interval_rejected += 1
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
         values = self._values()
@@ -749,37 +640,6 @@ class SimNode(Node):
         self.pubs['diagnostics'].publish(arr)
         if self.recorder is not None:
             self.recorder.write('diagnostics', arr, now.nanoseconds)
-
-
-#: The executors ``GEAR_DYNAMICS_EXECUTOR`` selects (README: Executor, measured side by side).
-EXECUTORS = ('single', 'multi', 'events')
-DEFAULT_EXECUTOR = 'events'
-
-
-def make_executor(name: str) -> Executor:
-    """The executor ``name`` (one of :data:`EXECUTORS`); StartupError naming them otherwise."""
-    if name == 'single':
-        return SingleThreadedExecutor()
-    if name == 'multi':
-        # The tick, the inputs and the services in their own groups (SimNode's callback
-        # groups): an input is taken while a tick integrates.
-        return MultiThreadedExecutor(num_threads=2)
-    if name == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    raise StartupError(f"GEAR_DYNAMICS_EXECUTOR = {name!r}: one of {', '.join(EXECUTORS)}")
-
-
-def spin_until_signal(executor: Executor, gate: SignalGate,
-                      wake_period: float = 0.05) -> None:
-    """Spin until ``gate`` has seen a signal (or the context shuts down).
-
-    ``rcl_wait`` returns at least every ``wake_period`` seconds, so a signal that arrives while
-    nothing else wakes the executor (use_sim_time with a stopped /clock) still ends the loop.
-    """
-    gate.open()
-    while not gate.requested and executor.context.ok():
-        executor.spin_once(timeout_sec=wake_period)
 
 
 def main(args: list[str] | None = None, gate: SignalGate | None = None) -> int:
