@@ -29,14 +29,7 @@ import sys
 import tempfile
 import time
 
-from benchlib import (
-    jacobians,
-    package_tree,
-    print_fit,
-    print_jacobian_ratio,
-    stage_timer,
-    total_against,
-)
+from benchlib import fit_args, fits, one_model_run, package_tree, print_against
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, package_tree(ROOT))
@@ -89,15 +82,11 @@ def rig_bag(d: str, seconds: float, hidden: PhysicalParams) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=12.0, help='seconds of rig bag')
-    ap.add_argument('--workers', type=int, default=2)
-    ap.add_argument('--population', type=int, default=8)
-    ap.add_argument('--generations', type=int, default=25)
-    ap.add_argument('--tree', default=package_tree(ROOT), help='the package tree to time')
-    ap.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
-                    help="the time domain's Jacobians (calibrate's jacobian)")
-    ap.add_argument('--both-jacobians', action='store_true',
-                    help='then the same bag with the other Jacobian, in this process')
-    ap.add_argument('--against', metavar='DIR', help='then the same bag with this tree')
+    ap.add_argument('--population', type=int, default=8,
+                    help="the global stage's population per parameter (calibrate's default)")
+    ap.add_argument('--generations', type=int, default=25,
+                    help="the global stage's generations (calibrate's default)")
+    fit_args(ap, ROOT, 'bag')
     ap.add_argument('--bag', metavar='DIR', help='fit this rig bag instead of writing one')
     ap.add_argument('--keep-bag', metavar='DIR', help='keep the rig bag written here')
     args = ap.parse_args()
@@ -115,40 +104,17 @@ def main() -> None:
         meas = measurement(rec, 'encoders:/rig/encoders', base)
         problem = cal.rig_problem(rec, INPUTS, meas, keys, remaps=REMAPS)
         setup = time.perf_counter() - t
-        x0 = np.log([cal.value_of(base, k) for k in keys])
-        problem.signal(x0)             # warm (caches, the order basis): the second is timed
-        t = time.perf_counter()
-        problem.signal(x0)
-        one = time.perf_counter() - t
+        one = one_model_run(problem, keys, base)
         print(f'# calibrate {", ".join(keys)} from a {args.seconds:g} s rig bag (encoders, '
               f'{problem.t_ns.size} samples), {args.workers} workers, population '
               f'{args.population}, generations {args.generations}')
         print(f'reading the encoders and following the inputs: {setup:.2f} s; one model run '
               f'over the bag: {one:.2f} s')
-        totals = {}
-        for jacobian in jacobians(args):
-            t = time.perf_counter()
-            progress = stage_timer()
-            print(f'# jacobian: {jacobian}')
-            result = cal.calibrate(problem, workers=args.workers, population=args.population,
-                                   generations=args.generations, progress=progress,
-                                   jacobian=jacobian)
-            total = totals[jacobian] = time.perf_counter() - t + setup
-            print(f'total {total:.1f} s (target < 60 s for 12 s on two cores), '
-                  f'{result.evaluations} model runs = {result.evaluations * one:.0f} s of '
-                  'single-core model time')
-            print_fit(result, hidden)
-        print_jacobian_ratio(totals)
-        total = totals[args.jacobian]
-        if args.against:
-            other, before = total_against(
-                os.path.abspath(__file__), args.against,
-                ['--bag', path, '--workers', args.workers, '--population', args.population,
-                 '--generations', args.generations])
-            print(other, end='')
-            print(f'ratio: {args.against} takes {before / total:.2f}x the time of this tree '
-                  f'({before:.1f} s against {total:.1f} s, the same bag, one after the other)')
-
+        total = fits(problem, args, hidden, 'target < 60 s for 12 s on two cores', setup, one,
+                     population=args.population, generations=args.generations)
+        print_against(os.path.abspath(__file__), args, total, 'the same bag',
+                      ['--bag', path, '--workers', args.workers, '--population', args.population,
+                       '--generations', args.generations])
 
 if __name__ == '__main__':
     main()

@@ -1,4 +1,4 @@
-"""What the benchmarks share: ending the processes they start."""
+"""What the benchmarks share: ending the processes they start, timing and printing fits."""
 
 from __future__ import annotations
 
@@ -79,3 +79,67 @@ def print_jacobian_ratio(totals: dict) -> None:
         print(f"ratio: differences take {totals['differences'] / totals['exact']:.2f}x the "
               f"time of exact sensitivities ({totals['differences']:.1f} s against "
               f"{totals['exact']:.1f} s, the same data, one after the other)")
+
+
+def one_model_run(problem, keys, base) -> float:  # noqa: ANN001
+    """Seconds of one model run over a fit problem at ``base`` (a first run warms the caches)."""
+    import time
+
+    import numpy as np
+
+    from gear_dynamics.offline import calibrate as cal
+    x0 = np.log([cal.value_of(base, k) for k in keys])
+    problem.signal(x0)
+    t = time.perf_counter()
+    problem.signal(x0)
+    return time.perf_counter() - t
+
+
+def fits(problem, args, hidden, target: str, setup: float = 0.0,  # noqa: ANN001
+         one: float | None = None, **options) -> float:
+    """Calibrate with each of :func:`jacobians`, print each total and fit; the chosen total.
+
+    ``setup`` (s) counts in each total (what the fit needs before it starts); ``one`` (s, one
+    model run) converts the runs into single-core model time.
+    """
+    import time
+
+    from gear_dynamics.offline import calibrate as cal
+    totals = {}
+    for jacobian in jacobians(args):
+        t = time.perf_counter()
+        print(f'# jacobian: {jacobian}')
+        result = cal.calibrate(problem, workers=args.workers, progress=stage_timer(),
+                               jacobian=jacobian, **options)
+        total = totals[jacobian] = time.perf_counter() - t + setup
+        model = '' if one is None else f' = {result.evaluations * one:.0f} s of single-core ' \
+            'model time'
+        print(f'total {total:.1f} s ({target}), {result.evaluations} model runs{model}')
+        print_fit(result, hidden)
+    print_jacobian_ratio(totals)
+    return totals[args.jacobian]
+
+
+def print_against(script: str, args, total: float, data: str,  # noqa: ANN001
+                  extra: list) -> None:
+    """With ``--against DIR``: the same benchmark on that tree right after, and the ratio."""
+    if not args.against:
+        return
+    other, before = total_against(script, args.against, extra)
+    print(other, end='')
+    print(f'ratio: {args.against} takes {before / total:.2f}x the time of this tree '
+          f'({before:.1f} s against {total:.1f} s, {data}, one after the other)')
+
+
+def fit_args(ap, root: str, data: str) -> None:  # noqa: ANN001
+    """The options every calibration benchmark takes: the tree, the Jacobians, ``--against``.
+
+    ``data`` names what is fitted again (``recording``, ``bag``) in their help.
+    """
+    ap.add_argument('--workers', type=int, default=2, help='worker processes of the fit')
+    ap.add_argument('--tree', default=package_tree(root), help='the package tree to time')
+    ap.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
+                    help="the time domain's Jacobians (calibrate's jacobian)")
+    ap.add_argument('--both-jacobians', action='store_true',
+                    help=f'then the same {data} with the other Jacobian, in this process')
+    ap.add_argument('--against', metavar='DIR', help=f'then the same {data} with this tree')

@@ -10,27 +10,8 @@ import math
 
 import numpy as np
 
+from gear_dynamics.model import layout as L
 from gear_dynamics.model.jit import kernel
-from gear_dynamics.model.layout import (
-    N_STATE,
-    P_A1,
-    P_A2,
-    P_A3,
-    P_B,
-    P_F_1M,
-    P_K,
-    P_K_1H,
-    P_K_2H,
-    P_K_HM1,
-    P_K_HM2,
-    P_OMEGA_T,
-    P_ZETA,
-    P_ZETA_1H,
-    P_ZETA_2H,
-    P_ZETA_H,
-    Y_LAMBDA,
-    Y_LAMBDA_DOT,
-)
 from gear_dynamics.model.tooth_kernels import fault_inputs
 
 
@@ -70,7 +51,7 @@ def flank_stiffness(phase: float, mean: float, harm: np.ndarray) -> float:
 def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     """P = g(lambda) f(lambda), the elastic mesh load of a flank region (smooth extension)."""
     p, kh1, kh2, flt = m[0], m[1], m[2], m[5]
-    b = p[P_B]
+    b = p[L.P_B]
     if region == 0:
         return 0.0
     factor = 1.0
@@ -78,9 +59,9 @@ def mesh_load(lam: float, phase: float, region: int, m: tuple) -> float:
     if flt.shape[0] > 0:          # a cracked tooth's flank in mesh, a spall on it
         factor, _, shift = fault_inputs(phase, 0.0, 0.0, region, flt)
     if region > 0:
-        load = flank_stiffness(phase, p[P_K_HM1], kh1) * (lam - b - shift)
+        load = flank_stiffness(phase, p[L.P_K_HM1], kh1) * (lam - b - shift)
     else:
-        load = flank_stiffness(phase, p[P_K_HM2], kh2) * (lam + b - shift)
+        load = flank_stiffness(phase, p[L.P_K_HM2], kh2) * (lam + b - shift)
     if flt.shape[0] > 0:
         load *= factor
     return load
@@ -115,8 +96,8 @@ def excitation_at(tau: float, phase: float, c1: float, s1: float, omega: float, 
     if region != 0:
         drive_side = 1.0 if region > 0 else 0.0
         coast_side = 1.0 - drive_side
-        g = (drive_side * (p[P_K_HM1] + harmonic_sum(c1, s1, kh1))
-             + coast_side * (p[P_K_HM2] + harmonic_sum(c1, s1, kh2)))
+        g = (drive_side * (p[L.P_K_HM1] + harmonic_sum(c1, s1, kh1))
+             + coast_side * (p[L.P_K_HM2] + harmonic_sum(c1, s1, kh2)))
     # fe = sum_r F_r [(r omega)^2 cos(r phi + psi_r) + r alpha sin(r phi + psi_r)]
     fe = 0.0
     cr = c1
@@ -129,8 +110,8 @@ def excitation_at(tau: float, phase: float, c1: float, s1: float, omega: float, 
         cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
     f1v = 0.0
     if rip.shape[0] > 0:
-        f1v = harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau), rip)
-    drive = p[P_A3] * (p[P_F_1M] + f1v) + fe
+        f1v = harmonic_sum(math.cos(p[L.P_OMEGA_T] * tau), math.sin(p[L.P_OMEGA_T] * tau), rip)
+    drive = p[L.P_A3] * (p[L.P_F_1M] + f1v) + fe
     shift = 0.0
     if flt.shape[0] > 0:
         factor, fault_fe, shift = fault_inputs(phase, omega, alpha, region, flt)
@@ -147,18 +128,18 @@ def dynamics(y: np.ndarray, g: float, drive: float, shift: float, region: int, p
     ``shift``: the flank's surface deviation (a spall, / l; 0 for a healthy pair, the same
     bits): the load is g (lambda - region b - shift).
     """
-    lam = y[Y_LAMBDA]
-    lamd = y[Y_LAMBDA_DOT]
-    load = g * (lam - region * p[P_B] - shift)   # g = 0 when separated
-    a1 = p[P_A1]
-    a2 = p[P_A2]
-    a3 = p[P_A3]
-    mesh1 = 2.0 * p[P_ZETA_1H] * lamd + p[P_K_1H] * load
-    mesh2 = 2.0 * p[P_ZETA_2H] * lamd + p[P_K_2H] * load
+    lam = y[L.Y_LAMBDA]
+    lamd = y[L.Y_LAMBDA_DOT]
+    load = g * (lam - region * p[L.P_B] - shift)   # g = 0 when separated
+    a1 = p[L.P_A1]
+    a2 = p[L.P_A2]
+    a3 = p[L.P_A3]
+    mesh1 = 2.0 * p[L.P_ZETA_1H] * lamd + p[L.P_K_1H] * load
+    mesh2 = 2.0 * p[L.P_ZETA_2H] * lamd + p[L.P_K_2H] * load
     for i in range(7):
         dy[i] = y[7 + i]
-    accelerations(y, p, mesh1, mesh2, drive - 2.0 * a3 * a3 * p[P_ZETA_H] * lamd - a3 * a3 * load,
-                  a1, a2, a3, dy)
+    accelerations(y, p, mesh1, mesh2,
+                  drive - 2.0 * a3 * a3 * p[L.P_ZETA_H] * lamd - a3 * a3 * load, a1, a2, a3, dy)
     return load
 
 
@@ -168,19 +149,19 @@ def accelerations(y: np.ndarray, c: np.ndarray, mesh1: float, mesh2: float, head
     """The rate equations of (2.9), out[7:14], from their mesh terms.
 
     Shared by the right-hand side and its parameter derivative. ``c``: the bearing
-    coefficients in the P_ZETA / P_K layout (the parameters, or their derivative); ``mesh1``
+    coefficients in the L.P_ZETA / L.P_K layout (the parameters, or their derivative); ``mesh1``
     and ``mesh2`` the mesh force seen by each body; ``head`` the lambda equation's own terms
     (its drive, damping and load), before the bodies' coupling.
     """
     for i in range(6):
-        out[7 + i] = -2.0 * c[P_ZETA + i] * y[7 + i] - c[P_K + i] * y[i]
+        out[7 + i] = -2.0 * c[L.P_ZETA + i] * y[7 + i] - c[L.P_K + i] * y[i]
     out[7] += a1 * mesh1
     out[8] -= a2 * mesh1
     out[9] -= a3 * mesh1
     out[10] -= a1 * mesh2
     out[11] += a2 * mesh2
     out[12] += a3 * mesh2
-    out[Y_LAMBDA_DOT] = head - (a1 * out[7] - a2 * out[8] - a3 * out[9] - a1 * out[10]
+    out[L.Y_LAMBDA_DOT] = head - (a1 * out[7] - a2 * out[8] - a3 * out[9] - a1 * out[10]
                                 + a2 * out[11] + a3 * out[12])
 
 
@@ -204,20 +185,20 @@ def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     hh = 0.5 * h
     g, drive, sh = excitation(tau, phase, omega, alpha, region, m)
     dynamics(y, g, drive, sh, region, p, w[0])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + hh * w[0, i]
     g, drive, sh = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
                           omega + alpha * hh, alpha, region, m)
     dynamics(w[4], g, drive, sh, region, p, w[1])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + hh * w[1, i]
     dynamics(w[4], g, drive, sh, region, p, w[2])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * w[2, i]
     g, drive, sh = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
                           alpha, region, m)
     dynamics(w[4], g, drive, sh, region, p, w[3])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])
 
 
@@ -266,33 +247,33 @@ def rk6(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: 
     cd, sd = cc * c2 - sc * s2, sc * c2 + cc * s2                    # c = 1
     g, drive, sh = inputs_after(tau, phase, omega, alpha, 0.0, region, m, c0, s0)
     dynamics(y, g, drive, sh, region, p, w[0])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * (THIRD * w[0, i])
     g3, drive3, sh3 = inputs_after(tau, phase, omega, alpha, h / 3.0, region, m, ca, sa)
     dynamics(w[4], g3, drive3, sh3, region, p, w[1])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * (2.0 / 3.0 * w[1, i])
     g, drive, sh = inputs_after(tau, phase, omega, alpha, 2.0 * h / 3.0, region, m, cc, sc)
     dynamics(w[4], g, drive, sh, region, p, w[2])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * (TWELFTH * (w[0, i] - w[2, i]) + THIRD * w[1, i])
     dynamics(w[4], g3, drive3, sh3, region, p, w[3])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * (-0.0625 * w[0, i] + 1.125 * w[1, i] - 0.1875 * w[2, i]
                               - 0.375 * w[3, i])
     g2, drive2, sh2 = inputs_after(tau, phase, omega, alpha, 0.5 * h, region, m, cb, sb)
     dynamics(w[4], g2, drive2, sh2, region, p, w[6])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * (1.125 * w[1, i] - 0.375 * w[2, i] - 0.75 * w[3, i]
                               + 0.5 * w[6, i])
     dynamics(w[4], g2, drive2, sh2, region, p, w[7])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[4, i] = y[i] + h * (9.0 / 44.0 * w[0, i] - 9.0 / 11.0 * w[1, i]
                               + 63.0 / 44.0 * w[2, i] + 18.0 / 11.0 * w[3, i]
                               - 16.0 / 11.0 * w[7, i])
     g, drive, sh = inputs_after(tau, phase, omega, alpha, h, region, m, cd, sd)
     dynamics(w[4], g, drive, sh, region, p, w[8])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         w[5, i] = y[i] + h * (11.0 / 120.0 * (w[0, i] + w[8, i])
                               + 27.0 / 40.0 * (w[2, i] + w[3, i])
                               - 4.0 / 15.0 * (w[6, i] + w[7, i]))

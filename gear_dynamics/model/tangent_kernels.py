@@ -10,26 +10,8 @@ import math
 
 import numpy as np
 
+from gear_dynamics.model import layout as L
 from gear_dynamics.model.jit import kernel
-from gear_dynamics.model.layout import (
-    N_PARAMS,
-    N_STATE,
-    P_A1,
-    P_A2,
-    P_A3,
-    P_B,
-    P_F_1M,
-    P_K_1H,
-    P_K_2H,
-    P_K_HM1,
-    P_K_HM2,
-    P_OMEGA_T,
-    P_ZETA_1H,
-    P_ZETA_2H,
-    P_ZETA_H,
-    Y_LAMBDA,
-    Y_LAMBDA_DOT,
-)
 from gear_dynamics.model.rhs_kernels import accelerations, dynamics, excitation
 from gear_dynamics.model.tooth_kernels import fault_inputs
 
@@ -60,15 +42,15 @@ def input_tangent(tau: float, phase: float, c1: float, s1: float, omega: float, 
     stiffness factor scales dg as it scales g.
     """
     p, kh1, kh2, te, rip, flt = m
-    off1 = N_PARAMS
+    off1 = L.N_PARAMS
     off2 = off1 + 2 * kh1.shape[0]
     off3 = off2 + 2 * kh2.shape[0]
     off4 = off3 + 2 * te.shape[0]
     dg = 0.0
     if region > 0:
-        dg = dp[P_K_HM1] + flat_harmonic_sum(c1, s1, dp, off1, kh1.shape[0])
+        dg = dp[L.P_K_HM1] + flat_harmonic_sum(c1, s1, dp, off1, kh1.shape[0])
     elif region < 0:
-        dg = dp[P_K_HM2] + flat_harmonic_sum(c1, s1, dp, off2, kh2.shape[0])
+        dg = dp[L.P_K_HM2] + flat_harmonic_sum(c1, s1, dp, off2, kh2.shape[0])
     dfe = 0.0
     cr = c1
     sr = s1
@@ -80,11 +62,11 @@ def input_tangent(tau: float, phase: float, c1: float, s1: float, omega: float, 
         cr, sr = cr * c1 - sr * s1, sr * c1 + cr * s1
     df1v = 0.0
     if rip.shape[0] > 0:
-        df1v = flat_harmonic_sum(math.cos(p[P_OMEGA_T] * tau), math.sin(p[P_OMEGA_T] * tau),
+        df1v = flat_harmonic_sum(math.cos(p[L.P_OMEGA_T] * tau), math.sin(p[L.P_OMEGA_T] * tau),
                                  dp, off4, rip.shape[0])
     if flt.shape[0] > 0 and region != 0:
         dg *= fault_inputs(phase, omega, alpha, region, flt)[0]
-    return dg, p[P_A3] * (dp[P_F_1M] + df1v) + dfe
+    return dg, p[L.P_A3] * (dp[L.P_F_1M] + df1v) + dfe
 
 
 @kernel(inline='always')
@@ -97,20 +79,21 @@ def parameter_forcing(y: np.ndarray, g: float, shift: float, dg: float, ddrive: 
     tangent, linear) it is the right-hand side of the forward sensitivity equation
     ds/dtau = A s + dF/dtheta.
     """
-    lam = y[Y_LAMBDA]
-    lamd = y[Y_LAMBDA_DOT]
-    gap = lam - region * p[P_B] - shift
+    lam = y[L.Y_LAMBDA]
+    lamd = y[L.Y_LAMBDA_DOT]
+    gap = lam - region * p[L.P_B] - shift
     load = g * gap
-    dload = dg * gap - g * region * dp[P_B]
-    a1 = p[P_A1]
-    a2 = p[P_A2]
-    a3 = p[P_A3]
-    dmesh1 = 2.0 * dp[P_ZETA_1H] * lamd + dp[P_K_1H] * load + p[P_K_1H] * dload
-    dmesh2 = 2.0 * dp[P_ZETA_2H] * lamd + dp[P_K_2H] * load + p[P_K_2H] * dload
+    dload = dg * gap - g * region * dp[L.P_B]
+    a1 = p[L.P_A1]
+    a2 = p[L.P_A2]
+    a3 = p[L.P_A3]
+    dmesh1 = 2.0 * dp[L.P_ZETA_1H] * lamd + dp[L.P_K_1H] * load + p[L.P_K_1H] * dload
+    dmesh2 = 2.0 * dp[L.P_ZETA_2H] * lamd + dp[L.P_K_2H] * load + p[L.P_K_2H] * dload
     for i in range(7):
         out[i] = 0.0
     accelerations(y, dp, dmesh1, dmesh2,
-                  ddrive - 2.0 * a3 * a3 * dp[P_ZETA_H] * lamd - a3 * a3 * dload, a1, a2, a3, out)
+                  ddrive - 2.0 * a3 * a3 * dp[L.P_ZETA_H] * lamd - a3 * a3 * dload,
+                  a1, a2, a3, out)
 
 
 @kernel(inline='always')
@@ -126,10 +109,10 @@ def tangent_stage(d: int, dm: np.ndarray, y: np.ndarray, w: np.ndarray,
     dynamics(wv[4], g, 0.0, 0.0, 0, p, wv[k])
     if dm.shape[1] == 0:
         return
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         wv[5, i] = y[i] + c * w[k - 1, i] if k > 0 else y[i]
     parameter_forcing(wv[5], g, shift, dg, ddrive, region, p, dm[d], wv[6])
-    for i in range(N_STATE):
+    for i in range(L.N_STATE):
         wv[k, i] += wv[6, i]
 
 
@@ -170,17 +153,17 @@ def tangent_rk4(tan: np.ndarray, dm: np.ndarray, y: np.ndarray, w: np.ndarray, t
                                      m, dm[d])
             dg2, dd2 = input_tangent(tau + h, ph2, c2, s2, omega + alpha * h, alpha, region, m,
                                      dm[d])
-        for i in range(N_STATE):
+        for i in range(L.N_STATE):
             wv[4, i] = tan[d, i]
         tangent_stage(d, dm, y, w, 0.0, 0, g0, sh0, dg0, dd0, region, p, wv)
-        for i in range(N_STATE):
+        for i in range(L.N_STATE):
             wv[4, i] = tan[d, i] + hh * wv[0, i]
         tangent_stage(d, dm, y, w, hh, 1, g1, sh1, dg1, dd1, region, p, wv)
-        for i in range(N_STATE):
+        for i in range(L.N_STATE):
             wv[4, i] = tan[d, i] + hh * wv[1, i]
         tangent_stage(d, dm, y, w, hh, 2, g1, sh1, dg1, dd1, region, p, wv)
-        for i in range(N_STATE):
+        for i in range(L.N_STATE):
             wv[4, i] = tan[d, i] + h * wv[2, i]
         tangent_stage(d, dm, y, w, h, 3, g2, sh2, dg2, dd2, region, p, wv)
-        for i in range(N_STATE):
+        for i in range(L.N_STATE):
             tan[d, i] += h / 6.0 * (wv[0, i] + 2.0 * wv[1, i] + 2.0 * wv[2, i] + wv[3, i])

@@ -60,10 +60,12 @@ class ReplayStats:
         Ctrl-C (or a shutdown) ended the replay before its end.
     """
 
+    # What was sent, over how much of the recording, and how fast.
     sent: int = 0
     recorded_s: float = 0.0
     wall_s: float = 0.0
     rate: float = 1.0
+    # Who listened before the clock started, and how long that took.
     matched: int = 0
     publishers: int = 0
     waited_s: float = 0.0
