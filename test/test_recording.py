@@ -616,6 +616,27 @@ def test_every_topic_is_recorded_with_the_qos_the_node_used(bag):
         assert inner.get(name, profiles) == profiles, name
 
 
+def test_a_replay_republishes_each_topic_with_the_qos_it_was_recorded_with(bag):
+    """What ``gear-dynamics replay`` (and ``ros2 bag play``) reads back: the measured inputs best
+    effort with their depth, the outputs reliable; a channel without profiles reliable, 100."""
+    from mcap.reader import make_reader
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from gear_dynamics.bag.layout import MEASURED_DEPTH
+    from gear_dynamics.ros.messages import REPLAY_DEPTH, replayed_qos
+    path, *_ = bag
+    with open(glob.glob(os.path.join(path, '*.mcap'))[0], 'rb') as fh:
+        channels = {ch.topic: ch for ch in make_reader(fh).get_summary().channels.values()}
+    speed = replayed_qos(channels['/speed_measured'].metadata['offered_qos_profiles'])
+    assert speed.reliability == ReliabilityPolicy.BEST_EFFORT and speed.depth == MEASURED_DEPTH
+    dte = replayed_qos(channels['/dte'].metadata['offered_qos_profiles'])
+    assert dte.reliability == ReliabilityPolicy.RELIABLE and dte.depth == 10
+    assert dte.durability == DurabilityPolicy.VOLATILE
+    for missing in (None, '', 'not: [yaml', '- 3'):
+        q = replayed_qos(missing)
+        assert q.reliability == ReliabilityPolicy.RELIABLE and q.depth == REPLAY_DEPTH
+
+
 def test_type_hashes_are_those_rclpy_reports(bag):
     """The recorded hash of every type is what rclpy's graph reports for a live publisher."""
     from gear_dynamics.bag.writer import type_hash

@@ -112,7 +112,7 @@ class ToothFaults:
 
     def check_teeth(self, z1: int, z2: int) -> None:
         """Raise ParameterError for a tooth or a pitch-error list that the tooth numbers refuse."""
-        for name, z in zip(MEMBERS, (z1, z2)):
+        for name, z in zip(MEMBERS, (z1, z2)):   # Geometry.teeth's order
             m = getattr(self, name)
             if m.tooth > z:
                 raise ParameterError(f'{FAULT_PREFIX}{name}.tooth', m.tooth,

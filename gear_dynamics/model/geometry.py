@@ -90,6 +90,11 @@ class Geometry:
                               self.delta1)
 
     @property
+    def teeth(self) -> dict[str, int]:
+        """Teeth per member: {'pinion': Z1, 'gear': Z2} (the members in the faults' order)."""
+        return {'pinion': self.z1, 'gear': self.z2}
+
+    @property
     def ratio(self) -> float:
         """Gear ratio Z2/Z1."""
         return self.z2 / self.z1

@@ -20,6 +20,16 @@ import numpy as np
 from gear_dynamics.model.faults import model_period
 from gear_dynamics.model.params import DimensionlessParams
 
+#: A speed is steady while it spans at most this fraction of its mean |speed|: a record of the
+#: live condition monitor, a window of ``analyze``, a calibration's run (which needs it to vary).
+STEADY_SPEED_CHANGE = 0.01
+
+
+def speed_varies(lo: float, hi: float, mean_abs: float,
+                 change: float = STEADY_SPEED_CHANGE) -> bool:
+    """Whether a speed spanning [lo, hi] (any unit) changes by more than ``change`` of its mean."""
+    return hi - lo > change * max(mean_abs, 1e-12)
+
 
 class Regime(enum.IntEnum):
     """Impact regime; the values are those of the ``impact_state`` topic (std_msgs/UInt8)."""

@@ -17,7 +17,7 @@ from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, SampleBlocks
 from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
-from gear_dynamics.model.steady_state import classify_regime
+from gear_dynamics.model.steady_state import classify_regime, speed_varies, STEADY_SPEED_CHANGE
 from gear_dynamics.offline.condition import condition, without_tsa
 
 
@@ -148,7 +148,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
     out['samples'] = windows.total
     speed_t, speed = joints.present('velocity')
     torque_t, torque = joints.present('effort')
-    varies = speed.size > 1 and float(np.ptp(speed)) > 0.01 * float(np.mean(np.abs(speed)))
+    varies = speed.size > 1 and speed_varies(float(speed.min()), float(speed.max()),
+                                             float(np.mean(np.abs(speed))))
     window_list = windows.result(b, speed_t, speed, torque_t, torque)
     if windows.total:
         if not varies and spec is None:        # the speed settled back: a second reading
@@ -345,8 +346,6 @@ class _Windows:
         return out
 
 
-#: A window whose speed changes by more than this fraction is not a steady state.
-STEADY_SPEED_CHANGE = 0.01
 
 
 def _mark_steady(windows: list[dict[str, Any]], rec: Recording, first_ns: int,
@@ -396,7 +395,7 @@ class _JointColumns:
 
     def speed_varies(self) -> bool:
         """Whether the speed seen so far changes by more than 1 % of its mean."""
-        return self._n > 1 and self._hi - self._lo > 0.01 * self._sum / self._n
+        return self._n > 1 and speed_varies(self._lo, self._hi, self._sum / self._n)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {'t_ns': np.array(self.t, dtype=np.int64),

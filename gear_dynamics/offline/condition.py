@@ -19,7 +19,6 @@ import numpy as np
 from gear_dynamics.bag.reader import Recording
 from gear_dynamics.dsp.condition import MIN_REVOLUTIONS, ResponsePeriod, ShaftAverages
 from gear_dynamics.dsp.orders import hermite_at
-from gear_dynamics.model.faults import MEMBERS
 from gear_dynamics.model.params import PhysicalParams
 
 #: The once-per-mesh samples kept to find the response's period.
@@ -41,7 +40,7 @@ def steady_span(windows: Sequence[dict[str, Any]]) -> tuple[float, float] | None
 
 def _shafts(gear: PhysicalParams) -> ShaftAverages:
     """The two shafts' averages of one signal."""
-    return ShaftAverages(dict(zip(MEMBERS, (gear.geometry.z1, gear.geometry.z2))))
+    return ShaftAverages(gear.geometry.teeth)
 
 
 def _result(shafts: ShaftAverages, contact_ratio: float, period: int) -> dict[str, Any] | None:

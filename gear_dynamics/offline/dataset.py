@@ -223,7 +223,7 @@ def run_case(task: tuple[Case, CaseSetup]) -> tuple[dict[str, Any], dict[str, np
     """Run one case: (its index row, its arrays). A module-level function: it pickles."""
     case, setup = task
     base = params_file.gear_set(dict(setup.values))
-    z = {'pinion': base.geometry.z1, 'gear': base.geometry.z2}
+    z = base.geometry.teeth
     phys = base.replace(faults=case.faults(z))
     config = params_file.realtime_config(setup.values)
     sim = VirtualGearPair(phys, case.speed_rpm * RPM, torque=case.torque_nm, config=config)
@@ -306,6 +306,5 @@ def _write_index(rows: list[dict[str, Any]], directory: str) -> None:
 
 def teeth_of(values: Mapping[str, Any]) -> dict[str, int]:
     """Teeth per member of a parameter file's gear set."""
-    g = params_file.gear_set(dict(values)).geometry
-    return {'pinion': g.z1, 'gear': g.z2}
+    return params_file.gear_set(dict(values)).geometry.teeth
 

@@ -19,17 +19,11 @@ import time
 
 from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
-    accel_layout,
     BEARING_TOPICS,
-    BEARINGS,
-    ENCODERS,
-    FRAME_ID,
-    JOINT_NAMES,
-    pack_samples,
     run_metadata,
-    TACHOMETER,
     TOPICS,
 )
+from gear_dynamics.bag.payloads import per_sample_payloads, TickPayloads
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 from gear_dynamics.model.params import DEFAULT_TORQUE, PhysicalParams
 from gear_dynamics.model.validation import check_real, ParameterError
@@ -39,8 +33,6 @@ from gear_dynamics.sensors import (
     AccelerometerBank,
     DEFAULT_ACCELEROMETERS,
     DEFAULT_TACHOMETER,
-    levels,
-    shaft_angles,
     Tachometer,
     TachometerSpec,
 )
@@ -194,16 +186,14 @@ class TwinRecording:
         self.per_sample = per_sample
         self.accelerometers = accelerometers if accelerometers and accelerometers.channels \
             else None
-        self.tachometer: Tachometer | None = None
         self._tachometer_spec = tachometer
+        self._payloads: TickPayloads | None = None
         keys = ('dte', 'mesh_force', *BEARING_TOPICS, 'impact_state', 'joint_states',
                 'dte_samples', 'bearing_samples', 'encoder_samples', 'events')
         keys += ('dte_full',) if per_sample else ()
         keys += ('accel_samples', 'accel_rms') if self.accelerometers else ()
         keys += ('tachometer',) if tachometer else ()
         self.channels = {key: self._channel(key) for key in keys}
-        if self.accelerometers:
-            self._accel_layout = accel_layout(self.accelerometers.names)
 
     def _channel(self, key: str) -> int:
         topic = TOPICS[key]
@@ -220,45 +210,14 @@ class TwinRecording:
                       cdr.string(json.dumps(ev.to_dict())))
         if not batch.index.size:
             return
-        tick = sim.tick_outputs(batch)
-        t = tick.t_ns
-        stamp, data = pack_samples(batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
-        rec.write(ch['dte'], t, cdr.float64(tick.dte))
-        rec.write(ch['mesh_force'], t, cdr.wrench_stamped(t, FRAME_ID, tick.force_xyz,
-                                                          (tick.moment_x, 0.0, 0.0)))
-        for key, force, frame in zip(BEARING_TOPICS, tick.bearings, JOINT_NAMES):
-            rec.write(ch[key], t, cdr.wrench_stamped(t, frame, force, (0.0, 0.0, 0.0)))
-        rec.write(ch['impact_state'], t, cdr.uint8(tick.regime))
-        rec.write(ch['joint_states'], t, cdr.joint_state(t, JOINT_NAMES, *tick.joints))
-        rec.write(ch['dte_samples'], stamp, cdr.point_cloud(stamp, FRAME_ID, batch.index.size,
-                                                            data))
-        _, forces = BEARINGS.pack(batch.t_ns, *batch.bearing_force.T)
-        rec.write(ch['bearing_samples'], stamp, cdr.point_cloud(
-            stamp, FRAME_ID, batch.index.size, forces, BEARINGS))
+        if self._payloads is None:        # the tachometer starts at the run's first batch
+            tach = (Tachometer(self._tachometer_spec, sim.phys)
+                    if self._tachometer_spec is not None else None)
+            self._payloads = TickPayloads(self.channels, self.accelerometers, tach)
+        for key, data, log_ns in self._payloads.of(sim, batch):
+            rec.write(ch[key], log_ns, data)
         if self.per_sample:
-            rec.write_many(ch['dte_full'], batch.t_ns, cdr.vector3_stamped_batch(
-                batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force, FRAME_ID))
-        _, angles = ENCODERS.pack(batch.t_ns, *shaft_angles(sim.phys, batch.mesh_phase,
-                                                            batch.rotation_te))
-        rec.write(ch['encoder_samples'], stamp, cdr.point_cloud(
-            stamp, FRAME_ID, batch.index.size, angles, ENCODERS))
-        if self._tachometer_spec is not None:
-            if self.tachometer is None:
-                self.tachometer = Tachometer(self._tachometer_spec, sim.phys)
-            self.tachometer.phys = sim.phys
-            pulses, number = self.tachometer.pulses(batch)
-            if pulses.size:
-                first, data = TACHOMETER.pack(pulses, number.astype(float))
-                rec.write(ch['tachometer'], first, cdr.point_cloud(
-                    first, self._tachometer_spec.shaft, pulses.size, data, TACHOMETER))
-        if self.accelerometers:
-            bank = self.accelerometers
-            bank.phys = sim.phys
-            accel = bank.respond(batch)
-            _, data = self._accel_layout.pack(batch.t_ns, *accel.T)
-            rec.write(ch['accel_samples'], stamp, cdr.point_cloud(
-                stamp, FRAME_ID, batch.index.size, data, self._accel_layout))
-            rec.write(ch['accel_rms'], t, cdr.joint_state(t, bank.names, *levels(accel)))
+            rec.write_many(ch['dte_full'], batch.t_ns, per_sample_payloads(batch))
 
 
 def _record_run(sim: VirtualGearPair, profile: RunupProfile, rec: McapRecorder,

@@ -26,9 +26,8 @@ from gear_dynamics.dsp.condition import (
 )
 from gear_dynamics.model.faults import MEMBERS
 from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.steady_state import speed_varies
 
-#: A record whose pinion speed changes by more than this fraction is not steady: dropped.
-STEADY_CHANGE = 0.01
 #: Samples are averaged in blocks of this long, s: the resampling's cost per call is mostly
 #: fixed, and a block's share of work stays far below a tick's period.
 BLOCK_S = 0.1
@@ -85,7 +84,7 @@ class ConditionMonitor:
     def set_physical(self, phys: PhysicalParams) -> None:
         """A new gear set: the record and the NA4 trend start again."""
         self.phys = phys
-        self.z = {'pinion': phys.geometry.z1, 'gear': phys.geometry.z2}
+        self.z = phys.geometry.teeth
         self._variances = {m: [0.0, 0] for m in MEMBERS}      # sum, count of the records
         self._clear()
 
@@ -132,7 +131,7 @@ class ConditionMonitor:
         lo, hi, total, n = self._speed
         avg, period = self._avg, self._response.period
         self._clear()
-        if hi - lo > STEADY_CHANGE * max(total / n, 1e-12):
+        if speed_varies(lo, hi, total / n):
             return None                                     # not a steady record
         shafts = {}
         for m, own in avg.indicators(self.phys.faults.contact_ratio, period).items():

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-import dataclasses
+import copy
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -162,8 +162,14 @@ class RunEvent:
     settings: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """A JSON-friendly dict (the ``events`` channel of a recording)."""
-        return dataclasses.asdict(self)
+        """A JSON-friendly dict (the ``events`` channel of a recording).
+
+        What ``dataclasses.asdict`` gives, field for field, without its recursion: a rig's
+        measured inputs are two events a millisecond.
+        """
+        return {'sample_index': self.sample_index, 'kind': self.kind, 't0_ns': self.t0_ns,
+                'value': self.value, 'samples': self.samples, 'reason': self.reason,
+                'settings': copy.deepcopy(self.settings) if self.settings else {}}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> RunEvent:

@@ -24,9 +24,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 import yaml
 
-from gear_dynamics.bag.layout import TOPIC_NAMES
+from gear_dynamics.bag.layout import TOPIC_NAMES, TOPICS
 from gear_dynamics.model.geometry import RPM
 from gear_dynamics.ros.diagnostics import CONDITION_STATUS, NODE_STATUS
+from gear_dynamics.ros.messages import qos
 
 
 def node_name(target: str) -> str:
@@ -170,10 +171,11 @@ class Monitor:
         self.condition = None
         self.orders: JointState | None = None
         self.updates = 0
-        node.create_subscription(DiagnosticArray, TOPIC_NAMES['diagnostics'], self._on_diag, 10)
+        node.create_subscription(DiagnosticArray, TOPIC_NAMES['diagnostics'], self._on_diag,
+                                 qos(TOPICS['diagnostics']))
         ns = namespace_of(self.fqn)
         node.create_subscription(JointState, f"{ns}/{TOPIC_NAMES['order_amplitudes']}",
-                                 self._on_orders, 10)
+                                 self._on_orders, qos(TOPICS['order_amplitudes']))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:                 # statuses of other nodes are theirs

@@ -67,6 +67,40 @@ def recorded_qos(profile: QoSProfile) -> dict[str, Any]:
                        profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: A republished topic whose recording says nothing of its QoS: reliable, the last 100.
+REPLAY_DEPTH = 100
+#: ``/clock`` as rosbag2 and the simulators publish it.
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def replayed_qos(offered: str | None) -> QoSProfile:
+    """The QoS to republish a recorded topic with: the one it was recorded with.
+
+    ``offered`` is a channel's ``offered_qos_profiles`` (rosbag2's YAML, version 9; what
+    :func:`recorded_qos` writes): best effort if any profile is (a reliable publisher matches
+    only reliable readers), transient local only if all are, the largest depth. A missing or
+    unreadable one gives reliable, volatile, :data:`REPLAY_DEPTH`, as ``ros2 bag play`` does.
+    """
+    import yaml
+    try:
+        profiles = yaml.safe_load(offered) if offered else None
+    except yaml.YAMLError:
+        profiles = None
+    if not isinstance(profiles, list) or not profiles or \
+            not all(isinstance(p, dict) for p in profiles):
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    best_effort = any(p.get('reliability') == 'best_effort' for p in profiles)
+    latched = all(p.get('durability') == 'transient_local' for p in profiles)
+    depth = max(int(p.get('depth') or 0) for p in profiles) or REPLAY_DEPTH
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                      else ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
+
+
 #: History depth of the subscriptions to a rig's topics (``record.topics``): 0.1 s at 1 kHz.
 RIG_DEPTH = 100
 

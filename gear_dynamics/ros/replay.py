@@ -11,17 +11,17 @@ from dataclasses import dataclass
 import math
 import os
 import time
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from gear_dynamics.bag.layout import TOPIC_NAMES
-from gear_dynamics.ros.messages import message_class
+from gear_dynamics.ros.messages import CLOCK_QOS, message_class, replayed_qos
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
 
 #: Longest wait for subscribers to match before the clock starts, s (``--wait``).
@@ -167,14 +167,17 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
     bad_input = bad_input_errors()
     files = bag_files(path) if os.path.isdir(path) else [path]
     stats = ReplayStats(rate=rate)
-    clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10)) if clock else None
+    clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
     try:
         pubs: dict[str, Publisher] = {}
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
-        def publisher(schema_name: str, topic: str) -> Publisher:
+        def publisher(schema_name: str, channel: Any) -> Publisher:
+            # With the QoS the topic was recorded with (a rig's best-effort inputs stay so).
+            topic = channel.topic
             if topic not in pubs:
-                pubs[topic] = node.create_publisher(message_class(schema_name), topic, qos)
+                pubs[topic] = node.create_publisher(
+                    message_class(schema_name), topic,
+                    replayed_qos(channel.metadata.get('offered_qos_profiles')))
             return pubs[topic]
 
         for file in files:                 # publishers first, then time for discovery
@@ -188,7 +191,7 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
             if summary is not None:
                 for channel in summary.channels.values():
                     if _selected(channel.topic, topics):
-                        publisher(summary.schemas[channel.schema_id].name, channel.topic)
+                        publisher(summary.schemas[channel.schema_id].name, channel)
         t_wait = time.monotonic()
         stats.publishers = len(pubs) + (clock_pub is not None)
         stats.matched, _ = wait_for_subscribers(
@@ -221,7 +224,7 @@ def replay(node: Node, path: str, rate: float = 1.0, loop: bool = False, delay: 
                                 msg = Clock()
                                 msg.clock.sec, msg.clock.nanosec = divmod(clock_ns, 10**9)
                                 clock_pub.publish(msg)
-                            publisher(schema.name, channel.topic).publish(message.data)
+                            publisher(schema.name, channel).publish(message.data)
                             last_wall = time.monotonic()
                             stats.sent += 1
                             last_log = message.log_time

@@ -29,22 +29,17 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Header, String, UInt8
+from std_msgs.msg import Float64, Header, String
 from std_srvs.srv import SetBool, Trigger
 
 from gear_dynamics import __version__
 from gear_dynamics.bag import cdr
 from gear_dynamics.bag.layout import (
-    accel_layout,
-    BEARING_TOPICS,
-    ENCODERS,
-    FRAME_ID,
-    JOINT_NAMES,
     run_metadata,
-    TACHOMETER,
     TOPIC_NAMES,
     TOPICS,
 )
+from gear_dynamics.bag.payloads import per_sample_payloads, TickPayloads
 from gear_dynamics.model.engine import KernelLoad
 from gear_dynamics.model.faults import FAULT_PREFIX
 from gear_dynamics.model.presets import PRESETS
@@ -85,7 +80,7 @@ from gear_dynamics.ros.parameters import (
 from gear_dynamics.ros.recorder import NodeRecorder, RecordingControl
 from gear_dynamics.ros.rig_topics import RigTopics
 from gear_dynamics.ros.signals import ShutdownRequest, SignalGate
-from gear_dynamics.sensors import AccelerometerBank, shaft_angles, Tachometer
+from gear_dynamics.sensors import AccelerometerBank, Tachometer
 from gear_dynamics.settings.params_file import (
     ACCEL_PREFIX,
     accelerometer_channels,
@@ -194,7 +189,6 @@ class SimNode(ParameterChecks, Node):
         self._encoders = bool(values['full_rate.encoders'])
         self.condition = (ConditionMonitor(self.sim.phys, values['condition.record_s'])
                           if values['condition.enabled'] else None)
-        self._accel_layout = accel_layout(self.accelerometers.names)
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
@@ -219,6 +213,7 @@ class SimNode(ParameterChecks, Node):
             key: self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic))
             for key, topic in TOPICS.items()
             if key not in SUBSCRIBED and on.get(OPTIONAL.get(key, ''), True)}
+        self._payloads = TickPayloads(self.pubs, self.accelerometers, self.tachometer)
         callbacks = {'torque_command': lambda msg: self._on_command('torque', msg),
                      'speed_command': lambda msg: self._on_command('speed', msg),
                      'speed_measured': lambda data: self._on_measured_raw('speed', data),
@@ -400,11 +395,12 @@ class SimNode(ParameterChecks, Node):
             measured = self._measurement_event(ev)
             if measured and self.recorder is None:
                 continue
-            msg = String(data=json.dumps(ev.to_dict()))
+            text = json.dumps(ev.to_dict())
             if not measured:
-                self.pubs['events'].publish(msg)
-            if self.recorder is not None:
-                self.recorder.write('events', msg, self.sim.sample_ns(ev.sample_index))
+                self.pubs['events'].publish(String(data=text))
+            if self.recorder is not None:    # std_msgs/String encoded by the core: no object
+                self.recorder.write_raw('events', cdr.string(text),
+                                        self.sim.sample_ns(ev.sample_index))
 
     # ---------------------------------------------------------------- recording
 
@@ -530,50 +526,20 @@ class SimNode(ParameterChecks, Node):
                       self._period, batch.reset)
 
     def _publish(self, batch: Batch) -> None:
+        """A tick's outputs: CDR payloads built once, published and recorded as they are."""
         if batch.index.size == 0:
             return
-        t_ns = batch.t_ns
-        tick = self.sim.tick_outputs(batch, self._reduction)
-        t = tick.t_ns
-        first = int(t_ns[0])
-        out = [
-            ('dte', Float64(data=tick.dte), t),
-            ('dte_peak_to_peak', Float64(data=tick.dte_peak_to_peak), t),
-            ('mesh_force', M.wrench(t, tick.force_xyz, tick.moment_x), t),
-            ('impact_state', UInt8(data=tick.regime), t),
-            ('joint_states', M.joint_state(t, *tick.joints), t),
-            ('dte_samples', M.samples_cloud(t_ns, batch.dte, batch.dte_rate, batch.mesh_force),
-             first)]
-        if self._bearings:
-            out += [(key, M.wrench(t, force, 0.0, frame), t) for key, force, frame in zip(
-                BEARING_TOPICS, tick.bearings, JOINT_NAMES)]
-            out.append(('bearing_samples', M.bearing_cloud(t_ns, batch.bearing_force), first))
-        if 'accel_samples' in self.pubs:
-            accel = self.accelerometers.respond(batch)
-            out += [('accel_samples', M.cloud(self._accel_layout, FRAME_ID, t_ns, *accel.T),
-                     first),
-                    ('accel_rms', M.channel_levels(t, self.accelerometers.names, accel), t)]
-        if self.tachometer is not None:
-            pulses, number = self.tachometer.pulses(batch)
-            if pulses.size:
-                out.append(('tachometer', M.cloud(TACHOMETER, self.tachometer.spec.shaft, pulses,
-                                                  number.astype(float)), int(pulses[0])))
-        if self._encoders:
-            out.append(('encoder_samples', M.cloud(
-                ENCODERS, FRAME_ID, t_ns, *shaft_angles(self.sim.phys, batch.mesh_phase,
-                                                        batch.rotation_te)), first))
         rec = self.recorder
-        for key, msg, log_ns in out:
-            self.pubs[key].publish(msg)
+        for key, data, log_ns in self._payloads.of(self.sim, batch, self._reduction):
+            self.pubs[key].publish(data)
             if rec is not None:
-                rec.write(key, msg, log_ns)
+                rec.write_raw(key, data, log_ns)
         if rec is not None:
-            rec.write_samples(t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
+            rec.write_samples(batch.t_ns, batch.dte, batch.dte_rate, batch.mesh_force)
         full = self.pubs.get('dte_full')
         if full is not None:
-            for i in range(batch.index.size):
-                full.publish(M.per_sample(int(t_ns[i]), batch.dte[i], batch.dte_rate[i],
-                                          batch.mesh_force[i]))
+            for row in per_sample_payloads(batch):
+                full.publish(row.tobytes())
 
     # ---------------------------------------------------------------- diagnostics
 

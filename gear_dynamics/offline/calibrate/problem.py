@@ -17,6 +17,7 @@ from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.dsp.orders import order_basis, period_windows, phase_orders
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.sensitivity import parameter_direction
+from gear_dynamics.model.steady_state import speed_varies
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.offline.calibrate.keys import HOUSING_PREFIX, sensor_with, value_of, with_values
 from gear_dynamics.offline.calibrate.tuning import (
@@ -366,7 +367,7 @@ def problem_for(base: PhysicalParams, cfg: RealtimeConfig, snap: dict, events: l
                              f' mesh periods of {meas.name}, at least {2 * WINDOW_PERIODS} '
                              'needed')
     speeds = np.diff(phase[idx]) / (np.diff(t_ns[idx]) * 1e-9)
-    if speeds.max() - speeds.min() < 0.01 * speeds.mean():
+    if not speed_varies(speeds.min(), speeds.max(), abs(speeds.mean())):
         raise RecordingError(f'{source}: no speed variation (mesh frequency '
                              f'{speeds.mean() / (2 * np.pi):.1f} Hz throughout): a fit needs '
                              'a run-up, a coast-down or speed steps')
