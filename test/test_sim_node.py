@@ -440,3 +440,21 @@ def test_the_overrides_rclpy_keeps_are_what_parameter_overrides_reads():
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_the_executors_are_those_measured_and_a_wrong_name_is_one_line():
+    from rclpy.executors import SingleThreadedExecutor
+
+    from gear_dynamics.ros.executors import DEFAULT_EXECUTOR, EXECUTORS, make_executor
+    from gear_dynamics.ros.sim_node import StartupError
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=__import__('domains').domain(0))
+    try:
+        assert DEFAULT_EXECUTOR == 'events' and set(EXECUTORS) == {'single', 'multi', 'events'}
+        assert isinstance(make_executor('single', context), SingleThreadedExecutor)
+        assert type(make_executor('events', context)).__name__ == 'EventsExecutor'
+        with pytest.raises(StartupError, match="GEAR_DYNAMICS_EXECUTOR = 'fast': one of single, "
+                           'multi, events'):
+            make_executor('fast', context)
+    finally:
+        rclpy.try_shutdown(context=context)

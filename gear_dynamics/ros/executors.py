@@ -7,33 +7,40 @@ half; ``GEAR_DYNAMICS_EXECUTOR`` picks another for a comparison or a rclpy witho
 
 from __future__ import annotations
 
-from rclpy.executors import (
-    Executor,
-    MultiThreadedExecutor,
-    SingleThreadedExecutor,
-)
+import sys
+
+from rclpy.context import Context
+from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
 
 from gear_dynamics.ros.node_parameters import StartupError
 from gear_dynamics.ros.signals import SignalGate
 
 #: The executors ``GEAR_DYNAMICS_EXECUTOR`` selects (README: Executor, measured side by side).
 EXECUTORS = ('single', 'multi', 'events')
-
-
+#: The one sim_node spins in unless told otherwise: the only one that takes every input.
 DEFAULT_EXECUTOR = 'events'
 
 
-def make_executor(name: str) -> Executor:
-    """The executor ``name`` (one of :data:`EXECUTORS`); StartupError naming them otherwise."""
+def make_executor(name: str, context: Context | None = None) -> Executor:
+    """The executor ``name`` (one of :data:`EXECUTORS`) of ``context`` (default: rclpy's).
+
+    StartupError naming them for another name.
+    """
     if name == 'single':
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     if name == 'multi':
-        # The tick, the inputs and the services in their own groups (SimNode's callback
-        # groups): an input is taken while a tick integrates.
-        return MultiThreadedExecutor(num_threads=2)
+        # Measured for comparison only: the node's callbacks share its default (mutually
+        # exclusive) group, so two threads take turns, at the cost of their hand-overs.
+        return MultiThreadedExecutor(num_threads=2, context=context)
     if name == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:     # an rclpy older than Jazzy's 7.1 releases that carry it
+            print('sim_node: rclpy has no EventsExecutor (rclpy.experimental); spinning the '
+                  'single-threaded executor, which drops measured inputs at 1 kHz',
+                  file=sys.stderr)
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
     raise StartupError(f"GEAR_DYNAMICS_EXECUTOR = {name!r}: one of {', '.join(EXECUTORS)}")
 
 
