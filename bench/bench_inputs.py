@@ -118,6 +118,11 @@ print(json.dumps(last), flush=True)
 """
 
 
+#: ROS domains of the runs: beyond the test suite's (1-200), so a `make test` beside the
+#: benchmark (a loaded machine) does not hear it.
+BENCH_DOMAIN = 210
+
+
 def cpu_seconds(pid: int) -> float:
     with open(f'/proc/{pid}/stat') as f:
         fields = f.read().rsplit(')', 1)[1].split()
@@ -175,7 +180,8 @@ def main() -> int:
     load = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
             for _ in range(args.load)]
     try:
-        results = [run(ex, args, 60 + i) for i, ex in enumerate(args.executors.split(','))]
+        results = [run(ex, args, BENCH_DOMAIN + i)
+                   for i, ex in enumerate(args.executors.split(','))]
     finally:
         for p in load:
             p.kill()

@@ -66,7 +66,8 @@ def main() -> int:
                 old = {k: os.environ.get(k) for k in env}
                 os.environ.update(env)
                 try:
-                    res = run_process(cmd, args.duration, 80 + i, watch=watch)
+                    # ROS domains beyond the test suite's (1-200)
+                    res = run_process(cmd, args.duration, 215 + i, watch=watch)
                 finally:
                     for k, v in old.items():
                         if v is None:
