@@ -199,6 +199,11 @@ def main() -> int:
               f"{taken['torque'] / sent:.3%} of {sent}; missing (node's count) speed "
               f"{missing['speed']}, torque {missing['torque']}; recorded rig topics: {rig}; "
               f"missed deadlines {d.get('missed_deadlines', '?')}; CPU {100 * r['cpu']:.1f} %")
+        print(f"          refused {d.get('rejected_measured_inputs', '?')}, late "
+              f"{d.get('speed_input_late', '?')}/{d.get('torque_input_late', '?')}, skips "
+              f"{d.get('skips', '?')}, pending {d.get('speed_input_pending', '?')}/"
+              f"{d.get('torque_input_pending', '?')}, lag {d.get('lag_ms', '?')} ms, status "
+              f"{d.get('level_msg', '?')!r}")
     return 0
 
 

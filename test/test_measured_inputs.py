@@ -256,3 +256,15 @@ def test_an_irregular_stream_has_no_period_and_nothing_missing():
     for st in np.cumsum(rng.exponential(1e6, 3000)).astype(np.int64) + 10**12:
         m.accept(int(st))
     assert m.period_ns is None and m.missing == 0
+
+
+def test_a_stream_that_then_loses_most_of_its_messages_keeps_its_period_and_counts_them():
+    """A node that falls behind takes bursts of a regular stream: the windows of what it takes
+    are irregular, and the period known from before still counts every gap."""
+    from gear_dynamics.realtime.inputs import MeasuredInput
+    m = MeasuredInput()
+    slots = list(range(200)) + [k for k in range(200, 20_000) if k % 100 < 3]
+    for k in slots:
+        m.accept(10**12 + k * 1_000_000)
+    assert m.period_ns == 1_000_000
+    assert m.received == len(slots) and m.received + m.missing == slots[-1] + 1

@@ -125,8 +125,9 @@ class MeasuredInput:
         at a fixed rate, so this is what the node did not take (lost in transport or to a full
         history) though no message names its sequence number; 0 for an irregular stream.
     period_ns : int or None
-        The stream's period, ns: the median of :data:`PERIOD_WINDOW` intervals, renewed every
-        :data:`PERIOD_WINDOW` measurements (None until the first window is full).
+        The stream's period, ns: the median of :data:`PERIOD_WINDOW` intervals, renewed by
+        every regular window of :data:`PERIOD_WINDOW` (None until one is: an irregular stream
+        has none).
     """
 
     last_stamp_ns: int | None = None
@@ -167,11 +168,13 @@ class MeasuredInput:
                 ordered = sorted(self._intervals)
                 median = ordered[PERIOD_WINDOW // 2]
                 spread = ordered[3 * PERIOD_WINDOW // 4] - ordered[PERIOD_WINDOW // 4]
-                first = self.period_ns is None
-                self.period_ns = median if spread <= median / 3 else None
-                if first and self.period_ns:        # the gaps before the period was known
-                    self.missing += sum(int(round(i / median)) - 1 for i in ordered
-                                        if i > GAP_PERIODS * median)
+                # A regular window sets the period; an irregular one (a burst of losses, a
+                # stalled sender) keeps the one known, whose gaps it still counts.
+                if spread <= median / 3:
+                    if self.period_ns is None:      # the gaps before the period was known
+                        self.missing += sum(int(round(i / median)) - 1 for i in ordered
+                                            if i > GAP_PERIODS * median)
+                    self.period_ns = median
                 self._intervals.clear()
 
     def check_stale(self, now_ns: int, config: InputConfig) -> bool:
