@@ -28,8 +28,11 @@ sys.path.insert(0, HERE)
 
 from bench_node import BARE, run_process  # noqa: E402
 
+#: The bare timer under the EventsExecutor, spun as sim_node spins it (spin_once with a timeout:
+#: its spin() polls without sleeping, a whole core for one 100 Hz timer, measured).
 BARE_EVENTS = BARE.replace('rclpy.spin(n)', 'from rclpy.experimental import EventsExecutor\n'
-                           '    ex = EventsExecutor()\n    ex.add_node(n)\n    ex.spin()')
+                           '    ex = EventsExecutor()\n    ex.add_node(n)\n'
+                           '    while True:\n        ex.spin_once(timeout_sec=0.05)')
 
 
 def configurations(bags: str) -> dict[str, tuple[list[str], dict[str, str], bool]]:
