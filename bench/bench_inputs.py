@@ -121,6 +121,8 @@ print(json.dumps(last), flush=True)
 #: ROS domains of the runs: beyond the test suite's (1-200), so a `make test` beside the
 #: benchmark (a loaded machine) does not hear it.
 BENCH_DOMAIN = 210
+#: Seconds the node runs on after the feed before its counts are read (a backlog it takes late).
+DRAIN = 20.0
 
 
 def cpu_seconds(pid: int) -> float:
@@ -146,8 +148,9 @@ def run(executor: str, args: argparse.Namespace, domain: int) -> dict:
                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         assert pub.stdout.readline().strip() == 'ready', 'the feed found no node'
         time.sleep(2.0)                                  # the rig topics subscribed (1 Hz)
+        # The node's last status DRAIN s after the feed: what it took late counts as taken.
         listener = subprocess.Popen([sys.executable, '-c', LISTENER,
-                                     str(args.duration + 4.0)], env=env,
+                                     str(args.duration + 1.0 + DRAIN)], env=env,
                                     stdout=subprocess.PIPE, text=True)
         time.sleep(1.0)
         cpu0, wall0 = cpu_seconds(node.pid), time.monotonic()
