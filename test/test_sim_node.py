@@ -450,7 +450,7 @@ def test_the_executors_are_those_measured_and_a_wrong_name_is_one_line():
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=__import__('domains').domain(0))
     try:
-        assert DEFAULT_EXECUTOR == 'events' and set(EXECUTORS) == {'single', 'multi', 'events'}
+        assert DEFAULT_EXECUTOR == 'single' and set(EXECUTORS) == {'single', 'multi', 'events'}
         assert isinstance(make_executor('single', context), SingleThreadedExecutor)
         assert type(make_executor('events', context)).__name__ == 'EventsExecutor'
         with pytest.raises(StartupError, match="GEAR_DYNAMICS_EXECUTOR = 'fast': one of single, "

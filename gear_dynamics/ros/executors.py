@@ -1,8 +1,9 @@
 """The executor sim_node spins in, and the spin loop that ends on a signal.
 
-Measured side by side (``bench/bench_inputs.py``, README: Executor): rclpy's EventsExecutor takes
-every measured input of a rig's 1 kHz streams where the single-threaded one drops a tenth to a
-half; ``GEAR_DYNAMICS_EXECUTOR`` picks another for a comparison or a rclpy without it.
+Measured side by side (``bench/bench_inputs.py``, README: Every measured input taken): rclpy's
+EventsExecutor takes every measured input of a rig's 1 kHz streams on a quiet machine, where the
+single-threaded one drops a few per cent, but stalled on a loaded one; ``GEAR_DYNAMICS_EXECUTOR``
+picks one (``events`` for a dedicated machine).
 """
 
 from __future__ import annotations
@@ -17,8 +18,11 @@ from gear_dynamics.ros.signals import SignalGate
 
 #: The executors ``GEAR_DYNAMICS_EXECUTOR`` selects (README: Executor, measured side by side).
 EXECUTORS = ('single', 'multi', 'events')
-#: The one sim_node spins in unless told otherwise: the only one that takes every input.
-DEFAULT_EXECUTOR = 'events'
+#: The one sim_node spins in unless told otherwise. The EventsExecutor takes every input of a
+#: rig's 1 kHz streams on a quiet machine, but on a loaded one it was measured to stop delivering
+#: the subscriptions (2.5-3.3 % taken over 10 minutes, the inputs then stale) while its timers
+#: ran on; the single-threaded one drops some under load and never stalls (README: Executor).
+DEFAULT_EXECUTOR = 'single'
 
 
 def make_executor(name: str, context: Context | None = None) -> Executor:
