@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.fields import stamp_ns
 from gear_dynamics.bag.layout import PointLayout, SAMPLES
 
 FLOAT64 = 8           # sensor_msgs/PointField.FLOAT64
@@ -208,8 +209,7 @@ def wrench_torque_x(data: bytes) -> tuple[int, float]:
     if pos + 48 > len(data):
         raise struct.error('a wrench past the end of the payload')
     (torque_x,) = struct.unpack_from('<d', data, pos + 24)
-    stamp = header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec, torque_x
+    return stamp_ns(header.stamp), torque_x
 
 
 def float64(value: float) -> bytes:

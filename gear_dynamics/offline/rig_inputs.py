@@ -59,15 +59,6 @@ class RigInputs:
         return len(self.measured)
 
 
-def _refused(kind: str, values: np.ndarray, cfg: RealtimeConfig) -> np.ndarray:
-    """Which values the twin refuses, as :meth:`RealtimeConfig.check_speed` / ``check_torque``."""
-    if kind == 'torque':
-        return ~(np.abs(values) <= cfg.torque_limit)
-    s = np.where((values < 0.0) & (values >= -cfg.standstill_speed), 0.0, values)
-    applied_zero = s < cfg.standstill_speed
-    return ~((s >= 0.0) & (s <= cfg.speed_max) & ((s >= cfg.speed_min) | applied_zero))
-
-
 def _reason(kind: str, value: float, cfg: RealtimeConfig) -> str:
     try:
         if kind == 'torque':
@@ -134,7 +125,8 @@ def rig_inputs(rec: Recording, values: Mapping[str, Any],
                                  f'-r {MEASURED_TOPICS[kind]}:=TOPIC')
         taken, missing = _values(rec, kind, topic, joint)
         v = np.array([m[2] for m in taken], dtype=float)
-        refused = _refused(kind, v, cfg)
+        refused = (cfg.refused_torques(v) if kind == 'torque'
+                   else cfg.refused_speeds(v, measured=True))
         n_bad = int(refused.sum())
         out.counts[kind] = {'messages': len(taken) + missing, 'taken': len(taken) - n_bad,
                             'refused': n_bad + missing}

@@ -118,11 +118,24 @@ class RealtimeConfig:
                                  f'[{self.speed_min:g}, {self.speed_max:g}] rad/s')
         return 0.0 if speed < self.standstill_speed else speed
 
+    def refused_torques(self, torques: np.ndarray) -> np.ndarray:
+        """Which torques (N*m) :meth:`check_torque` refuses, as a boolean mask."""
+        return ~(np.abs(torques) <= self.torque_limit)
+
+    def refused_speeds(self, speeds: np.ndarray, measured: bool = False) -> np.ndarray:
+        """Which speeds (rad/s) :meth:`check_speed` refuses, as a boolean mask.
+
+        ``measured``: a speed a little below 0 (within ``standstill_speed``) is taken as 0.
+        """
+        if measured:
+            speeds = np.where((speeds < 0.0) & (speeds >= -self.standstill_speed), 0.0, speeds)
+        return ~((speeds >= max(self.speed_min, 0.0)) & (speeds <= self.speed_max))
+
     def check_torques(self, torques: np.ndarray) -> np.ndarray:
         """:meth:`check_torque` of many torque commands at once (N*m): the first refused raises."""
-        ok = np.abs(torques) <= self.torque_limit
-        if not ok.all():
-            self.check_torque(float(torques[np.argmin(ok)]))
+        bad = self.refused_torques(torques)
+        if bad.any():
+            self.check_torque(float(torques[np.argmax(bad)]))
         return torques
 
     def check_speeds(self, speeds: np.ndarray) -> np.ndarray:
@@ -130,9 +143,9 @@ class RealtimeConfig:
 
         The first refused one raises; those below the standstill speed are 0.
         """
-        ok = (speeds >= max(self.speed_min, 0.0)) & (speeds <= self.speed_max)
-        if not ok.all():
-            self.check_speed(float(speeds[np.argmin(ok)]))
+        bad = self.refused_speeds(speeds)
+        if bad.any():
+            self.check_speed(float(speeds[np.argmax(bad)]))
         return np.where(speeds < self.standstill_speed, 0.0, speeds)
 
     def to_dict(self) -> dict[str, Any]:

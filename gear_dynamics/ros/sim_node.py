@@ -18,9 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import rclpy
 from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import (
-    ExternalShutdownException,
-)
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -346,8 +344,7 @@ class SimNode(ParameterChecks, Node):
         if i >= len(msg.velocity):
             self._reject(key, list(msg.velocity), f"a velocity for '{self._speed_joint}'")
             return None
-        stamp = msg.header.stamp
-        return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.velocity[i]
+        return M.nanoseconds(msg.header.stamp), msg.velocity[i]
 
     def _on_measured(self, kind: str, msg: JointState | WrenchStamped) -> None:
         """A measured input as a message object (what a caller in this process has)."""
