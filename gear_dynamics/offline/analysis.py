@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 import numpy as np
+from scipy.fft import next_fast_len, rfft
 
 from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, SampleBlocks
@@ -22,18 +23,27 @@ from gear_dynamics.offline.condition import condition, without_tsa
 
 
 def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided amplitude spectrum of uniformly sampled x (Hann window): (Hz, amplitude)."""
+    """One-sided amplitude spectrum of uniformly sampled x (Hann window): (Hz, amplitude).
+
+    The windowed samples are zero-padded to the next length with small prime factors
+    (:func:`scipy.fft.next_fast_len`): a length with a large prime factor costs 25 times as
+    much (measured at 660 000 samples); the padding only interpolates between the bins.
+    """
     if x.size < 8:
         return np.empty(0), np.empty(0)
     dt = float(np.median(np.diff(t_ns))) * 1e-9
     if not dt > 0.0:                # stamps that do not advance (a damaged file)
         return np.empty(0), np.empty(0)
-    return np.fft.rfftfreq(x.size, dt), _hann_amplitude(x, np.hanning(x.size))
+    n_fft = next_fast_len(x.size, real=True)
+    return np.fft.rfftfreq(n_fft, dt), _hann_amplitude(x, np.hanning(x.size), n_fft)
 
 
-def _hann_amplitude(x: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """One-sided amplitude of x's Hann-windowed (``w``) transform, mean removed."""
-    return 2.0 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w.sum()
+def _hann_amplitude(x: np.ndarray, w: np.ndarray, n_fft: int | None = None) -> np.ndarray:
+    """One-sided amplitude of x's Hann-windowed (``w``) transform, mean removed.
+
+    ``n_fft``: the transform's length, x zero-padded to it (default: x's own).
+    """
+    return 2.0 * np.abs(rfft((x - x.mean()) * w, n=n_fft)) / w.sum()
 
 
 #: Samples of one spectrum segment: a recording up to this long gets one spectrum of all its
