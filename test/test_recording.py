@@ -324,22 +324,36 @@ def _replay_while_spinning(ex, dom, path, *args, until=None):
 
 
 @contextlib.contextmanager
-def dte_probe(dom, on_message):
-    """A node of its own context subscribed to /dte; yields its executor (closed after)."""
+def probe_nodes(dom, *names, overrides=None):
+    """Nodes of one context of their own on domain ``dom``, one executor spinning them.
+
+    ``overrides``: node name -> parameter overrides. Yields (executor, nodes); all of it is
+    shut down after, whatever the test's outcome.
+    """
     from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Float64
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=dom)
-    node = rclpy.create_node('replay_probe', context=ctx)
-    node.create_subscription(Float64, '/dte', on_message, 1000)
+    nodes = [rclpy.create_node(n, context=ctx, parameter_overrides=(overrides or {}).get(n))
+             for n in names]
     ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    for node in nodes:
+        ex.add_node(node)
     try:
-        yield ex
+        yield ex, nodes
     finally:
         ex.shutdown()
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+@contextlib.contextmanager
+def dte_probe(dom, on_message):
+    """A node of its own context subscribed to /dte; yields its executor (closed after)."""
+    from std_msgs.msg import Float64
+    with probe_nodes(dom, 'replay_probe') as (ex, (node,)):
+        node.create_subscription(Float64, '/dte', on_message, 1000)
+        yield ex
 
 
 def test_replay_republishes_with_the_recorded_timing(recorded):
@@ -362,24 +376,16 @@ def test_replay_republishes_with_the_recorded_timing(recorded):
 
 def test_replay_holds_the_rate_and_drives_sim_time(recorded):
     """--rate 1 on the default topics (no 20 kHz dte_full) within 1 %; /clock drives sim time."""
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
     path = recorded[0]
-    dom = domain(6)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=dom)
-    probe = rclpy.create_node('clock_probe', context=ctx)
-    follower = rclpy.create_node('sim_time_follower', context=ctx, parameter_overrides=[
-        Parameter('use_sim_time', value=True)])
-    clocks = []
-    probe.create_subscription(Clock, '/clock', lambda m: clocks.append(
-        m.clock.sec * 10**9 + m.clock.nanosec), 100)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(probe)
-    ex.add_node(follower)
-    try:
-        out, err = _replay_while_spinning(ex, dom, path, '--rate', '1', '--clock')
+    sim_time = {'sim_time_follower': [Parameter('use_sim_time', value=True)]}
+    with probe_nodes(domain(6), 'clock_probe', 'sim_time_follower',
+                     overrides=sim_time) as (ex, (probe, follower)):
+        clocks = []
+        probe.create_subscription(Clock, '/clock', lambda m: clocks.append(
+            m.clock.sec * 10**9 + m.clock.nanosec), 100)
+        out, err = _replay_while_spinning(ex, domain(6), path, '--rate', '1', '--clock')
         # The rate is measured from the first to the last message sent, with the clock replay
         # paces itself by; bench/bench_replay.py holds it to 1 % (a speed target lives in a
         # benchmark). Here: it is paced, never ahead of the recording's time (an unpaced replay
@@ -390,11 +396,6 @@ def test_replay_holds_the_rate_and_drives_sim_time(recorded):
         assert len(clocks) > 50 and all(b >= a for a, b in zip(clocks, clocks[1:]))
         # The sim-time node's clock is the recording's time.
         assert follower.get_clock().now().nanoseconds == clocks[-1]
-    finally:
-        ex.shutdown()
-        probe.destroy_node()
-        follower.destroy_node()
-        rclpy.shutdown(context=ctx)
 
 
 def test_replay_stopped_with_ctrl_c_tells_what_it_replayed(recorded):
