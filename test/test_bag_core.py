@@ -125,6 +125,40 @@ def test_the_fast_point_cloud_decoder_gives_the_generic_decoders_fields():
     assert type(bag.read(path).messages['/dte_samples'][0][2]) is type(fast)   # the one used
 
 
+def test_batches_of_two_layouts_in_turn_decode_as_the_generic_decoder_does():
+    """The fast decoder's remembered layout never leaks into a batch of another layout."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gear_dynamics.bag import cdr
+    from gear_dynamics.bag.layout import accel_layout, PointLayout, SAMPLES, TACHOMETER
+    accel = accel_layout(('pinion_radial', 'gear_axial'))
+    name = 'sensor_msgs/msg/PointCloud2'
+    decoder = DecoderFactory().decoder_for('cdr', Schema(
+        id=1, name=name, encoding='ros2msg', data=message_definition(name).encode()))
+    batches = []
+    for i, layout in enumerate([SAMPLES, SAMPLES, accel, SAMPLES, TACHOMETER,
+                                TACHOMETER, SAMPLES] * 2):
+        width = 3 + i % 2                             # the width differs from one to the next
+        data = np.arange(width * len(layout.fields), dtype='<f8').tobytes()
+        batches.append(cdr.point_cloud(10**9 + i, 'frame' * (i % 3), width, data, layout))
+    layouts = set()
+    for payload in batches:
+        generic = decoder(payload)
+        fast = cdr.decode_point_cloud(payload)
+        assert ([(f.name, f.offset, f.datatype, f.count) for f in fast.fields]
+                == [(g.name, g.offset, g.datatype, g.count) for g in generic.fields])
+        assert (fast.width, fast.data, fast.header.stamp.nanosec, fast.header.frame_id) == (
+            generic.width, generic.data, generic.header.stamp.nanosec, generic.header.frame_id)
+        layouts.add(PointLayout.of_message(fast))
+    assert layouts == {SAMPLES, accel, TACHOMETER}
+    # A point cloud of a scene (float32 x, y, z) is no batch: export writes its messages as
+    # rows, and point_samples refuses it by name.
+    scene = cdr.decode_point_cloud(batches[0])
+    scene.fields = [type(f)(n, 4 * i, 7, 1) for i, (n, f) in enumerate(zip('xyz', scene.fields))]
+    assert PointLayout.of_message(scene) is None
+
+
 def test_the_fast_joint_state_decoder_gives_the_generic_decoders_fields(tmp_path):
     """joint_states at struct speed: the node's and another writer's (rosbags, names of any
     length, empty sequences) decode as mcap-ros2's generic decoder decodes them."""

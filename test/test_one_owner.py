@@ -35,6 +35,9 @@ def test_a_sample_is_found_again_from_its_own_time(t0, rate, k):
     assert grid.first_at_or_after(t_ns) == k
     assert grid.nearest(t_ns) == k
     assert grid.first_at_or_after(t_ns + 1) == k + 1          # one ns later: the next one
+    assert grid.last_at_or_before_ns(t_ns) == k               # in ns, exact at an epoch stamp
+    assert grid.last_at_or_before_ns(t_ns - 1) == k - 1
+    assert grid.last_at_or_before_ns(grid.sample_ns(k + 1) - 1) == k
     assert grid.sample_ns(np.array([k, k + 1])).tolist() == [t_ns, grid.sample_ns(k + 1)]
 
 

@@ -16,9 +16,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag.fields import stamp_ns
-from gear_dynamics.bag.layout import PointLayout, SAMPLES
-
-FLOAT64 = 8           # sensor_msgs/PointField.FLOAT64
+from gear_dynamics.bag.layout import FLOAT64, PointLayout, SAMPLES
 
 
 class CdrWriter:
@@ -136,30 +134,46 @@ def _header_at(data: bytes) -> tuple[Any, int]:
     return Header(Time(sec, nsec), data[16:end - 1].decode('utf-8')), end
 
 
+#: The last batch layout decoded: its bytes from the frame_id's length to the end of the
+#: fields, then frame_id, height, width, fields and the position after them. A topic's batches
+#: repeat it, so the next one's is compared as bytes rather than parsed field by field.
+_last_cloud: list = [b'', '', 0, 0, [], 0]
+
+
 def decode_point_cloud(data: bytes) -> Any:
     """A sensor_msgs/PointCloud2 payload decoded without the generic decoder (its fields).
 
     The ``dte_samples`` batches: a hundred a second of every node recording, each a couple of
     hundred points, read here at struct speed rather than field by field in Python.
     """
-    header, pos = _header_at(data)
-    pos += (-(pos - 4)) % 4
-    height, width, n_fields = struct.unpack_from('<III', data, pos)
-    pos += 12
-    fields = []
-    for _ in range(n_fields):
-        name, pos = _string_at(data, pos)
+    if data[:2] != b'\x00\x01':
+        raise struct.error('not little-endian CDR')
+    prefix, frame_id, height, width, fields, pos = _last_cloud
+    if prefix and data.startswith(prefix, 12):
+        sec, nsec = struct.unpack_from('<iI', data, 4)
+        header = Header(Time(sec, nsec), frame_id)
+    else:
+        header, pos = _header_at(data)
         pos += (-(pos - 4)) % 4
-        offset, datatype, count = _FIELD_TAIL.unpack_from(data, pos)
-        fields.append(PointField(name, offset, datatype, count))
+        height, width, n_fields = struct.unpack_from('<III', data, pos)
         pos += 12
+        fields = []
+        for _ in range(n_fields):
+            name, pos = _string_at(data, pos)
+            pos += (-(pos - 4)) % 4
+            offset, datatype, count = _FIELD_TAIL.unpack_from(data, pos)
+            fields.append(PointField(name, offset, datatype, count))
+            pos += 12
+        _last_cloud[:] = [data[12:pos], header.frame_id, height, width, fields, pos]
+    if pos >= len(data):
+        raise struct.error('a sequence past the end of the payload')
     (big,) = struct.unpack_from('<B', data, pos)
     pos += 1 + (-(pos + 1 - 4)) % 4
     point_step, row_step, n = struct.unpack_from('<III', data, pos)
     pos += 12
     if pos + n + 1 > len(data):
         raise struct.error('a sequence past the end of the payload')
-    return PointCloud2(header, height, width, fields, bool(big), point_step, row_step,
+    return PointCloud2(header, height, width, list(fields), bool(big), point_step, row_step,
                        data[pos:pos + n], bool(data[pos + n]))
 
 

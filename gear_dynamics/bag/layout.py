@@ -121,6 +121,10 @@ TOPICS = {
 }
 #: key -> topic name as the node creates it.
 TOPIC_NAMES = {key: t.name for key, t in TOPICS.items()}
+#: ``sensor_msgs/PointField.FLOAT64``: the datatype of every field of a batch.
+FLOAT64 = 8
+
+
 @dataclass(frozen=True)
 class PointLayout:
     """A full-rate batch topic: a PointCloud2 of height 1, one point per sample.
@@ -130,6 +134,21 @@ class PointLayout:
     """
 
     fields: tuple[str, ...]
+
+    @classmethod
+    def of_message(cls, msg: Any) -> PointLayout | None:
+        """The layout of a ``PointCloud2`` message if it is a batch in this layout, else None.
+
+        A batch: height 1, every field one float64 packed in order, the first ``t``; anything
+        else (a point cloud of a scene, float32 fields) is not one.
+        """
+        names = tuple(f.name for f in msg.fields)
+        if not names or names[0] != 't' or msg.height != 1:
+            return None
+        if not all(f.datatype == FLOAT64 and f.count == 1 and f.offset == 8 * i
+                   for i, f in enumerate(msg.fields)):
+            return None
+        return cls(names)
 
     @property
     def point_step(self) -> int:

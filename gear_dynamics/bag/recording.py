@@ -210,8 +210,12 @@ class Recording:
         blocks = None
         for _, _, msg in self.stream(topic):
             if blocks is None:
-                names = tuple(f.name for f in msg.fields)
-                blocks = SampleBlocks(self, block, PointLayout(names))
+                layout = PointLayout.of_message(msg)
+                if layout is None:
+                    raise RecordingError(
+                        f'{self.path}: {topic} is not a topic of full-rate batches (a '
+                        'PointCloud2 of height 1, float64 fields, the first t)')
+                blocks = SampleBlocks(self, block, layout)
             if (out := blocks.add(msg)) is not None:
                 yield out
         if blocks is not None and (out := blocks.flush()) is not None:

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.dsp.orders import hermite_at
+from gear_dynamics.model.steady_state import detect_period
 
 #: Sidebands on each side of mesh order 1 in ``ser``.
 SER_SIDEBANDS = 6
@@ -66,11 +67,7 @@ def response_period(poincare: np.ndarray, scale: float, rtol: float = 0.02,
     signal's standard deviation) in RMS: sensor noise below that does not hide a period, and
     a tooth fault (once per revolution, more mesh periods than ``max_period``) shows none.
     """
-    x = np.asarray(poincare, dtype=float)
-    for n in range(1, min(max_period, x.size // 4) + 1):
-        if math.sqrt(float(np.mean((x[n:] - x[:-n]) ** 2))) <= rtol * scale:
-            return n
-    return 0
+    return detect_period(poincare, max_period, tol=rtol * scale, rms=True, repeats=4)
 
 
 class ResponsePeriod:

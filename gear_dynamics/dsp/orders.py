@@ -69,9 +69,14 @@ def _good_steps(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
         return ok[1:] & ok[:-1] & (dt > 0) & (dphi > 0) & (dphi < np.pi)
 
 
-def whole_periods(phi: np.ndarray) -> tuple[float, int]:
-    """The first mesh-period boundary in ``phi`` (rad) and how many whole periods follow it."""
-    first = float(np.ceil(phi[0] / TWO_PI) * TWO_PI)
+def whole_periods(phi: np.ndarray, first: float | None = None) -> tuple[float, int]:
+    """The first mesh-period boundary in ``phi`` (rad) and how many whole periods follow it.
+
+    ``first``: a boundary already chosen (rad; a stream's, fed in blocks): the whole periods
+    from it to the end of ``phi``.
+    """
+    if first is None:
+        first = float(np.ceil(phi[0] / TWO_PI) * TWO_PI)
     return first, int(np.floor((phi[-1] - first) / TWO_PI))
 
 
@@ -172,7 +177,7 @@ class OrderTracker:
         if self._fs is None and t.size >= 2:
             self._fs = 1.0 / float(np.median(np.diff(t)))
         P, m = self.window_periods, self.points_per_period
-        n_windows = int(np.floor((phi[-1] - self._first) / TWO_PI)) // P
+        n_windows = whole_periods(phi, self._first)[1] // P
         base = np.arange(P * m) / m
         for w0 in range(self._next, n_windows, WINDOW_BATCH):
             ws = np.arange(w0, min(n_windows, w0 + WINDOW_BATCH))

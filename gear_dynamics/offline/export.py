@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.cdr import FLOAT64
 from gear_dynamics.bag.layout import PointLayout, SAMPLES, TOPIC_NAMES
 from gear_dynamics.bag.reader import Recording, SampleBlocks
 
@@ -231,14 +230,11 @@ class _BatchTable:
 
     def add(self, log_ns: int, publish_ns: int, msg: Any) -> None:
         if self.table is None:
-            names = tuple(f.name for f in msg.fields)
-            batches = (bool(names) and names[0] == 't' and msg.height == 1
-                       and all(f.datatype == FLOAT64 and f.count == 1 and f.offset == 8 * i
-                               for i, f in enumerate(msg.fields)))
+            layout = PointLayout.of_message(msg)
             self.table = (_SampleTable(self.rec, self.path, self.pa,
-                                       {'t_ns': 't_ns', **{n: n for n in names[1:]}},
-                                       PointLayout(names))
-                          if batches else _TopicTable(self.path, self.pa))
+                                       {'t_ns': 't_ns', **{n: n for n in layout.fields[1:]}},
+                                       layout)
+                          if layout is not None else _TopicTable(self.path, self.pa))
         if isinstance(self.table, _SampleTable):
             self.table.add(msg)
         else:

@@ -251,7 +251,7 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float) -> Iterator[Batch
             except ParameterError:
                 pass                                    # the node rejects it, and goes on
             i += 1
-        yield sim.advance_to_index(sim.sample_index_at(now * 1e-9), catch_up=False)
+        yield sim.advance_to_index(sim.grid.last_at_or_before_ns(now), catch_up=False)
         if now >= end and i >= len(measured):
             return
         k += 1

@@ -64,6 +64,14 @@ class TimeGrid:
             k += 1
         return k
 
+    def last_at_or_before_ns(self, t_ns: int) -> int:
+        """The last sample whose time (:meth:`sample_ns`) is at or before ``t_ns``, integer ns.
+
+        Exact, as :meth:`first_at_or_after` (no float seconds: an epoch stamp in float seconds
+        is a quarter of a microsecond coarse, a twentieth of a 20 kHz sample).
+        """
+        return self.first_at_or_after(int(t_ns) + 1) - 1
+
     def last_at_or_before(self, t: float) -> int:
         """The last whole sample at or before time ``t``, s (float seconds on the clock)."""
         return int(math.floor((t - self.t0_ns * 1e-9) * self.sample_rate + 1e-6))
