@@ -1,26 +1,31 @@
 #!/usr/bin/env python3
-"""analyze and export of node recordings with the per-sample messages, against real time.
+"""analyze and export of what the node records and of run-ups, against real time.
 
-Two run-ups recorded as the node records with ``record.per_sample`` (every one of the 20 000
-samples a second also as its own ``dte_full`` message): ``--duration`` s and ``--long`` times
-that. Each command runs in a process of its own, side by side in one run:
+Recordings, each a short and a long one (``--short`` and ``--long`` s):
 
-1. ``gear-dynamics analyze --json`` of each (the samples streamed a block at a time);
-2. ``gear-dynamics export`` of each (CSV and, with pyarrow, Parquet; the per-sample channel
-   left out: dte_samples has it all);
-3. on the short one, the analysis of a reading that decodes every message into memory.
+- **node**: the real ``sim_node`` at its defaults with ``record.enabled`` (its own process,
+  stopped with SIGINT as a user stops it), with and without ``record.per_sample`` (every one of
+  the 20 000 samples a second also as its own ``dte_full`` message);
+- **runup**: ``offline.run_up`` with the per-sample messages, 300 -> 450 rad/s.
 
-Printed: wall time, x real time (targets: analyze >= 60x, export >= 30x) and peak memory of
-each; the long/short ratios of time (linear: ~``--long``) and of peak memory (flat: ~1, what
-says an hour fits in < 1 GB); the ratio of 3 to 1.
+Each command runs in a process of its own, the recordings interleaved over ``--rounds`` rounds
+(the machine is shared: the median of a command's rounds is reported):
+``gear-dynamics analyze --json`` and ``gear-dynamics export`` (CSV and, with pyarrow, Parquet).
 
-Run: .venv/bin/python bench/bench_analyze.py [--duration 60] [--long 5]
+Printed per recording kind: each one's wall time and peak memory, and the **slope** between the
+short and the long one: seconds of work per recorded second, as x real time (targets: analyze
+>= 60x, export >= 30x; the start-up, imports and compiled-kernel loading, is the intercept);
+the long/short ratio of peak memory (flat: ~1, what says an hour fits in < 1 GB).
+
+Run: .venv/bin/python bench/bench_analyze.py [--short 3] [--long 33] [--rounds 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -33,8 +38,8 @@ sys.path.insert(0, ROOT)
 from gear_dynamics.model.params import PhysicalParams  # noqa: E402
 from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 
-DECODE_ALL = ('import sys; from gear_dynamics import bag, offline; '
-              'offline.analyze(bag.read(sys.argv[1]))')
+#: A ROS domain beyond the test suite's (1-200) and the other benches'.
+DOMAIN = 232
 
 
 def timed(cmd: list[str]) -> tuple[float, float]:
@@ -47,46 +52,93 @@ def timed(cmd: list[str]) -> tuple[float, float]:
     return wall, int(r.stderr.strip().splitlines()[-1]) / 1024.0
 
 
-def recording(directory: str, seconds: float) -> tuple[str, float]:
+def bag_of(directory: str) -> tuple[str, float]:
+    """The one bag directory in ``directory`` and its size, MB."""
+    (name,) = [n for n in os.listdir(directory) if not n.startswith('.')]
+    path = os.path.join(directory, name)
+    files = [os.path.join(path, f) for f in os.listdir(path)] if os.path.isdir(path) else [path]
+    return path, sum(os.path.getsize(f) for f in files) / 1e6
+
+
+def node_recording(directory: str, seconds: float, per_sample: bool) -> tuple[str, float]:
+    """sim_node at its defaults recording for ``seconds`` s: (bag, its recorded span in s)."""
+    cmd = [sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args', '--params-file',
+           os.path.join(ROOT, 'config', 'sim_node.yaml'), '-p', 'record.enabled:=true',
+           '-p', f'record.path:={directory}',
+           '-p', f'record.per_sample:={str(per_sample).lower()}']
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), PYTHONPATH=ROOT)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not os.listdir(directory) and time.monotonic() < deadline:
+            time.sleep(0.05)            # the bag directory appears when the recording starts
+        time.sleep(seconds)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    from gear_dynamics import bag
+    path, mb = bag_of(directory)
+    counts = [c for c in bag.read(path, topics=set()).counts.values() if c.count]
+    span = (max(c.last_ns for c in counts) - min(c.first_ns for c in counts)) * 1e-9
+    print(f'# node, per_sample {per_sample}: {span:.1f} s recorded, {mb:.1f} MB')
+    return path, span
+
+
+def runup_recording(directory: str, seconds: float) -> tuple[str, float]:
     """A run-up from 300 rad/s to 450 rad/s over ``seconds`` s: (bag, its duration in s)."""
-    speed = 300.0
-    profile = RunupProfile(speed, speed * 1.5, speed * 0.5 / seconds, dwell=0.0)
+    profile = RunupProfile(300.0, 450.0, 150.0 / seconds, dwell=0.0)
     path = run_up(PhysicalParams(), profile, directory, per_sample=True)
-    mb = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path)) / 1e6
-    print(f'# {profile.duration:.0f} s recorded with the per-sample messages '
-          f'({profile.duration * 20000:.0f} of them), {mb:.0f} MB')
+    print(f'# runup: {profile.duration:.1f} s recorded, {bag_of(directory)[1]:.1f} MB')
     return path, profile.duration
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=60.0,
-                    help='seconds of physical time of the short recording (60)')
-    ap.add_argument('--long', type=float, default=5.0,
-                    help='the long recording is this many times longer (5)')
+    ap.add_argument('--short', type=float, default=3.0, help='the short recordings, s (3)')
+    ap.add_argument('--long', type=float, default=33.0, help='the long recordings, s (33)')
+    ap.add_argument('--rounds', type=int, default=3, help='rounds over every command (3)')
     a = ap.parse_args()
     cli = [sys.executable, '-m', 'gear_dynamics']
-    rows = {}
+    kinds = {'node': lambda d, s: node_recording(d, s, False),
+             'node, per_sample': lambda d, s: node_recording(d, s, True),
+             'runup, per_sample': runup_recording}
     with tempfile.TemporaryDirectory() as d:
-        for name, seconds in (('short', a.duration), ('long', a.duration * a.long)):
-            os.makedirs(os.path.join(d, name))
-            path, duration = recording(os.path.join(d, name), seconds)
-            out = os.path.join(d, name, 'csv')
-            rows[name] = (duration, timed(cli + ['analyze', path, '--json']),
-                          timed(cli + ['export', path, '--out', out]))
-            if name == 'short':
-                full = timed([sys.executable, '-c', DECODE_ALL, path])
-            subprocess.run(['rm', '-rf', path, out], check=True)
-    for name, (duration, (an, an_mb), (ex, ex_mb)) in rows.items():
-        print(f'{name} ({duration:.0f} s): analyze {an:.2f} s = {duration / an:.0f}x real time '
-              f'(target >= 60x), peak {an_mb:.0f} MB; export {ex:.2f} s = {duration / ex:.0f}x '
-              f'(target >= 30x), peak {ex_mb:.0f} MB')
-    (ds, (an_s, mb_s), (ex_s, xmb_s)), (dl, (an_l, mb_l), (ex_l, xmb_l)) = rows.values()
-    print(f'long/short: {dl / ds:.1f}x the recording; analyze {an_l / an_s:.2f}x the time, '
-          f'{mb_l / mb_s:.2f}x the peak memory; export {ex_l / ex_s:.2f}x the time, '
-          f'{xmb_l / xmb_s:.2f}x the peak memory')
-    print(f'analysis decoding every message (short): {full[0]:.2f} s, peak {full[1]:.0f} MB -> '
-          f'analyze is {full[0] / an_s:.1f}x faster and needs {full[1] / mb_s:.1f}x less memory')
+        bags = {}
+        for kind, make in kinds.items():
+            for size, seconds in (('short', a.short), ('long', a.long)):
+                where = os.path.join(d, f'{len(bags)}')
+                os.makedirs(where)
+                bags[kind, size] = make(where, seconds)
+        times: dict[tuple, list[tuple[float, float]]] = {}
+        for _ in range(a.rounds):
+            for key, (path, _) in bags.items():
+                out = path.rstrip('/') + '_export'
+                times.setdefault((*key, 'analyze'), []).append(
+                    timed(cli + ['analyze', path, '--json']))
+                times.setdefault((*key, 'export'), []).append(
+                    timed(cli + ['export', path, '--out', out]))
+                subprocess.run(['rm', '-rf', out], check=True)
+    print(f'median of {a.rounds} rounds, {os.cpu_count()} cores of {machine()}')
+    for kind in kinds:
+        for command, target in (('analyze', 60), ('export', 30)):
+            (ts, ms), (tl, ml) = (
+                (statistics.median(t for t, _ in times[kind, size, command]),
+                 max(m for _, m in times[kind, size, command])) for size in ('short', 'long'))
+            ds, dl = bags[kind, 'short'][1], bags[kind, 'long'][1]
+            slope = (tl - ts) / (dl - ds)
+            print(f'{kind:18s} {command:7s}: {ts:5.2f} s ({ds:.0f} s), {tl:5.2f} s ({dl:.0f} s) '
+                  f'-> {slope * 1e3:5.1f} ms per recorded s = {1 / slope:5.0f}x real time '
+                  f'(target >= {target}x); peak {ms:.0f} -> {ml:.0f} MB ({ml / ms:.2f}x)')
+
+
+def machine() -> str:
+    """The CPU's model name (a time names its machine)."""
+    with open('/proc/cpuinfo') as f:
+        return next((line.split(':', 1)[1].strip() for line in f if 'model name' in line), '?')
 
 
 if __name__ == '__main__':
