@@ -134,10 +134,13 @@ def _header_at(data: bytes) -> tuple[Any, int]:
     return Header(Time(sec, nsec), data[16:end - 1].decode('utf-8')), end
 
 
-#: The last batch layout decoded: its bytes from the frame_id's length to the end of the
-#: fields, then frame_id, height, width, fields and the position after them. A topic's batches
-#: repeat it, so the next one's is compared as bytes rather than parsed field by field.
-_last_cloud: list = [b'', '', 0, 0, [], 0]
+#: Batch layouts decoded, by their first bytes after the stamp: each one's bytes from the
+#: frame_id's length to the end of the fields, then frame_id, height, width, fields and the
+#: position after them. A topic's batches repeat their layout, so the next one's is compared
+#: as bytes rather than parsed field by field (streamed topics interleave: one per layout).
+_clouds: dict[bytes, tuple[bytes, str, int, int, list, int]] = {}
+_CLOUD_KEY = 48          # bytes of the key: past the frame_id into the field names
+_CLOUDS_HELD = 64        # layouts remembered at most (a topic's last batch is narrower)
 
 
 def decode_point_cloud(data: bytes) -> Any:
@@ -148,8 +151,9 @@ def decode_point_cloud(data: bytes) -> Any:
     """
     if data[:2] != b'\x00\x01':
         raise struct.error('not little-endian CDR')
-    prefix, frame_id, height, width, fields, pos = _last_cloud
-    if prefix and data.startswith(prefix, 12):
+    known = _clouds.get(data[12:12 + _CLOUD_KEY])
+    if known is not None and data.startswith(known[0], 12):
+        _, frame_id, height, width, fields, pos = known
         sec, nsec = struct.unpack_from('<iI', data, 4)
         header = Header(Time(sec, nsec), frame_id)
     else:
@@ -164,7 +168,10 @@ def decode_point_cloud(data: bytes) -> Any:
             offset, datatype, count = _FIELD_TAIL.unpack_from(data, pos)
             fields.append(PointField(name, offset, datatype, count))
             pos += 12
-        _last_cloud[:] = [data[12:pos], header.frame_id, height, width, fields, pos]
+        if len(_clouds) >= _CLOUDS_HELD:
+            _clouds.clear()
+        _clouds[data[12:12 + _CLOUD_KEY]] = (data[12:pos], header.frame_id, height, width,
+                                            fields, pos)
     if pos >= len(data):
         raise struct.error('a sequence past the end of the payload')
     (big,) = struct.unpack_from('<B', data, pos)
