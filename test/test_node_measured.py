@@ -221,3 +221,50 @@ def test_every_measured_input_is_accounted_for_taken_or_missing(harness, tmp_pat
     # Said as a WARN in the interval the gaps came in.
     warned = [d.status[0].message for d in h.got['diag'] if 'missing from' in d.status[0].message]
     assert warned and 'speed input:' in warned[0]
+
+
+def test_one_wake_takes_every_message_queued_behind_the_first():
+    """ros.executors.drain, on rclpy's own take: the single-threaded executor's one callback
+    takes the messages that queued meanwhile (the node that fell behind catches up at once).
+    Fails if rclpy's subscription handle stops taking raw messages this way."""
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
+
+    from domains import domain
+    from gear_dynamics.bag import cdr
+    from gear_dynamics.ros.executors import drain
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain(40))
+    node = rclpy.create_node('drain_probe', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        got, callbacks = [], []
+        qos = QoSProfile(depth=50)
+
+        def on_first(data):
+            callbacks.append(data)
+            got.append(data)
+            drain(sub, got.append, 30)              # the rest, 30 at the most
+        sub = node.create_subscription(WrenchStamped, 'drained', on_first, qos, raw=True)
+        pub = node.create_publisher(WrenchStamped, 'drained', qos)
+        end = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        sent = [wrench(1.0 + i * 1e-3, float(i)) for i in range(40)]
+        for msg in sent:
+            pub.publish(msg)
+        time.sleep(0.5)                              # all 40 queued, none taken yet
+        ex.spin_once(timeout_sec=1.0)
+        assert len(callbacks) == 1 and len(got) == 31      # one wake: the first and 30 more
+        while len(got) < 40 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.1)
+        assert len(callbacks) == 2                   # the next wake took the other nine
+        assert [cdr.wrench_torque_x(d)[1] for d in got] == [float(i) for i in range(40)]
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

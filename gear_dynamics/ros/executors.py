@@ -8,10 +8,13 @@ picks one (``events`` for a dedicated machine).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import sys
+from typing import Any
 
 from rclpy.context import Context
 from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.subscription import Subscription
 
 from gear_dynamics.ros.node_parameters import StartupError
 from gear_dynamics.ros.signals import SignalGate
@@ -60,3 +63,23 @@ def spin_until_signal(executor: Executor, gate: SignalGate,
         executor.spin_once(timeout_sec=wake_period)
 
 
+
+
+def drain(subscription: Subscription, on_message: Callable[[Any], None], most: int) -> int:
+    """Hand ``on_message`` what is already queued on ``subscription``, ``most`` at the most.
+
+    Called from the subscription's callback: the executor gave it one message; the others
+    that arrived meanwhile are taken here, in the same wake, rather than a wait-set rebuild
+    each (what the single-threaded executor costs per message; a node that fell behind
+    catches up a history at a time, measured in ``bench/bench_inputs.py``). Uses the
+    subscription handle's ``take_message`` as rclpy's own executors call it (no public
+    equivalent in Jazzy's rclpy 7.1; ``test_node_measured`` pins it). Returns how many.
+    """
+    handle = subscription.handle
+    with handle:
+        for n in range(most):
+            taken = handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is None:
+                return n
+            on_message(taken[0])
+    return most
