@@ -229,11 +229,11 @@ def test_one_wake_takes_every_message_queued_behind_the_first():
     Fails if rclpy's subscription handle stops taking raw messages this way."""
     import time
 
+    from domains import domain
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
 
-    from domains import domain
     from gear_dynamics.bag import cdr
     from gear_dynamics.ros.executors import drain
     ctx = rclpy.Context()

@@ -218,8 +218,6 @@ def decode_joint_state(data: bytes) -> Any:
     return JointState(header, names, position, velocity, effort)
 
 
-
-
 def wrench_torque_x(data: bytes) -> tuple[int, float]:
     """(header stamp ns, ``wrench.torque.x``) of a geometry_msgs/WrenchStamped payload.
 

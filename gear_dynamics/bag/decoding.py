@@ -39,7 +39,6 @@ def _normalized(line: str, package: str) -> str:
     return f'{base}{suffix} {rest}' if rest else base + suffix
 
 
-
 def _definition(text: str, type_name: str = '') -> dict[str, tuple[str, ...]]:
     """A ``ros2msg`` text as {type: its field and constant lines}, in one spelling.
 
@@ -67,14 +66,12 @@ def _definition(text: str, type_name: str = '') -> dict[str, tuple[str, ...]]:
     return sections
 
 
-
 @functools.cache
 def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
     try:
         return _definition(message_definition(type_name), type_name)
     except (DefinitionNotFound, OSError):
         return None
-
 
 
 #: Types decoded at struct speed (:mod:`gear_dynamics.bag.cdr`) when the file's schema is the
@@ -113,14 +110,12 @@ def schema_decoder(factory: Any, channel: Any, schema: Any) -> Any:
                          f'{str(e).splitlines()[0] if str(e) else ""})') from None
 
 
-
 def installed_text(type_name: str) -> str | None:
     """The installed ``.msg`` text of ``pkg/msg/Type`` with its dependencies, or None."""
     try:
         return message_definition(type_name)
     except (DefinitionNotFound, OSError):
         return None
-
 
 
 def bad_input_errors() -> tuple[type[BaseException], ...]:
@@ -145,7 +140,6 @@ def bad_input_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
-
 def payload_errors() -> tuple[type[BaseException], ...]:
     """The errors mcap-ros2's CDR decoder raises for a damaged message payload.
 
@@ -156,7 +150,6 @@ def payload_errors() -> tuple[type[BaseException], ...]:
     return (struct.error, EOFError, ValueError, IndexError, OverflowError)
 
 
-
 def is_bad_input(e: BaseException) -> bool:
     """Whether an error caught as :func:`bad_input_errors` is damage (not a bug).
 
@@ -164,7 +157,6 @@ def is_bad_input(e: BaseException) -> bool:
     (NotImplementedError, RecursionError) are not.
     """
     return not isinstance(e, RuntimeError) or type(e) is RuntimeError
-
 
 
 def decoder_or_none(rec: Recording, factory: Any, channel: Any, schema: Any) -> Any:
@@ -179,7 +171,6 @@ def decoder_or_none(rec: Recording, factory: Any, channel: Any, schema: Any) -> 
         return None
 
 
-
 def decode_payload(rec: Recording, topic: str, dec: Any, data: bytes) -> Any:
     """One payload decoded, or None with the reason noted as the recording's damage."""
     try:
@@ -187,7 +178,6 @@ def decode_payload(rec: Recording, topic: str, dec: Any, data: bytes) -> Any:
     except payload_errors() as e:
         rec.damage = rec.damage or f'undecodable message on {topic}: {e}'
         return None
-
 
 
 def decode_json(text: str) -> Any:

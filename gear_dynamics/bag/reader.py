@@ -58,10 +58,8 @@ def read(path: str, topics: set[str] | None = None, exclude: set[str] | None = N
     return _read_file(path, topics, exclude, indexed)
 
 
-
 #: The storage files this reader takes: MCAP, and rosbag2's sqlite3 (``.db3``).
 STORAGE_SUFFIXES = ('.mcap', '.db3')
-
 
 
 def bag_files(directory: str) -> list[str]:
@@ -80,7 +78,6 @@ def bag_files(directory: str) -> list[str]:
         return [os.path.join(directory, n) for n in listed
                 if n.endswith(STORAGE_SUFFIXES) and os.path.isfile(os.path.join(directory, n))]
     return [os.path.join(directory, n) for _, n in sorted(found)]
-
 
 
 def read_bag(directory: str, topics: set[str] | None = None,
@@ -129,7 +126,6 @@ def read_bag(directory: str, topics: set[str] | None = None,
     return rec
 
 
-
 def _listed_files(path: str) -> list[str] | None:
     import yaml
     try:
@@ -140,14 +136,12 @@ def _listed_files(path: str) -> list[str] | None:
         return None
 
 
-
 def _wanted(topics: set[str] | None, exclude: set[str] | None) -> Callable[[str], bool]:
     """Whether a topic's messages are decoded: one of ``topics`` (all if None), not excluded."""
     def wanted(topic: str) -> bool:
         return (topics is None or any(topic.endswith(s) for s in topics)) and not any(
             topic.endswith(s) for s in exclude or ())
     return wanted
-
 
 
 def _read_file(path: str, topics: set[str] | None = None, exclude: set[str] | None = None,
@@ -160,7 +154,6 @@ def _read_file(path: str, topics: set[str] | None = None, exclude: set[str] | No
         return _read_db3_file(path, _wanted(topics, exclude))
     rec = _read_file_indexed(path, _wanted(topics, exclude)) if indexed else None
     return rec if rec is not None else _read_file_streaming(path, topics, exclude)
-
 
 
 def _read_file_indexed(path: str, wanted: Callable[[str], bool]) -> Recording | None:
@@ -206,7 +199,6 @@ def _read_file_indexed(path: str, wanted: Callable[[str], bool]) -> Recording | 
     return checked_gear_set(rec)
 
 
-
 def _decode_into(rec: Recording, topic: str, raw: list[tuple[int, int, bytes]],
                  dec: Any) -> None:
     """Decode a topic's raw messages into ``rec.messages``; an undecodable one is damage."""
@@ -216,7 +208,6 @@ def _decode_into(rec: Recording, topic: str, raw: list[tuple[int, int, bytes]],
     for log, pub, data in raw:
         if (msg := decode_payload(rec, topic, dec, data)) is not None:
             out.append((log, pub, msg))
-
 
 
 def _read_db3_file(path: str, wanted: Callable[[str], bool]) -> Recording:
@@ -253,7 +244,6 @@ def _read_db3_file(path: str, wanted: Callable[[str], bool]) -> Recording:
         channel = SimpleNamespace(topic=topic, message_encoding=found['encodings'][topic])
         _decode_into(rec, topic, raw, decoder_or_none(rec, factory, channel, schema))
     return rec
-
 
 
 def _read_file_streaming(path: str, topics: set[str] | None = None,

@@ -31,7 +31,6 @@ class RecordingError(Exception):
     """A file that is not a readable recording at all (one line for the user)."""
 
 
-
 @dataclass
 class TopicCount:
     """How many messages a topic has and when the first and last were logged (ns).
@@ -63,7 +62,6 @@ class TopicCount:
         """Mean message rate over the topic's span, Hz (None for fewer than two in no time)."""
         span = (self.last_ns - self.first_ns) * 1e-9
         return (self.count - 1) / span if span > 0 else None
-
 
 
 @dataclass
@@ -242,7 +240,6 @@ class Recording:
             raise RecordingError(f'{self.path}: damaged gear_dynamics metadata: {e}') from None
 
 
-
 class SampleBlocks:
     """Full-rate batches (``dte_samples``, or another ``layout``) gathered into blocks.
 
@@ -278,7 +275,6 @@ class SampleBlocks:
         out = self.layout.unpack(self._stamps, self._widths, self._data)
         self._stamps, self._widths, self._data, self._held = [], [], [], 0
         return out
-
 
 
 def checked_gear_set(rec: Recording) -> Recording:

@@ -20,7 +20,6 @@ def mcap_records(f: Any) -> Iterator[Any]:
                         record_size_limit=max(size, 1024)).records
 
 
-
 def finished_file(f: Any) -> bool:
     """Whether an open MCAP file ends with the magic (is finished); leaves it at its start."""
     f.seek(0, os.SEEK_END)
@@ -32,7 +31,6 @@ def finished_file(f: Any) -> bool:
     return finished
 
 
-
 def unreadable_reason(path: str) -> str:
     """Why an MCAP file gave nothing: cut short (it starts as one) or not MCAP at all."""
     with open(path, 'rb') as f:
@@ -42,7 +40,6 @@ def unreadable_reason(path: str) -> str:
         return (f'not a complete recording: the MCAP file ends after {size} bytes, before its '
                 'first message (cut short, or still being written)')
     return 'not a readable MCAP file'
-
 
 
 def raw_messages(path: str, topics: set[str]) -> Iterator[tuple[str, int, int, bytes]]:
@@ -73,7 +70,6 @@ def raw_messages(path: str, topics: set[str]) -> Iterator[tuple[str, int, int, b
             *bad_input_errors()) as e:
         if isinstance(e, RuntimeError) and not is_bad_input(e):
             raise
-
 
 
 def _streamed_records(f: Any, wanted: Callable[[str], bool]

@@ -193,8 +193,6 @@ class ChannelSpec:
     qos: tuple[dict[str, Any], ...] = field(default_factory=lambda: (qos_profile(),))
 
 
-
-
 @dataclass
 class _FileInfo:
     path: str                     # relative to the bag directory

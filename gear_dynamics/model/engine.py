@@ -239,7 +239,6 @@ def _check_run(omega_h: float, transient_periods: int, periods: int,
         raise ParameterError('steps_per_period', steps_per_period, 'an integer from 4 to 100000')
 
 
-
 def mesh_period(omega_h: float) -> float:
     """The mesh period T = 2 pi / omega_h in the dimensionless time tau."""
     return 2.0 * math.pi / omega_h

@@ -221,7 +221,6 @@ class DimensionlessParams(_FlatDict):
         return self.geometry.directions
 
 
-
 def _bearing_specs() -> dict[str, FieldSpec]:
     out = {}
     for a in BEARING_AXES:

@@ -356,8 +356,6 @@ class _Windows:
         return out
 
 
-
-
 def _mark_steady(windows: list[dict[str, Any]], rec: Recording, first_ns: int,
                  speed_t: np.ndarray, speed: np.ndarray, threshold: float) -> None:
     """Flag windows that span a command or a relative speed change beyond ``threshold``."""

@@ -244,7 +244,6 @@ class _BatchTable:
         return [] if self.table is None else self.table.close()
 
 
-
 def export(rec: Recording, directory: str,
            note: Callable[[str], None] | None = None) -> list[str]:
     """One CSV per topic (and Parquet too if pyarrow is installed); returns the files.

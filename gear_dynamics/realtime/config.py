@@ -163,7 +163,6 @@ class RealtimeConfig:
         return cls(**{k: (math.inf if v is None else v) for k, v in d.items()})
 
 
-
 def spectral_radius(params: DimensionlessParams) -> float:
     """Largest |eigenvalue| of the first-order system (2.9) in contact, per unit tau.
 

@@ -622,7 +622,3 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
             lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)
 
 
-
-
-
-

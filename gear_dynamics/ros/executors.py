@@ -63,8 +63,6 @@ def spin_until_signal(executor: Executor, gate: SignalGate,
         executor.spin_once(timeout_sec=wake_period)
 
 
-
-
 def drain(subscription: Subscription, on_message: Callable[[Any], None], most: int) -> int:
     """Hand ``on_message`` what is already queued on ``subscription``, ``most`` at the most.
 

@@ -122,8 +122,6 @@ def subscription_qos(publisher_qos: list[QoSProfile]) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
-
-
 def stamp(t_ns: int) -> Time:
     """A builtin_interfaces/Time from integer nanoseconds."""
     ns = int(t_ns)

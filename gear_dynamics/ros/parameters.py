@@ -353,7 +353,6 @@ def closest(name: str, names: list[str]) -> str:
     return f" (did you mean {' or '.join(repr(m) for m in match)}?)"
 
 
-
 def range_refusal(name: str, value: Any, descriptor: ParameterDescriptor) -> str:
     """One line if ``value`` is outside the descriptor's range of parameter ``name``, else ''.
 

@@ -84,7 +84,6 @@ class NodeRecorder:
         self.core.close()
 
 
-
 class RecordingControl:
     """Whether the node records, the recording open now, and why the last start failed.
 

@@ -58,7 +58,6 @@ def _show(keys: Sequence[str], x: np.ndarray) -> str:
     return ', '.join(f'{k} {v:.6g}' for k, v in zip(keys, np.exp(x)))
 
 
-
 @dataclass
 class ParameterFit:
     """One fitted parameter.
@@ -83,7 +82,6 @@ class ParameterFit:
     std_error: float | None
     identified: bool
     rel_std_error: float
-
 
 
 @dataclass
@@ -129,7 +127,6 @@ class CalibrationResult:
                 'rms_residual_m': self.rms_residual, 'rms_signal_m': self.rms_signal,
                 'evaluations': self.evaluations, 'population': self.population,
                 'warnings': self.warnings}
-
 
 
 def _uncertainty(problem: Problem, x: np.ndarray, ev: Evaluator,
@@ -178,7 +175,6 @@ def _uncertainty(problem: Problem, x: np.ndarray, ev: Evaluator,
     return covariance_of(J * scale, s), rms, s     # J * scale: m per unit log-parameter
 
 
-
 def _rounding_free(near: np.ndarray, wide: np.ndarray) -> np.ndarray:
     """A sensitivity column over h, or zeros where it is rounding, not sensitivity.
 
@@ -188,7 +184,6 @@ def _rounding_free(near: np.ndarray, wide: np.ndarray) -> np.ndarray:
     if np.linalg.norm(near - wide) > 0.5 * np.linalg.norm(wide):
         return np.zeros_like(near)
     return near
-
 
 
 @dataclass
@@ -203,7 +198,6 @@ class _TimePoints:
     #: Samples where the points continue on the other flank (the sensitivities restart
     #: there: :attr:`Problem.restarts`).
     restarts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-
 
 
 def _time_points(problem: Problem, x: np.ndarray, ev: Evaluator) -> _TimePoints:
@@ -278,7 +272,6 @@ def _time_points(problem: Problem, x: np.ndarray, ev: Evaluator) -> _TimePoints:
     return _TimePoints(idx, f0, J, restarts)
 
 
-
 def _restarts(problem: Problem, x: np.ndarray, ev: Evaluator, ok: np.ndarray,
               drive: np.ndarray, differences: Sequence[np.ndarray]) -> np.ndarray:
     """The samples where the time stage's sensitivities restart (:attr:`Problem.restarts`).
@@ -313,7 +306,6 @@ def _restarts(problem: Problem, x: np.ndarray, ev: Evaluator, ok: np.ndarray,
                       problem.config.sample_rate)
     return np.array([grid.first_at_or_after(int(problem.t_ns[w[k]])) - 1
                      for k in sorted(chosen)], dtype=np.int64)
-
 
 
 def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,

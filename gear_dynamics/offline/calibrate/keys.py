@@ -17,27 +17,22 @@ from gear_dynamics.settings.params_file import GEAR_PREFIX
 _SERIES_KEY = re.compile(r'^([A-Za-z_0-9]+)\[(\d+)\]$')
 
 
-
 #: Fit keys of the compared accelerometer channel's housing modes: ``housing.gain[0]`` is the
 #: modal gain of its first mode ((m/s^2)/N), ``housing.frequency[k]`` (Hz) and
 #: ``housing.damping[k]`` the others (``--signal accel:NAME`` only).
 HOUSING_PREFIX = 'housing.'
 
 
-
 _HOUSING_KEY = re.compile(r'^housing\.(frequency|damping|gain)\[(\d+)\]$')
-
 
 
 #: The unit of each housing field.
 HOUSING_UNITS = {'frequency': 'Hz', 'damping': '1', 'gain': '(m/s^2)/N'}
 
 
-
 def display_key(key: str) -> str:
     """A fit key as the user writes it: ``gear.khm1``, ``housing.frequency[0]``."""
     return key if key.startswith(HOUSING_PREFIX) else GEAR_PREFIX + key
-
 
 
 def key_unit(key: str) -> str:
@@ -46,7 +41,6 @@ def key_unit(key: str) -> str:
     if m:
         return HOUSING_UNITS[m.group(1)]
     return PHYSICAL_SPEC[key.split('[')[0]].unit
-
 
 
 def fit_keys(text: str | Sequence[str]) -> list[str]:
@@ -84,7 +78,6 @@ def fit_keys(text: str | Sequence[str]) -> list[str]:
     return out
 
 
-
 def value_of(phys: PhysicalParams, key: str, sensor: Accelerometer | None = None) -> float:
     """The value of a fit key in a gear set, or in the channel ``sensor``'s modes (SI)."""
     h = _HOUSING_KEY.match(key)
@@ -101,7 +94,6 @@ def value_of(phys: PhysicalParams, key: str, sensor: Accelerometer | None = None
         i = int(m.group(2))
         return float(series[i]) if i < len(series) else 0.0
     return float(getattr(phys, key))
-
 
 
 def with_values(phys: PhysicalParams, keys: Sequence[str],
@@ -121,7 +113,6 @@ def with_values(phys: PhysicalParams, keys: Sequence[str],
         else:
             d[key] = float(v)
     return PhysicalParams.from_dict(d)
-
 
 
 def sensor_with(sensor: Accelerometer | None, keys: Sequence[str],

@@ -256,7 +256,6 @@ class Problem:
         return np.diff(self.phase[w]) / (np.diff(self.t_ns[w]) * 1e-9)
 
 
-
 def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
                  skip: float = DEFAULT_SKIP) -> Problem:
     """The fit of ``keys`` to ``meas``, driven by the recording's inputs.
@@ -296,7 +295,6 @@ def problem_from(rec: Recording, meas: Measurement, keys: Sequence[str], *,
                        skip=skip, source=rec.path, sensor=sensor)
 
 
-
 def model_channel(channels: Sequence[Accelerometer], quantity: str,
              source: str) -> Accelerometer:
     """The channel an ``accel:NAME`` quantity names (the fit runs it without its noise)."""
@@ -306,7 +304,6 @@ def model_channel(channels: Sequence[Accelerometer], quantity: str,
             return c
     raise RecordingError(f'{source}: no accelerometer channel {name!r} to compare with '
                          f'(channels: {", ".join(c.name for c in channels) or "none"})')
-
 
 
 def rig_problem(rec: Recording, values: Mapping[str, Any], meas: Measurement,
@@ -327,7 +324,6 @@ def rig_problem(rec: Recording, values: Mapping[str, Any], meas: Measurement,
                           'the parameter file')
     return problem_for(run.phys, run.config, run.snapshot, run.events, meas, keys, skip=skip,
                        source=rec.path, sensor=sensor)
-
 
 
 def problem_for(base: PhysicalParams, cfg: RealtimeConfig, snap: dict, events: list[RunEvent],
@@ -376,7 +372,6 @@ def problem_for(base: PhysicalParams, cfg: RealtimeConfig, snap: dict, events: l
     return prob
 
 
-
 def stage_residual(problem: Problem, signal: np.ndarray, stage: str,
                    target: np.ndarray) -> np.ndarray:
     """The residual of a stage ('features' or 'time') of a model run's ``signal``, scaled."""
@@ -388,14 +383,12 @@ def stage_residual(problem: Problem, signal: np.ndarray, stage: str,
     return time_signal(problem, signal) - target
 
 
-
 def feature_residual(features: np.ndarray | None, target: np.ndarray) -> np.ndarray:
     """Features (None: a non-finite candidate, far away) against the target's finite ones."""
     if features is None:
         return np.full(int(np.isfinite(target).sum()), 1e3)
     d = features - target
     return d[np.isfinite(target)].ravel()
-
 
 
 def time_signal(problem: Problem, values: np.ndarray) -> np.ndarray:
@@ -410,11 +403,9 @@ def time_signal(problem: Problem, values: np.ndarray) -> np.ndarray:
     return x / signal_scale(problem)
 
 
-
 def signal_scale(problem: Problem) -> float:
     """The rms of the measured signal (its unit): what the residuals are scaled by."""
     return problem.rms
-
 
 
 def stage_target(problem: Problem, stage: str) -> np.ndarray:
@@ -426,11 +417,9 @@ def stage_target(problem: Problem, stage: str) -> np.ndarray:
     return time_signal(problem, problem.measured)
 
 
-
 def signal_duration(problem: Problem) -> float:
     """The measured signal's span, s."""
     return (int(problem.t_ns[-1]) - int(problem.t_ns[0])) * 1e-9
-
 
 
 def proxy_of(problem: Problem, seconds: float = PROXY_SECONDS) -> Problem | None:

@@ -60,7 +60,6 @@ def smooth_windows(problem: Problem, x: np.ndarray, ev: Evaluator,
     return dataclasses.replace(problem, target_features=target)
 
 
-
 def global_stage(problem: Problem, x_start: np.ndarray, ev: Evaluator, population: int,
                   generations: int, seed: int) -> tuple[np.ndarray, float]:
     """Differential evolution on the order features; returns (best x, its cost)."""
@@ -79,7 +78,6 @@ def global_stage(problem: Problem, x_start: np.ndarray, ev: Evaluator, populatio
     return np.asarray(res.x), float(res.fun)
 
 
-
 def _trimmed_cost(features: np.ndarray | None, target: np.ndarray) -> float:
     """Half the sum of squared feature errors of all windows but the worst ``TRIM``.
 
@@ -95,10 +93,8 @@ def _trimmed_cost(features: np.ndarray | None, target: np.ndarray) -> float:
     return 0.5 * float(per_window[:keep].sum())
 
 
-
 def _unused(x: np.ndarray) -> float:     # pragma: no cover - the workers map computes costs
     raise AssertionError('costs are computed in batches')
-
 
 
 def step_in_errors(J: np.ndarray, f: np.ndarray,
@@ -122,7 +118,6 @@ def step_in_errors(J: np.ndarray, f: np.ndarray,
     return largest(step), 0.0 if moved is None else largest(moved)
 
 
-
 def negligible_step(J: np.ndarray, f: np.ndarray, moved: np.ndarray | None = None) -> bool:
     """Whether the time stage has arrived: the rest of the way is within the noise.
 
@@ -135,7 +130,6 @@ def negligible_step(J: np.ndarray, f: np.ndarray, moved: np.ndarray | None = Non
     ratio, crept = step_in_errors(J, f, moved)
     return ratio <= STEP_TOL or (moved is not None and ratio <= ROUGH_STEP
                                  and crept <= STEP_TOL)
-
 
 
 def time_jacobian(problem: Problem, x: np.ndarray, f0: np.ndarray, ev: Evaluator,
@@ -168,7 +162,6 @@ def time_jacobian(problem: Problem, x: np.ndarray, f0: np.ndarray, ev: Evaluator
     return seen_columns(J), list(columns)
 
 
-
 def followable(problem: Problem, parts: Sequence[Any], J: np.ndarray) -> bool:
     """Whether exact columns J (from the slope runs ``parts``) are the response's slopes.
 
@@ -180,7 +173,6 @@ def followable(problem: Problem, parts: Sequence[Any], J: np.ndarray) -> bool:
         return True
     size = np.abs(time_signal(problem, parts[0][0])).max(initial=0.0)
     return bool(np.abs(J).max(initial=0.0) <= SENSITIVITY_LIMIT * max(size, 1e-300))
-
 
 
 def seen_columns(J: np.ndarray) -> np.ndarray:
@@ -196,14 +188,12 @@ def seen_columns(J: np.ndarray) -> np.ndarray:
     return J
 
 
-
 class _Converged(Exception):
     """Raised inside the least squares when its steps have become negligible."""
 
     def __init__(self, z: np.ndarray) -> None:
         super().__init__()
         self.z = z
-
 
 
 def least_squares_stage(problem: Problem, x0: np.ndarray, stage: str, ev: Evaluator,
@@ -268,7 +258,6 @@ def least_squares_stage(problem: Problem, x0: np.ndarray, stage: str, ev: Evalua
         r = fun(done.z)
         return done.z, 0.5 * float(r @ r)
     return res.x, float(res.cost)
-
 
 
 def covariance_of(J: np.ndarray, s: float) -> np.ndarray:

@@ -16,11 +16,9 @@ from gear_dynamics.offline.calibrate.problem import Problem, proxy_of, signal_du
 _WORKER_PROBLEMS: dict[str, Problem] = {}
 
 
-
 def init_worker(problems: dict[str, Problem]) -> None:
     """A worker process's start: the problems it evaluates, by name (sent once)."""
     _WORKER_PROBLEMS.update(problems)
-
 
 
 def evaluate(problem: Problem, what: str | tuple, x: np.ndarray) -> Any:
@@ -38,10 +36,8 @@ def evaluate(problem: Problem, what: str | tuple, x: np.ndarray) -> Any:
     return problem.features(signal) if np.all(np.isfinite(signal)) else None
 
 
-
 def _worker_evaluate(name: str, what: str | tuple, x: np.ndarray) -> Any:
     return evaluate(_WORKER_PROBLEMS[name], what, x)
-
 
 
 class Evaluator:
@@ -108,12 +104,10 @@ class Evaluator:
         return out
 
 
-
 #: Runs a stage plans for n parameters, for the time estimate (the least squares stop earlier
 #: when they converge; differential evolution when its population has).
 PLANNED_RUNS = {'features': lambda n: 8 * (n + 1), 'points': lambda n: 2 * n + 1,
                 'time': lambda n: 10 * (n + 1), 'uncertainty': lambda n: n + 1}
-
 
 
 def planned_seconds(problem: Problem, population: int, generations: int,
