@@ -104,11 +104,16 @@ def test_imports_follow_the_layer_graph():
     assert not wrong, '\n'.join(wrong)
 
 
-def test_dsp_takes_only_the_jit_switch_from_model():
-    """Signal processing knows nothing of the gear model: of ``model`` it imports ``jit``."""
+def test_dsp_takes_only_the_jit_switch_and_the_period_detector_from_model():
+    """Signal processing knows nothing of the gear model: of ``model`` it imports the two
+    modules that know nothing of it either, ``jit`` and ``periodicity``."""
     taken = {target for module, path in _modules().items() if _layer(module) == 'dsp'
              for target, _, _ in _imports(path, module) if _layer(target) == 'model'}
-    assert taken == {'gear_dynamics.model.jit'}, taken
+    assert taken == {'gear_dynamics.model.jit', 'gear_dynamics.model.periodicity'}, taken
+    for name in ('jit', 'periodicity'):
+        path = PACKAGE / 'model' / f'{name}.py'
+        assert not {t for t, _, _ in _imports(path, f'gear_dynamics.model.{name}')
+                    if t.startswith('gear_dynamics')}, name
 
 
 def test_the_graph_has_no_cycle():

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.dsp.orders import hermite_at
-from gear_dynamics.model.steady_state import detect_period
+from gear_dynamics.model.periodicity import detect_period
 
 #: Sidebands on each side of mesh order 1 in ``ser``.
 SER_SIDEBANDS = 6
