@@ -442,6 +442,25 @@ def test_the_overrides_rclpy_keeps_are_what_parameter_overrides_reads():
         rclpy.try_shutdown(context=context)
 
 
+def test_only_the_inputs_carry_qos_event_handlers(harness):
+    """The outputs' publishers have none (each would be a waitable in every wake's wait set:
+    measured 5-7 % of a core); the subscriptions keep rclpy's incompatible-QoS warning, as does
+    rclpy's own /parameter_events publisher."""
+    from rclpy.event_handler import EventHandler
+    from std_msgs.msg import Empty
+    node = harness.node
+
+    def handlers():
+        return sum(isinstance(w, EventHandler) for w in node.waitables)
+    before = handlers()
+    probe = node.create_publisher(Empty, 'probe_default_events', 1)   # rclpy's default
+    per_entity = handlers() - before
+    node.destroy_publisher(probe)
+    assert per_entity >= 1 and handlers() == before
+    assert len(node.pubs) > 10 and node.subs
+    assert before == per_entity * (len(list(node.subscriptions)) + 1)
+
+
 def test_the_executors_are_those_measured_and_a_wrong_name_is_one_line():
     from rclpy.executors import SingleThreadedExecutor
 

@@ -17,6 +17,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -90,6 +91,12 @@ from gear_dynamics.settings.params_file import (
     tachometer_spec,
 )
 
+#: The outputs' publishers without rclpy's default QoS-event handler (the incompatible-QoS
+#: warning): each is a waitable the single-threaded executor rebuilds into its wait set on
+#: every wake, 16 of them at the defaults; without them the node costs 5-7 % of a core less
+#: (43-45 % -> 36-39 %, three interleaved rounds, 2 AMD EPYC cores). A subscriber asking for an
+#: incompatible QoS is still told, by its own side's handler (rclpy's and rclcpp's default).
+NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 #: The measured inputs' topic keys.
 MEASURED_KEYS = tuple(key for _, _, key in MEASURED.values())
 #: The topics the node subscribes to (keys of :data:`TOPICS`); it publishes all the others.
@@ -208,7 +215,8 @@ class SimNode(ParameterChecks, Node):
               'per_sample': self._per_sample}
         #: Every output topic the node publishes now: key of :data:`TOPICS` -> its publisher.
         self.pubs: dict[str, Publisher] = {
-            key: self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic))
+            key: self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic),
+                                       event_callbacks=NO_PUBLISHER_EVENTS)
             for key, topic in TOPICS.items()
             if key not in SUBSCRIBED and on.get(OPTIONAL.get(key, ''), True)}
         self._payloads = TickPayloads(self.pubs, self.accelerometers, self.tachometer)
