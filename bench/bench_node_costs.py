@@ -7,7 +7,7 @@ the configurations interleaved over --rounds rounds (the machine drifts; the med
 configuration's rounds is reported, and the differences between configurations measured in the
 same rounds). Configurations: the defaults; recording (``record.enabled``, no per-sample
 messages: the default); no accelerometer channel; one; no live condition monitor; no
-tachometer; the encoders' batches on; the single-threaded executor; and the executor's floor,
+tachometer; the encoders' batches on; the EventsExecutor; and the executor's floor,
 a bare rclpy node with one 100 Hz timer under each executor.
 
 Usage: bench/bench_node_costs.py [--duration 20] [--rounds 2]
@@ -49,7 +49,7 @@ def configurations(bags: str) -> dict[str, tuple[list[str], dict[str, str], bool
         'no live condition': (node + ['-p', 'condition.enabled:=false'], {}, True),
         'no tachometer': (node + ['-p', 'tachometer.shaft:=none'], {}, True),
         'encoder batches on': (node + ['-p', 'full_rate.encoders:=true'], {}, True),
-        'single executor': (node, {'GEAR_DYNAMICS_EXECUTOR': 'single'}, True),
+        'events executor': (node, {'GEAR_DYNAMICS_EXECUTOR': 'events'}, True),
         'bare timer, events': ([sys.executable, '-c', BARE_EVENTS], {}, False),
         'bare timer, single': ([sys.executable, '-c', BARE], {}, False),
     }
@@ -95,9 +95,9 @@ def main() -> int:
     print(f"  tachometer                 {100 * (base - med['no tachometer']):5.1f} %")
     print(f"  encoder batches (opt-in)   {100 * (med['encoder batches on'] - base):5.1f} %")
     print(f"  recording                  {100 * (med['recording'] - base):5.1f} %")
-    print(f"  executor floor: events {100 * med['bare timer, events']:.1f} %, single "
-          f"{100 * med['bare timer, single']:.1f} %; sim_node under the single-threaded "
-          f"executor {100 * med['single executor']:.1f} %")
+    print(f"  executor floor: single (the default) {100 * med['bare timer, single']:.1f} %, "
+          f"events {100 * med['bare timer, events']:.1f} %; sim_node under the EventsExecutor "
+          f"{100 * med['events executor']:.1f} %")
     return 0
 
 
