@@ -1,9 +1,10 @@
-"""The executor sim_node spins in, and the spin loop that ends on a signal.
+"""The executor sim_node spins in, the spin loop that ends on a signal, and the input drain.
 
-Measured side by side (``bench/bench_inputs.py``, README: Every measured input taken): rclpy's
-EventsExecutor takes every measured input of a rig's 1 kHz streams on a quiet machine, where the
-single-threaded one drops a few per cent, but stalled on a loaded one; ``GEAR_DYNAMICS_EXECUTOR``
-picks one (``events`` for a dedicated machine).
+Measured side by side (``bench/bench_inputs.py``, README: Every measured input taken): the
+single-threaded executor with every measured input's callback draining its subscription
+(:func:`drain`) took every input of a rig's 1 kHz streams over ten minutes, quiet and beside two
+busy processes; rclpy's EventsExecutor took every input quiet but stalled on a loaded machine.
+``GEAR_DYNAMICS_EXECUTOR`` picks one.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ EXECUTORS = ('single', 'multi', 'events')
 #: The one sim_node spins in unless told otherwise. The EventsExecutor takes every input of a
 #: rig's 1 kHz streams on a quiet machine, but on a loaded one it was measured to stop delivering
 #: the subscriptions (2.5-3.3 % taken over 10 minutes, the inputs then stale) while its timers
-#: ran on; the single-threaded one drops some under load and never stalls (README: Executor).
+#: ran on; the single-threaded one, its inputs drained, took all of them and never stalled.
 DEFAULT_EXECUTOR = 'single'
 
 
@@ -44,7 +45,7 @@ def make_executor(name: str, context: Context | None = None) -> Executor:
             from rclpy.experimental import EventsExecutor
         except ImportError:     # an rclpy older than Jazzy's 7.1 releases that carry it
             print('sim_node: rclpy has no EventsExecutor (rclpy.experimental); spinning the '
-                  'single-threaded executor, which drops measured inputs at 1 kHz',
+                  'single-threaded executor (the default)',
                   file=sys.stderr)
             return SingleThreadedExecutor(context=context)
         return EventsExecutor(context=context)
