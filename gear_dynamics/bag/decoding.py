@@ -10,13 +10,16 @@ from collections.abc import Callable
 import functools
 import json
 import re
-from typing import Any, TYPE_CHECKING
+from typing import Any, Protocol
 
 from gear_dynamics.bag import cdr
 from gear_dynamics.bag.writer import DefinitionNotFound, message_definition, PRIMITIVES
 
-if TYPE_CHECKING:       # the damage of a decoding is said on the recording being read
-    from gear_dynamics.bag.recording import Recording
+
+class Damaged(Protocol):
+    """What the damage of a decoding is said on: the recording being read (its ``damage``)."""
+
+    damage: str
 
 
 def _normalized(line: str, package: str) -> str:
@@ -159,7 +162,7 @@ def is_bad_input(e: BaseException) -> bool:
     return not isinstance(e, RuntimeError) or type(e) is RuntimeError
 
 
-def decoder_or_none(rec: Recording, factory: Any, channel: Any, schema: Any) -> Any:
+def decoder_or_none(rec: Damaged, factory: Any, channel: Any, schema: Any) -> Any:
     """The channel's decoder, or None with the reason noted as damage."""
     try:
         dec = schema_decoder(factory, channel, schema)
@@ -171,7 +174,7 @@ def decoder_or_none(rec: Recording, factory: Any, channel: Any, schema: Any) -> 
         return None
 
 
-def decode_payload(rec: Recording, topic: str, dec: Any, data: bytes) -> Any:
+def decode_payload(rec: Damaged, topic: str, dec: Any, data: bytes) -> Any:
     """One payload decoded, or None with the reason noted as the recording's damage."""
     try:
         return dec(data)
