@@ -50,26 +50,26 @@ class ReplayStats:
         Recorded time span replayed, s (log time).
     wall_s : float
         Wall time it took, s.
+    interrupted : bool
+        Ctrl-C (or a shutdown) ended the replay before its end.
     rate : float
         The requested rate.
     matched, publishers : int
         Publishers matched by a subscriber when the clock started, of all created.
     waited_s : float
         Wall time spent waiting for subscribers to match, s.
-    interrupted : bool
-        Ctrl-C (or a shutdown) ended the replay before its end.
     """
 
-    # What was sent, over how much of the recording, and how fast.
+    # What was sent, over how much of the recording, how fast, and whether it was cut short.
     sent: int = 0
     recorded_s: float = 0.0
     wall_s: float = 0.0
+    interrupted: bool = False
     rate: float = 1.0
     # Who listened before the clock started, and how long that took.
     matched: int = 0
     publishers: int = 0
     waited_s: float = 0.0
-    interrupted: bool = False
 
     @property
     def achieved_rate(self) -> float:
