@@ -151,7 +151,8 @@ def decode_point_cloud(data: bytes) -> Any:
     """
     if data[:2] != b'\x00\x01':
         raise struct.error('not little-endian CDR')
-    known = _clouds.get(data[12:12 + _CLOUD_KEY])
+    key = data[12:12 + _CLOUD_KEY]
+    known = _clouds.get(key)
     if known is not None and data.startswith(known[0], 12):
         _, frame_id, height, width, fields, pos = known
         sec, nsec = struct.unpack_from('<iI', data, 4)
@@ -170,10 +171,7 @@ def decode_point_cloud(data: bytes) -> Any:
             pos += 12
         if len(_clouds) >= _CLOUDS_HELD:
             _clouds.clear()
-        _clouds[data[12:12 + _CLOUD_KEY]] = (data[12:pos], header.frame_id, height, width,
-                                            fields, pos)
-    if pos >= len(data):
-        raise struct.error('a sequence past the end of the payload')
+        _clouds[key] = (data[12:pos], header.frame_id, height, width, fields, pos)
     (big,) = struct.unpack_from('<B', data, pos)
     pos += 1 + (-(pos + 1 - 4)) % 4
     point_step, row_step, n = struct.unpack_from('<III', data, pos)

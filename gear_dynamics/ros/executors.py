@@ -64,16 +64,20 @@ def spin_until_signal(executor: Executor, gate: SignalGate,
         executor.spin_once(timeout_sec=wake_period)
 
 
-def drain(subscription: Subscription, on_message: Callable[[Any], None], most: int) -> int:
+def drain(subscription: Subscription, on_message: Callable[[Any], None],
+          most: int | None = None) -> int:
     """Hand ``on_message`` what is already queued on ``subscription``, ``most`` at the most.
 
-    Called from the subscription's callback: the executor gave it one message; the others
-    that arrived meanwhile are taken here, in the same wake, rather than a wait-set rebuild
-    each (what the single-threaded executor costs per message; a node that fell behind
-    catches up a history at a time, measured in ``bench/bench_inputs.py``). Uses the
-    subscription handle's ``take_message`` as rclpy's own executors call it (no public
-    equivalent in Jazzy's rclpy 7.1; ``test_node_measured`` pins it). Returns how many.
+    ``most`` defaults to the subscription's history depth. Called from the subscription's
+    callback (:func:`drained`): the executor gave it one message; the others that arrived
+    meanwhile are taken here, in the same wake, rather than a wait-set rebuild each (what the
+    single-threaded executor costs per message; a node that fell behind catches up a history
+    at a time, measured in ``bench/bench_inputs.py``). Uses the subscription handle's
+    ``take_message`` as rclpy's own executors call it (no public equivalent in Jazzy's rclpy
+    7.1; ``test_node_measured`` pins it). Returns how many.
     """
+    if most is None:
+        most = max(subscription.qos_profile.depth, 1)
     handle = subscription.handle
     with handle:
         for n in range(most):
@@ -82,3 +86,19 @@ def drain(subscription: Subscription, on_message: Callable[[Any], None], most: i
                 return n
             on_message(taken[0])
     return most
+
+
+def drained(subscription: Subscription) -> Subscription:
+    """``subscription`` with its callback now also taking what queued behind each message.
+
+    The callback (one argument: the message) is wrapped once, through rclpy's public
+    ``Subscription.callback`` setter: every message it is handed is followed by
+    :func:`drain` of the rest.
+    """
+    on_message = subscription.callback
+
+    def callback(first: Any) -> None:
+        on_message(first)
+        drain(subscription, on_message)
+    subscription.callback = callback
+    return subscription

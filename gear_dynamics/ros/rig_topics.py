@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 from gear_dynamics.bag.writer import DefinitionNotFound, message_definition
-from gear_dynamics.ros.executors import drain
+from gear_dynamics.ros.executors import drained
 from gear_dynamics.ros.messages import message_class, recorded_qos, subscription_qos
 from gear_dynamics.ros.recorder import NodeRecorder
 
@@ -84,17 +84,11 @@ class RigTopics:
                           self._node.get_publishers_info_by_topic(name)]
             qos = subscription_qos(publishers)
             self._recorder.add_topic(name, name, type_name, recorded_qos(qos))
-            self._subs[name] = self._node.create_subscription(
-                msg_class, name, lambda data, n=name: self._on_stream(n, data), qos, raw=True)
+            self._subs[name] = drained(self._node.create_subscription(
+                msg_class, name, lambda data, n=name: self._on_message(n, data), qos, raw=True))
             self.types[name] = type_name
             self.problems[name] = ''
             self._node.get_logger().info(f'recording {name} ({type_name})')
-
-    def _on_stream(self, name: str, data: bytes) -> None:
-        """A message and the ones queued behind it (:func:`gear_dynamics.ros.executors.drain`)."""
-        self._on_message(name, data)
-        sub = self._subs[name]
-        drain(sub, lambda more: self._on_message(name, more), max(sub.qos_profile.depth, 1))
 
     def _on_message(self, name: str, data: bytes) -> None:
         self.received[name] += 1

@@ -59,7 +59,7 @@ from gear_dynamics.ros.diagnostics import (
     NODE_STATUS,
     TickStats,
 )
-from gear_dynamics.ros.executors import DEFAULT_EXECUTOR, drain, make_executor, spin_until_signal
+from gear_dynamics.ros.executors import DEFAULT_EXECUTOR, drained, make_executor, spin_until_signal
 from gear_dynamics.ros.node_parameters import (  # noqa: F401 - StartupError re-exported
     MEASURED,
     ParameterChecks,
@@ -222,8 +222,8 @@ class SimNode(ParameterChecks, Node):
         self._payloads = TickPayloads(self.pubs, self.accelerometers, self.tachometer)
         callbacks = {'torque_command': lambda msg: self._on_command('torque', msg),
                      'speed_command': lambda msg: self._on_command('speed', msg),
-                     'speed_measured': lambda data: self._on_measured_stream('speed', data),
-                     'torque_measured': lambda data: self._on_measured_stream('torque', data)}
+                     'speed_measured': lambda data: self._on_measured_raw('speed', data),
+                     'torque_measured': lambda data: self._on_measured_raw('torque', data)}
         #: Every input topic: key -> its subscription. The measured inputs come raw (CDR
         #: bytes): a rig's 1 kHz streams cost no message objects (README: Executor).
         self.subs: dict[str, Subscription] = {
@@ -231,6 +231,8 @@ class SimNode(ParameterChecks, Node):
                                           callbacks[key], M.qos(TOPICS[key]),
                                           raw=key in MEASURED_KEYS)
             for key in SUBSCRIBED}
+        for key in MEASURED_KEYS:       # a rig's 1 kHz streams: one wake takes what queued
+            drained(self.subs[key])
         self.rig_topics = self._rig_topics(values['record.topics'])
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/set_recording', self._on_set_recording)
@@ -357,12 +359,6 @@ class SimNode(ParameterChecks, Node):
     def _on_measured(self, kind: str, msg: JointState | WrenchStamped) -> None:
         """A measured input as a message object (what a caller in this process has)."""
         self._on_measured_raw(kind, serialize_message(msg))
-
-    def _on_measured_stream(self, kind: str, data: bytes) -> None:
-        """A measured input's message, and the ones queued behind it (:func:`drain`)."""
-        key = MEASURED[kind][2]
-        self._on_measured_raw(kind, data)
-        drain(self.subs[key], lambda more: self._on_measured_raw(kind, more), TOPICS[key].depth)
 
     def _on_measured_raw(self, kind: str, data: bytes) -> None:
         taken = self._measured(kind, data)
