@@ -65,19 +65,7 @@ def write_rig_bag(path, t_ns, speed, torque, *, encoders=None, storage='sqlite3'
                              joint_state(t, ['pinion', 'gear'], a, [0.0, 0.0])))
     if accel is not None:
         a_ns, values, name = accel
-        fields = [T['sensor_msgs/msg/PointField'](name=n, offset=8 * i, datatype=8, count=1)
-                  for i, n in enumerate(('t', name))]
-        for i in range(0, len(a_ns), ACCEL_BATCH):
-            t, v = np.asarray(a_ns[i:i + ACCEL_BATCH]), np.asarray(values[i:i + ACCEL_BATCH])
-            points = np.empty((t.size, 2), '<f8')
-            points[:, 0] = (t - t[0]) * 1e-9
-            points[:, 1] = v
-            cloud = T['sensor_msgs/msg/PointCloud2'](
-                header=header(t[0]), height=1, width=t.size, fields=fields, is_bigendian=False,
-                point_step=16, row_step=16 * t.size,
-                data=np.frombuffer(points.tobytes(), np.uint8), is_dense=True)
-            messages.append((int(t[-1]) + LATENCY_NS['accel'], 'accel',
-                             store.serialize_cdr(cloud, 'sensor_msgs/msg/PointCloud2')))
+        messages += _batches(store, header, a_ns, values, name, ACCEL_BATCH, 'accel')
     messages.sort(key=lambda m: m[0])
     with Writer(pathlib.Path(path), version=9, storage_plugin=plugin) as w:
         conns = {'speed': w.add_connection(SPEED_TOPIC, 'sensor_msgs/msg/JointState',
@@ -92,6 +80,45 @@ def write_rig_bag(path, t_ns, speed, torque, *, encoders=None, storage='sqlite3'
                                               typestore=store)
         for log, kind, data in messages:
             w.write(conns[kind], log, data)
+
+
+def _rosbags(storage):
+    """rosbags' Writer, the Jazzy type store and its types, the storage plugin, and the
+    builders of a stamp and a header (frame ``rig``) at int ns."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
+
+    def stamp(t):
+        return T['builtin_interfaces/msg/Time'](sec=int(t) // 10**9, nanosec=int(t) % 10**9)
+
+    def header(t):
+        return T['std_msgs/msg/Header'](stamp=stamp(t), frame_id='rig')
+
+    return Writer, store, T, plugin, stamp, header
+
+
+def _batches(store, header, t_ns, values, channel, size, kind):
+    """(log ns, kind, CDR) of ``values`` at ``t_ns`` in PointCloud2 batches of ``size``: float64
+    fields ``t`` (s from the batch's stamp, its first sample's) and ``channel``."""
+    T = store.types
+    fields = [T['sensor_msgs/msg/PointField'](name=n, offset=8 * i, datatype=8, count=1)
+              for i, n in enumerate(('t', channel))]
+    out = []
+    for i in range(0, len(t_ns), size):
+        t = np.asarray(t_ns[i:i + size])
+        points = np.empty((t.size, 2), '<f8')
+        points[:, 0] = (t - t[0]) * 1e-9
+        points[:, 1] = values[i:i + size]
+        cloud = T['sensor_msgs/msg/PointCloud2'](
+            header=header(t[0]), height=1, width=t.size, fields=fields, is_bigendian=False,
+            point_step=16, row_step=16 * t.size,
+            data=np.frombuffer(points.tobytes(), np.uint8), is_dense=True)
+        out.append((int(t[-1]) + LATENCY_NS['accel'], kind,
+                    store.serialize_cdr(cloud, 'sensor_msgs/msg/PointCloud2')))
+    return out
 
 
 #: The topics of :func:`write_mixed_rig_bag`: a rig's signals in the types rigs publish them.
@@ -115,17 +142,7 @@ def write_mixed_rig_bag(path, t_ns, speed, torque, *, storage='mcap', joint='pin
     acceleration ``accel`` (m/s^2) as an Imu (``linear_acceleration.x``) and an AccelStamped
     (``accel.linear.x``); a TimeReference per tachometer pulse at ``pulses_ns``.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
-    store = get_typestore(Stores.ROS2_JAZZY)
-    T = store.types
-    plugin = StoragePlugin.SQLITE3 if storage == 'sqlite3' else StoragePlugin.MCAP
-
-    def stamp(t):
-        return T['builtin_interfaces/msg/Time'](sec=int(t) // 10**9, nanosec=int(t) % 10**9)
-
-    def header(t):
-        return T['std_msgs/msg/Header'](stamp=stamp(t), frame_id='rig')
+    Writer, store, T, plugin, stamp, header = _rosbags(storage)
 
     def v3(x=0.0):
         return T['geometry_msgs/msg/Vector3'](x=float(x), y=0.0, z=0.0)
@@ -172,3 +189,67 @@ def write_mixed_rig_bag(path, t_ns, speed, torque, *, storage='mcap', joint='pin
                  for topic, kind in MIXED_TOPICS.items()}
         for log, topic, data in messages:
             w.write(conns[topic], log, data)
+
+
+#: The topics of :func:`write_condition_bag`: a rig watched for its gears' condition.
+CONDITION_TOPICS = {'imu': ('/rig/imu', 'sensor_msgs/msg/Imu'),
+                    'batch': ('/rig/daq', 'sensor_msgs/msg/PointCloud2'),
+                    'tach': ('/rig/tach', 'sensor_msgs/msg/TimeReference'),
+                    'speed': ('/drive/joint_states', 'sensor_msgs/msg/JointState'),
+                    'torque': ('/flange/wrench', 'geometry_msgs/msg/WrenchStamped')}
+#: Samples per batch of :func:`write_condition_bag` (a DAQ's buffer: 10 ms at 40 kHz).
+CONDITION_BATCH = 400
+
+
+def write_condition_bag(path, accel_ns, accel, pulses_ns, *, form='batch', storage='mcap',
+                        channel='housing', encoder=None, torque=None):
+    """A rig's condition-monitoring bag: its accelerometer, its tachometer, its drive.
+
+    ``accel`` (m/s^2) at ``accel_ns`` as one ``sensor_msgs/Imu`` a sample
+    (``linear_acceleration.z``, ``form='imu'``) or in batches of :data:`CONDITION_BATCH`
+    (``PointCloud2``, float64 ``t`` and ``channel``); one ``TimeReference`` a pulse at
+    ``pulses_ns``; ``encoder``: (stamps ns, angle rad, speed rad/s) of the pinion as a
+    JointState (position, velocity), or None; ``torque``: (stamps ns, N*m) as a
+    WrenchStamped, or None.
+    """
+    Writer, store, T, plugin, stamp, header = _rosbags(storage)
+
+    def v3(x=0.0, z=0.0):
+        return T['geometry_msgs/msg/Vector3'](x=float(x), y=0.0, z=float(z))
+
+    kinds = {'tach', form} | ({'speed'} if encoder is not None else set()) | (
+        {'torque'} if torque is not None else set())
+    messages = []
+    if form == 'imu':
+        quat = T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)
+        cov = np.zeros(9)
+        for t, a in zip(accel_ns, accel):
+            messages.append((int(t) + LATENCY_NS['accel'], 'imu', store.serialize_cdr(
+                T['sensor_msgs/msg/Imu'](
+                    header=header(t), orientation=quat, orientation_covariance=cov,
+                    angular_velocity=v3(), angular_velocity_covariance=cov,
+                    linear_acceleration=v3(z=a), linear_acceleration_covariance=cov),
+                'sensor_msgs/msg/Imu')))
+    else:
+        messages += _batches(store, header, accel_ns, accel, channel, CONDITION_BATCH, 'batch')
+    for t in pulses_ns:
+        messages.append((int(t) + LATENCY_NS['encoders'], 'tach', store.serialize_cdr(
+            T['sensor_msgs/msg/TimeReference'](header=header(t), time_ref=stamp(t),
+                                               source='tach'),
+            'sensor_msgs/msg/TimeReference')))
+    for t, a, w in zip(*(encoder if encoder is not None else ((), (), ()))):
+        messages.append((int(t) + LATENCY_NS['speed'], 'speed', store.serialize_cdr(
+            T['sensor_msgs/msg/JointState'](header=header(t), name=['pinion'],
+                                            position=np.array([float(a)]),
+                                            velocity=np.array([float(w)]), effort=np.zeros(1)),
+            'sensor_msgs/msg/JointState')))
+    for t, q in zip(*(torque if torque is not None else ((), ()))):
+        messages.append((int(t) + LATENCY_NS['torque'], 'torque', store.serialize_cdr(
+            T['geometry_msgs/msg/WrenchStamped'](header=header(t), wrench=T[
+                'geometry_msgs/msg/Wrench'](force=v3(), torque=v3(q))),
+            'geometry_msgs/msg/WrenchStamped')))
+    messages.sort(key=lambda m: m[0])
+    with Writer(pathlib.Path(path), version=9, storage_plugin=plugin) as w:
+        conns = {k: w.add_connection(*CONDITION_TOPICS[k], typestore=store) for k in kinds}
+        for log, kind, data in messages:
+            w.write(conns[kind], log, data)

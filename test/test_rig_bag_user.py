@@ -143,10 +143,10 @@ def test_compare_of_a_rig_bag_and_a_runup_says_what_is_missing(bags, tmp_path, c
 @pytest.mark.parametrize('signal, says', [
     ('accel:pinion_radial:/rig/imu', 'name the axis of the sensor_msgs/msg/Imu: '
      'accel:pinion_radial:/rig/imu.linear_acceleration.x|y|z'),
-    ('accel:pinion_radial:/rig/imu.angular_velocity.x', 'that field is in rad/s, not an '
-     'acceleration in m/s^2'),
-    ('accel:pinion_radial:/rig/tach', '/rig/tach is a sensor_msgs/msg/TimeReference; an '
-     'accelerometer is a sensor_msgs/msg/PointCloud2 of batches or one sample a message of'),
+    ('accel:pinion_radial:/rig/imu.angular_velocity.x', '/rig/imu angular_velocity.x is in '
+     'rad/s, not an acceleration in m/s^2'),
+    ('accel:pinion_radial:/rig/tach', '/rig/tach is a sensor_msgs/msg/TimeReference, not an '
+     'accelerometer; --signal accel:TOPIC[.FIELD]'),
     ('/rig/imu.linear_acceleration.x', 'linear_acceleration.x is in m/s^2 '
      '(sensor_msgs/msg/Imu), not a transmission error in m'),
     ('/drive/joint_states.velocity[0]', 'velocity[0] is in rad/s (sensor_msgs/msg/JointState)'),

@@ -1,9 +1,10 @@
 """What the fields of common ROS messages measure: their SI unit, and the stamp of a message.
 
-One owner for two facts the offline tools read from any rig's bag: the unit a numeric field of a
+One owner for what the offline tools read from any rig's bag: the unit a numeric field of a
 standard message carries (REP 103; ``sensor_msgs/Imu.linear_acceleration`` is m/s^2, a
 ``JointState`` position rad), so that a signal of the wrong kind is refused by name rather than
-taken silently, and a message's ``header.stamp`` in integer nanoseconds.
+taken silently, a message's ``header.stamp`` in integer nanoseconds, and a numeric field by its
+dotted path (``linear_acceleration.x``, ``velocity[0]``).
 """
 
 from __future__ import annotations
@@ -63,3 +64,31 @@ def header_ns(msg: Any) -> int | None:
     """A message's ``header.stamp`` in integer ns, or None for a message without a header."""
     header = getattr(msg, 'header', None)
     return None if header is None else stamp_ns(header.stamp)
+
+
+def field_value(msg: Any, path: str) -> float:
+    """The numeric field ``path`` of a decoded message (dotted, with indices) as a float.
+
+    Raises AttributeError, IndexError, TypeError or ValueError when the message has no such
+    numeric field.
+    """
+    obj = msg
+    for part in path.split('.'):
+        name, _, index = part.partition('[')
+        obj = getattr(obj, name)
+        if index:
+            obj = obj[int(index.rstrip(']'))]
+    return float(obj)
+
+
+def numeric_fields(msg: Any, prefix: str = '') -> list[str]:
+    """The numeric field paths of a decoded message (what an error line offers instead)."""
+    out = []
+    for name in getattr(msg, '__slots__', ()):
+        value = getattr(msg, name)
+        key = prefix + name.lstrip('_')
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            out.append(key)
+        elif hasattr(value, '__slots__'):
+            out += numeric_fields(value, key + '.')
+    return out

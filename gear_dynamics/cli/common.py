@@ -13,8 +13,9 @@ from typing import Any
 
 from gear_dynamics.model.engine import DEFAULT_STEPS_PER_PERIOD, METHODS
 from gear_dynamics.model.geometry import SPEED_UNITS
-from gear_dynamics.model.params import DimensionlessParams, with_overrides
+from gear_dynamics.model.params import DimensionlessParams, PhysicalParams, with_overrides
 from gear_dynamics.model.presets import preset, PRESETS
+from gear_dynamics.settings import params_file
 from gear_dynamics.study.sweep import DIRECTIONS, RunSettings
 
 #: A group's subcommands: name -> the function that runs its parsed arguments.
@@ -216,3 +217,35 @@ def parse_pair(text: str, option: str) -> tuple[float, float]:
     if len(parts) != 2:
         raise UsageError(f'{option} {text!r}: expected START:STOP')
     return parse_float(parts[0], option), parse_float(parts[1], option)
+
+
+def params_file_args(p: argparse.ArgumentParser, text: str, required: bool = False) -> None:
+    """``--params-file`` (repeatable; ``text`` says what it gives) and ``--node``."""
+    p.add_argument('--params-file', required=required, action='append', metavar='FILE.yaml',
+                   help=text)
+    p.add_argument('--node', default=params_file.NODE, metavar='NAME',
+                   help='the node whose sections of --params-file apply, as rcl matches them '
+                   '(default /sim_node; e.g. /rig1/sim_node); --params-file is repeatable, '
+                   'later files win')
+
+
+def params_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The flat values the ``--params-file`` files give ``--node`` ({} without one).
+
+    Later files win, as in rcl; one line for a bad file.
+    """
+    values: dict[str, Any] = {}
+    for path in args.params_file or ():
+        try:
+            values.update(params_file.load(path, args.node))      # later files win, as in rcl
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    return values
+
+
+def gear_set_of(values: dict[str, Any]) -> PhysicalParams:
+    """The gear set of parameter-file values; one line for a gear.* key the file gets wrong."""
+    try:
+        return params_file.gear_set(values)
+    except ValueError as e:
+        raise UsageError(str(e)) from None

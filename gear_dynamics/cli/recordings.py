@@ -8,7 +8,16 @@ import math
 import os
 import sys
 
-from gear_dynamics.cli.common import Commands, output_path, read_recording, unit_arg, UsageError
+from gear_dynamics.cli.common import (
+    Commands,
+    gear_set_of,
+    output_path,
+    params_file_args,
+    params_values,
+    read_recording,
+    unit_arg,
+    UsageError,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> Commands:
@@ -36,6 +45,19 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='the name of a recording in the plot and the output, one per file in '
                     'their order (default: the path as given, e.g. healthy/runup_...)')
     co.add_argument('--json', action='store_true', help='print the sections as JSON')
+    co.add_argument('--signal', metavar='accel:TOPIC[.FIELD]',
+                    help="a rig's accelerometer instead of the twin's channels: an Imu "
+                    '(accel:/rig/imu.linear_acceleration.x), AccelStamped, Float64 or '
+                    'PointCloud2 batches (accel:/rig/daq.CHANNEL); with --angle')
+    co.add_argument('--angle', metavar='tach:TOPIC:N[:SHAFT]',
+                    help="the rig's shaft angle: a tachometer of N pulses a revolution "
+                    '(tach:/rig/tach:10, TimeReference or batches of pulse times) or an '
+                    'encoder (encoder:/rig/encoders[:JOINT[:SHAFT]], JointState position)')
+    co.add_argument('--speed-band', type=float, default=None, metavar='FRACTION',
+                    help='with --angle: average the revolutions within this fraction of the '
+                    'median speed (default 0.05)')
+    params_file_args(co, 'the gear set of a rig bag (gear.*: tooth numbers; default the '
+                     "recording's, or the paper's set)")
     ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
     ex.add_argument('file', metavar='FILE.mcap')
     ex.add_argument('--out', required=True, metavar='DIR')
@@ -63,13 +85,79 @@ def register(sub: argparse._SubParsersAction) -> Commands:
 def cmd_condition(args: argparse.Namespace) -> int:
     """``condition``: the condition sections of recordings, side by side."""
     from gear_dynamics import offline
-    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
     from gear_dynamics.offline.condition import without_tsa
     output_path(args.plot, 'plot')
     if args.label and len(args.label) != len(args.files):
         raise UsageError(f'--label given {len(args.label)} times for {len(args.files)} '
                          'recordings: one per recording, in their order')
     labels = args.label or [os.path.normpath(p) for p in args.files]
+    if args.signal or args.angle:
+        runs = _rig_sections(args)
+    else:
+        runs = _twin_sections(args)
+    if args.plot:
+        offline.plot_condition([(label, s) for label, (_, s) in zip(labels, runs)],
+                               args.shaft, args.plot)
+        print(f'{args.plot}: written ({len(runs)} recordings, {args.shaft})', file=sys.stderr
+              if args.json else sys.stdout)
+    if args.json:
+        print(json.dumps([{'file': p, 'label': label, **without_tsa(s)}
+                          for label, (p, s) in zip(labels, runs)], default=float))
+        return 0
+    keys = ('rms', 'kurtosis', 'crest_factor', 'fm0', 'fm4', 'na4', 'm6a', 'ser',
+            'tsa_peak_tooth')
+    for label, (_, s) in zip(labels, runs):
+        if 'angle' in s:
+            print(f"{label}: {s['signal']} ({s['topic']}) on {s['angle']['kind']} "
+                  f"{s['angle']['topic']}, {s['analysed_s']:.3g} s within "
+                  f"{s['speed_rad_s']['band']:.0%} of {s['speed_rad_s']['median']:.4g} rad/s "
+                  f"({s['angle']['shaft']}), response period {s['response_period'] or 'none'}")
+        else:
+            print(f"{label}: {s['signal']}, {s['t_s'][1] - s['t_s'][0]:.3g} s steady, response "
+                  f"period {s['response_period'] or 'none'}")
+        for shaft in ('pinion', 'gear'):
+            ind = s[shaft]
+            print(f"  {shaft:<6} ({ind['revolutions']} rev) " + '  '.join(
+                f'{k} {ind[k]:.4g}' for k in keys))
+        for note in s.get('notes', ()):
+            print(f'  note: {note}')
+    return 0
+
+
+def _rig_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
+    """``condition --signal --angle``: each rig bag's section on its own angle reference."""
+    from gear_dynamics.bag import RecordingError
+    from gear_dynamics.offline.rig_condition import rig_condition, SPEED_BAND
+    if not (args.signal and args.angle):
+        raise UsageError("--signal and --angle go together: the rig's accelerometer and its "
+                         'shaft angle, e.g. --signal accel:/rig/imu.linear_acceleration.x '
+                         '--angle tach:/rig/tach:10')
+    if args.channel:
+        raise UsageError("--channel names a channel of the twin's own accel_samples; with "
+                         "--signal name the rig's: --signal accel:TOPIC.CHANNEL")
+    band = SPEED_BAND if args.speed_band is None else args.speed_band
+    if not (math.isfinite(band) and 0 < band < 1):
+        raise UsageError(f'--speed-band {band:g}: a fraction of the median speed, in (0, 1)')
+    values = params_values(args)
+    runs = []
+    for path in args.files:
+        rec = read_recording(path, set())
+        gear = gear_set_of(values) if values else rec.gear_set()
+        try:
+            runs.append((path, rig_condition(rec, args.signal, args.angle, gear,
+                                             speed_band=band)))
+        except RecordingError as e:
+            raise UsageError(str(e)) from None
+    return runs
+
+
+def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
+    """``condition``: each recording's section on the twin's own angle (``joint_states``)."""
+    from gear_dynamics import offline
+    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
+    if args.speed_band is not None:
+        raise UsageError("--speed-band goes with --angle (a rig's angle reference); the "
+                         "twin's own recording is averaged where it is steady")
     runs = []
     for path in args.files:
         section = offline.analyze(read_recording(path, ANALYZED_TOPICS), tsa=True).get(
@@ -84,24 +172,7 @@ def cmd_condition(args: argparse.Namespace) -> int:
                                  f"channel recorded (channels: {', '.join(channels) or 'none'})")
             section = {**section, **channels[args.channel], 'signal': args.channel}
         runs.append((path, section))
-    if args.plot:
-        offline.plot_condition([(label, s) for label, (_, s) in zip(labels, runs)],
-                               args.shaft, args.plot)
-        print(f'{args.plot}: written ({len(runs)} recordings, {args.shaft})', file=sys.stderr
-              if args.json else sys.stdout)
-    if args.json:
-        print(json.dumps([{'file': p, **without_tsa(s)} for p, s in runs], default=float))
-        return 0
-    keys = ('rms', 'kurtosis', 'crest_factor', 'fm0', 'fm4', 'na4', 'm6a', 'ser',
-            'tsa_peak_tooth')
-    for path, s in runs:
-        print(f"{path}: {s['signal']}, {s['t_s'][1] - s['t_s'][0]:.3g} s steady, response "
-              f"period {s['response_period'] or 'none'}")
-        for shaft in ('pinion', 'gear'):
-            ind = s[shaft]
-            print(f"  {shaft:<6} ({ind['revolutions']} rev) " + '  '.join(
-                f'{k} {ind[k]:.4g}' for k in keys))
-    return 0
+    return runs
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:

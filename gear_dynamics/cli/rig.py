@@ -18,8 +18,11 @@ from typing import Any
 from gear_dynamics.cli.common import (
     Commands,
     executor,
+    gear_set_of,
     long_run,
     output_path,
+    params_file_args,
+    params_values,
     progress_bar,
     read_recording,
     scheduler_arg,
@@ -27,20 +30,9 @@ from gear_dynamics.cli.common import (
     UsageError,
 )
 from gear_dynamics.model.geometry import RPM, SPEED_UNITS
-from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime.config import TICK_RATE
 from gear_dynamics.settings import params_file
 from gear_dynamics.settings.params_file import GEAR_PREFIX
-
-
-def _params_args(p: argparse.ArgumentParser, text: str, required: bool = False) -> None:
-    """``--params-file`` (repeatable; ``text`` says what it gives) and ``--node``."""
-    p.add_argument('--params-file', required=required, action='append', metavar='FILE.yaml',
-                   help=text)
-    p.add_argument('--node', default=params_file.NODE, metavar='NAME',
-                   help='the node whose sections of --params-file apply, as rcl matches them '
-                   '(default /sim_node; e.g. /rig1/sim_node); --params-file is repeatable, '
-                   'later files win')
 
 
 def _recording_args(p: argparse.ArgumentParser) -> None:
@@ -69,33 +61,11 @@ def _remaps(args: argparse.Namespace) -> dict[str, str]:
     return remaps
 
 
-def _gear_set(values: dict[str, Any]) -> PhysicalParams:
-    """The gear set of parameter-file values; one line for a gear.* key the file gets wrong."""
-    try:
-        return params_file.gear_set(values)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-
-
-def _params_values(args: argparse.Namespace) -> dict[str, Any]:
-    """The flat values the ``--params-file`` files give ``--node`` ({} without one).
-
-    Later files win, as in rcl; one line for a bad file.
-    """
-    values: dict[str, Any] = {}
-    for path in args.params_file or ():
-        try:
-            values.update(params_file.load(path, args.node))      # later files win, as in rcl
-        except ValueError as e:
-            raise UsageError(str(e)) from None
-    return values
-
-
 def register(sub: argparse._SubParsersAction) -> Commands:
     """Add this group's subcommands to ``sub``; returns name -> the function that runs it."""
     ru = sub.add_parser('runup', help='a run-up or coast-down of the physical gear set on the '
                         'real-time core, recorded like a rig recording')
-    _params_args(ru, "the node's parameter file (gear.*, operating_point.torque, rates.*, "
+    params_file_args(ru, "the node's parameter file (gear.*, operating_point.torque, rates.*, "
                  'accelerometers.*, tachometer.*)')
     ru.add_argument('--from', dest='speed_from', type=float, required=True, metavar='SPEED',
                     help='pinion speed at the start (in --unit)')
@@ -129,7 +99,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     'accel:NAME[:TOPIC], the accelerometer channel NAME of accel_samples (or '
                     'of TOPIC, batches in that layout) against the model channel NAME (the '
                     "recording's, or the parameter file's for a rig's bag)")
-    _params_args(ca, "starting values (default: the recording's gear set); for a rig's "
+    params_file_args(ca, "starting values (default: the recording's gear set); for a rig's "
                  'own bag also the inputs the twin follows it with, as for twin')
     _remap_arg(ca)
     ca.add_argument('--out', required=True, metavar='FITTED.yaml',
@@ -155,7 +125,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help="'dte' (default: the node's DTE of both), or encoders:TOPIC[:PINION,"
                     "GEAR]: the TE two encoders measure, from a bag that recorded them (a rig's"
                     " own), or replayed from a twin's bag that did not")
-    _params_args(co, 'the gear set of a bag that has none (a rig bag; default: the other '
+    params_file_args(co, 'the gear set of a bag that has none (a rig bag; default: the other '
                  "bag's)")
     co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
     co.add_argument('--json', action='store_true', help='print the result as JSON')
@@ -164,7 +134,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     tw = sub.add_parser('twin', help="the twin driven by a rig bag's measured speed and torque "
                         'as sim_node would follow them, recorded as the node records')
     tw.add_argument('file', metavar='RIG_BAG', help='a rosbag2 bag (MCAP or sqlite3) or file')
-    _params_args(tw, "the node's parameter file: gear set, inputs.speed_source / "
+    params_file_args(tw, "the node's parameter file: gear set, inputs.speed_source / "
                  'torque_source, inputs.delay, the speed filter, operating_point', required=True)
     _remap_arg(tw)
     _recording_args(tw)
@@ -192,7 +162,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='give up when no status came in this long (default 10)')
     ds = sub.add_parser('dataset', help='labelled twin data over faults and operating points: '
                         'one NPZ per case and an index table, on the local cores or Dask')
-    _params_args(ds, "the node's parameter file (gear.*, rates.*, accelerometers.*): the pair "
+    params_file_args(ds, "the node's parameter file (gear.*, rates.*, accelerometers.*): the pair "
                  'the faults are put on')
     ds.add_argument('--out', required=True, metavar='DIR', help='where the dataset goes')
     ds.add_argument('--faults', default='healthy,crack,spall', metavar='LIST',
@@ -297,7 +267,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     # names them.
     remaps = _remaps(args)
     rec = read_recording(args.file, exclude=set() if 'dte_full' in args.signal else {'dte_full'})
-    values = _params_values(args)
+    values = params_values(args)
     if remaps or not node_run(rec):
         # A rig's own bag: the twin follows its measured inputs as sim_node with the
         # parameter file would, and starts the fit from the file's gear set.
@@ -305,14 +275,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise UsageError(f"{args.file}: a rig's own bag (no sim_node run in it): give "
                              "--params-file (the node's: gear set, inputs.*) and -r "
                              'speed_measured:=TOPIC / -r torque_measured:=TOPIC')
-        gear = _gear_set(values)
+        gear = gear_set_of(values)
         meas = measurement(rec, args.signal, gear)
         problem = cal.rig_problem(rec, values, meas, keys, remaps=remaps, skip=args.skip)
     else:
         meas = measurement(rec, args.signal)
         problem = cal.problem_from(rec, meas, keys, skip=args.skip)
         if args.params_file:
-            problem = dataclasses.replace(problem, base=_gear_set(values))
+            problem = dataclasses.replace(problem, base=gear_set_of(values))
             if problem.sensor is not None:        # the file's channel is the start too
                 problem = dataclasses.replace(problem, sensor=cal.model_channel(
                     params_file.accelerometer_channels(values)[0], meas.quantity,
@@ -381,7 +351,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         from gear_dynamics.offline.twin import measured_order_cuts, node_run
         recs = [read_recording(path, exclude={'dte_full'}) for path in (args.file, args.other)]
         # A rig bag has no gear set: the parameter file's, or the twin's beside it.
-        gear = _gear_set(_params_values(args)) if args.params_file else next(
+        gear = gear_set_of(params_values(args)) if args.params_file else next(
             (r.gear_set() for r in recs if node_run(r)), None)
         for path, rec in zip((args.file, args.other), recs):
             cut = measured_order_cuts(rec, args.signal, gear)
@@ -423,7 +393,7 @@ def cmd_twin(args: argparse.Namespace) -> int:
     from gear_dynamics.offline.rig_inputs import rig_inputs
     from gear_dynamics.offline.twin import follow_rig
     remaps = _remaps(args)
-    values = _params_values(args)
+    values = params_values(args)
     output_path(os.path.join(args.out, 'x'))
     rec = read_recording(args.file)
     inputs = rig_inputs(rec, values, remaps)
@@ -447,8 +417,8 @@ def cmd_twin(args: argparse.Namespace) -> int:
 def cmd_runup(args: argparse.Namespace) -> int:
     """``runup``: the physical gear set through a speed profile, recorded as a bag."""
     from gear_dynamics.offline.runup import RATE_MAX, run_up, RunupProfile, SPEED_MAX
-    values = _params_values(args)
-    phys = _gear_set(values)
+    values = params_values(args)
+    phys = gear_set_of(values)
     channels, seed = params_file.accelerometer_channels(values)
     tachometer = params_file.tachometer_spec(values)
     scale = RPM if args.unit == 'rpm' else 1.0
@@ -497,8 +467,8 @@ def _list(text: str, option: str, kind: type = float) -> tuple[Any, ...]:
 def cmd_dataset(args: argparse.Namespace) -> int:
     """``dataset``: labelled cases of the twin with tooth faults, written as NPZ + index."""
     from gear_dynamics.offline.dataset import CaseSetup, DatasetSpec, teeth_of, write_dataset
-    values = _params_values(args)
-    _gear_set(values)                                  # one line for a bad parameter file
+    values = params_values(args)
+    gear_set_of(values)                                  # one line for a bad parameter file
     to_rpm = 1.0 if args.unit == 'rpm' else 1.0 / RPM
     torques = (_list(args.torques, '--torques') if args.torques is not None
                else (params_file.operating_torque(values),))

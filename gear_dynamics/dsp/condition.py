@@ -245,7 +245,10 @@ class SynchronousAverage:
         TSA points per tooth pitch.
 
     A revolution starts where the shaft angle is a whole multiple of 2 pi (tooth 1 entering);
-    between samples the signal is a cubic spline of the angle. Memory: one revolution's sums
+    between samples the signal is a cubic spline of the angle, and no revolution averaged comes
+    nearer than ``SPLINE_MARGIN`` samples to the ends of what is held (where the spline's end
+    conditions would show). :meth:`interrupt` starts a new stretch (a gap in the samples, a
+    stretch left out): what is held is dropped, the sums kept. Memory: one revolution's sums
     and the samples of the revolution in progress.
     """
 
@@ -274,7 +277,7 @@ class SynchronousAverage:
         if a.size < 2 * margin:
             self._angle, self._x = a, v
             return
-        first = math.ceil(a[0] / (2 * math.pi))
+        first = math.ceil(a[margin - 1] / (2 * math.pi))
         # Whole revolutions that end ``margin`` samples before the buffer does: the spline's
         # ends (its not-a-knot conditions) stay that far from every point averaged, so where
         # the blocks are cut does not show (a healthy TSA's difference signal is ~1e-13 of the
@@ -288,6 +291,10 @@ class SynchronousAverage:
         # Keep what the next revolution needs, and ``margin`` samples before it.
         keep = max(0, int(np.searchsorted(a, 2 * math.pi * max(first, last))) - margin)
         self._angle, self._x = a[keep:], v[keep:]
+
+    def interrupt(self) -> None:
+        """The samples stop here: the revolution in progress is dropped, the sums are kept."""
+        self._angle, self._x = np.empty(0), np.empty(0)
 
     def reset(self) -> None:
         """Forget every revolution (a new record)."""
@@ -319,6 +326,11 @@ class ShaftAverages:
         """Samples of ``x`` at mesh phases ``mesh_phase`` (rad, increasing)."""
         for name, z in self.teeth.items():
             self.averages[name].feed(mesh_phase / z, x)
+
+    def interrupt(self) -> None:
+        """The samples stop here (:meth:`SynchronousAverage.interrupt` on every shaft)."""
+        for a in self.averages.values():
+            a.interrupt()
 
     @property
     def revolutions(self) -> int:

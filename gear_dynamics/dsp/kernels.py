@@ -1,7 +1,9 @@
 """Compiled inner loops of the order analysis: resampling sorted data by merging, not searching.
 
-Both walk two increasing sequences side by side (the query times or phases, and the knots), so
-an hour of 20 kHz samples resamples in one pass instead of a binary search per point. Small
+The resamplers walk two increasing sequences side by side (the query times or phases, and the
+knots), so an hour of 20 kHz samples resamples in one pass instead of a binary search per
+point; :func:`clean_pulse_times` walks a tachometer's pulses carrying the expected interval
+from pulse to pulse (a loop numpy cannot vectorise). Small
 and flat, no allocation: the arrays come from :mod:`gear_dynamics.dsp.orders`, which owns the
 orchestration. ``GEAR_DYNAMICS_NO_JIT=1`` runs them as plain Python
 (:mod:`gear_dynamics.model.jit`, the one switch: the reason ``dsp`` imports ``model``).
@@ -84,6 +86,71 @@ def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.nda
         xg[i] = _cubic((ti - t0) / h, h, x[j], x_rate[j], x[j + 1], x_rate[j + 1])
 
 
+@kernel
+def _median(values: np.ndarray, m: int, work: np.ndarray) -> float:  # pragma: no cover
+    """The median of ``values[:m]`` (insertion sort into ``work``: m is a handful)."""
+    for i in range(m):
+        v = values[i]
+        j = i
+        while j > 0 and work[j - 1] > v:
+            work[j] = work[j - 1]
+            j -= 1
+        work[j] = v
+    return work[m // 2] if m % 2 else 0.5 * (work[m // 2 - 1] + work[m // 2])
+
+
+@kernel
+def clean_pulse_times(t: np.ndarray, tolerance: float, ring: np.ndarray, work: np.ndarray,
+                      out: np.ndarray, counts: np.ndarray) -> int:  # pragma: no cover
+    """Tachometer pulse times with spurious pulses dropped and missing ones bridged.
+
+    ``t``: increasing pulse times, s. The expected interval is the median of the last
+    ``ring.size`` kept intervals; ``ring`` comes filled with the interval to expect at the
+    start (the caller's robust guess), ``work`` is scratch of its size. A pulse less than
+    ``1 - tolerance`` expected intervals after the last kept one makes one of the two
+    spurious: the one dropped is the one whose interval from the pulse before differs more
+    from the expected one. A gap of more than ``1 + tolerance`` expected intervals holds
+    round(gap / expected) - 1 missing pulses, put evenly in it. ``out`` takes the times,
+    ``counts`` [bridged, dropped]. Returns how many times ``out`` holds (-1: too short).
+    """
+    history = ring.size
+    kept = 0                                  # intervals written into the ring so far
+    counts[0] = 0
+    counts[1] = 0
+    if t.size == 0:
+        return 0
+    if out.size < 1:
+        return -1
+    out[0] = t[0]
+    n = 1
+    for i in range(1, t.size):
+        gap = t[i] - out[n - 1]
+        expected = _median(ring, history, work)
+        if gap < (1.0 - tolerance) * expected:
+            counts[1] += 1
+            # One of the two is spurious: keep the one that follows the pulse before better.
+            if n >= 2 and kept > 0 and abs(t[i] - out[n - 2] - expected) < abs(
+                    out[n - 1] - out[n - 2] - expected):
+                out[n - 1] = t[i]
+                ring[(kept - 1) % history] = t[i] - out[n - 2]
+            continue
+        missing = 0
+        if gap > (1.0 + tolerance) * expected:
+            missing = int(gap / expected + 0.5) - 1
+        if n + missing + 1 > out.size:
+            return -1
+        step = gap / (missing + 1)
+        for _ in range(missing):
+            out[n] = out[n - 1] + step
+            n += 1
+        counts[0] += missing
+        out[n] = t[i]
+        n += 1
+        ring[kept % history] = step
+        kept += 1
+    return n
+
+
 def compile_kernels() -> bool:
     """Compile the kernels, or load them from numba's disk cache; True if all came from it.
 
@@ -95,6 +162,7 @@ def compile_kernels() -> bool:
     hermite_sorted(t, t, t, t, out)
     hermite_indexed(t, t, t, t, np.zeros(4, np.int64), other)
     phase_resample(t, t, t, t, t[:2], out[:2], other[:2])
+    clean_pulse_times(t, 0.35, np.ones(2), np.empty(2), np.empty(8), np.zeros(2, np.int64))
     stats = [getattr(f, 'stats', None) for f in (hermite_sorted, hermite_indexed,
-                                                 phase_resample)]
+                                                 phase_resample, clean_pulse_times)]
     return all(s is not None and s.cache_hits and not s.cache_misses for s in stats)

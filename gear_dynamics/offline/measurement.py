@@ -7,14 +7,14 @@ transmission error of two encoders; each as values at integer-ns stamps (:class:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.fields import field_unit, header_ns
+from gear_dynamics.bag.fields import field_unit, field_value, header_ns, numeric_fields
 from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
 from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.offline.rig_signals import message_field, POINT_CLOUD, split_topic
 
 
 @dataclass
@@ -127,29 +127,6 @@ def _encoder_batches(rec: Recording, topic_part: str, names: tuple[str, ...],
                        gear)
 
 
-def _field(msg: Any, path: str) -> float:
-    obj = msg
-    for part in path.split('.'):
-        name, _, index = part.partition('[')
-        obj = getattr(obj, name)
-        if index:
-            obj = obj[int(index.rstrip(']'))]
-    return float(obj)
-
-
-def _fields(msg: Any, prefix: str = '') -> list[str]:
-    """Numeric field paths of a message (for the error line)."""
-    out = []
-    for name in getattr(msg, '__slots__', ()):
-        value = getattr(msg, name)
-        key = prefix + name.lstrip('_')
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            out.append(key)
-        elif hasattr(value, '__slots__'):
-            out += _fields(value, key + '.')
-    return out
-
-
 def measurement(rec: Recording, signal: str = 'dte',
                 gear: PhysicalParams | None = None) -> Measurement:
     """The measured signal of a recording.
@@ -175,7 +152,7 @@ def measurement(rec: Recording, signal: str = 'dte',
         return Measurement(s['t_ns'].astype(np.int64), s['dte'].astype(float), 'dte')
     topic_part, sep, path = signal.partition(':')
     if not sep:
-        topic_part, path = _split_topic(rec, signal)
+        topic_part, path = split_topic(rec, signal)
     topic, msgs = _messages_of(rec, topic_part)
     unit = field_unit(rec.topics[topic], path)
     if unit not in (None, 'm'):
@@ -194,10 +171,10 @@ def _field_series(rec: Recording, topic: str, msgs: list,
     At each message's ``header.stamp``, or its log time for a message without a header.
     """
     try:
-        values = np.array([_field(m[2], path) for m in msgs])
+        values = np.array([field_value(m[2], path) for m in msgs])
     except (AttributeError, IndexError, TypeError, ValueError):
         raise RecordingError(f'{rec.path}: {topic} ({rec.topics[topic]}) has no numeric field '
-                             f'{path!r} (fields: ' + ', '.join(_fields(msgs[0][2])) + ')') \
+                             f'{path!r} (fields: ' + ', '.join(numeric_fields(msgs[0][2])) + ')') \
             from None
     stamped = all(hasattr(m[2], 'header') for m in msgs)
     t_ns = np.array([header_ns(m[2]) if stamped else m[0] for m in msgs], dtype=np.int64)
@@ -215,7 +192,7 @@ def accelerometer_measurement(rec: Recording, spec: str) -> Measurement:
     name, _, topic_part = spec.partition(':')
     topic_part = topic_part or 'accel_samples'
     if rec.topic_of(topic_part) is None:
-        topic, path = _split_topic(rec, topic_part)
+        topic, path = split_topic(rec, topic_part)
         if rec.topic_of(topic) is None or not path:
             raise RecordingError(f'{rec.path}: no topic {topic_part!r} (recorded: '
                                  + ', '.join(sorted(rec.topics)) + ')')
@@ -237,41 +214,10 @@ def accelerometer_measurement(rec: Recording, spec: str) -> Measurement:
                        f'accel:{name}')
 
 
-#: Type of the batches of full-rate samples (the node's layout, a DAQ's buffers).
-POINT_CLOUD = 'sensor_msgs/msg/PointCloud2'
-#: An accelerometer published a sample a message: the field of each type that holds it.
-ACCEL_FIELDS = {'sensor_msgs/msg/Imu': 'linear_acceleration.x|y|z',
-                'geometry_msgs/msg/AccelStamped': 'accel.linear.x|y|z',
-                'std_msgs/msg/Float64': 'data'}
-
-
 def _message_accelerometer(rec: Recording, name: str, topic: str, path: str) -> Measurement:
     """An accelerometer published one sample a message: ``path`` of each (m/s^2, or V)."""
     topic = rec.topic_of(topic) or topic
-    type_name = rec.topics[topic]
-    if type_name not in ACCEL_FIELDS:
-        raise RecordingError(
-            f'--signal accel:{name}:{topic}: {topic} is a {type_name}; an accelerometer is a '
-            f'{POINT_CLOUD} of batches or one sample a message of '
-            + ', '.join(f'{t} (.{f})' for t, f in ACCEL_FIELDS.items()))
-    path = path or ('data' if type_name == 'std_msgs/msg/Float64' else '')
-    if not path:
-        raise RecordingError(f'--signal accel:{name}:{topic}: name the axis of the '
-                             f'{type_name}: accel:{name}:{topic}.{ACCEL_FIELDS[type_name]}')
-    unit = field_unit(type_name, path)
-    if unit not in (None, 'm/s^2'):
-        raise RecordingError(f'--signal accel:{name}:{topic}.{path}: that field is in {unit}, '
-                             'not an acceleration in m/s^2')
+    path, _ = message_field(rec, f'accel:{name}:{topic}', topic, path)
     _, msgs = _messages_of(rec, topic)
     t_ns, values = _field_series(rec, topic, msgs, path)
     return Measurement(t_ns, values, f'accelerometer {name} ({topic}.{path})', f'accel:{name}')
-
-
-def _split_topic(rec: Recording, signal: str) -> tuple[str, str]:
-    """``/a/b.c.d`` -> (the longest recorded topic it starts with, the field path)."""
-    for topic in sorted(rec.topics, key=len, reverse=True):
-        for name in (topic, topic.lstrip('/')):
-            if signal.startswith(name + '.'):
-                return name, signal[len(name) + 1:]
-    topic, _, path = signal.partition('.')
-    return topic, path

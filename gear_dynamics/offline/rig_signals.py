@@ -1,0 +1,406 @@
+"""A rig's own signals read from its bag: the shaft angle (tachometer, encoder), accelerometers.
+
+One grammar for both, shared with ``--signal`` (``KIND:TOPIC[:ARG...]``, the topic a recorded
+name or its suffix):
+
+* ``--angle tach:TOPIC:N[:SHAFT]``: a tachometer of N pulses per revolution of SHAFT
+  (``pinion``, default, or ``gear``). Accepted (:data:`TACH_TYPES`): one
+  ``sensor_msgs/TimeReference`` a pulse (the pulse at ``header.stamp``, the system time the
+  measurement is valid for, the clock the accelerometers are stamped on; ``time_ref`` is the
+  DAQ's own clock), or batches of pulse times (``sensor_msgs/PointCloud2``, float64 ``t`` and
+  optionally ``pulse``, the pulse numbers: the twin's ``tachometer``, N from its metadata). A
+  counter sampled at a rate (``std_msgs/UInt32`` and the like) is not accepted: it quantises
+  the angle to whole pulses at the sample times, which no interpolation recovers; publish
+  the pulse times.
+* ``--angle encoder:TOPIC[:JOINT[:SHAFT]]``: an encoder's ``sensor_msgs/JointState``
+  ``position`` of JOINT (default ``pinion``; SHAFT defaults to the joint's name if it is
+  ``pinion`` or ``gear``), at any rate, or batches with a field per joint
+  (``encoder_samples``).
+* ``--signal accel:TOPIC[.FIELD]`` or ``accel:NAME:TOPIC[.FIELD]``: an accelerometer
+  (:data:`ACCEL_FIELDS`): ``sensor_msgs/Imu`` (``linear_acceleration.x|y|z``),
+  ``geometry_msgs/AccelStamped`` (``accel.linear.x|y|z``), ``std_msgs/Float64`` (``data``, at
+  the log time: no header), or batches (``sensor_msgs/PointCloud2`` of float64 fields, the
+  first ``t`` in s from ``header.stamp``, FIELD the channel: the node's ``accel_samples``
+  layout, which a DAQ bridge fills from its buffers).
+
+The sampling of a signal is checked from its stamps (:class:`SamplingCheck`): the rate, its
+jitter, gaps (each a break the averages do not bridge), and a rate too low for the mesh.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+import math
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.bag.fields import field_unit, field_value, header_ns, numeric_fields
+from gear_dynamics.bag.recording import Recording, RecordingError
+from gear_dynamics.dsp.angle import clean_pulses, ShaftAngle
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.sensors.encoders import SHAFTS
+
+#: Type of the batches of full-rate samples (the node's layout, a DAQ's buffers).
+POINT_CLOUD = 'sensor_msgs/msg/PointCloud2'
+#: An accelerometer published a sample a message: the field of each type that holds it.
+ACCEL_FIELDS = {'sensor_msgs/msg/Imu': 'linear_acceleration.x|y|z',
+                'geometry_msgs/msg/AccelStamped': 'accel.linear.x|y|z',
+                'std_msgs/msg/Float64': 'data'}
+#: A tachometer's message types, and what each carries.
+TACH_TYPES = {'sensor_msgs/msg/TimeReference': 'one message a pulse, at header.stamp',
+              POINT_CLOUD: 'batches of pulse times (float64 t, optionally pulse numbers)'}
+#: An encoder's message types.
+ENCODER_TYPES = {'sensor_msgs/msg/JointState': 'position of the joint',
+                 POINT_CLOUD: 'batches of angles, a float64 field per joint'}
+#: Fewest samples per mesh period a signal must have (the mesh order and its sidebands).
+MIN_SAMPLES_PER_MESH = 4
+#: An interval longer than this many nominal intervals is a gap in the samples.
+GAP_INTERVALS = 1.5
+
+
+def split_topic(rec: Recording, signal: str) -> tuple[str, str]:
+    """``/a/b.c.d`` -> (the longest recorded topic it starts with, the field path)."""
+    for topic in sorted(rec.topics, key=len, reverse=True):
+        for name in (topic, topic.lstrip('/')):
+            if signal == name:
+                return name, ''
+            if signal.startswith(name + '.'):
+                return name, signal[len(name) + 1:]
+    topic, _, path = signal.partition('.')
+    return topic, path
+
+
+def _topic(rec: Recording, name: str, what: str) -> str:
+    topic = rec.topic_of(name)
+    if topic is None:
+        raise RecordingError(f'{rec.path}: no topic {name!r} for {what} (recorded: '
+                             + ', '.join(sorted(rec.topics)) + ')')
+    if not rec.counts.get(topic) or not rec.counts[topic].count:
+        raise RecordingError(f'{rec.path}: no messages on {topic} ({what})')
+    return topic
+
+
+# ----------------------------------------------------------------------------- angle
+
+
+@dataclass(frozen=True)
+class AngleReference:
+    """A measured shaft angle and what it took to get it.
+
+    Attributes
+    ----------
+    angle : ShaftAngle
+        The measured shaft's angle, rad.
+    shaft : str
+        ``pinion`` or ``gear``.
+    spec : str
+        The ``--angle`` it was read with.
+    summary : dict
+        JSON-ready: kind, topic, type, shaft, and for a tachometer its pulses, bridged and
+        dropped ones.
+    """
+
+    angle: ShaftAngle
+    shaft: str
+    spec: str
+    summary: dict[str, Any]
+
+    def mesh_phase(self, t_ns: np.ndarray, teeth: dict[str, int]) -> np.ndarray:
+        """The mesh phase phi = Z times the measured shaft's angle at ``t_ns``, rad."""
+        return teeth[self.shaft] * self.angle.at(t_ns)
+
+
+def angle_usage() -> str:
+    """The ``--angle`` forms, for an error line."""
+    return '--angle tach:TOPIC:N[:SHAFT] or --angle encoder:TOPIC[:JOINT[:SHAFT]]'
+
+
+def _shaft(spec: str, shaft: str) -> str:
+    if shaft not in SHAFTS:
+        raise RecordingError(f'--angle {spec}: shaft {shaft!r}: pinion or gear')
+    return shaft
+
+
+def angle_reference(rec: Recording, spec: str) -> AngleReference:
+    """The shaft angle ``spec`` names (see the module docstring); RecordingError, one line."""
+    kind, _, rest = spec.partition(':')
+    parts = rest.split(':') if rest else []
+    if kind not in ('tach', 'encoder') or not parts or not parts[0]:
+        raise RecordingError(f'--angle {spec}: {angle_usage()}')
+    if kind == 'tach':
+        return _tach(rec, spec, parts)
+    return _encoder(rec, spec, parts)
+
+
+def _typed_topic(rec: Recording, spec: str, name: str, what: str,
+                 accepted: dict[str, str]) -> tuple[str, str]:
+    """(topic, type) of the ``--angle`` topic ``name``; one line if its type is not accepted."""
+    topic = _topic(rec, name, f'the {what}')
+    type_name = rec.topics[topic]
+    if type_name not in accepted:
+        article = 'an' if what[0] in 'aeiou' else 'a'
+        raise RecordingError(
+            f'--angle {spec}: {topic} is a {type_name}, not {article} {what}; accepted: '
+            + '; '.join(f'{t} ({carries})' for t, carries in accepted.items()))
+    return topic, type_name
+
+
+def _tach(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
+    topic, type_name = _typed_topic(rec, spec, parts[0], 'tachometer', TACH_TYPES)
+    meta = rec.metadata.get('tachometer') if isinstance(rec.metadata.get('tachometer'),
+                                                         dict) else {}
+    own = topic == rec.topic_of('tachometer') and bool(meta)
+    if len(parts) > 1 and parts[1]:
+        try:
+            per_rev = int(parts[1])
+        except ValueError:
+            per_rev = 0
+        if per_rev < 1:
+            raise RecordingError(f'--angle {spec}: {parts[1]!r} pulses per revolution: a '
+                                 'whole number >= 1')
+    elif own:
+        per_rev = int(meta.get('pulses_per_rev', 10))
+    else:
+        raise RecordingError(f'--angle {spec}: how many pulses a revolution? '
+                             f'--angle tach:{parts[0]}:N[:SHAFT]')
+    shaft = _shaft(spec, parts[2] if len(parts) > 2 else
+                   (str(meta.get('shaft', 'pinion')) if own else 'pinion'))
+    number = None
+    if type_name == POINT_CLOUD:
+        blocks = list(rec.point_samples(topic))
+        t_ns = np.concatenate([b['t_ns'] for b in blocks]) if blocks else np.empty(0, np.int64)
+        if blocks and 'pulse' in blocks[0]:
+            number = np.concatenate([b['pulse'] for b in blocks])
+    else:
+        t_ns = np.array([header_ns(m) for _, _, m in rec.stream(topic)], np.int64)
+    pulses = clean_pulses(t_ns, per_rev, number)
+    if pulses.t_ns.size < 3:
+        raise RecordingError(f'--angle {spec}: {pulses.t_ns.size} pulses on {topic}: too few '
+                             'for an angle (at least 3)')
+    summary = {'kind': 'tach', 'topic': topic, 'type': type_name, 'shaft': shaft,
+               **pulses.summary()}
+    return AngleReference(ShaftAngle.from_pulses(pulses, spec), shaft, spec, summary)
+
+
+def _encoder(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
+    topic, type_name = _typed_topic(rec, spec, parts[0], 'encoder', ENCODER_TYPES)
+    joint = parts[1] if len(parts) > 1 and parts[1] else 'pinion'
+    shaft = _shaft(spec, parts[2] if len(parts) > 2 else
+                   (joint if joint in SHAFTS else 'pinion'))
+    velocity = None
+    if type_name == POINT_CLOUD:
+        blocks = list(rec.point_samples(topic))
+        if not blocks or joint not in blocks[0]:
+            fields = [k for k in blocks[0] if k != 't_ns'] if blocks else []
+            raise RecordingError(f'--angle {spec}: {topic} has no joint {joint!r} (fields: '
+                                 + (', '.join(fields) or 'none') + ')')
+        t_ns = np.concatenate([b['t_ns'] for b in blocks])
+        position = np.concatenate([b[joint] for b in blocks])
+    else:
+        stamps, pos, vel, joints = [], [], [], set()
+        for _, _, msg in rec.stream(topic):
+            names = list(msg.name)
+            joints.update(names)
+            if joint in names and names.index(joint) < len(msg.position):
+                i = names.index(joint)
+                stamps.append(header_ns(msg))
+                pos.append(float(msg.position[i]))
+                vel.append(float(msg.velocity[i]) if i < len(msg.velocity) else math.nan)
+        if not stamps:
+            raise RecordingError(f'--angle {spec}: no JointState on {topic} gives a position '
+                                 f"of {joint!r} (joints: {', '.join(sorted(joints)) or 'none'})")
+        t_ns, position, velocity = np.array(stamps, np.int64), np.array(pos), np.array(vel)
+    if t_ns.size < 3:
+        raise RecordingError(f'--angle {spec}: {t_ns.size} angles on {topic}: too few (at '
+                             'least 3)')
+    angle = ShaftAngle.from_encoder(t_ns, position, velocity, spec)
+    summary = {'kind': 'encoder', 'topic': topic, 'type': type_name, 'shaft': shaft,
+               'joint': joint, 'samples': int(angle.t_ns.size)}
+    return AngleReference(angle, shaft, spec, summary)
+
+
+# ----------------------------------------------------------------------------- signals
+
+
+@dataclass(frozen=True)
+class SignalSource:
+    """A rig's signal: where it is recorded and in what unit.
+
+    Attributes
+    ----------
+    name : str
+        Its label (the channel, or the topic's last part).
+    topic, type_name : str
+        The recorded topic and its message type.
+    path : str
+        The field of each message, or the batches' channel.
+    unit : str
+        ``m/s^2``, or '' where the message does not say (Float64, a batch: V or m/s^2).
+    """
+
+    name: str
+    topic: str
+    type_name: str
+    path: str
+    unit: str
+
+    @property
+    def batched(self) -> bool:
+        """Whether the samples come in batches (many a message)."""
+        return self.type_name == POINT_CLOUD
+
+
+def accel_usage() -> str:
+    """The ``--signal accel:`` forms, for an error line."""
+    return ('--signal accel:TOPIC[.FIELD] (or accel:NAME:TOPIC[.FIELD]) of '
+            + ', '.join(f'{t} (.{f})' for t, f in ACCEL_FIELDS.items())
+            + f', or {POINT_CLOUD} batches (.CHANNEL)')
+
+
+def signal_source(rec: Recording, spec: str) -> SignalSource:
+    """The accelerometer ``spec`` names (``accel:...``); RecordingError, one line, if none."""
+    kind, _, rest = spec.partition(':')
+    if kind != 'accel' or not rest:
+        raise RecordingError(f'--signal {spec}: {accel_usage()}')
+    name, _, where = rest.partition(':')
+    if not where:
+        name, where = '', rest
+    topic_part, path = split_topic(rec, where)
+    topic = _topic(rec, topic_part, f'--signal {spec}')
+    type_name = rec.topics[topic]
+    name = name or topic.rsplit('/', 1)[-1]
+    if type_name == POINT_CLOUD:
+        blocks = rec.point_samples(topic, 1)
+        first = next(iter(blocks), None)
+        channels = [k for k in first if k != 't_ns'] if first else []
+        if not path and len(channels) == 1:
+            path = channels[0]
+        if path not in channels:
+            raise RecordingError(f'--signal {spec}: {topic} has no channel {path!r} '
+                                 f"(channels: {', '.join(channels) or 'none'}): "
+                                 f'accel:{topic}.CHANNEL')
+        return SignalSource(path if not rest.partition(':')[2] else name, topic, type_name,
+                            path, '')
+    path, unit = message_field(rec, spec, topic, path)
+    return SignalSource(name, topic, type_name, path, unit or '')
+
+
+def message_field(rec: Recording, spec: str, topic: str, path: str) -> tuple[str, str]:
+    """(field path, unit) of an accelerometer published a sample a message on ``topic``.
+
+    ``path`` '' takes the type's only field (Float64 ``data``); RecordingError (one line, for
+    ``--signal spec``) for a type not in :data:`ACCEL_FIELDS`, a missing axis or field, or a
+    field in another unit than m/s^2.
+    """
+    type_name = rec.topics[topic]
+    if type_name not in ACCEL_FIELDS:
+        raise RecordingError(f'--signal {spec}: {topic} is a {type_name}, not an '
+                             f'accelerometer; {accel_usage()}')
+    path = path or ('data' if type_name == 'std_msgs/msg/Float64' else '')
+    if not path:
+        raise RecordingError(f'--signal {spec}: name the axis of the {type_name}: '
+                             f'{spec}.{ACCEL_FIELDS[type_name]}')
+    unit = field_unit(type_name, path)
+    if unit not in (None, 'm/s^2'):
+        raise RecordingError(f'--signal {spec}: {topic} {path} is in {unit}, not an '
+                             'acceleration in m/s^2')
+    msg = next((m for _, _, m in rec.stream(topic)), None)
+    try:
+        field_value(msg, path)
+    except (AttributeError, IndexError, TypeError, ValueError):
+        raise RecordingError(f'--signal {spec}: {topic} ({type_name}) has no numeric field '
+                             f"{path!r} (fields: {', '.join(numeric_fields(msg))})") from None
+    return path, unit or ''
+
+
+def signal_blocks(rec: Recording, source: SignalSource,
+                  block: int = 1 << 16) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The signal's (stamps int ns, values) in recorded order, ``block`` samples at a time.
+
+    Batches: each sample at its batch's ``header.stamp`` plus its ``t``; one sample a message:
+    at ``header.stamp``, or at the log time for a message without a header.
+    """
+    if source.batched:
+        for b in rec.point_samples(source.topic, block):
+            yield b['t_ns'], b[source.path]
+        return
+    stamps: list[int] = []
+    values: list[float] = []
+    path = source.path
+    for log, _, msg in rec.stream(source.topic):
+        stamp = header_ns(msg)
+        stamps.append(log if stamp is None else stamp)
+        values.append(field_value(msg, path))
+        if len(stamps) >= block:
+            yield np.array(stamps, np.int64), np.array(values)
+            stamps, values = [], []
+    if stamps:
+        yield np.array(stamps, np.int64), np.array(values)
+
+
+class SamplingCheck:
+    """The sampling of a signal from its stamps, fed block by block (bounded memory).
+
+    The nominal interval is the median of the first block's; the jitter the RMS deviation of
+    the intervals from it (gaps left out), relative; a gap an interval over
+    :data:`GAP_INTERVALS` nominal ones.
+    """
+
+    def __init__(self) -> None:
+        self.samples = 0
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+        self.nominal_s: float | None = None
+        self.gaps = 0
+        self.gap_s = 0.0
+        self.backwards = 0
+        self._dev = [0, 0.0]                              # intervals, sum of squared deviation
+
+    def feed(self, t_ns: np.ndarray) -> np.ndarray:
+        """Stamps of the next block; returns the indices in it where a gap ends (a new stretch).
+
+        A stamp not after the one before it (a repeat, a step back) also ends a stretch.
+        """
+        if t_ns.size == 0:
+            return np.empty(0, np.int64)
+        after = 0 if self.last_ns is None else 1     # dt[j] ends at t_ns[j + 1 - after]
+        joined = t_ns if not after else np.concatenate([[self.last_ns], t_ns])
+        dt = np.diff(joined) * 1e-9
+        if self.nominal_s is None:
+            ahead = dt[dt > 0]
+            self.nominal_s = float(np.median(ahead)) if ahead.size else None
+            self.first_ns = int(t_ns[0])
+        self.samples += t_ns.size
+        self.last_ns = int(t_ns[-1])
+        if self.nominal_s is None or dt.size == 0:
+            return np.empty(0, np.int64)
+        gap = dt > GAP_INTERVALS * self.nominal_s
+        back = dt <= 0
+        self.gaps += int(gap.sum())
+        self.gap_s += float(np.sum(dt[gap] - self.nominal_s))
+        self.backwards += int(back.sum())
+        ok = ~gap & ~back
+        self._dev[0] += int(ok.sum())
+        self._dev[1] += float(np.sum((dt[ok] - self.nominal_s) ** 2))
+        return np.flatnonzero(gap | back) + 1 - after
+
+    @property
+    def rate_hz(self) -> float | None:
+        """The nominal sample rate, Hz."""
+        return 1.0 / self.nominal_s if self.nominal_s else None
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready: samples, rate_hz, jitter (relative RMS), gaps, gap_s, out_of_order."""
+        n, sq = self._dev
+        return {'samples': self.samples, 'rate_hz': self.rate_hz,
+                'jitter': math.sqrt(sq / n) / self.nominal_s if n and self.nominal_s else 0.0,
+                'gaps': self.gaps, 'gap_s': self.gap_s, 'out_of_order': self.backwards}
+
+
+def mesh_frequency_hz(gear: PhysicalParams, reference: AngleReference) -> float:
+    """The largest mesh frequency the angle reference shows, Hz (Z times revolutions a second)."""
+    _, speed = reference.angle.speeds()
+    z = gear.geometry.teeth[reference.shaft]
+    return float(z * np.max(np.abs(speed)) / (2 * math.pi)) if speed.size else 0.0

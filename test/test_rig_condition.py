@@ -1,0 +1,266 @@
+"""Condition monitoring of a rig's own signals: its accelerometer on its own tachometer.
+
+Rig bags written by rosbags' Writer from twin runs (``rig_runs``): a housing accelerometer with
+a mode, noise and a sensor band at 40 kHz, in batches or one Imu a sample, a 10-per-rev
+tachometer with 2 us of timing jitter as one TimeReference a pulse, the speed ramped and then
+drifting +-3 %; healthy, a 15 % and a 30 % crack on pinion tooth 7. The indicators from the
+rig's tachometer agree with those from the twin's exact angle on the same samples, name the
+same tooth, rank the cracks, and a dropped or a spurious pulse hardly moves them.
+"""
+
+import json
+
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+from rig_bags import write_condition_bag, write_mixed_rig_bag
+from rig_runs import jittered, PER_REV, rig_run, T0_NS
+
+from gear_dynamics.bag.reader import read
+from gear_dynamics.cli import main
+from gear_dynamics.dsp.angle import clean_pulses, ShaftAngle, TWO_PI
+from gear_dynamics.offline.rig_condition import condition_on, speed_stretches
+from gear_dynamics.offline.rig_signals import (
+    angle_reference,
+    AngleReference,
+    signal_source,
+)
+
+SIGNAL = 'accel:/rig/daq.housing'
+ANGLE = f'tach:/rig/tach:{PER_REV}'
+LOSSES = (0.0, 0.15, 0.30)
+KEYS = ('ser', 'fm4', 'na4')
+
+
+# ----------------------------------------------------------------------------- the pulses
+
+
+def _pulse_train(n: int = 400, per_rev: int = 10, speed: float = 350.0) -> np.ndarray:
+    """Pulse times (ns) of a shaft whose speed drifts 3 % over the train."""
+    k = np.arange(n)
+    rev = TWO_PI / per_rev / speed
+    return np.round(1e9 * rev * k * (1 + 0.03 * np.sin(k / n * np.pi))).astype(np.int64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(5, 390), st.integers(5, 390), st.floats(0.1, 0.9))
+@example(100, 200, 0.5)
+@example(5, 7, 0.1)
+@example(300, 298, 0.9)
+def test_a_missing_pulse_is_bridged_and_a_spurious_one_dropped(missing: int, extra: int,
+                                                              where: float) -> None:
+    # A spurious pulse inside the gap of a missing one is a mistimed pulse, not told apart.
+    assume(abs(extra - missing) > 1)
+    t = _pulse_train()
+    spurious = t[extra] + int(where * (t[extra + 1] - t[extra]))
+    damaged = np.sort(np.append(np.delete(t, missing), spurious))
+    p = clean_pulses(damaged, 10)
+    assert (p.bridged, p.dropped) == (1, 1)
+    assert p.t_ns.size == t.size
+    assert np.array_equal(p.number, np.arange(t.size))
+    # The bridged pulse lies midway between its neighbours: within the speed's change there.
+    assert abs(p.t_ns[missing] - t[missing]) < 0.01 * (t[missing + 1] - t[missing - 1])
+    others = np.delete(np.arange(t.size), missing)
+    assert np.array_equal(p.t_ns[others], t[others])
+
+
+def test_numbered_pulses_fill_their_gaps_exactly() -> None:
+    t = _pulse_train(50)
+    k = np.arange(50) + 1234
+    keep = np.delete(np.arange(50), [7, 8, 30])
+    p = clean_pulses(t[keep], 10, number=k[keep])
+    assert p.bridged == 3 and p.dropped == 0
+    assert np.array_equal(p.number, np.arange(50))
+    assert np.all(np.abs(p.t_ns - t) < 0.02 * np.diff(t).mean())
+
+
+def test_the_fitted_angle_follows_a_drifting_speed_through_jitter() -> None:
+    # Angle(t) of a shaft at 350 rad/s drifting +-3 %; pulses with 2 us of jitter.
+    t = np.linspace(0.0, 2.0, 400_001)
+    theta = 350.0 * t + 0.03 * 350.0 / np.pi * (1 - np.cos(np.pi * t))
+    k = np.arange(1, int(theta[-1] / (TWO_PI / 10)))
+    exact = np.round(1e9 * np.interp(TWO_PI * k / 10, theta, t)).astype(np.int64)
+    pulses = clean_pulses(jittered(exact), 10)
+    q = np.round(1e9 * t[(t > 0.1) & (t < 1.9)]).astype(np.int64)
+    truth = np.interp(q * 1e-9, t, theta) - TWO_PI * k[0] / 10
+    error = {fit: np.sqrt(np.mean((ShaftAngle.from_pulses(pulses, fit=fit).at(q) - truth) ** 2))
+             for fit in (3, 21)}
+    assert error[21] < 0.5 * error[3]              # the fit takes out most of the jitter
+    assert error[21] < 3e-4                        # rad: 2 us at 350 rad/s is 7e-4
+
+
+def test_an_encoder_angle_is_unwrapped_and_read_in_its_direction_of_rotation() -> None:
+    t_ns = np.arange(0, 200_000_000, 1_000_000)
+    true = -300.0 * t_ns * 1e-9                     # turning backwards
+    wrapped = np.angle(np.exp(1j * true))
+    a = ShaftAngle.from_encoder(t_ns, wrapped, np.full(t_ns.size, -300.0))
+    q = t_ns[10:-10] + 500_000
+    assert a.at(q) - a.at(q[:1]) == pytest.approx(300.0 * (q - q[0]) * 1e-9, abs=1e-9)
+    _, speed = a.speeds()
+    assert speed == pytest.approx(300.0)
+
+
+# ----------------------------------------------------------------------------- rig bags
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    """Healthy, 15 % and 30 % cracked runs and their rig bags (batches, MCAP)."""
+    d = tmp_path_factory.mktemp('rig_condition')
+    out = {}
+    for loss in LOSSES:
+        run = rig_run(loss, seconds=6.0)
+        pulses = jittered(run.pulses_ns)
+        bag = d / f'crack_{int(loss * 100)}'
+        write_condition_bag(bag, run.t_ns, run.accel, pulses)
+        out[loss] = (run, pulses, str(bag))
+    return out
+
+
+def _condition(bag: str, *extra: str, capsys) -> dict:
+    code = main(['condition', bag, '--signal', SIGNAL, '--angle', ANGLE, '--json', *extra])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    return json.loads(captured.out)[0]
+
+
+def _exact(bag: str, run, pulses) -> dict:
+    """The section on the twin's own pinion angle (phi / Z1), on the samples the tach's took.
+
+    The rigid rotation, as the twin's own TSA takes it: the tachometer's fit follows the
+    rotation and not the shaft's torsional vibration (which a 10-per-rev tachometer cannot
+    resolve), so that is what it is checked against.
+    """
+    rec = read(bag, set())
+    reference = angle_reference(rec, ANGLE)
+    stretches, _ = speed_stretches(reference)
+    # The tachometer's zero is its first pulse: the exact angle is counted from there too.
+    zero = TWO_PI * run.pulse_number[0] / PER_REV
+    t = (run.t_ns - run.t_ns[0]) * 1e-9
+    rigid = run.phase / run.phys.geometry.z1
+    exact = AngleReference(ShaftAngle(run.t_ns, rigid - zero, np.gradient(rigid, t)),
+                           'pinion', 'exact', {})
+    return condition_on(rec, signal_source(rec, SIGNAL), exact, run.phys, stretches=stretches)
+
+
+def test_the_rigs_tachometer_gives_the_exact_angles_indicators(runs, capsys) -> None:
+    for loss, (run, pulses, bag) in runs.items():
+        tach = _condition(bag, capsys=capsys)
+        exact = _exact(bag, run, pulses)
+        assert tach['angle']['pulses'] > 300 and tach['angle']['bridged'] == 0
+        assert tach['speed_rad_s']['band'] == 0.05
+        for key in KEYS:
+            assert tach['pinion'][key] == pytest.approx(exact['pinion'][key], rel=0.02), \
+                (loss, key)
+        assert tach['pinion']['tsa_peak_tooth'] == exact['pinion']['tsa_peak_tooth'], loss
+        assert tach['pinion']['revolutions'] > 200 and tach['gear']['revolutions'] > 200
+
+
+def test_ser_ranks_healthy_light_and_heavy_cracks(runs, capsys) -> None:
+    ser = [_condition(runs[loss][2], capsys=capsys)['pinion']['ser'] for loss in LOSSES]
+    assert ser[0] < ser[1] < ser[2]
+    assert ser[2] > 2 * ser[0]
+
+
+def test_a_dropped_and_a_spurious_pulse_hardly_move_ser(runs, tmp_path, capsys) -> None:
+    run, pulses, bag = runs[0.30]
+    damaged = np.delete(pulses, 150)
+    damaged = np.sort(np.append(damaged, (damaged[200] + damaged[201]) // 2 + 70_000))
+    other = tmp_path / 'damaged'
+    write_condition_bag(other, run.t_ns, run.accel, damaged)
+    clean = _condition(bag, capsys=capsys)
+    hurt = _condition(str(other), capsys=capsys)
+    assert (hurt['angle']['bridged'], hurt['angle']['dropped']) == (1, 1)
+    assert hurt['pinion']['ser'] == pytest.approx(clean['pinion']['ser'], rel=0.02)
+    assert any('bridged' in n for n in hurt['notes'])
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_an_imu_a_sample_reads_as_its_batches_do(storage, tmp_path, capsys) -> None:
+    run = rig_run(0.30, seconds=2.5, sample_rate=20000.0)
+    pulses = jittered(run.pulses_ns)
+    batch, imu = tmp_path / 'batch', tmp_path / 'imu'
+    write_condition_bag(batch, run.t_ns, run.accel, pulses, storage=storage)
+    write_condition_bag(imu, run.t_ns, run.accel, pulses, form='imu', storage=storage)
+    a = _condition(str(batch), capsys=capsys)
+    code = main(['condition', str(imu), '--signal', 'accel:/rig/imu.linear_acceleration.z',
+                 '--angle', ANGLE, '--json'])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    b = json.loads(out.out)[0]
+    assert b['sampling']['rate_hz'] == pytest.approx(20000.0, rel=1e-6)
+    assert b['unit'] == 'm/s^2'
+    for key in KEYS:
+        assert b['pinion'][key] == pytest.approx(a['pinion'][key], rel=1e-9)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def _fails(argv, capsys) -> str:
+    code = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert code != 0
+    assert len(err.splitlines()) == 1 and 'Traceback' not in err, err
+    return err
+
+
+def test_bad_rig_input_is_one_line_each(runs, tmp_path, capsys) -> None:
+    run, pulses, bag = runs[0.0]
+    base = ['condition', bag]
+    # An accelerometer topic of an unsupported type: the tachometer.
+    err = _fails(base + ['--signal', 'accel:/rig/tach', '--angle', ANGLE], capsys)
+    assert 'TimeReference' in err and 'not an accelerometer' in err
+    # A tachometer without its pulses per revolution, an encoder on a tachometer topic.
+    err = _fails(base + ['--signal', SIGNAL, '--angle', 'tach:/rig/tach'], capsys)
+    assert 'tach:/rig/tach:N' in err
+    err = _fails(base + ['--signal', SIGNAL, '--angle', 'encoder:/rig/tach'], capsys)
+    assert 'not an encoder' in err
+    err = _fails(base + ['--signal', SIGNAL], capsys)
+    assert '--angle' in err
+    # A rate below four samples a mesh period: 2 kHz against a ~2.1 kHz mesh.
+    slow = tmp_path / 'slow'
+    write_condition_bag(slow, run.t_ns[::20], run.accel[::20], pulses)
+    err = _fails(['condition', str(slow), '--signal', SIGNAL, '--angle', ANGLE], capsys)
+    assert 'samples a mesh period' in err and '2000 Hz' in err
+    # A bag with the tachometer but no accelerometer.
+    only_tach = tmp_path / 'tach_only'
+    write_mixed_rig_bag(only_tach, [T0_NS], [350.0], [96.25], pulses_ns=pulses)
+    err = _fails(['condition', str(only_tach), '--signal', 'accel:/rig/daq.housing',
+                  '--angle', ANGLE], capsys)
+    assert "no topic '/rig/daq'" in err
+
+
+def test_a_tachometer_that_stops_leaves_the_rest_analysed(runs, tmp_path, capsys) -> None:
+    run, pulses, _ = runs[0.15]
+    stopped = tmp_path / 'stopped'
+    write_condition_bag(stopped, run.t_ns, run.accel, pulses[pulses < run.t_ns[0] + 4.5e9])
+    s = _condition(str(stopped), capsys=capsys)
+    assert s['left_out']['outside_angle_samples'] > 0.3 * 40000
+    assert any('stops' in n for n in s['notes'])
+    assert s['pinion']['revolutions'] > 150
+
+
+def test_an_encoder_on_the_rig_gives_the_tachometers_indicators(tmp_path, capsys) -> None:
+    run = rig_run(0.30, seconds=3.0, sample_rate=20000.0)
+    pulses = jittered(run.pulses_ns)
+    bag = tmp_path / 'enc'
+    # A 2 kHz encoder of the pinion, wrapped to (-pi, pi], with its velocity.
+    t = (run.t_ns - run.t_ns[0]) * 1e-9
+    every = slice(None, None, 10)
+    wrapped = np.angle(np.exp(1j * run.angle[every]))
+    write_condition_bag(bag, run.t_ns, run.accel, pulses,
+                        encoder=(run.t_ns[every], wrapped, np.gradient(run.angle, t)[every]))
+    tach = _condition(str(bag), capsys=capsys)
+    code = main(['condition', str(bag), '--signal', SIGNAL, '--angle',
+                 'encoder:/drive/joint_states', '--json'])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    enc = json.loads(out.out)[0]
+    assert enc['angle']['kind'] == 'encoder' and enc['angle']['shaft'] == 'pinion'
+    for key in KEYS:
+        assert enc['pinion'][key] == pytest.approx(tach['pinion'][key], rel=0.03), key
+    err = _fails(['condition', str(bag), '--signal', SIGNAL, '--angle',
+                  'encoder:/drive/joint_states:gear'], capsys)
+    assert "position of 'gear'" in err and 'pinion' in err
