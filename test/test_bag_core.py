@@ -390,3 +390,42 @@ def test_the_twin_follows_a_rig_bag_and_its_recording_resimulates_exactly(tmp_pa
     assert main(['resimulate', str(made), '--json']) == 0
     r = json.loads(capsys.readouterr().out)
     assert r['max_abs_dte_deviation_m'] == 0.0 and r['samples_compared'] > 15000
+
+
+def test_the_fast_decoders_of_a_rigs_pulses_and_samples_give_the_generic_fields(tmp_path):
+    """TimeReference (a tachometer's pulse) and Imu (an accelerometer's sample) written by
+    rosbags decode at struct speed as mcap-ros2's generic decoder decodes them."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rig_bags import write_mixed_rig_bag
+
+    from gear_dynamics.bag import cdr
+    t = 1_700_000_000_123_456_789 + np.arange(5) * 1_000_000
+    write_mixed_rig_bag(tmp_path / 'rig', t, np.full(5, 350.0), np.full(5, 96.25), accel_ns=t,
+                        accel=np.linspace(-3.0, 4.0, 5), pulses_ns=t + 17)
+    path = next((tmp_path / 'rig').glob('*.mcap'))
+    decoders = {'/rig/tach': cdr.decode_time_reference, '/rig/imu': cdr.decode_imu}
+    seen = dict.fromkeys(decoders, 0)
+
+    def fields(m, prefix=''):
+        out = {}
+        for name in getattr(m, '__slots__', ()) or vars(m):
+            v = getattr(m, name)
+            if hasattr(v, '__slots__') or hasattr(v, '__dict__') and not isinstance(v, type):
+                out.update(fields(v, f'{prefix}{name}.'))
+            else:
+                out[prefix + name] = list(v) if isinstance(v, (list, tuple, np.ndarray)) else v
+        return out
+
+    with open(path, 'rb') as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=list(decoders)):
+            generic = DecoderFactory().decoder_for(channel.message_encoding, schema)(message.data)
+            fast = decoders[channel.topic](message.data)
+            assert fields(fast) == fields(generic)
+            seen[channel.topic] += 1
+            with pytest.raises(struct.error):
+                decoders[channel.topic](message.data[:30])          # cut short: damaged input
+    assert seen == {'/rig/tach': 5, '/rig/imu': 5}
+    rec = bag.read(str(tmp_path / 'rig'))
+    assert type(rec.messages['/rig/tach'][0][2]) is cdr.TimeReference      # the one used
+    assert type(rec.messages['/rig/imu'][0][2]) is cdr.Imu

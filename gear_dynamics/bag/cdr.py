@@ -107,6 +107,12 @@ PointCloud2 = _message_type('PointCloud2', ('header', 'height', 'width', 'fields
                                             'is_bigendian', 'point_step', 'row_step', 'data',
                                             'is_dense'))
 JointState = _message_type('JointState', ('header', 'name', 'position', 'velocity', 'effort'))
+TimeReference = _message_type('TimeReference', ('header', 'time_ref', 'source'))
+Vector3 = _message_type('Vector3', ('x', 'y', 'z'))
+Quaternion = _message_type('Quaternion', ('x', 'y', 'z', 'w'))
+Imu = _message_type('Imu', ('header', 'orientation', 'orientation_covariance',
+                            'angular_velocity', 'angular_velocity_covariance',
+                            'linear_acceleration', 'linear_acceleration_covariance'))
 
 _U32 = struct.Struct('<I')
 _HEAD = struct.Struct('<iII')          # stamp sec, nanosec, the frame_id's length
@@ -214,6 +220,35 @@ def decode_joint_state(data: bytes) -> Any:
     velocity, pos = _f64_seq_at(data, pos)
     effort, _ = _f64_seq_at(data, pos)
     return JointState(header, names, position, velocity, effort)
+
+
+_TIME = struct.Struct('<iI')
+#: An Imu after its header (8-aligned): orientation x y z w, its covariance (9), angular
+#: velocity x y z, its covariance, linear acceleration x y z, its covariance.
+_IMU_BODY = struct.Struct('<37d')
+
+
+def decode_time_reference(data: bytes) -> Any:
+    """A sensor_msgs/TimeReference payload at struct speed (a rig's tachometer: one a pulse)."""
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 4
+    if pos + 8 > len(data):
+        raise struct.error('a time past the end of the payload')
+    time_ref = Time(*_TIME.unpack_from(data, pos))
+    source, _ = _string_at(data, pos + 8)
+    return TimeReference(header, time_ref, source)
+
+
+def decode_imu(data: bytes) -> Any:
+    """A sensor_msgs/Imu payload at struct speed.
+
+    An accelerometer a rig publishes a sample at a time: tens of thousands a second.
+    """
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 8
+    v = _IMU_BODY.unpack_from(data, pos)
+    return Imu(header, Quaternion(*v[0:4]), list(v[4:13]), Vector3(*v[13:16]),
+               list(v[16:25]), Vector3(*v[25:28]), list(v[28:37]))
 
 
 def wrench_torque_x(data: bytes) -> tuple[int, float]:

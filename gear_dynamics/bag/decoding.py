@@ -78,10 +78,14 @@ def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
 
 
 #: Types decoded at struct speed (:mod:`gear_dynamics.bag.cdr`) when the file's schema is the
-#: installed definition: the ones a node recording holds by the hundred a second.
+#: installed definition: the ones a node recording holds by the hundred a second, and the ones
+#: a rig publishes by the thousand: a tachometer's pulses, an accelerometer's
+#: samples one a message.
 FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
     'sensor_msgs/msg/PointCloud2': cdr.decode_point_cloud,
-    'sensor_msgs/msg/JointState': cdr.decode_joint_state}
+    'sensor_msgs/msg/JointState': cdr.decode_joint_state,
+    'sensor_msgs/msg/TimeReference': cdr.decode_time_reference,
+    'sensor_msgs/msg/Imu': cdr.decode_imu}
 
 
 def schema_decoder(factory: Any, channel: Any, schema: Any) -> Any:

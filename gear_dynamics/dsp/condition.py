@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.dsp.kernels import tsa_accumulate
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.periodicity import detect_period
 
@@ -39,7 +40,7 @@ from gear_dynamics.model.periodicity import detect_period
 SER_SIDEBANDS = 6
 #: TSA points per tooth pitch (the TSA of a Z-tooth member has this times Z points).
 POINTS_PER_TOOTH = 16
-#: Samples of the resampling spline kept beyond both ends of what it averages.
+#: Samples kept beyond both ends of what the resampling averages.
 SPLINE_MARGIN = 16
 #: Revolutions of the slower shaft a TSA needs before its indicators are reported.
 MIN_REVOLUTIONS = 4
@@ -97,6 +98,36 @@ class ResponsePeriod:
             return 0
         std = math.sqrt(max(0.0, squares / n - (total / n) ** 2))
         return response_period(seen, std)
+
+
+def index_slope(y: np.ndarray, breaks: np.ndarray | None = None) -> np.ndarray:
+    """dy/di along the samples, to sixth order.
+
+    Central differences of seven samples inside, fourth order (five-sample stencils, one-sided
+    at an end) within three samples of an end.
+
+    ``breaks``: indices where a new run starts (a sample left out before it): each run's
+    slopes are its own, as at an end.
+    """
+    y = np.asarray(y, dtype=float)
+    if breaks is not None and breaks.size:
+        edges = np.concatenate([[0], breaks, [y.size]])
+        return np.concatenate([index_slope(y[i:j]) for i, j in zip(edges[:-1], edges[1:])])
+    n = y.size
+    if n < 5:
+        return np.gradient(y, edge_order=1) if n > 1 else np.zeros_like(y)
+    out = np.empty(n)
+    out[2:-2] = (y[:-4] - 8.0 * y[1:-3] + 8.0 * y[3:-1] - y[4:]) / 12.0
+    if n > 6:
+        out[3:-3] = (-y[:-6] + 9.0 * y[1:-5] - 45.0 * y[2:-4] + 45.0 * y[4:-2]
+                     - 9.0 * y[5:-1] + y[6:]) / 60.0
+    f = y[:5]
+    out[0] = (-25.0 * f[0] + 48.0 * f[1] - 36.0 * f[2] + 16.0 * f[3] - 3.0 * f[4]) / 12.0
+    out[1] = (-3.0 * f[0] - 10.0 * f[1] + 18.0 * f[2] - 6.0 * f[3] + f[4]) / 12.0
+    g = y[-5:][::-1]
+    out[-1] = -(-25.0 * g[0] + 48.0 * g[1] - 36.0 * g[2] + 16.0 * g[3] - 3.0 * g[4]) / 12.0
+    out[-2] = -(-3.0 * g[0] - 10.0 * g[1] + 18.0 * g[2] - 6.0 * g[3] + g[4]) / 12.0
+    return out
 
 
 def kurtosis(x: np.ndarray) -> float:
@@ -245,9 +276,15 @@ class SynchronousAverage:
         TSA points per tooth pitch.
 
     A revolution starts where the shaft angle is a whole multiple of 2 pi (tooth 1 entering);
-    between samples the signal is a cubic spline of the angle, and no revolution averaged comes
-    nearer than ``SPLINE_MARGIN`` samples to the ends of what is held (where the spline's end
-    conditions would show). :meth:`interrupt` starts a new stretch (a gap in the samples, a
+    between samples the signal is the cubic Hermite in the angle whose slopes dx/dangle are
+    the ratio of the sixth-order central differences of x and of the angle along the samples
+    (:func:`index_slope`: the samples parametrise both smoothly, whatever the speed does), and
+    no revolution averaged comes nearer than ``SPLINE_MARGIN`` samples to the ends of what is
+    held. One compiled pass (:func:`gear_dynamics.dsp.kernels.tsa_accumulate`). It replaced
+    a not-a-knot cubic spline (scipy's) and is as accurate: the largest error of a TSA against
+    the exact signal is 3.2e-3 against the spline's 2.8e-3 at 10 samples a mesh period,
+    7.7e-6 against 7.9e-6 at 40, and 4.2-4.4x faster (``bench/bench_rig_condition.py --tsa``
+    measures both side by side). :meth:`interrupt` starts a new stretch (a gap in the samples, a
     stretch left out): what is held is dropped, the sums kept. Memory: one revolution's sums
     and the samples of the revolution in progress.
     """
@@ -265,28 +302,31 @@ class SynchronousAverage:
 
         A sample whose angle is not beyond all before it (a standstill, a NaN) is left out.
         """
-        from scipy.interpolate import CubicSpline  # 0.6 s to import: only when used
         a = np.concatenate([self._angle, np.asarray(angle, dtype=float)])
         v = np.concatenate([self._x, np.asarray(x, dtype=float)])
         # Only angles beyond every earlier one (a standstill holds the angle; NaN is dropped).
         with np.errstate(invalid='ignore'):
             ahead = a > np.concatenate([[-np.inf], np.fmax.accumulate(a)[:-1]])
+        breaks = None
         if not ahead.all():
+            # A run of samples starts after each one left out: its slopes are its own.
+            kept = np.cumsum(ahead) - 1
+            starts = kept[1:][ahead[1:] & ~ahead[:-1]]
             a, v = a[ahead], v[ahead]
+            breaks = starts[starts > 0]
         margin = SPLINE_MARGIN
         if a.size < 2 * margin:
             self._angle, self._x = a, v
             return
         first = math.ceil(a[margin - 1] / (2 * math.pi))
-        # Whole revolutions that end ``margin`` samples before the buffer does: the spline's
-        # ends (its not-a-knot conditions) stay that far from every point averaged, so where
-        # the blocks are cut does not show (a healthy TSA's difference signal is ~1e-13 of the
-        # signal, and a kurtosis sees any seam in it).
+        # Whole revolutions that end ``margin`` samples before the buffer does: the slopes'
+        # stencils at the ends of what is held are one-sided, and no point averaged is near
+        # them, so where the blocks are cut does not show (a healthy TSA's difference signal
+        # is ~1e-13 of the signal, and a kurtosis sees any seam in it).
         last = math.floor(a[-margin] / (2 * math.pi))
         if last > first:
-            grid = 2 * math.pi * (first + np.arange((last - first) * self.n) / self.n)
-            values = CubicSpline(a, v)(grid)
-            self.sum += values.reshape(-1, self.n).sum(axis=0)
+            tsa_accumulate(a, v, index_slope(v, breaks) / index_slope(a, breaks), first,
+                           self.n, last - first, self.sum)
             self.revolutions += last - first
         # Keep what the next revolution needs, and ``margin`` samples before it.
         keep = max(0, int(np.searchsorted(a, 2 * math.pi * max(first, last))) - margin)

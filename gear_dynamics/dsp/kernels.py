@@ -2,9 +2,10 @@
 
 The resamplers walk two increasing sequences side by side (the query times or phases, and the
 knots), so an hour of 20 kHz samples resamples in one pass instead of a binary search per
-point; :func:`clean_pulse_times` walks a tachometer's pulses carrying the expected interval
-from pulse to pulse (a loop numpy cannot vectorise). Small
-and flat, no allocation: the arrays come from :mod:`gear_dynamics.dsp.orders`, which owns the
+point; :func:`tsa_accumulate` averages a signal over whole revolutions the same way, and
+:func:`clean_pulse_times` walks a tachometer's pulses carrying the expected interval from
+pulse to pulse (a loop numpy cannot vectorise). Small and flat, no allocation: the arrays
+come from :mod:`gear_dynamics.dsp.orders`, :mod:`.condition` and :mod:`.angle`, which own the
 orchestration. ``GEAR_DYNAMICS_NO_JIT=1`` runs them as plain Python
 (:mod:`gear_dynamics.model.jit`, the one switch: the reason ``dsp`` imports ``model``).
 """
@@ -87,6 +88,26 @@ def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.nda
 
 
 @kernel
+def tsa_accumulate(angle: np.ndarray, x: np.ndarray, slope: np.ndarray, first: int, n: int,
+                   revolutions: int, sums: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Add ``revolutions`` whole revolutions of x(angle) from revolution ``first`` into ``sums``.
+
+    Revolution r's point j is at angle 2 pi (r + j / n); the signal there is the cubic Hermite
+    in angle of the samples around it (``angle`` increasing, rad; ``x``; ``slope`` dx/dangle).
+    Every grid angle must lie inside the samples.
+    """
+    j = 0
+    step = 2.0 * np.pi / n
+    for r in range(revolutions):
+        base = (first + r) * n
+        for k in range(n):
+            a = (base + k) * step
+            j = _interval(angle, j, a)
+            h = angle[j + 1] - angle[j]
+            sums[k] += _cubic((a - angle[j]) / h, h, x[j], slope[j], x[j + 1], slope[j + 1])
+
+
+@kernel
 def _median(values: np.ndarray, m: int, work: np.ndarray) -> float:  # pragma: no cover
     """The median of ``values[:m]`` (insertion sort into ``work``: m is a handful)."""
     for i in range(m):
@@ -163,6 +184,8 @@ def compile_kernels() -> bool:
     hermite_indexed(t, t, t, t, np.zeros(4, np.int64), other)
     phase_resample(t, t, t, t, t[:2], out[:2], other[:2])
     clean_pulse_times(t, 0.35, np.ones(2), np.empty(2), np.empty(8), np.zeros(2, np.int64))
+    tsa_accumulate(np.linspace(0.0, 7.0, 4), t, t, 0, 2, 1, np.zeros(2))
     stats = [getattr(f, 'stats', None) for f in (hermite_sorted, hermite_indexed,
-                                                 phase_resample, clean_pulse_times)]
+                                                 phase_resample, clean_pulse_times,
+                                                 tsa_accumulate)]
     return all(s is not None and s.cache_hits and not s.cache_misses for s in stats)

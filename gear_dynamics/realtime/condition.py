@@ -76,7 +76,6 @@ class ConditionMonitor:
     """
 
     def __init__(self, phys: PhysicalParams, record_s: float = 1.0) -> None:
-        import scipy.interpolate  # noqa: F401 - imported now, not in a tick (0.6 s)
         self.record_s = record_s
         self.latest: ConditionRecord | None = None
         self.set_physical(phys)
