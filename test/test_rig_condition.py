@@ -264,3 +264,23 @@ def test_an_encoder_on_the_rig_gives_the_tachometers_indicators(tmp_path, capsys
     err = _fails(['condition', str(bag), '--signal', SIGNAL, '--angle',
                   'encoder:/drive/joint_states:gear'], capsys)
     assert "position of 'gear'" in err and 'pinion' in err
+
+
+def test_the_twin_of_a_rig_bag_gives_condition_indicators(tmp_path, capsys) -> None:
+    """A twin that follows a rig's measured inputs logs an event per input: steadiness is read
+    from its speed and load, so its condition indicators are computed, not refused."""
+    t = T0_NS + np.arange(0, 1_500_000_000, 1_000_000)
+    write_mixed_rig_bag(tmp_path / 'rig', t, 350.0 + 0.2 * np.sin(np.arange(t.size) / 50),
+                        np.full(t.size, 96.25))
+    params = tmp_path / 'rig.yaml'
+    params.write_text('/sim_node:\n  ros__parameters:\n    inputs.speed_source: joint_state\n'
+                      '    inputs.torque_source: wrench\n')
+    assert main(['twin', str(tmp_path / 'rig'), '--params-file', str(params), '-r',
+                 'speed_measured:=/drive/joint_states', '-r', 'torque_measured:=/flange/wrench',
+                 '--out', str(tmp_path)]) == 0
+    twin = next(tmp_path.glob('twin_*'))
+    capsys.readouterr()
+    assert main(['condition', str(twin), '--json']) == 0
+    section = json.loads(capsys.readouterr().out)[0]
+    assert section['pinion']['revolutions'] >= 4 and section['gear']['revolutions'] >= 4
+    assert section['t_s'][1] - section['t_s'][0] > 0.5

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from scipy.fft import next_fast_len, rfft
 
+from gear_dynamics.bag.decoding import decode_json
 from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording, SampleBlocks
 from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
@@ -117,8 +118,9 @@ def analyze(rec: Recording, window_s: float = 0.1,
     """Summarise a recording.
 
     Duration, per-topic counts and rates, A and regime per window of ``window_s`` seconds (each
-    flagged ``steady`` unless it spans a command or a relative speed change beyond
-    ``steady_change``, default :data:`STEADY_SPEED_CHANGE`), the DTE spectrum with the mesh
+    flagged ``steady`` unless its speed or its load changes by more than ``steady_change`` of
+    its mean, default :data:`STEADY_SPEED_CHANGE`, or an event of :data:`BREAKING_EVENTS`
+    falls in it), the DTE spectrum with the mesh
     orders at a steady speed (:class:`StreamingSpectrum`), the order cuts
     (:func:`order_tracking`), speed and torque, and each shaft's condition indicators where
     the speed is steady (:func:`gear_dynamics.offline.condition.condition`; ``tsa``: with the
@@ -179,7 +181,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
             out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
                                                     first_ns or 0)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
-                     STEADY_SPEED_CHANGE if steady_change is None else steady_change)
+                     STEADY_SPEED_CHANGE if steady_change is None else steady_change,
+                     torque_t, torque)
         section = condition(rec, window_list, first_ns or 0, joints.knots)
         out['condition'] = section if tsa else without_tsa(section)
     if rec.topic_of('tachometer') is not None:
@@ -356,19 +359,48 @@ class _Windows:
         return out
 
 
+#: Events that end a steady stretch whatever the speed and the load do: the state or the
+#: model changed under the samples. A command or a measured input (``speed``, ``torque``,
+#: ``speed_ramp``) does not by itself: whether it changed the operating point is read from
+#: the speed and the load (a twin that follows a rig's measured inputs logs one per message).
+BREAKING_EVENTS = frozenset({'reset', 'skip', 'origin', 'fault', 'gear', 'config'})
+
+
+def _breaks(rec: Recording) -> np.ndarray:
+    """Log times (ns) of the recorded events that end a steady stretch."""
+    out = []
+    for log, _, msg in rec.stream('events'):
+        event = decode_json(getattr(msg, 'data', ''))
+        kind = event.get('kind') if isinstance(event, dict) else None   # unreadable: a break
+        if kind is None or kind in BREAKING_EVENTS:
+            out.append(log)
+    return np.array(out, dtype=np.int64)
+
+
+def _relative_change(t: np.ndarray, v: np.ndarray | None, a: int, b: int) -> float:
+    """Peak-to-peak of ``v`` at stamps in [a, b] over its mean magnitude (0: fewer than two)."""
+    lo, hi = np.searchsorted(t, a, 'left'), np.searchsorted(t, b, 'right')
+    inside = v[lo:hi]
+    return (float(np.ptp(inside)) / max(float(np.mean(np.abs(inside))), 1e-12)
+            if inside.size > 1 else 0.0)
+
+
 def _mark_steady(windows: list[dict[str, Any]], rec: Recording, first_ns: int,
-                 speed_t: np.ndarray, speed: np.ndarray, threshold: float) -> None:
-    """Flag windows that span a command or a relative speed change beyond ``threshold``."""
-    commands = np.array([m[0] for m in rec.stream('events')], dtype=np.int64)
+                 speed_t: np.ndarray, speed: np.ndarray, threshold: float,
+                 torque_t: np.ndarray | None = None, torque: np.ndarray | None = None) -> None:
+    """Flag each window ``steady`` or not.
+
+    Steady: its speed and its load change by at most ``threshold`` of their means, and no
+    event of :data:`BREAKING_EVENTS` falls inside it.
+    """
+    breaks = _breaks(rec)
     for w in windows:
         a = int(first_ns + w['t_s'] * 1e9)
         b = int(a + (w['window_s'] * 1e9 if 'window_s' in w else 0))
-        lo, hi = np.searchsorted(speed_t, a, 'left'), np.searchsorted(speed_t, b, 'right')
-        inside = speed[lo:hi]
-        change = (float(np.ptp(inside)) / max(float(np.mean(np.abs(inside))), 1e-12)
-                  if inside.size > 1 else 0.0)
-        event = bool(np.any((commands > a) & (commands <= b)))
-        w['steady'] = change <= threshold and not event
+        change = _relative_change(speed_t, speed, a, b)
+        load = 0.0 if torque_t is None else _relative_change(torque_t, torque, a, b)
+        event = bool(np.any((breaks > a) & (breaks <= b)))
+        w['steady'] = change <= threshold and load <= threshold and not event
 
 
 class _JointColumns:
