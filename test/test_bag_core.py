@@ -429,3 +429,8 @@ def test_the_fast_decoders_of_a_rigs_pulses_and_samples_give_the_generic_fields(
     rec = bag.read(str(tmp_path / 'rig'))
     assert type(rec.messages['/rig/tach'][0][2]) is cdr.TimeReference      # the one used
     assert type(rec.messages['/rig/imu'][0][2]) is cdr.Imu
+    # The pulses' stamps straight from the bytes of a streamed topic: the decoded ones.
+    streamed = bag.read(str(tmp_path / 'rig'), set())
+    assert streamed.header_stamps('/rig/tach').tolist() == (t + 17).tolist() == [
+        bag.fields.header_ns(m) for _, _, m in rec.messages['/rig/tach']]
+    assert streamed.header_stamps('/rig/none').size == 0

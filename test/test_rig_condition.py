@@ -284,3 +284,56 @@ def test_the_twin_of_a_rig_bag_gives_condition_indicators(tmp_path, capsys) -> N
     section = json.loads(capsys.readouterr().out)[0]
     assert section['pinion']['revolutions'] >= 4 and section['gear']['revolutions'] >= 4
     assert section['t_s'][1] - section['t_s'][0] > 0.5
+
+
+def test_a_rig_only_bag_says_what_it_did_not_analyse_and_how(runs, capsys) -> None:
+    _, _, bag = runs[0.30]
+    assert main(['analyze', bag, '--json']) == 0
+    notes = json.loads(capsys.readouterr().out)['not_analysed']
+    assert any(n.startswith("/rig/daq: a rig's accelerometer") and
+               '--signal accel:/rig/daq.housing --angle tach:/rig/tach:N' in n for n in notes)
+    assert any(n.startswith('/rig/tach: a tachometer') for n in notes)
+    assert any('no joint_states of the twin' in n for n in notes)
+    # condition without the rig's angle names the cause and the line that works.
+    err = _fails(['condition', bag], capsys)
+    assert 'no joint_states of the twin' in err
+    assert f'condition {bag} --signal accel:/rig/daq.housing --angle tach:/rig/tach:N' in err
+    # analyze with the rig's signal and angle carries their condition section.
+    assert main(['analyze', bag, '--json', '--signal', SIGNAL, '--angle', ANGLE]) == 0
+    section = json.loads(capsys.readouterr().out)['condition']
+    assert section['angle']['topic'] == '/rig/tach' and section['pinion']['ser'] > 0.02
+
+
+def test_accelerometers_in_the_nodes_layout_stand_without_the_dte(tmp_path, capsys) -> None:
+    """joint_states of both shafts and accel_samples, but no dte_samples: the accelerometer's
+    analysis and condition stand on the angle and the channel alone."""
+    from rig_bags import _batches, _rosbags
+    run = rig_run(0.30, seconds=2.5, sample_rate=20000.0, ramp_s=0.2)
+    Writer, store, T, plugin, _, header = _rosbags('mcap')
+    z = run.phys.geometry.teeth
+    messages = _batches(store, header, run.t_ns, run.accel, 'pinion_radial', 200, 'accel')
+    for i in range(0, run.t_ns.size, 200):               # joint_states at 100 Hz
+        phi, w = run.phase[i], run.speed[i]
+        messages.append((int(run.t_ns[i]), 'joints', store.serialize_cdr(
+            T['sensor_msgs/msg/JointState'](
+                header=header(run.t_ns[i]), name=['pinion', 'gear'],
+                position=np.array([phi / z['pinion'], phi / z['gear']]),
+                velocity=np.array([w, w * z['pinion'] / z['gear']]),
+                effort=np.array([run.torque, 0.0])), 'sensor_msgs/msg/JointState')))
+    messages.sort(key=lambda m: m[0])
+    bag = tmp_path / 'layout'
+    with Writer(bag, version=9, storage_plugin=plugin) as w:
+        conns = {'accel': w.add_connection('/accel_samples', 'sensor_msgs/msg/PointCloud2',
+                                           typestore=store),
+                 'joints': w.add_connection('/joint_states', 'sensor_msgs/msg/JointState',
+                                            typestore=store)}
+        for log, kind, data in messages:
+            w.write(conns[kind], log, data)
+    assert main(['analyze', str(bag), '--json']) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert 'pinion_radial' in result['accelerometers']
+    assert result['accelerometers']['pinion_radial']['rms'] > 0
+    assert main(['condition', str(bag), '--channel', 'pinion_radial', '--json']) == 0
+    section = json.loads(capsys.readouterr().out)[0]
+    assert section['signal'] == 'pinion_radial'
+    assert section['pinion']['revolutions'] >= 4 and section['pinion']['ser'] > 0.02

@@ -228,6 +228,17 @@ _TIME = struct.Struct('<iI')
 _IMU_BODY = struct.Struct('<37d')
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """The ``header.stamp`` (ns) of a payload whose message starts with a std_msgs/Header.
+
+    Straight from the bytes, no message built: a tachometer's pulse times, by the thousand.
+    """
+    if data[:2] != b'\x00\x01' or len(data) < 12:
+        raise struct.error('not a little-endian CDR header')
+    sec, nsec = _TIME.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def decode_time_reference(data: bytes) -> Any:
     """A sensor_msgs/TimeReference payload at struct speed (a rig's tachometer: one a pulse)."""
     header, pos = _header_at(data)

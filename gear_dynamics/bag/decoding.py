@@ -77,6 +77,20 @@ def _installed_definition(type_name: str) -> dict[str, tuple[str, ...]] | None:
         return None
 
 
+def stamped_as_installed(schema: Any) -> bool:
+    """Whether a ``ros2msg`` schema is its installed definition and starts with a Header.
+
+    Then every payload's first bytes after the CDR header are ``header.stamp``
+    (:func:`gear_dynamics.bag.cdr.header_stamp_ns`).
+    """
+    if schema is None or schema.encoding != 'ros2msg':
+        return False
+    installed = _installed_definition(schema.name)
+    if installed is None or not installed.get('', ())[:1] == ('std_msgs/Header header',):
+        return False
+    return _definition(schema.data.decode('utf-8', 'replace'), schema.name) == installed
+
+
 #: Types decoded at struct speed (:mod:`gear_dynamics.bag.cdr`) when the file's schema is the
 #: installed definition: the ones a node recording holds by the hundred a second, and the ones
 #: a rig publishes by the thousand: a tachometer's pulses, an accelerometer's

@@ -8,12 +8,14 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+import struct
 from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.decoding import decode_payload, decoder_or_none
-from gear_dynamics.bag.fields import stamp_ns
+from gear_dynamics.bag import cdr
+from gear_dynamics.bag.decoding import decode_payload, decoder_or_none, stamped_as_installed
+from gear_dynamics.bag.fields import header_ns, stamp_ns
 from gear_dynamics.bag.layout import (
     BEARINGS,
     physical_from_metadata,
@@ -148,6 +150,31 @@ class Recording:
             for topic, log, pub, payload in raw_messages(path, streamed):
                 if (msg := decode_payload(self, topic, decoders[topic], payload)) is not None:
                     yield topic, log, pub, msg
+
+    def header_stamps(self, suffix: str) -> np.ndarray:
+        """Every message's ``header.stamp`` (int ns) of a topic of a stamped type, in file order.
+
+        Read from the payloads' bytes where the topic is streamed from files in CDR with the
+        installed definition (no message is decoded: a tachometer's thousands of pulses a
+        second), else from the decoded messages. A damaged payload is left out and noted.
+        """
+        topic = self.topic_of(suffix)
+        if topic is None:
+            return np.empty(0, np.int64)
+        channel, schema = self._channels.get(topic, (None, None))
+        fast = (self.files and topic not in self.decoded and not self.messages.get(topic)
+                and channel is not None and channel.message_encoding == 'cdr'
+                and stamped_as_installed(schema))
+        if not fast:
+            return np.array([header_ns(m) for _, _, m in self.stream(topic)], np.int64)
+        out = []
+        for path in self.files:
+            for _, _, _, payload in raw_messages(path, {topic}):
+                try:
+                    out.append(cdr.header_stamp_ns(payload))
+                except struct.error:
+                    self.damage = self.damage or f'{topic}: a damaged message left out'
+        return np.array(out, np.int64)
 
     def iter_samples(self, block: int = 1 << 16) -> Iterator[dict[str, np.ndarray]]:
         """The full-rate ``dte_samples`` in blocks of at least ``block`` samples (the last less).

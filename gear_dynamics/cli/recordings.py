@@ -32,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     an.add_argument('--window', type=float, default=0.1, metavar='S',
                     help='window of A and regime, s (default 0.1)')
     unit_arg(an)
+    rig_condition_args(an)
     co = sub.add_parser('condition', help="each shaft's condition indicators of recordings side "
                         'by side (the TSA where the speed is steady), e.g. healthy and cracked')
     co.add_argument('files', nargs='+', metavar='FILE.mcap')
@@ -45,19 +46,7 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='the name of a recording in the plot and the output, one per file in '
                     'their order (default: the path as given, e.g. healthy/runup_...)')
     co.add_argument('--json', action='store_true', help='print the sections as JSON')
-    co.add_argument('--signal', metavar='accel:TOPIC[.FIELD]',
-                    help="a rig's accelerometer instead of the twin's channels: an Imu "
-                    '(accel:/rig/imu.linear_acceleration.x), AccelStamped, Float64 or '
-                    'PointCloud2 batches (accel:/rig/daq.CHANNEL); with --angle')
-    co.add_argument('--angle', metavar='tach:TOPIC:N[:SHAFT]',
-                    help="the rig's shaft angle: a tachometer of N pulses a revolution "
-                    '(tach:/rig/tach:10, TimeReference or batches of pulse times) or an '
-                    'encoder (encoder:/rig/encoders[:JOINT[:SHAFT]], JointState position)')
-    co.add_argument('--speed-band', type=float, default=None, metavar='FRACTION',
-                    help='with --angle: average the revolutions within this fraction of the '
-                    'median speed (default 0.05)')
-    params_file_args(co, 'the gear set of a rig bag (gear.*: tooth numbers; default the '
-                     "recording's, or the paper's set)")
+    rig_condition_args(co)
     ex = sub.add_parser('export', help='a recording to CSV (and Parquet with pyarrow) per topic')
     ex.add_argument('file', metavar='FILE.mcap')
     ex.add_argument('--out', required=True, metavar='DIR')
@@ -80,6 +69,23 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='also publish /clock with the recorded time (for use_sim_time nodes)')
     return {'analyze': cmd_analyze, 'condition': cmd_condition, 'export': cmd_export,
             'resimulate': cmd_resimulate, 'replay': cmd_replay}
+
+
+def rig_condition_args(p: argparse.ArgumentParser) -> None:
+    """``--signal``, ``--angle``, ``--speed-band`` and ``--params-file``: a rig's own signal."""
+    p.add_argument('--signal', metavar='accel:TOPIC[.FIELD]',
+                    help="a rig's accelerometer instead of the twin's channels: an Imu "
+                    '(accel:/rig/imu.linear_acceleration.x), AccelStamped, Float64 or '
+                    'PointCloud2 batches (accel:/rig/daq.CHANNEL); with --angle')
+    p.add_argument('--angle', metavar='tach:TOPIC:N[:SHAFT]',
+                    help="the rig's shaft angle: a tachometer of N pulses a revolution "
+                    '(tach:/rig/tach:10, TimeReference or batches of pulse times) or an '
+                    'encoder (encoder:/rig/encoders[:JOINT[:SHAFT]], JointState position)')
+    p.add_argument('--speed-band', type=float, default=None, metavar='FRACTION',
+                    help='with --angle: average the revolutions within this fraction of the '
+                    'median speed (default 0.05)')
+    params_file_args(p, 'the gear set of a rig bag (gear.*: tooth numbers; default the '
+                     "recording's, or the paper's set)")
 
 
 def cmd_condition(args: argparse.Namespace) -> int:
@@ -126,29 +132,30 @@ def cmd_condition(args: argparse.Namespace) -> int:
 
 def _rig_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
     """``condition --signal --angle``: each rig bag's section on its own angle reference."""
+    if args.channel:
+        raise UsageError("--channel names a channel of the twin's own accel_samples; with "
+                         "--signal name the rig's: --signal accel:TOPIC.CHANNEL")
+    return [(path, _rig_section(args, path, read_recording(path, set())))
+            for path in args.files]
+
+
+def _rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN001
+    """The condition section of ``--signal`` on ``--angle`` in the recording ``rec``."""
     from gear_dynamics.bag import RecordingError
     from gear_dynamics.offline.rig_condition import rig_condition, SPEED_BAND
     if not (args.signal and args.angle):
         raise UsageError("--signal and --angle go together: the rig's accelerometer and its "
                          'shaft angle, e.g. --signal accel:/rig/imu.linear_acceleration.x '
                          '--angle tach:/rig/tach:10')
-    if args.channel:
-        raise UsageError("--channel names a channel of the twin's own accel_samples; with "
-                         "--signal name the rig's: --signal accel:TOPIC.CHANNEL")
     band = SPEED_BAND if args.speed_band is None else args.speed_band
     if not (math.isfinite(band) and 0 < band < 1):
         raise UsageError(f'--speed-band {band:g}: a fraction of the median speed, in (0, 1)')
     values = params_values(args)
-    runs = []
-    for path in args.files:
-        rec = read_recording(path, set())
-        gear = gear_set_of(values) if values else rec.gear_set()
-        try:
-            runs.append((path, rig_condition(rec, args.signal, args.angle, gear,
-                                             speed_band=band)))
-        except RecordingError as e:
-            raise UsageError(str(e)) from None
-    return runs
+    gear = gear_set_of(values) if values else rec.gear_set()
+    try:
+        return rig_condition(rec, args.signal, args.angle, gear, speed_band=band)
+    except RecordingError as e:
+        raise UsageError(f'{path}: {e}' if not str(e).startswith(path) else str(e)) from None
 
 
 def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
@@ -160,11 +167,11 @@ def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
                          "twin's own recording is averaged where it is steady")
     runs = []
     for path in args.files:
-        section = offline.analyze(read_recording(path, ANALYZED_TOPICS), tsa=True).get(
-            'condition')
+        rec = read_recording(path, ANALYZED_TOPICS)
+        result = offline.analyze(rec, tsa=True)
+        section = result.get('condition')
         if section is None:
-            raise UsageError(f'{path}: no steady stretch of at least four revolutions of both '
-                             'shafts (see analyze --json, windows)')
+            raise UsageError(f'{path}: {_why_no_condition(rec, result)}')
         if args.channel:
             channels = section.get('accelerometers', {})
             if args.channel not in channels or channels[args.channel] is None:
@@ -173,6 +180,21 @@ def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
             section = {**section, **channels[args.channel], 'signal': args.channel}
         runs.append((path, section))
     return runs
+
+
+def _why_no_condition(rec, result: dict) -> str:  # noqa: ANN001, ARG001
+    """Why a recording gives no condition section of the twin's signals, and what to do."""
+    if rec.topic_of('joint_states') is None:
+        from gear_dynamics.offline.analysis import rig_command
+        line = rig_command(rec)
+        return ("no joint_states of the twin, so no shaft angle to average over; a rig's own "
+                'signal takes its own angle: '
+                + (line if line else '--signal accel:TOPIC --angle tach:TOPIC:N'))
+    if rec.topic_of('dte_samples') is None:
+        return ("no dte_samples (the twin's full-rate DTE): the condition of an accelerometer "
+                'channel of accel_samples is condition --channel NAME')
+    return ('no steady stretch (speed and load within 1 %) of at least four revolutions of '
+            'both shafts (see analyze --json, windows)')
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -184,6 +206,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     output_path(args.plot, 'plot')
     rec = read_recording(args.file, ANALYZED_TOPICS)
     result = offline.analyze(rec, args.window)
+    if args.signal or args.angle:
+        # A rig's own signal on its own angle: the condition section is that one.
+        from gear_dynamics.offline.condition import without_tsa
+        result['condition'] = without_tsa(_rig_section(args, args.file, rec))
     if rec.summary and not result['windows'] and result['samples']:
         raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
                          f"samples ({result['duration_s']:.3g} s)")
@@ -222,6 +248,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if regimes:
             print('  regimes per window: ' + ', '.join(
                 f'{r} {regimes.count(r)}' for r in ('none', 'single', 'double')))
+        section = result.get('condition')
+        if section and 'angle' in section:
+            print(f"  condition of {section['signal']} on {section['angle']['topic']}: "
+                  + ', '.join(f"{k} {section['pinion'][k]:.4g}" for k in ('ser', 'fm4', 'na4'))
+                  + f" (pinion), peak tooth {section['pinion']['tsa_peak_tooth']}")
+        for note in result.get('not_analysed', ()):
+            print(f'  note: {note}')
     return 0
 
 

@@ -163,6 +163,13 @@ def analyze(rec: Recording, window_s: float = 0.1,
     varies = speed.size > 1 and speed_varies(float(speed.min()), float(speed.max()),
                                              float(np.mean(np.abs(speed))))
     window_list = windows.result(b, speed_t, speed, torque_t, torque)
+    sp = value_at(speed_t, speed, last_ns if windows.total else (
+        int(speed_t[-1]) if speed_t.size else 0))
+    f_mesh = mesh_hz(z1, sp) if sp is not None else None
+    if rec.topic_of('accel_samples') is not None and joints.knots[0]:
+        # The accelerometers stand on the shaft angle (joint_states) alone, DTE or not.
+        out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
+                                                first_ns or joints.knots[0][0])
     if windows.total:
         if not varies and spec is None:        # the speed settled back: a second reading
             spec = StreamingSpectrum()
@@ -170,20 +177,27 @@ def analyze(rec: Recording, window_s: float = 0.1,
                 spec.feed(block['t_ns'], block['dte'])
         f, amp = spec.result() if spec is not None and not varies else (np.empty(0),
                                                                           np.empty(0))
-        sp = value_at(speed_t, speed, last_ns)
-        f_mesh = mesh_hz(z1, sp) if sp is not None else None
         # At a changing speed a time spectrum smears the orders: see the order cuts instead.
         out['spectrum'] = ({'mesh_hz': None, 'orders': [], 'note': 'speed varies: see orders'}
                            if varies else {'mesh_hz': f_mesh,
                                            'orders': _mesh_orders(f, amp, f_mesh)})
         out['orders'] = tracking.result(joints)
-        if rec.topic_of('accel_samples') is not None:
-            out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
-                                                    first_ns or 0)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change,
                      torque_t, torque)
         section = condition(rec, window_list, first_ns or 0, joints.knots)
+        out['condition'] = section if tsa else without_tsa(section)
+    elif 'accelerometers' in out and len(joints.knots[0]) > 1:
+        # No DTE: the accelerometers' condition on windows of the joint states alone.
+        kt = joints.knots[0]
+        step = int(window_s * 1e9)
+        origin = kt[0]
+        spans = [{'t_s': (a - origin) * 1e-9, 'window_s': window_s}
+                 for a in range(origin, kt[-1] - step + 1, step)]
+        _mark_steady(spans, rec, origin, speed_t, speed,
+                     STEADY_SPEED_CHANGE if steady_change is None else steady_change,
+                     torque_t, torque)
+        section = condition(rec, spans, origin, joints.knots)
         out['condition'] = section if tsa else without_tsa(section)
     if rec.topic_of('tachometer') is not None:
         out['tachometer'] = tachometer_summary(rec)
@@ -192,8 +206,64 @@ def analyze(rec: Recording, window_s: float = 0.1,
     out['regime_fractions_steady'] = {
         r: sum(w['regime'] == r for w in steady) / len(steady) for r in
         ('none', 'single', 'double')} if steady else {}
+    out['not_analysed'] = not_analysed(rec)
     out['damage'] = rec.damage            # streaming the samples may have found more
     return out
+
+
+def rig_candidates(rec: Recording) -> tuple[list[tuple[str, str]], list[str]]:
+    """A rig's own signals in a recording: ((topic, ``--signal``) of accelerometers, tachs).
+
+    Topics of an accelerometer's type (Imu, AccelStamped; PointCloud2 batches not of the node)
+    as ``accel:TOPIC.FIELD`` (a batch's channel named if it has one), and of a tachometer's
+    (TimeReference). A Float64 may be anything (a speed, a torque): it is not offered.
+    """
+    from gear_dynamics.offline.rig_signals import ACCEL_FIELDS, POINT_CLOUD, TACH_TYPES
+    own = {rec.topic_of(k) for k in ('accel_samples', 'tachometer', 'encoder_samples',
+                                     'dte_samples', 'bearing_samples', 'joint_states')}
+    accels, tachs = [], []
+    for topic, kind in sorted(rec.topics.items()):
+        if topic in own:
+            continue
+        if kind == POINT_CLOUD:
+            first = next(iter(rec.point_samples(topic, 1)), None) if rec.counts.get(topic) \
+                else None
+            channels = [k for k in first if k != 't_ns'] if first else []
+            channel = channels[0] if len(channels) == 1 else 'CHANNEL'
+            accels.append((topic, f'accel:{topic}.{channel}'))
+        elif kind in ACCEL_FIELDS and kind != 'std_msgs/msg/Float64':
+            accels.append((topic, f'accel:{topic}.{ACCEL_FIELDS[kind]}'))
+        elif kind in TACH_TYPES:
+            tachs.append(topic)
+    return accels, tachs
+
+
+def rig_command(rec: Recording) -> str | None:
+    """The ``condition`` line of the first rig accelerometer a recording holds (None: none)."""
+    accels, tachs = rig_candidates(rec)
+    if not accels:
+        return None
+    angle = f'tach:{tachs[0]}:N' if tachs else 'tach:TOPIC:N'
+    return f'gear-dynamics condition {rec.path} --signal {accels[0][1]} --angle {angle}'
+
+
+def not_analysed(rec: Recording) -> list[str]:
+    """What a recording holds that ``analyze`` did not read, and how to read it.
+
+    A rig's own accelerometers and tachometers (:func:`rig_candidates`) and a missing shaft
+    angle, each one line.
+    """
+    accels, tachs = rig_candidates(rec)
+    angle = f'tach:{tachs[0]}:N' if tachs else 'tach:TOPIC:N (or encoder:TOPIC[:JOINT])'
+    notes = [f"{topic}: a rig's accelerometer, not analysed here (no angle of the twin); its "
+             f'condition: condition --signal {signal} --angle {angle}'
+             for topic, signal in accels]
+    notes += [f'{topic}: a tachometer, not analysed here; the shaft angle of condition --angle '
+              f'tach:{topic}:N (N pulses a revolution)' for topic in tachs]
+    if rec.topic_of('joint_states') is None:
+        notes.append('no joint_states of the twin: no shaft angle, so no order cuts and no '
+                     "condition indicators of the twin's signals here")
+    return notes
 
 
 def _mesh_orders(f: np.ndarray, amp: np.ndarray, f_mesh: float | None,

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording
 from gear_dynamics.dsp.condition import MIN_REVOLUTIONS, ResponsePeriod, ShaftAverages
 from gear_dynamics.dsp.orders import hermite_at
@@ -84,7 +85,9 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
         Pinion angle knots: log times (ns), angles (rad), speeds (rad/s).
 
     Returns None where no steady stretch holds ``MIN_REVOLUTIONS`` of both shafts. Each
-    signal's ``_tsa`` holds its TSA per shaft (arrays: :func:`without_tsa` for JSON).
+    signal's ``_tsa`` holds its TSA per shaft (arrays: :func:`without_tsa` for JSON). A
+    recording without the DTE (``dte_samples``) but with accelerometer channels gives their
+    section alone: its top level is the first channel's, the pair's period found in it.
     """
     span = steady_span(windows)
     if span is None or len(knots[0]) < 2:
@@ -92,28 +95,48 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     gear = rec.gear_set()
     z1 = gear.geometry.z1
     lo, hi = first_ns + int(span[0] * 1e9), first_ns + int(span[1] * 1e9)
-    dte = _shafts(gear)
-    response = ResponsePeriod(POINCARE_KEPT)
-    for block, phi in _phased(rec.iter_samples(), knots, z1, lo, hi):
-        dte.feed(phi, block['dte'])
-        response.feed((block['t_ns'] - block['t_ns'][0]) * 1e-9, phi, block['dte'],
-                      block['dte_rate'])
-    period = response.period
     eps = gear.faults.contact_ratio
-    shafts = _result(dte, eps, period)
-    if shafts is None:
-        return None
-    out: dict[str, Any] = {
-        't_s': [span[0], span[1]], 'signal': 'dte', 'unit': 'm', 'contact_ratio': eps,
-        'response_period': period, **shafts}
+    out: dict[str, Any] = {'t_s': [span[0], span[1]], 'contact_ratio': eps}
+    period = 0
+    if rec.topic_of('dte_samples') is not None:
+        dte = _shafts(gear)
+        response = ResponsePeriod(POINCARE_KEPT)
+        for block, phi in _phased(rec.iter_samples(), knots, z1, lo, hi):
+            dte.feed(phi, block['dte'])
+            response.feed((block['t_ns'] - block['t_ns'][0]) * 1e-9, phi, block['dte'],
+                          block['dte_rate'])
+        period = response.period
+        shafts = _result(dte, eps, period)
+        if shafts is None:
+            return None
+        out.update({'signal': 'dte', 'unit': 'm', 'response_period': period, **shafts})
     if rec.topic_of('accel_samples') is not None:
         channels: dict[str, ShaftAverages] = {}
+        # Without the DTE the pair's period comes from the first channel itself.
+        response = None if 'signal' in out else ResponsePeriod(POINCARE_KEPT)
+        first = None
         for block, phi in _phased(rec.accelerometer_samples(1 << 16), knots, z1, lo, hi):
             for name in block:
                 if name != 't_ns':
                     channels.setdefault(name, _shafts(gear)).feed(phi, block[name])
+                    first = first or name
+            if response is not None and first is not None and block['t_ns'].size > 2:
+                t = (block['t_ns'] - block['t_ns'][0]) * 1e-9
+                response.feed(t, phi, block[first], np.gradient(block[first], t))
+        if response is not None:
+            period = response.period
         out['accelerometers'] = {name: _result(s, eps, period) for name, s in channels.items()}
-    return out
+        if 'signal' not in out:                 # the first channel stands for the section
+            section = out['accelerometers'].get(first) if first else None
+            if section is None:
+                return None
+            try:
+                units = {c.name: c.unit for c in accelerometers_from_metadata(rec.metadata)[0]}
+            except ValueError:
+                units = {}
+            out.update({'signal': first, 'unit': units.get(first, 'm/s^2'),
+                        'response_period': period, **section})
+    return out if 'signal' in out else None
 
 
 def without_tsa(section: dict[str, Any] | None) -> dict[str, Any] | None:

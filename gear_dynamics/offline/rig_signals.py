@@ -174,7 +174,7 @@ def _tach(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
         if blocks and 'pulse' in blocks[0]:
             number = np.concatenate([b['pulse'] for b in blocks])
     else:
-        t_ns = np.array([header_ns(m) for _, _, m in rec.stream(topic)], np.int64)
+        t_ns = rec.header_stamps(topic)
     pulses = clean_pulses(t_ns, per_rev, number)
     if pulses.t_ns.size < 3:
         raise RecordingError(f'--angle {spec}: {pulses.t_ns.size} pulses on {topic}: too few '
