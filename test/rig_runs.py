@@ -42,6 +42,7 @@ class RigRun:
     accel: np.ndarray          # m/s^2
     angle: np.ndarray          # the pinion's exact angle at t_ns, with its vibration, rad
     phase: np.ndarray          # the mesh phase phi at t_ns (the twin's own angle, Z1 times), rad
+    dte: np.ndarray            # the twin's DTE lambda_n at t_ns, m
     pulses_ns: np.ndarray      # the tachometer's exact pulse times, int ns
     pulse_number: np.ndarray   # each pulse's number k (angle 2 pi k / N)
     speed: np.ndarray          # the commanded pinion speed at t_ns, rad/s
@@ -74,7 +75,8 @@ def rig_run(loss: float = 0.0, *, seconds: float = 6.0, ramp_s: float = 1.0,
                           config=RealtimeConfig(sample_rate=sample_rate))
     bank = AccelerometerBank((housing(sample_rate),), phys, sample_rate, seed=seed)
     tach = Tachometer(TachometerSpec('pinion', PER_REV), phys)
-    parts: dict[str, list] = {k: [] for k in ('t', 'a', 'angle', 'phase', 'speed', 'p', 'k')}
+    parts: dict[str, list] = {k: [] for k in ('t', 'a', 'angle', 'phase', 'dte', 'speed', 'p',
+                                              'k')}
     chunk = int(round(sample_rate * chunk_s))
     n = int(round(seconds * sample_rate))
     i = 0
@@ -90,13 +92,14 @@ def rig_run(loss: float = 0.0, *, seconds: float = 6.0, ramp_s: float = 1.0,
         parts['a'].append(bank.respond(b)[:, 0])
         parts['angle'].append(shaft_angles(phys, b.mesh_phase, b.rotation_te)[0])
         parts['phase'].append(b.mesh_phase)
+        parts['dte'].append(b.dte)
         parts['speed'].append(np.full(b.t_ns.size, b.pinion_speed))
         parts['p'].append(pulses)
         parts['k'].append(numbers)
         i = min(i + chunk, n)
     c = {k: np.concatenate(v) for k, v in parts.items()}
-    return RigRun(c['t'] + T0_NS, c['a'], c['angle'], c['phase'], c['p'] + T0_NS, c['k'],
-                  c['speed'], torque, phys)
+    return RigRun(c['t'] + T0_NS, c['a'], c['angle'], c['phase'], c['dte'], c['p'] + T0_NS,
+                  c['k'], c['speed'], torque, phys)
 
 
 def jittered(pulses_ns: np.ndarray, rms_s: float = 2e-6, seed: int = 0) -> np.ndarray:

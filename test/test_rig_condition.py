@@ -337,3 +337,21 @@ def test_accelerometers_in_the_nodes_layout_stand_without_the_dte(tmp_path, caps
     section = json.loads(capsys.readouterr().out)[0]
     assert section['signal'] == 'pinion_radial'
     assert section['pinion']['revolutions'] >= 4 and section['pinion']['ser'] > 0.02
+
+
+def test_a_housing_channel_names_the_tooth_it_points_at_and_the_tooth_at_the_mesh(
+        tmp_path, capsys) -> None:
+    """The twin knows the path: beside an accelerometer channel's own peak tooth, the tooth
+    its DTE points at (at the mesh)."""
+    from rig_runs import crack
+
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    path = run_up(PhysicalParams(faults=crack(0.3)),
+                  RunupProfile(340.0, 350.0, 100.0, dwell=1.2), str(tmp_path))
+    assert main(['condition', path, '--json']) == 0
+    dte = json.loads(capsys.readouterr().out)[0]
+    assert dte['pinion']['tsa_peak_tooth'] in (6, 7, 8)
+    assert main(['condition', path, '--channel', 'pinion_radial']) == 0
+    text = capsys.readouterr().out
+    assert f"(the DTE's, at the mesh: {dte['pinion']['tsa_peak_tooth']})" in text

@@ -123,8 +123,10 @@ def cmd_condition(args: argparse.Namespace) -> int:
                   f"period {s['response_period'] or 'none'}")
         for shaft in ('pinion', 'gear'):
             ind = s[shaft]
+            mesh = (f" (the DTE's, at the mesh: {ind['mesh_tooth']})" if 'mesh_tooth' in ind
+                    else '')
             print(f"  {shaft:<6} ({ind['revolutions']} rev) " + '  '.join(
-                f'{k} {ind[k]:.4g}' for k in keys))
+                f'{k} {ind[k]:.4g}' for k in keys) + mesh)
         for note in s.get('notes', ()):
             print(f'  note: {note}')
     return 0

@@ -126,6 +126,12 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
         if response is not None:
             period = response.period
         out['accelerometers'] = {name: _result(s, eps, period) for name, s in channels.items()}
+        if 'signal' in out:
+            # The path to a housing delays and reshapes the fault's signature: the channel's
+            # peak tooth is where the signal points; the DTE's is the tooth at the mesh.
+            for section in out['accelerometers'].values():
+                for member in ('pinion', 'gear') if section else ():
+                    section[member]['mesh_tooth'] = out[member]['tsa_peak_tooth']
         if 'signal' not in out:                 # the first channel stands for the section
             section = out['accelerometers'].get(first) if first else None
             if section is None:
