@@ -355,3 +355,21 @@ def test_a_housing_channel_names_the_tooth_it_points_at_and_the_tooth_at_the_mes
     assert main(['condition', path, '--channel', 'pinion_radial']) == 0
     text = capsys.readouterr().out
     assert f"(the DTE's, at the mesh: {dte['pinion']['tsa_peak_tooth']})" in text
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.integers(1, 399), max_size=8, unique=True))
+@example([]).via('one block')
+@example([1, 2, 3, 16, 17, 18]).via('blocks inside the seed')
+def test_a_pulse_stream_cleans_as_the_whole_train_does(cuts: list[int]) -> None:
+    from gear_dynamics.dsp.angle import PulseCleaner
+    t = _pulse_train()
+    damaged = np.sort(np.append(np.delete(t, [60, 250]), [t[100] + 30_000, t[300] + 900_000]))
+    whole = clean_pulses(damaged, 10)
+    cleaner = PulseCleaner(10)
+    edges = [0, *sorted(c for c in cuts if c < damaged.size), damaged.size]
+    parts = [cleaner.feed(damaged[a:b]) for a, b in zip(edges[:-1], edges[1:])]
+    parts.append(cleaner.flush())
+    assert np.array_equal(np.concatenate([p[0] for p in parts]), whole.t_ns)
+    assert np.array_equal(np.concatenate([p[1] for p in parts]), whole.number)
+    assert (cleaner.bridged, cleaner.dropped) == (whole.bridged, whole.dropped) == (2, 2)

@@ -46,6 +46,9 @@ from gear_dynamics.dsp.orders import hermite_at, TWO_PI
 PULSE_TOLERANCE = 0.35
 #: Kept intervals whose median is the expected one (a robust local speed).
 PULSE_HISTORY = 8
+#: Pulses a stream holds before cleaning starts: the median of their intervals seeds the
+#: expected one.
+SEED_PULSES = 17
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,89 @@ class Pulses:
                 'bridged': self.bridged, 'dropped': self.dropped}
 
 
+class PulseCleaner:
+    """:func:`clean_pulses` of a pulse stream, fed a block at a time.
+
+    The same pulses, numbers and counts as one call on the whole train: a live node's and a
+    bag's alike.
+
+    The first :data:`SEED_PULSES` pulses are held to seed the expected interval; after that
+    every pulse is final once the next one is kept (a spurious pulse can replace the last
+    kept one), so :meth:`feed` returns all but the newest, :meth:`flush` that one.
+    """
+
+    def __init__(self, per_rev: int, tolerance: float = PULSE_TOLERANCE) -> None:
+        self.per_rev = per_rev
+        self.tolerance = tolerance
+        self.origin_ns: int | None = None
+        self.bridged = self.dropped = 0
+        self._state = np.zeros(3, np.int64)            # bridged, dropped, intervals kept
+        self._ring: np.ndarray | None = None
+        self._seed: list[int] = []
+        self._tail = np.empty(0)                        # the last kept pulses, s (<= 2)
+        self._number = 0                                # the next pulse's number
+        self._last_ns: int | None = None
+
+    def feed(self, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """New pulse times (int ns, increasing; a repeat or one out of order is left out).
+
+        Returns the pulses that became final: their times (int ns) and numbers.
+        """
+        t = np.asarray(t_ns, np.int64)
+        if self._last_ns is not None:
+            t = t[t > self._last_ns]
+        if t.size > 1:
+            t = t[np.concatenate([[True], np.diff(t) > 0])]
+        if t.size == 0:
+            return np.empty(0, np.int64), np.empty(0, np.int64)
+        self._last_ns = int(t[-1])
+        if self._ring is None:
+            self._seed += t.tolist()
+            if len(self._seed) < SEED_PULSES:
+                return np.empty(0, np.int64), np.empty(0, np.int64)
+            t = np.array(self._seed, np.int64)
+            self._seed = []
+            self.origin_ns = int(t[0])
+            sec = (t - self.origin_ns) * 1e-9
+            self._ring = np.full(PULSE_HISTORY, float(np.median(np.diff(sec[:16]))))
+        sec = (t - self.origin_ns) * 1e-9
+        room = self._tail.size + 2 * sec.size + 16
+        while True:
+            out = np.empty(room)
+            out[:self._tail.size] = self._tail
+            ring, state = self._ring.copy(), self._state.copy()
+            n = clean_pulse_times(sec, self.tolerance, ring, np.empty(PULSE_HISTORY), out,
+                                  self._tail.size, state)
+            if n >= 0:
+                break
+            room *= 2
+        self._ring, self._state = ring, state
+        self.bridged, self.dropped = int(state[0]), int(state[1])
+        # out[:tail] were kept before; all of them but the newest were given out then.
+        done = max(0, self._tail.size - 1)
+        final = out[done:n - 1]
+        self._tail = out[max(0, n - 2):n].copy()
+        return self._given(final)
+
+    def flush(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pulses still held (the end of the train): times (int ns) and numbers."""
+        if self._ring is None and self._seed:          # fewer than SEED_PULSES in all
+            t = np.array(self._seed, np.int64)
+            self._seed = []
+            self.origin_ns = int(t[0])
+            numbers = np.arange(self._number, self._number + t.size, dtype=np.int64)
+            self._number += t.size
+            return t, numbers
+        last = self._tail[-1:] if self._tail.size else np.empty(0)
+        self._tail = self._tail[:0]
+        return self._given(last)
+
+    def _given(self, sec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        numbers = np.arange(self._number, self._number + sec.size, dtype=np.int64)
+        self._number += sec.size
+        return self.origin_ns + np.round(sec * 1e9).astype(np.int64), numbers
+
+
 def clean_pulses(t_ns: np.ndarray, per_rev: int, number: np.ndarray | None = None,
                  tolerance: float = PULSE_TOLERANCE) -> Pulses:
     """A tachometer's pulse train with its spurious pulses dropped and its missing ones bridged.
@@ -97,7 +183,7 @@ def clean_pulses(t_ns: np.ndarray, per_rev: int, number: np.ndarray | None = Non
     The expected interval follows the speed: the median of the last :data:`PULSE_HISTORY`
     kept intervals, seeded with the median of the first few raw ones. The first pulse is
     taken as good; the numbers start at 0 there (angle 0: tooth 1 of the TSA is at the first
-    pulse).
+    pulse). The same as :class:`PulseCleaner` fed the train in any blocks.
     """
     if number is not None:
         order = np.argsort(t_ns, kind='stable')
@@ -111,23 +197,10 @@ def clean_pulses(t_ns: np.ndarray, per_rev: int, number: np.ndarray | None = Non
         filled = np.round(np.interp(every, k, t.astype(float))).astype(np.int64)
         filled[k] = t                                          # the measured ones exactly
         return Pulses(filled, every, per_rev, bridged=int(every.size - k.size))
-    t = np.unique(np.asarray(t_ns, np.int64))
-    if t.size < 3:
-        return Pulses(t, np.arange(t.size, dtype=np.int64), per_rev)
-    sec = (t - t[0]) * 1e-9
-    seed = float(np.median(np.diff(sec[:16])))
-    ring = np.full(PULSE_HISTORY, seed)
-    counts = np.zeros(2, np.int64)
-    room = 2 * t.size + 16
-    while True:
-        out = np.empty(room)
-        n = clean_pulse_times(sec, tolerance, ring.copy(), np.empty(PULSE_HISTORY), out, counts)
-        if n >= 0:
-            break
-        room *= 2
-    cleaned = t[0] + np.round(out[:n] * 1e9).astype(np.int64)
-    return Pulses(cleaned, np.arange(n, dtype=np.int64), per_rev, int(counts[0]),
-                  int(counts[1]))
+    cleaner = PulseCleaner(per_rev, tolerance)
+    parts = [cleaner.feed(np.unique(np.asarray(t_ns, np.int64))), cleaner.flush()]
+    return Pulses(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+                  per_rev, cleaner.bridged, cleaner.dropped)
 
 
 def default_fit(per_rev: int) -> int:

@@ -122,33 +122,34 @@ def _median(values: np.ndarray, m: int, work: np.ndarray) -> float:  # pragma: n
 
 @kernel
 def clean_pulse_times(t: np.ndarray, tolerance: float, ring: np.ndarray, work: np.ndarray,
-                      out: np.ndarray, counts: np.ndarray) -> int:  # pragma: no cover
+                      out: np.ndarray, n0: int, state: np.ndarray) -> int:  # pragma: no cover
     """Tachometer pulse times with spurious pulses dropped and missing ones bridged.
 
-    ``t``: increasing pulse times, s. The expected interval is the median of the last
+    ``t``: the next pulse times, s, increasing. ``out[:n0]`` holds the last kept pulses (at
+    most two; none at the start), ``state`` [bridged, dropped, intervals kept]: a stream is
+    cleaned call by call exactly as in one. The expected interval is the median of the last
     ``ring.size`` kept intervals; ``ring`` comes filled with the interval to expect at the
     start (the caller's robust guess), ``work`` is scratch of its size. A pulse less than
     ``1 - tolerance`` expected intervals after the last kept one makes one of the two
     spurious: the one dropped is the one whose interval from the pulse before differs more
     from the expected one. A gap of more than ``1 + tolerance`` expected intervals holds
-    round(gap / expected) - 1 missing pulses, put evenly in it. ``out`` takes the times,
-    ``counts`` [bridged, dropped]. Returns how many times ``out`` holds (-1: too short).
+    round(gap / expected) - 1 missing pulses, put evenly in it. ``out`` takes the times.
+    Returns how many times ``out`` holds (-1: too short).
     """
     history = ring.size
-    kept = 0                                  # intervals written into the ring so far
-    counts[0] = 0
-    counts[1] = 0
-    if t.size == 0:
-        return 0
-    if out.size < 1:
-        return -1
-    out[0] = t[0]
-    n = 1
-    for i in range(1, t.size):
+    kept = state[2]                           # intervals written into the ring so far
+    n = n0
+    for i in range(t.size):
+        if n == 0:
+            if out.size < 1:
+                return -1
+            out[0] = t[i]
+            n = 1
+            continue
         gap = t[i] - out[n - 1]
         expected = _median(ring, history, work)
         if gap < (1.0 - tolerance) * expected:
-            counts[1] += 1
+            state[1] += 1
             # One of the two is spurious: keep the one that follows the pulse before better.
             if n >= 2 and kept > 0 and abs(t[i] - out[n - 2] - expected) < abs(
                     out[n - 1] - out[n - 2] - expected):
@@ -164,11 +165,12 @@ def clean_pulse_times(t: np.ndarray, tolerance: float, ring: np.ndarray, work: n
         for _ in range(missing):
             out[n] = out[n - 1] + step
             n += 1
-        counts[0] += missing
+        state[0] += missing
         out[n] = t[i]
         n += 1
         ring[kept % history] = step
         kept += 1
+    state[2] = kept
     return n
 
 
@@ -183,7 +185,7 @@ def compile_kernels() -> bool:
     hermite_sorted(t, t, t, t, out)
     hermite_indexed(t, t, t, t, np.zeros(4, np.int64), other)
     phase_resample(t, t, t, t, t[:2], out[:2], other[:2])
-    clean_pulse_times(t, 0.35, np.ones(2), np.empty(2), np.empty(8), np.zeros(2, np.int64))
+    clean_pulse_times(t, 0.35, np.ones(2), np.empty(2), np.empty(8), 0, np.zeros(3, np.int64))
     tsa_accumulate(np.linspace(0.0, 7.0, 4), t, t, 0, 2, 1, np.zeros(2))
     stats = [getattr(f, 'stats', None) for f in (hermite_sorted, hermite_indexed,
                                                  phase_resample, clean_pulse_times,
