@@ -373,3 +373,35 @@ def test_a_pulse_stream_cleans_as_the_whole_train_does(cuts: list[int]) -> None:
     assert np.array_equal(np.concatenate([p[0] for p in parts]), whole.t_ns)
     assert np.array_equal(np.concatenate([p[1] for p in parts]), whole.number)
     assert (cleaner.bridged, cleaner.dropped) == (whole.bridged, whole.dropped) == (2, 2)
+
+
+def test_records_fed_as_messages_arrive_are_the_bags_records(runs) -> None:
+    """The live monitor fed message by message in arrival order (the pulses 150 us after their
+    stamp, a batch 100 us after its last sample) gives the records of the bag read at once."""
+    from gear_dynamics.bag.rig_messages import message_samples, pulse_times
+    from gear_dynamics.offline.rig_condition import rig_condition_records
+    from gear_dynamics.realtime.rig_condition import RigConditionMonitor
+    run, _, bag = runs[0.30]
+    rec = read(bag)
+    offline, status = rig_condition_records(rec, SIGNAL, ANGLE, run.phys)
+    monitor = RigConditionMonitor(run.phys, 'pinion', PER_REV)
+    live = []
+    for topic, log, _, msg in sorted(rec.stream_topics(['/rig/daq', '/rig/tach']),
+                                     key=lambda m: m[1]):
+        if topic == '/rig/tach':
+            monitor.add_pulses(pulse_times(msg))
+        else:
+            monitor.add_samples(*message_samples(msg, 'housing', log))
+        live += monitor.step()
+    live += monitor.finish()
+    assert len(offline) == len(live) >= 4 and status['records'] == len(offline)
+    for a, b in zip(offline, live):
+        assert (a.start_ns, a.response_period) == (b.start_ns, b.response_period)
+        for shaft in ('pinion', 'gear'):
+            x, y = a.shafts[shaft].to_dict(), b.shafts[shaft].to_dict()
+            assert x['tsa_peak_tooth'] == y['tsa_peak_tooth']
+            assert x['revolutions'] == y['revolutions']
+            for key in ('rms', 'fm4', 'na4', 'ser', 'm6a', 'kurtosis'):
+                assert y[key] == pytest.approx(x[key], rel=1e-9), (shaft, key)
+    # Memory stays a record's: the pulses held are about a record's and the fit's.
+    assert monitor._knots_t.size < 2 * 560 + 4 * monitor.fit

@@ -23,18 +23,18 @@ import numpy as np
 
 from gear_dynamics.bag.recording import Recording, RecordingError
 from gear_dynamics.dsp.condition import MIN_REVOLUTIONS, ResponsePeriod, ShaftAverages
+from gear_dynamics.dsp.sampling import MIN_SAMPLES_PER_MESH, SamplingCheck
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.offline.condition import POINCARE_KEPT
 from gear_dynamics.offline.rig_signals import (
     angle_reference,
     AngleReference,
     mesh_frequency_hz,
-    MIN_SAMPLES_PER_MESH,
-    SamplingCheck,
     signal_blocks,
     signal_source,
     SignalSource,
 )
+from gear_dynamics.realtime.rig_condition import RigConditionMonitor, RigRecord
 
 #: Half-width of the speed band averaged, relative to the median speed.
 SPEED_BAND = 0.05
@@ -208,3 +208,34 @@ def _notes(section: dict[str, Any], source: SignalSource,
     if out['stretches'] > 1:
         notes.append(f"{out['stretches']} stretches within the speed band averaged together")
     return notes
+
+
+def rig_condition_records(rec: Recording, signal: str, angle: str, gear: PhysicalParams, *,
+                          record_s: float = 1.0, speed_band: float = SPEED_BAND,
+                          block: int = 1 << 16) -> tuple[list[RigRecord], dict[str, Any]]:
+    """The records a live sim_node computes from the same signal and angle (``--record-s``).
+
+    The bag's pulses (or encoder angles) and samples fed to
+    :class:`gear_dynamics.realtime.rig_condition.RigConditionMonitor`, the node's own: the
+    same records, to the last digit a key value carries. Returns (records, the monitor's
+    status: samples taken, left out, records, cleaned pulses).
+    """
+    source = signal_source(rec, signal)
+    reference = angle_reference(rec, angle)
+    summary = reference.summary
+    monitor = RigConditionMonitor(
+        gear, reference.shaft, summary.get('per_rev') if summary['kind'] == 'tach' else None,
+        record_s=record_s, speed_band=speed_band, held_s=math.inf)
+    if summary['kind'] == 'tach':
+        monitor.add_pulses(rec.header_stamps(summary['topic'])
+                           if summary['type'] != 'sensor_msgs/msg/PointCloud2'
+                           else reference.angle.t_ns)
+    else:
+        a = reference.angle
+        monitor.add_angles(a.t_ns, a.angle, a.rate)
+    records: list[RigRecord] = []
+    for t_ns, x in signal_blocks(rec, source, block):
+        monitor.add_samples(t_ns, x)
+        records += monitor.step(1 << 62)
+    records += monitor.finish()
+    return records, monitor.status()

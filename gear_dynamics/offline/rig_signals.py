@@ -23,7 +23,8 @@ name or its suffix):
   first ``t`` in s from ``header.stamp``, FIELD the channel: the node's ``accel_samples``
   layout, which a DAQ bridge fills from its buffers).
 
-The sampling of a signal is checked from its stamps (:class:`SamplingCheck`): the rate, its
+The sampling of a signal is checked from its stamps
+(:class:`gear_dynamics.dsp.sampling.SamplingCheck`): the rate, its
 jitter, gaps (each a break the averages do not bridge), and a rate too low for the mesh.
 """
 
@@ -36,11 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.fields import field_unit, field_value, header_ns, numeric_fields
+from gear_dynamics.bag.fields import field_unit, field_value, numeric_fields
 from gear_dynamics.bag.recording import Recording, RecordingError
+from gear_dynamics.bag.rig_messages import joint_angle, message_samples
 from gear_dynamics.dsp.angle import clean_pulses, ShaftAngle
 from gear_dynamics.model.params import PhysicalParams
-from gear_dynamics.sensors.encoders import SHAFTS
+from gear_dynamics.realtime.rig_condition import AngleSpec, SignalSpec
 
 #: Type of the batches of full-rate samples (the node's layout, a DAQ's buffers).
 POINT_CLOUD = 'sensor_msgs/msg/PointCloud2'
@@ -54,10 +56,6 @@ TACH_TYPES = {'sensor_msgs/msg/TimeReference': 'one message a pulse, at header.s
 #: An encoder's message types.
 ENCODER_TYPES = {'sensor_msgs/msg/JointState': 'position of the joint',
                  POINT_CLOUD: 'batches of angles, a float64 field per joint'}
-#: Fewest samples per mesh period a signal must have (the mesh order and its sidebands).
-MIN_SAMPLES_PER_MESH = 4
-#: An interval longer than this many nominal intervals is a gap in the samples.
-GAP_INTERVALS = 1.5
 
 
 def split_topic(rec: Recording, signal: str) -> tuple[str, str]:
@@ -112,26 +110,15 @@ class AngleReference:
         return teeth[self.shaft] * self.angle.at(t_ns)
 
 
-def angle_usage() -> str:
-    """The ``--angle`` forms, for an error line."""
-    return '--angle tach:TOPIC:N[:SHAFT] or --angle encoder:TOPIC[:JOINT[:SHAFT]]'
-
-
-def _shaft(spec: str, shaft: str) -> str:
-    if shaft not in SHAFTS:
-        raise RecordingError(f'--angle {spec}: shaft {shaft!r}: pinion or gear')
-    return shaft
-
-
 def angle_reference(rec: Recording, spec: str) -> AngleReference:
     """The shaft angle ``spec`` names (see the module docstring); RecordingError, one line."""
-    kind, _, rest = spec.partition(':')
-    parts = rest.split(':') if rest else []
-    if kind not in ('tach', 'encoder') or not parts or not parts[0]:
-        raise RecordingError(f'--angle {spec}: {angle_usage()}')
-    if kind == 'tach':
-        return _tach(rec, spec, parts)
-    return _encoder(rec, spec, parts)
+    try:
+        parsed = AngleSpec.parse(spec)
+    except ValueError as e:
+        raise RecordingError(f'--angle {e}') from None
+    if parsed.kind == 'tach':
+        return _tach(rec, spec, parsed)
+    return _encoder(rec, spec, parsed)
 
 
 def _typed_topic(rec: Recording, spec: str, name: str, what: str,
@@ -147,26 +134,18 @@ def _typed_topic(rec: Recording, spec: str, name: str, what: str,
     return topic, type_name
 
 
-def _tach(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
-    topic, type_name = _typed_topic(rec, spec, parts[0], 'tachometer', TACH_TYPES)
+def _tach(rec: Recording, spec: str, parsed: AngleSpec) -> AngleReference:
+    topic, type_name = _typed_topic(rec, spec, parsed.topic, 'tachometer', TACH_TYPES)
     meta = rec.metadata.get('tachometer') if isinstance(rec.metadata.get('tachometer'),
                                                          dict) else {}
     own = topic == rec.topic_of('tachometer') and bool(meta)
-    if len(parts) > 1 and parts[1]:
-        try:
-            per_rev = int(parts[1])
-        except ValueError:
-            per_rev = 0
-        if per_rev < 1:
-            raise RecordingError(f'--angle {spec}: {parts[1]!r} pulses per revolution: a '
-                                 'whole number >= 1')
-    elif own:
+    per_rev = parsed.per_rev
+    if per_rev is None and own:
         per_rev = int(meta.get('pulses_per_rev', 10))
-    else:
+    elif per_rev is None:
         raise RecordingError(f'--angle {spec}: how many pulses a revolution? '
-                             f'--angle tach:{parts[0]}:N[:SHAFT]')
-    shaft = _shaft(spec, parts[2] if len(parts) > 2 else
-                   (str(meta.get('shaft', 'pinion')) if own else 'pinion'))
+                             f'--angle tach:{parsed.topic}:N[:SHAFT]')
+    shaft = parsed.shaft or (str(meta.get('shaft', 'pinion')) if own else 'pinion')
     number = None
     if type_name == POINT_CLOUD:
         blocks = list(rec.point_samples(topic))
@@ -184,11 +163,9 @@ def _tach(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
     return AngleReference(ShaftAngle.from_pulses(pulses, spec), shaft, spec, summary)
 
 
-def _encoder(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
-    topic, type_name = _typed_topic(rec, spec, parts[0], 'encoder', ENCODER_TYPES)
-    joint = parts[1] if len(parts) > 1 and parts[1] else 'pinion'
-    shaft = _shaft(spec, parts[2] if len(parts) > 2 else
-                   (joint if joint in SHAFTS else 'pinion'))
+def _encoder(rec: Recording, spec: str, parsed: AngleSpec) -> AngleReference:
+    topic, type_name = _typed_topic(rec, spec, parsed.topic, 'encoder', ENCODER_TYPES)
+    joint, shaft = parsed.joint, parsed.shaft or 'pinion'
     velocity = None
     if type_name == POINT_CLOUD:
         blocks = list(rec.point_samples(topic))
@@ -199,19 +176,15 @@ def _encoder(rec: Recording, spec: str, parts: list[str]) -> AngleReference:
         t_ns = np.concatenate([b['t_ns'] for b in blocks])
         position = np.concatenate([b[joint] for b in blocks])
     else:
-        stamps, pos, vel, joints = [], [], [], set()
+        parts, joints = [], set()
         for _, _, msg in rec.stream(topic):
-            names = list(msg.name)
-            joints.update(names)
-            if joint in names and names.index(joint) < len(msg.position):
-                i = names.index(joint)
-                stamps.append(header_ns(msg))
-                pos.append(float(msg.position[i]))
-                vel.append(float(msg.velocity[i]) if i < len(msg.velocity) else math.nan)
-        if not stamps:
+            joints.update(msg.name)
+            if (got := joint_angle(msg, joint))[0].size:
+                parts.append(got)
+        if not parts:
             raise RecordingError(f'--angle {spec}: no JointState on {topic} gives a position '
                                  f"of {joint!r} (joints: {', '.join(sorted(joints)) or 'none'})")
-        t_ns, position, velocity = np.array(stamps, np.int64), np.array(pos), np.array(vel)
+        t_ns, position, velocity = (np.concatenate(c) for c in zip(*parts))
     if t_ns.size < 3:
         raise RecordingError(f'--angle {spec}: {t_ns.size} angles on {topic}: too few (at '
                              'least 3)')
@@ -261,12 +234,11 @@ def accel_usage() -> str:
 
 def signal_source(rec: Recording, spec: str) -> SignalSource:
     """The accelerometer ``spec`` names (``accel:...``); RecordingError, one line, if none."""
-    kind, _, rest = spec.partition(':')
-    if kind != 'accel' or not rest:
-        raise RecordingError(f'--signal {spec}: {accel_usage()}')
-    name, _, where = rest.partition(':')
-    if not where:
-        name, where = '', rest
+    try:
+        parsed = SignalSpec.parse(spec)
+    except ValueError:
+        raise RecordingError(f'--signal {spec}: {accel_usage()}') from None
+    name, where = parsed.name, parsed.where
     topic_part, path = split_topic(rec, where)
     topic = _topic(rec, topic_part, f'--signal {spec}')
     type_name = rec.topics[topic]
@@ -281,8 +253,7 @@ def signal_source(rec: Recording, spec: str) -> SignalSource:
             raise RecordingError(f'--signal {spec}: {topic} has no channel {path!r} '
                                  f"(channels: {', '.join(channels) or 'none'}): "
                                  f'accel:{topic}.CHANNEL')
-        return SignalSource(path if not rest.partition(':')[2] else name, topic, type_name,
-                            path, '')
+        return SignalSource(name or path, topic, type_name, path, '')
     path, unit = message_field(rec, spec, topic, path)
     return SignalSource(name, topic, type_name, path, unit or '')
 
@@ -326,77 +297,17 @@ def signal_blocks(rec: Recording, source: SignalSource,
         for b in rec.point_samples(source.topic, block):
             yield b['t_ns'], b[source.path]
         return
-    stamps: list[int] = []
-    values: list[float] = []
-    path = source.path
+    stamps: list[np.ndarray] = []
+    values: list[np.ndarray] = []
     for log, _, msg in rec.stream(source.topic):
-        stamp = header_ns(msg)
-        stamps.append(log if stamp is None else stamp)
-        values.append(field_value(msg, path))
+        t, x = message_samples(msg, source.path, log)
+        stamps.append(t)
+        values.append(x)
         if len(stamps) >= block:
-            yield np.array(stamps, np.int64), np.array(values)
+            yield np.concatenate(stamps), np.concatenate(values)
             stamps, values = [], []
     if stamps:
-        yield np.array(stamps, np.int64), np.array(values)
-
-
-class SamplingCheck:
-    """The sampling of a signal from its stamps, fed block by block (bounded memory).
-
-    The nominal interval is the median of the first block's; the jitter the RMS deviation of
-    the intervals from it (gaps left out), relative; a gap an interval over
-    :data:`GAP_INTERVALS` nominal ones.
-    """
-
-    def __init__(self) -> None:
-        self.samples = 0
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
-        self.nominal_s: float | None = None
-        self.gaps = 0
-        self.gap_s = 0.0
-        self.backwards = 0
-        self._dev = [0, 0.0]                              # intervals, sum of squared deviation
-
-    def feed(self, t_ns: np.ndarray) -> np.ndarray:
-        """Stamps of the next block; returns the indices in it where a gap ends (a new stretch).
-
-        A stamp not after the one before it (a repeat, a step back) also ends a stretch.
-        """
-        if t_ns.size == 0:
-            return np.empty(0, np.int64)
-        after = 0 if self.last_ns is None else 1     # dt[j] ends at t_ns[j + 1 - after]
-        joined = t_ns if not after else np.concatenate([[self.last_ns], t_ns])
-        dt = np.diff(joined) * 1e-9
-        if self.nominal_s is None:
-            ahead = dt[dt > 0]
-            self.nominal_s = float(np.median(ahead)) if ahead.size else None
-            self.first_ns = int(t_ns[0])
-        self.samples += t_ns.size
-        self.last_ns = int(t_ns[-1])
-        if self.nominal_s is None or dt.size == 0:
-            return np.empty(0, np.int64)
-        gap = dt > GAP_INTERVALS * self.nominal_s
-        back = dt <= 0
-        self.gaps += int(gap.sum())
-        self.gap_s += float(np.sum(dt[gap] - self.nominal_s))
-        self.backwards += int(back.sum())
-        ok = ~gap & ~back
-        self._dev[0] += int(ok.sum())
-        self._dev[1] += float(np.sum((dt[ok] - self.nominal_s) ** 2))
-        return np.flatnonzero(gap | back) + 1 - after
-
-    @property
-    def rate_hz(self) -> float | None:
-        """The nominal sample rate, Hz."""
-        return 1.0 / self.nominal_s if self.nominal_s else None
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-ready: samples, rate_hz, jitter (relative RMS), gaps, gap_s, out_of_order."""
-        n, sq = self._dev
-        return {'samples': self.samples, 'rate_hz': self.rate_hz,
-                'jitter': math.sqrt(sq / n) / self.nominal_s if n and self.nominal_s else 0.0,
-                'gaps': self.gaps, 'gap_s': self.gap_s, 'out_of_order': self.backwards}
+        yield np.concatenate(stamps), np.concatenate(values)
 
 
 def mesh_frequency_hz(gear: PhysicalParams, reference: AngleReference) -> float:

@@ -64,6 +64,24 @@ class ConditionRecord:
         return out
 
 
+def with_na4_trend(shafts: dict[str, ConditionIndicators],
+                   variances: dict[str, list]) -> dict[str, ConditionIndicators]:
+    """A record's indicators with ``na4`` in its trend form, the run's trend updated.
+
+    na4 = mean(r^4) / var^2 over the mean residual variance of the run's records so far
+    (``variances``: member -> [sum, count], this record's added) instead of this record's own.
+    """
+    out = {}
+    for m, own in shafts.items():
+        trend = variances.setdefault(m, [0.0, 0])
+        trend[0] += own.residual_variance
+        trend[1] += 1
+        mean_var = trend[0] / trend[1]
+        out[m] = dataclasses.replace(
+            own, na4=own.na4 * (own.residual_variance / mean_var) ** 2 if mean_var else 0.0)
+    return out
+
+
 class ConditionMonitor:
     """The condition indicators of the DTE, fed the core's batches.
 
@@ -132,15 +150,7 @@ class ConditionMonitor:
         self._clear()
         if speed_varies(lo, hi, total / n):
             return None                                     # not a steady record
-        shafts = {}
-        for m, own in avg.indicators(self.phys.faults.contact_ratio, period).items():
-            trend = self._variances[m]
-            trend[0] += own.residual_variance
-            trend[1] += 1
-            # na4 = mean(r^4) / var^2: over the run's mean residual variance instead of this
-            # record's own.
-            mean_var = trend[0] / trend[1]
-            shafts[m] = dataclasses.replace(
-                own, na4=own.na4 * (own.residual_variance / mean_var) ** 2 if mean_var else 0.0)
+        shafts = with_na4_trend(avg.indicators(self.phys.faults.contact_ratio, period),
+                                self._variances)
         self.latest = ConditionRecord(int(batch.t_ns[-1]), seconds, period, shafts)
         return self.latest
