@@ -131,6 +131,22 @@
       enabled: true
       # seconds of samples per condition record (at least 4 revolutions of the gear) [s] (read-only)
       record_s: 1.0
+      rig:
+        # a rig's accelerometer whose condition indicators sim_node computes live beside the twin's: accel:TOPIC.FIELD of an Imu (linear_acceleration.x|y|z), AccelStamped (accel.linear.x|y|z) or Float64, or accel:TOPIC.CHANNEL of PointCloud2 batches ('' for none) (read-only)
+        signal: ''
+        # the rig's shaft angle for condition.rig.signal: tach:TOPIC:N[:SHAFT] (a TimeReference a pulse, or batches of pulse times; N pulses a revolution) or encoder:TOPIC[:JOINT[:SHAFT]] (JointState position) (read-only)
+        angle: ''
+        # a rig's record is steady while the measured shaft's speed stays within this fraction of its median [1] (read-only)
+        speed_band: 0.05
+      alarm:
+        # WARN and ERROR levels of FM4 of a rig's record (3 for a healthy gear; 0: none) [1] (read-only)
+        fm4: [5.5, 7.0]
+        # WARN and ERROR levels of NA4 of a rig's record (3 for a healthy gear; 0: none; its trend form assumes a steady operating point) [1] (read-only)
+        na4: [0.0, 0.0]
+        # WARN and ERROR levels of SER of a rig's record (from the rig's healthy baseline; 0: none) [1] (read-only)
+        ser: [0.0, 0.0]
+        # an alarm clears once its indicator falls this fraction below the level [1] (read-only)
+        hysteresis: 0.1
     tachometer:
       # the shaft of the tachometer: 'pinion', 'gear' or 'none' (read-only)
       shaft: pinion

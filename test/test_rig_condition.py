@@ -405,3 +405,21 @@ def test_records_fed_as_messages_arrive_are_the_bags_records(runs) -> None:
                 assert y[key] == pytest.approx(x[key], rel=1e-9), (shaft, key)
     # Memory stays a record's: the pulses held are about a record's and the fit's.
     assert monitor._knots_t.size < 2 * 560 + 4 * monitor.fit
+
+
+def test_an_alarm_rises_at_its_levels_and_clears_only_below_its_hysteresis() -> None:
+    from gear_dynamics.dsp.condition import indicators
+    from gear_dynamics.realtime.rig_condition import ConditionAlarm, RigRecord
+    base = indicators(np.cos(36 * 2 * np.pi * np.arange(576) / 576), 36)
+
+    def record(fm4: float) -> RigRecord:
+        import dataclasses
+        return RigRecord(0, 1, 1, 350.0, {'pinion': dataclasses.replace(base, fm4=fm4)})
+
+    alarm = ConditionAlarm({'fm4': (5.0, 7.0)}, hysteresis=0.1)
+    seen = [max((a[0] for a in alarm.update(record(v))), default=0)
+            for v in (3.0, 5.2, 4.6, 4.4, 7.5, 6.5, 6.2, 4.4, 9.0, 3.0)]
+    assert seen == [0, 1, 1, 0, 2, 2, 1, 0, 2, 0]
+    alarm = ConditionAlarm({'fm4': (0.0, 7.0)})               # no WARN level
+    assert [max((a[0] for a in alarm.update(record(v))), default=0)
+            for v in (8.0, 6.0, 5.0)] == [2, 0, 0]

@@ -22,6 +22,19 @@ import numpy as np
 from gear_dynamics.bag.fields import field_value, header_ns, stamp_ns
 from gear_dynamics.bag.layout import PointLayout
 
+#: Type of the batches of full-rate samples (the node's layout, a DAQ's buffers).
+POINT_CLOUD = 'sensor_msgs/msg/PointCloud2'
+#: An accelerometer published a sample a message: the field of each type that holds it.
+ACCEL_FIELDS = {'sensor_msgs/msg/Imu': 'linear_acceleration.x|y|z',
+                'geometry_msgs/msg/AccelStamped': 'accel.linear.x|y|z',
+                'std_msgs/msg/Float64': 'data'}
+#: A tachometer's message types, and what each carries.
+TACH_TYPES = {'sensor_msgs/msg/TimeReference': 'one message a pulse, at header.stamp',
+              POINT_CLOUD: 'batches of pulse times (float64 t, optionally pulse numbers)'}
+#: An encoder's message types.
+ENCODER_TYPES = {'sensor_msgs/msg/JointState': 'position of the joint',
+                 POINT_CLOUD: 'batches of angles, a float64 field per joint'}
+
 _NONE = (np.empty(0, np.int64), np.empty(0))
 
 

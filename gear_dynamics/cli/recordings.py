@@ -84,6 +84,13 @@ def rig_condition_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--speed-band', type=float, default=None, metavar='FRACTION',
                     help='with --angle: average the revolutions within this fraction of the '
                     'median speed (default 0.05)')
+    p.add_argument('--record-s', type=float, default=None, metavar='S',
+                   help='with --angle: also the records of S seconds a live sim_node computes '
+                   "(condition.rig.*: aligned on the rig's clock), each with its indicators")
+    p.add_argument('--response-period', type=int, default=0, metavar='N',
+                   help="with --angle: the pair's period in mesh periods where the signal's "
+                   "own detection finds none (a housing's noise hides it): the twin's at that "
+                   'speed (analyze of a twin bag gives it), so a subharmonic is not a fault')
     params_file_args(p, 'the gear set of a rig bag (gear.*: tooth numbers; default the '
                      "recording's, or the paper's set)")
 
@@ -144,7 +151,11 @@ def _rig_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
 def _rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN001
     """The condition section of ``--signal`` on ``--angle`` in the recording ``rec``."""
     from gear_dynamics.bag import RecordingError
-    from gear_dynamics.offline.rig_condition import rig_condition, SPEED_BAND
+    from gear_dynamics.offline.rig_condition import (
+        rig_condition,
+        rig_condition_records,
+        SPEED_BAND,
+    )
     if not (args.signal and args.angle):
         raise UsageError("--signal and --angle go together: the rig's accelerometer and its "
                          'shaft angle, e.g. --signal accel:/rig/imu.linear_acceleration.x '
@@ -155,7 +166,18 @@ def _rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN
     values = params_values(args)
     gear = gear_set_of(values) if values else rec.gear_set()
     try:
-        return rig_condition(rec, args.signal, args.angle, gear, speed_band=band)
+        section = rig_condition(rec, args.signal, args.angle, gear, speed_band=band,
+                                response_period=max(0, args.response_period))
+        if args.record_s is not None:
+            if not (math.isfinite(args.record_s) and 0.1 <= args.record_s <= 60):
+                raise UsageError(f'--record-s {args.record_s:g}: seconds of a record, '
+                                 '0.1 to 60')
+            records, status = rig_condition_records(
+                rec, args.signal, args.angle, gear, record_s=args.record_s, speed_band=band,
+                response_period=max(0, args.response_period))
+            section['records'] = [r.key_values() for r in records]
+            section['records_status'] = status
+        return section
     except RecordingError as e:
         raise UsageError(f'{path}: {e}' if not str(e).startswith(path) else str(e)) from None
 
@@ -164,9 +186,12 @@ def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
     """``condition``: each recording's section on the twin's own angle (``joint_states``)."""
     from gear_dynamics import offline
     from gear_dynamics.offline.analysis import ANALYZED_TOPICS
-    if args.speed_band is not None:
-        raise UsageError("--speed-band goes with --angle (a rig's angle reference); the "
-                         "twin's own recording is averaged where it is steady")
+    for option, given in (('--speed-band', args.speed_band is not None),
+                          ('--record-s', args.record_s is not None),
+                          ('--response-period', bool(args.response_period))):
+        if given:
+            raise UsageError(f"{option} goes with --angle (a rig's angle reference); the "
+                             "twin's own recording is averaged where it is steady")
     runs = []
     for path in args.files:
         rec = read_recording(path, ANALYZED_TOPICS)
@@ -187,7 +212,7 @@ def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
 def _why_no_condition(rec, result: dict) -> str:  # noqa: ANN001, ARG001
     """Why a recording gives no condition section of the twin's signals, and what to do."""
     if rec.topic_of('joint_states') is None:
-        from gear_dynamics.offline.analysis import rig_command
+        from gear_dynamics.offline.rig_signals import rig_command
         line = rig_command(rec)
         return ("no joint_states of the twin, so no shaft angle to average over; a rig's own "
                 'signal takes its own angle: '

@@ -21,6 +21,7 @@ from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime, speed_varies, STEADY_SPEED_CHANGE
 from gear_dynamics.offline.condition import condition, without_tsa
+from gear_dynamics.offline.rig_signals import not_analysed
 
 
 def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,61 +212,6 @@ def analyze(rec: Recording, window_s: float = 0.1,
     return out
 
 
-def rig_candidates(rec: Recording) -> tuple[list[tuple[str, str]], list[str]]:
-    """A rig's own signals in a recording: ((topic, ``--signal``) of accelerometers, tachs).
-
-    Topics of an accelerometer's type (Imu, AccelStamped; PointCloud2 batches not of the node)
-    as ``accel:TOPIC.FIELD`` (a batch's channel named if it has one), and of a tachometer's
-    (TimeReference). A Float64 may be anything (a speed, a torque): it is not offered.
-    """
-    from gear_dynamics.offline.rig_signals import ACCEL_FIELDS, POINT_CLOUD, TACH_TYPES
-    own = {rec.topic_of(k) for k in ('accel_samples', 'tachometer', 'encoder_samples',
-                                     'dte_samples', 'bearing_samples', 'joint_states')}
-    accels, tachs = [], []
-    for topic, kind in sorted(rec.topics.items()):
-        if topic in own:
-            continue
-        if kind == POINT_CLOUD:
-            first = next(iter(rec.point_samples(topic, 1)), None) if rec.counts.get(topic) \
-                else None
-            channels = [k for k in first if k != 't_ns'] if first else []
-            channel = channels[0] if len(channels) == 1 else 'CHANNEL'
-            accels.append((topic, f'accel:{topic}.{channel}'))
-        elif kind in ACCEL_FIELDS and kind != 'std_msgs/msg/Float64':
-            accels.append((topic, f'accel:{topic}.{ACCEL_FIELDS[kind]}'))
-        elif kind in TACH_TYPES:
-            tachs.append(topic)
-    return accels, tachs
-
-
-def rig_command(rec: Recording) -> str | None:
-    """The ``condition`` line of the first rig accelerometer a recording holds (None: none)."""
-    accels, tachs = rig_candidates(rec)
-    if not accels:
-        return None
-    angle = f'tach:{tachs[0]}:N' if tachs else 'tach:TOPIC:N'
-    return f'gear-dynamics condition {rec.path} --signal {accels[0][1]} --angle {angle}'
-
-
-def not_analysed(rec: Recording) -> list[str]:
-    """What a recording holds that ``analyze`` did not read, and how to read it.
-
-    A rig's own accelerometers and tachometers (:func:`rig_candidates`) and a missing shaft
-    angle, each one line.
-    """
-    accels, tachs = rig_candidates(rec)
-    angle = f'tach:{tachs[0]}:N' if tachs else 'tach:TOPIC:N (or encoder:TOPIC[:JOINT])'
-    notes = [f"{topic}: a rig's accelerometer, not analysed here (no angle of the twin); its "
-             f'condition: condition --signal {signal} --angle {angle}'
-             for topic, signal in accels]
-    notes += [f'{topic}: a tachometer, not analysed here; the shaft angle of condition --angle '
-              f'tach:{topic}:N (N pulses a revolution)' for topic in tachs]
-    if rec.topic_of('joint_states') is None:
-        notes.append('no joint_states of the twin: no shaft angle, so no order cuts and no '
-                     "condition indicators of the twin's signals here")
-    return notes
-
-
 def _mesh_orders(f: np.ndarray, amp: np.ndarray, f_mesh: float | None,
                  key: str = 'amplitude_m') -> list[dict[str, Any]]:
     """The spectrum's peak within 3 % of each mesh order 1-5: order, Hz and amplitude."""
@@ -430,10 +376,12 @@ class _Windows:
 
 
 #: Events that end a steady stretch whatever the speed and the load do: the state or the
-#: model changed under the samples. A command or a measured input (``speed``, ``torque``,
-#: ``speed_ramp``) does not by itself: whether it changed the operating point is read from
-#: the speed and the load (a twin that follows a rig's measured inputs logs one per message).
-BREAKING_EVENTS = frozenset({'reset', 'skip', 'origin', 'fault', 'gear', 'config'})
+#: model changed under the samples, or a speed command moved the operating point on purpose
+#: (``speed``: a run-up's ramp changes it by less than 1 % a window). A measured input
+#: (``speed_ramp``, and ``torque``, which is a command's or a measurement's) does not by
+#: itself: whether it changed the operating point is read from the speed and the load (a twin
+#: that follows a rig's measured inputs logs one per message).
+BREAKING_EVENTS = frozenset({'reset', 'skip', 'origin', 'fault', 'gear', 'config', 'speed'})
 
 
 def _breaks(rec: Recording) -> np.ndarray:

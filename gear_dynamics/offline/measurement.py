@@ -13,8 +13,9 @@ import numpy as np
 from gear_dynamics.bag.fields import field_unit, field_value, header_ns, numeric_fields
 from gear_dynamics.bag.layout import JOINT_NAMES
 from gear_dynamics.bag.reader import Recording, RecordingError
+from gear_dynamics.bag.rig_messages import POINT_CLOUD
 from gear_dynamics.model.params import PhysicalParams
-from gear_dynamics.offline.rig_signals import message_field, POINT_CLOUD, split_topic
+from gear_dynamics.offline.rig_signals import message_field, split_topic
 
 
 @dataclass

@@ -34,10 +34,7 @@ from gear_dynamics.offline.rig_signals import (
     signal_source,
     SignalSource,
 )
-from gear_dynamics.realtime.rig_condition import RigConditionMonitor, RigRecord
-
-#: Half-width of the speed band averaged, relative to the median speed.
-SPEED_BAND = 0.05
+from gear_dynamics.realtime.rig_condition import RigConditionMonitor, RigRecord, SPEED_BAND
 
 
 def speed_stretches(reference: AngleReference,
@@ -76,7 +73,8 @@ def _segments(t_ns: np.ndarray, breaks: np.ndarray,
 
 
 def rig_condition(rec: Recording, signal: str, angle: str, gear: PhysicalParams, *,
-                  speed_band: float = SPEED_BAND, block: int = 1 << 16) -> dict[str, Any]:
+                  speed_band: float = SPEED_BAND, block: int = 1 << 16,
+                  response_period: int = 0) -> dict[str, Any]:
     """The condition section of a rig's signal on its measured angle.
 
     Parameters
@@ -93,6 +91,9 @@ def rig_condition(rec: Recording, signal: str, angle: str, gear: PhysicalParams,
         See :data:`SPEED_BAND`.
     block : int
         Samples read at a time.
+    response_period : int
+        The pair's period (mesh periods) where the signal's own detection finds none (a
+        housing's noise hides it): the twin's at that speed; 0: none.
 
     Returns the section ``condition`` prints (``pinion`` and ``gear`` indicators, ``_tsa``),
     with ``angle``, ``sampling``, ``speed_rad_s`` and ``left_out`` saying what was used.
@@ -100,12 +101,14 @@ def rig_condition(rec: Recording, signal: str, angle: str, gear: PhysicalParams,
     """
     source = signal_source(rec, signal)
     reference = angle_reference(rec, angle)
-    return condition_on(rec, source, reference, gear, speed_band=speed_band, block=block)
+    return condition_on(rec, source, reference, gear, speed_band=speed_band, block=block,
+                        response_period=response_period)
 
 
 def condition_on(rec: Recording, source: SignalSource, reference: AngleReference,
                  gear: PhysicalParams, *, speed_band: float = SPEED_BAND,
-                 block: int = 1 << 16, stretches: np.ndarray | None = None) -> dict[str, Any]:
+                 block: int = 1 << 16, stretches: np.ndarray | None = None,
+                 response_period: int = 0) -> dict[str, Any]:
     """:func:`rig_condition` of a signal and an angle reference already resolved.
 
     ``stretches``: the spans to average (an array (n, 2) of [start, end] ns) instead of
@@ -161,7 +164,7 @@ def condition_on(rec: Recording, source: SignalSource, reference: AngleReference
             f'{rec.path}: {source.topic} on {reference.spec}: {counts} whole revolutions '
             f'within {speed_band:.0%} of the median speed {speed["median"]:.4g} rad/s (at '
             f'least {MIN_REVOLUTIONS} of both shafts)')
-    period = response.period
+    period = response.period or response_period
     eps = gear.faults.contact_ratio
     out: dict[str, Any] = {
         'signal': source.name, 'topic': source.topic, 'unit': source.unit or 'as recorded',
@@ -212,7 +215,8 @@ def _notes(section: dict[str, Any], source: SignalSource,
 
 def rig_condition_records(rec: Recording, signal: str, angle: str, gear: PhysicalParams, *,
                           record_s: float = 1.0, speed_band: float = SPEED_BAND,
-                          block: int = 1 << 16) -> tuple[list[RigRecord], dict[str, Any]]:
+                          block: int = 1 << 16, response_period: int = 0
+                          ) -> tuple[list[RigRecord], dict[str, Any]]:
     """The records a live sim_node computes from the same signal and angle (``--record-s``).
 
     The bag's pulses (or encoder angles) and samples fed to
@@ -226,6 +230,7 @@ def rig_condition_records(rec: Recording, signal: str, angle: str, gear: Physica
     monitor = RigConditionMonitor(
         gear, reference.shaft, summary.get('per_rev') if summary['kind'] == 'tach' else None,
         record_s=record_s, speed_band=speed_band, held_s=math.inf)
+    monitor.period_hint = response_period
     if summary['kind'] == 'tach':
         monitor.add_pulses(rec.header_stamps(summary['topic'])
                            if summary['type'] != 'sensor_msgs/msg/PointCloud2'

@@ -39,23 +39,17 @@ import numpy as np
 
 from gear_dynamics.bag.fields import field_unit, field_value, numeric_fields
 from gear_dynamics.bag.recording import Recording, RecordingError
-from gear_dynamics.bag.rig_messages import joint_angle, message_samples
+from gear_dynamics.bag.rig_messages import (
+    ACCEL_FIELDS,
+    ENCODER_TYPES,
+    joint_angle,
+    message_samples,
+    POINT_CLOUD,
+    TACH_TYPES,
+)
 from gear_dynamics.dsp.angle import clean_pulses, ShaftAngle
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime.rig_condition import AngleSpec, SignalSpec
-
-#: Type of the batches of full-rate samples (the node's layout, a DAQ's buffers).
-POINT_CLOUD = 'sensor_msgs/msg/PointCloud2'
-#: An accelerometer published a sample a message: the field of each type that holds it.
-ACCEL_FIELDS = {'sensor_msgs/msg/Imu': 'linear_acceleration.x|y|z',
-                'geometry_msgs/msg/AccelStamped': 'accel.linear.x|y|z',
-                'std_msgs/msg/Float64': 'data'}
-#: A tachometer's message types, and what each carries.
-TACH_TYPES = {'sensor_msgs/msg/TimeReference': 'one message a pulse, at header.stamp',
-              POINT_CLOUD: 'batches of pulse times (float64 t, optionally pulse numbers)'}
-#: An encoder's message types.
-ENCODER_TYPES = {'sensor_msgs/msg/JointState': 'position of the joint',
-                 POINT_CLOUD: 'batches of angles, a float64 field per joint'}
 
 
 def split_topic(rec: Recording, signal: str) -> tuple[str, str]:
@@ -315,3 +309,57 @@ def mesh_frequency_hz(gear: PhysicalParams, reference: AngleReference) -> float:
     _, speed = reference.angle.speeds()
     z = gear.geometry.teeth[reference.shaft]
     return float(z * np.max(np.abs(speed)) / (2 * math.pi)) if speed.size else 0.0
+
+
+def rig_candidates(rec: Recording) -> tuple[list[tuple[str, str]], list[str]]:
+    """A rig's own signals in a recording: ((topic, ``--signal``) of accelerometers, tachs).
+
+    Topics of an accelerometer's type (Imu, AccelStamped; PointCloud2 batches not of the node)
+    as ``accel:TOPIC.FIELD`` (a batch's channel named if it has one), and of a tachometer's
+    (TimeReference). A Float64 may be anything (a speed, a torque): it is not offered.
+    """
+    own = {rec.topic_of(k) for k in ('accel_samples', 'tachometer', 'encoder_samples',
+                                     'dte_samples', 'bearing_samples', 'joint_states')}
+    accels, tachs = [], []
+    for topic, kind in sorted(rec.topics.items()):
+        if topic in own:
+            continue
+        if kind == POINT_CLOUD:
+            first = next(iter(rec.point_samples(topic, 1)), None) if rec.counts.get(topic) \
+                else None
+            channels = [k for k in first if k != 't_ns'] if first else []
+            channel = channels[0] if len(channels) == 1 else 'CHANNEL'
+            accels.append((topic, f'accel:{topic}.{channel}'))
+        elif kind in ACCEL_FIELDS and kind != 'std_msgs/msg/Float64':
+            accels.append((topic, f'accel:{topic}.{ACCEL_FIELDS[kind]}'))
+        elif kind in TACH_TYPES:
+            tachs.append(topic)
+    return accels, tachs
+
+
+def rig_command(rec: Recording) -> str | None:
+    """The ``condition`` line of the first rig accelerometer a recording holds (None: none)."""
+    accels, tachs = rig_candidates(rec)
+    if not accels:
+        return None
+    angle = f'tach:{tachs[0]}:N' if tachs else 'tach:TOPIC:N'
+    return f'gear-dynamics condition {rec.path} --signal {accels[0][1]} --angle {angle}'
+
+
+def not_analysed(rec: Recording) -> list[str]:
+    """What a recording holds that ``analyze`` did not read, and how to read it.
+
+    A rig's own accelerometers and tachometers (:func:`rig_candidates`) and a missing shaft
+    angle, each one line.
+    """
+    accels, tachs = rig_candidates(rec)
+    angle = f'tach:{tachs[0]}:N' if tachs else 'tach:TOPIC:N (or encoder:TOPIC[:JOINT])'
+    notes = [f"{topic}: a rig's accelerometer, not analysed here (no angle of the twin); its "
+             f'condition: condition --signal {signal} --angle {angle}'
+             for topic, signal in accels]
+    notes += [f'{topic}: a tachometer, not analysed here; the shaft angle of condition --angle '
+              f'tach:{topic}:N (N pulses a revolution)' for topic in tachs]
+    if rec.topic_of('joint_states') is None:
+        notes.append('no joint_states of the twin: no shaft angle, so no order cuts and no '
+                     "condition indicators of the twin's signals here")
+    return notes

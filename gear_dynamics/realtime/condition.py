@@ -54,13 +54,14 @@ class ConditionRecord:
     response_period: int
     shafts: dict[str, ConditionIndicators]
 
-    def key_values(self) -> dict[str, Any]:
-        """Flat ``<shaft>.<indicator>`` values (what ``/diagnostics`` carries)."""
-        out: dict[str, Any] = {'record_s': self.seconds, 'response_period': self.response_period}
+    def key_values(self, prefix: str = '') -> dict[str, Any]:
+        """Flat ``<prefix><shaft>.<indicator>`` values (what ``/diagnostics`` carries)."""
+        out: dict[str, Any] = {f'{prefix}record_s': self.seconds,
+                               f'{prefix}response_period': self.response_period}
         for shaft, ind in self.shafts.items():
             for key, value in ind.to_dict().items():
                 if key not in ('excluded_orders', 'residual_variance'):
-                    out[f'{shaft}.{key}'] = value
+                    out[f'{prefix}{shaft}.{key}'] = value
         return out
 
 

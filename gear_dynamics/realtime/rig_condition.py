@@ -39,8 +39,8 @@ from gear_dynamics.dsp.condition import (
 from gear_dynamics.dsp.sampling import SamplingCheck
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime.condition import with_na4_trend
+from gear_dynamics.sensors.encoders import SHAFTS
 
-SHAFTS = ('pinion', 'gear')
 #: The ``--angle`` / ``condition.rig.angle`` forms.
 ANGLE_USAGE = 'tach:TOPIC:N[:SHAFT] or encoder:TOPIC[:JOINT[:SHAFT]]'
 #: The ``--signal`` / ``condition.rig.signal`` forms.
@@ -124,7 +124,9 @@ class SignalSpec:
         return self.where.partition('.')[2]
 
 
-#: Half-width of the speed band of a steady record, relative to its median speed.
+#: Half-width of the speed band of a record (and of what ``condition --angle`` averages),
+#: relative to the median speed: a rig's drift of a few percent is averaged, as order
+#: tracking allows; a run-up is not (the dynamics, not the resampling, change with speed).
 SPEED_BAND = 0.05
 #: Most samples taken in one :meth:`RigConditionMonitor.step` (a tick's share of work).
 STEP_SAMPLES = 1 << 14
@@ -213,6 +215,9 @@ class RigConditionMonitor:
         self.held_ns = int(held_s * 1e9) if math.isfinite(held_s) else 1 << 62
         self.counts = RigCounts()
         self.latest: RigRecord | None = None
+        #: The pair's period (mesh periods) where the signal's own detection finds none: the
+        #: twin's, which a live node sets from its own DTE (0: none).
+        self.period_hint = 0
         self.cleaner = PulseCleaner(per_rev) if per_rev else None
         self._knots_t = np.empty(0, np.int64)       # fitted pulse times / encoder stamps, ns
         self._knots_k = np.empty(0, np.int64)       # pulse numbers
@@ -402,7 +407,9 @@ class RigConditionMonitor:
             self.counts.reasons.append(f'record at {start} ns: the speed left the '
                                        f'{self.speed_band:.0%} band')
             return None
-        period = self._response.period
+        # The rig's own period, or where its noise hides a subharmonic, the twin's (a period
+        # of 1 changes nothing: no order is left out).
+        period = self._response.period or (self.period_hint if self.period_hint > 1 else 0)
         shafts = with_na4_trend(self._shafts.indicators(self.contact_ratio, period),
                                 self._variances)
         self.counts.records += 1
@@ -457,3 +464,68 @@ class RigConditionMonitor:
         out.update(rate_hz=s['rate_hz'], jitter=s['jitter'], gaps=s['gaps'])
         return out
 
+
+
+#: The alarm levels of an indicator: (WARN, ERROR), each 0 for none.
+#: FM4 and NA4 are 3 for a healthy gear (a Gaussian difference or residual signal: Stewart
+#: 1977, Zakrajsek et al. 1993; Lebold et al. 2000 review both) and grow with a localised
+#: fault; the literature gives no universal alarm level. The FM4 levels sit above the spread
+#: of an as-manufactured healthy pair seen by a housing accelerometer (1 um pitch errors:
+#: 3.2-4.8 at 350 rad/s drifting +-3 %, 4.8-5.1 through the period-6 stretch at 3000 rpm,
+#: ``test/test_rig_condition.py``) and below a 15 % crack at 350 rad/s (7.2-8.1): WARN 5.5,
+#: ERROR 7. NA4 is off by default: its trend form (over the run's mean residual variance)
+#: assumes a steady operating point, and a healthy pair drifting into and out of its period-6
+#: stretch read 22. SER depends on the path and the pair: set it from the rig's baseline.
+DEFAULT_ALARMS: dict[str, tuple[float, float]] = {'fm4': (5.5, 7.0), 'na4': (0.0, 0.0),
+                                                  'ser': (0.0, 0.0)}
+#: An alarm clears below this fraction under its level (no chatter at the level).
+DEFAULT_HYSTERESIS = 0.1
+#: The alarm levels' names, as diagnostic_msgs/DiagnosticStatus names them.
+ALARM_LEVELS = ('OK', 'WARN', 'ERROR')
+
+
+class ConditionAlarm:
+    """WARN and ERROR of a record's indicators, with hysteresis, per shaft and indicator.
+
+    Parameters
+    ----------
+    levels : mapping
+        indicator -> (warn, error); a level of 0 is none.
+    hysteresis : float
+        An alarm at level L clears when the value falls below L (1 - hysteresis).
+    """
+
+    def __init__(self, levels: dict[str, tuple[float, float]] | None = None,
+                 hysteresis: float = DEFAULT_HYSTERESIS) -> None:
+        self.levels = dict(DEFAULT_ALARMS if levels is None else levels)
+        self.hysteresis = hysteresis
+        self.state: dict[tuple[str, str], int] = {}
+
+    def update(self, record: RigRecord) -> list[tuple[int, str, str, float]]:
+        """The record's alarms: (level 0-2, shaft, indicator, value) of each set level."""
+        out = []
+        for shaft, ind in record.shafts.items():
+            for key, (warn, error) in self.levels.items():
+                value = float(getattr(ind, key))
+                now = self.state.get((shaft, key), 0)
+                level = now
+                for i, bound in ((2, error), (1, warn)):
+                    if bound > 0 and value >= bound:
+                        level = max(level, i) if now >= i else i
+                        break
+                # Down only below the level's bound less the hysteresis.
+                while level > 0:
+                    bound = error if level == 2 else warn
+                    if bound <= 0 or value < bound * (1 - self.hysteresis):
+                        level -= 1
+                    else:
+                        break
+                self.state[(shaft, key)] = level
+                if level:
+                    out.append((level, shaft, key, value))
+        return out
+
+    @property
+    def level(self) -> int:
+        """The highest level set now (0: OK)."""
+        return max(self.state.values(), default=0)

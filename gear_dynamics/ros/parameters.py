@@ -24,6 +24,7 @@ from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
 from gear_dynamics.realtime.inputs import InputConfig
+from gear_dynamics.realtime.rig_condition import DEFAULT_ALARMS
 from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS, DEFAULT_TACHOMETER
 from gear_dynamics.settings.params_file import (
     ACCEL_PREFIX,
@@ -120,6 +121,28 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                           '/diagnostics once a record', '', None, True),
     'condition.record_s': (1.0, 'seconds of samples per condition record (at least 4 '
                            'revolutions of the gear)', 's', (0.1, 60.0), True),
+    'condition.rig.signal': ('', "a rig's accelerometer whose condition indicators sim_node "
+                             "computes live beside the twin's: accel:TOPIC.FIELD of an Imu "
+                             '(linear_acceleration.x|y|z), AccelStamped (accel.linear.x|y|z) or '
+                             "Float64, or accel:TOPIC.CHANNEL of PointCloud2 batches ('' for "
+                             'none)', '', None, True),
+    'condition.rig.angle': ('', "the rig's shaft angle for condition.rig.signal: "
+                            'tach:TOPIC:N[:SHAFT] (a TimeReference a pulse, or batches of pulse '
+                            'times; N pulses a revolution) or encoder:TOPIC[:JOINT[:SHAFT]] '
+                            '(JointState position)', '', None, True),
+    'condition.rig.speed_band': (0.05, "a rig's record is steady while the measured shaft's "
+                                 'speed stays within this fraction of its median', '1',
+                                 (0.001, 0.5), True),
+    'condition.alarm.fm4': (list(DEFAULT_ALARMS['fm4']), "WARN and ERROR levels of FM4 of a "
+                            "rig's record (3 for a healthy gear; 0: none)", '1', None, True),
+    'condition.alarm.na4': (list(DEFAULT_ALARMS['na4']), "WARN and ERROR levels of NA4 of a "
+                            "rig's record (3 for a healthy gear; 0: none; its trend form "
+                            'assumes a steady operating point)', '1', None, True),
+    'condition.alarm.ser': (list(DEFAULT_ALARMS['ser']), "WARN and ERROR levels of SER of a "
+                            "rig's record (from the rig's healthy baseline; 0: none)", '1', None,
+                            True),
+    'condition.alarm.hysteresis': (0.1, 'an alarm clears once its indicator falls this '
+                                   'fraction below the level', '1', (0.0, 0.9), True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
                        'commands to MCAP (also ~/set_recording)', '', None, False),
     'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,

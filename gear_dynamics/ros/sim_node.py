@@ -52,6 +52,7 @@ from gear_dynamics.realtime import (
 from gear_dynamics.realtime.condition import ConditionMonitor
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
+from gear_dynamics.ros import rig_condition
 from gear_dynamics.ros.diagnostics import (
     CONDITION_STATUS,
     gear_status,
@@ -194,6 +195,10 @@ class SimNode(ParameterChecks, Node):
         self._encoders = bool(values['full_rate.encoders'])
         self.condition = (ConditionMonitor(self.sim.phys, values['condition.record_s'])
                           if values['condition.enabled'] else None)
+        try:
+            self.rig_condition = rig_condition.from_values(self, values, self.sim.phys)
+        except ValueError as e:
+            raise StartupError(str(e)) from None
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
@@ -518,6 +523,8 @@ class SimNode(ParameterChecks, Node):
         self._publish(batch)
         if self.condition is not None:
             self.condition.feed(batch)                 # /diagnostics carries its last record
+        if self.rig_condition is not None:            # the rig's signal, a block at a time
+            self.rig_condition.step(self.condition.latest if self.condition else None)
         standstill = self.sim.pinion_speed == 0.0
         if standstill != self._at_standstill:
             self._at_standstill = standstill
@@ -608,6 +615,11 @@ class SimNode(ParameterChecks, Node):
         arr.header = Header(stamp=now.to_msg())
         # The node's status first (what a reader of one status takes), then the condition's.
         arr.status = [self.diagnostics()] + [s for s in (self.condition_status(),) if s]
+        if self.rig_condition is not None:
+            self.rig_condition.discover()        # the rig's topics, once they appear
+            arr.status.append(self.rig_condition.status(
+                self.get_fully_qualified_name(),
+                self.condition.latest if self.condition else None))
         self.stats.new_interval(time.monotonic())
         self._missing_before = {kind: self._measured_input(kind).missing for kind in MEASURED}
         self.pubs['diagnostics'].publish(arr)
