@@ -34,6 +34,7 @@ from benchlib import end_process  # noqa: E402
 def run(rig_on: bool, duration: float, domain: int) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=ROOT)
     node_cmd = [sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args', '--params-file',
                 os.path.join(ROOT, 'config', 'sim_node.yaml'), '-p',
@@ -48,16 +49,18 @@ def run(rig_on: bool, duration: float, domain: int) -> dict:
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     probe = rclpy.create_node('bench_probe', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(probe)
     diag: list = []
     probe.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
     try:
         end = time.monotonic() + 8.0
         while time.monotonic() < end:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         d0, c0, w0 = len(diag), cpu_seconds(node.pid), time.monotonic()
         end = w0 + duration
         while time.monotonic() < end:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         c1, w1 = cpu_seconds(node.pid), time.monotonic()
         out = {'cpu': (c1 - c0) / (w1 - w0), 'missed': 0}
         if len(diag) > d0:
@@ -76,6 +79,7 @@ def run(rig_on: bool, duration: float, domain: int) -> dict:
         for p in (node, rig):
             p.send_signal(2)
             end_process(p, 20)
+        executor.shutdown()
         probe.destroy_node()
         rclpy.shutdown(context=ctx)
 

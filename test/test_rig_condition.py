@@ -423,3 +423,23 @@ def test_an_alarm_rises_at_its_levels_and_clears_only_below_its_hysteresis() -> 
     alarm = ConditionAlarm({'fm4': (0.0, 7.0)})               # no WARN level
     assert [max((a[0] for a in alarm.update(record(v))), default=0)
             for v in (8.0, 6.0, 5.0)] == [2, 0, 0]
+
+
+def test_the_monitor_holds_a_bounded_angle_without_samples_and_samples_without_an_angle() -> None:
+    """A node beside a rig for days: pulses with no accelerometer, or an accelerometer whose
+    tachometer stopped, hold bounded memory, and what was left out is counted."""
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.realtime.rig_condition import RigConditionMonitor
+    monitor = RigConditionMonitor(PhysicalParams(), 'pinion', 10, held_s=2.0)
+    pulses = _pulse_train(20_000)
+    for i in range(0, pulses.size, 500):
+        monitor.add_pulses(pulses[i:i + 500])
+        monitor.step()
+    assert monitor._knots_t.size < 8 * monitor.fit
+    t0 = int(pulses[-1]) + 10**9                         # samples after the last pulse
+    for k in range(10):
+        t = t0 + k * 10**9 + np.arange(20_000) * 50_000
+        monitor.add_samples(t, np.zeros(t.size))
+        monitor.step()
+    assert monitor._pending_n <= 3 * 20_000
+    assert monitor.counts.without_angle >= 7 * 20_000

@@ -327,6 +327,7 @@ class RigConditionMonitor:
         """Take up to ``most`` samples whose angle is final; the records that completed."""
         covered = self._covered()
         if covered is None or not self._pending:
+            self._trim()
             return []
         lo, hi = covered
         done: list[RigRecord] = []
@@ -439,10 +440,15 @@ class RigConditionMonitor:
             self._pending[0][0][0]) <= covered[1]
 
     def _trim(self) -> None:
-        """Forget the knots the open record no longer needs (bounded memory)."""
-        keep_from = self._record * self.record_ns if self._record >= 0 else None
-        if keep_from is None or self._knots_t.size < 4 * self.fit:
+        """Forget the knots no record needs (bounded memory, samples or none)."""
+        if self._knots_t.size < 4 * self.fit:
             return
+        if self._record >= 0:
+            keep_from = self._record * self.record_ns
+        elif self._pending:
+            keep_from = int(self._pending[0][0][0])
+        else:
+            keep_from = int(self._knots_t[-1])       # no sample yet: only the fit's tail
         i = max(0, int(np.searchsorted(self._knots_t, keep_from, 'left')) - self.fit - 2)
         if i > 0:
             self._knots_t = self._knots_t[i:]

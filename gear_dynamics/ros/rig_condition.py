@@ -13,11 +13,15 @@ ConditionAlarm` naming the shaft, the indicator, the value and the tooth.
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
+from gear_dynamics.bag import cdr
+from gear_dynamics.bag.fields import header_ns
 from gear_dynamics.bag.rig_messages import (
     ACCEL_FIELDS,
     ENCODER_TYPES,
@@ -84,6 +88,8 @@ class RigCondition:
         self._subs: dict[str, Subscription] = {}
         self._field = self.signal.field
         self._pending_s = 0.0
+        self._pulses: list[int] = []                   # pulse stamps since the last step, ns
+        self._pulse_blocks: list[np.ndarray] = []
         self.discover()
 
     def discover(self) -> None:
@@ -111,8 +117,13 @@ class RigCondition:
                                       self._node.get_publishers_info_by_topic(topic)])
             callback = self._on_signal if role == 'signal' else (
                 self._on_pulses if self.angle.kind == 'tach' else self._on_encoder)
+            # A pulse a message, hundreds a second: its stamp straight from the CDR bytes, no
+            # message object (as the measured inputs are taken).
+            raw = role == 'angle' and type_name == 'sensor_msgs/msg/TimeReference'
+            if raw:
+                callback = self._on_pulse_bytes
             self._subs[role] = drained(self._node.create_subscription(
-                M.message_class(type_name), topic, callback, qos))
+                M.message_class(type_name), topic, callback, qos, raw=raw))
             self.problems[role] = ''
             self._node.get_logger().info(f'condition of the rig: {role} {topic} ({type_name})')
 
@@ -132,16 +143,39 @@ class RigCondition:
             self._pending_s += 1e-4                    # one sample a message: ~10 kHz
 
     def _on_pulses(self, msg: Any) -> None:
-        self.monitor.add_pulses(pulse_times(msg))
+        # Held until the tick: a pulse a message, hundreds a second, cleaned in one call.
+        stamp = header_ns(msg) if not hasattr(msg, 'point_step') else None
+        if stamp is not None:
+            self._pulses.append(stamp)
+        else:
+            self._pulse_blocks.append(pulse_times(msg))
+
+    def _on_pulse_bytes(self, data: bytes) -> None:
+        try:
+            self._pulses.append(cdr.header_stamp_ns(data))
+        except struct.error:
+            self.problems['angle'] = 'a damaged pulse message: left out'
 
     def _on_encoder(self, msg: Any) -> None:
         self.monitor.add_angles(*joint_angle(msg, self.angle.joint))
 
+    def _take_pulses(self) -> None:
+        if self._pulses:
+            self._pulse_blocks.append(np.array(self._pulses, np.int64))
+            self._pulses = []
+        if self._pulse_blocks:
+            self.monitor.add_pulses(np.sort(np.concatenate(self._pulse_blocks)))
+            self._pulse_blocks = []
+
     def step(self, twin: Any = None) -> RigRecord | None:
         """A tick's share: a block of samples once enough wait; the newest record, if any."""
+        if len(self._pulses) > 4096:                   # no samples come: pulses stay bounded
+            self._take_pulses()
+            self.monitor.step()
         if self._pending_s < STEP_AFTER_S:
             return None
         self._pending_s = 0.0
+        self._take_pulses()
         # Where the rig's noise hides the pair's period, the twin's at its speed stands in.
         self.monitor.period_hint = twin.response_period if twin is not None else 0
         records = self.monitor.step()
