@@ -2,10 +2,10 @@
 
 Rig bags written by rosbags' Writer from twin runs (``rig_runs``): a housing accelerometer with
 a mode, noise and a sensor band at 40 kHz, in batches or one Imu a sample, a 10-per-rev
-tachometer with 2 us of timing jitter as one TimeReference a pulse, the speed ramped and then
-drifting +-3 %; healthy, a 15 % and a 30 % crack on pinion tooth 7. The indicators from the
-rig's tachometer agree with those from the twin's exact angle on the same samples, name the
-same tooth, rank the cracks, and a dropped or a spurious pulse hardly moves them.
+tachometer with 2 us of timing jitter as one TimeReference a pulse, the speed ramped over 5 s
+and then drifting +-3 %; healthy, a 15 % and a 30 % crack on pinion tooth 7. The indicators
+from the rig's tachometer agree with those from the twin's own angle on the same samples, name
+the same tooth, rank the cracks, and a dropped or a spurious pulse hardly moves them.
 """
 
 import json
@@ -110,7 +110,7 @@ def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp('rig_condition')
     out = {}
     for loss in LOSSES:
-        run = rig_run(loss, seconds=6.0)
+        run = rig_run(loss, seconds=10.0, ramp_s=5.0)          # a 5 s ramp, then +-3 %
         pulses = jittered(run.pulses_ns)
         bag = d / f'crack_{int(loss * 100)}'
         write_condition_bag(bag, run.t_ns, run.accel, pulses)
@@ -165,8 +165,10 @@ def test_ser_ranks_healthy_light_and_heavy_cracks(runs, capsys) -> None:
 
 def test_a_dropped_and_a_spurious_pulse_hardly_move_ser(runs, tmp_path, capsys) -> None:
     run, pulses, bag = runs[0.30]
-    damaged = np.delete(pulses, 150)
-    damaged = np.sort(np.append(damaged, (damaged[200] + damaged[201]) // 2 + 70_000))
+    # In the stretch averaged (after the ramp): pulse 3500 lost, one extra after pulse 3800.
+    assert pulses[3500] > run.t_ns[0] + 6e9
+    damaged = np.delete(pulses, 3500)
+    damaged = np.sort(np.append(damaged, (damaged[3800] + damaged[3801]) // 2 + 70_000))
     other = tmp_path / 'damaged'
     write_condition_bag(other, run.t_ns, run.accel, damaged)
     clean = _condition(bag, capsys=capsys)
@@ -235,11 +237,11 @@ def test_bad_rig_input_is_one_line_each(runs, tmp_path, capsys) -> None:
 def test_a_tachometer_that_stops_leaves_the_rest_analysed(runs, tmp_path, capsys) -> None:
     run, pulses, _ = runs[0.15]
     stopped = tmp_path / 'stopped'
-    write_condition_bag(stopped, run.t_ns, run.accel, pulses[pulses < run.t_ns[0] + 4.5e9])
+    write_condition_bag(stopped, run.t_ns, run.accel, pulses[pulses < run.t_ns[0] + 8.5e9])
     s = _condition(str(stopped), capsys=capsys)
-    assert s['left_out']['outside_angle_samples'] > 0.3 * 40000
+    assert s['left_out']['outside_angle_samples'] > 1.0 * 40000
     assert any('stops' in n for n in s['notes'])
-    assert s['pinion']['revolutions'] > 150
+    assert s['pinion']['revolutions'] > 100
 
 
 def test_an_encoder_on_the_rig_gives_the_tachometers_indicators(tmp_path, capsys) -> None:
@@ -443,3 +445,35 @@ def test_the_monitor_holds_a_bounded_angle_without_samples_and_samples_without_a
         monitor.step()
     assert monitor._pending_n <= 3 * 20_000
     assert monitor.counts.without_angle >= 7 * 20_000
+
+
+def test_compare_sets_the_rigs_indicators_beside_its_twins(tmp_path, capsys) -> None:
+    """The twin driven by the rig bag's measured speed and torque, then its channel's
+    indicators beside the rig's own accelerometer on the rig's own tachometer."""
+    run = rig_run(0.30, seconds=3.0, sample_rate=20000.0, ramp_s=0.3, drift=0.0)
+    every = slice(None, None, 20)                             # speed and torque at 1 kHz
+    t = (run.t_ns - run.t_ns[0]) * 1e-9
+    bag = tmp_path / 'rig'
+    write_condition_bag(bag, run.t_ns, run.accel, jittered(run.pulses_ns),
+                        encoder=(run.t_ns[every], run.angle[every],
+                                 np.gradient(run.angle, t)[every]),
+                        torque=(run.t_ns[every], np.full(run.t_ns[every].size, run.torque)))
+    params = tmp_path / 'rig.yaml'
+    params.write_text('/sim_node:\n  ros__parameters:\n    inputs.speed_source: joint_state\n'
+                      '    inputs.torque_source: wrench\n')
+    assert main(['twin', str(bag), '--params-file', str(params), '-r',
+                 'speed_measured:=/drive/joint_states', '-r', 'torque_measured:=/flange/wrench',
+                 '--out', str(tmp_path)]) == 0
+    twin = str(next(tmp_path.glob('twin_*')))
+    capsys.readouterr()
+    assert main(['compare', str(bag), twin, '--signal', 'accel:pinion_radial:/rig/daq.housing',
+                 '--angle', ANGLE, '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['twin_signal'] == 'its channel pinion_radial'
+    assert out['rig']['pinion']['revolutions'] > 50 and out['twin']['pinion']['revolutions'] > 4
+    # The rig is cracked, its twin (the default gear set) is not: the rig's SER stands out.
+    assert out['rig']['pinion']['ser'] > 3 * out['twin']['pinion']['ser']
+    assert main(['compare', str(bag), twin, '--signal', 'accel:/rig/daq.housing',
+                 '--angle', ANGLE]) == 0
+    text = capsys.readouterr().out
+    assert '(no channel named: accel:NAME:TOPIC)' in text and '(rig / twin)' in text

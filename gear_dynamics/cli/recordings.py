@@ -144,11 +144,11 @@ def _rig_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:
     if args.channel:
         raise UsageError("--channel names a channel of the twin's own accel_samples; with "
                          "--signal name the rig's: --signal accel:TOPIC.CHANNEL")
-    return [(path, _rig_section(args, path, read_recording(path, set())))
+    return [(path, rig_section(args, path, read_recording(path, set())))
             for path in args.files]
 
 
-def _rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN001
+def rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN001
     """The condition section of ``--signal`` on ``--angle`` in the recording ``rec``."""
     from gear_dynamics.bag import RecordingError
     from gear_dynamics.offline.rig_condition import (
@@ -166,15 +166,16 @@ def _rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN
     values = params_values(args)
     gear = gear_set_of(values) if values else rec.gear_set()
     try:
+        period = max(0, getattr(args, 'response_period', 0))
         section = rig_condition(rec, args.signal, args.angle, gear, speed_band=band,
-                                response_period=max(0, args.response_period))
-        if args.record_s is not None:
+                                response_period=period)
+        if getattr(args, 'record_s', None) is not None:
             if not (math.isfinite(args.record_s) and 0.1 <= args.record_s <= 60):
                 raise UsageError(f'--record-s {args.record_s:g}: seconds of a record, '
                                  '0.1 to 60')
             records, status = rig_condition_records(
                 rec, args.signal, args.angle, gear, record_s=args.record_s, speed_band=band,
-                response_period=max(0, args.response_period))
+                response_period=period)
             section['records'] = [r.key_values() for r in records]
             section['records_status'] = status
         return section
@@ -236,7 +237,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if args.signal or args.angle:
         # A rig's own signal on its own angle: the condition section is that one.
         from gear_dynamics.offline.condition import without_tsa
-        result['condition'] = without_tsa(_rig_section(args, args.file, rec))
+        result['condition'] = without_tsa(rig_section(args, args.file, rec))
     if rec.summary and not result['windows'] and result['samples']:
         raise UsageError(f"--window {args.window:g}: longer than the recording's full-rate "
                          f"samples ({result['duration_s']:.3g} s)")

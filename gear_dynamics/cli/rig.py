@@ -127,6 +127,12 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     " own), or replayed from a twin's bag that did not")
     params_file_args(co, 'the gear set of a bag that has none (a rig bag; default: the other '
                  "bag's)")
+    co.add_argument('--angle', metavar='tach:TOPIC:N[:SHAFT]',
+                    help="with --signal accel:[NAME:]TOPIC.FIELD: the condition indicators of "
+                    "the rig's accelerometer in A on its own angle beside the twin's in B (its "
+                    "channel NAME, else its DTE): B the twin of A's measured inputs")
+    co.add_argument('--speed-band', type=float, default=None, metavar='FRACTION',
+                    help='with --angle: the speed band averaged (default 0.05)')
     co.add_argument('--bins', type=int, default=40, help='speed bins (default 40)')
     co.add_argument('--json', action='store_true', help='print the result as JSON')
     co.add_argument('--plot', metavar='OUT.png', help='order cuts and A of both')
@@ -336,6 +342,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if not 1 <= args.bins <= 10000:
         raise UsageError(f'--bins {args.bins}: a number of speed bins from 1 to 10000')
     output_path(args.plot, 'plot')
+    if args.angle or args.signal.startswith('accel:'):
+        return _compare_condition(args)
     cuts = []
     if args.signal == 'dte':
         for path in (args.file, args.other):
@@ -375,6 +383,46 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f'common speeds {lo:.4g}-{hi:.4g} rad/s ({lo / RPM:.0f}-'
           f'{hi / RPM:.0f} rpm), {args.bins} bins; B against A:')
     print('\n'.join(_comparison_line(k, e) for k, e in result['orders'].items()))
+    return 0
+
+
+#: The indicators ``compare --angle`` sets side by side.
+COMPARED = ('rms', 'fm0', 'fm4', 'na4', 'm6a', 'ser', 'tsa_peak_tooth')
+
+
+def _compare_condition(args: argparse.Namespace) -> int:
+    """``compare A B --signal accel:... --angle ...``: the rig's indicators beside the twin's."""
+    from gear_dynamics import offline
+    from gear_dynamics.cli.recordings import rig_section
+    from gear_dynamics.offline.analysis import ANALYZED_TOPICS
+    from gear_dynamics.realtime.rig_condition import SignalSpec
+    if not (args.angle and args.signal.startswith('accel:')):
+        raise UsageError("--angle and --signal accel:... go together: the rig's "
+                         'accelerometer in A on its own angle, beside the twin in B')
+    rig = rig_section(args, args.file, read_recording(args.file, set()))
+    twin = offline.analyze(read_recording(args.other, ANALYZED_TOPICS)).get('condition')
+    if twin is None:
+        raise UsageError(f'{args.other}: no condition section of the twin (a twin bag of '
+                         f"{args.file}'s measured inputs: gear-dynamics twin)")
+    name = SignalSpec.parse(args.signal).name
+    channels = twin.get('accelerometers') or {}
+    theirs = channels.get(name) if name else None
+    what = f'its channel {name}' if theirs else f"its {twin['signal']} (no channel " + (
+        f'{name!r}' if name else 'named: accel:NAME:TOPIC') + ')'
+    theirs = theirs or twin
+    out = {'rig': {m: rig[m] for m in ('pinion', 'gear')},
+           'twin': {m: theirs[m] for m in ('pinion', 'gear')}, 'twin_signal': what,
+           'rig_response_period': rig['response_period'],
+           'twin_response_period': twin.get('response_period')}
+    if args.json:
+        print(json.dumps(out, default=float))
+        return 0
+    print(f"{args.file}: {rig['signal']} on {rig['angle']['topic']} against the twin "
+          f"{args.other}: {what}")
+    for member in ('pinion', 'gear'):
+        print(f'  {member:<6} ' + '  '.join(
+            f'{k} {rig[member][k]:.4g} / {theirs[member][k]:.4g}' for k in COMPARED)
+            + '   (rig / twin)')
     return 0
 
 
