@@ -477,3 +477,38 @@ def test_compare_sets_the_rigs_indicators_beside_its_twins(tmp_path, capsys) -> 
                  '--angle', ANGLE]) == 0
     text = capsys.readouterr().out
     assert '(no channel named: accel:NAME:TOPIC)' in text and '(rig / twin)' in text
+
+
+def test_the_twin_names_the_tooth_at_the_mesh_behind_a_housings_path(runs, tmp_path,
+                                                                    capsys) -> None:
+    """A parameter file that models the rig's channel (accelerometers.housing): the twin runs
+    a crack through that path, and the rig's peak tooth less the path's shift is the tooth the
+    DTE points at (the rig's own DTE, on the same zero: the first pulse)."""
+    from rig_runs import housing
+
+    from gear_dynamics.dsp.condition import ShaftAverages
+    run, _, bag = runs[0.30]
+    h = housing(40000.0)
+    mode = h.modes[0]
+    params = tmp_path / 'rig.yaml'
+    params.write_text(
+        '/sim_node:\n  ros__parameters:\n    accelerometers:\n      names: [housing]\n'
+        '      housing:\n        bearing: pinion\n        direction: [0.0, 0.0, 1.0]\n'
+        f'        modes:\n          frequency: [{mode.frequency}]\n'
+        f'          damping: [{mode.damping}]\n          gain: [{mode.gain}]\n'
+        f'        noise: {h.noise}\n        bandwidth: {h.bandwidth}\n')
+    section = _condition(bag, '--params-file', str(params), capsys=capsys)
+    assert 'mesh_tooth' not in section['pinion']        # no NAME: no path to the twin's channel
+    code = main(['condition', bag, '--signal', 'accel:housing:/rig/daq.housing', '--angle',
+                 ANGLE, '--params-file', str(params), '--json'])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    rig = json.loads(out.out)[0]['pinion']
+    z1 = run.phys.geometry.z1
+    keep = (run.t_ns > run.t_ns[0] + 6e9) & (run.t_ns < run.pulses_ns[-50])
+    zero = TWO_PI * run.pulse_number[0] / PER_REV
+    dte = ShaftAverages(run.phys.geometry.teeth)
+    dte.feed(run.phase[keep] - z1 * zero, run.dte[keep])
+    at_mesh = dte.indicators(run.phys.faults.contact_ratio)['pinion'].tsa_peak_tooth
+    assert rig['path_shift_teeth'] != 0
+    assert (rig['mesh_tooth'] - at_mesh + 1) % z1 <= 2          # within a tooth

@@ -130,8 +130,10 @@ def cmd_condition(args: argparse.Namespace) -> int:
                   f"period {s['response_period'] or 'none'}")
         for shaft in ('pinion', 'gear'):
             ind = s[shaft]
-            mesh = (f" (the DTE's, at the mesh: {ind['mesh_tooth']})" if 'mesh_tooth' in ind
-                    else '')
+            mesh = ('' if 'mesh_tooth' not in ind else
+                    f" (at the mesh, the twin's path {ind['path_shift_teeth']:+d} teeth: "
+                    f"{ind['mesh_tooth']})" if 'path_shift_teeth' in ind else
+                    f" (the DTE's, at the mesh: {ind['mesh_tooth']})")
             print(f"  {shaft:<6} ({ind['revolutions']} rev) " + '  '.join(
                 f'{k} {ind[k]:.4g}' for k in keys) + mesh)
         for note in s.get('notes', ()):
@@ -169,6 +171,7 @@ def rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN0
         period = max(0, getattr(args, 'response_period', 0))
         section = rig_condition(rec, args.signal, args.angle, gear, speed_band=band,
                                 response_period=period)
+        _tooth_at_mesh(section, args.signal, values, gear)
         if getattr(args, 'record_s', None) is not None:
             if not (math.isfinite(args.record_s) and 0.1 <= args.record_s <= 60):
                 raise UsageError(f'--record-s {args.record_s:g}: seconds of a record, '
@@ -181,6 +184,36 @@ def rig_section(args: argparse.Namespace, path: str, rec) -> dict:  # noqa: ANN0
         return section
     except RecordingError as e:
         raise UsageError(f'{path}: {e}' if not str(e).startswith(path) else str(e)) from None
+
+
+def _tooth_at_mesh(section: dict, signal: str, values: dict, gear) -> None:  # noqa: ANN001
+    """Each shaft's ``mesh_tooth`` where the parameter file models the signal's path.
+
+    The path is ``accelerometers.NAME`` of ``--signal accel:NAME:...``; the tooth at the mesh is
+    the peak tooth less the path's shift (:func:`gear_dynamics.offline.rig_condition.path_shift`).
+    """
+    from gear_dynamics.model.validation import ParameterError
+    from gear_dynamics.offline.rig_condition import path_shift
+    from gear_dynamics.realtime.rig_condition import SignalSpec
+    from gear_dynamics.settings import params_file
+    name = SignalSpec.parse(signal).name
+    if not name or not values:
+        return
+    try:
+        channels = {c.name: c for c in params_file.accelerometer_channels(values)[0]}
+    except ParameterError as e:
+        raise UsageError(str(e)) from None
+    if name not in channels:
+        return
+    median = abs(section['speed_rad_s']['median'])
+    teeth = gear.geometry.teeth
+    pinion = median if section['angle']['shaft'] == 'pinion' else median * teeth['gear'] / \
+        teeth['pinion']
+    shift = path_shift(gear, channels[name], pinion, params_file.operating_torque(values))
+    for member, teeth_moved in shift.items():
+        ind = section[member]
+        ind['path_shift_teeth'] = teeth_moved
+        ind['mesh_tooth'] = (ind['tsa_peak_tooth'] - 1 - teeth_moved) % teeth[member] + 1
 
 
 def _twin_sections(args: argparse.Namespace) -> list[tuple[str, dict]]:

@@ -35,6 +35,7 @@ from gear_dynamics.offline.rig_signals import (
     SignalSource,
 )
 from gear_dynamics.realtime.rig_condition import RigConditionMonitor, RigRecord, SPEED_BAND
+from gear_dynamics.sensors.accelerometer import Accelerometer
 
 
 def speed_stretches(reference: AngleReference,
@@ -244,3 +245,42 @@ def rig_condition_records(rec: Recording, signal: str, angle: str, gear: Physica
         records += monitor.step(1 << 62)
     records += monitor.finish()
     return records, monitor.status()
+
+
+def path_shift(phys: PhysicalParams, channel: Accelerometer, speed: float, torque: float, *,
+               seconds: float = 1.5) -> dict[str, int]:
+    """Teeth by which the path to ``channel`` moves a fault's TSA peak, per member.
+
+    The twin knows the path: it runs with a 30 % crack on tooth 7 of each member in turn at
+    ``speed`` (pinion, rad/s) and ``torque`` (N*m), the channel noise-free, and the shift is
+    the channel's peak tooth less its DTE's (in (-Z/2, Z/2]). A housing delays and reshapes a
+    fault's signature (its group delay alone explains little of it: 0.05 teeth for a 6 kHz
+    mode at a 2 kHz mesh, against a shift of one to three teeth), so it is simulated rather
+    than computed from the transfer function.
+    """
+    import dataclasses
+    import tempfile
+
+    from gear_dynamics.bag.reader import read
+    from gear_dynamics.model.faults import MemberFaults, ToothFaults
+    from gear_dynamics.offline.analysis import analyze
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    from gear_dynamics.realtime.config import RealtimeConfig
+    quiet = dataclasses.replace(channel, noise=0.0)
+    # A grid fine enough for the sensor's band (below half its rate).
+    config = RealtimeConfig(sample_rate=max(20000.0, 2.5 * channel.bandwidth))
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        for member, z in phys.geometry.teeth.items():
+            faults = ToothFaults(**{member: MemberFaults(7, 0.3, 'drive', 0.0)})
+            path = run_up(dataclasses.replace(phys, faults=faults),
+                          RunupProfile(speed, speed, 1.0, torque_start=torque, dwell=seconds),
+                          d, config=config, prefix=f'path_{member}', accelerometers=(quiet,),
+                          tachometer=None)
+            section = analyze(read(path)).get('condition') or {}
+            own = (section.get('accelerometers') or {}).get(quiet.name)
+            if not section or not own:
+                continue
+            shift = (own[member]['tsa_peak_tooth'] - section[member]['tsa_peak_tooth']) % z
+            out[member] = shift - z if shift > z // 2 else shift
+    return out
