@@ -236,7 +236,6 @@ def signal_source(rec: Recording, spec: str) -> SignalSource:
     topic_part, path = split_topic(rec, where)
     topic = _topic(rec, topic_part, f'--signal {spec}')
     type_name = rec.topics[topic]
-    name = name or topic.rsplit('/', 1)[-1]
     if type_name == POINT_CLOUD:
         blocks = rec.point_samples(topic, 1)
         first = next(iter(blocks), None)
@@ -248,6 +247,7 @@ def signal_source(rec: Recording, spec: str) -> SignalSource:
                                  f"(channels: {', '.join(channels) or 'none'}): "
                                  f'accel:{topic}.CHANNEL')
         return SignalSource(name or path, topic, type_name, path, '')
+    name = name or topic.rsplit('/', 1)[-1]
     path, unit = message_field(rec, spec, topic, path)
     return SignalSource(name, topic, type_name, path, unit or '')
 
