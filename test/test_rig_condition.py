@@ -27,6 +27,9 @@ from gear_dynamics.offline.rig_signals import (
     signal_source,
 )
 
+# One worker builds the module's rig runs once (make test runs with --dist loadgroup).
+pytestmark = pytest.mark.xdist_group('rig_condition')
+
 SIGNAL = 'accel:/rig/daq.housing'
 ANGLE = f'tach:/rig/tach:{PER_REV}'
 LOSSES = (0.0, 0.15, 0.30)
