@@ -14,6 +14,7 @@ slope between the two lengths is the cost per recorded second without the start-
     python bench/bench_rig_condition.py                 # 60 s and 600 s
     python bench/bench_rig_condition.py --seconds 60 3600
     python bench/bench_rig_condition.py --tsa           # the TSA's resampling, side by side
+    python bench/bench_rig_condition.py --fit           # the tachometer's fit, side by side
 
 ``--tsa``: the time-synchronous average of a known shaft signal (two mesh harmonics and a
 tooth's bump, the speed rising 20 % over the run) at 10 to 40 samples a mesh period, by the
@@ -35,6 +36,9 @@ import time
 
 import numpy as np
 
+HERE_FILE = os.path.abspath(__file__)
+HERE = os.path.dirname(HERE_FILE)
+sys.path.insert(0, os.path.dirname(HERE))
 RATE = 50_000.0
 SPEED = 350.0
 PER_REV = 10
@@ -166,14 +170,52 @@ def tsa_side_by_side(rounds: int = 5) -> None:
               f'{s * 1e3:.1f} ms ({t.size} samples) | {s / h:.1f}x')
 
 
+def fit_side_by_side() -> None:
+    """A healthy pair's SER from its tachometer, exact three-pulse fit against the default.
+
+    The as-manufactured healthy rig run of ``test/rig_runs.py`` (350 rad/s, 1 s ramp, 8 s), its
+    housing accelerometer averaged on the twin's own angle and on the angle of its 10-per-rev
+    tachometer without and with 2 us of jitter, fitted through three pulses (Fyfe & Munck) or
+    over four revolutions (the default): ``--fit``.
+    """
+    sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
+    from rig_runs import jittered, PER_REV, rig_run
+
+    from gear_dynamics.dsp.angle import clean_pulses, default_fit, ShaftAngle, TWO_PI
+    from gear_dynamics.dsp.condition import ShaftAverages
+    run = rig_run(0.0, seconds=8.0)
+    z = run.phys.geometry.teeth
+
+    def ser(phase, keep):
+        avg = ShaftAverages(z)
+        avg.feed(phase, run.accel[keep])
+        return avg.indicators(run.phys.faults.contact_ratio)['pinion'].ser
+    keep = (run.t_ns > run.t_ns[0] + int(1.3e9)) & (run.t_ns < run.pulses_ns[-30])
+    zero = TWO_PI * run.pulse_number[0] / PER_REV
+    own = ser(z['pinion'] * (run.phase[keep] / z['pinion'] - zero), keep)
+    print(f"healthy pinion SER on the twin's own angle: {own:.3g}")
+    for jitter in (0.0, 2e-6):
+        pulses = clean_pulses(jittered(run.pulses_ns, jitter) if jitter else run.pulses_ns,
+                              PER_REV)
+        for fit in (3, default_fit(PER_REV)):
+            angle = ShaftAngle.from_pulses(pulses, fit=fit)
+            got = ser(z['pinion'] * angle.at(run.t_ns[keep]), keep)
+            print(f'  tachometer, {jitter * 1e6:g} us jitter, fit over {fit:2d} pulses: SER '
+                  f'{got:.3g} ({got / own:.2f}x)')
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, nargs='+', default=[60.0, 600.0])
     ap.add_argument('--keep', metavar='DIR', help='write the bags here and keep them')
     ap.add_argument('--tsa', action='store_true', help='only the TSA side by side')
+    ap.add_argument('--fit', action='store_true', help="only the tachometer's fit side by side")
     args = ap.parse_args()
     if args.tsa:
         tsa_side_by_side()
+        return
+    if args.fit:
+        fit_side_by_side()
         return
     root = pathlib.Path(args.keep or tempfile.mkdtemp(prefix='bench_rig_condition_'))
     print(f'machine: {os.cpu_count()} cores; {RATE / 1e3:g} kHz, {PER_REV} pulses a revolution')

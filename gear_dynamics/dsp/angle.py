@@ -10,9 +10,9 @@ signal is the rig's own, not the twin's. Two references:
   torsional vibration at the mesh, sampled N times a revolution and so aliased to low orders (order
   Z1 seen at 10 pulses a revolution is order abs(Z1 - 40) = 4 for Z1 = 36): the resampled signal
   is then phase-modulated at that order, which puts sidebands around every mesh order, where SER
-  looks (a healthy pair's SER read 3x too high in ``test/test_rig_condition.py``, 8x with 2 us of
-  jitter). So the default fits t(k) by least squares: a cubic in k over ``fit`` pulses around each
-  pulse (a Savitzky-Golay filter, Savitzky & Golay 1964), by default four revolutions (4 N + 1
+  looks (an as-manufactured healthy pair's SER read 2.1x too high, 3.3x with 2 us of jitter:
+  ``bench/bench_rig_condition.py --fit``). So the default fits t(k) by least squares: a cubic
+  in k over ``fit`` pulses around each pulse (a Savitzky-Golay filter, Savitzky & Golay 1964), by default four revolutions (4 N + 1
   pulses), which passes the speed's slow changes and stops what varies within a revolution; it
   gives each pulse's time and dt/dk, hence the angular speed (2 pi / N) / (dt/dk) there. The angle
   between two pulses is the cubic Hermite of their angles and speeds: C1, so that the resampled
