@@ -4,23 +4,24 @@ What the condition indicators average over (a revolution of the shaft) comes fro
 signal is the rig's own, not the twin's. Two references:
 
 * a **tachometer**: N pulses per revolution of one shaft, pulse k at angle 2 pi k / N. Between
-  pulses the angle is interpolated as computed order tracking does (Fyfe & Munck 1997: a quadratic
-  in time through three consecutive pulses, ``fit=3``). An exact fit through three pulses passes
-  into the angle what the pulses carry besides the rotation: timing jitter, and the shaft's
-  torsional vibration at the mesh, sampled N times a revolution and so aliased to low orders (order
-  Z1 seen at 10 pulses a revolution is order abs(Z1 - 40) = 4 for Z1 = 36): the resampled signal
-  is then phase-modulated at that order, which puts sidebands around every mesh order, where SER
-  looks (an as-manufactured healthy pair's SER read 2.1x too high, 3.3x with 2 us of jitter:
-  ``bench/bench_rig_condition.py --fit``). So the default fits t(k) by least squares: a cubic
-  in k over ``fit`` pulses around each pulse (a Savitzky-Golay filter, Savitzky & Golay 1964), by default four revolutions (4 N + 1
-  pulses), which passes the speed's slow changes and stops what varies within a revolution; it
-  gives each pulse's time and dt/dk, hence the angular speed (2 pi / N) / (dt/dk) there. The angle
-  between two pulses is the cubic Hermite of their angles and speeds: C1, so that the resampled
-  signal has no kink at a pulse. Speed changes slower than the fit's span are followed; a speed
-  fluctuation within a revolution is not (a tachometer of N pulses cannot resolve it; an encoder
-  can). Before that the pulse train is cleaned (:func:`clean_pulses`): a pulse that comes too soon
-  after the last makes one of the two spurious (the one that fits worse is dropped), a gap of
-  about m intervals holds m - 1 missing pulses, bridged evenly; each counted.
+  pulses the angle is interpolated as computed order tracking does (Fyfe & Munck 1997: a
+  quadratic in time through three consecutive pulses, ``fit=3``). An exact fit through three
+  pulses passes into the angle what the pulses carry besides the rotation: timing jitter, and the
+  shaft's torsional vibration at the mesh, sampled N times a revolution and so aliased to low
+  orders (order Z1 seen at 10 pulses a revolution is order abs(Z1 - 40) = 4 for Z1 = 36): the
+  resampled signal is then phase-modulated at that order, which puts sidebands around every mesh
+  order, where SER looks (an as-manufactured healthy pair's SER read 2.1x too high, 3.3x with 2
+  us of jitter: ``bench/bench_rig_condition.py --fit``). So the default fits t(k) by least
+  squares: a cubic in k over ``fit`` pulses around each pulse (a Savitzky-Golay filter, Savitzky
+  & Golay 1964), by default four revolutions (4 N + 1 pulses), which passes the speed's slow
+  changes and stops what varies within a revolution; it gives each pulse's time and dt/dk, hence
+  the angular speed (2 pi / N) / (dt/dk) there. The angle between two pulses is the cubic Hermite
+  of their angles and speeds: C1, so that the resampled signal has no kink at a pulse. Speed
+  changes slower than the fit's span are followed; a speed fluctuation within a revolution is not
+  (a tachometer of N pulses cannot resolve it; an encoder can). Before that the pulse train is
+  cleaned (:func:`clean_pulses`): a pulse that comes too soon after the last makes one of the two
+  spurious (the one that fits worse is dropped), a gap of about m intervals holds m - 1 missing
+  pulses, bridged evenly; each counted.
 * an **encoder**: the joint's ``position`` (rad) at its stamps, unwrapped, with its
   ``velocity`` as the Hermite slopes where the messages carry one, else the same three-point
   slopes.
