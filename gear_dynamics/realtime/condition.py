@@ -33,6 +33,13 @@ from gear_dynamics.model.steady_state import speed_varies
 BLOCK_S = 0.1
 
 
+def indicator_values(shafts: dict[str, ConditionIndicators], prefix: str = '') -> dict[str, Any]:
+    """Each shaft's indicators as flat ``<prefix><shaft>.<indicator>`` key values."""
+    return {f'{prefix}{shaft}.{key}': value for shaft, ind in shafts.items()
+            for key, value in ind.to_dict().items()
+            if key not in ('excluded_orders', 'residual_variance')}
+
+
 @dataclass(frozen=True)
 class ConditionRecord:
     """The indicators of one record of the live DTE.
@@ -56,13 +63,9 @@ class ConditionRecord:
 
     def key_values(self, prefix: str = '') -> dict[str, Any]:
         """Flat ``<prefix><shaft>.<indicator>`` values (what ``/diagnostics`` carries)."""
-        out: dict[str, Any] = {f'{prefix}record_s': self.seconds,
-                               f'{prefix}response_period': self.response_period}
-        for shaft, ind in self.shafts.items():
-            for key, value in ind.to_dict().items():
-                if key not in ('excluded_orders', 'residual_variance'):
-                    out[f'{prefix}{shaft}.{key}'] = value
-        return out
+        return {f'{prefix}record_s': self.seconds,
+                f'{prefix}response_period': self.response_period,
+                **indicator_values(self.shafts, prefix)}
 
 
 def with_na4_trend(shafts: dict[str, ConditionIndicators],

@@ -38,7 +38,7 @@ from gear_dynamics.dsp.condition import (
 )
 from gear_dynamics.dsp.sampling import SamplingCheck
 from gear_dynamics.model.params import PhysicalParams
-from gear_dynamics.realtime.condition import with_na4_trend
+from gear_dynamics.realtime.condition import indicator_values, with_na4_trend
 from gear_dynamics.sensors.encoders import SHAFTS
 
 #: The ``--angle`` / ``condition.rig.angle`` forms.
@@ -156,14 +156,9 @@ class RigRecord:
 
     def key_values(self, prefix: str = '') -> dict[str, Any]:
         """Flat ``<prefix><shaft>.<indicator>`` values (what ``/diagnostics`` carries)."""
-        out: dict[str, Any] = {f'{prefix}record_start_ns': self.start_ns,
-                               f'{prefix}response_period': self.response_period,
-                               f'{prefix}speed_rad_s': self.speed}
-        for shaft, ind in self.shafts.items():
-            for key, value in ind.to_dict().items():
-                if key not in ('excluded_orders', 'residual_variance'):
-                    out[f'{prefix}{shaft}.{key}'] = value
-        return out
+        return {f'{prefix}record_start_ns': self.start_ns,
+                f'{prefix}response_period': self.response_period,
+                f'{prefix}speed_rad_s': self.speed, **indicator_values(self.shafts, prefix)}
 
 
 @dataclass
@@ -458,6 +453,13 @@ class RigConditionMonitor:
             else:
                 self._enc = (self._enc[0][i:], self._enc[1][i:])
 
+    @property
+    def pending_s(self) -> float:
+        """Seconds of samples waiting to be taken (their stamps' span), s."""
+        if not self._pending:
+            return 0.0
+        return (int(self._pending[-1][0][-1]) - int(self._pending[0][0][0])) * 1e-9
+
     def status(self) -> dict[str, Any]:
         """JSON-ready counts: samples received, taken, without angle, records, left out."""
         c = self.counts
@@ -467,7 +469,8 @@ class RigConditionMonitor:
         if self.cleaner is not None:
             out.update(bridged=self.cleaner.bridged, dropped=self.cleaner.dropped)
         s = self._sampling.summary()
-        out.update(rate_hz=s['rate_hz'], jitter=s['jitter'], gaps=s['gaps'])
+        out.update(rate_hz=s['rate_hz'], jitter=s['jitter'], gaps=s['gaps'],
+                   last_left_out=c.reasons[-1] if c.reasons else 'none')
         return out
 
 

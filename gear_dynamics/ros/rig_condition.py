@@ -87,7 +87,6 @@ class RigCondition:
         self.problems = dict.fromkeys(self.topics, 'not published (yet)')
         self._subs: dict[str, Subscription] = {}
         self._field = self.signal.field
-        self._pending_s = 0.0
         self._pulses: list[int] = []                   # pulse stamps since the last step, ns
         self._pulse_blocks: list[np.ndarray] = []
         self.discover()
@@ -137,10 +136,6 @@ class RigCondition:
             self.problems['signal'] = f'a message without {self._field!r}: left out'
             return
         self.monitor.add_samples(t, x)
-        if t.size > 1:
-            self._pending_s += (int(t[-1]) - int(t[0])) * 1e-9
-        else:
-            self._pending_s += 1e-4                    # one sample a message: ~10 kHz
 
     def _on_pulses(self, msg: Any) -> None:
         # Held until the tick: a pulse a message, hundreds a second, cleaned in one call.
@@ -172,9 +167,8 @@ class RigCondition:
         if len(self._pulses) > 4096:                   # no samples come: pulses stay bounded
             self._take_pulses()
             self.monitor.step()
-        if self._pending_s < STEP_AFTER_S:
+        if self.monitor.pending_s < STEP_AFTER_S:
             return None
-        self._pending_s = 0.0
         self._take_pulses()
         # Where the rig's noise hides the pair's period, the twin's at its speed stands in.
         self.monitor.period_hint = twin.response_period if twin is not None else 0
