@@ -27,8 +27,8 @@ signal is the rig's own, not the twin's. Two references:
   slopes.
 
 Angles are rad of the measured shaft, increasing in its direction of rotation; the other
-shaft's angle is this one times Z_measured / Z_other (:meth:`ShaftAngle.scaled`: a rigid
-mesh, the gear ratio only). Times are integer ns on the recording's clock.
+shaft's angle is this one times Z_measured / Z_other (a rigid mesh, the gear ratio only: the
+mesh phase is Z times either shaft's angle). Times are integer ns on the recording's clock.
 """
 
 from __future__ import annotations
@@ -290,11 +290,6 @@ class ShaftAngle:
             if v.size == theta.size and np.all(np.isfinite(v)) and np.any(v != 0.0):
                 rate = v
         return cls(t_ns, theta, three_point_slopes(t, theta) if rate is None else rate, source)
-
-    def scaled(self, factor: float, source: str = '') -> ShaftAngle:
-        """The angle times ``factor``: the other shaft's through the gear ratio, a mesh phase."""
-        return ShaftAngle(self.t_ns, self.angle * factor, self.rate * factor,
-                          source or self.source)
 
     @property
     def span_ns(self) -> tuple[int, int]:
