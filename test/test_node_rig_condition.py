@@ -88,7 +88,7 @@ def started():
             h.close()
 
 
-def test_the_live_records_are_the_bags_and_a_crack_raises_the_alarm(tmp_path, started):
+def test_the_live_records_are_the_bags_and_a_crack_raises_the_alarm(tmp_path, started, capfd):
     run, bag = _bag(tmp_path, 0.30, 350.0, 0.03)
     offline, _ = rig_condition_records(read(bag, set()), SIGNAL, ANGLE, run.phys)
     assert len(offline) >= 2
@@ -109,6 +109,8 @@ def test_the_live_records_are_the_bags_and_a_crack_raises_the_alarm(tmp_path, st
         assert 'pinion FM4' in status.message and 'ERROR above 7' in status.message
         assert f"(tooth {record.shafts['pinion'].tsa_peak_tooth})" in status.message
     assert taken >= 2
+    # Logged once, when the level rose; /diagnostics carries it every second after.
+    assert capfd.readouterr().err.count('ERROR above 7') == 1
     counts = {k: int(v) for k, v in values.items() if k in ('rig.records', 'rig.samples')}
     assert counts['rig.samples'] == run.t_ns.size and counts['rig.records'] >= taken
 

@@ -173,12 +173,19 @@ class RigCondition:
         # Where the rig's noise hides the pair's period, the twin's at its speed stands in.
         self.monitor.period_hint = twin.response_period if twin is not None else 0
         records = self.monitor.step()
+        log = self._node.get_logger()
         for record in records:
+            before = dict(self.alarm.state)
             self.alarms = self.alarm.update(record)
+            # Logged when a level changes, not every record: a node beside a rig runs for days
+            # (/diagnostics carries the level every second).
             for level, shaft, key, value in self.alarms:
-                if level == 2:
-                    self._node.get_logger().error(self._alarm_text(record, level, shaft, key,
-                                                                   value, twin))
+                if level != before.get((shaft, key), 0):
+                    text = self._alarm_text(record, level, shaft, key, value, twin)
+                    (log.error if level == 2 else log.warning)(text)
+            for (shaft, key), was in before.items():
+                if was and not self.alarm.state.get((shaft, key)):
+                    log.info(f'{shaft} {key.upper()} back below its levels: OK')
         return records[-1] if records else None
 
     def _alarm_text(self, record: RigRecord, level: int, shaft: str, key: str, value: float,
