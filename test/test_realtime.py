@@ -237,3 +237,42 @@ def test_a_replay_with_measurements_pending_takes_its_events_one_by_one_then_com
     rows.append(by_hand.advance_to_index(400))
     np.testing.assert_array_equal(out.dte, np.concatenate([b.dte for b in rows]))
     assert pending.pinion_speed == by_hand.pinion_speed != 380.0
+
+
+def test_a_gear_set_changed_mid_run_keeps_the_physical_speed_and_state():
+    """A stiffness change on the fly, with a measured speed ramping: the run goes on as a run
+    of the new set would (its mesh phase and speed physical, not dimensionless in the old
+    set's scales), so a tracker compares a changed pair with the new set and finds it equal.
+
+    Before the fix the mesh speed jumped by sqrt(0.9) with omega_n at the change, and the
+    phase kept the offset: 16 % rms of the TE apart for good.
+    """
+    from gear_dynamics.realtime.inputs import InputConfig
+    from gear_dynamics.settings.fit_keys import with_values
+    p0 = PhysicalParams()
+    p1 = with_values(p0, ['khm1'], [0.9 * p0.khm1])
+    rng = np.random.default_rng(1)
+    n = 3000
+    s = np.arange(n) / 1000
+    stamps = 10**18 + np.round(s * 1e9).astype(np.int64)
+    speed = 350 * (1 + 0.03 * np.sin(2 * np.pi * s / 7)) + 0.3 * rng.standard_normal(n)
+    sims = [VirtualGearPair(p, 350.0, torque=96.25, inputs=InputConfig(delay=0.005))
+            for p in (p0, p1)]
+    for v in sims:
+        v.anchor(int(stamps[0]))
+    i, outs = 0, ([], [])
+    for k in range(1, 300):
+        now = int(stamps[0]) + k * 10_000_000
+        while i < n and stamps[i] <= now:
+            for v in sims:
+                v.measure_speed(int(stamps[i]), float(speed[i]))
+            i += 1
+        if k == 50:
+            sims[0].set_physical(p1)
+        for v, out in zip(sims, outs):
+            out.append(v.advance_to_index(v.grid.last_at_or_before_ns(now),
+                                          catch_up=False).rotation_te)
+    a, b = (np.concatenate(o) for o in outs)
+    late = slice(a.size - 20000, None)                 # the last second
+    assert np.sqrt(np.mean((a[late] - b[late]) ** 2)) < 1e-9 * np.std(b[late])
+    assert sims[0].state.clock[1] == pytest.approx(sims[1].state.clock[1], abs=1e-5)

@@ -183,13 +183,39 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
     def set_physical(self, phys: PhysicalParams) -> None:
         """Change the gear set on the fly (stiffness, damping, backlash, ...); state is kept.
 
-        Raises ParameterError if the real-time step would be unstable for it.
+        The physical state is kept: displacements (m), velocities (m/s), the mesh speed
+        (rad/s) and a speed ramp in progress, carried into the new set's scales (a stiffness
+        moves omega_n, the backlash the length scale). Raises ParameterError if the real-time
+        step would be unstable for it.
         """
         changed = phys != self.phys
+        old = self.scaling
         self._set_physical(phys)
         if changed:
+            self._keep_physical_state(old)
             self._log('gear', settings=phys.as_dict())
         self._apply_torque(self.commands.torque)
+
+    def _keep_physical_state(self, old: Any) -> None:
+        """The state and the speed ramp, dimensionless in ``old``'s scales, in the new ones.
+
+        Without it a new omega_n would change the mesh speed omega_h omega_n at once (by 5 %
+        for a stiffness 10 % down) until the next speed command, and the mesh phase would
+        keep the offset for good.
+        """
+        new = self.scaling
+        rate = old.omega_n / new.omega_n            # a dimensionless rate times this: the same
+        length = old.length / new.length
+        n = K.N_STATE // 2
+        self.state.y[:n] *= length
+        self.state.y[n:] *= length * rate
+        clock = self.state.clock
+        clock[K.C_OMEGA] *= rate
+        clock[K.C_TAU] /= rate
+        ramp = self.commands.ramp
+        if ramp is not None:
+            alpha, n_end, goal = ramp
+            self.commands.ramp = (alpha * rate * rate, n_end, goal * rate)
 
     def command_torque(self, torque: float) -> None:
         """Set the mean pinion torque, N*m (negative loads the coast flank).
