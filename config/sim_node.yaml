@@ -147,6 +147,40 @@
         ser: [0.0, 0.0]
         # an alarm clears once its indicator falls this fraction below the level [1] (read-only)
         hysteresis: 0.1
+    track:
+      # fit track.parameters to the rig's encoders while the twin runs (README: Tracking): estimates on track, alarms on /diagnostics (read-only)
+      enabled: false
+      # the gear parameters tracked: stiffnesses, dampings, the backlash, harmonics (gear.khm1, gear.ch, gear.backlash_half, gear.e_r[0], ...) (read-only)
+      parameters: [gear.khm1]
+      # the rig's two shaft encoders: encoders:TOPIC[:PINION,GEAR] (JointState naming both joints, or PointCloud2 batches of both) (read-only)
+      signal: ''
+      # seconds of signal each estimate is fitted to (at least a mesh period) [s] (read-only)
+      window: 0.5
+      # seconds between estimates [s] (read-only)
+      every: 0.5
+      # seconds run before each window and not compared (the window's start transient) [s] (read-only)
+      skip: 0.1
+      # the random walk an estimate may take, relative per sqrt(s) (larger follows a drift sooner, noisier) [1/sqrt(s)] (read-only)
+      drift: 0.003
+      # a parameter whose window's relative standard error exceeds this is not determined there: held [1] (read-only)
+      max_se: 0.05
+      # a window whose residual rms exceeds this fraction of the signal's is one the model does not follow: held [1] (read-only)
+      max_residual: 0.3
+      # a window whose residual's lag-1 autocorrelation exceeds this is one the model does not follow (what is left is structure, not the sensors' noise): held [1] (read-only)
+      max_correlation: 0.3
+      # the change detector's reference value, in standard errors [1] (read-only)
+      cusum_k: 0.5
+      # days of healthy running per false detection (sets the detector's threshold) [d] (read-only)
+      false_alarm_days: 30.0
+      # seconds the twin runs past a window's end without the signal before the window is given up [s] (read-only)
+      signal_timeout: 2.0
+      alarm:
+        # relative change from the parameter file that raises a WARN once a change is detected [1] (read-only)
+        warn: 0.05
+        # relative change that raises an ERROR [1] (read-only)
+        error: 0.1
+        # an alarm clears once the change falls this fraction below its level [1] (read-only)
+        hysteresis: 0.2
     tachometer:
       # the shaft of the tachometer: 'pinion', 'gear' or 'none' (read-only)
       shaft: pinion

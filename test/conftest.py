@@ -54,3 +54,21 @@ settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE')
 def examples(n: int) -> int:
     """A test's number of random examples: n, or 10 n under the 'long' profile."""
     return n * (10 if settings().max_examples >= 2000 else 1)
+
+
+@pytest.fixture
+def started():
+    """Start in-process sim_node harnesses with ``started(overrides)``
+    (:class:`ros_harness.Harness`): every one closed after, whatever the test's outcome."""
+    from ros_harness import Harness
+    out = []
+
+    def start(overrides):
+        h = Harness(overrides)
+        out.append(h)
+        return h
+    try:
+        yield start
+    finally:
+        for h in out:
+            h.close()

@@ -135,3 +135,4 @@ class Harness:
         self.node.destroy_node()
         self.probe.destroy_node()
         rclpy.shutdown(context=self.context)
+

@@ -31,10 +31,11 @@ ALLOWED = {
     'realtime': {'model', 'dsp', 'sensors'},
     'bag': {'model', 'realtime', 'sensors'},
     'settings': {'model', 'realtime', 'sensors'},
-    'offline': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings'},
-    'ros': {'model', 'sensors', 'realtime', 'bag', 'settings'},
+    'tracking': {'model', 'realtime', 'settings'},
+    'offline': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings', 'tracking'},
+    'ros': {'model', 'sensors', 'realtime', 'bag', 'settings', 'tracking'},
     'cli': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings', 'offline',
-            'ros'},
+            'ros', 'tracking'},
 }
 LAYERS = tuple(ALLOWED)
 

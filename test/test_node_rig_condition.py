@@ -12,7 +12,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 from rig_bags import write_condition_bag
 from rig_runs import jittered, PER_REV, rig_run
-from ros_harness import Harness
 
 from gear_dynamics.bag import read
 from gear_dynamics.bag.streaming import raw_messages
@@ -70,22 +69,6 @@ def _play(h, bag):
         second = log // 10**9
     h.drain(0.5)
     h.step(1.0)
-
-
-@pytest.fixture
-def started():
-    """Harnesses started by a test: every one closed after, whatever the outcome."""
-    out = []
-
-    def start(overrides):
-        h = Harness(overrides)
-        out.append(h)
-        return h
-    try:
-        yield start
-    finally:
-        for h in out:
-            h.close()
 
 
 def test_the_live_records_are_the_bags_and_a_crack_raises_the_alarm(tmp_path, started, capfd):

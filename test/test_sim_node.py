@@ -255,7 +255,7 @@ def test_the_node_creates_every_topic_as_the_layout_table_says(harness):
     # dte_full: full_rate.per_sample_topic only; the bearing forces: full_rate.bearings only;
     # the encoders: full_rate.encoders only.
     assert set(endpoints) == set(TOPICS) - {'dte_full', 'pinion_bearing', 'gear_bearing',
-                                            'bearing_samples', 'encoder_samples'}
+                                            'bearing_samples', 'encoder_samples', 'track'}
     for key, endpoint in endpoints.items():
         topic = TOPICS[key]
         assert endpoint.topic_name == node.resolve_topic_name(topic.name), key

@@ -112,6 +112,7 @@ TOPICS = {
     'events': Topic('~/events', 'std_msgs/msg/String', 1000),
     'diagnostics': Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
     'order_amplitudes': Topic('order_amplitudes', 'sensor_msgs/msg/JointState'),
+    'track': Topic('track', 'sensor_msgs/msg/JointState'),
     'torque_command': Topic('torque_command', 'std_msgs/msg/Float64'),
     'speed_command': Topic('speed_command', 'std_msgs/msg/Float64'),
     'speed_measured': Topic('speed_measured', 'sensor_msgs/msg/JointState', MEASURED_DEPTH,

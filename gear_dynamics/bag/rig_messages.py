@@ -81,3 +81,26 @@ def joint_angle(msg: Any, joint: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
     v = float(msg.velocity[i]) if i < len(msg.velocity) else float('nan')
     return (np.array([header_ns(msg)], np.int64), np.array([float(msg.position[i])]),
             np.array([v]))
+
+
+def joint_angles(msg: Any, joints: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps int ns, (n, 2) angles rad) of two joints: a JointState, or a batch of both.
+
+    A ``JointState`` naming both (its ``header.stamp``), or a ``PointCloud2`` batch with a
+    float64 field per joint. Raises KeyError (naming what the message has) for one without
+    both.
+    """
+    points = _batch(msg)
+    if points is not None:
+        missing = [j for j in joints if j not in points]
+        if missing:
+            raise KeyError(f'no field {missing[0]!r} (fields: '
+                           + ', '.join(k for k in points if k != 't_ns') + ')')
+        return points['t_ns'], np.column_stack([points[j] for j in joints])
+    names = list(getattr(msg, 'name', []))
+    try:
+        angles = [float(msg.position[names.index(j)]) for j in joints]
+    except (ValueError, IndexError):
+        raise KeyError(f'no position of both joints {joints[0]!r} and {joints[1]!r} (joints: '
+                       + (', '.join(map(str, names)) or 'none') + ')') from None
+    return np.array([header_ns(msg)], np.int64), np.array([angles])

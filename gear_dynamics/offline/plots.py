@@ -304,3 +304,59 @@ def _draw_campbell(fig: Any, ax: Any, t_ns: np.ndarray, x: np.ndarray, speed_t: 
     ax.set_ylabel('frequency (Hz)')
     ax.set_title('Campbell diagram, windows at a steady speed; dotted: mesh orders 1-5',
                  fontsize=9)
+
+
+def plot_track(result: Any, path: str,
+               truth: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+    """A tracking's estimates over time with their 2-sigma bands and its alarms, as a PNG.
+
+    One panel per tracked parameter: the tracked estimate's relative change from the reference
+    (%), its +-2 standard-error band, the windows' own estimates (dots; where determined), the
+    truth where it is known (``truth``: name -> (s, relative change)), the windows held
+    (grey ticks) and the span of each alarm (WARN yellow, ERROR red), against seconds from the
+    run's start.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    records = result.records
+    names = result.settings.names
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names) + 0.6), sharex=True,
+                             squeeze=False)
+    t = np.array([(r.end_ns - result.t0_ns) * 1e-9 for r in records])
+    for j, (ax, name) in enumerate(zip(axes[:, 0], names)):
+        change = np.array([r.change[j] for r in records]) * 100
+        band = 2 * np.array([r.change_se[j] for r in records]) * 100
+        det = np.array([bool(r.determined[j]) for r in records])
+        # The window's own estimate as a change: its value over the tracked one's, scaled.
+        own = np.array([r.window_value[j] / r.value[j] * (1 + r.change[j]) - 1
+                        if r.determined[j] else np.nan for r in records]) * 100
+        level = np.array([max((a.level for a in r.alarms if a.name == name), default=0)
+                          for r in records])
+        for lv, colour in ((1, '#f6e27a'), (2, '#f4a3a3')):
+            on = level == lv
+            edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
+            for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+                ax.axvspan(t[a] - result.settings.every, t[b - 1], color=colour, lw=0,
+                           label=('WARN' if lv == 1 else 'ERROR') if a == np.flatnonzero(
+                               edges == 1)[0] else None)
+        ax.fill_between(t, change - band, change + band, color='C0', alpha=0.25, lw=0,
+                        label='tracked +- 2 se')
+        ax.plot(t, change, color='C0', lw=1.0, label='tracked')
+        ax.plot(t[det], own[det], '.', color='C1', ms=2.5, label="window's own")
+        if (~det).any():
+            ax.plot(t[~det], np.zeros((~det).sum()), '|', color='0.6', ms=6, label='held')
+        if truth and name in truth:
+            ts, rel = truth[name]
+            ax.plot(ts, np.asarray(rel) * 100, 'k--', lw=1.0, label='truth')
+        ax.set_ylabel(f'{name} change (%)')
+        ax.legend(fontsize=7, loc='lower left', ncol=3)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("s from the run's start")
+    fig.suptitle(f'tracking: window {result.settings.window:g} s every '
+                 f'{result.settings.every:g} s, detector h = {result.settings.threshold:.1f} '
+                 f'(one false detection in {result.settings.false_alarm_days:g} days)',
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -95,6 +95,14 @@ class ReplayMixin:
         self._replay(events, to_index, emit)
         return Batch.concat(parts)
 
+    def replay_to(self, events: Iterable[RunEvent] | ReplayScript, to_index: int) -> None:
+        """:meth:`replay` without its outputs: the run moved on to ``to_index``, nothing kept.
+
+        For a follower that needs the state and commands at a later sample (the tracker's
+        windows start where the run is), at the cost of the steps alone.
+        """
+        self._replay(events, to_index, lambda group: None)
+
     #: Per-sample outputs :meth:`replay_series` gives, from a trace's rows.
     SERIES = ('dte', 'dte_rate', 'mesh_force', 'rotation_te')
 
@@ -124,7 +132,7 @@ class ReplayMixin:
 
     def replay_sensitivity(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
                            quantity: str, directions: np.ndarray,
-                           restarts: Iterable[int] = ()
+                           restarts: Iterable[int] = (), *, from_state: bool = False
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`replay_series` from the static equilibrium, with the output's sensitivities.
 
@@ -143,6 +151,12 @@ class ReplayMixin:
             there (a fit's stretch after one it leaves out, whose outcome a linearisation
             cannot follow: a rattle), the static deflection and the backlash offset moving
             with the parameters as they do.
+        from_state : bool
+            Start from the state the run is in (a follower's, on the orbit the run's history
+            chose) instead of the static equilibrium, with the sensitivities the equilibrium's
+            under the load there: they are then those of the run given its state at the start
+            once that start's transient has died out (a tracker's window, whose first ``skip``
+            seconds it does not compare). A speed ramp in progress goes on.
 
         Returns
         -------
@@ -181,7 +195,10 @@ class ReplayMixin:
         script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
         restarts = list(restarts)
         try:
-            self._to_equilibrium()
+            if from_state:
+                self._tangents_at_rest(self.scaling.f_1m(self.commands.torque))
+            else:
+                self._to_equilibrium()
             self._replay(script.cut(restarts) if restarts else script, to_index, emit)
         finally:
             self._tangents = K.no_tangents()

@@ -161,6 +161,40 @@ def order_amplitudes(t_ns: int, amplitude: np.ndarray, phase: np.ndarray, mesh_h
     return msg
 
 
+#: The entry after the tracked parameters of a ``track`` message.
+TRACK_WINDOW = 'window'
+
+
+def track_message(record: Any) -> JointState:
+    """A tracker's record as named entries of a ``sensor_msgs/JointState`` (README: Tracking).
+
+    ``header.stamp``: the window's end (its last compared sample). For each tracked parameter
+    (``gear.khm1``): ``position`` the tracked estimate (SI), ``velocity`` its standard error,
+    ``effort`` its relative change from the reference; then ``gear.khm1.window``: the window's
+    own estimate (NaN where the window does not determine it), its standard error, and its
+    distance from the reference in standard errors (z). Last ``window``: the residual rms
+    relative to the signal's, the samples compared, and the alarm level (0 OK, 1 WARN,
+    2 ERROR).
+    """
+    msg = JointState()
+    msg.header = Header(stamp=stamp(record.end_ns), frame_id=FRAME_ID)
+    names, pos, vel, eff = [], [], [], []
+    for j, name in enumerate(record.names):
+        names += [name, f'{name}.window']
+        pos += [record.value[j], record.window_value[j]]
+        vel += [record.se[j], record.window_se[j]]
+        eff += [record.change[j], record.z[j]]
+    names.append(TRACK_WINDOW)
+    pos.append(record.residual)
+    vel.append(float(record.points))
+    eff.append(float(record.level))
+    msg.name = names
+    msg.position = [float(v) for v in pos]
+    msg.velocity = [float(v) for v in vel]
+    msg.effort = [float(v) for v in eff]
+    return msg
+
+
 def samples_cloud(t_ns: np.ndarray, dte: np.ndarray, dte_rate: np.ndarray,
                   force: np.ndarray, frame_id: str = FRAME_ID) -> PointCloud2:
     """Pack a batch of full-rate samples (SI; times in ns) into a PointCloud2."""

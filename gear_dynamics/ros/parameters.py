@@ -38,10 +38,12 @@ from gear_dynamics.settings.params_file import (
     INPUT_PARAMS,
     section_applies,
 )
+from gear_dynamics.tracking import TrackSettings
 
 _DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
 _DEFAULT_IN = InputConfig()
+_DEFAULT_TRACK = TrackSettings()
 
 # name: (default, description, unit, (lo, hi) or None, read_only)
 NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] = {
@@ -143,6 +145,48 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
                             True),
     'condition.alarm.hysteresis': (0.1, 'an alarm clears once its indicator falls this '
                                    'fraction below the level', '1', (0.0, 0.9), True),
+    'track.enabled': (False, "fit track.parameters to the rig's encoders while the twin runs "
+                      '(README: Tracking): estimates on track, alarms on /diagnostics', '',
+                      None, True),
+    'track.parameters': ([f'gear.{k}' for k in _DEFAULT_TRACK.keys], 'the gear parameters '
+                         'tracked: stiffnesses, dampings, the backlash, harmonics (gear.khm1, '
+                         'gear.ch, gear.backlash_half, gear.e_r[0], ...)', '', None, True),
+    'track.signal': ('', "the rig's two shaft encoders: encoders:TOPIC[:PINION,GEAR] "
+                     '(JointState naming both joints, or PointCloud2 batches of both)', '',
+                     None, True),
+    'track.window': (_DEFAULT_TRACK.window, 'seconds of signal each estimate is fitted to (at '
+                     'least a mesh period)', 's', (0.0001, 600.0), True),
+    'track.every': (_DEFAULT_TRACK.every, 'seconds between estimates', 's', (0.001, 600.0),
+                    True),
+    'track.skip': (_DEFAULT_TRACK.skip, "seconds run before each window and not compared (the "
+                   "window's start transient)", 's', (0.0, 10.0), True),
+    'track.drift': (_DEFAULT_TRACK.drift, 'the random walk an estimate may take, relative per '
+                    'sqrt(s) (larger follows a drift sooner, noisier)', '1/sqrt(s)', (0.0, 1.0),
+                    True),
+    'track.max_se': (_DEFAULT_TRACK.max_se, "a parameter whose window's relative standard "
+                     'error exceeds this is not determined there: held', '1', (1e-6, 1.0),
+                     True),
+    'track.max_residual': (_DEFAULT_TRACK.max_residual, 'a window whose residual rms exceeds '
+                           "this fraction of the signal's is one the model does not follow: "
+                           'held', '1', (1e-6, 10.0), True),
+    'track.max_correlation': (_DEFAULT_TRACK.max_correlation, "a window whose residual's lag-1 "
+                              'autocorrelation exceeds this is one the model does not follow '
+                              "(what is left is structure, not the sensors' noise): held", '1',
+                              (-1.0, 1.0), True),
+    'track.cusum_k': (_DEFAULT_TRACK.cusum_k, "the change detector's reference value, in "
+                      'standard errors', '1', (0.0, 10.0), True),
+    'track.false_alarm_days': (_DEFAULT_TRACK.false_alarm_days, 'days of healthy running per '
+                               "false detection (sets the detector's threshold)", 'd',
+                               (0.001, 1e5), True),
+    'track.alarm.warn': (_DEFAULT_TRACK.warn, 'relative change from the parameter file that '
+                         'raises a WARN once a change is detected', '1', (1e-4, 10.0), True),
+    'track.alarm.error': (_DEFAULT_TRACK.error, 'relative change that raises an ERROR', '1',
+                          (1e-4, 10.0), True),
+    'track.alarm.hysteresis': (_DEFAULT_TRACK.hysteresis, 'an alarm clears once the change '
+                               'falls this fraction below its level', '1', (0.0, 0.99), True),
+    'track.signal_timeout': (_DEFAULT_TRACK.signal_timeout, 'seconds the twin runs past a '
+                             "window's end without the signal before the window is given up",
+                             's', (0.0, 3600.0), True),
     'record.enabled': (False, 'record every topic, the full-rate samples and the applied '
                        'commands to MCAP (also ~/set_recording)', '', None, False),
     'record.path': ('recordings', 'directory of the MCAP files (named by start time)', '', None,

@@ -182,7 +182,12 @@ class RigCondition:
             for level, shaft, key, value in self.alarms:
                 if level != before.get((shaft, key), 0):
                     text = self._alarm_text(record, level, shaft, key, value, twin)
-                    (log.error if level == 2 else log.warning)(text)
+                    # One call site a severity: rclpy refuses a site whose severity changes
+                    # ("Logger severity cannot be changed between calls"), in the tick.
+                    if level == 2:
+                        log.error(text)
+                    else:
+                        log.warning(text)
             for (shaft, key), was in before.items():
                 if was and not self.alarm.state.get((shaft, key)):
                     log.info(f'{shaft} {key.upper()} back below its levels: OK')

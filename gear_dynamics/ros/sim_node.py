@@ -52,7 +52,7 @@ from gear_dynamics.realtime import (
 from gear_dynamics.realtime.condition import ConditionMonitor
 from gear_dynamics.realtime.inputs import MeasuredInput
 from gear_dynamics.ros import messages as M
-from gear_dynamics.ros import rig_condition
+from gear_dynamics.ros import rig_condition, tracking
 from gear_dynamics.ros.diagnostics import (
     CONDITION_STATUS,
     gear_status,
@@ -107,7 +107,7 @@ SUBSCRIBED = ('torque_command', 'speed_command', 'speed_measured', 'torque_measu
 OPTIONAL = {'pinion_bearing': 'bearings', 'gear_bearing': 'bearings',
             'bearing_samples': 'bearings', 'accel_samples': 'accelerometers',
             'accel_rms': 'accelerometers', 'tachometer': 'tachometer',
-            'encoder_samples': 'encoders', 'dte_full': 'per_sample'}
+            'encoder_samples': 'encoders', 'dte_full': 'per_sample', 'track': 'tracking'}
 
 
 #: How many of the newest run events the node keeps in memory (``SimNode.event_log``).
@@ -199,6 +199,16 @@ class SimNode(ParameterChecks, Node):
             self.rig_condition = rig_condition.from_values(self, values, self.sim.phys)
         except ValueError as e:
             raise StartupError(str(e)) from None
+        #: Why track.* could not start ('' if it did or is off): the twin runs without it.
+        self.tracking_error = ''
+        try:
+            self.tracking = tracking.from_values(self, values)
+            if self.tracking is not None:
+                self.tracking.check(self.sim)
+        except ParameterError as e:
+            self.tracking = None
+            self.tracking_error = refusal(e)
+            self.get_logger().error(f'tracking off: {self.tracking_error}')
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
@@ -217,7 +227,7 @@ class SimNode(ParameterChecks, Node):
 
         on = {'bearings': self._bearings, 'accelerometers': bool(self.accelerometers.channels),
               'tachometer': self.tachometer is not None, 'encoders': self._encoders,
-              'per_sample': self._per_sample}
+              'per_sample': self._per_sample, 'tracking': self.tracking is not None}
         #: Every output topic the node publishes now: key of :data:`TOPICS` -> its publisher.
         self.pubs: dict[str, Publisher] = {
             key: self.create_publisher(M.message_class(topic.type), topic.name, M.qos(topic),
@@ -402,7 +412,10 @@ class SimNode(ParameterChecks, Node):
         measured messages themselves are on their topics, and a JSON string per measurement
         costs the tick a serialisation and a publish each.
         """
-        for ev in self.sim.take_events():
+        events = self.sim.take_events()
+        if self.tracking is not None and self._started:
+            self.tracking.feed(events, self.sim.sample_index)
+        for ev in events:
             self.event_log.append(ev)
             measured = self._measurement_event(ev)
             if measured and self.recorder is None:
@@ -478,7 +491,9 @@ class SimNode(ParameterChecks, Node):
         return response
 
     def destroy_node(self) -> None:
-        """Finish the recording, then destroy the node."""
+        """Finish the recording and the tracker's worker, then destroy the node."""
+        if self.tracking is not None:
+            self.tracking.stop()
         self.stop_recording()
         super().destroy_node()
 
@@ -500,6 +515,8 @@ class SimNode(ParameterChecks, Node):
         if not self._started:
             self.sim.anchor(now_ns)
             self._started = True
+            if self.tracking is not None:
+                self.tracking.start(self.sim)
             if self.recording.wanted:
                 self.start_recording()
             return
@@ -525,6 +542,8 @@ class SimNode(ParameterChecks, Node):
             self.condition.feed(batch)                 # /diagnostics carries its last record
         if self.rig_condition is not None:            # the rig's signal, a block at a time
             self.rig_condition.step(self.condition.latest if self.condition else None)
+        if self.tracking is not None:                 # the worker's finished windows
+            self._publish_track()
         standstill = self.sim.pinion_speed == 0.0
         if standstill != self._at_standstill:
             self._at_standstill = standstill
@@ -554,6 +573,13 @@ class SimNode(ParameterChecks, Node):
         if full is not None:
             for row in per_sample_payloads(batch):
                 full.publish(row.tobytes())
+
+    def _publish_track(self) -> None:
+        for record in self.tracking.take():
+            msg = M.track_message(record)
+            self.pubs['track'].publish(msg)
+            if self.recorder is not None:
+                self.recorder.write('track', msg, self.get_clock().now().nanoseconds)
 
     # ---------------------------------------------------------------- diagnostics
 
@@ -620,6 +646,12 @@ class SimNode(ParameterChecks, Node):
             arr.status.append(self.rig_condition.status(
                 self.get_fully_qualified_name(),
                 self.condition.latest if self.condition else None))
+        if self.tracking is not None:
+            self.tracking.discover()             # the rig's encoders, once they appear
+            arr.status.append(self.tracking.status(self.get_fully_qualified_name()))
+        elif self.tracking_error:
+            arr.status.append(M.status(f'{self.get_fully_qualified_name()}: tracking', 'ERROR',
+                                       f'tracking off: {self.tracking_error}', {}))
         self.stats.new_interval(time.monotonic())
         self._missing_before = {kind: self._measured_input(kind).missing for kind in MEASURED}
         self.pubs['diagnostics'].publish(arr)

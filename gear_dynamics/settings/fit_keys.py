@@ -1,5 +1,7 @@
 """The fit keys: what can be fitted, in which unit, and a gear set with fitted values in.
 
+Shared by the offline fit (``calibrate``) and the tracker (``track``, live and offline).
+
 ``gear.*`` names, series entries (``e_r[0]``) and the compared channel's housing modes.
 """
 

@@ -44,23 +44,14 @@ the others are fitted again without it. Samples are correlated in time, so the s
 are a lower bound when the residual is not white.
 
 
-The package, a module a job: ``keys`` (what can be fitted and its units), ``tuning`` (the
+The package, a module a job (what can be fitted and its units is
+:mod:`gear_dynamics.settings.fit_keys`, shared with the live tracker): ``tuning`` (the
 numbers the stages run with), ``problem`` (the fit problem and its residuals), ``workers`` (model
 runs in parallel), ``stages`` (global search, Jacobians, least squares), ``fit``
 (:func:`calibrate`, the standard errors and the result).
 """
 
 from gear_dynamics.offline.calibrate.fit import calibrate, CalibrationResult, ParameterFit
-from gear_dynamics.offline.calibrate.keys import (
-    display_key,
-    fit_keys,
-    HOUSING_PREFIX,
-    HOUSING_UNITS,
-    key_unit,
-    sensor_with,
-    value_of,
-    with_values,
-)
 from gear_dynamics.offline.calibrate.problem import (
     model_channel,
     Problem,
@@ -82,6 +73,16 @@ from gear_dynamics.offline.calibrate.tuning import (
     STEP_TOL,
 )
 from gear_dynamics.offline.calibrate.workers import Evaluator, planned_seconds
+from gear_dynamics.settings.fit_keys import (
+    display_key,
+    fit_keys,
+    HOUSING_PREFIX,
+    HOUSING_UNITS,
+    key_unit,
+    sensor_with,
+    value_of,
+    with_values,
+)
 
 __all__ = ['calibrate', 'CalibrationResult', 'DEFAULT_SKIP', 'display_key', 'Evaluator',
            'fit_keys', 'HOUSING_PREFIX', 'HOUSING_UNITS', 'IDENTIFIABLE_REL_SE', 'JACOBIANS',

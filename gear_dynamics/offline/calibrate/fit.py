@@ -17,7 +17,6 @@ import numpy as np
 
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline.calibrate.keys import display_key, sensor_with, value_of, with_values
 from gear_dynamics.offline.calibrate.problem import (
     Problem,
     proxy_of,
@@ -52,6 +51,7 @@ from gear_dynamics.offline.calibrate.tuning import (
 from gear_dynamics.offline.calibrate.workers import Evaluator, init_worker
 from gear_dynamics.realtime.time_grid import grid_after
 from gear_dynamics.sensors import Accelerometer
+from gear_dynamics.settings.fit_keys import display_key, sensor_with, value_of, with_values
 
 
 def _show(keys: Sequence[str], x: np.ndarray) -> str:

@@ -19,7 +19,6 @@ from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.sensitivity import parameter_direction
 from gear_dynamics.model.steady_state import speed_varies
 from gear_dynamics.model.validation import ParameterError
-from gear_dynamics.offline.calibrate.keys import HOUSING_PREFIX, sensor_with, value_of, with_values
 from gear_dynamics.offline.calibrate.tuning import (
     DEFAULT_SKIP,
     NOISE_FLOOR,
@@ -34,6 +33,7 @@ from gear_dynamics.realtime.events import ReplayScript
 from gear_dynamics.realtime.replay import SensitivityError
 from gear_dynamics.realtime.time_grid import grid_after, TimeGrid
 from gear_dynamics.sensors import Accelerometer, AccelerometerBank
+from gear_dynamics.settings.fit_keys import HOUSING_PREFIX, sensor_with, value_of, with_values
 from gear_dynamics.settings.params_file import accelerometer_channels
 
 

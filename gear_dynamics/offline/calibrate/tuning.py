@@ -11,8 +11,8 @@ ORDERS = 5
 SPREAD = 2.0
 
 #: Standard errors are computed at least at this fraction of the signal's rms (a noise-free fit
-#: would otherwise call every parameter determined).
-NOISE_FLOOR = 1e-3
+#: would otherwise call every parameter determined): the tracker's floor, one owner.
+from gear_dynamics.tracking.estimator import NOISE_FLOOR  # noqa: E402,F401
 
 #: Relative standard error beyond which a parameter counts as not identified.
 IDENTIFIABLE_REL_SE = 0.1

@@ -1,0 +1,145 @@
+"""The tracker over a finished rig bag: what sim_node's ``track.*`` would have said, faster.
+
+The twin follows the bag's measured speed and torque as sim_node with the parameter file would
+(:func:`gear_dynamics.offline.twin.rig_run`: the same events, sample for sample), the rig's
+encoders become their TE message by message (:class:`~gear_dynamics.tracking.EncoderTE`), and
+the same :class:`~gear_dynamics.tracking.Tracker` computes the same windows: the live node fed
+the same bag publishes the same records.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.bag.recording import Recording, RecordingError
+from gear_dynamics.bag.rig_messages import joint_angles, POINT_CLOUD
+from gear_dynamics.offline.twin import rig_run
+from gear_dynamics.tracking import EncoderTE, Tracker, TrackRecord, TrackSettings
+from gear_dynamics.tracking.settings import EncoderSpec
+
+
+@dataclass
+class TrackResult:
+    """A bag's tracking: every window's record, the run's start, what was noticed on the way.
+
+    Attributes
+    ----------
+    records : list of TrackRecord
+        One a window, in order.
+    t0_ns : int
+        The twin's sample 0 (the bag's first measurement), ns: what times are counted from.
+    settings : TrackSettings
+        What was tracked.
+    notes : list of str
+        Measurements refused, encoder messages left out.
+    seconds : float
+        The bag's run, s.
+    """
+
+    records: list[TrackRecord]
+    t0_ns: int
+    settings: TrackSettings
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def alarm_changes(self) -> list[tuple[float, str]]:
+        """(s, line) each time a parameter's alarm level changes (raised, escalated, cleared)."""
+        from gear_dynamics.realtime.rig_condition import ALARM_LEVELS as LEVELS
+        out, before = [], {}
+        for r in self.records:
+            now = {a.name: a for a in r.alarms}
+            for name in r.names:
+                a, was = now.get(name), before.get(name, 0)
+                level = a.level if a else 0
+                if level != was:
+                    t = (r.end_ns - self.t0_ns) * 1e-9
+                    out.append((t, f'{LEVELS[level]} {a.text(self.t0_ns)}' if a else
+                                f'OK {name} back within its levels'))
+                before[name] = level
+        return out
+
+
+def encoder_blocks(rec: Recording, spec: EncoderSpec):  # noqa: ANN201 - an iterator
+    """(stamps ns, (n, 2) angles rad) of the spec's encoder topic, message by message."""
+    topic = rec.topic_of(spec.topic)
+    if topic is None:
+        raise RecordingError(f'{rec.path}: no topic {spec.topic!r} for the encoders (recorded: '
+                             + ', '.join(sorted(rec.topics)) + ')')
+    type_name = rec.topics[topic]
+    if type_name == POINT_CLOUD:
+        for block in rec.point_samples(topic, 1):
+            missing = [j for j in spec.joints if j not in block]
+            if missing:
+                raise RecordingError(f'{rec.path}: {topic} has no field {missing[0]!r} (fields: '
+                                     + ', '.join(k for k in block if k != 't_ns') + ')')
+            yield block['t_ns'], np.column_stack([block[j] for j in spec.joints])
+        return
+    if type_name != 'sensor_msgs/msg/JointState':
+        raise RecordingError(f'{rec.path}: {topic} is a {type_name}; the encoders are a '
+                             'sensor_msgs/JointState naming both joints or PointCloud2 batches')
+    for i, (_, _, msg) in enumerate(rec.stream(topic)):
+        try:
+            yield joint_angles(msg, spec.joints)
+        except KeyError as e:
+            raise RecordingError(f'{rec.path}: {topic} message {i}: {e.args[0]}') from None
+
+
+def track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings,
+              signal: str, remaps: Mapping[str, str] | None = None,
+              progress: Callable[[float], None] | None = None) -> TrackResult:
+    """Track ``settings.keys`` over a rig bag (see the module docstring).
+
+    Parameters
+    ----------
+    rec : Recording
+        The rig's bag: its measured speed and torque, its encoders.
+    values : mapping
+        The node's parameters (a parameter file): the gear set (the reference), the inputs.
+    settings : TrackSettings
+        What is tracked and how.
+    signal : str
+        ``encoders:TOPIC[:PINION,GEAR]``.
+    remaps : mapping, optional
+        The node's ``speed_measured`` / ``torque_measured`` mapped to the bag's topics.
+    progress : callable, optional
+        Called with the seconds of the run each encoder block covered.
+
+    Raises RecordingError (one line) for a bag without the topics, ParameterError for a
+    setting the tracker refuses.
+    """
+    spec = EncoderSpec.parse(signal)
+    run = rig_run(rec, values, remaps)
+    tracker = Tracker(settings, run.phys, run.config, run.snapshot)
+    tracker.max_backlog = None
+    convert = EncoderTE(run.phys)
+    records: list[TrackRecord] = []
+    events = run.events
+    grid = tracker.grid
+    fed, last = 0, None
+    for t_ns, angles in encoder_blocks(rec, spec):
+        tracker.add_signal(t_ns, convert.convert(angles))
+        if t_ns.size:
+            # The twin as far as the signal (as live, where both come together): a window
+            # waits for its signal, not for its timeout.
+            known = min(grid.last_at_or_before_ns(int(t_ns[-1])), run.last_index)
+            upto = fed
+            while upto < len(events) and events[upto].sample_index <= known:
+                upto += 1
+            tracker.add_events(events[fed:upto], known)
+            fed = upto
+        records += tracker.step()
+        if progress is not None and t_ns.size:
+            if last is not None:
+                progress((int(t_ns[-1]) - last) * 1e-9)
+            last = int(t_ns[-1])
+    tracker.add_events(events[fed:], run.last_index)
+    records += tracker.step()
+    t0 = int(run.snapshot['t0_ns'])
+    seconds = run.last_index / run.config.sample_rate
+    notes = [] if records else [f'no window: the run is {seconds:.2f} s, a window needs '
+                                f'{settings.window + settings.skip:g} s']
+    return TrackResult(records, t0, settings, notes, seconds)

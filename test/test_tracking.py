@@ -1,0 +1,268 @@
+"""The tracker: its detector's threshold, its window's step, its alarms, on rig bags.
+
+The rig bags are written by rosbags' Writer from a twin whose gear pair changes (a 10 % step
+in khm1), with a 2^20-count encoder on each shaft and measured inputs with jitter
+(:mod:`track_runs`); the 20-seed figures are ``bench/bench_track.py``'s.
+"""
+
+import json
+
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+import track_runs as TR
+
+from gear_dynamics import bag
+from gear_dynamics.cli import main
+from gear_dynamics.model.params import PhysicalParams
+from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.offline.track import track_bag
+from gear_dynamics.settings import params_file
+from gear_dynamics.tracking import (
+    ChangeDetector,
+    cusum_arl,
+    cusum_threshold,
+    EncoderTE,
+    track_update,
+    TrackSettings,
+    window_fit,
+)
+from gear_dynamics.tracking.settings import EncoderSpec
+
+pytestmark = pytest.mark.xdist_group('tracking')
+
+STEP_AT, SECONDS = 6.3, 12.0
+
+
+def test_the_cusum_threshold_gives_the_run_length_a_simulation_measures():
+    """Siegmund's run length (what the threshold is derived from) against 4000 simulated
+    in-control CUSUMs of N(0, 1) steps at thresholds whose run lengths can be simulated."""
+    rng = np.random.default_rng(5)
+    k = 0.5
+    for h in (2.0, 3.0, 4.0):
+        runs = np.zeros(4000)
+        s = np.zeros(4000)
+        alive = np.ones(4000, bool)
+        n = 0
+        while alive.any():
+            n += 1
+            s[alive] = np.maximum(0.0, s[alive] + rng.standard_normal(alive.sum()) - k)
+            hit = alive & (s >= h)
+            runs[hit] = n
+            alive &= ~hit
+        assert runs.mean() == pytest.approx(cusum_arl(h, k), rel=0.08), h
+    # The default's: one false detection in 30 days, 0.5 s windows, one parameter, two sides.
+    h = TrackSettings().threshold
+    assert cusum_arl(h, k) == pytest.approx(2 * 30 * 86400 / 0.5, rel=1e-6)
+    assert cusum_threshold(cusum_arl(3.0, k), k) == pytest.approx(3.0)
+
+
+def test_bad_settings_are_refused_by_name():
+    with pytest.raises(ParameterError, match='track.parameters'):
+        TrackSettings(('gear.nope',))
+    with pytest.raises(ParameterError, match='track.parameters'):
+        TrackSettings(('housing.gain[0]',))
+    with pytest.raises(ParameterError, match='track.window'):
+        TrackSettings(window=0.0)
+    with pytest.raises(ParameterError, match='track.alarm.error'):
+        TrackSettings(warn=0.1, error=0.05)
+    with pytest.raises(ParameterError, match='track.signal'):
+        EncoderSpec.parse('/rig/encoders')
+    assert EncoderSpec.parse('encoders:/rig/enc:a,b') == EncoderSpec('/rig/enc', ('a', 'b'))
+    values = {'track.parameters': ['gear.khm1', 'gear.ch'], 'track.window': 1.0}
+    assert TrackSettings.from_values(values).keys == ('khm1', 'ch')
+
+
+def test_a_window_step_recovers_a_linear_model_with_honest_standard_errors():
+    """400 windows of a linear model with white noise: the estimates' errors over their own
+    standard errors are N(0, 1); a parameter that moves nothing is held, not estimated."""
+    rng = np.random.default_rng(2)
+    m = 400
+    t = np.linspace(0, 1, m)
+    slopes = np.stack([np.sin(40 * t), np.cos(25 * t) + 0.3 * np.sin(40 * t), 0 * t])
+    truth = np.array([0.02, -0.01, 0.0])
+    z = []
+    for _ in range(400):
+        r = slopes.T @ truth + 0.05 * rng.standard_normal(m)
+        fit = window_fit(np.zeros(3), r, slopes, max_se=0.05)
+        assert list(fit.determined) == [True, True, False]
+        z.append((fit.estimate[:2] - truth[:2]) / fit.se[:2])
+        assert fit.estimate[2] == 0.0 and np.isinf(fit.se[2])
+    z = np.array(z)
+    assert np.std(z, axis=0) == pytest.approx([1.0, 1.0], abs=0.12)
+    assert abs(fit.correlation) < 0.2                      # white: what is left is noise
+
+
+def test_a_chaotic_window_is_held():
+    """Slopes carried through a rattle grow without bound: nothing is estimated from them."""
+    slopes = np.array([np.linspace(0, 1e5, 100)])
+    fit = window_fit(np.zeros(1), np.ones(100), slopes, max_se=0.05)
+    assert fit.chaotic and not fit.determined.any()
+
+
+def test_the_tracked_estimate_holds_what_a_window_does_not_determine():
+    """Correlated a priori, a held parameter still does not move with the other's update."""
+    x = np.zeros(2)
+    cov = np.array([[1e-4, 0.8e-4], [0.8e-4, 1e-4]])
+    fit = window_fit(np.zeros(2), np.full(50, 0.1), np.stack([np.ones(50), np.zeros(50)]),
+                     max_se=0.5)
+    assert list(fit.determined) == [True, False]
+    x2, cov2 = track_update(x, cov, fit, 1e-6)
+    assert x2[1] == 0.0 and x2[0] > 0.0
+    assert cov2[1, 1] >= cov[1, 1]                # its uncertainty grows, never shrinks
+
+
+def test_the_detector_finds_a_shift_names_its_start_and_clears_with_hysteresis():
+    d = ChangeDetector(('gear.khm1',), k=0.5, h=5.0, warn=0.05, error=0.10, hysteresis=0.2)
+    det = np.array([True])
+    for i in range(10):                                   # in control
+        assert not d.step(i, np.array([0.3 * (-1) ** i]), det).any()
+    assert d.alarms(np.array([0.0]), np.array([0.01])) == []
+    new = [d.step(10 + i, np.array([-4.0]), det)[0] for i in range(3)]
+    assert new == [False, True, False]                   # -3.5 then -7: found at the second
+    assert d.since_ns[0] == 10
+    alarms = d.alarms(np.array([-0.104]), np.array([0.012]))
+    assert alarms[0].level == 2 and alarms[0].text() == 'gear.khm1 -10.4 % +- 1.2 % since 0.0 s'
+    assert d.alarms(np.array([-0.09]), np.array([0.01]))[0].level == 2      # hysteresis
+    assert d.alarms(np.array([-0.07]), np.array([0.01]))[0].level == 1
+    assert d.alarms(np.array([-0.01]), np.array([0.01])) == []
+    for i in range(20):                                   # the change goes away
+        d.step(20 + i, np.array([0.0]), det)
+    assert not d.found[0]
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(st.lists(st.integers(1, 400), min_size=1, max_size=8))
+@example(cuts=[1])
+@example(cuts=[3, 1, 1, 1, 250])
+def test_the_encoder_te_does_not_depend_on_how_the_samples_are_cut(cuts):
+    """Message by message or all at once: the same bits (whole turns added, not summed), and
+    the TE of the unwrapped angles."""
+    phys = PhysicalParams()
+    rng = np.random.default_rng(1)
+    n = 1000
+    t = np.arange(n) * 1e-4
+    theta1 = 350 * t + 1e-5 * rng.standard_normal(n)
+    theta2 = theta1 * phys.geometry.z1 / phys.geometry.z2
+    angles = np.mod(np.column_stack([theta1, theta2]) + 0.3, 2 * np.pi)
+    whole = EncoderTE(phys).convert(angles)
+    conv, parts, i = EncoderTE(phys), [], 0
+    for c in cuts:
+        parts.append(conv.convert(angles[i:i + c]))
+        i += c
+    parts.append(conv.convert(angles[i:]))
+    assert np.array_equal(np.concatenate(parts), whole)
+    u = np.unwrap(angles, axis=0)
+    expect = phys.rm1 * (u[:, 0] - u[:, 1] * phys.geometry.z2 / phys.geometry.z1)
+    assert np.allclose(whole, expect, rtol=0, atol=1e-12)
+
+
+@pytest.fixture(scope='module')
+def step_run(tmp_path_factory):
+    """A 12 s rig bag: khm1 10 % down at 6.3 s, steady drive at 350 rad/s."""
+    d = tmp_path_factory.mktemp('track_step')
+    return TR.rig_track_run(d, SECONDS, seed=4, schedule=TR.step_schedule('khm1', STEP_AT, 0.9))
+
+
+@pytest.fixture(scope='module')
+def step_result(step_run):
+    settings_ = TrackSettings(('gear.khm1', 'gear.ch'))
+    return track_bag(bag.read(step_run.bag), params_file.load(step_run.params), settings_,
+                     TR.SIGNAL, TR.REMAPS)
+
+
+def _t(result, r):
+    return (r.end_ns - result.t0_ns) * 1e-9
+
+
+def test_a_stiffness_step_is_detected_within_two_seconds_and_tracked(step_result):
+    res = step_result
+    before = [r for r in res.records if _t(res, r) < STEP_AT]
+    assert before and all(not r.alarms for r in before)
+    assert all(r.determined.all() and not r.note for r in before)
+    changes = res.alarm_changes()
+    assert changes, 'no alarm'
+    t_alarm, line = changes[0]
+    assert 'gear.khm1 -' in line and t_alarm - STEP_AT <= 2.0
+    assert not any('gear.ch' in line for _, line in changes)
+    after = [r for r in res.records if _t(res, r) >= STEP_AT + 5.0][0]
+    # Within 2 standard errors of the truth 5 s after the step.
+    assert abs(after.value[0] - 0.9 * PhysicalParams().khm1) <= 2 * after.se[0]
+    assert after.level >= 1
+    since = after.alarms[0].since_ns - res.t0_ns
+    assert STEP_AT - 1.0 <= since * 1e-9 <= STEP_AT + 0.5
+
+
+def test_the_backlash_is_held_and_flagged_without_back_contact(step_run):
+    """Drive flank only: the encoders' zero takes any shift of b; it is never drifted."""
+    res = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                    TrackSettings(('gear.backlash_half',)), TR.SIGNAL, TR.REMAPS)
+    assert res.records and all(not r.determined[0] for r in res.records)
+    before = [r for r in res.records if _t(res, r) < STEP_AT]
+    assert before and all('not determined here, held: gear.backlash_half' in r.note
+                          for r in before)
+    # After the stiffness step (not tracked here) the model no longer follows: said, held.
+    assert all('does not follow' in r.note for r in res.records if _t(res, r) > STEP_AT + 1)
+    assert all(r.value[0] == PhysicalParams().backlash_half for r in res.records)
+    assert not res.alarm_changes()
+
+
+def test_a_signal_that_stops_is_said_and_the_windows_go_on(step_run, tmp_path):
+    """The encoders' topic cut at 5 s: windows after it say so; the estimates are held."""
+    from rosbags.rosbag2 import Reader, Writer
+    cut = tmp_path / 'cut'
+    with Reader(step_run.bag) as r, Writer(cut, version=9,
+                                           storage_plugin=__import__('rosbags').rosbag2.
+                                           StoragePlugin.MCAP) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=None,
+                                        msgdef=c.msgdef.data, rihs01=c.digest)
+                 for c in r.connections}
+        start = None
+        for c, t, data in r.messages():
+            start = t if start is None else start
+            if c.topic == TR.ENCODER_TOPIC and t - start > 5e9:
+                continue
+            w.write(conns[c.id], t, data)
+    res = track_bag(bag.read(str(cut)), params_file.load(step_run.params),
+                    TrackSettings(('gear.khm1',)), TR.SIGNAL, TR.REMAPS)
+    late = [r for r in res.records if _t(res, r) > 6.0]
+    assert late and all(r.note.startswith('no measured signal') for r in late)
+    assert len({float(r.value[0]) for r in late}) == 1
+
+
+def test_the_track_command_prints_the_alarm_and_writes_json_csv_and_plot(step_run, tmp_path,
+                                                                         capsys):
+    args = ['track', step_run.bag, '--params-file', step_run.params, '--signal', TR.SIGNAL,
+            '-r', f'speed_measured:={TR.SPEED_TOPIC}', '-r', f'torque_measured:={TR.TORQUE_TOPIC}',
+            '--track', 'gear.khm1', '--no-progress']
+    assert main(args + ['--csv', str(tmp_path / 'w.csv'), '--plot',
+                        str(tmp_path / 'w.png')]) == 0
+    out = capsys.readouterr().out
+    assert 'WARN gear.khm1 -' in out or 'ERROR gear.khm1 -' in out
+    assert (tmp_path / 'w.png').stat().st_size > 10_000
+    rows = (tmp_path / 'w.csv').read_text().splitlines()
+    assert rows[0].startswith('t_s,residual,points,level,gear.khm1,')
+    # A window every 0.5 s from the first whole one (0.5 s and its 0.1 s lead-in) to the last
+    # the signal covers.
+    times = [float(row.split(',')[0]) for row in rows[1:]]
+    assert times[0] == pytest.approx(1.0) and times[-1] == pytest.approx(SECONDS - 0.5)
+    assert np.allclose(np.diff(times), 0.5)
+    assert main(args + ['--json']) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result['alarm_changes'][0]['line'].split()[1] == 'gear.khm1'
+    first = result['records'][0]['parameters']['gear.khm1']
+    assert first['determined'] and first['se'] > 0
+
+
+@pytest.mark.parametrize('flags, expected', [
+    (['--track', 'gear.nope'], "track.parameters = 'gear.nope' is not allowed"),
+    (['--window', '0.0003'], 'track.window = 0.0003 is not allowed: at least one mesh period'),
+])
+def test_bad_tracking_input_is_one_line(step_run, capsys, flags, expected):
+    args = ['track', step_run.bag, '--params-file', step_run.params, '--signal', TR.SIGNAL,
+            '-r', f'speed_measured:={TR.SPEED_TOPIC}', '-r', f'torque_measured:={TR.TORQUE_TOPIC}',
+            '--no-progress']
+    assert main(args + flags) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0]
