@@ -127,9 +127,14 @@ def test_a_bad_tracking_setting_is_one_line_and_the_twin_runs_on(started, capfd,
     assert expected in statuses[-1].message
 
 
-def test_an_encoder_topic_that_never_comes_is_said(started):
+def test_an_encoder_topic_that_never_comes_is_said_and_monitor_shows_it(started):
+    from gear_dynamics.ros.live import Monitor
     h = started({'track.enabled': True, 'track.signal': 'encoders:/rig/nothing'})
+    monitor = Monitor(h.probe, '/sim_node')
     h.step(3.0)
     statuses = [s for arr in h.got['diag'] for s in arr.status if s.name.endswith(': tracking')]
     assert statuses[-1].level == DiagnosticStatus.WARN
     assert 'not published (yet)' in statuses[-1].message
+    assert h.wait_for(lambda: monitor.tracking is not None)
+    assert any(line.startswith('  tracking [WARN] not published (yet)')
+               for line in monitor.lines())

@@ -16,6 +16,9 @@ from gear_dynamics.realtime.inputs import MeasuredInput
 #: in every array) and the last condition record's.
 NODE_STATUS = 'gear model'
 CONDITION_STATUS = 'condition'
+#: The statuses of the rig's own condition and of the tracking, after the node's name.
+RIG_CONDITION_STATUS = 'rig condition'
+TRACKING_STATUS = 'tracking'
 
 
 @dataclass

@@ -26,7 +26,12 @@ import yaml
 
 from gear_dynamics.bag.layout import TOPIC_NAMES, TOPICS
 from gear_dynamics.model.geometry import RPM
-from gear_dynamics.ros.diagnostics import CONDITION_STATUS, NODE_STATUS
+from gear_dynamics.ros.diagnostics import (
+    CONDITION_STATUS,
+    NODE_STATUS,
+    RIG_CONDITION_STATUS,
+    TRACKING_STATUS,
+)
 from gear_dynamics.ros.messages import qos
 
 
@@ -162,6 +167,11 @@ def view(fqn: str, level: str, message: str, values: Mapping[str, str],
     return lines
 
 
+def level_name(status: Any) -> str:
+    """A DiagnosticStatus's level by name (its ``level`` is one byte)."""
+    return {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}.get(status.level[0], '?')
+
+
 class Monitor:
     """Keeps the newest diagnostics status of one sim_node and its order amplitudes."""
 
@@ -169,6 +179,9 @@ class Monitor:
         self.fqn = node_name(target)
         self.status = None
         self.condition = None
+        #: The rig's own condition and the tracking, where the node runs them.
+        self.rig_condition = None
+        self.tracking = None
         self.orders: JointState | None = None
         self.updates = 0
         node.create_subscription(DiagnosticArray, TOPIC_NAMES['diagnostics'], self._on_diag,
@@ -184,6 +197,10 @@ class Monitor:
                 self.updates += 1
             elif status.name == f'{self.fqn}: {CONDITION_STATUS}':
                 self.condition = status
+            elif status.name == f'{self.fqn}: {RIG_CONDITION_STATUS}':
+                self.rig_condition = status
+            elif status.name == f'{self.fqn}: {TRACKING_STATUS}':
+                self.tracking = status
 
     def _on_orders(self, msg: JointState) -> None:
         self.orders = msg
@@ -192,11 +209,14 @@ class Monitor:
         """The current view ([] before the first status)."""
         if self.status is None:
             return []
-        level = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}.get(self.status.level[0], '?')
+        level = level_name(self.status)
         lines = view(self.fqn, level, self.status.message,
                      {kv.key: kv.value for kv in self.status.values}, self.orders)
         if self.condition is not None:
             lines.append(f'  condition {self.condition.message}')
+        for label, status in (('rig', self.rig_condition), ('tracking', self.tracking)):
+            if status is not None:
+                lines.append(f'  {label} [{level_name(status)}] {status.message}')
         return lines
 
 

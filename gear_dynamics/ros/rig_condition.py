@@ -41,6 +41,7 @@ from gear_dynamics.realtime.rig_condition import (
     SignalSpec,
 )
 from gear_dynamics.ros import messages as M
+from gear_dynamics.ros.diagnostics import RIG_CONDITION_STATUS
 from gear_dynamics.ros.executors import drained
 
 #: The indicators the status message names, in order.
@@ -210,7 +211,7 @@ class RigCondition:
         values.update({f'rig.{role}_topic': t for role, t in self.topics.items()})
         problems = '; '.join(p for p in self.problems.values() if p)
         if record is None:
-            return M.status(f'{fqn}: rig condition', 'WARN' if problems else 'OK',
+            return M.status(f'{fqn}: {RIG_CONDITION_STATUS}', 'WARN' if problems else 'OK',
                             problems or 'no record yet (waiting for a steady record of '
                             'both shafts)', values)
         values.update(record.key_values('measured.'))
@@ -229,8 +230,8 @@ class RigCondition:
         level = self.alarm.level
         alarms = [self._alarm_text(record, lv, s, k, v, twin) for lv, s, k, v in self.alarms]
         message = '; '.join(alarms or parts) + (f'; {problems}' if problems else '')
-        return M.status(f'{fqn}: rig condition', ALARM_LEVELS[level] if level or not problems
-                        else 'WARN', message, values)
+        shown = ALARM_LEVELS[level] if level or not problems else 'WARN'
+        return M.status(f'{fqn}: {RIG_CONDITION_STATUS}', shown, message, values)
 
 
 #: The indicators with alarm levels among the parameters (``condition.alarm.<key>``).

@@ -59,6 +59,7 @@ from gear_dynamics.ros.diagnostics import (
     InputState,
     NODE_STATUS,
     TickStats,
+    TRACKING_STATUS,
 )
 from gear_dynamics.ros.executors import DEFAULT_EXECUTOR, drained, make_executor, spin_until_signal
 from gear_dynamics.ros.node_parameters import (  # noqa: F401 - StartupError re-exported
@@ -650,7 +651,8 @@ class SimNode(ParameterChecks, Node):
             self.tracking.discover()             # the rig's encoders, once they appear
             arr.status.append(self.tracking.status(self.get_fully_qualified_name()))
         elif self.tracking_error:
-            arr.status.append(M.status(f'{self.get_fully_qualified_name()}: tracking', 'ERROR',
+            arr.status.append(M.status(f'{self.get_fully_qualified_name()}: {TRACKING_STATUS}',
+                                       'ERROR',
                                        f'tracking off: {self.tracking_error}', {}))
         self.stats.new_interval(time.monotonic())
         self._missing_before = {kind: self._measured_input(kind).missing for kind in MEASURED}

@@ -25,6 +25,7 @@ from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import RunEvent, VirtualGearPair
 from gear_dynamics.realtime.rig_condition import ALARM_LEVELS
 from gear_dynamics.ros import messages as M
+from gear_dynamics.ros.diagnostics import TRACKING_STATUS
 from gear_dynamics.ros.executors import drained
 from gear_dynamics.tracking import EncoderTE, Tracker, TrackRecord, TrackSettings
 from gear_dynamics.tracking.settings import EncoderSpec
@@ -186,7 +187,7 @@ class LiveTracker:
             values['track.dropped'] = self.dropped
         problems = '; '.join(p for p in (self.problem, self.error) if p)
         if r is None:
-            return M.status(f'{fqn}: tracking', 'WARN' if problems else 'OK',
+            return M.status(f'{fqn}: {TRACKING_STATUS}', 'WARN' if problems else 'OK',
                             problems or f'waiting for the first window '
                             f'({self.settings.window + self.settings.skip:g} s of signal)',
                             values)
@@ -201,7 +202,7 @@ class LiveTracker:
             message += f'; {problems}'
         level = r.level if r.level or not (problems or r.note.startswith('no measured')) \
             else 1
-        return M.status(f'{fqn}: tracking', ALARM_LEVELS[level], message, values)
+        return M.status(f'{fqn}: {TRACKING_STATUS}', ALARM_LEVELS[level], message, values)
 
 
 def from_values(node: Node, values: dict[str, Any]) -> LiveTracker | None:
