@@ -238,8 +238,12 @@ def _rig_twin(rec: Recording, values: Mapping[str, Any],
     return sim, measured
 
 
-def _follow(sim: VirtualGearPair, measured: list, rate: float) -> Iterator[Batch]:
-    """Every tick's samples, the measurements delivered at their log times, as the node does."""
+def _follow(sim: VirtualGearPair, measured: list, rate: float,
+            outputs: bool = True) -> Iterator[Batch | None]:
+    """Every tick's samples, the measurements delivered at their log times, as the node does.
+
+    Without ``outputs`` each tick only runs (None for its batch): the same steps and events.
+    """
     first, end = sim.t0_ns, max(m[0] for m in measured)
     i, k = 0, 1
     while True:
@@ -251,7 +255,12 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float) -> Iterator[Batch
             except ParameterError:
                 pass                                    # the node rejects it, and goes on
             i += 1
-        yield sim.advance_to_index(sim.grid.last_at_or_before_ns(now), catch_up=False)
+        index = sim.grid.last_at_or_before_ns(now)
+        if outputs:
+            yield sim.advance_to_index(index, catch_up=False)
+        else:
+            sim.run_to_index(index)
+            yield None
         if now >= end and i >= len(measured):
             return
         k += 1
@@ -271,7 +280,7 @@ def rig_run(rec: Recording, values: Mapping[str, Any],
     """
     sim, measured = _rig_twin(rec, values, remaps)
     snapshot, events = sim.snapshot(), []
-    for _ in _follow(sim, measured, _tick_rate(values)):
+    for _ in _follow(sim, measured, _tick_rate(values), outputs=False):
         events += sim.take_events()
     return RigRun(sim.phys, sim.config, snapshot,
                   [e for e in events if e.kind != 'fault'], sim.sample_index)

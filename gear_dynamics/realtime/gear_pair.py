@@ -313,26 +313,41 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         """
         cur = self.sample_index
         at = self.grid.first_at_or_after
-        while self._torque_points and at(self._torque_points[0][0]) <= cur:
-            t_ns, torque = self._torque_points.popleft()
-            self.torque_input.late += at(t_ns) < cur
-            self.command_torque(torque)
-        while self._speed_points and self.commands.ramp is None:
-            t_ns, goal = self._speed_points[0]
+        # Each head's sample is found once (a rig's 1 kHz inputs come through here twice a
+        # millisecond): the torque's, then the speed's, reused for the next one due.
+        torques, speeds = self._torque_points, self._speed_points
+        next_torque = -1
+        while torques:
+            k = at(torques[0][0])
+            if k > cur:
+                next_torque = k
+                break
+            _, torque = torques.popleft()
+            self.torque_input.late += k < cur
+            # Checked when it was measured (measure_torque): applied as command_torque does.
+            self.commands.torque_target = torque
+            self._log('torque', value=torque)
+        next_speed = -1
+        while speeds:
+            t_ns, goal = speeds[0]
             end = at(t_ns)
+            if self.commands.ramp is not None:
+                next_speed = end
+                break
             if self._following_speed and end > cur:
                 # Ramps chain: each starts where the last landed, if it arrived by then.
                 self._log('speed_ramp', value=goal, samples=end - cur)
                 self._begin_ramp(goal, end)
             elif end > cur:
+                next_speed = end
                 break                     # the first measurement: a step at its own sample
             else:
                 self.speed_input.late += end < cur
                 self.commands.speed_target = goal
                 self._log('speed', value=goal)
-            self._speed_points.popleft()
+            speeds.popleft()
             self._following_speed = True
-        due = [at(p[0][0]) for p in (self._torque_points, self._speed_points) if p]
+        due = [k for k in (next_torque, next_speed) if k >= 0]
         return min(due) if due else -1
 
     def _begin_ramp(self, speed: float, end: int) -> None:
@@ -526,6 +541,15 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         t = self._t0 + index / self.config.sample_rate if t_request is None else t_request
         rows, idx, steps, was_reset = self._advance_rows(index, catch_up)
         return self._batch(rows, idx, t, n_steps=steps, reset=was_reset)
+
+    def run_to_index(self, index: int) -> None:
+        """:meth:`advance_to_index` (``catch_up=False``) without its batch: the run moves on.
+
+        For a follower that needs the run's events and state, not its outputs (the twin of a
+        rig bag collecting the events a candidate gear set replays): the same steps, the same
+        events, without a batch's outputs each call. The impact window is not fed.
+        """
+        self._advance_rows(index, catch_up=False, window=False)
 
     def _advance_rows(self, index: int, catch_up: bool,
                       window: bool = True) -> tuple[np.ndarray, np.ndarray, int, bool]:

@@ -54,6 +54,12 @@ class TimeGrid:
         44.1 kHz) is found from its own stamp, not as the next sample.
         """
         t_ns = int(t_ns)
+        step = 1e9 / self.sample_rate
+        if step.is_integer() and step < 2 ** 31:
+            # A rate that divides 1e9 (20 kHz: 50 000 ns): every sample time is t0 + k step
+            # exactly (k step is exact in float64 for any k below 2^53 / step), so the first
+            # at or after t_ns is the integer ceiling; the hot path of every measured input.
+            return -((self.t0_ns - t_ns) // int(step))
         if float(self.sample_rate).is_integer():
             k = -((self.t0_ns - t_ns) * int(self.sample_rate) // 1_000_000_000)
         else:

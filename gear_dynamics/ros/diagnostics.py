@@ -159,6 +159,9 @@ def gear_status(sim: VirtualGearPair, stats: TickStats, span: float, rejected: d
         'pinion_speed_rad_s': sim.pinion_speed,
         'torque_nm': sim.torque,
         'sample_index': sim.sample_index,
+        # The time of sample 0 (ns, the node's clock): where the twin's grid, and a tracker's
+        # windows, are counted from.
+        't0_ns': sim.t0_ns,
         'standstill': sim.pinion_speed == 0.0,
     }
     for i in inputs:
