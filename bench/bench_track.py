@@ -27,6 +27,7 @@ Per-seed results are kept in ``--cache`` (JSON), so a run can be stopped and con
 
 Usage: bench/bench_track.py [--seeds 20] [--scenarios step,drift,healthy,speed]
        [--workers 2] [--healthy-s 600] [--drift-s 240] [--drift-warn 0.025]
+       bench/bench_track.py --figure docs/figures/tracking.png   (the README's figure)
 """
 
 from __future__ import annotations
@@ -158,6 +159,23 @@ def speed_case() -> dict:
     return out
 
 
+def figure(path: str) -> None:
+    """The README's figure: 60 s, khm1 10 % down at 20 s, ch drifting 5 % a minute from 30 s."""
+    import track_runs as TR
+
+    from gear_dynamics.offline.plots import plot_track
+
+    def schedule(t):
+        return {'khm1': 0.9 if t >= 20.0 else 1.0,
+                'ch': 1.0 + 0.05 * max(0.0, t - 30.0) / 60.0}
+    with tempfile.TemporaryDirectory() as d:
+        run = TR.rig_track_run(pathlib.Path(d), 60.0, seed=5, schedule=schedule)
+        res = _track(run)
+    truth = {f'gear.{k}': (run.t, v / v[0] - 1.0) for k, v in run.truth.items()}
+    plot_track(res, path, truth)
+    print(f'{path}: ' + '; '.join(f'{t:.1f} s {line}' for t, line in res.alarm_changes()))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', type=int, default=20)
@@ -168,9 +186,13 @@ def main() -> int:
     ap.add_argument('--drift-warn', type=float, default=0.025)
     ap.add_argument('--cache', default=os.path.join(tempfile.gettempdir(),
                                                     'bench_track.json'))
+    ap.add_argument('--figure', metavar='OUT.png', help="only the README's figure")
     args = ap.parse_args()
     from gear_dynamics.realtime import compile_kernels
     compile_kernels()
+    if args.figure:
+        figure(args.figure)
+        return 0
     cache = json.loads(pathlib.Path(args.cache).read_text()) \
         if os.path.exists(args.cache) else {}
 

@@ -44,9 +44,14 @@ class ParameterAlarm:
     since_ns: int
 
     def text(self, t0_ns: int = 0) -> str:
-        """One line: ``gear.khm1 -10.4 % +- 1.2 % since 31.2 s`` (since the run's start)."""
-        return (f'{self.name} {100 * self.change:+.1f} % +- {100 * self.change_se:.1f} % '
-                f'since {(self.since_ns - t0_ns) * 1e-9:.1f} s')
+        """One line: ``gear.khm1 -10.4 % +- 1.2 % since 31.2 s`` (since the run's start).
+
+        The uncertainty to two significant digits below 0.1 % (``+- 0.04 %``).
+        """
+        se = 100 * self.change_se
+        se_text = f'{se:.1f}' if se >= 0.095 else f'{se:.2g}'
+        return (f'{self.name} {100 * self.change:+.1f} % +- {se_text} % since '
+                f'{(self.since_ns - t0_ns) * 1e-9:.1f} s')
 
 
 #: Windows of a CUSUM's run kept to place the change's start (the newest).
