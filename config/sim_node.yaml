@@ -159,7 +159,7 @@
       # seconds between estimates [s] (read-only)
       every: 0.5
       # seconds run before each window and not compared (the window's start transient) [s] (read-only)
-      skip: 0.1
+      skip: 0.2
       # the random walk an estimate may take, relative per sqrt(s) (larger follows a drift sooner, noisier) [1/sqrt(s)] (read-only)
       drift: 0.003
       # a parameter whose window's relative standard error exceeds this is not determined there: held [1] (read-only)

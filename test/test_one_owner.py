@@ -41,6 +41,16 @@ def test_a_sample_is_found_again_from_its_own_time(t0, rate, k):
     assert grid.sample_ns(np.array([k, k + 1])).tolist() == [t_ns, grid.sample_ns(k + 1)]
 
 
+@given(t0=st.integers(-2 ** 62, 2 ** 62), t=st.integers(-2 ** 62, 2 ** 62),
+       rate=st.sampled_from([20000.0, 10000.0, 1000.0, 40000.0, 50000.0, 1e9]))
+@example(t0=1_700_000_000_000_000_123, t=1_700_000_000_000_050_123, rate=20000.0)
+def test_any_stamp_finds_the_first_sample_at_or_after_it(t0, t, rate):
+    """Also where the rate divides 1e9 (the integer path every measured input takes)."""
+    grid = TimeGrid(t0, rate)
+    k = grid.first_at_or_after(t)
+    assert grid.sample_ns(k) >= t > grid.sample_ns(k - 1)
+
+
 def test_the_grid_after_a_run_follows_its_last_skip_or_clock_jump():
     start = 1_000_000_000
     events = [RunEvent(10, 'torque', start, value=1.0), RunEvent(50, 'skip', start + 7, samples=5),

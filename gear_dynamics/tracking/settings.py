@@ -35,9 +35,11 @@ class TrackSettings:
         grid), s.
     skip : float
         Seconds simulated before each window and not compared: the window's run starts at the
-        static equilibrium of the operating point there, and its transient dies out, s (the
-        default set's is below 1e-4 of the TE's rms after 0.1 s; after 0.02 s it was 2.5 %,
-        and the windows' estimates moved by 3 to 10 standard errors with it).
+        follower's state there, with the sensitivities of the static equilibrium: their
+        transient dies out in it, s. The mesh damping's is the slowest: after 0.1 s the
+        windows' estimates of ch were still biased by 0.4 % (1.3 standard errors, z's mean
+        0.66), after 0.2 s not (-0.05 %, z's mean -0.09, spread 1.05; seed 5 of the bench's
+        bags).
     drift : float
         The random walk each parameter is allowed between estimates, relative per sqrt(s):
         the tracked estimate's prior widens by ``drift**2 * every`` a step, which is what lets
@@ -72,7 +74,7 @@ class TrackSettings:
     keys: tuple[str, ...] = ('khm1',)
     window: float = 0.5
     every: float = 0.5
-    skip: float = 0.1
+    skip: float = 0.2
     drift: float = 0.003
     max_se: float = 0.05
     max_residual: float = 0.3

@@ -308,13 +308,15 @@ class Tracker:
         return any(e.kind == 'gear' for e in upto)
 
     def _signal_in(self, lo_ns: int, hi_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """The measured samples in [lo_ns, hi_ns]; those before lo_ns let go (views, no copy)."""
         if not self._t:
             return np.zeros(0, np.int64), np.zeros(0)
-        t, v = np.concatenate(self._t), np.concatenate(self._v)
-        keep = t >= lo_ns
-        self._t, self._v = [t[keep]], [v[keep]]     # older than the window: not needed again
-        inside = keep & (t <= hi_ns)
-        return t[inside], v[inside]
+        if len(self._t) > 1:
+            self._t, self._v = [np.concatenate(self._t)], [np.concatenate(self._v)]
+        t, v = self._t[0], self._v[0]
+        lo, hi = np.searchsorted(t, lo_ns), np.searchsorted(t, hi_ns, side='right')
+        self._t, self._v = [t[lo:]], [v[lo:]]        # older than the window: not needed again
+        return t[lo:hi], v[lo:hi]
 
     def _window_record(self, end: int) -> TrackRecord:
         s = self.settings
