@@ -435,7 +435,11 @@ class Tracker:
                     self.cov[j, j] = fit.se[j] ** 2
                     self._restart[j] = False
         if taken:
-            self._run_x = self.x.copy()
+            # The follower runs with the reference but where the detector holds a change: a
+            # follower on the tracked estimate would start every window from a state of that
+            # estimate, and the window would lean to it (ch wandered by 2 to 3 % so, its
+            # windows' z's a mean of +-2); on a change, with the estimate, on the changed orbit.
+            self._run_x = np.where(self.detector.found, self.x, self.reference)
         self._restart &= self.detector.found
         if det.any():
             # The follower goes on with the estimate: its state stays on the rig's orbit.
