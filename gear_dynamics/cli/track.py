@@ -11,6 +11,7 @@ import argparse
 import csv
 import json
 import math
+import re
 from typing import Any
 
 from gear_dynamics.cli.common import (
@@ -146,9 +147,16 @@ def cmd_track(args: argparse.Namespace) -> int:
             print(f'  {name}: {last.value[j]:.6g} +- {last.se[j]:.2g} '
                   f'({100 * last.change[j]:+.2f} % +- {100 * last.change_se[j]:.2f} % from the '
                   f'file), held in {held} of {len(result.records)} windows')
-    notes = {r.note.split(':')[0] for r in result.records if r.note}
-    for note in result.notes + sorted(notes):
+    # Each kind of note once, with how many windows said it (its figures left out).
+    kinds: dict[str, int] = {}
+    for r in result.records:
+        if r.note:
+            kind = re.sub(r'\s*\([^)]*\)', '', r.note)
+            kinds[kind] = kinds.get(kind, 0) + 1
+    for note in result.notes:
         print(f'  note: {note}')
+    for kind, n in kinds.items():
+        print(f'  note ({n} windows): {kind}')
     return 0
 
 
