@@ -42,7 +42,7 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
                 os.path.join(ROOT, 'config', 'sim_node.yaml'),
                 '-p', 'operating_point.speed:=350.0', '-p', 'operating_point.torque:=96.25',
                 '-p', 'inputs.speed_source:=joint_state', '-p', 'inputs.speed_joint:=pinion',
-                '-p', 'inputs.torque_source:=wrench', '-p', 'inputs.delay:=0.005']
+                '-p', 'inputs.torque_source:=wrench', '-p', 'inputs.delay:=0.02']
     if track:
         node_cmd += ['-p', 'track.enabled:=true', '-p', 'track.signal:=encoders:/rig/encoders',
                      '-p', "track.parameters:=['gear.khm1','gear.ch']",

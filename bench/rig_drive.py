@@ -7,9 +7,9 @@ at the same sample 0 and operating point, so that both run the same mesh phase. 
 it publishes the last 10 ms of a measured pinion speed (350 rad/s, +-3 % over 7 s, 0.3 rad/s of
 noise) and torque (96.25 N*m, 1 N*m of noise) at 1 kHz, stamped when taken (``JointState`` on
 ``speed_measured``, ``WrenchStamped`` on ``torque_measured``), applies them to itself as the
-node does (their stamp plus 5 ms), and publishes what its two 2^20-count encoders read 10 kHz
-(20 nm of noise), 30 ms behind, in batches on ``/rig/encoders`` (``PointCloud2`` of ``t``,
-``pinion``, ``gear``). Until SIGINT.
+node does (at their stamp plus ``inputs.delay``, 20 ms: they go out 10 ms at a time), and
+publishes what its two 2^20-count encoders read at 10 kHz (20 nm of noise), 30 ms behind, in
+batches on ``/rig/encoders`` (``PointCloud2`` of ``t``, ``pinion``, ``gear``). Until SIGINT.
 """
 
 from __future__ import annotations
@@ -32,6 +32,9 @@ from gear_dynamics.settings.fit_keys import with_values
 
 COUNTS, NOISE, ZERO, ENC_STEP = 2 ** 20, 2e-8, 0.3, 2          # every 2nd 20 kHz sample
 BEHIND_NS = 30_000_000
+#: The node's inputs.delay to run with: the measurements go out every 10 ms, the oldest 10 ms
+#: after it was taken, so a delay below that makes them late (acting after their sample).
+DELAY = 0.02
 
 
 def _stamp(msg, ns: int) -> None:
@@ -59,7 +62,7 @@ def main() -> None:
     enc_pub = node.create_publisher(PointCloud2, '/rig/encoders',
                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     phys = PhysicalParams()
-    truth = VirtualGearPair(phys, 350.0, torque=96.25, inputs=InputConfig(delay=0.005))
+    truth = VirtualGearPair(phys, 350.0, torque=96.25, inputs=InputConfig(delay=DELAY))
     truth.anchor(t0[0])
     fields = [PointField(name=k, offset=8 * i, datatype=8, count=1)
               for i, k in enumerate(('t', 'pinion', 'gear'))]

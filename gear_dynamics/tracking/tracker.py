@@ -50,6 +50,8 @@ MAX_BACKLOG = 64
 #: Gauss-Newton iterations of a window at most: one where the estimate is near (a drift, the
 #: steady state), more after a step, until what is left is the sensors' noise.
 MAX_ITERATIONS = 4
+#: The largest step a window's iteration takes a parameter, in log-parameters (35 %).
+MAX_STEP = 0.3
 
 
 @dataclass
@@ -352,7 +354,10 @@ class Tracker:
             if fit.chaotic or not fit.determined.any() or self._follows(fit) or \
                     iterations == MAX_ITERATIONS:
                 break
-            x = fit.estimate
+            # On from where the step led, by at most MAX_STEP a parameter (a trust region: a
+            # first linearisation far from the rig's set can point anywhere, even to a set the
+            # core refuses).
+            x = x + np.clip(fit.estimate - x, -MAX_STEP, MAX_STEP)
         note = ''
         if fit.chaotic:
             note = 'the response is chaotic here (a rattle, a jump): held'
