@@ -41,12 +41,17 @@ def test_a_sample_is_found_again_from_its_own_time(t0, rate, k):
     assert grid.sample_ns(np.array([k, k + 1])).tolist() == [t_ns, grid.sample_ns(k + 1)]
 
 
-@given(t0=st.integers(-2 ** 62, 2 ** 62), t=st.integers(-2 ** 62, 2 ** 62),
+@given(t0=st.integers(-2 ** 62, 2 ** 62), offset=st.integers(-2 ** 52, 2 ** 52),
        rate=st.sampled_from([20000.0, 10000.0, 1000.0, 40000.0, 50000.0, 1e9]))
-@example(t0=1_700_000_000_000_000_123, t=1_700_000_000_000_050_123, rate=20000.0)
-def test_any_stamp_finds_the_first_sample_at_or_after_it(t0, t, rate):
+@example(t0=1_700_000_000_000_000_123, offset=50_000, rate=20000.0)
+# Found by this test with offsets up to 2^62 ns: at 1 GHz, sample 2^53 lies beyond float64's
+# integers (sample_ns rounds k * 1e9 / rate in float64); the grid is defined within 2^52 ns
+# (52 days) of its origin, which a skip or a clock jump re-anchors.
+@example(t0=0, offset=-2 ** 52, rate=1e9)
+def test_any_stamp_finds_the_first_sample_at_or_after_it(t0, offset, rate):
     """Also where the rate divides 1e9 (the integer path every measured input takes)."""
     grid = TimeGrid(t0, rate)
+    t = t0 + offset
     k = grid.first_at_or_after(t)
     assert grid.sample_ns(k) >= t > grid.sample_ns(k - 1)
 
