@@ -60,7 +60,10 @@ setup(
         'mcap-ros2-support>=0.5',
     ],
     extras_require={
-        'test': ['pytest>=7', 'hypothesis>=6.80', 'pytest-xdist>=3'],
+        'test': ['pytest>=7', 'hypothesis>=6.80', 'pytest-xdist>=3', 'fmpy>=0.3.20',
+                 'pythonfmu3>=0.3.4', 'pythonfmu>=0.6.5'],
+        # gear-dynamics fmu: the packagers (FMI 3.0 and 2.0); no rosdep keys: pip.
+        'fmu': ['pythonfmu3>=0.3.4', 'pythonfmu>=0.6.5'],
         # export: Parquet files, and CSV written by Arrow's C++ writer (about 7x faster).
         'parquet': ['pyarrow>=14'],
     },

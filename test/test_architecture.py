@@ -6,7 +6,8 @@ for its JIT switch (``model.jit``); ``sensors`` (what a rig measures: the accele
 sensors' kernels with its own); ``bag`` (the recording format) stands on ``realtime`` and
 ``sensors``; ``settings`` (the node's parameter file) on ``realtime`` and ``sensors``;
 ``offline`` (work on recordings) on ``bag``, ``settings``, ``realtime`` and ``study``; ``ros``
-is the glue on the core (never ``offline``), ``cli`` the top. A module may import the package
+is the glue on the core (never ``offline``), ``fmu`` (the twin as an FMI unit) a glue of its
+own on ``realtime`` and ``settings``, ``cli`` the top. A module may import the package
 root (``__version__``), its own layer and the layers ``ALLOWED`` names for it, never another;
 and never another module's private names, neither ``from module import _name`` nor
 ``module._name``.
@@ -34,8 +35,9 @@ ALLOWED = {
     'tracking': {'model', 'realtime', 'settings'},
     'offline': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings', 'tracking'},
     'ros': {'model', 'sensors', 'realtime', 'bag', 'settings', 'tracking'},
+    'fmu': {'model', 'sensors', 'realtime', 'settings'},
     'cli': {'model', 'dsp', 'sensors', 'study', 'realtime', 'bag', 'settings', 'offline',
-            'ros', 'tracking'},
+            'ros', 'tracking', 'fmu'},
 }
 LAYERS = tuple(ALLOWED)
 

@@ -12,13 +12,13 @@ import sys
 
 from gear_dynamics import __version__
 from gear_dynamics.bag.reader import RecordingError
-from gear_dynamics.cli import model, recordings, rig, track
+from gear_dynamics.cli import fmu, model, recordings, rig, track
 from gear_dynamics.cli.common import Parser, UsageError
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study.periodic import NoConvergence
 
 #: The groups of commands, in the order ``--help`` lists them.
-GROUPS = (model, recordings, rig, track)
+GROUPS = (model, recordings, rig, track, fmu)
 
 
 def build_parser() -> Parser:

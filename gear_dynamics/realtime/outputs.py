@@ -17,6 +17,11 @@ from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.realtime.events import Batch, TickOutputs
 from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
 
+#: How often the DTE's orders over the impact window are computed by default, Hz (the node's
+#: ``rates.orders_rate``; the FMU's ``dte_order`` outputs): the window spans some 20 mesh
+#: periods, so a faster rate repeats most of it.
+ORDERS_RATE = 10.0
+
 
 @dataclass(frozen=True)
 class OrderAmplitudes:

@@ -2,7 +2,8 @@
 
 The gear set lives under ``gear.*`` with the field names of
 :class:`gear_dynamics.model.params.PhysicalParams` (SI units); descriptions and ranges come from
-:data:`gear_dynamics.model.params.PHYSICAL_SPEC`, the same table that validates them.
+:data:`gear_dynamics.settings.gear_parameters.GEAR_PARAMETERS`, built from the tables that
+validate them.
 """
 
 from __future__ import annotations
@@ -17,30 +18,28 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 import yaml
 
-from gear_dynamics.model.faults import FAULT_PREFIX, MEMBERS
-from gear_dynamics.model.geometry import Geometry, GEOMETRY_KEYS
+from gear_dynamics.model.geometry import GEOMETRY_KEYS
 from gear_dynamics.model.params import DEFAULT_SPEED, DEFAULT_TORQUE, PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.presets import PRESETS
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import RealtimeConfig, STEP_KEY, TICK_RATE
 from gear_dynamics.realtime.inputs import InputConfig
+from gear_dynamics.realtime.outputs import ORDERS_RATE
 from gear_dynamics.realtime.rig_condition import DEFAULT_ALARMS
 from gear_dynamics.sensors import DEFAULT_ACCELEROMETERS, DEFAULT_TACHOMETER
+from gear_dynamics.settings.gear_parameters import GEAR_PARAMETERS
 from gear_dynamics.settings.params_file import (
     ACCEL_PREFIX,
     accelerometer_names,
     channel_defaults,
     CHANNEL_PARAMS,
     CONFIG_PARAMS,
-    CONTACT_RATIO_PARAM,
-    FAULT_PARAMS,
     GEAR_PREFIX,
     INPUT_PARAMS,
     section_applies,
 )
 from gear_dynamics.tracking import TrackSettings
 
-_DEFAULT_PHYS = PhysicalParams()
 _DEFAULT_RT = RealtimeConfig()
 _DEFAULT_IN = InputConfig()
 _DEFAULT_TRACK = TrackSettings()
@@ -59,8 +58,8 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
     'rates.publish_rate': (TICK_RATE, 'timer rate: scalar topics and sample batches', 'Hz',
                            (1.0, 2000.0), True),
     'rates.diagnostics_rate': (1.0, 'diagnostics publish rate', 'Hz', (0.1, 100.0), True),
-    'rates.orders_rate': (10.0, 'order_amplitudes publish rate (DTE orders 1-5 and A over the '
-                          'impact window)', 'Hz', (0.1, 100.0), True),
+    'rates.orders_rate': (ORDERS_RATE, 'order_amplitudes publish rate (DTE orders 1-5 and A '
+                          'over the impact window)', 'Hz', (0.1, 100.0), True),
     'limits.torque_max': (_DEFAULT_RT.torque_limit, 'largest accepted |torque command| (> 0)',
                           'N*m',
                           (0.0, 1e7), False),
@@ -214,7 +213,6 @@ NODE_PARAMS: dict[str, tuple[Any, str, str, tuple[float, float] | None, bool]] =
 
 #: The range bound of a gear.* key that has none (a descriptor range needs both ends).
 _UNBOUNDED = 1e300
-_SERIES = {k for k, s in PHYSICAL_SPEC.items() if s.series}
 
 
 def _descriptor(name: str, description: str, unit: str, rng: tuple[float, float] | None,
@@ -251,36 +249,25 @@ def declarations(accelerometers: list[str] | None = None
             name = f'{ACCEL_PREFIX}{channel}.{key}'
             out.append((name, default, _descriptor(name, f'{channel}: {desc}', unit, None, True,
                                                    default)))
-    for key, spec in PHYSICAL_SPEC.items():
-        default = getattr(_DEFAULT_PHYS, key)
-        if spec.series:
+    for p in GEAR_PARAMETERS:
+        if p.kind == 'series':
             # An empty list carries no type in ROS parameters: 'no harmonics' is [0.0].
-            default = [float(v) for v in default] or [0.0]
-            d = ParameterDescriptor(name=GEAR_PREFIX + key,
-                                    type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-                                    description=f'{spec.description} [{spec.unit}]')
+            default = list(p.default) or [0.0]
+            d = ParameterDescriptor(name=p.name, type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                    description=f'{p.description} [{p.unit}]',
+                                    read_only=p.fixed)
+        elif p.kind == 'text':
+            default = p.default
+            d = _descriptor(p.name, p.description, p.unit, None, p.fixed, default)
         else:
-            rng = (spec.lo if spec.lo is not None else -_UNBOUNDED,
-                   spec.hi if spec.hi is not None else _UNBOUNDED)
+            default = p.default
+            rng = (p.lo if p.lo is not None else -_UNBOUNDED,
+                   p.hi if p.hi is not None else _UNBOUNDED)
             # A descriptor range is closed: an excluded bound is said in the description.
-            desc = spec.description + (f' (> {spec.lo:g})' if spec.lo_open else '')
-            d = _descriptor(GEAR_PREFIX + key, desc, spec.unit, rng, False, 1.0)
-        out.append((GEAR_PREFIX + key, default, d))
-    name, default, desc, unit, rng = CONTACT_RATIO_PARAM
-    out.append((name, default, _descriptor(name, desc, unit, rng, False, default)))
-    for member in MEMBERS:
-        for key, (default, desc, unit, rng) in FAULT_PARAMS.items():
-            name = f'{FAULT_PREFIX}{member}.{key}'
-            d = _descriptor(name, f'{member}: {desc}', unit, rng, False, default)
-            if isinstance(default, list):
-                d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-            out.append((name, default, d))
-    geo = Geometry()
-    for key in GEOMETRY_KEYS:
-        default = getattr(geo, key)
-        out.append((GEAR_PREFIX + key, default, ParameterDescriptor(
-            name=GEAR_PREFIX + key, read_only=True,
-            description=f'gear geometry: {key} [deg or teeth]')))
+            desc = (p.description + (f' (> {p.lo:g})' if p.lo_open else '')
+                    + (f' (< {p.hi:g})' if p.hi_open else ''))
+            d = _descriptor(p.name, desc, p.unit, rng, p.fixed, default)
+        out.append((p.name, default, d))
     return out
 
 

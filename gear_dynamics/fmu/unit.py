@@ -1,0 +1,238 @@
+"""The twin as a co-simulation unit: FMI's life cycle over :class:`VirtualGearPair`, without FMI.
+
+What both FMU adapters (:mod:`gear_dynamics.fmu.slaves`) call, testable without building an
+FMU: set and get variables by name, start at a time, step from a communication point over any
+step, copy and restore the whole state.
+
+Time: the twin's sample grid starts at the start time (sample k at ``t_start + k /
+sample_rate``, the parameter file's ``rates.sample_rate``). A step to ``t + h`` integrates the
+whole samples up to it (:meth:`VirtualGearPair.sample_index_at`); the outputs are those of the
+last sample at or before the communication point (at most one sample period old: none when the
+points fall on the grid, as 1 ms points do on the 20 kHz grid). A step shorter than a sample
+integrates nothing and leaves the outputs as they were. Inputs set before a step are applied at
+its first sample boundary, as the node applies a command; the parameter file's slew limits
+shape them as in the node.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+
+from gear_dynamics.fmu.interface import (
+    BEARING_OUTPUTS,
+    DTE_ORDERS,
+    Interface,
+    slot_name,
+)
+from gear_dynamics.model import kernels as K
+from gear_dynamics.model.gear_pair import MeshPhase, rotation_te
+from gear_dynamics.model.geometry import GEOMETRY_KEYS
+from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
+from gear_dynamics.model.validation import ParameterError
+from gear_dynamics.realtime import STEP_KEY, VirtualGearPair
+from gear_dynamics.realtime.events import Batch
+from gear_dynamics.realtime.outputs import ORDERS_RATE
+from gear_dynamics.sensors import AccelerometerBank
+from gear_dynamics.settings.params_file import GEAR_PREFIX, gear_set, realtime_config
+
+#: Input name -> the twin's command key its refusals name.
+_INPUT_KEYS = {'speed_command': 'pinion_speed', 'torque_command': 'pinion_torque'}
+
+
+def variable_name(e: ParameterError, changed: tuple[str, ...] = ()) -> str:
+    """A core refusal in the FMU's words: the variable, the value and the rule.
+
+    ``khr1[0]`` is ``gear.khr1[1]``; the stability of the fixed step, which no single key
+    owns, names the parameters ``changed``.
+    """
+    if e.key == STEP_KEY:
+        culprits = ', '.join(changed) or 'the gear set'
+        return f'{culprits}: refused, the fixed real-time step would be unstable ({e.allowed})'
+    base, bracket, rest = e.key.partition('[')
+    if base in PHYSICAL_SPEC or base in GEOMETRY_KEYS:
+        name = GEAR_PREFIX + base
+        name = slot_name(name, int(rest.rstrip(']'))) if bracket else name
+    else:
+        name = _INPUT_KEYS.get(base, e.key)
+    value = list(e.value) if isinstance(e.value, tuple) else e.value
+    return f'{name} = {value!r} is not allowed: {e.allowed}'
+
+
+class CoSimulationUnit:
+    """The gear pair stepped by an importer's communication points.
+
+    Parameters
+    ----------
+    iface : Interface
+        The variables, with the parameter file's start values
+        (:func:`gear_dynamics.fmu.interface.interface`).
+    """
+
+    def __init__(self, iface: Interface) -> None:
+        self.interface = iface
+        self._variables = iface.by_name
+        self.values: dict[str, Any] = iface.start_values
+        self.outputs: dict[str, Any] = {v.name: 0 if v.kind == 'int' else 0.0
+                                        for v in iface.of('output')}
+        self.config = realtime_config(iface.settings)
+        self.twin: VirtualGearPair | None = None
+        self.accelerometers: AccelerometerBank | None = None
+        self._changed: list[str] = []      # parameters set since the last step
+        self.refusal: str | None = None    # why the last start or step was refused
+        self.time = 0.0                    # the communication point reached, s
+        # The orders are computed at the node's rates.orders_rate, on the sample grid: at the
+        # first communication point in each period of that many samples.
+        rate = float(iface.settings.get('rates.orders_rate', ORDERS_RATE))
+        self._orders_every = max(1, round(self.config.sample_rate / rate))
+        self._orders_block = -1
+
+    # ------------------------------------------------------------------ variables
+
+    def set(self, name: str, value: Any) -> None:
+        """Set a parameter or an input (a parameter acts at the next step; checked there)."""
+        var = self._variables[name]
+        if var.causality == 'output':
+            raise KeyError(f'{name} is an output')
+        self.values[name] = value
+        if var.causality == 'parameter' and name not in self._changed:
+            self._changed.append(name)
+
+    def get(self, name: str) -> Any:
+        """A variable's value now (an output: at the last sample)."""
+        if name in self.outputs:
+            return self.outputs[name]
+        return self.values[name]
+
+    # ------------------------------------------------------------------ life cycle
+
+    def _gear_set(self) -> PhysicalParams:
+        return gear_set(self.interface.gear_values(self.values))
+
+    def start(self, t_start: float) -> str | None:
+        """Build the twin at the static equilibrium of the start values, sample 0 at ``t_start``.
+
+        Returns None, or the refusal (a parameter or input out of range) in one line.
+        """
+        try:
+            phys = self._gear_set()
+            self.twin = VirtualGearPair(phys, float(self.values['pinion_speed']),
+                                        torque=float(self.values['pinion_torque']),
+                                        config=self.config, t0=float(t_start))
+        except ParameterError as e:
+            self.refusal = variable_name(e, tuple(self._changed))
+            return self.refusal
+        self._changed.clear()
+        self.twin.take_events()
+        self.accelerometers = AccelerometerBank(self.interface.channels, phys,
+                                                self.config.sample_rate, seed=self.interface.seed)
+        self._rest_outputs()
+        self.refusal = None
+        self.time = float(t_start)
+        return None
+
+    def step(self, t: float, h: float) -> str | None:
+        """Advance from communication point ``t`` over ``h`` seconds (any h >= 0).
+
+        Returns None, or the refusal in one line: a parameter or input out of range (the
+        twin keeps its previous gear set and commands, and does not move).
+        """
+        twin = self.twin
+        if twin is None:
+            self.refusal = self.refusal or 'the unit was not started'
+            return self.refusal
+        try:
+            if self._changed:
+                phys = self._gear_set()
+                twin.set_physical(phys)
+                self.accelerometers.phys = phys
+            speed = float(self.values['pinion_speed'])
+            torque = float(self.values['pinion_torque'])
+            if speed != twin.speed_target:
+                twin.command_speed(speed)
+            if torque != twin.torque_target:
+                twin.command_torque(torque)
+        except ParameterError as e:
+            self.refusal = variable_name(e, tuple(self._changed))
+            return self.refusal
+        self._changed.clear()
+        self.refusal = None
+        index = twin.sample_index_at(t + h)
+        if index > twin.sample_index:
+            batch = twin.advance_to_index(index, catch_up=False)
+            if batch.index.size:
+                self._sample_outputs(batch)
+        # The run's event log is for a replay; the importer has its own record: a run of days
+        # must not grow it.
+        twin.take_events()
+        self.time = t + h
+        return None
+
+    def snapshot(self) -> Any:
+        """Everything the unit is, for :meth:`restore` (FMI's get FMU state)."""
+        return copy.deepcopy((self.twin, self.accelerometers, self.values, self.outputs,
+                              self._changed, self.refusal, self.time, self._orders_block))
+
+    def restore(self, snap: Any) -> None:
+        """Be again what :meth:`snapshot` took (FMI's set FMU state); ``snap`` stays usable."""
+        (self.twin, self.accelerometers, self.values, self.outputs, self._changed,
+         self.refusal, self.time, self._orders_block) = copy.deepcopy(snap)
+
+    # ------------------------------------------------------------------ outputs
+
+    def _common_outputs(self, dte: float) -> None:
+        twin, out = self.twin, self.outputs
+        out['contact'] = int(MeshPhase.of(dte, twin.phys.backlash_half))
+        regime, a = twin.window_summary()
+        out['impact_state'] = int(regime)
+        out['dte_peak_to_peak'] = float(a)
+        speed = twin.pinion_speed
+        out['applied_speed'] = speed
+        out['applied_torque'] = twin.torque
+        out['mesh_frequency'] = twin.scaling.mesh_hz(speed)
+        out['resets'] = int(twin.health.resets)
+        block = twin.sample_index // self._orders_every
+        if block == self._orders_block:
+            return
+        self._orders_block = block
+        orders = twin.order_amplitudes(DTE_ORDERS)
+        amp = np.zeros(DTE_ORDERS) if orders is None else orders.amplitude
+        defined = 0 if orders is None else int(np.isfinite(amp).sum())
+        out['orders_defined'] = defined
+        for k in range(1, DTE_ORDERS + 1):
+            out[f'dte_order[{k}]'] = float(amp[k - 1]) if k <= defined else 0.0
+
+    def _rest_outputs(self) -> None:
+        """The outputs at the start: the static equilibrium's (at rest: no acceleration)."""
+        twin, out = self.twin, self.outputs
+        s = twin.scaling
+        dte = float(twin.state.y[K.Y_LAMBDA] * s.length)
+        force = s.k_hm * s.length * s.f_1m(twin.torque)
+        out.update(dte=dte, dte_rate=0.0, mesh_force=force,
+                   mesh_torque=float(twin.mesh_moment(force)),
+                   rotation_te=float(rotation_te(twin.state.y, twin.state.phase, twin.params)
+                                     * s.length),
+                   mesh_phase=float(twin.state.phase))
+        for name, f in zip(BEARING_OUTPUTS, twin.phys.bearing_forces(twin.state.y)):
+            out[name] = float(f)
+        for ch in self.interface.channels:
+            out[f'accel.{ch.name}'] = 0.0
+        self._common_outputs(dte)
+
+    def _sample_outputs(self, batch: Batch) -> None:
+        out = self.outputs
+        dte = float(batch.dte[-1])
+        force = float(batch.mesh_force[-1])
+        out.update(dte=dte, dte_rate=float(batch.dte_rate[-1]), mesh_force=force,
+                   mesh_torque=float(self.twin.mesh_moment(force)),
+                   rotation_te=float(batch.rotation_te[-1]),
+                   mesh_phase=float(batch.mesh_phase[-1]))
+        for name, f in zip(BEARING_OUTPUTS, batch.bearing_force[-1]):
+            out[name] = float(f)
+        if self.interface.channels:
+            signals = self.accelerometers.respond(batch)[-1]
+            for ch, v in zip(self.interface.channels, signals):
+                out[f'accel.{ch.name}'] = float(v)
+        self._common_outputs(dte)
