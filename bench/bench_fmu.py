@@ -5,8 +5,8 @@ The default gear set at 3 000 rpm, ``--seconds`` simulated seconds each, in one 
 variants alternated ``--rounds`` times (a shared machine drifts; the ratios hold):
 
 * **direct**: ``VirtualGearPair.advance_to_index`` every 1 ms (the engine alone, its batch);
-* **unit**: :class:`gear_dynamics.fmu.CoSimulationUnit` every 1 ms (the engine and every
-  output: accelerometers, bearing forces, regime, orders at 10 Hz), no FMI;
+* **unit**: :class:`gear_dynamics.fmu.CoSimulationUnit` every 1 ms, reading DTE, mesh force
+  and impact state (the outputs are computed when read; the orders at 10 Hz), no FMI;
 * **FMPy loop, 3 outputs**: the FMI 3.0 FMU through FMPy's low-level API, ``doStep`` and a
   get of DTE, mesh force and impact state each step (what a co-simulation master does);
 * **simulate_fmu, 3 outputs / all outputs**: ``fmpy.simulate_fmu`` at ``output_interval``
@@ -107,7 +107,7 @@ def main() -> None:
         fmu2 = build_fmu({}, os.path.join(tmp, 'gear_pair2.fmu'), 2)
         variants = {
             'direct (VirtualGearPair)': lambda s: direct(s),
-            'unit (every output, no FMI)': lambda s: unit(s),
+            'unit (3 outputs read, no FMI)': lambda s: unit(s),
             'FMI 3.0, FMPy loop, 3 outputs': lambda s: fmpy_loop(fmu3, s),
             'FMI 3.0, simulate_fmu, 3 outputs': lambda s: simulate(fmu3, s, THREE),
             'FMI 3.0, simulate_fmu, all outputs': lambda s: simulate(fmu3, s, None),

@@ -138,7 +138,8 @@ def test_both_versions_validate(fmus):
         for out in ('dte', 'mesh_force', 'impact_state', 'bearing_force.gear.z',
                     'accel.pinion_radial', 'dte_order[1]'):
             assert names[out].causality == 'output'
-        assert names['impact_state'].type in ('Int32', 'Integer')
+        # FMI 2.0: Real, as fmi_adapter reads every output.
+        assert names['impact_state'].type == ('Int32' if fmi == 3 else 'Real')
         assert names['dte'].unit == 'm' and names['mesh_force'].unit == 'N'
 
 
@@ -349,3 +350,25 @@ def test_unit_fixed_start_outputs_are_the_static_equilibrium():
     assert u.get('mesh_force') > 0 and u.get('contact') == 1
     assert u.get('dte') > phys.backlash_half
     assert u.get('applied_torque') == 96.25
+
+
+def test_unit_outputs_read_late_equal_outputs_read_every_step():
+    """Outputs are computed when read: a reader of every step and one of the last step alone
+    see the same values, through a gear change and more samples than the accelerometers
+    wait for unread."""
+    every, late = (CoSimulationUnit(interface({})) for _ in range(2))
+    names = [v.name for v in every.interface.of('output')]
+    seen = []
+    for u in (every, late):
+        u.start(0.0)
+        t = 0.0
+        for k in range(150):
+            if k == 60:
+                u.set('gear.khm1', 1.8e8)
+            u.step(t, 1e-3)
+            t += 1e-3
+            if u is every:
+                [u.get(n) for n in names]
+        seen.append([u.get(n) for n in names])
+    assert seen[0] == seen[1]
+    assert every.get('accel.pinion_radial') != 0.0

@@ -38,7 +38,11 @@ class GearPairFmi2(GearPairAdapter, Fmi2Slave):
                                                     step_size=DEFAULT_STEP)
 
     def _declare(self, var: Variable, getter: Any, setter: Any) -> Any:
-        return _FMI2_TYPES[var.kind](var.name, causality=getattr(Fmi2Causality, var.causality),
+        # The integer outputs are Real in 2.0: fmi_adapter, the FMI 2.0 importer of ROS,
+        # reads every output as a Real (a std_msgs/Float64 topic), and pythonfmu refuses a
+        # Real read of an Integer as a fatal error. 0, 1, 2 are exact either way.
+        kind = 'real' if var.kind == 'int' and var.causality == 'output' else var.kind
+        return _FMI2_TYPES[kind](var.name, causality=getattr(Fmi2Causality, var.causality),
                                 variability=getattr(Fmi2Variability, var.variability),
                                 description=var.description, getter=getter, setter=setter)
 

@@ -38,6 +38,9 @@ from gear_dynamics.realtime.outputs import ORDERS_RATE
 from gear_dynamics.sensors import AccelerometerBank
 from gear_dynamics.settings.params_file import GEAR_PREFIX, gear_set, realtime_config
 
+#: Most samples the accelerometers wait for before they are fed unread (0.1 s at 20 kHz): what
+#: an importer that never reads them keeps.
+ACCEL_FLUSH = 2000
 #: Input name -> the twin's command key its refusals name.
 _INPUT_KEYS = {'speed_command': 'pinion_speed', 'torque_command': 'pinion_torque'}
 
@@ -88,6 +91,15 @@ class CoSimulationUnit:
         rate = float(iface.settings.get('rates.orders_rate', ORDERS_RATE))
         self._orders_every = max(1, round(self.config.sample_rate / rate))
         self._orders_block = -1
+        # Outputs are computed when first read after a step (an importer that reads three of
+        # them pays for three): the last batch, and the accelerometers' samples not yet fed
+        # (the bank gives the same signals however its samples are cut, :class:`Accelerometer
+        # Bank`), fed at a read or once ACCEL_FLUSH of them wait.
+        self._last: Batch | None = None
+        self._stale = False
+        self._pending: list[Batch] = []
+        self._pending_samples = 0
+        self._accel_names = frozenset(f'accel.{ch.name}' for ch in iface.channels)
 
     # ------------------------------------------------------------------ variables
 
@@ -103,6 +115,10 @@ class CoSimulationUnit:
     def get(self, name: str) -> Any:
         """A variable's value now (an output: at the last sample)."""
         if name in self.outputs:
+            if self._stale:
+                self._sample_outputs()
+            if self._pending and name in self._accel_names:
+                self._respond()
             return self.outputs[name]
         return self.values[name]
 
@@ -146,6 +162,8 @@ class CoSimulationUnit:
         try:
             if self._changed:
                 phys = self._gear_set()
+                # The samples so far are told in the gear set they ran with.
+                self.get(next(iter(self._accel_names), 'dte'))
                 twin.set_physical(phys)
                 self.accelerometers.phys = phys
             speed = float(self.values['pinion_speed'])
@@ -163,7 +181,13 @@ class CoSimulationUnit:
         if index > twin.sample_index:
             batch = twin.advance_to_index(index, catch_up=False)
             if batch.index.size:
-                self._sample_outputs(batch)
+                self._last, self._stale = batch, True
+                if self._accel_names:
+                    self._pending.append(batch)
+                    self._pending_samples += batch.index.size
+                    if self._pending_samples >= ACCEL_FLUSH:
+                        self._respond()
+                self._orders()
         # The run's event log is for a replay; the importer has its own record: a run of days
         # must not grow it.
         twin.take_events()
@@ -173,16 +197,18 @@ class CoSimulationUnit:
     def snapshot(self) -> Any:
         """Everything the unit is, for :meth:`restore` (FMI's get FMU state)."""
         return copy.deepcopy((self.twin, self.accelerometers, self.values, self.outputs,
-                              self._changed, self.refusal, self.time, self._orders_block))
+                              self._changed, self.refusal, self.time, self._orders_block,
+                              self._last, self._stale, self._pending, self._pending_samples))
 
     def restore(self, snap: Any) -> None:
         """Be again what :meth:`snapshot` took (FMI's set FMU state); ``snap`` stays usable."""
         (self.twin, self.accelerometers, self.values, self.outputs, self._changed,
-         self.refusal, self.time, self._orders_block) = copy.deepcopy(snap)
+         self.refusal, self.time, self._orders_block, self._last, self._stale, self._pending,
+         self._pending_samples) = copy.deepcopy(snap)
 
     # ------------------------------------------------------------------ outputs
 
-    def _common_outputs(self, dte: float) -> None:
+    def _state_outputs(self, dte: float) -> None:
         twin, out = self.twin, self.outputs
         out['contact'] = int(MeshPhase.of(dte, twin.phys.backlash_half))
         regime, a = twin.window_summary()
@@ -193,6 +219,10 @@ class CoSimulationUnit:
         out['applied_torque'] = twin.torque
         out['mesh_frequency'] = twin.scaling.mesh_hz(speed)
         out['resets'] = int(twin.health.resets)
+
+    def _orders(self) -> None:
+        """The orders, at the first step in each period of ``rates.orders_rate``."""
+        twin, out = self.twin, self.outputs
         block = twin.sample_index // self._orders_every
         if block == self._orders_block:
             return
@@ -217,12 +247,15 @@ class CoSimulationUnit:
                    mesh_phase=float(twin.state.phase))
         for name, f in zip(BEARING_OUTPUTS, twin.phys.bearing_forces(twin.state.y)):
             out[name] = float(f)
-        for ch in self.interface.channels:
-            out[f'accel.{ch.name}'] = 0.0
-        self._common_outputs(dte)
+        for name in self._accel_names:
+            out[name] = 0.0
+        self._state_outputs(dte)
+        self._orders()
 
-    def _sample_outputs(self, batch: Batch) -> None:
-        out = self.outputs
+    def _sample_outputs(self) -> None:
+        """The outputs of the last batch's last sample (the accelerometers: :meth:`_respond`)."""
+        batch, out = self._last, self.outputs
+        self._stale = False
         dte = float(batch.dte[-1])
         force = float(batch.mesh_force[-1])
         out.update(dte=dte, dte_rate=float(batch.dte_rate[-1]), mesh_force=force,
@@ -231,8 +264,12 @@ class CoSimulationUnit:
                    mesh_phase=float(batch.mesh_phase[-1]))
         for name, f in zip(BEARING_OUTPUTS, batch.bearing_force[-1]):
             out[name] = float(f)
-        if self.interface.channels:
-            signals = self.accelerometers.respond(batch)[-1]
-            for ch, v in zip(self.interface.channels, signals):
-                out[f'accel.{ch.name}'] = float(v)
-        self._common_outputs(dte)
+        self._state_outputs(dte)
+
+    def _respond(self) -> None:
+        """Feed the waiting samples to the accelerometers; their outputs: the last sample's."""
+        batch = Batch.concat(self._pending)
+        self._pending, self._pending_samples = [], 0
+        signals = self.accelerometers.respond(batch)[-1]
+        for ch, v in zip(self.interface.channels, signals):
+            self.outputs[f'accel.{ch.name}'] = float(v)
