@@ -276,3 +276,30 @@ def test_a_gear_set_changed_mid_run_keeps_the_physical_speed_and_state():
     late = slice(a.size - 20000, None)                 # the last second
     assert np.sqrt(np.mean((a[late] - b[late]) ** 2)) < 1e-9 * np.std(b[late])
     assert sims[0].state.clock[1] == pytest.approx(sims[1].state.clock[1], abs=1e-5)
+
+
+def test_samples_on_demand_are_the_batch_bit_for_bit():
+    """advance_samples is advance_to_index with its outputs computed when asked: the batch of
+    its samples, and the last sample's outputs alone, are the batch's floats, through a gear
+    change (the samples keep the set they ran with)."""
+    a = VirtualGearPair(PhysicalParams(), 330.0)
+    b = VirtualGearPair(PhysicalParams(), 330.0)
+    soft = PhysicalParams(khm1=1.7e8, e_r=(20e-6, 3e-6))
+    for k, n in enumerate((7, 20, 1, 33, 20, 200)):
+        if k == 3:
+            a.set_physical(soft)
+            b.set_physical(soft)
+        batch = a.advance_to_index(a.sample_index + n, catch_up=False)
+        samples = b.advance_samples(b.sample_index + n)
+        if k == 2:
+            b.set_physical(PhysicalParams(khm1=2.2e8))   # after the samples were taken
+            a.set_physical(PhysicalParams(khm1=2.2e8))
+        again = samples.batch(batch.pinion_speed, batch.torque, batch.lag)
+        for field in ('index', 't_ns', 'dte', 'dte_rate', 'mesh_force', 'rotation_te',
+                      'mesh_phase', 'bearing_force', 'state'):
+            np.testing.assert_array_equal(getattr(again, field), getattr(batch, field))
+        for q in ('dte', 'dte_rate', 'mesh_force', 'rotation_te'):
+            assert samples.last(q) == getattr(batch, q)[-1]
+        np.testing.assert_array_equal(samples.last_bearing_force(), batch.bearing_force[-1])
+        assert samples.last_phase == batch.mesh_phase[-1]
+    assert a.window_summary() == b.window_summary()

@@ -33,14 +33,22 @@ from gear_dynamics.model.geometry import GEOMETRY_KEYS
 from gear_dynamics.model.params import PHYSICAL_SPEC, PhysicalParams
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import STEP_KEY, VirtualGearPair
-from gear_dynamics.realtime.events import Batch
 from gear_dynamics.realtime.outputs import ORDERS_RATE
+from gear_dynamics.realtime.samples import Samples
 from gear_dynamics.sensors import AccelerometerBank
 from gear_dynamics.settings.params_file import GEAR_PREFIX, gear_set, realtime_config
 
 #: Most samples the accelerometers wait for before they are fed unread (0.1 s at 20 kHz): what
 #: an importer that never reads them keeps.
 ACCEL_FLUSH = 2000
+#: Output -> the group of outputs computed with it at its first read after a step.
+_GROUP_OF = {'dte': 'dte', 'contact': 'dte', 'dte_rate': 'dte_rate', 'mesh_force': 'mesh_force',
+             'mesh_torque': 'mesh_force', 'rotation_te': 'rotation_te',
+             'mesh_phase': 'mesh_phase', 'impact_state': 'window', 'dte_peak_to_peak': 'window',
+             'applied_speed': 'kinematics', 'applied_torque': 'kinematics',
+             'mesh_frequency': 'kinematics', 'resets': 'kinematics',
+             **{name: 'bearing' for name in BEARING_OUTPUTS}}
+_OUTPUT_GROUPS = frozenset(_GROUP_OF.values())
 #: Input name -> the twin's command key its refusals name.
 _INPUT_KEYS = {'speed_command': 'pinion_speed', 'torque_command': 'pinion_torque'}
 
@@ -95,9 +103,9 @@ class CoSimulationUnit:
         # them pays for three): the last batch, and the accelerometers' samples not yet fed
         # (the bank gives the same signals however its samples are cut, :class:`Accelerometer
         # Bank`), fed at a read or once ACCEL_FLUSH of them wait.
-        self._last: Batch | None = None
-        self._stale = False
-        self._pending: list[Batch] = []
+        self._last: Samples | None = None
+        self._stale: set[str] = set()      # the output groups not computed since the step
+        self._pending: list[Samples] = []
         self._pending_samples = 0
         self._accel_names = frozenset(f'accel.{ch.name}' for ch in iface.channels)
 
@@ -115,9 +123,11 @@ class CoSimulationUnit:
     def get(self, name: str) -> Any:
         """A variable's value now (an output: at the last sample)."""
         if name in self.outputs:
-            if self._stale:
-                self._sample_outputs()
-            if self._pending and name in self._accel_names:
+            group = _GROUP_OF.get(name)
+            if group in self._stale:
+                self._stale.discard(group)
+                getattr(self, '_out_' + group)()
+            elif self._pending and name in self._accel_names:
                 self._respond()
             return self.outputs[name]
         return self.values[name]
@@ -162,8 +172,13 @@ class CoSimulationUnit:
         try:
             if self._changed:
                 phys = self._gear_set()
-                # The samples so far are told in the gear set they ran with.
-                self.get(next(iter(self._accel_names), 'dte'))
+                # The outputs so far are told in the gear set they ran with, the
+                # accelerometers fed with it.
+                for group in sorted(self._stale):
+                    getattr(self, '_out_' + group)()
+                self._stale.clear()
+                if self._pending:
+                    self._respond()
                 twin.set_physical(phys)
                 self.accelerometers.phys = phys
             speed = float(self.values['pinion_speed'])
@@ -179,12 +194,12 @@ class CoSimulationUnit:
         self.refusal = None
         index = twin.sample_index_at(t + h)
         if index > twin.sample_index:
-            batch = twin.advance_to_index(index, catch_up=False)
-            if batch.index.size:
-                self._last, self._stale = batch, True
+            samples = twin.advance_samples(index)
+            if samples.size:
+                self._last, self._stale = samples, set(_OUTPUT_GROUPS)
                 if self._accel_names:
-                    self._pending.append(batch)
-                    self._pending_samples += batch.index.size
+                    self._pending.append(samples)
+                    self._pending_samples += samples.size
                     if self._pending_samples >= ACCEL_FLUSH:
                         self._respond()
                 self._orders()
@@ -208,17 +223,21 @@ class CoSimulationUnit:
 
     # ------------------------------------------------------------------ outputs
 
-    def _state_outputs(self, dte: float) -> None:
+    def _out_window(self) -> None:
+        regime, a = self.twin.window_summary()
+        self.outputs['impact_state'] = int(regime)
+        self.outputs['dte_peak_to_peak'] = float(a)
+
+    def _out_kinematics(self) -> None:
         twin, out = self.twin, self.outputs
-        out['contact'] = int(MeshPhase.of(dte, twin.phys.backlash_half))
-        regime, a = twin.window_summary()
-        out['impact_state'] = int(regime)
-        out['dte_peak_to_peak'] = float(a)
         speed = twin.pinion_speed
         out['applied_speed'] = speed
         out['applied_torque'] = twin.torque
         out['mesh_frequency'] = twin.scaling.mesh_hz(speed)
         out['resets'] = int(twin.health.resets)
+
+    def _contact(self, dte: float) -> None:
+        self.outputs['contact'] = int(MeshPhase.of(dte, self.twin.phys.backlash_half))
 
     def _orders(self) -> None:
         """The orders, at the first step in each period of ``rates.orders_rate``."""
@@ -249,27 +268,41 @@ class CoSimulationUnit:
             out[name] = float(f)
         for name in self._accel_names:
             out[name] = 0.0
-        self._state_outputs(dte)
+        self._contact(dte)
+        self._out_window()
+        self._out_kinematics()
         self._orders()
 
-    def _sample_outputs(self) -> None:
-        """The outputs of the last batch's last sample (the accelerometers: :meth:`_respond`)."""
-        batch, out = self._last, self.outputs
-        self._stale = False
-        dte = float(batch.dte[-1])
-        force = float(batch.mesh_force[-1])
-        out.update(dte=dte, dte_rate=float(batch.dte_rate[-1]), mesh_force=force,
-                   mesh_torque=float(self.twin.mesh_moment(force)),
-                   rotation_te=float(batch.rotation_te[-1]),
-                   mesh_phase=float(batch.mesh_phase[-1]))
-        for name, f in zip(BEARING_OUTPUTS, batch.bearing_force[-1]):
-            out[name] = float(f)
-        self._state_outputs(dte)
+    # The outputs of the last sample, a group each, computed at their first read after a
+    # step (:data:`_GROUP_OF`); the accelerometers: :meth:`_respond`.
+
+    def _out_dte(self) -> None:
+        dte = self._last.last('dte')
+        self.outputs['dte'] = dte
+        self._contact(dte)
+
+    def _out_dte_rate(self) -> None:
+        self.outputs['dte_rate'] = self._last.last('dte_rate')
+
+    def _out_mesh_force(self) -> None:
+        force = self._last.last('mesh_force')
+        self.outputs['mesh_force'] = force
+        self.outputs['mesh_torque'] = float(self.twin.mesh_moment(force))
+
+    def _out_rotation_te(self) -> None:
+        self.outputs['rotation_te'] = self._last.last('rotation_te')
+
+    def _out_mesh_phase(self) -> None:
+        self.outputs['mesh_phase'] = self._last.last_phase
+
+    def _out_bearing(self) -> None:
+        for name, f in zip(BEARING_OUTPUTS, self._last.last_bearing_force()):
+            self.outputs[name] = float(f)
 
     def _respond(self) -> None:
         """Feed the waiting samples to the accelerometers; their outputs: the last sample's."""
-        batch = Batch.concat(self._pending)
+        samples = Samples.concat(self._pending)
         self._pending, self._pending_samples = [], 0
-        signals = self.accelerometers.respond(batch)[-1]
+        signals = self.accelerometers.respond(samples)[-1]
         for ch, v in zip(self.interface.channels, signals):
             self.outputs[f'accel.{ch.name}'] = float(v)

@@ -41,6 +41,7 @@ from gear_dynamics.realtime.events import (
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
 from gear_dynamics.realtime.outputs import OutputsMixin
 from gear_dynamics.realtime.replay import ReplayMixin, SensitivityError
+from gear_dynamics.realtime.samples import Samples
 from gear_dynamics.realtime.time_grid import TimeGrid
 from gear_dynamics.realtime.window import ImpactWindow
 from gear_dynamics.sensors.kernels import compile_kernels as compile_sensors
@@ -542,6 +543,17 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         rows, idx, steps, was_reset = self._advance_rows(index, catch_up)
         return self._batch(rows, idx, t, n_steps=steps, reset=was_reset)
 
+    def advance_samples(self, index: int) -> Samples:
+        """:meth:`advance_to_index` (``catch_up=False``) with its outputs computed on demand.
+
+        The same steps, events, window and samples; the :class:`Samples` give any output of
+        any sample (:meth:`Samples.last`, :meth:`Samples.batch`) as the batch holds it, bit
+        for bit, computed when asked (the FMU's 1 ms steps read a few outputs of the last
+        sample).
+        """
+        rows, idx, steps, was_reset = self._advance_rows(index, catch_up=False)
+        return self._samples(rows, idx, steps, was_reset)
+
     def run_to_index(self, index: int) -> None:
         """:meth:`advance_to_index` (``catch_up=False``) without its batch: the run moves on.
 
@@ -661,14 +673,10 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
 
     def _batch(self, rows: np.ndarray, index: np.ndarray, t_req: float, n_steps: int,
                reset: bool) -> Batch:
-        t_ns = self.sample_ns(index) if index.size else np.empty(0, dtype=np.int64)
-        state = rows[:, K.T_STATE:K.T_STATE + K.N_STATE]
-        return Batch(
-            index=index, t_ns=t_ns, **{q: self._series(rows, q) for q in self.SERIES},
-            mesh_phase=rows[:, K.T_PHASE].copy(),
-            bearing_force=self.phys.bearing_forces(state), state=state,
-            pinion_speed=self.pinion_speed,
-            torque=self.commands.torque,
-            lag=max(0.0, t_req - self.time), steps=n_steps, reset=reset)
+        return self._samples(rows, index, n_steps, reset).batch(
+            self.pinion_speed, self.commands.torque, max(0.0, t_req - self.time))
 
-
+    def _samples(self, rows: np.ndarray, index: np.ndarray, n_steps: int,
+                 reset: bool) -> Samples:
+        return Samples(rows, index, self.scaling, self.params, self.phys, self.grid, n_steps,
+                       reset)

@@ -15,7 +15,10 @@ from gear_dynamics.dsp.orders import order_cuts, whole_periods
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.steady_state import classify_regime, Regime
 from gear_dynamics.realtime.events import Batch, TickOutputs
-from gear_dynamics.realtime.window import COLUMNS as WINDOW_COLUMNS
+
+#: The trace columns of the window's (:data:`gear_dynamics.realtime.window.COLUMNS`; the
+#: time's is overwritten).
+_WINDOW_TRACE_COLS = np.array([K.T_MIN, K.T_MAX, K.T_MIN, K.T_LAMBDA, K.T_LAMBDA_DOT, K.T_PHASE])
 
 #: How often the DTE's orders over the impact window are computed by default, Hz (the node's
 #: ``rates.orders_rate``; the FMU's ``dte_order`` outputs): the window spans some 20 mesh
@@ -78,13 +81,10 @@ class OutputsMixin:
                       tuple(float(v) for v in bearing[3:])))
 
     def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
-        win = np.empty((rows.shape[0], len(WINDOW_COLUMNS)))
-        win[:, 0] = rows[:, K.T_MIN]
-        win[:, 1] = rows[:, K.T_MAX]
+        # One take of the trace columns (the time's column is a placeholder, then the time):
+        # a 1 ms call of 20 samples paid seven copies for it.
+        win = rows[:, _WINDOW_TRACE_COLS]
         win[:, 2] = index / self.config.sample_rate
-        win[:, 3] = rows[:, K.T_LAMBDA]
-        win[:, 4] = rows[:, K.T_LAMBDA_DOT]
-        win[:, 5] = rows[:, K.T_PHASE]
         self._window.push(win)
 
     def window_summary(self) -> tuple[Regime, float]:

@@ -20,6 +20,7 @@ from gear_dynamics.model.sensitivity import static_te_tangent
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.config import RealtimeConfig
 from gear_dynamics.realtime.events import Batch, FollowedEvents, ReplayScript, RunEvent
+from gear_dynamics.realtime.samples import SERIES, series_of
 
 #: One stretch of trace rows: (rows, sample indices, integrator steps, reset in it).
 Rows = tuple[np.ndarray, np.ndarray, int, bool]
@@ -104,7 +105,7 @@ class ReplayMixin:
         self._replay(events, to_index, lambda group: None)
 
     #: Per-sample outputs :meth:`replay_series` gives, from a trace's rows.
-    SERIES = ('dte', 'dte_rate', 'mesh_force', 'rotation_te')
+    SERIES = SERIES
 
     def replay_series(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
                       quantity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -227,16 +228,7 @@ class ReplayMixin:
 
     def _series(self, rows: np.ndarray, quantity: str) -> np.ndarray:
         """A :class:`Batch` output from trace rows, in the gear set's units now."""
-        s = self.scaling
-        b = s.length
-        if quantity == 'dte':
-            return rows[:, K.T_LAMBDA] * b
-        if quantity == 'dte_rate':
-            return rows[:, K.T_LAMBDA_DOT] * b * s.omega_n
-        if quantity == 'mesh_force':
-            return s.k_hm * b * (rows[:, K.T_LOAD] + 2.0 * self.params.zeta_h
-                                 * rows[:, K.T_LAMBDA_DOT])
-        return rotation_te(rows[:, K.T_STATE:K.T_STATE + 7], rows[:, K.T_PHASE], self.params) * b
+        return series_of(rows, quantity, self.scaling, self.params)
 
     def _replay(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
                 emit: Callable[[list[Rows]], None]) -> None:

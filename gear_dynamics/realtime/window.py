@@ -62,10 +62,13 @@ class ImpactWindow:
         """Smallest ``lo`` and largest ``hi`` of the newest ``n`` samples (no copy of the rows)."""
         n = min(n, self.count)
         start = (self.pos - n) % self.size
-        parts = ([slice(start, start + n)] if start + n <= self.size else
-                 [slice(start, self.size), slice(0, self.pos)])
-        return (min(float(self.rows[p, 0].min()) for p in parts),
-                max(float(self.rows[p, 1].max()) for p in parts))
+        rows = self.rows
+        if start + n <= self.size:               # one stretch: the common case, every tick
+            part = rows[start:start + n]
+            return float(part[:, 0].min()), float(part[:, 1].max())
+        a, b = rows[start:], rows[:self.pos]
+        return (min(float(a[:, 0].min()), float(b[:, 0].min())),
+                max(float(a[:, 1].max()), float(b[:, 1].max())))
 
     def clear(self) -> None:
         """Forget every sample (after a reset)."""
