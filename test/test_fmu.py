@@ -292,6 +292,25 @@ def test_fmi2_instances_one_after_another(fmus):
         np.testing.assert_array_equal(r['dte'], runs[0]['dte'])
 
 
+def test_a_python_without_gear_dynamics_fails_to_instantiate_with_one_line(fmus):
+    """No crash of the importer (pythonfmu3 0.3.4 dereferences the missing module when the
+    script's import fails): instantiating fails, and the log says what to install where."""
+    code = ('import sys\n'
+            "sys.modules['gear_dynamics'] = None      # this Python has none\n"
+            'import fmpy\n'
+            'for path in sys.argv[1:]:\n'
+            '    try:\n'
+            '        fmpy.simulate_fmu(path, stop_time=0.01, debug_logging=True)\n'
+            '    except Exception as e:\n'
+            "        print('refused:', e)\n")
+    run = subprocess.run([sys.executable, '-c', code, fmus[3], fmus[2]], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = run.stdout + run.stderr
+    assert out.count('refused: Failed to instantiate') == 2, out[-2000:]
+    assert out.count('install gear_dynamics there') == 2, out[-2000:]
+
+
 def test_cli_bad_value_is_one_line(tmp_path):
     path = tmp_path / 'bad.yaml'
     path.write_text('/**:\n  ros__parameters:\n    gear:\n      khm1: -3.0\n')
@@ -372,3 +391,18 @@ def test_unit_outputs_read_late_equal_outputs_read_every_step():
         seen.append([u.get(n) for n in names])
     assert seen[0] == seen[1]
     assert every.get('accel.pinion_radial') != 0.0
+
+
+def test_terminate_frees_the_twin_in_both_adapters():
+    from gear_dynamics.fmu.fmi2 import GearPairFmi2
+    from gear_dynamics.fmu.fmi3 import GearPairFmi3
+    for cls in (GearPairFmi3, GearPairFmi2):
+        slave = cls(instance_name='x', resources=None)
+        slave.exit_initialization_mode()
+        result = slave.do_step(0.0, 1e-3)
+        assert result is True or result.status == 0        # fmi2OK, fmi3OK
+        assert slave.unit.twin is not None and slave.unit.get('dte') > 0
+        slave.terminate()
+        assert slave.unit.twin is None and slave.unit.accelerometers is None
+        result = slave.do_step(1e-3, 1e-3)                  # after terminate: refused
+        assert result is False or result.status == 3

@@ -86,8 +86,7 @@ class GearPairAdapter:
 
     def terminate(self) -> None:
         """Free the twin and its buffers (the instance itself goes with the importer's free)."""
-        self.unit.twin = None
-        self.unit.accelerometers = None
+        self.unit.free()
 
     def _get_fmu_state(self) -> Any:
         return self.unit.snapshot()

@@ -41,12 +41,31 @@ _FMI2_NAMESPACE_FIX = (
 
 
 def script_text(fmi: int) -> str:
-    """The FMU's script: the adapter under the model identifier the packager looks for."""
+    """The FMU's script: the adapter under the model identifier the packager looks for.
+
+    Where gear_dynamics is missing, instantiating fails with one line that says so (the
+    packager's fatal status, the message in the log): an exception at the script's import
+    would crash the importing tool (pythonfmu3 0.3.4 goes on without the module).
+    """
     packager, module, cls, base = PACKAGERS[fmi]
     return (f'"""gear_dynamics\' gear pair, FMI {fmi}.0 co-simulation (gear-dynamics fmu)."""\n'
             + (_FMI2_NAMESPACE_FIX if fmi == 2 else '')
-            + f'from {packager} import {base}\n'
-            f'from {module} import {cls}\n\n\n'
+            + 'import sys\n\n'
+            f'from {packager} import {base}\n\n'
+            'try:\n'
+            f'    from {module} import {cls}\n'
+            'except ImportError as e:\n'
+            '    # Failing here would crash the importer (pythonfmu3 0.3.4 goes on with no\n'
+            '    # module); instantiating fails instead, one line in the log.\n'
+            "    _MISSING = (f'this FMU runs gear_dynamics in the Python of the tool that '\n"
+            "                f'loads it ({sys.executable}), which has none ({e}): install '\n"
+            "                f'gear_dynamics there (README: Python on the target)')\n\n"
+            f'    class {cls}:\n'
+            '        def __init__(self, **kwargs):\n'
+            '            raise ImportError(_MISSING)\n\n'
+            "        def do_step(self, *args):   # pythonfmu's abstract step: never reached\n"
+            '            return False\n'
+            '\n\n'
             f'class {MODEL_IDENTIFIER}({cls}, {base}):\n'
             f'    """The gear pair (see {module})."""\n')
 

@@ -209,6 +209,14 @@ class CoSimulationUnit:
         self.time = t + h
         return None
 
+    def free(self) -> None:
+        """Drop the twin, its samples and the accelerometers (FMI's terminate)."""
+        self.twin = None
+        self.accelerometers = None
+        self._last, self._pending, self._pending_samples = None, [], 0
+        self._stale.clear()
+        self.refusal = 'terminated: a step needs a reset or a new instance'
+
     def snapshot(self) -> Any:
         """Everything the unit is, for :meth:`restore` (FMI's get FMU state)."""
         return copy.deepcopy((self.twin, self.accelerometers, self.values, self.outputs,
