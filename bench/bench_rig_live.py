@@ -28,13 +28,10 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 from bench_inputs import cpu_seconds  # noqa: E402
-from benchlib import end_process  # noqa: E402
+from benchlib import missed_between, Probe, status_values  # noqa: E402
 
 
 def run(rig_on: bool, duration: float, domain: int) -> dict:
-    from diagnostic_msgs.msg import DiagnosticArray
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=ROOT)
     node_cmd = [sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args', '--params-file',
                 os.path.join(ROOT, 'config', 'sim_node.yaml'), '-p',
@@ -46,42 +43,24 @@ def run(rig_on: bool, duration: float, domain: int) -> dict:
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    probe = rclpy.create_node('bench_probe', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(probe)
-    diag: list = []
-    probe.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
+    probe = Probe(domain)
+    diag = probe.diagnostics
     try:
-        end = time.monotonic() + 8.0
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin_for(8.0)
         d0, c0, w0 = len(diag), cpu_seconds(node.pid), time.monotonic()
-        end = w0 + duration
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin_for(duration)
         c1, w1 = cpu_seconds(node.pid), time.monotonic()
         out = {'cpu': (c1 - c0) / (w1 - w0), 'missed': 0}
         if len(diag) > d0:
-            def node_values(a):
-                return {kv.key: kv.value for kv in a.status[0].values}
-            out['missed'] = (int(node_values(diag[-1])['missed_deadlines'])
-                             - int(node_values(diag[d0])['missed_deadlines']))
-            rig_status = [s for s in diag[-1].status if s.name.endswith('rig condition')]
-            if rig_status:
-                v = {kv.key: kv.value for kv in rig_status[0].values}
+            out['missed'] = missed_between(diag[d0], diag[-1])
+            v, status = status_values(diag[-1], 'rig condition')
+            if status is not None:
                 out['rig'] = {k: v.get(f'rig.{k}') for k in ('samples', 'taken', 'records',
                                                               'without_angle')}
-                out['rig_message'] = rig_status[0].message
+                out['rig_message'] = status.message
         return out
     finally:
-        for p in (node, rig):
-            p.send_signal(2)
-            end_process(p, 20)
-        executor.shutdown()
-        probe.destroy_node()
-        rclpy.shutdown(context=ctx)
+        probe.close([node, rig])
 
 
 def main() -> int:

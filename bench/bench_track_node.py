@@ -27,15 +27,12 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 from bench_inputs import cpu_seconds  # noqa: E402
-from benchlib import end_process  # noqa: E402
+from benchlib import missed_between, Probe, status_values  # noqa: E402
 
 EVERY = 0.5
 
 
 def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
-    from diagnostic_msgs.msg import DiagnosticArray
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=ROOT)
     node_cmd = [sys.executable, '-m', 'gear_dynamics.ros.run', '--ros-args', '--params-file',
@@ -52,12 +49,8 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
     rig = subprocess.Popen([sys.executable, os.path.join(HERE, 'rig_drive.py'), '--step-at',
                             str(step_at)], env=env, stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    probe = rclpy.create_node('bench_probe', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(probe)
-    diag: list = []
+    probe = Probe(domain)
+    diag = probe.diagnostics
     lags: list[float] = []
     tracks: list = []
 
@@ -65,26 +58,16 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
         lags.append(time.time_ns() * 1e-9 - (msg.header.stamp.sec + msg.header.stamp.nanosec
                                                * 1e-9))
         tracks.append(msg)
-    probe.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
-    probe.create_subscription(JointState, 'track', on_track, 100)
+    probe.node.create_subscription(JointState, 'track', on_track, 100)
     try:
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin_for(10.0)
         d0, c0, w0, n0 = len(diag), cpu_seconds(node.pid), time.monotonic(), len(lags)
-        end = w0 + duration
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin_for(duration)
         c1, w1 = cpu_seconds(node.pid), time.monotonic()
         out = {'cpu': (c1 - c0) / (w1 - w0), 'missed': None, 'lags': lags[n0:]}
-
-        def values(a, suffix):
-            s = [s for s in a.status if s.name.endswith(suffix)]
-            return ({kv.key: kv.value for kv in s[0].values}, s[0]) if s else ({}, None)
         if len(diag) > d0:
-            out['missed'] = (int(values(diag[-1], 'gear model')[0]['missed_deadlines'])
-                             - int(values(diag[d0], 'gear model')[0]['missed_deadlines']))
-            v, status = values(diag[-1], ': tracking')
+            out['missed'] = missed_between(diag[d0], diag[-1])
+            v, status = status_values(diag[-1], ': tracking')
             if status is not None:
                 out['message'] = status.message
                 out['windows'] = v.get('track.windows')
@@ -95,12 +78,7 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
         out['taken'] = len(tracks[n0:]) - held
         return out
     finally:
-        for p in (node, rig):
-            p.send_signal(2)
-            end_process(p, 20)
-        executor.shutdown()
-        probe.destroy_node()
-        rclpy.shutdown(context=ctx)
+        probe.close([node, rig])
 
 
 def main() -> int:

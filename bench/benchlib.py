@@ -1,8 +1,9 @@
-"""What the benchmarks share: ending the processes they start, timing and printing fits."""
+"""What the benchmarks share: ending the processes they start, a probe beside a node, fits."""
 
 from __future__ import annotations
 
 import subprocess
+import time
 
 
 def end_process(proc: subprocess.Popen, timeout: float = 30.0) -> None:
@@ -14,6 +15,57 @@ def end_process(proc: subprocess.Popen, timeout: float = 30.0) -> None:
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+
+
+class Probe:
+    """A probe node in its own context (ROS domain ``domain``) beside processes under test.
+
+    It takes ``/diagnostics``; :meth:`spin_for` spins it, :meth:`close` ends the processes
+    (SIGINT, then :func:`end_process`) and the probe, whatever happened.
+    """
+
+    def __init__(self, domain: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self._rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('bench_probe', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.diagnostics: list = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
+                                      10)
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin the probe for ``seconds`` of wall time."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self, processes: list) -> None:
+        """SIGINT each process and reap it (killed after 20 s), then end the probe."""
+        try:
+            for p in processes:
+                p.send_signal(2)
+                end_process(p, 20)
+        finally:
+            self.executor.shutdown()
+            self.node.destroy_node()
+            self._rclpy.shutdown(context=self.ctx)
+
+
+def status_values(arr, suffix: str) -> tuple:  # noqa: ANN001
+    """({key: value}, status) of the status whose name ends in ``suffix`` ({}, None if none)."""
+    s = [s for s in arr.status if s.name.endswith(suffix)]
+    return ({kv.key: kv.value for kv in s[0].values}, s[0]) if s else ({}, None)
+
+
+def missed_between(first, last) -> int:  # noqa: ANN001
+    """The node's missed tick deadlines between two of its /diagnostics arrays."""
+    return (int(status_values(last, 'gear model')[0]['missed_deadlines'])
+            - int(status_values(first, 'gear model')[0]['missed_deadlines']))
 
 
 def stage_timer(print_line=print):  # noqa: ANN001, ANN201

@@ -185,3 +185,16 @@ def gear_status(sim: VirtualGearPair, stats: TickStats, span: float, rejected: d
         values['recording'] = 'off'
         values['recording_error'] = record_error or 'none'
     return level, msg, values
+
+
+def condition_summary(record: Any) -> tuple[str, str, dict[str, Any]]:
+    """(level, message, values) of the twin's ``condition`` status from its latest record.
+
+    The message: each shaft's SER with the tooth of its TSA peak, and FM4; the values: every
+    indicator (:meth:`ConditionRecord.key_values`) and the record's stamp.
+    """
+    p, g = record.shafts['pinion'], record.shafts['gear']
+    msg = (f'SER pinion {p.ser:.3g} (tooth {p.tsa_peak_tooth}), gear {g.ser:.3g} '
+           f'(tooth {g.tsa_peak_tooth}); FM4 {p.fm4:.3g} / {g.fm4:.3g}')
+    return 'OK', msg, {**record.key_values(), 't_ns': record.t_ns}
+

@@ -55,11 +55,11 @@ from gear_dynamics.ros import messages as M
 from gear_dynamics.ros import rig_condition, tracking
 from gear_dynamics.ros.diagnostics import (
     CONDITION_STATUS,
+    condition_summary,
     gear_status,
     InputState,
     NODE_STATUS,
     TickStats,
-    TRACKING_STATUS,
 )
 from gear_dynamics.ros.executors import DEFAULT_EXECUTOR, drained, make_executor, spin_until_signal
 from gear_dynamics.ros.node_parameters import (  # noqa: F401 - StartupError re-exported
@@ -200,16 +200,8 @@ class SimNode(ParameterChecks, Node):
             self.rig_condition = rig_condition.from_values(self, values, self.sim.phys)
         except ValueError as e:
             raise StartupError(str(e)) from None
-        #: Why track.* could not start ('' if it did or is off): the twin runs without it.
-        self.tracking_error = ''
-        try:
-            self.tracking = tracking.from_values(self, values)
-            if self.tracking is not None:
-                self.tracking.check(self.sim)
-        except ParameterError as e:
-            self.tracking = None
-            self.tracking_error = refusal(e)
-            self.get_logger().error(f'tracking off: {self.tracking_error}')
+        #: ``tracking_error``: why track.* could not start ('' if it did or is off).
+        self.tracking, self.tracking_error = tracking.start(self, values, self.sim)
         self._speed_joint = values['inputs.speed_joint']
         self._at_standstill = False
         self.rejected = {'torque_command': 0, 'speed_command': 0, 'speed_measured': 0,
@@ -544,7 +536,7 @@ class SimNode(ParameterChecks, Node):
         if self.rig_condition is not None:            # the rig's signal, a block at a time
             self.rig_condition.step(self.condition.latest if self.condition else None)
         if self.tracking is not None:                 # the worker's finished windows
-            self._publish_track()
+            self.tracking.publish(self.pubs['track'], self.recorder, self.get_clock())
         standstill = self.sim.pinion_speed == 0.0
         if standstill != self._at_standstill:
             self._at_standstill = standstill
@@ -574,13 +566,6 @@ class SimNode(ParameterChecks, Node):
         if full is not None:
             for row in per_sample_payloads(batch):
                 full.publish(row.tobytes())
-
-    def _publish_track(self) -> None:
-        for record in self.tracking.take():
-            msg = M.track_message(record)
-            self.pubs['track'].publish(msg)
-            if self.recorder is not None:
-                self.recorder.write('track', msg, self.get_clock().now().nanoseconds)
 
     # ---------------------------------------------------------------- diagnostics
 
@@ -629,11 +614,8 @@ class SimNode(ParameterChecks, Node):
         record = None if self.condition is None else self.condition.latest
         if record is None:
             return None
-        p, g = record.shafts['pinion'], record.shafts['gear']
-        msg = (f'SER pinion {p.ser:.3g} (tooth {p.tsa_peak_tooth}), gear {g.ser:.3g} '
-               f'(tooth {g.tsa_peak_tooth}); FM4 {p.fm4:.3g} / {g.fm4:.3g}')
-        return M.status(f'{self.get_fully_qualified_name()}: {CONDITION_STATUS}', 'OK', msg,
-                        {**record.key_values(), 't_ns': record.t_ns})
+        return M.status(f'{self.get_fully_qualified_name()}: {CONDITION_STATUS}',
+                        *condition_summary(record))
 
     def _publish_diagnostics(self) -> None:
         self.rig_topics.discover()                # a rig topic that appeared since
@@ -647,13 +629,9 @@ class SimNode(ParameterChecks, Node):
             arr.status.append(self.rig_condition.status(
                 self.get_fully_qualified_name(),
                 self.condition.latest if self.condition else None))
-        if self.tracking is not None:
-            self.tracking.discover()             # the rig's encoders, once they appear
-            arr.status.append(self.tracking.status(self.get_fully_qualified_name()))
-        elif self.tracking_error:
-            arr.status.append(M.status(f'{self.get_fully_qualified_name()}: {TRACKING_STATUS}',
-                                       'ERROR',
-                                       f'tracking off: {self.tracking_error}', {}))
+        status = tracking.diagnostic(self.tracking, self.tracking_error,
+                                     self.get_fully_qualified_name())
+        arr.status += [status] if status is not None else []
         self.stats.new_interval(time.monotonic())
         self._missing_before = {kind: self._measured_input(kind).missing for kind in MEASURED}
         self.pubs['diagnostics'].publish(arr)

@@ -27,6 +27,7 @@ from gear_dynamics.realtime.rig_condition import ALARM_LEVELS
 from gear_dynamics.ros import messages as M
 from gear_dynamics.ros.diagnostics import TRACKING_STATUS
 from gear_dynamics.ros.executors import drained
+from gear_dynamics.ros.parameters import refusal
 from gear_dynamics.tracking import EncoderTE, Tracker, TrackRecord, TrackSettings
 from gear_dynamics.tracking.settings import EncoderSpec
 
@@ -174,6 +175,14 @@ class LiveTracker:
                 self._levels[name] = level
         return out
 
+    def publish(self, pub: Any, recorder: Any, clock: Any) -> None:
+        """Publish (and record, ``recorder`` not None) the windows the worker finished."""
+        for record in self.take():
+            msg = M.track_message(record)
+            pub.publish(msg)
+            if recorder is not None:
+                recorder.write('track', msg, clock.now().nanoseconds)
+
     def status(self, fqn: str) -> Any:
         """The ``tracking`` DiagnosticStatus: the estimates, the alarm, what is missing."""
         r = self.latest
@@ -218,3 +227,34 @@ def from_values(node: Node, values: dict[str, Any]) -> LiveTracker | None:
         raise ParameterError('track.signal', signal, "the rig's encoders, "
                              'encoders:TOPIC[:PINION,GEAR], when track.enabled')
     return LiveTracker(node, settings, signal)
+
+
+def start(node: Node, values: dict[str, Any], sim: VirtualGearPair
+          ) -> tuple[LiveTracker | None, str]:
+    """The node's tracking, or None and why not ('' when it is off).
+
+    A bad ``track.*`` setting is one ERROR line, and the twin runs on without it.
+    """
+    try:
+        live = from_values(node, values)
+        if live is not None:
+            live.check(sim)
+        return live, ''
+    except ParameterError as e:
+        error = refusal(e)
+        node.get_logger().error(f'tracking off: {error}')
+        return None, error
+
+
+def diagnostic(live: LiveTracker | None, error: str, fqn: str) -> Any:
+    """The ``tracking`` status of a diagnostics round (None when tracking is off and fine).
+
+    Looks for the rig's encoders first, if they have not appeared yet.
+    """
+    if live is not None:
+        live.discover()
+        return live.status(fqn)
+    if error:
+        return M.status(f'{fqn}: {TRACKING_STATUS}', 'ERROR', f'tracking off: {error}', {})
+    return None
+
