@@ -406,3 +406,18 @@ def test_terminate_frees_the_twin_in_both_adapters():
         assert slave.unit.twin is None and slave.unit.accelerometers is None
         result = slave.do_step(1e-3, 1e-3)                  # after terminate: refused
         assert result is False or result.status == 3
+
+
+def test_the_readmes_fmpy_lines_run(fmus, tmp_path):
+    """The README's FMPy example, verbatim, on the FMU its build command makes."""
+    import re
+    with open(os.path.join(ROOT, 'README.md')) as f:
+        readme = f.read()
+    section = readme[readme.index('In Python (FMPy'):]
+    code = re.search(r'```python\n(.*?)```', section, re.S).group(1)
+    shutil.copy(fmus[3], tmp_path / 'gear_pair.fmu')
+    run = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    t, dte, impact = run.stdout.split()
+    assert float(t) == pytest.approx(0.2) and 0 < float(dte) < 1e-3 and impact in '012'
