@@ -15,6 +15,10 @@ variants alternated ``--rounds`` times (a shared machine drifts; the ratios hold
 
 Each prints its real-time factor (simulated s / wall s) and its time over direct's (the
 FMU's overhead). Run: ``.venv/bin/python bench/bench_fmu.py [--seconds 10] [--rounds 3]``
+
+``--long 3600``: one FMI 3.0 instance through FMPy's loop for an hour of simulated time at
+1 ms steps, a torque command every step, all outputs read every 10 s: the process's resident
+memory at ten points of the run (what grows with run time must not).
 """
 
 from __future__ import annotations
@@ -87,6 +91,52 @@ def fmpy_loop(path: str, seconds: float) -> float:
     return wall
 
 
+def rss_mb() -> float:
+    """This process's resident memory, MB (Linux)."""
+    with open('/proc/self/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024
+    return float('nan')
+
+
+def long_run(path: str, seconds: float) -> None:
+    import fmpy
+    from fmpy import read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    md = read_model_description(path)
+    folder = fmpy.extract(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    reals = [v.valueReference for v in md.modelVariables
+             if v.causality == 'output' and v.type == 'Float64']
+    ints = [v.valueReference for v in md.modelVariables
+            if v.causality == 'output' and v.type == 'Int32']
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=folder,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName='long')
+    try:
+        fmu.instantiate()
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.setFloat64([vr['pinion_speed']], [SPEED])
+        fmu.exitInitializationMode()
+        steps = int(round(seconds / STEP))
+        marks = {int(steps * k / 10) for k in range(1, 11)}
+        start = time.perf_counter()
+        print(f'{"simulated s":>12s} {"wall s":>8s} {"RSS MB":>8s}')
+        for k in range(steps):
+            fmu.setFloat64([vr['pinion_torque']], [96.25 + (k % 50) * 0.1])
+            fmu.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
+            if k % 10_000 == 0:
+                fmu.getFloat64(reals)
+                fmu.getInt32(ints)
+            if k + 1 in marks:
+                print(f'{(k + 1) * STEP:12.0f} {time.perf_counter() - start:8.1f} '
+                      f'{rss_mb():8.1f}', flush=True)
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def simulate(path: str, seconds: float, outputs: list | None) -> float:
     import fmpy
     start = time.perf_counter()
@@ -99,8 +149,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=10.0, help='simulated seconds a run')
     ap.add_argument('--rounds', type=int, default=3)
+    ap.add_argument('--long', type=float, default=0.0, metavar='SECONDS',
+                    help='one long run instead: its memory over time')
     args = ap.parse_args()
     compile_kernels()
+    if args.long:
+        tmp = tempfile.mkdtemp(prefix='bench_fmu_')
+        try:
+            long_run(build_fmu({}, os.path.join(tmp, 'gear_pair3.fmu'), 3), args.long)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return
     tmp = tempfile.mkdtemp(prefix='bench_fmu_')
     try:
         fmu3 = build_fmu({}, os.path.join(tmp, 'gear_pair3.fmu'), 3)
