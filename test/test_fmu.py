@@ -421,3 +421,44 @@ def test_the_readmes_fmpy_lines_run(fmus, tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     t, dte, impact = run.stdout.split()
     assert float(t) == pytest.approx(0.2) and 0 < float(dte) < 1e-3 and impact in '012'
+
+
+def test_fmi2_state_and_reset_repeat_the_run(fmus):
+    """FMI 2.0 through pythonfmu: get/set FMU state and reset, as in 3.0."""
+    from fmpy.fmi2 import FMU2Slave
+    folder = fmpy.extract(fmus[2])
+    md = read_model_description(fmus[2])
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName='s2')
+
+    def run(t, n):
+        out = []
+        for _ in range(n):
+            fmu.doStep(currentCommunicationPoint=t, communicationStepSize=1e-3)
+            t += 1e-3
+            out.append(fmu.getReal([vr['dte']])[0])
+        return t, out
+
+    try:
+        fmu.instantiate()
+        for attempt in range(2):
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            t, first = run(0.0, 10)
+            state = fmu.getFMUstate()
+            _, rest = run(t, 10)
+            fmu.setFMUstate(state)
+            _, again = run(t, 10)
+            fmu.freeFMUstate(state)
+            assert again == rest
+            if attempt == 0:
+                whole = first + rest
+                fmu.reset()
+            else:
+                assert first + rest == whole
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(folder, ignore_errors=True)
