@@ -26,6 +26,9 @@ from gear_dynamics.fmu.description import set_ranges, UNITS, units_used
 from gear_dynamics.fmu.interface import Variable
 
 _FMI3_TYPES = {'real': Float64, 'int': Int32, 'text': String}
+#: A step's results (immutable: one each, not one a step).
+_DONE = Fmi3StepResult(status=Fmi3Status.ok)
+_REFUSED = Fmi3StepResult(status=Fmi3Status.error)
 
 
 class GearPairFmi3(GearPairAdapter, Fmi3Slave):
@@ -53,7 +56,7 @@ class GearPairFmi3(GearPairAdapter, Fmi3Slave):
         return _FMI3_TYPES[var.kind](var.name, **kw)
 
     def _status(self, ok: bool) -> Fmi3StepResult:
-        return Fmi3StepResult(status=Fmi3Status.ok if ok else Fmi3Status.error)
+        return _DONE if ok else _REFUSED
 
     def _log_error(self, message: str) -> None:
         self.log(message, Fmi3Status.error)
