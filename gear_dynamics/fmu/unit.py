@@ -100,9 +100,9 @@ class CoSimulationUnit:
         self._orders_every = max(1, round(self.config.sample_rate / rate))
         self._orders_block = -1
         # Outputs are computed when first read after a step (an importer that reads three of
-        # them pays for three): the last batch, and the accelerometers' samples not yet fed
-        # (the bank gives the same signals however its samples are cut, :class:`Accelerometer
-        # Bank`), fed at a read or once ACCEL_FLUSH of them wait.
+        # them pays for three): from the last step's samples, and the accelerometers from the
+        # samples not yet fed to them (the bank gives the same signals however its samples are
+        # cut, AccelerometerBank), fed at a read or once ACCEL_FLUSH of them wait.
         self._last: Samples | None = None
         self._stale: set[str] = set()      # the output groups not computed since the step
         self._pending: list[Samples] = []
