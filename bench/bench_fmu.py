@@ -24,6 +24,7 @@ memory at ten points of the run (what grows with run time must not).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import shutil
@@ -33,6 +34,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from bench_node_memory import rss_mb  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gear_dynamics.fmu import CoSimulationUnit, interface  # noqa: E402
@@ -63,78 +65,63 @@ def unit(seconds: float) -> float:
     return time.perf_counter() - start
 
 
-def fmpy_loop(path: str, seconds: float) -> float:
+@contextlib.contextmanager
+def started_fmu(path: str, name: str):  # noqa: ANN201
+    """An FMI 3.0 instance through FMPy's low-level API, started at SPEED: (fmu, variables).
+
+    Extracted, instantiated and out of initialization; terminated, freed and removed after.
+    """
     import fmpy
     from fmpy import read_model_description
     from fmpy.fmi3 import FMU3Slave
     md = read_model_description(path)
     folder = fmpy.extract(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
     fmu = FMU3Slave(guid=md.guid, unzipDirectory=folder,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName='bench')
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     try:
         fmu.instantiate()
         fmu.enterInitializationMode(startTime=0.0)
-        fmu.setFloat64([vr['pinion_speed']], [SPEED])
+        variables = {v.name: v for v in md.modelVariables}
+        fmu.setFloat64([variables['pinion_speed'].valueReference], [SPEED])
         fmu.exitInitializationMode()
-        reals, ints = [vr['dte'], vr['mesh_force']], [vr['impact_state']]
+        yield fmu, variables
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def fmpy_loop(path: str, seconds: float) -> float:
+    with started_fmu(path, 'bench') as (fmu, variables):
+        reals = [variables[n].valueReference for n in ('dte', 'mesh_force')]
+        ints = [variables['impact_state'].valueReference]
         start = time.perf_counter()
         for k in range(int(round(seconds / STEP))):
             fmu.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
             fmu.getFloat64(reals)
             fmu.getInt32(ints)
-        wall = time.perf_counter() - start
-        fmu.terminate()
-    finally:
-        fmu.freeInstance()
-        shutil.rmtree(folder, ignore_errors=True)
-    return wall
-
-
-def rss_mb() -> float:
-    """This process's resident memory, MB (Linux)."""
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024
-    return float('nan')
+        return time.perf_counter() - start
 
 
 def long_run(path: str, seconds: float) -> None:
-    import fmpy
-    from fmpy import read_model_description
-    from fmpy.fmi3 import FMU3Slave
-    md = read_model_description(path)
-    folder = fmpy.extract(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    reals = [v.valueReference for v in md.modelVariables
-             if v.causality == 'output' and v.type == 'Float64']
-    ints = [v.valueReference for v in md.modelVariables
-            if v.causality == 'output' and v.type == 'Int32']
-    fmu = FMU3Slave(guid=md.guid, unzipDirectory=folder,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName='long')
-    try:
-        fmu.instantiate()
-        fmu.enterInitializationMode(startTime=0.0)
-        fmu.setFloat64([vr['pinion_speed']], [SPEED])
-        fmu.exitInitializationMode()
+    with started_fmu(path, 'long') as (fmu, variables):
+        outputs = [v for v in variables.values() if v.causality == 'output']
+        reals = [v.valueReference for v in outputs if v.type == 'Float64']
+        ints = [v.valueReference for v in outputs if v.type == 'Int32']
+        torque = variables['pinion_torque'].valueReference
         steps = int(round(seconds / STEP))
         marks = {int(steps * k / 10) for k in range(1, 11)}
         start = time.perf_counter()
         print(f'{"simulated s":>12s} {"wall s":>8s} {"RSS MB":>8s}')
         for k in range(steps):
-            fmu.setFloat64([vr['pinion_torque']], [96.25 + (k % 50) * 0.1])
+            fmu.setFloat64([torque], [96.25 + (k % 50) * 0.1])
             fmu.doStep(currentCommunicationPoint=k * STEP, communicationStepSize=STEP)
             if k % 10_000 == 0:
                 fmu.getFloat64(reals)
                 fmu.getInt32(ints)
             if k + 1 in marks:
                 print(f'{(k + 1) * STEP:12.0f} {time.perf_counter() - start:8.1f} '
-                      f'{rss_mb():8.1f}', flush=True)
-        fmu.terminate()
-    finally:
-        fmu.freeInstance()
-        shutil.rmtree(folder, ignore_errors=True)
+                      f'{rss_mb(os.getpid()):8.1f}', flush=True)
 
 
 def simulate(path: str, seconds: float, outputs: list | None) -> float:

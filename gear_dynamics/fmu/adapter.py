@@ -30,6 +30,9 @@ class GearPairAdapter:
 
     log: Any
     register_variable: Any
+    #: The packager's error and warning statuses (subclass).
+    _ERROR: Any
+    _WARNING: Any
 
     def _declare(self, var: Variable, getter: Any, setter: Any) -> Any:
         """The packager's variable object for ``var`` (subclass)."""
@@ -63,10 +66,10 @@ class GearPairAdapter:
         return lambda value: self.unit.set(name, value)
 
     def _log_error(self, message: str) -> None:
-        raise NotImplementedError
+        self.log(message, self._ERROR)
 
     def _log_warning(self, message: str) -> None:
-        raise NotImplementedError
+        self.log(message, self._WARNING)
 
     def exit_initialization_mode(self) -> None:
         """Build the twin from the start values; a refusal is logged, the first step fails."""
@@ -76,8 +79,6 @@ class GearPairAdapter:
 
     def do_step(self, current_time: float, step_size: float, *args: Any) -> Any:
         """Step the twin from ``current_time`` over ``step_size`` seconds."""
-        if self.unit.twin is None and self.unit.refusal is None:
-            self.unit.start(self._start_time)
         message = self.unit.step(current_time, step_size)
         if message is not None:
             self._log_error(message)

@@ -31,6 +31,9 @@ _FMI2_TYPES = {'real': Real, 'int': Integer, 'text': String}
 class GearPairFmi2(GearPairAdapter, Fmi2Slave):
     """The gear pair as an FMI 2.0 co-simulation slave (see :mod:`gear_dynamics.fmu.unit`)."""
 
+    _ERROR = Fmi2Status.error
+    _WARNING = Fmi2Status.warning
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._setup(**kwargs)
@@ -50,12 +53,6 @@ class GearPairFmi2(GearPairAdapter, Fmi2Slave):
         # pythonfmu 0.7 turns False into fmi2Discard with fmi2Terminated set (its strongest
         # status short of an exception, which is fmi2Fatal): the importer stops, cleanly.
         return ok
-
-    def _log_error(self, message: str) -> None:
-        self.log(message, Fmi2Status.error)
-
-    def _log_warning(self, message: str) -> None:
-        self.log(message, Fmi2Status.warning)
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:

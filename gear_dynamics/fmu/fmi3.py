@@ -34,6 +34,9 @@ _REFUSED = Fmi3StepResult(status=Fmi3Status.error)
 class GearPairFmi3(GearPairAdapter, Fmi3Slave):
     """The gear pair as an FMI 3.0 co-simulation slave (see :mod:`gear_dynamics.fmu.unit`)."""
 
+    _ERROR = Fmi3Status.error
+    _WARNING = Fmi3Status.warning
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         # FMI 3.0 declares its independent variable: the communication time, s.
@@ -57,12 +60,6 @@ class GearPairFmi3(GearPairAdapter, Fmi3Slave):
 
     def _status(self, ok: bool) -> Fmi3StepResult:
         return _DONE if ok else _REFUSED
-
-    def _log_error(self, message: str) -> None:
-        self.log(message, Fmi3Status.error)
-
-    def _log_warning(self, message: str) -> None:
-        self.log(message, Fmi3Status.warning)
 
     def setup_experiment(self, start_time: float) -> None:
         """Take the start time (the twin's sample 0)."""

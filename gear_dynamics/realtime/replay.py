@@ -20,7 +20,8 @@ from gear_dynamics.model.sensitivity import static_te_tangent
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.config import RealtimeConfig
 from gear_dynamics.realtime.events import Batch, FollowedEvents, ReplayScript, RunEvent
-from gear_dynamics.realtime.samples import SERIES, series_of
+from gear_dynamics.realtime.samples import SERIES as SAMPLE_SERIES
+from gear_dynamics.realtime.samples import series_of
 
 #: One stretch of trace rows: (rows, sample indices, integrator steps, reset in it).
 Rows = tuple[np.ndarray, np.ndarray, int, bool]
@@ -105,7 +106,7 @@ class ReplayMixin:
         self._replay(events, to_index, lambda group: None)
 
     #: Per-sample outputs :meth:`replay_series` gives, from a trace's rows.
-    SERIES = SERIES
+    SERIES = SAMPLE_SERIES
 
     def replay_series(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
                       quantity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
