@@ -52,6 +52,7 @@ def _same(a, b):
 @example(cuts=[], damaged=[])
 @example(cuts=[1, 2, 3, 20_000], damaged=[])
 @example(cuts=[17_000], damaged=[16_999, 17_000])              # damage at a block's edge
+@example(cuts=[2], damaged=[0])        # a first block of one bad and one good sample (a CI run)
 def test_the_order_tracker_fed_in_blocks_equals_the_whole_signal(cuts, damaged):
     t, x, x_rate, phi = _run_up()
     x = x.copy()

@@ -146,6 +146,7 @@ class OrderTracker:
         self._run: tuple[np.ndarray, ...] | None = None   # the unused tail of the current run
         self._first = 0.0                                 # where its windows start, rad
         self._next = 0                                    # its next window
+        self._started = False                             # its windows begun (_first set)
         self._fs: float | None = None
 
     def feed(self, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray) -> None:
@@ -154,19 +155,24 @@ class OrderTracker:
         joined = self._run is not None
         arrays = (tuple(np.concatenate([a, b]) for a, b in zip(self._run, new))
                   if joined else new)
+        # A kept tail continues its run's windows only if they began: a lone sample kept
+        # after a bad step (no windows yet) starts its run afresh, as the whole signal does.
+        continues = joined and self._started
         good = _good_steps(*arrays)
         # Runs of consecutive good steps: each ends at a bad step (or goes on at the end).
         bad = np.flatnonzero(~good)
         start = 0
         for b in bad.tolist():
             if b + 1 - start >= 2:
-                self._windows(tuple(a[start:b + 1] for a in arrays), continues=joined)
-            self._run, joined, start = None, False, b + 1
+                self._windows(tuple(a[start:b + 1] for a in arrays), continues=continues)
+            self._run, continues, start = None, False, b + 1
         tail = tuple(a[start:] for a in arrays)
-        if tail[0].size >= 2 or (joined and tail[0].size):
-            self._run = self._windows(tail, continues=joined)
+        if tail[0].size >= 2 or (continues and tail[0].size):
+            self._run = self._windows(tail, continues=continues)
+            self._started = True
         else:
             self._run = tail if tail[0].size else None      # the junction is checked next
+            self._started = False
 
     def _windows(self, run: tuple[np.ndarray, ...], continues: bool) -> tuple[np.ndarray, ...]:
         """Add the whole windows ``run`` holds; return what the next window needs of it."""
