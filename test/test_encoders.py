@@ -148,3 +148,15 @@ def test_a_runaway_angle_gives_no_pulses_instead_of_a_huge_allocation():
     # A sane batch after the model's restart (a gap on the grid) counts again.
     t, k = tach.pulses_at(np.arange(9, 12), np.arange(9, 12) * 50_000, np.array([0.1, 0.5, 0.9]))
     assert list(k) == [1]
+
+
+def test_a_shaft_angle_beyond_exact_counts_gives_no_pulses_and_no_crash():
+    """Above 2^52 pulses a count k + 1 == k: the compiled loop never reached its level and
+    wrote past its buffer (a segfault in the input storm). Small steps at 1e15 rad."""
+    tach = Tachometer(TachometerSpec('pinion', 60), PHYS)
+    angle = 1e15 + np.arange(20) * 0.5
+    t, k = tach.pulses_at(np.arange(20), np.arange(20) * 50_000, angle)
+    assert t.size == k.size == 0
+    t, k = tach.pulses_at(np.arange(100, 120), np.arange(100, 120) * 50_000,
+                          np.arange(20) * 0.5)   # a later stretch (not joined to the first)
+    assert t.size > 0                       # an ordinary angle after it still counts

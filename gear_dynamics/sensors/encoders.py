@@ -132,12 +132,16 @@ class Tachometer:
             return np.empty(0, np.int64), np.empty(0, np.int64)
         # At most one pulse per level between the lowest and highest count, per sample pair.
         turned = float(np.abs(np.diff(a)).sum()) * per_rad
-        if not turned <= MAX_PULSES_PER_BATCH:
+        if not turned <= MAX_PULSES_PER_BATCH or not float(np.abs(a).max()) * per_rad < 2.0**52:
             # A state running away within its batch (a shaft angle of 1e110 rad was seen
             # before the model's health check caught it): no pulse to count, and no
-            # allocation of that size. NaN lands here too.
+            # allocation of that size. NaN lands here too. Beyond 2^52 pulses a count is no
+            # longer an exact float (k + 1 == k): the compiled loop would never end its level
+            # and write past its buffer (a segfault in an input storm, with small steps).
             return np.empty(0, np.int64), np.empty(0, np.int64)
-        cap = int(turned) + a.size
+        # One pulse per level crossed, and one more per sample pair for the rounding of the
+        # products (a floor of each end).
+        cap = int(turned) + 2 * a.size
         out_t, out_k = np.empty(cap, np.int64), np.empty(cap, np.int64)
         n = pulse_crossings(np.ascontiguousarray(t), np.ascontiguousarray(a), per_rad, out_t,
                             out_k)
