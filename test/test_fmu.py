@@ -416,11 +416,50 @@ def test_the_readmes_fmpy_lines_run(fmus, tmp_path):
     section = readme[readme.index('In Python (FMPy'):]
     code = re.search(r'```python\n(.*?)```', section, re.S).group(1)
     shutil.copy(fmus[3], tmp_path / 'gear_pair.fmu')
-    run = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120)
-    assert run.returncode == 0, run.stderr[-2000:]
-    t, dte, impact = run.stdout.split()
-    assert float(t) == pytest.approx(0.2) and 0 < float(dte) < 1e-3 and impact in '012'
+    # Three processes: the packager's double release at exit (gear_dynamics.fmu.pin) aborted
+    # about every other one of them before the pin.
+    for _ in range(3):
+        run = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=120)
+        assert run.returncode == 0, run.stderr[-2000:]
+        t, dte, impact = run.stdout.split()
+        assert float(t) == pytest.approx(0.2) and 0 < float(dte) < 1e-3 and impact in '012'
+
+
+@pytest.mark.parametrize('fmi', [3, 2])
+def test_the_library_stays_pinned_after_the_importer_frees_it(fmus, fmi):
+    """One empty instance of the FMU's own library outlives the importer's free and dlclose.
+
+    Without it the packager's global guard is released twice when the library goes (a write
+    into freed heap: "corrupted double-linked list" at exit, see gear_dynamics.fmu.pin).
+    """
+    import ctypes
+    import glob
+
+    from fmpy.fmi2 import FMU2Slave
+
+    from gear_dynamics.fmu import pin
+    folder = fmpy.extract(fmus[fmi])
+    try:
+        md = read_model_description(fmus[fmi])
+        binary = os.path.realpath(glob.glob(os.path.join(folder, 'binaries', '*',
+                                                         'GearPair.so'))[0])
+        cls = FMU3Slave if fmi == 3 else FMU2Slave
+        fmu = cls(guid=md.guid, unzipDirectory=folder, instanceName=f'pin{fmi}',
+                  modelIdentifier=md.coSimulation.modelIdentifier)
+        fmu.instantiate()
+        assert binary in pin.pinned()
+        if fmi == 2:
+            fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)
+        fmu.terminate()
+        fmu.freeInstance()      # FMPy unloads the library here
+        ctypes.CDLL(binary, mode=os.RTLD_NOLOAD)    # raises if it was unloaded
+        assert pin.pinned().count(binary) == 1
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def test_fmi2_state_and_reset_repeat_the_run(fmus):

@@ -24,6 +24,7 @@ from pythonfmu3 import (
 from gear_dynamics.fmu.adapter import DEFAULT_STEP, DEFAULT_STOP, GearPairAdapter
 from gear_dynamics.fmu.description import set_ranges, UNITS, units_used
 from gear_dynamics.fmu.interface import Variable
+from gear_dynamics.fmu.pin import instantiate_fmi3, PIN_NAME
 
 _FMI3_TYPES = {'real': Float64, 'int': Int32, 'text': String}
 #: A step's results (immutable: one each, not one a step).
@@ -36,9 +37,12 @@ class GearPairFmi3(GearPairAdapter, Fmi3Slave):
 
     _ERROR = Fmi3Status.error
     _WARNING = Fmi3Status.warning
+    _PIN = staticmethod(instantiate_fmi3)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        if kwargs.get('instance_name') == PIN_NAME:
+            return
         # FMI 3.0 declares its independent variable: the communication time, s.
         self.register_variable(Float64('time', causality=Fmi3Causality.independent,
                                        variability=Fmi3Variability.continuous,

@@ -1,0 +1,141 @@
+"""One instance of the FMU's own library kept for the life of the process (a packager fix).
+
+pythonfmu3 0.3.4 and pythonfmu 0.7.0 keep the guard of the Python interpreter (``PyState``) in
+a global ``std::shared_ptr`` of their export library, and release it twice when the library is
+unloaded (at ``dlclose`` or at the end of the process): the library's static destructors
+destroy the global, then its ``__attribute__((destructor))`` function
+(``finalizePythonInterpreter``) assigns ``nullptr`` to the destroyed object, whose control
+block it still points to. When the global was the last owner (every instance freed, as a tool
+does before it exits), that second release decrements a count inside freed heap: glibc aborts
+later with "corrupted double-linked list" (found with a hardware watchpoint on the chunk: the
+write comes from ``finalizePythonInterpreter`` in ``_dl_fini``). Windows runs ``DllMain``
+before the static destructors, which is the order the code assumed: nothing to do there.
+
+:func:`pin` makes one more instance through the library's own FMI entry point and never frees
+it: its owner of the guard outlives both releases, so the first frees nothing and the second
+frees the guard once. The library is opened once more too (``RTLD_NOLOAD``: the copy the tool
+loaded), so that an importer's ``dlclose`` does not unload code that still runs at exit. The
+pinned instance is an empty slave (:data:`PIN_NAME`): no twin, no buffers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import ctypes
+import glob
+import os
+import sys
+from typing import Any
+
+#: The instance name of the pinned instance; the slave skips its set-up for it.
+PIN_NAME = 'gear_dynamics: the packager guard pin'
+# Library path -> what must stay alive with the instance (handle, callbacks, the instance).
+_PINS: dict[str, tuple[Any, ...]] = {}
+
+
+def needed() -> bool:
+    """True where the packagers' libraries release their guard twice (not on Windows)."""
+    return not sys.platform.startswith('win')
+
+
+def _library(resources: str, model_identifier: str) -> str | None:
+    """The FMU's binary that this process has loaded: the copy beside ``resources``."""
+    root = os.path.dirname(os.path.normpath(resources))
+    for path in sorted(glob.glob(os.path.join(root, 'binaries', '*', model_identifier + '.*'))):
+        try:
+            ctypes.CDLL(path, mode=os.RTLD_NOLOAD)
+        except OSError:
+            continue
+        return os.path.realpath(path)
+    return None
+
+
+def pin(resources: str | None, model_identifier: str,
+        instantiate: Callable[[ctypes.CDLL, str], tuple[Any, ...]]) -> bool:
+    """Pin the library beside ``resources`` once per process.
+
+    Parameters
+    ----------
+    resources : str or None
+        The FMU's resources folder, as the packager gave it to the slave.
+    model_identifier : str
+        The binary's name without its suffix.
+    instantiate : callable
+        ``instantiate(lib, resources)`` makes the pinned instance through the FMI version's
+        own entry point and returns what must stay alive with it (the instance first).
+
+    Returns
+    -------
+    bool
+        True if the library is pinned (now or before), False where nothing was done (Windows,
+        no resources, a binary this process did not load).
+    """
+    if not (needed() and resources):
+        return False
+    path = _library(resources, model_identifier)
+    if path is None:
+        return False
+    if path not in _PINS:
+        lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD)
+        kept = instantiate(lib, resources)
+        if not kept or not kept[0]:
+            return False
+        _PINS[path] = (lib, *kept)
+    return True
+
+
+def pinned() -> list[str]:
+    """The libraries pinned in this process (paths)."""
+    return list(_PINS)
+
+
+def _ignore_fmi3_log(env: Any, status: int, category: bytes, message: bytes) -> None:
+    pass
+
+
+_FMI3_LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p,
+                             ctypes.c_char_p)
+
+
+def instantiate_fmi3(lib: ctypes.CDLL, resources: str) -> tuple[Any, ...]:
+    """The pinned instance of an FMI 3.0 library (``fmi3InstantiateCoSimulation``)."""
+    f = lib.fmi3InstantiateCoSimulation
+    f.restype = ctypes.c_void_p
+    f.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_bool,
+                  ctypes.c_bool, ctypes.c_bool, ctypes.c_bool, ctypes.c_void_p, ctypes.c_size_t,
+                  ctypes.c_void_p, _FMI3_LOG, ctypes.c_void_p]
+    log = _FMI3_LOG(_ignore_fmi3_log)
+    instance = f(PIN_NAME.encode(), b'', os.fsencode(resources), False, False, False, False,
+                 None, 0, None, log, None)
+    return instance, log
+
+
+class _Fmi2Callbacks(ctypes.Structure):
+    _fields_ = [('logger', ctypes.c_void_p), ('allocateMemory', ctypes.c_void_p),
+                ('freeMemory', ctypes.c_void_p), ('stepFinished', ctypes.c_void_p),
+                ('componentEnvironment', ctypes.c_void_p)]
+
+
+def _ignore_fmi2_log(env: Any, name: bytes, status: int, category: bytes,
+                     message: bytes) -> None:
+    pass
+
+
+_FMI2_LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int,
+                             ctypes.c_char_p, ctypes.c_char_p)
+
+
+def instantiate_fmi2(lib: ctypes.CDLL, resources: str) -> tuple[Any, ...]:
+    """The pinned instance of an FMI 2.0 library (``fmi2Instantiate``, co-simulation)."""
+    libc = ctypes.CDLL(None)
+    log = _FMI2_LOG(_ignore_fmi2_log)
+    callbacks = _Fmi2Callbacks(ctypes.cast(log, ctypes.c_void_p),
+                               ctypes.cast(libc.calloc, ctypes.c_void_p),
+                               ctypes.cast(libc.free, ctypes.c_void_p), None, None)
+    f = lib.fmi2Instantiate
+    f.restype = ctypes.c_void_p
+    f.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                  ctypes.POINTER(_Fmi2Callbacks), ctypes.c_int, ctypes.c_int]
+    uri = b'file://' + os.fsencode(os.path.abspath(resources))
+    instance = f(PIN_NAME.encode(), 1, b'', uri, ctypes.byref(callbacks), 0, 0)
+    return instance, log, callbacks
