@@ -8,6 +8,9 @@ two 24-bit encoders at 10 kHz on a twin with khm1, ch, backlash_half and e_r[0] 
 RIG_BAG --params-file -r ... --signal encoders:/rig/encoders`` does. Printed: the time of one
 model run over the bag, every stage's time, the total (target: 4 parameters from a 12 s bag in
 under 60 s on 2 cores) and each parameter's error with its standard error.
+``--search both`` fits it with calibrate's default (the global stage only where the least
+squares from the start leave a residual that is not the noise) and with the global stage first,
+one after the other in this process, and prints the ratio of the two totals.
 
 ``--both-jacobians`` fits the same bag again with the other Jacobian (``--jacobian``: the
 model's exact sensitivities, the default, or finite differences) in this process and prints the
@@ -89,6 +92,8 @@ def main() -> None:
     fit_args(ap, ROOT, 'bag')
     ap.add_argument('--bag', metavar='DIR', help='fit this rig bag instead of writing one')
     ap.add_argument('--keep-bag', metavar='DIR', help='keep the rig bag written here')
+    ap.add_argument('--stages', default='global,features,time',
+                    help="calibrate's stages, comma-separated (its default: all three)")
     args = ap.parse_args()
     base = PhysicalParams()
     keys = list(HIDDEN)
@@ -111,7 +116,8 @@ def main() -> None:
         print(f'reading the encoders and following the inputs: {setup:.2f} s; one model run '
               f'over the bag: {one:.2f} s')
         total = fits(problem, args, hidden, 'target < 60 s for 12 s on two cores', setup, one,
-                     population=args.population, generations=args.generations)
+                     population=args.population, generations=args.generations,
+                     stages=tuple(args.stages.split(',')))
         print_against(os.path.abspath(__file__), args, total, 'the same bag',
                       ['--bag', path, '--workers', args.workers, '--population', args.population,
                        '--generations', args.generations])

@@ -149,7 +149,8 @@ def one_model_run(problem, keys, base) -> float:  # noqa: ANN001
 
 def fits(problem, args, hidden, target: str, setup: float = 0.0,  # noqa: ANN001
          one: float | None = None, **options) -> float:
-    """Calibrate with each of :func:`jacobians`, print each total and fit; the chosen total.
+    """Calibrate with each of :func:`jacobians` (and each ``--search``), print each total and
+    fit; the chosen total.
 
     ``setup`` (s) counts in each total (what the fit needs before it starts); ``one`` (s, one
     model run) converts the runs into single-core model time.
@@ -157,19 +158,27 @@ def fits(problem, args, hidden, target: str, setup: float = 0.0,  # noqa: ANN001
     import time
 
     from gear_dynamics.offline import calibrate as cal
-    totals = {}
-    for jacobian in jacobians(args):
-        t = time.perf_counter()
-        print(f'# jacobian: {jacobian}')
-        result = cal.calibrate(problem, workers=args.workers, progress=stage_timer(),
-                               jacobian=jacobian, **options)
-        total = totals[jacobian] = time.perf_counter() - t + setup
-        model = '' if one is None else f' = {result.evaluations * one:.0f} s of single-core ' \
-            'model time'
-        print(f'total {total:.1f} s ({target}), {result.evaluations} model runs{model}')
-        print_fit(result, hidden)
-    print_jacobian_ratio(totals)
-    return totals[args.jacobian]
+    searches = ('fallback', 'first') if args.search == 'both' else (args.search,)
+    by_search = {}
+    for search in searches:
+        totals = {}
+        for jacobian in jacobians(args):
+            t = time.perf_counter()
+            print(f'# jacobian: {jacobian}, search: {search}')
+            result = cal.calibrate(problem, workers=args.workers, progress=stage_timer(),
+                                   jacobian=jacobian, search=search, **options)
+            total = totals[jacobian] = time.perf_counter() - t + setup
+            model = '' if one is None else f' = {result.evaluations * one:.0f} s of ' \
+                'single-core model time'
+            print(f'total {total:.1f} s ({target}), {result.evaluations} model runs{model}')
+            print_fit(result, hidden)
+        print_jacobian_ratio(totals)
+        by_search[search] = totals[args.jacobian]
+    if len(by_search) == 2:
+        print(f"ratio: search 'first' takes {by_search['first'] / by_search['fallback']:.2f}x "
+              f"the time of 'fallback' ({by_search['first']:.1f} s against "
+              f"{by_search['fallback']:.1f} s, the same data, one after the other)")
+    return by_search[searches[0]]
 
 
 def print_against(script: str, args, total: float, data: str,  # noqa: ANN001
@@ -195,3 +204,7 @@ def fit_args(ap, root: str, data: str) -> None:  # noqa: ANN001
     ap.add_argument('--both-jacobians', action='store_true',
                     help=f'then the same {data} with the other Jacobian, in this process')
     ap.add_argument('--against', metavar='DIR', help=f'then the same {data} with this tree')
+    ap.add_argument('--search', choices=('fallback', 'first', 'both'), default='fallback',
+                    help="when calibrate's global stage runs (its default: fallback, only where "
+                    'the least squares from the start do not explain the signal); both: each, '
+                    'one after the other, and the ratio of the totals')

@@ -94,14 +94,58 @@ def test_noisy_calibration_is_within_two_percent(runup, hidden):
     meas = measurement(rec)
     meas.values = meas.values + NOISE * np.random.default_rng(5).standard_normal(meas.values.size)
     problem = cal.problem_from(rec, meas, cal.fit_keys(FIT))
-    result = cal.calibrate(problem, workers=2)
+    lines: list[str] = []
+    result = cal.calibrate(problem, workers=2, progress=lines.append)
     check(result.parameters, hidden, 0.02)
+    # From MODEL.md's values the least squares alone end in another basin (khm1 9 % off, their
+    # residual four times the noise and correlated): the global stage ran after them.
+    assert any(line.startswith('global stage') for line in lines), lines
     # The residual is the noise: the fitted set gives the measurement back within it.
     assert result.rms_residual == pytest.approx(NOISE, rel=0.1)
     for p in result.parameters:
         if p.identified:
             assert p.std_error > 0 and abs(p.value - cal.value_of(hidden, p.key[5:])) \
                 < 4 * p.std_error + 1e-3 * p.value, p
+
+
+def test_the_global_stage_runs_only_where_the_start_does_not_explain_the_signal(runup, hidden):
+    """search='fallback': the least squares from the start; differential evolution only where
+    their residual is not the sensor's noise (over LOCAL_FIT of the signal's rms, or
+    correlated), then the least squares again from its best (where the global stage is dear
+    against the least squares; else it runs first). A start 5 % off in khm1 and ch with the
+    documented noise: no global stage; with a 37 Hz hum of 3 % of the signal's rms on
+    the measurement as well (small, but not white): the global stage."""
+    rec = bag.read(runup)
+    near = cal.with_values(hidden, ['khm1', 'ch'], [hidden.khm1 * 1.05, hidden.ch * 0.95])
+    rec.metadata['params_si'] = near.as_dict()
+    meas = measurement(rec)
+    rms = float(np.sqrt(np.mean(meas.values ** 2)))
+    t = (meas.t_ns - meas.t_ns[0]) * 1e-9
+    noise = NOISE * np.random.default_rng(3).standard_normal(meas.values.size)
+    runs = {}
+    for hum in (0.0, 0.03 * rms):
+        noisy = measurement(rec)
+        noisy.values = meas.values + noise + hum * math.sqrt(2) * np.sin(2 * np.pi * 37 * t)
+        problem = cal.problem_from(rec, noisy, ['khm1', 'ch'])
+        # The global stage plans 2.5x the least squares here (3 x 2 candidates for 26
+        # generations of a 1 s recording): the least squares go first. With 3 generations it
+        # is cheap, and first.
+        assert not cal.global_first(problem, 3, 25) and cal.global_first(problem, 3, 2)
+        lines: list[str] = []
+        result = cal.calibrate(problem, workers=2, population=3, generations=25,
+                               progress=lines.append)
+        runs[hum] = lines
+        by_key = {p.key: p for p in result.parameters}
+        assert by_key['gear.khm1'].value == pytest.approx(hidden.khm1, rel=0.02), lines
+    quiet, hummed = runs[0.0], runs[0.03 * rms]
+    assert not any(line.startswith('global stage') for line in quiet), quiet
+    assert any('of the signal rms unexplained' in line for line in hummed), hummed
+    # The global stage, then both least squares again.
+    at = next(i for i, line in enumerate(hummed) if line.startswith('global stage'))
+    assert [line.split(':')[0] for line in hummed[at + 1:]] == [
+        'order features', 'time-domain points', 'time domain'], hummed
+    with pytest.raises(ParameterError, match='search'):
+        cal.calibrate(problem, search='always')
 
 
 def test_the_fitted_file_starts_sim_node_unchanged(tmp_path, hidden):
@@ -200,7 +244,7 @@ def test_a_dask_cluster_gives_the_same_fit_as_the_local_pool(runup):
     rec = bag.read(runup)
     rec.metadata['params_si'] = BASE.as_dict()
     problem = cal.problem_from(rec, measurement(rec), ['khm1', 'e_r[0]'])
-    kw = dict(population=3, generations=3, stages=('global', 'time'))
+    kw = dict(population=3, generations=3, stages=('global', 'time'), search='first')
     local = cal.calibrate(problem, workers=2, **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host='127.0.0.1',
                                   dashboard_address=None, processes=True) as cluster, \
@@ -262,11 +306,13 @@ def test_calibration_from_two_encoders(runup, hidden):
     meas = measurement(rec, 'encoders:/rig/encoders')
     problem = cal.problem_from(rec, meas, cal.fit_keys(FIT))
     done = []
-    result = cal.calibrate(problem, workers=2, model_time=done.append)
-    # The progress bar's count: every run's model time; the plan (its total) within a factor
-    # of 1.5 of it, so that the time left it shows means something.
+    plans = [cal.planned_seconds(problem, 8, 25)]
+    result = cal.calibrate(problem, workers=2, model_time=done.append, replan=plans.append)
+    # The progress bar's count: every run's model time; the plan (its total, as replanned
+    # when the global stage is added) within a factor of 1.5 of it, so that the time left it
+    # shows means something.
     assert sum(done) == pytest.approx(result.evaluations * problem.duration)
-    assert 1 / 1.5 < sum(done) / cal.planned_seconds(problem, 8, 25) < 1.5
+    assert 1 / 1.5 < sum(done) / plans[-1] < 1.5
     by_key = {p.key: p for p in result.parameters}
     for key in ('khm1', 'ch', 'e_r[0]'):
         p = by_key[f'gear.{key}']

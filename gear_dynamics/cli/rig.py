@@ -112,6 +112,10 @@ def register(sub: argparse._SubParsersAction) -> Commands:
     ca.add_argument('--generations', type=int, default=25,
                     help='global stage: most generations (default 25)')
     ca.add_argument('--seed', type=int, default=0)
+    ca.add_argument('--search', choices=('fallback', 'first'), default='fallback',
+                    help='when the global stage runs: only where the least squares from the '
+                    "start leave more than 5 %% of the signal's rms unexplained (fallback, "
+                    'the default), or always, first')
     ca.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
                     help="time domain's Jacobians: the model's forward sensitivities where it "
                     'has them (default), or finite differences throughout')
@@ -253,6 +257,12 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                  clear=sys.stdout.isatty() and not args.once)
 
 
+def _replan(bar: Any, seconds: float) -> None:
+    """A progress bar's new total of model time (calibrate added its global stage)."""
+    bar.total = max(1, int(seconds * 1000))
+    bar.refresh()
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """``calibrate``: fit gear parameters to a recording; write the fitted parameter file."""
     from gear_dynamics.offline import calibrate as cal
@@ -297,7 +307,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     client = executor(args)
     # A bar over the model time the fit plans (a terminal only): its rate gives the time left.
-    planned = cal.planned_seconds(problem, args.population, args.generations)
+    planned = cal.planned_seconds(problem, args.population, args.generations,
+                                  search=args.search)
     bar, update = progress_bar(max(1, int(planned * 1000)), not quiet,
                                bar_format='{l_bar}{bar}| {elapsed} elapsed, ~{remaining} left')
     say = None if quiet else (bar.write if bar is not None else print)
@@ -305,6 +316,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         result = cal.calibrate(
             problem, population=args.population, generations=args.generations,
             workers=workers, seed=args.seed, executor=client, jacobian=args.jacobian,
+            search=args.search, replan=None if bar is None else lambda s: _replan(bar, s),
             progress=None if say is None else lambda line: say(f'  {line}'),
             model_time=None if update is None else lambda s: update(int(round(s * 1000))))
     finally:

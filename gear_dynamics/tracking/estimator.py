@@ -139,6 +139,13 @@ def _held(x: np.ndarray, residual: np.ndarray, m: int) -> WindowFit:
                      m, lag_correlation(residual))
 
 
+#: The lag-1 autocorrelation at or below which a fit's residual is taken for the sensors' white
+#: noise (the model follows): what a fit leaves where it is off (a mesh order's amplitude or
+#: phase) is correlated over the few samples of a mesh period. The tracker's default
+#: ``track.max_correlation`` and calibrate's acceptance of the least squares from the start.
+WHITE_CORRELATION = 0.3
+
+
 def lag_correlation(v: np.ndarray) -> float:
     """The lag-1 autocorrelation of a residual (0 for white noise; NaN for fewer than 3)."""
     if v.size < 3:

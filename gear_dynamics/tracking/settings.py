@@ -13,6 +13,7 @@ from typing import Any
 
 from gear_dynamics.model.validation import check_real, ParameterError
 from gear_dynamics.settings.fit_keys import display_key, fit_keys, HOUSING_PREFIX
+from gear_dynamics.tracking.estimator import WHITE_CORRELATION
 
 #: Seconds of a day.
 DAY_S = 86400.0
@@ -78,7 +79,7 @@ class TrackSettings:
     drift: float = 0.003
     max_se: float = 0.05
     max_residual: float = 0.3
-    max_correlation: float = 0.3
+    max_correlation: float = WHITE_CORRELATION
     cusum_k: float = 0.5
     false_alarm_days: float = 30.0
     warn: float = 0.05

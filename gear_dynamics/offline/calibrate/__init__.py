@@ -67,12 +67,14 @@ from gear_dynamics.offline.calibrate.tuning import (
     DEFAULT_SKIP,
     IDENTIFIABLE_REL_SE,
     JACOBIANS,
+    LOCAL_FIT,
     NOISE_FLOOR,
     PROXY_SECONDS,
     ROUGH_STEP,
+    SEARCHES,
     STEP_TOL,
 )
-from gear_dynamics.offline.calibrate.workers import Evaluator, planned_seconds
+from gear_dynamics.offline.calibrate.workers import Evaluator, global_first, planned_seconds
 from gear_dynamics.settings.fit_keys import (
     display_key,
     fit_keys,
@@ -85,8 +87,9 @@ from gear_dynamics.settings.fit_keys import (
 )
 
 __all__ = ['calibrate', 'CalibrationResult', 'DEFAULT_SKIP', 'display_key', 'Evaluator',
-           'fit_keys', 'HOUSING_PREFIX', 'HOUSING_UNITS', 'IDENTIFIABLE_REL_SE', 'JACOBIANS',
-           'key_unit', 'model_channel', 'negligible_step', 'NOISE_FLOOR', 'ParameterFit',
-           'planned_seconds', 'Problem', 'problem_for', 'problem_from', 'proxy_of',
-           'PROXY_SECONDS', 'rig_problem', 'ROUGH_STEP', 'sensor_with', 'stage_residual',
-           'stage_target', 'STEP_TOL', 'time_jacobian', 'value_of', 'with_values']
+           'fit_keys', 'global_first', 'HOUSING_PREFIX', 'HOUSING_UNITS', 'IDENTIFIABLE_REL_SE',
+           'JACOBIANS', 'key_unit', 'LOCAL_FIT', 'model_channel', 'negligible_step',
+           'NOISE_FLOOR', 'ParameterFit', 'planned_seconds', 'Problem', 'problem_for',
+           'problem_from', 'proxy_of', 'PROXY_SECONDS', 'rig_problem', 'ROUGH_STEP', 'SEARCHES',
+           'sensor_with', 'stage_residual', 'stage_target', 'STEP_TOL', 'time_jacobian',
+           'value_of', 'with_values']

@@ -42,16 +42,24 @@ from gear_dynamics.offline.calibrate.tuning import (
     IDENTIFIABLE_REL_SE,
     JACOBIANS,
     LINEARITY,
+    LOCAL_FIT,
     MAX_TIME_POINTS,
     NO_INFORMATION_REL_SE,
     NOISE_FLOOR,
+    SEARCHES,
     SENSITIVITY_LIMIT,
     TIME_SCALE_KEYS,
 )
-from gear_dynamics.offline.calibrate.workers import Evaluator, init_worker
+from gear_dynamics.offline.calibrate.workers import (
+    Evaluator,
+    global_first,
+    init_worker,
+    planned_seconds,
+)
 from gear_dynamics.realtime.time_grid import grid_after
 from gear_dynamics.sensors import Accelerometer
 from gear_dynamics.settings.fit_keys import display_key, sensor_with, value_of, with_values
+from gear_dynamics.tracking.estimator import lag_correlation, WHITE_CORRELATION
 
 
 def _show(keys: Sequence[str], x: np.ndarray) -> str:
@@ -308,12 +316,81 @@ def _restarts(problem: Problem, x: np.ndarray, ev: Evaluator, ok: np.ndarray,
                      for k in sorted(chosen)], dtype=np.int64)
 
 
+@dataclass
+class _Local:
+    """Where the least squares ended: x, the problem with its time points, the warnings."""
+
+    x: np.ndarray
+    problem: Problem
+    warnings: list[str]
+    unexplained: float | None       # rms of the time residual over the signal's; None: none
+    correlation: float | None       # the time residual's lag-1 autocorrelation
+
+    @property
+    def explains(self) -> bool:
+        """True if the time domain's residual is the sensors' noise: small and white.
+
+        At most ``LOCAL_FIT`` of the signal's rms, and a lag-1 autocorrelation within
+        +-``WHITE_CORRELATION``: a wrong basin can leave little (four times the noise on the
+        tests' 1 s run-up, khm1 9 % off: +0.65; 0.36 % of a noise-free 60 s run-up's rms,
+        khm1 3 % off: -0.63), never white. (A noise-free twin's residual at the truth is
+        rounding, not white either: the global stage runs, as it did before.)
+        """
+        return (self.unexplained is not None and self.unexplained <= LOCAL_FIT
+                and self.correlation is not None
+                and abs(self.correlation) <= WHITE_CORRELATION)
+
+
+def _local_stages(problem: Problem, x: np.ndarray, ev: Evaluator, stages: Sequence[str],
+                  say: Callable[[str], None], keys: list[str]) -> _Local:
+    """The order features' and the time domain's least squares from x (those in ``stages``)."""
+    if 'features' in stages:
+        x, cost, _ = least_squares_stage(smooth_windows(problem, x, ev), x, 'features', ev)
+        say(f'order features: cost {cost:.3g}; {_show(keys, x)}')
+    # Time-domain windows whose response is a smooth function of the parameters: where it
+    # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
+    points = _time_points(problem, x, ev)
+    problem = dataclasses.replace(problem, time_points=points.index, restarts=points.restarts)
+    kept = problem.time_points.size / max(problem.t_ns.size, 1)
+    run_time = 'time' in stages
+    warnings = []
+    if problem.time_points.size < 16:
+        run_time = False
+        # The standard errors then come from every sample (decimated), honestly large.
+        every = np.arange(problem.t_ns.size)
+        problem = dataclasses.replace(problem, time_points=every[::max(
+            1, int(math.ceil(every.size / MAX_TIME_POINTS)))])
+        warnings.append('no window of the signal stays in contact and responds smoothly '
+                        'to the parameters (impacts, chaos or jumps throughout): fitted on '
+                        'order features only, to their accuracy')
+    say(f'time-domain points: {problem.time_points.size} ({100 * kept:.0f} % of the '
+        'signal: in contact, responding smoothly)'
+        + (f'; the sensitivities restart at {problem.restarts.size} of the stretches after '
+           'those left out' if problem.restarts.size else ''))
+    unexplained = correlation = None
+    if run_time:
+        # The points' Jacobian is differenced (it judges linearity); the model's own
+        # sensitivities replace it where it has them.
+        exact = ev.exact and bool(problem.exact_columns(x))
+        runs = ev.evaluations
+        x, cost, r = least_squares_stage(problem, x, 'time', ev,
+                                         (points.residual, None if exact else points.jacobian))
+        # The residual is scaled by the signal's rms: this is the rms left over that.
+        unexplained = math.sqrt(2 * cost / max(problem.time_points.size, 1))
+        correlation = lag_correlation(r)
+        say(f'time domain: cost {cost:.3g} ({unexplained:.3g} of the signal rms left, '
+            f'lag-1 correlation {correlation:.2f}; {ev.evaluations - runs} runs); '
+            f'{_show(keys, x)}')
+    return _Local(x, problem, warnings, unexplained, correlation)
+
+
 def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
               workers: int = 1, executor: Any = None, seed: int = 0,
               stages: Sequence[str] = ('global', 'features', 'time'),
               progress: Callable[[str], None] | None = None,
               model_time: Callable[[float], None] | None = None,
-              jacobian: str = 'exact') -> CalibrationResult:
+              jacobian: str = 'exact', search: str = 'fallback',
+              replan: Callable[[float], None] | None = None) -> CalibrationResult:
     """Fit ``problem.keys`` to the measurement; see the module docstring for the method.
 
     Parameters
@@ -330,7 +407,7 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
     seed : int
         Seed of the global stage (the fit is deterministic for a seed).
     stages : sequence of {'global', 'features', 'time'}
-        The stages to run, in order: differential evolution on the order features within
+        The stages that may run: differential evolution on the order features within
         [p / SPREAD, p * SPREAD], least squares on them, least squares in the time domain.
     progress : callable, optional
         Called with one line per step done.
@@ -341,9 +418,21 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
         The time domain's Jacobians (its least squares and the standard errors): the model's
         forward sensitivities along the keys that have them (:meth:`Problem.exact_columns`;
         forward differences along the rest), or forward differences throughout.
+    search : {'fallback', 'first'}
+        When the global stage runs. 'fallback': first where it is cheap against the least
+        squares (:func:`global_first`), else the least squares start from the starting values
+        and the global stage runs (then the least squares again from its best) only where their
+        time-domain residual is not the noise (over ``LOCAL_FIT`` of the signal's rms, or a
+        lag-1 autocorrelation beyond +-``WHITE_CORRELATION``), or where the time domain cannot
+        judge (no window responds smoothly). 'first': the global stage first, always.
+    replan : callable, optional
+        Called with the new total of model time (s) when the global stage is added after the
+        least squares: a progress bar's new total.
     """
     if jacobian not in JACOBIANS:
         raise ParameterError('jacobian', jacobian, ' or '.join(JACOBIANS))
+    if search not in SEARCHES:
+        raise ParameterError('search', search, ' or '.join(SEARCHES))
     say = progress or (lambda _line: None)
     keys = list(problem.keys)
     x_start = np.log([max(problem.value_of(k), 1e-300) for k in keys])
@@ -359,8 +448,8 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
                                    initializer=init_worker, initargs=(problems,))
     try:
         ev = Evaluator(problem, pool, executor, done=model_time, exact=jacobian == 'exact')
-        x = x_start.copy()
-        if 'global' in stages:
+
+        def global_search() -> np.ndarray:
             gev = ev if proxy is None else Evaluator(proxy, pool, executor, 'proxy',
                                                       done=model_time)
             x, cost = global_stage(smooth_windows(gev.problem, x_start, gev), x_start, gev,
@@ -369,37 +458,23 @@ def calibrate(problem: Problem, *, population: int = 8, generations: int = 25,
                 + ('' if proxy is None else f' of a {signal_duration(proxy):.2g} s proxy run-up')
                 + f'): cost {cost:.3g} after {gev.evaluations} runs; {_show(keys, x)}')
             ev.evaluations += gev.evaluations if gev is not ev else 0
-        if 'features' in stages:
-            x, cost = least_squares_stage(smooth_windows(problem, x, ev), x, 'features', ev)
-            say(f'order features: cost {cost:.3g}; {_show(keys, x)}')
-        # Time-domain windows whose response is a smooth function of the parameters: where it
-        # is chaotic or sits on a jump, a perturbation of 1e-7 grows to the size of the signal.
-        points = _time_points(problem, x, ev)
-        problem = dataclasses.replace(problem, time_points=points.index,
-                                      restarts=points.restarts)
-        kept = problem.time_points.size / max(problem.t_ns.size, 1)
-        if problem.time_points.size < 16:
-            stages = [st for st in stages if st != 'time']
-            # The standard errors then come from every sample (decimated), honestly large.
-            every = np.arange(problem.t_ns.size)
-            problem = dataclasses.replace(problem, time_points=every[::max(
-                1, int(math.ceil(every.size / MAX_TIME_POINTS)))])
-            warnings_early = ['no window of the signal stays in contact and responds smoothly '
-                              'to the parameters (impacts, chaos or jumps throughout): fitted on '
-                              'order features only, to their accuracy']
-        else:
-            warnings_early = []
-        say(f'time-domain points: {problem.time_points.size} ({100 * kept:.0f} % of the '
-            'signal: in contact, responding smoothly)'
-            + (f'; the sensitivities restart at {problem.restarts.size} of the stretches after '
-               'those left out' if problem.restarts.size else ''))
-        if 'time' in stages:
-            # The points' Jacobian is differenced (it judges linearity); the model's own
-            # sensitivities replace it where it has them.
-            exact = ev.exact and bool(problem.exact_columns(x))
-            x, cost = least_squares_stage(problem, x, 'time', ev,
-                                     (points.residual, None if exact else points.jacobian))
-            say(f'time domain: cost {cost:.3g}; {_show(keys, x)}')
+            return x
+
+        first = global_first(problem, population, generations, stages, search)
+        local = _local_stages(problem, global_search() if first else x_start.copy(), ev,
+                              stages, say, keys)
+        if 'global' in stages and not first and not local.explains:
+            say('the least squares from the start leave '
+                + ('the fit unjudged (no time domain)' if local.unexplained is None else
+                   f'{local.unexplained:.3g} of the signal rms unexplained, lag-1 correlation '
+                   f'{local.correlation:.2f} (the noise: at most {LOCAL_FIT:g}, within '
+                   f'+-{WHITE_CORRELATION:g})') + ': the global stage, then the least squares '
+                'again')
+            if replan is not None:       # the least squares done, the global stage and again
+                replan(sum(planned_seconds(problem, population, generations, stages, way)
+                           for way in SEARCHES))
+            local = _local_stages(problem, global_search(), ev, stages, say, keys)
+        x, problem, warnings_early = local.x, local.problem, local.warnings
         cov, rms, _ = _uncertainty(problem, x, ev, list(range(len(keys))))
     finally:
         if pool is not None:

@@ -198,8 +198,8 @@ class _Converged(Exception):
 
 def least_squares_stage(problem: Problem, x0: np.ndarray, stage: str, ev: Evaluator,
                    start: tuple[np.ndarray, np.ndarray | None] | None = None
-                   ) -> tuple[np.ndarray, float]:
-    """One least-squares run of a stage from x0; returns (x, cost).
+                   ) -> tuple[np.ndarray, float, np.ndarray]:
+    """One least-squares run of a stage from x0; returns (x, cost, the residual at x).
 
     ``start``: the residual at x0 and its Jacobian (None: to be computed), when the caller
     has them already (a round of runs fewer). The time stage's Jacobians are
@@ -256,8 +256,8 @@ def least_squares_stage(problem: Problem, x0: np.ndarray, stage: str, ev: Evalua
                             max_nfev=60 if tight else 40)
     except _Converged as done:
         r = fun(done.z)
-        return done.z, 0.5 * float(r @ r)
-    return res.x, float(res.cost)
+        return done.z, 0.5 * float(r @ r), r
+    return res.x, float(res.cost), np.asarray(res.fun)
 
 
 def covariance_of(J: np.ndarray, s: float) -> np.ndarray:

@@ -59,6 +59,24 @@ BLIND = 1e-9
 #: How the time domain's Jacobians are taken (:func:`calibrate`'s ``jacobian``).
 JACOBIANS = ('exact', 'differences')
 
+#: When the global stage runs (:func:`calibrate`'s ``search``): only where the least squares
+#: from the start do not explain the signal, or always, first.
+SEARCHES = ('fallback', 'first')
+
+#: The least squares from the start are taken (no global stage) where the time domain's
+#: residual is at most this fraction of the signal's rms (0.25 % of its energy). At the truth
+#: it is the rig's noise (2^20-count encoders quantise a TE of 10 um rms to about 1 %); a wrong
+#: basin (a resonance on the other side, the mesh harmonics out of phase) leaves the order of
+#: the signal itself. A noisier rig, or a model that does not follow it, runs the global stage:
+#: slower, never a worse fit.
+LOCAL_FIT = 0.05
+
+#: ``search='fallback'`` runs the global stage first anyway where it plans at most this many
+#: times the least squares' model time (a long run-up's candidates run a 2 s proxy: 0.3x on
+#: the 60 s run-up), the least squares first where it plans more (every candidate a run over
+#: a rig's whole bag with a torque reversal: 8x on the 12 s rig bag).
+LOCAL_FIRST = 2.0
+
 #: The finite-difference step of each least-squares stage, in log-parameter.
 FD_STEP = {'features': 1e-4, 'time': 1e-6}
 

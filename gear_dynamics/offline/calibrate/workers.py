@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.offline.calibrate.problem import Problem, proxy_of, signal_duration
+from gear_dynamics.offline.calibrate.tuning import LOCAL_FIRST
 
 _WORKER_PROBLEMS: dict[str, Problem] = {}
 
@@ -110,18 +111,44 @@ PLANNED_RUNS = {'features': lambda n: 8 * (n + 1), 'points': lambda n: 2 * n + 1
                 'time': lambda n: 10 * (n + 1), 'uncertainty': lambda n: n + 1}
 
 
+def _planned_stages(problem: Problem, population: int, generations: int,
+                    stages: Sequence[str]) -> tuple[float, float]:
+    """Model time (s) the global stage plans, and the least squares with the uncertainty."""
+    n = len(problem.keys)
+    full = signal_duration(problem)
+    glob = 0.0
+    if 'global' in stages:
+        proxy = proxy_of(problem)
+        glob = population * n * (generations + 1) * (signal_duration(proxy) if proxy else full)
+    local = sum(PLANNED_RUNS[stage](n) * full for stage in ('features', 'points', 'time',
+                                                             'uncertainty')
+                if stage in stages or stage in ('points', 'uncertainty'))
+    return glob, local
+
+
+def global_first(problem: Problem, population: int, generations: int,
+                 stages: Sequence[str] = ('global', 'features', 'time'),
+                 search: str = 'fallback') -> bool:
+    """Whether :func:`calibrate` runs its global stage first.
+
+    Always with ``search='first'``; with 'fallback' where it plans at most ``LOCAL_FIRST``
+    times the least squares' model time (a long run-up: its candidates run a 2 s proxy), and
+    not where it plans more (a rig's bag with a torque reversal: every candidate a run over the
+    whole bag): there the least squares try first.
+    """
+    glob, local = _planned_stages(problem, population, generations, stages)
+    return 'global' in stages and (search == 'first' or glob <= LOCAL_FIRST * local)
+
+
 def planned_seconds(problem: Problem, population: int, generations: int,
-                    stages: Sequence[str] = ('global', 'features', 'time')) -> float:
+                    stages: Sequence[str] = ('global', 'features', 'time'),
+                    search: str = 'fallback') -> float:
     """Seconds of model time (simulated, summed over runs) that :func:`calibrate` plans.
 
-    The total of a progress bar, whose rate then gives the time left.
+    The total of a progress bar, whose rate then gives the time left: the global stage where
+    it runs first (:func:`global_first`), the least squares and the uncertainty. Where the
+    global stage is added after the least squares, calibrate's ``replan`` gives the new total.
     """
-    n = len(problem.keys)
-    proxy = proxy_of(problem) if 'global' in stages else None
-    full = signal_duration(problem)
-    total = population * n * (generations + 1) * (signal_duration(proxy) if proxy else full) \
-        if 'global' in stages else 0.0
-    for stage in ('features', 'points', 'time', 'uncertainty'):
-        if stage in stages or stage in ('points', 'uncertainty'):
-            total += PLANNED_RUNS[stage](n) * full
-    return total
+    glob, local = _planned_stages(problem, population, generations, stages)
+    return local + (glob if global_first(problem, population, generations, stages, search)
+                    else 0.0)
