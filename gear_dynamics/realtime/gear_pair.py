@@ -43,7 +43,7 @@ from gear_dynamics.realtime.outputs import OutputsMixin
 from gear_dynamics.realtime.replay import ReplayMixin, SensitivityError
 from gear_dynamics.realtime.samples import Samples
 from gear_dynamics.realtime.time_grid import TimeGrid
-from gear_dynamics.realtime.window import ImpactWindow
+from gear_dynamics.realtime.window import ImpactWindow, ring_extremes, ring_push
 from gear_dynamics.sensors.kernels import compile_kernels as compile_sensors
 
 DEFAULT_CONFIG = RealtimeConfig()
@@ -79,7 +79,9 @@ def compile_kernels() -> KernelLoad:
     v = VirtualGearPair(PhysicalParams(), 100.0)
     v.replay([RunEvent(1, 'torque', 0, value=1.0)], 2)
     v.advance_to_index(3)
-    stats = [getattr(f, 'stats', None) for f in (RK.run_segment, RK.follow_events)]
+    v.window_summary()
+    stats = [getattr(f, 'stats', None) for f in (RK.run_segment, RK.follow_events, ring_push,
+                                                  ring_extremes)]
     cached = cached and all(s is not None and bool(s.cache_hits) and not s.cache_misses
                             for s in stats)
     return KernelLoad(engine.seconds + time.perf_counter() - start,

@@ -81,11 +81,10 @@ class OutputsMixin:
                       tuple(float(v) for v in bearing[3:])))
 
     def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
-        # One take of the trace columns (the time's column is a placeholder, then the time):
-        # a 1 ms call of 20 samples paid seven copies for it.
-        win = rows[:, _WINDOW_TRACE_COLS]
-        win[:, 2] = index / self.config.sample_rate
-        self._window.push(win)
+        # The trace's window columns (the time's column computed from the index) written
+        # into the ring in one compiled pass: a 1 ms call of 20 samples paid seven copies
+        # for it, then one take and a push.
+        self._window.push_trace(rows, _WINDOW_TRACE_COLS, index, float(self.config.sample_rate))
 
     def window_summary(self) -> tuple[Regime, float]:
         """Impact regime and A (peak-to-peak DTE, m) over the last ``window_periods`` periods."""
