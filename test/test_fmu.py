@@ -426,8 +426,7 @@ def test_the_readmes_fmpy_lines_run(fmus, tmp_path):
         assert float(t) == pytest.approx(0.2) and 0 < float(dte) < 1e-3 and impact in '012'
 
 
-@pytest.mark.parametrize('fmi', [3, 2])
-def test_the_library_stays_pinned_after_the_importer_frees_it(fmus, fmi):
+def test_the_library_stays_pinned_after_the_importer_frees_it(fmus):
     """One empty instance of the FMU's own library outlives the importer's free and dlclose.
 
     Without it the packager's global guard is released twice when the library goes (a write
@@ -436,21 +435,16 @@ def test_the_library_stays_pinned_after_the_importer_frees_it(fmus, fmi):
     import ctypes
     import glob
 
-    from fmpy.fmi2 import FMU2Slave
-
     from gear_dynamics.fmu import pin
-    folder = fmpy.extract(fmus[fmi])
+    folder = fmpy.extract(fmus[3])
     try:
-        md = read_model_description(fmus[fmi])
+        md = read_model_description(fmus[3])
         binary = os.path.realpath(glob.glob(os.path.join(folder, 'binaries', '*',
                                                          'GearPair.so'))[0])
-        cls = FMU3Slave if fmi == 3 else FMU2Slave
-        fmu = cls(guid=md.guid, unzipDirectory=folder, instanceName=f'pin{fmi}',
-                  modelIdentifier=md.coSimulation.modelIdentifier)
+        fmu = FMU3Slave(guid=md.guid, unzipDirectory=folder, instanceName='pinned',
+                        modelIdentifier=md.coSimulation.modelIdentifier)
         fmu.instantiate()
         assert binary in pin.pinned()
-        if fmi == 2:
-            fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
         fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)

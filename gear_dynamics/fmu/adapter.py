@@ -34,7 +34,8 @@ class GearPairAdapter:
     #: The packager's error and warning statuses (subclass).
     _ERROR: Any
     _WARNING: Any
-    #: The FMI version's ``instantiate(lib, resources)`` for :func:`~gear_dynamics.fmu.pin.pin`.
+    #: The FMI version's ``instantiate(lib, resources)`` for :func:`~gear_dynamics.fmu.pin.pin`
+    #: (None: no pin).
     _PIN: Any
 
     def _declare(self, var: Variable, getter: Any, setter: Any) -> Any:
@@ -62,7 +63,8 @@ class GearPairAdapter:
             self.register_variable(self._declare(var, self._getter(var.name), setter),
                                    nested=False)
         try:
-            pin(kwargs.get('resources'), MODEL_IDENTIFIER, self._PIN)
+            if self._PIN is not None:
+                pin(kwargs.get('resources'), MODEL_IDENTIFIER, self._PIN)
         except (OSError, AttributeError, TypeError) as e:   # the FMU runs; its exit may not
             self._log_warning(f'could not pin the FMU library ({e}): a tool may crash at exit'
                               ' (see gear_dynamics.fmu.pin)')

@@ -24,7 +24,6 @@ from pythonfmu.enums import Fmi2Status
 from gear_dynamics.fmu.adapter import DEFAULT_STEP, DEFAULT_STOP, GearPairAdapter
 from gear_dynamics.fmu.description import set_ranges, unit_element, units_used
 from gear_dynamics.fmu.interface import Variable
-from gear_dynamics.fmu.pin import instantiate_fmi2, PIN_NAME
 
 _FMI2_TYPES = {'real': Real, 'int': Integer, 'text': String}
 
@@ -34,12 +33,10 @@ class GearPairFmi2(GearPairAdapter, Fmi2Slave):
 
     _ERROR = Fmi2Status.error
     _WARNING = Fmi2Status.warning
-    _PIN = staticmethod(instantiate_fmi2)
+    _PIN = None     # pythonfmu 0.7's guard cannot be held (gear_dynamics.fmu.pin)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        if kwargs.get('instance_name') == PIN_NAME:
-            return
         self._setup(**kwargs)
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=DEFAULT_STOP,
                                                     step_size=DEFAULT_STEP)

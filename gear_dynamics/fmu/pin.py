@@ -1,9 +1,9 @@
 """One instance of the FMU's own library kept for the life of the process (a packager fix).
 
-pythonfmu3 0.3.4 and pythonfmu 0.7.0 keep the guard of the Python interpreter (``PyState``) in
-a global ``std::shared_ptr`` of their export library, and release it twice when the library is
-unloaded (at ``dlclose`` or at the end of the process): the library's static destructors
-destroy the global, then its ``__attribute__((destructor))`` function
+pythonfmu3 0.3.4 keeps the guard of the Python interpreter (``PyState``) in a global
+``std::shared_ptr`` of its export library, and releases it twice when the library is unloaded
+(at ``dlclose`` or at the end of the process): the library's static destructors destroy the
+global, then its ``__attribute__((destructor))`` function
 (``finalizePythonInterpreter``) assigns ``nullptr`` to the destroyed object, whose control
 block it still points to. When the global was the last owner (every instance freed, as a tool
 does before it exits), that second release decrements a count inside freed heap: glibc aborts
@@ -16,6 +16,12 @@ it: its owner of the guard outlives both releases, so the first frees nothing an
 frees the guard once. The library is opened once more too (``RTLD_NOLOAD``: the copy the tool
 loaded), so that an importer's ``dlclose`` does not unload code that still runs at exit. The
 pinned instance is an empty slave (:data:`PIN_NAME`): no twin, no buffers.
+
+FMI 2.0 (pythonfmu 0.7.0, whose wheel has no source) aborts at exit the same way, but there
+the guard is gone before the end however many instances hold it (a hardware watchpoint found
+its control block freed long before ``finalizePythonInterpreter`` writes into it; a pinned
+instance did not change a minimal pythonfmu 0.7 FMU's 10 aborts in 12 processes): no pin
+there (README: The twin as an FMU).
 """
 
 from __future__ import annotations
@@ -108,34 +114,3 @@ def instantiate_fmi3(lib: ctypes.CDLL, resources: str) -> tuple[Any, ...]:
     instance = f(PIN_NAME.encode(), b'', os.fsencode(resources), False, False, False, False,
                  None, 0, None, log, None)
     return instance, log
-
-
-class _Fmi2Callbacks(ctypes.Structure):
-    _fields_ = [('logger', ctypes.c_void_p), ('allocateMemory', ctypes.c_void_p),
-                ('freeMemory', ctypes.c_void_p), ('stepFinished', ctypes.c_void_p),
-                ('componentEnvironment', ctypes.c_void_p)]
-
-
-def _ignore_fmi2_log(env: Any, name: bytes, status: int, category: bytes,
-                     message: bytes) -> None:
-    pass
-
-
-_FMI2_LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int,
-                             ctypes.c_char_p, ctypes.c_char_p)
-
-
-def instantiate_fmi2(lib: ctypes.CDLL, resources: str) -> tuple[Any, ...]:
-    """The pinned instance of an FMI 2.0 library (``fmi2Instantiate``, co-simulation)."""
-    libc = ctypes.CDLL(None)
-    log = _FMI2_LOG(_ignore_fmi2_log)
-    callbacks = _Fmi2Callbacks(ctypes.cast(log, ctypes.c_void_p),
-                               ctypes.cast(libc.calloc, ctypes.c_void_p),
-                               ctypes.cast(libc.free, ctypes.c_void_p), None, None)
-    f = lib.fmi2Instantiate
-    f.restype = ctypes.c_void_p
-    f.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
-                  ctypes.POINTER(_Fmi2Callbacks), ctypes.c_int, ctypes.c_int]
-    uri = b'file://' + os.fsencode(os.path.abspath(resources))
-    instance = f(PIN_NAME.encode(), 1, b'', uri, ctypes.byref(callbacks), 0, 0)
-    return instance, log, callbacks
