@@ -20,6 +20,13 @@ in two stages:
    (where the response is chaotic, on a jump or in the amplifying transient after a rattle, a
    finite difference says nothing of the slope: those windows are left out and said).
 
+The order of the stages (``search``): the global stage runs first where it is cheap against
+the least squares (:func:`global_first`: a long run-up's proxy); where it is dear (every
+candidate a run over a rig's whole bag) the least squares start from the starting values and
+the global stage runs only where their time-domain residual is not the sensors' noise (more
+than ``LOCAL_FIT`` of the signal's rms, or a lag-1 autocorrelation beyond
+``WHITE_CORRELATION``), then the least squares again from its best.
+
 Encoders measure the rotation TE with an unknown zero: it is removed over what is compared
 (the time points; the median window for the features), never over the whole run, whose
 chaotic windows would move it. Their zero also takes any common shift of lambda and b: the
