@@ -247,7 +247,7 @@ def test_a_dask_cluster_gives_the_same_fit_as_the_local_pool(runup):
     kw = dict(population=3, generations=3, stages=('global', 'time'), search='first')
     local = cal.calibrate(problem, workers=2, **kw)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host='127.0.0.1',
-                                  dashboard_address=None, processes=True) as cluster, \
+                                  dashboard_address=':0', processes=True) as cluster, \
             distributed.Client(cluster) as client:
         remote = cal.calibrate(problem, executor=client, **kw)
     assert [p.value for p in remote.parameters] == [p.value for p in local.parameters]

@@ -104,7 +104,7 @@ def test_dask_local_cluster_gives_the_same_sweep_as_the_local_pool():
     omegas = np.round(np.linspace(1.1, 1.25, 6), 6)
     local = sweep(p, omegas, direction='both', settings=QUICK, workers=2)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host='127.0.0.1',
-                                  dashboard_address=None, processes=True) as cluster, \
+                                  dashboard_address=':0', processes=True) as cluster, \
             distributed.Client(cluster) as client:
         remote = sweep(p, omegas, direction='both', settings=QUICK, executor=client)
         indep = sweep(p, omegas, continuation=False, settings=QUICK, executor=client)

@@ -95,7 +95,7 @@ def test_a_dask_cluster_writes_the_same_dataset(tmp_path):
     setup = CaseSetup({}, **SHORT)
     local = write_dataset(cases, setup, str(tmp_path / 'local'), workers=2)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host='127.0.0.1',
-                                  dashboard_address=None, processes=True) as cluster, \
+                                  dashboard_address=':0', processes=True) as cluster, \
             distributed.Client(cluster) as client:
         remote = write_dataset(cases, setup, str(tmp_path / 'dask'), executor=client)
     assert remote == local
