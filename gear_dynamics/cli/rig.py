@@ -113,9 +113,10 @@ def register(sub: argparse._SubParsersAction) -> Commands:
                     help='global stage: most generations (default 25)')
     ca.add_argument('--seed', type=int, default=0)
     ca.add_argument('--search', choices=('fallback', 'first'), default='fallback',
-                    help='when the global stage runs: only where the least squares from the '
-                    "start leave more than 5 %% of the signal's rms unexplained (fallback, "
-                    'the default), or always, first')
+                    help='when the global stage runs: first where it is cheap against the least '
+                    'squares, else only where their residual from the start is not the noise '
+                    "(over 5 %% of the signal's rms, or not white) (fallback, the default); "
+                    'or always, first')
     ca.add_argument('--jacobian', choices=('exact', 'differences'), default='exact',
                     help="time domain's Jacobians: the model's forward sensitivities where it "
                     'has them (default), or finite differences throughout')

@@ -15,7 +15,6 @@ from typing import Any
 from gear_dynamics import __version__
 from gear_dynamics.fmu.description import MODEL_IDENTIFIER, read_settings
 from gear_dynamics.fmu.interface import interface, Variable
-from gear_dynamics.fmu.pin import pin
 from gear_dynamics.fmu.unit import CoSimulationUnit
 
 DESCRIPTION = ('Spiral bevel gear pair (Li, Li & Zheng 2010): 8-DOF nonlinear mesh with '
@@ -34,9 +33,6 @@ class GearPairAdapter:
     #: The packager's error and warning statuses (subclass).
     _ERROR: Any
     _WARNING: Any
-    #: The FMI version's ``instantiate(lib, resources)`` for :func:`~gear_dynamics.fmu.pin.pin`
-    #: (None: no pin).
-    _PIN: Any
 
     def _declare(self, var: Variable, getter: Any, setter: Any) -> Any:
         """The packager's variable object for ``var`` (subclass)."""
@@ -62,12 +58,6 @@ class GearPairAdapter:
             setter = None if var.causality == 'output' else self._setter(var.name)
             self.register_variable(self._declare(var, self._getter(var.name), setter),
                                    nested=False)
-        try:
-            if self._PIN is not None:
-                pin(kwargs.get('resources'), MODEL_IDENTIFIER, self._PIN)
-        except (OSError, AttributeError, TypeError) as e:   # the FMU runs; its exit may not
-            self._log_warning(f'could not pin the FMU library ({e}): a tool may crash at exit'
-                              ' (see gear_dynamics.fmu.pin)')
 
     def _getter(self, name: str) -> Any:
         return lambda: self.unit.get(name)

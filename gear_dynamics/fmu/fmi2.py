@@ -33,7 +33,6 @@ class GearPairFmi2(GearPairAdapter, Fmi2Slave):
 
     _ERROR = Fmi2Status.error
     _WARNING = Fmi2Status.warning
-    _PIN = None     # pythonfmu 0.7's guard cannot be held (gear_dynamics.fmu.pin)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)

@@ -22,9 +22,9 @@ from pythonfmu3 import (
 )
 
 from gear_dynamics.fmu.adapter import DEFAULT_STEP, DEFAULT_STOP, GearPairAdapter
-from gear_dynamics.fmu.description import set_ranges, UNITS, units_used
+from gear_dynamics.fmu.description import MODEL_IDENTIFIER, set_ranges, UNITS, units_used
 from gear_dynamics.fmu.interface import Variable
-from gear_dynamics.fmu.pin import instantiate_fmi3, PIN_NAME
+from gear_dynamics.fmu.pin import pin, PIN_NAME
 
 _FMI3_TYPES = {'real': Float64, 'int': Int32, 'text': String}
 #: A step's results (immutable: one each, not one a step).
@@ -37,7 +37,6 @@ class GearPairFmi3(GearPairAdapter, Fmi3Slave):
 
     _ERROR = Fmi3Status.error
     _WARNING = Fmi3Status.warning
-    _PIN = staticmethod(instantiate_fmi3)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -53,6 +52,11 @@ class GearPairFmi3(GearPairAdapter, Fmi3Slave):
                                                     step_size=DEFAULT_STEP)
         names = ['s'] + [u for u in units_used(self.unit.interface) if u != 's']
         self.register_units([Unit(name, **UNITS[name]) for name in names])
+        try:        # pythonfmu3's library would release its guard twice at unload
+            pin(kwargs.get('resources'), MODEL_IDENTIFIER)
+        except (OSError, AttributeError, TypeError) as e:   # the FMU runs; its exit may not
+            self._log_warning(f'could not pin the FMU library ({e}): a tool may crash at exit'
+                              ' (see gear_dynamics.fmu.pin)')
 
     def _declare(self, var: Variable, getter: Any, setter: Any) -> Any:
         kw: dict[str, Any] = dict(causality=getattr(Fmi3Causality, var.causality),

@@ -26,7 +26,6 @@ there (README: The twin as an FMU).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import ctypes
 import glob
 import os
@@ -35,12 +34,12 @@ from typing import Any
 
 #: The instance name of the pinned instance; the slave skips its set-up for it.
 PIN_NAME = 'gear_dynamics: the packager guard pin'
-# Library path -> what must stay alive with the instance (handle, callbacks, the instance).
+# Library path -> what must stay alive with the instance (handle, instance, log callback).
 _PINS: dict[str, tuple[Any, ...]] = {}
 
 
 def needed() -> bool:
-    """True where the packagers' libraries release their guard twice (not on Windows)."""
+    """True where pythonfmu3's library releases its guard twice (not on Windows)."""
     return not sys.platform.startswith('win')
 
 
@@ -56,9 +55,8 @@ def _library(resources: str, model_identifier: str) -> str | None:
     return None
 
 
-def pin(resources: str | None, model_identifier: str,
-        instantiate: Callable[[ctypes.CDLL, str], tuple[Any, ...]]) -> bool:
-    """Pin the library beside ``resources`` once per process.
+def pin(resources: str | None, model_identifier: str) -> bool:
+    """Pin the FMI 3.0 library beside ``resources`` once per process.
 
     Parameters
     ----------
@@ -66,9 +64,6 @@ def pin(resources: str | None, model_identifier: str,
         The FMU's resources folder, as the packager gave it to the slave.
     model_identifier : str
         The binary's name without its suffix.
-    instantiate : callable
-        ``instantiate(lib, resources)`` makes the pinned instance through the FMI version's
-        own entry point and returns what must stay alive with it (the instance first).
 
     Returns
     -------
@@ -83,10 +78,10 @@ def pin(resources: str | None, model_identifier: str,
         return False
     if path not in _PINS:
         lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD)
-        kept = instantiate(lib, resources)
-        if not kept or not kept[0]:
+        instance, log = _instantiate(lib, resources)
+        if not instance:
             return False
-        _PINS[path] = (lib, *kept)
+        _PINS[path] = (lib, instance, log)
     return True
 
 
@@ -103,8 +98,8 @@ _FMI3_LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_
                              ctypes.c_char_p)
 
 
-def instantiate_fmi3(lib: ctypes.CDLL, resources: str) -> tuple[Any, ...]:
-    """The pinned instance of an FMI 3.0 library (``fmi3InstantiateCoSimulation``)."""
+def _instantiate(lib: ctypes.CDLL, resources: str) -> tuple[Any, Any]:
+    """The pinned instance (``fmi3InstantiateCoSimulation``) and its log callback."""
     f = lib.fmi3InstantiateCoSimulation
     f.restype = ctypes.c_void_p
     f.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_bool,

@@ -81,9 +81,7 @@ class OutputsMixin:
                       tuple(float(v) for v in bearing[3:])))
 
     def _push_window(self, rows: np.ndarray, index: np.ndarray) -> None:
-        # The trace's window columns (the time's column computed from the index) written
-        # into the ring in one compiled pass: a 1 ms call of 20 samples paid seven copies
-        # for it, then one take and a push.
+        # The trace's window columns, the time's from the index, in one compiled pass.
         self._window.push_trace(rows, _WINDOW_TRACE_COLS, index, float(self.config.sample_rate))
 
     def window_summary(self) -> tuple[Regime, float]:

@@ -40,28 +40,12 @@ class ImpactWindow:
                    sample_rate: float) -> None:
         """Add trace rows: their ``cols`` as the window's columns, the time index / rate (s).
 
-        :meth:`push` of ``trace[:, cols]`` with its time column set, without the copy: one
-        compiled pass (a 1 ms call of 20 samples paid 10 us for the copy and the ring).
+        The rows of ``trace[:, cols]`` with the time column set, the oldest dropped, in one
+        compiled pass without the copy (a 1 ms call of 20 samples paid 10 us for the copy and
+        the ring).
         """
         self.pos = ring_push(self.rows, self.pos, trace, cols, index, sample_rate)
         self.count = min(self.size, self.count + trace.shape[0])
-
-    def push(self, rows: np.ndarray) -> None:
-        """Add samples (an array of shape (n, len(COLUMNS))), dropping the oldest."""
-        n = rows.shape[0]
-        if n >= self.size:
-            self.rows[:] = rows[-self.size:]
-            self.pos = 0
-        else:
-            end = self.pos + n
-            if end <= self.size:
-                self.rows[self.pos:end] = rows
-            else:
-                split = self.size - self.pos
-                self.rows[self.pos:] = rows[:split]
-                self.rows[:n - split] = rows[split:]
-            self.pos = end % self.size
-        self.count = min(self.size, self.count + n)
 
     def last(self, n: int) -> np.ndarray:
         """The newest ``n`` samples (at most ``count``), oldest first."""
@@ -86,7 +70,7 @@ class ImpactWindow:
 
 @kernel
 def ring_push(ring: np.ndarray, pos: int, trace: np.ndarray, cols: np.ndarray,
-                index: np.ndarray, sample_rate: float) -> int:  # pragma: no cover - compiled
+              index: np.ndarray, sample_rate: float) -> int:  # pragma: no cover - compiled
     """Write ``trace[i, cols]`` into the ring from ``pos``; returns the next position.
 
     The newest ``size`` rows where there are more; column 2 the time ``index[i] / sample_rate``.

@@ -316,7 +316,7 @@ def _restarts(problem: Problem, x: np.ndarray, ev: Evaluator, ok: np.ndarray,
                      for k in sorted(chosen)], dtype=np.int64)
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Local:
     """Where the least squares ended: x, the problem with its time points, the warnings."""
 
@@ -324,7 +324,7 @@ class _Local:
     problem: Problem
     warnings: list[str]
     unexplained: float | None       # rms of the time residual over the signal's; None: none
-    correlation: float | None       # the time residual's lag-1 autocorrelation
+    correlation: float | None       # the time residual's lag-1 autocorrelation (with it)
 
     @property
     def explains(self) -> bool:
@@ -337,7 +337,6 @@ class _Local:
         rounding, not white either: the global stage runs, as it did before.)
         """
         return (self.unexplained is not None and self.unexplained <= LOCAL_FIT
-                and self.correlation is not None
                 and abs(self.correlation) <= WHITE_CORRELATION)
 
 
