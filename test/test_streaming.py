@@ -218,3 +218,54 @@ def test_a_field_that_appears_later_gets_its_column_in_both_tables(tmp_path, mon
     assert str(tmp_path / 'rig__encoders.parquet') in files
     table = pq.read_table(tmp_path / 'rig__encoders.parquet')
     assert table.column('b.position').to_pylist() == [None, None, None, 3.0, 4.0, 5.0]
+
+
+@pytest.fixture(scope='module')
+def steady_run(tmp_path_factory):
+    """A steady run with the default accelerometers and tachometer (what the node records)."""
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    return run_up(PhysicalParams(), RunupProfile(392.7, 392.7, 1.0, dwell=0.6),
+                  str(tmp_path_factory.mktemp('steady')))
+
+
+def test_one_pass_gives_every_topic_the_blocks_it_gives_alone(steady_run):
+    rec = bag.read(steady_run, topics=set())
+    batches = {'dte_samples': 3000, 'accel_samples': 1700, 'tachometer': 1 << 62}
+    got: dict = {}
+    order = []
+    for suffix, log, item in rec.stream_blocks(batches, ['joint_states']):
+        got.setdefault(suffix, []).append(item if suffix != 'joint_states' else (log, item))
+        order.append(suffix)
+    assert set(got) == {*batches, 'joint_states'}
+    # Interleaved in file order, not topic after topic.
+    assert order.index('joint_states') < order.index('dte_samples') < len(order) - 3
+    alone = {'dte_samples': list(rec.iter_samples(3000)),
+             'accel_samples': list(rec.accelerometer_samples(1700)),
+             'tachometer': list(rec.point_samples('tachometer'))}
+    for suffix, blocks in alone.items():
+        assert len(blocks) == len(got[suffix]) and len(blocks) > (suffix != 'tachometer')
+        for a, b in zip(blocks, got[suffix]):
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    joints = [(log, list(m.position)) for log, _, m in rec.stream('joint_states')]
+    assert [(log, list(m.position)) for log, m in got['joint_states']] == joints
+    assert not list(rec.stream_blocks({'no_such_topic': 10}, ['nor_this']))
+
+
+def test_analyze_reads_each_chunk_once_and_the_condition_once_more(steady_run, monkeypatch):
+    """The samples, joint states, accelerometers and tachometer in one pass over the files, the
+    steady stretch's DTE and channels in a second: no chunk decompressed a third time (five
+    passes, one per topic and stage, cost 30 % more on a node recording, README)."""
+    from gear_dynamics.bag import indexed
+    rec = bag.read(steady_run, ANALYZED_TOPICS)       # the events, decoded in the reading
+    reads: dict = {}
+    real = indexed._chunk_records
+
+    def counted(f, offset, length):
+        reads[offset] = reads.get(offset, 0) + 1
+        return real(f, offset, length)
+    monkeypatch.setattr(indexed, '_chunk_records', counted)
+    result = offline.analyze(rec)
+    assert result['condition'] and result['accelerometers'] and result['tachometer']['pulses']
+    assert result['orders']['speed_rad_s']
+    assert reads and max(reads.values()) == 2

@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 import struct
 from typing import Any
@@ -27,6 +27,12 @@ from gear_dynamics.bag.layout import (
 from gear_dynamics.bag.streaming import raw_messages
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.realtime import VirtualGearPair
+
+#: Samples in a block of a full-rate topic read in blocks (one block of each in memory).
+BLOCK = 1 << 16
+#: The full-rate DTE samples' layout, whatever their batches declare (:meth:`Recording.
+#: iter_samples`; a batch whose data does not hold its points is left out as damage).
+SAMPLE_LAYOUT = {'dte_samples': SAMPLES}
 
 
 class RecordingError(Exception):
@@ -176,18 +182,62 @@ class Recording:
                     self.damage = self.damage or f'{topic}: a damaged message left out'
         return np.array(out, np.int64)
 
-    def iter_samples(self, block: int = 1 << 16) -> Iterator[dict[str, np.ndarray]]:
+    def iter_samples(self, block: int = BLOCK) -> Iterator[dict[str, np.ndarray]]:
         """The full-rate ``dte_samples`` in blocks of at least ``block`` samples (the last less).
 
         Each block as :meth:`samples` gives the whole: ``t_ns`` and the SI sample fields, in
         recorded order; memory stays a block however long the recording.
         """
-        batches = SampleBlocks(self, block)
-        for _, _, msg in self.stream('dte_samples'):
-            if (out := batches.add(msg)) is not None:
-                yield out
-        if (out := batches.flush()) is not None:
+        for _, _, out in self.stream_blocks({'dte_samples': block}, layouts=SAMPLE_LAYOUT):
             yield out
+
+    def stream_blocks(self, batches: Mapping[str, int], topics: Iterable[str] = (),
+                      layouts: Mapping[str, PointLayout] | None = None
+                      ) -> Iterator[tuple[str, int, Any]]:
+        """Topics of full-rate batches in blocks, and other topics' messages, in one pass.
+
+        What an analysis of several topics reads: the files once (each chunk decompressed
+        once, however many topics it holds), not once per topic.
+
+        Parameters
+        ----------
+        batches : mapping
+            Name suffix -> the least samples in a block (the same blocks as
+            :meth:`point_samples` gives of the topic alone).
+        topics : iterable of str
+            Name suffixes of other topics, given message by message.
+        layouts : mapping, optional
+            Suffix -> the layout a batch topic is read in (:data:`SAMPLE_LAYOUT`: what
+            :meth:`iter_samples` reads); else the batches' own.
+
+        Yields
+        ------
+        (suffix, log_ns, item)
+            In file order: a topic's message (decoded) or a batch topic's block once it holds
+            enough samples (log_ns: of the batch that filled it; 0 for each topic's rest, given
+            at the end). A topic the recording does not have gives nothing.
+        """
+        wanted = {self.topic_of(s): s for s in [*batches, *topics]}
+        wanted.pop(None, None)
+        blocks: dict[str, SampleBlocks] = {}
+        for topic, log, _, msg in self.stream_topics(list(wanted)):
+            suffix = wanted[topic]
+            if suffix not in batches:
+                yield suffix, log, msg
+                continue
+            held = blocks.get(suffix)
+            if held is None:
+                layout = (layouts or {}).get(suffix) or PointLayout.of_message(msg)
+                if layout is None:
+                    raise RecordingError(
+                        f'{self.path}: {suffix} is not a topic of full-rate batches (a '
+                        'PointCloud2 of height 1, float64 fields, the first t)')
+                held = blocks[suffix] = SampleBlocks(self, batches[suffix], layout)
+            if (out := held.add(msg)) is not None:
+                yield suffix, log, out
+        for suffix, held in blocks.items():
+            if (out := held.flush()) is not None:
+                yield suffix, 0, out
 
     def samples(self) -> dict[str, np.ndarray]:
         """The full-rate samples from ``dte_samples``: t_ns, dte, dte_rate, mesh_force."""
@@ -232,18 +282,7 @@ class Recording:
         ``topic`` a name suffix; each block ``t_ns`` and one array per field, the layout the
         batches' own (``accel_samples``, ``encoder_samples``, ``tachometer``, a rig's).
         """
-        blocks = None
-        for _, _, msg in self.stream(topic):
-            if blocks is None:
-                layout = PointLayout.of_message(msg)
-                if layout is None:
-                    raise RecordingError(
-                        f'{self.path}: {topic} is not a topic of full-rate batches (a '
-                        'PointCloud2 of height 1, float64 fields, the first t)')
-                blocks = SampleBlocks(self, block, layout)
-            if (out := blocks.add(msg)) is not None:
-                yield out
-        if blocks is not None and (out := blocks.flush()) is not None:
+        for _, _, out in self.stream_blocks({topic: block}):
             yield out
 
     def gear_set(self) -> PhysicalParams:

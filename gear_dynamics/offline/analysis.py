@@ -16,7 +16,8 @@ from scipy.fft import next_fast_len, rfft
 
 from gear_dynamics.bag.decoding import decode_json
 from gear_dynamics.bag.layout import accelerometers_from_metadata
-from gear_dynamics.bag.reader import Recording, SampleBlocks
+from gear_dynamics.bag.reader import Recording
+from gear_dynamics.bag.recording import BLOCK, SAMPLE_LAYOUT
 from gear_dynamics.dsp.orders import hermite_at, order_cuts, OrderTracker
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime, speed_varies, STEADY_SPEED_CHANGE
@@ -142,6 +143,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
     tracking = _OrderTracking(z1)
     windows = _Windows(window_s)
     spec: StreamingSpectrum | None = StreamingSpectrum()
+    accel = _Accelerometers(rec, z1) if rec.topic_of('accel_samples') is not None else None
+    pulses: list[dict[str, np.ndarray]] = []
     first_ns: int | None = None
     last_ns = 0
 
@@ -154,10 +157,20 @@ def analyze(rec: Recording, window_s: float = 0.1,
             spec = None             # a changing speed: no time spectrum (see the end)
         if spec is not None:
             spec.feed(block['t_ns'], block['dte'])
-        tracking.feed(block, joints, first_ns)
+        tracking.feed(block, joints)
 
-    for block in _joints_and_samples(rec, joints):
-        samples(block)
+    # One pass over the files for every topic read here (each chunk decompressed once).
+    for suffix, log, item in rec.stream_blocks(
+            {'dte_samples': BLOCK, 'accel_samples': BLOCK, 'tachometer': 1 << 62},
+            ['joint_states'], layouts=SAMPLE_LAYOUT):
+        if suffix == 'joint_states':
+            joints.add(log, item)
+        elif suffix == 'dte_samples':
+            samples(item)
+        elif suffix == 'accel_samples':
+            accel.feed(item, joints)
+        else:
+            pulses.append(item)
     out['samples'] = windows.total
     speed_t, speed = joints.present('velocity')
     torque_t, torque = joints.present('effort')
@@ -167,22 +180,22 @@ def analyze(rec: Recording, window_s: float = 0.1,
     sp = value_at(speed_t, speed, last_ns if windows.total else (
         int(speed_t[-1]) if speed_t.size else 0))
     f_mesh = mesh_hz(z1, sp) if sp is not None else None
-    if rec.topic_of('accel_samples') is not None and joints.knots[0]:
+    if windows.total and not varies and spec is None:   # the speed settled back:
+        spec = StreamingSpectrum()                        # a second reading
+        for block in rec.iter_samples():
+            spec.feed(block['t_ns'], block['dte'])
+    if accel is not None and joints.knots[0]:
         # The accelerometers stand on the shaft angle (joint_states) alone, DTE or not.
-        out['accelerometers'] = _accelerometers(rec, joints, z1, None if varies else f_mesh,
-                                                first_ns or joints.knots[0][0])
+        out['accelerometers'] = accel.result(joints, None if varies else f_mesh,
+                                             first_ns or joints.knots[0][0])
     if windows.total:
-        if not varies and spec is None:        # the speed settled back: a second reading
-            spec = StreamingSpectrum()
-            for block in rec.iter_samples():
-                spec.feed(block['t_ns'], block['dte'])
         f, amp = spec.result() if spec is not None and not varies else (np.empty(0),
                                                                           np.empty(0))
         # At a changing speed a time spectrum smears the orders: see the order cuts instead.
         out['spectrum'] = ({'mesh_hz': None, 'orders': [], 'note': 'speed varies: see orders'}
                            if varies else {'mesh_hz': f_mesh,
                                            'orders': _mesh_orders(f, amp, f_mesh)})
-        out['orders'] = tracking.result(joints)
+        out['orders'] = tracking.result(joints, first_ns or 0)
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change,
                      torque_t, torque)
@@ -201,7 +214,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         section = condition(rec, spans, origin, joints.knots)
         out['condition'] = section if tsa else without_tsa(section)
     if rec.topic_of('tachometer') is not None:
-        out['tachometer'] = tachometer_summary(rec)
+        out['tachometer'] = tachometer_summary(rec, pulses)
     out['windows'] = window_list
     steady = [w for w in window_list if w['steady']]
     out['regime_fractions_steady'] = {
@@ -225,50 +238,79 @@ def _mesh_orders(f: np.ndarray, amp: np.ndarray, f_mesh: float | None,
     return orders
 
 
-def _accelerometers(rec: Recording, joints: _JointColumns, z1: int, f_mesh: float | None,
-                    first_ns: int) -> dict[str, Any]:
-    """Per accelerometer channel: its unit, RMS, spectrum orders and order cuts.
+class _Accelerometers:
+    """Per accelerometer channel: its unit, RMS, spectrum orders and order cuts, block by block.
 
     As for the DTE, in the channel's unit (m/s^2 or V): the spectrum's mesh orders at a steady
-    speed (``f_mesh`` Hz; None: the speed varies), the order cuts against speed from the same
-    mesh phase. The rate the resampling needs comes from central differences of the samples
-    (:func:`central_rates`). A second pass over ``accel_samples`` alone.
+    speed, the order cuts against speed from the same mesh phase. The rate the resampling
+    needs comes from central differences of the samples (:class:`CentralRates`). Fed the
+    blocks of ``accel_samples`` in :func:`analyze`'s pass; the spectra are dropped once the
+    speed varies (a second reading if it settles back).
     """
-    try:
-        units = {c.name: c.unit for c in accelerometers_from_metadata(rec.metadata)[0]}
-    except ValueError:
-        units = {}
-    names: list[str] = []
-    tracks: dict[str, _OrderTracking] = {}
-    spectra: dict[str, StreamingSpectrum] = {}
-    squares: dict[str, float] = {}
-    count = 0
-    for block in central_rates(rec.accelerometer_samples(1 << 16)):
-        if not names:
-            names = [k for k in block if k != 't_ns' and not k.endswith('_rate')]
-            tracks = {n: _OrderTracking(z1, signal=n, unit_suffix='') for n in names}
-            spectra = {n: StreamingSpectrum() for n in names} if f_mesh else {}
-            squares = dict.fromkeys(names, 0.0)
-        count += block['t_ns'].size
-        for n in names:
+
+    def __init__(self, rec: Recording, z1: int) -> None:
+        try:
+            self.units = {c.name: c.unit for c in accelerometers_from_metadata(rec.metadata)[0]}
+        except ValueError:
+            self.units = {}
+        self.rec, self.z1 = rec, z1
+        self.names: list[str] = []
+        self.tracks: dict[str, _OrderTracking] = {}
+        self.spectra: dict[str, StreamingSpectrum] | None = {}
+        self.squares: dict[str, float] = {}
+        self.count = 0
+        self._rates = CentralRates()
+
+    def feed(self, block: dict[str, np.ndarray], joints: _JointColumns) -> None:
+        """The next block of ``accel_samples`` (``t_ns`` and a channel each)."""
+        for rated in self._rates.feed(block):
+            self._take(rated, joints)
+
+    def _take(self, block: dict[str, np.ndarray], joints: _JointColumns) -> None:
+        if not self.names:
+            self.names = [k for k in block if k != 't_ns' and not k.endswith('_rate')]
+            self.tracks = {n: _OrderTracking(self.z1, signal=n, unit_suffix='')
+                           for n in self.names}
+            self.squares = dict.fromkeys(self.names, 0.0)
+        if self.spectra is not None and joints.speed_varies():
+            self.spectra = None         # a changing speed: no time spectrum (see result)
+        self.count += block['t_ns'].size
+        for n in self.names:
             x = block[n]
-            squares[n] += float(np.dot(x, x))
-            tracks[n].feed(block, joints, first_ns)
-            if n in spectra:
-                spectra[n].feed(block['t_ns'], x)
-    out = {}
-    for n in names:
-        f, amp = spectra[n].result() if n in spectra else (np.empty(0), np.empty(0))
-        out[n] = {'unit': units.get(n, 'm/s^2'), 'rms': math.sqrt(squares[n] / max(count, 1)),
-                  'spectrum': {'mesh_hz': f_mesh, 'orders': _mesh_orders(f, amp, f_mesh,
-                                                                         'amplitude')}
-                  if f_mesh else {'mesh_hz': None, 'orders': [],
-                                  'note': 'speed varies: see orders'},
-                  'orders': tracks[n].result(joints)}
-    return out
+            self.squares[n] += float(np.dot(x, x))
+            self.tracks[n].feed(block, joints)
+            if self.spectra is not None:
+                self.spectra.setdefault(n, StreamingSpectrum()).feed(block['t_ns'], x)
+
+    def result(self, joints: _JointColumns, f_mesh: float | None,
+               first_ns: int) -> dict[str, Any]:
+        """Per channel, once every block was fed: ``f_mesh`` (Hz) None where the speed varies.
+
+        ``first_ns``: the recording's first sample (the order cuts' time origin), ns.
+        """
+        for rated in self._rates.flush():
+            self._take(rated, joints)
+        if f_mesh and self.spectra is None:     # the speed settled back: a second reading
+            self.spectra = {n: StreamingSpectrum() for n in self.names}
+            for block in self.rec.accelerometer_samples(BLOCK):
+                for n in self.names:
+                    self.spectra[n].feed(block['t_ns'], block[n])
+        out = {}
+        for n in self.names:
+            f, amp = (self.spectra[n].result() if f_mesh and n in self.spectra
+                      else (np.empty(0), np.empty(0)))
+            out[n] = {'unit': self.units.get(n, 'm/s^2'),
+                      'rms': math.sqrt(self.squares[n] / max(self.count, 1)),
+                      'spectrum': {'mesh_hz': f_mesh,
+                                   'orders': _mesh_orders(f, amp, f_mesh, 'amplitude')}
+                      if f_mesh else {'mesh_hz': None, 'orders': [],
+                                      'note': 'speed varies: see orders'},
+                      'orders': self.tracks[n].result(joints, first_ns)}
+        return out
 
 
-def tachometer_summary(rec: Recording) -> dict[str, Any]:
+def tachometer_summary(rec: Recording,
+                       blocks: list[dict[str, np.ndarray]] | None = None) -> dict[str, Any]:
     """The recorded tachometer: its shaft, pulses, missing pulses and the speed they give.
 
     The speed between consecutive pulses k and k + 1 is 2 pi / (N dt) (rad/s, N pulses per
@@ -278,7 +320,8 @@ def tachometer_summary(rec: Recording) -> dict[str, Any]:
     spec = rec.metadata.get('tachometer') if isinstance(rec.metadata.get('tachometer'),
                                                          dict) else {}
     n = int(spec.get('pulses_per_rev', 10))
-    blocks = list(rec.point_samples('tachometer'))
+    if blocks is None:                  # else: read in the caller's pass
+        blocks = list(rec.point_samples('tachometer'))
     t_ns = np.concatenate([b['t_ns'] for b in blocks]) if blocks else np.empty(0, np.int64)
     k = np.concatenate([b['pulse'] for b in blocks]) if blocks else np.empty(0)
     out: dict[str, Any] = {'shaft': spec.get('shaft'), 'pulses_per_rev': n,
@@ -292,30 +335,42 @@ def tachometer_summary(rec: Recording) -> dict[str, Any]:
     return out
 
 
-def central_rates(blocks: Iterator[dict[str, np.ndarray]]) -> Iterator[dict[str, np.ndarray]]:
+class CentralRates:
     """Blocks of samples with ``<field>_rate`` added: d/dt by central differences (per s).
 
     ``np.gradient`` of the whole signal (second order inside, one-sided at both ends), computed
     block by block: the last sample waits for the next block, so that every rate uses the
     neighbours it has in the whole signal, however the signal is cut.
     """
-    held: dict[str, np.ndarray] | None = None      # the last two samples seen
-    seen = done = 0                                # samples seen, samples given out
-    last: dict[str, np.ndarray] | None = None
-    for block in blocks:
+
+    def __init__(self) -> None:
+        self._held: dict[str, np.ndarray] | None = None   # the last two samples seen
+        self._seen = self._done = 0                         # samples seen, samples given out
+        self._last: dict[str, np.ndarray] | None = None
+
+    def feed(self, block: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+        """The next block; the samples whose rates are now known (none or one block)."""
+        held = self._held
         joined = block if held is None else {k: np.concatenate([held[k], v])
                                              for k, v in block.items()}
-        first = seen - (0 if held is None else held['t_ns'].size)   # joined[0]'s index
-        seen += block['t_ns'].size
+        first = self._seen - (0 if held is None else held['t_ns'].size)   # joined[0]'s index
+        self._seen += block['t_ns'].size
         out = _with_gradient(joined)
         n = joined['t_ns'].size
-        if seen - 1 > done:                        # all but the newest sample
-            yield {k: v[done - first:n - 1] for k, v in out.items()}
-            done = seen - 1
-        held = {k: v[-2:] for k, v in joined.items()}
-        last = {k: v[n - 1:] for k, v in out.items()}
-    if last is not None and done < seen:
-        yield last
+        ready = []
+        if self._seen - 1 > self._done:                # all but the newest sample
+            ready.append({k: v[self._done - first:n - 1] for k, v in out.items()})
+            self._done = self._seen - 1
+        self._held = {k: v[-2:] for k, v in joined.items()}
+        self._last = {k: v[n - 1:] for k, v in out.items()}
+        return ready
+
+    def flush(self) -> list[dict[str, np.ndarray]]:
+        """The last sample, once every block was fed."""
+        if self._last is not None and self._done < self._seen:
+            self._done = self._seen
+            return [self._last]
+        return []
 
 
 def _with_gradient(block: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -498,18 +553,13 @@ class _OrderTracking:
         self.signal, self.unit_suffix = signal, unit_suffix
         self.tracker = OrderTracker(z1, window_periods=window_periods)
         self.inside = 0
-        self.t_first = 0.0
-        self._first_ns: int | None = None
         self._waiting: list[dict[str, np.ndarray]] = []
 
-    def feed(self, block: dict[str, np.ndarray] | None, joints: _JointColumns,
-             first_ns: int | None = None) -> None:
+    def feed(self, block: dict[str, np.ndarray] | None, joints: _JointColumns) -> None:
         """The next block of samples (None: the end; nothing waits any longer).
 
-        ``block`` holds ``t_ns``, the signal and ``<signal>_rate``; ``first_ns``: the
-        recording's first sample, ns (the first call's counts).
+        ``block`` holds ``t_ns``, the signal and ``<signal>_rate``.
         """
-        self._first_ns = first_ns if self._first_ns is None else self._first_ns
         if block is not None:
             sig = self.signal
             self._waiting.append({'t_ns': block['t_ns'], 'x': block[sig],
@@ -518,7 +568,6 @@ class _OrderTracking:
         if len(kt) < 2 or not self._waiting:
             return
         t0, last = kt[0], kt[-1]
-        self.t_first = (t0 - (self._first_ns or 0)) * 1e-9
         waiting = {k: np.concatenate([w[k] for w in self._waiting]) for k in self._waiting[0]}
         ts = waiting['t_ns']
         # Before the last knot read (a later one may still come for a sample at it).
@@ -542,13 +591,15 @@ class _OrderTracking:
             phi = self.z1 * hermite_at(t, knots, np.array(kth[k0:k1]), np.array(kom[k0:k1]))
         self.tracker.feed(t, now['x'][inside], now['rate'][inside], phi)
 
-    def result(self, joints: _JointColumns) -> dict[str, Any]:
+    def result(self, joints: _JointColumns, first_ns: int) -> dict[str, Any]:
+        """The order cuts, once every block was fed; their times from ``first_ns`` (ns)."""
         self.feed(None, joints)                        # what waited for a later knot
         u = self.unit_suffix
         if self.inside < 8:
             return {'window_periods': self.window_periods, 'speed_rad_s': [], 'mesh_hz': [],
                     't_s': [], f'A{u}': [], f'orders{u}': {}}
-        return _tracked_result(self.tracker.result, self.window_periods, self.t_first, u)
+        t_first = (joints.knots[0][0] - first_ns) * 1e-9    # the tracker's times: from the knots
+        return _tracked_result(self.tracker.result, self.window_periods, t_first, u)
 
 
 def order_tracking(rec: Recording, z1: int, window_periods: int = 16) -> dict[str, Any]:
@@ -562,23 +613,19 @@ def order_tracking(rec: Recording, z1: int, window_periods: int = 16) -> dict[st
     first_ns = None
     for block in _joints_and_samples(rec, joints):
         first_ns = int(block['t_ns'][0]) if first_ns is None else first_ns
-        tracking.feed(block, joints, first_ns)
-    return tracking.result(joints)
+        tracking.feed(block, joints)
+    return tracking.result(joints, first_ns or 0)
 
 
 def _joints_and_samples(rec: Recording,
                         joints: _JointColumns) -> Iterator[dict[str, np.ndarray]]:
     """Blocks of ``dte_samples``, read in one pass with ``joint_states`` (added to ``joints``)."""
-    joint_topic, samples_topic = rec.topic_of('joint_states'), rec.topic_of('dte_samples')
-    blocks = SampleBlocks(rec)
-    for topic, log, _, msg in rec.stream_topics([t for t in (joint_topic, samples_topic) if t]):
-        if topic == samples_topic:
-            if (block := blocks.add(msg)) is not None:
-                yield block
+    for suffix, log, item in rec.stream_blocks({'dte_samples': BLOCK}, ['joint_states'],
+                                               layouts=SAMPLE_LAYOUT):
+        if suffix == 'dte_samples':
+            yield item
         else:
-            joints.add(log, msg)
-    if (block := blocks.flush()) is not None:
-        yield block
+            joints.add(log, item)
 
 
 def tracked(t: np.ndarray, x: np.ndarray, x_rate: np.ndarray | None, phi: np.ndarray,

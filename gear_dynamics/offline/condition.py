@@ -11,13 +11,14 @@ out of the indicators (see :mod:`gear_dynamics.dsp.condition`).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording
+from gear_dynamics.bag.recording import BLOCK, SAMPLE_LAYOUT
 from gear_dynamics.dsp.condition import MIN_REVOLUTIONS, ResponsePeriod, ShaftAverages
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.params import PhysicalParams
@@ -54,19 +55,25 @@ def _result(shafts: ShaftAverages, contact_ratio: float, period: int) -> dict[st
     return out
 
 
-def _phased(blocks: Iterator[dict[str, np.ndarray]], knots: tuple[list, list, list], z1: int,
-            lo_ns: int, hi_ns: int) -> Iterator[tuple[dict[str, np.ndarray], np.ndarray]]:
-    """The blocks' samples inside [lo_ns, hi_ns] and their mesh phase."""
-    kt = np.asarray(knots[0], dtype=np.int64)
-    t_knots = (kt - kt[0]) * 1e-9
-    theta, omega = np.asarray(knots[1]), np.asarray(knots[2])
-    for block in blocks:
+class _Phase:
+    """The mesh phase of samples inside [lo_ns, hi_ns], from the pinion angle knots."""
+
+    def __init__(self, knots: tuple[list, list, list], z1: int, lo_ns: int, hi_ns: int) -> None:
+        self.kt = np.asarray(knots[0], dtype=np.int64)
+        self.t_knots = (self.kt - self.kt[0]) * 1e-9
+        self.theta, self.omega = np.asarray(knots[1]), np.asarray(knots[2])
+        self.z1, self.lo, self.hi = z1, max(lo_ns, self.kt[0]), min(hi_ns, self.kt[-1])
+
+    def of(self, block: dict[str, np.ndarray]
+           ) -> tuple[dict[str, np.ndarray], np.ndarray] | None:
+        """The block's samples inside the span and their phase (rad); None: not one."""
         t_ns = block['t_ns']
-        keep = (t_ns >= max(lo_ns, kt[0])) & (t_ns <= min(hi_ns, kt[-1]))
+        keep = (t_ns >= self.lo) & (t_ns <= self.hi)
         if not keep.any():
-            continue
-        phi = z1 * hermite_at((t_ns[keep] - kt[0]) * 1e-9, t_knots, theta, omega)
-        yield {k: v[keep] for k, v in block.items()}, phi
+            return None
+        phi = self.z1 * hermite_at((t_ns[keep] - self.kt[0]) * 1e-9, self.t_knots, self.theta,
+                                   self.omega)
+        return {k: v[keep] for k, v in block.items()}, phi
 
 
 def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
@@ -98,31 +105,40 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     eps = gear.faults.contact_ratio
     out: dict[str, Any] = {'t_s': [span[0], span[1]], 'contact_ratio': eps}
     period = 0
-    if rec.topic_of('dte_samples') is not None:
-        dte = _shafts(gear)
-        response = ResponsePeriod(POINCARE_KEPT)
-        for block, phi in _phased(rec.iter_samples(), knots, z1, lo, hi):
+    has_dte = rec.topic_of('dte_samples') is not None
+    has_accel = rec.topic_of('accel_samples') is not None
+    dte, dte_response = _shafts(gear), ResponsePeriod(POINCARE_KEPT)
+    channels: dict[str, ShaftAverages] = {}
+    # Without the DTE the pair's period comes from the first channel itself.
+    response = None if has_dte else ResponsePeriod(POINCARE_KEPT)
+    first = None
+    phase = _Phase(knots, z1, lo, hi)
+    # The DTE and the accelerometers in one pass over the files.
+    batches = {s: BLOCK for s, present in (('dte_samples', has_dte), ('accel_samples', has_accel))
+               if present}
+    for suffix, _, raw in rec.stream_blocks(batches, layouts=SAMPLE_LAYOUT):
+        if (phased := phase.of(raw)) is None:
+            continue
+        block, phi = phased
+        if suffix == 'dte_samples':
             dte.feed(phi, block['dte'])
-            response.feed((block['t_ns'] - block['t_ns'][0]) * 1e-9, phi, block['dte'],
-                          block['dte_rate'])
-        period = response.period
+            dte_response.feed((block['t_ns'] - block['t_ns'][0]) * 1e-9, phi, block['dte'],
+                              block['dte_rate'])
+            continue
+        for name in block:
+            if name != 't_ns':
+                channels.setdefault(name, _shafts(gear)).feed(phi, block[name])
+                first = first or name
+        if response is not None and first is not None and block['t_ns'].size > 2:
+            t = (block['t_ns'] - block['t_ns'][0]) * 1e-9
+            response.feed(t, phi, block[first], np.gradient(block[first], t))
+    if has_dte:
+        period = dte_response.period
         shafts = _result(dte, eps, period)
         if shafts is None:
             return None
         out.update({'signal': 'dte', 'unit': 'm', 'response_period': period, **shafts})
-    if rec.topic_of('accel_samples') is not None:
-        channels: dict[str, ShaftAverages] = {}
-        # Without the DTE the pair's period comes from the first channel itself.
-        response = None if 'signal' in out else ResponsePeriod(POINCARE_KEPT)
-        first = None
-        for block, phi in _phased(rec.accelerometer_samples(1 << 16), knots, z1, lo, hi):
-            for name in block:
-                if name != 't_ns':
-                    channels.setdefault(name, _shafts(gear)).feed(phi, block[name])
-                    first = first or name
-            if response is not None and first is not None and block['t_ns'].size > 2:
-                t = (block['t_ns'] - block['t_ns'][0]) * 1e-9
-                response.feed(t, phi, block[first], np.gradient(block[first], t))
+    if has_accel:
         if response is not None:
             period = response.period
         out['accelerometers'] = {name: _result(s, eps, period) for name, s in channels.items()}
