@@ -187,6 +187,36 @@ def test_the_fast_joint_state_decoder_gives_the_generic_decoders_fields(tmp_path
     assert type(bag.read(path).messages['/joint_states'][0][2]) is type(fast)  # the one used
 
 
+
+def test_the_fast_wrench_decoder_gives_the_generic_decoders_fields():
+    """A measured torque at struct speed (a rig's 1 kHz WrenchStamped, the node's mesh force):
+    the node's payloads and any values decode as mcap-ros2's generic decoder decodes them."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from gear_dynamics.bag import cdr
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'node_recording.mcap')
+    with open(path, 'rb') as f:
+        found = list(make_reader(f).iter_messages(topics=['/mesh_force']))
+    payloads = [message.data for _, _, message in found]
+    generic = DecoderFactory().decoder_for(found[0][1].message_encoding, found[0][0])
+    payloads += [cdr.wrench_stamped(123_456_789_012, frame, force, torque)
+                 for frame, force, torque in [('', (0.0, -1.5, 2e300), (1e-300, 3.0, -0.0)),
+                                              ('rig/torque_flange_ü', (1, 2, 3), (4, 5, 6))]]
+    for data in payloads:
+        fast, slow = cdr.decode_wrench_stamped(data), generic(data)
+        assert [(getattr(fast.wrench, v).x, getattr(fast.wrench, v).y, getattr(fast.wrench, v).z)
+                for v in ('force', 'torque')] == [
+            (getattr(slow.wrench, v).x, getattr(slow.wrench, v).y, getattr(slow.wrench, v).z)
+            for v in ('force', 'torque')]
+        assert (fast.header.stamp.sec, fast.header.stamp.nanosec, fast.header.frame_id) == (
+            slow.header.stamp.sec, slow.header.stamp.nanosec, slow.header.frame_id)
+    assert len(payloads) > 10
+    for cut in (10, 30, len(payloads[-1]) - 3):
+        with pytest.raises(struct.error):
+            cdr.decode_wrench_stamped(payloads[-1][:cut])        # cut short: damaged input
+    assert type(bag.read(path).messages['/mesh_force'][0][2]) is type(fast)   # the one used
+
 def _same_reading(a, b):
     assert a.topics == b.topics and a.metadata == b.metadata
     assert {t: vars(c) for t, c in a.counts.items()} == {t: vars(c) for t, c in b.counts.items()}

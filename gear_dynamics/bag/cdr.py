@@ -110,6 +110,8 @@ JointState = _message_type('JointState', ('header', 'name', 'position', 'velocit
 TimeReference = _message_type('TimeReference', ('header', 'time_ref', 'source'))
 Vector3 = _message_type('Vector3', ('x', 'y', 'z'))
 Quaternion = _message_type('Quaternion', ('x', 'y', 'z', 'w'))
+Wrench = _message_type('Wrench', ('force', 'torque'))
+WrenchStamped = _message_type('WrenchStamped', ('header', 'wrench'))
 Imu = _message_type('Imu', ('header', 'orientation', 'orientation_covariance',
                             'angular_velocity', 'angular_velocity_covariance',
                             'linear_acceleration', 'linear_acceleration_covariance'))
@@ -188,6 +190,10 @@ def decode_point_cloud(data: bytes) -> Any:
                        data[pos:pos + n], bool(data[pos + n]))
 
 
+#: Compiled formats of sequence<float64> by length (a topic repeats its lengths).
+_F64_SEQ: dict[int, struct.Struct] = {}
+
+
 def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
     """A sequence<float64> at ``pos``: its values and the position after it."""
     pos += (-(pos - 4)) % 4
@@ -198,7 +204,12 @@ def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
     end = pos + 8 * n
     if end > len(data):
         raise struct.error('a sequence past the end of the payload')
-    return list(struct.unpack_from(f'<{n}d', data, pos)), end
+    fmt = _F64_SEQ.get(n)
+    if fmt is None:
+        fmt = struct.Struct(f'<{n}d')
+        if len(_F64_SEQ) < 64:
+            _F64_SEQ[n] = fmt
+    return list(fmt.unpack_from(data, pos)), end
 
 
 def decode_joint_state(data: bytes) -> Any:
@@ -260,6 +271,22 @@ def decode_imu(data: bytes) -> Any:
     v = _IMU_BODY.unpack_from(data, pos)
     return Imu(header, Quaternion(*v[0:4]), list(v[4:13]), Vector3(*v[13:16]),
                list(v[16:25]), Vector3(*v[25:28]), list(v[28:37]))
+
+
+_WRENCH = struct.Struct('<6d')
+
+
+def decode_wrench_stamped(data: bytes) -> Any:
+    """A geometry_msgs/WrenchStamped payload at struct speed (a rig's measured torque, 1 kHz).
+
+    The same fields as the generic decoder gives (force and torque, N and N*m).
+    """
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 8
+    if pos + 48 > len(data):
+        raise struct.error('a wrench past the end of the payload')
+    v = _WRENCH.unpack_from(data, pos)
+    return WrenchStamped(header, Wrench(Vector3(*v[:3]), Vector3(*v[3:])))
 
 
 def wrench_torque_x(data: bytes) -> tuple[int, float]:

@@ -94,12 +94,13 @@ def stamped_as_installed(schema: Any) -> bool:
 #: Types decoded at struct speed (:mod:`gear_dynamics.bag.cdr`) when the file's schema is the
 #: installed definition: the ones a node recording holds by the hundred a second, and the ones
 #: a rig publishes by the thousand: a tachometer's pulses, an accelerometer's
-#: samples one a message.
+#: samples one a message, a measured torque.
 FAST_DECODERS: dict[str, Callable[[bytes], Any]] = {
     'sensor_msgs/msg/PointCloud2': cdr.decode_point_cloud,
     'sensor_msgs/msg/JointState': cdr.decode_joint_state,
     'sensor_msgs/msg/TimeReference': cdr.decode_time_reference,
-    'sensor_msgs/msg/Imu': cdr.decode_imu}
+    'sensor_msgs/msg/Imu': cdr.decode_imu,
+    'geometry_msgs/msg/WrenchStamped': cdr.decode_wrench_stamped}
 
 
 def schema_decoder(factory: Any, channel: Any, schema: Any) -> Any:
