@@ -8,7 +8,9 @@ with ``track.enabled`` (gear.khm1 and gear.ch, 0.5 s windows every 0.5 s) and wi
 --duration s after 10 s of warm-up each, interleaved over --rounds rounds: the node's CPU
 (median of the rounds), its missed tick deadlines, and with tracking on, every ``track``
 message's lag (its arrival on the wall clock minus its window's end) against 2 x track.every,
-the windows held and why, and the alarm.
+the windows held and why, and the alarm. Both twins apply the measurements at their stamp plus
+:data:`DELAY` (a measurement the node takes later acts late there alone: the node's count of
+them is printed, and must be 0 for the estimates to mean anything).
 
 Usage: bench/bench_track_node.py [--duration 40] [--rounds 2] [--step-at 25]
 """
@@ -30,6 +32,11 @@ from bench_inputs import cpu_seconds  # noqa: E402
 from benchlib import missed_between, Probe, status_values  # noqa: E402
 
 EVERY = 0.5
+#: inputs.delay of the node and of the rig's twin, s: it must cover the rig's publishing and the
+#: node's taking of a measurement on this loaded 2-core machine (at 0.02 s, 1.7 % of the
+#: measurements acted late in the node and only there: its twin's mesh phase drifted from the
+#: rig's and every window was held, "the model does not follow"; at 0.05 s 0.6 %; at 0.2 s none).
+DELAY = 0.2
 
 
 def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
@@ -39,7 +46,7 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
                 os.path.join(ROOT, 'config', 'sim_node.yaml'),
                 '-p', 'operating_point.speed:=350.0', '-p', 'operating_point.torque:=96.25',
                 '-p', 'inputs.speed_source:=joint_state', '-p', 'inputs.speed_joint:=pinion',
-                '-p', 'inputs.torque_source:=wrench', '-p', 'inputs.delay:=0.02']
+                '-p', 'inputs.torque_source:=wrench', '-p', f'inputs.delay:={DELAY}']
     if track:
         node_cmd += ['-p', 'track.enabled:=true', '-p', 'track.signal:=encoders:/rig/encoders',
                      '-p', "track.parameters:=['gear.khm1','gear.ch']",
@@ -47,8 +54,8 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
     node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     rig = subprocess.Popen([sys.executable, os.path.join(HERE, 'rig_drive.py'), '--step-at',
-                            str(step_at)], env=env, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
+                            str(step_at), '--delay', str(DELAY)], env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     probe = Probe(domain)
     diag = probe.diagnostics
     lags: list[float] = []
@@ -67,6 +74,8 @@ def run(track: bool, duration: float, step_at: float, domain: int) -> dict:
         out = {'cpu': (c1 - c0) / (w1 - w0), 'missed': None, 'lags': lags[n0:]}
         if len(diag) > d0:
             out['missed'] = missed_between(diag[d0], diag[-1])
+            model = status_values(diag[-1], 'gear model')[0]
+            out['late'] = sum(int(model.get(f'{k}_input_late', 0)) for k in ('speed', 'torque'))
             v, status = status_values(diag[-1], ': tracking')
             if status is not None:
                 out['message'] = status.message
@@ -99,7 +108,7 @@ def main() -> int:
             if on:
                 lags += res['lags']
             print(f"  round {r + 1}, tracking {key:3}: CPU {100 * res['cpu']:.1f} %, missed "
-                  f"deadlines {res['missed']}"
+                  f"deadlines {res['missed']}, late inputs {res.get('late')}"
                   + (f", {len(res['lags'])} estimates ({res['taken']} taken, {res['held']} "
                      f"held), lag median {statistics.median(res['lags']):.3f} s, max "
                      f"{max(res['lags']):.3f} s; {res.get('message', '')}"

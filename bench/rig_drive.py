@@ -7,7 +7,8 @@ at the same sample 0 and operating point, so that both run the same mesh phase. 
 it publishes the last 10 ms of a measured pinion speed (350 rad/s, +-3 % over 7 s, 0.3 rad/s of
 noise) and torque (96.25 N*m, 1 N*m of noise) at 1 kHz, stamped when taken (``JointState`` on
 ``speed_measured``, ``WrenchStamped`` on ``torque_measured``), applies them to itself as the
-node does (at their stamp plus ``inputs.delay``, 20 ms: they go out 10 ms at a time), and
+node does (at their stamp plus ``inputs.delay``, ``--delay``: 20 ms unless told; they go out
+10 ms at a time, so a node that takes them later than that applies them late), and
 publishes what its two 2^20-count encoders read at 10 kHz (20 nm of noise), 30 ms behind, in
 batches on ``/rig/encoders`` (``PointCloud2`` of ``t``, ``pinion``, ``gear``). Until SIGINT.
 """
@@ -44,6 +45,8 @@ def _stamp(msg, ns: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--step-at', type=float, default=0.0, help='s after the start (0: none)')
+    ap.add_argument('--delay', type=float, default=DELAY,
+                    help="the node's inputs.delay, s (the rig's twin applies them the same)")
     args = ap.parse_args()
     rclpy.init()
     node = rclpy.create_node('rig_drive')
@@ -62,7 +65,7 @@ def main() -> None:
     enc_pub = node.create_publisher(PointCloud2, '/rig/encoders',
                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     phys = PhysicalParams()
-    truth = VirtualGearPair(phys, 350.0, torque=96.25, inputs=InputConfig(delay=DELAY))
+    truth = VirtualGearPair(phys, 350.0, torque=96.25, inputs=InputConfig(delay=args.delay))
     truth.anchor(t0[0])
     fields = [PointField(name=k, offset=8 * i, datatype=8, count=1)
               for i, k in enumerate(('t', 'pinion', 'gear'))]
