@@ -9,7 +9,8 @@ Recordings, each a short and a long one (``--short`` and ``--long`` s):
 - **runup**: ``offline.run_up`` with the per-sample messages, 300 -> 450 rad/s.
 
 Each command runs in a process of its own, the recordings interleaved over ``--rounds`` rounds
-(the machine is shared: the median of a command's rounds is reported):
+(the machine is shared: the fastest of a command's rounds is reported, the one its neighbours
+slowed least; their median moved by a third between two runs of the same tree):
 ``gear-dynamics analyze --json`` and ``gear-dynamics export`` (CSV and, with pyarrow, Parquet).
 
 Printed per recording kind: each one's wall time and peak memory, and the **slope** between the
@@ -17,7 +18,11 @@ short and the long one: seconds of work per recorded second, as x real time (tar
 >= 60x, export >= 30x; the start-up, imports and compiled-kernel loading, is the intercept);
 the long/short ratio of peak memory (flat: ~1, what says an hour fits in < 1 GB).
 
+``--against TREE``: the same commands of another source tree on the same recordings,
+interleaved, and the ratio of the slopes (what a change bought, side by side in one run).
+
 Run: .venv/bin/python bench/bench_analyze.py [--short 3] [--long 33] [--rounds 3]
+[--against TREE]
 """
 
 from __future__ import annotations
@@ -25,7 +30,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -42,11 +46,14 @@ from gear_dynamics.offline.runup import run_up, RunupProfile  # noqa: E402
 DOMAIN = 232
 
 
-def timed(cmd: list[str]) -> tuple[float, float]:
-    """Wall seconds and peak resident memory (MB, GNU time's %M) of a command's own process."""
-    env = dict(os.environ, PYTHONPATH=ROOT)
+def timed(cmd: list[str], tree: str = ROOT) -> tuple[float, float]:
+    """Wall seconds and peak resident memory (MB, GNU time's %M) of a command's own process.
+
+    ``tree``: the source tree whose ``gear_dynamics`` the command runs.
+    """
+    env = dict(os.environ, PYTHONPATH=tree)
     t = time.perf_counter()
-    r = subprocess.run(['/usr/bin/time', '-f', '%M', *cmd], env=env, check=True,
+    r = subprocess.run(['/usr/bin/time', '-f', '%M', *cmd], env=env, check=True, cwd=tree,
                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t
     return wall, int(r.stderr.strip().splitlines()[-1]) / 1024.0
@@ -101,7 +108,11 @@ def main() -> None:
     ap.add_argument('--short', type=float, default=3.0, help='the short recordings, s (3)')
     ap.add_argument('--long', type=float, default=33.0, help='the long recordings, s (33)')
     ap.add_argument('--rounds', type=int, default=3, help='rounds over every command (3)')
+    ap.add_argument('--against', metavar='TREE',
+                    help='another source tree (e.g. a clone at an older commit): its commands '
+                         'timed on the same recordings, interleaved, and the ratio printed')
     a = ap.parse_args()
+    trees = {'': ROOT, **({'against': os.path.abspath(a.against)} if a.against else {})}
     cli = [sys.executable, '-m', 'gear_dynamics']
     kinds = {'node': lambda d, s: node_recording(d, s, False),
              'node, per_sample': lambda d, s: node_recording(d, s, True),
@@ -117,22 +128,30 @@ def main() -> None:
         for _ in range(a.rounds):
             for key, (path, _) in bags.items():
                 out = path.rstrip('/') + '_export'
-                times.setdefault((*key, 'analyze'), []).append(
-                    timed(cli + ['analyze', path, '--json']))
-                times.setdefault((*key, 'export'), []).append(
-                    timed(cli + ['export', path, '--out', out]))
-                subprocess.run(['rm', '-rf', out], check=True)
-    print(f'median of {a.rounds} rounds, {os.cpu_count()} cores of {machine()}')
+                for label, tree in trees.items():
+                    times.setdefault((*key, 'analyze', label), []).append(
+                        timed(cli + ['analyze', path, '--json'], tree))
+                    times.setdefault((*key, 'export', label), []).append(
+                        timed(cli + ['export', path, '--out', out], tree))
+                    subprocess.run(['rm', '-rf', out], check=True)
+    print(f'fastest of {a.rounds} rounds, {os.cpu_count()} cores of {machine()}')
     for kind in kinds:
         for command, target in (('analyze', 60), ('export', 30)):
-            (ts, ms), (tl, ml) = (
-                (statistics.median(t for t, _ in times[kind, size, command]),
-                 max(m for _, m in times[kind, size, command])) for size in ('short', 'long'))
-            ds, dl = bags[kind, 'short'][1], bags[kind, 'long'][1]
-            slope = (tl - ts) / (dl - ds)
-            print(f'{kind:18s} {command:7s}: {ts:5.2f} s ({ds:.0f} s), {tl:5.2f} s ({dl:.0f} s) '
-                  f'-> {slope * 1e3:5.1f} ms per recorded s = {1 / slope:5.0f}x real time '
-                  f'(target >= {target}x); peak {ms:.0f} -> {ml:.0f} MB ({ml / ms:.2f}x)')
+            slopes = {}
+            for label in trees:
+                (ts, ms), (tl, ml) = (
+                    (min(t for t, _ in times[kind, size, command, label]),
+                     max(m for _, m in times[kind, size, command, label]))
+                    for size in ('short', 'long'))
+                ds, dl = bags[kind, 'short'][1], bags[kind, 'long'][1]
+                slope = slopes[label] = (tl - ts) / (dl - ds)
+                print(f'{kind:18s} {command:7s}{" " + label if label else ""}: {ts:5.2f} s '
+                      f'({ds:.0f} s), {tl:5.2f} s ({dl:.0f} s) -> {slope * 1e3:5.1f} ms per '
+                      f'recorded s = {1 / slope:5.0f}x real time (target >= {target}x); peak '
+                      f'{ms:.0f} -> {ml:.0f} MB ({ml / ms:.2f}x)')
+            if 'against' in slopes:
+                print(f'{"":18s} {command:7s}: {slopes["against"] / slopes[""]:.2f}x the '
+                      'speed per recorded second of the tree against')
 
 
 def machine() -> str:
