@@ -19,7 +19,8 @@ import pytest
 
 from gear_dynamics import bag, offline
 from gear_dynamics.dsp.orders import order_cuts, OrderTracker
-from gear_dynamics.offline.analysis import ANALYZED_TOPICS, spectrum, StreamingSpectrum
+from gear_dynamics.dsp.spectrum import spectrum, StreamingSpectrum
+from gear_dynamics.offline.analysis import ANALYZED_TOPICS
 
 # The module (the package's ``export`` name is the function).
 export_module = importlib.import_module('gear_dynamics.offline.export')

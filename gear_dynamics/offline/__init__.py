@@ -8,7 +8,8 @@ torque) and ``calibrate`` (the twin fitted to a measurement). The parameter file
 :mod:`gear_dynamics.settings`.
 """
 
-from gear_dynamics.offline.analysis import analyze, compare_orders, spectrum
+from gear_dynamics.dsp.spectrum import spectrum
+from gear_dynamics.offline.analysis import analyze, compare_orders
 from gear_dynamics.offline.export import export
 from gear_dynamics.offline.plots import plot_analysis, plot_comparison, plot_condition
 from gear_dynamics.offline.twin import recorded_events, resimulate

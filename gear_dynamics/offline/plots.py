@@ -19,8 +19,9 @@ from gear_dynamics.dsp.condition import (
     without_orders,
 )
 from gear_dynamics.dsp.orders import campbell
+from gear_dynamics.dsp.spectrum import spectrum
 from gear_dynamics.model.geometry import mesh_hz, SPEED_UNITS
-from gear_dynamics.offline.analysis import joint_speed, spectrum
+from gear_dynamics.offline.analysis import joint_speed
 
 
 def speed_axis(ax: Any, speeds: Any, unit: str) -> None:
