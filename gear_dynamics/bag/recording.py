@@ -9,6 +9,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 import struct
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -32,7 +33,7 @@ from gear_dynamics.realtime import VirtualGearPair
 BLOCK = 1 << 16
 #: The full-rate DTE samples' layout, whatever their batches declare (:meth:`Recording.
 #: iter_samples`; a batch whose data does not hold its points is left out as damage).
-SAMPLE_LAYOUT = {'dte_samples': SAMPLES}
+SAMPLE_LAYOUT = MappingProxyType({'dte_samples': SAMPLES})
 
 
 class RecordingError(Exception):
