@@ -276,16 +276,21 @@ def decode_imu(data: bytes) -> Any:
 _WRENCH = struct.Struct('<6d')
 
 
+def _wrench_at(data: bytes) -> tuple[Any, tuple[float, ...]]:
+    """A WrenchStamped payload's header and its force x, y, z and torque x, y, z."""
+    header, pos = _header_at(data)
+    pos += (-(pos - 4)) % 8
+    if pos + 48 > len(data):
+        raise struct.error('a wrench past the end of the payload')
+    return header, _WRENCH.unpack_from(data, pos)
+
+
 def decode_wrench_stamped(data: bytes) -> Any:
     """A geometry_msgs/WrenchStamped payload at struct speed (a rig's measured torque, 1 kHz).
 
     The same fields as the generic decoder gives (force and torque, N and N*m).
     """
-    header, pos = _header_at(data)
-    pos += (-(pos - 4)) % 8
-    if pos + 48 > len(data):
-        raise struct.error('a wrench past the end of the payload')
-    v = _WRENCH.unpack_from(data, pos)
+    header, v = _wrench_at(data)
     return WrenchStamped(header, Wrench(Vector3(*v[:3]), Vector3(*v[3:])))
 
 
@@ -294,12 +299,8 @@ def wrench_torque_x(data: bytes) -> tuple[int, float]:
 
     A measured torque (N*m) taken straight from the bytes: no message object is built.
     """
-    header, pos = _header_at(data)
-    pos += (-(pos - 4)) % 8
-    if pos + 48 > len(data):
-        raise struct.error('a wrench past the end of the payload')
-    (torque_x,) = struct.unpack_from('<d', data, pos + 24)
-    return stamp_ns(header.stamp), torque_x
+    header, v = _wrench_at(data)
+    return stamp_ns(header.stamp), v[3]
 
 
 def float64(value: float) -> bytes:
