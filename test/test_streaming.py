@@ -270,3 +270,25 @@ def test_analyze_reads_each_chunk_once_and_the_condition_once_more(steady_run, m
     assert result['condition'] and result['accelerometers'] and result['tachometer']['pulses']
     assert result['orders']['speed_rad_s']
     assert reads and max(reads.values()) == 2
+
+
+def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run, monkeypatch):
+    """Where the speed seemed to change while streaming but is steady over the whole run, the
+    DTE's and the channels' spectra come from a second reading (one pass for both): the same
+    result as when they were never dropped."""
+    from gear_dynamics.bag import indexed
+    from gear_dynamics.offline import analysis
+    rec = bag.read(steady_run, ANALYZED_TOPICS)
+    want = offline.analyze(rec)
+    assert want['spectrum']['orders'] and want['accelerometers']['pinion_radial']['spectrum'][
+        'orders']
+    reads: dict = {}
+    real = indexed._chunk_records
+
+    def counted(f, offset, length):
+        reads[offset] = reads.get(offset, 0) + 1
+        return real(f, offset, length)
+    monkeypatch.setattr(indexed, '_chunk_records', counted)
+    monkeypatch.setattr(analysis._JointColumns, 'speed_varies', lambda self: True)
+    assert offline.analyze(rec) == want
+    assert max(reads.values()) == 3

@@ -7,7 +7,7 @@ Recordings are read by :mod:`gear_dynamics.bag.reader`; their layout is
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 import math
 from typing import Any
 
@@ -96,10 +96,16 @@ def analyze(rec: Recording, window_s: float = 0.1,
     sp = value_at(speed_t, speed, last_ns if windows.total else (
         int(speed_t[-1]) if speed_t.size else 0))
     f_mesh = mesh_hz(z1, sp) if sp is not None else None
-    if windows.total and not varies and spec is None:   # the speed settled back:
-        spec = StreamingSpectrum()                        # a second reading
-        for block in rec.iter_samples():
-            spec.feed(block['t_ns'], block['dte'])
+    # A speed change dropped the time spectra, and the speed settled back: one second reading.
+    again: dict[str, Callable[[dict[str, np.ndarray]], None]] = {}
+    if windows.total and not varies and spec is None:
+        spec = StreamingSpectrum()
+        again['dte_samples'] = lambda block, s=spec: s.feed(block['t_ns'], block['dte'])
+    if accel is not None and joints.knots[0] and not varies and f_mesh and accel.dropped(joints):
+        again['accel_samples'] = accel.respectrum()
+    for suffix, _, block in rec.stream_blocks(dict.fromkeys(again, BLOCK),
+                                              layouts=SAMPLE_LAYOUT):
+        again[suffix](block)
     if accel is not None and joints.knots[0]:
         # The accelerometers stand on the shaft angle (joint_states) alone, DTE or not.
         out['accelerometers'] = accel.result(joints, None if varies else f_mesh,
@@ -169,7 +175,7 @@ class _Accelerometers:
             self.units = {c.name: c.unit for c in accelerometers_from_metadata(rec.metadata)[0]}
         except ValueError:
             self.units = {}
-        self.rec, self.z1 = rec, z1
+        self.z1 = z1
         self.names: list[str] = []
         self.tracks: dict[str, _OrderTracking] = {}
         self.spectra: dict[str, StreamingSpectrum] | None = {}
@@ -198,19 +204,28 @@ class _Accelerometers:
             if self.spectra is not None:
                 self.spectra.setdefault(n, StreamingSpectrum()).feed(block['t_ns'], x)
 
+    def dropped(self, joints: _JointColumns) -> bool:
+        """Whether the spectra were dropped, once every block was fed (the last one taken)."""
+        for rated in self._rates.flush():
+            self._take(rated, joints)
+        return self.spectra is None
+
+    def respectrum(self) -> Callable[[dict[str, np.ndarray]], None]:
+        """Fresh spectra, and what feeds them a block of ``accel_samples`` (a second reading)."""
+        spectra = self.spectra = {n: StreamingSpectrum() for n in self.names}
+
+        def feed(block: dict[str, np.ndarray]) -> None:
+            for n, spectrum in spectra.items():
+                spectrum.feed(block['t_ns'], block[n])
+        return feed
+
     def result(self, joints: _JointColumns, f_mesh: float | None,
                first_ns: int) -> dict[str, Any]:
         """Per channel, once every block was fed: ``f_mesh`` (Hz) None where the speed varies.
 
         ``first_ns``: the recording's first sample (the order cuts' time origin), ns.
         """
-        for rated in self._rates.flush():
-            self._take(rated, joints)
-        if f_mesh and self.spectra is None:     # the speed settled back: a second reading
-            self.spectra = {n: StreamingSpectrum() for n in self.names}
-            for block in self.rec.accelerometer_samples(BLOCK):
-                for n in self.names:
-                    self.spectra[n].feed(block['t_ns'], block[n])
+        self.dropped(joints)
         out = {}
         for n in self.names:
             f, amp = (self.spectra[n].result() if f_mesh and n in self.spectra
