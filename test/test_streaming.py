@@ -230,6 +230,19 @@ def steady_run(tmp_path_factory):
                   str(tmp_path_factory.mktemp('steady')))
 
 
+def chunk_reads(monkeypatch):
+    """Chunk offset -> how often it is decompressed from now on (the reader's one place)."""
+    from gear_dynamics.bag import indexed
+    reads: dict = {}
+    real = indexed._chunk_records
+
+    def counted(f, offset, length):
+        reads[offset] = reads.get(offset, 0) + 1
+        return real(f, offset, length)
+    monkeypatch.setattr(indexed, '_chunk_records', counted)
+    return reads
+
+
 def test_one_pass_gives_every_topic_the_blocks_it_gives_alone(steady_run):
     rec = bag.read(steady_run, topics=set())
     batches = {'dte_samples': 3000, 'accel_samples': 1700, 'tachometer': 1 << 62}
@@ -257,15 +270,8 @@ def test_analyze_reads_each_chunk_once_and_the_condition_once_more(steady_run, m
     """The samples, joint states, accelerometers and tachometer in one pass over the files, the
     steady stretch's DTE and channels in a second: no chunk decompressed a third time (five
     passes, one per topic and stage, cost 30 % more on a node recording, README)."""
-    from gear_dynamics.bag import indexed
     rec = bag.read(steady_run, ANALYZED_TOPICS)       # the events, decoded in the reading
-    reads: dict = {}
-    real = indexed._chunk_records
-
-    def counted(f, offset, length):
-        reads[offset] = reads.get(offset, 0) + 1
-        return real(f, offset, length)
-    monkeypatch.setattr(indexed, '_chunk_records', counted)
+    reads = chunk_reads(monkeypatch)
     result = offline.analyze(rec)
     assert result['condition'] and result['accelerometers'] and result['tachometer']['pulses']
     assert result['orders']['speed_rad_s']
@@ -276,19 +282,12 @@ def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run
     """Where the speed seemed to change while streaming but is steady over the whole run, the
     DTE's and the channels' spectra come from a second reading (one pass for both): the same
     result as when they were never dropped."""
-    from gear_dynamics.bag import indexed
     from gear_dynamics.offline import analysis
     rec = bag.read(steady_run, ANALYZED_TOPICS)
     want = offline.analyze(rec)
     assert want['spectrum']['orders'] and want['accelerometers']['pinion_radial']['spectrum'][
         'orders']
-    reads: dict = {}
-    real = indexed._chunk_records
-
-    def counted(f, offset, length):
-        reads[offset] = reads.get(offset, 0) + 1
-        return real(f, offset, length)
-    monkeypatch.setattr(indexed, '_chunk_records', counted)
+    reads = chunk_reads(monkeypatch)
     monkeypatch.setattr(analysis._JointColumns, 'speed_varies', lambda self: True)
     assert offline.analyze(rec) == want
     assert max(reads.values()) == 3
