@@ -278,6 +278,40 @@ def test_a_gear_set_changed_mid_run_keeps_the_physical_speed_and_state():
     assert sims[0].state.clock[1] == pytest.approx(sims[1].state.clock[1], abs=1e-5)
 
 
+def test_gear_changes_amid_measured_speed_ramps_leave_the_mesh_phase_alone():
+    """The mesh phase integrates the speed alone: a follower replaying a measured run's ramps
+    with its stiffness changed every 0.1 s (a tracker's follower) keeps the phase the run had,
+    to rounding. A ramp's goal carried as goal * rate was one rounding off the planner's, which
+    then planned the ramp again at its slew rate: ~1e-5 rad a change, kept for good."""
+    from gear_dynamics.realtime.inputs import InputConfig
+    from gear_dynamics.settings.fit_keys import with_values
+    p0 = PhysicalParams()
+    rng = np.random.default_rng(4)
+    n = 3000
+    s = np.arange(n) / 1000
+    stamps = 10**18 + np.round(s * 1e9).astype(np.int64)
+    speed = 350 * (1 + 0.03 * np.sin(2 * np.pi * s / 3)) + 0.3 * rng.standard_normal(n)
+    run = VirtualGearPair(p0, 350.0, torque=96.25, inputs=InputConfig(delay=0.005))
+    run.anchor(int(stamps[0]))
+    start = run.snapshot()
+    i, phases = 0, {}
+    for k in range(1, 300):
+        now = int(stamps[0]) + k * 10_000_000
+        while i < n and stamps[i] <= now:
+            run.measure_speed(int(stamps[i]), float(speed[i]))
+            i += 1
+        run.run_to_index(run.grid.last_at_or_before_ns(now))
+        phases[run.sample_index] = run.state.clock[1]
+    events = run.take_events()
+    follower = VirtualGearPair.from_snapshot(p0, start, run.config)
+    for k, index in enumerate(list(phases)[9::10]):
+        follower.replay_to([e for e in events if follower.sample_index < e.sample_index <= index],
+                           index)
+        assert follower.commands.ramp is not None          # amid a ramp, as a follower is
+        follower.set_physical(with_values(p0, ['khm1'], [p0.khm1 * (1 + 0.01 * (k % 7))]))
+    assert abs(follower.state.clock[1] - phases[follower.sample_index]) < 1e-8
+
+
 def test_samples_on_demand_are_the_batch_bit_for_bit():
     """advance_samples is advance_to_index with its outputs computed when asked: the batch of
     its samples, and the last sample's outputs alone, are the batch's floats, through a gear

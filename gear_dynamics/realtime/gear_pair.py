@@ -217,8 +217,13 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         clock[K.C_TAU] /= rate
         ramp = self.commands.ramp
         if ramp is not None:
-            alpha, n_end, goal = ramp
-            self.commands.ramp = (alpha * rate * rate, n_end, goal * rate)
+            # The goal as the segment planner computes it from the commanded speed in the new
+            # scales, not goal * rate: a goal one rounding apart is a new target to it, and it
+            # would plan the ramp again at its slew rate (the mesh phase then drifts by ~1e-5
+            # rad a change, for good: a tracker's follower's windows then lean to it).
+            alpha, n_end, _ = ramp
+            self.commands.ramp = (alpha * rate * rate, n_end,
+                                  new.omega_h(self.commands.speed_target))
 
     def command_torque(self, torque: float) -> None:
         """Set the mean pinion torque, N*m (negative loads the coast flank).
