@@ -194,6 +194,42 @@ def test_a_stiffness_step_is_detected_within_two_seconds_and_tracked(step_result
     assert STEP_AT - 1.0 <= since * 1e-9 <= STEP_AT + 0.5
 
 
+def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_run, step_result,
+                                                                           monkeypatch):
+    """A window's first run passes the next window's start on the follower's set: the follower
+    takes its state there instead of running (once a window, its cost). Tracking with that
+    off (no mark in the scripts: the follower runs every stretch) gives the same records, to
+    the bit; with it on the follower runs only where a window's set was not its own."""
+    from gear_dynamics.realtime import VirtualGearPair
+    from gear_dynamics.realtime.events import ReplayScript
+    monkeypatch.setattr(ReplayScript, 'marked', lambda self, sample: self)
+    calls = []
+    real = VirtualGearPair.replay_to
+    monkeypatch.setattr(VirtualGearPair, 'replay_to',
+                        lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
+    alone = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                      TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS)
+    windows = len(alone.records)
+    assert windows > 10 and len(calls) == windows       # every stretch by the follower
+
+    def fields(res):
+        return [repr((r.start_ns, r.end_ns, r.value, r.se, r.window_value, r.z, r.found,
+                      r.residual, r.note, [a.text(0) for a in r.alarms])) for r in res.records]
+    assert fields(alone) == fields(step_result)
+    monkeypatch.undo()
+    calls.clear()
+    monkeypatch.setattr(VirtualGearPair, 'replay_to',
+                        lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
+    again = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                      TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS)
+    assert fields(again) == fields(step_result)
+    # The first stretch, and those after a window whose set the follower then left (a change
+    # found: the follower goes on with the estimate).
+    changed = sum(1 for a, b in zip(again.records, again.records[1:])
+                  if not np.array_equal(a.found, b.found) or a.found.any())
+    assert len(calls) <= 1 + changed < windows
+
+
 def test_the_backlash_is_held_and_flagged_without_back_contact(step_run):
     """Drive flank only: the encoders' zero takes any shift of b; it is never drifted."""
     res = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 import copy
 from dataclasses import dataclass, field
 from typing import Any
@@ -246,6 +246,13 @@ class FollowedEvents:
 
 
 @dataclass(frozen=True)
+class Mark:
+    """A place in a :class:`ReplayScript` where the replay keeps its snapshot (sample index)."""
+
+    index: int
+
+
+@dataclass(frozen=True)
 class ReplayScript:
     """A recorded history, sorted and grouped once for :meth:`VirtualGearPair.replay`.
 
@@ -256,7 +263,7 @@ class ReplayScript:
     sensitivities) there.
     """
 
-    items: tuple[RunEvent | FollowedEvents | int, ...]
+    items: tuple[RunEvent | FollowedEvents | int | Mark, ...]
 
     @classmethod
     def of(cls, events: Iterable[RunEvent]) -> ReplayScript:
@@ -281,22 +288,37 @@ class ReplayScript:
 
         The same run, bit for bit: a stop only ends a compiled stretch there.
         """
-        items: list[RunEvent | FollowedEvents | int] = []
-        stops = sorted(int(k) for k in samples)
+        return self._placed(sorted(int(k) for k in samples), lambda k: k)
+
+    def marked(self, sample: int) -> ReplayScript:
+        """The script with a :class:`Mark` at ``sample``, after the events at that sample.
+
+        Where the replay passes it, it keeps its run's snapshot there (a tracker's follower
+        resumes from it). The same run, bit for bit.
+        """
+        return self._placed([int(sample) + 1], lambda k: Mark(k - 1))
+
+    def _placed(self, stops: list[int], item_at: Callable[[int], Any]) -> ReplayScript:
+        """The script with ``item_at(k)`` before the events at each sample k of ``stops``."""
+        items: list[RunEvent | FollowedEvents | int | Mark] = []
         i = 0
         for item in self.items:
-            at = item if isinstance(item, int) else (
-                int(item.index[0]) if isinstance(item, FollowedEvents) else item.sample_index)
+            if isinstance(item, Mark):
+                at = item.index + 1                      # after the events at its sample
+            else:
+                at = item if isinstance(item, int) else (
+                    int(item.index[0]) if isinstance(item, FollowedEvents)
+                    else item.sample_index)
             while i < len(stops) and stops[i] <= at:
-                items.append(stops[i])
+                items.append(item_at(stops[i]))
                 i += 1
             while isinstance(item, FollowedEvents) and i < len(stops) and \
                     stops[i] <= int(item.index[-1]):
                 before, item = item.split(stops[i])
                 if before is not None:
                     items.append(before)
-                items.append(stops[i])
+                items.append(item_at(stops[i]))
                 i += 1
             items.append(item)
-        items.extend(stops[i:])
+        items.extend(item_at(k) for k in stops[i:])
         return ReplayScript(tuple(items))

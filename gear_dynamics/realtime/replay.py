@@ -19,7 +19,7 @@ from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.sensitivity import static_te_tangent
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.config import RealtimeConfig
-from gear_dynamics.realtime.events import Batch, FollowedEvents, ReplayScript, RunEvent
+from gear_dynamics.realtime.events import Batch, FollowedEvents, Mark, ReplayScript, RunEvent
 from gear_dynamics.realtime.samples import SERIES as SAMPLE_SERIES
 from gear_dynamics.realtime.samples import series_of
 
@@ -33,6 +33,10 @@ class SensitivityError(ValueError):
 
 class ReplayMixin:
     """The replay family of :class:`VirtualGearPair` (SI outputs, integer-ns stamps)."""
+
+    #: The run's :meth:`snapshot` where a replay last passed a :class:`Mark` of its script
+    #: (:meth:`ReplayScript.marked`), or None.
+    marked: dict | None = None
 
     def _follow_events(self, run: FollowedEvents) -> Rows:
         """Advance to each event's sample and apply it (torque, speed, ramp), compiled.
@@ -251,6 +255,12 @@ class ReplayMixin:
         pos = 0
         while pos < len(items):
             item = items[pos]
+            if isinstance(item, Mark):        # a mark: the run's snapshot kept here
+                pos += 1
+                if item.index <= to_index:
+                    group.append(self._advance_rows(item.index, catch_up=False, window=False))
+                    self.marked = self.snapshot()
+                continue
             if isinstance(item, int):         # a stop: the tangents restart from here
                 pos += 1
                 if item < to_index:

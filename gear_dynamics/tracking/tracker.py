@@ -214,6 +214,9 @@ class Tracker:
         self._t: list[np.ndarray] = []
         self._v: list[np.ndarray] = []
         self._signal_end = -1
+        #: (sample, snapshot, gear set): the last window's run where the next window's run
+        #: starts, which the follower takes instead of running there itself.
+        self._kept: tuple[int, dict, PhysicalParams] | None = None
         self.windows = 0
         self.skipped = 0
         #: Windows :meth:`step` computes at most before it skips to the newest (live); None:
@@ -305,9 +308,15 @@ class Tracker:
         upto = []
         while self._events and self._events[0].sample_index <= index:
             upto.append(self._events.popleft())
-        if index > f.sample_index:
+        gear = any(e.kind == 'gear' for e in upto)
+        kept, self._kept = self._kept, None
+        if kept is not None and kept[0] == index and not gear and f.phys == kept[2]:
+            # The last window's run passed here with the follower's gear set, from its state,
+            # through the same events: its state here is the follower's own, bit for bit.
+            f.restore(kept[1])
+        elif index > f.sample_index:
             f.replay_to(upto, index)
-        return any(e.kind == 'gear' for e in upto)
+        return gear
 
     def _signal_in(self, lo_ns: int, hi_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """The measured samples in [lo_ns, hi_ns]; those before lo_ns let go (views, no copy)."""
@@ -346,7 +355,10 @@ class Tracker:
         x, iterations = self._run_x, 0
         while True:
             try:
-                fit = self._fit_at(x, snap, script, end, t_meas, y, rms)
+                # The first run is on the follower's set from its state: where it passes the
+                # next window's run start, the follower's own state there (_follow_to).
+                fit = self._fit_at(x, snap, script, end, t_meas, y, rms,
+                                   run_start + self._every if iterations == 0 else None)
             except (SensitivityError, ParameterError, ValueError) as e:
                 return self._held(start_ns, end_ns, f'the run could not be followed ({e}): '
                                   'held', t_meas.size)
@@ -382,8 +394,12 @@ class Tracker:
         return fit.residual <= s.max_residual and fit.correlation <= s.max_correlation
 
     def _fit_at(self, x: np.ndarray, snap: dict, script: ReplayScript, end: int,
-                t_meas: np.ndarray, y: np.ndarray, rms: float) -> WindowFit:
-        """The window's Gauss-Newton step from log-parameters ``x``: one run with slopes."""
+                t_meas: np.ndarray, y: np.ndarray, rms: float,
+                keep: int | None = None) -> WindowFit:
+        """The window's Gauss-Newton step from log-parameters ``x``: one run with slopes.
+
+        ``keep``: a sample before ``end`` whose state the run keeps for the follower.
+        """
         s = self.settings
         values = np.exp(x)
         phys = with_values(self.phys, s.keys, values)
@@ -392,8 +408,12 @@ class Tracker:
         # From the follower's state: on the orbit the rig's history chose, where a run from
         # the equilibrium may settle on another (a jump, a subharmonic's other phase).
         v = VirtualGearPair.from_snapshot(phys, snap, self._follower.config)
+        if keep is not None and keep < end:
+            script = script.marked(keep)
         t_ns, series, _, slopes = v.replay_sensitivity(script, end, 'rotation_te', directions,
                                                        from_state=True)
+        if v.marked is not None:
+            self._kept = (keep, v.marked, phys)
         ref = int(t_ns[0])
         at = (t_meas - ref).astype(float)
         grid = (t_ns - ref).astype(float)
