@@ -237,6 +237,7 @@ class Tracker:
                                      'backlash or a harmonic (a mass, an inertia or a radius '
                                      'moves the time scale: not tracked)')
         self.reference = np.log(np.array(values))
+        self._last_set: tuple[bytes, PhysicalParams, np.ndarray] | None = None
         self.x = self.reference.copy()
         self.cov = np.eye(len(values)) * PRIOR_REL_SE ** 2
         self.detector = ChangeDetector(s.names, s.cusum_k, s.threshold, s.warn, s.error,
@@ -401,10 +402,7 @@ class Tracker:
         ``keep``: a sample before ``end`` whose state the run keeps for the follower.
         """
         s = self.settings
-        values = np.exp(x)
-        phys = with_values(self.phys, s.keys, values)
-        directions = np.array([parameter_direction(phys, lambda f, k=k, v=v: with_values(
-            phys, [k], [v * f])) for k, v in zip(s.keys, values)])
+        phys, directions = self._set_at(x)
         # From the follower's state: on the orbit the rig's history chose, where a run from
         # the equilibrium may settle on another (a jump, a subharmonic's other phase).
         v = VirtualGearPair.from_snapshot(phys, snap, self._follower.config)
@@ -422,6 +420,21 @@ class Tracker:
         h = h - h.mean()
         sl = sl - sl.mean(axis=1, keepdims=True)
         return window_fit(x, (y - h) / rms, sl / rms, s.max_se)
+
+    def _set_at(self, x: np.ndarray) -> tuple[PhysicalParams, np.ndarray]:
+        """The gear set at log-parameters ``x`` and its sensitivity directions.
+
+        The last one is kept: a window's run is on the same set as the last one's while no
+        change is found (the reference), and the directions cost a gear set's scaling each.
+        """
+        key = x.tobytes()
+        if self._last_set is None or self._last_set[0] != key:
+            values = np.exp(x)
+            phys = with_values(self.phys, self.settings.keys, values)
+            directions = np.array([parameter_direction(phys, lambda f, k=k, v=v: with_values(
+                phys, [k], [v * f])) for k, v in zip(self.settings.keys, values)])
+            self._last_set = (key, phys, directions)
+        return self._last_set[1], self._last_set[2]
 
     def _held(self, start_ns: int, end_ns: int, note: str, points: int) -> TrackRecord:
         n = len(self.settings.keys)
@@ -469,8 +482,7 @@ class Tracker:
         if det.any():
             # The follower goes on with the estimate: its state stays on the rig's orbit.
             try:
-                self._follower.set_physical(with_values(self.phys, s.keys,
-                                                        np.exp(self._run_x)))
+                self._follower.set_physical(self._set_at(self._run_x)[0])
             except ParameterError:
                 pass                  # an estimate the core refuses: the follower keeps its own
         ratio = np.exp(self.x - self.reference)
