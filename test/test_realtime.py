@@ -312,6 +312,36 @@ def test_gear_changes_amid_measured_speed_ramps_leave_the_mesh_phase_alone():
     assert abs(follower.state.clock[1] - phases[follower.sample_index]) < 1e-8
 
 
+def test_a_marked_script_keeps_the_state_a_replay_to_its_sample_has():
+    """ReplayScript.marked: where the replay passes the mark (after the events at its sample)
+    it keeps the snapshot a replay of the events up to that sample would end in, bit for bit,
+    and the run itself goes on unchanged; a mark past the end keeps nothing."""
+    from gear_dynamics.realtime.events import ReplayScript
+    from gear_dynamics.realtime.inputs import InputConfig
+    p0 = PhysicalParams()
+    rng = np.random.default_rng(7)
+    stamps = 10**18 + np.arange(400) * 1_000_000
+    run = VirtualGearPair(p0, 350.0, torque=96.25, inputs=InputConfig(delay=0.005))
+    run.anchor(int(stamps[0]))
+    start = run.snapshot()
+    for t in stamps:
+        run.measure_speed(int(t), 350.0 + rng.standard_normal())
+        run.measure_torque(int(t), 96.25 + rng.standard_normal())
+    run.run_to_index(run.grid.last_at_or_before_ns(int(stamps[-1])))
+    events = run.take_events()
+    end = run.sample_index
+    mark = next(e.sample_index for e in events if e.sample_index > end // 2)   # an event's own
+    marked = VirtualGearPair.from_snapshot(p0, start, run.config)
+    marked.replay_to(ReplayScript.of(events).marked(mark), end)
+    upto = VirtualGearPair.from_snapshot(p0, start, run.config)
+    upto.replay_to([e for e in events if e.sample_index <= mark], mark)
+    assert marked.marked == upto.snapshot()
+    assert marked.snapshot() == run.snapshot()
+    past = VirtualGearPair.from_snapshot(p0, start, run.config)
+    past.replay_to(ReplayScript.of(events).marked(end + 5), end)
+    assert past.marked is None and past.snapshot() == run.snapshot()
+
+
 def test_samples_on_demand_are_the_batch_bit_for_bit():
     """advance_samples is advance_to_index with its outputs computed when asked: the batch of
     its samples, and the last sample's outputs alone, are the batch's floats, through a gear
