@@ -76,13 +76,19 @@ def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.nda
     xg: the cubic Hermite of (t, x, x_rate) at tg on that same sample interval (phi and t
     increase together, so the phase's interval is the time's).
     """
-    j = 0
+    # Several grid points fall in one sample interval: its slope dt/dphi is computed once (the
+    # same quotient as per point).
+    j = -1
+    t0 = h = slope = 0.0
     for i in range(grid.size):
         g = grid[i]
-        j = _interval(phi, j, g)
-        t0 = t[j]
-        h = t[j + 1] - t0
-        ti = t0 + (g - phi[j]) * (h / (phi[j + 1] - phi[j]))
+        k = _interval(phi, max(j, 0), g)
+        if k != j:
+            j = k
+            t0 = t[j]
+            h = t[j + 1] - t0
+            slope = h / (phi[j + 1] - phi[j])
+        ti = t0 + (g - phi[j]) * slope
         tg[i] = ti
         xg[i] = _cubic((ti - t0) / h, h, x[j], x_rate[j], x[j + 1], x_rate[j + 1])
 

@@ -148,6 +148,15 @@ class OrderTracker:
         self._next = 0                                    # its next window
         self._started = False                             # its windows begun (_first set)
         self._fs: float | None = None
+        # Orders 1..orders of a window are the DFT bins k P of its P m grid values, whose
+        # twiddles repeat every period: the bins of the window's periods summed point by point
+        # (m values), their cosines and sines the columns of one (m, 2 orders) matrix. einsum's
+        # own loops, not BLAS's matrix product: each window's arithmetic is the same whatever
+        # the batch it is in (BLAS's blocking depends on the batch's size).
+        q = TWO_PI * np.arange(points_per_period)[:, None] * np.arange(1, orders + 1) / \
+            points_per_period
+        self._dft = np.concatenate([np.cos(q), -np.sin(q)], axis=1)
+        self._base = np.arange(window_periods * points_per_period) / points_per_period
 
     def feed(self, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray) -> None:
         """The next samples: times (s), the signal and its rate, the mesh phase (rad)."""
@@ -182,46 +191,49 @@ class OrderTracker:
             self._next = 0
         if self._fs is None and t.size >= 2:
             self._fs = 1.0 / float(np.median(np.diff(t)))
-        P, m = self.window_periods, self.points_per_period
-        n_windows = whole_periods(phi, self._first)[1] // P
-        base = np.arange(P * m) / m
+        n_windows = whole_periods(phi, self._first)[1] // self.window_periods
         for w0 in range(self._next, n_windows, WINDOW_BATCH):
-            ws = np.arange(w0, min(n_windows, w0 + WINDOW_BATCH))
-            self._add(t, x, x_rate, phi, self._first + TWO_PI * (ws[:, None] * P + base))
+            self._add(t, x, x_rate, phi, w0, min(n_windows, w0 + WINDOW_BATCH) - w0)
         self._next = max(self._next, n_windows)
         # Keep from the sample at or before the next window's first phase.
-        keep = int(np.searchsorted(phi, self._first + TWO_PI * self._next * P, 'right')) - 1
+        keep = int(np.searchsorted(phi, self._first + TWO_PI * self._next * self.window_periods,
+                                   'right')) - 1
         return tuple(a[max(keep, 0):] for a in run)
 
     def _add(self, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray, phi: np.ndarray,
-             grid: np.ndarray) -> None:
+             w0: int, count: int) -> None:
+        """Windows ``w0`` .. ``w0 + count - 1`` of the run: resampled and transformed at once."""
         out, m, P = self.result, self.points_per_period, self.window_periods
+        grid = self._first + TWO_PI * (np.arange(w0, w0 + count)[:, None] * P + self._base)
         tg, xg = np.empty(grid.size), np.empty(grid.size)
         phase_resample(phi, t, x, x_rate, grid.ravel(), tg, xg)
-        tg, xg = tg.reshape(grid.shape), xg.reshape(grid.shape)
-        spectra = np.fft.rfft(xg, axis=1) / grid.shape[1]
-        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - tg[:, 0]
-        per_period = np.diff(tg[:, ::m], axis=1)  # the fastest mesh period in each window
+        tg = tg.reshape(grid.shape)
+        folded = np.einsum('wpq->wq', xg.reshape(count, P, m))
+        parts = np.einsum('wq,qk->wk', folded, self._dft) / grid.shape[1]
+        spectra = parts[:, :self.orders] + 1j * parts[:, self.orders:]    # orders 1..orders
+        marks = np.concatenate([tg[:, ::m], tg[:, -1:]], axis=1)  # periods' first, the last
+        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - marks[:, 0]
+        per_period = np.diff(marks[:, :P], axis=1)  # the fastest mesh period in each window
         if per_period.shape[1] == 0:
             return
         fastest = per_period.min(axis=1)
         ok = np.flatnonzero((durations > 0) & (fastest > 0))
         if not ok.size:
             return
-        duration, fastest, tg = durations[ok], fastest[ok], tg[ok]
+        duration, fastest, marks = durations[ok], fastest[ok], marks[ok]
         mesh_hz = P / duration
-        out['t_s'] += (tg[:, 0] + 0.5 * duration).tolist()
+        out['t_s'] += (marks[:, 0] + 0.5 * duration).tolist()
         out['speed_rad_s'] += (TWO_PI * mesh_hz / self.z1).tolist()
         out['mesh_hz'] += mesh_hz.tolist()
-        # The samples in [tg[0], tg[-1]] of each window (t increases): a slice.
-        starts = np.searchsorted(t, tg[:, 0], 'left')
-        ends = np.searchsorted(t, tg[:, -1], 'right')
+        # The samples from each window's first grid time to its last (t increases): a slice.
+        starts = np.searchsorted(t, marks[:, 0], 'left')
+        ends = np.searchsorted(t, marks[:, P], 'right')
         out['A'] += _peak_to_peak(x, starts, ends).tolist()
         fs = self._fs or 0.0
         top = np.maximum(1.0 / fastest, mesh_hz)
         for k in range(1, self.orders + 1):
             aliased = k * top > MAX_ORDER_FRACTION * fs
-            bins = spectra[ok, k * P]
+            bins = spectra[ok, k - 1]
             out['orders'][k] += np.where(aliased, np.nan, 2.0 * np.abs(bins)).tolist()
             out['phases'][k] += np.where(aliased, np.nan, np.angle(bins)).tolist()
 
