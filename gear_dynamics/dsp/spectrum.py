@@ -7,6 +7,8 @@ average of segments beyond (an hour of 20 kHz samples costs segments, not one tr
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.fft import next_fast_len, rfft
 
@@ -26,7 +28,15 @@ def spectrum(t_ns: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if not dt > 0.0:                # stamps that do not advance (a damaged file)
         return np.empty(0), np.empty(0)
     n_fft = next_fast_len(x.size, real=True)
-    return np.fft.rfftfreq(n_fft, dt), _hann_amplitude(x, np.hanning(x.size), n_fft)
+    return np.fft.rfftfreq(n_fft, dt), _hann_amplitude(x, hann(x.size), n_fft)
+
+
+@lru_cache(maxsize=2)
+def hann(n: int) -> np.ndarray:
+    """``np.hanning(n)``, computed once per length (read-only): a recording's signals share it."""
+    w = np.hanning(n)
+    w.flags.writeable = False
+    return w
 
 
 def _hann_amplitude(x: np.ndarray, w: np.ndarray, n_fft: int | None = None) -> np.ndarray:
@@ -73,7 +83,7 @@ class StreamingSpectrum:
         if self._dt_ns is None:
             self._dt_ns = float(np.median(np.diff(t[:self.segment])))
         n = self.segment
-        w = np.hanning(n)
+        w = hann(n)
         hop = n // 2
         start = 0
         while start + n <= x.size - keep:
