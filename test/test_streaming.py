@@ -266,16 +266,24 @@ def test_one_pass_gives_every_topic_the_blocks_it_gives_alone(steady_run):
     assert not list(rec.stream_blocks({'no_such_topic': 10}, ['nor_this']))
 
 
-def test_analyze_reads_each_chunk_once_and_the_condition_once_more(steady_run, monkeypatch):
-    """The samples, joint states, accelerometers and tachometer in one pass over the files, the
-    steady stretch's DTE and channels in a second: no chunk decompressed a third time (five
-    passes, one per topic and stage, cost 30 % more on a node recording, README)."""
+def test_analyze_reads_each_chunk_once_and_twice_past_its_block_budget(steady_run, monkeypatch):
+    """The samples, joint states, accelerometers and tachometer in one pass over the files; the
+    condition's steady stretch from the sample blocks that pass kept (up to KEPT_BLOCK_BYTES),
+    or, past that budget, from a second pass: the same result either way. (Five passes, one per
+    topic and stage, cost 30 % more on a node recording, README.)"""
+    from gear_dynamics.offline import analysis
     rec = bag.read(steady_run, ANALYZED_TOPICS)       # the events, decoded in the reading
     reads = chunk_reads(monkeypatch)
     result = offline.analyze(rec)
     assert result['condition'] and result['accelerometers'] and result['tachometer']['pulses']
     assert result['orders']['speed_rad_s']
-    assert reads and max(reads.values()) == 2
+    assert reads and max(reads.values()) == 1
+    # A budget the blocks pass half-way: they are let go, the condition reads the files again.
+    half = sum(b['t_ns'].size for b in rec.iter_samples()) * 8 * 4 // 2
+    monkeypatch.setattr(analysis, 'KEPT_BLOCK_BYTES', half)
+    reads.clear()
+    assert offline.analyze(rec) == result
+    assert max(reads.values()) == 2
 
 
 def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run, monkeypatch):
@@ -290,4 +298,4 @@ def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run
     reads = chunk_reads(monkeypatch)
     monkeypatch.setattr(analysis._JointColumns, 'speed_varies', lambda self: True)
     assert offline.analyze(rec) == want
-    assert max(reads.values()) == 3
+    assert max(reads.values()) == 2

@@ -29,6 +29,11 @@ from gear_dynamics.offline.rig_signals import not_analysed
 #: full-rate samples and the joint states are streamed from the files (an hour's recording in
 #: bounded memory), the others only counted.
 ANALYZED_TOPICS = frozenset({'events'})
+#: Bytes of full-rate sample blocks (DTE, accelerometer channels) :func:`analyze` keeps from
+#: its pass over the files for the condition section (which reads the steady stretch again):
+#: a recording of up to about two minutes at the defaults (1.1 MB/s) is read once; a longer
+#: one's blocks are let go when they pass this, and its condition reads the files again.
+KEPT_BLOCK_BYTES = 128 << 20
 
 
 def analyze(rec: Recording, window_s: float = 0.1,
@@ -61,6 +66,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
     spec: StreamingSpectrum | None = StreamingSpectrum()
     accel = _Accelerometers(rec, z1) if rec.topic_of('accel_samples') is not None else None
     pulses: list[dict[str, np.ndarray]] = []
+    kept = _KeptBlocks(KEPT_BLOCK_BYTES)
     first_ns: int | None = None
     last_ns = 0
 
@@ -82,8 +88,10 @@ def analyze(rec: Recording, window_s: float = 0.1,
         if suffix == 'joint_states':
             joints.add(log, item)
         elif suffix == 'dte_samples':
+            kept.add(suffix, item)
             samples(item)
         elif suffix == 'accel_samples':
+            kept.add(suffix, item)
             accel.feed(item, joints)
         else:
             pulses.append(item)
@@ -121,7 +129,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change,
                      torque_t, torque)
-        section = condition(rec, window_list, first_ns or 0, joints.knots)
+        section = condition(rec, window_list, first_ns or 0, joints.knots, kept.blocks)
         out['condition'] = section if tsa else without_tsa(section)
     elif 'accelerometers' in out and len(joints.knots[0]) > 1:
         # No DTE: the accelerometers' condition on windows of the joint states alone.
@@ -133,7 +141,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         _mark_steady(spans, rec, origin, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change,
                      torque_t, torque)
-        section = condition(rec, spans, origin, joints.knots)
+        section = condition(rec, spans, origin, joints.knots, kept.blocks)
         out['condition'] = section if tsa else without_tsa(section)
     if rec.topic_of('tachometer') is not None:
         out['tachometer'] = tachometer_summary(rec, pulses)
@@ -145,6 +153,26 @@ def analyze(rec: Recording, window_s: float = 0.1,
     out['not_analysed'] = not_analysed(rec)
     out['damage'] = rec.damage            # streaming the samples may have found more
     return out
+
+
+class _KeptBlocks:
+    """Blocks of full-rate samples as read, ``(suffix, block)`` in file order, up to a budget.
+
+    ``blocks`` is None once they would pass ``budget`` bytes (then they are let go).
+    """
+
+    def __init__(self, budget: int) -> None:
+        self.budget, self.held = budget, 0
+        self.blocks: list[tuple[str, dict[str, np.ndarray]]] | None = []
+
+    def add(self, suffix: str, block: dict[str, np.ndarray]) -> None:
+        if self.blocks is None:
+            return
+        self.held += sum(v.nbytes for v in block.values())
+        if self.held > self.budget:
+            self.blocks = None
+        else:
+            self.blocks.append((suffix, block))
 
 
 def _mesh_orders(f: np.ndarray, amp: np.ndarray, f_mesh: float | None,
@@ -177,7 +205,7 @@ class _Accelerometers:
             self.units = {}
         self.z1 = z1
         self.names: list[str] = []
-        self.tracks: dict[str, _OrderTracking] = {}
+        self.tracks: _OrderTracking | None = None
         self.spectra: dict[str, StreamingSpectrum] | None = {}
         self.squares: dict[str, float] = {}
         self.count = 0
@@ -191,16 +219,15 @@ class _Accelerometers:
     def _take(self, block: dict[str, np.ndarray], joints: _JointColumns) -> None:
         if not self.names:
             self.names = [k for k in block if k != 't_ns' and not k.endswith('_rate')]
-            self.tracks = {n: _OrderTracking(self.z1, signal=n, unit_suffix='')
-                           for n in self.names}
+            self.tracks = _OrderTracking(self.z1, signals=tuple(self.names), unit_suffix='')
             self.squares = dict.fromkeys(self.names, 0.0)
         if self.spectra is not None and joints.speed_varies():
             self.spectra = None         # a changing speed: no time spectrum (see result)
         self.count += block['t_ns'].size
+        self.tracks.feed(block, joints)
         for n in self.names:
             x = block[n]
             self.squares[n] += float(np.dot(x, x))
-            self.tracks[n].feed(block, joints)
             if self.spectra is not None:
                 self.spectra.setdefault(n, StreamingSpectrum()).feed(block['t_ns'], x)
 
@@ -236,7 +263,7 @@ class _Accelerometers:
                                    'orders': _mesh_orders(f, amp, f_mesh, 'amplitude')}
                       if f_mesh else {'mesh_hz': None, 'orders': [],
                                       'note': 'speed varies: see orders'},
-                      'orders': self.tracks[n].result(joints, first_ns)}
+                      'orders': self.tracks.result(joints, first_ns, n)}
         return out
 
 
@@ -472,34 +499,36 @@ def _present(joints: dict[str, np.ndarray], name: str) -> tuple[np.ndarray, np.n
 
 
 class _OrderTracking:
-    """:func:`order_tracking` of the DTE, fed the samples a block at a time.
+    """:func:`order_tracking` of the DTE (or of ``signals`` sampled together), block by block.
 
     A sample is tracked once a mesh-phase knot (``joint_states``) at or after it has been read;
-    until then it waits (in a recording both arrive together, tick by tick).
+    until then it waits (in a recording both arrive together, tick by tick). Signals of one
+    topic (an accelerometer's channels) share the mesh phase of their samples, computed once.
     """
 
-    def __init__(self, z1: int, window_periods: int = 16, signal: str = 'dte',
+    def __init__(self, z1: int, window_periods: int = 16, signals: tuple[str, ...] = ('dte',),
                  unit_suffix: str = '_m') -> None:
         self.z1, self.window_periods = z1, window_periods
-        self.signal, self.unit_suffix = signal, unit_suffix
-        self.tracker = OrderTracker(z1, window_periods=window_periods)
+        self.signals, self.unit_suffix = signals, unit_suffix
+        self.trackers = {s: OrderTracker(z1, window_periods=window_periods) for s in signals}
         self.inside = 0
         self._waiting: list[dict[str, np.ndarray]] = []
 
     def feed(self, block: dict[str, np.ndarray] | None, joints: _JointColumns) -> None:
         """The next block of samples (None: the end; nothing waits any longer).
 
-        ``block`` holds ``t_ns``, the signal and ``<signal>_rate``.
+        ``block`` holds ``t_ns``, and each signal and its ``<signal>_rate``.
         """
         if block is not None:
-            sig = self.signal
-            self._waiting.append({'t_ns': block['t_ns'], 'x': block[sig],
-                                  'rate': block[f'{sig}_rate']})
+            self._waiting.append({'t_ns': block['t_ns'],
+                                  **{f'{k}{r}': block[f'{k}{r}'] for k in self.signals
+                                     for r in ('', '_rate')}})
         kt, kth, kom = joints.knots
         if len(kt) < 2 or not self._waiting:
             return
         t0, last = kt[0], kt[-1]
-        waiting = {k: np.concatenate([w[k] for w in self._waiting]) for k in self._waiting[0]}
+        waiting = ({k: np.concatenate([w[k] for w in self._waiting]) for k in self._waiting[0]}
+                   if len(self._waiting) > 1 else self._waiting[0])
         ts = waiting['t_ns']
         # Before the last knot read (a later one may still come for a sample at it).
         ready = int(np.searchsorted(ts, last, 'left')) if block is not None else ts.size
@@ -520,17 +549,23 @@ class _OrderTracking:
         t = (t_ns - t0) * 1e-9
         with np.errstate(all='ignore'):         # damaged stamps give non-finite phases: cut out
             phi = self.z1 * hermite_at(t, knots, np.array(kth[k0:k1]), np.array(kom[k0:k1]))
-        self.tracker.feed(t, now['x'][inside], now['rate'][inside], phi)
+        for k, tracker in self.trackers.items():
+            tracker.feed(t, now[k][inside], now[f'{k}_rate'][inside], phi)
 
-    def result(self, joints: _JointColumns, first_ns: int) -> dict[str, Any]:
-        """The order cuts, once every block was fed; their times from ``first_ns`` (ns)."""
+    def result(self, joints: _JointColumns, first_ns: int,
+               signal: str | None = None) -> dict[str, Any]:
+        """A signal's order cuts (the first's by default), once every block was fed.
+
+        Their times from ``first_ns`` (ns).
+        """
         self.feed(None, joints)                        # what waited for a later knot
         u = self.unit_suffix
         if self.inside < 8:
             return {'window_periods': self.window_periods, 'speed_rad_s': [], 'mesh_hz': [],
                     't_s': [], f'A{u}': [], f'orders{u}': {}}
         t_first = (joints.knots[0][0] - first_ns) * 1e-9    # the tracker's times: from the knots
-        return _tracked_result(self.tracker.result, self.window_periods, t_first, u)
+        cuts = self.trackers[signal or self.signals[0]].result
+        return _tracked_result(cuts, self.window_periods, t_first, u)
 
 
 def order_tracking(rec: Recording, z1: int, window_periods: int = 16) -> dict[str, Any]:

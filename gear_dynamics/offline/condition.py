@@ -1,6 +1,7 @@
 """The ``condition`` section of ``analyze``: each shaft's indicators where the speed is steady.
 
-The longest stretch of steady windows (``analyze``'s) is read again: each sample's mesh phase
+The longest stretch of steady windows (``analyze``'s) is read again (from the blocks ``analyze``
+kept of its pass, or the files): each sample's mesh phase
 phi comes from the recorded pinion angle and speed (``joint_states``, cubic Hermite between
 their stamps, times Z1), the pinion's angle is phi / Z1 and the gear's phi / Z2, and the DTE
 (and each accelerometer channel) is averaged over each shaft's whole revolutions
@@ -11,7 +12,7 @@ out of the indicators (see :mod:`gear_dynamics.dsp.condition`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -77,19 +78,25 @@ class _Phase:
 
 
 def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
-              knots: tuple[list, list, list]) -> dict[str, Any] | None:
+              knots: tuple[list, list, list],
+              blocks: Iterable[tuple[str, dict[str, np.ndarray]]] | None = None
+              ) -> dict[str, Any] | None:
     """The ``condition`` section: indicators per shaft of the DTE and of each accelerometer.
 
     Parameters
     ----------
     rec : Recording
-        The recording (its samples are read again, a block at a time).
+        The recording (its samples are read again, a block at a time, unless ``blocks``).
     windows : sequence of dict
         ``analyze``'s windows (``t_s``, ``window_s``, ``steady``).
     first_ns : int
         The first sample's stamp, ns (the windows' origin).
     knots : tuple of lists
         Pinion angle knots: log times (ns), angles (rad), speeds (rad/s).
+    blocks : iterable of (suffix, block), optional
+        The recording's ``dte_samples`` and ``accel_samples`` blocks as
+        :meth:`Recording.stream_blocks` gives them (``SAMPLE_LAYOUT``), already read; else
+        they are read from the files.
 
     Returns None where no steady stretch holds ``MIN_REVOLUTIONS`` of both shafts. Each
     signal's ``_tsa`` holds its TSA per shaft (arrays: :func:`without_tsa` for JSON). A
@@ -116,8 +123,11 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     # The DTE and the accelerometers in one pass over the files.
     batches = {s: BLOCK for s, present in (('dte_samples', has_dte), ('accel_samples', has_accel))
                if present}
-    for suffix, _, raw in rec.stream_blocks(batches, layouts=SAMPLE_LAYOUT):
-        if (phased := phase.of(raw)) is None:
+    if blocks is None:
+        blocks = ((suffix, raw) for suffix, _, raw in rec.stream_blocks(batches,
+                                                                        layouts=SAMPLE_LAYOUT))
+    for suffix, raw in blocks:
+        if suffix not in batches or (phased := phase.of(raw)) is None:
             continue
         block, phi = phased
         if suffix == 'dte_samples':
