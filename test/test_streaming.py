@@ -199,6 +199,28 @@ def test_export_writes_the_same_values_to_csv_and_parquet_with_or_without_pyarro
             assert np.array_equal(table.column('dte_m').to_numpy(), samples['dte'])
 
 
+def test_a_write_that_fails_in_the_writer_thread_ends_the_export_with_its_error(
+        tmp_path, monkeypatch):
+    """pyarrow's writes of the full-rate tables run in a thread beside the reading: a write
+    that fails there (a full disk) is raised by export, its files closed, no thread left."""
+    import threading
+    pytest.importorskip('pyarrow.parquet')
+    monkeypatch.setattr(export_module, 'SAMPLES_PER_WRITE', 3000)     # several writes
+    calls = []
+    real = export_module._SampleTable._put
+
+    def failing(self, table):
+        calls.append(threading.current_thread().name)
+        if len(calls) == 2:
+            raise OSError(28, 'No space left on device')
+        real(self, table)
+    monkeypatch.setattr(export_module._SampleTable, '_put', failing)
+    with pytest.raises(OSError, match='No space left'):
+        offline.export(bag.read(NODE_RECORDING, topics=set()), str(tmp_path))
+    assert len(calls) >= 2 and all(name.startswith('export') for name in calls)
+    assert not [t for t in threading.enumerate() if t.name.startswith('export')]
+
+
 def test_a_field_that_appears_later_gets_its_column_in_both_tables(tmp_path, monkeypatch):
     """A JointState that gains a joint after the first writes: its columns are added, the
     earlier rows left empty (CSV) or null (Parquet)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 import csv
 import json
 import os
@@ -112,12 +113,16 @@ class _SampleTable:
     ``columns`` (column name -> field of the unpacked samples, ``t_ns`` first):
     :data:`SAMPLE_COLUMNS` for ``dte_samples``, the batches' own fields for the others. 20 000
     rows a second: with pyarrow both files are written by its C++ writers (the CSV about 7x
-    faster than the csv module here), without it through the csv module.
+    faster than the csv module here), without it through the csv module. ``writer``: where
+    pyarrow's writes run (a thread beside the reading: they release the GIL), one block
+    waiting at most; None: here.
     """
 
     def __init__(self, rec: Recording, path: str, pa: Any,
-                 columns: dict[str, str] | None = None, layout: PointLayout = SAMPLES) -> None:
-        self.path, self.pa = path, pa
+                 columns: dict[str, str] | None = None, layout: PointLayout = SAMPLES,
+                 writer: Executor | None = None) -> None:
+        self.path, self.pa, self.writer = path, pa, writer
+        self._pending: Future | None = None
         self.columns = SAMPLE_COLUMNS if columns is None else columns
         self.files = [path] if pa is None else [path, path[:-4] + '.parquet']
         self._blocks = SampleBlocks(rec, SAMPLES_PER_WRITE, layout)
@@ -133,8 +138,11 @@ class _SampleTable:
                                           eol='\r\n')
         except TypeError:   # pyarrow before 18: a quoted header
             options = pa.csv.WriteOptions(quoting_style='none')
+        # No dictionary encoding: samples seldom repeat, and trying it cost 7x the write
+        # (17.5 ms against 2.4 ms for 65 536 rows of four columns) for a larger file.
         self._writers = (pa.csv.CSVWriter(path, self.schema, write_options=options),
-                         pa.parquet.ParquetWriter(self.files[1], self.schema))
+                         pa.parquet.ParquetWriter(self.files[1], self.schema,
+                                                  use_dictionary=False))
 
     def add(self, msg: Any) -> None:
         """One ``dte_samples`` batch (a damaged one is left out: the reader says so)."""
@@ -148,17 +156,32 @@ class _SampleTable:
             self._csv.writerows(zip(*(c.tolist() for c in columns.values())))
             return
         table = self.pa.table(columns, schema=self.schema)
+        self._wait()                    # the block before (its error, if any, raised here)
+        if self.writer is None:
+            self._put(table)
+        else:
+            self._pending = self.writer.submit(self._put, table)
+
+    def _put(self, table: Any) -> None:
         for w in self._writers:
             w.write_table(table)
 
+    def _wait(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
     def close(self) -> list[str]:
         """Write what is held, close the files; returns them."""
-        self._write(self._blocks.flush())
-        if self.pa is None:
-            self._file.close()
-        else:
-            for w in self._writers:
-                w.close()
+        try:
+            self._write(self._blocks.flush())
+            self._wait()
+        finally:
+            if self.pa is None:
+                self._file.close()
+            else:
+                for w in self._writers:
+                    w.close()
         return self.files
 
 
@@ -224,8 +247,9 @@ class _BatchTable:
     anything else (a point cloud of a scene) a row per message, as any topic.
     """
 
-    def __init__(self, rec: Recording, path: str, pa: Any) -> None:
-        self.rec, self.path, self.pa = rec, path, pa
+    def __init__(self, rec: Recording, path: str, pa: Any,
+                 writer: Executor | None = None) -> None:
+        self.rec, self.path, self.pa, self.writer = rec, path, pa, writer
         self.table: _SampleTable | _TopicTable | None = None
 
     def add(self, log_ns: int, publish_ns: int, msg: Any) -> None:
@@ -233,7 +257,7 @@ class _BatchTable:
             layout = PointLayout.of_message(msg)
             self.table = (_SampleTable(self.rec, self.path, self.pa,
                                        {'t_ns': 't_ns', **{n: n for n in layout.fields[1:]}},
-                                       layout)
+                                       layout, self.writer)
                           if layout is not None else _TopicTable(self.path, self.pa))
         if isinstance(self.table, _SampleTable):
             self.table.add(msg)
@@ -267,21 +291,25 @@ def export(rec: Recording, directory: str,
     if full and has_samples and rec.counts[full].count:
         note(f'{full} left out: the same samples are in the dte_samples file')
     tables: dict[str, Any] = {}
-    for topic in rec.topics:
-        if topic == full and has_samples or topic == samples and not has_samples:
-            continue
-        path = os.path.join(directory, f"{topic.strip('/').replace('/', '__') or 'root'}.csv")
-        tables[topic] = (_SampleTable(rec, path, pa) if topic == samples else
-                         _BatchTable(rec, path, pa) if rec.topics[topic].endswith('PointCloud2')
-                         else _TopicTable(path, pa))
     written: list[str] = []
-    try:
-        for topic, log, pub, msg in rec.stream_topics(list(tables)):
-            if topic == samples:
-                tables[topic].add(msg)
-            else:
-                tables[topic].add(log, pub, msg)
-    finally:
-        for table in tables.values():
-            written += table.close()
+    # pyarrow's writes of the full-rate tables run in a thread beside the decoding.
+    with ThreadPoolExecutor(1, thread_name_prefix='export') as writer:
+        for topic in rec.topics:
+            if topic == full and has_samples or topic == samples and not has_samples:
+                continue
+            path = os.path.join(directory,
+                                f"{topic.strip('/').replace('/', '__') or 'root'}.csv")
+            tables[topic] = (_SampleTable(rec, path, pa, writer=writer) if topic == samples
+                             else _BatchTable(rec, path, pa, writer)
+                             if rec.topics[topic].endswith('PointCloud2')
+                             else _TopicTable(path, pa))
+        try:
+            for topic, log, pub, msg in rec.stream_topics(list(tables)):
+                if topic == samples:
+                    tables[topic].add(msg)
+                else:
+                    tables[topic].add(log, pub, msg)
+        finally:
+            for table in tables.values():
+                written += table.close()
     return written
