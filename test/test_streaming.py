@@ -310,8 +310,9 @@ def test_analyze_reads_each_chunk_once_and_twice_past_its_block_budget(steady_ru
 
 def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run, monkeypatch):
     """Where the speed seemed to change while streaming but is steady over the whole run, the
-    DTE's and the channels' spectra come from a second reading (one pass for both): the same
-    result as when they were never dropped."""
+    DTE's and the channels' spectra come from a second reading (of the kept blocks, or past
+    their budget one pass over the files for both): the same result as when they were never
+    dropped."""
     from gear_dynamics.offline import analysis
     rec = bag.read(steady_run, ANALYZED_TOPICS)
     want = offline.analyze(rec)
@@ -320,4 +321,8 @@ def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run
     reads = chunk_reads(monkeypatch)
     monkeypatch.setattr(analysis._JointColumns, 'speed_varies', lambda self: True)
     assert offline.analyze(rec) == want
-    assert max(reads.values()) == 2
+    assert max(reads.values()) == 1
+    monkeypatch.setattr(analysis, 'KEPT_BLOCK_BYTES', 0)
+    reads.clear()
+    assert offline.analyze(rec) == want
+    assert max(reads.values()) == 3     # the pass, the spectra again, the condition

@@ -7,7 +7,7 @@ Recordings are read by :mod:`gear_dynamics.bag.reader`; their layout is
 from __future__ import annotations
 
 import bisect
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 import math
 from typing import Any
 
@@ -111,8 +111,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         again['dte_samples'] = lambda block, s=spec: s.feed(block['t_ns'], block['dte'])
     if accel is not None and joints.knots[0] and not varies and f_mesh and accel.dropped(joints):
         again['accel_samples'] = accel.respectrum()
-    for suffix, _, block in rec.stream_blocks(dict.fromkeys(again, BLOCK),
-                                              layouts=SAMPLE_LAYOUT):
+    for suffix, block in _blocks(rec, kept, again):
         again[suffix](block)
     if accel is not None and joints.knots[0]:
         # The accelerometers stand on the shaft angle (joint_states) alone, DTE or not.
@@ -129,7 +128,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
         _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change,
                      torque_t, torque)
-        section = condition(rec, window_list, first_ns or 0, joints.knots, kept.blocks)
+        section = condition(rec, window_list, first_ns or 0, joints.knots,
+                            _blocks(rec, kept, ('dte_samples', 'accel_samples')))
         out['condition'] = section if tsa else without_tsa(section)
     elif 'accelerometers' in out and len(joints.knots[0]) > 1:
         # No DTE: the accelerometers' condition on windows of the joint states alone.
@@ -141,7 +141,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
         _mark_steady(spans, rec, origin, speed_t, speed,
                      STEADY_SPEED_CHANGE if steady_change is None else steady_change,
                      torque_t, torque)
-        section = condition(rec, spans, origin, joints.knots, kept.blocks)
+        section = condition(rec, spans, origin, joints.knots,
+                            _blocks(rec, kept, ('dte_samples', 'accel_samples')))
         out['condition'] = section if tsa else without_tsa(section)
     if rec.topic_of('tachometer') is not None:
         out['tachometer'] = tachometer_summary(rec, pulses)
@@ -173,6 +174,16 @@ class _KeptBlocks:
             self.blocks = None
         else:
             self.blocks.append((suffix, block))
+
+
+def _blocks(rec: Recording, kept: _KeptBlocks,
+            suffixes: Iterable[str]) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
+    """``(suffix, block)`` of these batch topics again: the kept blocks, or read once more."""
+    wanted = set(suffixes)
+    if kept.blocks is not None:
+        return ((s, b) for s, b in kept.blocks if s in wanted)
+    return ((s, b) for s, _, b in rec.stream_blocks(dict.fromkeys(wanted, BLOCK),
+                                                    layouts=SAMPLE_LAYOUT))
 
 
 def _mesh_orders(f: np.ndarray, amp: np.ndarray, f_mesh: float | None,
