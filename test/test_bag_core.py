@@ -262,6 +262,40 @@ def test_a_damaged_chunk_of_a_finished_file_is_read_as_damaged(tmp_path):
     assert rec.damage and rec.damage == bag.read(str(path), indexed=False).damage
 
 
+def test_messages_are_decoded_with_the_collector_paused_and_it_runs_again_after(monkeypatch):
+    """The cyclic collector is paused while a recording's messages are decoded (its passes
+    over the growing heap cost twice the decoding), on again after a read, also one that
+    fails; a caller that had it off keeps it off."""
+    import gc
+
+    from gear_dynamics.bag import reader
+    kept = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'node_recording.mcap')
+    seen = []
+    real = reader.decode_payload
+
+    def watched(*args):
+        seen.append(gc.isenabled())
+        return real(*args)
+    monkeypatch.setattr(reader, 'decode_payload', watched)
+    assert gc.isenabled()
+    rec = bag.read(kept)
+    assert rec.messages and seen and not any(seen) and gc.isenabled()
+
+    def failing(*args):
+        raise RuntimeError('a decoder that fails')
+    monkeypatch.setattr(reader, 'decode_payload', failing)
+    with pytest.raises(RuntimeError, match='fails'):
+        bag.read(kept)
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with reader.gc_paused():
+            pass
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
 def _rosbags_copy(src, dst, storage):
     """Our recording rewritten by rosbags' Writer (another rosbag2 writer), message for message."""
     import pathlib

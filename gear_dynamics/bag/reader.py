@@ -12,7 +12,9 @@ re-exported here.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+import gc
 import os
 import re
 from typing import Any
@@ -53,9 +55,28 @@ def read(path: str, topics: set[str] | None = None, exclude: set[str] | None = N
     at all can be read. ``indexed=False`` reads every file record by record even when it is
     finished (what a damaged file gets anyway): slower, the same result.
     """
-    if os.path.isdir(path):
-        return read_bag(path, topics, exclude, indexed=indexed)
-    return _read_file(path, topics, exclude, indexed)
+    with gc_paused():
+        if os.path.isdir(path):
+            return read_bag(path, topics, exclude, indexed=indexed)
+        return _read_file(path, topics, exclude, indexed)
+
+
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector paused while messages are decoded by the thousand.
+
+    Every decoded message is a few new tracked objects, none in a cycle; with the collector
+    on, its passes over the growing heap cost twice the decoding itself (a 60 s rig bag, 120 000
+    JointState and WrenchStamped at 1 kHz: 3.1-4.4 s against 1.0-1.3 s read with it paused).
+    It runs again afterwards (if it was on), whatever happens.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 #: The storage files this reader takes: MCAP, and rosbag2's sqlite3 (``.db3``).

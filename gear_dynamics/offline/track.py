@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from gear_dynamics.bag.reader import gc_paused
 from gear_dynamics.bag.recording import Recording, RecordingError
 from gear_dynamics.bag.rig_messages import joint_angles, POINT_CLOUD
 from gear_dynamics.offline.twin import rig_run
@@ -111,6 +112,13 @@ def track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings
     Raises RecordingError (one line) for a bag without the topics, ParameterError for a
     setting the tracker refuses.
     """
+    with gc_paused():       # (see rig_run)
+        return _track_bag(rec, values, settings, signal, remaps, progress)
+
+
+def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings,
+               signal: str, remaps: Mapping[str, str] | None,
+               progress: Callable[[float], None] | None) -> TrackResult:
     spec = EncoderSpec.parse(signal)
     run = rig_run(rec, values, remaps)
     tracker = Tracker(settings, run.phys, run.config, run.snapshot)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from gear_dynamics.bag.layout import accelerometers_from_metadata, run_metadata
-from gear_dynamics.bag.reader import decode_json, Recording, RecordingError
+from gear_dynamics.bag.reader import decode_json, gc_paused, Recording, RecordingError
 from gear_dynamics.bag.writer import McapRecorder
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.validation import ParameterError
@@ -280,8 +280,11 @@ def rig_run(rec: Recording, values: Mapping[str, Any],
     """
     sim, measured = _rig_twin(rec, values, remaps)
     snapshot, events = sim.snapshot(), []
-    for _ in _follow(sim, measured, _tick_rate(values), outputs=False):
-        events += sim.take_events()
+    # The collector paused: its passes over the bag's decoded messages cost a third of the
+    # run (60 s at 1 kHz: 3.0 s against 2.0 s); the few cycles made are collected after.
+    with gc_paused():
+        for _ in _follow(sim, measured, _tick_rate(values), outputs=False):
+            events += sim.take_events()
     return RigRun(sim.phys, sim.config, snapshot,
                   [e for e in events if e.kind != 'fault'], sim.sample_index)
 
