@@ -211,23 +211,22 @@ class OrderTracker:
         folded = np.einsum('wpq->wq', xg.reshape(count, P, m))
         parts = np.einsum('wq,qk->wk', folded, self._dft) / grid.shape[1]
         spectra = parts[:, :self.orders] + 1j * parts[:, self.orders:]    # orders 1..orders
-        marks = np.concatenate([tg[:, ::m], tg[:, -1:]], axis=1)  # periods' first, the last
-        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - marks[:, 0]
-        per_period = np.diff(marks[:, :P], axis=1)  # the fastest mesh period in each window
+        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - tg[:, 0]
+        per_period = np.diff(tg[:, ::m], axis=1)  # the fastest mesh period in each window
         if per_period.shape[1] == 0:
             return
         fastest = per_period.min(axis=1)
         ok = np.flatnonzero((durations > 0) & (fastest > 0))
         if not ok.size:
             return
-        duration, fastest, marks = durations[ok], fastest[ok], marks[ok]
+        duration, fastest, tg = durations[ok], fastest[ok], tg[ok]
         mesh_hz = P / duration
-        out['t_s'] += (marks[:, 0] + 0.5 * duration).tolist()
+        out['t_s'] += (tg[:, 0] + 0.5 * duration).tolist()
         out['speed_rad_s'] += (TWO_PI * mesh_hz / self.z1).tolist()
         out['mesh_hz'] += mesh_hz.tolist()
-        # The samples from each window's first grid time to its last (t increases): a slice.
-        starts = np.searchsorted(t, marks[:, 0], 'left')
-        ends = np.searchsorted(t, marks[:, P], 'right')
+        # The samples in [tg[0], tg[-1]] of each window (t increases): a slice.
+        starts = np.searchsorted(t, tg[:, 0], 'left')
+        ends = np.searchsorted(t, tg[:, -1], 'right')
         out['A'] += _peak_to_peak(x, starts, ends).tolist()
         fs = self._fs or 0.0
         top = np.maximum(1.0 / fastest, mesh_hz)
