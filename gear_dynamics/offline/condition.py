@@ -19,7 +19,6 @@ import numpy as np
 
 from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording
-from gear_dynamics.bag.recording import BLOCK, SAMPLE_LAYOUT
 from gear_dynamics.dsp.condition import MIN_REVOLUTIONS, ResponsePeriod, ShaftAverages
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.params import PhysicalParams
@@ -79,24 +78,23 @@ class _Phase:
 
 def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
               knots: tuple[list, list, list],
-              blocks: Iterable[tuple[str, dict[str, np.ndarray]]] | None = None
-              ) -> dict[str, Any] | None:
+              blocks: Iterable[tuple[str, dict[str, np.ndarray]]]) -> dict[str, Any] | None:
     """The ``condition`` section: indicators per shaft of the DTE and of each accelerometer.
 
     Parameters
     ----------
     rec : Recording
-        The recording (its samples are read again, a block at a time, unless ``blocks``).
+        The recording (its gear set, topics and metadata).
     windows : sequence of dict
         ``analyze``'s windows (``t_s``, ``window_s``, ``steady``).
     first_ns : int
         The first sample's stamp, ns (the windows' origin).
     knots : tuple of lists
         Pinion angle knots: log times (ns), angles (rad), speeds (rad/s).
-    blocks : iterable of (suffix, block), optional
+    blocks : iterable of (suffix, block)
         The recording's ``dte_samples`` and ``accel_samples`` blocks as
-        :meth:`Recording.stream_blocks` gives them (``SAMPLE_LAYOUT``), already read; else
-        they are read from the files.
+        :meth:`Recording.stream_blocks` gives them (``SAMPLE_LAYOUT``): the ones ``analyze``
+        kept, or read again (``analysis._blocks`` decides).
 
     Returns None where no steady stretch holds ``MIN_REVOLUTIONS`` of both shafts. Each
     signal's ``_tsa`` holds its TSA per shaft (arrays: :func:`without_tsa` for JSON). A
@@ -120,14 +118,9 @@ def condition(rec: Recording, windows: Sequence[dict[str, Any]], first_ns: int,
     response = None if has_dte else ResponsePeriod(POINCARE_KEPT)
     first = None
     phase = _Phase(knots, z1, lo, hi)
-    # The DTE and the accelerometers in one pass over the files.
-    batches = {s: BLOCK for s, present in (('dte_samples', has_dte), ('accel_samples', has_accel))
-               if present}
-    if blocks is None:
-        blocks = ((suffix, raw) for suffix, _, raw in rec.stream_blocks(batches,
-                                                                        layouts=SAMPLE_LAYOUT))
+    # The DTE and the accelerometers in one pass over their blocks.
     for suffix, raw in blocks:
-        if suffix not in batches or (phased := phase.of(raw)) is None:
+        if (phased := phase.of(raw)) is None:
             continue
         block, phi = phased
         if suffix == 'dte_samples':
