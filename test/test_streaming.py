@@ -288,24 +288,72 @@ def test_one_pass_gives_every_topic_the_blocks_it_gives_alone(steady_run):
     assert not list(rec.stream_blocks({'no_such_topic': 10}, ['nor_this']))
 
 
-def test_analyze_reads_each_chunk_once_and_twice_past_its_block_budget(steady_run, monkeypatch):
-    """The samples, joint states, accelerometers and tachometer in one pass over the files; the
-    condition's steady stretch from the sample blocks that pass kept (up to KEPT_BLOCK_BYTES),
-    or, past that budget, from a second pass: the same result either way. (Five passes, one per
-    topic and stage, cost 30 % more on a node recording, README.)"""
-    from gear_dynamics.offline import analysis
+def test_analyze_reads_each_chunk_once_past_its_block_budget_too(steady_run, monkeypatch):
+    """The samples, joint states, accelerometers and tachometer in one pass over the files,
+    the condition's steady stretch built in it (SteadyCondition), whatever KEPT_BLOCK_BYTES
+    holds; only where that stretch cannot be built in the pass (the joint states behind the
+    samples beyond PENDING_BYTES) and the blocks passed their budget, a second pass: the same
+    result each way. (Five passes, one per topic and stage, cost 30 % more on a node
+    recording, README; the second pass of the condition cost another 25 % past two minutes.)"""
+    from gear_dynamics.offline import analysis, condition
     rec = bag.read(steady_run, ANALYZED_TOPICS)       # the events, decoded in the reading
     reads = chunk_reads(monkeypatch)
     result = offline.analyze(rec)
     assert result['condition'] and result['accelerometers'] and result['tachometer']['pulses']
     assert result['orders']['speed_rad_s']
     assert reads and max(reads.values()) == 1
-    # A budget the blocks pass half-way: they are let go, the condition reads the files again.
+    # A budget the blocks pass half-way: they are let go, the condition was built anyway.
     half = sum(b['t_ns'].size for b in rec.iter_samples()) * 8 * 4 // 2
     monkeypatch.setattr(analysis, 'KEPT_BLOCK_BYTES', half)
     reads.clear()
     assert offline.analyze(rec) == result
+    assert max(reads.values()) == 1
+    # Nothing may wait for its windows: the stretch is read again from the files.
+    monkeypatch.setattr(condition, 'PENDING_BYTES', 0)
+    reads.clear()
+    assert offline.analyze(rec) == result
     assert max(reads.values()) == 2
+
+
+@pytest.mark.parametrize('cuts_s', [(0.35, 0.95), (0.45, 0.95), (0.25, 0.5, 0.85, 1.05)])
+def test_the_condition_built_in_the_pass_is_the_longest_stretch_read_afterwards(
+        steady_run, monkeypatch, cuts_s):
+    """Events that break the steady run into stretches (the longest in the middle, two of
+    equal length, several): the section built while reading (only the longest so far and the
+    growing stretch fed, blocks of 2 500 samples waiting for their windows) equals the one read
+    afterwards from the kept blocks, bit for bit, and is the longest stretch's (the first of
+    equal ones)."""
+    from gear_dynamics.offline import analysis, condition
+    monkeypatch.setattr(analysis, 'BLOCK', 2500)
+    rec = bag.read(steady_run, ANALYZED_TOPICS)
+    first = next(rec.iter_samples())['t_ns'][0]
+    monkeypatch.setattr(analysis, '_breaks', lambda rec: first + (
+        np.array(cuts_s) * 1e9).astype(np.int64))
+    built = offline.analyze(rec, tsa=True)
+    monkeypatch.setattr(condition, 'PENDING_BYTES', 0)
+    read = offline.analyze(rec, tsa=True)
+    a, b = built.pop('condition'), read.pop('condition')
+    assert built == read
+    assert a is not None and without_tsa_equal(a, b)
+    runs: list[tuple[float, float]] = []      # each run of steady windows: (start, end), s
+    steady_before = False
+    for w in built['windows']:
+        end = w['t_s'] + w['window_s']
+        if w['steady']:
+            runs[-1:] = [(runs[-1][0], end)] if steady_before else [*runs[-1:], (w['t_s'], end)]
+        steady_before = w['steady']
+    assert len(runs) == len(cuts_s) + 1
+    longest = max(r[1] - r[0] for r in runs)
+    assert a['t_s'] == list(next(r for r in runs if r[1] - r[0] == longest))
+
+
+def without_tsa_equal(a, b) -> bool:
+    """Two condition sections the same, their TSA arrays bit for bit."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(without_tsa_equal(a[k], b[k]) for k in a)
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b)
+    return a == b
 
 
 def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run, monkeypatch):
@@ -325,4 +373,4 @@ def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run
     monkeypatch.setattr(analysis, 'KEPT_BLOCK_BYTES', 0)
     reads.clear()
     assert offline.analyze(rec) == want
-    assert max(reads.values()) == 3     # the pass, the spectra again, the condition
+    assert max(reads.values()) == 2     # the pass and the spectra again

@@ -22,7 +22,7 @@ from gear_dynamics.dsp.rates import CentralRates
 from gear_dynamics.dsp.spectrum import StreamingSpectrum
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime, speed_varies, STEADY_SPEED_CHANGE
-from gear_dynamics.offline.condition import condition, without_tsa
+from gear_dynamics.offline.condition import condition, SteadyCondition, without_tsa
 from gear_dynamics.offline.rig_signals import not_analysed
 
 #: The topics :func:`analyze` and :func:`gear_dynamics.offline.plots.plot_analysis` have
@@ -31,9 +31,11 @@ from gear_dynamics.offline.rig_signals import not_analysed
 #: bounded memory), the others only counted.
 ANALYZED_TOPICS = frozenset({'events'})
 #: Bytes of full-rate sample blocks (DTE, accelerometer channels) :func:`analyze` keeps from
-#: its pass over the files for the condition section (which reads the steady stretch again):
-#: a recording of up to about two minutes at the defaults (1.1 MB/s) is read once; a longer
-#: one's blocks are let go when they pass this, and its condition reads the files again.
+#: its pass over the files for what may read them again: the time spectra after a speed
+#: change that settled back, and the condition section where it could not be built in the
+#: pass (:class:`gear_dynamics.offline.condition.SteadyCondition` gave up: the joint states
+#: far behind the samples in file order). About two minutes at the defaults (1.1 MB/s); past
+#: the budget the blocks are let go and such a reading reads the files again.
 KEPT_BLOCK_BYTES = 128 << 20
 
 
@@ -50,6 +52,9 @@ def analyze(rec: Recording, window_s: float = 0.1,
     the speed is steady (:func:`gear_dynamics.offline.condition.condition`; ``tsa``: with the
     TSAs, arrays, under ``_tsa``). The samples and the joint states are read in one pass, a
     block at a time (:meth:`Recording.stream_topics`): memory does not grow with the samples.
+    The condition's longest steady stretch is built in that pass, each window decided once the
+    joint states past its end are read (:class:`_Steadiness`,
+    :class:`gear_dynamics.offline.condition.SteadyCondition`).
     """
     out: dict[str, Any] = {'file': rec.path, 'damage': rec.damage, 'complete': rec.summary}
     # Every topic's count and rate, decoded or not (a reader asked for ANALYZED_TOPICS only).
@@ -68,6 +73,12 @@ def analyze(rec: Recording, window_s: float = 0.1,
     accel = _Accelerometers(rec, z1) if rec.topic_of('accel_samples') is not None else None
     pulses: list[dict[str, np.ndarray]] = []
     kept = _KeptBlocks(KEPT_BLOCK_BYTES)
+    threshold = STEADY_SPEED_CHANGE if steady_change is None else steady_change
+    breaks = _breaks(rec)
+    # The condition's longest steady stretch, built in the pass (a second reading only where
+    # the joint states lag the samples in file order beyond its budget).
+    stream = SteadyCondition(rec) if rec.topic_of('dte_samples') is not None else None
+    steadiness = _Steadiness(breaks, threshold)
     first_ns: int | None = None
     last_ns = 0
 
@@ -76,6 +87,11 @@ def analyze(rec: Recording, window_s: float = 0.1,
         first_ns = int(block['t_ns'][0]) if first_ns is None else first_ns
         last_ns = int(block['t_ns'][-1])
         windows.feed(block)
+        if stream is not None:
+            stream.origin_ns = first_ns
+            for t_s, window_s, steady in steadiness.decide(windows, joints, first_ns):
+                stream.window(t_s, window_s, steady)
+            stream.block('dte_samples', block, joints.knots)
         if spec is not None and joints.speed_varies():
             spec = None             # a changing speed: no time spectrum (see the end)
         if spec is not None:
@@ -94,6 +110,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
         elif suffix == 'accel_samples':
             kept.add(suffix, item)
             accel.feed(item, joints)
+            if stream is not None:
+                stream.block(suffix, item, joints.knots)
         else:
             pulses.append(item)
     out['samples'] = windows.total
@@ -126,11 +144,18 @@ def analyze(rec: Recording, window_s: float = 0.1,
                            if varies else {'mesh_hz': f_mesh,
                                            'orders': _mesh_orders(f, amp, f_mesh)})
         out['orders'] = tracking.result(joints, first_ns or 0)
-        _mark_steady(window_list, rec, first_ns or 0, speed_t, speed,
-                     STEADY_SPEED_CHANGE if steady_change is None else steady_change,
+        _mark_steady(window_list, breaks, first_ns or 0, speed_t, speed, threshold,
                      torque_t, torque)
-        section = condition(rec, window_list, first_ns or 0, joints.knots,
-                            _blocks(rec, kept, ('dte_samples', 'accel_samples')))
+        for t_s, window_s, steady in steadiness.decide(windows, joints, first_ns or 0,
+                                                       final=True):
+            if stream is not None:
+                stream.window(t_s, window_s, steady)
+        if (stream is not None and stream.valid and joints.ordered
+                and steadiness.flags == [w['steady'] for w in window_list]):
+            section = stream.finish(joints.knots)
+        else:
+            section = condition(rec, window_list, first_ns or 0, joints.knots,
+                                _blocks(rec, kept, ('dte_samples', 'accel_samples')))
         out['condition'] = section if tsa else without_tsa(section)
     elif 'accelerometers' in out and len(joints.knots[0]) > 1:
         # No DTE: the accelerometers' condition on windows of the joint states alone.
@@ -139,9 +164,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         origin = kt[0]
         spans = [{'t_s': (a - origin) * 1e-9, 'window_s': window_s}
                  for a in range(origin, kt[-1] - step + 1, step)]
-        _mark_steady(spans, rec, origin, speed_t, speed,
-                     STEADY_SPEED_CHANGE if steady_change is None else steady_change,
-                     torque_t, torque)
+        _mark_steady(spans, breaks, origin, speed_t, speed, threshold, torque_t, torque)
         section = condition(rec, spans, origin, joints.knots,
                             _blocks(rec, kept, ('dte_samples', 'accel_samples')))
         out['condition'] = section if tsa else without_tsa(section)
@@ -339,14 +362,21 @@ class _Windows:
             self._held_t, self._held_x = held_t[whole:], held_x[whole:]
         self.total += t.size
 
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def span(self, i: int) -> tuple[float, float]:
+        """Window ``i``'s start (s from the first sample) and length (s)."""
+        return self._rows[i][0] * self.step_ns * 1e-9, self.per * self.step_ns * 1e-9
+
     def result(self, b: float, speed_t: np.ndarray, speed: np.ndarray, torque_t: np.ndarray,
                torque: np.ndarray) -> list[dict[str, Any]]:
         """The windows with their regime, speed and torque (at their middle), JSON-ready."""
         out = []
-        for i0, a, c, lo, hi in self._rows:
+        for i, (_, a, c, lo, hi) in enumerate(self._rows):
             tq = value_at(torque_t, torque, (a + c) // 2, default=1.0)
-            out.append({'t_s': i0 * self.step_ns * 1e-9, 'window_s': self.per * self.step_ns
-                        * 1e-9, 'A_m': hi - lo,
+            t_s, window_s = self.span(i)
+            out.append({'t_s': t_s, 'window_s': window_s, 'A_m': hi - lo,
                         'regime': classify_regime(lo, hi, b, tq).label,
                         'speed_rad_s': value_at(speed_t, speed, (a + c) // 2),
                         'torque_nm': tq})
@@ -381,22 +411,61 @@ def _relative_change(t: np.ndarray, v: np.ndarray | None, a: int, b: int) -> flo
             if inside.size > 1 else 0.0)
 
 
-def _mark_steady(windows: list[dict[str, Any]], rec: Recording, first_ns: int,
+def _steady(a: int, b: int, speed_t: np.ndarray, speed: np.ndarray, threshold: float,
+            torque_t: np.ndarray | None, torque: np.ndarray | None, breaks: np.ndarray) -> bool:
+    """Whether the window [a, b] (ns) is steady.
+
+    Its speed and its load change by at most ``threshold`` of their means, and no event of
+    :data:`BREAKING_EVENTS` (``breaks``, ns) falls inside it.
+    """
+    change = _relative_change(speed_t, speed, a, b)
+    load = 0.0 if torque_t is None else _relative_change(torque_t, torque, a, b)
+    event = bool(np.any((breaks > a) & (breaks <= b)))
+    return change <= threshold and load <= threshold and not event
+
+
+def _window_ns(first_ns: int, t_s: float, window_s: float) -> tuple[int, int]:
+    """A window's [a, b] in ns from its start and length (s from ``first_ns``)."""
+    a = int(first_ns + t_s * 1e9)
+    return a, int(a + window_s * 1e9)
+
+
+def _mark_steady(windows: list[dict[str, Any]], breaks: np.ndarray, first_ns: int,
                  speed_t: np.ndarray, speed: np.ndarray, threshold: float,
                  torque_t: np.ndarray | None = None, torque: np.ndarray | None = None) -> None:
-    """Flag each window ``steady`` or not.
-
-    Steady: its speed and its load change by at most ``threshold`` of their means, and no
-    event of :data:`BREAKING_EVENTS` falls inside it.
-    """
-    breaks = _breaks(rec)
+    """Flag each window ``steady`` or not (:func:`_steady`; ``breaks``: :func:`_breaks`)."""
     for w in windows:
-        a = int(first_ns + w['t_s'] * 1e9)
-        b = int(a + (w['window_s'] * 1e9 if 'window_s' in w else 0))
-        change = _relative_change(speed_t, speed, a, b)
-        load = 0.0 if torque_t is None else _relative_change(torque_t, torque, a, b)
-        event = bool(np.any((breaks > a) & (breaks <= b)))
-        w['steady'] = change <= threshold and load <= threshold and not event
+        a, b = _window_ns(first_ns, w['t_s'], w.get('window_s', 0.0))
+        w['steady'] = _steady(a, b, speed_t, speed, threshold, torque_t, torque, breaks)
+
+
+class _Steadiness:
+    """Each window's steady flag (as :func:`_mark_steady` gives it) while the files are read.
+
+    A window is decided once a joint state stamped after its end has been read (the joint
+    states in time order, ``_JointColumns.ordered``); ``flags`` holds the decisions so far.
+    """
+
+    def __init__(self, breaks: np.ndarray, threshold: float) -> None:
+        self.breaks, self.threshold = breaks, threshold
+        self.flags: list[bool] = []
+
+    def decide(self, windows: _Windows, joints: _JointColumns, first_ns: int,
+               final: bool = False) -> Iterator[tuple[float, float, bool]]:
+        """(t_s, window_s, steady) of the windows decided now (``final``: every one left)."""
+        t = joints.t
+        while len(self.flags) < len(windows):
+            t_s, window_s = windows.span(len(self.flags))
+            a, b = _window_ns(first_ns, t_s, window_s)
+            j = bisect.bisect_right(t, b)
+            if j == len(t) and not final:
+                return
+            i = bisect.bisect_left(t, a, 0, j)
+            speed_t, speed = joints.present('velocity', i, j)
+            torque_t, torque = joints.present('effort', i, j)
+            self.flags.append(_steady(a, b, speed_t, speed, self.threshold, torque_t, torque,
+                                      self.breaks))
+            yield t_s, window_s, self.flags[-1]
 
 
 class _JointColumns:
@@ -410,10 +479,13 @@ class _JointColumns:
         self.t: list[int] = []
         self.cols: dict[str, list[float]] = {'position': [], 'velocity': [], 'effort': []}
         self.knots: tuple[list[int], list[float], list[float]] = ([], [], [])
+        self.ordered = True             # log times never decrease
         self._lo, self._hi, self._sum, self._n = np.inf, -np.inf, 0.0, 0
 
     def add(self, log_ns: int, msg: Any) -> None:
         nan = float('nan')
+        if self.t and log_ns < self.t[-1]:
+            self.ordered = False
         self.t.append(log_ns)
         for name, values in self.cols.items():
             v = getattr(msg, name)
@@ -437,10 +509,11 @@ class _JointColumns:
         return {'t_ns': np.array(self.t, dtype=np.int64),
                 **{name: np.array(v, dtype=float) for name, v in self.cols.items()}}
 
-    def present(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """(t_ns, values) of the messages that hold a ``name`` entry, in time order."""
-        return _present({'t_ns': np.array(self.t, dtype=np.int64),
-                         name: np.array(self.cols[name], dtype=float)}, name)
+    def present(self, name: str, i: int = 0,
+                j: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(t_ns, values) of the messages ``i:j`` that hold a ``name`` entry, in time order."""
+        return _present({'t_ns': np.array(self.t[i:j], dtype=np.int64),
+                         name: np.array(self.cols[name][i:j], dtype=float)}, name)
 
 
 def joint_columns(rec: Recording) -> dict[str, np.ndarray]:
