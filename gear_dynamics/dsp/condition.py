@@ -84,7 +84,7 @@ class ResponsePeriod:
 
     def feed(self, t: np.ndarray, phi: np.ndarray, x: np.ndarray, x_rate: np.ndarray) -> None:
         """Samples: times (s), mesh phase (rad), the signal and its rate (per s)."""
-        self._sums += (x.size, float(np.sum(x)), float(np.dot(x, x)))
+        self._sums += (x.size, float(np.sum(x)), float(np.sum(x * x)))
         self._seen.append(once_per_mesh(t, phi, x, x_rate))
         if len(self._seen) > 64:
             self._seen = [np.concatenate(self._seen)[-self.kept:]]

@@ -262,7 +262,7 @@ class _Accelerometers:
         self.tracks.feed(block, joints)
         for n in self.names:
             x = block[n]
-            self.squares[n] += float(np.dot(x, x))
+            self.squares[n] += float(np.sum(x * x))
             if self.spectra is not None:
                 self.spectra.setdefault(n, StreamingSpectrum()).feed(block['t_ns'], x)
 
