@@ -14,11 +14,15 @@ stream_reader = pytest.importorskip('mcap.stream_reader')
 records = pytest.importorskip('mcap.records')
 
 
-def _write(writer, rng: np.random.Generator) -> list[tuple[int, int, int, bytes]]:
-    """Mixed single and batched messages on two channels; returns what went in."""
+def _write(writer, rng: np.random.Generator,
+           own_chunks: bool = False) -> list[tuple[int, int, int, bytes]]:
+    """Mixed single and batched messages on two channels; returns what went in.
+
+    ``own_chunks``: the batched channel /a in chunks of its own.
+    """
     writer.start(profile='ros2', library='test')
     sid = writer.register_schema('pkg/msg/A', 'ros2msg', b'float64 x\n')
-    a = writer.register_channel('/a', 'cdr', sid, {'k': 'v'})
+    a = writer.register_channel('/a', 'cdr', sid, {'k': 'v'}, own_chunks=own_chunks)
     writer.add_metadata('first', {'x': '1'})
     b = writer.register_channel('/b', 'cdr', sid)
     sent = []
@@ -40,11 +44,15 @@ def _write(writer, rng: np.random.Generator) -> list[tuple[int, int, int, bytes]
     return sent
 
 
-@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
-def test_file_follows_the_specification(compression):
+@pytest.mark.parametrize('compression,own_chunks', [('zstd', False), ('lz4', False),
+                                                    ('none', False), ('zstd', True)])
+def test_file_follows_the_specification(compression, own_chunks):
+    """Every record as the specification has it; with ``own_chunks`` (/a's chunks hold no other
+    channel, and overlap /b's in time) a reader in log-time order still gets every message in
+    time order, one in file order every message."""
     buf = io.BytesIO()
     sent = _write(McapWriter(buf, chunk_size=4096, compression=compression),
-                  np.random.default_rng(1))
+                  np.random.default_rng(1), own_chunks)
     raw = buf.getvalue()
     assert raw.startswith(MAGIC) and raw.endswith(MAGIC)
 
@@ -81,6 +89,8 @@ def test_file_follows_the_specification(compression):
         d, max_output_size=n), 'lz4': lambda d, n: __import__('lz4.frame').frame.decompress(d),
         '': lambda d, n: d}
     seen = 0
+    lanes = {frozenset(ci.message_index_offsets) for ci in summary.chunk_indexes}
+    assert (frozenset({0, 1}) in lanes) is not own_chunks
     for ci in summary.chunk_indexes:
         chunk = raw[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]
         assert chunk[0] == 0x06
@@ -110,7 +120,9 @@ def test_file_follows_the_specification(compression):
     assert st.message_end_time == max(s[1] for s in sent)
     got = [(m.channel_id, m.log_time, m.publish_time, m.data)
            for _, _, m in reader.iter_messages(log_time_order=False)]
-    assert got == sent
+    assert got == sent if not own_chunks else sorted(got) == sorted(sent)
+    in_time = [m.log_time for _, _, m in reader.iter_messages(log_time_order=True)]
+    assert in_time == sorted(s[1] for s in sent)
     assert [m.name for m in reader.iter_metadata()] == ['first', 'last']
 
 

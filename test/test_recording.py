@@ -32,8 +32,10 @@ TOPICS = ('/dte', '/mesh_force', '/impact_state', '/joint_states', '/dte_samples
 def recorded(tmp_path_factory):
     """A recorded run with torque and speed steps and a slew-limited ramp."""
     d = tmp_path_factory.mktemp('rec')
+    # Every sample also as dte_full (in chunks of its own); chunks of 256 kB, so that a file
+    # of 1.1 s cut in half holds some of the other topics' chunks too.
     h = Harness({'record.enabled': True, 'record.path': str(d), 'limits.speed_slew': 3000.0,
-                 'record.per_sample': True})          # every sample also as dte_full
+                 'record.per_sample': True, 'record.chunk_size': 1 << 18})
     h.step(0.1)
     h.send(h.torque_pub, 180.0)
     h.step(0.2)

@@ -356,6 +356,36 @@ def without_tsa_equal(a, b) -> bool:
     return a == b
 
 
+def test_per_sample_messages_in_chunks_of_their_own_are_never_read_by_analyze(
+        steady_run, tmp_path, monkeypatch):
+    """The same run recorded with every sample also as dte_full: those messages fill chunks
+    that hold nothing else, analyze decompresses none of them and gives what it gives for the
+    run without them."""
+    from mcap.reader import make_reader
+
+    from gear_dynamics.model.params import PhysicalParams
+    from gear_dynamics.offline.runup import run_up, RunupProfile
+    path = run_up(PhysicalParams(), RunupProfile(392.7, 392.7, 1.0, dwell=0.6), str(tmp_path),
+                  per_sample=True)
+    (file,) = [os.path.join(path, f) for f in os.listdir(path) if f.endswith('.mcap')]
+    with open(file, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    topics = {c.id: c.topic for c in summary.channels.values()}
+    per_sample = {ci.chunk_start_offset for ci in summary.chunk_indexes
+                  if any(topics[c].endswith('/dte_full') for c in ci.message_index_offsets)}
+    assert len(per_sample) >= 2
+    assert all({topics[c] for c in ci.message_index_offsets} == {'/dte_full'}
+               for ci in summary.chunk_indexes if ci.chunk_start_offset in per_sample)
+    reads = chunk_reads(monkeypatch)
+    with_them = offline.analyze(bag.read(path, ANALYZED_TOPICS))
+    assert reads and not per_sample & set(reads)
+    without = offline.analyze(bag.read(steady_run, ANALYZED_TOPICS))
+    assert with_them['topics'].pop('/dte_full')['count'] == with_them['samples']
+    for result in (with_them, without):
+        result.pop('file')
+    assert with_them == without
+
+
 def test_spectra_dropped_at_a_speed_change_are_read_again_in_one_pass(steady_run, monkeypatch):
     """Where the speed seemed to change while streaming but is steady over the whole run, the
     DTE's and the channels' spectra come from a second reading (of the kept blocks, or past

@@ -78,12 +78,17 @@ class Topic:
     reliable : bool
         Reliable (every output and command) or best effort (the sensor-data profile of the
         measured inputs, which matches a rig's publishers either way).
+    own_chunks : bool
+        Recorded in MCAP chunks of its own: the per-sample messages, 20 000 a second that
+        the offline tools do not read (the batches hold the same samples), whose bytes they
+        then never decompress.
     """
 
     name: str
     type: str
     depth: int = 10
     reliable: bool = True
+    own_chunks: bool = False
 
 
 #: History of a measured input's subscription: 0.2 s of a rig's 1 kHz stream, what arrives
@@ -108,7 +113,7 @@ TOPICS = {
     'accel_rms': Topic('accel_rms', 'sensor_msgs/msg/JointState'),
     'tachometer': Topic('tachometer', 'sensor_msgs/msg/PointCloud2', 100),
     'encoder_samples': Topic('encoder_samples', 'sensor_msgs/msg/PointCloud2', 100),
-    'dte_full': Topic('dte_full', 'geometry_msgs/msg/Vector3Stamped', 100),
+    'dte_full': Topic('dte_full', 'geometry_msgs/msg/Vector3Stamped', 100, own_chunks=True),
     'events': Topic('~/events', 'std_msgs/msg/String', 1000),
     'diagnostics': Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
     'order_amplitudes': Topic('order_amplitudes', 'sensor_msgs/msg/JointState'),

@@ -11,6 +11,10 @@ uncompressed CRC) each followed by its Message Index records, Metadata records, 
 data-section CRC, then the summary (schemas, channels, statistics, chunk and metadata indexes),
 the summary offsets and the Footer with the summary CRC. Files are read back by the independent
 readers (``mcap``, ``mcap-ros2-support``, ``rosbags``) in the tests.
+
+A channel registered with ``own_chunks`` has chunks of its own beside the others', which may
+overlap them in time (the specification allows it; readers in log-time order merge them): a
+reader that skips the channel decompresses none of its bytes.
 """
 
 from __future__ import annotations
@@ -66,6 +70,16 @@ def _compressor(compression: str):
                      + ', '.join(COMPRESSIONS))
 
 
+class _OpenChunk:
+    """The records of a chunk being filled, their message index entries and time span."""
+
+    def __init__(self) -> None:
+        self.records = bytearray()
+        self.index: dict[int, list[np.ndarray]] = {}   # channel -> (log, offset) arrays
+        self.singles: dict[int, list[int]] = {}        # channel -> log, offset, log, ...
+        self.span: list[int] = []                       # [start, end] log times
+
+
 class McapWriter:
     """Writes one MCAP file to a binary stream, chunked and indexed.
 
@@ -86,10 +100,10 @@ class McapWriter:
         self._compression, self._compress = _compressor(compression)
         self._pos = 0
         self._crc = 0
-        self._chunk = bytearray()
-        self._chunk_index: dict[int, list[np.ndarray]] = {}   # channel -> (log, offset) arrays
-        self._chunk_singles: dict[int, list[int]] = {}        # channel -> log, offset, log, ...
-        self._chunk_span: list[int] = []                       # [start, end] of the open chunk
+        # Open chunks by lane: 0 for the channels that share chunks, a channel's id + 1 for
+        # one with chunks of its own.
+        self._open: dict[int, _OpenChunk] = {0: _OpenChunk()}
+        self._lane: dict[int, int] = {}
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
         self._chunk_indexes: list[bytes] = []
@@ -119,9 +133,15 @@ class McapWriter:
         return sid
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: dict[str, str] | None = None) -> int:
-        """Add a Channel record; returns its id (0, 1, ...)."""
+                         metadata: dict[str, str] | None = None,
+                         own_chunks: bool = False) -> int:
+        """Add a Channel record; returns its id (0, 1, ...).
+
+        ``own_chunks``: its messages go to chunks that hold no other channel's.
+        """
         cid = len(self._channels)
+        self._lane[cid] = cid + 1 if own_chunks else 0
+        self._open.setdefault(self._lane[cid], _OpenChunk())
         rec = _record(_CHANNEL, struct.pack('<HH', cid, schema_id) + _string(topic)
                       + _string(message_encoding) + _string_map(metadata or {}))
         self._channels.append(rec)
@@ -139,25 +159,28 @@ class McapWriter:
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:
         """One message of any length."""
-        offset = len(self._chunk)
-        self._chunk += struct.pack('<BQHIQQ', _MESSAGE, len(data) + 22, channel_id, sequence,
-                                   log_time, publish_time)
-        self._chunk += data
+        lane = self._lane[channel_id]
+        chunk = self._open[lane]
+        offset = len(chunk.records)
+        chunk.records += struct.pack('<BQHIQQ', _MESSAGE, len(data) + 22, channel_id, sequence,
+                                     log_time, publish_time)
+        chunk.records += data
         # Single messages are indexed as a flat list, made an array once per chunk.
-        single = self._chunk_singles.get(channel_id)
+        single = chunk.singles.get(channel_id)
         if single is None:
-            single = self._chunk_singles[channel_id] = []
+            single = chunk.singles[channel_id] = []
         single += (log_time, offset)
         self._counts[channel_id] += 1
-        if self._chunk_span:
-            if log_time < self._chunk_span[0]:
-                self._chunk_span[0] = log_time
-            elif log_time > self._chunk_span[1]:
-                self._chunk_span[1] = log_time
+        span = chunk.span
+        if span:
+            if log_time < span[0]:
+                span[0] = log_time
+            elif log_time > span[1]:
+                span[1] = log_time
         else:
-            self._chunk_span = [log_time, log_time]
-        if len(self._chunk) >= self._chunk_size:
-            self._close_chunk()
+            chunk.span = [log_time, log_time]
+        if len(chunk.records) >= self._chunk_size:
+            self._close_chunk(lane)
 
     def add_messages(self, channel_id: int, log_times: np.ndarray, payloads: np.ndarray,
                      publish_times: np.ndarray | None = None) -> None:
@@ -184,39 +207,39 @@ class McapWriter:
         rec['log'] = log
         rec['pub'] = log if publish_times is None else np.asarray(publish_times, np.uint64)
         rec['data'] = payloads
+        lane = self._lane[channel_id]
+        chunk = self._open[lane]
         index = np.empty((n, 2), np.uint64)
         index[:, 0] = log
-        index[:, 1] = len(self._chunk) + rec.itemsize * np.arange(n, dtype=np.uint64)
-        self._chunk += rec.tobytes()
-        self._indexed(channel_id, index, int(log.min()), int(log.max()))
-
-    def _indexed(self, channel_id: int, index: np.ndarray, lo: int, hi: int) -> None:
-        self._chunk_index.setdefault(channel_id, []).append(index)
-        self._counts[channel_id] += len(index)
-        span = self._chunk_span
+        index[:, 1] = len(chunk.records) + rec.itemsize * np.arange(n, dtype=np.uint64)
+        chunk.records += rec.tobytes()
+        chunk.index.setdefault(channel_id, []).append(index)
+        self._counts[channel_id] += n
+        lo, hi = int(log.min()), int(log.max())
+        span = chunk.span
         if span:
             span[0], span[1] = min(span[0], lo), max(span[1], hi)
         else:
-            self._chunk_span = [lo, hi]
-        if len(self._chunk) >= self._chunk_size:
-            self._close_chunk()
+            chunk.span = [lo, hi]
+        if len(chunk.records) >= self._chunk_size:
+            self._close_chunk(lane)
 
-    def _close_chunk(self) -> None:
-        if not self._chunk:
+    def _close_chunk(self, lane: int) -> None:
+        chunk = self._open[lane]
+        if not chunk.records:
             return
-        raw = bytes(self._chunk)
+        raw = bytes(chunk.records)
         data = self._compress(raw) if self._compress else raw
         start = self._pos
-        body = (struct.pack('<QQQI', self._chunk_span[0], self._chunk_span[1], len(raw),
-                            zlib.crc32(raw)) + _string(self._compression)
-                + struct.pack('<Q', len(data)) + data)
+        lo, hi = chunk.span
+        body = (struct.pack('<QQQI', lo, hi, len(raw), zlib.crc32(raw))
+                + _string(self._compression) + struct.pack('<Q', len(data)) + data)
         self._emit(_record(_CHUNK, body))
         chunk_length = self._pos - start
         offsets = []
-        for cid, flat in self._chunk_singles.items():
-            self._chunk_index.setdefault(cid, []).append(
-                np.array(flat, np.uint64).reshape(-1, 2))
-        for cid, parts in self._chunk_index.items():
+        for cid, flat in chunk.singles.items():
+            chunk.index.setdefault(cid, []).append(np.array(flat, np.uint64).reshape(-1, 2))
+        for cid, parts in chunk.index.items():
             index = np.concatenate(parts)
             index = index[np.argsort(index[:, 1], kind='stable')]      # in record order
             entries = index.astype('<u8').tobytes()
@@ -225,27 +248,27 @@ class McapWriter:
         index_length = self._pos - start - chunk_length
         offset_map = b''.join(offsets)
         self._chunk_indexes.append(_record(_CHUNK_INDEX, struct.pack(
-            '<QQQQ', self._chunk_span[0], self._chunk_span[1], start, chunk_length)
+            '<QQQQ', lo, hi, start, chunk_length)
             + struct.pack('<I', len(offset_map)) + offset_map
             + struct.pack('<Q', index_length) + _string(self._compression)
             + struct.pack('<QQ', len(data), len(raw))))
         self._chunks += 1
-        lo, hi = self._chunk_span
         self._span = [min(self._span[0], lo), max(self._span[1], hi)] if self._span else [lo, hi]
-        self._chunk = bytearray()
-        self._chunk_index = {}
-        self._chunk_singles = {}
-        self._chunk_span = []
+        self._open[lane] = _OpenChunk()
+
+    def _close_chunks(self) -> None:
+        for lane in list(self._open):
+            self._close_chunk(lane)
 
     def flush(self) -> None:
-        """Close the open chunk and flush the stream: what is written so far is readable."""
-        self._close_chunk()
+        """Close the open chunks and flush the stream: what is written so far is readable."""
+        self._close_chunks()
         self._out.flush()
 
     # -- the summary -----------------------------------------------------------------------
     def finish(self) -> None:
-        """Close the last chunk, write Data End, the summary, its offsets and the Footer."""
-        self._close_chunk()
+        """Close the last chunks, write Data End, the summary, its offsets and the Footer."""
+        self._close_chunks()
         self._emit(_record(_DATA_END, struct.pack('<I', self._crc)))
         summary_start = self._pos
         self._crc = 0   # from here on: the summary CRC

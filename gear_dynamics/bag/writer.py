@@ -186,11 +186,16 @@ class RecorderStats:
 
 @dataclass(frozen=True)
 class ChannelSpec:
-    """A channel to record: topic, ``pkg/msg/Type``, offered QoS profiles (version-9 dicts)."""
+    """A channel to record: topic, ``pkg/msg/Type``, offered QoS profiles (version-9 dicts).
+
+    ``own_chunks``: its messages in chunks of their own (a channel most readers skip, whose
+    bytes they then never decompress: :attr:`gear_dynamics.bag.layout.Topic.own_chunks`).
+    """
 
     topic: str
     type_name: str
     qos: tuple[dict[str, Any], ...] = field(default_factory=lambda: (qos_profile(),))
+    own_chunks: bool = False
 
 
 @dataclass
@@ -328,7 +333,8 @@ class McapRecorder:
         return self._writer.register_channel(
             topic=spec.topic, message_encoding='cdr', schema_id=self._schemas[spec.type_name],
             metadata={'offered_qos_profiles': _yaml(list(spec.qos)),
-                      'topic_type_hash': type_hash(spec.type_name)})
+                      'topic_type_hash': type_hash(spec.type_name)},
+            own_chunks=spec.own_chunks)
 
     def channel(self, spec: ChannelSpec) -> int:
         """Add a channel; returns the handle to write with (stable across split files)."""

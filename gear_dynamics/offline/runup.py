@@ -199,8 +199,8 @@ class TwinRecording:
         topic = TOPICS[key]
         name = topic.name.replace('~', self.node)
         name = name if name.startswith('/') else '/' + name
-        return self.rec.channel(ChannelSpec(name, topic.type, (qos_profile(topic.reliable,
-                                                                         topic.depth),)))
+        return self.rec.channel(ChannelSpec(
+            name, topic.type, (qos_profile(topic.reliable, topic.depth),), topic.own_chunks))
 
     def write(self, sim: VirtualGearPair, batch: Batch) -> None:
         """The core's new events, then a tick's outputs and samples (none for an empty batch)."""

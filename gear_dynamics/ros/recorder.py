@@ -18,7 +18,7 @@ import numpy as np
 from rclpy.serialization import serialize_message
 
 from gear_dynamics.bag.cdr import vector3_stamped_batch
-from gear_dynamics.bag.layout import FRAME_ID
+from gear_dynamics.bag.layout import FRAME_ID, TOPICS
 from gear_dynamics.bag.writer import ChannelSpec, McapRecorder, qos_profile
 
 
@@ -47,8 +47,10 @@ class NodeRecorder:
         self.core = recorder
         self.handles = {key: recorder.channel(ChannelSpec(topic, type_name(cls), (qos,)))
                         for key, (topic, cls, qos) in publishers.items()}
-        self.full = (recorder.channel(ChannelSpec(full_topic, 'geometry_msgs/msg/Vector3Stamped',
-                                                  (qos_profile(depth=100),)))
+        full = TOPICS['dte_full']
+        self.full = (recorder.channel(ChannelSpec(full_topic, full.type,
+                                                  (qos_profile(full.reliable, full.depth),),
+                                                  full.own_chunks))
                      if full_topic else None)
 
     def add_topic(self, key: str, topic: str, type_name: str, qos: dict[str, Any]) -> None:
