@@ -219,3 +219,31 @@ def test_make_venv_leaves_the_kernel_cache_warm():
                        capture_output=True, text=True, timeout=300,
                        env=dict(os.environ, PYTHONPATH=ROOT))
     assert r.returncode == 0 and r.stdout.strip() == 'True', r.stdout + r.stderr
+
+
+# Arrays of growing size made and freed, as a streamed recording's blocks and joins are: the
+# page faults they cost (glibc hands arrays past its mmap threshold back to the kernel).
+_GROWING_ARRAYS = """
+import resource, sys
+from gear_dynamics.cli.common import keep_freed_memory
+if sys.argv[1] == 'keep':
+    assert keep_freed_memory()
+import numpy as np
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    for mb in (1, 2, 4, 8, 16, 24, 31):
+        a = np.ones(mb << 17)
+        del a
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='glibc mallopt')
+def test_the_command_keeps_freed_memory_for_the_next_arrays():
+    """What ``gear-dynamics`` does at its start (keep_freed_memory, glibc's mallopt): the same
+    arrays made and freed fault in about half the pages (measured 5 900-7 000 against
+    2 800-3 300; a fresh analyze of a 120 s bag spent 1.8 s of ~5 s in them)."""
+    faults = {how: int(subprocess.run([sys.executable, '-c', _GROWING_ARRAYS, how], check=True,
+                                      capture_output=True, text=True, timeout=60).stdout)
+              for how in ('default', 'keep')}
+    assert faults['keep'] < 0.7 * faults['default']

@@ -18,7 +18,8 @@ field          meaning
 
 ``header.stamp`` is the exact time of the first sample (integer ns). Per-sample messages
 (``dte_full``, ``geometry_msgs/Vector3Stamped``: x = DTE m, y = its rate m/s, z = force N) carry
-each sample with its own stamp.
+each sample with its own stamp, in MCAP chunks of their own (``Topic.own_chunks``), which
+overlap the others' chunks in time: a reader in log-time order merges them.
 
 Metadata record ``gear_dynamics``
 ---------------------------------

@@ -13,7 +13,7 @@ import sys
 from gear_dynamics import __version__
 from gear_dynamics.bag.reader import RecordingError
 from gear_dynamics.cli import fmu, model, recordings, rig, track
-from gear_dynamics.cli.common import Parser, UsageError
+from gear_dynamics.cli.common import keep_freed_memory, Parser, UsageError
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.study.periodic import NoConvergence
 
@@ -39,6 +39,7 @@ def build_parser() -> Parser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``gear-dynamics``; returns the exit code."""
+    keep_freed_memory()           # batch work: freed arrays reused, not faulted in again
     try:
         args = build_parser().parse_args(argv)
         return args.run(args)

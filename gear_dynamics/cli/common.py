@@ -249,3 +249,37 @@ def gear_set_of(values: dict[str, Any]) -> PhysicalParams:
         return params_file.gear_set(values)
     except ValueError as e:
         raise UsageError(str(e)) from None
+
+
+#: ``mallopt`` parameters (glibc ``malloc.h``).
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+#: Arrays up to this size come from the heap (glibc's largest dynamic threshold on 64 bit).
+MMAP_THRESHOLD = 32 << 20
+#: Free memory at the heap's top kept up to this before it is given back.
+TRIM_THRESHOLD = 1 << 30
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc keep freed memory for the next arrays; False where there is no glibc.
+
+    The offline tools stream recordings block by block, and every block makes arrays of
+    0.1-16 MB that live for a moment. glibc's malloc serves those from ``mmap`` and gives them
+    back when freed (or trims the heap's top), so the next block's arrays fault their pages in
+    again, zeroed by the kernel: in a fresh ``analyze`` of a 120 s node recording that was 1.8 s
+    of system time of about 5 s. Raising the mmap and trim thresholds (``mallopt``, glibc's
+    documented knobs) keeps that memory in the heap for reuse; the peak stays what it was.
+    ``gear-dynamics`` calls it at its start (a batch process); a script that runs the offline
+    tools can too (or set ``GLIBC_TUNABLES``); the node, which runs for days, keeps glibc's
+    defaults.
+    """
+    if not sys.platform.startswith('linux'):
+        return False
+    import ctypes
+    import ctypes.util
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6').mallopt
+    except (OSError, AttributeError):       # musl and others: no mallopt
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(
+        mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))

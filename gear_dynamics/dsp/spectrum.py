@@ -72,16 +72,21 @@ class StreamingSpectrum:
 
     def feed(self, t_ns: np.ndarray, x: np.ndarray) -> None:
         """The next samples: times (ns) and values."""
-        self._t.append(t_ns)
         self._x.append(x)
         self._held += x.size
+        if self._dt_ns is None:
+            # The times only until the first segment's sample step is known (what a longer
+            # signal's spectrum takes from them); a shorter signal's spectrum takes all.
+            self._t.append(t_ns)
+            if self._held > self.segment:
+                t = np.concatenate(self._t)
+                self._dt_ns = float(np.median(np.diff(t[:self.segment])))
+                self._t = []
         while self._held >= 2 * self.segment:
             self._welch(keep=self.segment // 2)
 
     def _welch(self, keep: int) -> None:
-        t, x = np.concatenate(self._t), np.concatenate(self._x)
-        if self._dt_ns is None:
-            self._dt_ns = float(np.median(np.diff(t[:self.segment])))
+        x = np.concatenate(self._x)
         n = self.segment
         w = hann(n)
         hop = n // 2
@@ -91,7 +96,7 @@ class StreamingSpectrum:
             self._power = amp ** 2 if self._power is None else self._power + amp ** 2
             self._count += 1
             start += hop
-        self._t, self._x, self._held = [t[start:]], [x[start:]], x.size - start
+        self._x, self._held = [x[start:]], x.size - start
 
     def result(self) -> tuple[np.ndarray, np.ndarray]:
         """(Hz, amplitude): :func:`spectrum` of all samples, or the segments' Welch average."""

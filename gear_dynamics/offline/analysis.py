@@ -34,9 +34,11 @@ ANALYZED_TOPICS = frozenset({'events'})
 #: its pass over the files for what may read them again: the time spectra after a speed
 #: change that settled back, and the condition section where it could not be built in the
 #: pass (:class:`gear_dynamics.offline.condition.SteadyCondition` gave up: the joint states
-#: far behind the samples in file order). About two minutes at the defaults (1.1 MB/s); past
-#: the budget the blocks are let go and such a reading reads the files again.
-KEPT_BLOCK_BYTES = 128 << 20
+#: far behind the samples in file order; or a recording without the DTE). Both are rare, so
+#: the budget is small: about 30 s at the defaults (1.1 MB/s); past it the blocks are let go
+#: and such a reading reads the files again (measured on a 120 s node recording: the same
+#: time with 0 or 128 MB, the peak 401 against 495 MB).
+KEPT_BLOCK_BYTES = 32 << 20
 
 
 def analyze(rec: Recording, window_s: float = 0.1,
