@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from gear_dynamics.dsp.condition import (
+    index_slope,
     indicators,
     kurtosis,
     order_amplitudes,
@@ -201,3 +202,31 @@ def test_the_live_monitors_block_seams_do_not_show_in_a_healthy_tsa():
     for r in records[1:]:                           # after the start's transient
         for shaft in ('pinion', 'gear'):
             assert r.shafts[shaft].ser < 1e-5 and 2.0 < r.shafts[shaft].fm4 < 3.5
+
+
+def _slope_reference(y: np.ndarray) -> np.ndarray:
+    """index_slope's stencils written with numpy slices (what the compiled pass replaced)."""
+    n = y.size
+    out = np.empty(n)
+    out[2:-2] = (y[:-4] - 8.0 * y[1:-3] + 8.0 * y[3:-1] - y[4:]) / 12.0
+    if n > 6:
+        out[3:-3] = (-y[:-6] + 9.0 * y[1:-5] - 45.0 * y[2:-4] + 45.0 * y[4:-2]
+                     - 9.0 * y[5:-1] + y[6:]) / 60.0
+    f, g = y[:5], y[-5:][::-1]
+    out[0] = (-25.0 * f[0] + 48.0 * f[1] - 36.0 * f[2] + 16.0 * f[3] - 3.0 * f[4]) / 12.0
+    out[1] = (-3.0 * f[0] - 10.0 * f[1] + 18.0 * f[2] - 6.0 * f[3] + f[4]) / 12.0
+    out[-1] = -(-25.0 * g[0] + 48.0 * g[1] - 36.0 * g[2] + 16.0 * g[3] - 3.0 * g[4]) / 12.0
+    out[-2] = -(-3.0 * g[0] - 10.0 * g[1] + 18.0 * g[2] - 6.0 * g[3] + g[4]) / 12.0
+    return out
+
+
+@pytest.mark.parametrize('n', [5, 6, 7, 8, 13, 1000])
+def test_the_compiled_slopes_are_the_stencils_bit_for_bit(n):
+    """The TSA's slopes (dsp.kernels.slope_along) against the stencils in numpy: the same bits,
+    and exact on a cubic (a sixth-order stencil inside, fourth order near the ends)."""
+    rng = np.random.default_rng(n)
+    for scale in (1e-9, 1.0, 1e6):
+        y = scale * rng.standard_normal(n)
+        assert np.array_equal(index_slope(y), _slope_reference(y))
+    i = np.arange(n, dtype=float)
+    assert np.allclose(index_slope(0.5 * i ** 3 - i), 1.5 * i ** 2 - 1, rtol=1e-12, atol=1e-9)

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.dsp.kernels import tsa_accumulate
+from gear_dynamics.dsp.kernels import slope_along, tsa_accumulate
 from gear_dynamics.dsp.orders import hermite_at
 from gear_dynamics.model.periodicity import detect_period
 
@@ -117,16 +117,7 @@ def index_slope(y: np.ndarray, breaks: np.ndarray | None = None) -> np.ndarray:
     if n < 5:
         return np.gradient(y, edge_order=1) if n > 1 else np.zeros_like(y)
     out = np.empty(n)
-    out[2:-2] = (y[:-4] - 8.0 * y[1:-3] + 8.0 * y[3:-1] - y[4:]) / 12.0
-    if n > 6:
-        out[3:-3] = (-y[:-6] + 9.0 * y[1:-5] - 45.0 * y[2:-4] + 45.0 * y[4:-2]
-                     - 9.0 * y[5:-1] + y[6:]) / 60.0
-    f = y[:5]
-    out[0] = (-25.0 * f[0] + 48.0 * f[1] - 36.0 * f[2] + 16.0 * f[3] - 3.0 * f[4]) / 12.0
-    out[1] = (-3.0 * f[0] - 10.0 * f[1] + 18.0 * f[2] - 6.0 * f[3] + f[4]) / 12.0
-    g = y[-5:][::-1]
-    out[-1] = -(-25.0 * g[0] + 48.0 * g[1] - 36.0 * g[2] + 16.0 * g[3] - 3.0 * g[4]) / 12.0
-    out[-2] = -(-3.0 * g[0] - 10.0 * g[1] + 18.0 * g[2] - 6.0 * g[3] + g[4]) / 12.0
+    slope_along(np.ascontiguousarray(y), out)      # compiled: one pass, no temporaries
     return out
 
 

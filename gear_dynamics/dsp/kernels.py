@@ -94,6 +94,27 @@ def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.nda
 
 
 @kernel
+def slope_along(y: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """dy/di of five samples or more into ``out``, as ``dsp.condition.index_slope`` defines it.
+
+    Its stencils with the same arithmetic in the same order: the same bits as in numpy.
+    """
+    n = y.size
+    for i in range(2, n - 2):
+        if 3 <= i < n - 3:
+            out[i] = (-y[i - 3] + 9.0 * y[i - 2] - 45.0 * y[i - 1] + 45.0 * y[i + 1]
+                      - 9.0 * y[i + 2] + y[i + 3]) / 60.0
+        else:
+            out[i] = (y[i - 2] - 8.0 * y[i - 1] + 8.0 * y[i + 1] - y[i + 2]) / 12.0
+    out[0] = (-25.0 * y[0] + 48.0 * y[1] - 36.0 * y[2] + 16.0 * y[3] - 3.0 * y[4]) / 12.0
+    out[1] = (-3.0 * y[0] - 10.0 * y[1] + 18.0 * y[2] - 6.0 * y[3] + y[4]) / 12.0
+    out[n - 1] = -(-25.0 * y[n - 1] + 48.0 * y[n - 2] - 36.0 * y[n - 3] + 16.0 * y[n - 4]
+                   - 3.0 * y[n - 5]) / 12.0
+    out[n - 2] = -(-3.0 * y[n - 1] - 10.0 * y[n - 2] + 18.0 * y[n - 3] - 6.0 * y[n - 4]
+                   + y[n - 5]) / 12.0
+
+
+@kernel
 def tsa_accumulate(angle: np.ndarray, x: np.ndarray, slope: np.ndarray, first: int, n: int,
                    revolutions: int, sums: np.ndarray) -> None:  # pragma: no cover - compiled
     """Add ``revolutions`` whole revolutions of x(angle) from revolution ``first`` into ``sums``.
