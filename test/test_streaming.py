@@ -323,11 +323,11 @@ def test_the_condition_built_in_the_pass_is_the_longest_stretch_read_afterwards(
     growing stretch fed, blocks of 2 500 samples waiting for their windows) equals the one read
     afterwards from the kept blocks, bit for bit, and is the longest stretch's (the first of
     equal ones)."""
-    from gear_dynamics.offline import analysis, condition
+    from gear_dynamics.offline import analysis, condition, steadiness
     monkeypatch.setattr(analysis, 'BLOCK', 2500)
     rec = bag.read(steady_run, ANALYZED_TOPICS)
     first = next(rec.iter_samples())['t_ns'][0]
-    monkeypatch.setattr(analysis, '_breaks', lambda rec: first + (
+    monkeypatch.setattr(steadiness, 'breaks', lambda rec: first + (
         np.array(cuts_s) * 1e9).astype(np.int64))
     built = offline.analyze(rec, tsa=True)
     monkeypatch.setattr(condition, 'PENDING_BYTES', 0)

@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 
-from gear_dynamics.bag.decoding import decode_json
 from gear_dynamics.bag.layout import accelerometers_from_metadata
 from gear_dynamics.bag.reader import Recording
 from gear_dynamics.bag.recording import BLOCK, SAMPLE_LAYOUT
@@ -22,8 +21,10 @@ from gear_dynamics.dsp.rates import CentralRates
 from gear_dynamics.dsp.spectrum import StreamingSpectrum
 from gear_dynamics.model.geometry import mesh_hz
 from gear_dynamics.model.steady_state import classify_regime, speed_varies, STEADY_SPEED_CHANGE
+from gear_dynamics.offline import steadiness
 from gear_dynamics.offline.condition import condition, SteadyCondition, without_tsa
 from gear_dynamics.offline.rig_signals import not_analysed
+from gear_dynamics.offline.steadiness import mark_steady, Steadiness
 
 #: The topics :func:`analyze` and :func:`gear_dynamics.offline.plots.plot_analysis` have
 #: decoded when a recording is read (name suffixes for :func:`gear_dynamics.bag.read`); the
@@ -47,15 +48,16 @@ def analyze(rec: Recording, window_s: float = 0.1,
 
     Duration, per-topic counts and rates, A and regime per window of ``window_s`` seconds (each
     flagged ``steady`` unless its speed or its load changes by more than ``steady_change`` of
-    its mean, default :data:`STEADY_SPEED_CHANGE`, or an event of :data:`BREAKING_EVENTS`
-    falls in it), the DTE spectrum with the mesh
+    its mean, default :data:`STEADY_SPEED_CHANGE`, or an event of
+    :data:`gear_dynamics.offline.steadiness.BREAKING_EVENTS` falls in it), the DTE spectrum
+    with the mesh
     orders at a steady speed (:class:`StreamingSpectrum`), the order cuts
     (:func:`order_tracking`), speed and torque, and each shaft's condition indicators where
     the speed is steady (:func:`gear_dynamics.offline.condition.condition`; ``tsa``: with the
     TSAs, arrays, under ``_tsa``). The samples and the joint states are read in one pass, a
     block at a time (:meth:`Recording.stream_topics`): memory does not grow with the samples.
     The condition's longest steady stretch is built in that pass, each window decided once the
-    joint states past its end are read (:class:`_Steadiness`,
+    joint states past its end are read (:class:`gear_dynamics.offline.steadiness.Steadiness`,
     :class:`gear_dynamics.offline.condition.SteadyCondition`).
     """
     out: dict[str, Any] = {'file': rec.path, 'damage': rec.damage, 'complete': rec.summary}
@@ -76,11 +78,11 @@ def analyze(rec: Recording, window_s: float = 0.1,
     pulses: list[dict[str, np.ndarray]] = []
     kept = _KeptBlocks(KEPT_BLOCK_BYTES)
     threshold = STEADY_SPEED_CHANGE if steady_change is None else steady_change
-    breaks = _breaks(rec)
+    breaks = steadiness.breaks(rec)
     # The condition's longest steady stretch, built in the pass (a second reading only where
     # the joint states lag the samples in file order beyond its budget).
     stream = SteadyCondition(rec) if rec.topic_of('dte_samples') is not None else None
-    steadiness = _Steadiness(breaks, threshold)
+    deciding = Steadiness(breaks, threshold)
     first_ns: int | None = None
     last_ns = 0
 
@@ -91,7 +93,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         windows.feed(block)
         if stream is not None:
             stream.origin_ns = first_ns
-            for t_s, window_s, steady in steadiness.decide(windows, joints, first_ns):
+            for t_s, window_s, steady in deciding.decide(windows, joints, first_ns):
                 stream.window(t_s, window_s, steady)
             stream.block('dte_samples', block, joints.knots)
         if spec is not None and joints.speed_varies():
@@ -146,14 +148,14 @@ def analyze(rec: Recording, window_s: float = 0.1,
                            if varies else {'mesh_hz': f_mesh,
                                            'orders': _mesh_orders(f, amp, f_mesh)})
         out['orders'] = tracking.result(joints, first_ns or 0)
-        _mark_steady(window_list, breaks, first_ns or 0, speed_t, speed, threshold,
-                     torque_t, torque)
-        for t_s, window_s, steady in steadiness.decide(windows, joints, first_ns or 0,
-                                                       final=True):
+        mark_steady(window_list, breaks, first_ns or 0, speed_t, speed, threshold,
+                    torque_t, torque)
+        for t_s, window_s, steady in deciding.decide(windows, joints, first_ns or 0,
+                                                     final=True):
             if stream is not None:
                 stream.window(t_s, window_s, steady)
         if (stream is not None and stream.valid and joints.ordered
-                and steadiness.flags == [w['steady'] for w in window_list]):
+                and deciding.flags == [w['steady'] for w in window_list]):
             section = stream.finish(joints.knots)
         else:
             section = condition(rec, window_list, first_ns or 0, joints.knots,
@@ -166,7 +168,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
         origin = kt[0]
         spans = [{'t_s': (a - origin) * 1e-9, 'window_s': window_s}
                  for a in range(origin, kt[-1] - step + 1, step)]
-        _mark_steady(spans, breaks, origin, speed_t, speed, threshold, torque_t, torque)
+        mark_steady(spans, breaks, origin, speed_t, speed, threshold, torque_t, torque)
         section = condition(rec, spans, origin, joints.knots,
                             _blocks(rec, kept, ('dte_samples', 'accel_samples')))
         out['condition'] = section if tsa else without_tsa(section)
@@ -383,91 +385,6 @@ class _Windows:
                         'speed_rad_s': value_at(speed_t, speed, (a + c) // 2),
                         'torque_nm': tq})
         return out
-
-
-#: Events that end a steady stretch whatever the speed and the load do: the state or the
-#: model changed under the samples, or a speed command moved the operating point on purpose
-#: (``speed``: a run-up's ramp changes it by less than 1 % a window). A measured input
-#: (``speed_ramp``, and ``torque``, which is a command's or a measurement's) does not by
-#: itself: whether it changed the operating point is read from the speed and the load (a twin
-#: that follows a rig's measured inputs logs one per message).
-BREAKING_EVENTS = frozenset({'reset', 'skip', 'origin', 'fault', 'gear', 'config', 'speed'})
-
-
-def _breaks(rec: Recording) -> np.ndarray:
-    """Log times (ns) of the recorded events that end a steady stretch."""
-    out = []
-    for log, _, msg in rec.stream('events'):
-        event = decode_json(getattr(msg, 'data', ''))
-        kind = event.get('kind') if isinstance(event, dict) else None   # unreadable: a break
-        if kind is None or kind in BREAKING_EVENTS:
-            out.append(log)
-    return np.array(out, dtype=np.int64)
-
-
-def _relative_change(t: np.ndarray, v: np.ndarray | None, a: int, b: int) -> float:
-    """Peak-to-peak of ``v`` at stamps in [a, b] over its mean magnitude (0: fewer than two)."""
-    lo, hi = np.searchsorted(t, a, 'left'), np.searchsorted(t, b, 'right')
-    inside = v[lo:hi]
-    return (float(np.ptp(inside)) / max(float(np.mean(np.abs(inside))), 1e-12)
-            if inside.size > 1 else 0.0)
-
-
-def _steady(a: int, b: int, speed_t: np.ndarray, speed: np.ndarray, threshold: float,
-            torque_t: np.ndarray | None, torque: np.ndarray | None, breaks: np.ndarray) -> bool:
-    """Whether the window [a, b] (ns) is steady.
-
-    Its speed and its load change by at most ``threshold`` of their means, and no event of
-    :data:`BREAKING_EVENTS` (``breaks``, ns) falls inside it.
-    """
-    change = _relative_change(speed_t, speed, a, b)
-    load = 0.0 if torque_t is None else _relative_change(torque_t, torque, a, b)
-    event = bool(np.any((breaks > a) & (breaks <= b)))
-    return change <= threshold and load <= threshold and not event
-
-
-def _window_ns(first_ns: int, t_s: float, window_s: float) -> tuple[int, int]:
-    """A window's [a, b] in ns from its start and length (s from ``first_ns``)."""
-    a = int(first_ns + t_s * 1e9)
-    return a, int(a + window_s * 1e9)
-
-
-def _mark_steady(windows: list[dict[str, Any]], breaks: np.ndarray, first_ns: int,
-                 speed_t: np.ndarray, speed: np.ndarray, threshold: float,
-                 torque_t: np.ndarray | None = None, torque: np.ndarray | None = None) -> None:
-    """Flag each window ``steady`` or not (:func:`_steady`; ``breaks``: :func:`_breaks`)."""
-    for w in windows:
-        a, b = _window_ns(first_ns, w['t_s'], w.get('window_s', 0.0))
-        w['steady'] = _steady(a, b, speed_t, speed, threshold, torque_t, torque, breaks)
-
-
-class _Steadiness:
-    """Each window's steady flag (as :func:`_mark_steady` gives it) while the files are read.
-
-    A window is decided once a joint state stamped after its end has been read (the joint
-    states in time order, ``_JointColumns.ordered``); ``flags`` holds the decisions so far.
-    """
-
-    def __init__(self, breaks: np.ndarray, threshold: float) -> None:
-        self.breaks, self.threshold = breaks, threshold
-        self.flags: list[bool] = []
-
-    def decide(self, windows: _Windows, joints: _JointColumns, first_ns: int,
-               final: bool = False) -> Iterator[tuple[float, float, bool]]:
-        """(t_s, window_s, steady) of the windows decided now (``final``: every one left)."""
-        t = joints.t
-        while len(self.flags) < len(windows):
-            t_s, window_s = windows.span(len(self.flags))
-            a, b = _window_ns(first_ns, t_s, window_s)
-            j = bisect.bisect_right(t, b)
-            if j == len(t) and not final:
-                return
-            i = bisect.bisect_left(t, a, 0, j)
-            speed_t, speed = joints.present('velocity', i, j)
-            torque_t, torque = joints.present('effort', i, j)
-            self.flags.append(_steady(a, b, speed_t, speed, self.threshold, torque_t, torque,
-                                      self.breaks))
-            yield t_s, window_s, self.flags[-1]
 
 
 class _JointColumns:
