@@ -24,7 +24,6 @@ from gear_dynamics.model.steady_state import classify_regime, speed_varies, STEA
 from gear_dynamics.offline import steadiness
 from gear_dynamics.offline.condition import condition, SteadyCondition, without_tsa
 from gear_dynamics.offline.rig_signals import not_analysed
-from gear_dynamics.offline.steadiness import mark_steady, Steadiness
 
 #: The topics :func:`analyze` and :func:`gear_dynamics.offline.plots.plot_analysis` have
 #: decoded when a recording is read (name suffixes for :func:`gear_dynamics.bag.read`); the
@@ -82,7 +81,7 @@ def analyze(rec: Recording, window_s: float = 0.1,
     # The condition's longest steady stretch, built in the pass (a second reading only where
     # the joint states lag the samples in file order beyond its budget).
     stream = SteadyCondition(rec) if rec.topic_of('dte_samples') is not None else None
-    deciding = Steadiness(breaks, threshold)
+    deciding = steadiness.Steadiness(breaks, threshold)
     first_ns: int | None = None
     last_ns = 0
 
@@ -148,8 +147,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
                            if varies else {'mesh_hz': f_mesh,
                                            'orders': _mesh_orders(f, amp, f_mesh)})
         out['orders'] = tracking.result(joints, first_ns or 0)
-        mark_steady(window_list, breaks, first_ns or 0, speed_t, speed, threshold,
-                    torque_t, torque)
+        steadiness.mark_steady(window_list, breaks, first_ns or 0, speed_t, speed, threshold,
+                               torque_t, torque)
         for t_s, window_s, steady in deciding.decide(windows, joints, first_ns or 0,
                                                      final=True):
             if stream is not None:
@@ -168,7 +167,8 @@ def analyze(rec: Recording, window_s: float = 0.1,
         origin = kt[0]
         spans = [{'t_s': (a - origin) * 1e-9, 'window_s': window_s}
                  for a in range(origin, kt[-1] - step + 1, step)]
-        mark_steady(spans, breaks, origin, speed_t, speed, threshold, torque_t, torque)
+        steadiness.mark_steady(spans, breaks, origin, speed_t, speed, threshold, torque_t,
+                               torque)
         section = condition(rec, spans, origin, joints.knots,
                             _blocks(rec, kept, ('dte_samples', 'accel_samples')))
         out['condition'] = section if tsa else without_tsa(section)
