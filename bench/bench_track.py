@@ -20,8 +20,9 @@ gear.ch at the defaults (0.5 s windows every 0.5 s):
   default set's period-6 response at 3000 rpm, the load halved and back): alarms (must be 0),
   detections (CUSUM finds; the threshold's false-detection rate), the windows' z's spread;
 * ``speed``: one bag of 60 s tracked for 1 and for 4 parameters (khm1, ch, e_r[0],
-  khm2), side by side, as real-time factors of the whole command (read, the twin's events,
-  the tracker) and of the tracker alone.
+  khm2), as real-time factors of the whole command (read, the twin's events, the tracker):
+  the twin following the inputs in its thread (the default) and run first, alternated,
+  fastest of 3 each; and of the tracker alone (the second, less reading and the follower).
 
 Per-seed results are kept in ``--cache`` (JSON), so a run can be stopped and continued.
 
@@ -52,7 +53,7 @@ import numpy as np  # noqa: E402
 KEYS = ('gear.khm1', 'gear.ch')
 
 
-def _track(run, keys=KEYS, **settings):
+def _track(run, keys=KEYS, follower_thread=True, **settings):
     import track_runs as TR
 
     from gear_dynamics import bag
@@ -60,7 +61,8 @@ def _track(run, keys=KEYS, **settings):
     from gear_dynamics.settings import params_file
     from gear_dynamics.tracking import TrackSettings
     return track_bag(bag.read(run.bag), params_file.load(run.params),
-                     TrackSettings(tuple(keys), **settings), TR.SIGNAL, TR.REMAPS)
+                     TrackSettings(tuple(keys), **settings), TR.SIGNAL, TR.REMAPS,
+                     follower_thread=follower_thread)
 
 
 def _t(res, r):
@@ -142,19 +144,23 @@ def speed_case() -> dict:
     with tempfile.TemporaryDirectory() as d:
         run = TR.rig_track_run(pathlib.Path(d), 60.0, seed=3,
                                profile=TR.operating_changes(60.0))
-        t = time.perf_counter()
-        rec = bag.read(run.bag)
-        rig_run(rec, params_file.load(run.params), TR.REMAPS)
-        base = time.perf_counter() - t
+        bases = []
+        for _ in range(3):          # the first loads the compiled kernels: fastest of 3
+            t = time.perf_counter()
+            rig_run(bag.read(run.bag), params_file.load(run.params), TR.REMAPS)
+            bases.append(time.perf_counter() - t)
+        base = min(bases)
         for label, keys in (('1', KEYS[:1]), ('4', KEYS + ('gear.e_r[0]', 'gear.khm2'))):
-            times = []
-            for _ in range(2):
-                t = time.perf_counter()
-                res = _track(run, keys)
-                times.append(time.perf_counter() - t)
-            whole = min(times)
-            out[label] = {'whole_x': res.seconds / whole,
-                          'tracker_x': res.seconds / max(1e-9, whole - base)}
+            # The follower in its thread (the default) and run first, alternated: fastest of 3.
+            times: dict[bool, list[float]] = {True: [], False: []}
+            for _ in range(3):
+                for ahead in (True, False):
+                    t = time.perf_counter()
+                    res = _track(run, keys, follower_thread=ahead)
+                    times[ahead].append(time.perf_counter() - t)
+            whole, first = min(times[True]), min(times[False])
+            out[label] = {'whole_x': res.seconds / whole, 'first_x': res.seconds / first,
+                          'tracker_x': res.seconds / max(1e-9, first - base)}
     out['read_and_events_s'] = base
     return out
 
@@ -255,10 +261,11 @@ def main() -> int:
         print(f'  windows held, by why: {held}')
     if 'speed' in cache:
         sp = cache['speed']
-        print(f"speed (60 s bag): 1 parameter {sp['1']['whole_x']:.1f}x real time (the "
-              f"tracker alone {sp['1']['tracker_x']:.1f}x), 4 parameters "
-              f"{sp['4']['whole_x']:.1f}x ({sp['4']['tracker_x']:.1f}x); reading the bag and "
-              f"the twin's events {sp['read_and_events_s']:.1f} s")
+        for n in ('1', '4'):
+            print(f"speed (60 s bag), {n} parameter(s): {sp[n]['whole_x']:.1f}x real time, the "
+                  f"follower run first {sp[n].get('first_x', float('nan')):.1f}x (the tracker "
+                  f"alone {sp[n]['tracker_x']:.1f}x)")
+        print(f"  reading the bag and the twin's events: {sp['read_and_events_s']:.1f} s")
     return 0
 
 

@@ -194,6 +194,11 @@ def test_a_stiffness_step_is_detected_within_two_seconds_and_tracked(step_result
     assert STEP_AT - 1.0 <= since * 1e-9 <= STEP_AT + 0.5
 
 
+def _fields(res):
+    return [repr((r.start_ns, r.end_ns, r.value, r.se, r.window_value, r.z, r.found,
+                  r.residual, r.note, [a.text(0) for a in r.alarms])) for r in res.records]
+
+
 def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_run, step_result,
                                                                            monkeypatch):
     """A window's first run passes the next window's start on the follower's set: the follower
@@ -212,22 +217,60 @@ def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_r
     windows = len(alone.records)
     assert windows > 10 and len(calls) == windows       # every stretch by the follower
 
-    def fields(res):
-        return [repr((r.start_ns, r.end_ns, r.value, r.se, r.window_value, r.z, r.found,
-                      r.residual, r.note, [a.text(0) for a in r.alarms])) for r in res.records]
-    assert fields(alone) == fields(step_result)
+    assert _fields(alone) == _fields(step_result)
     monkeypatch.undo()
     calls.clear()
     monkeypatch.setattr(VirtualGearPair, 'replay_to',
                         lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
     again = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
                       TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS)
-    assert fields(again) == fields(step_result)
+    assert _fields(again) == _fields(step_result)
     # The first stretch, and those after a window whose set the follower then left (a change
     # found: the follower goes on with the estimate).
     changed = sum(1 for a, b in zip(again.records, again.records[1:])
                   if not np.array_equal(a.found, b.found) or a.found.any())
     assert len(calls) <= 1 + changed < windows
+
+
+def test_the_twin_following_in_its_own_thread_gives_the_records_of_running_it_first(
+        step_run, step_result):
+    """The follower's events taken while it runs on another core (the default): the same
+    records, to the bit, as from the events of its whole run collected first."""
+    first = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                      TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS,
+                      follower_thread=False)
+    assert len(first.records) > 10 and first.seconds == step_result.seconds
+    assert _fields(first) == _fields(step_result)
+
+
+def _followers() -> list:
+    import threading
+    return [t for t in threading.enumerate() if t.name == 'rig follower']
+
+
+def test_what_the_follower_raises_is_raised_and_no_follower_outlives_the_command(
+        step_run, monkeypatch):
+    from gear_dynamics.realtime import VirtualGearPair
+    real, calls = VirtualGearPair.run_to_index, []
+
+    def failing(self, index):
+        calls.append(index)
+        if len(calls) > 100:
+            raise MemoryError('the follower fails at its 101st tick')
+        return real(self, index)
+    monkeypatch.setattr(VirtualGearPair, 'run_to_index', failing)
+    with pytest.raises(MemoryError, match='101st tick'):
+        track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                  TrackSettings(('gear.khm1',)), TR.SIGNAL, TR.REMAPS)
+    assert not _followers()
+    monkeypatch.undo()
+
+    def stop(_seconds):
+        raise KeyboardInterrupt        # the user's Ctrl-C while the windows are fitted
+    with pytest.raises(KeyboardInterrupt):
+        track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                  TrackSettings(('gear.khm1',)), TR.SIGNAL, TR.REMAPS, progress=stop)
+    assert not _followers()
 
 
 def test_the_backlash_is_held_and_flagged_without_back_contact(step_run):

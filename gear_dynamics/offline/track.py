@@ -1,10 +1,11 @@
 """The tracker over a finished rig bag: what sim_node's ``track.*`` would have said, faster.
 
 The twin follows the bag's measured speed and torque as sim_node with the parameter file would
-(:func:`gear_dynamics.offline.twin.rig_run`: the same events, sample for sample), the rig's
-encoders become their TE message by message (:class:`~gear_dynamics.tracking.EncoderTE`), and
-the same :class:`~gear_dynamics.tracking.Tracker` computes the same windows: the live node fed
-the same bag publishes the same records.
+(:class:`gear_dynamics.offline.twin.RigFollower`: the same events, sample for sample, in a
+thread of its own), the rig's encoders become their TE message by message
+(:class:`~gear_dynamics.tracking.EncoderTE`), and the same
+:class:`~gear_dynamics.tracking.Tracker` computes the same windows: the live node fed the same
+bag publishes the same records.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from gear_dynamics.bag.reader import gc_paused
 from gear_dynamics.bag.recording import Recording, RecordingError
 from gear_dynamics.bag.rig_messages import joint_angles, POINT_CLOUD
-from gear_dynamics.offline.twin import rig_run
+from gear_dynamics.offline.twin import RigFollower
 from gear_dynamics.tracking import EncoderTE, Tracker, TrackRecord, TrackSettings
 from gear_dynamics.tracking.settings import EncoderSpec
 
@@ -91,7 +92,8 @@ def encoder_blocks(rec: Recording, spec: EncoderSpec):  # noqa: ANN201 - an iter
 
 def track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings,
               signal: str, remaps: Mapping[str, str] | None = None,
-              progress: Callable[[float], None] | None = None) -> TrackResult:
+              progress: Callable[[float], None] | None = None,
+              follower_thread: bool = True) -> TrackResult:
     """Track ``settings.keys`` over a rig bag (see the module docstring).
 
     Parameters
@@ -108,46 +110,48 @@ def track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings
         The node's ``speed_measured`` / ``torque_measured`` mapped to the bag's topics.
     progress : callable, optional
         Called with the seconds of the run each encoder block covered.
+    follower_thread : bool, optional
+        The twin following the inputs in a thread of its own (default), or run to its end
+        first: the same records either way.
 
     Raises RecordingError (one line) for a bag without the topics, ParameterError for a
     setting the tracker refuses.
     """
-    with gc_paused():       # (see rig_run)
-        return _track_bag(rec, values, settings, signal, remaps, progress)
+    with gc_paused():       # (see RigFollower)
+        return _track_bag(rec, values, settings, signal, remaps, progress,
+                          follower_thread)
 
 
 def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings,
                signal: str, remaps: Mapping[str, str] | None,
-               progress: Callable[[float], None] | None) -> TrackResult:
+               progress: Callable[[float], None] | None,
+               follower_thread: bool) -> TrackResult:
     spec = EncoderSpec.parse(signal)
-    run = rig_run(rec, values, remaps)
-    tracker = Tracker(settings, run.phys, run.config, run.snapshot)
-    tracker.max_backlog = None
-    convert = EncoderTE(run.phys)
-    records: list[TrackRecord] = []
-    events = run.events
-    grid = tracker.grid
-    fed, last = 0, None
-    for t_ns, angles in encoder_blocks(rec, spec):
-        tracker.add_signal(t_ns, convert.convert(angles))
-        if t_ns.size:
-            # The twin as far as the signal (as live, where both come together): a window
-            # waits for its signal, not for its timeout.
-            known = min(grid.last_at_or_before_ns(int(t_ns[-1])), run.last_index)
-            upto = fed
-            while upto < len(events) and events[upto].sample_index <= known:
-                upto += 1
-            tracker.add_events(events[fed:upto], known)
-            fed = upto
-        records += tracker.step()
-        if progress is not None and t_ns.size:
-            if last is not None:
-                progress((int(t_ns[-1]) - last) * 1e-9)
-            last = int(t_ns[-1])
-    tracker.add_events(events[fed:], run.last_index)
+    # The twin following the rig's inputs runs ahead on the other core (its events, as far as
+    # each encoder block reaches, are what the windows replay).
+    with RigFollower(rec, values, remaps, thread=follower_thread) as run:
+        tracker = Tracker(settings, run.phys, run.config, run.snapshot)
+        tracker.max_backlog = None
+        convert = EncoderTE(run.phys)
+        records: list[TrackRecord] = []
+        grid = tracker.grid
+        last = None
+        for t_ns, angles in encoder_blocks(rec, spec):
+            tracker.add_signal(t_ns, convert.convert(angles))
+            if t_ns.size:
+                # The twin as far as the signal (as live, where both come together): a
+                # window waits for its signal, not for its timeout.
+                tracker.add_events(*run.events_upto(grid.last_at_or_before_ns(int(t_ns[-1]))))
+            records += tracker.step()
+            if progress is not None and t_ns.size:
+                if last is not None:
+                    progress((int(t_ns[-1]) - last) * 1e-9)
+                last = int(t_ns[-1])
+        events, last_index = run.rest()
+    tracker.add_events(events, last_index)
     records += tracker.step()
     t0 = int(run.snapshot['t0_ns'])
-    seconds = run.last_index / run.config.sample_rate
+    seconds = last_index / run.config.sample_rate
     notes = [] if records else [f'no window: the run is {seconds:.2f} s, a window needs '
                                 f'{settings.window + settings.skip:g} s']
     return TrackResult(records, t0, settings, notes, seconds)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 import math
+import threading
 from types import SimpleNamespace
 from typing import Any
 
@@ -278,15 +279,100 @@ def rig_run(rec: Recording, values: Mapping[str, Any],
     gear set then replays them (:meth:`VirtualGearPair.replay`) exactly as it would have
     followed the bag. Raises RecordingError as :func:`follow_rig` does.
     """
-    sim, measured = _rig_twin(rec, values, remaps)
-    snapshot, events = sim.snapshot(), []
-    # The collector paused: its passes over the bag's decoded messages cost a third of the
-    # run (60 s at 1 kHz: 3.0 s against 2.0 s); the few cycles made are collected after.
-    with gc_paused():
-        for _ in _follow(sim, measured, _tick_rate(values), outputs=False):
-            events += sim.take_events()
-    return RigRun(sim.phys, sim.config, snapshot,
-                  [e for e in events if e.kind != 'fault'], sim.sample_index)
+    follower = RigFollower(rec, values, remaps, thread=False)
+    events, last_index = follower.rest()
+    return RigRun(follower.phys, follower.config, follower.snapshot, events, last_index)
+
+
+class RigFollower:
+    """:func:`rig_run`'s run in a thread of its own, its events taken while it goes on.
+
+    A tracker over a finished bag needs the events only as far as each encoder block
+    reaches; the twin collecting them (Python for each of a rig's 2 000 measurements a second,
+    the compiled segments between them releasing the interpreter) runs on another core
+    meanwhile. The same events in the same order as :func:`rig_run` (events are logged at the
+    run's current sample, so once it has passed a sample every event up to it is in).
+    ``phys``, ``config`` and ``snapshot`` are :class:`RigRun`'s, known at once;
+    ``last_index`` once the run has ended. Use as a context manager: leaving it stops the run
+    and raises what the run raised. ``thread=False`` runs it all at once (the same events:
+    for debugging, and what tests compare with).
+    """
+
+    def __init__(self, rec: Recording, values: Mapping[str, Any],
+                 remaps: Mapping[str, str] | None = None, thread: bool = True) -> None:
+        sim, measured = _rig_twin(rec, values, remaps)
+        self.phys, self.config, self.snapshot = sim.phys, sim.config, sim.snapshot()
+        self.last_index: int | None = None
+        self._sim, self._measured, self._rate = sim, measured, _tick_rate(values)
+        self._events: list[RunEvent] = []
+        self._given = 0
+        self._ran = -1                      # every event at a sample before it is in
+        self._error: BaseException | None = None
+        self._stop = False
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name='rig follower', daemon=True)
+        if thread:
+            self._thread.start()
+        else:
+            self._run()
+
+    def _run(self) -> None:
+        sim = self._sim
+        try:
+            # The collector paused: its passes over the bag's decoded messages cost a third
+            # of the run (60 s at 1 kHz: 3.0 s against 2.0 s); the few cycles made are
+            # collected after.
+            with gc_paused():
+                for _ in _follow(sim, self._measured, self._rate, outputs=False):
+                    new = [e for e in sim.take_events() if e.kind != 'fault']
+                    with self._cond:
+                        self._events += new
+                        self._ran = sim.sample_index
+                        self._cond.notify_all()
+                    if self._stop:
+                        return
+        except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread
+            self._error = e
+        finally:
+            with self._cond:
+                self.last_index = sim.sample_index
+                self._cond.notify_all()
+
+    def events_upto(self, index: int) -> tuple[list[RunEvent], int]:
+        """The events not yet taken at samples up to ``index``, and that sample.
+
+        Waits until the run has passed ``index`` or ended; the sample returned is ``index``,
+        or the run's last where it ended before. Raises what the run raised.
+        """
+        with self._cond:
+            self._cond.wait_for(lambda: self._ran > index or self.last_index is not None)
+            if self._error is not None:
+                raise self._error
+            known = index if self._ran > index else min(index, self.last_index)
+            events, start = self._events, self._given
+            end = start
+            while end < len(events) and events[end].sample_index <= known:
+                end += 1
+            self._given = end
+            return events[start:end], known
+
+    def rest(self) -> tuple[list[RunEvent], int]:
+        """Every event not yet taken, and the last sample, once the run has ended."""
+        if self._thread.is_alive():
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
+        with self._cond:
+            out, self._given = self._events[self._given:], len(self._events)
+        return out, self.last_index
+
+    def __enter__(self) -> RigFollower:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop = True
+        if self._thread.is_alive():
+            self._thread.join()
 
 
 def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,
