@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 # ROS 2 Jazzy's Python parts from PyPI (a real ROS install provides them through rosdep instead).
 ROS_PYPI := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
 TEST_PYPI := pytest hypothesis pyyaml mcap mcap-ros2-support rosbags colcon-common-extensions ruff \
-	'dask[distributed]' pyarrow pytest-xdist fmpy pythonfmu3 pythonfmu
+	'dask[distributed]' pyarrow orjson pytest-xdist fmpy pythonfmu3 pythonfmu
 PYTEST_ARGS ?=
 # Test processes (pytest-xdist): each takes its own slot of ROS domains (test/domains.py).
 # TEST_JOBS=0 runs the suite in this one process. loadgroup: the tests of one xdist_group (a

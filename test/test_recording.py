@@ -148,6 +148,26 @@ def test_analyze_and_export(recorded, tmp_path, capsys):
     assert rows[0] == 't_ns,dte_m,dte_rate_m_s,mesh_force_n' and len(rows) == 1 + recorded[2]
 
 
+def test_analyze_prints_the_same_values_with_orjson_and_with_the_standard_json(
+        recorded, capsys, monkeypatch):
+    """orjson (installed here) writes the JSON, json where it is not: the same values, and
+    strict JSON both (no NaN or Infinity token: a non-finite number is null)."""
+    import orjson  # noqa: F401 - the accelerated path is the one tested first
+
+    def strict(text):
+        def refuse(token):
+            raise AssertionError(f'{token} in the JSON')
+        return json.loads(text, parse_constant=refuse)
+    assert cli(['analyze', recorded[0], '--json']) == 0
+    fast = capsys.readouterr().out
+    monkeypatch.setitem(sys.modules, 'orjson', None)      # import orjson: ImportError
+    assert cli(['analyze', recorded[0], '--json']) == 0
+    plain = capsys.readouterr().out
+    assert fast.count('\n') == plain.count('\n') == 1 and fast != plain
+    assert strict(fast) == strict(plain)
+    assert strict(fast)['samples'] == recorded[2]
+
+
 def test_damaged_files_give_partial_results_or_one_line(recorded, tmp_path, capsys):
     data = open(recorded[0], 'rb').read()
     cut = tmp_path / 'cut.mcap'

@@ -14,6 +14,7 @@ from gear_dynamics.cli.common import (
     output_path,
     params_file_args,
     params_values,
+    print_json,
     read_recording,
     unit_arg,
     UsageError,
@@ -114,8 +115,8 @@ def cmd_condition(args: argparse.Namespace) -> int:
         print(f'{args.plot}: written ({len(runs)} recordings, {args.shaft})', file=sys.stderr
               if args.json else sys.stdout)
     if args.json:
-        print(json.dumps([{'file': p, 'label': label, **without_tsa(s)}
-                          for label, (p, s) in zip(labels, runs)], default=float))
+        print_json([{'file': p, 'label': label, **without_tsa(s)}
+                    for label, (p, s) in zip(labels, runs)])
         return 0
     keys = ('rms', 'kurtosis', 'crest_factor', 'fm0', 'fm4', 'na4', 'm6a', 'ser',
             'tsa_peak_tooth')
@@ -283,7 +284,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
               if args.json else sys.stdout)
     result.pop('_spectrum', None)
     if args.json:
-        print(json.dumps(result, default=float))
+        print_json(result)
     else:
         print(f"{args.file}: {result['duration_s']:.3f} s, {result['samples']} full-rate samples"
               f"{'' if result['complete'] else ' (incomplete file)'}")
