@@ -46,6 +46,26 @@ def test_order_cuts_recover_known_orders_through_a_run_up():
         assert np.isfinite(got).any() and np.nanmax(np.abs(got)) < 0.01 * amps[3]
 
 
+def test_the_resampling_kernel_reaches_the_phases_numpy_computes_for_the_grid():
+    """phase_resample makes its windows' grid phases itself: the times it finds are numpy's
+    np.interp at the grid numpy builds (first + 2 pi (w P + j / m)), bit for bit, through a
+    speed ramp, for windows from the first and from further on."""
+    from gear_dynamics.dsp.kernels import phase_resample
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(4e-5, 6e-5, 20000))
+    phi = 2 * np.pi * (1500.0 * t + 400.0 * t ** 2)          # the mesh phase, accelerating
+    x, x_rate = np.sin(phi), np.cos(phi) * 2 * np.pi * (1500.0 + 800.0 * t)
+    periods, m = 16, 64
+    base = np.arange(periods * m) / m
+    first = float(np.ceil(phi[0] / (2 * np.pi)) * 2 * np.pi)
+    for w0, count in ((0, 3), (5, 7)):
+        grid = first + 2 * np.pi * (np.arange(w0, w0 + count)[:, None] * periods + base)
+        tg, xg = np.empty(grid.size), np.empty(grid.size)
+        phase_resample(phi, t, x, x_rate, first, w0, count, periods, base, tg, xg)
+        assert np.array_equal(tg, np.interp(grid.ravel(), phi, t))
+        assert np.abs(xg - np.sin(grid.ravel())).max() < 1e-3      # the Hermite's error
+
+
 def test_orders_beyond_a_quarter_of_the_sampling_rate_are_not_reported():
     fs = 20000.0
     t = np.arange(int(0.5 * fs)) / fs

@@ -68,29 +68,37 @@ def hermite_indexed(t: np.ndarray, knots_t: np.ndarray, values: np.ndarray, rate
 
 @kernel
 def phase_resample(phi: np.ndarray, t: np.ndarray, x: np.ndarray, x_rate: np.ndarray,
-                   grid: np.ndarray, tg: np.ndarray,
-                   xg: np.ndarray) -> None:  # pragma: no cover - compiled
-    """The time each increasing grid phase is reached and the signal there, into tg and xg.
+                   first: float, w0: int, count: int, periods: int, base: np.ndarray,
+                   tg: np.ndarray, xg: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Windows' grid phases: the time each is reached and the signal there, into tg and xg.
 
-    tg: linear in phi between the samples that bracket the grid phase (as ``np.interp``);
-    xg: the cubic Hermite of (t, x, x_rate) at tg on that same sample interval (phi and t
-    increase together, so the phase's interval is the time's).
+    The grid: window w (``w0`` .. ``w0 + count - 1``) of ``periods`` mesh periods, its point
+    j at phase ``first + 2 pi (w periods + base[j])`` (rad; ``base`` the points' offsets in
+    periods, increasing, below ``periods``), written at ``(w - w0) base.size + j``: the
+    phases numpy computes for the same grid, without the grid's array. tg: linear in phi
+    between the samples that bracket the grid phase (as ``np.interp``); xg: the cubic Hermite
+    of (t, x, x_rate) at tg on that same sample interval (phi and t increase together, so the
+    phase's interval is the time's).
     """
     # Several grid points fall in one sample interval: its slope dt/dphi is computed once (the
     # same quotient as per point).
     j = -1
     t0 = h = slope = 0.0
-    for i in range(grid.size):
-        g = grid[i]
-        k = _interval(phi, max(j, 0), g)
-        if k != j:
-            j = k
-            t0 = t[j]
-            h = t[j + 1] - t0
-            slope = h / (phi[j + 1] - phi[j])
-        ti = t0 + (g - phi[j]) * slope
-        tg[i] = ti
-        xg[i] = _cubic((ti - t0) / h, h, x[j], x_rate[j], x[j + 1], x_rate[j + 1])
+    n = base.size
+    for w in range(count):
+        offset = float((w0 + w) * periods)
+        for q in range(n):
+            g = first + 2.0 * np.pi * (offset + base[q])
+            k = _interval(phi, max(j, 0), g)
+            if k != j:
+                j = k
+                t0 = t[j]
+                h = t[j + 1] - t0
+                slope = h / (phi[j + 1] - phi[j])
+            ti = t0 + (g - phi[j]) * slope
+            i = w * n + q
+            tg[i] = ti
+            xg[i] = _cubic((ti - t0) / h, h, x[j], x_rate[j], x[j + 1], x_rate[j + 1])
 
 
 @kernel

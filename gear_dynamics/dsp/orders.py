@@ -204,14 +204,16 @@ class OrderTracker:
              w0: int, count: int) -> None:
         """Windows ``w0`` .. ``w0 + count - 1`` of the run: resampled and transformed at once."""
         out, m, P = self.result, self.points_per_period, self.window_periods
-        grid = self._first + TWO_PI * (np.arange(w0, w0 + count)[:, None] * P + self._base)
-        tg, xg = np.empty(grid.size), np.empty(grid.size)
-        phase_resample(phi, t, x, x_rate, grid.ravel(), tg, xg)
-        tg = tg.reshape(grid.shape)
+        n = self._base.size
+        tg, xg = np.empty(count * n), np.empty(count * n)
+        # The grid's phases in the kernel, as numpy would compute them (the same bits).
+        phase_resample(phi, t, x, x_rate, self._first, w0, count, P, self._base, tg, xg)
+        tg = tg.reshape(count, n)
         folded = np.einsum('wpq->wq', xg.reshape(count, P, m))
-        parts = np.einsum('wq,qk->wk', folded, self._dft) / grid.shape[1]
+        parts = np.einsum('wq,qk->wk', folded, self._dft) / n
         spectra = parts[:, :self.orders] + 1j * parts[:, self.orders:]    # orders 1..orders
-        durations = np.interp(grid[:, -1] + TWO_PI / m, phi, t) - tg[:, 0]
+        last = self._first + TWO_PI * (np.arange(w0, w0 + count) * P + self._base[-1])
+        durations = np.interp(last + TWO_PI / m, phi, t) - tg[:, 0]
         per_period = np.diff(tg[:, ::m], axis=1)  # the fastest mesh period in each window
         if per_period.shape[1] == 0:
             return
