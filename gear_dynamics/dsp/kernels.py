@@ -219,7 +219,7 @@ def compile_kernels() -> bool:
     out, other = np.empty(4), np.empty(4)
     hermite_sorted(t, t, t, t, out)
     hermite_indexed(t, t, t, t, np.zeros(4, np.int64), other)
-    phase_resample(t, t, t, t, t[:2], out[:2], other[:2])
+    phase_resample(t, t, t, t, 0.0, 0, 1, 1, np.array([0.0, 0.25]), out[:2], other[:2])
     clean_pulse_times(t, 0.35, np.ones(2), np.empty(2), np.empty(8), 0, np.zeros(3, np.int64))
     tsa_accumulate(np.linspace(0.0, 7.0, 4), t, t, 0, 2, 1, np.zeros(2))
     stats = [getattr(f, 'stats', None) for f in (hermite_sorted, hermite_indexed,
