@@ -212,8 +212,8 @@ def clean_pulse_times(t: np.ndarray, tolerance: float, ring: np.ndarray, work: n
 def compile_kernels() -> bool:
     """Compile the kernels, or load them from numba's disk cache; True if all came from it.
 
-    Four points each: what a real-time caller runs before its timer starts, so that the first
-    order cut of a window does not compile in a callback.
+    A few points each: what a real-time caller runs before its timer starts, so that the
+    first order cut or synchronous average of a window does not compile in a callback.
     """
     t = np.arange(4.0)
     out, other = np.empty(4), np.empty(4)
@@ -222,7 +222,8 @@ def compile_kernels() -> bool:
     phase_resample(t, t, t, t, 0.0, 0, 1, 1, np.array([0.0, 0.25]), out[:2], other[:2])
     clean_pulse_times(t, 0.35, np.ones(2), np.empty(2), np.empty(8), 0, np.zeros(3, np.int64))
     tsa_accumulate(np.linspace(0.0, 7.0, 4), t, t, 0, 2, 1, np.zeros(2))
+    slope_along(np.arange(5.0), np.empty(5))        # the live condition monitor's TSA slopes
     stats = [getattr(f, 'stats', None) for f in (hermite_sorted, hermite_indexed,
                                                  phase_resample, clean_pulse_times,
-                                                 tsa_accumulate)]
+                                                 tsa_accumulate, slope_along)]
     return all(s is not None and s.cache_hits and not s.cache_misses for s in stats)
