@@ -451,12 +451,14 @@ def _comparison_line(key: str, e: dict[str, Any]) -> str:
 
 def cmd_twin(args: argparse.Namespace) -> int:
     """``twin``: the twin of a rig bag's run, recorded; how fast it went."""
-    from gear_dynamics.offline.rig_inputs import rig_inputs
+    from gear_dynamics.offline.rig_inputs import input_topics, rig_inputs
     from gear_dynamics.offline.twin import follow_rig
     remaps = _remaps(args)
     values = params_values(args)
     output_path(os.path.join(args.out, 'x'))
-    rec = read_recording(args.file)
+    # Only the measured inputs decoded: a rig's other topics (10 kHz accelerometers) are not
+    # the twin's and would hold the memory of every message.
+    rec = read_recording(args.file, set(input_topics(values, remaps).values()))
     inputs = rig_inputs(rec, values, remaps)
     for note in inputs.notes:
         print(f'gear-dynamics twin: warning: {note}', file=sys.stderr)

@@ -100,6 +100,7 @@ def record_dict(r: Any, t0_ns: int) -> dict[str, Any]:
 def cmd_track(args: argparse.Namespace) -> int:
     """Run ``track``: the tracker over the bag; the alarms, the last estimates; CSV, plot."""
     from gear_dynamics.offline.plots import plot_track
+    from gear_dynamics.offline.rig_inputs import input_topics
     from gear_dynamics.offline.track import track_bag
     values = params_values(args)
     signal = args.signal or str(values.get('track.signal', '')).strip()
@@ -109,12 +110,15 @@ def cmd_track(args: argparse.Namespace) -> int:
     settings = settings_of(args, values)
     output_path(args.csv)
     output_path(args.plot, 'plot')
-    rec = read_recording(args.file)
+    # Only the measured inputs decoded at once; the encoders are streamed, a rig's other
+    # topics (10 kHz accelerometers) not read.
+    remaps = _remaps(args.remaps)
+    rec = read_recording(args.file, set(input_topics(values, remaps).values()))
     spans = [c.last_ns - c.first_ns for c in rec.counts.values() if c.count]
     bar, update = progress_bar(max(1, int(max(spans, default=0) * 1e-9)),
                                not args.no_progress, unit='s')
     try:
-        result = track_bag(rec, values, settings, signal, _remaps(args.remaps), update)
+        result = track_bag(rec, values, settings, signal, remaps, update)
     finally:
         if bar is not None:
             bar.close()

@@ -98,6 +98,18 @@ def _values(rec: Recording, kind: str, topic: str, joint: str) -> tuple[list, in
     return out, missing
 
 
+def input_topics(values: Mapping[str, Any], remaps: Mapping[str, str]) -> dict[str, str]:
+    """The measured inputs of parameters ``values``: kind ('speed', 'torque') -> topic name.
+
+    The node's ``speed_measured`` / ``torque_measured`` as ``remaps`` maps them (a name or a
+    suffix), for each input whose source is a measurement: the topics a reader of a rig's bag
+    decodes for the twin (and no other: a rig's accelerometers at 10 kHz are not its inputs).
+    """
+    return {kind: remaps.get(MEASURED_TOPICS[kind], MEASURED_TOPICS[kind])
+            for kind, source in MEASURED_SOURCE.items()
+            if values.get(f'inputs.{kind}_source', 'command') == source}
+
+
 def rig_inputs(rec: Recording, values: Mapping[str, Any],
                remaps: Mapping[str, str]) -> RigInputs:
     """The measured inputs of a rig bag, as sim_node with parameters ``values`` takes them.
@@ -114,10 +126,7 @@ def rig_inputs(rec: Recording, values: Mapping[str, Any],
     cfg = params_file.realtime_config(values)
     joint = values.get('inputs.speed_joint', 'pinion')
     out = RigInputs()
-    for kind, source in MEASURED_SOURCE.items():
-        if values.get(f'inputs.{kind}_source', 'command') != source:
-            continue
-        name = remaps.get(MEASURED_TOPICS[kind], MEASURED_TOPICS[kind])
+    for kind, name in input_topics(values, remaps).items():
         topic = rec.topic_of(name)
         if topic is None:
             raise RecordingError(f'{rec.path}: no topic {name!r} for the measured {kind} '
