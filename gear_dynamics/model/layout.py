@@ -67,3 +67,7 @@ N_STATS = 5
 #: extreme refinement).
 W_ROWS = 10
 W_START = 9
+#: Row 9 from entry 1: the last RK4 step's inputs at its three stage times, (g, shift,
+#: cos phi, sin phi) each, which the tangents' step of the same sub-step reads instead of
+#: evaluating them again.
+W_STAGE_INPUTS = 1

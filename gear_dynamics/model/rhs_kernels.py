@@ -173,30 +173,50 @@ def rhs(tau: float, phase: float, omega: float, alpha: float, y: np.ndarray, reg
     return dynamics(y, g, drive, shift, region, m[0], dy)
 
 
+@kernel(inline='always')
+def stage_inputs(tau: float, phase: float, omega: float, alpha: float, region: int, m: tuple,
+                 w: np.ndarray, k: int) -> tuple[float, float, float]:
+    """:func:`excitation` at RK4 stage time k (0..2), kept in row W_START of ``w``.
+
+    Returns (g, drive, shift); keeps (g, shift, cos phi, sin phi) from entry
+    W_STAGE_INPUTS + 4 k for :func:`tangent_rk4` of the same sub-step.
+    """
+    c1 = math.cos(phase)
+    s1 = math.sin(phase)
+    g, drive, shift = excitation_at(tau, phase, c1, s1, omega, alpha, region, m)
+    j = L.W_STAGE_INPUTS + 4 * k
+    w[L.W_START, j] = g
+    w[L.W_START, j + 1] = shift
+    w[L.W_START, j + 2] = c1
+    w[L.W_START, j + 3] = s1
+    return g, drive, shift
+
+
 @kernel
 def rk4(y: np.ndarray, tau: float, phase: float, omega: float, alpha: float, h: float,
         region: int, m: tuple, w: np.ndarray) -> None:
     """One classical RK4 step of length h in a fixed region; the result goes to w[5].
 
-    ``w`` is a work array of at least 6 rows of 14: k1..k4, a stage state, the result. The
-    inputs are evaluated at the three distinct stage times only (stages 2 and 3 share theirs).
+    ``w`` is a (W_ROWS, 14) work array: k1..k4, a stage state, the result, and the inputs at
+    the three distinct stage times (stages 2 and 3 share theirs), which are evaluated there
+    only, in row W_START from W_STAGE_INPUTS (for :func:`tangent_rk4` of the same sub-step).
     """
     p = m[0]
     hh = 0.5 * h
-    g, drive, sh = excitation(tau, phase, omega, alpha, region, m)
+    g, drive, sh = stage_inputs(tau, phase, omega, alpha, region, m, w, 0)
     dynamics(y, g, drive, sh, region, p, w[0])
     for i in range(L.N_STATE):
         w[4, i] = y[i] + hh * w[0, i]
-    g, drive, sh = excitation(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
-                          omega + alpha * hh, alpha, region, m)
+    g, drive, sh = stage_inputs(tau + hh, phase + omega * hh + 0.5 * alpha * hh * hh,
+                                omega + alpha * hh, alpha, region, m, w, 1)
     dynamics(w[4], g, drive, sh, region, p, w[1])
     for i in range(L.N_STATE):
         w[4, i] = y[i] + hh * w[1, i]
     dynamics(w[4], g, drive, sh, region, p, w[2])
     for i in range(L.N_STATE):
         w[4, i] = y[i] + h * w[2, i]
-    g, drive, sh = excitation(tau + h, phase + omega * h + 0.5 * alpha * h * h, omega + alpha * h,
-                          alpha, region, m)
+    g, drive, sh = stage_inputs(tau + h, phase + omega * h + 0.5 * alpha * h * h,
+                                omega + alpha * h, alpha, region, m, w, 2)
     dynamics(w[4], g, drive, sh, region, p, w[3])
     for i in range(L.N_STATE):
         w[5, i] = y[i] + h / 6.0 * (w[0, i] + 2.0 * w[1, i] + 2.0 * w[2, i] + w[3, i])

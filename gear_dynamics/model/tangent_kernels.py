@@ -12,7 +12,7 @@ import numpy as np
 
 from gear_dynamics.model import layout as L
 from gear_dynamics.model.jit import kernel
-from gear_dynamics.model.rhs_kernels import accelerations, dynamics, excitation
+from gear_dynamics.model.rhs_kernels import accelerations, dynamics
 from gear_dynamics.model.tooth_kernels import fault_inputs
 
 #: Rows of the tangent work array ``wv``: the four stage slopes, the stage tangent, the stage
@@ -133,18 +133,16 @@ def tangent_rk4(tan: np.ndarray, dm: np.ndarray, y: np.ndarray, w: np.ndarray, t
     """
     p = m[0]
     hh = 0.5 * h
-    # The stage times of :func:`rk4`: A depends on them only (the equations are linear in y).
+    # The stage times of :func:`rk4`: A depends on them only (the equations are linear in y);
+    # the inputs there are the state's step's (row W_START of w: g, shift, cos, sin each).
     ph1 = phase + omega * hh + 0.5 * alpha * hh * hh
     ph2 = phase + omega * h + 0.5 * alpha * h * h
-    g0, _, sh0 = excitation(tau, phase, omega, alpha, region, m)
-    g1, _, sh1 = excitation(tau + hh, ph1, omega + alpha * hh, alpha, region, m)
-    g2, _, sh2 = excitation(tau + h, ph2, omega + alpha * h, alpha, region, m)
+    j = L.W_STAGE_INPUTS
+    e = w[L.W_START]
+    g0, sh0, c0, s0 = e[j], e[j + 1], e[j + 2], e[j + 3]
+    g1, sh1, c1, s1 = e[j + 4], e[j + 5], e[j + 6], e[j + 7]
+    g2, sh2, c2, s2 = e[j + 8], e[j + 9], e[j + 10], e[j + 11]
     forced = dm.shape[1] > 0
-    c0 = s0 = c1 = s1 = c2 = s2 = 0.0
-    if forced:
-        c0, s0 = math.cos(phase), math.sin(phase)
-        c1, s1 = math.cos(ph1), math.sin(ph1)
-        c2, s2 = math.cos(ph2), math.sin(ph2)
     dg0 = dd0 = dg1 = dd1 = dg2 = dd2 = 0.0
     for d in range(tan.shape[0]):
         if forced:
