@@ -335,11 +335,11 @@ def test_a_marked_script_keeps_the_state_a_replay_to_its_sample_has():
     marked.replay_to(ReplayScript.of(events).marked(mark), end)
     upto = VirtualGearPair.from_snapshot(p0, start, run.config)
     upto.replay_to([e for e in events if e.sample_index <= mark], mark)
-    assert marked.marked == upto.snapshot()
+    assert marked.marks == {mark: (upto.snapshot(), None)}
     assert marked.snapshot() == run.snapshot()
     past = VirtualGearPair.from_snapshot(p0, start, run.config)
     past.replay_to(ReplayScript.of(events).marked(end + 5), end)
-    assert past.marked is None and past.snapshot() == run.snapshot()
+    assert past.marks == {} and past.snapshot() == run.snapshot()
 
 
 def test_samples_on_demand_are_the_batch_bit_for_bit():

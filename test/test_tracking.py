@@ -199,37 +199,80 @@ def _fields(res):
                   r.residual, r.note, [a.text(0) for a in r.alarms])) for r in res.records]
 
 
-def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_run, step_result,
+def _step_track(step_run):
+    return track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
+                     TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS)
+
+
+def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_run,
                                                                            monkeypatch):
     """A window's first run passes the next window's start on the follower's set: the follower
     takes its state there instead of running (once a window, its cost). Tracking with that
     off (no mark in the scripts: the follower runs every stretch) gives the same records, to
-    the bit; with it on the follower runs only where a window's set was not its own."""
+    the bit; with it on the follower runs only where a window's set was not its own. (Each
+    window's run from the follower's state: :attr:`Tracker.carry` off.)"""
     from gear_dynamics.realtime import VirtualGearPair
     from gear_dynamics.realtime.events import ReplayScript
-    monkeypatch.setattr(ReplayScript, 'marked', lambda self, sample: self)
+    from gear_dynamics.tracking.tracker import Tracker
+    monkeypatch.setattr(Tracker, 'carry', False)
     calls = []
     real = VirtualGearPair.replay_to
     monkeypatch.setattr(VirtualGearPair, 'replay_to',
                         lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
-    alone = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
-                      TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS)
-    windows = len(alone.records)
-    assert windows > 10 and len(calls) == windows       # every stretch by the follower
-
-    assert _fields(alone) == _fields(step_result)
-    monkeypatch.undo()
-    calls.clear()
-    monkeypatch.setattr(VirtualGearPair, 'replay_to',
-                        lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
-    again = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
-                      TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS)
-    assert _fields(again) == _fields(step_result)
+    again = _step_track(step_run)
+    windows = len(again.records)
     # The first stretch, and those after a window whose set the follower then left (a change
     # found: the follower goes on with the estimate).
     changed = sum(1 for a, b in zip(again.records, again.records[1:])
                   if not np.array_equal(a.found, b.found) or a.found.any())
     assert len(calls) <= 1 + changed < windows
+    calls.clear()
+    monkeypatch.setattr(ReplayScript, 'marked', lambda self, sample: self)
+    alone = _step_track(step_run)
+    assert len(alone.records) == windows > 10 and len(calls) == windows  # every stretch
+    assert _fields(alone) == _fields(again)
+
+
+def test_a_window_goes_on_from_the_last_ones_run_with_the_estimates_of_a_fresh_start(
+        step_run, step_result, monkeypatch):
+    """Tracker.carry: where windows touch on the follower's set, a window's first run goes on
+    from the last one's at its start, state and sensitivities, instead of simulating the skip
+    again from the follower's state with the equilibrium's sensitivities. Through the 10 %
+    step (a change found, converging, the follower on the new set) the records are those of
+    the fresh starts: every estimate within 1e-6 of its standard error (the skip's transient
+    is gone in both), the same windows held, the same alarms; the windows that go on (all
+    while no change is found) simulate the window alone instead of window + skip."""
+    from gear_dynamics.realtime import VirtualGearPair
+    from gear_dynamics.tracking.tracker import Tracker
+    spans = {True: [], False: []}
+    real = VirtualGearPair.replay_sensitivity
+
+    def counted(self, script, to_index, *a, **k):
+        spans[k.get('tangents') is not None].append(to_index - self.sample_index)
+        return real(self, script, to_index, *a, **k)
+    monkeypatch.setattr(VirtualGearPair, 'replay_sensitivity', counted)
+    carried = _step_track(step_run)
+    assert _fields(carried) == _fields(step_result)                  # the default
+    went_on = len(spans[True])
+    simulated = sum(spans[True]) + sum(spans[False])
+    monkeypatch.setattr(Tracker, 'carry', False)
+    spans[True].clear()
+    spans[False].clear()
+    fresh = _step_track(step_run)
+    assert not spans[True]
+    windows = len(carried.records)
+    assert len(fresh.records) == windows > 15
+    # Every window before the step but the first; once a change is found, the follower goes
+    # on with each window's estimate (a new set each window: those start fresh).
+    assert sum(1 for r in carried.records if _t(carried, r) < STEP_AT) - 1 <= went_on < windows
+    assert sum(spans[False]) > 1.1 * simulated
+    for a, b in zip(carried.records, fresh.records):
+        assert (a.start_ns, a.end_ns, a.note) == (b.start_ns, b.end_ns, b.note)
+        np.testing.assert_array_equal(a.determined, b.determined)
+        np.testing.assert_array_equal(a.found, b.found)
+        assert [x.text(0) for x in a.alarms] == [x.text(0) for x in b.alarms]
+        assert np.all(np.abs(a.value - b.value) <= 1e-6 * b.se)
+        assert np.allclose(a.se, b.se, rtol=1e-6, atol=0)
 
 
 def test_the_twin_following_in_its_own_thread_gives_the_records_of_running_it_first(

@@ -125,9 +125,24 @@ def rotation_te(y: np.ndarray, phase: np.ndarray | float,
     """
     a1, a2, a3 = params.directions
     y = np.asarray(y, dtype=float)
-    translation = (a1 * (y[..., 3] - y[..., 0]) + a2 * (y[..., 1] - y[..., 4])
-                   + a3 * (y[..., 2] - y[..., 5]))
-    return (y[..., LAMBDA] + static_te(phase, params) - translation) / a3
+    return (y[..., LAMBDA] + static_te(phase, params) - _translation(y, params)) / a3
+
+
+def rotation_te_tangent(s: np.ndarray, params: DimensionlessParams) -> np.ndarray:
+    """:func:`rotation_te`'s part linear in the state, dimensionless: of a tangent ``s``.
+
+    ``(lambda - a1 (x2 - x1) - a2 (y1 - y2) - a3 (z1 - z2)) / a3`` of s (..., 14 or 7): the
+    derivative of the rotational TE along s where the static TE itself does not move.
+    """
+    s = np.asarray(s, dtype=float)
+    return (s[..., LAMBDA] - _translation(s, params)) / params.directions[2]
+
+
+def _translation(y: np.ndarray, params: DimensionlessParams) -> np.ndarray:
+    """The bearings' translations' share of lambda, a1 (x2 - x1) + a2 (y1 - y2) + a3 (z1 - z2)."""
+    a1, a2, a3 = params.directions
+    return (a1 * (y[..., 3] - y[..., 0]) + a2 * (y[..., 1] - y[..., 4])
+            + a3 * (y[..., 2] - y[..., 5]))
 
 
 def mesh_load(lam: np.ndarray | float, phase: np.ndarray | float,

@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable
 import numpy as np
 
 from gear_dynamics.model import kernels as K
-from gear_dynamics.model.gear_pair import rotation_te, static_te
+from gear_dynamics.model.gear_pair import rotation_te_tangent
 from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.sensitivity import static_te_tangent
 from gear_dynamics.realtime import kernels as RK
@@ -34,9 +34,10 @@ class SensitivityError(ValueError):
 class ReplayMixin:
     """The replay family of :class:`VirtualGearPair` (SI outputs, integer-ns stamps)."""
 
-    #: The run's :meth:`snapshot` where a replay last passed a :class:`Mark` of its script
-    #: (:meth:`ReplayScript.marked`), or None.
-    marked: dict | None = None
+    #: Where the last replay passed a :class:`Mark` of its script (:meth:`ReplayScript.marked`):
+    #: sample index -> (the run's :meth:`snapshot` there, the carried sensitivities there or
+    #: None where the replay carried none).
+    marks: dict[int, tuple[dict, np.ndarray | None]] = {}
 
     def _follow_events(self, run: FollowedEvents) -> Rows:
         """Advance to each event's sample and apply it (torque, speed, ramp), compiled.
@@ -138,7 +139,8 @@ class ReplayMixin:
 
     def replay_sensitivity(self, events: Iterable[RunEvent] | ReplayScript, to_index: int,
                            quantity: str, directions: np.ndarray,
-                           restarts: Iterable[int] = (), *, from_state: bool = False
+                           restarts: Iterable[int] = (), *, from_state: bool = False,
+                           tangents: np.ndarray | None = None
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`replay_series` from the static equilibrium, with the output's sensitivities.
 
@@ -163,6 +165,11 @@ class ReplayMixin:
             under the load there: they are then those of the run given its state at the start
             once that start's transient has died out (a tracker's window, whose first ``skip``
             seconds it does not compare). A speed ramp in progress goes on.
+        tangents : numpy.ndarray, optional
+            With ``from_state``: the sensitivities of the state to start with, (n, 14) in the
+            core's scaled units, as a :class:`Mark` of an earlier replay along the same
+            ``directions`` kept them (:attr:`marks`): the run then goes on as that replay
+            went on, its sensitivities those of the whole run from that replay's start.
 
         Returns
         -------
@@ -187,6 +194,11 @@ class ReplayMixin:
         width = K.N_PARAMS + sum(a.size for a in model.arrays[1:5])
         if dm.ndim != 2 or dm.shape[1] != width:
             raise ValueError(f'directions: shape {dm.shape}, (n, {width}) for this gear set')
+        if tangents is not None:
+            tangents = np.asarray(tangents, dtype=float)
+            if not from_state or tangents.shape != (n, K.N_STATE):
+                raise ValueError(f'tangents: shape {tangents.shape} from a state, (n, '
+                                 f'{K.N_STATE}) of the directions')
         self._tangents = (np.zeros((n, K.N_STATE)), dm, np.empty((K.WV_ROWS, K.N_STATE)))
         parts: list[tuple[np.ndarray, ...]] = []
 
@@ -201,7 +213,9 @@ class ReplayMixin:
         script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
         restarts = list(restarts)
         try:
-            if from_state:
+            if tangents is not None:
+                self._tangents[0][:] = tangents
+            elif from_state:
                 self._tangents_at_rest(self.scaling.f_1m(self.commands.torque))
             else:
                 self._to_equilibrium()
@@ -224,11 +238,9 @@ class ReplayMixin:
             elif quantity == 'dte_rate':
                 out[d] = t[:, K.Y_LAMBDA_DOT] * b * s.omega_n
             else:   # rotation_te is linear in the state, plus the static TE's own change
-                a3 = self.directions[2]
-                out[d] = (rotation_te(t, rows[:, K.T_PHASE], self.params)
-                          - static_te(rows[:, K.T_PHASE], self.params) / a3
+                out[d] = (rotation_te_tangent(t, self.params)
                           + static_te_tangent(rows[:, K.T_PHASE], dm[d], self.engine.model)
-                          / a3) * b
+                          / self.directions[2]) * b
         return out
 
     def _series(self, rows: np.ndarray, quantity: str) -> np.ndarray:
@@ -252,6 +264,7 @@ class ReplayMixin:
 
         script = events if isinstance(events, ReplayScript) else ReplayScript.of(events)
         items = list(script.items)
+        self.marks = {}
         pos = 0
         while pos < len(items):
             item = items[pos]
@@ -259,7 +272,9 @@ class ReplayMixin:
                 pos += 1
                 if item.index <= to_index:
                     group.append(self._advance_rows(item.index, catch_up=False, window=False))
-                    self.marked = self.snapshot()
+                    tan = self._tangents[0]
+                    self.marks[item.index] = (self.snapshot(),
+                                              tan.copy() if tan.shape[0] else None)
                 continue
             if isinstance(item, int):         # a stop: the tangents restart from here
                 pos += 1

@@ -7,9 +7,12 @@ parameters every ``every`` seconds from the last ``window`` seconds:
 
 1. a follower (the twin's gear set, the same events) carries the commands to the start of the
    window's run, ``skip`` before the window; it costs a plain run;
-2. the current estimate's run from the static equilibrium there, with the exact forward
-   sensitivities of its rotation TE (:meth:`VirtualGearPair.replay_sensitivity`), against the
-   measured TE at its stamps (the encoders' zero removed over the window);
+2. the current estimate's run from the follower's state there, with the exact forward
+   sensitivities of its rotation TE (:meth:`VirtualGearPair.replay_sensitivity`) from the
+   static equilibrium's, against the measured TE at its stamps (the encoders' zero removed
+   over the window). Where the last window's run passed this window's start on the same gear
+   set (windows that touch, no change found), this run goes on from there instead, state and
+   sensitivities: no ``skip`` to simulate again, and no start transient in the sensitivities;
 3. the window's Gauss-Newton step and the tracked estimate's update
    (:mod:`gear_dynamics.tracking.estimator`), the change detector
    (:mod:`gear_dynamics.tracking.detector`), one :class:`TrackRecord`.
@@ -189,6 +192,12 @@ class Tracker:
     direction or a window shorter than one mesh period at the operating speed.
     """
 
+    #: Whether a window's first run goes on from the last one's where it can (state and
+    #: sensitivities) rather than from the follower's state ``skip`` before the window with
+    #: the equilibrium's sensitivities: the same run, cheaper by the skip, its sensitivities
+    #: without the start's transient (the estimates agree to 1e-11 standard errors).
+    carry = True
+
     def __init__(self, settings: TrackSettings, phys: PhysicalParams, config: RealtimeConfig,
                  snapshot: dict) -> None:
         self.settings = settings
@@ -217,6 +226,9 @@ class Tracker:
         #: (sample, snapshot, gear set): the last window's run where the next window's run
         #: starts, which the follower takes instead of running there itself.
         self._kept: tuple[int, dict, PhysicalParams] | None = None
+        #: (sample, snapshot, sensitivities, gear set): the last window's run where the next
+        #: window begins, which that window's first run goes on from (:attr:`carry`).
+        self._carried: tuple[int, dict, np.ndarray, PhysicalParams] | None = None
         self.windows = 0
         self.skipped = 0
         #: Windows :meth:`step` computes at most before it skips to the newest (live); None:
@@ -336,7 +348,9 @@ class Tracker:
         if self._follow_to(run_start):              # the twin's gear set changed: start over
             self._base(self._follower.phys)
         snap = self._follower.snapshot()
-        events = list(itertools.takewhile(lambda e: e.sample_index < end, self._events))
+        # Up to the window's end, the events at it too: they act after its last sample, and a
+        # run that passes them is where the next window can go on from.
+        events = list(itertools.takewhile(lambda e: e.sample_index <= end, self._events))
         start_ns = int(self._follower.sample_ns(run_start + self._skip))
         end_ns = int(self._follower.sample_ns(end))
         t_meas, y = self._signal_in(start_ns, end_ns)
@@ -349,17 +363,28 @@ class Tracker:
         if not rms > 0:
             return self._held(start_ns, end_ns, 'the measured TE is constant: held',
                               t_meas.size)
-        script = ReplayScript.of(events)
+        carried, self._carried = self._carried, None
+        begin = end - self._window
+        if not (self.carry and carried is not None and carried[0] == begin and
+                carried[3] == self._follower.phys == self._set_at(self._run_x)[0]):
+            carried = None
         # The window's Gauss-Newton iteration from where the follower runs: once, where the
         # estimate is near (the steady state, a drift); again from where a step led while
         # what it leaves is structure (a change): the window is then one of converging.
-        x, iterations = self._run_x, 0
+        x, iterations, script = self._run_x, 0, None
         while True:
             try:
-                # The first run is on the follower's set from its state: where it passes the
-                # next window's run start, the follower's own state there (_follow_to).
-                fit = self._fit_at(x, snap, script, end, t_meas, y, rms,
-                                   run_start + self._every if iterations == 0 else None)
+                # The first run is on the follower's set from its state (or from the last
+                # window's run at this window's start): where it passes the next window's run
+                # start, the follower's own state there (_follow_to), and the next window's
+                # start, what that window goes on from.
+                if iterations == 0 and carried is not None:
+                    fit = self._fit_at(x, carried[1], ReplayScript.of(
+                        [e for e in events if e.sample_index > begin]), end, t_meas, y, rms,
+                        True, carried[2])
+                else:
+                    script = script or ReplayScript.of(events)
+                    fit = self._fit_at(x, snap, script, end, t_meas, y, rms, iterations == 0)
             except (SensitivityError, ParameterError, ValueError) as e:
                 return self._held(start_ns, end_ns, f'the run could not be followed ({e}): '
                                   'held', t_meas.size)
@@ -395,23 +420,31 @@ class Tracker:
         return fit.residual <= s.max_residual and fit.correlation <= s.max_correlation
 
     def _fit_at(self, x: np.ndarray, snap: dict, script: ReplayScript, end: int,
-                t_meas: np.ndarray, y: np.ndarray, rms: float,
-                keep: int | None = None) -> WindowFit:
+                t_meas: np.ndarray, y: np.ndarray, rms: float, first: bool = False,
+                tangents: np.ndarray | None = None) -> WindowFit:
         """The window's Gauss-Newton step from log-parameters ``x``: one run with slopes.
 
-        ``keep``: a sample before ``end`` whose state the run keeps for the follower.
+        From ``snap`` with the equilibrium's sensitivities, or with ``tangents`` (the last
+        window's run's, kept where ``snap`` was). ``first``: the window's first run, which
+        keeps its state where the next window's run starts (for the follower) and where the
+        next window begins (:attr:`_carried`).
         """
         s = self.settings
         phys, directions = self._set_at(x)
         # From the follower's state: on the orbit the rig's history chose, where a run from
         # the equilibrium may settle on another (a jump, a subharmonic's other phase).
         v = VirtualGearPair.from_snapshot(phys, snap, self._follower.config)
-        if keep is not None and keep < end:
-            script = script.marked(keep)
+        keep = end + self._every - self._window - self._skip    # the next window's run start
+        follow_on = end + self._every - self._window           # the next window's start
+        if first:
+            for k in sorted({k for k in (keep, follow_on) if v.sample_index <= k <= end}):
+                script = script.marked(k)
         t_ns, series, _, slopes = v.replay_sensitivity(script, end, 'rotation_te', directions,
-                                                       from_state=True)
-        if v.marked is not None:
-            self._kept = (keep, v.marked, phys)
+                                                       from_state=True, tangents=tangents)
+        if first and keep in v.marks:
+            self._kept = (keep, v.marks[keep][0], phys)
+        if first and follow_on in v.marks:
+            self._carried = (follow_on, *v.marks[follow_on], phys)
         ref = int(t_ns[0])
         at = (t_meas - ref).astype(float)
         grid = (t_ns - ref).astype(float)
@@ -482,7 +515,9 @@ class Tracker:
         if det.any():
             # The follower goes on with the estimate: its state stays on the rig's orbit.
             try:
-                self._follower.set_physical(self._set_at(self._run_x)[0])
+                phys = self._set_at(self._run_x)[0]
+                if phys != self._follower.phys:      # the same set: nothing to change
+                    self._follower.set_physical(phys)
             except ParameterError:
                 pass                  # an estimate the core refuses: the follower keeps its own
         ratio = np.exp(self.x - self.reference)
