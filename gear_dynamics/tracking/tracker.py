@@ -229,6 +229,8 @@ class Tracker:
         #: (sample, snapshot, sensitivities, gear set): the last window's run where the next
         #: window begins, which that window's first run goes on from (:attr:`carry`).
         self._carried: tuple[int, dict, np.ndarray, PhysicalParams] | None = None
+        #: The twin the windows' runs are made on (kept while their gear set is the same).
+        self._runner: VirtualGearPair | None = None
         self.windows = 0
         self.skipped = 0
         #: Windows :meth:`step` computes at most before it skips to the newest (live); None:
@@ -433,7 +435,11 @@ class Tracker:
         phys, directions = self._set_at(x)
         # From the follower's state: on the orbit the rig's history chose, where a run from
         # the equilibrium may settle on another (a jump, a subharmonic's other phase).
-        v = VirtualGearPair.from_snapshot(phys, snap, self._follower.config)
+        v = self._runner
+        if v is None or v.phys is not phys or v.config is not self._follower.config:
+            v = self._runner = VirtualGearPair.from_snapshot(phys, snap, self._follower.config)
+        else:                       # the last window's twin, on the same set: its state anew
+            v.restore(snap)
         keep = end + self._every - self._window - self._skip    # the next window's run start
         follow_on = end + self._every - self._window           # the next window's start
         if first:
