@@ -34,25 +34,28 @@ class ParameterError(ValueError):
 def check_real(key: str, value: Any, *, lo: float | None = None, hi: float | None = None,
                lo_open: bool = False, hi_open: bool = False) -> float:
     """Return ``value`` as a float, or raise :class:`ParameterError` if it is out of range."""
-    lo_s = '' if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
-    hi_s = '' if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
-    allowed = 'a finite real number' + (' ' if lo_s or hi_s else '') + ' and '.join(
-        s for s in (lo_s, hi_s) if s)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         try:
             import numpy as np
             if not isinstance(value, np.floating | np.integer):
-                raise ParameterError(key, value, allowed)
+                raise ParameterError(key, value, _allowed(lo, hi, lo_open, hi_open))
         except ImportError:  # pragma: no cover - numpy is a dependency
-            raise ParameterError(key, value, allowed) from None
+            raise ParameterError(key, value, _allowed(lo, hi, lo_open, hi_open)) from None
     v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(key, value, allowed)
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ParameterError(key, value, allowed)
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise ParameterError(key, value, allowed)
+    # The message is built only for a refusal: a measured input (a rig's 2 000 a second) is
+    # checked here on every sample.
+    if not math.isfinite(v) or (lo is not None and (v < lo or (lo_open and v == lo))) or \
+            (hi is not None and (v > hi or (hi_open and v == hi))):
+        raise ParameterError(key, value, _allowed(lo, hi, lo_open, hi_open))
     return v
+
+
+def _allowed(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
+    """What :func:`check_real` allows, in words (``a finite real number >= 0 and <= 1``)."""
+    lo_s = '' if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
+    hi_s = '' if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
+    return 'a finite real number' + (' ' if lo_s or hi_s else '') + ' and '.join(
+        s for s in (lo_s, hi_s) if s)
 
 
 def check_series(key: str, value: Any, *, lo: float | None = None,
