@@ -17,7 +17,7 @@ PYTEST_ARGS ?=
 TEST_JOBS ?= 2
 XDIST := -n $(TEST_JOBS) --dist loadgroup
 
-.PHONY: test test-fast run bench lint clean venv
+.PHONY: test test-fast run bench lint clean kernels venv
 
 venv: $(STAMP)
 
@@ -55,3 +55,11 @@ lint: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache
+
+# After editing a kernel module: numba's cache checks only the file a compiled function is
+# defined in, so a kernel that inlines one from another file would run its old code. This
+# empties the package's kernel cache and compiles every kernel again.
+kernels: $(STAMP)
+	find gear_dynamics -name '*.nbi' -delete -o -name '*.nbc' -delete
+	$(PY) -c "from gear_dynamics.realtime import compile_kernels; k = compile_kernels(); \
+		print(f'gear_dynamics: numba kernels compiled in {k.seconds:.1f} s')"
