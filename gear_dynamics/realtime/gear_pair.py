@@ -124,6 +124,7 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
         self._constants: tuple[Any, Any, np.ndarray] | None = None    # _segment_constants
+        self._grid: TimeGrid | None = None                             # grid, while it holds
         # The compiled segment loop's work arrays (it allocates nothing).
         self._at = np.zeros(RK.N_AT, dtype=np.int64)
         self._seg = np.zeros(RK.N_SEG)
@@ -256,7 +257,13 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
     @property
     def grid(self) -> TimeGrid:
         """The sample grid now (its origin moves on skips and clock jumps)."""
-        return TimeGrid(self._t0_ns, self.config.sample_rate)
+        grid = self._grid
+        if grid is None or grid.t0_ns != self._t0_ns or \
+                grid.sample_rate != self.config.sample_rate:
+            # Kept while it holds: a rig's measured inputs look their samples up on it twice a
+            # millisecond.
+            grid = self._grid = TimeGrid(self._t0_ns, self.config.sample_rate)
+        return grid
 
     def measure_speed(self, stamp_ns: int, speed: float) -> None:
         """Follow a measured pinion speed (rad/s) taken at ``stamp_ns`` (caller's clock).
@@ -355,8 +362,9 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
                 self._log('speed', value=goal)
             speeds.popleft()
             self._following_speed = True
-        due = [k for k in (next_torque, next_speed) if k >= 0]
-        return min(due) if due else -1
+        if next_torque < 0 or 0 <= next_speed < next_torque:
+            return next_speed
+        return next_torque
 
     def _begin_ramp(self, speed: float, end: int) -> None:
         """Ramp omega_h linearly from now to ``speed`` (rad/s), landing on sample ``end``."""
@@ -474,13 +482,20 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
 
     @classmethod
     def from_snapshot(cls, phys: PhysicalParams, snap: dict,
-                      config: RealtimeConfig | None = None) -> VirtualGearPair:
+                      config: RealtimeConfig | None = None,
+                      reuse: VirtualGearPair | None = None) -> VirtualGearPair:
         """A twin of the run a :meth:`snapshot` was taken of: gear set ``phys``, its settings.
 
         The one way a recording's start state becomes a running core (``resimulate``,
-        ``calibrate``). Raises KeyError for a snapshot without an entry, TypeError for a value
-        of another type.
+        ``calibrate``). ``reuse``: a twin made so before, on this very gear set and config
+        object, continued from the snapshot instead of a new one (a tracker's windows: the
+        same replays, without a gear set's packing and step check each; its counters are not
+        reset). Raises KeyError for a snapshot without an entry, TypeError for a value of
+        another type.
         """
+        if reuse is not None and reuse.phys is phys and reuse.config is config:
+            reuse.restore(snap)
+            return reuse
         v = cls(phys, float(snap['speed_target']), torque=float(snap['torque_target']),
                 config=config)
         v.restore(snap)
@@ -591,16 +606,21 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         end = self._n + n_todo
         at = self._start_at()
         was_reset = False
+        # What a segment is given, looked up once (a rig's inputs end one every 0.5 ms); a
+        # fault's restart makes a new state.
+        y, clock, model = self.state.y, self.state.clock, self.engine.model.arrays
+        cmd, w, tangents, stats, seg = (self.commands.state, self._w, self._tangents,
+                                        self._stats, self._seg)
         while self._n < end:
             due = self._due_measurements()
             cap = end - self._n if due < 0 else min(end - self._n, due * sub - self._n)
-            bad = RK.run_segment(self.state.y, self.state.clock, self.engine.model.arrays,
-                                 self.commands.state, self._segment_constants(), at, cap, out,
-                                 idx, self._w, self._tangents, self._stats, self._seg)
+            bad = RK.run_segment(y, clock, model, cmd, self._segment_constants(), at, cap, out,
+                                 idx, w, tangents, stats, seg)
             self._n = int(at[RK.AT_N])
             if bad >= 0:
                 self._fault_at(out[bad])
                 was_reset = True
+                y, clock = self.state.y, self.state.clock
         self._apply_torque(self.commands.torque)          # the packed load, to params.f_1m
         k = int(at[RK.AT_ROWS])
         out, idx = out[:k], idx[:k]

@@ -435,11 +435,9 @@ class Tracker:
         phys, directions = self._set_at(x)
         # From the follower's state: on the orbit the rig's history chose, where a run from
         # the equilibrium may settle on another (a jump, a subharmonic's other phase).
-        v = self._runner
-        if v is None or v.phys is not phys or v.config is not self._follower.config:
-            v = self._runner = VirtualGearPair.from_snapshot(phys, snap, self._follower.config)
-        else:                       # the last window's twin, on the same set: its state anew
-            v.restore(snap)
+        # The last window's twin where the set is the same: its state anew.
+        v = self._runner = VirtualGearPair.from_snapshot(phys, snap, self._follower.config,
+                                                         reuse=self._runner)
         keep = end + self._every - self._window - self._skip    # the next window's run start
         follow_on = end + self._every - self._window           # the next window's start
         if first:
