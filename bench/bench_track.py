@@ -20,9 +20,11 @@ gear.ch at the defaults (0.5 s windows every 0.5 s):
   default set's period-6 response at 3000 rpm, the load halved and back): alarms (must be 0),
   detections (CUSUM finds; the threshold's false-detection rate), the windows' z's spread;
 * ``speed``: one bag of 60 s tracked for 1 and for 4 parameters (khm1, ch, e_r[0],
-  khm2), as real-time factors of the whole command (read, the twin's events, the tracker):
-  the twin following the inputs in its thread (the default) and run first, alternated,
-  fastest of 3 each; and of the tracker alone (the second, less reading and the follower).
+  khm2), as real-time factors: ``gear-dynamics track`` run in this process (its reading,
+  the twin's events, the tracker; not the interpreter's start), fastest of 3; ``track_bag``
+  of the bag read whole, the twin following the inputs in its thread (the default) and run
+  first, alternated, fastest of 3 each; and of the tracker alone (the second, less reading
+  and the follower).
 
 Per-seed results are kept in ``--cache`` (JSON), so a run can be stopped and continued.
 
@@ -159,10 +161,36 @@ def speed_case() -> dict:
                     res = _track(run, keys, follower_thread=ahead)
                     times[ahead].append(time.perf_counter() - t)
             whole, first = min(times[True]), min(times[False])
+            command = min(_command(run, keys) for _ in range(3))
             out[label] = {'whole_x': res.seconds / whole, 'first_x': res.seconds / first,
-                          'tracker_x': res.seconds / max(1e-9, first - base)}
+                          'tracker_x': res.seconds / max(1e-9, first - base),
+                          'command_x': res.seconds / command}
     out['read_and_events_s'] = base
     return out
+
+
+def _command(run, keys) -> float:
+    """Wall seconds of ``gear-dynamics track`` on the bag in this process (what a user runs,
+    less the interpreter's start and the imports): it reads the inputs at once, streams the
+    encoders, and keeps the bag's messages out of the collector's scans."""
+    import contextlib
+    import io
+
+    import track_runs as TR
+
+    from gear_dynamics.cli.app import main
+    argv = ['track', str(run.bag), '--params-file', str(run.params), '--signal', TR.SIGNAL,
+            '--track', ','.join(keys), '--no-progress']
+    for k, v in TR.REMAPS.items():
+        argv += ['-r', f'{k}:={v}']
+    out = io.StringIO()
+    t = time.perf_counter()
+    with contextlib.redirect_stdout(out):
+        rc = main(argv)
+    elapsed = time.perf_counter() - t
+    if rc != 0:
+        raise RuntimeError(f'track exited {rc}: {out.getvalue()}')
+    return elapsed
 
 
 def figure(path: str) -> None:
@@ -262,9 +290,11 @@ def main() -> int:
     if 'speed' in cache:
         sp = cache['speed']
         for n in ('1', '4'):
-            print(f"speed (60 s bag), {n} parameter(s): {sp[n]['whole_x']:.1f}x real time, the "
-                  f"follower run first {sp[n].get('first_x', float('nan')):.1f}x (the tracker "
-                  f"alone {sp[n]['tracker_x']:.1f}x)")
+            print(f"speed (60 s bag), {n} parameter(s): the command (in this process) "
+                  f"{sp[n].get('command_x', float('nan')):.1f}x real time; track_bag of the bag "
+                  f"read whole {sp[n]['whole_x']:.1f}x, the follower run first "
+                  f"{sp[n].get('first_x', float('nan')):.1f}x (the tracker alone "
+                  f"{sp[n]['tracker_x']:.1f}x)")
         print(f"  reading the bag and the twin's events: {sp['read_and_events_s']:.1f} s")
     return 0
 
