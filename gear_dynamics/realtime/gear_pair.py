@@ -23,21 +23,14 @@ from gear_dynamics.dsp import kernels as dsp_kernels
 from gear_dynamics.model import kernels as K
 from gear_dynamics.model.engine import compile_kernels as compile_engine
 from gear_dynamics.model.engine import Engine, EngineState, KernelLoad, new_stats
-from gear_dynamics.model.gear_pair import (
-    PackedModel,
-    static_deflection,
-)
+from gear_dynamics.model.gear_pair import PackedModel, static_deflection
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.sensitivity import equilibrium_tangent
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.commands import CommandShaper
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
-from gear_dynamics.realtime.events import (
-    Batch,
-    Health,
-    RunEvent,
-)
+from gear_dynamics.realtime.events import Batch, Health, RunEvent
 from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
 from gear_dynamics.realtime.outputs import OutputsMixin
 from gear_dynamics.realtime.replay import ReplayMixin, SensitivityError
@@ -257,12 +250,9 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
     @property
     def grid(self) -> TimeGrid:
         """The sample grid now (its origin moves on skips and clock jumps)."""
-        grid = self._grid
-        if grid is None or grid.t0_ns != self._t0_ns or \
-                grid.sample_rate != self.config.sample_rate:
-            # Kept while it holds: a rig's measured inputs look their samples up on it twice a
-            # millisecond.
-            grid = self._grid = TimeGrid(self._t0_ns, self.config.sample_rate)
+        grid, rate = self._grid, self.config.sample_rate    # kept while it holds
+        if grid is None or grid.t0_ns != self._t0_ns or grid.sample_rate != rate:
+            grid = self._grid = TimeGrid(self._t0_ns, rate)
         return grid
 
     def measure_speed(self, stamp_ns: int, speed: float) -> None:
@@ -487,11 +477,9 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         """A twin of the run a :meth:`snapshot` was taken of: gear set ``phys``, its settings.
 
         The one way a recording's start state becomes a running core (``resimulate``,
-        ``calibrate``). ``reuse``: a twin made so before, on this very gear set and config
-        object, continued from the snapshot instead of a new one (a tracker's windows: the
-        same replays, without a gear set's packing and step check each; its counters are not
-        reset). Raises KeyError for a snapshot without an entry, TypeError for a value of
-        another type.
+        ``calibrate``). ``reuse``: a twin made so on this very gear set and config object,
+        continued instead of a new one (a tracker's windows; its counters are not reset).
+        Raises KeyError for a snapshot without an entry, TypeError for a value of another type.
         """
         if reuse is not None and reuse.phys is phys and reuse.config is config:
             reuse.restore(snap)
@@ -606,8 +594,7 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         end = self._n + n_todo
         at = self._start_at()
         was_reset = False
-        # What a segment is given, looked up once (a rig's inputs end one every 0.5 ms); a
-        # fault's restart makes a new state.
+        # A segment's arrays looked up once (a fault's restart makes a new state).
         y, clock, model = self.state.y, self.state.clock, self.engine.model.arrays
         cmd, w, tangents, stats, seg = (self.commands.state, self._w, self._tangents,
                                         self._stats, self._seg)
