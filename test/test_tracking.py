@@ -275,6 +275,34 @@ def test_a_window_goes_on_from_the_last_ones_run_with_the_estimates_of_a_fresh_s
         assert np.allclose(a.se, b.se, rtol=1e-6, atol=0)
 
 
+def test_after_a_chaotic_window_the_next_one_starts_fresh(step_run, monkeypatch):
+    """Sensitivities that ran away in a window (a rattle: the window held as chaotic) would
+    go on growing in the windows that carry them (10 minutes of operating changes: 84 % of
+    the windows held so, against 9.7 % from fresh starts): the window after starts from the
+    follower's state with the equilibrium's again, and the one after that goes on from it."""
+    from gear_dynamics.realtime import VirtualGearPair
+    from gear_dynamics.tracking import tracker as T
+    real_fit, fits = T.window_fit, []
+
+    def fit(x, residual, slopes, max_se):
+        fits.append(1)
+        if len(fits) == 5:          # the fifth window (before the step): as if it ran away
+            n = x.size
+            return T.WindowFit(np.zeros(n, bool), x.copy(), np.zeros((0, 0)),
+                               np.full(n, np.inf), 1.0, 1.0, residual.size, 0.0, True)
+        return real_fit(x, residual, slopes, max_se)
+    carried, real = [], VirtualGearPair.replay_sensitivity
+
+    def counted(self, *a, **k):
+        carried.append(k.get('tangents') is not None)
+        return real(self, *a, **k)
+    monkeypatch.setattr(T, 'window_fit', fit)
+    monkeypatch.setattr(VirtualGearPair, 'replay_sensitivity', counted)
+    res = _step_track(step_run)
+    assert 'chaotic' in res.records[4].note
+    assert carried[:7] == [False, True, True, True, True, False, True]
+
+
 def test_the_twin_following_in_its_own_thread_gives_the_records_of_running_it_first(
         step_run, step_result):
     """The follower's events taken while it runs on another core (the default): the same

@@ -401,6 +401,9 @@ class Tracker:
         note = ''
         if fit.chaotic:
             note = 'the response is chaotic here (a rattle, a jump): held'
+            # Sensitivities that grew past the limit would grow on in the windows after: they
+            # start fresh again, from the follower's state and the equilibrium's.
+            self._carried = None
         elif not self._follows(fit):
             note = (f'the model does not follow the rig here (residual {100 * fit.residual:.0f}'
                     f' % of the signal, correlation {fit.correlation:.2f}): held')
