@@ -215,10 +215,10 @@ def read_recording(path: str, topics: set[str] | None = None,  # noqa: ANN201
     if rec.damage:
         print(f'gear-dynamics: warning: {path}: {rec.damage}', file=sys.stderr)
     # The recording's messages (a rig's 1 kHz inputs: hundreds of thousands of objects) live
-    # to the command's end: out of the cyclic collector's scans, which the command's own
-    # allocations (a twin's events, by the thousand a second) would otherwise repeat over
-    # them (a 60 s rig bag's track: 0.4-0.5 s of collections in ~4 s). A command, not a
-    # library call, owns the process: the core never does this.
+    # to the command's end: out of the cyclic collector's later scans, which a pause
+    # (bag.reader.gc_paused) only defers to its end (twin's rig_inputs of a 60 s rig bag:
+    # 0.52 s with them scanned, 0.10 s frozen; under track's pause nothing measurable). A
+    # command, not a library call, owns the process: the core never does this.
     gc.freeze()
     return rec
 
