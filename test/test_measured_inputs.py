@@ -268,3 +268,59 @@ def test_a_stream_that_then_loses_most_of_its_messages_keeps_its_period_and_coun
         m.accept(10**12 + k * 1_000_000)
     assert m.period_ns == 1_000_000
     assert m.received == len(slots) and m.received + m.missing == slots[-1] + 1
+
+
+@pytest.mark.parametrize('cfg', [{}, {'torque_slew': 2000.0, 'speed_slew': 4000.0}],
+                         ids=['steps', 'slewed'])
+def test_the_commands_alone_come_due_as_in_the_model_run_and_log_its_events(cfg):
+    """run_commands_to_index (a rig bag's follower) against run_to_index, the same deliveries:
+    1 kHz speed and torque with jitter, late ones (latency past the delay), out-of-order ones,
+    a speed command amid them (a ramp the planner makes at the slew rate); the same events, the
+    same counters and pending points, the commands and the mesh clock to the bit. The model
+    state stays behind: a model run from it is refused until a snapshot is restored."""
+    from gear_dynamics.realtime.measured import ScheduleOnlyError
+    rng = np.random.default_rng(11)
+    n = 1500
+    stamps = np.sort(np.round((np.arange(n) + rng.uniform(-0.3, 0.3, n)) * 1e6)).astype(int)
+    stamps[400] = stamps[398]                                    # out of order: dropped
+    arrive = stamps + rng.integers(4_400_000, 5_800_000, n)      # 4.4-5.8 ms, delay 5 ms
+    speeds = 320.0 + 60.0 * np.sin(np.arange(n) / 300) + 0.3 * rng.standard_normal(n)
+    torques = 96.25 + 30.0 * np.sign(np.sin(np.arange(n) / 90)) + rng.standard_normal(n)
+    order = np.argsort(arrive, kind='stable')
+    twins = [VirtualGearPair(PHYS, 320.0, config=RealtimeConfig(**cfg),
+                             inputs=InputConfig(delay=0.005)) for _ in range(2)]
+    for sim in twins:
+        sim.anchor(0)
+    start = twins[1].snapshot()
+    i = 0
+    for k in range(1, 160):
+        now = k * 10_000_000
+        while i < n and arrive[order[i]] <= now:
+            j = order[i]
+            for sim in twins:
+                sim.measure_speed(int(stamps[j]), float(speeds[j]))
+                sim.measure_torque(int(stamps[j]) + 300_000, float(torques[j]))
+            i += 1
+        if k == 80:
+            for sim in twins:
+                sim.command_speed(400.0)
+        twins[0].run_to_index(twins[0].grid.last_at_or_before_ns(now))
+        twins[1].run_commands_to_index(twins[1].grid.last_at_or_before_ns(now))
+    model, schedule = twins
+    events = model.take_events()
+    assert {'speed_ramp', 'torque', 'speed'} <= {e.kind for e in events}
+    assert model.speed_input.late > 0 and model.speed_input.out_of_order >= 1
+    assert schedule.take_events() == events
+    assert schedule.sample_index == model.sample_index
+    assert (schedule.speed_input, schedule.torque_input) == (model.speed_input,
+                                                             model.torque_input)
+    assert schedule.pending_measurements == model.pending_measurements
+    np.testing.assert_array_equal(schedule.commands.state, model.commands.state)
+    np.testing.assert_array_equal(schedule.state.clock[:3], model.state.clock[:3])
+    with pytest.raises(ScheduleOnlyError, match='commands only'):
+        schedule.advance_to_index(schedule.sample_index + 5)
+    with pytest.raises(ScheduleOnlyError):
+        schedule.replay(events[:3], schedule.sample_index + 5)
+    schedule.restore(start)
+    schedule.replay(events, model.sample_index)
+    assert schedule.snapshot() == model.snapshot()

@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.time import Time as RclTime  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from gear_dynamics.realtime import gear_pair as core  # noqa: E402
+from gear_dynamics.realtime import measured  # noqa: E402
 from gear_dynamics.ros.sim_node import EVENT_LOG_LENGTH, SimNode  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -100,7 +100,7 @@ def test_measured_inputs_for_a_long_run_keep_a_bounded_number_of_objects(tmp_pat
 
 def test_measurements_far_ahead_of_a_stopped_clock_are_refused_not_queued(tmp_path,
                                                                           monkeypatch):
-    monkeypatch.setattr(core, 'PENDING_MAX', 50)
+    monkeypatch.setattr(measured, 'PENDING_MAX', 50)
     rig = _Rig(tmp_path)
     try:
         node = rig.node

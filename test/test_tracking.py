@@ -322,14 +322,14 @@ def _followers() -> list:
 def test_what_the_follower_raises_is_raised_and_no_follower_outlives_the_command(
         step_run, monkeypatch):
     from gear_dynamics.realtime import VirtualGearPair
-    real, calls = VirtualGearPair.run_to_index, []
+    real, calls = VirtualGearPair.run_commands_to_index, []
 
     def failing(self, index):
         calls.append(index)
         if len(calls) > 100:
             raise MemoryError('the follower fails at its 101st tick')
         return real(self, index)
-    monkeypatch.setattr(VirtualGearPair, 'run_to_index', failing)
+    monkeypatch.setattr(VirtualGearPair, 'run_commands_to_index', failing)
     with pytest.raises(MemoryError, match='101st tick'):
         track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
                   TrackSettings(('gear.khm1',)), TR.SIGNAL, TR.REMAPS)

@@ -243,7 +243,8 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float,
             outputs: bool = True) -> Iterator[Batch | None]:
     """Every tick's samples, the measurements delivered at their log times, as the node does.
 
-    Without ``outputs`` each tick only runs (None for its batch): the same steps and events.
+    Without ``outputs`` each tick runs the measurements and commands only (None for its batch;
+    :meth:`VirtualGearPair.run_commands_to_index`): the same events, the model not run.
     """
     first, end = sim.t0_ns, max(m[0] for m in measured)
     i, k = 0, 1
@@ -260,7 +261,7 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float,
         if outputs:
             yield sim.advance_to_index(index, catch_up=False)
         else:
-            sim.run_to_index(index)
+            sim.run_commands_to_index(index)
             yield None
         if now >= end and i >= len(measured):
             return
@@ -275,9 +276,10 @@ def rig_run(rec: Recording, values: Mapping[str, Any],
             remaps: Mapping[str, str] | None = None) -> RigRun:
     """The twin's inputs from a rig bag, as :func:`follow_rig` takes them, without recording.
 
-    One run of the twin with the parameter file's gear set collects the events; a candidate
-    gear set then replays them (:meth:`VirtualGearPair.replay`) exactly as it would have
-    followed the bag. Raises RecordingError as :func:`follow_rig` does.
+    The twin with the parameter file's settings runs the measurements and commands (the model
+    not run: :meth:`VirtualGearPair.run_commands_to_index`) and collects the events a model
+    run logs; a candidate gear set then replays them (:meth:`VirtualGearPair.replay`) exactly
+    as it would have followed the bag. Raises RecordingError as :func:`follow_rig` does.
     """
     follower = RigFollower(rec, values, remaps, thread=False)
     events, last_index = follower.rest()
@@ -288,10 +290,11 @@ class RigFollower:
     """:func:`rig_run`'s run in a thread of its own, its events taken while it goes on.
 
     A tracker over a finished bag needs the events only as far as each encoder block
-    reaches; the twin collecting them (Python for each of a rig's 2 000 measurements a second,
-    the compiled segments between them releasing the interpreter) runs on another core
-    meanwhile. The same events in the same order as :func:`rig_run` (events are logged at the
-    run's current sample, so once it has passed a sample every event up to it is in).
+    reaches; the twin collecting them (its measurements and commands only, the model not run:
+    Python for each of a rig's 2 000 measurements a second) runs meanwhile, its Python taking
+    turns with the windows' compiled runs. The same events in the same order as
+    :func:`rig_run` (events are logged at the run's current sample, so once it has passed a
+    sample every event up to it is in).
     ``phys``, ``config`` and ``snapshot`` are :class:`RigRun`'s, known at once;
     ``last_index`` once the run has ended. Use as a context manager: leaving it stops the run
     and raises what the run raised. ``thread=False`` runs it all at once (the same events:

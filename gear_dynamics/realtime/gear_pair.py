@@ -13,7 +13,6 @@ commands were applied: replaying the same history reproduces every output bit fo
 
 from __future__ import annotations
 
-from collections import deque
 import math
 from typing import Any
 
@@ -26,12 +25,12 @@ from gear_dynamics.model.engine import Engine, EngineState, KernelLoad, new_stat
 from gear_dynamics.model.gear_pair import PackedModel, static_deflection
 from gear_dynamics.model.params import DEFAULT_TORQUE, DimensionlessParams, PhysicalParams
 from gear_dynamics.model.sensitivity import equilibrium_tangent
-from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import kernels as RK
 from gear_dynamics.realtime.commands import CommandShaper
 from gear_dynamics.realtime.config import check_step, RealtimeConfig
 from gear_dynamics.realtime.events import Batch, Health, RunEvent
-from gear_dynamics.realtime.inputs import InputConfig, MeasuredInput, SpeedFilter
+from gear_dynamics.realtime.inputs import InputConfig
+from gear_dynamics.realtime.measured import MeasuredInputsMixin
 from gear_dynamics.realtime.outputs import OutputsMixin
 from gear_dynamics.realtime.replay import ReplayMixin, SensitivityError
 from gear_dynamics.realtime.samples import Samples
@@ -41,9 +40,6 @@ from gear_dynamics.sensors.kernels import compile_kernels as compile_sensors
 
 DEFAULT_CONFIG = RealtimeConfig()
 DEFAULT_INPUTS = InputConfig()
-#: Most measurements of one input waiting for their sample (100 s of a 1 kHz stream): beyond
-#: it a measurement is refused, so a stopped clock cannot make the queue grow without bound.
-PENDING_MAX = 100_000
 
 
 #: The largest runaway limit, |lambda| in units of b, whatever the load: a vanishing mesh
@@ -73,14 +69,15 @@ def compile_kernels() -> KernelLoad:
     v.replay([RunEvent(1, 'torque', 0, value=1.0)], 2)
     v.advance_to_index(3)
     v.window_summary()
-    stats = [getattr(f, 'stats', None) for f in (RK.run_segment, RK.follow_events, ring_push,
-                                                  ring_extremes)]
+    VirtualGearPair(PhysicalParams(), 100.0).run_commands_to_index(2)    # a rig's follower
+    stats = [getattr(f, 'stats', None) for f in (RK.run_segment, RK.follow_events,
+                                                  RK.run_commands, ring_push, ring_extremes)]
     cached = cached and all(s is not None and bool(s.cache_hits) and not s.cache_misses
                             for s in stats)
     return KernelLoad(engine.seconds + time.perf_counter() - start,
                       engine.from_cache and (cached or not engine.jit), engine.jit)
 
-class VirtualGearPair(ReplayMixin, OutputsMixin):
+class VirtualGearPair(MeasuredInputsMixin, ReplayMixin, OutputsMixin):
     """The gear pair stepped in physical time, with torque and speed commands.
 
     Parameters
@@ -104,16 +101,8 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
                  torque: float = DEFAULT_TORQUE, config: RealtimeConfig = DEFAULT_CONFIG,
                  t0: float = 0.0, inputs: InputConfig = DEFAULT_INPUTS) -> None:
         self.config = config
-        self.inputs = inputs
         self.health = Health()
-        self.speed_input = MeasuredInput()
-        self.torque_input = MeasuredInput()
-        self._speed_filter = SpeedFilter(inputs.speed_time_constant)
-        # Measurements waiting to act: (stamp + delay in ns on the caller's clock, value). Kept
-        # in time, not in samples: the grid may be anchored, skip or jump before they act.
-        self._speed_points: deque[tuple[int, float]] = deque()    # (ns, rad/s)
-        self._torque_points: deque[tuple[int, float]] = deque()   # (ns, N*m)
-        self._following_speed = False     # a measured speed has been applied
+        self._init_measured(inputs)
         self._t0_ns = int(round(t0 * 1e9))   # time of sample 0, integer ns on the caller's clock
         self._n = 0                       # integrator steps since sample 0 (never reset)
         self._constants: tuple[Any, Any, np.ndarray] | None = None    # _segment_constants
@@ -239,14 +228,6 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         self.commands.speed_target = self.config.check_speed(speed)
         self._log('speed', value=self.commands.speed_target)
 
-    # ---------------------------------------------------------------- measured inputs
-
-    def set_inputs(self, inputs: InputConfig) -> None:
-        """Change how measured inputs are applied (delay, staleness, filter) on the fly."""
-        if inputs.speed_time_constant != self.inputs.speed_time_constant:
-            self._speed_filter.time_constant = inputs.speed_time_constant
-        self.inputs = inputs
-
     @property
     def grid(self) -> TimeGrid:
         """The sample grid now (its origin moves on skips and clock jumps)."""
@@ -254,115 +235,6 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         if grid is None or grid.t0_ns != self._t0_ns or grid.sample_rate != rate:
             grid = self._grid = TimeGrid(self._t0_ns, rate)
         return grid
-
-    def measure_speed(self, stamp_ns: int, speed: float) -> None:
-        """Follow a measured pinion speed (rad/s) taken at ``stamp_ns`` (caller's clock).
-
-        The speed goes through the filter of :mod:`gear_dynamics.realtime.inputs` and is
-        reached by a linear ramp at the sample of ``stamp_ns + delay``; each ramp is logged as
-        a ``speed_ramp`` :class:`RunEvent` when it starts. Raises ParameterError for a reverse
-        speed or one beyond ``speed_max`` (nothing changes); an out-of-order stamp is dropped
-        and counted.
-        """
-        speed = self.config.check_speed(speed, 'speed_measured', measured=True)
-        self._check_pending('speed_measured', self._speed_points, stamp_ns)
-        if not self.speed_input.accept(stamp_ns):
-            return
-        goal = self._speed_filter.update(int(stamp_ns), speed)
-        goal = 0.0 if goal < self.config.standstill_speed else goal
-        self._speed_points.append((self._acts_at_ns(stamp_ns), goal))
-
-    def measure_torque(self, stamp_ns: int, torque: float) -> None:
-        """Apply a measured pinion torque (N*m) taken at ``stamp_ns`` at its sample + delay.
-
-        Applied as a torque command at that sample (through the slew limit; a ``torque``
-        :class:`RunEvent`). Raises ParameterError beyond the torque limit; an out-of-order
-        stamp is dropped and counted.
-        """
-        torque = self.config.check_torque(torque, 'torque_measured')
-        self._check_pending('torque_measured', self._torque_points, stamp_ns)
-        if self.torque_input.accept(stamp_ns):
-            self._torque_points.append((self._acts_at_ns(stamp_ns), torque))
-
-    @property
-    def pending_measurements(self) -> tuple[int, int]:
-        """Measured (speeds, torques) received and waiting for their samples."""
-        return len(self._speed_points), len(self._torque_points)
-
-    def _check_pending(self, key: str, points: deque, stamp_ns: int) -> None:
-        """Refuse a measurement when :data:`PENDING_MAX` wait for their samples already.
-
-        Measurements stamped ahead of the model (a clock that stopped, a wrong stamp source)
-        would otherwise queue without bound.
-        """
-        if len(points) >= PENDING_MAX:
-            ahead = (int(stamp_ns) - self.sample_ns(self.sample_index)) * 1e-9
-            raise ParameterError(key, stamp_ns, f'at most {PENDING_MAX} measurements waiting for '
-                                 f'their sample (this one acts {ahead:.3g} s ahead of the model)')
-
-    def check_inputs(self, now_ns: int) -> list[str]:
-        """The measured inputs that have just gone stale at ``now_ns`` ('speed', 'torque')."""
-        return [name for name, m in (('speed', self.speed_input), ('torque', self.torque_input))
-                if m.check_stale(now_ns, self.inputs)]
-
-    def _acts_at_ns(self, stamp_ns: int) -> int:
-        """When a measurement stamped ``stamp_ns`` acts: stamp plus the delay, ns."""
-        return int(stamp_ns) + int(round(self.inputs.delay * 1e9))
-
-    def _due_measurements(self) -> int:
-        """Apply the measurements due at this sample; returns the next one's sample (or -1).
-
-        A measurement acts at the first sample at or after its stamp plus the delay, on the
-        grid as it is when it comes due (one that arrived before the grid was anchored, or
-        before a skip, is placed on the grid it acts on).
-        """
-        cur = self.sample_index
-        at = self.grid.first_at_or_after
-        # Each head's sample is found once (a rig's 1 kHz inputs come through here twice a
-        # millisecond): the torque's, then the speed's, reused for the next one due.
-        torques, speeds = self._torque_points, self._speed_points
-        next_torque = -1
-        while torques:
-            k = at(torques[0][0])
-            if k > cur:
-                next_torque = k
-                break
-            _, torque = torques.popleft()
-            self.torque_input.late += k < cur
-            # Checked when it was measured (measure_torque): applied as command_torque does.
-            self.commands.torque_target = torque
-            self._log('torque', value=torque)
-        next_speed = -1
-        while speeds:
-            t_ns, goal = speeds[0]
-            end = at(t_ns)
-            if self.commands.ramp is not None:
-                next_speed = end
-                break
-            if self._following_speed and end > cur:
-                # Ramps chain: each starts where the last landed, if it arrived by then.
-                self._log('speed_ramp', value=goal, samples=end - cur)
-                self._begin_ramp(goal, end)
-            elif end > cur:
-                next_speed = end
-                break                     # the first measurement: a step at its own sample
-            else:
-                self.speed_input.late += end < cur
-                self.commands.speed_target = goal
-                self._log('speed', value=goal)
-            speeds.popleft()
-            self._following_speed = True
-        if next_torque < 0 or 0 <= next_speed < next_torque:
-            return next_speed
-        return next_torque
-
-    def _begin_ramp(self, speed: float, end: int) -> None:
-        """Ramp omega_h linearly from now to ``speed`` (rad/s), landing on sample ``end``."""
-        goal = self.scaling.omega_h(speed)
-        n_end = end * self.config.substeps
-        alpha = (goal - float(self.state.clock[K.C_OMEGA])) / ((n_end - self._n) * self._h)
-        self.commands.speed_target = speed
-        self.commands.ramp = (alpha, n_end, goal)
 
     def _apply_torque(self, torque: float) -> None:
         self.commands.torque = torque
@@ -434,6 +306,7 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         self._to_equilibrium()
 
     def _to_equilibrium(self) -> None:
+        self.schedule_only = False
         self.commands.ramp = None
         old = getattr(self, 'state', None)
         phase = old.phase if old is not None and math.isfinite(old.phase) else 0.0
@@ -469,6 +342,7 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         self.commands.speed_target = float(snap['speed_target'])
         self.commands.ramp = tuple(snap['ramp']) if snap.get('ramp') else None
         self._window.clear()
+        self.schedule_only = False
 
     @classmethod
     def from_snapshot(cls, phys: PhysicalParams, snap: dict,
@@ -582,6 +456,7 @@ class VirtualGearPair(ReplayMixin, OutputsMixin):
         where a measurement comes due; the segments themselves are compiled
         (:func:`gear_dynamics.realtime.kernels.run_segment`).
         """
+        self._check_model_run()
         cfg = self.config
         sub = cfg.substeps
         n_todo = max(0, index * sub - self._n)

@@ -7,6 +7,8 @@ These kernels do that work compiled:
 
 * :func:`plan_segment`: the command shaper's next segment (torque slew, speed step or ramp);
 * :func:`run_segment`: plan one segment, apply its load, integrate it, check its samples;
+* :func:`run_commands`: plan one segment and move the mesh clock by it, nothing integrated (a
+  follower that needs a run's events, not its state);
 * :func:`follow_events`: a recorded chain of torque, speed and speed-ramp commands, each applied
   at its sample, as :meth:`VirtualGearPair.replay` applies them one by one.
 
@@ -177,6 +179,40 @@ def run_segment(y: np.ndarray, clock: np.ndarray, m: tuple, cmd: np.ndarray, q: 
     at[AT_BAD] = k + bad
     clock[K.C_PHASE] = out[k + bad, K.T_PHASE]
     return k + bad
+
+
+@kernel
+def run_commands(clock: np.ndarray, cmd: np.ndarray, q: np.ndarray, at: np.ndarray,
+                 n_todo: int, seg: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:func:`run_segment` without the model: the commands and the clock, ``n_todo`` steps.
+
+    Plans the segment and moves the mesh clock (tau, phase, omega_h) by the same operations in
+    the same order as :func:`gear_dynamics.model.kernels.advance_steps`, so the commands and
+    the ramps a run plans (and the events they make) are the model run's; the state, the
+    load and the trace are left alone (nothing is checked: only a model run can fault).
+    """
+    sub = int(q[Q_SUB])
+    n = at[AT_N]
+    plan_segment(cmd, n_todo, n, sub, q[Q_TORQUE_RATE], clock[K.C_OMEGA],
+                 q[Q_Z1] * cmd[CMD_SPEED] / q[Q_OMEGA_N], q[Q_OMEGA_RATE], q[Q_H], seg)
+    if not np.isnan(seg[SEG_START]):
+        clock[K.C_OMEGA] = seg[SEG_START]
+    steps = int(seg[SEG_STEPS])
+    alpha = seg[SEG_ALPHA]
+    h = q[Q_H]
+    tau = clock[K.C_TAU]
+    phase = clock[K.C_PHASE]
+    omega = clock[K.C_OMEGA]
+    for _ in range(steps):
+        tau += h
+        phase += omega * h + 0.5 * alpha * h * h
+        omega += alpha * h
+    clock[K.C_TAU] = tau
+    clock[K.C_PHASE] = phase
+    clock[K.C_OMEGA] = omega
+    at[AT_N] = n + steps
+    if not np.isnan(seg[SEG_END]):
+        clock[K.C_OMEGA] = seg[SEG_END]
 
 
 @kernel

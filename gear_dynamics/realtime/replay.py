@@ -46,6 +46,7 @@ class ReplayMixin:
         rig's 1 kHz inputs are an event every 10 samples. Returns what :meth:`_advance_rows`
         does; the window is not fed.
         """
+        self._check_model_run()
         cfg = self.config
         kinds, index, ends = run.kinds, run.index, run.ends
         values = run.values.copy()
