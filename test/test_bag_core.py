@@ -174,6 +174,18 @@ def test_the_fast_joint_state_decoder_gives_the_generic_decoders_fields(tmp_path
     payloads += [cdr.joint_state(123_456_789_012, names, p, v, e) for names, p, v, e in [
         (['a'], [1.5], [], []), (['pinion_x', 'gear'], [], [2.0, -3.0], [0.25, 4.0]),
         ([], [], [], []), (['ü' * 5, 'b' * 7, 'c'], [1.0, 2.0, 3.0], [4.0] * 3, [])]]
+    # Layouts seen before (one unpack): other stamps and values; then as long, but another
+    # joint's name, another frame_id, another split of the values between the sequences.
+    rng = np.random.default_rng(3)
+    payloads += [cdr.joint_state(int(t), ['pinion_x', 'gear'], [], list(rng.normal(size=2)),
+                                 list(rng.normal(size=2))) for t in rng.integers(0, 2**60, 5)]
+    payloads += [cdr.joint_state(7, ['pinion_y', 'gear'], [], [2.0, -3.0], [0.25, 4.0]),
+                 cdr.joint_state(7, ['pinion_x', 'gear'], [], [1.0, 2.0, 3.0], [4.0]),
+                 cdr.joint_state(7, ['pinion_x', 'gear'], [1.0, 2.0, 3.0, 4.0], [], [])]
+    w = cdr.CdrWriter().header(7, 'x')
+    w.u32(2).string('pinion_').string('gear')
+    payloads.append(w.f64_seq([]).f64_seq([2.0, -3.0]).f64_seq([0.25, 4.0]).bytes())
+    assert len({len(d) for d in payloads[-9:]}) == 1        # all of one length
     fields = ('name', 'position', 'velocity', 'effort')
     for data in payloads:
         fast, slow = cdr.decode_joint_state(data), generic(data)
@@ -203,6 +215,11 @@ def test_the_fast_wrench_decoder_gives_the_generic_decoders_fields():
     payloads += [cdr.wrench_stamped(123_456_789_012, frame, force, torque)
                  for frame, force, torque in [('', (0.0, -1.5, 2e300), (1e-300, 3.0, -0.0)),
                                               ('rig/torque_flange_ü', (1, 2, 3), (4, 5, 6))]]
+    # A layout seen before (one unpack): other stamps and values; then another frame_id as long.
+    rng = np.random.default_rng(5)
+    payloads += [cdr.wrench_stamped(int(t), 'rig/flange', rng.normal(size=3), rng.normal(size=3))
+                 for t in rng.integers(0, 2**60, 4)]
+    payloads.append(cdr.wrench_stamped(9, 'rig/flangf', (1, 2, 3), (4, 5, 6)))
     for data in payloads:
         fast, slow = cdr.decode_wrench_stamped(data), generic(data)
         assert [(getattr(fast.wrench, v).x, getattr(fast.wrench, v).y, getattr(fast.wrench, v).z)

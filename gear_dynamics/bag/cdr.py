@@ -194,8 +194,8 @@ def decode_point_cloud(data: bytes) -> Any:
 _F64_SEQ: dict[int, struct.Struct] = {}
 
 
-def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
-    """A sequence<float64> at ``pos``: its values and the position after it."""
+def _f64_seq_span(data: bytes, pos: int) -> tuple[int, int, int]:
+    """A sequence<float64> at ``pos``: where its values start, their count, the end."""
     pos += (-(pos - 4)) % 4
     (n,) = _U32.unpack_from(data, pos)
     pos += 4
@@ -204,6 +204,12 @@ def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
     end = pos + 8 * n
     if end > len(data):
         raise struct.error('a sequence past the end of the payload')
+    return pos, n, end
+
+
+def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
+    """A sequence<float64> at ``pos``: its values and the position after it."""
+    pos, n, end = _f64_seq_span(data, pos)
     fmt = _F64_SEQ.get(n)
     if fmt is None:
         fmt = struct.Struct(f'<{n}d')
@@ -212,11 +218,17 @@ def _f64_seq_at(data: bytes, pos: int) -> tuple[list[float], int]:
     return list(fmt.unpack_from(data, pos)), end
 
 
-def decode_joint_state(data: bytes) -> Any:
-    """A sensor_msgs/JointState payload at struct speed (the node's 100 a second, a rig's 1 kHz).
+#: JointState layouts seen, by payload length: a rig's DAQ bridge sends the same frame_id,
+#: joints and sequence lengths message after message, so a payload of a known length whose
+#: bytes outside the stamp and the values equal the layout's (three spans compared) has its
+#: values at the layout's offsets: one struct unpacks the stamp and all of them. Each entry:
+#: the three spans (offset, bytes), the frame_id, the joints, the struct, the three counts.
+_joint_layouts: dict[int, tuple] = {}
+_LAYOUTS_HELD = 64       # layouts remembered at most (a topic's joints may change)
 
-    The same fields as the generic decoder gives (lists of str and float).
-    """
+
+def _joint_layout(data: bytes) -> tuple:
+    """A JointState payload parsed field by field: its layout (:data:`_joint_layouts`)."""
     header, pos = _header_at(data)
     pos += (-(pos - 4)) % 4
     (n,) = _U32.unpack_from(data, pos)
@@ -227,10 +239,35 @@ def decode_joint_state(data: bytes) -> Any:
     for _ in range(n):
         name, pos = _string_at(data, pos)
         names.append(name)
-    position, pos = _f64_seq_at(data, pos)
-    velocity, pos = _f64_seq_at(data, pos)
-    effort, _ = _f64_seq_at(data, pos)
-    return JointState(header, names, position, velocity, effort)
+    fmt, spans, counts, at = '<4xiI', [], [], 12
+    for _ in range(3):
+        start, count, end = _f64_seq_span(data, pos)
+        spans += [at, data[at:start]]
+        fmt += f'{start - at}x{count}d'
+        counts.append(count)
+        at = pos = end
+    return (*spans, header.frame_id, names, struct.Struct(fmt), *counts)
+
+
+def decode_joint_state(data: bytes) -> Any:
+    """A sensor_msgs/JointState payload at struct speed (the node's 100 a second, a rig's 1 kHz).
+
+    The same fields as the generic decoder gives (lists of str and float); a payload of a
+    layout seen before (:data:`_joint_layouts`) in one unpack.
+    """
+    known = _joint_layouts.get(len(data))
+    if known is None or not (data.startswith(b'\x00\x01') and data.startswith(known[1], 12)
+                             and data.startswith(known[3], known[2])
+                             and data.startswith(known[5], known[4])):
+        known = _joint_layout(data)
+        if len(_joint_layouts) >= _LAYOUTS_HELD:
+            _joint_layouts.clear()
+        _joint_layouts[len(data)] = known
+    v = known[8].unpack_from(data)
+    p = 2 + known[9]
+    q = p + known[10]
+    return JointState(Header(Time(v[0], v[1]), known[6]), list(known[7]), list(v[2:p]),
+                      list(v[p:q]), list(v[q:]))
 
 
 _TIME = struct.Struct('<iI')
@@ -273,16 +310,25 @@ def decode_imu(data: bytes) -> Any:
                list(v[16:25]), Vector3(*v[25:28]), list(v[28:37]))
 
 
-_WRENCH = struct.Struct('<6d')
+#: WrenchStamped layouts seen, by payload length: the frame_id's bytes (from its length to the
+#: values), the frame_id, one struct for the stamp and the six values (as :data:`_joint_layouts`).
+_wrench_layouts: dict[int, tuple[bytes, str, struct.Struct]] = {}
 
 
 def _wrench_at(data: bytes) -> tuple[Any, tuple[float, ...]]:
     """A WrenchStamped payload's header and its force x, y, z and torque x, y, z."""
-    header, pos = _header_at(data)
-    pos += (-(pos - 4)) % 8
-    if pos + 48 > len(data):
-        raise struct.error('a wrench past the end of the payload')
-    return header, _WRENCH.unpack_from(data, pos)
+    known = _wrench_layouts.get(len(data))
+    if known is None or not (data.startswith(b'\x00\x01') and data.startswith(known[0], 12)):
+        header, pos = _header_at(data)
+        pos += (-(pos - 4)) % 8
+        if pos + 48 > len(data):
+            raise struct.error('a wrench past the end of the payload')
+        if len(_wrench_layouts) >= _LAYOUTS_HELD:
+            _wrench_layouts.clear()
+        known = _wrench_layouts[len(data)] = (data[12:pos], header.frame_id,
+                                              struct.Struct(f'<4xiI{pos - 12}x6d'))
+    v = known[2].unpack_from(data)
+    return Header(Time(v[0], v[1]), known[1]), v[2:]
 
 
 def decode_wrench_stamped(data: bytes) -> Any:
