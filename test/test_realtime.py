@@ -367,3 +367,40 @@ def test_samples_on_demand_are_the_batch_bit_for_bit():
         np.testing.assert_array_equal(samples.last_bearing_force(), batch.bearing_force[-1])
         assert samples.last_phase == batch.mesh_phase[-1]
     assert a.window_summary() == b.window_summary()
+
+
+def test_an_event_log_gives_the_script_of_any_stretch_as_replay_script_builds_it():
+    """EventLog (a tracker's events): the script of every stretch equals ReplayScript.of of
+    the same events (followed runs' arrays, a gear change and a reset amid them, faults), through
+    the oldest let go and the log compacted; events out of sample order are refused."""
+    from gear_dynamics.realtime.events import EventLog, FollowedEvents, ReplayScript
+    rng = np.random.default_rng(2)
+    kinds = ['torque', 'speed', 'speed_ramp', 'fault', 'gear', 'reset']
+    events = [RunEvent(int(i), str(rng.choice(kinds, p=[.4, .2, .3, .04, .03, .03])), 0,
+                       value=float(rng.normal()), samples=int(rng.integers(1, 9)))
+              for i in np.sort(rng.integers(0, 500, 300))]
+
+    def flat(script):
+        out = []
+        for item in script.items:
+            if isinstance(item, FollowedEvents):
+                out.append((item.events, item.kinds.tolist(), item.index.tolist(),
+                            item.values.tolist(), item.ends.tolist()))
+            else:
+                out.append(item)
+        return out
+    log = EventLog()
+    for lo in range(0, 300, 37):
+        log.extend(events[lo:lo + 37])
+        held = min(300, lo + 37)
+        first = held - len(log)                  # the first event still held
+        for a, b in [(0, len(log)), (3, len(log) - 2), (len(log) // 2, len(log)), (5, 5)]:
+            assert flat(log.script(a, b)) == flat(ReplayScript.of(events[first + a:first + b]))
+        assert log.count_upto(events[first + 10].sample_index) == sum(
+            e.sample_index <= events[first + 10].sample_index for e in events[first:held])
+        assert log.take(20) == events[first:first + 20]
+    assert log.last_index == events[-1].sample_index and len(log) == 300 - 20 * 9
+    log.extend([RunEvent(events[-1].sample_index - 1, 'torque', 0, value=1.0)])
+    with pytest.raises(ValueError, match='order'):
+        log.count_upto(0)                       # found when next asked for
+    assert len(log) == 300 - 20 * 9             # and not taken

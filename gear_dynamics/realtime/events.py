@@ -322,3 +322,94 @@ class ReplayScript:
             items.append(item)
         items.extend(item_at(k) for k in stops[i:])
         return ReplayScript(tuple(items))
+
+
+class EventLog:
+    """A run's events as they come (sorted by sample), each turned into its arrays once.
+
+    What a consumer of a long run takes stretch by stretch (a tracker's windows: a rig's 1 kHz
+    inputs are two thousand events a second, and each window replays the last second's):
+    :meth:`script` of any stretch slices the arrays :class:`FollowedEvents` holds instead of
+    building them again; :meth:`take` lets the oldest go (memory stays bounded).
+    """
+
+    def __init__(self) -> None:
+        self._events: list[RunEvent] = []
+        self._new: list[RunEvent] = []       # added, not yet in the arrays
+        self._start = 0                      # the events before it are let go
+        self._index = np.zeros(0, np.int64)
+        self._kinds = np.zeros(0, np.int64)  # RK.EV_* of a followed kind, -1 otherwise
+        self._values = np.zeros(0)
+        self._ends = np.zeros(0, np.int64)
+
+    def extend(self, events: Sequence[RunEvent]) -> None:
+        """Add ``events`` (at or after the last one's sample, in the order they happened).
+
+        Turned into arrays when next asked for (a node adds a tick's few at a time): events
+        out of sample order are refused then (ValueError), and not kept.
+        """
+        self._new += events
+
+    def _settle(self) -> None:
+        """The events added since the last call into the arrays (the taken half let go)."""
+        events, self._new = self._new, []
+        if not events:
+            return
+        index = np.array([e.sample_index for e in events], dtype=np.int64)
+        if (self._index.size and index[0] < self._index[-1]) or \
+                np.any(index[1:] < index[:-1]):
+            raise ValueError('events out of sample order')
+        kinds = np.array([FOLLOWED_KINDS.get(e.kind, -1) for e in events], np.int64)
+        values = np.array([e.value if e.kind != 'fault' else 0.0 for e in events], float)
+        ends = np.array([e.sample_index + e.samples if e.kind == 'speed_ramp' else 0
+                         for e in events], dtype=np.int64)
+        s = self._start
+        if s > len(self._events) // 2:      # the taken half let go: copies stay short
+            del self._events[:s]
+            self._index, self._kinds = self._index[s:], self._kinds[s:]
+            self._values, self._ends = self._values[s:], self._ends[s:]
+            self._start = s = 0
+        self._events += events
+        self._index = np.concatenate([self._index, index])
+        self._kinds = np.concatenate([self._kinds, kinds])
+        self._values = np.concatenate([self._values, values])
+        self._ends = np.concatenate([self._ends, ends])
+
+    def __len__(self) -> int:
+        return len(self._events) + len(self._new) - self._start
+
+    @property
+    def last_index(self) -> int | None:
+        """The newest event's sample (None when there is none)."""
+        self._settle()
+        return int(self._index[-1]) if len(self) else None
+
+    def count_upto(self, index: int) -> int:
+        """How many of the events held are at samples up to ``index``."""
+        self._settle()
+        s = self._start
+        return int(np.searchsorted(self._index[s:], index, side='right'))
+
+    def events(self, lo: int = 0, hi: int | None = None) -> list[RunEvent]:
+        """The events held from position ``lo`` to ``hi`` (oldest first; positions as held)."""
+        self._settle()
+        s = self._start
+        return self._events[s + lo:s + (len(self) if hi is None else hi)]
+
+    def script(self, lo: int, hi: int) -> ReplayScript:
+        """The :class:`ReplayScript` of :meth:`events` ``(lo, hi)``: what ReplayScript.of gives."""
+        self._settle()
+        s = self._start
+        a, b = s + lo, s + hi
+        kinds = self._kinds[a:b]
+        if b > a and kinds.min() >= 0:       # followed kinds only: one compiled stretch
+            return ReplayScript((FollowedEvents(tuple(self._events[a:b]), kinds,
+                                                self._index[a:b], self._values[a:b],
+                                                self._ends[a:b]),))
+        return ReplayScript.of(self._events[a:b])
+
+    def take(self, n: int) -> list[RunEvent]:
+        """The ``n`` oldest events, let go."""
+        out = self.events(0, n)
+        self._start += len(out)
+        return out

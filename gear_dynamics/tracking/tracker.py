@@ -25,10 +25,8 @@ next window's run are let go.
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-import itertools
 import math
 
 import numpy as np
@@ -37,7 +35,7 @@ from gear_dynamics.model.params import PhysicalParams
 from gear_dynamics.model.sensitivity import parameter_direction
 from gear_dynamics.model.validation import ParameterError
 from gear_dynamics.realtime import RealtimeConfig, RunEvent, VirtualGearPair
-from gear_dynamics.realtime.events import ReplayScript
+from gear_dynamics.realtime.events import EventLog, ReplayScript
 from gear_dynamics.realtime.replay import SensitivityError
 from gear_dynamics.realtime.rig_condition import ALARM_LEVELS
 from gear_dynamics.settings.fit_keys import value_of, with_values
@@ -219,7 +217,7 @@ class Tracker:
         steps = math.ceil((self._window + self._skip) / self._every)
         self._next_end = start + steps * self._every
         self.known = start
-        self._events: deque[RunEvent] = deque()
+        self._events = EventLog()
         self._t: list[np.ndarray] = []
         self._v: list[np.ndarray] = []
         self._signal_end = -1
@@ -267,7 +265,7 @@ class Tracker:
 
     def add_events(self, events: Iterable[RunEvent], known: int) -> None:
         """The twin's new events, and the sample up to which it has run (all events known)."""
-        self._events.extend(e for e in events if e.kind != 'fault')
+        self._events.extend([e for e in events if e.kind != 'fault'])
         self.known = max(self.known, int(known))
 
     def add_signal(self, t_ns: np.ndarray, te: np.ndarray) -> None:
@@ -319,18 +317,18 @@ class Tracker:
         Returns whether the twin's gear set changed on the way (a ``gear`` event: the
         reference is the new set from then on).
         """
-        f = self._follower
-        upto = []
-        while self._events and self._events[0].sample_index <= index:
-            upto.append(self._events.popleft())
-        gear = any(e.kind == 'gear' for e in upto)
+        f, log = self._follower, self._events
+        n = log.count_upto(index)
+        script = log.script(0, n)
+        log.take(n)
+        gear = any(e.kind == 'gear' for e in script.items if isinstance(e, RunEvent))
         kept, self._kept = self._kept, None
         if kept is not None and kept[0] == index and not gear and f.phys == kept[2]:
             # The last window's run passed here with the follower's gear set, from its state,
             # through the same events: its state here is the follower's own, bit for bit.
             f.restore(kept[1])
         elif index > f.sample_index:
-            f.replay_to(upto, index)
+            f.replay_to(script, index)
         return gear
 
     def _signal_in(self, lo_ns: int, hi_ns: int) -> tuple[np.ndarray, np.ndarray]:
@@ -352,7 +350,8 @@ class Tracker:
         snap = self._follower.snapshot()
         # Up to the window's end, the events at it too: they act after its last sample, and a
         # run that passes them is where the next window can go on from.
-        events = list(itertools.takewhile(lambda e: e.sample_index <= end, self._events))
+        log = self._events
+        n_end = log.count_upto(end)
         start_ns = int(self._follower.sample_ns(run_start + self._skip))
         end_ns = int(self._follower.sample_ns(end))
         t_meas, y = self._signal_in(start_ns, end_ns)
@@ -381,11 +380,10 @@ class Tracker:
                 # start, the follower's own state there (_follow_to), and the next window's
                 # start, what that window goes on from.
                 if iterations == 0 and carried is not None:
-                    fit = self._fit_at(x, carried[1], ReplayScript.of(
-                        [e for e in events if e.sample_index > begin]), end, t_meas, y, rms,
-                        True, carried[2])
+                    fit = self._fit_at(x, carried[1], log.script(log.count_upto(begin), n_end),
+                                       end, t_meas, y, rms, True, carried[2])
                 else:
-                    script = script or ReplayScript.of(events)
+                    script = script or log.script(0, n_end)
                     fit = self._fit_at(x, snap, script, end, t_meas, y, rms, iterations == 0)
             except (SensitivityError, ParameterError, ValueError) as e:
                 return self._held(start_ns, end_ns, f'the run could not be followed ({e}): '
