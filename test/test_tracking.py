@@ -305,8 +305,9 @@ def test_after_a_chaotic_window_the_next_one_starts_fresh(step_run, monkeypatch)
 
 def test_the_twin_following_in_its_own_thread_gives_the_records_of_running_it_first(
         step_run, step_result):
-    """The follower's events taken while it runs on another core (the default): the same
-    records, to the bit, as from the events of its whole run collected first."""
+    """The follower's events taken while it runs on another core (the default, its model
+    run): the same records, to the bit, as from the events of its whole run collected first
+    (its measurements and commands only, the model not run)."""
     first = track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
                       TrackSettings(('gear.khm1', 'gear.ch')), TR.SIGNAL, TR.REMAPS,
                       follower_thread=False)
@@ -322,14 +323,14 @@ def _followers() -> list:
 def test_what_the_follower_raises_is_raised_and_no_follower_outlives_the_command(
         step_run, monkeypatch):
     from gear_dynamics.realtime import VirtualGearPair
-    real, calls = VirtualGearPair.run_commands_to_index, []
+    real, calls = VirtualGearPair.run_to_index, []
 
     def failing(self, index):
         calls.append(index)
         if len(calls) > 100:
             raise MemoryError('the follower fails at its 101st tick')
         return real(self, index)
-    monkeypatch.setattr(VirtualGearPair, 'run_commands_to_index', failing)
+    monkeypatch.setattr(VirtualGearPair, 'run_to_index', failing)   # the thread's
     with pytest.raises(MemoryError, match='101st tick'):
         track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
                   TrackSettings(('gear.khm1',)), TR.SIGNAL, TR.REMAPS)

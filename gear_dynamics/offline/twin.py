@@ -239,12 +239,13 @@ def _rig_twin(rec: Recording, values: Mapping[str, Any],
     return sim, measured
 
 
-def _follow(sim: VirtualGearPair, measured: list, rate: float,
-            outputs: bool = True) -> Iterator[Batch | None]:
+def _follow(sim: VirtualGearPair, measured: list, rate: float, outputs: bool = True,
+            model: bool = True) -> Iterator[Batch | None]:
     """Every tick's samples, the measurements delivered at their log times, as the node does.
 
-    Without ``outputs`` each tick runs the measurements and commands only (None for its batch;
-    :meth:`VirtualGearPair.run_commands_to_index`): the same events, the model not run.
+    Without ``outputs`` each tick only runs (None for its batch): the same steps and events;
+    without ``model`` too, the measurements and commands only
+    (:meth:`VirtualGearPair.run_commands_to_index`): the same events, the model not run.
     """
     first, end = sim.t0_ns, max(m[0] for m in measured)
     i, k = 0, 1
@@ -261,7 +262,7 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float,
         if outputs:
             yield sim.advance_to_index(index, catch_up=False)
         else:
-            sim.run_commands_to_index(index)
+            (sim.run_to_index if model else sim.run_commands_to_index)(index)
             yield None
         if now >= end and i >= len(measured):
             return
@@ -290,15 +291,19 @@ class RigFollower:
     """:func:`rig_run`'s run in a thread of its own, its events taken while it goes on.
 
     A tracker over a finished bag needs the events only as far as each encoder block
-    reaches; the twin collecting them (its measurements and commands only, the model not run:
-    Python for each of a rig's 2 000 measurements a second) runs meanwhile, its Python taking
-    turns with the windows' compiled runs. The same events in the same order as
+    reaches; the twin collecting them (Python for each of a rig's 2 000 measurements a second,
+    the compiled segments between them releasing the interpreter) runs on another core
+    meanwhile. The same events in the same order as
     :func:`rig_run` (events are logged at the run's current sample, so once it has passed a
     sample every event up to it is in).
     ``phys``, ``config`` and ``snapshot`` are :class:`RigRun`'s, known at once;
     ``last_index`` once the run has ended. Use as a context manager: leaving it stops the run
-    and raises what the run raised. ``thread=False`` runs it all at once (the same events:
-    for debugging, and what tests compare with).
+    and raises what the run raised. ``thread=False`` runs it all at once, the measurements
+    and commands only (:meth:`VirtualGearPair.run_commands_to_index`: the same events, in
+    half the time; what :func:`rig_run` and the tests take). In its thread the twin runs its
+    model: the compiled segments release the interpreter to the windows' Python; a follower
+    of the commands alone is all Python and held it (``track`` 15-25 % slower, alternated
+    on the 60 s bag).
     """
 
     def __init__(self, rec: Recording, values: Mapping[str, Any],
@@ -326,7 +331,8 @@ class RigFollower:
             # of the run (60 s at 1 kHz: 3.0 s against 2.0 s); the few cycles made are
             # collected after.
             with gc_paused():
-                for _ in _follow(sim, self._measured, self._rate, outputs=False):
+                for _ in _follow(sim, self._measured, self._rate, outputs=False,
+                                 model=self._thread.is_alive()):
                     new = [e for e in sim.take_events() if e.kind != 'fault']
                     with self._cond:
                         self._events += new
