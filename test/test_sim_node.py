@@ -477,3 +477,30 @@ def test_the_executors_are_those_measured_and_a_wrong_name_is_one_line():
             make_executor('fast', context)
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_the_spin_loop_freezes_the_start_up_out_of_the_collector():
+    """spin_until_signal (the node's process) first freezes what exists (gc.freeze): a full
+    pass of the cyclic collector over a node's start-up took 70-140 ms and missed ticks; the
+    passes then scan only what the run made."""
+    import gc
+    from types import SimpleNamespace
+
+    from gear_dynamics.ros.executors import spin_until_signal
+    spins: list[float] = []
+
+    class Gate:
+        requested = property(lambda self: bool(spins))
+
+        def open(self) -> None:
+            pass
+    executor = SimpleNamespace(context=SimpleNamespace(ok=lambda: True),
+                               spin_once=lambda timeout_sec: spins.append(timeout_sec))
+    gc.unfreeze()
+    start_up = [[k] for k in range(1000)]       # tracked objects alive when spinning starts
+    try:
+        assert gc.get_freeze_count() == 0
+        spin_until_signal(executor, Gate())
+        assert spins == [0.05] and gc.get_freeze_count() >= len(start_up)
+    finally:
+        gc.unfreeze()

@@ -10,6 +10,7 @@ busy processes; rclpy's EventsExecutor took every input quiet but stalled on a l
 from __future__ import annotations
 
 from collections.abc import Callable
+import gc
 import sys
 from typing import Any
 
@@ -58,7 +59,15 @@ def spin_until_signal(executor: Executor, gate: SignalGate,
 
     ``rcl_wait`` returns at least every ``wake_period`` seconds, so a signal that arrives while
     nothing else wakes the executor (use_sim_time with a stopped /clock) still ends the loop.
+
+    The process's start-up (modules, compiled kernels, the node) is frozen out of the cyclic
+    collector first (``gc.freeze``): a full pass over it took 70-140 ms on a 2-core EPYC,
+    holding the interpreter lock through a tick (with tracking on, two missed deadlines in
+    every 30 s run, each at a full pass); a pass then scans what the run made since. What is
+    garbage already is collected first, so that nothing dead stays frozen.
     """
+    gc.collect()
+    gc.freeze()
     gate.open()
     while not gate.requested and executor.context.ok():
         executor.spin_once(timeout_sec=wake_period)
