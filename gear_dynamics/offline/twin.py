@@ -319,6 +319,7 @@ class RigFollower:
         self._stop = False
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._run, name='rig follower', daemon=True)
+        self._model = thread              # in its thread the model runs (see above)
         if thread:
             self._thread.start()
         else:
@@ -332,7 +333,7 @@ class RigFollower:
             # collected after.
             with gc_paused():
                 for _ in _follow(sim, self._measured, self._rate, outputs=False,
-                                 model=self._thread.is_alive()):
+                                 model=self._model):
                     new = [e for e in sim.take_events() if e.kind != 'fault']
                     with self._cond:
                         self._events += new
