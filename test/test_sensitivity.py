@@ -157,3 +157,42 @@ def test_a_fits_jacobian_is_exact_where_the_model_has_directions_and_differenced
     assert np.abs(exact[:, 0] - diff[:, 0]).max() < 1e-4 * np.abs(diff[:, 0]).max()
     np.testing.assert_array_equal(exact[:, 1], diff[:, 1])
     assert not exact[:, 2].any()
+
+
+def test_a_direction_s_forcing_leaves_out_only_what_it_does_not_move(monkeypatch):
+    """The tangents skip the parts of the packed model a direction does not move (khm1's
+    moves P_K_HM1 alone): the same sensitivities as the whole forcing evaluated, through both
+    flanks, the gap between them and a speed ramp; a part it moves is never left out."""
+    from gear_dynamics.model import kernels as K
+    from gear_dynamics.model import tangent_kernels as TK
+    keys = ['khm1', 'khm2', 'khr1[0]', 'khr2[0]', 'ch', 'backlash_half', 'e_r[0]', 'K_1x']
+    dirs = np.array([direction(k) for k in keys])
+    m = twin().engine.model.arrays
+    terms = TK.tangent_work(dirs, m)[TK.WV_ROWS:]
+    sparse = {k: [c for c in range(5) if t[c]] for k, t in zip(keys, terms)}
+    assert sparse['khm1'] == sparse['khm2'] == [] and sparse['e_r[0]'] == [TK.TERM_TE]
+    assert sparse['khr1[0]'] == [TK.TERM_KH1] and sparse['khr2[0]'] == [TK.TERM_KH2]
+    assert sparse['ch'] == sparse['backlash_half'] == sparse['K_1x'] == [TK.TERM_COEFFS]
+    # Into coast contact and back: the torque through zero twice, the flanks apart between.
+    events = [RunEvent(t0_ns=0, sample_index=500, kind='speed_ramp', value=450.0, samples=4000),
+              RunEvent(t0_ns=0, sample_index=1000, kind='torque', value=-600.0),
+              RunEvent(t0_ns=0, sample_index=7000, kind='torque', value=600.0)]
+    last = 12000
+
+    def run():
+        return twin().replay_sensitivity(events, last, 'dte', dirs)
+
+    t_ns, dte, _, slopes = run()
+    assert dte.min() < -PHYS.backlash_half < PHYS.backlash_half < dte.max()
+    real = K.tangent_work
+
+    def whole(dm, model):
+        wv = real(dm, model)
+        wv[TK.WV_ROWS:] = 1.0                   # every part evaluated
+        return wv
+
+    monkeypatch.setattr(K, 'tangent_work', whole)
+    t_all, dte_all, _, slopes_all = run()
+    np.testing.assert_array_equal(dte, dte_all)
+    np.testing.assert_array_equal(slopes, slopes_all)
+    assert all(np.abs(s).max() > 0 for s in slopes)

@@ -75,7 +75,7 @@ from gear_dynamics.model.rhs_kernels import (  # noqa: F401
     region_of,
     rhs,
 )
-from gear_dynamics.model.tangent_kernels import tangent_rk4, WV_ROWS  # noqa: F401
+from gear_dynamics.model.tangent_kernels import tangent_rk4, tangent_work, WV_ROWS  # noqa: F401
 from gear_dynamics.model.tooth_kernels import F_SPALLED, flank_shift
 
 

@@ -155,6 +155,16 @@ def accelerations(y: np.ndarray, c: np.ndarray, mesh1: float, mesh2: float, head
     """
     for i in range(6):
         out[7 + i] = -2.0 * c[L.P_ZETA + i] * y[7 + i] - c[L.P_K + i] * y[i]
+    mesh_coupling(mesh1, mesh2, head, a1, a2, a3, out)
+
+
+@kernel(inline='always')
+def mesh_coupling(mesh1: float, mesh2: float, head: float, a1: float, a2: float, a3: float,
+                  out: np.ndarray) -> None:
+    """:func:`accelerations`' mesh terms, added to the bearing terms in out[7:13]; out[13].
+
+    The lambda equation (out[13]) is ``head`` less the bodies' coupling, from out[7:13].
+    """
     out[7] += a1 * mesh1
     out[8] -= a2 * mesh1
     out[9] -= a3 * mesh1

@@ -200,7 +200,7 @@ class ReplayMixin:
             if not from_state or tangents.shape != (n, K.N_STATE):
                 raise ValueError(f'tangents: shape {tangents.shape} from a state, (n, '
                                  f'{K.N_STATE}) of the directions')
-        self._tangents = (np.zeros((n, K.N_STATE)), dm, np.empty((K.WV_ROWS, K.N_STATE)))
+        self._tangents = (np.zeros((n, K.N_STATE)), dm, K.tangent_work(dm, model.arrays))
         parts: list[tuple[np.ndarray, ...]] = []
 
         def emit(group: list[Rows]) -> None:
