@@ -6,6 +6,7 @@ in khm1), with a 2^20-count encoder on each shaft and measured inputs with jitte
 """
 
 import json
+import threading
 
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
@@ -217,8 +218,13 @@ def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_r
     monkeypatch.setattr(Tracker, 'carry', False)
     calls = []
     real = VirtualGearPair.replay_to
-    monkeypatch.setattr(VirtualGearPair, 'replay_to',
-                        lambda self, *a, **k: (calls.append(1), real(self, *a, **k))[1])
+    main = threading.main_thread()
+
+    def counted(self, *a, **k):
+        if threading.current_thread() is main:     # the tracker's follower (not the check's)
+            calls.append(1)
+        return real(self, *a, **k)
+    monkeypatch.setattr(VirtualGearPair, 'replay_to', counted)
     again = _step_track(step_run)
     windows = len(again.records)
     # The first stretch, and those after a window whose set the follower then left (a change
@@ -242,23 +248,17 @@ def test_a_window_goes_on_from_the_last_ones_run_with_the_estimates_of_a_fresh_s
     the fresh starts: every estimate within 1e-6 of its standard error (the skip's transient
     is gone in both), the same windows held, the same alarms; the windows that go on (all
     while no change is found) simulate the window alone instead of window + skip."""
-    from gear_dynamics.realtime import VirtualGearPair
     from gear_dynamics.tracking.tracker import Tracker
-    spans = {True: [], False: []}
-    real = VirtualGearPair.replay_sensitivity
-
-    def counted(self, script, to_index, *a, **k):
-        spans[k.get('tangents') is not None].append(to_index - self.sample_index)
-        return real(self, script, to_index, *a, **k)
-    monkeypatch.setattr(VirtualGearPair, 'replay_sensitivity', counted)
+    runs = _fitted_runs(monkeypatch)
     carried = _step_track(step_run)
+    spans = {k: [span for went_on, span in runs if went_on == k] for k in (True, False)}
     assert _fields(carried) == _fields(step_result)                  # the default
     went_on = len(spans[True])
     simulated = sum(spans[True]) + sum(spans[False])
     monkeypatch.setattr(Tracker, 'carry', False)
-    spans[True].clear()
-    spans[False].clear()
+    runs.clear()
     fresh = _step_track(step_run)
+    spans = {k: [span for went_on, span in runs if went_on == k] for k in (True, False)}
     assert not spans[True]
     windows = len(carried.records)
     assert len(fresh.records) == windows > 15
@@ -280,7 +280,6 @@ def test_after_a_chaotic_window_the_next_one_starts_fresh(step_run, monkeypatch)
     go on growing in the windows that carry them (10 minutes of operating changes: 84 % of
     the windows held so, against 9.7 % from fresh starts): the window after starts from the
     follower's state with the equilibrium's again, and the one after that goes on from it."""
-    from gear_dynamics.realtime import VirtualGearPair
     from gear_dynamics.tracking import tracker as T
     real_fit, fits = T.window_fit, []
 
@@ -291,16 +290,26 @@ def test_after_a_chaotic_window_the_next_one_starts_fresh(step_run, monkeypatch)
             return T.WindowFit(np.zeros(n, bool), x.copy(), np.zeros((0, 0)),
                                np.full(n, np.inf), 1.0, 1.0, residual.size, 0.0, True)
         return real_fit(x, residual, slopes, max_se)
-    carried, real = [], VirtualGearPair.replay_sensitivity
-
-    def counted(self, *a, **k):
-        carried.append(k.get('tangents') is not None)
-        return real(self, *a, **k)
     monkeypatch.setattr(T, 'window_fit', fit)
-    monkeypatch.setattr(VirtualGearPair, 'replay_sensitivity', counted)
+    runs = _fitted_runs(monkeypatch)
     res = _step_track(step_run)
     assert 'chaotic' in res.records[4].note
-    assert carried[:7] == [False, True, True, True, True, False, True]
+    assert [went_on for went_on, _ in runs[:7]] == [False, True, True, True, True, False, True]
+
+
+def _fitted_runs(monkeypatch) -> list[tuple[bool, int]]:
+    """The runs the windows' fits take, as they take them (a window's own, or the one made
+    ahead for it): whether each went on from the last one's, and its samples."""
+    from gear_dynamics.tracking.tracker import Tracker
+    runs, real = [], Tracker._fit_at
+
+    def counted(self, x, snap, script, end, t_meas, y, rms, first=False, tangents=None,
+                run=None):
+        runs.append((tangents is not None,
+                     end - int(snap['n']) // self._follower.config.substeps))
+        return real(self, x, snap, script, end, t_meas, y, rms, first, tangents, run)
+    monkeypatch.setattr(Tracker, '_fit_at', counted)
+    return runs
 
 
 def test_the_twin_following_in_its_own_thread_gives_the_records_of_running_it_first(
@@ -323,14 +332,14 @@ def _followers() -> list:
 def test_what_the_follower_raises_is_raised_and_no_follower_outlives_the_command(
         step_run, monkeypatch):
     from gear_dynamics.realtime import VirtualGearPair
-    real, calls = VirtualGearPair.run_to_index, []
+    real, calls = VirtualGearPair.run_commands_to_index, []
 
     def failing(self, index):
         calls.append(index)
         if len(calls) > 100:
             raise MemoryError('the follower fails at its 101st tick')
         return real(self, index)
-    monkeypatch.setattr(VirtualGearPair, 'run_to_index', failing)   # the thread's
+    monkeypatch.setattr(VirtualGearPair, 'run_commands_to_index', failing)   # the thread's
     with pytest.raises(MemoryError, match='101st tick'):
         track_bag(bag.read(step_run.bag), params_file.load(step_run.params),
                   TrackSettings(('gear.khm1',)), TR.SIGNAL, TR.REMAPS)
@@ -417,3 +426,67 @@ def test_bad_tracking_input_is_one_line(step_run, capsys, flags, expected):
     assert main(args + flags) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0]
+
+
+def test_the_windows_runs_made_ahead_give_the_records_of_each_window_running_its_own(
+        step_run, step_result, monkeypatch):
+    """Over a bag, the next window's first run goes on in a worker thread while this one is
+    fitted (:class:`WindowsAhead`): the same records, to the bit, as each window making its
+    own; most windows take the run made for them, and a window that goes another way (the
+    step's change found: another gear set) drops it."""
+    from gear_dynamics.tracking import ahead as A
+    from gear_dynamics.tracking.tracker import Tracker
+    made = []
+    real_init = A.WindowsAhead.__init__
+
+    def init(self):
+        real_init(self)
+        made.append(self)
+    monkeypatch.setattr(A.WindowsAhead, '__init__', init)
+    ahead = _step_track(step_run)
+    assert _fields(ahead) == _fields(step_result)
+    windows = len(ahead.records)
+    assert len(made) == 1 and made[0].taken >= windows // 2 and made[0].dropped >= 1
+    monkeypatch.setattr(Tracker, '_run_ahead', lambda self, begin, end, carried: None)
+    own = _step_track(step_run)
+    assert _fields(own) == _fields(step_result)
+    assert not [t for t in threading.enumerate() if t.name.startswith('track windows')]
+
+
+def test_a_twin_whose_model_faults_on_the_inputs_is_tracked_with_its_model_following(
+        tmp_path, monkeypatch):
+    """The follower runs the measurements and commands only, its check the model behind it:
+    where the model faults (a runaway limit tight enough that the torque reversal's impacts
+    pass it), the events after the fault are not a model run's, and the bag is tracked again
+    with the model following: the records of the model follower (what the live twin logs),
+    not those of the commands alone."""
+    from gear_dynamics.offline import track as T
+    from gear_dynamics.offline import twin as TW
+    drive = TR.Profile(lambda t: np.full_like(t, 350.0),
+                       lambda t: np.interp(t, [0, 2, 2.5, 3.5, 4, 9],
+                                           [96.25, 96.25, -96.25, -96.25, 96.25, 96.25]))
+    run = TR.rig_track_run(tmp_path, 7.0, seed=2, profile=drive)
+    real = params_file.realtime_config
+
+    def tight(values):
+        cfg = real(values)
+        object.__setattr__(cfg, 'runaway_limit', 1.2)     # below what the file may say
+        return cfg
+    monkeypatch.setattr(params_file, 'realtime_config', tight)
+    values, settings_ = params_file.load(run.params), TrackSettings(('gear.khm1',))
+
+    def track(**kw):
+        return T._track_bag(bag.read(run.bag), values, settings_, TR.SIGNAL, TR.REMAPS, None,
+                            True, **kw)
+    passes = []
+    real_pass = T._track_bag
+    monkeypatch.setattr(T, '_track_bag', lambda *a, **k: passes.append(k) or real_pass(*a, **k))
+    tracked = track_bag(bag.read(run.bag), values, settings_, TR.SIGNAL, TR.REMAPS)
+    monkeypatch.setattr(T, '_track_bag', real_pass)
+    assert passes == [{}, {'model': True}]              # the check found it: again, model on
+    modelled = track(model=True)
+    assert any('faulted' in r.note for r in modelled.records)
+    assert _fields(tracked) == _fields(modelled)
+    monkeypatch.setattr(TW.RigFollower, '_check_to', lambda self, events, index: None)
+    unchecked = track()
+    assert unchecked is not None and _fields(unchecked) != _fields(modelled)

@@ -21,6 +21,7 @@ from gear_dynamics.bag.recording import Recording, RecordingError
 from gear_dynamics.bag.rig_messages import joint_angles, POINT_CLOUD
 from gear_dynamics.offline.twin import RigFollower
 from gear_dynamics.tracking import EncoderTE, Tracker, TrackRecord, TrackSettings
+from gear_dynamics.tracking.ahead import WindowsAhead
 from gear_dynamics.tracking.settings import EncoderSpec
 
 
@@ -65,15 +66,26 @@ class TrackResult:
         return out
 
 
+#: Samples of a rig's encoder batches gathered into one block (0.1 s at 10 kHz): a window
+#: is the same computation whatever the pieces its signal comes in (:class:`Tracker`), and
+#: a block a batch (10 ms) cost a tracker's step, a follower's wait and a conversion each
+#: (0.3 s of a 60 s bag's 3.3 s).
+ENCODER_BLOCK = 1000
+
+
 def encoder_blocks(rec: Recording, spec: EncoderSpec):  # noqa: ANN201 - an iterator
-    """(stamps ns, (n, 2) angles rad) of the spec's encoder topic, message by message."""
+    """(stamps ns, (n, 2) angles rad) of the spec's encoder topic.
+
+    Batches (PointCloud2) in blocks of :data:`ENCODER_BLOCK` samples or more; JointStates
+    message by message.
+    """
     topic = rec.topic_of(spec.topic)
     if topic is None:
         raise RecordingError(f'{rec.path}: no topic {spec.topic!r} for the encoders (recorded: '
                              + ', '.join(sorted(rec.topics)) + ')')
     type_name = rec.topics[topic]
     if type_name == POINT_CLOUD:
-        for block in rec.point_samples(topic, 1):
+        for block in rec.point_samples(topic, ENCODER_BLOCK):
             missing = [j for j in spec.joints if j not in block]
             if missing:
                 raise RecordingError(f'{rec.path}: {topic} has no field {missing[0]!r} (fields: '
@@ -112,26 +124,44 @@ def track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings
         Called with the seconds of the run each encoder block covered.
     follower_thread : bool, optional
         The twin following the inputs in a thread of its own (default), or run to its end
-        first: the same records either way.
+        first (its measurements and commands only, unchecked): the same records where the
+        twin's model does not fault.
 
     Raises RecordingError (one line) for a bag without the topics, ParameterError for a
     setting the tracker refuses.
     """
     with gc_paused():       # (see RigFollower)
-        return _track_bag(rec, values, settings, signal, remaps, progress,
-                          follower_thread)
+        result = _track_bag(rec, values, settings, signal, remaps, progress,
+                            follower_thread)
+        if result is None:
+            # The twin's model faults on the bag's inputs (the follower's check found it):
+            # the events after the fault are a model run's, so the bag again with the model
+            # following (the events the live node's twin logs).
+            result = _track_bag(rec, values, settings, signal, remaps, progress,
+                                follower_thread, model=True)
+        return result
 
 
 def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings,
                signal: str, remaps: Mapping[str, str] | None,
                progress: Callable[[float], None] | None,
-               follower_thread: bool) -> TrackResult:
+               follower_thread: bool, model: bool = False) -> TrackResult | None:
+    """:func:`track_bag`'s pass, the follower's model running or not.
+
+    None where the follower's check found the model faulting (its events are not the
+    model's after the fault).
+    """
     spec = EncoderSpec.parse(signal)
-    # The twin following the rig's inputs runs ahead on the other core (its events, as far as
-    # each encoder block reaches, are what the windows replay).
-    with RigFollower(rec, values, remaps, thread=follower_thread) as run:
+    # The twin following the rig's inputs runs ahead (its events, as far as each encoder
+    # block reaches and a window further, are what the windows replay); the windows' first
+    # runs go on on the other core while the last one is fitted.
+    with RigFollower(rec, values, remaps, thread=follower_thread, model=model) as run, \
+            WindowsAhead() as ahead:
         tracker = Tracker(settings, run.phys, run.config, run.snapshot)
         tracker.max_backlog = None
+        tracker.ahead = ahead
+        # The next window's events too: its first run goes on while this one is fitted.
+        lookahead = int(round(settings.every * run.config.sample_rate))
         convert = EncoderTE(run.phys)
         records: list[TrackRecord] = []
         grid = tracker.grid
@@ -141,15 +171,21 @@ def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSetting
             if t_ns.size:
                 # The twin as far as the signal (as live, where both come together): a
                 # window waits for its signal, not for its timeout.
-                tracker.add_events(*run.events_upto(grid.last_at_or_before_ns(int(t_ns[-1]))))
+                index = grid.last_at_or_before_ns(int(t_ns[-1]))
+                events, complete = run.events_upto(index + lookahead)
+                tracker.add_events(events, min(index, complete), complete)
             records += tracker.step()
+            if run.faulted:
+                return None
             if progress is not None and t_ns.size:
                 if last is not None:
                     progress((int(t_ns[-1]) - last) * 1e-9)
                 last = int(t_ns[-1])
         events, last_index = run.rest()
-    tracker.add_events(events, last_index)
-    records += tracker.step()
+        if run.faulted:
+            return None
+        tracker.add_events(events, last_index)
+        records += tracker.step()
     t0 = int(run.snapshot['t0_ns'])
     seconds = last_index / run.config.sample_rate
     notes = [] if records else [f'no window: the run is {seconds:.2f} s, a window needs '

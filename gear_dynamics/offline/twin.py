@@ -32,6 +32,7 @@ from gear_dynamics.realtime import (
     TICK_RATE,
     VirtualGearPair,
 )
+from gear_dynamics.realtime.events import ReplayScript
 from gear_dynamics.realtime.time_grid import grid_after
 from gear_dynamics.sensors import AccelerometerBank
 from gear_dynamics.settings import params_file
@@ -269,6 +270,11 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float, outputs: bool = T
         k += 1
 
 
+#: Ticks of the follower between the checks' replays (0.5 s at the node's 100 Hz): each a
+#: compiled stretch of a thousand events.
+CHECK_TICKS = 50
+
+
 def _tick_rate(values: Mapping[str, Any]) -> float:
     return float(values.get('rates.publish_rate', TICK_RATE))
 
@@ -291,26 +297,35 @@ class RigFollower:
     """:func:`rig_run`'s run in a thread of its own, its events taken while it goes on.
 
     A tracker over a finished bag needs the events only as far as each encoder block
-    reaches; the twin collecting them (Python for each of a rig's 2 000 measurements a second,
-    the compiled segments between them releasing the interpreter) runs on another core
-    meanwhile. The same events in the same order as
-    :func:`rig_run` (events are logged at the run's current sample, so once it has passed a
-    sample every event up to it is in).
-    ``phys``, ``config`` and ``snapshot`` are :class:`RigRun`'s, known at once;
+    reaches; the twin collecting them (Python for each of a rig's 2 000 measurements a
+    second) runs meanwhile. The same events in the same order as :func:`rig_run` (events are
+    logged at the run's current sample, so once it has passed a sample every event up to it
+    is in). ``phys``, ``config`` and ``snapshot`` are :class:`RigRun`'s, known at once;
     ``last_index`` once the run has ended. Use as a context manager: leaving it stops the run
-    and raises what the run raised. ``thread=False`` runs it all at once, the measurements
-    and commands only (:meth:`VirtualGearPair.run_commands_to_index`: the same events, in
-    half the time; what :func:`rig_run` and the tests take). In its thread the twin runs its
-    model: the compiled segments release the interpreter to the windows' Python; a follower
-    of the commands alone is all Python and held it (``track`` 15-25 % slower, alternated
-    on the 60 s bag).
+    and raises what the run raised.
+
+    The run is of the measurements and commands only
+    (:meth:`VirtualGearPair.run_commands_to_index`): the events of a model run up to its
+    first fault, which only a model run finds (a fault drops a speed ramp in progress: the
+    events after it differ). With ``model`` (in the thread) the model runs too, and the
+    events are a model run's throughout. Without, in the thread, a check replays the events
+    on the model a stretch behind (compiled, on the other core: the same state as a model run
+    of them, and the same first fault): :attr:`faulted` says whether the model run would
+    have faulted, and the caller takes the events of a model run instead (``track``: a
+    commands-only follower in the thread and the model's check cost 3.1-4.3 s of CPU for a
+    60 s bag, the model follower 4.3-6.5 s, alternated). ``thread=False`` runs it all at
+    once, unchecked (what :func:`rig_run` and the tests take).
     """
 
     def __init__(self, rec: Recording, values: Mapping[str, Any],
-                 remaps: Mapping[str, str] | None = None, thread: bool = True) -> None:
+                 remaps: Mapping[str, str] | None = None, thread: bool = True,
+                 model: bool = False) -> None:
         sim, measured = _rig_twin(rec, values, remaps)
         self.phys, self.config, self.snapshot = sim.phys, sim.config, sim.snapshot()
         self.last_index: int | None = None
+        #: Whether the model run of the events faults (the check's replay found a fault):
+        #: its events after the fault are not these.
+        self.faulted = False
         self._sim, self._measured, self._rate = sim, measured, _tick_rate(values)
         self._events: list[RunEvent] = []
         self._given = 0
@@ -319,14 +334,18 @@ class RigFollower:
         self._stop = False
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._run, name='rig follower', daemon=True)
-        self._model = thread              # in its thread the model runs (see above)
+        self._model = thread and model
+        self._check = (VirtualGearPair.from_snapshot(self.phys, self.snapshot, self.config)
+                       if thread and not model else None)
         if thread:
             self._thread.start()
         else:
             self._run()
 
     def _run(self) -> None:
-        sim = self._sim
+        sim, check = self._sim, self._check
+        unchecked: list[RunEvent] = []
+        ticks = 0
         try:
             # The collector paused: its passes over the bag's decoded messages cost a third
             # of the run (60 s at 1 kHz: 3.0 s against 2.0 s); the few cycles made are
@@ -341,12 +360,27 @@ class RigFollower:
                         self._cond.notify_all()
                     if self._stop:
                         return
+                    if check is not None and not self.faulted:
+                        unchecked += new
+                        ticks += 1
+                        if ticks % CHECK_TICKS == 0:
+                            self._check_to(unchecked, sim.sample_index)
+                            unchecked = []
+                if check is not None and not self.faulted:
+                    self._check_to(unchecked, sim.sample_index)
         except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread
             self._error = e
         finally:
             with self._cond:
                 self.last_index = sim.sample_index
                 self._cond.notify_all()
+
+    def _check_to(self, events: list[RunEvent], index: int) -> None:
+        """The check's model run on through ``events`` to sample ``index``."""
+        check = self._check
+        if index > check.sample_index:
+            check.replay_to(ReplayScript.of(events), index)
+        self.faulted = check.health.resets > 0
 
     def events_upto(self, index: int) -> tuple[list[RunEvent], int]:
         """The events not yet taken at samples up to ``index``, and that sample.

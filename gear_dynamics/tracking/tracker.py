@@ -39,6 +39,7 @@ from gear_dynamics.realtime.events import EventLog, ReplayScript
 from gear_dynamics.realtime.replay import SensitivityError
 from gear_dynamics.realtime.rig_condition import ALARM_LEVELS
 from gear_dynamics.settings.fit_keys import value_of, with_values
+from gear_dynamics.tracking.ahead import window_run, WindowRun, WindowsAhead
 from gear_dynamics.tracking.detector import ChangeDetector, ParameterAlarm
 from gear_dynamics.tracking.estimator import track_update, window_fit, WindowFit
 from gear_dynamics.tracking.settings import TrackSettings
@@ -217,6 +218,10 @@ class Tracker:
         steps = math.ceil((self._window + self._skip) / self._every)
         self._next_end = start + steps * self._every
         self.known = start
+        self._complete = start
+        #: The windows' first runs ahead in a thread of their own (a finished bag: all its
+        #: inputs there before the window is fitted); None: each window runs its own.
+        self.ahead: WindowsAhead | None = None
         self._events = EventLog()
         self._t: list[np.ndarray] = []
         self._v: list[np.ndarray] = []
@@ -263,10 +268,18 @@ class Tracker:
 
     # ------------------------------------------------------------------ feeding
 
-    def add_events(self, events: Iterable[RunEvent], known: int) -> None:
-        """The twin's new events, and the sample up to which it has run (all events known)."""
+    def add_events(self, events: Iterable[RunEvent], known: int,
+                   complete: int | None = None) -> None:
+        """The twin's new events, and the sample up to which it has run (all events known).
+
+        ``complete``: over a finished bag, the sample up to which the events given are all
+        there, past ``known`` (the windows' signal's): what :attr:`ahead` runs ahead to. A
+        window waits for ``known``, as live.
+        """
         self._events.extend([e for e in events if e.kind != 'fault'])
         self.known = max(self.known, int(known))
+        self._complete = max(self._complete, self.known,
+                             int(complete) if complete is not None else -1)
 
     def add_signal(self, t_ns: np.ndarray, te: np.ndarray) -> None:
         """Measured TE (m) at its stamps (ns, on the twin's clock, increasing)."""
@@ -381,8 +394,11 @@ class Tracker:
                 # start, what that window goes on from.
                 if iterations == 0 and carried is not None:
                     fit = self._fit_at(x, carried[1], log.script(log.count_upto(begin), n_end),
-                                       end, t_meas, y, rms, True, carried[2])
+                                       end, t_meas, y, rms, True, carried[2],
+                                       self._run_ahead(begin, end, carried))
                 else:
+                    if iterations == 0 and self.ahead is not None:
+                        self.ahead.clear()      # a run of its own: the pieces ahead are not
                     script = script or log.script(0, n_end)
                     fit = self._fit_at(x, snap, script, end, t_meas, y, rms, iterations == 0)
             except (SensitivityError, ParameterError, ValueError) as e:
@@ -417,39 +433,71 @@ class Tracker:
                     + ', '.join(nm for nm, d in zip(s.names, fit.determined) if not d))
         return self._update(start_ns, end_ns, fit, rms, note, iterations == 1)
 
+    def _run_ahead(self, begin: int, end: int, carried: tuple) -> WindowRun | None:
+        """The window's first run from :attr:`ahead` (None without it), the next one queued.
+
+        The piece queued for this window where it is of this very run (the same start, end
+        and gear set: it went on from the last window's first run, which this one goes on
+        from), else this window's own queued now; then the next window's, going on from
+        this one's, where all its events are known (the gear set assumed to stay: a window
+        that changes it drops it). The worker runs while this window is fitted.
+        """
+        ahead = self.ahead
+        if ahead is None:
+            return None
+        phys, directions = self._set_at(self._run_x)
+        config, log = self._follower.config, self._events
+        job = ahead.take((begin, end, phys))
+        if job is None:
+            job = ahead.submit((begin, end, phys), config, (carried[1], carried[2]),
+                               log.script(log.count_upto(begin), log.count_upto(end)),
+                               directions, self._keep(end))
+        nxt_begin, nxt_end = self._keep(end)[1], end + self._every
+        if self._complete >= nxt_end:
+            ahead.submit((nxt_begin, nxt_end, phys), config, job,
+                         log.script(log.count_upto(nxt_begin), log.count_upto(nxt_end)),
+                         directions, self._keep(nxt_end))
+        return job.result()
+
     def _follows(self, fit: WindowFit) -> bool:
         """Whether what the window's fit leaves is the sensors' noise (small and white)."""
         s = self.settings
         return fit.residual <= s.max_residual and fit.correlation <= s.max_correlation
 
+    def _keep(self, end: int) -> tuple[int, int]:
+        """Where the run of the window ending at ``end`` keeps its state (two samples).
+
+        The next window's run start (for the follower) and its start (:attr:`_carried`).
+        """
+        follow_on = end + self._every - self._window
+        return follow_on - self._skip, follow_on
+
     def _fit_at(self, x: np.ndarray, snap: dict, script: ReplayScript, end: int,
                 t_meas: np.ndarray, y: np.ndarray, rms: float, first: bool = False,
-                tangents: np.ndarray | None = None) -> WindowFit:
+                tangents: np.ndarray | None = None, run: WindowRun | None = None) -> WindowFit:
         """The window's Gauss-Newton step from log-parameters ``x``: one run with slopes.
 
         From ``snap`` with the equilibrium's sensitivities, or with ``tangents`` (the last
-        window's run's, kept where ``snap`` was). ``first``: the window's first run, which
-        keeps its state where the next window's run starts (for the follower) and where the
-        next window begins (:attr:`_carried`).
+        window's run's, kept where ``snap`` was); ``run``: that run, made already
+        (:class:`WindowsAhead`). ``first``: the window's first run, which keeps its state
+        where the next window's run starts (for the follower) and where the next window
+        begins (:attr:`_carried`).
         """
         s = self.settings
         phys, directions = self._set_at(x)
-        # From the follower's state: on the orbit the rig's history chose, where a run from
-        # the equilibrium may settle on another (a jump, a subharmonic's other phase).
-        # The last window's twin where the set is the same: its state anew.
-        v = self._runner = VirtualGearPair.from_snapshot(phys, snap, self._follower.config,
-                                                         reuse=self._runner)
-        keep = end + self._every - self._window - self._skip    # the next window's run start
-        follow_on = end + self._every - self._window           # the next window's start
-        if first:
-            for k in sorted({k for k in (keep, follow_on) if v.sample_index <= k <= end}):
-                script = script.marked(k)
-        t_ns, series, _, slopes = v.replay_sensitivity(script, end, 'rotation_te', directions,
-                                                       from_state=True, tangents=tangents)
-        if first and keep in v.marks:
-            self._kept = (keep, v.marks[keep][0], phys)
-        if first and follow_on in v.marks:
-            self._carried = (follow_on, *v.marks[follow_on], phys)
+        keep, follow_on = self._keep(end)
+        if run is None:
+            # From the follower's state: on the orbit the rig's history chose, where a run
+            # from the equilibrium may settle on another (a jump, a subharmonic's other
+            # phase). The last window's twin where the set is the same: its state anew.
+            run, self._runner = window_run(self._runner, phys, self._follower.config, snap,
+                                           tangents, script, end, directions,
+                                           (keep, follow_on) if first else ())
+        if first and keep in run.marks:
+            self._kept = (keep, run.marks[keep][0], phys)
+        if first and follow_on in run.marks:
+            self._carried = (follow_on, *run.marks[follow_on], phys)
+        t_ns, series, slopes = run.t_ns, run.series, run.slopes
         ref = int(t_ns[0])
         at = (t_meas - ref).astype(float)
         grid = (t_ns - ref).astype(float)
