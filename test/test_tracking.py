@@ -6,6 +6,7 @@ in khm1), with a 2^20-count encoder on each shaft and measured inputs with jitte
 """
 
 import json
+import sys
 import threading
 
 from hypothesis import example, given, settings
@@ -218,10 +219,8 @@ def test_the_follower_resumes_from_the_windows_runs_with_the_same_records(step_r
     monkeypatch.setattr(Tracker, 'carry', False)
     calls = []
     real = VirtualGearPair.replay_to
-    main = threading.main_thread()
-
     def counted(self, *a, **k):
-        if threading.current_thread() is main:     # the tracker's follower (not the check's)
+        if sys._getframe(1).f_code.co_name == '_follow_to':   # the tracker's follower's
             calls.append(1)
         return real(self, *a, **k)
     monkeypatch.setattr(VirtualGearPair, 'replay_to', counted)
@@ -453,19 +452,23 @@ def test_the_windows_runs_made_ahead_give_the_records_of_each_window_running_its
     assert not [t for t in threading.enumerate() if t.name.startswith('track windows')]
 
 
+@pytest.mark.parametrize('step_at', [None, 0.0])
 def test_a_twin_whose_model_faults_on_the_inputs_is_tracked_with_its_model_following(
-        tmp_path, monkeypatch):
-    """The follower runs the measurements and commands only, its check the model behind it:
-    where the model faults (a runaway limit tight enough that the torque reversal's impacts
-    pass it), the events after the fault are not a model run's, and the bag is tracked again
-    with the model following: the records of the model follower (what the live twin logs),
-    not those of the commands alone."""
+        tmp_path, monkeypatch, step_at):
+    """The follower runs the measurements and commands only: their events are a model run's
+    up to its first fault. Where the model faults (a runaway limit tight enough that the
+    torque reversal's impacts pass it), the bag is tracked again with the model following:
+    the records of the model follower (what the live twin logs). Found by the tracker's own
+    follower while it runs the reference set; after a change found before the fault (khm1
+    10 % down from the start: the follower on the estimate), by the check of the model run
+    after where the follower left it."""
     from gear_dynamics.offline import track as T
     from gear_dynamics.offline import twin as TW
     drive = TR.Profile(lambda t: np.full_like(t, 350.0),
-                       lambda t: np.interp(t, [0, 2, 2.5, 3.5, 4, 9],
+                       lambda t: np.interp(t, [0, 4, 4.5, 5.5, 6, 9],
                                            [96.25, 96.25, -96.25, -96.25, 96.25, 96.25]))
-    run = TR.rig_track_run(tmp_path, 7.0, seed=2, profile=drive)
+    schedule = None if step_at is None else TR.step_schedule('khm1', step_at, 0.9)
+    run = TR.rig_track_run(tmp_path, 8.0, seed=2, profile=drive, schedule=schedule)
     real = params_file.realtime_config
 
     def tight(values):
@@ -474,19 +477,22 @@ def test_a_twin_whose_model_faults_on_the_inputs_is_tracked_with_its_model_follo
         return cfg
     monkeypatch.setattr(params_file, 'realtime_config', tight)
     values, settings_ = params_file.load(run.params), TrackSettings(('gear.khm1',))
-
-    def track(**kw):
-        return T._track_bag(bag.read(run.bag), values, settings_, TR.SIGNAL, TR.REMAPS, None,
-                            True, **kw)
-    passes = []
-    real_pass = T._track_bag
+    passes, checks = [], []
+    real_pass, real_check = T._track_bag, TW.RigFollower.faults_after
     monkeypatch.setattr(T, '_track_bag', lambda *a, **k: passes.append(k) or real_pass(*a, **k))
+    monkeypatch.setattr(TW.RigFollower, 'faults_after',
+                        lambda self, *a: checks.append(real_check(self, *a)) or checks[-1])
     tracked = track_bag(bag.read(run.bag), values, settings_, TR.SIGNAL, TR.REMAPS)
-    monkeypatch.setattr(T, '_track_bag', real_pass)
-    assert passes == [{}, {'model': True}]              # the check found it: again, model on
-    modelled = track(model=True)
-    assert any('faulted' in r.note for r in modelled.records)
+    assert passes == [{}, {'model': True}]              # found: again, the model following
+    assert checks == ([] if step_at is None else [True])
+    modelled = real_pass(bag.read(run.bag), values, settings_, TR.SIGNAL, TR.REMAPS, None,
+                         True, model=True)
     assert _fields(tracked) == _fields(modelled)
-    monkeypatch.setattr(TW.RigFollower, '_check_to', lambda self, events, index: None)
-    unchecked = track()
-    assert unchecked is not None and _fields(unchecked) != _fields(modelled)
+    assert any('faulted' in r.note for r in modelled.records)
+    if step_at is not None:
+        assert any(r.found.any() for r in modelled.records if _t(modelled, r) < 4.0)
+    # The commands' events are not the model run's after its fault.
+    rec = bag.read(run.bag)
+    commands = TW.RigFollower(rec, values, TR.REMAPS, thread=False)
+    model = TW.RigFollower(rec, values, TR.REMAPS, thread=False, model=True)
+    assert commands.rest()[0] != model.rest()[0]

@@ -2,10 +2,13 @@
 
 The twin follows the bag's measured speed and torque as sim_node with the parameter file would
 (:class:`gear_dynamics.offline.twin.RigFollower`: the same events, sample for sample, in a
-thread of its own), the rig's encoders become their TE message by message
-(:class:`~gear_dynamics.tracking.EncoderTE`), and the same
-:class:`~gear_dynamics.tracking.Tracker` computes the same windows: the live node fed the same
-bag publishes the same records.
+thread of its own; its measurements and commands, which are a model run's up to a fault of
+the model, and where the model faults the bag again with the model following), the rig's
+encoders become their TE block by block (:class:`~gear_dynamics.tracking.EncoderTE`), and
+the same :class:`~gear_dynamics.tracking.Tracker` computes the same windows (the next
+window's first run made on the other core while this one is fitted,
+:class:`~gear_dynamics.tracking.ahead.WindowsAhead`): the live node fed the same bag
+publishes the same records.
 """
 
 from __future__ import annotations
@@ -134,7 +137,8 @@ def track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSettings
         result = _track_bag(rec, values, settings, signal, remaps, progress,
                             follower_thread)
         if result is None:
-            # The twin's model faults on the bag's inputs (the follower's check found it):
+            # The twin's model faults on the bag's inputs (the tracker's follower or the check
+            # found it):
             # the events after the fault are a model run's, so the bag again with the model
             # following (the events the live node's twin logs).
             result = _track_bag(rec, values, settings, signal, remaps, progress,
@@ -148,8 +152,8 @@ def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSetting
                follower_thread: bool, model: bool = False) -> TrackResult | None:
     """:func:`track_bag`'s pass, the follower's model running or not.
 
-    None where the follower's check found the model faulting (its events are not the
-    model's after the fault).
+    None where the model faults on the inputs (the tracker's follower or the check after
+    it found it): the follower's events are not the model's after the fault.
     """
     spec = EncoderSpec.parse(signal)
     # The twin following the rig's inputs runs ahead (its events, as far as each encoder
@@ -160,6 +164,10 @@ def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSetting
         tracker = Tracker(settings, run.phys, run.config, run.snapshot)
         tracker.max_backlog = None
         tracker.ahead = ahead
+        if not model:
+            # The tracker's follower runs the events' model run while it keeps the
+            # reference set; from where it leaves it, a check does (a fault: again).
+            tracker.on_leave = run.check_from
         # The next window's events too: its first run goes on while this one is fitted.
         lookahead = int(round(settings.every * run.config.sample_rate))
         convert = EncoderTE(run.phys)
@@ -175,17 +183,20 @@ def _track_bag(rec: Recording, values: Mapping[str, Any], settings: TrackSetting
                 events, complete = run.events_upto(index + lookahead)
                 tracker.add_events(events, min(index, complete), complete)
             records += tracker.step()
-            if run.faulted:
+            if tracker.reference_faulted and not model:
                 return None
             if progress is not None and t_ns.size:
                 if last is not None:
                     progress((int(t_ns[-1]) - last) * 1e-9)
                 last = int(t_ns[-1])
         events, last_index = run.rest()
-        if run.faulted:
-            return None
         tracker.add_events(events, last_index)
         records += tracker.step()
+        # The follower's events are a model run's up to its first fault: the tracker's
+        # follower ran that model run as far as it kept the reference set; the rest checked.
+        if not model and (tracker.reference_faulted or
+                          run.faults_after(*tracker.reference_run)):
+            return None
     t0 = int(run.snapshot['t0_ns'])
     seconds = last_index / run.config.sample_rate
     notes = [] if records else [f'no window: the run is {seconds:.2f} s, a window needs '

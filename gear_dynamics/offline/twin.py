@@ -270,9 +270,9 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float, outputs: bool = T
         k += 1
 
 
-#: Ticks of the follower between the checks' replays (0.5 s at the node's 100 Hz): each a
+#: Samples of the follower's run a check's replay waits for (0.5 s at 20 kHz): each replay a
 #: compiled stretch of a thousand events.
-CHECK_TICKS = 50
+CHECK_SAMPLES = 10_000
 
 
 def _tick_rate(values: Mapping[str, Any]) -> float:
@@ -308,13 +308,11 @@ class RigFollower:
     (:meth:`VirtualGearPair.run_commands_to_index`): the events of a model run up to its
     first fault, which only a model run finds (a fault drops a speed ramp in progress: the
     events after it differ). With ``model`` (in the thread) the model runs too, and the
-    events are a model run's throughout. Without, in the thread, a check replays the events
-    on the model a stretch behind (compiled, on the other core: the same state as a model run
-    of them, and the same first fault): :attr:`faulted` says whether the model run would
-    have faulted, and the caller takes the events of a model run instead (``track``: a
-    commands-only follower in the thread and the model's check cost 3.1-4.3 s of CPU for a
-    60 s bag, the model follower 4.3-6.5 s, alternated). ``thread=False`` runs it all at
-    once, unchecked (what :func:`rig_run` and the tests take).
+    events are a model run's throughout; without, :meth:`faults_after` checks a stretch of
+    them on the model (``track``: its tracker's follower runs the model run of the events
+    anyway while it keeps the reference set, so the model twice over was a third of the
+    command's CPU). ``thread=False`` runs it all at once (what :func:`rig_run` and the tests
+    take).
     """
 
     def __init__(self, rec: Recording, values: Mapping[str, Any],
@@ -323,9 +321,6 @@ class RigFollower:
         sim, measured = _rig_twin(rec, values, remaps)
         self.phys, self.config, self.snapshot = sim.phys, sim.config, sim.snapshot()
         self.last_index: int | None = None
-        #: Whether the model run of the events faults (the check's replay found a fault):
-        #: its events after the fault are not these.
-        self.faulted = False
         self._sim, self._measured, self._rate = sim, measured, _tick_rate(values)
         self._events: list[RunEvent] = []
         self._given = 0
@@ -334,18 +329,17 @@ class RigFollower:
         self._stop = False
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._run, name='rig follower', daemon=True)
-        self._model = thread and model
-        self._check = (VirtualGearPair.from_snapshot(self.phys, self.snapshot, self.config)
-                       if thread and not model else None)
+        self._model = model
+        self._checker: tuple[int, threading.Thread] | None = None
+        self._check_faulted = False
+        self._check_error: BaseException | None = None
         if thread:
             self._thread.start()
         else:
             self._run()
 
     def _run(self) -> None:
-        sim, check = self._sim, self._check
-        unchecked: list[RunEvent] = []
-        ticks = 0
+        sim = self._sim
         try:
             # The collector paused: its passes over the bag's decoded messages cost a third
             # of the run (60 s at 1 kHz: 3.0 s against 2.0 s); the few cycles made are
@@ -360,14 +354,6 @@ class RigFollower:
                         self._cond.notify_all()
                     if self._stop:
                         return
-                    if check is not None and not self.faulted:
-                        unchecked += new
-                        ticks += 1
-                        if ticks % CHECK_TICKS == 0:
-                            self._check_to(unchecked, sim.sample_index)
-                            unchecked = []
-                if check is not None and not self.faulted:
-                    self._check_to(unchecked, sim.sample_index)
         except BaseException as e:  # noqa: BLE001 - raised again in the caller's thread
             self._error = e
         finally:
@@ -375,12 +361,58 @@ class RigFollower:
                 self.last_index = sim.sample_index
                 self._cond.notify_all()
 
-    def _check_to(self, events: list[RunEvent], index: int) -> None:
-        """The check's model run on through ``events`` to sample ``index``."""
-        check = self._check
-        if index > check.sample_index:
-            check.replay_to(ReplayScript.of(events), index)
-        self.faulted = check.health.resets > 0
+    def check_from(self, index: int, snap: dict) -> None:
+        """Start checking the model run of the events after sample ``index`` (a thread).
+
+        ``snap``: the model run's state at ``index`` on the follower's gear set (a tracker's
+        follower where it left that run). The check replays the events as they come, a
+        compiled stretch at a time, beside the tracker; :meth:`faults_after` its answer.
+        """
+        if self._checker is None:
+            self._checker = (index, threading.Thread(target=self._check, args=(index, snap),
+                                                     name='rig check', daemon=True))
+            self._checker[1].start()
+
+    def _check(self, index: int, snap: dict) -> None:
+        check = VirtualGearPair.from_snapshot(self.phys, snap, self.config)
+        pos = 0
+        with self._cond:
+            while pos < len(self._events) and self._events[pos].sample_index <= index:
+                pos += 1
+        try:
+            while not self._stop:
+                with self._cond:
+                    self._cond.wait_for(lambda: self._ran > check.sample_index + CHECK_SAMPLES
+                                        or self.last_index is not None or self._stop)
+                    # Every event at a sample before the run's is in.
+                    upto = self.last_index if self.last_index is not None else self._ran - 1
+                    end = pos
+                    while end < len(self._events) and self._events[end].sample_index <= upto:
+                        end += 1
+                    events, pos = self._events[pos:end], end
+                if upto > check.sample_index:
+                    check.replay_to(ReplayScript.of(events), upto)
+                if check.health.resets or upto == self.last_index:
+                    break
+        except BaseException as e:  # noqa: BLE001 - raised again by faults_after
+            self._check_error = e
+        self._check_faulted = check.health.resets > 0
+
+    def faults_after(self, index: int, snap: dict) -> bool:
+        """Whether the model run of the events after sample ``index`` faults, from ``snap``.
+
+        ``snap`` as :meth:`check_from` takes it: the check started there, or started now
+        and waited for. Once the run has ended; the events are the commands' (a model run's
+        up to its first fault: so the same first fault).
+        """
+        self.rest()
+        if self._checker is None or self._checker[0] != index:
+            self._checker = None
+            self.check_from(index, snap)
+        self._checker[1].join()
+        if self._check_error is not None:
+            raise self._check_error
+        return self._check_faulted
 
     def events_upto(self, index: int) -> tuple[list[RunEvent], int]:
         """The events not yet taken at samples up to ``index``, and that sample.
@@ -415,8 +447,11 @@ class RigFollower:
 
     def __exit__(self, *exc: object) -> None:
         self._stop = True
-        if self._thread.is_alive():
-            self._thread.join()
+        with self._cond:
+            self._cond.notify_all()
+        for t in (self._thread, self._checker[1] if self._checker else None):
+            if t is not None and t.is_alive():
+                t.join()
 
 
 def follow_rig(rec: Recording, values: Mapping[str, Any], directory: str, *,

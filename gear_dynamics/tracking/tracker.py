@@ -25,7 +25,7 @@ next window's run are let go.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 import math
 
@@ -219,6 +219,15 @@ class Tracker:
         self._next_end = start + steps * self._every
         self.known = start
         self._complete = start
+        #: The follower's run is the reference set's model run from the start while it has
+        #: not left that set (a change found, a ``gear`` event): its last sample and state so
+        #: (what a check of the events' model run goes on from, :func:`track_bag`), and
+        #: whether that run faulted.
+        self.reference_run: tuple[int, dict] = (start, snapshot)
+        self.reference_left = False
+        self.reference_faulted = False
+        #: Called with :attr:`reference_run` when the follower leaves that run.
+        self.on_leave: Callable[[int, dict], None] | None = None
         #: The windows' first runs ahead in a thread of their own (a finished bag: all its
         #: inputs there before the window is fitted); None: each window runs its own.
         self.ahead: WindowsAhead | None = None
@@ -324,6 +333,13 @@ class Tracker:
             self.windows += 1
         return out
 
+    def _leave_reference(self) -> None:
+        """The follower leaves the reference set's model run: :attr:`on_leave` told where."""
+        if not self.reference_left:
+            self.reference_left = True
+            if self.on_leave is not None:
+                self.on_leave(*self.reference_run)
+
     def _follow_to(self, index: int) -> bool:
         """The follower to sample ``index`` through the events up to it; those let go.
 
@@ -359,8 +375,14 @@ class Tracker:
         s = self.settings
         run_start = end - self._window - self._skip
         if self._follow_to(run_start):              # the twin's gear set changed: start over
+            self._leave_reference()
             self._base(self._follower.phys)
         snap = self._follower.snapshot()
+        if not self.reference_left:
+            if self._follower.health.resets:
+                self.reference_faulted = self.reference_left = True
+            else:
+                self.reference_run = (run_start, snap)
         # Up to the window's end, the events at it too: they act after its last sample, and a
         # run that passes them is where the next window can go on from.
         log = self._events
@@ -570,6 +592,8 @@ class Tracker:
             try:
                 phys = self._set_at(self._run_x)[0]
                 if phys != self._follower.phys:      # the same set: nothing to change
+                    if phys != self.phys:
+                        self._leave_reference()
                     self._follower.set_physical(phys)
             except ParameterError:
                 pass                  # an estimate the core refuses: the follower keeps its own
