@@ -399,6 +399,7 @@ def test_the_track_command_prints_the_alarm_and_writes_json_csv_and_plot(step_ru
                         str(tmp_path / 'w.png')]) == 0
     out = capsys.readouterr().out
     assert 'WARN gear.khm1 -' in out or 'ERROR gear.khm1 -' in out
+    assert f'{tmp_path / "w.csv"}: written, {tmp_path / "w.png"}: written' in out
     assert (tmp_path / 'w.png').stat().st_size > 10_000
     rows = (tmp_path / 'w.csv').read_text().splitlines()
     assert rows[0].startswith('t_s,residual,points,level,gear.khm1,')

@@ -161,6 +161,10 @@ def cmd_track(args: argparse.Namespace) -> int:
         print(f'  note: {note}')
     for kind, n in kinds.items():
         print(f'  note ({n} windows): {kind}')
+    written = [f'{path}: written' for path in (args.csv, args.plot) if path]
+    if written:
+        print(', '.join(written) + ' (the records of the windows; the estimates, their bands and '
+              'the alarms)')
     return 0
 
 
