@@ -7,6 +7,7 @@ real-time core replays the run sample for sample.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 import math
@@ -270,6 +271,10 @@ def _follow(sim: VirtualGearPair, measured: list, rate: float, outputs: bool = T
         k += 1
 
 
+def _sample_of(event: RunEvent) -> int:
+    return event.sample_index
+
+
 #: Samples of the follower's run a check's replay waits for (0.5 s at 20 kHz): each replay a
 #: compiled stretch of a thousand events.
 CHECK_SAMPLES = 10_000
@@ -368,17 +373,15 @@ class RigFollower:
         follower where it left that run). The check replays the events as they come, a
         compiled stretch at a time, beside the tracker; :meth:`faults_after` its answer.
         """
-        if self._checker is None:
+        if self._checker is None:           # once: from where the follower left the run
             self._checker = (index, threading.Thread(target=self._check, args=(index, snap),
                                                      name='rig check', daemon=True))
             self._checker[1].start()
 
     def _check(self, index: int, snap: dict) -> None:
         check = VirtualGearPair.from_snapshot(self.phys, snap, self.config)
-        pos = 0
         with self._cond:
-            while pos < len(self._events) and self._events[pos].sample_index <= index:
-                pos += 1
+            pos = bisect.bisect_right(self._events, index, key=_sample_of)
         try:
             while not self._stop:
                 with self._cond:
@@ -386,9 +389,7 @@ class RigFollower:
                                         or self.last_index is not None or self._stop)
                     # Every event at a sample before the run's is in.
                     upto = self.last_index if self.last_index is not None else self._ran - 1
-                    end = pos
-                    while end < len(self._events) and self._events[end].sample_index <= upto:
-                        end += 1
+                    end = bisect.bisect_right(self._events, upto, lo=pos, key=_sample_of)
                     events, pos = self._events[pos:end], end
                 if upto > check.sample_index:
                     check.replay_to(ReplayScript.of(events), upto)
@@ -406,9 +407,7 @@ class RigFollower:
         up to its first fault: so the same first fault).
         """
         self.rest()
-        if self._checker is None or self._checker[0] != index:
-            self._checker = None
-            self.check_from(index, snap)
+        self.check_from(index, snap)            # (started already where the tracker left)
         self._checker[1].join()
         if self._check_error is not None:
             raise self._check_error
